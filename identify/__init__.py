@@ -1,0 +1,1 @@
+"""servoforge.identify"""

@@ -1,0 +1,267 @@
+"""Parameter sets: TOML files of parameter sections, and the bundled thesis presets.
+
+A parameter file has an optional ``[meta]`` table (``name``, ``title``, ``sources``,
+``assumptions``) and one table per parameter section. A section's name is its kind
+(``arm``, ``joint``, ``gains``, ``friction``, ``classical``, ``rig``) optionally followed by
+``_`` and a qualifier: ``joint_L``, ``friction_U``, ``classical_driveNo1``. All values are SI.
+
+Presets are such files shipped in ``servoforge/models/presets``; every value there cites its
+table, and every value the thesis does not print is listed under ``meta.assumptions``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import tomllib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from .errors import ParameterError
+from .params import (
+    ArmParams,
+    GainParams,
+    JointParams,
+    LuGreParams,
+    Params,
+    RigParams,
+    StribeckParams,
+)
+
+__all__ = [
+    "SECTION_KINDS",
+    "ParameterSet",
+    "load_parameter_file",
+    "load_preset",
+    "list_presets",
+    "preset_path",
+    "atomic_write_text",
+    "section_kind",
+]
+
+#: Section kind -> parameter class. A section ``kind_qualifier`` uses the class of ``kind``.
+SECTION_KINDS: dict[str, type[Params]] = {
+    "arm": ArmParams,
+    "joint": JointParams,
+    "gains": GainParams,
+    "friction": LuGreParams,
+    "classical": StribeckParams,
+    "rig": RigParams,
+}
+
+_META_KEYS = {"name", "title", "sources", "assumptions", "notes"}
+
+
+def section_kind(name: str) -> str | None:
+    """Return the kind of section ``name`` (``joint_L`` -> ``joint``), or None if unknown."""
+    if name in SECTION_KINDS:
+        return name
+    head = name.split("_", 1)[0]
+    return head if head in SECTION_KINDS and "_" in name else None
+
+
+@dataclass(frozen=True)
+class ParameterSet:
+    """A named collection of validated parameter sections.
+
+    Attributes
+    ----------
+    sections
+        Section name -> parameter object.
+    meta
+        ``name``, ``title``, ``sources`` and ``assumptions`` as written in the file.
+    path
+        File it was read from, if any (used in error messages).
+    """
+
+    sections: Mapping[str, Params]
+    meta: Mapping[str, Any] = field(default_factory=dict)
+    path: Path | None = None
+
+    @property
+    def name(self) -> str:
+        """Preset or file name."""
+        return str(self.meta.get("name") or (self.path.stem if self.path else "unnamed"))
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.sections
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.sections)
+
+    def __getitem__(self, key: str) -> Params:
+        try:
+            return self.sections[key]
+        except KeyError:
+            raise ParameterError(
+                f"this parameter set has no [{key}] section",
+                path=self.path or self.name,
+                field=key,
+                hint=f"it has: {', '.join(self.sections) or 'nothing'}",
+            ) from None
+
+    def get(self, key: str, default: Params | None = None) -> Params | None:
+        """Section ``key`` or ``default``."""
+        return self.sections.get(key, default)
+
+    # Typed accessors for the common sections.
+    @property
+    def arm(self) -> ArmParams:
+        """The ``[arm]`` section."""
+        return self["arm"]  # type: ignore[return-value]
+
+    def joint(self, link: str) -> JointParams:
+        """The ``[joint_L]`` or ``[joint_U]`` section."""
+        return self[f"joint_{link}"]  # type: ignore[return-value]
+
+    @property
+    def gains(self) -> GainParams:
+        """The ``[gains]`` section."""
+        return self["gains"]  # type: ignore[return-value]
+
+    @property
+    def friction(self) -> LuGreParams:
+        """The ``[friction]`` section."""
+        return self["friction"]  # type: ignore[return-value]
+
+    @property
+    def rig(self) -> RigParams:
+        """The ``[rig]`` section."""
+        return self["rig"]  # type: ignore[return-value]
+
+    def replace(self, **sections: Params) -> ParameterSet:
+        """Copy with some sections replaced or added."""
+        new = dict(self.sections)
+        new.update(sections)
+        return ParameterSet(new, dict(self.meta), self.path)
+
+    # -- writing ------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict in the file layout."""
+        out: dict[str, Any] = {}
+        if self.meta:
+            out["meta"] = {k: v for k, v in self.meta.items() if v is not None}
+        for name, sec in self.sections.items():
+            out[name] = sec.to_mapping()
+        return out
+
+    def to_toml(self) -> str:
+        """Serialize in the same format :func:`load_parameter_file` reads."""
+        return tomli_w.dumps(self.to_dict())
+
+    def write(self, path: str | Path) -> Path:
+        """Write atomically to ``path`` (no partial file on failure)."""
+        return atomic_write_text(path, self.to_toml())
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, path: Path | None = None) -> ParameterSet:
+        """Validate a nested dict in the file layout.
+
+        Raises
+        ------
+        ParameterError
+            Naming ``path`` and the offending ``section.field``.
+        """
+        meta = data.get("meta", {})
+        if not isinstance(meta, Mapping):
+            raise ParameterError("[meta] must be a table", path=path, field="meta")
+        for key in meta:
+            if key not in _META_KEYS:
+                raise ParameterError(
+                    "unknown meta key",
+                    path=path,
+                    field=f"meta.{key}",
+                    hint=f"known: {', '.join(sorted(_META_KEYS))}",
+                )
+        sections: dict[str, Params] = {}
+        for name, table in data.items():
+            if name == "meta":
+                continue
+            kind = section_kind(name)
+            if kind is None:
+                raise ParameterError(
+                    "unknown section",
+                    path=path,
+                    field=name,
+                    hint="sections are arm, joint_<link>, gains, friction[_q], classical[_q], "
+                    "rig[_q]",
+                )
+            if not isinstance(table, Mapping):
+                raise ParameterError("must be a table of values", path=path, field=name)
+            sections[name] = SECTION_KINDS[kind].from_mapping(dict(table), section=name, path=path)
+        return cls(sections, dict(meta), path)
+
+
+def load_parameter_file(path: str | Path) -> ParameterSet:
+    """Read and validate a parameter TOML file.
+
+    Raises
+    ------
+    ParameterError
+        If the file is missing, is not valid TOML (with its line and column), or holds an
+        unknown, missing or out-of-range field.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ParameterError("file not found", path=p, hint="check the --params path") from None
+    except UnicodeDecodeError as err:
+        raise ParameterError(f"not UTF-8 text ({err.reason})", path=p) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        # tomllib puts "(at line L, column C)" in its message; keep it whole.
+        raise ParameterError(f"malformed TOML: {err}", path=p) from None
+    return ParameterSet.from_dict(data, path=p)
+
+
+def _preset_dir():
+    return resources.files(__package__).joinpath("presets")
+
+
+def list_presets() -> list[tuple[str, str]]:
+    """(name, title) of every bundled preset, sorted by name."""
+    out = []
+    for entry in _preset_dir().iterdir():
+        if entry.name.endswith(".toml"):
+            meta = tomllib.loads(entry.read_text(encoding="utf-8")).get("meta", {})
+            out.append((entry.name[:-5], str(meta.get("title", ""))))
+    return sorted(out)
+
+
+def preset_path(name: str) -> Path:
+    """Path of the bundled preset ``name``."""
+    entry = _preset_dir().joinpath(f"{name}.toml")
+    if not entry.is_file():
+        names = ", ".join(n for n, _ in list_presets())
+        raise ParameterError(f"no preset named '{name}'", hint=f"presets: {names}")
+    return Path(str(entry))
+
+
+def load_preset(name: str) -> ParameterSet:
+    """Load a bundled preset by name (see ``servoforge presets``)."""
+    return load_parameter_file(preset_path(name))
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and a rename.
+
+    A reader never sees a half-written file, and on any error the target is untouched.
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
