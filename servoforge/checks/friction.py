@@ -1,0 +1,173 @@
+"""Check rows for the friction models of Section 4.2 (Table 4.1 demonstration)."""
+
+from __future__ import annotations
+
+from ..design import lugre_demo as demo
+from ..models.paramset import load_preset
+from . import Row, compare, erratum, note, register
+
+_REF_41 = "Sec. 4.2.2, Table 4.1"
+
+
+def _table41():
+    ps = load_preset("lugre-table-4.1")
+    return ps.friction, ps.rig
+
+
+@register("lugre.steady-1rad", "lugre.steady-curve")
+def _steady() -> list[Row]:
+    fric, _ = _table41()
+    cv = demo.constant_velocity(fric, v=1.0)
+    curve = demo.steady_curve(fric)
+    return [
+        compare(
+            "lugre.steady-1rad",
+            f"{_REF_41}, Eq. 4.7-4.8, Fig. 4.4",
+            "At a constant 1 rad/s the LuGre friction settles at 1.4 N m (T_C + sigma2 v).",
+            expected=1.4,
+            value=cv.steady_friction,
+            rtol=1e-6,
+            detail="bristle ODE integrated 50 ms (>> its 1.5e-5 s relaxation time) by CVODES "
+            "at rtol 1e-9; the exponential of Eq. 4.7 is exp(-1e6) = 0 here, which is why this "
+            "case cannot tell Ts - Tc from Ts + Tc",
+        ),
+        compare(
+            "lugre.steady-curve",
+            "Eq. 4.5-4.7 (erratum 2)",
+            "The LuGre steady state equals the Stribeck curve of Eq. 4.7 (max relative "
+            "deviation over 31 speeds from 0.1 v_s to 100 v_s).",
+            expected=0.0,
+            value=curve.max_rel_error,
+            rtol=0.0,
+            atol=1e-6,
+            detail=f"each speed simulated for 40 bristle relaxation times (e^-40 of the start "
+            f"transient left, integrator rtol 1e-11); with the printed Eq. 4.6 (Ts + Tc) the "
+            f"deviation would be {curve.printed_max_rel_error:.3f}",
+        ),
+    ]
+
+
+@register("lugre.breakaway", "lugre.breakaway-printed-eq4.6")
+def _breakaway() -> list[Row]:
+    fric, rig = _table41()
+    ok = demo.break_away(fric, rig)
+    printed = demo.break_away(fric, rig, printed_eq46=True)
+    return [
+        compare(
+            "lugre.breakaway",
+            "Sec. 4.2.1-4.2.2, Eq. 4.2, Table 4.1",
+            "Under a slow torque ramp (1 N m/s from rest) the slider breaks away at the static "
+            "friction T_S = 1.5 N m (break-away: first |v| > 10 v_s).",
+            expected=fric.Ts,
+            value=ok.breakaway_torque,
+            rtol=2e-2,
+            detail="2 %: under a finite ramp the bristles creep at speeds approaching v_s before "
+            "gross sliding, where S(v) < T_S, so friction peaks slightly below T_S; the deficit "
+            "vanishes as the ramp slows (1.482 N m at 1 N m/s, 1.494 at 0.1, 1.499 at 0.01)",
+        ),
+        erratum(
+            "lugre.breakaway-printed-eq4.6",
+            "Eq. 4.6 (erratum 2)",
+            "g(v) is printed as [T_C + (T_S + T_C) exp(-(v/v_s)^2)] / sigma0; the break-away at "
+            "T_S that the thesis describes needs (T_S - T_C).",
+            printed=f"(Ts + Tc): break-away at {printed.breakaway_torque:.3f} N m",
+            expected=fric.Ts,
+            value=ok.breakaway_torque,
+            printed_value=printed.breakaway_torque,
+            rtol=2e-2,
+            number="2",
+            detail="same ramp simulated with both forms of Eq. 4.6",
+        ),
+    ]
+
+
+@register("lugre.micro-displacement", "lugre.micro-return")
+def _micro() -> list[Row]:
+    fric, rig = _table41()
+    m = demo.micro_displacement(fric, rig, peak=1.3)
+    back = 1.0 - m.final_displacement / m.held_displacement
+    rows = [
+        compare(
+            "lugre.micro-displacement",
+            "Sec. 4.2.2 (2), Figs. 4.5-4.7",
+            "A torque ramped to 1.3 N m (< T_S) over 1 s and held does not break the slider "
+            "away: only a micro-displacement (below 1e-4 rad).",
+            expected=0.0,
+            value=m.max_displacement,
+            rtol=0.0,
+            atol=1e-4,
+            detail="elastic bristle deflection alone is T/sigma0 = 1.3e-5 rad; the rest is "
+            "LuGre's presliding creep during the ramp",
+        )
+    ]
+    verdict_ok = back >= 0.1
+    row = note(
+        "lugre.micro-return",
+        "Sec. 4.2.2 (2), Fig. 4.7",
+        "When the torque is removed the displacement returns toward zero (fraction recovered "
+        "within 1 s; at least 10 % expected).",
+        value=back,
+        detail=f"held {m.held_displacement:.3e} rad, final {m.final_displacement:.3e} rad; the "
+        "elastic part springs back, the plastic (creep) part stays. Classical model "
+        f"(Karnopp) stays at {abs(m.theta_classical).max():.1e} rad throughout",
+    )
+    row.expected, row.tol = ">= 0.1", "-"
+    row.verdict = "PASS" if verdict_ok else "FAIL"
+    rows.append(row)
+    return rows
+
+
+@register(
+    "lugre.stiction-omega",
+    "lugre.stiction-zeta",
+    "lugre.stiction-omega-sim",
+    "lugre.stiction-zeta-sim",
+)
+def _stiction() -> list[Row]:
+    fric, rig = _table41()
+    w, z = demo.linearized_stiction(fric, rig)
+    st = demo.stiction_step(fric, rig, step=0.01)
+    fit = (
+        f"least-squares fit of a second-order step response to a simulated 0.01 N m step: "
+        f"omega {st.omega:.2f} rad/s, zeta {st.zeta:.4f}, rms misfit {st.extra['rms_rel']:.1e} "
+        "of the static displacement. 2 %: the |v| z term of Eq. 4.5 is the nonlinearity left at "
+        "this step size, about sigma0 z / T_S = 0.7 %"
+    )
+    return [
+        compare(
+            "lugre.stiction-omega",
+            "Eq. 4.10, Fig. 4.8",
+            "Linearized stiction: omega = sqrt(sigma0/J) = 316 rad/s (formula).",
+            expected=316.0,
+            value=w,
+            rtol=2e-3,
+            detail="2e-3 covers the thesis's rounding to 3 digits",
+        ),
+        compare(
+            "lugre.stiction-zeta",
+            "Eq. 4.10, Fig. 4.8",
+            "Linearized stiction: zeta = (sigma1 + sigma2) / (2 sqrt(sigma0 J)) = 0.50 (formula).",
+            expected=0.50,
+            value=z,
+            rtol=1e-2,
+            detail="1e-2 covers the thesis's rounding to 2 digits",
+        ),
+        compare(
+            "lugre.stiction-omega-sim",
+            "Eq. 4.10, Fig. 4.8",
+            "A small torque step in stiction rings at omega = 316 rad/s (simulated, fitted).",
+            expected=316.0,
+            value=st.omega,
+            rtol=2e-2,
+            detail=fit,
+        ),
+        compare(
+            "lugre.stiction-zeta-sim",
+            "Eq. 4.10, Fig. 4.8",
+            "... with damping ratio zeta = 0.50 (simulated, fitted).",
+            expected=0.50,
+            value=st.zeta,
+            rtol=2e-2,
+            detail=fit,
+        ),
+    ]
