@@ -7,7 +7,8 @@ checks) may import everything; no subpackage imports the glue.
 from __future__ import annotations
 
 import ast
-import importlib.util
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -55,10 +56,22 @@ def test_dependencies_flow_one_way(package):
     assert not bad, f"forbidden imports: {bad}"
 
 
-def test_no_generic_top_level_names():
-    for name in ("models", "design", "identify", "codegen"):
-        assert importlib.util.find_spec(name) is None, f"'{name}' is importable at top level"
-        assert importlib.util.find_spec(f"servoforge.{name}") is not None
+def test_no_generic_top_level_names(tmp_path):
+    """The installed environment has servoforge.models etc. and no bare ``models``.
+
+    Run in an isolated interpreter (-I: no cwd, PYTHONPATH or user site on sys.path) from an
+    empty directory, so the checkout's own folders cannot answer for the installation.
+    """
+    code = (
+        "import importlib.util as u\n"
+        "for n in ('models', 'design', 'identify', 'codegen'):\n"
+        "    assert u.find_spec(n) is None, n\n"
+        "    assert u.find_spec('servoforge.' + n) is not None, n\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-I", "-c", code], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert res.returncode == 0, res.stderr
 
 
 def test_parent_init_imports_no_subpackage():
