@@ -1,0 +1,286 @@
+"""``servoforge derive``: print the derived equations of Sec. 3.2 for checking by hand.
+
+Every expression printed is taken from the model code (:mod:`servoforge.models.arm`,
+``joint``, ``coupling``) evaluated on named symbols and rendered by
+:mod:`servoforge.models.printer`; nothing is typed in here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import textwrap
+
+import casadi as ca
+import numpy as np
+
+from ..models import arm, coupling, joint
+from ..models.errors import InputError
+from ..models.paramset import ParameterSet
+from ..models.printer import Printer, latex_name, to_poly
+from ._common import add_param_args, load_params
+
+NAME = "derive"
+
+_ARM_ORDER = ["m_L", "m_U", "g", "l_L", "l_U", "l_gL", "l_gU", "I_L", "I_U"]
+_STATES = ["theta_aL", "theta_aU", "dtheta_aL", "dtheta_aU", "ddtheta_aL", "ddtheta_aU"]
+_LIN_ORDER = [
+    "K_cL",
+    "K_cU",
+    "M_LU",
+    "M_UL",
+    "J_mL",
+    "J_mU",
+    "J_aL",
+    "J_aU",
+    "M_LL",
+    "M_UU",
+    "N_L",
+    "N_U",
+]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``derive`` subcommand."""
+    p = sub.add_parser(
+        NAME,
+        help="print the derived arm, joint and coupling-model equations (Sec. 3.2)",
+        description="Print every entry of the mass matrix M, the Coriolis/centripetal and "
+        "gravity terms (derived by Euler-Lagrange differentiation in CasADi), the joint "
+        "equations 3.27-3.29, the non-zero entries of A and B of the coupling model (Eq. 3.30) "
+        "and their values for the chosen parameter set.",
+    )
+    add_param_args(p, "thesis-2link")
+    p.add_argument(
+        "--format",
+        choices=("text", "markdown"),
+        default="text",
+        help="plain text (default) or Markdown with LaTeX math",
+    )
+    p.add_argument(
+        "--pose",
+        nargs=2,
+        type=float,
+        metavar=("THETA_AL", "THETA_AU"),
+        default=(0.0, 0.0),
+        help="load pose [rad] for the numeric values (default 0 0)",
+    )
+    p.set_defaults(func=run)
+
+
+class _Doc:
+    """Collects lines in text or Markdown."""
+
+    def __init__(self, md: bool) -> None:
+        self.md = md
+        self.lines: list[str] = []
+
+    def title(self, s: str) -> None:
+        self.lines += [f"# {s}", ""] if self.md else [s, "=" * len(s), ""]
+
+    def section(self, s: str) -> None:
+        self.lines += [f"## {s}", ""] if self.md else [s, "-" * len(s)]
+
+    def para(self, s: str) -> None:
+        self.lines += [s, ""] if self.md else textwrap.wrap(s, 100)
+
+    def eq(self, lhs: str, rhs: str) -> None:
+        if self.md:
+            self.lines += [f"$$ {lhs} = {rhs} $$", ""]
+        else:
+            self.lines.append(f"  {lhs} = {rhs}")
+
+    def end(self) -> None:
+        if not self.md:
+            self.lines.append("")
+
+    def text(self) -> str:
+        return "\n".join(self.lines).rstrip() + "\n"
+
+
+def _lhs(name: str, md: bool) -> str:
+    """Left-hand side name: ``M_LL`` or ``[C qdot]_L`` in either style."""
+    return latex_name(name) if md else name
+
+
+def derive_report(ps: ParameterSet, fmt: str = "text", pose=(0.0, 0.0)) -> str:
+    """The full ``derive`` output for a parameter set.
+
+    Parameters
+    ----------
+    ps
+        Needs ``[arm]``, ``[joint_L]``, ``[joint_U]``.
+    fmt
+        ``"text"`` or ``"markdown"``.
+    pose
+        ``(theta_aL, theta_aU)`` [rad] for the numeric part.
+    """
+    md = fmt == "markdown"
+    style = "latex" if md else "text"
+    pa = Printer(style, order=_ARM_ORDER, late=_STATES)
+    d = _Doc(md)
+
+    def show(lhs: str, expr: ca.SX, factor: bool = False, printer: Printer = pa) -> None:
+        d.eq(lhs, printer.poly(to_poly(expr), factor=factor))
+
+    d.title(f"Derived equations of thesis Sec. 3.2 - parameter set '{ps.name}'")
+    d.para(
+        "Angles theta_aL (link L from the horizontal) and theta_aU (link U relative to link L) "
+        "[rad], rates dtheta_*, SI units. Derived by CasADi: M = d^2K/d(qdot)^2, C from the "
+        "Christoffel symbols of M, G = dP/dq; the Euler-Lagrange residual is "
+        "tau = M qddot + C qdot + G."
+    )
+
+    e = arm.arm_expressions(named=True)
+    d.section("Energies (Eqs. 3.16-3.19, with I_L, I_U)")
+    show("K", e.K)
+    show("P", e.P, factor=True)
+    d.end()
+
+    d.section("Mass matrix M(q) (Eq. 3.23)")
+    names = [["M_LL", "M_LU"], ["M_UL", "M_UU"]]
+    for i in range(2):
+        for j in range(2):
+            show(_lhs(names[i][j], md), e.M[i, j])
+    d.end()
+
+    d.section("Coriolis and centripetal terms (Eqs. 3.21-3.23, errata 6)")
+    for i, link in enumerate("LU"):
+        lhs = f"[C(q,\\dot q)\\,\\dot q]_{{{link}}}" if md else f"[C(q,dq) dq]_{link}"
+        show(lhs, e.Cdq[i], factor=True)
+    for i, a in enumerate("LU"):
+        for j, b in enumerate("LU"):
+            show(f"C_{{{a}{b}}}" if md else f"C_{a}{b}", e.C[i, j], factor=True)
+    d.end()
+
+    d.section("Gravity G(q) (Eq. 3.23)")
+    for i, link in enumerate("LU"):
+        show(f"G_{{{link}}}" if md else f"G_{link}", e.G[i], factor=True)
+    d.end()
+
+    # -- joints ---------------------------------------------------------------------------
+    pj = Printer(style, order=_LIN_ORDER, late=["theta_sL", "theta_sU", "T_refL", "T_refU"])
+    d.section("2-inertia joints (Eqs. 3.27-3.29), i = L, U")
+    for link in "LU":
+        p_j = ca.vertcat(
+            *[ca.SX.sym(f"{n}{link}" if n != "N" else f"N_{link}") for n in joint.JOINT_P]
+        )
+        th_m, th_a = ca.SX.sym(f"theta_m{link}"), ca.SX.sym(f"theta_a{link}")
+        th_s = ca.SX.sym(f"theta_s{link}")
+        t_ref = ca.SX.sym(f"T_ref{link}")
+        j_a = ca.SX.sym(f"J_a{link}")
+        show(_lhs(f"theta_s{link}", md), joint.twist(th_m, th_a, p_j), printer=pj)
+        show(_lhs(f"ddtheta_m{link}", md), joint.motor_acceleration(th_s, t_ref, p_j), printer=pj)
+        show(
+            _lhs(f"ddtheta_a{link}", md) + ("\\ \\text{(isolated)}" if md else " (isolated)"),
+            joint.load_acceleration(th_s, j_a, p_j),
+            printer=pj,
+        )
+    d.end()
+
+    # -- coupling model -------------------------------------------------------------------
+    sym = {n: ca.SX.sym(n) for n in _LIN_ORDER}
+    pL = ca.vertcat(sym["J_mL"], sym["K_cL"], sym["N_L"])
+    pU = ca.vertcat(sym["J_mU"], sym["K_cU"], sym["N_U"])
+    A, B = coupling.coupling_matrices(
+        pL,
+        pU,
+        sym["J_aL"],
+        sym["J_aU"],
+        sym["M_LU"] / sym["M_UU"],
+        sym["M_UL"] / sym["M_LL"],
+    )
+    d.section("Coupling model (Eqs. 3.26, 3.30): dx/dt = A x + B u")
+    d.para(
+        "x = [" + ", ".join(coupling.COUPLING_STATES) + "], u = [T_refL, T_refU]; gravity and "
+        "Coriolis left out as in the thesis. Non-zero entries (1-based row, column):"
+    )
+    nz_a = [(i, j) for j in range(8) for i in range(8) if not A[i, j].is_zero()]
+    nz_a.sort()
+    for i, j in nz_a:
+        show(f"a_{{{i + 1}{j + 1}}}" if md else f"a{i + 1}{j + 1}", A[i, j], printer=pj)
+    for i in range(8):
+        for j in range(2):
+            if not B[i, j].is_zero():
+                show(f"b_{{{i + 1}{j + 1}}}" if md else f"b{i + 1}{j + 1}", B[i, j], printer=pj)
+    Ms = ca.blockcat([[sym["M_LL"], sym["M_LU"]], [sym["M_UL"], sym["M_UU"]]])
+    J_aL, J_aU, _, _ = coupling.load_inertias(Ms)
+    d.para(
+        "Load inertias from M (Eq. 3.26; J_aU corrected, erratum 4), or taken from the "
+        "parameter set as the thesis does with Table 3.3 (erratum 8):"
+    )
+    pm = Printer(style, order=["M_LL", "M_UU", "M_LU", "M_UL"])
+    det = "\\det M" if md else "det M"
+    show(_lhs("J_aL", md) + f" = {det} / " + _lhs("M_UU", md), J_aL, printer=pm)
+    show(_lhs("J_aU", md) + f" = {det} / " + _lhs("M_LL", md), J_aU, printer=pm)
+    d.end()
+
+    # -- numbers ----------------------------------------------------------------------------
+    _numbers(d, ps, pose)
+    return d.text()
+
+
+def _fmt_row(cells: list[str], md: bool) -> str:
+    return ("| " + " | ".join(cells) + " |") if md else "  " + "".join(f"{c:<16}" for c in cells)
+
+
+def _numbers(d: _Doc, ps: ParameterSet, pose) -> None:
+    md = d.md
+    p = arm.arm_vector(ps.arm)
+    M = np.array(arm.arm_functions()["M"](list(pose), p))
+    d.section(f"Values for '{ps.name}' at theta_aL = {pose[0]:g}, theta_aU = {pose[1]:g} rad")
+    d.para(
+        f"M = [[{M[0, 0]:.6g}, {M[0, 1]:.6g}], [{M[1, 0]:.6g}, {M[1, 1]:.6g}]] kg m^2; "
+        f"G = {np.array(arm.arm_functions()['G'](list(pose), p)).ravel().round(6).tolist()} N m"
+    )
+    cms = {"M": coupling.coupling_model(ps, tuple(pose), inertia="M")}
+    if ps.joint("L").J_a is not None and ps.joint("U").J_a is not None:
+        cms["preset"] = coupling.coupling_model(ps, tuple(pose), inertia="preset")
+    head = ["entry"] + [f"J_a from {k}" for k in cms]
+    rows = [head]
+    rows.append(["J_aL [kg m^2]"] + [f"{c.J_aL:.6g}" for c in cms.values()])
+    rows.append(["J_aU [kg m^2]"] + [f"{c.J_aU:.6g}" for c in cms.values()])
+    ref = next(iter(cms.values()))
+    for i, j in zip(*np.nonzero(ref.A), strict=True):
+        if ref.A[i, j] == 1.0 and j == i + 1:
+            continue  # the integrators
+        rows.append([f"a{i + 1}{j + 1}"] + [f"{c.A[i, j]:.6g}" for c in cms.values()])
+    for i, j in zip(*np.nonzero(ref.B), strict=True):
+        rows.append([f"b{i + 1}{j + 1}"] + [f"{c.B[i, j]:.6g}" for c in cms.values()])
+    rows.append(
+        ["modes [Hz]"] + [", ".join(f"{f:.3f}" for f in c.modes_hz()) for c in cms.values()]
+    )
+    iso = []
+    for c in cms.values():
+        fl = joint.resonance_hz(ps.joint("L"), c.J_aL)
+        fu = joint.resonance_hz(ps.joint("U"), c.J_aU)
+        iso.append(f"{fl:.3f}, {fu:.3f}")
+    rows.append(["Eq. 3.37 [Hz]"] + iso)
+    if md:
+        d.lines.append(_fmt_row(rows[0], md))
+        d.lines.append("|" + "---|" * len(rows[0]))
+        d.lines += [_fmt_row(r, md) for r in rows[1:]]
+        d.lines.append("")
+    else:
+        d.lines += [_fmt_row(r, md) for r in rows]
+    d.para(
+        "Eq. 3.37 [Hz]: isolated-link resonances sqrt(K_c/(J_m N^2) + K_c/J_a)/2pi (L, U); "
+        "modes: eigenfrequencies of the coupled A."
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the derivation for the chosen parameter set."""
+    ps = load_params(args)
+    for sec in ("arm", "joint_L", "joint_U"):
+        if sec not in ps:
+            raise InputError(
+                f"'derive' needs an [{sec}] section",
+                path=ps.path or ps.name,
+                field=sec,
+                hint="use a parameter set of the 2-link arm, e.g. --preset thesis-2link",
+            )
+    if not all(math.isfinite(v) for v in args.pose):
+        raise InputError("the pose must be finite", field="--pose")
+    print(derive_report(ps, args.format, tuple(args.pose)), end="")
+    return 0
