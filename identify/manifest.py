@@ -1,0 +1,565 @@
+"""Experiment manifests: which logs exist, what each is, how to read it, which rig made it.
+
+A manifest is a TOML file next to (or above) the logs it lists. Paths and glob patterns are
+relative to the manifest. Layout::
+
+    [meta]                         # optional: name, title, notes (list of strings)
+    name = "axis-b-virtual"
+
+    [rig.fixed]                    # one table per rig configuration (several allowed)
+    J_m = 1.66e-6                  # motor-side inertia [kg m^2] (needed by some kinds)
+    K_C = 0.0192                   # stiffness to the fixed load [N m/rad]; 0 or absent: free
+    rated_torque = 0.095           # [N m], needed for torque in % of rated
+    counts_per_rev = 65536         # encoder, needed for positions in counts
+    velocity_sign = 1              # +1 or -1: multiply the logged signal (sign conventions)
+    torque_sign = 1
+    position_sign = 1
+
+    [format.drive]                 # a log format; the default format is plain comma CSV
+    delimiter = ";"                # one header row, SI columns named time, position, ...
+    units_row = true               # a row of units under the names
+    strip_trailing = ","           # characters stripped from every line end (spreadsheet debris)
+    sampling_tolerance = 0.01      # relative deviation of a sample period from the median
+    ignore_columns = ["Status"]    # header columns that are known and not used
+    [format.drive.columns]         # signal -> column (by header name, or 1-based index)
+    time = { index = 1, unit = "ms" }
+    velocity = { name = "Velocity actual value averaged", unit = "rpm", resolution = 1 }
+    torque = { name = "Torque actual value averaged", unit = "%", limit = 300 }
+
+    [[log]]                        # one table per group of logs
+    files = ["runs/*.csv"]         # paths or glob patterns
+    exclude = ["runs/bad.csv"]     # optional
+    kind = "constant_speed"        # see KINDS
+    rig = "fixed"
+    format = "drive"               # optional (default: plain CSV)
+    skip_rows = [1]                # optional: data rows (1 = first row after header/units) to skip
+    label = "axis B"               # optional: groups logs for a fit (default: the rig name)
+    note = "why rows are skipped"  # optional, copied into the report
+    frequency = 2.0                # optional, sine_torque: excitation frequency [Hz]
+
+Everything the manifest gets wrong raises :class:`~servoforge.models.errors.InputError` with
+the manifest path, the TOML line where it can be found, and what to write instead.
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..models.errors import InputError
+from ..models.params import RigParams
+
+__all__ = [
+    "KINDS",
+    "SIGNALS",
+    "ColumnSpec",
+    "LogFormat",
+    "RigConfig",
+    "LogEntry",
+    "Manifest",
+    "load_manifest",
+    "DEFAULT_FORMAT",
+]
+
+#: Experiment kinds: name -> (signals needed (alternatives separated by '|'), regular sampling
+#: needed, minimum samples, what it gives).
+KINDS: dict[str, tuple[tuple[str, ...], bool, int, str]] = {
+    "constant_speed": (
+        ("velocity|position", "torque"),
+        False,
+        10,
+        "friction-velocity map; T_C, T_S, v_s, sigma_2 by least squares on Eq. 4.3",
+    ),
+    "position_square_accel": (
+        ("position", "torque"),
+        True,
+        50,
+        "T_C, sigma_2 by the integral method (Eqs. 4.14-4.26); T_S at break-away",
+    ),
+    "sine_torque": (
+        ("position", "torque"),
+        True,
+        50,
+        "sigma_0 per amplitude (Eqs. 4.31-4.32, Table 4.6), sigma_0(z) coefficients (Eq. 4.33)",
+    ),
+    "step_torque": (
+        ("position", "torque"),
+        True,
+        30,
+        "sigma_1 by a least-squares second-order fit (Eqs. 4.34-4.36)",
+    ),
+    "square_torque_pd": (
+        ("position", "torque"),
+        True,
+        30,
+        "kept for the verification of Sec. 4.4 (a later issue)",
+    ),
+    "start_stop": (
+        ("velocity|position", "torque"),
+        False,
+        10,
+        "break-away torque where the sampling resolves it",
+    ),
+}
+
+#: Signals a log can carry, with their SI unit.
+SIGNALS: dict[str, str] = {
+    "time": "s",
+    "position": "rad",
+    "velocity": "rad/s",
+    "torque": "N m",
+    "torque_ref": "N m",
+}
+
+_RIG_KEYS = {
+    "J_m",
+    "K_C",
+    "rated_torque",
+    "counts_per_rev",
+    "velocity_sign",
+    "torque_sign",
+    "position_sign",
+    "note",
+}
+_FORMAT_KEYS = {
+    "delimiter",
+    "units_row",
+    "strip_trailing",
+    "sampling_tolerance",
+    "ignore_columns",
+    "columns",
+    "decimal",
+}
+_COLUMN_KEYS = {"name", "index", "unit", "resolution", "limit"}
+_LOG_KEYS = {
+    "files",
+    "exclude",
+    "kind",
+    "rig",
+    "format",
+    "skip_rows",
+    "label",
+    "note",
+    "frequency",
+}
+_TOP_KEYS = {"meta", "rig", "format", "log"}
+
+
+@dataclass(frozen=True)
+class ColumnSpec:
+    """Where one signal is in a log and in which unit.
+
+    ``name`` (a header name) or ``index`` (1-based column number) locates it; ``unit`` may be
+    omitted when the log has a units row. ``resolution`` is the logged quantum (e.g. 1 rpm),
+    in the column's unit; ``limit`` is the drive's saturation value in the column's unit
+    (a sample at or beyond it is refused).
+    """
+
+    name: str | None = None
+    index: int | None = None
+    unit: str | None = None
+    resolution: float | None = None
+    limit: float | None = None
+
+
+@dataclass(frozen=True)
+class LogFormat:
+    """How a log file is laid out (see the module docstring)."""
+
+    name: str = "default"
+    delimiter: str = ","
+    units_row: bool = False
+    strip_trailing: str = ""
+    sampling_tolerance: float = 0.01
+    ignore_columns: tuple[str, ...] = ()
+    decimal: str = "."
+    columns: Mapping[str, ColumnSpec] = field(
+        default_factory=lambda: {s: ColumnSpec(name=s, unit=u) for s, u in SIGNALS.items()}
+    )
+    #: True for the default format: signals absent from the file are simply absent.
+    optional_columns: bool = False
+
+
+DEFAULT_FORMAT = LogFormat(optional_columns=True)
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """A rig configuration as the manifest states it (values may be absent)."""
+
+    name: str
+    J_m: float | None = None
+    K_C: float = 0.0
+    rated_torque: float | None = None
+    counts_per_rev: float | None = None
+    velocity_sign: float = 1.0
+    torque_sign: float = 1.0
+    position_sign: float = 1.0
+    note: str = ""
+
+    @property
+    def free(self) -> bool:
+        """True for a free (or rigid) axis without a spring to a fixed load."""
+        return self.K_C == 0.0
+
+    def params(self) -> RigParams | None:
+        """The rig as :class:`RigParams` (None if J_m is not given)."""
+        if self.J_m is None:
+            return None
+        return RigParams(
+            J_m=self.J_m,
+            K_C=self.K_C,
+            rated_torque=self.rated_torque,
+            counts_per_rev=self.counts_per_rev,
+        )
+
+
+@dataclass(frozen=True)
+class LogEntry:
+    """One log file resolved from a ``[[log]]`` table."""
+
+    path: Path
+    kind: str
+    rig: RigConfig
+    format: LogFormat
+    skip_rows: tuple[int, ...] = ()
+    label: str = ""
+    note: str = ""
+    frequency: float | None = None
+    table: int = 0  # index of the [[log]] table it came from (for messages)
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """A validated manifest: its rigs, formats and resolved log files."""
+
+    path: Path
+    meta: Mapping[str, Any]
+    rigs: Mapping[str, RigConfig]
+    formats: Mapping[str, LogFormat]
+    logs: tuple[LogEntry, ...]
+
+    @property
+    def name(self) -> str:
+        """The manifest's name (meta.name or the file stem)."""
+        return str(self.meta.get("name") or self.path.stem)
+
+    def of_kind(self, kind: str) -> list[LogEntry]:
+        """The log entries of one experiment kind, in manifest order."""
+        return [e for e in self.logs if e.kind == kind]
+
+
+def _line_of(text: str, needle: str) -> int | None:
+    """1-based line of the first occurrence of ``needle`` in the TOML text (for messages)."""
+    for i, line in enumerate(text.splitlines(), start=1):
+        if needle in line:
+            return i
+    return None
+
+
+class _Ctx:
+    def __init__(self, path: Path, text: str):
+        self.path, self.text = path, text
+
+    def err(self, message: str, *, where: str | None = None, field: str | None = None, hint=None):
+        line = _line_of(self.text, where) if where else None
+        return InputError(message, path=self.path, line=line, field=field, hint=hint)
+
+
+def _check_keys(ctx: _Ctx, table: Mapping, known: set[str], where: str, fieldname: str) -> None:
+    for key in table:
+        if key not in known:
+            raise ctx.err(
+                f"unknown key '{key}'",
+                where=key,
+                field=f"{fieldname}.{key}",
+                hint=f"known keys: {', '.join(sorted(known))}",
+            )
+
+
+def _number(ctx: _Ctx, value: Any, fieldname: str, *, positive=False, nonneg=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ctx.err(
+            f"expected a finite number, got {value!r}",
+            where=fieldname.split(".")[-1],
+            field=fieldname,
+        )
+    if positive and value <= 0:
+        raise ctx.err(
+            f"must be > 0, got {value!r}", where=fieldname.split(".")[-1], field=fieldname
+        )
+    if nonneg and value < 0:
+        raise ctx.err(
+            f"must be >= 0, got {value!r}", where=fieldname.split(".")[-1], field=fieldname
+        )
+    return float(value)
+
+
+def _parse_rig(ctx: _Ctx, name: str, table: Any) -> RigConfig:
+    fname = f"rig.{name}"
+    if not isinstance(table, Mapping):
+        raise ctx.err("a rig configuration must be a table", where=f"[{fname}]", field=fname)
+    _check_keys(ctx, table, _RIG_KEYS, f"[{fname}]", fname)
+    kw: dict[str, Any] = {"name": name}
+    for key in ("J_m", "rated_torque", "counts_per_rev"):
+        if key in table:
+            kw[key] = _number(ctx, table[key], f"{fname}.{key}", positive=True)
+    if "K_C" in table:
+        kw["K_C"] = _number(ctx, table["K_C"], f"{fname}.K_C", nonneg=True)
+    for key in ("velocity_sign", "torque_sign", "position_sign"):
+        if key in table:
+            v = table[key]
+            if v not in (1, -1) or isinstance(v, bool):
+                raise ctx.err(
+                    f"a sign convention is +1 or -1, got {v!r}", where=key, field=f"{fname}.{key}"
+                )
+            kw[key] = float(v)
+    if "note" in table:
+        kw["note"] = str(table["note"])
+    return RigConfig(**kw)
+
+
+def _parse_format(ctx: _Ctx, name: str, table: Any) -> LogFormat:
+    fname = f"format.{name}"
+    if not isinstance(table, Mapping):
+        raise ctx.err("a log format must be a table", where=f"[{fname}]", field=fname)
+    _check_keys(ctx, table, _FORMAT_KEYS, f"[{fname}]", fname)
+    kw: dict[str, Any] = {"name": name}
+    if "delimiter" in table:
+        d = table["delimiter"]
+        if not isinstance(d, str) or len(d) != 1:
+            raise ctx.err(
+                f"delimiter must be one character, got {d!r}",
+                where="delimiter",
+                field=f"{fname}.delimiter",
+                hint='for tabs write "\\t"',
+            )
+        kw["delimiter"] = d
+    if "decimal" in table:
+        d = table["decimal"]
+        if d not in (".", ","):
+            raise ctx.err(
+                "decimal separator must be '.' or ','", where="decimal", field=f"{fname}.decimal"
+            )
+        kw["decimal"] = d
+    if "units_row" in table:
+        if not isinstance(table["units_row"], bool):
+            raise ctx.err("units_row is true or false", where="units_row", field=fname)
+        kw["units_row"] = table["units_row"]
+    if "strip_trailing" in table:
+        kw["strip_trailing"] = str(table["strip_trailing"])
+    if "sampling_tolerance" in table:
+        kw["sampling_tolerance"] = _number(
+            ctx, table["sampling_tolerance"], f"{fname}.sampling_tolerance", positive=True
+        )
+    if "ignore_columns" in table:
+        ign = table["ignore_columns"]
+        if not isinstance(ign, list) or not all(isinstance(x, str) for x in ign):
+            raise ctx.err("ignore_columns is a list of header names", where="ignore_columns")
+        kw["ignore_columns"] = tuple(ign)
+    cols = table.get("columns")
+    if not isinstance(cols, Mapping) or not cols:
+        raise ctx.err(
+            "a format needs a [columns] table mapping signals to columns",
+            where=f"[{fname}",
+            field=f"{fname}.columns",
+            hint=f'signals: {", ".join(SIGNALS)}; e.g. time = {{ name = "t", unit = "ms" }}',
+        )
+    specs: dict[str, ColumnSpec] = {}
+    for sig, spec in cols.items():
+        sfield = f"{fname}.columns.{sig}"
+        if sig not in SIGNALS:
+            raise ctx.err(
+                f"unknown signal '{sig}'",
+                where=sig,
+                field=sfield,
+                hint=f"signals: {', '.join(SIGNALS)}",
+            )
+        if isinstance(spec, str):
+            spec = {"name": spec}
+        if not isinstance(spec, Mapping):
+            raise ctx.err("a column is { name = ..., unit = ... }", where=sig, field=sfield)
+        _check_keys(ctx, spec, _COLUMN_KEYS, sig, sfield)
+        if ("name" in spec) == ("index" in spec):
+            raise ctx.err(
+                "give exactly one of name (header name) or index (1-based column number)",
+                where=sig,
+                field=sfield,
+            )
+        idx = spec.get("index")
+        if idx is not None and (isinstance(idx, bool) or not isinstance(idx, int) or idx < 1):
+            raise ctx.err("index is a column number >= 1", where=sig, field=f"{sfield}.index")
+        res = spec.get("resolution")
+        lim = spec.get("limit")
+        specs[sig] = ColumnSpec(
+            name=spec.get("name"),
+            index=idx,
+            unit=spec.get("unit"),
+            resolution=None if res is None else _number(ctx, res, f"{sfield}.resolution"),
+            limit=None if lim is None else _number(ctx, lim, f"{sfield}.limit", positive=True),
+        )
+    if "time" not in specs:
+        raise ctx.err("a format needs a time column", where=f"[{fname}", field=f"{fname}.columns")
+    seen: dict[tuple, str] = {}
+    for sig, spec in specs.items():
+        key = ("index", spec.index) if spec.index is not None else ("name", spec.name)
+        if key in seen:
+            raise ctx.err(
+                f"signals '{seen[key]}' and '{sig}' are mapped to the same column",
+                where=sig,
+                field=f"{fname}.columns.{sig}",
+            )
+        seen[key] = sig
+    kw["columns"] = specs
+    return LogFormat(**kw)
+
+
+def _as_list(ctx: _Ctx, value: Any, fieldname: str) -> list[str]:
+    if isinstance(value, str):
+        return [value]
+    if isinstance(value, list) and all(isinstance(v, str) for v in value):
+        return value
+    raise ctx.err("expected a path or a list of paths", where=fieldname.split(".")[-1])
+
+
+def load_manifest(path: str | Path) -> Manifest:
+    """Read and validate a manifest, resolving its glob patterns.
+
+    Raises
+    ------
+    InputError
+        For malformed TOML, unknown keys, unknown kinds, rigs or formats, files that do not
+        exist, patterns that match nothing, or a file listed twice.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("manifest not found", path=p, hint="check the path") from None
+    except UnicodeDecodeError as err:
+        raise InputError(f"manifest is not UTF-8 text ({err.reason})", path=p) from None
+    ctx = _Ctx(p, text)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"malformed TOML: {err}", path=p) from None
+    for key in data:
+        if key not in _TOP_KEYS:
+            raise ctx.err(
+                f"unknown table '{key}'",
+                where=key,
+                field=key,
+                hint="a manifest has [meta], [rig.NAME], [format.NAME] and [[log]] tables",
+            )
+    rigs = {n: _parse_rig(ctx, n, t) for n, t in data.get("rig", {}).items()}
+    formats = {n: _parse_format(ctx, n, t) for n, t in data.get("format", {}).items()}
+    tables = data.get("log", [])
+    if not isinstance(tables, list) or not tables:
+        raise ctx.err(
+            "the manifest lists no logs",
+            hint="add [[log]] tables with files, kind and rig",
+        )
+    base = p.parent
+    logs: list[LogEntry] = []
+    owner: dict[Path, int] = {}
+    for i, tab in enumerate(tables, start=1):
+        lf = f"log[{i}]"
+        _check_keys(ctx, tab, _LOG_KEYS, "[[log]]", lf)
+        for req in ("files", "kind", "rig"):
+            if req not in tab:
+                raise ctx.err(f"[[log]] number {i} has no '{req}'", where="[[log]]", field=lf)
+        kind = tab["kind"]
+        if kind not in KINDS:
+            raise ctx.err(
+                f"unknown experiment kind '{kind}'",
+                where=f'"{kind}"',
+                field=f"{lf}.kind",
+                hint=f"kinds: {', '.join(KINDS)}",
+            )
+        rig = rigs.get(tab["rig"])
+        if rig is None:
+            raise ctx.err(
+                f"no rig configuration named '{tab['rig']}'",
+                where=f'"{tab["rig"]}"',
+                field=f"{lf}.rig",
+                hint=f"declare [rig.{tab['rig']}] (known: {', '.join(rigs) or 'none'})",
+            )
+        fmt = DEFAULT_FORMAT
+        if "format" in tab:
+            fmt = formats.get(tab["format"])
+            if fmt is None:
+                raise ctx.err(
+                    f"no format named '{tab['format']}'",
+                    where=f'"{tab["format"]}"',
+                    field=f"{lf}.format",
+                    hint=f"declare [format.{tab['format']}] "
+                    f"(known: {', '.join(formats) or 'none'})",
+                )
+        skip = tab.get("skip_rows", [])
+        if not isinstance(skip, list) or not all(
+            isinstance(r, int) and not isinstance(r, bool) and r >= 1 for r in skip
+        ):
+            raise ctx.err(
+                "skip_rows is a list of data row numbers >= 1", where="skip_rows", field=lf
+            )
+        freq = tab.get("frequency")
+        if freq is not None:
+            freq = _number(ctx, freq, f"{lf}.frequency", positive=True)
+        excluded: set[Path] = set()
+        for pat in _as_list(ctx, tab.get("exclude", []), f"{lf}.exclude"):
+            excluded.update(Path(m).resolve() for m in glob.glob(str(base / pat)))
+        for pat in _as_list(ctx, tab["files"], f"{lf}.files"):
+            if any(c in pat for c in "*?["):
+                matches = sorted(Path(m) for m in glob.glob(str(base / pat)))
+                if not matches:
+                    raise ctx.err(
+                        f"pattern '{pat}' matches no file",
+                        where=pat,
+                        field=f"{lf}.files",
+                        hint=f"paths are relative to {base}",
+                    )
+            else:
+                f = base / pat
+                if not f.is_file():
+                    raise ctx.err(
+                        f"log file '{pat}' does not exist",
+                        where=pat,
+                        field=f"{lf}.files",
+                        hint=f"paths are relative to the manifest's folder {base}",
+                    )
+                matches = [f]
+            for m in matches:
+                r = m.resolve()
+                if r in excluded:
+                    continue
+                if r in owner:
+                    raise ctx.err(
+                        f"file '{m.relative_to(base)}' is listed twice "
+                        f"(in [[log]] {owner[r]} and {i})",
+                        where=pat,
+                        field=f"{lf}.files",
+                        hint="use 'exclude' in one of the tables",
+                    )
+                owner[r] = i
+                logs.append(
+                    LogEntry(
+                        path=m,
+                        kind=kind,
+                        rig=rig,
+                        format=fmt,
+                        skip_rows=tuple(skip),
+                        label=str(tab.get("label", rig.name)),
+                        note=str(tab.get("note", "")),
+                        frequency=freq,
+                        table=i,
+                    )
+                )
+    meta = data.get("meta", {})
+    if not isinstance(meta, Mapping):
+        raise ctx.err("[meta] must be a table", where="[meta]", field="meta")
+    return Manifest(p, dict(meta), rigs, formats, tuple(logs))

@@ -1,0 +1,393 @@
+"""A virtual friction rig: the thesis's experiments simulated, written as drive-export logs.
+
+The plant is Eq. 4.13, J_m theta'' = T - K_C theta - T_fr, with LuGre friction (Eqs. 4.4-4.6,
+constant or deflection-dependent sigma_0, Eq. 4.33) from :mod:`servoforge.models.rig`. The
+free link of the constant-speed runs is the same ODE with K_C = 0 (Sec. 4.3.4 (2): the
+Stribeck curve measured on the link without its load). Each experiment is integrated with
+CVODES (BDF) at tight tolerances (rtol 1e-9, atol 1e-12 rad), independently of any
+discretization an identifier uses, then sampled, quantized and written.
+
+What the thesis does not state, and what is chosen here (also written into the manifest):
+
+- Logging: time in ms, position in encoder counts (rounded to the nearest count of the
+  rig's encoder), torque in % of rated torque with one decimal (0.1 % quantum), like a
+  drive's trace export. Torque noise: Gaussian, 0.2 % of rated torque (seeded). The torque
+  applied to the plant is the noiseless command; the noise is measurement noise.
+- Constant-speed runs (free link): a PI velocity loop in the ODE,
+  T = K_v (w_ref - w) + K_i int(w_ref - w), K_v = 0.03 N m s/rad, K_i = 100 K_v, with the
+  reference ramped to the speed over 50 ms; 0.5 s settling, then 1 s logged at 2 ms.
+  Speeds 5 ... 300 rpm motor side, both directions. K_v must be large: with a constant
+  sigma_1 = 0.06 the LuGre friction is not passive near v_s. Linearized about a sliding speed
+  v, its damping at frequencies above the bristle relaxation rate v sigma_0 / S(v) is
+  sigma_1 v S'(v)/S(v) + sigma_2, which is -6e-3 N m s/rad at v = v_s for axis B; a softer
+  loop (K_v = J_m / 1 ms = 1.7e-3) limit-cycles there.
+- Position control with square-wave acceleration (load fixed): a continuous PD law on the
+  reference, T = K_P (theta_ref - theta) + K_D (w_ref - w), K_P = 1 N m/rad,
+  K_D = 4e-3 N m s/rad (poles near -250 and -2400 1/s); acceleration +a for 0.3 s then -a
+  for 0.3 s after 0.1 s at rest, goal displacement 4 rad motor side (50 mrad at the link
+  through the 1:80 gear; K_C theta stays below the rated torque); logged 1 s at 1 ms, both
+  directions.
+- Sine torque (load fixed): T = T0 sin(2 pi 2 Hz t) at the 12 amplitudes of Table 4.5
+  (2-32 % of rated), from rest with z = 0, 1.5 s (3 periods) at 1 ms.
+- Step torque (load fixed): 5 % and 10 % of rated (and -10 %) applied at 5 ms, 0.1 s logged at
+  the thesis's servo period 125 us (the stiction response's time constant is ~10 ms).
+- Square-wave torque under the PD law of Eq. 4.37 with Table 4.7's gains is not simulated
+  here; the kind is accepted by the manifest for the verification of a later issue.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import tomli_w
+
+from ..models.friction import friction_vector
+from ..models.integrate import integrate_ode
+from ..models.params import LuGreParams, RigParams
+from ..models.paramset import ParameterSet, atomic_write_text
+from ..models.rig import rig_lugre_function, rig_vector
+from .atomic import atomic_dir
+
+__all__ = [
+    "RigSettings",
+    "Experiment",
+    "experiments",
+    "simulate_experiment",
+    "write_rig_dataset",
+    "SINE_AMPLITUDES",
+    "STRIBECK_SPEEDS_RPM",
+]
+
+#: Table 4.5: sine amplitudes in % of rated torque.
+SINE_AMPLITUDES = (2, 5, 8, 10, 15, 20, 25, 26, 27, 29, 31, 32)
+#: Motor-side speeds of the constant-speed runs [rpm] (the thesis prints none).
+STRIBECK_SPEEDS_RPM = (5, 10, 15, 20, 25, 30, 35, 40, 50, 60, 80, 100, 150, 200, 300)
+
+_RTOL, _ATOL = 1e-9, 1e-12
+
+
+@dataclass(frozen=True)
+class RigSettings:
+    """Choices of the virtual experiments (see the module docstring)."""
+
+    torque_noise: float = 0.002  # fraction of rated torque (std)
+    torque_quantum: float = 0.001  # fraction of rated torque
+    seed: int = 20210405
+    kv: float = 0.03  # PI velocity loop [N m s/rad] (see the module docstring)
+    kp: float = 1.0  # PD position loop [N m/rad]
+    kd: float = 4e-3  # [N m s/rad]
+    goal: float = 4.0  # [rad] motor side
+    t_move: float = 0.6  # [s] duration of the square-wave acceleration
+    sine_hz: float = 2.0
+    sine_periods: float = 3.0
+    step_pct: tuple[float, ...] = (5.0, 10.0, -10.0)
+    speeds_rpm: tuple[float, ...] = STRIBECK_SPEEDS_RPM
+    amplitudes_pct: tuple[float, ...] = SINE_AMPLITUDES
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One simulated experiment: its kind, file name, sampling and input."""
+
+    kind: str
+    name: str
+    rig: str  # "free" or "fixed"
+    dt: float
+    t_end: float
+    t_log: float  # logging starts here
+    detail: dict
+
+
+def experiments(settings: RigSettings = RigSettings()) -> list[Experiment]:
+    """The experiment list of the example data set."""
+    out = []
+    for rpm in settings.speeds_rpm:
+        for sgn, tag in ((1, ""), (-1, "n")):
+            out.append(
+                Experiment(
+                    "constant_speed",
+                    f"stribeck/{tag}{rpm:g}rpm.csv",
+                    "free",
+                    2e-3,
+                    1.5,
+                    0.5,
+                    {"speed": sgn * rpm * math.pi / 30},
+                )
+            )
+    for sgn, tag in ((1, "pos"), (-1, "neg")):
+        out.append(
+            Experiment(
+                "position_square_accel",
+                f"position/square_accel_{tag}.csv",
+                "fixed",
+                1e-3,
+                1.0,
+                0.0,
+                {"goal": sgn * settings.goal, "t0": 0.1, "t_move": settings.t_move},
+            )
+        )
+    for pct in settings.amplitudes_pct:
+        out.append(
+            Experiment(
+                "sine_torque",
+                f"sine/sine_{pct:g}pct.csv",
+                "fixed",
+                1e-3,
+                settings.sine_periods / settings.sine_hz,
+                0.0,
+                {"pct": pct, "hz": settings.sine_hz},
+            )
+        )
+    for pct in settings.step_pct:
+        tag = f"{'n' if pct < 0 else ''}{abs(pct):g}"
+        out.append(
+            Experiment(
+                "step_torque",
+                f"step/step_{tag}pct.csv",
+                "fixed",
+                125e-6,
+                0.1,
+                0.0,
+                {"pct": pct, "t_step": 5e-3},
+            )
+        )
+    return out
+
+
+def _closed_loop(kind: str, settings: RigSettings, rig: RigParams) -> ca.Function:
+    """RHS ``(x, r, p_rig, p_fric) -> xdot`` with the experiment's controller inside."""
+    f = rig_lugre_function()
+    pr = ca.SX.sym("p_rig", 2)
+    pf = ca.SX.sym("p_fric", f.size1_in(3))
+    if kind == "constant_speed":
+        x = ca.SX.sym("x", 4)  # theta, omega, z, integral of the velocity error
+        r = ca.SX.sym("r")
+        kv, ki = settings.kv, settings.kv * 100.0
+        e = r - x[1]
+        torque = kv * e + ki * x[3]
+        xd = f(x[:3], torque, pr, pf)[0]
+        return ca.Function("cl", [x, r, pr, pf], [ca.vertcat(xd, e), torque])
+    if kind == "position_square_accel":
+        x = ca.SX.sym("x", 3)
+        r = ca.SX.sym("r", 2)  # theta_ref, omega_ref
+        torque = settings.kp * (r[0] - x[0]) + settings.kd * (r[1] - x[1])
+        return ca.Function("cl", [x, r, pr, pf], [f(x, torque, pr, pf)[0], torque])
+    x = ca.SX.sym("x", 3)
+    r = ca.SX.sym("r")  # open-loop torque
+    return ca.Function("cl", [x, r, pr, pf], [f(x, r, pr, pf)[0], r])
+
+
+def _reference(exp: Experiment, rated: float) -> tuple[Callable, list[float]]:
+    d = exp.detail
+    if exp.kind == "constant_speed":
+        v, tr = d["speed"], 0.05
+        return (lambda t: v * ca.fmin(t / tr, 1.0)), [tr]
+    if exp.kind == "position_square_accel":
+        t0, tm, goal = d["t0"], d["t_move"], d["goal"]
+        h = tm / 2
+        a = goal / h**2  # +a for h, -a for h: displacement a h^2 = goal
+
+        def ref(t):
+            s1 = ca.fmin(ca.fmax(t - t0, 0), h)
+            s2 = ca.fmin(ca.fmax(t - t0 - h, 0), h)
+            th = 0.5 * a * s1**2 + a * h * s2 - 0.5 * a * s2**2
+            w = a * s1 - a * s2
+            return ca.vertcat(th, w)
+
+        return ref, [t0, t0 + h, t0 + tm]
+    if exp.kind == "sine_torque":
+        t0, w = d["pct"] / 100 * rated, 2 * math.pi * d["hz"]
+        return (lambda t: t0 * ca.sin(w * t)), []
+    if exp.kind == "step_torque":
+        ts, amp = d["t_step"], d["pct"] / 100 * rated
+        return (lambda t: ca.if_else(t >= ts, amp, 0.0)), [ts]
+    raise ValueError(exp.kind)
+
+
+def simulate_experiment(
+    exp: Experiment,
+    fric: LuGreParams,
+    rig: RigParams,
+    settings: RigSettings = RigSettings(),
+    rng: np.random.Generator | None = None,
+) -> dict[str, np.ndarray]:
+    """Simulate one experiment; return the true and the logged signals.
+
+    Returns
+    -------
+    dict
+        ``t`` (log times from 0 [s]), ``theta``, ``omega``, ``z``, ``torque`` (true, SI) and
+        ``counts`` (int), ``torque_pct`` (logged, noisy and quantized).
+    """
+    rng = rng or np.random.default_rng(settings.seed)
+    the_rig = RigParams(
+        J_m=rig.J_m,
+        K_C=0.0 if exp.rig == "free" else rig.K_C,
+        rated_torque=rig.rated_torque,
+        counts_per_rev=rig.counts_per_rev,
+    )
+    cl = _closed_loop(exp.kind, settings, the_rig)
+    ref, breaks = _reference(exp, rig.rated_torque)
+    n = int(round((exp.t_end - exp.t_log) / exp.dt))
+    t_log = exp.t_log + exp.dt * np.arange(n)
+    t_grid = t_log if exp.t_log == 0 else np.concatenate([[0.0], t_log])
+    pr, pf = rig_vector(the_rig), friction_vector(fric)
+    nx = cl.size1_in(0)
+    xs = integrate_ode(
+        cl,
+        np.zeros(nx),
+        t_grid,
+        u=ref,
+        params=[pr, pf],
+        breaks=breaks,
+        rtol=_RTOL,
+        atol=_ATOL,
+    )
+    if exp.t_log != 0:
+        xs = xs[1:]
+    ts = ca.SX.sym("t")
+    xsym = ca.SX.sym("x", nx)
+    tq_fun = ca.Function("tq", [xsym, ts], [cl(xsym, ref(ts), pr, pf)[1]])
+    torque = np.array(tq_fun.map(n)(xs.T, t_log)).ravel()
+    rated = rig.rated_torque
+    q = 2 * math.pi / rig.counts_per_rev
+    counts = np.round(xs[:, 0] / q).astype(np.int64)
+    meas = torque + settings.torque_noise * rated * rng.standard_normal(n)
+    pct = np.round(meas / rated * 100 / (settings.torque_quantum * 100)) * (
+        settings.torque_quantum * 100
+    )
+    return {
+        "t": t_log - exp.t_log,
+        "theta": xs[:, 0],
+        "omega": xs[:, 1],
+        "z": xs[:, 2],
+        "torque": torque,
+        "counts": counts,
+        "torque_pct": pct,
+    }
+
+
+def _export_text(exp: Experiment, sim: dict, preset: str, settings: RigSettings) -> str:
+    lines = [
+        "Recorder export;servoforge virtual rig",
+        f"Preset;{preset}",
+        f"Experiment;{exp.kind}",
+        f"Sampling period [ms];{exp.dt * 1e3:.3f}",
+        f"Samples;{len(sim['t'])}",
+        f"Seed;{settings.seed}",
+        "Time;Position actual value;Torque actual value",
+        "ms;counts;%",
+    ]
+    for t, c, p in zip(sim["t"], sim["counts"], sim["torque_pct"], strict=True):
+        lines.append(f"{t * 1e3:.3f};{int(c)};{p:.1f}")
+    return "\n".join(lines) + "\n"
+
+
+def _manifest(params: ParameterSet, settings: RigSettings, exps: list[Experiment]) -> dict:
+    rig = params.rig
+    common = {
+        "rated_torque": rig.rated_torque,
+        "counts_per_rev": rig.counts_per_rev,
+        "J_m": rig.J_m,
+    }
+    logs = []
+    for kind in ("constant_speed", "position_square_accel", "sine_torque", "step_torque"):
+        files = [e.name for e in exps if e.kind == kind]
+        if not files:
+            continue
+        tab = {
+            "files": files,
+            "kind": kind,
+            "rig": "free" if kind == "constant_speed" else "fixed",
+            "format": "trace",
+        }
+        if kind == "sine_torque":
+            tab["frequency"] = settings.sine_hz
+        logs.append(tab)
+    return {
+        "meta": {
+            "name": f"{params.name}-virtual",
+            "title": f"Virtual rig of preset '{params.name}': the Sec. 4.3.4 experiments, "
+            "simulated (CVODES) and logged like a drive trace",
+            "truth": "truth.toml",
+            "notes": [
+                "Simulated with servoforge simulate rig; the true parameters are in truth.toml.",
+                "Logs: time ms, position in encoder counts (rounded), torque in % of rated "
+                f"(0.1 % quantum, Gaussian noise {settings.torque_noise * 100:g} % of rated, "
+                f"seed {settings.seed}).",
+                "constant_speed: free link (K_C = 0), PI velocity loop "
+                f"K_v = {settings.kv} N m s/rad, "
+                "1 s at 2 ms after 0.5 s.",
+                f"position_square_accel: PD K_P = {settings.kp} N m/rad, K_D = {settings.kd} "
+                f"N m s/rad, goal {settings.goal} rad, acceleration square wave over "
+                f"{settings.t_move} s after 0.1 s at rest; 1 s at 1 ms.",
+                f"sine_torque: {settings.sine_hz} Hz, Table 4.5 amplitudes, from rest, "
+                f"{settings.sine_periods:g} periods at 1 ms.",
+                "step_torque: step at 5 ms, 0.1 s at 125 us.",
+            ],
+        },
+        "rig": {
+            "free": {**common, "K_C": 0.0, "note": "link without its load (Sec. 4.3.4 (2))"},
+            "fixed": {**common, "K_C": rig.K_C, "note": "load fixed (Eq. 4.13)"},
+        },
+        "format": {
+            "trace": {
+                "delimiter": ";",
+                "units_row": True,
+                "sampling_tolerance": 1e-3,
+                "columns": {
+                    "time": {"name": "Time", "unit": "ms"},
+                    "position": {"name": "Position actual value", "unit": "counts"},
+                    "torque": {"name": "Torque actual value", "unit": "%", "limit": 300.0},
+                },
+            }
+        },
+        "log": logs,
+    }
+
+
+def write_rig_dataset(
+    params: ParameterSet,
+    out: str | Path,
+    settings: RigSettings = RigSettings(),
+    *,
+    progress: Callable[[str], None] | None = None,
+    only: tuple[str, ...] | None = None,
+) -> Path:
+    """Simulate every experiment and write logs, ``manifest.toml`` and ``truth.toml``.
+
+    The directory appears complete or not at all (written in a temporary directory, then
+    renamed). ``only`` restricts the experiment kinds (for quick tests).
+    """
+    fric, rig = params.friction, params.rig
+    if rig.rated_torque is None or rig.counts_per_rev is None:
+        from ..models.errors import ParameterError
+
+        raise ParameterError(
+            "the virtual rig needs rig.rated_torque and rig.counts_per_rev",
+            field="rig",
+            path=params.path or params.name,
+        )
+    exps = [e for e in experiments(settings) if only is None or e.kind in only]
+    rng = np.random.default_rng(settings.seed)
+    with atomic_dir(out) as tmp:
+        for k, exp in enumerate(exps, start=1):
+            if progress:
+                progress(f"[{k}/{len(exps)}] {exp.kind}: {exp.name}")
+            sim = simulate_experiment(exp, fric, rig, settings, rng)
+            atomic_write_text(tmp / exp.name, _export_text(exp, sim, params.name, settings))
+        atomic_write_text(tmp / "manifest.toml", tomli_w.dumps(_manifest(params, settings, exps)))
+        ParameterSet(
+            {"friction": fric, "rig": rig},
+            {
+                "name": f"{params.name}-truth",
+                "title": f"True parameters of the virtual rig (preset {params.name})",
+                "sources": [f"preset {params.name}"],
+            },
+        ).write(tmp / "truth.toml")
+    return Path(out)
