@@ -412,9 +412,10 @@ class Printer:
 
     def _sorted_terms(self, p: Poly) -> list[tuple[Mono, Coef]]:
         def key(t):
-            m = t[0]
-            ranks = [self._rank(a) for a, k in sorted(m, key=lambda u: self._rank(u[0]))]
-            return (len(m) == 0, ranks, [k for _, k in m])
+            m = sorted(t[0], key=lambda u: self._rank(u[0]))
+            num = [self._rank(a) for a, k in m if k > 0]
+            den = [self._rank(a) for a, k in m if k < 0]
+            return (len(m) == 0, num, den, [k for _, k in m])
 
         return sorted(p, key=key)
 
