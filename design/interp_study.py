@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .interp import InterpConfig, InterpResult, interpolate
+from .ptc import PTCConfig, PTCResult, ptc_command, simulate_ptc, tracking_metrics
 from .spline import SplineResult, spline_interpolate
 
 __all__ = [
@@ -32,7 +33,12 @@ __all__ = [
     "goal_overshoot",
     "compare_methods",
     "random_overshoot_stats",
+    "ptc_study",
+    "METHODS",
 ]
+
+#: The three interpolations compared throughout.
+METHODS = ("successive", "spline-not-a-knot", "spline-clamped")
 
 GOAL = 0.05  #: [m] goal of the demo commands (Fig. 2.1's 0.05 m)
 DEMOS = ("ramp", "parabola", "random", "ramp-rest", "step-rest")
@@ -201,3 +207,41 @@ def random_overshoot_stats(
             max=float(np.max(a)),
         )
     return stats
+
+
+def ptc_study(
+    points: np.ndarray | None = None,
+    config: InterpConfig | None = None,
+    ptc: PTCConfig | None = None,
+    *,
+    mass_errors: tuple[float, ...] = (0.0, 0.2),
+    tail: float = 0.01,
+) -> dict[tuple[str, float], tuple[PTCResult, dict[str, float]]]:
+    """Figs. 2.10-2.17: PTC driven by each interpolation, with and without a plant mass error.
+
+    ``points`` defaults to :func:`~servoforge.design.ptc.ptc_command`. The successive commands
+    run on their real-time base and are then shown on the points' time base (``t - 2 Tsu``);
+    every run ends ``tail`` seconds after the last point. Keys ``(method, mass_error)``;
+    values: the response and :func:`~servoforge.design.ptc.tracking_metrics` (overshoot from
+    the last point different from the goal on).
+    """
+    cfg = config or InterpConfig()
+    pc = ptc or PTCConfig(Ts=cfg.Ts)
+    X = ptc_command(cfg) if points is None else np.asarray(points, float).reshape(-1)
+    goal = X[-1]
+    diff = np.nonzero(X != goal)[0]
+    t_from = float(diff[-1] * cfg.Tsu) if diff.size else 0.0
+    n_tail = int(round(tail / cfg.Ts))
+    refs = {}
+    r = interpolate(X, cfg, hold=max(0, n_tail - cfg.n))
+    refs["successive"] = (r.t_aligned, r.x[:, 0], r.v[:, 0], r.a[:, 0])
+    for bc in ("not-a-knot", "clamped"):
+        s = spline_interpolate(X, cfg, bc=bc, hold=n_tail)
+        refs[f"spline-{bc}"] = (s.t, s.x[:, 0], s.v[:, 0], s.a[:, 0])
+    out = {}
+    for me in mass_errors:
+        pcm = pc.with_mass_error(me)
+        for key, (t, x, v, a) in refs.items():
+            res = simulate_ptc(t, x, v, a, pcm)
+            out[(key, me)] = (res, tracking_metrics(res, goal, t_from))
+    return out
