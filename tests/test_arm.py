@@ -179,3 +179,25 @@ def test_latex_names():
     assert printer.latex_name("m_U") == "m_{U}"
     assert printer.latex_name("sigma0") == r"\sigma_{0}"
     assert printer.latex_name("g") == "g"
+
+
+def test_energy_check_would_catch_the_printed_coriolis_terms():
+    # The conservation test must be able to fail: with Eq. 3.21's printed velocity terms
+    # (erratum 6) in place of the Lagrange ones, the free arm gains or loses energy.
+    ps = load_preset("thesis-2link")
+    p = arm.arm_vector(ps.arm)
+    f = arm.arm_functions()
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    M, h, G = arm.closed_form_eq323(q, dq, p)
+    bad = ca.vertcat(h[0] * dq[1] ** 2 + 2 * h[0] * dq[0] * dq[1], h[1] * dq[0] ** 2)
+    x = ca.vertcat(q, dq)
+    ode = ca.vertcat(dq, ca.solve(M, -bad - G))
+    integ = ca.integrator(
+        "bad", "cvodes", {"x": x, "ode": ode}, 0.0, [0.1], {"reltol": 1e-10, "abstol": 1e-12}
+    )
+    # 0.1 s only: the quartic terms blow the motion up after about 0.3 s.
+    x0 = np.array([0.4, 1.0, 0.8, -0.5])
+    xf = np.array(integ(x0=x0)["xf"]).ravel()
+    E0 = float(sum(f["energy"](x0[:2], x0[2:], p)))
+    E1 = float(sum(f["energy"](xf[:2], xf[2:], p)))
+    assert abs(E1 - E0) > 1e-3 * abs(E0)
