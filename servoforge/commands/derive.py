@@ -82,20 +82,43 @@ class _Doc:
         self.lines += [f"## {s}", ""] if self.md else [s, "-" * len(s)]
 
     def para(self, s: str) -> None:
-        self.lines += [s, ""] if self.md else textwrap.wrap(s, 100)
+        self.lines += [s, ""] if self.md else [*textwrap.wrap(s, 100), ""]
 
     def eq(self, lhs: str, rhs: str) -> None:
         if self.md:
             self.lines += [f"$$ {lhs} = {rhs} $$", ""]
         else:
-            self.lines.append(f"  {lhs} = {rhs}")
+            self.lines += _wrap_terms(f"  {lhs} = ", rhs)
 
     def end(self) -> None:
-        if not self.md:
+        if not self.md and self.lines[-1] != "":
             self.lines.append("")
 
     def text(self) -> str:
         return "\n".join(self.lines).rstrip() + "\n"
+
+
+def _wrap_terms(head: str, rhs: str, width: int = 100) -> list[str]:
+    """Break a long sum before its top-level `` + `` / `` - `` signs (not inside brackets)."""
+    parts, depth, start = [], 0, 0
+    for i, ch in enumerate(rhs):
+        if ch in "([":
+            depth += 1
+        elif ch in ")]":
+            depth -= 1
+        if depth == 0 and i > start and rhs[i : i + 3] in (" + ", " - "):
+            parts.append(rhs[start:i])
+            start = i + 1
+    parts.append(rhs[start:])
+    lines, cur = [], head
+    indent = " " * len(head)
+    for p in parts:
+        if len(cur) + len(p) + 1 > width and cur.strip() and cur != head:
+            lines.append(cur.rstrip())
+            cur = indent
+        cur += p + " "
+    lines.append(cur.rstrip())
+    return lines
 
 
 def _lhs(name: str, md: bool) -> str:
@@ -262,7 +285,7 @@ def _numbers(d: _Doc, ps: ParameterSet, pose) -> None:
         d.lines += [_fmt_row(r, md) for r in rows[1:]]
         d.lines.append("")
     else:
-        d.lines += [_fmt_row(r, md) for r in rows]
+        d.lines += [_fmt_row(r, md).rstrip() for r in rows] + [""]
     d.para(
         "Eq. 3.37 [Hz]: isolated-link resonances sqrt(K_c/(J_m N^2) + K_c/J_a)/2pi (L, U); "
         "modes: eigenfrequencies of the coupled A."
