@@ -66,6 +66,8 @@ _BINARY = {
 
 def _coef(x: float) -> Coef:
     """Exact fraction if ``x`` is a simple rational, else the float."""
+    if not math.isfinite(x):
+        return float(x)
     if x == int(x) and abs(x) < 2**53:
         return Fraction(int(x))
     f = Fraction(x).limit_denominator(1000)
@@ -365,9 +367,7 @@ class Printer:
         return "(" + self.poly(a[1]) + ")"
 
     def _factor(self, a: Atom, k: int) -> str:
-        base = self._atom(a)
-        if a[0] == "r":
-            pass  # already parenthesised
+        base = self._atom(a)  # a reciprocal's sum comes parenthesised
         if k == 1:
             return base
         return f"{base}^{{{k}}}" if self.style == "latex" else f"{base}^{k}"

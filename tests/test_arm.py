@@ -155,6 +155,8 @@ def test_printer_collects_constants_and_cancels():
     assert printer.format_expr((x + y) ** 2) == "x^2 + 2 x y + y^2"
     assert printer.format_expr(1 / (1 / (x + y))) == "x + y"
     assert printer.format_expr(0.1234567 * x) == "0.123457 x"
+    assert printer.format_expr(ca.inf * x) == "inf x"
+    assert "(0<x)" in printer.format_expr(ca.if_else(x > 0, x, y))  # unknown ops kept whole
 
 
 def test_printer_round_trip_is_the_same_function():
