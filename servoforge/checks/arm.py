@@ -118,7 +118,7 @@ def _arm_identities() -> list[Row]:
         ),
         compare(
             "arm.cdq-lagrange",
-            "Eq. 3.21-3.22",
+            "Eqs. 3.21-3.22",
             "Christoffel C(q, qdot) qdot + G equals the velocity and gravity terms of the "
             "Lagrange residual",
             expected=0.0,
@@ -182,7 +182,7 @@ def _arm_errata() -> list[Row]:
             number="5",
             printed_value=M_316,
             detail="Lagrange with K_aL = 1/2 m_L l_gL^2 dtheta_aL^2 reproduces 3.23; the "
-            "printed 3.16 is also not an energy (unit kg m^2/s^2 needs l_gL^2)",
+            "printed 3.16 is not even an energy (m_L l_gL dtheta^2 is in kg m/s^2, not J)",
         )
     ]
     # Erratum 6 at a representative state; the largest error over the random states as detail.
