@@ -113,7 +113,7 @@ def coupling_matrices(p_jL, p_jU, J_aL, J_aU, r_LU, r_UL) -> tuple[ca.SX, ca.SX]
 
 
 @lru_cache(maxsize=2)
-def coupling_function(inertia: str = "M") -> ca.Function:
+def coupling_function(inertia: str) -> ca.Function:
     """The coupling model at a pose as a CasADi Function.
 
     Parameters
@@ -191,7 +191,7 @@ class CouplingModel:
 
 
 def coupling_model(
-    ps: ParameterSet, pose: tuple[float, float] = (0.0, 0.0), inertia: str = "preset"
+    ps: ParameterSet, pose: tuple[float, float] = (0.0, 0.0), *, inertia: str
 ) -> CouplingModel:
     """The coupling model of a parameter set at ``pose``.
 
@@ -204,6 +204,7 @@ def coupling_model(
         ``(theta_aL, theta_aU)`` [rad]; only theta_aU matters for M.
     inertia
         ``"preset"`` (J_a from the joints' sections, as the thesis) or ``"M"`` (derived).
+        Required: the two differ a lot for Table 3.3 (erratum 8), so there is no default.
 
     Raises
     ------
