@@ -106,6 +106,8 @@ def test_preset_inertia_needs_j_a(ps):
     assert cm.inertia == "M"
     with pytest.raises(ValueError):
         coupling.coupling_function("table")
+    with pytest.raises(TypeError):  # the inertia source must be chosen explicitly
+        coupling.coupling_model(ps)
     with pytest.raises(ParameterError):
         joint.resonance_hz(no_ja.joint("L"))
 
