@@ -23,6 +23,8 @@ def test_derive_text_prints_readable_equations(capsys):
     assert "a81 = -K_cL M_UL/(J_aU M_LL N_L)" in out
     assert "a21 = -K_cL/(J_mL N_L^2)" in out
     assert "b62 = 1/J_mU" in out
+    assert "theta_sL = theta_mL/N_L - theta_aL" in out
+    assert "ddtheta_mU = -K_cU theta_sU/(J_mU N_U) + T_refU/J_mU" in out
     assert "J_aU = det M / M_LL = M_UU - M_LU M_UL/M_LL" in out
     # Numbers for the preset at theta = 0: both inertia sources side by side.
     assert "0.084474" in out and "0.0693" in out

@@ -182,7 +182,17 @@ def derive_report(ps: ParameterSet, fmt: str = "text", pose=(0.0, 0.0)) -> str:
     d.end()
 
     # -- joints ---------------------------------------------------------------------------
-    pj = Printer(style, order=_LIN_ORDER, late=["theta_sL", "theta_sU", "T_refL", "T_refU"])
+    late = [
+        "theta_mL",
+        "theta_aL",
+        "theta_mU",
+        "theta_aU",
+        "theta_sL",
+        "theta_sU",
+        "T_refL",
+        "T_refU",
+    ]
+    pj = Printer(style, order=_LIN_ORDER, late=late)
     d.section("2-inertia joints (Eqs. 3.27-3.29), i = L, U")
     for link in "LU":
         p_j = ca.vertcat(
