@@ -185,8 +185,8 @@ def random_overshoot_stats(
 
     Each trial: ``X(0) = 0``, ``n_moving`` points uniform in ``[0, goal]``, then the last of them
     held for ``n_hold`` more points (rest time, found by the automatic rest rule). Overshoot is
-    divided by the last move ``|goal - X(jd)|``. Returns per method: ``fraction`` of trials
-    with overshoot > 1e-9 of the move, ``mean``, ``p95`` and ``max`` of the relative overshoot.
+    divided by the command range ``goal``. Returns per method: ``fraction`` of trials with
+    overshoot > 1e-9 of the range, ``mean``, ``p95`` and ``max`` of the relative overshoot.
     """
     rng = np.random.default_rng(seed)
     cfg = config or InterpConfig()
@@ -194,9 +194,8 @@ def random_overshoot_stats(
     for _ in range(trials):
         moving = goal * rng.uniform(0.0, 1.0, n_moving)
         X = np.concatenate([[0.0], moving, np.repeat(moving[-1], n_hold)])
-        last_move = abs(X[-1] - X[n_moving - 1])
         for key, (_, m) in compare_methods(X, cfg).items():
-            rel[key].append(m.overshoot / last_move)
+            rel[key].append(m.overshoot / goal)
     stats = {}
     for key, vals in rel.items():
         a = np.asarray(vals)
