@@ -23,7 +23,8 @@ What the thesis does not state, and what is chosen here (also written into the m
   loop (K_v = J_m / 1 ms = 1.7e-3) limit-cycles there.
 - Position control with square-wave acceleration (load fixed): a continuous PD law on the
   reference, T = K_P (theta_ref - theta) + K_D (w_ref - w), K_P = 1 N m/rad,
-  K_D = 4e-3 N m s/rad (poles near -250 and -2400 1/s); acceleration +a for 0.3 s then -a
+  K_D = 0.02 N m s/rad (poles near -50 and -12000 1/s; K_D above the -6e-3 N m s/rad
+  of LuGre near v_s, see below); acceleration +a for 0.3 s then -a
   for 0.3 s after 0.1 s at rest, goal displacement 4 rad motor side (50 mrad at the link
   through the 1:80 gear; K_C theta stays below the rated torque); logged 1 s at 1 ms, both
   directions.
@@ -80,7 +81,7 @@ class RigSettings:
     seed: int = 20210405
     kv: float = 0.03  # PI velocity loop [N m s/rad] (see the module docstring)
     kp: float = 1.0  # PD position loop [N m/rad]
-    kd: float = 4e-3  # [N m s/rad]
+    kd: float = 0.02  # [N m s/rad]
     goal: float = 4.0  # [rad] motor side
     t_move: float = 0.6  # [s] duration of the square-wave acceleration
     sine_hz: float = 2.0

@@ -1,0 +1,54 @@
+"""The velocity pre-treatment of Sec. 4.3.4 (1): backward difference and Eqs. 4.27-4.29.
+
+The thesis filters the backward-difference velocity with a first-order low-pass run forward
+in time (Eq. 4.27, delay ~tau), the same filter run backward in time (Eq. 4.28, advance ~tau),
+and takes the arithmetic mean of the two outputs (Eq. 4.29). The delays cancel to first order.
+This is *not* ``scipy.signal.filtfilt``, which runs the filter forward and then runs it
+backward over the forward output (a cascade, squared magnitude response); here each pass
+sees the raw signal (a parallel combination), so each pass is done with
+``scipy.signal.lfilter`` and the outputs averaged.
+
+Both passes start from the first sample they see (v_f(0) = x(0), v_b(n) = x(n)), the
+steady-state initial condition, so a log that starts at rest has no start-up transient.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.signal import lfilter
+
+__all__ = ["backward_difference", "forward_pass", "backward_pass", "fb_average"]
+
+
+def backward_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """v(k) = (x(k) - x(k-1)) / (t(k) - t(k-1)), v(0) = v(1) (Fig. 4.16's velocity)."""
+    v = np.empty_like(np.asarray(x, dtype=float))
+    v[1:] = np.diff(x) / np.diff(t)
+    v[0] = v[1] if v.size > 1 else 0.0
+    return v
+
+
+def _coef(dt: float, tau: float) -> float:
+    if dt <= 0 or tau <= 0:
+        raise ValueError("sample period and time constant must be positive")
+    return math.exp(-dt / tau)
+
+
+def forward_pass(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """Eq. 4.27: v_f(k) = a v_f(k-1) + (1 - a) x(k), a = exp(-T_samp/tau), v_f(0) = x(0)."""
+    x = np.asarray(x, dtype=float)
+    a = _coef(dt, tau)
+    y, _ = lfilter([1.0 - a], [1.0, -a], x, zi=[a * x[0]])
+    return y
+
+
+def backward_pass(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """Eq. 4.28: v_b(k) = a v_b(k+1) + (1 - a) x(k), run from the last sample, v_b(n) = x(n)."""
+    return forward_pass(np.asarray(x, dtype=float)[::-1], dt, tau)[::-1]
+
+
+def fb_average(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """Eq. 4.29: the mean of the forward (4.27) and backward (4.28) passes."""
+    return 0.5 * (forward_pass(x, dt, tau) + backward_pass(x, dt, tau))

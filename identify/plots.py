@@ -1,0 +1,206 @@
+"""Plots of the identification procedure (matplotlib, Agg backend, PNG files).
+
+One figure per step, modelled on the thesis's figures: the Stribeck map with its fit
+(Fig. 4.19), the filtered velocity with the windows used (Figs. 4.17-4.18), the hysteresis
+loops with their sigma_0 slopes (Figs. 4.20-4.21), the sigma_0(z) fit (Table 4.6, Eq. 4.33),
+and the step response with the fitted second-order response (Fig. 4.23).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .procedure import sigma0_z  # noqa: E402
+from .report import THESIS_K, ProcedureResult  # noqa: E402
+from .stribeck import stribeck_magnitude  # noqa: E402
+
+__all__ = ["write_plots"]
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _stribeck(res: ProcedureResult, out: Path) -> list[Path]:
+    paths = []
+    for label, fit in res.maps.items():
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for d, col, name in ((fit.pos, "C0", "v > 0"), (fit.neg, "C3", "v < 0")):
+            if d is None:
+                continue
+            ax.plot(d.speeds * 30 / math.pi, d.torques * 1e3, "o", color=col, ms=4, label=name)
+            s = np.linspace(0, d.speeds.max() * 1.02, 400)
+            y = stribeck_magnitude(s, d.Tc, d.Ts - d.Tc, d.vs, d.sigma2)
+            ax.plot(
+                s * 30 / math.pi, y * 1e3, "-", color=col, lw=1.2, label=f"Eq. 4.3 fit ({name})"
+            )
+            ax.axvline(d.vs * 30 / math.pi, color=col, ls=":", lw=1)
+            if d.min_speed_fit is not None:
+                ax.axvline(d.min_speed_fit * 30 / math.pi, color=col, ls="--", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlabel("|velocity| [rpm, motor side]")
+        ax.set_ylabel("|friction torque| [mN m]")
+        ax.set_title(f"Stribeck map '{label}': dotted v_s, dashed speed of minimum friction")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+        paths.append(_save(fig, out / f"stribeck_{label}.png"))
+    return paths
+
+
+def _integral(res: ProcedureResult, out: Path) -> list[Path]:
+    paths = []
+    for r, b in zip(res.integral, res.breakaway, strict=True):
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        ax.plot(r.t, r.v_raw, color="0.7", lw=0.6, label="backward difference")
+        ax.plot(r.t, r.v_f, color="C0", lw=1.4, label=f"Eqs. 4.27-4.29, tau = {r.tau:g} s")
+        ax.axvspan(*r.segment, color="C2", alpha=0.12, label="sliding part used")
+        ends = sorted({w[0] for w in r.windows} | {w[1] for w in r.windows})
+        idx = np.searchsorted(r.t, ends)
+        ax.plot(r.t[idx], r.v_f[idx], "|", color="C2", ms=10, label="window ends")
+        for key, c in (("t0", "C1"), ("t1", "C1"), ("t2", "C1")):
+            ax.axvline(r.three_point[key], color=c, ls="--", lw=0.8)
+        ax.axvline(b.t_break, color="C3", lw=1, label=f"break-away, T_S = {b.Ts * 1e3:.2f} mN m")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("motor velocity [rad/s]")
+        ax.set_title(
+            f"{Path(r.file).name}: T_C = {r.Tc * 1e3:.3f} mN m, sigma_2 = {r.sigma2:.3g} N m s/rad"
+            "\n(dashed: the thesis's t0, t1, t2)",
+            fontsize=10,
+        )
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+        paths.append(_save(fig, out / f"integral_{Path(r.file).stem}.png"))
+    return paths
+
+
+def _hysteresis(res: ProcedureResult, out: Path) -> list[Path]:
+    stick = [h for h in res.hysteresis if not h.sliding]
+    slide = [h for h in res.hysteresis if h.sliding]
+    if not res.hysteresis:
+        return []
+    fig, axes = plt.subplots(1, 2 if slide else 1, figsize=(11 if slide else 7, 4.5))
+    axes = np.atleast_1d(axes)
+    ax = axes[0]
+    for k, h in enumerate(stick):
+        col = f"C{k % 10}"
+        ax.plot(h.theta * 1e3, h.torque * 1e3, color=col, lw=0.6, alpha=0.8)
+        zz = np.array([-h.z, h.z])
+        mid = 0.5 * (h.theta.max() + h.theta.min())
+        ax.plot(
+            (zz + mid) * 1e3,
+            h.sigma0 * zz * 1e3,
+            "--",
+            color=col,
+            lw=1.2,
+            label=f"T0 {h.T0 * 1e3:.1f} mN m: sigma_0 {h.sigma0:.2f}",
+        )
+    ax.set_xlabel("motor displacement [mrad]")
+    ax.set_ylabel("torque [mN m]")
+    ax.set_title("stiction: hysteresis loops and sigma_0 = 2 T0 / theta_pp (Eq. 4.32)", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    if slide:
+        ax = axes[1]
+        for k, h in enumerate(slide):
+            ax.plot(
+                h.theta, h.torque * 1e3, lw=0.6, color=f"C{k % 10}", label=f"T0 {h.T0 * 1e3:.1f}"
+            )
+        ax.set_xlabel("motor displacement [rad]")
+        ax.set_ylabel("torque [mN m]")
+        ax.set_title("T0 > T_S: rolling behaviour (no sigma_0)", fontsize=10)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    return [_save(fig, out / "hysteresis.png")]
+
+
+def _sigma0z(res: ProcedureResult, out: Path) -> list[Path]:
+    if res.sigma0_fit is None and res.table46_fit is None:
+        return []
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    zmax = 0.013
+    if res.sigma0_fit is not None:
+        zmax = max(zmax, float(res.sigma0_fit.z.max()) * 1.1)
+    z = np.linspace(0, zmax, 300)
+    if res.sigma0_fit is not None:
+        s = res.sigma0_fit
+        ax.plot(s.z * 1e3, s.sigma0, "o", color="C0", label="this data (2 T0/theta_pp - K_C)")
+        ax.plot(
+            z * 1e3,
+            sigma0_z(z, s.k1, s.k2, s.k3),
+            "-",
+            color="C0",
+            label=f"fit: k = {s.k1:.2f}, {s.k2:.2f}, {s.k3:.4f}",
+        )
+    if res.table46_fit is not None:
+        s = res.table46_fit
+        ax.plot(s.z * 1e3, s.sigma0, "s", color="C1", label="thesis Table 4.6 (z = T0/sigma_0)")
+        ax.plot(
+            z * 1e3,
+            sigma0_z(z, s.k1, s.k2, s.k3),
+            "-",
+            color="C1",
+            label=f"fit to Table 4.6: k = {s.k1:.2f}, {s.k2:.2f}, {s.k3:.4f}",
+        )
+    ax.plot(
+        z * 1e3,
+        sigma0_z(z, *THESIS_K),
+        "--",
+        color="k",
+        label=f"thesis Eq. 4.33 (literature): k = {THESIS_K}",
+    )
+    if res.truth is not None and res.truth.get("friction") is not None:
+        t = res.truth.friction
+        if t.deflection_dependent and (t.k1, t.k2, t.k3) != THESIS_K:
+            ax.plot(z * 1e3, sigma0_z(z, t.k1, t.k2, t.k3), ":", color="C2", label="truth")
+    ax.set_xlabel("deflection amplitude z [mrad]")
+    ax.set_ylabel("sigma_0 [N m/rad]")
+    ax.set_title("sigma_0(z) = k1 + k2 exp(-(z/k3)^2), Eq. 4.33, least squares")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return [_save(fig, out / "sigma0_z.png")]
+
+
+def _steps(res: ProcedureResult, out: Path) -> list[Path]:
+    paths = []
+    for s in res.steps:
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        ax.plot(s.t * 1e3, s.theta * 1e3, ".", ms=2.5, color="0.4", label="measured (encoder)")
+        ax.plot(
+            s.t * 1e3,
+            s.fitted * 1e3,
+            "-",
+            color="C3",
+            lw=1.4,
+            label=f"2nd order: zeta {s.zeta:.2f}, omega {s.omega:.0f} rad/s",
+        )
+        ax.set_xlabel("time [ms]")
+        ax.set_ylabel("displacement [mrad]")
+        ax.set_title(
+            f"{Path(s.file).name}: step {s.amplitude * 1e3:.2f} mN m -> sigma_1 = "
+            f"{s.sigma1:.4f} N m s/rad, sigma_0 = {s.sigma0:.2f} N m/rad",
+            fontsize=10,
+        )
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+        paths.append(_save(fig, out / f"step_{Path(s.file).stem}.png"))
+    return paths
+
+
+def write_plots(res: ProcedureResult, out: str | Path) -> list[Path]:
+    """Write every plot the result supports into ``out``; return their paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    for f in (_stribeck, _integral, _hysteresis, _sigma0z, _steps):
+        paths += f(res, out)
+    return paths

@@ -1,0 +1,51 @@
+"""``servoforge simulate rig``: the virtual friction rig writes drive-export logs + manifest."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from ..identify.virtual_rig import RigSettings, write_rig_dataset
+from ._common import add_param_args, load_params
+
+GROUP = "simulate"
+NAME = "rig"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``simulate rig``."""
+    p = sub.add_parser(
+        NAME,
+        help="simulate the Sec. 4.3.4 friction experiments and write their logs",
+        description="Simulate the fixed-load link of Eq. 4.13 (and the free link for the "
+        "constant-speed runs) with LuGre friction under each experiment of Sec. 4.3.4, with "
+        "encoder quantization and torque noise, integrated by CVODES at tight tolerances; "
+        "write the logs like a drive's trace export, plus manifest.toml and truth.toml.",
+    )
+    add_param_args(p, "axis-b")
+    p.add_argument("--out", type=Path, required=True, help="output directory (replaced whole)")
+    p.add_argument("--seed", type=int, default=RigSettings.seed, help="noise seed")
+    p.add_argument(
+        "--torque-noise",
+        type=float,
+        default=RigSettings.torque_noise * 100,
+        help="torque measurement noise, %% of rated (std)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Simulate and write the data set."""
+    params = load_params(args)
+    settings = replace(RigSettings(), seed=args.seed, torque_noise=args.torque_noise / 100)
+
+    def progress(msg: str) -> None:
+        if not args.quiet:
+            print(f"  ... {msg}", file=sys.stderr, flush=True)
+
+    write_rig_dataset(params, args.out, settings, progress=progress)
+    print(f"wrote {args.out}/manifest.toml, truth.toml and the logs")
+    return 0
