@@ -352,6 +352,37 @@ def _manifest(params: ParameterSet, settings: RigSettings, exps: list[Experiment
     }
 
 
+def _readme(params: ParameterSet, man: dict, exps: list[Experiment]) -> str:
+    rows = []
+    for kind in ("constant_speed", "position_square_accel", "sine_torque", "step_torque"):
+        ex = [e for e in exps if e.kind == kind]
+        if ex:
+            e = ex[0]
+            rows.append(
+                f"| {kind} | {len(ex)} | {e.rig} | {e.dt * 1e3:g} ms | {e.t_end - e.t_log:g} s |"
+            )
+    notes = "\n".join(f"- {n}" for n in man["meta"]["notes"])
+    return f"""# {man["meta"]["name"]}: simulated friction experiments
+
+{man["meta"]["title"]}.
+
+Made by `servoforge simulate rig --preset {params.name} --out DIR` (module
+`servoforge.identify.virtual_rig`, whose docstring gives every choice and why). Identify with
+`servoforge identify manifest.toml --method procedure --out DIR`; `truth.toml` holds the
+parameters the logs were simulated with, and the report compares each estimate with them.
+
+| kind | files | rig | sample period | logged |
+|---|---|---|---|---|
+{chr(10).join(rows)}
+
+{notes}
+
+Plant: Eq. 4.13 (load fixed, K_C = {params.rig.K_C:g} N m/rad) or Eq. 4.11 (free link, K_C = 0),
+J_m = {params.rig.J_m:g} kg m^2, LuGre friction of the preset (Eqs. 4.4-4.6 with T_S - T_C,
+sigma_0(z) of Eq. 4.33), integrated by CVODES (BDF, rtol 1e-9, atol 1e-12).
+"""
+
+
 def write_rig_dataset(
     params: ParameterSet,
     out: str | Path,
@@ -382,7 +413,9 @@ def write_rig_dataset(
                 progress(f"[{k}/{len(exps)}] {exp.kind}: {exp.name}")
             sim = simulate_experiment(exp, fric, rig, settings, rng)
             atomic_write_text(tmp / exp.name, _export_text(exp, sim, params.name, settings))
-        atomic_write_text(tmp / "manifest.toml", tomli_w.dumps(_manifest(params, settings, exps)))
+        man = _manifest(params, settings, exps)
+        atomic_write_text(tmp / "manifest.toml", tomli_w.dumps(man))
+        atomic_write_text(tmp / "README.md", _readme(params, man, exps))
         ParameterSet(
             {"friction": fric, "rig": rig},
             {
