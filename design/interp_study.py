@@ -226,6 +226,8 @@ def ptc_study(
     """
     cfg = config or InterpConfig()
     pc = ptc or PTCConfig(Ts=cfg.Ts)
+    if pc.Ts != cfg.Ts:
+        raise ValueError("the PTC must run at the servo period of the interpolation")
     X = ptc_command(cfg) if points is None else np.asarray(points, float).reshape(-1)
     goal = X[-1]
     diff = np.nonzero(X != goal)[0]

@@ -23,7 +23,7 @@ so ``K1 = (2 pi 30)^2 = 3.553e4 1/s^2`` and ``K2 = 2 (2 pi 30) = 377 1/s``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -59,6 +59,10 @@ class PTCConfig:
         Controller sample period [s], > 0.
     feedforward
         Apply ``F_FF`` (Eq. 2.32); False gives the feedback loop of Eq. 2.31 alone.
+    ff_accel
+        ``"sampled"`` (the thesis: ``a_ref(k)`` read from the interpolation at the sample) or
+        ``"average"`` (``(v_ref(k+1) - v_ref(k))/Ts``, the mean acceleration over the coming
+        sample, matched to the ZOH: removes the half-sample lag the sampled form leaves).
     """
 
     M: float = 1.0
@@ -67,8 +71,11 @@ class PTCConfig:
     K2: float = 2 * (2 * math.pi * 30.0)
     Ts: float = 125e-6
     feedforward: bool = True
+    ff_accel: str = "sampled"
 
     def __post_init__(self) -> None:
+        if self.ff_accel not in ("sampled", "average"):
+            raise ValueError(f"ff_accel must be 'sampled' or 'average', got {self.ff_accel!r}")
         for name in ("M", "M_plant", "K1", "K2", "Ts"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -76,7 +83,7 @@ class PTCConfig:
 
     def with_mass_error(self, rel: float) -> PTCConfig:
         """The same controller on a plant of mass ``M (1 + rel)``."""
-        return PTCConfig(self.M, self.M * (1 + rel), self.K1, self.K2, self.Ts, self.feedforward)
+        return replace(self, M_plant=self.M * (1 + rel))
 
 
 def _solve_linear(expr: ca.SX, v: ca.SX) -> ca.SX:
@@ -184,6 +191,8 @@ def simulate_ptc(
     cfg = cfg or PTCConfig()
     xr, vr, ar = (np.asarray(q, dtype=float).reshape(-1) for q in (x_ref, v_ref, a_ref))
     n = xr.size
+    if cfg.ff_accel == "average":  # mean acceleration over [k, k+1]: ZOH-matched FF
+        ar = np.r_[np.diff(vr) / cfg.Ts, ar[-1]]
     step = ptc_step_function(cfg)
     # mapaccum feeds the first output back; the force output is mapped alongside
     acc = step.mapaccum("ptc_run", n)

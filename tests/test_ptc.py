@@ -87,3 +87,16 @@ def test_ptc_command_and_metrics():
     res = simulate_ptc(t, xr, 0 * xr, 0 * xr, PC)
     m = tracking_metrics(res, 0.05, 0.0)
     assert m["max_abs_error"] == 0.0 and m["overshoot"] == 0.0
+
+
+def test_zoh_matched_feedforward_removes_half_sample_lag():
+    # sampled a_ref(k) held over Ts lags by Ts/2; the mean acceleration over the sample does not
+    from servoforge.design.interp import InterpConfig, interpolate
+
+    r = interpolate(ptc_command(), InterpConfig())
+    args = (r.t, r.x[:, 0], r.v[:, 0], r.a[:, 0])
+    e_s = np.max(np.abs(simulate_ptc(*args, PC).error))
+    e_a = np.max(np.abs(simulate_ptc(*args, PTCConfig(ff_accel="average")).error))
+    vmax = np.max(np.abs(r.v[:, 0]))
+    assert 0.3 * vmax * PC.Ts / 2 < e_s  # of the order of the half-sample lag v Ts/2
+    assert e_a < e_s / 10

@@ -467,6 +467,11 @@ def _ptc_study() -> list[Row]:
         ovs[("spline-not-a-knot", 0.0)], ovs[("spline-clamped", 0.0)]
     )
     pc = PTCConfig()
+    avg = ptc_study(ptc=PTCConfig(ff_accel="average"), mass_errors=(0.0,))
+    avg_txt = ", ".join(
+        f"{k[0]} max {1e6 * m['max_abs_error']:.2f} um / overshoot {1e6 * m['overshoot']:.2f} um"
+        for k, (_, m) in avg.items()
+    )
     table = "; ".join(
         f"{k[0]} {'+20 % M' if k[1] else 'nominal'}: max {1e6 * m['max_abs_error']:.1f} um, "
         f"rms {1e6 * m['rms_error']:.2f} um, overshoot {1e6 * m['overshoot']:.1f} um"
@@ -501,8 +506,11 @@ def _ptc_study() -> list[Row]:
             f"{pc.M:g} kg, K1 = {pc.K1:.4g} 1/s^2, K2 = {pc.K2:.4g} 1/s, Ts = 125 us; "
             "errors against each method's own reference.",
             value=table,
-            detail="the successive reference reaches the corners of a ramp with rest in one "
-            "command period (large jerk), so its sampled-force error is larger than the "
-            "spline's while the spline's reference itself rings and overshoots",
+            detail="FF from a_ref(k) sampled (the thesis's form). Most of the error is the "
+            "half-sample lag of a sampled acceleration held over Ts; with the ZOH-matched FF "
+            "(mean acceleration over the sample, nominal mass): " + avg_txt + ". The successive "
+            "reference turns the corners of a ramp with rest within one command period (large "
+            "jerk), hence its larger peak error; the spline's reference itself rings and "
+            "overshoots, and the response inherits that",
         ),
     ]

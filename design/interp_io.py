@@ -1,0 +1,195 @@
+"""CSV in and out for the interpolator: 2 ms points in, servo-rate commands out.
+
+Input: a header row, then one row per point. The first column is the time in seconds; every
+other column is one axis's position (SI: m or rad), except an optional column named ``rest``
+(0/1: the point is in rest time, Eqs. 2.28-2.29, known in advance). Blank lines and lines
+starting with ``#`` are skipped. The period must be uniform and equal to ``Tsu``.
+
+Output: ``time`` and, per axis ``NAME``, ``NAME``, ``NAME_vel``, ``NAME_acc`` at ``Ts``, written
+atomically. Every problem raises :class:`~servoforge.models.errors.InputError` with the file,
+the 1-based line and the column name.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..models.errors import InputError
+from ..models.paramset import atomic_write_text
+from .interp import InterpResult
+
+__all__ = ["PointsFile", "read_points", "format_trajectory", "write_trajectory"]
+
+
+@dataclass(frozen=True)
+class PointsFile:
+    """Points read from a CSV file.
+
+    Attributes
+    ----------
+    t
+        ``(K,)`` times [s].
+    X
+        ``(K, n_axes)`` positions.
+    names
+        Axis column names.
+    rest
+        ``(K,)`` rest flags from a ``rest`` column, or None.
+    path
+        The file.
+    Tsu
+        The command period [s]: ``period`` if given, else the file's first time step, rounded
+        to the nearest multiple of ``Ts``.
+    """
+
+    t: np.ndarray
+    X: np.ndarray
+    names: list[str]
+    rest: np.ndarray | None
+    path: Path
+    Tsu: float
+
+
+def read_points(
+    path: str | Path,
+    period: float | None = None,
+    servo_period: float = 125e-6,
+    *,
+    rel_tol: float = 1e-6,
+) -> PointsFile:
+    """Read and validate a points CSV (uniform period, >= 2 points, ``Tsu/Ts`` an integer).
+
+    ``period`` (``Tsu``) defaults to the file's first time step; ``rel_tol`` is the allowed
+    deviation of each step from ``Tsu``, relative to ``Tsu``.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read the points file: {exc.strerror}", path=p) from None
+    rows = [(i + 1, r) for i, r in enumerate(csv.reader(io.StringIO(text)))]
+    rows = [(ln, r) for ln, r in rows if r and "".join(r).strip() and not r[0].startswith("#")]
+    if not rows:
+        raise InputError("the file is empty", path=p, line=1, hint="write a header row first")
+    hline, header = rows[0]
+    header = [h.strip() for h in header]
+    if len(header) < 2:
+        raise InputError(
+            "missing columns: need a time column and at least one position column",
+            path=p,
+            line=hline,
+            column=2,
+            hint="header like 'time,joint1,joint2'",
+        )
+    for k, h in enumerate(header):
+        if not h:
+            raise InputError("empty column name", path=p, line=hline, column=k + 1)
+    if len(set(header)) != len(header):
+        raise InputError("duplicate column names", path=p, line=hline, hint=", ".join(header))
+    rest_col = header.index("rest") if "rest" in header[1:] else None
+    axes = [k for k in range(1, len(header)) if k != rest_col]
+    if not axes:
+        raise InputError(
+            "missing columns: no position column", path=p, line=hline, column=header[-1]
+        )
+    data = []
+    for ln, r in rows[1:]:
+        if len(r) < len(header):
+            raise InputError(
+                f"missing columns: {len(r)} fields, the header has {len(header)}",
+                path=p,
+                line=ln,
+                column=header[len(r)],
+            )
+        if len(r) > len(header):
+            raise InputError(
+                f"{len(r)} fields, the header has {len(header)}", path=p, line=ln, column=len(r)
+            )
+        vals = []
+        for k, field in enumerate(r):
+            try:
+                v = float(field)
+            except ValueError:
+                raise InputError(
+                    f"not a number: {field.strip()!r}", path=p, line=ln, column=header[k]
+                ) from None
+            if not math.isfinite(v):
+                raise InputError(
+                    f"{field.strip()} is not a finite value",
+                    path=p,
+                    line=ln,
+                    column=header[k],
+                    hint="fill the gap or cut the file there",
+                )
+            vals.append(v)
+        data.append((ln, vals))
+    if len(data) < 2:
+        raise InputError(
+            f"need at least 2 points, the file has {len(data)}",
+            path=p,
+            line=(data[-1][0] if data else hline),
+        )
+    A = np.array([v for _, v in data])
+    t = A[:, 0]
+    Tsu = float(t[1] - t[0]) if period is None else float(period)
+    if not Tsu > 0:
+        raise InputError(
+            "time must increase", path=p, line=data[1][0], column=header[0], hint="sort the rows"
+        )
+    for (ln, _), dt in zip(data[1:], np.diff(t), strict=True):
+        if abs(dt - Tsu) > rel_tol * Tsu:
+            raise InputError(
+                f"time step {dt:.9g} s differs from the command period {Tsu:.9g} s",
+                path=p,
+                line=ln,
+                column=header[0],
+                hint="points must be uniformly spaced by --period",
+            )
+    ratio = Tsu / servo_period
+    if abs(ratio - round(ratio)) > rel_tol * ratio or round(ratio) < 1:
+        raise InputError(
+            f"the command period {Tsu:.9g} s is not an integer multiple of the servo period "
+            f"{servo_period:.9g} s (ratio {ratio:.9g})",
+            path=p,
+            line=data[1][0],
+            column=header[0],
+            hint="resample the points or choose --servo-period so that Tsu/Ts is an integer",
+        )
+    Tsu = round(ratio) * servo_period
+    rest = None
+    if rest_col is not None:
+        rest = A[:, rest_col]
+        bad = np.nonzero((rest != 0) & (rest != 1))[0]
+        if bad.size:
+            raise InputError(
+                "rest flags must be 0 or 1", path=p, line=data[bad[0]][0], column="rest"
+            )
+        rest = rest.astype(bool)
+    return PointsFile(t, A[:, axes], [header[k] for k in axes], rest, p, Tsu)
+
+
+def format_trajectory(res: InterpResult, names: list[str], *, align: bool = False) -> str:
+    """CSV text: ``time`` then ``NAME, NAME_vel, NAME_acc`` per axis (exact round trip)."""
+    cols = ["time"]
+    for nm in names:
+        cols += [nm, f"{nm}_vel", f"{nm}_acc"]
+    t = res.t_aligned if align else res.t
+    M = np.empty((t.size, 1 + 3 * len(names)))
+    M[:, 0] = t
+    M[:, 1::3], M[:, 2::3], M[:, 3::3] = res.x, res.v, res.a
+    lines = [",".join(cols)]
+    lines += [",".join(repr(float(v)) for v in row) for row in M]  # shortest round trip
+    return "\n".join(lines) + "\n"
+
+
+def write_trajectory(
+    path: str | Path, res: InterpResult, names: list[str], *, align: bool = False
+) -> Path:
+    """Write :func:`format_trajectory` atomically (no half-written file on any error)."""
+    return atomic_write_text(path, format_trajectory(res, names, align=align))
