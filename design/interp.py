@@ -568,43 +568,30 @@ def interpolate(
         else np.broadcast_to(np.asarray(rest, dtype=float).reshape(K, -1), X.shape)
     )
     fs = build_stream(cfg, na)
-    n = cfg.n
-    smap = fs.sample.map(n, "serial")
-    jmap = fs.sample_jerk.map(n, "serial")
-    idx = ca.DM(np.arange(n, dtype=float)).T
-    state = fs.init(X[0])
-    xs, vs, as_, js = [], [], [], []
-
-    def play(st: ca.DM) -> None:
-        S_rep = ca.repmat(st, 1, n)
-        xo, vo, ao = smap(S_rep, idx)
-        xs.append(np.array(xo).T)
-        vs.append(np.array(vo).T)
-        as_.append(np.array(ao).T)
-        js.append(np.array(jmap(S_rep, idx)).T)
-
-    play(state)  # [0, Tsu): hold X(0)
-    for k in range(1, K):
-        state = fs.update(state, X[k], R[k], 0)
-        play(state)
-    for _ in range(2):  # end processing: two virtual points bring the output to rest
-        state = fs.update(state, X[-1], np.zeros(na), 1)
-        play(state)
-    # a third virtual point starts a segment at rest (all coefficients zero): the final
-    # sample and the hold are then exactly the last point, with v = a = 0
-    state = fs.update(state, X[-1], np.zeros(na), 1)
-    S_rep = ca.repmat(state, 1, hold + 1)
-    i_end = ca.DM.zeros(1, hold + 1)
-    hmap = fs.sample.map(hold + 1, "serial")
-    xo, vo, ao = hmap(S_rep, i_end)
-    xs.append(np.array(xo).T)
-    vs.append(np.array(vo).T)
-    as_.append(np.array(ao).T)
-    js.append(np.array(fs.sample_jerk.map(hold + 1, "serial")(S_rep, i_end)).T)
-    x = np.vstack(xs)
-    t = t0 + np.arange(x.shape[0]) * cfg.Ts
+    n, ns = cfg.n, fs.n_state
+    # updates: the K-1 points, two end updates that bring the output to rest, and a third
+    # that starts a segment at rest (all coefficients zero), so the final sample and the hold
+    # are exactly the last point with v = a = 0
+    U = K - 1 + 3
+    xin = np.vstack([X[1:], np.repeat(X[-1:], 3, axis=0)]).T  # (na, U)
+    rin = np.hstack([R[1:].T, np.zeros((na, 3))])
+    ein = np.r_[np.zeros(K - 1), np.ones(3)][None, :]
+    states = fs.update.mapaccum("interp_batch", U)(fs.init(X[0]), xin, rin, ein)
+    S = np.hstack([np.array(fs.init(X[0])), np.array(states)])  # (na, ns (U + 1))
+    # state k is S[:, k ns:(k + 1) ns]; as blocks (U + 1, na, ns)
+    blocks = np.transpose(S.reshape(na, U + 1, ns), (1, 0, 2))
+    # sample every segment state (the initial hold and the K+1 segments) at i = 0..n-1,
+    # then the final state at i = 0 for the hold
+    reps = [n] * U + [hold + 1]
+    idx = np.concatenate([np.arange(n, dtype=float)] * U + [np.zeros(hold + 1)])
+    S_rep = np.hstack([np.tile(blocks[k], (1, r)) for k, r in enumerate(reps)])
+    m = idx.size
+    xo, vo, ao = fs.sample.map(m, "serial")(S_rep, idx[None, :])
+    jo = fs.sample_jerk.map(m, "serial")(S_rep, idx[None, :])
+    x, v, a, j = (np.array(q).T for q in (xo, vo, ao, jo))
+    t = t0 + np.arange(m) * cfg.Ts
     pidx = np.array([0] + [(j + 2) * n for j in range(1, K)])
-    return InterpResult(t, x, np.vstack(vs), np.vstack(as_), np.vstack(js), pidx, cfg)
+    return InterpResult(t, x, v, a, j, pidx, cfg)
 
 
 def point_commands(

@@ -305,3 +305,22 @@ def test_config_validation():
     with pytest.raises(ValueError, match="at least 2"):
         interpolate([1.0])
     assert InterpConfig(Tsu=1e-3, Ts=1e-4).n == 10
+
+
+def test_batch_equals_step_by_step_stream():
+    # the batch (mapaccum + map) runs the same Functions as a servo would, one call at a time
+    X = np.array([[0.0, 1.0], [0.4, 1.0], [0.5, 0.7], [0.5, 0.2], [0.9, 0.2]])
+    rest = np.zeros_like(X)
+    rest[2, 0] = 1
+    res = interpolate(X, CFG, rest=rest, hold=3)
+    fs = build_stream(CFG, 2)
+    st = fs.init(X[0])
+    rows = [np.array(fs.sample(st, i)[0]).ravel() for i in range(CFG.n)]
+    for k in range(1, len(X) + 3):
+        end = 1 if k >= len(X) else 0
+        st = fs.update(st, X[min(k, len(X) - 1)], rest[min(k, len(X) - 1)], end)
+        count = CFG.n if k < len(X) + 2 else 4
+        rows += [
+            np.array(fs.sample(st, i if count == CFG.n else 0)[0]).ravel() for i in range(count)
+        ]
+    assert_allclose(res.x, np.array(rows), rtol=0, atol=0)  # identical arithmetic
