@@ -481,7 +481,7 @@ def read_log(entry: LogEntry) -> Log:
                     hint="a saturated drive does not apply the logged torque: reduce the "
                     "command or skip those rows",
                 )
-        _flat_top(path, sig, x, lines_arr, j)
+        _flat_top(path, sig, x, lines_arr, j, entry.kind)
     return Log(
         entry=entry,
         t=t,
@@ -494,26 +494,27 @@ def read_log(entry: LogEntry) -> Log:
     )
 
 
-def _flat_top(path: Path, sig: str, x: np.ndarray, lines: np.ndarray, col: int) -> None:
-    """Refuse a signal clipped at its extreme: >= 5 consecutive samples at max |x| > 0.
+def _flat_top(path: Path, sig: str, x: np.ndarray, lines: np.ndarray, col: int, kind: str) -> None:
+    """Refuse a torque clipped at its extreme, for kinds whose torque varies continuously.
 
-    Only the measured torque is tested (a commanded square wave is flat by design): a drive
-    that saturates holds its limit for several samples, while a measured torque with noise
-    touches its extreme once or twice. Quantized positions and
-    integer velocities sit on their extremes legitimately.
+    A sine-torque or position-control torque held at its largest magnitude for at least 10
+    samples and 5 % of the log is taken as clipped (a noise-free quantized sine sits on its
+    peak for about 1 % of a period). Step, square-wave and constant-speed torques are flat by
+    design; for them, declare the drive's ``limit`` on the column instead.
     """
-    if sig != "torque":
+    if sig != "torque" or kind not in ("sine_torque", "position_square_accel"):
         return
     peak = float(np.max(np.abs(x)))
     if peak == 0.0:
         return
     at = np.abs(x) >= peak * (1 - 1e-12)
+    need = max(10, int(0.05 * x.size))
     run, k0 = 0, 0
     for k, a in enumerate(at):
         run = run + 1 if a else 0
         if run == 1:
             k0 = k
-        if run >= 5 and np.ptp(x) > 0.05 * peak:
+        if run >= need:
             raise InputError(
                 f"signal {sig} looks saturated: {run} consecutive samples at its extreme "
                 f"{x[k0]:.4g} N m",

@@ -104,6 +104,7 @@ def coulomb_viscous_integral(
     tau: float = 0.01,
     speed_fraction: float = 0.5,
     n_points: int = 25,
+    slide_limit: float = 0.02,
 ) -> IntegralResult:
     """T_C and sigma_2 by least squares over windows of one square-wave-acceleration run.
 
@@ -145,6 +146,15 @@ def coulomb_viscous_integral(
     kb = k_pk
     while kb < len(t) - 1 and sv[kb + 1] >= thr:
         kb += 1
+    if abs(th[kb] - th[ka]) < slide_limit:
+        raise InputError(
+            f"position-control log without sliding: its fastest part moves only "
+            f"{abs(th[kb] - th[ka]):.3g} rad (presliding stays below {slide_limit:g} rad)",
+            path=log.path,
+            line=int(log.lines[ka]),
+            field="position",
+            hint="the integral method needs the motor to slide: raise the goal displacement",
+        )
     if kb - ka < 10:
         raise InputError(
             f"the sliding part of the run has only {kb - ka + 1} samples",
@@ -218,9 +228,9 @@ class BreakAwayResult:
     approximation: str = (
         "break-away is the first sample where the causally filtered (Eq. 4.27) velocity "
         "exceeds v_b = max(5 encoder counts per sample, 5 % of the run's peak speed); T_S is "
-        "the largest friction torque T - K_C theta (torque smoothed by Eqs. 4.27-4.29 with "
-        "tau = 3 samples) up to that sample; the inertia torque J_m dv/dt before break-away "
-        "is neglected."
+        "the largest friction torque T - K_C theta (torque smoothed by the causal pass of Eq. "
+        "4.27 with tau = 3 samples) up to that sample; the inertia torque J_m dv/dt before "
+        "break-away is neglected."
     )
 
 
@@ -243,7 +253,8 @@ def static_breakaway(log: Log, *, tau: float = 0.01) -> BreakAwayResult:
             hint="the run must start at rest and then slide",
         )
     kb = int(over[0])
-    fr = fb_average(tq, dt, 3 * dt) - rig.K_C * th
+    # causal smoothing: an acausal pass would pull the peak down with the drop after it
+    fr = forward_pass(tq, dt, 3 * dt) - rig.K_C * th
     ts = float(np.max(s * fr[: kb + 1]))
     return BreakAwayResult(str(log.path), ts, float(t[kb]), float(vb))
 
