@@ -324,3 +324,14 @@ def test_batch_equals_step_by_step_stream():
             np.array(fs.sample(st, i if count == CFG.n else 0)[0]).ravel() for i in range(count)
         ]
     assert_allclose(res.x, np.array(rows), rtol=0, atol=0)  # identical arithmetic
+
+
+def test_ramp_between_rest_times_exact_away_from_its_ends():
+    X = 1e-3 * np.r_[0.0, 0.0, np.arange(11.0), 10.0, 10.0]
+    res = interpolate(X, CFG)  # rest rule on: both held ends are rest points
+    ta = res.t_aligned / CFG.Tsu
+    line = 1e-3 * (ta - 2)
+    mid = (ta >= 3) & (ta <= 11)
+    assert np.max(np.abs(res.x[mid, 0] - line[mid])) < 1e-16 * 100  # rounding of 1e-2 m
+    assert np.max(res.x[:, 0]) <= 1e-2  # no overshoot of the held goal
+    assert np.min(res.x[:, 0]) >= 0.0  # nor below the held start

@@ -100,3 +100,19 @@ def test_ptc_prints_and_plots(tmp_path, capsys):
     assert "K1 = 35531" in out and "120%" in out
     for name in ("ptc_successive", "ptc_spline-not-a-knot", "ptc_spline-clamped", "ptc_error"):
         assert (tmp_path / f"{name}.png").exists()
+
+
+def test_file_with_ptc_uses_its_first_axis(tmp_path, capsys):
+    rows = [f"{0.002 * k:.3f},{min(max(k - 3, 0), 10) * 1e-3},0" for k in range(20)]
+    src = _write(tmp_path / "move.csv", rows)
+    assert main(["interp", str(src), "--ptc"]) == 0
+    out = capsys.readouterr().out
+    assert "perfect tracking control" in out and "ZOH-matched" in out
+
+
+def test_example_files_run(tmp_path):
+    from pathlib import Path
+
+    ex = Path(__file__).resolve().parents[1] / "examples" / "interp"
+    for f in sorted(ex.glob("*.csv")):
+        assert main(["interp", str(f), "--out", str(tmp_path / f.name)]) == 0, f

@@ -176,28 +176,48 @@ def _policies() -> list[Row]:
             + ", ".join(f"{j:.1e}" for j in jumps1[:3]),
         ),
     ]
-    cfg = replace(CFG, auto_rest=False)
-    for kind, P in (("ramp", np.arange(12.0)), ("parabola", np.arange(12.0) ** 2)):
-        r = interpolate(1e-3 * P, cfg)
-        ta = r.t_aligned / cfg.Tsu
-        exact = 1e-3 * (ta if kind == "ramp" else ta**2)
-        mid = (ta >= 2) & (ta <= 10)
-        rows.append(
-            compare(
-                f"interp.{kind}-exact",
-                "Sec. 2.4.1, Fig. 2.7",
-                f"On a {kind} the interpolation is the {kind} itself away from its ends "
-                f"(max error between X(2) and X(K-2)) [m].",
-                expected=0.0,
-                value=float(np.max(np.abs(r.x[mid, 0] - exact[mid]))),
-                rtol=0.0,
-                atol=1e-14,
-                detail="Eqs. 2.2-2.3 are exact for polynomials of degree <= 2 (tolerance: "
-                "rounding of positions up to 0.1 m); near the ends "
-                "the start and end processing differ from it (max "
-                f"{np.max(np.abs(r.x[~mid, 0] - exact[~mid])):.2e} m)",
-            )
+    # a ramp between rest times (0 held on X(0..2), ramp 1..10 mm, 10 mm held), rest rule on
+    ramp = 1e-3 * np.r_[0.0, 0.0, np.arange(11.0), 10.0, 10.0]
+    r = interpolate(ramp, CFG)
+    ta = r.t_aligned / CFG.Tsu  # the output passes X(j) at ta = j
+    mid = (ta >= 3) & (ta <= 11)  # between the second and the second-to-last ramp points
+    line = 1e-3 * (ta - 2)
+    off = float(np.max(np.abs(r.x[~mid, 0] - np.clip(line, 0, 1e-2)[~mid])))
+    rows.append(
+        compare(
+            "interp.ramp-exact",
+            "Sec. 2.4.1, Figs. 2.7-2.9",
+            "On a ramp between rest times the interpolation is the ramp itself away from its "
+            "ends (max error from the second to the second-to-last ramp point) [m].",
+            expected=0.0,
+            value=float(np.max(np.abs(r.x[mid, 0] - line[mid]))),
+            rtol=0.0,
+            atol=1e-15,
+            detail="Eqs. 2.2-2.3 are exact on a line; the segments into and out of the rest "
+            f"differ from the ramp-and-hold by up to {off:.2e} m",
         )
+    )
+    cfg = replace(CFG, auto_rest=False)
+    P = 1e-3 * np.arange(12.0) ** 2
+    r = interpolate(P, cfg)
+    ta = r.t_aligned / cfg.Tsu
+    mid = (ta >= 2) & (ta <= 10)
+    exact = 1e-3 * ta**2
+    rows.append(
+        compare(
+            "interp.parabola-exact",
+            "Sec. 2.4.1, Fig. 2.7",
+            "On a parabola (uniformly accelerated motion) the interpolation is the parabola "
+            "itself away from its ends (max error between X(2) and X(K-2)) [m].",
+            expected=0.0,
+            value=float(np.max(np.abs(r.x[mid, 0] - exact[mid]))),
+            rtol=0.0,
+            atol=1e-14,
+            detail="Eqs. 2.2-2.3 are exact for polynomials of degree <= 2 (tolerance: rounding "
+            "of positions up to 0.1 m); near the ends the start and end processing differ "
+            f"from it (max {np.max(np.abs(r.x[~mid, 0] - exact[~mid])):.2e} m)",
+        )
+    )
     return rows
 
 
