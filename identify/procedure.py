@@ -117,7 +117,8 @@ def coulomb_viscous_integral(
 
     one linear equation in (T_C, sigma_2). ``n_points`` grid points give up to
     n(n-1)/2 windows (those shorter than a tenth of the segment are dropped). The velocity is
-    the backward difference of the position filtered by Eqs. 4.27-4.29 with ``tau``.
+    the backward difference of the position filtered by Eqs. 4.27-4.29 with ``tau``. A run
+    whose fastest part moves less than ``slide_limit`` never left presliding and is refused.
     """
     _need_fixed(log, "the integral method")
     rig = log.entry.rig
