@@ -74,12 +74,6 @@ __all__ = [
 # --- symbolic derivation ---------------------------------------------------------------------
 
 
-def _coeffs(expr: ca.SX, t: ca.SX) -> list[ca.SX]:
-    """Polynomial coefficients of ``expr`` in ``t``, lowest degree first (CasADi SX)."""
-    c = ca.poly_coeff(expr, t)
-    return [c[i] for i in reversed(range(c.numel()))]
-
-
 def _integ(c: list) -> list:
     """Coefficients of ``int_0^t p`` (lowest first), exactly, term by term (SX or Fraction)."""
     return [0 * c[0]] + [ci / (i + 1) for i, ci in enumerate(c)]
@@ -94,10 +88,6 @@ def _poly(c: list, t):
     for ci in reversed(c):
         out = out * t + ci
     return out
-
-
-def _num(expr: ca.SX) -> float:
-    return float(ca.evalf(expr))
 
 
 def _basic_coeffs(N: int, T):
@@ -349,7 +339,10 @@ class StreamFunctions:
     update
         ``update(state, x[n_axes], rest[n_axes], end) -> state``: a point arrived (``end = 0``)
         or the stream has ended (``end = 1``, ``x`` ignored). ``rest`` flags the arriving
-        point as in rest time (the thesis's known-in-advance rule; 0 or 1).
+        point as in rest time (the thesis's known-in-advance rule; 0 or 1). Call it once per
+        command period; after the end keep calling it with ``end = 1``: the first such call
+        completes the last segment, the second brings the output to rest on the last point,
+        and from the third on the state holds it exactly (all coefficients zero).
     sample
         ``sample(state, i) -> (x, v, a)``: commands at servo sample ``i`` (0..n-1, may be
         fractional) of the segment the last update started.
