@@ -284,3 +284,39 @@ def _refused_manifest(man, tmp_path, capsys):
     assert not out.exists()
     assert "error" in capsys.readouterr().err
     return exc.value
+
+
+def test_constant_speed_without_motion(tmp_path, capsys):
+    rows = _sine_rows()
+    for r in rows:
+        r[1] = "7"  # the encoder never moves: no velocity to put on the map
+    fmt = DRIVE
+    man = _write(tmp_path, rows, kind="constant_speed", fmt=fmt)
+    with pytest.raises(InputError, match="constant"):
+        _read(man)  # a constant position is refused when read
+    assert main(["identify", str(man), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert not (tmp_path / "o").exists()
+
+
+def test_step_log_without_a_step(tmp_path):
+    from servoforge.identify.procedure import sigma1_step
+
+    man = _write(tmp_path, _sine_rows(), kind="step_torque")
+    (lg,) = _read(man)
+    with pytest.raises(InputError, match="no torque step") as exc:
+        sigma1_step(lg, sigma2=3.79e-4)
+    assert exc.value.path == lg.path and exc.value.hint
+
+
+def test_step_without_a_sigma2_source(tmp_path, capsys):
+    # Eq. 4.36 needs sigma_2 from step (1) or (2): a manifest of step logs alone is refused
+    man = _write(tmp_path, _sine_rows(), kind="step_torque")
+    assert main(["identify", str(man), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "sigma_2" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_counts_without_encoder_resolution(tmp_path, capsys):
+    man = _write(tmp_path, _sine_rows())
+    man.write_text(man.read_text().replace("counts_per_rev = 65536\n", ""))
+    _refused(man, tmp_path, capsys, line=1, column=2, words=("counts_per_rev",))
