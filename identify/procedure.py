@@ -501,6 +501,15 @@ def sigma1_step(log: Log, *, sigma2: float) -> StepResult:
             hint="log a few samples before the step",
         )
     k_on = int(on[0])
+    if float(np.std(tq[k_on:])) > 0.25 * abs(jump):
+        raise InputError(
+            "no torque step found: after its first crossing the torque does not stay at a "
+            f"level (spread {np.std(tq[k_on:]):.3g} N m against a jump of {abs(jump):.3g} N m)",
+            path=log.path,
+            line=int(log.lines[k_on]),
+            field="torque",
+            hint="a step_torque log holds one constant torque after the step",
+        )
     t_s = float(t[k_on] - 0.5 * log.dt)  # the step happened within the sample period before
     amp = float(np.mean(tq[k_on:]) - base)
     th0 = float(np.mean(th[:k_on]))

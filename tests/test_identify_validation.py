@@ -301,7 +301,7 @@ def test_constant_speed_without_motion(tmp_path, capsys):
 def test_step_log_without_a_step(tmp_path):
     from servoforge.identify.procedure import sigma1_step
 
-    man = _write(tmp_path, _sine_rows(), kind="step_torque")
+    man = _write(tmp_path, _sine_rows(n=1000), kind="step_torque")  # two periods of a sine
     (lg,) = _read(man)
     with pytest.raises(InputError, match="no torque step") as exc:
         sigma1_step(lg, sigma2=3.79e-4)
