@@ -41,8 +41,14 @@ def _stribeck(res: ProcedureResult, out: Path) -> list[Path]:
             ax.plot(d.speeds * 30 / math.pi, d.torques * 1e3, "o", color=col, ms=4, label=name)
             s = np.linspace(0, d.speeds.max() * 1.02, 400)
             y = stribeck_magnitude(s, d.Tc, d.Ts - d.Tc, d.vs, d.sigma2)
+            tag = "" if d.vs_identified else ", v_s not identifiable"
             ax.plot(
-                s * 30 / math.pi, y * 1e3, "-", color=col, lw=1.2, label=f"Eq. 4.3 fit ({name})"
+                s * 30 / math.pi,
+                y * 1e3,
+                "-",
+                color=col,
+                lw=1.2,
+                label=f"Eq. 4.3 fit ({name}{tag})",
             )
             ax.axvline(d.vs * 30 / math.pi, color=col, ls=":", lw=1)
             if d.min_speed_fit is not None:

@@ -270,12 +270,20 @@ def _parameters(res: ProcedureResult) -> ParameterSet:
         p = rig.params()
         if p is not None:
             sections["rig" if len(rigs) == 1 else _section_name("rig", name)] = p
+    flags = [
+        f"{_section_name('classical', label)} v{'>' if d.direction > 0 else '<'}0: {n}"
+        for label, fit in res.maps.items()
+        for d in (fit.pos, fit.neg)
+        if d is not None
+        for n in d.notes
+    ]
     meta = {
         "name": f"{res.manifest.name}-identified",
         "title": f"Identified by servoforge identify --method procedure from {res.manifest.name}",
         "sources": [f"manifest {res.manifest.path.name}: {len(res.logs)} logs"],
         "assumptions": [
-            "Sec. 4.3.4 procedure, step by step; see report.json for each step's approximation"
+            "Sec. 4.3.4 procedure, step by step; see report.json for each step's approximation",
+            *flags,
         ],
     }
     return ParameterSet(sections, meta)
