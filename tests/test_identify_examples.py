@@ -154,9 +154,22 @@ def test_bundled_virtual_data_is_what_the_rig_writes(tmp_path):
         p.relative_to(VIRTUAL.parent) for p in VIRTUAL.parent.rglob("*") if p.is_file()
     )
     assert mine == shipped
+    diff = total = 0
     for rel in mine:
-        # deterministic: seeded noise, CVODES with fixed tolerances (byte equality)
-        assert (out / rel).read_bytes() == (VIRTUAL.parent / rel).read_bytes(), rel
+        a, b = (out / rel).read_bytes(), (VIRTUAL.parent / rel).read_bytes()
+        if rel.suffix != ".csv":
+            assert a == b, rel  # manifest, truth, README: exactly what the code writes
+            continue
+        x = np.loadtxt((out / rel), delimiter=";", skiprows=8)
+        y = np.loadtxt((VIRTUAL.parent / rel), delimiter=";", skiprows=8)
+        assert x.shape == y.shape, rel
+        # seeded noise and CVODES at fixed tolerances: identical here; on another platform a
+        # last-bit difference may move a value across a rounding edge, by one count or 0.1 %
+        np.testing.assert_allclose(x[:, 0], y[:, 0], rtol=0, atol=1e-9)
+        assert np.max(np.abs(x[:, 1:] - y[:, 1:]) - [1.0, 0.1]) <= 1e-9, rel
+        diff += int(np.count_nonzero(x != y))
+        total += x.size
+    assert diff <= 1e-3 * total
 
 
 def test_simulate_rig_refuses_a_preset_without_encoder_and_writes_nothing(tmp_path, capsys):
