@@ -297,9 +297,11 @@ class HysteresisResult:
     approximation: str = (
         "Eq. 4.32: sigma_0 ~ T/theta from the extreme displacements, "
         "sigma_0 = 2 T0 / (theta_max - theta_min): neglects the spring K_C theta (also shown "
-        "corrected), the velocity terms, and z != theta (the |v| term of Eq. 4.5 lets z lag "
-        "theta as T0 approaches T_S). The secant of T = sigma_0(z) z at z = theta_pp/2 is "
-        "sigma_0(z) itself, so these points fit Eq. 4.33 directly."
+        "corrected), the velocity terms (the bristle damping sigma_1 dz/dt is omega sigma_1 / "
+        "sigma_0 of the stiffness term: 0.12 to 0.37 for axis B at 2 Hz), and z != theta (the "
+        "|v| term of Eq. 4.5 lets z lag theta as T0 approaches T_S). The secant of "
+        "T = sigma_0(z) z at z = theta_pp/2 is sigma_0(z) itself, so these points fit Eq. 4.33 "
+        "directly."
     )
 
 

@@ -298,8 +298,9 @@ _WHY = {
     "vs": "least squares on the constant-speed map (free link)",
     "sigma1": "second-order fit with sigma_0 constant and z = theta (Eq. 4.10); sigma_2 from "
     "step (1)",
-    "k1": "the hysteresis secants use theta for z; near T_S z lags theta (the |v| term of "
-    "Eq. 4.5), so the largest amplitudes read low and pull k1 down",
+    "k1": "the hysteresis secants take theta for z and neglect sigma_1 dz/dt; near T_S z lags "
+    "theta (the |v| term of Eq. 4.5) and the loops widen, so the largest stiction amplitude "
+    "reads low and pulls k1 down",
     "k2": "see k1",
     "k3": "see k1",
 }
