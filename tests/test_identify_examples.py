@@ -196,3 +196,27 @@ def test_procedure_progress_is_printed(capsys):
     msgs = []
     run_procedure(load_manifest(VIRTUAL), progress=msgs.append)
     assert any("reading logs" in m for m in msgs) and any("step response" in m for m in msgs)
+
+
+def test_virtual_rig_with_constant_sigma0(tmp_path):
+    from servoforge.identify.virtual_rig import write_rig_dataset
+    from servoforge.models.params import LuGreParams
+    from servoforge.models.paramset import load_preset
+
+    ps = load_preset("axis-b")
+    f = ps.friction
+    const = LuGreParams(Tc=f.Tc, Ts=f.Ts, sigma2=f.sigma2, vs=f.vs, sigma1=f.sigma1, sigma0=5.0)
+    out = write_rig_dataset(ps.replace(friction=const), tmp_path / "c")
+    truth = load_parameter_file(out / "truth.toml").friction
+    assert truth.sigma0 == 5.0 and not truth.deflection_dependent
+    res = run_procedure(load_manifest(out / "manifest.toml"))
+    small = [h for h in res.hysteresis if 0.04 < h.T0 / 0.095 < 0.09]  # the 5 % and 8 % tests
+    assert len(small) == 2
+    for h in small:
+        # one encoder count over a loop of 20-32 counts (<= 5 %), the z-lag factor
+        # u/artanh(u) with u = T0/T_S (<= 4 %) and the damping |1 + j w sigma_1/sigma_0| (+1 %)
+        assert h.sigma0_spring == pytest.approx(5.0, rel=0.06)
+    # and the secants fall with amplitude although sigma_0 is constant (check row
+    # identify.virtual-constant-sigma0)
+    s = [h.sigma0_spring for h in res.hysteresis if not h.sliding]
+    assert s[-1] < 0.8 * s[0]

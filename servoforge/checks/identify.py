@@ -24,6 +24,7 @@ from ..identify.procedure import TABLE_4_6, fit_sigma0_z, sigma0_z
 from ..identify.report import THESIS_K, run_procedure
 from ..identify.stribeck import min_friction_speed
 from ..identify.virtual_rig import write_rig_dataset
+from ..models.params import LuGreParams
 from ..models.paramset import load_preset
 from . import Row, compare, note, register
 
@@ -157,13 +158,20 @@ def _vs_and_filter() -> list[Row]:
     "identify.virtual-sigma1",
     "identify.virtual-Ts-breakaway",
     "identify.virtual-sigma0z",
+    "identify.virtual-constant-sigma0",
 )
 def _virtual() -> list[Row]:
     ps = load_preset("axis-b")
     truth = ps.friction
+    const = LuGreParams(
+        Tc=truth.Tc, Ts=truth.Ts, sigma2=truth.sigma2, vs=truth.vs, sigma1=truth.sigma1, sigma0=5.0
+    )
     with tempfile.TemporaryDirectory() as tmp:
         out = write_rig_dataset(ps, Path(tmp) / "rig")
         res = run_procedure(load_manifest(out / "manifest.toml"))
+        out_c = write_rig_dataset(ps.replace(friction=const), Path(tmp) / "const")
+        res_c = run_procedure(load_manifest(out_c / "manifest.toml"))
+    secants = [(h.T0 / 0.095 * 100, h.sigma0_spring) for h in res_c.hysteresis if not h.sliding]
     est = res.params.friction
     fit = res.maps["free"]
     ts_map = 0.5 * (fit.pos.Ts + fit.neg.Ts)
@@ -228,5 +236,15 @@ def _virtual() -> list[Row]:
             ),
             detail="sigma_0 = 2 T0/theta_pp takes theta for z; near T_S z lags theta (the |v| "
             "term of Eq. 4.5), so the largest stiction amplitude reads low and pulls k1 down",
+        ),
+        note(
+            "identify.virtual-constant-sigma0",
+            ref + " (3), Table 4.6",
+            "sigma_0 is not a constant value (Table 4.6 falls with T0)",
+            value=", ".join(f"{p:.0f} %: {v:.2f}" for p, v in secants),
+            detail="Eq. 4.32 applied to a virtual rig with a CONSTANT sigma_0 = 5 N m/rad: the "
+            "secants fall with the amplitude by themselves (z lags theta, sigma_1 dz/dt widens "
+            "the loop), so part of Table 4.6's fall (9.5 to 2.06) is the method's, not the "
+            "bristles'.",
         ),
     ]
