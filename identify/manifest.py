@@ -362,6 +362,13 @@ def _parse_format(ctx: _Ctx, name: str, table: Any) -> LogFormat:
         if not isinstance(ign, list) or not all(isinstance(x, str) for x in ign):
             raise ctx.err("ignore_columns is a list of header names", where="ignore_columns")
         kw["ignore_columns"] = tuple(ign)
+    if kw.get("decimal", ".") == kw.get("delimiter", ","):
+        raise ctx.err(
+            "the decimal separator cannot also be the delimiter",
+            where="decimal",
+            field=f"{fname}.decimal",
+            hint='a decimal comma needs delimiter = ";" or "\t"',
+        )
     cols = table.get("columns")
     if not isinstance(cols, Mapping) or not cols:
         raise ctx.err(

@@ -407,7 +407,7 @@ def write_rig_dataset(
         )
     exps = [e for e in experiments(settings) if only is None or e.kind in only]
     rng = np.random.default_rng(settings.seed)
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, marker="truth.toml") as tmp:
         for k, exp in enumerate(exps, start=1):
             if progress:
                 progress(f"[{k}/{len(exps)}] {exp.kind}: {exp.name}")

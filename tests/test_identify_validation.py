@@ -320,3 +320,25 @@ def test_counts_without_encoder_resolution(tmp_path, capsys):
     man = _write(tmp_path, _sine_rows())
     man.write_text(man.read_text().replace("counts_per_rev = 65536\n", ""))
     _refused(man, tmp_path, capsys, line=1, column=2, words=("counts_per_rev",))
+
+
+def test_out_directory_with_unrelated_files_is_not_replaced(tmp_path, capsys):
+    man = _write(tmp_path, _sine_rows())
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("precious")
+    assert main(["identify", str(man), "--out", str(out), "--quiet"]) == 2
+    assert "not a previous result set" in capsys.readouterr().err
+    assert (out / "thesis.tex").read_text() == "precious"
+    assert main(["simulate", "rig", "--out", str(out), "--quiet"]) == 2
+    assert (out / "thesis.tex").read_text() == "precious"
+
+
+def test_decimal_comma_needs_another_delimiter(tmp_path, capsys):
+    man = _write(
+        tmp_path,
+        _sine_rows(),
+        fmt=DRIVE.replace('delimiter = ";"', 'delimiter = ","\ndecimal = ","'),
+    )
+    err = _refused_manifest(man, tmp_path, capsys)
+    assert "decimal separator" in str(err)

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     manifest = load_manifest(args.manifest)
     res = run_procedure(manifest, progress=progress)
     lines = summary_lines(res)
-    with atomic_dir(args.out) as tmp:
+    with atomic_dir(args.out, marker="report.json") as tmp:
         if res.params is not None:
             res.params.write(tmp / "params.toml")
         atomic_write_text(tmp / "report.json", json.dumps(res.report(), indent=1) + "\n")
