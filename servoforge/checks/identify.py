@@ -15,6 +15,7 @@ import math
 import tempfile
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
@@ -24,6 +25,7 @@ from ..identify.procedure import TABLE_4_6, fit_sigma0_z, sigma0_z
 from ..identify.report import THESIS_K, run_procedure
 from ..identify.stribeck import min_friction_speed
 from ..identify.virtual_rig import write_rig_dataset
+from ..models.friction import friction_vector, lugre_function
 from ..models.params import LuGreParams
 from ..models.paramset import load_preset
 from . import Row, compare, note, register
@@ -100,6 +102,39 @@ def _stiction_damping() -> list[Row]:
             "inertia that large is implausible even with the harmonic drive's wave generator), "
             f"or sigma_1 {f.sigma1 / s1_max:.0f} times smaller.",
         ),
+    ]
+
+
+@register("identify.lugre-passivity")
+def _passivity() -> list[Row]:
+    ps = load_preset("axis-b")
+    f = ps.friction
+    p = friction_vector(f)
+    lugre = lugre_function()
+    z, v = ca.SX.sym("z"), ca.SX.sym("v")
+    _, t_fr = lugre(z, v, p)
+    # damping seen by fast motion: dT_fr/dv with the bristle state frozen
+    damp = ca.Function("d", [z, v], [ca.jacobian(t_fr, v)])
+    vs = f.vs
+    level = f.Tc + (f.Ts - f.Tc) * math.exp(-1.0)  # S(v_s)
+    z_ss = brentq(lambda zz: f.sigma0_at(zz) * zz - level, 0.0, 1.0)  # sigma_0(z) z = S(v)
+    d = float(damp(z_ss, vs))
+    ds = -(f.Ts - f.Tc) * 2 * vs / vs**2 * math.exp(-1.0)  # S'(v_s)
+    closed = f.sigma1 * vs * ds / level + f.sigma2
+    return [
+        note(
+            "identify.lugre-passivity",
+            "Eqs. 4.4-4.6, Sec. 4.3.4 (4)",
+            "LuGre with the identified sigma_1 = 0.06 is a dissipative friction model",
+            value=f"dT_fr/dv = {d:.3g} N m s/rad at v = v_s (z frozen)",
+            detail="linearized about steady sliding at v_s, the friction's damping against "
+            "motion faster than the bristle relaxation (rate v sigma_0/S(v)) is sigma_1 v S'(v)"
+            f"/S(v) + sigma_2 (CasADi jacobian at the steady z; closed form {closed:.6g}): "
+            "negative, so a velocity or "
+            "position loop softer than that limit-cycles near v_s. The virtual rig's loops are "
+            "stiffer for this reason; a velocity-dependent sigma_1 (Canudas de Wit et al.) "
+            "would avoid it.",
+        )
     ]
 
 
