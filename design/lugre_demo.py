@@ -26,6 +26,7 @@ from ..models.friction import (
     friction_vector,
     lugre_function,
     lugre_steady_state_function,
+    stiction_step_response,
     stribeck_function,
 )
 from ..models.integrate import integrate_ode
@@ -250,14 +251,8 @@ class StictionStep:
 
 
 def _second_order_step(t, gain, omega, zeta):
-    """Unit-gain step response of omega^2/(s^2 + 2 zeta omega s + omega^2), times gain."""
-    if zeta < 1.0:
-        wd = omega * math.sqrt(1.0 - zeta**2)
-        e = np.exp(-zeta * omega * t)
-        return gain * (1.0 - e * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t)))
-    r = omega * math.sqrt(max(zeta**2 - 1.0, 1e-12))
-    s1, s2 = -zeta * omega + r, -zeta * omega - r
-    return gain * (1.0 + (s2 * np.exp(s1 * t) - s1 * np.exp(s2 * t)) / (s1 - s2))
+    """Step response with static ``gain``, natural frequency ``omega`` and damping ``zeta``."""
+    return stiction_step_response(t, gain * omega**2, 1.0, 2.0 * zeta * omega, omega**2)
 
 
 def stiction_step(fric: LuGreParams, rig: RigParams, *, step: float = 0.01) -> StictionStep:

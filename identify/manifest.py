@@ -53,6 +53,7 @@ from typing import Any
 
 from ..models.errors import InputError
 from ..models.params import RigParams
+from ..models.paramset import read_user_text
 
 __all__ = [
     "KINDS",
@@ -444,12 +445,7 @@ def load_manifest(path: str | Path) -> Manifest:
         exist, patterns that match nothing, or a file listed twice.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("manifest not found", path=p, hint="check the path") from None
-    except UnicodeDecodeError as err:
-        raise InputError(f"manifest is not UTF-8 text ({err.reason})", path=p) from None
+    text = read_user_text(p, what="manifest")
     ctx = _Ctx(p, text)
     try:
         data = tomllib.loads(text)

@@ -35,6 +35,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..models.errors import InputError
+from ..models.friction import stiction_step_response as step_response
 from .filters import backward_difference, fb_average, forward_pass
 from .logs import Log
 from .stribeck import MapPoint, StribeckFit, fit_stribeck, map_point
@@ -445,19 +446,6 @@ def fit_sigma0_z(z, s0) -> Sigma0Fit:
 
 
 # -- step 5: sigma_1 from the step response ------------------------------------------------
-def step_response(t, amp: float, J: float, c: float, k: float) -> np.ndarray:
-    """Response of J x'' + c x' + k x = amp H(t), x(0) = x'(0) = 0 (any damping), t >= 0."""
-    t = np.clip(np.asarray(t, dtype=float), 0.0, None)
-    disc = complex(c * c - 4 * J * k)
-    r1 = (-c + np.sqrt(disc)) / (2 * J)
-    r2 = (-c - np.sqrt(disc)) / (2 * J)
-    if abs(r1 - r2) < 1e-9 * abs(r1):
-        r2 = r1 * (1 + 1e-7)  # critical damping: the limit, numerically
-    with np.errstate(over="ignore", invalid="ignore"):
-        h = 1 + (r2 * np.exp(r1 * t) - r1 * np.exp(r2 * t)) / (r1 - r2)
-    return amp / k * np.real(h)
-
-
 @dataclass
 class StepResult:
     """sigma_1 (and the response's sigma_0, zeta, omega) from one step-torque log."""

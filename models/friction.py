@@ -48,6 +48,7 @@ __all__ = [
     "lugre_function",
     "lugre_steady_state_function",
     "karnopp_function",
+    "stiction_step_response",
 ]
 
 FRICTION_P: tuple[str, ...] = (
@@ -232,3 +233,20 @@ def karnopp_function(*, slip: str = "stribeck") -> ca.Function:
         ["v", "T_ext", "p", "dv"],
         ["T_fr"],
     )
+
+
+def stiction_step_response(t, amp: float, J: float, c: float, k: float) -> np.ndarray:
+    """Closed-form step response of the linearized stiction model, Eq. 4.10 / 4.34.
+
+    Solves J x'' + c x' + k x = amp H(t), x(0) = x'(0) = 0, for any damping, t >= 0
+    (c = sigma1 + sigma2, k = sigma0, plus K_C on the fixed-load rig). Numeric (numpy).
+    """
+    t = np.clip(np.asarray(t, dtype=float), 0.0, None)
+    disc = complex(c * c - 4 * J * k)
+    r1 = (-c + np.sqrt(disc)) / (2 * J)
+    r2 = (-c - np.sqrt(disc)) / (2 * J)
+    if abs(r1 - r2) < 1e-9 * abs(r1):
+        r2 = r1 * (1 + 1e-7)  # critical damping: the limit, numerically
+    with np.errstate(over="ignore", invalid="ignore"):
+        h = 1 + (r2 * np.exp(r1 * t) - r1 * np.exp(r2 * t)) / (r1 - r2)
+    return amp / k * np.real(h)

@@ -22,7 +22,7 @@ from typing import Any
 
 import tomli_w
 
-from .errors import ParameterError
+from .errors import InputError, ParameterError
 from .params import (
     ArmParams,
     GainParams,
@@ -41,6 +41,7 @@ __all__ = [
     "list_presets",
     "preset_path",
     "atomic_write_text",
+    "read_user_text",
     "section_kind",
 ]
 
@@ -207,12 +208,7 @@ def load_parameter_file(path: str | Path) -> ParameterSet:
         unknown, missing or out-of-range field.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ParameterError("file not found", path=p, hint="check the --params path") from None
-    except UnicodeDecodeError as err:
-        raise ParameterError(f"not UTF-8 text ({err.reason})", path=p) from None
+    text = read_user_text(p, what="file", hint="check the --params path", error=ParameterError)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -247,6 +243,31 @@ def preset_path(name: str) -> Path:
 def load_preset(name: str) -> ParameterSet:
     """Load a bundled preset by name (see ``servoforge presets``)."""
     return load_parameter_file(preset_path(name))
+
+
+def read_user_text(
+    path: str | Path,
+    *,
+    what: str = "file",
+    hint: str = "check the path",
+    error: type[InputError] = InputError,
+) -> str:
+    """Read a user-supplied UTF-8 text file, turning the usual failures into located errors.
+
+    Raises
+    ------
+    InputError
+        (or the subclass ``error``) if the file is missing or is not UTF-8 text.
+    """
+    p = Path(path)
+    try:
+        return p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{what} not found", path=p, hint=hint) from None
+    except IsADirectoryError:
+        raise error(f"{what} is a directory", path=p, hint=hint) from None
+    except UnicodeDecodeError as err:
+        raise error(f"{what} is not UTF-8 text ({err.reason})", path=p) from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
