@@ -9,11 +9,8 @@ from servoforge.checks import run_checks
 
 @pytest.fixture(scope="module")
 def rows():
-    return {
-        r.id: r
-        for r in run_checks("*")
-        if r.id in {"arm.eq3.17-theta_gL", "units.table4.7-KV", "pd.eq4.37-stiffness"}
-    }
+    ids = ("arm.eq3.17-theta_gL", "units.table4.7-KV", "pd.eq4.37-stiffness")
+    return {r.id: r for rid in ids for r in run_checks(rid) if r.id == rid}
 
 
 def test_theta_gl_is_an_erratum(rows):
