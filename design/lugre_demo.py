@@ -99,21 +99,31 @@ class SteadyCurve:
         return float(np.max(np.abs(self.printed - self.eq47) / np.abs(self.eq47)))
 
 
-def steady_curve(fric: LuGreParams, n: int = 31, lo: float = 0.1, hi: float = 100.0) -> SteadyCurve:
+def steady_curve(
+    fric: LuGreParams,
+    n: int = 31,
+    lo: float = 0.1,
+    hi: float = 100.0,
+    *,
+    both_directions: bool = False,
+) -> SteadyCurve:
     """Steady LuGre friction at ``n`` velocities from ``lo`` v_s to ``hi`` v_s (log spaced).
 
     Each point integrates dz/dt at fixed v for 40 relaxation times S(v) / (sigma0 |v|) of the
     bristle state (e^-40 of the initial transient is left), then reads the friction.
+    ``both_directions=True`` adds the same speeds negated (2n points, negative first).
     """
     lugre = lugre_function()
     p = friction_vector(fric)
     s0 = fric.sigma0_at(0.0)
     v = fric.vs * np.logspace(math.log10(lo), math.log10(hi), n)
+    if both_directions:
+        v = np.concatenate([-v[::-1], v])
     z, vv = ca.SX.sym("z"), ca.SX.sym("v")
     rhs = ca.Function("zdot", [z, vv], [lugre(z, vv, p)[0]])
-    out = np.empty(n)
+    out = np.empty(v.size)
     for i, vi in enumerate(v):
-        tau = fric.Ts / (s0 * vi)
+        tau = fric.Ts / (s0 * abs(vi))
         zs = integrate_ode(rhs, [0.0], [0.0, 40 * tau], u=float(vi), rtol=1e-11, atol=1e-15)
         out[i] = float(lugre(zs[-1, 0], vi, p)[1])
     eq47 = np.array(stribeck_function()(ca.DM(v).T, p)).ravel()

@@ -13,11 +13,14 @@ def rows():
     return {r.id: r for rid in ids for r in run_checks(rid) if r.id == rid}
 
 
-def test_theta_gl_is_an_erratum(rows):
+def test_theta_gl_is_a_reading_not_an_erratum(rows):
     r = rows["arm.eq3.17-theta_gL"]
-    assert r.verdict == "ERRATUM" and r.erratum.startswith("11")
-    assert r.value < 1e-12  # theta_aL reproduces Eq. 3.23 to rounding
-    assert "deviation" in r.printed
+    # Fig. 3.4 is lost: theta_gL = theta_aL is a reading, so the row is a NOTE
+    assert r.verdict == "NOTE" and r.erratum is None
+    assert "reading" in r.detail and "Table 3.1" not in r.detail + r.statement
+    # the model's G_L reproduces Eq. 3.23 to rounding; the literal reading does not
+    read, literal = (float(p.split(":")[1]) for p in r.value.split(";"))
+    assert read < 1e-12 and literal > 1.0
 
 
 def test_kv_unit_and_pd_stiffness(rows):

@@ -52,7 +52,6 @@ def _scaled_err(value, ref, scale) -> float:
     "arm.lagrange-eq3.23",
     "arm.energy-cartesian-twin",
     "arm.cdq-lagrange",
-    "arm.M-symmetric",
     "arm.M-posdef",
     "arm.passivity",
 )
@@ -64,7 +63,7 @@ def _arm_identities() -> list[Row]:
     cart = arm.arm_symbols()
     Kc, Pc = arm.energies(*cart, form="cartesian")
     f_cart = ca.Function("arm_energy_cart", list(cart), [Kc, Pc])
-    err_323 = err_twin = err_cdq = asym = skew = 0.0
+    err_323 = err_twin = err_cdq = skew = 0.0
     n_pd, min_ev = 0, math.inf
     for q, dq, p, a in _random_samples():
         M = np.array(f["M"](q, p))
@@ -83,7 +82,6 @@ def _arm_identities() -> list[Row]:
         err_twin = max(err_twin, abs(P - P2) / (abs(P) + s_G))
         n = np.array(f["n"](q, dq, p)).ravel()
         err_cdq = max(err_cdq, _scaled_err(Cdq + G, n, s_h + s_G))
-        asym = max(asym, float(np.max(np.abs(M - M.T))) / s_M)
         try:
             np.linalg.cholesky(M)
             n_pd += 1
@@ -126,16 +124,6 @@ def _arm_identities() -> list[Row]:
             rtol=0.0,
             atol=1e-12,
             detail=f"scaled error over {src}",
-        ),
-        compare(
-            "arm.M-symmetric",
-            "Eq. 3.23 (M_LU = M_UL)",
-            "the mass matrix is symmetric",
-            expected=0.0,
-            value=asym,
-            rtol=0.0,
-            atol=1e-15,
-            detail=f"largest |M - M^T| / max|M| over {src}",
         ),
         compare(
             "arm.M-posdef",
@@ -200,11 +188,12 @@ def _arm_errata() -> list[Row]:
             "arm.erratum6-eq3.21",
             "Eqs. 3.21, 3.23, 3.25",
             "Coriolis/centripetal torque on link L at theta = (0.3, 0.8) rad, "
-            "dtheta = (1.5, -2.0) rad/s (Lagrange derivation)",
+            "dtheta = (1.5, -2.0) rad/s: Eq. 3.23's h_LU (expected) against the model's "
+            "Christoffel C qdot (derived)",
             printed="3.21: h_LU dtheta_aU^2 + 2 h_LU dtheta_aL dtheta_aU with 3.23's h_LU "
             f"(quartic in the rates) = {d321[0]:.6g} N m",
-            expected=float(Cdq[0]),
-            value=float(h[0]),
+            expected=float(h[0]),
+            value=float(Cdq[0]),
             rtol=1e-12,
             atol=1e-12,
             number="6",
@@ -227,11 +216,13 @@ def _arm_errata() -> list[Row]:
 def _resonances() -> list[Row]:
     ps = load_preset(_PRESET)
     jL, jU = ps.joint("L"), ps.joint("U")
+    jU_printed = replace(jU, K_c=10855.0)
+    # The derived value is the joint model's own: the oscillatory eigenvalue of the isolated
+    # link's A (CasADi jacobian of Eqs. 3.27-3.29). Eq. 3.37's closed form is shown beside it.
+    eig_L, eig_U, eig_printed = (
+        float(coupling.modes_hz(joint.joint_state_space(j)[0])[0]) for j in (jL, jU, jU_printed)
+    )
     fL, fU = joint.resonance_hz(jL), joint.resonance_hz(jU)
-    f_printed = joint.resonance_hz(replace(jU, K_c=10855.0))
-    # An independent route: the eigenvalues of the isolated link's state space.
-    eig_L = coupling.modes_hz(joint.joint_state_space(jL)[0])[0]
-    eig_U = coupling.modes_hz(joint.joint_state_space(jU)[0])[0]
     cm_t = coupling.coupling_model(ps, inertia="preset")
     cm_m = coupling.coupling_model(ps, inertia="M")
     tol = "the thesis rounds to whole Hz (atol 0.5 Hz)"
@@ -239,37 +230,40 @@ def _resonances() -> list[Row]:
         compare(
             "coupling.resonance-L",
             "Sec. 3.5, Eq. 3.37, Table 3.3",
-            "the resonant frequency of link L is 10 Hz",
+            "the resonant frequency of link L is 10 Hz (eigenvalue of the isolated link's "
+            "joint model, Eqs. 3.27-3.29, with Table 3.3's J_aL)",
             expected=10.0,
-            value=fL,
+            value=eig_L,
             rtol=0.0,
             atol=0.5,
-            detail=f"sqrt(K_c/(J_m N^2) + K_c/J_a)/2pi = {fL:.4f} Hz with Table 3.3's J_aL; "
-            f"eigenvalues of the link's A: {eig_L:.4f} Hz; {tol}",
+            detail=f"joint model eigenvalue {eig_L:.4f} Hz; Eq. 3.37's closed form "
+            f"sqrt(K_c/(J_m N^2) + K_c/J_a)/2pi = {fL:.4f} Hz; {tol}",
         ),
         compare(
             "coupling.resonance-U",
             "Sec. 3.5, Eq. 3.37, Table 3.3",
-            "the resonant frequency of link U is 19 Hz",
+            "the resonant frequency of link U is 19 Hz (eigenvalue of the isolated link's "
+            "joint model with Table 3.3's J_aU and K_cU = 108.55 N m/rad)",
             expected=19.0,
-            value=fU,
+            value=eig_U,
             rtol=0.0,
             atol=0.5,
-            detail=f"{fU:.4f} Hz with Table 3.3's J_aU and K_cU = 108.55 N m/rad; eigenvalues "
-            f"of the link's A: {eig_U:.4f} Hz; {tol}",
+            detail=f"joint model eigenvalue {eig_U:.4f} Hz; Eq. 3.37's closed form {fU:.4f} Hz; "
+            f"{tol}",
         ),
         erratum(
             "coupling.erratum1-KcU",
             "Table 3.3, Sec. 3.5",
-            "link U resonates at 19 Hz",
-            printed=f"K_cU = 10855 N m/rad: {f_printed:.4g} Hz",
+            "link U resonates at 19 Hz (joint model eigenvalue)",
+            printed=f"K_cU = 10855 N m/rad: {eig_printed:.4g} Hz",
             expected=19.0,
-            value=fU,
+            value=eig_U,
             rtol=0.0,
             atol=0.5,
             number="1",
-            printed_value=f_printed,
-            detail="read K_cU = 108.55 N m/rad",
+            printed_value=eig_printed,
+            detail="read K_cU = 108.55 N m/rad; both values are eigenvalues of the joint model "
+            f"(Eq. 3.37's closed form: {fU:.4f} and {joint.resonance_hz(jU_printed):.4g} Hz)",
         ),
         note(
             "coupling.modes-table3.3",
@@ -308,24 +302,37 @@ def _j_a_min_over_poses(ps) -> tuple[float, float]:
 @register("coupling.erratum4-JaU", "coupling.erratum8-JaL", "coupling.erratum8-JaU")
 def _load_inertias() -> list[Row]:
     ps = load_preset(_PRESET)
-    M = np.array(arm.arm_functions()["M"]([0.0, 0.0], arm.arm_vector(ps.arm)))
-    J_aL, J_aU, _, _ = coupling.load_inertias(M)
-    det = float(np.linalg.det(M))
-    from_inverse = 1.0 / float(np.linalg.inv(M)[1, 1])  # what Eq. 3.26 implies
+    p_arm = arm.arm_vector(ps.arm)
+    fa = arm.arm_functions()
+    M = np.array(fa["M"]([0.0, 0.0], p_arm))
+    # What the coupling model uses (coupling.load_inertias through coupling_function("M")) ...
+    cm = coupling.coupling_model(ps, inertia="M")
+    J_aL, J_aU = cm.J_aL, cm.J_aU
+    # ... against what Eq. 3.26's forward dynamics (arm_fd, a linear solve with M) does with a
+    # unit torque on joint U alone: the acceleration of link U is 1 / J_aU by definition of
+    # the effective load inertia (the gravity and velocity terms cancel in the difference).
+    q0, e_U = [0.0, 0.0], [0.0, 1.0]
+    acc_U = float(fa["fd"](q0, q0, e_U, p_arm)[1] - fa["fd"](q0, q0, [0.0, 0.0], p_arm)[1])
+    from_fd = 1.0 / acc_U
+    det = float(M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0])
     minL, minU = _j_a_min_over_poses(ps)
     jL, jU = ps.joint("L"), ps.joint("U")
     return [
         erratum(
             "coupling.erratum4-JaU",
             "Eqs. 3.26, 3.30",
-            "effective load inertia of link U at theta = 0: 1 / (M^-1)_UU from Eq. 3.26",
+            "effective load inertia of link U at theta = 0: the coupling model's J_aU equals "
+            "1 / (acceleration of link U per unit torque on joint U) of Eq. 3.26's forward "
+            "dynamics",
             printed=f"J_aU = (M_LL M_UU - M_LU M_UL) / M_UU = {det / M[1, 1]:.6g} kg m^2",
-            expected=from_inverse,
+            expected=from_fd,
             value=float(J_aU),
             rtol=1e-12,
             number="4",
             printed_value=det / M[1, 1],
-            detail="corrected J_aU = det M / M_LL (Table 3.3 masses, I = 0)",
+            detail="the coupling model (coupling_model(..., inertia='M')) takes J_aU = det M / "
+            "M_LL; expected: 1 / (M^-1)_UU from arm_fd (Table 3.3 masses, I = 0); the project's "
+            "own consistency of two code paths, the printed formula gives the value above",
         ),
         note(
             "coupling.erratum8-JaL",

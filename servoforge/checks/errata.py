@@ -1,7 +1,4 @@
-"""Check rows for errata that no single feature owns: notation and units of the thesis.
-
-Errata numbered beyond the thesis notes' list (1-10) continue it: 11 is new here.
-"""
+"""Check rows for errata that no single feature owns: notation and units of the thesis."""
 
 from __future__ import annotations
 
@@ -9,63 +6,65 @@ import casadi as ca
 import numpy as np
 
 from ..models import arm
+from ..models.params import LuGreParams, RigParams, field_table
 from ..models.paramset import load_preset
 from . import Row, erratum, note, register
 
-# SI base-unit exponents (kg, m, s) of the quantities in Eq. 4.37.
-_KG_M2 = np.array([1, 2, 0])  # J_m
-_PER_S = np.array([0, 0, -1])  # K_P, and theta_dot in rad/s
-_SEC = np.array([0, 0, 1])  # K_V as Table 4.7 prints it
-_TORQUE = np.array([1, 2, -2])  # N m
+# Table 4.7 prints K_V in [s] and K_P in [1/s]; the other units are the model's own (field docs).
+_BASE = {"kg": (1, 0, 0), "m": (0, 1, 0), "s": (0, 0, 1), "N": (1, 1, -2), "rad": (0, 0, 0)}
+
+
+def _exponents(unit: str) -> np.ndarray:
+    """(kg, m, s) exponents of a unit string of the parameter docs (``"kg m^2"``, ``"rad/s"``,
+    ``"N m"``, ``"1/s"``): products of base units with integer powers, one optional ``/``."""
+    out = np.zeros(3, dtype=int)
+    for sign, part in zip((1, -1), (unit.split("/", 1) + [""])[:2], strict=True):
+        for tok in part.split():
+            name, _, power = tok.partition("^")
+            if name == "1":
+                continue
+            out += sign * int(power or 1) * np.array(_BASE[name])
+    return out
+
+
+def _unit_of(cls, name: str) -> str:
+    return next(u for n, u, _, _ in field_table(cls) if n == name)
 
 
 @register("arm.eq3.17-theta_gL")
 def _theta_gl() -> list[Row]:
-    """Eqs. 3.17/3.19 write P with sin(theta_gL), a symbol defined nowhere (Table 3.1 has only
-    theta_aL, theta_aU). Read as an independent angle, gravity on link L would not depend on
-    theta_aL; Eq. 3.23's G_L = (m_L l_gL + m_U l_L) g cos(theta_aL) + ... needs theta_aL."""
+    """Eqs. 3.17/3.19 write P with sin(theta_gL). Fig. 3.4, where theta_gL would be defined,
+    is lost in the text, so theta_gL = theta_aL is a reading: with it the model's gravity is
+    Eq. 3.23's; read as an independent angle it would not be. A NOTE, not an erratum."""
     q, dq, p = arm.arm_symbols()
-    a = {n: p[i] for i, n in enumerate(arm.ARM_P)}
     theta_gl = ca.SX.sym("theta_gL")
-    tl, tlu = q[0], q[0] + q[1]
-
-    def potential(angle_l):
-        return a["g"] * (
-            a["m_L"] * a["l_gL"] * ca.sin(angle_l)
-            + a["m_U"] * (a["l_L"] * ca.sin(angle_l) + a["l_gU"] * ca.sin(tlu))
-        )
-
-    g_read = ca.gradient(potential(tl), q)[0]  # sin(theta_aL)
-    g_printed = ca.gradient(potential(theta_gl), q)[0]  # sin(theta_gL), theta_gL independent
-    g_323 = (a["m_L"] * a["g"] * a["l_gL"] + a["m_U"] * a["g"] * a["l_L"]) * ca.cos(tl) + a[
-        "m_U"
-    ] * a["g"] * a["l_gU"] * ca.cos(tlu)
-    f = ca.Function("g", [q, p, theta_gl], [g_read - g_323, g_printed - g_323, g_323])
+    f = arm.arm_functions()
+    # The model's own potential (models/arm.py), evaluated with link L's angle replaced by an
+    # independent theta_gL while link U keeps its absolute angle theta_aL + theta_aU: this is
+    # Eqs. 3.17/3.19 with sin(theta_gL) read literally.
+    _, P_lit = arm.energies(ca.vertcat(theta_gl, q[0] + q[1] - theta_gl), dq, p)
+    g_lit = ca.Function("G_literal", [q, p, theta_gl], [ca.gradient(P_lit, q)[0]])
     pv = arm.arm_vector(load_preset("thesis-2link").arm)
     rng = np.random.default_rng(3017)
-    worst_read = worst_printed = 0.0
+    worst_read = worst_lit = 0.0
     for _ in range(50):
         qs = rng.uniform(-np.pi, np.pi, 2)
-        r, pr, ref = (float(v) for v in f(qs, pv, rng.uniform(-np.pi, np.pi)))
+        ref = float(arm.closed_form_eq323(qs, np.zeros(2), pv)[2][0])  # Eq. 3.23's G_L
         scale = abs(ref) + 1.0
-        worst_read = max(worst_read, abs(r) / scale)
-        worst_printed = max(worst_printed, abs(pr) / scale)
+        worst_read = max(worst_read, abs(float(f["G"](qs, pv)[0]) - ref) / scale)
+        lit = float(g_lit(qs, pv, rng.uniform(-np.pi, np.pi)))
+        worst_lit = max(worst_lit, abs(lit - ref) / scale)
     return [
-        erratum(
+        note(
             "arm.eq3.17-theta_gL",
-            "Eqs. 3.17, 3.19 vs 3.23, Table 3.1",
-            "G_L = dP/dtheta_aL equals Eq. 3.23's G_L (largest deviation over 50 seeded "
-            "poses, in units of |G_L| + 1 N m)",
-            printed="P_aL = m_L g l_gL sin(theta_gL): theta_gL is undefined; read as its own "
-            f"angle, dP/dtheta_aL misses terms (deviation {worst_printed:.3g})",
-            expected=0.0,
-            value=worst_read,
-            printed_value=worst_printed,
-            rtol=0.0,
-            atol=1e-12,
-            number="11 (new)",
-            detail="with theta_aL in place of theta_gL in Eqs. 3.17 and 3.19 the gravity terms "
-            "of Eq. 3.23 follow by differentiation; the model uses theta_aL",
+            "Eqs. 3.17, 3.19 vs 3.23 (a reading)",
+            "P_aL = m_L g l_gL sin(theta_gL): theta_gL is read as theta_aL (the angle of link L "
+            "from the X axis); Fig. 3.4, which would define it, is lost in the text",
+            value=f"model G_L vs Eq. 3.23: {worst_read:.1e}; theta_gL independent: {worst_lit:.3g}",
+            detail="largest deviation of G_L = dP/dtheta_aL from Eq. 3.23's G_L over 50 seeded "
+            "poses, in units of |G_L| + 1 N m: the model's arm_G (theta_gL read as theta_aL) "
+            "and the model's potential with an independent theta_gL. With the reading nothing "
+            "contradicts Eq. 3.23; it is a reading of a lost figure, not an erratum.",
         )
     ]
 
@@ -73,10 +72,16 @@ def _theta_gl() -> list[Row]:
 @register("units.table4.7-KV", "pd.eq4.37-stiffness")
 def _pd_law() -> list[Row]:
     """Eq. 4.37: T_ref = J_m K_V [K_P (theta_ref - theta_m) - theta_m'] must be a torque."""
+    j_m = _exponents(_unit_of(RigParams, "J_m"))  # the rig model's motor inertia
+    rate = _exponents(_unit_of(LuGreParams, "vs"))  # a motor speed, rad/s
+    angle = _exponents("rad")
+    torque = _exponents(_unit_of(LuGreParams, "Tc"))  # the model's torques, N m
+    k_p = _exponents("1/s")  # Table 4.7
 
-    def s_exponent(kv_unit: np.ndarray) -> float:
-        # velocity term J_m K_V theta_dot; the position term J_m K_V K_P e has the same units
-        return float((_KG_M2 + kv_unit + _PER_S)[2])
+    def mismatch(k_v: np.ndarray) -> float:
+        # both terms of the bracket must be a torque once multiplied by J_m K_V
+        terms = (j_m + k_v + k_p + angle, j_m + k_v + rate)
+        return float(max(np.abs(t - torque).max() for t in terms))
 
     ps = load_preset("axis-b")
     kv, kp = 160.0, 40.0  # Table 4.7, in 1/s (erratum 9)
@@ -85,21 +90,26 @@ def _pd_law() -> list[Row]:
         erratum(
             "units.table4.7-KV",
             "Eq. 4.37, Table 4.7 (erratum 9)",
-            "T_ref = J_m K_V [K_P e - dtheta_m/dt] is a torque: its exponent of s must be -2 "
-            "(N m = kg m^2 s^-2)",
-            printed="K_V in [s]: J_m K_V dtheta/dt has s^0, not a torque",
-            expected=float(_TORQUE[2]),
-            value=s_exponent(_PER_S),
-            printed_value=s_exponent(_SEC),
+            "T_ref = J_m K_V [K_P e - dtheta_m/dt] is a torque: both terms in the model's "
+            "units (J_m, speeds and torques as the parameter fields declare them) have the "
+            "(kg, m, s) exponents of N m",
+            printed=f"K_V in [s]: exponents off by {mismatch(_exponents('s')):g}",
+            expected=0.0,
+            value=mismatch(_exponents("1/s")),
+            printed_value=mismatch(_exponents("s")),
             rtol=0.0,
             atol=0.0,
             number="9",
-            detail="dimensional analysis over (kg, m, s) exponents; K_V and K_P are both 1/s",
+            detail=f"units from the field docs: J_m [{_unit_of(RigParams, 'J_m')}], speed "
+            f"[{_unit_of(LuGreParams, 'vs')}], torque [{_unit_of(LuGreParams, 'Tc')}]; K_P "
+            "[1/s] as printed; largest |exponent difference| with K_V in 1/s (derived) and in "
+            "s (printed)",
         ),
         note(
             "pd.eq4.37-stiffness",
-            "Eq. 4.37, Table 4.7, preset axis-b",
-            "Position stiffness of the PD loop J_m K_V K_P [N m/rad], and the position error "
+            "Eq. 4.37, Table 4.7, preset axis-b (arithmetic on Table 4.7)",
+            "Arithmetic on Table 4.7 (not a model path yet): position stiffness of the PD "
+            "loop J_m K_V K_P [N m/rad], and the position error "
             "it needs to reach the break-away torque T_S",
             value=k_eff,
             detail=f"with the preset's J_m = {ps.rig.J_m:g} kg m^2 (not printed by the thesis): "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..design import lugre_demo as demo
 from ..models.paramset import load_preset
 from . import Row, compare, erratum, note, register
@@ -14,11 +16,32 @@ def _table41():
     return ps.friction, ps.rig
 
 
+# Table 4.1 as printed (the thesis's statement; the preset's transcription is checked by the
+# presets.* rows): T_C, T_S, sigma_2, v_s.
+_T41 = {"Tc": 1.0, "Ts": 1.5, "sigma2": 0.4, "vs": 0.001}
+
+
+# Eq. 4.10 worked by hand on Table 4.1 (the project's numbers; the thesis prints neither):
+# omega = sqrt(1e5 / 1), zeta = (sqrt(1e5) + 0.4) / (2 sqrt(1e5 * 1)).
+_OMEGA_41 = 316.22776601683796
+_ZETA_41 = 0.5006324555320337
+
+
+def _eq47_printed(v: np.ndarray) -> np.ndarray:
+    """Eq. 4.7 as the thesis prints it, with Table 4.1's values: the expected side only."""
+    t = _T41
+    sg = np.sign(v)
+    return t["Tc"] * sg + (t["Ts"] - t["Tc"]) * np.exp(-((v / t["vs"]) ** 2)) * sg + t["sigma2"] * v
+
+
 @register("lugre.steady-1rad", "lugre.steady-curve")
 def _steady() -> list[Row]:
     fric, _ = _table41()
     cv = demo.constant_velocity(fric, v=1.0)
-    curve = demo.steady_curve(fric)
+    curve = demo.steady_curve(fric, both_directions=True)
+    eq47 = _eq47_printed(curve.v)
+    dev = float(np.max(np.abs(curve.lugre - eq47) / np.abs(eq47)))
+    dev_printed = float(np.max(np.abs(curve.printed - eq47) / np.abs(eq47)))
     return [
         compare(
             "lugre.steady-1rad",
@@ -34,15 +57,18 @@ def _steady() -> list[Row]:
         compare(
             "lugre.steady-curve",
             "Eq. 4.5-4.7 (erratum 2)",
-            "The LuGre steady state equals the Stribeck curve of Eq. 4.7 (max relative "
-            "deviation over 31 speeds from 0.1 v_s to 100 v_s).",
+            "The simulated LuGre steady state equals the Stribeck curve of Eq. 4.7 as printed "
+            "with Table 4.1's values (max relative deviation over 62 speeds, +-0.1 v_s to "
+            "+-100 v_s).",
             expected=0.0,
-            value=curve.max_rel_error,
+            value=dev,
             rtol=0.0,
             atol=1e-6,
-            detail=f"each speed simulated for 40 bristle relaxation times (e^-40 of the start "
-            f"transient left, integrator rtol 1e-11); with the printed Eq. 4.6 (Ts + Tc) the "
-            f"deviation would be {curve.printed_max_rel_error:.3f}",
+            detail="derived: the bristle ODE of the LuGre Function simulated at each speed for "
+            "40 bristle relaxation times (e^-40 of the start transient left, integrator rtol "
+            "1e-11), friction read from the Function; expected: Eq. 4.7 evaluated on its own "
+            "(numpy, Table 4.1 as printed). With the printed Eq. 4.6 (Ts + Tc) the model's "
+            f"steady state would deviate by {dev_printed:.3f}",
         ),
     ]
 
@@ -58,7 +84,7 @@ def _breakaway() -> list[Row]:
             "Sec. 4.2.1-4.2.2, Eq. 4.2, Table 4.1",
             "Under a slow torque ramp (1 N m/s from rest) the slider breaks away at the static "
             "friction T_S = 1.5 N m (break-away: first |v| > 10 v_s).",
-            expected=fric.Ts,
+            expected=_T41["Ts"],
             value=ok.breakaway_torque,
             rtol=2e-2,
             detail="2 %: under a finite ramp the bristles creep at speeds approaching v_s before "
@@ -71,7 +97,7 @@ def _breakaway() -> list[Row]:
             "g(v) is printed as [T_C + (T_S + T_C) exp(-(v/v_s)^2)] / sigma0; the break-away at "
             "T_S that the thesis describes needs (T_S - T_C).",
             printed=f"(Ts + Tc): break-away at {printed.breakaway_torque:.3f} N m",
-            expected=fric.Ts,
+            expected=_T41["Ts"],
             value=ok.breakaway_torque,
             printed_value=printed.breakaway_torque,
             rtol=2e-2,
@@ -133,39 +159,46 @@ def _stiction() -> list[Row]:
         "of the static displacement. 2 %: the |v| z term of Eq. 4.5 is the nonlinearity left at "
         "this step size, about sigma0 z / T_S = 0.7 %"
     )
+    own = (
+        "the project's own number, not printed in the thesis: Eq. 4.10 worked by hand on "
+        "Table 4.1 (J = 1, sigma0 = 1e5, sigma1 = sqrt(1e5), sigma2 = 0.4)"
+    )
     return [
         compare(
             "lugre.stiction-omega",
-            "Eq. 4.10, Fig. 4.8",
-            "Linearized stiction: omega = sqrt(sigma0/J) = 316 rad/s (formula).",
-            expected=316.0,
+            "Eq. 4.10, Table 4.1 (project's number)",
+            "Linearized stiction: omega = sqrt(sigma0/J) = sqrt(1e5) = 316.228 rad/s.",
+            expected=_OMEGA_41,
             value=w,
-            rtol=2e-3,
-            detail="2e-3 covers the thesis's rounding to 3 digits",
+            rtol=1e-9,
+            detail=f"{own}; derived: the Eq. 4.10 code path (design.lugre_demo."
+            "linearized_stiction) on the preset lugre-table-4.1",
         ),
         compare(
             "lugre.stiction-zeta",
-            "Eq. 4.10, Fig. 4.8",
-            "Linearized stiction: zeta = (sigma1 + sigma2) / (2 sqrt(sigma0 J)) = 0.50 (formula).",
-            expected=0.50,
+            "Eq. 4.10, Table 4.1 (project's number)",
+            "Linearized stiction: zeta = (sigma1 + sigma2) / (2 sqrt(sigma0 J)) = 0.500632.",
+            expected=_ZETA_41,
             value=z,
-            rtol=1e-2,
-            detail="1e-2 covers the thesis's rounding to 2 digits",
+            rtol=1e-6,
+            detail=f"{own}. rtol 1e-6 sees sigma2: without it zeta would be 0.5 exactly "
+            "(relative change 1.3e-3)",
         ),
         compare(
             "lugre.stiction-omega-sim",
-            "Eq. 4.10, Fig. 4.8",
-            "A small torque step in stiction rings at omega = 316 rad/s (simulated, fitted).",
-            expected=316.0,
+            "Eq. 4.10, Fig. 4.8 (project's number)",
+            "A small torque step in stiction rings at omega = 316 rad/s (simulated, fitted; "
+            "the project's number from Table 4.1).",
+            expected=_OMEGA_41,
             value=st.omega,
             rtol=2e-2,
             detail=fit,
         ),
         compare(
             "lugre.stiction-zeta-sim",
-            "Eq. 4.10, Fig. 4.8",
-            "... with damping ratio zeta = 0.50 (simulated, fitted).",
-            expected=0.50,
+            "Eq. 4.10, Fig. 4.8 (project's number)",
+            "... with damping ratio zeta = 0.50 (simulated, fitted; the project's number).",
+            expected=_ZETA_41,
             value=st.zeta,
             rtol=2e-2,
             detail=fit,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import casadi as ca
@@ -221,58 +222,78 @@ def _policies() -> list[Row]:
     return rows
 
 
+def _eq226(X0: float, X_asp2: float) -> float:
+    """Eq. 2.26 as read by erratum 3 (the thesis's statement, expected side only)."""
+    return X0 + (X_asp2 - X0) / 4
+
+
 @register("interp.delay", "interp.start-immediate", "interp.eq2.26-erratum")
 def _start() -> list[Row]:
-    X = demo_points("ramp")
+    X = demo_points("ramp") + 0.01  # X(0) != 0, so the printed and the read Eq. 2.26 differ
     r = interpolate(X, CFG)
     n = CFG.n
-    # the delay from arrival (j Tsu) to passing X(j), measured where x first equals X(j)
-    delays = []
-    for j in range(1, len(X) - 1):
-        m = int(np.argmin(np.abs(r.x[:, 0] - X[j])))
-        delays.append(r.t[m] - j * CFG.Tsu)
+    # The start-processed sequence of Fig. 2.5: X_new(1) (Eq. 2.26 with X_asp(2) = X(1)) is
+    # passed at 2 Tsu, every X(j) two command periods after its arrival at j Tsu. Each target
+    # is located in the output (nearest sample on the rising ramp) and its time compared.
+    targets = [(_eq226(X[0], X[1]), 2 * CFG.Tsu)]
+    targets += [(X[j], (j + 2) * CFG.Tsu) for j in range(1, len(X) - 1)]
+    rising = np.nonzero(np.diff(r.x[:, 0]) > 0)[0] + 1
+    errs = []
+    for pos, t_want in targets:
+        m = rising[int(np.argmin(np.abs(r.x[rising, 0] - pos)))]
+        errs.append(abs(r.t[m] - t_want))
     moving = np.nonzero(r.x[:, 0] != X[0])[0][0]
+    x_new = _eq226(X[0], X[1])
     shift = 10.0
     good = lambda Y: interpolate(Y, replace(CFG, start="corrected")).x  # noqa: E731
     bad = lambda Y: interpolate(Y, replace(CFG, start="printed")).x  # noqa: E731
+    inv_good = float(np.max(np.abs(good(X + shift) - shift - good(X))))
+    inv_bad = float(np.max(np.abs(bad(X + shift) - shift - bad(X))))
+    # the corrected start must also be Eq. 2.26's value, not just any invariant one
+    at_2tsu = float(np.max(np.abs(good(X + shift)[2 * n, 0] - _eq226(X[0] + shift, X[1] + shift))))
     return [
         compare(
             "interp.delay",
-            "Sec. 2.3, Fig. 2.4-2.5",
-            "The delay from a point's arrival to the output passing it is the same for every "
-            "point: two command periods [s].",
-            expected=2 * CFG.Tsu,
-            value=float(max(delays)),
-            rtol=1e-12,
-            detail=f"min {min(delays):.6g} s, max {max(delays):.6g} s over the ramp's points; "
-            "time base: sample m is output at m Ts after X(0)",
+            "Sec. 2.3, Figs. 2.4-2.5, Eq. 2.26",
+            "The output passes X_new(1) of Eq. 2.26 at 2 Tsu and every point X(j) two command "
+            "periods after its arrival (largest timing error over the ramp's points) [s].",
+            expected=0.0,
+            value=float(max(errs)),
+            rtol=0.0,
+            atol=1e-12,
+            detail=f"{len(targets)} targets, each located at the output sample nearest to it; "
+            f"time base: sample m is output at m Ts after X(0); timing error of X_new(1) "
+            f"{errs[0]:.3g} s",
         ),
         compare(
             "interp.start-immediate",
             "Eq. 2.26, Fig. 2.5",
             "With start processing the motion begins in the first servo sample after X(1) "
-            "arrives at Tsu [s] (without it, not before 2 Tsu).",
-            expected=CFG.Tsu + CFG.Ts,
-            value=float(r.t[moving]),
+            "arrives at Tsu, and the output is at X_new(1) = X(0) + (X_asp(2) - X(0))/4 at "
+            "2 Tsu [m].",
+            expected=x_new,
+            value=float(r.x[2 * n, 0]) if r.t[moving] == CFG.Tsu + CFG.Ts else math.inf,
             rtol=1e-12,
-            detail=f"output passes X_new(1) = X(0) + (X(1) - X(0))/4 at 2 Tsu: "
-            f"{r.x[2 * n, 0]:.6g} m",
+            detail=f"motion starts at {r.t[moving]:.6g} s (Tsu + Ts = {CFG.Tsu + CFG.Ts:.6g} s; "
+            "inf would mean another start time); expected: Eq. 2.26 (erratum 3) on the points",
         ),
         erratum(
             "interp.eq2.26-erratum",
             "Eq. 2.26",
             "Start processing must not depend on where the origin is: shifting all points by "
-            f"{shift:g} m must shift the output by the same (max deviation) [m].",
+            f"{shift:g} m must shift the output by the same; and the output at 2 Tsu is "
+            "X(0) + (X_asp(2) - X(0))/4 (max deviation) [m].",
             printed="X_new(1) = X(0) + (X(0) + X_asp(2))/4",
             expected=0.0,
-            value=float(np.max(np.abs(good(X + shift) - shift - good(X)))),
-            printed_value=float(np.max(np.abs(bad(X + shift) - shift - bad(X)))),
+            value=max(inv_good, at_2tsu),
+            printed_value=inv_bad,
             rtol=0.0,
             atol=1e-12,
             number="3",
-            detail="read as X(0) + (X_asp(2) - X(0))/4; the printed form gives a deviation of "
-            f"{np.max(np.abs(bad(X + shift) - shift - bad(X))):.3g} m (it coincides with the "
-            "corrected one only when X(0) = 0, as in the thesis's figures)",
+            detail=f"read as X(0) + (X_asp(2) - X(0))/4: shift deviation {inv_good:.2g} m, "
+            f"deviation from that value at 2 Tsu {at_2tsu:.2g} m; the printed form gives a "
+            f"shift deviation of {inv_bad:.3g} m (it coincides with the corrected one only "
+            "when X(0) = 0, as in the thesis's figures)",
         ),
     ]
 
