@@ -1,0 +1,437 @@
+"""Mutation harness for ``servoforge check``: does breaking a model turn the right rows FAIL?
+
+Each mutation is a semantic change of one equation or value (a mass in K, a Christoffel sign,
+Eq. 2.26's /4, a preset value, ...), applied as a text substitution to a COPY of the source
+tree. The copy is laid out as the installed package (``servoforge/``, ``servoforge/models/``,
+...) in a temporary directory and run with ``PYTHONPATH`` pointing at it: nothing is installed
+and the worktree is never touched. ``servoforge check --json`` runs on the copy and the rows
+that go FAIL are collected.
+
+Every mutation declares the rows that are *about* the equation or value it changes. It is
+``caught`` when at least one of them fails (all of them, for a mutation that says
+``require="all"``); a mutation that fails only rows about something else (a preset row failing
+for a changed Lagrangian) or no row at all is a hole in ``check``, and the harness exits 1.
+
+Every substitution target must occur exactly once in its file, so that a refactor breaks the
+harness loudly instead of letting a mutation silently do nothing.
+
+Run::
+
+    python benchmarks/mutations.py            # all mutations, table, exit 1 on a hole
+    python benchmarks/mutations.py --only joint-KcN eq2.26-quarter
+    python benchmarks/mutations.py --list
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Source folder in the worktree -> its place in the package layout (pyproject's package-dir).
+LAYOUT = {
+    "servoforge": "servoforge",
+    "models": "servoforge/models",
+    "design": "servoforge/design",
+    "identify": "servoforge/identify",
+    "codegen": "servoforge/codegen",
+}
+_RUN_CHECK = "import sys; from servoforge.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+@dataclass(frozen=True)
+class Mutation:
+    """One semantic change of the models.
+
+    Attributes
+    ----------
+    name
+        Short id.
+    path
+        File in the worktree (``models/joint.py``).
+    old, new
+        The substitution; ``old`` must occur exactly once in ``path``.
+    about
+        Row ids (or globs) that speak for the changed equation or value.
+    what
+        One line: what the change means.
+    require
+        ``"any"``: caught if one ``about`` row fails; ``"all"``: every one must fail.
+    """
+
+    name: str
+    path: str
+    old: str
+    new: str
+    about: tuple[str, ...]
+    what: str
+    require: str = "any"
+
+
+MUTATIONS: tuple[Mutation, ...] = (
+    Mutation(
+        "arm-mass-in-K",
+        "models/arm.py",
+        'K = 0.5 * (a["m_L"] * vL2',
+        'K = 0.5 * (a["m_U"] * vL2',
+        ("arm.lagrange-eq3.23", "arm.erratum5-eq3.16"),
+        "Eq. 3.16: link L's kinetic energy with m_U for m_L",
+    ),
+    Mutation(
+        "christoffel-sign",
+        "models/arm.py",
+        "(dMk[k][i, j] + dMk[j][i, k] - dMk[i][j, k])",
+        "(dMk[k][i, j] - dMk[j][i, k] - dMk[i][j, k])",
+        ("arm.passivity", "arm.cdq-lagrange", "arm.lagrange-eq3.23", "arm.erratum6-eq3.21"),
+        "Christoffel symbol: sign of dM_ik/dq_j",
+    ),
+    Mutation(
+        "gravity-axis",
+        "models/arm.py",
+        'P = a["g"] * (a["m_L"] * pos["gL"][1] + a["m_U"] * pos["gU"][1])',
+        'P = a["g"] * (a["m_L"] * pos["gL"][0] + a["m_U"] * pos["gU"][0])',
+        ("arm.lagrange-eq3.23",),
+        "Eqs. 3.17/3.19: gravity along X instead of -Y",
+    ),
+    Mutation(
+        "arm-law-of-cosines",
+        "models/arm.py",
+        '+ 2 * a["l_L"] * a["l_gU"] * w_L * w_U * ca.cos(q[1])',
+        '- 2 * a["l_L"] * a["l_gU"] * w_L * w_U * ca.cos(q[1])',
+        ("arm.lagrange-eq3.23", "arm.energy-cartesian-twin"),
+        "Eq. 3.18: sign of the cross term of link U's speed",
+    ),
+    Mutation(
+        "joint-KcN",
+        "models/joint.py",
+        "return (-K_c * theta_s / N + t_ref - t_fr) / J_m",
+        "return (-K_c * theta_s / N**2 + t_ref - t_fr) / J_m",
+        ("coupling.resonance-L", "coupling.resonance-U", "coupling.erratum1-KcU"),
+        "Eq. 3.27: spring torque on the motor K_c theta_s / N^2 instead of / N",
+        require="all",
+    ),
+    Mutation(
+        "coupling-erratum4",
+        "models/coupling.py",
+        "return det / M[1, 1], det / M[0, 0], M[0, 1] / M[1, 1], M[1, 0] / M[0, 0]",
+        "return det / M[1, 1], det / M[1, 1], M[0, 1] / M[1, 1], M[1, 0] / M[0, 0]",
+        ("coupling.erratum4-JaU", "coupling.eq3.30-entries", "plant.linearization-coupling"),
+        "below Eq. 3.30: J_aU = det M / M_UU as printed (erratum 4 reintroduced)",
+    ),
+    Mutation(
+        "basic-exponent",
+        "design/interp.py",
+        "return [0 * T] * n2 + [math.comb(n2, k) * (-T) ** (n2 - k) for k in range(n2 + 1)]",
+        "return [0 * T] * (n2 + 1) + [math.comb(n2 - 1, k) * (-T) ** (n2 - 1 - k) "
+        "for k in range(n2)]",
+        ("interp.eq2.7-normalization", "interp.eq2.7-coefficients", "interp.norm-general-N"),
+        "Eq. 2.1: basic function t^(2N+1) (t - Tsu)^(2N-1) instead of t^2N (t - Tsu)^2N",
+    ),
+    Mutation(
+        "eq2.26-quarter",
+        "design/interp.py",
+        "q2s = q1 + (p - q1) / 4",
+        "q2s = q1 + (p - q1) / 2",
+        ("interp.eq2.26-erratum", "interp.delay", "interp.start-immediate"),
+        "Eq. 2.26: X_new(1) = X(0) + (X_asp(2) - X(0))/2 instead of /4",
+        require="all",
+    ),
+    Mutation(
+        "eq2.3-acceleration",
+        "design/interp.py",
+        "Un = (d2 - 2 * d1) / T**2  # Eq. 2.3",
+        "Un = (d2 - d1) / T**2  # Eq. 2.3",
+        ("interp.parabola-exact",),
+        "Eq. 2.3: acceleration command from (X(j+1) - X(j)) instead of the second difference",
+    ),
+    Mutation(
+        "rest-rule",
+        "design/interp.py",
+        "Vn = ca.if_else(is_rest, 0, Vn)  # Eqs. 2.28-2.29",
+        "Vn = Vn  # Eqs. 2.28-2.29",
+        ("interp.rest-rule-ramp", "interp.rest-rule-step"),
+        "Eq. 2.28: velocity command not zeroed in rest time",
+    ),
+    Mutation(
+        "ptc-K2v",
+        "design/ptc.py",
+        "F = F + cfg.M * (ar + cfg.K2 * vr)  # discrete Eq. 2.32",
+        "F = F + cfg.M * ar  # discrete Eq. 2.32",
+        ("ptc.parabola-exact",),
+        "Eq. 2.32 (discrete FF): the K2 v_ref term dropped",
+    ),
+    Mutation(
+        "lugre-abs-v",
+        "models/friction.py",
+        "dz = v - ca.fabs(v) * s0 * z / stribeck_level(",
+        "dz = v - v * s0 * z / stribeck_level(",
+        ("lugre.steady-curve",),
+        "Eq. 4.5: v for |v| in the bristle equation",
+    ),
+    Mutation(
+        "lugre-sigma1-v",
+        "models/friction.py",
+        't_fr = s0 * z + _get(p, "sigma1") * dz +',
+        't_fr = s0 * z + _get(p, "sigma1") * v +',
+        ("lugre.steady-1rad", "lugre.steady-curve"),
+        "Eq. 4.4: sigma_1 v instead of sigma_1 dz/dt",
+    ),
+    Mutation(
+        "stribeck-exponent",
+        "models/friction.py",
+        "return tc + drop * ca.exp(-((v / vs) ** 2))",
+        "return tc + drop * ca.exp(-ca.fabs(v / vs))",
+        ("lugre.steady-curve",),
+        "Eqs. 4.6-4.7: exp(-|v/v_s|) instead of exp(-(v/v_s)^2)",
+    ),
+    Mutation(
+        "eq4.6-drop",
+        "models/friction.py",
+        "drop = ts + tc if printed_eq46 else ts - tc",
+        "drop = ts + tc if printed_eq46 else ts",
+        ("lugre.breakaway", "lugre.breakaway-printed-eq4.6", "lugre.steady-curve"),
+        "Eq. 4.6: (T_S) instead of (T_S - T_C) in g(v)",
+    ),
+    Mutation(
+        "eq4.10-sigma2",
+        "design/lugre_demo.py",
+        "zeta = (fric.sigma1 + fric.sigma2) / (2.0 * math.sqrt(s0 * rig.J_m))",
+        "zeta = fric.sigma1 / (2.0 * math.sqrt(s0 * rig.J_m))",
+        ("lugre.stiction-zeta",),
+        "Eq. 4.10: sigma_2 dropped from the damping",
+    ),
+    Mutation(
+        "preset-mU",
+        "models/presets/thesis-2link.toml",
+        "m_U = 3.00",
+        "m_U = 3.30",
+        ("presets.2link.table3.3",),
+        "Table 3.3 transcription: m_U = 3.30 kg instead of 3.00",
+    ),
+    Mutation(
+        "preset-JaU",
+        "models/presets/thesis-2link.toml",
+        "J_a = 8.50e-3",
+        "J_a = 8.0e-3",
+        ("presets.2link.table3.3",),
+        "Table 3.3 transcription: J_aU = 8.0e-3 instead of 8.50e-3 (19.12 Hz, within 0.5 Hz)",
+    ),
+    Mutation(
+        "preset-sigma2-41",
+        "models/presets/lugre-table-4.1.toml",
+        "sigma2 = 0.4",
+        "sigma2 = 0.04",
+        ("presets.lugre.table4.1",),
+        "Table 4.1 transcription: sigma_2 = 0.04 instead of 0.4",
+    ),
+)
+
+
+@dataclass
+class Outcome:
+    """Result of one run of ``check`` on a (mutated) copy."""
+
+    mutation: Mutation | None
+    failed: list[str] = field(default_factory=list)
+    ids: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+    error: str = ""
+
+    def related(self) -> list[str]:
+        """Failed rows that the mutation declared to be about its equation."""
+        m = self.mutation
+        return [] if m is None else [r for r in self.failed if _about(r, m.about)]
+
+    def verdict(self) -> str:
+        """``caught``, ``UNRELATED`` (only other rows fail), ``MISSED`` or ``ERROR``."""
+        if self.error:
+            return "ERROR"
+        m = self.mutation
+        if m is None:
+            return "baseline ok" if not self.failed else "BASELINE FAILS"
+        rel = self.related()
+        if m.require == "all":
+            missing = [a for a in m.about if not any(fnmatch.fnmatchcase(r, a) for r in rel)]
+            if not missing:
+                return "caught"
+            return "PARTIAL" if rel else ("UNRELATED" if self.failed else "MISSED")
+        if rel:
+            return "caught"
+        return "UNRELATED" if self.failed else "MISSED"
+
+
+def _about(row_id: str, patterns: Iterable[str]) -> bool:
+    return any(fnmatch.fnmatchcase(row_id, p) for p in patterns)
+
+
+def check_targets(mutations: Sequence[Mutation] = MUTATIONS, root: Path = ROOT) -> None:
+    """Raise if a mutation's target does not occur exactly once (or a name repeats)."""
+    names = [m.name for m in mutations]
+    if len(set(names)) != len(names):
+        raise ValueError("mutation names must be unique")
+    for m in mutations:
+        text = (root / m.path).read_text(encoding="utf-8")
+        n = text.count(m.old)
+        if n != 1:
+            raise AssertionError(
+                f"mutation {m.name}: {m.old!r} occurs {n} times in {m.path} (must be once); "
+                "update the mutation to the refactored source"
+            )
+        if m.old == m.new:
+            raise AssertionError(f"mutation {m.name} changes nothing")
+
+
+def make_tree(dest: Path, root: Path = ROOT) -> Path:
+    """Copy the sources into ``dest`` in the installed package layout; return the PYTHONPATH."""
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for src, rel in LAYOUT.items():
+        shutil.copytree(root / src, dest / rel, ignore=ignore)
+    return dest
+
+
+def _target_in_tree(tree: Path, path: str) -> Path:
+    top, _, rest = path.partition("/")
+    return tree / LAYOUT[top] / rest
+
+
+def apply(tree: Path, m: Mutation) -> None:
+    """Apply ``m`` to the copy in ``tree`` (its target checked to occur exactly once)."""
+    f = _target_in_tree(tree, m.path)
+    text = f.read_text(encoding="utf-8")
+    if text.count(m.old) != 1:
+        raise AssertionError(f"mutation {m.name}: target not found exactly once in {f}")
+    f.write_text(text.replace(m.old, m.new), encoding="utf-8")
+
+
+def _env(tree: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(tree)
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    env["MPLBACKEND"] = "Agg"
+    return env
+
+
+def run_check(m: Mutation | None, python: str = sys.executable, root: Path = ROOT) -> Outcome:
+    """Copy the tree, apply ``m`` (None: the unmutated baseline), run ``check --json``."""
+    out = Outcome(m)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="sf-mut-") as tmp:
+        tree = make_tree(Path(tmp) / "pkg", root)
+        if m is not None:
+            apply(tree, m)
+        env = _env(tree)
+        where = subprocess.run(
+            [python, "-c", "import servoforge; print(servoforge.__file__)"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=False,
+            cwd=tmp,  # not the worktree: "" on sys.path would import its servoforge/
+        )
+        if not where.stdout.strip().startswith(str(tree)):
+            out.error = f"servoforge imported from {where.stdout.strip()!r}, not the copy"
+            return out
+        proc = subprocess.run(
+            [python, "-c", _RUN_CHECK, "check", "--json", "--quiet"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=False,
+            cwd=tmp,
+        )
+    out.seconds = time.perf_counter() - t0
+    try:
+        rows = json.loads(proc.stdout)
+    except json.JSONDecodeError:
+        out.error = f"check exited {proc.returncode} without JSON: {proc.stderr.strip()[-300:]}"
+        return out
+    out.ids = [r["id"] for r in rows]
+    out.failed = [r["id"] for r in rows if r["verdict"] == "FAIL"]
+    return out
+
+
+def run_all(
+    mutations: Sequence[Mutation] = MUTATIONS, jobs: int | None = None, root: Path = ROOT
+) -> tuple[Outcome, list[Outcome]]:
+    """Baseline plus every mutation, ``jobs`` at a time; the baseline's rows must all pass."""
+    check_targets(mutations, root)
+    jobs = jobs or max(1, os.cpu_count() or 1)
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(run_check, m, root=root) for m in (None, *mutations)]
+        results = [f.result() for f in futures]
+    base, outs = results[0], results[1:]
+    known = set(base.ids)
+    for o in outs:
+        unknown = [a for a in o.mutation.about if not any(fnmatch.fnmatchcase(i, a) for i in known)]
+        if unknown and not o.error:
+            o.error = f"declares rows that do not exist: {unknown}"
+    return base, outs
+
+
+def format_table(base: Outcome, outs: Sequence[Outcome]) -> str:
+    """The mutation table: one block per mutation, failed rows (about-rows marked *)."""
+    lines = [
+        f"baseline (unmutated copy): {len(base.ids)} rows, {len(base.failed)} FAIL "
+        f"({base.seconds:.1f} s) -> {base.verdict()}" + (f": {base.error}" if base.error else ""),
+        "",
+        f"{'mutation':<20} {'verdict':<10} {'file':<36} FAIL rows (* = about the change)",
+    ]
+    for o in outs:
+        m = o.mutation
+        rows = ", ".join(("*" if _about(r, m.about) else "") + r for r in o.failed) or "-"
+        if o.error:
+            rows = o.error
+        head = f"{m.name:<20} {o.verdict():<10} {m.path:<36} "
+        body = textwrap.wrap(rows, 120 - len(head)) or ["-"]
+        lines.append(head + body[0])
+        lines.extend(" " * len(head) + b for b in body[1:])
+        lines.append(" " * 4 + m.what)
+    n_ok = sum(o.verdict() == "caught" for o in outs)
+    lines.append("")
+    lines.append(f"{n_ok} of {len(outs)} mutations caught by a row about the change")
+    return "\n".join(lines)
+
+
+def ok(base: Outcome, outs: Sequence[Outcome]) -> bool:
+    """True when the baseline passes and every mutation is caught by a row about it."""
+    return base.verdict() == "baseline ok" and all(o.verdict() == "caught" for o in outs)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: run the mutations, print the table, exit 1 on a hole."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these mutations")
+    ap.add_argument("--jobs", type=int, default=None, help="parallel runs (default: CPUs)")
+    ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    args = ap.parse_args(argv)
+    chosen = list(MUTATIONS)
+    if args.only:
+        unknown = set(args.only) - {m.name for m in MUTATIONS}
+        if unknown:
+            ap.error(f"unknown mutation(s): {', '.join(sorted(unknown))}")
+        chosen = [m for m in MUTATIONS if m.name in args.only]
+    if args.list:
+        for m in chosen:
+            print(f"{m.name:<20} {m.path:<36} {m.what}")
+        return 0
+    t0 = time.perf_counter()
+    base, outs = run_all(chosen, args.jobs)
+    print(format_table(base, outs))
+    print(f"({time.perf_counter() - t0:.0f} s wall, {args.jobs or os.cpu_count()} jobs)")
+    return 0 if ok(base, outs) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
