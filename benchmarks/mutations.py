@@ -189,6 +189,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Eq. 4.4: sigma_1 v instead of sigma_1 dz/dt",
     ),
     Mutation(
+        "lugre-sigma2",
+        "models/friction.py",
+        't_fr = s0 * z + _get(p, "sigma1") * dz + directional(v, p, "sigma2") * v',
+        't_fr = s0 * z + _get(p, "sigma1") * dz',
+        ("lugre.eq4.10-linearization", "lugre.steady-1rad", "lugre.steady-curve"),
+        "Eq. 4.4: the viscous sigma_2 v term dropped from the LuGre friction",
+    ),
+    Mutation(
         "stribeck-exponent",
         "models/friction.py",
         "return tc + drop * ca.exp(-((v / vs) ** 2))",
@@ -209,7 +217,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "design/lugre_demo.py",
         "zeta = (fric.sigma1 + fric.sigma2) / (2.0 * math.sqrt(s0 * rig.J_m))",
         "zeta = fric.sigma1 / (2.0 * math.sqrt(s0 * rig.J_m))",
-        ("lugre.stiction-zeta",),
+        ("lugre.stiction-zeta", "lugre.eq4.10-linearization"),
         "Eq. 4.10: sigma_2 dropped from the damping",
     ),
     Mutation(

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 from ..design import lugre_demo as demo
+from ..models.friction import friction_vector
 from ..models.paramset import load_preset
+from ..models.rig import rig_lugre_function, rig_vector
 from . import Row, compare, erratum, note, register
 
 _REF_41 = "Sec. 4.2.2, Table 4.1"
@@ -141,6 +144,45 @@ def _micro() -> list[Row]:
     row.verdict = "PASS" if verdict_ok else "FAIL"
     rows.append(row)
     return rows
+
+
+def _rig_linearization(fric, rig) -> tuple[float, float]:
+    """omega and zeta of the LuGre rig model (models/rig.py) linearized at rest by CasADi.
+
+    At v = 0 the |v| term of Eq. 4.5 has zero slope, so dz/dt = v and the model's jacobian
+    has the eigenvalue 0 (theta - z is conserved) and the oscillatory pair of Eq. 4.10.
+    """
+    f = rig_lugre_function()
+    x, u = ca.SX.sym("x", 3), ca.SX.sym("u")
+    xdot = f(x, u, rig_vector(rig), friction_vector(fric))[0]
+    A = np.array(ca.Function("A", [x], [ca.jacobian(xdot, x)])(np.zeros(3)))
+    ev = np.linalg.eigvals(A)
+    pair = ev[np.argsort(-np.abs(ev))[:2]]  # the two non-zero eigenvalues
+    omega = float(np.sqrt(np.prod(pair).real))
+    return omega, float(-pair.real.sum() / (2 * omega))
+
+
+@register("lugre.eq4.10-linearization")
+def _linearization() -> list[Row]:
+    fric, rig = _table41()
+    w, z = demo.linearized_stiction(fric, rig)
+    w_m, z_m = _rig_linearization(fric, rig)
+    return [
+        compare(
+            "lugre.eq4.10-linearization",
+            "Eqs. 4.4-4.5, 4.10",
+            "Eq. 4.10 is the LuGre rig linearized at rest: the model's jacobian (CasADi, "
+            "models/rig.py) has Eq. 4.10's omega = sqrt(sigma0/J) and zeta "
+            "= (sigma1 + sigma2) / (2 sqrt(sigma0 J)) (largest relative deviation).",
+            expected=0.0,
+            value=max(abs(w_m / w - 1), abs(z_m / z - 1)),
+            rtol=0.0,
+            atol=1e-9,
+            detail=f"Table 4.1 preset; omega: model {w_m:.9g}, Eq. 4.10 {w:.9g} rad/s; zeta: "
+            f"model {z_m:.9g}, Eq. 4.10 {z:.9g} (expected: the Eq. 4.10 code path "
+            "design.lugre_demo.linearized_stiction; rtol 1e-9: eigenvalues of a 3x3 matrix)",
+        )
+    ]
 
 
 @register(

@@ -42,8 +42,9 @@ def _table46() -> list[Row]:
     rms_thesis = float(np.sqrt(np.mean((sigma0_z(z, *THESIS_K) - s0) ** 2)))
     rel_thesis = float(np.sqrt(np.mean((sigma0_z(z, *THESIS_K) / s0 - 1) ** 2)))
     rel_fit = float(np.sqrt(np.mean((sigma0_z(z, fit.k1, fit.k2, fit.k3) / s0 - 1) ** 2)))
-    q = 2 * math.pi / 65536  # 16-bit encoder of the SGMAH-A3B1A6E (Appendix A)
-    t0 = 0.02 * _RATED_B
+    rig_b = load_preset("axis-b").rig
+    q = rig_b.resolution  # the preset's 16-bit encoder of the SGMAH-A3B1A6E (Appendix A)
+    t0 = 0.02 * rig_b.rated_torque
     counts = t0 / 9.50 / q
     lo, hi = t0 / ((round(counts) + 1) * q), t0 / (max(round(counts) - 1, 1) * q)
     return [
@@ -64,8 +65,9 @@ def _table46() -> list[Row]:
             "Table 4.6, Appendix A",
             "sigma_0 = 9.50 N m/rad at T0 = 2 % rests on a displacement the encoder resolves",
             value=f"{counts:.2f} counts",
-            detail=f"theta = T0/sigma_0 = {t0 / 9.50:.3g} rad = {counts:.2f} counts of a 16-bit "
-            f"encoder (q = {q:.3g} rad): one count either way gives sigma_0 from {lo:.1f} to "
+            detail=f"theta = T0/sigma_0 = {t0 / 9.50:.3g} rad = {counts:.2f} counts of the "
+            f"axis-b preset's 16-bit encoder (q = {q:.3g} rad): one count either way gives "
+            f"sigma_0 from {lo:.1f} to "
             f"{hi:.1f} N m/rad, so the 2 % point cannot tell 9.5 from the 6.4 of Eq. 4.33.",
         ),
     ]
@@ -206,7 +208,8 @@ def _virtual() -> list[Row]:
         res = run_procedure(load_manifest(out / "manifest.toml"))
         out_c = write_rig_dataset(ps.replace(friction=const), Path(tmp) / "const")
         res_c = run_procedure(load_manifest(out_c / "manifest.toml"))
-    secants = [(h.T0 / 0.095 * 100, h.sigma0_spring) for h in res_c.hysteresis if not h.sliding]
+    rated = ps.rig.rated_torque
+    secants = [(h.T0 / rated * 100, h.sigma0_spring) for h in res_c.hysteresis if not h.sliding]
     est = res.params.friction
     fit = res.maps["free"]
     ts_map = 0.5 * (fit.pos.Ts + fit.neg.Ts)

@@ -392,7 +392,7 @@ def _overshoot() -> list[Row]:
     rows.append(
         compare(
             "interp.overshoot-example",
-            "issue 4 (beyond the thesis)",
+            "issue 4 (beyond the thesis; the project's own number)",
             "Overshoot is not impossible with the rest rule: 0, 1, 2, 2.9, 3, 3, 3 peaks at "
             "about 3.02.",
             expected=3.02,
@@ -470,7 +470,7 @@ def _ptc_derivation() -> list[Row]:
         ),
         compare(
             "ptc.eq2.32",
-            "Eq. 2.32 (missing; derived)",
+            "Eq. 2.32 (missing; the project's derivation)",
             "Perfect tracking needs F_FF = M (s^2 + K2 s) X_ref; discrete: F_FF(k) = M (a_ref(k) "
             "+ K2 v_ref(k)) (max relative deviation of the derived FF from this form).",
             expected=0.0,
