@@ -243,6 +243,7 @@ def _start() -> list[Row]:
         m = rising[int(np.argmin(np.abs(r.x[rising, 0] - pos)))]
         errs.append(abs(r.t[m] - t_want))
     moving = np.nonzero(r.x[:, 0] != X[0])[0][0]
+    starts_at_once = math.isclose(r.t[moving], CFG.Tsu + CFG.Ts, rel_tol=1e-12)
     x_new = _eq226(X[0], X[1])
     shift = 10.0
     good = lambda Y: interpolate(Y, replace(CFG, start="corrected")).x  # noqa: E731
@@ -272,7 +273,7 @@ def _start() -> list[Row]:
             "arrives at Tsu, and the output is at X_new(1) = X(0) + (X_asp(2) - X(0))/4 at "
             "2 Tsu [m].",
             expected=x_new,
-            value=float(r.x[2 * n, 0]) if r.t[moving] == CFG.Tsu + CFG.Ts else math.inf,
+            value=float(r.x[2 * n, 0]) if starts_at_once else math.inf,
             rtol=1e-12,
             detail=f"motion starts at {r.t[moving]:.6g} s (Tsu + Ts = {CFG.Tsu + CFG.Ts:.6g} s; "
             "inf would mean another start time); expected: Eq. 2.26 (erratum 3) on the points",
