@@ -125,8 +125,9 @@ def _micro() -> list[Row]:
             value=m.max_displacement,
             rtol=0.0,
             atol=1e-4,
-            detail="elastic bristle deflection alone is T/sigma0 = 1.3e-5 rad; the rest is "
-            "LuGre's presliding creep during the ramp",
+            detail="the 1e-4 rad bound is the project's (the thesis says only 'micro'): "
+            "elastic bristle deflection alone is T/sigma0 = 1.3e-5 rad; the rest is LuGre's "
+            "presliding creep during the ramp",
         )
     ]
     verdict_ok = back >= 0.1
@@ -136,8 +137,10 @@ def _micro() -> list[Row]:
         "When the torque is removed the displacement returns toward zero (fraction recovered "
         "within 1 s; at least 10 % expected).",
         value=back,
-        detail=f"held {m.held_displacement:.3e} rad, final {m.final_displacement:.3e} rad; the "
-        "elastic part springs back, the plastic (creep) part stays. Classical model "
+        detail="the 10 % threshold is the project's (the thesis shows the return in Fig. 4.7 "
+        f"without a number); held {m.held_displacement:.3e} rad, final "
+        f"{m.final_displacement:.3e} rad; the elastic part springs back, the plastic (creep) "
+        "part stays. Classical model "
         f"(Karnopp) stays at {abs(m.theta_classical).max():.1e} rad throughout",
     )
     row.expected, row.tol = ">= 0.1", "-"

@@ -368,7 +368,8 @@ def _overshoot() -> list[Row]:
             all(v > 1e-4 * GOAL for v in spl.values()),
             "> 5e-6",
             ", ".join(f"{k} {v:.3e}" for k, v in spl.items()),
-            "the rest rule has no counterpart in a spline through all points",
+            "the rest rule has no counterpart in a spline through all points; the 5e-6 m "
+            "threshold (1e-4 of the goal) is the project's",
         )
     )
     dev = 0.0
