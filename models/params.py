@@ -26,6 +26,7 @@ __all__ = [
     "StribeckParams",
     "LuGreParams",
     "RigParams",
+    "DriveParams",
     "field_table",
 ]
 
@@ -333,6 +334,28 @@ class RigParams(Params):
     @property
     def resolution(self) -> float:
         """Encoder quantum in rad (0 for an ideal sensor)."""
+        return 0.0 if self.counts_per_rev is None else 2.0 * math.pi / self.counts_per_rev
+
+
+# -- the servo drive of a link (torque limit, encoder), for closed-loop simulation -------------
+@dataclass(frozen=True, kw_only=True)
+class DriveParams(Params):
+    """Servo amplifier and encoder of one link's motor (sections ``drive_L``, ``drive_U``).
+
+    The thesis prints neither; presets state the values they assume. Used by the MFC
+    controller (torque limit applied inside the controller step) and the Sec. 3.5 simulations
+    (encoder quantization of the measured motor angle).
+    """
+
+    section: ClassVar[str] = "drive"
+    T_max: float = quantity("motor torque limit (symmetric, +-T_max)", "N m", lo=0, lo_open=True)
+    counts_per_rev: float | None = quantity(
+        "encoder counts per motor revolution (None: ideal sensor)", "-", lo=1, optional=True
+    )
+
+    @property
+    def resolution(self) -> float:
+        """Encoder quantum in rad of motor angle (0 for an ideal sensor)."""
         return 0.0 if self.counts_per_rev is None else 2.0 * math.pi / self.counts_per_rev
 
 

@@ -25,6 +25,7 @@ import tomli_w
 from .errors import InputError, ParameterError
 from .params import (
     ArmParams,
+    DriveParams,
     GainParams,
     JointParams,
     LuGreParams,
@@ -53,6 +54,7 @@ SECTION_KINDS: dict[str, type[Params]] = {
     "friction": LuGreParams,
     "classical": StribeckParams,
     "rig": RigParams,
+    "drive": DriveParams,
 }
 
 _META_KEYS = {"name", "title", "sources", "assumptions", "notes"}
@@ -190,7 +192,7 @@ class ParameterSet:
                     path=path,
                     field=name,
                     hint="sections are arm, joint_<link>, gains, friction[_q], classical[_q], "
-                    "rig[_q]",
+                    "rig[_q], drive_<link>",
                 )
             if not isinstance(table, Mapping):
                 raise ParameterError("must be a table of values", path=path, field=name)

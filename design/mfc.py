@@ -1,0 +1,609 @@
+"""Model Following Control of the 2-link flexible-joint arm (thesis Secs. 3.3-3.4).
+
+One controller, built from the models and the derived gains of :mod:`.mfc_gains`:
+
+Feed-forward (Sec. 3.3)
+    The **FF model** is the 8-state coupling model of :mod:`servoforge.models.coupling` at a
+    stated pose (``MFCDesign.pose``; the mass-matrix ratios and load inertias are frozen there,
+    as in the thesis: the spot-welding move is small) driven by ``T_refFF``, plus gravity
+    ``a_g = W G(theta_aFF)`` from :mod:`servoforge.models.arm` evaluated at the FF angles
+    (``W`` the model's inverse load inertia, so ``a_gL = G_L/J_aL - (M_LU/M_UU) G_U/J_aL``
+    as printed under Eq. 3.41). The oscillation-suppression torques (Eqs. 3.38-3.39, with the
+    dots restored: ``K_V [K_P (theta_ref - theta_a) - theta_a'] - K_a2 theta_a'' - K_a3
+    theta_a'''``) use the FF load angle's derivatives **from the model's states**
+    (Eqs. 3.40-3.45): ``theta_a''`` is the model's load row; ``theta_a'''`` its exact time
+    derivative, with ``theta_s'`` from the model's own rates (no backward difference) and the
+    gravity term's derivative ``a_g' = (da_g/dtheta_a) theta_a'`` **taken exactly** (the thesis
+    sets it to zero).
+    The **decoupling compensation** (Eqs. 3.49-3.63) is derived from its definition, not from
+    the garbled Eqs. 3.62-3.63: with ``T_i = T_iiFF + T_iCFF`` each FF load angle must obey the
+    isolated-link equation ``theta_ai'''' = -omega_mi theta_ai'' + omega_ii/(J_mi N_i) T_iiFF``
+    (so that, with Eq. 3.48's gains, Eq. 3.49 holds with only self-states). ``theta_ai''''`` of
+    the FF model is computed symbolically (Lie derivatives along the model, gravity included);
+    the two conditions are affine in ``(T_LCFF, T_UCFF)`` and are solved (the 2x2 solve is the
+    algebraic loop whose determinant gives 3.62-3.63's prefactor
+    ``omega_LL omega_UU / (omega_LL omega_UU - omega_LU omega_UL)``).
+
+Feedback (Sec. 3.4)
+    Per link a 5th-order **disturbance observer** (Eq. 3.64, gains Eq. 3.67) fed with the
+    measured motor angle and the torque actually applied (after the limit), so its
+    disturbance state cannot wind up. ``T_d`` is the load torque in
+    ``J_a theta_a'' = K_c theta_s + T_d`` (positive along theta_a; the thesis subtracts its
+    ``T_ad``, so signs of Eqs. 3.68-3.91 flip accordingly).
+    The **filtered FF coupling torque** (Eqs. 3.68-3.73; the filter is missing from the text)
+    is the FF model's own coupling-and-gravity load torque passed through *the observer's own
+    T_d -> T_d-hat transfer function*: a second copy of the observer runs on the FF model's
+    motor angle and FF torque. Its estimate lags exactly like the real observer's, which is
+    what the thesis wants ("to adjust to the phase lags of the disturbance observers"), and
+    the difference of the two estimates is, by linearity, the observer's estimate of the load
+    disturbance that the FF model does not contain (``T_ad-hat``, Eqs. 3.68-3.69).
+    The **PD loop** (Eqs. 3.76-3.79) acts on ``theta_mFF - theta_m`` (measured) and
+    ``theta_mFF' - theta_m'-hat`` (the motor rate **from the observer**, not a difference of
+    quantized angles). The **disturbance compensation** (Eqs. 3.80-3.91):
+    ``T_DC1 = -T_ad-hat / N`` (the ``T_ad''`` term of Eq. 3.81 set to zero, as the thesis
+    does) and ``T_DC2 = -J_T (N/K_c) K_VFB (K_PFB T_ad-hat + T_ad-hat')`` with
+    ``T_ad-hat'`` from the observers' innovation (exact for the observer model).
+
+Discrete form
+    :func:`discrete_controller` bakes every parameter in (numbers, no symbolic parameters)
+    and advances the controller ODE over one servo period with **one classical RK4 step,
+    inputs held** (``theta_aref``, ``theta_m`` and the applied torque constant over the
+    tick, i.e. ZOH). RK4 rather than ``expm`` because the FF model is nonlinear in gravity;
+    the fastest controller eigenvalues (observer, ``-2 pi 100`` rad/s) give ``|lambda Ts| =
+    0.08``, well inside RK4's stability region and with a local error ~1e-8 relative. The
+    measured difference to the continuous controller on the nominal case is reported by
+    ``servoforge check`` (``mfc.discrete-vs-continuous``). The torque limits are applied inside
+    the step. With ``delay=1`` the controller models a one-tick computation delay: the torque
+    it outputs at tick k is applied during tick k+1, and the observers integrate the torque
+    applied during the current tick (kept in the state).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from ..models.arm import arm_functions, arm_vector
+from ..models.coupling import coupling_model
+from ..models.errors import ParameterError
+from ..models.paramset import ParameterSet
+from .mfc_gains import (
+    fb_gain_function,
+    ff_gain_function,
+    observer_gain_function,
+    observer_matrices,
+    total_inertia,
+)
+
+__all__ = [
+    "DEFAULT_POSE",
+    "LinkDesign",
+    "MFCDesign",
+    "design_mfc",
+    "ContinuousController",
+    "continuous_controller",
+    "DiscreteController",
+    "discrete_controller",
+    "DIAG_NAMES",
+    "N_CONT",
+]
+
+#: Start pose of the spot-welding move of Sec. 3.5 [rad]: link L at 0.5 rad, link U at
+#: -0.5 rad relative to it (link U horizontal, tip at X = 0.749 m, Y = 0.120 m). The FF
+#: model's mass-matrix ratios are frozen here. With the M-derived inertias the isolated-link
+#: resonances (Eq. 3.37) are 7.8 Hz (L) and 9.8 Hz (U) at this pose.
+DEFAULT_POSE: tuple[float, float] = (0.5, -0.5)
+
+#: Controller state layout (continuous part): FF model (8, coupling order), observer L (5),
+#: observer U (5), FF-copy observer L (5), FF-copy observer U (5).
+N_CONT = 28
+_FF, _OBL, _OBU, _OFL, _OFU = slice(0, 8), slice(8, 13), slice(13, 18), slice(18, 23), slice(23, 28)
+
+DIAG_NAMES: list[str] = [
+    "theta_aLFF",
+    "theta_aUFF",
+    "theta_mLFF",
+    "theta_mUFF",
+    "T_LLFF",
+    "T_UUFF",
+    "T_LCFF",
+    "T_UCFF",
+    "T_LFB",
+    "T_UFB",
+    "T_LDC",
+    "T_UDC",
+    "T_dL_hat",
+    "T_dU_hat",
+    "T_adL_hat",
+    "T_adU_hat",
+    "T_cmdL",
+    "T_cmdU",
+]
+
+
+@dataclass(frozen=True)
+class LinkDesign:
+    """Nominal link data and every gain of one link (SI units).
+
+    Attributes
+    ----------
+    J_m, K_c, N, J_a
+        Motor inertia [kg m^2], spring [N m/rad], ratio [-], load inertia used [kg m^2].
+    J_T
+        ``J_m + J_a/N^2`` [kg m^2] (motor side).
+    omega_a, omega_m
+        ``K_c/J_a`` and ``K_c/(J_m N^2) + K_c/J_a`` [rad^2/s^2] (squared anti-resonance and
+        resonance, Eq. 3.37; erratum 7's omega_an, omega_mn).
+    f_gFF, K_PFF, K_VFF, K_a2FF, K_a3FF
+        FF design frequency [Hz] and Eq. 3.48 gains: K_PFF [1/s], K_VFF [1/s^3]... such that
+        ``N J_T {K_V [K_P e - theta_a'] - K_a2 theta_a'' - K_a3 theta_a'''}`` is a torque:
+        K_PFF [1/s], K_VFF [1/s], K_a2FF [-], K_a3FF [s] on a J_T-normalized acceleration.
+    f_gFB, K_PFB, K_VFB
+        FB design frequency [Hz], Eq. 3.78-3.79 gains [1/s].
+    f_gOB, l
+        Observer frequency [Hz] and the five gains of Eq. 3.67 (state rates per rad of
+        motor-angle error: 1/s, 1/s^2, 1/s^3, 1/s^4, 1/s^5 in the respective state units).
+    T_max
+        Torque limit [N m] (inf: none).
+    """
+
+    J_m: float
+    K_c: float
+    N: float
+    J_a: float
+    J_T: float
+    omega_a: float
+    omega_m: float
+    f_gFF: float
+    K_PFF: float
+    K_VFF: float
+    K_a2FF: float
+    K_a3FF: float
+    f_gFB: float
+    K_PFB: float
+    K_VFB: float
+    f_gOB: float
+    l: tuple[float, float, float, float, float]
+    T_max: float
+
+
+@dataclass(frozen=True)
+class MFCDesign:
+    """Everything the MFC controller needs, derived from a parameter set.
+
+    Attributes
+    ----------
+    name
+        Parameter set name.
+    inertia
+        ``"M"`` (load inertias from the arm's mass matrix at ``pose``) or ``"preset"``
+        (the joints' J_a, e.g. Table 3.3's).
+    pose
+        ``(theta_aL, theta_aU)`` [rad] where the FF model's ratios are frozen.
+    L, U
+        :class:`LinkDesign` of each link.
+    r_LU, r_UL
+        ``M_LU/M_UU`` and ``M_UL/M_LL`` at the pose [-].
+    omega_LL, omega_LU, omega_UU, omega_UL
+        The FF model's coupling coefficients under Eq. 3.41 [1/s^2].
+    p_arm
+        Nominal arm vector (gravity of the FF model).
+    A_ff, B_ff
+        The FF model's linear part (8x8, 8x2), Eq. 3.30.
+    compensation, disturbance_comp
+        Whether ``T_refCFF`` (decoupling, incl. gravity) is on (else: static gravity holding
+        torque ``G_i(theta_aFF)/N_i`` only), and whether ``T_refDC`` is applied.
+    """
+
+    name: str
+    inertia: str
+    pose: tuple[float, float]
+    L: LinkDesign
+    U: LinkDesign
+    r_LU: float
+    r_UL: float
+    omega_LL: float
+    omega_LU: float
+    omega_UU: float
+    omega_UL: float
+    p_arm: tuple[float, ...]
+    A_ff: np.ndarray = field(repr=False)
+    B_ff: np.ndarray = field(repr=False)
+    compensation: bool = True
+    disturbance_comp: bool = True
+
+    @property
+    def links(self) -> tuple[LinkDesign, LinkDesign]:
+        """``(L, U)``."""
+        return self.L, self.U
+
+    @property
+    def loop_prefactor(self) -> float:
+        """``omega_LL omega_UU / (omega_LL omega_UU - omega_LU omega_UL)`` (Eqs. 3.62-3.63)."""
+        a = self.omega_LL * self.omega_UU
+        return a / (a - self.omega_LU * self.omega_UL)
+
+    def to_json(self) -> dict:
+        """Every gain and coefficient as plain numbers (SI)."""
+        out = {
+            "name": self.name,
+            "inertia": self.inertia,
+            "pose_rad": list(self.pose),
+            "r_LU": self.r_LU,
+            "r_UL": self.r_UL,
+            "omega_LL_1_per_s2": self.omega_LL,
+            "omega_LU_1_per_s2": self.omega_LU,
+            "omega_UU_1_per_s2": self.omega_UU,
+            "omega_UL_1_per_s2": self.omega_UL,
+            "loop_prefactor": self.loop_prefactor,
+            "compensation": self.compensation,
+            "disturbance_comp": self.disturbance_comp,
+        }
+        for name, ld in (("L", self.L), ("U", self.U)):
+            d = {k: getattr(ld, k) for k in LinkDesign.__dataclass_fields__}
+            d["l"] = list(ld.l)
+            out[name] = d
+        return out
+
+
+def _link_design(j, J_a: float, g, link: str, T_max: float) -> LinkDesign:
+    f_ff, f_fb, f_ob = (getattr(g, f"f_g{link}{k}") for k in ("FF", "FB", "OB"))
+    K_PFF, K_VFF, K_a2, K_a3 = (
+        float(v) for v in ff_gain_function()(j.J_m, j.K_c, j.N, J_a, 2 * math.pi * f_ff)
+    )
+    K_PFB, K_VFB = (float(v) for v in fb_gain_function()(2 * math.pi * f_fb))
+    l = np.array(observer_gain_function()(j.J_m, j.K_c, j.N, J_a, 2 * math.pi * f_ob)).ravel()
+    w_a = j.K_c / J_a
+    return LinkDesign(
+        J_m=j.J_m,
+        K_c=j.K_c,
+        N=j.N,
+        J_a=J_a,
+        J_T=float(total_inertia(j.J_m, j.N, J_a)),
+        omega_a=w_a,
+        omega_m=j.K_c / (j.J_m * j.N**2) + w_a,
+        f_gFF=f_ff,
+        K_PFF=K_PFF,
+        K_VFF=K_VFF,
+        K_a2FF=K_a2,
+        K_a3FF=K_a3,
+        f_gFB=f_fb,
+        K_PFB=K_PFB,
+        K_VFB=K_VFB,
+        f_gOB=f_ob,
+        l=tuple(float(v) for v in l),
+        T_max=T_max,
+    )
+
+
+def design_mfc(
+    ps: ParameterSet,
+    *,
+    inertia: str = "M",
+    pose: tuple[float, float] = DEFAULT_POSE,
+    compensation: bool = True,
+    disturbance_comp: bool = True,
+) -> MFCDesign:
+    """Derive the MFC design of a parameter set.
+
+    Parameters
+    ----------
+    ps
+        Needs ``[arm]``, ``[joint_L]``, ``[joint_U]``, ``[gains]``; ``[drive_L]``,
+        ``[drive_U]`` give the torque limits (absent: no limit).
+    inertia
+        ``"M"`` (default; load inertias from the mass matrix at ``pose``, consistent with
+        the plant built from masses) or ``"preset"`` (the joints' J_a; Table 3.3's values
+        differ a lot, erratum 8).
+    pose
+        ``(theta_aL, theta_aU)`` [rad] of the FF model's frozen mass-matrix ratios.
+    compensation
+        False: no decoupling compensation (``T_refCFF`` replaced by the static gravity
+        holding torque of the FF model), for the uncompensated case of Sec. 3.5.
+    disturbance_comp
+        False: the observers run but ``T_refDC`` is not applied.
+
+    Raises
+    ------
+    ParameterError
+        If ``[gains]`` is missing.
+    """
+    if "gains" not in ps:
+        raise ParameterError(
+            "the MFC design needs the natural frequencies of Table 3.4",
+            path=ps.path or ps.name,
+            field="gains",
+            hint="add a [gains] section with f_gLFF, f_gUFF, f_gLFB, f_gUFB, f_gLOB, f_gUOB",
+        )
+    cm = coupling_model(ps, pose, inertia=inertia)
+    g = ps.gains
+    lims = []
+    for link in ("L", "U"):
+        d = ps.get(f"drive_{link}")
+        lims.append(math.inf if d is None else float(d.T_max))
+    L = _link_design(ps.joint("L"), cm.J_aL, g, "L", lims[0])
+    U = _link_design(ps.joint("U"), cm.J_aU, g, "U", lims[1])
+    return MFCDesign(
+        name=ps.name,
+        inertia=inertia,
+        pose=(float(pose[0]), float(pose[1])),
+        L=L,
+        U=U,
+        r_LU=cm.r_LU,
+        r_UL=cm.r_UL,
+        omega_LL=L.K_c / L.J_a,
+        omega_LU=U.K_c / L.J_a * cm.r_LU,
+        omega_UU=U.K_c / U.J_a,
+        omega_UL=L.K_c / U.J_a * cm.r_UL,
+        p_arm=tuple(float(v) for v in arm_vector(ps.arm)),
+        A_ff=cm.A,
+        B_ff=cm.B,
+        compensation=compensation,
+        disturbance_comp=disturbance_comp,
+    )
+
+
+# --- the FF model and its torques -----------------------------------------------------------
+def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX) -> dict[str, ca.SX]:
+    """FF model drift, derivatives of the FF load angles and all FF torques (symbolic in x)."""
+    A, B = ca.DM(d.A_ff), ca.DM(d.B_ff)
+    W = ca.DM([[1 / d.L.J_a, -d.r_LU / d.L.J_a], [-d.r_UL / d.U.J_a, 1 / d.U.J_a]])
+    q = ca.vertcat(x[2], x[6])
+    G = arm_functions()["G"](q, ca.DM(list(d.p_arm)))
+    a_g = ca.mtimes(W, G)
+
+    def f(T):
+        grav = ca.vertcat(0, 0, 0, a_g[0], 0, 0, 0, a_g[1])
+        return ca.mtimes(A, x) + ca.mtimes(B, T) - grav
+
+    Tsym = ca.SX.sym("T_ff", 2)
+    f_T = f(Tsym)
+    f0 = f(ca.DM.zeros(2))
+    y = q
+    y1 = ca.vertcat(x[3], x[7])
+    y2 = ca.vertcat(f0[3], f0[7])  # Eqs. 3.42-3.43 (torque-free)
+    y3 = ca.jtimes(y2, x, f0)  # Eqs. 3.44-3.45, a_g' exact
+    T_ii = []
+    for i, ld in enumerate(d.links):
+        T_ii.append(
+            ld.N
+            * ld.J_T
+            * (
+                ld.K_VFF * (ld.K_PFF * (r[i] - y[i]) - y1[i])
+                - ld.K_a2FF * y2[i]
+                - ld.K_a3FF * y3[i]
+            )
+        )
+    T_ii = ca.vertcat(*T_ii)
+    if d.compensation:
+        y4 = ca.jtimes(y3, x, f_T)  # affine in the FF torque
+        c = ca.vertcat(*[ld.omega_a / (ld.J_m * ld.N) for ld in d.links])
+        w_m = ca.vertcat(d.L.omega_m, d.U.omega_m)
+        Tc = ca.SX.sym("T_c", 2)
+        res = ca.substitute(y4, Tsym, T_ii + Tc) - (-w_m * y2 + c * T_ii)
+        J = ca.jacobian(res, Tc)
+        T_c = -ca.solve(J, ca.substitute(res, Tc, ca.DM.zeros(2)))
+    else:
+        # no decoupling: only the FF model's static gravity holding torque G_i / N_i
+        T_c = ca.vertcat(G[0] / d.L.N, G[1] / d.U.N)
+    T_ff = T_ii + T_c
+    return {
+        "dx": ca.substitute(f_T, Tsym, T_ff),
+        "T_ii": T_ii,
+        "T_c": T_c,
+        "T_ff": T_ff,
+        "y2": y2,
+        "y3": y3,
+        "G": G,
+    }
+
+
+def _observer_numeric(ld: LinkDesign) -> tuple[np.ndarray, np.ndarray]:
+    A_o, B_o, _ = observer_matrices(ld.J_m, ld.K_c, ld.N, ld.J_a)
+    return np.array(ca.DM(A_o)), np.array(ca.DM(B_o)).ravel()
+
+
+@dataclass(frozen=True)
+class ContinuousController:
+    """Continuous-time MFC (analysis form).
+
+    Attributes
+    ----------
+    rhs
+        ``mfc_rhs(x, theta_aref, theta_m, T_app) -> dx``: the controller ODE (28 states)
+        given the torque actually applied.
+    output
+        ``mfc_out(x, theta_aref, theta_m) -> (T_ref, diag)``: saturated torque and the
+        diagnostics :data:`DIAG_NAMES`.
+    design
+        The design it was built from.
+    """
+
+    rhs: ca.Function
+    output: ca.Function
+    design: MFCDesign
+
+    @property
+    def n_state(self) -> int:
+        """Number of controller states."""
+        return N_CONT
+
+
+def continuous_controller(d: MFCDesign) -> ContinuousController:
+    """Build the continuous-time controller Functions of a design (parameters baked in)."""
+    x = ca.SX.sym("x", N_CONT)
+    r = ca.SX.sym("theta_aref", 2)
+    th = ca.SX.sym("theta_m", 2)
+    T_app = ca.SX.sym("T_app", 2)
+    xf = x[_FF]
+    ff = _ff_pieces(d, xf, r)
+    obs = [(x[_OBL], x[_OFL]), (x[_OBU], x[_OFU])]
+    T_fb, T_dc, T_dh, T_adh, dobs = [], [], [], [], []
+    for i, ld in enumerate(d.links):
+        A_o, B_o = _observer_numeric(ld)
+        l = ca.DM(list(ld.l))
+        xo, xs = obs[i]
+        th_mff, dth_mff = xf[4 * i], xf[4 * i + 1]
+        e_real = th[i] - xo[0]
+        e_ff = th_mff - xs[0]
+        dxo = ca.mtimes(ca.DM(A_o), xo) + ca.DM(B_o) * T_app[i] / ld.J_m + l * e_real
+        dxs = ca.mtimes(ca.DM(A_o), xs) + ca.DM(B_o) * ff["T_ff"][i] / ld.J_m + l * e_ff
+        dobs.append((dxo, dxs))
+        t_d = ld.J_a * xo[4]
+        t_ad = t_d - ld.J_a * xs[4]  # Eqs. 3.68-3.69 with the observer-matched filter
+        dt_ad = ld.J_a * ld.l[4] * (e_real - e_ff)
+        T_dh.append(t_d)
+        T_adh.append(t_ad)
+        # Eq. 3.76: PD on the motor angle (measured) and rate (observer estimate)
+        T_fb.append(ld.J_T * ld.K_VFB * (ld.K_PFB * (th_mff - th[i]) + (dth_mff - xo[1])))
+        dc1 = -t_ad / ld.N  # Eq. 3.81 (T_ad'' term zero)
+        dc2 = -ld.J_T * ld.N / ld.K_c * ld.K_VFB * (ld.K_PFB * t_ad + dt_ad)  # Eq. 3.89
+        T_dc.append((dc1 + dc2) if d.disturbance_comp else ca.SX(0))
+    T_fb, T_dc = ca.vertcat(*T_fb), ca.vertcat(*T_dc)
+    T_cmd = ff["T_ff"] + T_fb + T_dc
+    lim = ca.DM([d.L.T_max, d.U.T_max])
+    if np.all(np.isfinite([d.L.T_max, d.U.T_max])):
+        T_ref = ca.fmin(ca.fmax(T_cmd, -lim), lim)
+    else:
+        T_ref = T_cmd
+    dx = ca.vertcat(ff["dx"], dobs[0][0], dobs[1][0], dobs[0][1], dobs[1][1])
+    diag = ca.vertcat(
+        xf[2],
+        xf[6],
+        xf[0],
+        xf[4],
+        ff["T_ii"],
+        ff["T_c"],
+        T_fb,
+        T_dc,
+        ca.vertcat(*T_dh),
+        ca.vertcat(*T_adh),
+        T_cmd,
+    )
+    rhs = ca.Function(
+        "mfc_rhs", [x, r, th, T_app], [dx], ["x", "theta_aref", "theta_m", "T_app"], ["dx"]
+    )
+    out = ca.Function(
+        "mfc_out", [x, r, th], [T_ref, diag], ["x", "theta_aref", "theta_m"], ["T_ref", "diag"]
+    )
+    return ContinuousController(rhs, out, d)
+
+
+def _rest_state(d: MFCDesign, th_m: ca.SX, iters: int = 12) -> tuple[ca.SX, ca.SX]:
+    """Controller state at rest at measured motor angles (bumpless start) and holding torque.
+
+    The FF model rests where its springs carry gravity, ``K_c theta_s = G(theta_a)``
+    (``W (tau - G) = 0``), with ``theta_m = N (theta_a + theta_s)``: solved for ``theta_a`` by
+    fixed-point iteration (contraction factor ``|dG/dtheta| / K_c`` ~ 0.1 here).
+    """
+    p = ca.DM(list(d.p_arm))
+    Gf = arm_functions()["G"]
+    q = ca.vertcat(th_m[0] / d.L.N, th_m[1] / d.U.N)
+    for _ in range(iters):
+        G = Gf(q, p)
+        q = ca.vertcat(th_m[0] / d.L.N - G[0] / d.L.K_c, th_m[1] / d.U.N - G[1] / d.U.K_c)
+    G = Gf(q, p)
+    xs = []
+    ff = ca.SX.zeros(8)
+    for i, ld in enumerate(d.links):
+        th_s = G[i] / ld.K_c
+        ff[4 * i] = th_m[i]
+        ff[4 * i + 2] = q[i]
+        xs.append(ca.vertcat(th_m[i], 0, q[i], 0, -ld.K_c * th_s / ld.J_a))
+    T_hold = ca.vertcat(G[0] / d.L.N, G[1] / d.U.N)
+    return ca.vertcat(ff, xs[0], xs[1], xs[0], xs[1]), T_hold
+
+
+@dataclass(frozen=True)
+class DiscreteController:
+    """Discrete-time MFC at the servo period.
+
+    Attributes
+    ----------
+    step
+        ``mfc_step(state, theta_aref[2], theta_m[2]) -> (next_state, T_ref[2], diag)``.
+    init
+        ``mfc_init(theta_m[2]) -> state``: the FF model and observers at rest at the
+        measured angles (bumpless).
+    n_state
+        State length (28, or 30 with ``delay=1``: the torque applied during the tick).
+    diag_names
+        Names of ``diag``'s entries.
+    Ts
+        Servo period [s].
+    delay
+        Computation delay modelled, in ticks (0 or 1).
+    design
+        The design.
+    continuous
+        The continuous form it discretizes.
+    """
+
+    step: ca.Function
+    init: ca.Function
+    n_state: int
+    diag_names: list[str]
+    Ts: float
+    delay: int
+    design: MFCDesign
+    continuous: ContinuousController
+
+    @cached_property
+    def T_hold(self) -> ca.Function:
+        """``mfc_hold(theta_m) -> T`` holding torque at rest (for the plant's first tick)."""
+        th = ca.SX.sym("theta_m", 2)
+        return ca.Function("mfc_hold", [th], [_rest_state(self.design, th)[1]])
+
+
+def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> DiscreteController:
+    """The controller as one discrete step Function (one RK4 step per tick, inputs held).
+
+    Parameters
+    ----------
+    d
+        The design.
+    Ts
+        Servo period [s] (Table 2.1: 125 us).
+    delay
+        0: the torque computed from this tick's measurement is applied during this tick.
+        1: it is applied during the next tick (one-tick computation delay); the observers then
+        integrate the torque actually on the motor (stored in the state).
+    """
+    if not (math.isfinite(Ts) and Ts > 0):
+        raise ValueError(f"Ts must be a positive number of seconds, got {Ts!r}")
+    if delay not in (0, 1):
+        raise ValueError(f"delay must be 0 or 1 tick, got {delay!r}")
+    cc = continuous_controller(d)
+    n = N_CONT + 2 * delay
+    s = ca.SX.sym("state", n)
+    r = ca.SX.sym("theta_aref", 2)
+    th = ca.SX.sym("theta_m", 2)
+    xc = s[:N_CONT]
+    T_new, diag = cc.output(xc, r, th)
+    T_on = s[N_CONT:] if delay else T_new
+
+    def f(z):
+        return cc.rhs(z, r, th, T_on)
+
+    k1 = f(xc)
+    k2 = f(xc + Ts / 2 * k1)
+    k3 = f(xc + Ts / 2 * k2)
+    k4 = f(xc + Ts * k3)
+    x_next = xc + Ts / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    s_next = ca.vertcat(x_next, T_new) if delay else x_next
+    step = ca.Function(
+        "mfc_step",
+        [s, r, th],
+        [s_next, T_new, diag],
+        ["state", "theta_aref", "theta_m"],
+        ["next_state", "T_ref", "diag"],
+    )
+    th0 = ca.SX.sym("theta_m", 2)
+    x0, T_hold = _rest_state(d, th0)
+    s0 = ca.vertcat(x0, T_hold) if delay else x0
+    init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
+    return DiscreteController(step, init, n, list(DIAG_NAMES), float(Ts), delay, d, cc)
