@@ -90,18 +90,23 @@ __all__ = [
     "discrete_controller",
     "DIAG_NAMES",
     "N_CONT",
+    "discrete_observer",
 ]
 
-#: Start pose of the spot-welding move of Sec. 3.5 [rad]: link L at 0.5 rad, link U at
-#: -0.5 rad relative to it (link U horizontal, tip at X = 0.749 m, Y = 0.120 m). The FF
-#: model's mass-matrix ratios are frozen here. With the M-derived inertias the isolated-link
-#: resonances (Eq. 3.37) are 7.8 Hz (L) and 9.8 Hz (U) at this pose.
-DEFAULT_POSE: tuple[float, float] = (0.5, -0.5)
+#: Start pose of the spot-welding move of Sec. 3.5 [rad]: link L at 1.0 rad, link U at
+#: -2.0 rad relative to it (tip at X = 0.421 m, Y = -0.236 m, the gun pointing down and
+#: forward). The FF model's mass-matrix ratios are frozen here. The pose matters: the
+#: inertial coupling ``r_LU r_UL`` is 0.32 here, 0.86 with link U near stretched
+#: (theta_aU = -0.5), where the +20 % spring error of Sec. 3.5 is no longer stable with the
+#: disturbance compensation (see ``servoforge design --robustness``).
+DEFAULT_POSE: tuple[float, float] = (1.0, -2.0)
 
 #: Controller state layout (continuous part): FF model (8, coupling order), observer L (5),
-#: observer U (5), FF-copy observer L (5), FF-copy observer U (5).
-N_CONT = 28
+#: observer U (5), FF-copy observer L (5), FF-copy observer U (5), coupling-correction
+#: filters L, U (5 each, the observers' own T_d -> T_d-hat response).
+N_CONT = 38
 _FF, _OBL, _OBU, _OFL, _OFU = slice(0, 8), slice(8, 13), slice(13, 18), slice(18, 23), slice(23, 28)
+_CFL, _CFU = slice(28, 33), slice(33, 38)
 
 DIAG_NAMES: list[str] = [
     "theta_aLFF",
@@ -197,6 +202,21 @@ class MFCDesign:
     compensation, disturbance_comp
         Whether ``T_refCFF`` (decoupling, incl. gravity) is on (else: static gravity holding
         torque ``G_i(theta_aFF)/N_i`` only), and whether ``T_refDC`` is applied.
+    dc_coupling_aware
+        True (default, the project's choice): each link's ``T_ad-hat`` adds back
+        ``r_ij K_cj (theta_sj-hat - theta_sj-hat_FF)``, the deviation of the other link's
+        spring torque that reaches this load through M (the other observer estimates it),
+        so the disturbance compensation does not act on the other link's feedback. False:
+        Eqs. 3.68-3.69 literally; then each link's DC cancels the other's spring-torque
+        deviations, a positive loop of static gain ``r_LU r_UL`` (0.86 at the default pose),
+        which is unstable with this arm (``servoforge check``, ``mfc.dc-thesis-literal``).
+    ff_nonlinear
+        True (with ``inertia="M"``): the FF model's load side is the nominal arm of Eq. 3.26
+        at the FF state, ``M(theta_aFF)^-1 (K_c theta_s - C theta_aFF' - G(theta_aFF))``
+        (the project's choice: the ratios follow the pose and the Coriolis/centripetal terms,
+        ~0.5 N m in the Sec. 3.5 move, are modelled). False (``inertia="preset"``): Eq. 3.30
+        with ratios and J_a frozen at ``pose`` plus gravity, as Eqs. 3.41-3.43 write it.
+        The gains always use the J_a at ``pose``.
     """
 
     name: str
@@ -215,6 +235,8 @@ class MFCDesign:
     B_ff: np.ndarray = field(repr=False)
     compensation: bool = True
     disturbance_comp: bool = True
+    dc_coupling_aware: bool = True
+    ff_nonlinear: bool = True
 
     @property
     def links(self) -> tuple[LinkDesign, LinkDesign]:
@@ -242,6 +264,8 @@ class MFCDesign:
             "loop_prefactor": self.loop_prefactor,
             "compensation": self.compensation,
             "disturbance_comp": self.disturbance_comp,
+            "dc_coupling_aware": self.dc_coupling_aware,
+            "ff_nonlinear": self.ff_nonlinear,
         }
         for name, ld in (("L", self.L), ("U", self.U)):
             d = {k: getattr(ld, k) for k in LinkDesign.__dataclass_fields__}
@@ -287,6 +311,7 @@ def design_mfc(
     pose: tuple[float, float] = DEFAULT_POSE,
     compensation: bool = True,
     disturbance_comp: bool = True,
+    dc_coupling_aware: bool = True,
 ) -> MFCDesign:
     """Derive the MFC design of a parameter set.
 
@@ -306,6 +331,8 @@ def design_mfc(
         holding torque of the FF model), for the uncompensated case of Sec. 3.5.
     disturbance_comp
         False: the observers run but ``T_refDC`` is not applied.
+    dc_coupling_aware
+        See :class:`MFCDesign`.
 
     Raises
     ------
@@ -344,6 +371,8 @@ def design_mfc(
         B_ff=cm.B,
         compensation=compensation,
         disturbance_comp=disturbance_comp,
+        dc_coupling_aware=dc_coupling_aware,
+        ff_nonlinear=inertia == "M",
     )
 
 
@@ -351,14 +380,27 @@ def design_mfc(
 def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX) -> dict[str, ca.SX]:
     """FF model drift, derivatives of the FF load angles and all FF torques (symbolic in x)."""
     A, B = ca.DM(d.A_ff), ca.DM(d.B_ff)
-    W = ca.DM([[1 / d.L.J_a, -d.r_LU / d.L.J_a], [-d.r_UL / d.U.J_a, 1 / d.U.J_a]])
     q = ca.vertcat(x[2], x[6])
-    G = arm_functions()["G"](q, ca.DM(list(d.p_arm)))
-    a_g = ca.mtimes(W, G)
+    p_arm = ca.DM(list(d.p_arm))
+    G = arm_functions()["G"](q, p_arm)
+    if d.ff_nonlinear:
+        # load rows: theta_a'' = M^-1 (K_c theta_s - C theta_a' - G) at the FF state (Eq. 3.26)
+        dq = ca.vertcat(x[3], x[7])
+        M = arm_functions()["M"](q, p_arm)
+        Cdq = arm_functions()["Cdq"](q, dq, p_arm)
+        tau = ca.vertcat(d.L.K_c * (x[0] / d.L.N - x[2]), d.U.K_c * (x[4] / d.U.N - x[6]))
+        acc = ca.mtimes(ca.inv(M), tau - Cdq - G)
+    else:
+        # load rows of Eq. 3.30 (ratios and J_a frozen at the pose) minus a_g of Eq. 3.41
+        W = ca.DM([[1 / d.L.J_a, -d.r_LU / d.L.J_a], [-d.r_UL / d.U.J_a, 1 / d.U.J_a]])
+        acc = None
 
     def f(T):
-        grav = ca.vertcat(0, 0, 0, a_g[0], 0, 0, 0, a_g[1])
-        return ca.mtimes(A, x) + ca.mtimes(B, T) - grav
+        lin = ca.mtimes(A, x) + ca.mtimes(B, T)
+        if acc is None:
+            a_g = ca.mtimes(W, G)
+            return lin - ca.vertcat(0, 0, 0, a_g[0], 0, 0, 0, a_g[1])
+        return ca.vertcat(lin[0:3], acc[0], lin[4:7], acc[1])
 
     Tsym = ca.SX.sym("T_ff", 2)
     f_T = f(Tsym)
@@ -392,6 +434,8 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX) -> dict[str, ca.SX]:
         T_c = ca.vertcat(G[0] / d.L.N, G[1] / d.U.N)
     T_ff = T_ii + T_c
     return {
+        "f_T": f_T,
+        "T_sym": Tsym,
         "dx": ca.substitute(f_T, Tsym, T_ff),
         "T_ii": T_ii,
         "T_c": T_c,
@@ -433,35 +477,69 @@ class ContinuousController:
         return N_CONT
 
 
-def continuous_controller(d: MFCDesign) -> ContinuousController:
-    """Build the continuous-time controller Functions of a design (parameters baked in)."""
-    x = ca.SX.sym("x", N_CONT)
-    r = ca.SX.sym("theta_aref", 2)
-    th = ca.SX.sym("theta_m", 2)
-    T_app = ca.SX.sym("T_app", 2)
+def _corr_input(d: MFCDesign, x: ca.SX) -> ca.SX:
+    """Coupling torque deviation reaching each load from the other link's spring.
+
+    ``-(-r_ij K_cj (theta_sj-hat - theta_sj-hat_FF))``: from the other link's observer minus
+    its FF copy (Eq. 3.70's ``J_a omega_ij theta_sj`` with the estimated twist).
+    """
+    obs = [(x[_OBL], x[_OFL]), (x[_OBU], x[_OFU])]
+    out = []
+    for i in (0, 1):
+        j = 1 - i
+        oj = d.links[j]
+        xo_j, xs_j = obs[j]
+        r_ij = d.r_LU if i == 0 else d.r_UL
+        out.append(r_ij * oj.K_c * ((xo_j[0] / oj.N - xo_j[2]) - (xs_j[0] / oj.N - xs_j[2])))
+    return ca.vertcat(*out)
+
+
+def _t_ad(d: MFCDesign, x: ca.SX, y_corr: ca.SX) -> ca.SX:
+    """``T_ad-hat`` of both links (Eqs. 3.68-3.69) from the observer states.
+
+    ``T_d-hat - T_couFF_lpf`` per link, the filter being the observer's own ``T_d -> T_d-hat``
+    response (the FF-copy observers). With ``d.dc_coupling_aware`` (default) it is made an
+    estimate of the external joint torques: each link's ``T_d`` also contains the other
+    link's spring-torque deviation through M (``-r_ij K_cj dtheta_sj``), added back here as
+    ``y_corr`` (:func:`_corr_input` through the same observer response, so that it lags like
+    the part of ``T_d-hat`` it cancels); what is left is ``d = (I - R) T_ext`` with
+    ``R = [[0, r_LU], [r_UL, 0]]``, solved for ``T_ext`` (the same algebraic loop as
+    Eqs. 3.62-3.63, factor ``1/(1 - r_LU r_UL)``).
+    """
+    out = []
+    for i, ld in enumerate(d.links):
+        xo, xs = (x[_OBL], x[_OFL]) if i == 0 else (x[_OBU], x[_OFU])
+        out.append(ld.J_a * (xo[4] - xs[4]))
+    t = ca.vertcat(*out)
+    if d.dc_coupling_aware:
+        t = t + y_corr
+        t = ca.mtimes(ca.DM(np.linalg.inv([[1.0, -d.r_LU], [-d.r_UL, 1.0]])), t)
+    return t
+
+
+def _torques(d: MFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX) -> dict[str, ca.SX]:
+    """All torques of the controller from its state and inputs (no observer innovation).
+
+    Shared by the continuous and the discrete forms, which differ only in how the states
+    advance and in the output matrix of the coupling-correction filters (``y_corr``).
+    """
     xf = x[_FF]
     ff = _ff_pieces(d, xf, r)
-    obs = [(x[_OBL], x[_OFL]), (x[_OBU], x[_OFU])]
-    T_fb, T_dc, T_dh, T_adh, dobs = [], [], [], [], []
+    t_ad = _t_ad(d, x, y_corr)
+    obs = [x[_OBL], x[_OBU]]
+    T_fb, T_dc, T_dh = [], [], []
     for i, ld in enumerate(d.links):
-        A_o, B_o = _observer_numeric(ld)
-        l = ca.DM(list(ld.l))
-        xo, xs = obs[i]
+        xo = obs[i]
         th_mff, dth_mff = xf[4 * i], xf[4 * i + 1]
-        e_real = th[i] - xo[0]
-        e_ff = th_mff - xs[0]
-        dxo = ca.mtimes(ca.DM(A_o), xo) + ca.DM(B_o) * T_app[i] / ld.J_m + l * e_real
-        dxs = ca.mtimes(ca.DM(A_o), xs) + ca.DM(B_o) * ff["T_ff"][i] / ld.J_m + l * e_ff
-        dobs.append((dxo, dxs))
-        t_d = ld.J_a * xo[4]
-        t_ad = t_d - ld.J_a * xs[4]  # Eqs. 3.68-3.69 with the observer-matched filter
-        dt_ad = ld.J_a * ld.l[4] * (e_real - e_ff)
-        T_dh.append(t_d)
-        T_adh.append(t_ad)
+        T_dh.append(ld.J_a * xo[4])
         # Eq. 3.76: PD on the motor angle (measured) and rate (observer estimate)
         T_fb.append(ld.J_T * ld.K_VFB * (ld.K_PFB * (th_mff - th[i]) + (dth_mff - xo[1])))
-        dc1 = -t_ad / ld.N  # Eq. 3.81 (T_ad'' term zero)
-        dc2 = -ld.J_T * ld.N / ld.K_c * ld.K_VFB * (ld.K_PFB * t_ad + dt_ad)  # Eq. 3.89
+        dc1 = -t_ad[i] / ld.N  # Eq. 3.81 (T_ad'' term zero, as the thesis)
+        # Eq. 3.89 with T_ad-hat' = 0: the observer model holds the disturbance constant (the
+        # thesis's own assumption for T_ad'' in Eq. 3.81). A derivative from the innovation
+        # feeds theta_m through with ~2e5 N m/rad (unstable when sampled), a backward
+        # difference turns one encoder count into ~8 N m.
+        dc2 = -ld.J_T * ld.N / ld.K_c * ld.K_VFB * ld.K_PFB * t_ad[i]
         T_dc.append((dc1 + dc2) if d.disturbance_comp else ca.SX(0))
     T_fb, T_dc = ca.vertcat(*T_fb), ca.vertcat(*T_dc)
     T_cmd = ff["T_ff"] + T_fb + T_dc
@@ -470,7 +548,6 @@ def continuous_controller(d: MFCDesign) -> ContinuousController:
         T_ref = ca.fmin(ca.fmax(T_cmd, -lim), lim)
     else:
         T_ref = T_cmd
-    dx = ca.vertcat(ff["dx"], dobs[0][0], dobs[1][0], dobs[0][1], dobs[1][1])
     diag = ca.vertcat(
         xf[2],
         xf[6],
@@ -481,16 +558,96 @@ def continuous_controller(d: MFCDesign) -> ContinuousController:
         T_fb,
         T_dc,
         ca.vertcat(*T_dh),
-        ca.vertcat(*T_adh),
+        t_ad,
         T_cmd,
     )
+    return {"ff": ff, "T_ref": T_ref, "T_cmd": T_cmd, "diag": diag, "t_ad": t_ad}
+
+
+def continuous_controller(d: MFCDesign) -> ContinuousController:
+    """Build the continuous-time controller Functions of a design (parameters baked in)."""
+    x = ca.SX.sym("x", N_CONT)
+    r = ca.SX.sym("theta_aref", 2)
+    th = ca.SX.sym("theta_m", 2)
+    T_app = ca.SX.sym("T_app", 2)
+    xf = x[_FF]
+    ff = _ff_pieces(d, xf, r)
+    obs = [(x[_OBL], x[_OFL]), (x[_OBU], x[_OFU])]
+    dobs = []
+    for i, ld in enumerate(d.links):
+        A_o, B_o = _observer_numeric(ld)
+        l = ca.DM(list(ld.l))
+        xo, xs = obs[i]
+        dxo = ca.mtimes(ca.DM(A_o), xo) + ca.DM(B_o) * T_app[i] / ld.J_m + l * (th[i] - xo[0])
+        dxs = (
+            ca.mtimes(ca.DM(A_o), xs)
+            + ca.DM(B_o) * ff["T_ff"][i] / ld.J_m
+            + l * (xf[4 * i] - xs[0])
+        )
+        dobs.append((dxo, dxs))
+    # coupling-correction filters: z' = A_e z + e5 u, y = -e5' A_e z  (= the observer's
+    # T_d -> T_d-hat transfer function, see _error_filter)
+    u_c = _corr_input(d, x)
+    dzs, ys = [], []
+    for i, ld in enumerate(d.links):
+        A_e = _error_matrix(ld)
+        z = x[(_CFL, _CFU)[i]]
+        dzs.append(ca.mtimes(ca.DM(A_e), z) + ca.DM(np.eye(5)[4]) * u_c[i])
+        ys.append(-ca.mtimes(ca.DM(A_e[4:5, :]), z))
+    y_corr = ca.vertcat(*ys)
+    dx = ca.vertcat(ff["dx"], dobs[0][0], dobs[1][0], dobs[0][1], dobs[1][1], *dzs)
+    tq = _torques(d, x, r, th, y_corr)
     rhs = ca.Function(
         "mfc_rhs", [x, r, th, T_app], [dx], ["x", "theta_aref", "theta_m", "T_app"], ["dx"]
     )
     out = ca.Function(
-        "mfc_out", [x, r, th], [T_ref, diag], ["x", "theta_aref", "theta_m"], ["T_ref", "diag"]
+        "mfc_out",
+        [x, r, th],
+        [tq["T_ref"], tq["diag"]],
+        ["x", "theta_aref", "theta_m"],
+        ["T_ref", "diag"],
     )
     return ContinuousController(rhs, out, d)
+
+
+def _error_matrix(ld: LinkDesign) -> np.ndarray:
+    """``A_o - l C``: error dynamics of the continuous observer (poles ``-eta``, 5-fold).
+
+    For a disturbance acceleration ``u_d(t)`` the estimate is ``u_d-hat = H(s) u_d`` with
+    ``H(s) = 1 - s e5' (sI - A_e)^-1 e5 = -e5' A_e (sI - A_e)^-1 e5`` (unit DC gain).
+    """
+    A_o, _ = _observer_numeric(ld)
+    return A_o - np.outer(np.array(ld.l), np.eye(5)[0])
+
+
+def discrete_observer(ld: LinkDesign, Ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZOH-exact discrete observer of Eq. 3.64 with pole-mapped gains.
+
+    ``x_{k+1} = Phi x_k + Gamma T_k / J_m + L_d (theta_m,k - x_k[0])`` with ``Phi = expm(A_o
+    Ts)``, ``Gamma`` its ZOH input matrix and ``L_d`` placing ``eig(Phi - L_d C)`` at
+    ``exp(-2 pi f_gOB Ts)`` (5-fold): the discrete counterpart of Eq. 3.67. Ackermann's formula
+    is applied in delta form (``Delta = (Phi - I)/Ts``), which is as well conditioned as the
+    continuous design.
+
+    Returns
+    -------
+    (Phi, Gamma, L_d)
+        5x5, (5,), (5,).
+    """
+    from scipy.linalg import expm
+
+    A_o, B_o = _observer_numeric(ld)
+    M = np.zeros((6, 6))
+    M[:5, :5], M[:5, 5] = A_o, B_o
+    E = expm(M * Ts)
+    Phi, Gam = E[:5, :5], E[:5, 5]
+    D = (Phi - np.eye(5)) / Ts
+    p = (math.exp(-2 * math.pi * ld.f_gOB * Ts) - 1) / Ts
+    C = np.eye(5)[0]
+    O = np.vstack([C @ np.linalg.matrix_power(D, k) for k in range(5)])
+    phi = np.linalg.matrix_power(D - p * np.eye(5), 5)
+    L_delta = phi @ np.linalg.solve(O, np.eye(5)[:, 4])
+    return Phi, Gam, Ts * L_delta
 
 
 def _rest_state(d: MFCDesign, th_m: ca.SX, iters: int = 12) -> tuple[ca.SX, ca.SX]:
@@ -515,7 +672,7 @@ def _rest_state(d: MFCDesign, th_m: ca.SX, iters: int = 12) -> tuple[ca.SX, ca.S
         ff[4 * i + 2] = q[i]
         xs.append(ca.vertcat(th_m[i], 0, q[i], 0, -ld.K_c * th_s / ld.J_a))
     T_hold = ca.vertcat(G[0] / d.L.N, G[1] / d.U.N)
-    return ca.vertcat(ff, xs[0], xs[1], xs[0], xs[1]), T_hold
+    return ca.vertcat(ff, xs[0], xs[1], xs[0], xs[1], ca.DM.zeros(10)), T_hold
 
 
 @dataclass(frozen=True)
@@ -578,23 +735,53 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     if delay not in (0, 1):
         raise ValueError(f"delay must be 0 or 1 tick, got {delay!r}")
     cc = continuous_controller(d)
-    n = N_CONT + 2 * delay
+    n = N_CONT + 4 * delay
     s = ca.SX.sym("state", n)
     r = ca.SX.sym("theta_aref", 2)
     th = ca.SX.sym("theta_m", 2)
     xc = s[:N_CONT]
-    T_new, diag = cc.output(xc, r, th)
-    T_on = s[N_CONT:] if delay else T_new
+    obs_d = [discrete_observer(ld, Ts) for ld in d.links]
+    # coupling-correction filters, discrete: the sampled observer's own T_d -> T_d-hat response
+    # z+ = A_ed z + e5 u, y = -e5' (A_ed - I) z, A_ed = Phi - L_d C
+    A_ed = [Phi - np.outer(Ld, np.eye(5)[0]) for Phi, _, Ld in obs_d]
+    y_corr = ca.vertcat(
+        *[-ca.mtimes(ca.DM((A_ed[i] - np.eye(5))[4:5, :]), xc[(_CFL, _CFU)[i]]) for i in (0, 1)]
+    )
+    tq = _torques(d, xc, r, th, y_corr)
+    T_new, diag = tq["T_ref"], tq["diag"]
+    T_ff_new = tq["ff"]["T_ff"]
+    T_on = s[N_CONT : N_CONT + 2] if delay else T_new
+    T_ff_on = s[N_CONT + 2 :] if delay else T_ff_new
+    # FF model: a sampled replica of the plant: its torque is held over the tick (and delayed
+    # like the plant's with delay=1), one RK4 step (nonlinear in gravity)
+    xf = xc[_FF]
+    ffm = ca.Function(
+        "ff_model",
+        [xf_sym := ca.SX.sym("xf", 8), tq["ff"]["T_sym"]],
+        [ca.substitute(tq["ff"]["f_T"], xc[_FF], xf_sym)],
+    )
 
     def f(z):
-        return cc.rhs(z, r, th, T_on)
+        return ffm(z, T_ff_on)
 
-    k1 = f(xc)
-    k2 = f(xc + Ts / 2 * k1)
-    k3 = f(xc + Ts / 2 * k2)
-    k4 = f(xc + Ts * k3)
-    x_next = xc + Ts / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    s_next = ca.vertcat(x_next, T_new) if delay else x_next
+    k1 = f(xf)
+    k2 = f(xf + Ts / 2 * k1)
+    k3 = f(xf + Ts / 2 * k2)
+    k4 = f(xf + Ts * k3)
+    xf_next = xf + Ts / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    T_ff = T_ff_on
+    parts = [xf_next, None, None, None, None]
+    for i, ld in enumerate(d.links):
+        Phi, Gam, Ld = (ca.DM(v) for v in obs_d[i])
+        xo = xc[(_OBL, _OBU)[i]]
+        xs = xc[(_OFL, _OFU)[i]]
+        parts[1 + i] = ca.mtimes(Phi, xo) + Gam * T_on[i] / ld.J_m + Ld * (th[i] - xo[0])
+        parts[3 + i] = ca.mtimes(Phi, xs) + Gam * T_ff[i] / ld.J_m + Ld * (xf[4 * i] - xs[0])
+    u_c = _corr_input(d, xc)
+    for i in (0, 1):
+        parts.append(ca.mtimes(ca.DM(A_ed[i]), xc[(_CFL, _CFU)[i]]) + ca.DM(np.eye(5)[4]) * u_c[i])
+    x_next = ca.vertcat(*parts)
+    s_next = ca.vertcat(x_next, T_new, T_ff_new) if delay else x_next
     step = ca.Function(
         "mfc_step",
         [s, r, th],
@@ -604,6 +791,6 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     )
     th0 = ca.SX.sym("theta_m", 2)
     x0, T_hold = _rest_state(d, th0)
-    s0 = ca.vertcat(x0, T_hold) if delay else x0
+    s0 = ca.vertcat(x0, T_hold, T_hold) if delay else x0
     init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
     return DiscreteController(step, init, n, list(DIAG_NAMES), float(Ts), delay, d, cc)
