@@ -3,59 +3,74 @@
 One controller, built from the models and the derived gains of :mod:`.mfc_gains`:
 
 Feed-forward (Sec. 3.3)
-    The **FF model** is the 8-state coupling model of :mod:`servoforge.models.coupling` at a
-    stated pose (``MFCDesign.pose``; the mass-matrix ratios and load inertias are frozen there,
-    as in the thesis: the spot-welding move is small) driven by ``T_refFF``, plus gravity
-    ``a_g = W G(theta_aFF)`` from :mod:`servoforge.models.arm` evaluated at the FF angles
-    (``W`` the model's inverse load inertia, so ``a_gL = G_L/J_aL - (M_LU/M_UU) G_U/J_aL``
-    as printed under Eq. 3.41). The oscillation-suppression torques (Eqs. 3.38-3.39, with the
-    dots restored: ``K_V [K_P (theta_ref - theta_a) - theta_a'] - K_a2 theta_a'' - K_a3
-    theta_a'''``) use the FF load angle's derivatives **from the model's states**
-    (Eqs. 3.40-3.45): ``theta_a''`` is the model's load row; ``theta_a'''`` its exact time
-    derivative, with ``theta_s'`` from the model's own rates (no backward difference) and the
-    gravity term's derivative ``a_g' = (da_g/dtheta_a) theta_a'`` **taken exactly** (the thesis
-    sets it to zero).
+    The **FF model** (``inertia="M"``, default) is the nominal arm of Eq. 3.26 at the FF state
+    driven through the two springs and motors of :mod:`servoforge.models.joint`:
+    ``theta_a'' = M(theta_aFF)^-1 (K_c theta_s - C theta_aFF' - G(theta_aFF))`` (the mass
+    matrix follows the FF pose and the Coriolis/centripetal terms are kept; with a frozen
+    mass matrix and no Coriolis the plant left the model by mrad in the Sec. 3.5 move). With
+    ``inertia="preset"`` it is Eq. 3.30 with the given J_a and the ratios frozen at
+    ``MFCDesign.pose``, plus ``a_g = W G(theta_aFF)`` (Eq. 3.41), as the thesis writes it.
+    The oscillation-suppression torques (Eqs. 3.38-3.39, dots restored: ``K_V [K_P
+    (theta_ref - theta_a) - theta_a'] - K_a2 theta_a'' - K_a3 theta_a'''``) use the FF load
+    angle's derivatives **from the model's states** (Eqs. 3.40-3.45): ``theta_a''`` is the
+    model's load row, ``theta_a'''`` its exact time derivative along the model (``theta_s'``
+    from the model's own rates, no backward difference; the gravity term's derivative
+    **taken exactly**, where the thesis sets it to zero).
     The **decoupling compensation** (Eqs. 3.49-3.63) is derived from its definition, not from
     the garbled Eqs. 3.62-3.63: with ``T_i = T_iiFF + T_iCFF`` each FF load angle must obey the
-    isolated-link equation ``theta_ai'''' = -omega_mi theta_ai'' + omega_ii/(J_mi N_i) T_iiFF``
-    (so that, with Eq. 3.48's gains, Eq. 3.49 holds with only self-states). ``theta_ai''''`` of
-    the FF model is computed symbolically (Lie derivatives along the model, gravity included);
-    the two conditions are affine in ``(T_LCFF, T_UCFF)`` and are solved (the 2x2 solve is the
-    algebraic loop whose determinant gives 3.62-3.63's prefactor
-    ``omega_LL omega_UU / (omega_LL omega_UU - omega_LU omega_UL)``).
+    isolated-link equation ``theta_ai'''' = -omega_mi theta_ai'' + omega_ai/(J_mi N_i)
+    T_iiFF`` (so that with Eq. 3.48's gains Eq. 3.49 holds with self-states only).
+    ``theta_ai''''`` of the FF model is computed symbolically (Lie derivatives, gravity
+    included); the two conditions are affine in ``(T_LCFF, T_UCFF)`` and are solved (the 2x2
+    solve is the algebraic loop behind 3.62-3.63's prefactor
+    ``omega_LL omega_UU / (omega_LL omega_UU - omega_LU omega_UL)``). Without compensation
+    (``compensation=False``) ``T_iCFF`` is the FF model's static gravity torque ``G_i/N_i``.
 
 Feedback (Sec. 3.4)
     Per link a 5th-order **disturbance observer** (Eq. 3.64, gains Eq. 3.67) fed with the
     measured motor angle and the torque actually applied (after the limit), so its
     disturbance state cannot wind up. ``T_d`` is the load torque in
     ``J_a theta_a'' = K_c theta_s + T_d`` (positive along theta_a; the thesis subtracts its
-    ``T_ad``, so signs of Eqs. 3.68-3.91 flip accordingly).
+    ``T_ad``, so the signs of Eqs. 3.68-3.91 flip accordingly).
     The **filtered FF coupling torque** (Eqs. 3.68-3.73; the filter is missing from the text)
     is the FF model's own coupling-and-gravity load torque passed through *the observer's own
-    T_d -> T_d-hat transfer function*: a second copy of the observer runs on the FF model's
-    motor angle and FF torque. Its estimate lags exactly like the real observer's, which is
-    what the thesis wants ("to adjust to the phase lags of the disturbance observers"), and
-    the difference of the two estimates is, by linearity, the observer's estimate of the load
-    disturbance that the FF model does not contain (``T_ad-hat``, Eqs. 3.68-3.69).
+    T_d -> T_d-hat transfer function*: a second copy of each observer runs on the FF model's
+    motor angle and FF torque. It lags exactly like the real observer's estimate, which is
+    what the thesis asks ("to adjust to the phase lags of the disturbance observers").
+    **Coupling-aware estimate** (project's choice, ``dc_coupling_aware``): taken literally,
+    Eqs. 3.68-3.69 leave in each link's ``T_ad-hat`` the other link's spring-torque deviation
+    (it reaches the load through M), so each link's DC cancels the other's feedback: a
+    positive loop of static gain ``r_LU r_UL``, unstable with this arm. The deviation is
+    added back from the other link's observer (filtered by the same observer response) and the
+    remaining ``(I - R) T_ext`` is solved for the external joint torques (the algebraic loop of
+    Eqs. 3.62-3.63 again).
     The **PD loop** (Eqs. 3.76-3.79) acts on ``theta_mFF - theta_m`` (measured) and
     ``theta_mFF' - theta_m'-hat`` (the motor rate **from the observer**, not a difference of
     quantized angles). The **disturbance compensation** (Eqs. 3.80-3.91):
-    ``T_DC1 = -T_ad-hat / N`` (the ``T_ad''`` term of Eq. 3.81 set to zero, as the thesis
-    does) and ``T_DC2 = -J_T (N/K_c) K_VFB (K_PFB T_ad-hat + T_ad-hat')`` with
-    ``T_ad-hat'`` from the observers' innovation (exact for the observer model).
+    ``T_DC1 = -T_ad-hat / N`` (Eq. 3.81 with ``T_ad'' = 0``, as the thesis) and
+    ``T_DC2 = -J_T (N/K_c) K_VFB K_PFB T_ad-hat`` (Eq. 3.89 with ``T_ad-hat' = 0`` under the
+    same assumption: from the observer's innovation it would feed the measured angle through
+    with ~2e5 N m/rad, by backward difference one encoder count becomes ~8 N m).
 
 Discrete form
-    :func:`discrete_controller` bakes every parameter in (numbers, no symbolic parameters)
-    and advances the controller ODE over one servo period with **one classical RK4 step,
-    inputs held** (``theta_aref``, ``theta_m`` and the applied torque constant over the
-    tick, i.e. ZOH). RK4 rather than ``expm`` because the FF model is nonlinear in gravity;
-    the fastest controller eigenvalues (observer, ``-2 pi 100`` rad/s) give ``|lambda Ts| =
-    0.08``, well inside RK4's stability region and with a local error ~1e-8 relative. The
-    measured difference to the continuous controller on the nominal case is reported by
-    ``servoforge check`` (``mfc.discrete-vs-continuous``). The torque limits are applied inside
-    the step. With ``delay=1`` the controller models a one-tick computation delay: the torque
-    it outputs at tick k is applied during tick k+1, and the observers integrate the torque
-    applied during the current tick (kept in the state).
+    :func:`discrete_controller` bakes every parameter in (numbers only) and is a sampled-data
+    design, not a numerical integration of the continuous form:
+
+    - the **FF model** is a sampled replica of the plant: its torque is held over the tick
+      (and delayed by a tick with ``delay=1``, like the plant's), and the model is advanced
+      by **one classical RK4 step** per tick (it is nonlinear; its fastest eigenvalue,
+      ``-2 pi 19`` rad/s, gives ``|lambda Ts| = 0.015``);
+    - the **observers** (and their FF copies and the coupling filters) are the **ZOH-exact
+      discretization** of Eq. 3.64 (``scipy.linalg.expm`` at design time) with the gains
+      placing the error poles at ``exp(-2 pi f_gOB Ts)`` (5-fold), the discrete counterpart
+      of Eq. 3.67 (:func:`discrete_observer`). One RK4 step of the continuous observer, with
+      its gains up to 1.4e9, was unstable in the sampled loop (a mode near 15,000 rad/s).
+
+    The torque limits are applied inside the step; the observers integrate the applied
+    torque. With ``delay=1`` the torque output at tick k is applied during tick k+1 (one-tick
+    computation delay) and the controller keeps it in its state. The difference to the
+    continuous form on the nominal case is reported by ``servoforge check``
+    (``mfc.discrete-vs-continuous``).
 """
 
 from __future__ import annotations
@@ -91,6 +106,8 @@ __all__ = [
     "DIAG_NAMES",
     "N_CONT",
     "discrete_observer",
+    "compensation_loop_matrix",
+    "ff_model_function",
 ]
 
 #: Start pose of the spot-welding move of Sec. 3.5 [rad]: link L at 1.0 rad, link U at
@@ -430,10 +447,12 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX) -> dict[str, ca.SX]:
         J = ca.jacobian(res, Tc)
         T_c = -ca.solve(J, ca.substitute(res, Tc, ca.DM.zeros(2)))
     else:
+        J = ca.SX.eye(2)
         # no decoupling: only the FF model's static gravity holding torque G_i / N_i
         T_c = ca.vertcat(G[0] / d.L.N, G[1] / d.U.N)
     T_ff = T_ii + T_c
     return {
+        "J_loop": J,
         "f_T": f_T,
         "T_sym": Tsym,
         "dx": ca.substitute(f_T, Tsym, T_ff),
@@ -444,6 +463,35 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX) -> dict[str, ca.SX]:
         "y3": y3,
         "G": G,
     }
+
+
+def compensation_loop_matrix(d: MFCDesign) -> np.ndarray:
+    """The 2x2 matrix of the decoupling conditions' solve, at rest at the design pose.
+
+    ``J[i, j]`` is the derivative of link i's 4th-derivative condition with respect to
+    ``T_jCFF``; normalized by its diagonal, the inverse of its determinant is the prefactor
+    of Eqs. 3.62-3.63.
+    """
+    x = ca.SX.sym("x", 8)
+    r = ca.SX.sym("r", 2)
+    J = _ff_pieces(d, x, r)["J_loop"]
+    x0 = np.zeros(8)
+    x0[2], x0[6] = d.pose
+    return np.array(ca.Function("mfc_jloop", [x, r], [J])(x0, list(d.pose)))
+
+
+def ff_model_function(d: MFCDesign) -> ca.Function:
+    """``mfc_ff(x_ff, theta_aref) -> (dx, T_ii, T_c, T_ff)``: the closed FF loop (continuous)."""
+    x = ca.SX.sym("x_ff", 8)
+    r = ca.SX.sym("theta_aref", 2)
+    ff = _ff_pieces(d, x, r)
+    return ca.Function(
+        "mfc_ff",
+        [x, r],
+        [ff["dx"], ff["T_ii"], ff["T_c"], ff["T_ff"]],
+        ["x_ff", "theta_aref"],
+        ["dx", "T_ii", "T_c", "T_ff"],
+    )
 
 
 def _observer_numeric(ld: LinkDesign) -> tuple[np.ndarray, np.ndarray]:
@@ -717,7 +765,7 @@ class DiscreteController:
 
 
 def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> DiscreteController:
-    """The controller as one discrete step Function (one RK4 step per tick, inputs held).
+    """The controller as one discrete step Function (sampled-data form, see the module doc).
 
     Parameters
     ----------

@@ -57,6 +57,33 @@ def _zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarra
     return E[:n, :n], E[:n, n:]
 
 
+_LIN_CACHE: dict[int, tuple[DiscreteController, tuple[np.ndarray, ...]]] = {}
+
+
+def _controller_lin(ctrl: DiscreteController) -> tuple[np.ndarray, ...]:
+    """Jacobians of the controller step at rest (cached per controller object)."""
+    hit = _LIN_CACHE.get(id(ctrl))
+    if hit is not None and hit[0] is ctrl:
+        return hit[1]
+    d = ctrl.design
+    th0 = controller_rest_angles(ctrl)
+    s0 = np.array(ctrl.init(th0)).ravel()
+    s = ca.SX.sym("s", ctrl.n_state)
+    th = ca.SX.sym("th", 2)
+    s1, _, diag = ctrl.step(s, list(d.pose), th)
+    T = diag[-2:]  # the unsaturated command (the loop is analysed inside the limits)
+    jac = ca.Function(
+        "mfc_lin",
+        [s, th],
+        [ca.jacobian(s1, s), ca.jacobian(s1, th), ca.jacobian(T, s), ca.jacobian(T, th)],
+    )
+    out = tuple(np.array(v) for v in jac(s0, th0))
+    if len(_LIN_CACHE) > 16:
+        _LIN_CACHE.clear()
+    _LIN_CACHE[id(ctrl)] = (ctrl, out)
+    return out
+
+
 def closed_loop_matrix(plant_ps: ParameterSet, ctrl: DiscreteController) -> np.ndarray:
     """Transition matrix of the linearized sampled closed loop (plant 8 + controller states)."""
     d = ctrl.design

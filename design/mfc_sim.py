@@ -46,6 +46,7 @@ __all__ = [
     "closed_loop_tick",
     "SimResult",
     "simulate_closed_loop",
+    "simulate_continuous",
     "CASES",
     "CaseResult",
     "run_case",
@@ -303,6 +304,48 @@ def simulate_closed_loop(
     return SimResult(cmd.t, Y[:, 0:2], Y[:, 2:4], Y[:, 4:6], Y[:, 6:], ctrl.diag_names, cmd.theta)
 
 
+def simulate_continuous(
+    plant_ps: ParameterSet, ctrl: DiscreteController, cmd: Command, *, substeps: int = 8
+) -> SimResult:
+    """The same closed loop with the *continuous* controller (no quantization, no delay).
+
+    Plant and continuous controller (:func:`~servoforge.design.mfc.continuous_controller`) are
+    integrated together as one ODE by RK4 with ``substeps`` per servo period, the torque
+    computed continuously (limits applied), the reference held per tick like the discrete
+    run's. For measuring the discretization of the controller.
+    """
+    cc = ctrl.continuous
+    f = _plant_rhs(plant_ps)
+    nc = cc.n_state
+    z = ca.SX.sym("z", 8 + nc)
+    r = ca.SX.sym("theta_aref", 2)
+
+    def rhs(zz):
+        xp, xc = zz[:8], zz[8:]
+        th = ca.vertcat(xp[0], xp[4])
+        T, _ = cc.output(xc, r, th)
+        return ca.vertcat(f(xp, T, ca.DM.zeros(2)), cc.rhs(xc, r, th, T))
+
+    h = ctrl.Ts / substeps
+    zz = z
+    for _ in range(substeps):
+        k1 = rhs(zz)
+        k2 = rhs(zz + h / 2 * k1)
+        k3 = rhs(zz + h / 2 * k2)
+        k4 = rhs(zz + h * k3)
+        zz = zz + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    T0, diag0 = cc.output(z[8:], r, ca.vertcat(z[0], z[4]))
+    y = ca.vertcat(z[2], z[6], z[0], z[4], T0, diag0)
+    tick = ca.Function("mfc_cont_tick", [z, r], [zz, y])
+    x0, _ = equilibrium(plant_ps, tuple(cmd.theta[0]))
+    s0 = np.array(ctrl.init([x0[0], x0[4]])).ravel()[:nc]
+    start = s0[[2, 6]]
+    theta = cmd.theta + (start - cmd.theta[0])[None, :]
+    _, Y = tick.mapaccum("mfc_cont_run", cmd.t.size)(np.r_[x0, s0], theta.T)
+    Y = np.array(Y).T
+    return SimResult(cmd.t, Y[:, 0:2], Y[:, 2:4], Y[:, 4:6], Y[:, 6:], ctrl.diag_names, theta)
+
+
 # --- cases of Sec. 3.5 -------------------------------------------------------------------
 CASES: tuple[str, ...] = (
     "nominal",
@@ -359,16 +402,18 @@ def run_case(
     variant: str = "dc-on",
     opts: SimOptions | None = None,
     ps: ParameterSet | None = None,
+    own_runs: bool = True,
 ) -> CaseResult:
     """Run one Sec. 3.5 case (three runs: both references, L only, U only).
 
     ``variant``: ``"dc-on"`` (disturbance compensation applied) or ``"dc-off"``.
+    ``own_runs=False`` skips the own-reference runs (the coupling deviation is then NaN).
     """
     if case not in CASES:
         raise ValueError(f"unknown case {case!r}; one of {', '.join(CASES)}")
     opts = opts or SimOptions()
     if case == "disturbance" and not opts.dist_fraction:
-        opts = replace(opts, dist_fraction=0.10, duration=max(opts.duration, 1.4))
+        opts = replace(opts, dist_fraction=0.10, duration=max(opts.duration, 2.0))
     if ps is None:
         ps = load_preset("thesis-2link-inertia" if case == "inertia-error" else "thesis-2link")
     d = design_mfc(
@@ -381,7 +426,7 @@ def run_case(
     plant_ps = _plant_for(case, ps)
     runs = {}
     cmd_both = None
-    for links in ("both", "L", "U"):
+    for links in ("both", "L", "U") if own_runs else ("both",):
         cmd = spot_weld_command(ps, duration=opts.duration, links=links)
         cmd_both = cmd if links == "both" else cmd_both
         runs[links] = simulate_closed_loop(plant_ps, ctrl, cmd, opts, quantum_ps=ps)
@@ -390,7 +435,7 @@ def run_case(
         _CASE_DOC[case],
         variant,
         runs["both"],
-        {"L": runs["L"], "U": runs["U"]},
+        {k: runs[k] for k in ("L", "U") if k in runs},
         cmd_both,
         arm_vector(plant_ps.arm),
     )
@@ -426,7 +471,7 @@ def case_metrics(res: CaseResult, opts: SimOptions) -> dict[str, dict[str, float
         start = b.ref[0, i]
         move = goal - start
         err = th - goal
-        coup = th - res.own[link].theta_a[:, i]
+        coup = th - res.own[link].theta_a[:, i] if link in res.own else np.full_like(th, np.nan)
         if opts.dist_fraction:
             # with a disturbance, settle/steady-state are measured after the step
             t0 = opts.t_dist
