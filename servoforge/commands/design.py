@@ -1,0 +1,151 @@
+"""``servoforge design``: every MFC gain and coefficient of a parameter set (Secs. 3.3-3.4)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+
+from ..design import mfc, mfc_analysis
+from ..models.errors import InputError
+from ._common import add_param_args, load_params, plot_dir
+
+NAME = "design"
+
+_LINK_ROWS = (
+    ("J_m", "kg m^2", "motor inertia"),
+    ("K_c", "N m/rad", "spring constant"),
+    ("N", "-", "reduction ratio"),
+    ("J_a", "kg m^2", "load inertia used (at the design pose)"),
+    ("J_T", "kg m^2", "total inertia J_m + J_a/N^2 (motor side)"),
+    ("omega_a", "1/s^2", "K_c/J_a (squared anti-resonance)"),
+    ("omega_m", "1/s^2", "K_c/(J_m N^2) + K_c/J_a (squared resonance, Eq. 3.37)"),
+    ("f_gFF", "Hz", "FF natural frequency"),
+    ("K_PFF", "1/s", "Eq. 3.48"),
+    ("K_VFF", "1/s", "Eq. 3.48"),
+    ("K_a2FF", "-", "Eq. 3.48"),
+    ("K_a3FF", "s", "Eq. 3.48"),
+    ("f_gFB", "Hz", "FB natural frequency"),
+    ("K_PFB", "1/s", "Eq. 3.79"),
+    ("K_VFB", "1/s", "Eq. 3.78"),
+    ("f_gOB", "Hz", "observer frequency"),
+    ("T_max", "N m", "torque limit ([drive_*])"),
+)
+_L_UNITS = ("1/s", "1/s^2", "1/s^3", "1/s^4", "1/s^5")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``design``."""
+    p = sub.add_parser(
+        NAME,
+        help="derive the MFC gains, observers and compensation coefficients (Secs. 3.3-3.4)",
+        description="Derive every gain of the Model Following Control of thesis Secs. 3.3-3.4 "
+        "from a parameter set ([arm], [joint_L], [joint_U], [gains]; [drive_*] for the torque "
+        "limits): FF gains (Eq. 3.48), observer gains (Eq. 3.67, and the discrete ones at "
+        "the servo period), FB gains (Eqs. 3.78-3.79), the coupling coefficients (Eq. 3.41) "
+        "and the compensation's loop factor (Eqs. 3.62-3.63). With --robustness: the "
+        "spectral radius of the sampled closed loop over spring and inertia errors.",
+    )
+    add_param_args(p, "thesis-2link")
+    p.add_argument(
+        "--inertia",
+        choices=("M", "preset"),
+        default="M",
+        help="load inertias from the arm's mass matrix (default) or the joints' J_a",
+    )
+    p.add_argument("--json", action="store_true", help="print the design as JSON")
+    p.add_argument(
+        "--robustness",
+        action="store_true",
+        help="spectral radius over K_c and J_a errors of -30..+30 %% (13 x 13 grid)",
+    )
+    p.add_argument("--plot", metavar="DIR", help="with --robustness: write the grid and Bode PNGs")
+    p.add_argument("--Ts", type=float, default=125e-6, help="servo period [s] (default 125e-6)")
+    p.set_defaults(func=run)
+
+
+def _discrete_gains(d: mfc.MFCDesign, Ts: float) -> dict[str, list[float]]:
+    return {
+        name: [float(v) for v in mfc.discrete_observer(ld, Ts)[2]]
+        for name, ld in zip("LU", d.links, strict=True)
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the design (and the robustness grid)."""
+    if not (math.isfinite(args.Ts) and args.Ts > 0):
+        raise InputError(f"--Ts must be a positive number of seconds, got {args.Ts!r}")
+    if args.plot is not None and not args.robustness:
+        raise InputError("--plot needs --robustness (the design itself has no plot)")
+    ps = load_params(args)
+    d = mfc.design_mfc(ps, inertia=args.inertia)
+    out = d.to_json()
+    out["Ts_s"] = args.Ts
+    out["observer_discrete_L_d"] = _discrete_gains(d, args.Ts)
+    grid = None
+    if args.robustness:
+        ctrl = mfc.discrete_controller(d, args.Ts, delay=1)
+        grid = mfc_analysis.robustness_grid(ps, ctrl)
+        out["robustness"] = {
+            "e_K": grid.e_K.tolist(),
+            "e_J": grid.e_J.tolist(),
+            "spectral_radius": grid.rho.tolist(),
+            "boundary": [
+                {"e_J": ej, "e_K_min_stable": lo, "e_K_max_stable": hi}
+                for ej, lo, hi in grid.boundary()
+            ],
+        }
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        print(f"MFC design of {ps.name} (inertia={d.inertia}, pose {d.pose} rad)")
+        print(f"{'quantity':<10} {'unit':<9} {'link L':>14} {'link U':>14}  meaning")
+        for key, unit, doc in _LINK_ROWS:
+            print(
+                f"{key:<10} {unit:<9} {getattr(d.L, key):>14.6g} {getattr(d.U, key):>14.6g}  {doc}"
+            )
+        for k in range(5):
+            print(
+                f"{'l_' + str(k + 1):<10} {_L_UNITS[k]:<9} {d.L.l[k]:>14.6g} {d.U.l[k]:>14.6g}"
+                "  observer gain, Eq. 3.67"
+            )
+        dl = out["observer_discrete_L_d"]
+        for k in range(5):
+            print(
+                f"{'L_d' + str(k + 1):<10} {'-':<9} {dl['L'][k]:>14.6g} {dl['U'][k]:>14.6g}"
+                f"  discrete observer gain at Ts = {args.Ts:g} s (poles exp(-2 pi f_gOB Ts))"
+            )
+        print("coupling (Eq. 3.41 at the pose):")
+        for key, unit in (
+            ("r_LU", "-"),
+            ("r_UL", "-"),
+            ("omega_LL", "1/s^2"),
+            ("omega_LU", "1/s^2"),
+            ("omega_UU", "1/s^2"),
+            ("omega_UL", "1/s^2"),
+            ("loop_prefactor", "-"),
+        ):
+            print(f"  {key:<15} {unit:<6} {getattr(d, key):.6g}")
+        if grid is not None:
+            print("robustness (spectral radius < 1 is stable; rows J_a error, columns K_c error):")
+            print("  e_J \\ e_K " + " ".join(f"{k * 100:+7.0f}%" for k in grid.e_K))
+            for i, ej in enumerate(grid.e_J):
+                print(f"  {ej * 100:+8.0f}% " + " ".join(f"{v:8.5f}" for v in grid.rho[i]))
+            for ej, lo, hi in grid.boundary():
+                txt = "none" if lo is None else f"{lo * 100:+.0f} % .. {hi * 100:+.0f} %"
+                print(f"  J_a {ej * 100:+.0f} %: stable for K_c errors {txt}")
+    pdir = plot_dir(args.plot)
+    if pdir is not None and grid is not None:
+        from ..design import mfc_plots
+
+        print(f"wrote {mfc_plots.plot_robustness(grid, pdir / 'mfc_robustness.png', ps.name)}")
+        f = np.logspace(-1, 2.5, 300)
+        curves = {}
+        for lab, dc in (("observer compensation on", True), ("observer compensation off", False)):
+            dd = mfc.design_mfc(ps, inertia=args.inertia, disturbance_comp=dc)
+            curves[lab] = mfc_analysis.bode_data(ps, mfc.discrete_controller(dd, args.Ts), f)
+        path = mfc_plots.plot_bode(f, curves, pdir / "mfc_bode.png", f"{ps.name}: linearized loop")
+        print(f"wrote {path}")
+    return 0

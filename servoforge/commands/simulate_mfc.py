@@ -1,0 +1,95 @@
+"""``servoforge simulate mfc``: the Sec. 3.5 cases of the MFC on the nonlinear plant."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import replace
+
+from ..design import mfc_sim
+from ._common import plot_dir
+
+GROUP = "simulate"
+NAME = "mfc"
+
+#: Variants run per case by ``--case``: the decoupling cases with the observers'
+#: compensation on and off, the disturbance case too (to show what DC does).
+_VARIANTS = {
+    "nominal": ("dc-on", "dc-off"),
+    "uncompensated": ("dc-on", "dc-off"),
+    "disturbance": ("dc-on", "dc-off"),
+    "spring-error": ("dc-on",),
+    "inertia-error": ("dc-on",),
+    "thesis-inertias": ("dc-on",),
+}
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``simulate mfc``."""
+    p = sub.add_parser(
+        NAME,
+        help="Sec. 3.5 cases of the MFC against the nonlinear plant (metrics, plots)",
+        description="Run the Model Following Control (design from the thesis-2link presets) "
+        "against the nonlinear plant (gravity, Coriolis) on a 40 mm straight line of the end "
+        "effector in 0.4 s, interpolated from 2 ms to 125 us, with torque limits, 17-bit "
+        "encoder quantization and a one-tick computation delay, and print the metrics.",
+    )
+    p.add_argument(
+        "--case",
+        choices=(*mfc_sim.CASES, "all"),
+        default="all",
+        help="which case (default: all)",
+    )
+    p.add_argument("--plot", metavar="DIR", help="write one PNG per case to DIR")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.add_argument("--no-quantize", action="store_true", help="ideal encoders")
+    p.add_argument("--delay", type=int, choices=(0, 1), default=1, help="computation delay [ticks]")
+    p.set_defaults(func=run)
+
+
+def _clean(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the cases, print the table, optionally plot."""
+    cases = mfc_sim.CASES if args.case == "all" else (args.case,)
+    opts = replace(mfc_sim.SimOptions(), quantize=not args.no_quantize, delay=args.delay)
+    results = []
+    for c in cases:
+        for v in _VARIANTS[c]:
+            results.append(mfc_sim.run_case(c, variant=v, opts=opts))
+    if args.json:
+        print(
+            json.dumps(
+                [
+                    {
+                        "case": r.name,
+                        "variant": r.variant,
+                        "doc": r.doc,
+                        "metrics": {
+                            k: {kk: _clean(float(vv)) for kk, vv in m.items()}
+                            for k, m in r.metrics.items()
+                        },
+                    }
+                    for r in results
+                ],
+                indent=1,
+            )
+        )
+    else:
+        print(mfc_sim.metrics_table(results))
+    out = plot_dir(args.plot)
+    if out is not None:
+        from ..design import mfc_plots
+
+        for c in cases:
+            group = [r for r in results if r.name == c]
+            if c == "nominal":
+                group += [r for r in results if r.name == "uncompensated" and r.variant == "dc-on"]
+            path = mfc_plots.plot_case(group, out / f"mfc_{c}.png", f"MFC, Sec. 3.5: {c}")
+            print(f"wrote {path}")
+    return 0

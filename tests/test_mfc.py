@@ -1,0 +1,175 @@
+"""MFC design (thesis Secs. 3.3-3.5): gains, controller Function, decoupling, closed loop."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from servoforge.cli import main
+from servoforge.design import mfc, mfc_analysis, mfc_gains, mfc_sim
+from servoforge.models.paramset import load_preset
+from servoforge.models.plant import equilibrium
+
+
+@pytest.fixture(scope="module")
+def ps():
+    return load_preset("thesis-2link")
+
+
+@pytest.fixture(scope="module")
+def design(ps):
+    return mfc.design_mfc(ps)
+
+
+@pytest.fixture(scope="module")
+def ctrl(design):
+    return mfc.discrete_controller(design, delay=1)
+
+
+def test_ff_gains_table34_closed_form(design):
+    """Eq. 3.48 with erratum 7, evaluated by hand for link L (J_a from M at the pose)."""
+    ld = design.L
+    w = 2 * math.pi * 8.0
+    J_T = ld.J_m + ld.J_a / ld.N**2
+    q = ld.J_m / (J_T * ld.K_c / ld.J_a)
+    # rtol 1e-12: the solve is exact up to round-off
+    np.testing.assert_allclose(
+        [ld.K_PFF, ld.K_VFF, ld.K_a2FF, ld.K_a3FF],
+        [w / 4, 4 * w**3 * q, (6 * w**2 - ld.omega_m) * q, 4 * w * q],
+        rtol=1e-12,
+    )
+
+
+def test_observer_error_poles_fivefold(design):
+    """Characteristic polynomial coefficients of A_o - l C equal those of (s + eta)^5."""
+    for ld in design.links:
+        A = np.array(
+            ca.DM(mfc_gains.observer_error_matrix(ca.DM(list(ld.l)), ld.J_m, ld.K_c, ld.N, ld.J_a))
+        )
+        eta = 2 * math.pi * ld.f_gOB
+        target = np.poly([-eta] * 5)
+        got = np.array([float(v) for v in reversed(mfc_gains.char_poly_coeffs(ca.SX(A)))])
+        c = np.r_[1.0, got]
+        # rtol 1e-9: coefficients up to eta^5 ~ 1e14; double round-off in the expansion
+        np.testing.assert_allclose(c, target, rtol=1e-9)
+
+
+def test_discrete_observer_poles(design):
+    Phi, _, Ld = mfc.discrete_observer(design.U, 125e-6)
+    z0 = math.exp(-2 * math.pi * design.U.f_gOB * 125e-6)
+    coeffs = np.poly(Phi - np.outer(Ld, np.eye(5)[0]))
+    # 1e-9 absolute on coefficients of order 1..10: the characteristic polynomial is
+    # well conditioned even though its 5-fold root is not
+    np.testing.assert_allclose(coeffs, np.poly([z0] * 5), atol=1e-9)
+
+
+def test_fb_gains(design):
+    assert design.L.K_VFB == pytest.approx(2 * math.pi * 6.0, rel=1e-15)
+    assert design.L.K_PFB == pytest.approx(design.L.K_VFB / 4, rel=1e-15)
+
+
+def test_step_interface(ctrl):
+    st = ctrl.step
+    assert st.name() == "mfc_step"
+    assert st.name_in() == ["state", "theta_aref", "theta_m"]
+    assert st.name_out() == ["next_state", "T_ref", "diag"]
+    assert st.size1_in(0) == ctrl.n_state == st.size1_out(0)
+    assert st.size1_out(2) == len(ctrl.diag_names)
+    assert ctrl.init.name() == "mfc_init" and ctrl.init.name_in() == ["theta_m"]
+    assert isinstance(st, ca.Function) and st.is_a("SXFunction")
+    # no integrator inside: every node is plain arithmetic
+    assert not any(
+        "integrator" in st.instruction_id(k).__class__.__name__.lower() for k in range(3)
+    )
+
+
+def test_bumpless_init(ps, design, ctrl):
+    """At rest, init + step leaves the state unchanged and outputs the holding torque."""
+    x0, u0 = equilibrium(ps, design.pose)
+    th = [x0[0], x0[4]]
+    s0 = np.array(ctrl.init(th)).ravel()
+    s1, T, _ = ctrl.step(s0, list(design.pose), th)
+    # 1e-9: the fixed-point init iterates to round-off; torques of ~0.1 N m
+    np.testing.assert_allclose(np.array(T).ravel(), u0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.array(s1).ravel(), s0, rtol=1e-9, atol=1e-9)
+
+
+def test_saturation_and_observer_fed_applied_torque(ps, design):
+    """A huge reference saturates the torque; the observers then do not see the reference."""
+    c = mfc.discrete_controller(design, delay=0)
+    x0, _ = equilibrium(ps, design.pose)
+    th = [x0[0], x0[4]]
+    s0 = np.array(c.init(th)).ravel()
+    far = np.array(design.pose) + 1.0
+    s1a, Ta, _ = c.step(s0, far, th)
+    s1b, Tb, _ = c.step(s0, far + 0.5, th)
+    assert np.all(np.abs(np.array(Ta)) == pytest.approx(2.23, abs=0))
+    obs = slice(8, 18)  # the two real observers
+    # exact: with the limit active the applied torque, hence the observers, are identical
+    np.testing.assert_array_equal(np.array(s1a)[obs], np.array(s1b)[obs])
+
+
+def test_decoupling_offdiag_zero(design):
+    """theta_arefU -> theta_aLFF is zero (linearized closed FF loop of the controller)."""
+    f = mfc.ff_model_function(design)
+    x = ca.SX.sym("x", 8)
+    r = ca.SX.sym("r", 2)
+    J = ca.Function("J", [x, r], [ca.jacobian(f(x, r)[0], x), ca.jacobian(f(x, r)[0], r)])
+    c = mfc.discrete_controller(design)
+    x0 = np.array(c.init(mfc_analysis.controller_rest_angles(c))).ravel()[:8]
+    A, B = (np.array(v) for v in J(x0, list(design.pose)))
+    for fk in (0.5, 5.0, 50.0):
+        H = np.linalg.solve(2j * math.pi * fk * np.eye(8) - A, B)
+        # 1e-12: exact decoupling, round-off only (diagonal entries are O(1))
+        assert abs(H[2, 1]) < 1e-12 and abs(H[6, 0]) < 1e-12
+
+
+def test_uncompensated_couples(ps):
+    """The twin without T_refCFF is not decoupled (so the zero above is not trivial)."""
+    d = mfc.design_mfc(ps, compensation=False)
+    f = mfc.ff_model_function(d)
+    x = ca.SX.sym("x", 8)
+    r = ca.SX.sym("r", 2)
+    J = ca.Function("J", [x, r], [ca.jacobian(f(x, r)[0], x), ca.jacobian(f(x, r)[0], r)])
+    c = mfc.discrete_controller(d)
+    x0 = np.array(c.init(mfc_analysis.controller_rest_angles(c))).ravel()[:8]
+    A, B = (np.array(v) for v in J(x0, list(d.pose)))
+    H = np.linalg.solve(2j * math.pi * 5.0 * np.eye(8) - A, B)
+    assert abs(H[2, 1]) > 1e-3
+
+
+def test_nominal_closed_loop_independent_and_stable(ctrl, ps):
+    rho = mfc_analysis.spectral_radius(ps, ctrl)
+    assert rho < 1.0
+    nom = mfc_sim.run_case("nominal", opts=mfc_sim.SimOptions(duration=0.6))
+    unc = mfc_sim.run_case("uncompensated", opts=mfc_sim.SimOptions(duration=0.6))
+    for k in "LU":
+        assert nom.metrics[k]["coupling_dev_rad"] < 0.1 * unc.metrics[k]["coupling_dev_rad"]
+        assert nom.metrics[k]["peak_torque_Nm"] < 2.23
+
+
+def test_literal_dc_is_unstable(ps):
+    lit = mfc.discrete_controller(mfc.design_mfc(ps, dc_coupling_aware=False), delay=1)
+    assert mfc_analysis.spectral_radius(ps, lit) > 1.0
+
+
+def test_cli_design_json(capsys):
+    assert main(["design", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["L"]["K_PFF"] == pytest.approx(2 * math.pi * 8 / 4, rel=1e-12)
+    assert len(out["observer_discrete_L_d"]["U"]) == 5
+
+
+def test_cli_design_plot_needs_robustness(tmp_path, capsys):
+    assert main(["design", "--plot", str(tmp_path)]) == 2
+
+
+def test_cli_simulate_mfc_json(capsys):
+    assert main(["simulate", "mfc", "--case", "spring-error", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out[0]["case"] == "spring-error"
+    assert out[0]["metrics"]["U"]["peak_torque_Nm"] < 2.23
