@@ -161,9 +161,9 @@ class LinkDesign:
         ``K_c/J_a`` and ``K_c/(J_m N^2) + K_c/J_a`` [rad^2/s^2] (squared anti-resonance and
         resonance, Eq. 3.37; erratum 7's omega_an, omega_mn).
     f_gFF, K_PFF, K_VFF, K_a2FF, K_a3FF
-        FF design frequency [Hz] and Eq. 3.48 gains: K_PFF [1/s], K_VFF [1/s^3]... such that
-        ``N J_T {K_V [K_P e - theta_a'] - K_a2 theta_a'' - K_a3 theta_a'''}`` is a torque:
-        K_PFF [1/s], K_VFF [1/s], K_a2FF [-], K_a3FF [s] on a J_T-normalized acceleration.
+        FF design frequency [Hz] and the Eq. 3.48 gains: K_PFF [1/s], K_VFF [1/s],
+        K_a2FF [-], K_a3FF [s], so that ``N J_T {K_V [K_P e - theta_a'] - K_a2 theta_a'' -
+        K_a3 theta_a'''}`` is a motor torque [N m].
     f_gFB, K_PFB, K_VFB
         FB design frequency [Hz], Eq. 3.78-3.79 gains [1/s].
     f_gOB, l

@@ -358,6 +358,48 @@ def _gravity_step() -> list[Row]:
     ]
 
 
+@register("mfc.comp-eq3.60")
+def _eq360() -> list[Row]:
+    """Eqs. 3.60-3.61 with their printed coefficients against the derived compensation."""
+    err = 0.0
+    rng = np.random.default_rng(_SEED + 2)
+    for name in _PRESETS:
+        ps = load_preset(name)
+        d = mfc.design_mfc(ps.replace(arm=replace(ps.arm, g=0.0)), inertia="preset")
+        f = mfc.ff_model_function(d)
+        L, U = d.L, d.U
+        K_JL, K_JU = L.K_c / (L.J_m * L.N**2), U.K_c / (U.J_m * U.N**2)
+        w_LC1, w_LC2 = L.J_a / L.N * d.omega_LU, L.J_a / (L.N * K_JL) * d.omega_LU
+        w_UC1, w_UC2 = U.J_a / U.N * d.omega_UL, U.J_a / (U.N * K_JU) * d.omega_UL
+        for _ in range(20):
+            x = rng.normal(size=8) * np.array([5, 50, 0.05, 0.5, 5, 50, 0.05, 0.5])
+            r = rng.normal(size=2) * 0.05
+            dx, _, T_c, _ = (np.array(v).ravel() for v in f(x, r))
+            sL = x[0] / L.N - x[2]
+            sU = x[4] / U.N - x[6]
+            ddsL = dx[1] / L.N - dx[3]
+            ddsU = dx[5] / U.N - dx[7]
+            pL = w_LC1 * sU + w_LC2 * ddsU
+            pU = w_UC1 * sL + w_UC2 * ddsL
+            scale = np.max(np.abs([pL, pU])) + 1e-12
+            err = max(err, abs(T_c[0] - pL) / scale, abs(T_c[1] - pU) / scale)
+    return [
+        compare(
+            "mfc.comp-eq3.60",
+            "Eqs. 3.60-3.61",
+            "the derived compensation torques equal omega_C1 theta_s + omega_C2 theta_s'' of "
+            "the other link with the printed omega_LC1, omega_LC2, omega_UC1, omega_UC2",
+            expected=0.0,
+            value=err,
+            rtol=0,
+            atol=1e-9,
+            detail="gravity-free Eq. 3.30 FF model (a'_g = 0), theta_s'' from the model with "
+            "the total FF torque (the algebraic loop of 3.62-3.63), 40 random states; "
+            "relative to the torque's size",
+        )
+    ]
+
+
 # --- Sec. 3.5 ---------------------------------------------------------------------------------
 @lru_cache(maxsize=16)
 def _case(name: str, variant: str = "dc-on", own: bool = True) -> mfc_sim.CaseResult:
