@@ -269,13 +269,15 @@ def simulate_closed_loop(
     *,
     quantum_ps: ParameterSet | None = None,
     plan_from_estimate: bool = True,
+    tick: ca.Function | None = None,
 ) -> SimResult:
     """Run the closed loop from rest at the command's start pose.
 
     The plant starts at its own equilibrium (springs carrying its gravity) at the start pose;
     the controller is initialized from the (quantized) measured motor angles (bumpless). With
     ``plan_from_estimate`` the command is shifted to start at the controller's own estimate of
-    the load angles (``SimResult.ref`` is the shifted command).
+    the load angles (``SimResult.ref`` is the shifted command). ``tick``: a prebuilt
+    :func:`closed_loop_tick` of the same plant, controller and options (reused across runs).
     """
     n = cmd.t.size
     pose = tuple(cmd.theta[0])
@@ -292,7 +294,8 @@ def simulate_closed_loop(
         # init), not from the true pose, which it cannot know with a spring or inertia error
         start = s0[[2, 6]]
         cmd = replace(cmd, theta=cmd.theta + (start - cmd.theta[0])[None, :])
-    tick = closed_loop_tick(plant_ps, ctrl, opts, q)
+    if tick is None:
+        tick = closed_loop_tick(plant_ps, ctrl, opts, q)
     T_ext = np.zeros((2, n))
     if opts.dist_fraction:
         G = np.array(arm_functions()["G"](list(cmd.theta[-1]), arm_vector(plant_ps.arm))).ravel()
@@ -424,12 +427,13 @@ def run_case(
     )
     ctrl = discrete_controller(d, opts.Ts, delay=opts.delay)
     plant_ps = _plant_for(case, ps)
+    tick = closed_loop_tick(plant_ps, ctrl, opts, _quantum(ps))
     runs = {}
     cmd_both = None
     for links in ("both", "L", "U") if own_runs else ("both",):
         cmd = spot_weld_command(ps, duration=opts.duration, links=links)
         cmd_both = cmd if links == "both" else cmd_both
-        runs[links] = simulate_closed_loop(plant_ps, ctrl, cmd, opts, quantum_ps=ps)
+        runs[links] = simulate_closed_loop(plant_ps, ctrl, cmd, opts, quantum_ps=ps, tick=tick)
     res = CaseResult(
         case,
         _CASE_DOC[case],

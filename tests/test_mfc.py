@@ -173,3 +173,19 @@ def test_cli_simulate_mfc_json(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out[0]["case"] == "spring-error"
     assert out[0]["metrics"]["U"]["peak_torque_Nm"] < 2.23
+
+
+def test_cli_design_without_gains_is_a_user_error(tmp_path, capsys):
+    """A parameter file without [gains] exits 2 with the field named, nothing written."""
+    ps = load_preset("thesis-2link")
+    data = ps.to_dict()
+    data.pop("gains")
+    f = tmp_path / "nogains.toml"
+    f.write_text(type(ps).from_dict(data).to_toml())
+    assert main(["design", "--params", str(f)]) == 2
+    assert "gains" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["nogains.toml"]
+
+
+def test_cli_design_bad_Ts(capsys):
+    assert main(["design", "--Ts", "-1"]) == 2
