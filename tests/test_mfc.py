@@ -189,3 +189,28 @@ def test_cli_design_without_gains_is_a_user_error(tmp_path, capsys):
 
 def test_cli_design_bad_Ts(capsys):
     assert main(["design", "--Ts", "-1"]) == 2
+
+
+def test_sim_plant_rk4_is_fourth_order(ps):
+    """The tick's fixed-step RK4 of the nonlinear plant converges at order 4 to CVODES."""
+    from servoforge.models.plant import simulate
+
+    f = mfc_sim._plant_rhs(ps)
+    x0, u0 = equilibrium(ps, mfc.DEFAULT_POSE)
+    x0 = x0 + np.r_[0, 50.0, 0, 0, 0, -40.0, 0, 0]  # motor speeds: excite the springs
+    T = 0.01
+    ref = simulate(ps, x0, [0.0, T], u0, rtol=1e-12, atol=1e-14)[-1]
+    errs = []
+    for n in (2, 4, 8):  # steps of 5, 2.5, 1.25 ms
+        h, x = T / n, x0.copy()
+        for _ in range(n):
+            k1 = np.array(f(x, u0, [0, 0])).ravel()
+            k2 = np.array(f(x + h / 2 * k1, u0, [0, 0])).ravel()
+            k3 = np.array(f(x + h / 2 * k2, u0, [0, 0])).ravel()
+            k4 = np.array(f(x + h * k3, u0, [0, 0])).ravel()
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        errs.append(np.max(np.abs(x[[2, 6]] - ref[[2, 6]])))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    # order 4 within 0.3 (the pre-asymptotic range at these steps)
+    np.testing.assert_allclose(orders, 4.0, atol=0.3)
+    assert errs[-1] < 1e-9  # 1.25 ms steps are already this accurate; the tick uses 31 us

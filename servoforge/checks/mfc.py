@@ -98,9 +98,11 @@ def _gain_rows() -> list[Row]:
     e_ff = e_348 = e_ob = e_367 = e_dob = 0.0
     sets = []
     for name in _PRESETS:
-        d = mfc.design_mfc(load_preset(name))
-        for ld in d.links:
-            sets.append((ld.J_m, ld.K_c, ld.N, ld.J_a, ld.f_gFF, ld.f_gOB))
+        for inertia in ("preset", "M"):  # Table 3.3's J_a, and J_a from M at the pose
+            d = mfc.design_mfc(load_preset(name), inertia=inertia)
+            for ld in d.links:
+                sets.append((ld.J_m, ld.K_c, ld.N, ld.J_a, ld.f_gFF, ld.f_gOB))
+    n_pre = len(sets)
     sets += list(_random_links(20))
     for J_m, K_c, N, J_a, f_ff, f_ob in sets:
         w, eta = 2 * math.pi * f_ff, 2 * math.pi * f_ob
@@ -137,7 +139,8 @@ def _gain_rows() -> list[Row]:
             rtol=0,
             atol=1e-8,
             detail=f"max |det(sI-A_cl)/(s+w)^4 - 1| on test points, gains solved from the link "
-            f"model; Table 3.4/3.5 links and {n - 4} seeded random links",
+            f"model; {n_pre} preset links (Tables 3.3-3.5 with Table 3.3's J_a and with J_a "
+            f"from M) and {n - n_pre} seeded random links",
         ),
         compare(
             "mfc.ff-gains-eq3.48",
