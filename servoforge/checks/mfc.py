@@ -409,7 +409,7 @@ def _case(name: str, variant: str = "dc-on", own: bool = True) -> mfc_sim.CaseRe
     return mfc_sim.run_case(name, variant=variant, own_runs=own)
 
 
-@register("mfc.independence", "mfc.uncompensated-coupling")
+@register("mfc.independence", "mfc.tip-line-deviation")
 def _independence() -> list[Row]:
     comp, unc = _case("nominal"), _case("uncompensated")
     rows = []
@@ -435,15 +435,21 @@ def _independence() -> list[Row]:
             "plant, 40 mm line in 0.4 s, 17-bit encoders, one-tick delay, DC on",
         )
     )
+    ps = load_preset("thesis-2link")
+    same = mfc_sim.run_case(
+        "nominal", ps=ps.replace(gains=replace(ps.gains, f_gUFF=ps.gains.f_gLFF)), own_runs=False
+    )
     rows.append(
         note(
-            "mfc.uncompensated-coupling",
-            "Sec. 3.5, Figs. 3.8-3.9",
-            "without T_refCFF the links interact",
-            value=f"tip line deviation {unc.metrics['tip']['line_dev_mm']:.3f} mm vs "
-            f"{comp.metrics['tip']['line_dev_mm']:.3f} mm compensated",
-            detail="the tool path's deviation from the straight line is mostly the different "
-            "FF bandwidths of the two links (8 vs 19 Hz), with or without compensation",
+            "mfc.tip-line-deviation",
+            "Sec. 3.5, Figs. 3.2-3.3, 3.8-3.9",
+            "the end effector's deviation from the commanded straight line",
+            value=f"{unc.metrics['tip']['line_dev_mm']:.3f} mm uncompensated, "
+            f"{comp.metrics['tip']['line_dev_mm']:.3f} mm compensated (Table 3.4: f_gLFF = 8, "
+            f"f_gUFF = 19 Hz), {same.metrics['tip']['line_dev_mm']:.3f} mm compensated with "
+            "f_gUFF = f_gLFF = 8 Hz",
+            detail="the bow comes from the two links' different FF bandwidths (the joints lag "
+            "their references differently), not from the coupling",
         )
     )
     return rows
