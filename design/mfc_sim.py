@@ -16,9 +16,14 @@ thesis's simulations have none; the LuGre axis B of Ch. 4 is a different, 30 W m
 
 The move: a spot-welding-like straight line of the end effector, ``MOVE_MM`` = 40 mm
 downwards (-Y) from the tip position at :data:`~servoforge.design.mfc.DEFAULT_POSE`, with a
-smooth (minimum-jerk) profile over ``T_MOVE`` = 0.4 s. The 2 ms points are joint angles by
-2-link inverse kinematics (elbow sign of the start pose), interpolated to 125 us by the
-successive interpolator of :mod:`servoforge.design.interp`.
+smooth (minimum-jerk) profile over ``T_MOVE`` = 0.4 s: tip (0.4214, -0.2356) m ->
+(0.4214, -0.2756) m, joints (theta_aL, theta_aU) = (1.0000, -2.0000) -> (0.8515, -1.9166)
+rad. The 2 ms points are joint angles by 2-link inverse kinematics (elbow sign of the start
+pose), interpolated to 125 us by the successive interpolator of
+:mod:`servoforge.design.interp` (which delays them by 2 Tsu; the command rests from 0.406 s).
+The disturbance case adds, from 0.7 s, -10 % of each link's gravity torque at the end pose
+(G = 12.00 / 4.28 N m, so -1.200 / -0.428 N m on the loads), the contact friction of Sec. 3.5
+as a step.
 """
 
 from __future__ import annotations
