@@ -21,7 +21,16 @@ import numpy as np
 from ..models.errors import InputError
 from .manifest import KINDS, SIGNALS, LogEntry, LogFormat, RigConfig
 
-__all__ = ["Log", "read_log", "unit_factor", "KNOWN_UNITS"]
+__all__ = ["Log", "UnusableLog", "read_log", "unit_factor", "KNOWN_UNITS"]
+
+
+class UnusableLog(InputError):
+    """A valid log that the procedure cannot use (e.g. motion below the encoder resolution).
+
+    The identification procedure skips such a log with a warning in its report instead of
+    refusing the whole manifest, unless it runs in strict mode.
+    """
+
 
 # Unit tables per physical quantity: normalized unit -> factor to SI, or a rig-dependent tag.
 _TIME = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
@@ -460,12 +469,25 @@ def read_log(entry: LogEntry) -> Log:
     for sig, x in signals.items():
         j = col_of[sig]
         if np.ptp(x) == 0.0 and sig != "velocity":
+            q = res.get(sig, 0.0)
+            if sig == "position" and q > 0:
+                raise UnusableLog(
+                    f"the motion is below the encoder resolution: position stays at "
+                    f"{x[0]:g} rad, within one count ({q:.3g} rad), over the whole log",
+                    path=path,
+                    line=int(lines_arr[0]),
+                    column=j + 1,
+                    field="position",
+                    hint="valid data at the resolution limit, but nothing to identify from: "
+                    "raise the excitation or use a finer encoder",
+                )
             raise InputError(
                 f"signal {sig} is constant ({x[0]:g} {SIGNALS[sig]}) over the whole log",
                 path=path,
                 line=int(lines_arr[0]),
                 column=j + 1,
-                hint="a disconnected channel or a wrong column mapping?",
+                hint="a disconnected channel or a wrong column mapping? (if the motion is "
+                "below the sensor's quantum, declare the column's resolution)",
             )
         lim = fmt.columns[sig].limit
         if lim is not None:

@@ -37,7 +37,7 @@ from scipy.optimize import least_squares
 from ..models.errors import InputError
 from ..models.friction import stiction_step_response as step_response
 from .filters import backward_difference, fb_average, forward_pass
-from .logs import Log
+from .logs import Log, UnusableLog
 from .stribeck import MapPoint, StribeckFit, fit_stribeck, map_point
 
 __all__ = [
@@ -342,13 +342,14 @@ def sigma0_hysteresis(
     pp = float(np.max(th[last]) - np.min(th[last]))
     q = log.resolution.get("position", 0.0)
     if pp <= q:
-        raise InputError(
-            "sine-torque log without motion: the position never changes by more than one "
-            "encoder count",
+        raise UnusableLog(
+            "the motion is below the encoder resolution: over the last period the position "
+            f"changes by {pp:.3g} rad, at most one count ({q:.3g} rad)",
             path=log.path,
             line=int(log.lines[0]),
             field="position",
-            hint="raise the amplitude or use a finer encoder",
+            hint="valid data at the resolution limit, but no sigma_0 from it: raise the "
+            "amplitude or use a finer encoder",
         )
     z = pp / 2
     sliding = z > slide_limit or (Ts is not None and T0 >= Ts)

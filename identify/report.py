@@ -10,6 +10,7 @@ next to its true value, with the reason for the difference.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 from collections import defaultdict
@@ -23,7 +24,7 @@ import numpy as np
 from ..models.errors import InputError
 from ..models.params import LuGreParams, Params
 from ..models.paramset import ParameterSet, load_parameter_file
-from .logs import Log, read_log
+from .logs import Log, UnusableLog, read_log
 from .manifest import KINDS, Manifest
 from .procedure import (
     TABLE_4_6,
@@ -68,6 +69,8 @@ class ProcedureResult:
     truth: ParameterSet | None = None
     comparison: list[dict] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    #: Logs skipped as unusable (below the resolution): {"file", "line", "reason"}.
+    skipped_logs: list[dict] = field(default_factory=list)
 
     def report(self) -> dict[str, Any]:
         """JSON-ready report."""
@@ -96,6 +99,8 @@ class ProcedureResult:
                 "parameters": None if self.params is None else self.params.to_dict(),
                 "comparison_with_truth": self.comparison,
                 "notes": self.notes,
+                "warnings": [f"skipped {d['file']}: {d['reason']}" for d in self.skipped_logs],
+                "skipped_logs": self.skipped_logs,
             }
         )
 
@@ -137,28 +142,50 @@ def _mean(xs):
 
 
 def run_procedure(
-    manifest: Manifest, *, progress: Callable[[str], None] | None = None
+    manifest: Manifest,
+    *,
+    progress: Callable[[str], None] | None = None,
+    strict: bool = False,
 ) -> ProcedureResult:
     """Read every log, run each Sec. 4.3.4 step on the logs of its kind, build parameters.
+
+    A log that is valid but unusable (:class:`~.logs.UnusableLog`: motion below the encoder
+    resolution) is skipped, with a warning in the report (``skipped_logs``, ``warnings``) and
+    the summary; with ``strict=True`` it is refused like a bad log.
 
     Raises
     ------
     InputError
         The first bad log (file, line, column, what to do), or a step that cannot run on the
-        data (too few points, no motion).
+        data (too few points); in strict mode also the first unusable log.
     """
 
     def say(msg: str) -> None:
         if progress:
             progress(msg)
 
+    skipped: list[dict] = []
+
+    def unusable(err: UnusableLog) -> None:
+        if strict:
+            err.hint = (err.hint + "; " if err.hint else "") + "without --strict it is skipped"
+            raise err
+        rel = Path(str(err.path))
+        with contextlib.suppress(ValueError):
+            rel = rel.relative_to(manifest.path.parent)
+        skipped.append({"file": str(rel), "line": err.line, "reason": err.message})
+        say(f"WARNING: skipped {rel}: {err.message}")
+
     logs: list[Log] = []
     n = len(manifest.logs)
     for k, entry in enumerate(manifest.logs, start=1):
         if progress and (k == 1 or k == n or k % 20 == 0):
             say(f"reading logs: {k}/{n}")
-        logs.append(read_log(entry))
-    res = ProcedureResult(manifest, logs)
+        try:
+            logs.append(read_log(entry))
+        except UnusableLog as err:
+            unusable(err)
+    res = ProcedureResult(manifest, logs, skipped_logs=skipped)
     by_kind: dict[str, list[Log]] = defaultdict(list)
     for lg in logs:
         by_kind[lg.entry.kind].append(lg)
@@ -179,7 +206,10 @@ def run_procedure(
     for lg in by_kind["sine_torque"]:
         say(f"hysteresis (Eqs. 4.31-4.32): {lg.name}")
         # Classified by motion only: the break-away T_S can read high (see its approximation).
-        res.hysteresis.append(sigma0_hysteresis(lg))
+        try:
+            res.hysteresis.append(sigma0_hysteresis(lg))
+        except UnusableLog as err:
+            unusable(err)
     stick = [h for h in res.hysteresis if not h.sliding]
     if len(stick) >= 3:
         say(f"sigma0(z) (Eq. 4.33): least squares on {len(stick)} amplitudes")
@@ -206,6 +236,14 @@ def run_procedure(
         res.start_stop.append(start_stop_breakaway(lg))
     res.kept = [str(lg.path) for lg in by_kind["square_torque_pd"]]
 
+    if skipped and len({d["file"] for d in skipped}) == len(manifest.logs):
+        first = skipped[0]
+        raise InputError(
+            f"no usable log: all {len(manifest.logs)} were skipped; the first: {first['reason']}",
+            path=manifest.path.parent / first["file"],
+            line=first["line"],
+            hint="nothing to identify from: raise the excitation or use a finer encoder",
+        )
     res.params = _parameters(res)
     truth_name = manifest.meta.get("truth")
     if truth_name:
@@ -316,14 +354,24 @@ def _compare(res: ProcedureResult) -> list[dict]:
         tv, ev = getattr(truth, name, None), getattr(est, name, None)
         if tv is None or ev is None:
             continue
+        why = _WHY.get(name, "")
+        if name == "k2" and tv == 0:
+            why = (
+                "the truth has k2 = 0, a constant sigma_0 = k1: compared in absolute terms; "
+                "see the sigma0(0) row"
+            )
+        out.append(_row(name, ev, tv, why))
+    if truth.deflection_dependent or est.deflection_dependent:
+        # sigma_0 at zero deflection is defined for both forms (and never zero), so it stays
+        # comparable when the truth is a constant sigma_0 (k2 = 0) or the estimate is.
         out.append(
-            {
-                "parameter": name,
-                "estimate": ev,
-                "truth": tv,
-                "relative_error": (ev - tv) / tv if tv else None,
-                "why": _WHY.get(name, ""),
-            }
+            _row(
+                "sigma0(0) = k1 + k2",
+                est.sigma0_at(0.0),
+                truth.sigma0_at(0.0),
+                "the bristle stiffness at rest, defined for a constant and a sigma_0(z) "
+                "alike; see k1",
+            )
         )
     for label, fit in res.maps.items():
         for d in (fit.pos, fit.neg):
@@ -334,26 +382,42 @@ def _compare(res: ProcedureResult) -> list[dict]:
                 tv = getattr(truth, name)
                 ev = getattr(d, name)
                 out.append(
-                    {
-                        "parameter": f"map[{label}]{tag}.{name}",
-                        "estimate": ev,
-                        "truth": tv,
-                        "relative_error": (ev - tv) / tv,
-                        "why": "constant-speed means of a PI-controlled free link; torque noise",
-                    }
+                    _row(
+                        f"map[{label}]{tag}.{name}",
+                        ev,
+                        tv,
+                        "constant-speed means of a PI-controlled free link; torque noise",
+                    )
                 )
             if d.min_speed_fit is not None:
                 out.append(
-                    {
-                        "parameter": f"map[{label}]{tag}.vs_thesis_reading",
-                        "estimate": d.min_speed_fit,
-                        "truth": truth.vs,
-                        "relative_error": (d.min_speed_fit - truth.vs) / truth.vs,
-                        "why": "the thesis reads v_s as the speed of minimum friction; with "
+                    _row(
+                        f"map[{label}]{tag}.vs_thesis_reading",
+                        d.min_speed_fit,
+                        truth.vs,
+                        "the thesis reads v_s as the speed of minimum friction; with "
                         "sigma_2 > 0 the minimum of Eq. 4.3 lies above v_s",
-                    }
+                    )
                 )
     return out
+
+
+def _row(name: str, ev: float, tv: float, why: str) -> dict:
+    """One comparison row; the relative error is None where the truth is zero."""
+    return {
+        "parameter": name,
+        "estimate": ev,
+        "truth": tv,
+        "absolute_error": ev - tv,
+        "relative_error": (ev - tv) / tv if tv != 0 else None,
+        "why": why,
+    }
+
+
+def _err_text(c: dict) -> str:
+    if c["relative_error"] is None:
+        return f"(abs. {c['absolute_error']:+.3g})"
+    return f"({100 * c['relative_error']:+.1f} %)"
 
 
 def _g(v) -> str:
@@ -444,7 +508,8 @@ def summary_lines(res: ProcedureResult) -> list[str]:
         for c in res.comparison:
             L.append(
                 f"  {c['parameter']:<28} {_g(c['estimate']):>10} vs {_g(c['truth']):>10}  "
-                f"({100 * c['relative_error']:+.1f} %)  {c['why']}"
+                f"{_err_text(c)}  {c['why']}"
             )
     L.extend(res.notes)
+    L.extend(f"WARNING: skipped {d['file']}: {d['reason']}" for d in res.skipped_logs)
     return L

@@ -254,6 +254,8 @@ def read_user_text(
 ) -> str:
     """Read a user-supplied UTF-8 text file, turning the usual failures into located errors.
 
+    A UTF-8 byte-order mark (written by some Windows editors) is accepted and dropped.
+
     Raises
     ------
     InputError
@@ -261,13 +263,24 @@ def read_user_text(
     """
     p = Path(path)
     try:
-        return p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise error(f"{what} not found", path=p, hint=hint) from None
     except IsADirectoryError:
         raise error(f"{what} is a directory", path=p, hint=hint) from None
+    except PermissionError:
+        raise error(f"{what} cannot be read (permission denied)", path=p, hint=hint) from None
     except UnicodeDecodeError as err:
-        raise error(f"{what} is not UTF-8 text ({err.reason})", path=p) from None
+        raw = p.read_bytes()
+        line = raw[: err.start].count(b"\n") + 1
+        col = err.start - (raw.rfind(b"\n", 0, err.start) + 1) + 1
+        raise error(
+            f"{what} is not UTF-8 text ({err.reason}, byte 0x{raw[err.start]:02x})",
+            path=p,
+            line=line,
+            column=col,
+            hint="save it as UTF-8",
+        ) from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

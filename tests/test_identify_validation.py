@@ -224,7 +224,7 @@ def test_sine_without_motion(tmp_path, capsys):
     m = load_manifest(man)
     from servoforge.identify.procedure import sigma0_hysteresis
 
-    with pytest.raises(InputError, match="without motion") as exc:
+    with pytest.raises(InputError, match="below the encoder resolution") as exc:
         sigma0_hysteresis(read_log(m.logs[0]))
     assert exc.value.path is not None and exc.value.line is not None
     assert main(["identify", str(man), "--out", str(tmp_path / "o"), "--quiet"]) == 2

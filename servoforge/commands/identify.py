@@ -36,6 +36,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output directory (replaced whole)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse a log the procedure cannot use (motion below the encoder resolution) "
+        "instead of skipping it with a warning",
+    )
     p.set_defaults(func=run)
 
 
@@ -47,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"  ... {msg}", file=sys.stderr, flush=True)
 
     manifest = load_manifest(args.manifest)
-    res = run_procedure(manifest, progress=progress)
+    res = run_procedure(manifest, progress=progress, strict=args.strict)
     lines = summary_lines(res)
     with atomic_dir(args.out, marker="report.json") as tmp:
         if res.params is not None:
