@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..models.errors import InputError
-from ..models.paramset import atomic_write_text
+from ..models.paramset import atomic_write_text, read_user_text
 from .interp import InterpResult
 
 __all__ = ["PointsFile", "read_points", "format_trajectory", "write_trajectory"]
@@ -69,8 +69,15 @@ def read_points(
     deviation of each step from ``Tsu``, relative to ``Tsu``.
     """
     p = Path(path)
+    for name, v in (("period", period), ("servo_period", servo_period)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise InputError(
+                f"the {name.replace('_', ' ')} must be a finite number > 0 s, got {v!r}",
+                field=f"--{name.replace('_', '-')}",
+                hint="e.g. --period 0.002 --servo-period 125e-6",
+            )
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_user_text(p, what="points file", hint="check the POINTS path")
     except OSError as exc:
         raise InputError(f"cannot read the points file: {exc.strerror}", path=p) from None
     rows = [(i + 1, r) for i, r in enumerate(csv.reader(io.StringIO(text)))]
@@ -80,12 +87,23 @@ def read_points(
     hline, header = rows[0]
     header = [h.strip() for h in header]
     if len(header) < 2:
+        other = next((d for d in (";", "\t", "|") if d in header[0]), None)
+        if other is not None:
+            raise InputError(
+                f"the header is one column with {other!r} in it: this file is separated by "
+                f"{other!r}, points files are comma-separated with a decimal point",
+                path=p,
+                line=hline,
+                column=1,
+                hint=f"re-export as comma-separated values (replace {other!r} by ',' and any "
+                "decimal comma by '.')",
+            )
         raise InputError(
             "missing columns: need a time column and at least one position column",
             path=p,
             line=hline,
             column=2,
-            hint="header like 'time,joint1,joint2'",
+            hint="header like 'time,joint1,joint2' (comma-separated)",
         )
     for k, h in enumerate(header):
         if not h:
@@ -109,7 +127,12 @@ def read_points(
             )
         if len(r) > len(header):
             raise InputError(
-                f"{len(r)} fields, the header has {len(header)}", path=p, line=ln, column=len(r)
+                f"{len(r)} fields, the header has {len(header)}",
+                path=p,
+                line=ln,
+                column=len(r),
+                hint="a decimal comma (0,5) splits a number in two in a comma-separated file: "
+                "write decimal points",
             )
         vals = []
         for k, field in enumerate(r):
@@ -117,7 +140,11 @@ def read_points(
                 v = float(field)
             except ValueError:
                 raise InputError(
-                    f"not a number: {field.strip()!r}", path=p, line=ln, column=header[k]
+                    f"not a number: {field.strip()!r}",
+                    path=p,
+                    line=ln,
+                    column=header[k],
+                    hint="write a decimal point, not a decimal comma" if "," in field else None,
                 ) from None
             if not math.isfinite(v):
                 raise InputError(

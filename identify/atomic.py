@@ -1,47 +1,25 @@
-"""Atomic output directories: a result set appears whole or not at all."""
+"""Atomic output directories for identify (the rule: :mod:`servoforge.models.outdir`)."""
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..models.errors import InputError
+from ..models.outdir import result_dir
 
 __all__ = ["atomic_dir"]
 
 
 @contextmanager
-def atomic_dir(out: str | Path, marker: str) -> Iterator[Path]:
-    """Yield a temporary directory next to ``out``; on success it replaces ``out``.
+def atomic_dir(out: str | Path, marker: str | None = None) -> Iterator[Path]:
+    """Yield a temporary directory that replaces ``out`` on success.
 
-    On any exception the temporary directory is removed and ``out`` is left as it was.
-    An existing ``out`` is replaced only if it is empty or holds ``marker`` (a file every
-    result set of this kind has), so a mistyped ``--out`` never deletes unrelated files; its
-    old content is removed after the new one is in place.
+    This is :func:`servoforge.models.outdir.result_dir` (servoforge replaces only the files it
+    wrote, keeps the user's, refuses a foreign directory). ``marker`` is accepted for the
+    callers written before result sets carried their file list; it no longer decides
+    anything, the file list does.
     """
-    target = Path(out)
-    if target.exists() and not target.is_dir():
-        raise InputError("output path exists and is not a directory", path=target)
-    if target.is_dir() and any(target.iterdir()) and not (target / marker).is_file():
-        raise InputError(
-            f"output directory exists and is not a previous result set (no {marker})",
-            path=target,
-            hint="choose a new --out directory, or empty this one",
-        )
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
-    try:
+    del marker
+    with result_dir(out, option="--out") as tmp:
         yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if target.exists():
-        old = target.parent / f".{target.name}.old-{tmp.name}"
-        target.rename(old)
-    tmp.rename(target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import glob
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -255,20 +256,69 @@ class Manifest:
         return [e for e in self.logs if e.kind == kind]
 
 
-def _line_of(text: str, needle: str) -> int | None:
-    """1-based line of the first occurrence of ``needle`` in the TOML text (for messages)."""
-    for i, line in enumerate(text.splitlines(), start=1):
-        if needle in line:
-            return i
-    return None
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]\s][^\]]*?)\s*\]\]?\s*(#.*)?$")
+
+
+def _scope_range(lines: list[str], scope: tuple) -> tuple[int, int] | None:
+    """0-based [start, stop) line range of a TOML table (with its sub-tables).
+
+    ``scope`` is ``("table", "rig.fixed")`` for ``[rig.fixed]`` (and ``[rig.fixed.x]``), or
+    ``("array", "log", i)`` for the i-th (1-based) ``[[log]]``.
+    """
+    heads = []
+    for i, line in enumerate(lines):
+        m = _HEADER.match(line)
+        if m:
+            name = re.sub(r"\s*\.\s*", ".", m.group(2).replace('"', ""))
+            heads.append((i, name, m.group(1) == "[["))
+    if scope[0] == "table":
+        name = scope[1]
+        inside = [k for k, (_, n, _) in enumerate(heads) if n == name or n.startswith(name + ".")]
+    else:
+        name, nth = scope[1], scope[2]
+        arr = [k for k, (_, n, a) in enumerate(heads) if a and n == name]
+        if len(arr) < nth:
+            return None
+        first = arr[nth - 1]
+        inside = [first]
+        for k in range(first + 1, len(heads)):
+            if not heads[k][1].startswith(name + "."):
+                break
+            inside.append(k)
+    if not inside:
+        return None
+    start = heads[inside[0]][0]
+    last = inside[-1]
+    # The scope ends where the first header after its last own header starts.
+    stop = heads[last + 1][0] if last + 1 < len(heads) else len(lines)
+    return start, stop
+
+
+def _line_of(text: str, needle: str, scope: tuple | None = None) -> int | None:
+    """1-based line of ``needle`` in the TOML text, looked for inside ``scope`` first.
+
+    A line that assigns the key (``needle = ...``) wins over a mere mention (a comment, a
+    value); without any hit in the scope, the scope's header line is returned.
+    """
+    lines = text.splitlines()
+    rng = _scope_range(lines, scope) if scope is not None else None
+    lo, hi = rng if rng is not None else (0, len(lines))
+    key = re.compile(rf"^\s*\"?{re.escape(needle)}\"?\s*=")
+    for pattern in (key.search, lambda ln: needle in ln):
+        for i in range(lo, hi):
+            if pattern(lines[i]):
+                return i + 1
+    return lo + 1 if rng is not None else None
 
 
 class _Ctx:
     def __init__(self, path: Path, text: str):
         self.path, self.text = path, text
+        #: The table being parsed (see :func:`_scope_range`), so messages point into it.
+        self.scope: tuple | None = None
 
     def err(self, message: str, *, where: str | None = None, field: str | None = None, hint=None):
-        line = _line_of(self.text, where) if where else None
+        line = _line_of(self.text, where, self.scope) if where else None
         return InputError(message, path=self.path, line=line, field=field, hint=hint)
 
 
@@ -353,7 +403,14 @@ def _parse_format(ctx: _Ctx, name: str, table: Any) -> LogFormat:
             raise ctx.err("units_row is true or false", where="units_row", field=fname)
         kw["units_row"] = table["units_row"]
     if "strip_trailing" in table:
-        kw["strip_trailing"] = str(table["strip_trailing"])
+        if not isinstance(table["strip_trailing"], str):
+            raise ctx.err(
+                "strip_trailing is a string of characters",
+                where="strip_trailing",
+                field=f"{fname}.strip_trailing",
+                hint='e.g. strip_trailing = ","',
+            )
+        kw["strip_trailing"] = table["strip_trailing"]
     if "sampling_tolerance" in table:
         kw["sampling_tolerance"] = _number(
             ctx, table["sampling_tolerance"], f"{fname}.sampling_tolerance", positive=True
@@ -393,6 +450,13 @@ def _parse_format(ctx: _Ctx, name: str, table: Any) -> LogFormat:
         if not isinstance(spec, Mapping):
             raise ctx.err("a column is { name = ..., unit = ... }", where=sig, field=sfield)
         _check_keys(ctx, spec, _COLUMN_KEYS, sig, sfield)
+        for key in ("name", "unit"):
+            if key in spec and not (isinstance(spec[key], str) and spec[key].strip()):
+                raise ctx.err(
+                    f"'{key}' must be a non-empty string, got {spec[key]!r}",
+                    where=sig,
+                    field=f"{sfield}.{key}",
+                )
         if ("name" in spec) == ("index" in spec):
             raise ctx.err(
                 "give exactly one of name (header name) or index (1-based column number)",
@@ -432,7 +496,12 @@ def _as_list(ctx: _Ctx, value: Any, fieldname: str) -> list[str]:
         return [value]
     if isinstance(value, list) and all(isinstance(v, str) for v in value):
         return value
-    raise ctx.err("expected a path or a list of paths", where=fieldname.split(".")[-1])
+    raise ctx.err(
+        f"expected a path or a list of paths, got {value!r}",
+        where=fieldname.split(".")[-1],
+        field=fieldname,
+        hint='e.g. files = ["runs/*.csv"]',
+    )
 
 
 def load_manifest(path: str | Path) -> Manifest:
@@ -459,8 +528,22 @@ def load_manifest(path: str | Path) -> Manifest:
                 field=key,
                 hint="a manifest has [meta], [rig.NAME], [format.NAME] and [[log]] tables",
             )
-    rigs = {n: _parse_rig(ctx, n, t) for n, t in data.get("rig", {}).items()}
-    formats = {n: _parse_format(ctx, n, t) for n, t in data.get("format", {}).items()}
+    for key, what in (("rig", "[rig.NAME]"), ("format", "[format.NAME]"), ("meta", "[meta]")):
+        if key in data and not isinstance(data[key], Mapping):
+            raise ctx.err(
+                f"'{key}' must be a table ({what}), got {data[key]!r}",
+                where=key,
+                field=key,
+                hint="a manifest has [meta], [rig.NAME], [format.NAME] and [[log]] tables",
+            )
+    rigs, formats = {}, {}
+    for n, t in data.get("rig", {}).items():
+        ctx.scope = ("table", f"rig.{n}")
+        rigs[n] = _parse_rig(ctx, n, t)
+    for n, t in data.get("format", {}).items():
+        ctx.scope = ("table", f"format.{n}")
+        formats[n] = _parse_format(ctx, n, t)
+    ctx.scope = None
     tables = data.get("log", [])
     if not isinstance(tables, list) or not tables:
         raise ctx.err(
@@ -472,10 +555,26 @@ def load_manifest(path: str | Path) -> Manifest:
     owner: dict[Path, int] = {}
     for i, tab in enumerate(tables, start=1):
         lf = f"log[{i}]"
+        ctx.scope = ("array", "log", i)
+        if not isinstance(tab, Mapping):
+            raise ctx.err(
+                f"log entry {i} must be a [[log]] table, got {tab!r}",
+                where="log",
+                field=lf,
+                hint="write each group of logs as a [[log]] table with files, kind and rig",
+            )
         _check_keys(ctx, tab, _LOG_KEYS, "[[log]]", lf)
         for req in ("files", "kind", "rig"):
             if req not in tab:
                 raise ctx.err(f"[[log]] number {i} has no '{req}'", where="[[log]]", field=lf)
+        for key in ("kind", "rig", "format", "label", "note"):
+            if key in tab and not isinstance(tab[key], str):
+                raise ctx.err(
+                    f"'{key}' must be a string, got {tab[key]!r}",
+                    where=key,
+                    field=f"{lf}.{key}",
+                    hint=f'write {key} = "..."',
+                )
         kind = tab["kind"]
         if kind not in KINDS:
             raise ctx.err(
@@ -562,6 +661,7 @@ def load_manifest(path: str | Path) -> Manifest:
                         table=i,
                     )
                 )
+    ctx.scope = None
     meta = data.get("meta", {})
     if not isinstance(meta, Mapping):
         raise ctx.err("[meta] must be a table", where="[meta]", field="meta")

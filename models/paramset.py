@@ -23,6 +23,7 @@ from typing import Any
 import tomli_w
 
 from .errors import InputError, ParameterError
+from .outdir import write_error
 from .params import (
     ArmParams,
     GainParams,
@@ -287,14 +288,28 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` through a temporary file and a rename.
 
     A reader never sees a half-written file, and on any error the target is untouched.
+
+    Raises
+    ------
+    InputError
+        ``path`` is a directory, or its folder cannot be written (read-only, immutable, full):
+        the message names the path (see :func:`servoforge.models.outdir.write_error`).
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    if target.is_dir():
+        raise write_error(IsADirectoryError(21, "Is a directory"), target)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as err:
+        raise write_error(err, target) from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
         os.replace(tmp, target)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        raise write_error(err, target) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

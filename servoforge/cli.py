@@ -6,7 +6,8 @@ touches nothing else. A module that sets ``GROUP = "simulate"`` registers under 
 instead (``servoforge simulate lugre-demo``); the group parser is made on first use.
 
 ``register`` must call ``parser.set_defaults(func=run)`` where ``run(args) -> int``.
-User errors (:class:`~servoforge.models.errors.InputError`) print one message and exit 2.
+User errors (:class:`~servoforge.models.errors.InputError`) print one message and exit 2, as
+does an ``OSError`` a command did not turn into one (a file that cannot be read or written).
 """
 
 from __future__ import annotations
@@ -71,6 +72,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         # at devnull so the interpreter's final flush does not raise again.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as err:
+        # The last net for a file the user named that cannot be read or written (a full disk,
+        # a path a command did not check): located, exit 2, never a traceback.
+        where = f"{err.filename}: " if err.filename else ""
+        print(
+            f"servoforge {args.command}: error: {where}{err.strerror or err} "
+            "(check the path, its permissions and free space)",
+            file=sys.stderr,
+        )
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

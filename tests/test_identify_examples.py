@@ -157,6 +157,8 @@ def test_bundled_virtual_data_is_what_the_rig_writes(tmp_path):
     diff = total = 0
     for rel in mine:
         a, b = (out / rel).read_bytes(), (VIRTUAL.parent / rel).read_bytes()
+        if rel.name == ".servoforge-files":
+            continue  # the file list's hashes follow the CSVs (compared below)
         if rel.suffix != ".csv":
             assert a == b, rel  # manifest, truth, README: exactly what the code writes
             continue

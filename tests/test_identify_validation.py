@@ -328,7 +328,7 @@ def test_out_directory_with_unrelated_files_is_not_replaced(tmp_path, capsys):
     out.mkdir()
     (out / "thesis.tex").write_text("precious")
     assert main(["identify", str(man), "--out", str(out), "--quiet"]) == 2
-    assert "not a previous result set" in capsys.readouterr().err
+    assert "not a servoforge result set" in capsys.readouterr().err
     assert (out / "thesis.tex").read_text() == "precious"
     assert main(["simulate", "rig", "--out", str(out), "--quiet"]) == 2
     assert (out / "thesis.tex").read_text() == "precious"

@@ -33,7 +33,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="procedure",
         help="'procedure': the step-by-step identification of Sec. 4.3.4",
     )
-    p.add_argument("--out", type=Path, required=True, help="output directory (replaced whole)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output directory; a rerun replaces only the files servoforge wrote there",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument(

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..models.errors import InputError
-from ._common import plot_dir
+from ._common import nonneg_float, output_file, plot_dir, positive_float
 
 NAME = "interp"
 
@@ -42,18 +42,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="write the interpolated commands to this CSV")
     p.add_argument(
         "--period",
-        type=float,
+        type=positive_float,
         default=None,
         help="command period Tsu [s] (default: the file's time step; 0.002 for demos)",
     )
-    p.add_argument("--servo-period", type=float, default=125e-6, help="servo period Ts [s]")
+    p.add_argument(
+        "--servo-period", type=positive_float, default=125e-6, help="servo period Ts [s]"
+    )
     p.add_argument("--N", type=int, default=2, help="basic function t^2N (t-Tsu)^2N (default 2)")
     p.add_argument(
         "--no-auto-rest",
         action="store_true",
         help="do not detect rest points (equal to their neighbour); only a 'rest' column counts",
     )
-    p.add_argument("--rest-tol", type=float, default=1e-9, help="rest detection tolerance")
+    p.add_argument("--rest-tol", type=nonneg_float, default=1e-9, help="rest detection tolerance")
     p.add_argument("--align", action="store_true", help="output time minus the 2 Tsu delay")
     p.add_argument(
         "--ptc",
@@ -78,10 +80,14 @@ def _config(args: argparse.Namespace, Tsu: float | None = None):
             rest_tol=args.rest_tol,
         )
     except ValueError as exc:
-        field = "period/servo-period" if "Ts" in str(exc) else None
-        raise InputError(
-            str(exc), field=field, hint="e.g. --period 0.002 --servo-period 125e-6"
-        ) from None
+        msg = str(exc)
+        if msg.startswith("N "):
+            field, hint = "--N", "the thesis uses N = 2 (the default)"
+        elif "rest_tol" in msg:
+            field, hint = "--rest-tol", "a tolerance >= 0"
+        else:
+            field, hint = "--period/--servo-period", "e.g. --period 0.002 --servo-period 125e-6"
+        raise InputError(msg, field=field, hint=hint) from None
 
 
 def _fmt_metrics(label: str, m) -> str:
@@ -170,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             "give a POINTS.csv file, --demo NAME or --ptc", hint="servoforge interp -h"
         )
+    output_file(args.out, "--out", inputs=[args.points])
     pf = None
     if args.points is not None:
         from ..design.interp_io import read_points

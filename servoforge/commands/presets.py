@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..models.errors import InputError
 from ..models.params import field_table
 from ..models.paramset import SECTION_KINDS, list_presets, load_preset, preset_path
+from ._common import output_file
 
 NAME = "presets"
 
@@ -35,10 +37,18 @@ def run(args: argparse.Namespace) -> int:
             for name, unit, bounds, doc in field_table(cls):
                 print(f"  {name:<15}{unit:<12}{bounds:<28}{doc}")
         return 0
+    if args.name is None and args.export is not None:
+        raise InputError(
+            "--export needs the NAME of the preset to write",
+            field="NAME",
+            hint=f"servoforge presets NAME --export {args.export}; NAME is one of "
+            + ", ".join(n for n, _ in list_presets()),
+        )
     if args.name is None:
         for name, title in list_presets():
             print(f"{name:<24}{title}")
         return 0
+    output_file(args.export, "--export")
     ps = load_preset(args.name)
     if args.export:
         ps.write(args.export)

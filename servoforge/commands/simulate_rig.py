@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..identify.virtual_rig import RigSettings, write_rig_dataset
-from ._common import add_param_args, load_params
+from ._common import add_param_args, load_params, nonneg_float, output_dir
 
 GROUP = "simulate"
 NAME = "rig"
@@ -25,11 +25,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "write the logs like a drive's trace export, plus manifest.toml and truth.toml.",
     )
     add_param_args(p, "axis-b")
-    p.add_argument("--out", type=Path, required=True, help="output directory (replaced whole)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output directory; a rerun replaces only the files servoforge wrote there",
+    )
     p.add_argument("--seed", type=int, default=RigSettings.seed, help="noise seed")
     p.add_argument(
         "--torque-noise",
-        type=float,
+        type=nonneg_float,
         default=RigSettings.torque_noise * 100,
         help="torque measurement noise, %% of rated (std)",
     )
@@ -39,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Simulate and write the data set."""
+    output_dir(args.out, "--out")
     params = load_params(args)
     settings = replace(RigSettings(), seed=args.seed, torque_noise=args.torque_noise / 100)
 
