@@ -24,8 +24,15 @@ __all__ = ["backward_difference", "forward_pass", "backward_pass", "fb_average"]
 
 def backward_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:
     """v(k) = (x(k) - x(k-1)) / (t(k) - t(k-1)), v(0) = v(1) (Fig. 4.16's velocity)."""
-    v = np.empty_like(np.asarray(x, dtype=float))
-    v[1:] = np.diff(x) / np.diff(t)
+    x = np.asarray(x, dtype=float)
+    v = np.empty_like(x)
+    # block by block: the same quotients as np.diff(x) / np.diff(t), without two full-length
+    # temporaries (logs of millions of samples)
+    step = 1 << 20
+    for s in range(1, x.size, step):
+        e = min(s + step, x.size)
+        np.subtract(x[s:e], x[s - 1 : e - 1], out=v[s:e])
+        v[s:e] /= t[s:e] - t[s - 1 : e - 1]
     v[0] = v[1] if v.size > 1 else 0.0
     return v
 
@@ -51,4 +58,7 @@ def backward_pass(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
 
 def fb_average(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
     """Eq. 4.29: the mean of the forward (4.27) and backward (4.28) passes."""
-    return 0.5 * (forward_pass(x, dt, tau) + backward_pass(x, dt, tau))
+    out = forward_pass(x, dt, tau)
+    out += backward_pass(x, dt, tau)  # in place: the same 0.5 (f + b), one temporary less
+    out *= 0.5
+    return out

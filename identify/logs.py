@@ -12,6 +12,7 @@ Every problem raises :class:`~servoforge.models.errors.InputError` naming the fi
 
 from __future__ import annotations
 
+import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,6 +126,8 @@ class Log:
         Signal -> logged quantum in SI (0 if unknown).
     header_line
         Line of the header row.
+    median_dt
+        Median sample period [s] (see :attr:`dt`).
     """
 
     entry: LogEntry
@@ -135,6 +138,7 @@ class Log:
     units: dict[str, str] = field(default_factory=dict)
     resolution: dict[str, float] = field(default_factory=dict)
     header_line: int = 1
+    median_dt: float | None = None
 
     @property
     def path(self) -> Path:
@@ -148,7 +152,9 @@ class Log:
 
     @property
     def dt(self) -> float:
-        """Median sample period [s]."""
+        """Median sample period [s] (computed once when the log is read)."""
+        if self.median_dt is not None:
+            return self.median_dt
         return float(np.median(np.diff(self.t)))
 
     def has(self, signal: str) -> bool:
@@ -218,8 +224,211 @@ def _find_header(path: Path, lines: list[str], fmt: LogFormat) -> tuple[int, lis
     )
 
 
-def read_log(entry: LogEntry) -> Log:
-    """Read, convert and validate one log file.
+_BLOCK = 1 << 22  # bytes of data rows parsed at a time (bounded memory)
+_HEAD_LINES = 202  # the header is looked for in the first 200 lines, the units row under it
+
+
+def _decode(b: bytes) -> str:
+    try:
+        return b.decode("utf-8")
+    except UnicodeDecodeError:
+        return b.decode("latin-1")
+
+
+class _Source:
+    """A log file read as a text head (header and units rows) and then byte blocks of rows.
+
+    Lines end at LF or CRLF; a file with bare CR line ends (old Mac exports) is normalized to
+    LF in memory first, as such files are small.
+    """
+
+    def __init__(self, path: Path):
+        self.fh: io.BufferedIOBase = path.open("rb")
+        raw_head = self._read_head()
+        if any(b"\r" in ln.rstrip(b"\r\n") for ln in raw_head):
+            data = b"".join(raw_head) + self.fh.read()
+            self.fh.close()
+            self.fh = io.BytesIO(data.replace(b"\r\n", b"\n").replace(b"\r", b"\n"))
+            raw_head = self._read_head()
+        if raw_head and raw_head[0].startswith(b"\xef\xbb\xbf"):
+            raw_head[0] = raw_head[0][3:]
+        self.raw_head = raw_head
+        self.head_end = self.fh.tell()
+        self.head = [_decode(ln).rstrip("\r\n") for ln in raw_head]
+
+    def _read_head(self) -> list[bytes]:
+        raw_head = []
+        for _ in range(_HEAD_LINES):
+            ln = self.fh.readline()
+            if not ln:
+                break
+            raw_head.append(ln)
+        return raw_head
+
+    def __enter__(self) -> _Source:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.fh.close()
+
+    def data_lines(self, row: int) -> int:
+        """An upper bound of the data rows from head line ``row`` (0-based) on."""
+        n = len(self.raw_head) - row
+        self.fh.seek(self.head_end)
+        last = b"\n"
+        while blk := self.fh.read(_BLOCK):
+            n += blk.count(b"\n")
+            last = blk[-1:]
+        return max(n + (last != b"\n"), 0)
+
+    def blocks(self, row: int):
+        """Yield (first line number, bytes of whole lines ending in LF) from line ``row``."""
+        lead = b"".join(self.raw_head[row:])
+        line = row + 1
+        self.fh.seek(self.head_end)
+        rest = lead
+        while True:
+            blk = self.fh.read(_BLOCK)
+            if not blk:
+                break
+            rest += blk
+            cut = rest.rfind(b"\n") + 1
+            if cut:
+                out, rest = rest[:cut], rest[cut:]
+                yield line, out
+                line += out.count(b"\n")
+        if rest and not rest.endswith(b"\n"):
+            rest += b"\n"
+        if rest:
+            yield line, rest
+
+
+class _RowCtx:
+    """What parsing a block of data rows needs, and the running row count."""
+
+    def __init__(self, path, fmt, header, sigs, col_of, width, skip):
+        self.path, self.fmt, self.header = path, fmt, header
+        self.sigs, self.col_of, self.width = sigs, col_of, width
+        self.cols = [col_of[s] for s in sigs]
+        self.skip = skip
+        self.skipped = 0
+        self.data_row = 0
+        self.delim = fmt.delimiter.encode("latin-1") if ord(fmt.delimiter) < 256 else None
+
+
+def _fast_block(block: bytes, ctx: _RowCtx) -> np.ndarray | None:
+    """Parse a block of plain rows with numpy's C reader; None if the block is not plain."""
+    fmt, d = ctx.fmt, ctx.delim
+    if d is None or fmt.strip_trailing or d in b"\r\n":
+        return None
+    if b"\r" in block:
+        block = block.replace(b"\r\n", b"\n")
+        if b"\r" in block:
+            return None
+    if block.startswith(b"\n") or b"\n\n" in block:
+        return None  # blank lines: counted differently (not data rows)
+    nl = block.count(b"\n")
+    if ctx.skip and any(ctx.data_row < r <= ctx.data_row + nl for r in ctx.skip):
+        return None
+    nf = len(ctx.header) or block[: block.index(b"\n")].count(d) + 1
+    if nf < ctx.width:
+        return None
+    x = np.frombuffer(block, dtype=np.uint8)
+    term = np.flatnonzero((x == d[0]) | (x == 10))
+    if term.size != nl * nf or not np.all(x[term[nf - 1 :: nf]] == 10):
+        return None  # some row has another number of fields
+    del x, term
+    if fmt.decimal == ",":
+        block = block.replace(b",", b".")
+    try:
+        vals = np.loadtxt(
+            io.StringIO(block.decode("latin-1")),
+            delimiter=fmt.delimiter,
+            usecols=ctx.cols,
+            comments=None,
+            quotechar='"',
+            dtype=float,
+            ndmin=2,
+        )
+    except ValueError:
+        return None  # text in a cell: the line-by-line parser says where
+    if vals.shape[0] != nl or not np.isfinite(vals).all():
+        return None
+    return vals
+
+
+def _slow_block(block: bytes, first_line: int, ctx: _RowCtx) -> tuple[list[float], list[int]]:
+    """Parse a block line by line (raises the located error for a bad row)."""
+    fmt, header, path, width, skip = ctx.fmt, ctx.header, ctx.path, ctx.width, ctx.skip
+    values: list[float] = []
+    line_no: list[int] = []
+    for off, raw in enumerate(_decode(block).split("\n")[:-1]):
+        ln = first_line + off
+        s = _clean(raw, fmt)
+        if not s.strip():
+            continue
+        ctx.data_row += 1
+        data_row = ctx.data_row
+        if data_row in skip:
+            ctx.skipped += 1
+            continue
+        fs = _fields(s, fmt)
+        if len(fs) < width:
+            raise InputError(
+                f"row has {len(fs)} fields, the declared columns need {width}",
+                path=path,
+                line=ln,
+                hint="a truncated row? list it under skip_rows in the manifest",
+            )
+        if header and len(fs) > len(header) and any(fs[len(header) :]):
+            raise InputError(
+                f"row has {len(fs)} fields, the header has {len(header)}",
+                path=path,
+                line=ln,
+                column=len(header) + 1,
+                hint="declare strip_trailing for spreadsheet debris or skip the row",
+            )
+        for sig in ctx.sigs:
+            j = ctx.col_of[sig]
+            cell = fs[j]
+            if fmt.decimal == ",":
+                cell = cell.replace(",", ".")
+            try:
+                v = float(cell)
+            except ValueError:
+                raise InputError(
+                    f"text {cell!r} in numeric column {sig}",
+                    path=path,
+                    line=ln,
+                    column=f"{j + 1} ({header[j] if j < len(header) and header[j] else sig})",
+                    hint="fix the value, or list the data row "
+                    f"{data_row} under skip_rows in the manifest",
+                ) from None
+            if not math.isfinite(v):
+                raise InputError(
+                    f"{cell} in column {sig}",
+                    path=path,
+                    line=ln,
+                    column=j + 1,
+                    hint=f"NaN/Inf cannot be identified from; skip data row {data_row} "
+                    "(skip_rows) or re-export the log",
+                )
+            values.append(v)
+        line_no.append(ln)
+    return values, line_no
+
+
+def read_log(entry: LogEntry, *, fast: bool = True) -> Log:
+    """Read, convert and validate one log file, in bounded memory.
+
+    The file is streamed: the head (header, units row) as text, the data rows in blocks of
+    about 4 MiB. A block of plain rows (no blank, skipped or debris-carrying lines; every row
+    with the header's number of fields) is parsed by numpy's C reader; any other block, and
+    any block the C reader refuses or that holds NaN/Inf, is parsed line by line, which
+    raises the located error (``fast=False`` parses every block line by line: the reference
+    the fast path is tested against). Both give the same values (both use correctly rounded
+    decimal conversion). Memory: one float64 array per signal plus an int32 line index
+    (about 8 bytes per value) and one block.
 
     Raises
     ------
@@ -228,16 +437,18 @@ def read_log(entry: LogEntry) -> Log:
         unknown units; time not strictly increasing; irregular sampling (for kinds that need
         it); too few samples; a signal the kind needs that is missing, constant or saturated.
     """
-    fmt, rig, path = entry.format, entry.rig, entry.path
+    path = entry.path
     try:
-        raw = path.read_bytes()
+        src = _Source(path)
     except OSError as err:
         raise InputError(f"cannot read the log ({err.strerror})", path=path) from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
-    lines = text.splitlines()
+    with src:
+        return _read(entry, src, fast=fast)
+
+
+def _read(entry: LogEntry, src: _Source, *, fast: bool) -> Log:
+    fmt, rig, path = entry.format, entry.rig, entry.path
+    lines = src.head
     if not lines:
         raise InputError("the log is empty", path=path, line=1)
 
@@ -325,67 +536,33 @@ def read_log(entry: LogEntry) -> Log:
             )
         units[sig], factors[sig] = unit, fac
 
-    # Data rows.
+    # Data rows, block by block into preallocated arrays (raw values, converted in place).
     sigs = list(col_of)
-    width = max(col_of.values()) + 1
-    values: list[list[float]] = []
-    line_no: list[int] = []
-    skipped = 0
-    skip = set(entry.skip_rows)
-    data_row = 0
-    for i in range(row, len(lines)):
-        s = _clean(lines[i], fmt)
-        if not s.strip():
-            continue
-        data_row += 1
-        if data_row in skip:
-            skipped += 1
-            continue
-        fs = _fields(s, fmt)
-        if len(fs) < width:
-            raise InputError(
-                f"row has {len(fs)} fields, the declared columns need {width}",
-                path=path,
-                line=i + 1,
-                hint="a truncated row? list it under skip_rows in the manifest",
-            )
-        if header and len(fs) > len(header) and any(fs[len(header) :]):
-            raise InputError(
-                f"row has {len(fs)} fields, the header has {len(header)}",
-                path=path,
-                line=i + 1,
-                column=len(header) + 1,
-                hint="declare strip_trailing for spreadsheet debris or skip the row",
-            )
-        vals = []
-        for sig in sigs:
-            j = col_of[sig]
-            cell = fs[j]
-            if fmt.decimal == ",":
-                cell = cell.replace(",", ".")
-            try:
-                v = float(cell)
-            except ValueError:
-                raise InputError(
-                    f"text {cell!r} in numeric column {sig}",
-                    path=path,
-                    line=i + 1,
-                    column=f"{j + 1} ({header[j] if j < len(header) and header[j] else sig})",
-                    hint="fix the value, or list the data row "
-                    f"{data_row} under skip_rows in the manifest",
-                ) from None
-            if not math.isfinite(v):
-                raise InputError(
-                    f"{cell} in column {sig}",
-                    path=path,
-                    line=i + 1,
-                    column=j + 1,
-                    hint=f"NaN/Inf cannot be identified from; skip data row {data_row} "
-                    "(skip_rows) or re-export the log",
-                )
-            vals.append(v)
-        values.append(vals)
-        line_no.append(i + 1)
+    cols = [col_of[sig] for sig in sigs]
+    width = max(cols) + 1
+    cap = src.data_lines(row)
+    vals = [np.empty(cap) for _ in sigs]
+    line_no = np.empty(cap, dtype=np.int32)
+    ctx = _RowCtx(path, fmt, header, sigs, col_of, width, set(entry.skip_rows))
+    n = 0
+    for first_line, block in src.blocks(row):
+        got = _fast_block(block, ctx) if fast else None
+        if got is not None:
+            m = got.shape[0]
+            for k in range(len(sigs)):
+                vals[k][n : n + m] = got[:, k]
+            line_no[n : n + m] = np.arange(first_line, first_line + m, dtype=np.int32)
+            ctx.data_row += m
+        else:
+            rows, lns = _slow_block(block, first_line, ctx)
+            m = len(lns)
+            if m:
+                arr = np.asarray(rows, dtype=float).reshape(m, len(sigs))
+                for k in range(len(sigs)):
+                    vals[k][n : n + m] = arr[:, k]
+                line_no[n : n + m] = lns
+        n += m
+    skipped, data_row, skip = ctx.skipped, ctx.data_row, ctx.skip
     missing_skips = sorted(r for r in skip if r > data_row)
     if missing_skips:
         raise InputError(
@@ -394,15 +571,14 @@ def read_log(entry: LogEntry) -> Log:
             hint="data rows count from 1 after the header (and units) row",
         )
     kind_needs, regular, min_n, _ = KINDS[entry.kind]
-    if len(values) < min_n:
+    if n < min_n:
         raise InputError(
-            f"log too short: {len(values)} samples, a {entry.kind} log needs at least {min_n}",
+            f"log too short: {n} samples, a {entry.kind} log needs at least {min_n}",
             path=path,
-            line=line_no[-1] if line_no else row + 1,
+            line=int(line_no[n - 1]) if n else row + 1,
             hint="record longer or drop the file from the manifest",
         )
-    arr = np.array(values, dtype=float)
-    lines_arr = np.array(line_no, dtype=int)
+    lines_arr = line_no[:n]
     sign = {
         "position": rig.position_sign,
         "velocity": rig.velocity_sign,
@@ -410,7 +586,14 @@ def read_log(entry: LogEntry) -> Log:
         "torque_ref": rig.torque_sign,
         "time": 1.0,
     }
-    signals = {sig: arr[:, k] * factors[sig] * sign[sig] for k, sig in enumerate(sigs)}
+    signals = {}
+    for k, sig in enumerate(sigs):
+        x = vals[k][:n]
+        x *= factors[sig]  # in place: the same product as (raw * factor) * sign
+        if sign[sig] < 0:
+            np.negative(x, out=x)
+        signals[sig] = x
+    del vals
     res = {}
     for sig in sigs:
         r = fmt.columns[sig].resolution
@@ -431,24 +614,27 @@ def read_log(entry: LogEntry) -> Log:
 
     # Time.
     d = np.diff(t)
-    bad = np.nonzero(d <= 0)[0]
+    bad = np.flatnonzero(d <= 0)
     if bad.size:
         k = bad[0] + 1
+        ft = factors["time"]
         raise InputError(
-            f"time not strictly increasing ({arr[k - 1, 0]:g} then {arr[k, 0]:g} {units['time']})",
+            f"time not strictly increasing ({t[k - 1] / ft:g} then {t[k] / ft:g} {units['time']})",
             path=path,
             line=int(lines_arr[k]),
             column=col_of["time"] + 1,
             hint="a repeated or edited row? list it under skip_rows in the manifest",
         )
+    # The median period (also Log.dt), by an in-place partition of the differences: no copy.
+    med = _median_inplace(d)
+    del d
     if regular:
-        med = float(np.median(d))
-        dev = np.abs(d - med) / med
-        k = int(np.argmax(dev))
-        if dev[k] > fmt.sampling_tolerance:
+        k, worst = _worst_period(t, med)
+        if worst > fmt.sampling_tolerance:
             raise InputError(
-                f"irregular sampling: period {d[k] / factors['time']:g} {units['time']} against "
-                f"the median {med / factors['time']:g} (tolerance {fmt.sampling_tolerance:g})",
+                f"irregular sampling: period {(t[k + 1] - t[k]) / factors['time']:g} "
+                f"{units['time']} against the median {med / factors['time']:g} "
+                f"(tolerance {fmt.sampling_tolerance:g})",
                 path=path,
                 line=int(lines_arr[k + 1]),
                 column=col_of["time"] + 1,
@@ -491,11 +677,12 @@ def read_log(entry: LogEntry) -> Log:
             )
         lim = fmt.columns[sig].limit
         if lim is not None:
-            over = np.nonzero(np.abs(x) >= lim * factors[sig] * (1 - 1e-12))[0]
+            over = np.flatnonzero(np.abs(x) >= lim * factors[sig] * (1 - 1e-12))
             if over.size:
                 k = over[0]
+                raw_k = x[k] / factors[sig] / sign[sig]
                 raise InputError(
-                    f"signal {sig} saturated: {arr[k, sigs.index(sig)]:g} {units[sig]} reaches "
+                    f"signal {sig} saturated: {raw_k:g} {units[sig]} reaches "
                     f"the drive's limit {lim:g}",
                     path=path,
                     line=int(lines_arr[k]),
@@ -513,7 +700,34 @@ def read_log(entry: LogEntry) -> Log:
         units=units,
         resolution=res,
         header_line=hline + 1,
+        median_dt=med,
     )
+
+
+def _median_inplace(a: np.ndarray) -> float:
+    """``np.median(a)`` (the same value), partitioning ``a`` in place instead of a copy."""
+    n = a.size
+    h = n // 2
+    if n % 2:
+        a.partition(h)
+        return float(a[h])
+    a.partition([h - 1, h])
+    return float(np.mean(a[h - 1 : h + 1]))
+
+
+def _worst_period(t: np.ndarray, med: float, block: int = 1 << 20) -> tuple[int, float]:
+    """Index and size of the largest relative deviation of a sample period from ``med``,
+    block by block (no full-length temporary)."""
+    best_k, best = 0, -1.0
+    for s in range(0, t.size - 1, block):
+        dev = np.diff(t[s : s + block + 1])
+        dev -= med
+        np.abs(dev, out=dev)
+        dev /= med
+        k = int(np.argmax(dev))
+        if dev[k] > best:
+            best_k, best = s + k, float(dev[k])
+    return best_k, best
 
 
 def _flat_top(path: Path, sig: str, x: np.ndarray, lines: np.ndarray, col: int, kind: str) -> None:
@@ -531,18 +745,18 @@ def _flat_top(path: Path, sig: str, x: np.ndarray, lines: np.ndarray, col: int, 
         return
     at = np.abs(x) >= peak * (1 - 1e-12)
     need = max(10, int(0.05 * x.size))
-    run, k0 = 0, 0
-    for k, a in enumerate(at):
-        run = run + 1 if a else 0
-        if run == 1:
-            k0 = k
-        if run >= need:
-            raise InputError(
-                f"signal {sig} looks saturated: {run} consecutive samples at its extreme "
-                f"{x[k0]:.4g} N m",
-                path=path,
-                line=int(lines[k0]),
-                column=col + 1,
-                hint="a clipped torque is not the applied torque: reduce the command, declare "
-                "the drive's limit, or skip those rows",
-            )
+    # Runs of samples at the extreme: starts and ends from the edges of the boolean mask.
+    edge = np.diff(np.concatenate(([0], at.view(np.int8), [0])))
+    starts, ends = np.flatnonzero(edge == 1), np.flatnonzero(edge == -1)
+    long = np.flatnonzero(ends - starts >= need)
+    if long.size:
+        k0 = int(starts[long[0]])
+        raise InputError(
+            f"signal {sig} looks saturated: {need} consecutive samples at its extreme "
+            f"{x[k0]:.4g} N m",
+            path=path,
+            line=int(lines[k0]),
+            column=col + 1,
+            hint="a clipped torque is not the applied torque: reduce the command, declare "
+            "the drive's limit, or skip those rows",
+        )

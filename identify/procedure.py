@@ -127,7 +127,7 @@ def coulomb_viscous_integral(
     dt = log.dt
     v_raw = backward_difference(t, th)
     v_f = fb_average(v_raw, dt, tau)
-    k_far = int(np.argmax(np.abs(th - th[0])))
+    k_far = _farthest(th)
     s = 1 if th[k_far] >= th[0] else -1
     sv = s * v_f
     k_pk = int(np.argmax(sv))
@@ -164,9 +164,11 @@ def coulomb_viscous_integral(
             line=int(log.lines[ka]),
             hint="sample faster or slide longer",
         )
-    cT = np.concatenate([[0.0], np.cumsum(0.5 * (tq[1:] + tq[:-1]) * np.diff(t))])
-    cth = np.concatenate([[0.0], np.cumsum(0.5 * (th[1:] + th[:-1]) * np.diff(t))])
     grid = np.unique(np.linspace(ka, kb, n_points).round().astype(int))
+    k0, k1, k2 = ka, (ka + k_pk) // 2, k_pk
+    need = np.unique(np.r_[grid, k0, k1, k2])
+    cT = _cumtrapz_at(t, tq, need)  # the trapezoid integrals at the indices used only
+    cth = _cumtrapz_at(t, th, need)
     min_len = 0.1 * (t[kb] - t[ka])
     rows, rhs, wins = [], [], []
     for a_i, i in enumerate(grid):
@@ -189,7 +191,6 @@ def coulomb_viscous_integral(
 
     # The thesis takes t0, t1, t2 in the accelerating part: across the peak the two
     # equations become nearly collinear (alpha ~ beta).
-    k0, k1, k2 = ka, (ka + k_pk) // 2, k_pk
     c1, c2 = c_of(k0, k1), c_of(k0, k2)
     alpha = (th[k2] - th[k0]) / (th[k1] - th[k0])  # Eq. 4.23 (derived)
     beta = (t[k2] - t[k0]) / (t[k1] - t[k0])  # Eq. 4.24
@@ -212,10 +213,55 @@ def coulomb_viscous_integral(
             "sigma2": float(s23),
         },
         tau=tau,
-        t=t,
-        v_raw=v_raw,
-        v_f=v_f,
+        t=_for_plot(t),
+        v_raw=_for_plot(v_raw),
+        v_f=_for_plot(v_f),
     )
+
+
+#: Longest velocity trace a result keeps for its plot; longer logs keep every k-th sample.
+PLOT_SAMPLES = 200_000
+
+
+def _for_plot(x: np.ndarray) -> np.ndarray:
+    if x.size <= PLOT_SAMPLES:
+        return x
+    return np.ascontiguousarray(x[:: -(-x.size // PLOT_SAMPLES)])  # a copy: frees the log's
+
+
+def _farthest(x: np.ndarray) -> int:
+    """``argmax(|x - x[0]|)`` from the extremes, without a full-length temporary."""
+    k_hi, k_lo = int(np.argmax(x)), int(np.argmin(x))
+    up, down = abs(x[k_hi] - x[0]), abs(x[k_lo] - x[0])
+    if up != down:
+        return k_hi if up > down else k_lo
+    return min(k_hi, k_lo)
+
+
+def _cumtrapz_at(t: np.ndarray, y: np.ndarray, idx: np.ndarray, block: int = 1 << 20):
+    """The cumulative trapezoid ``[0, cumsum(0.5 (y[1:] + y[:-1]) diff(t))]`` at the sorted
+    indices ``idx`` only (a dict index -> value): the same sequential sums, block by block."""
+    out = {}
+    want = [int(i) for i in idx]
+    carry = 0.0
+    w = 0
+    while w < len(want) and want[w] == 0:
+        out[0] = 0.0
+        w += 1
+    for s in range(0, t.size - 1, block):
+        if w == len(want):
+            break
+        e = min(s + block, t.size - 1)
+        inc = y[s + 1 : e + 1] + y[s:e]
+        inc *= 0.5
+        inc *= t[s + 1 : e + 1] - t[s:e]
+        inc[0] += carry  # continue the running sum: the same additions in the same order
+        c = np.cumsum(inc)
+        while w < len(want) and want[w] <= e:
+            out[want[w]] = float(c[want[w] - 1 - s])
+            w += 1
+        carry = float(c[-1])
+    return out
 
 
 # -- step 2: T_S at break-away ---------------------------------------------------------------
@@ -243,10 +289,12 @@ def static_breakaway(log: Log, *, tau: float = 0.01) -> BreakAwayResult:
     t, th, tq = log.t, log["position"], log["torque"]
     dt = log.dt
     v_c = forward_pass(backward_difference(t, th), dt, tau)
-    s = 1 if th[int(np.argmax(np.abs(th - th[0])))] >= th[0] else -1
+    s = 1 if th[_farthest(th)] >= th[0] else -1
     q = log.resolution.get("position", 0.0)
-    vb = max(5 * q / dt, 0.05 * float(np.max(s * v_c)))
-    over = np.nonzero(s * v_c > vb)[0]
+    # max(s v_c) and the first s v_c > v_b, without the full-length product s * v_c
+    vb = max(5 * q / dt, 0.05 * float(np.max(v_c) if s > 0 else -np.min(v_c)))
+    over = np.flatnonzero(v_c > vb if s > 0 else v_c < -vb)
+    del v_c
     if over.size == 0 or over[0] == 0:
         raise InputError(
             "no break-away from rest in this run",
@@ -256,8 +304,9 @@ def static_breakaway(log: Log, *, tau: float = 0.01) -> BreakAwayResult:
         )
     kb = int(over[0])
     # causal smoothing: an acausal pass would pull the peak down with the drop after it
-    fr = forward_pass(tq, dt, 3 * dt) - rig.K_C * th
-    ts = float(np.max(s * fr[: kb + 1]))
+    # the causal pass up to the break-away is the prefix of the pass over the whole log
+    fr = forward_pass(tq[: kb + 1], dt, 3 * dt) - rig.K_C * th[: kb + 1]
+    ts = float(np.max(s * fr))
     return BreakAwayResult(str(log.path), ts, float(t[kb]), float(vb))
 
 
@@ -306,17 +355,34 @@ class HysteresisResult:
     )
 
 
+#: Above this many samples the sine fit accumulates its normal equations block by block.
+_BIG = 1 << 20
+
+
 def _sine_amplitude(t, tq, f):
     w = 2 * math.pi * f
-    A = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
-    c, *_ = np.linalg.lstsq(A, tq, rcond=None)
+    if len(t) <= _BIG:
+        A = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
+        c, *_ = np.linalg.lstsq(A, tq, rcond=None)
+        return float(math.hypot(c[0], c[1]))
+    # A long log: the 3x3 normal equations, block by block (sin, cos and 1 are nearly
+    # orthogonal over the many periods of such a log, so they are well conditioned).
+    G, h = np.zeros((3, 3)), np.zeros(3)
+    for s in range(0, len(t), _BIG):
+        tb = t[s : s + _BIG]
+        A = np.column_stack([np.sin(w * tb), np.cos(w * tb), np.ones_like(tb)])
+        G += A.T @ A
+        h += A.T @ tq[s : s + _BIG]
+    c = np.linalg.solve(G, h)
     return float(math.hypot(c[0], c[1]))
 
 
-def _estimate_frequency(t, tq):
+def _estimate_frequency(t, tq, dt: float | None = None):
     n = len(t)
-    spec = np.abs(np.fft.rfft(tq - np.mean(tq), n=8 * n))
-    freqs = np.fft.rfftfreq(8 * n, d=float(np.median(np.diff(t))))
+    # zero-padding to 8 n gives a short log a fine frequency grid; a long one has it already
+    nfft = 8 * n if 8 * n <= 8 * _BIG else n
+    spec = np.abs(np.fft.rfft(tq - np.mean(tq), n=nfft))
+    freqs = np.fft.rfftfreq(nfft, d=float(np.median(np.diff(t))) if dt is None else dt)
     return float(freqs[int(np.argmax(spec[1:])) + 1])
 
 
@@ -334,7 +400,7 @@ def sigma0_hysteresis(
     milliradians), or if T0 >= ``Ts`` when ``Ts`` is given.
     """
     t, th, tq = log.t, log["position"], log["torque"]
-    f = log.entry.frequency or _estimate_frequency(t, tq)
+    f = log.entry.frequency or _estimate_frequency(t, tq, log.dt)
     T0 = _sine_amplitude(t - t[0], tq, f)
     # The extremes of the last full loop: the first quarter period is the virgin curve from
     # z = 0, and near T_S the loop creeps from period to period.

@@ -55,6 +55,17 @@ def nonneg_float(text: str) -> float:
     return v
 
 
+def nonneg_int(text: str) -> int:
+    """``argparse`` type: an integer >= 0 (e.g. a random seed)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return v
+
+
 def _same_file(a: Path, b: Path) -> bool:
     try:
         return a.resolve() == b.resolve() or (a.exists() and b.exists() and a.samefile(b))

@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..identify.virtual_rig import RigSettings, write_rig_dataset
-from ._common import add_param_args, load_params, nonneg_float, output_dir
+from ._common import add_param_args, load_params, nonneg_float, nonneg_int, output_dir
 
 GROUP = "simulate"
 NAME = "rig"
@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         required=True,
         help="output directory; a rerun replaces only the files servoforge wrote there",
     )
-    p.add_argument("--seed", type=int, default=RigSettings.seed, help="noise seed")
+    p.add_argument("--seed", type=nonneg_int, default=RigSettings.seed, help="noise seed")
     p.add_argument(
         "--torque-noise",
         type=nonneg_float,
