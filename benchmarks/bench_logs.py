@@ -125,9 +125,7 @@ def main() -> None:
             f"load average {load[0]:.2f} on {os.cpu_count()} cores"
         )
         base = _child("import")
-        print(
-            f"  interpreter + libraries imported: peak {base['peak'] / 1e6:.0f} MB"
-        )
+        print(f"  interpreter + libraries imported: peak {base['peak'] / 1e6:.0f} MB")
 
         def line(label: str, r: dict, nbytes: int) -> None:
             m = nbytes / 1e6
