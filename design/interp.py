@@ -489,7 +489,8 @@ class InterpResult:
         Output times [s], real-time base: ``t0 + m Ts`` (a point arriving at ``t0 + j Tsu`` is
         passed at ``t0 + (j + 2) Tsu``).
     x, v, a, j
-        ``(len(t), n_axes)`` position, velocity, acceleration and jerk commands.
+        ``(len(t), n_axes)`` position, velocity, acceleration and jerk commands (``j`` is
+        None if :func:`interpolate` was asked for no jerk).
     point_index
         Output sample index at which the output passes point ``j``: ``(j + 2) n`` (``0`` for
         ``X(0)``, held from the start).
@@ -501,7 +502,7 @@ class InterpResult:
     x: np.ndarray
     v: np.ndarray
     a: np.ndarray
-    j: np.ndarray
+    j: np.ndarray | None
     point_index: np.ndarray
     config: InterpConfig
 
@@ -531,8 +532,10 @@ def interpolate(
     rest: np.ndarray | None = None,
     t0: float = 0.0,
     hold: int = 0,
+    method: str = "vectorized",
+    jerk: bool = True,
 ) -> InterpResult:
-    """Interpolate a whole sequence of points by running the streaming Functions.
+    """Interpolate a whole sequence of points (the batch form of the streaming Functions).
 
     Parameters
     ----------
@@ -546,6 +549,13 @@ def interpolate(
         Time of ``X(0)`` [s].
     hold
         Extra samples of the held final point after the output has come to rest.
+    method
+        ``"vectorized"``: the streaming Functions' instructions executed by NumPy over all
+        segments and samples at once (:mod:`~servoforge.design.interp_batch`; the same
+        values); ``"stream"``: the Functions called through CasADi (``mapaccum`` over the
+        updates, ``map`` over the samples), the reference.
+    jerk
+        Also compute the jerk (``InterpResult.j``; None with ``jerk=False``, vectorized only).
 
     Returns
     -------
@@ -560,6 +570,14 @@ def interpolate(
         if rest is None
         else np.broadcast_to(np.asarray(rest, dtype=float).reshape(K, -1), X.shape)
     )
+    if method == "vectorized":
+        try:
+            return _interpolate_vectorized(X, R, cfg, t0, hold, jerk)
+        except NotImplementedError:
+            # an operation the NumPy evaluator does not know: run the Functions themselves
+            method = "stream"
+    if method != "stream":
+        raise ValueError(f"method must be 'vectorized' or 'stream', got {method!r}")
     fs = build_stream(cfg, na)
     n, ns = cfg.n, fs.n_state
     # updates: the K-1 points, two end updates that bring the output to rest, and a third
@@ -584,6 +602,33 @@ def interpolate(
     x, v, a, j = (np.array(q).T for q in (xo, vo, ao, jo))
     t = t0 + np.arange(m) * cfg.Ts
     pidx = np.array([0] + [(j + 2) * n for j in range(1, K)])
+    return InterpResult(t, x, v, a, j, pidx, cfg)
+
+
+def _interpolate_vectorized(X, R, cfg: InterpConfig, t0: float, hold: int, jerk: bool):
+    """:func:`interpolate` through :mod:`~servoforge.design.interp_batch` (the same values)."""
+    from .interp_batch import stream_samples, stream_states
+
+    K, na = X.shape
+    fs = build_stream(cfg, na)
+    n, U = cfg.n, K - 1 + 3
+    xin = np.vstack([X[1:], np.repeat(X[-1:], 3, axis=0)]).T
+    rin = np.hstack([R[1:].T, np.zeros((na, 3))])
+    ein = np.r_[np.zeros(K - 1), np.ones(3)]
+    S = stream_states(fs, X[0], xin, rin, ein)
+    # results as (n_axes, samples) rows, filled through views in the (segment, i)
+    # order of the samples; returned transposed (sample-major views, no copy)
+    rows = [np.empty((na, U * n + hold + 1)) for _ in range(3 + jerk)]
+    body = [r[:, : U * n].reshape(na, U, n).transpose(0, 2, 1) for r in rows]
+    stream_samples(fs, S[:, :U], np.arange(n, dtype=float), jerk=jerk, out=body)
+    tail = stream_samples(fs, S[:, U:], np.zeros(hold + 1), jerk=jerk)
+    for r, e in zip(rows, tail, strict=True):
+        r[:, U * n :] = e[:, :, 0]
+    outs = [r.T for r in rows]
+    x, v, a = outs[:3]
+    j = outs[3] if jerk else None
+    t = t0 + np.arange(x.shape[0]) * cfg.Ts
+    pidx = np.array([0] + [(k + 2) * n for k in range(1, K)])
     return InterpResult(t, x, v, a, j, pidx, cfg)
 
 

@@ -28,9 +28,8 @@ def backward_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:
     v = np.empty_like(x)
     # block by block: the same quotients as np.diff(x) / np.diff(t), without two full-length
     # temporaries (logs of millions of samples)
-    step = 1 << 20
-    for s in range(1, x.size, step):
-        e = min(s + step, x.size)
+    for s in range(1, x.size, _BLOCK):
+        e = min(s + _BLOCK, x.size)
         np.subtract(x[s:e], x[s - 1 : e - 1], out=v[s:e])
         v[s:e] /= t[s:e] - t[s - 1 : e - 1]
     v[0] = v[1] if v.size > 1 else 0.0
@@ -43,22 +42,50 @@ def _coef(dt: float, tau: float) -> float:
     return math.exp(-dt / tau)
 
 
+#: Samples filtered per lfilter call; the state is carried between blocks (zi -> zf), which
+#: is the same recursion as one call over the whole signal, without its temporaries.
+_BLOCK = 1 << 20
+
+
+def _passes(x: np.ndarray, a: float, *, reverse: bool):
+    """Yield (start, stop, y) of the first-order pass over ``x`` block by block."""
+    n = x.size
+    bounds = [(s, min(s + _BLOCK, n)) for s in range(0, n, _BLOCK)]
+    z = None
+    for s, e in reversed(bounds) if reverse else bounds:
+        blk = x[s:e][::-1] if reverse else x[s:e]
+        if z is None:
+            z = [a * blk[0]]
+        y, z = lfilter([1.0 - a], [1.0, -a], blk, zi=z)
+        yield s, e, (y[::-1] if reverse else y)
+
+
 def forward_pass(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
     """Eq. 4.27: v_f(k) = a v_f(k-1) + (1 - a) x(k), a = exp(-T_samp/tau), v_f(0) = x(0)."""
     x = np.asarray(x, dtype=float)
     a = _coef(dt, tau)
-    y, _ = lfilter([1.0 - a], [1.0, -a], x, zi=[a * x[0]])
-    return y
+    out = np.empty_like(x)
+    for s, e, y in _passes(x, a, reverse=False):
+        out[s:e] = y
+    return out
 
 
 def backward_pass(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
     """Eq. 4.28: v_b(k) = a v_b(k+1) + (1 - a) x(k), run from the last sample, v_b(n) = x(n)."""
-    return forward_pass(np.asarray(x, dtype=float)[::-1], dt, tau)[::-1]
+    x = np.asarray(x, dtype=float)
+    a = _coef(dt, tau)
+    out = np.empty_like(x)
+    for s, e, y in _passes(x, a, reverse=True):
+        out[s:e] = y
+    return out
 
 
 def fb_average(x: np.ndarray, dt: float, tau: float) -> np.ndarray:
     """Eq. 4.29: the mean of the forward (4.27) and backward (4.28) passes."""
+    x = np.asarray(x, dtype=float)
     out = forward_pass(x, dt, tau)
-    out += backward_pass(x, dt, tau)  # in place: the same 0.5 (f + b), one temporary less
+    a = _coef(dt, tau)
+    for s, e, y in _passes(x, a, reverse=True):
+        out[s:e] += y  # in place, block by block: the same 0.5 (f + b)
     out *= 0.5
     return out

@@ -129,7 +129,7 @@ def coulomb_viscous_integral(
     v_f = fb_average(v_raw, dt, tau)
     k_far = _farthest(th)
     s = 1 if th[k_far] >= th[0] else -1
-    sv = s * v_f
+    sv = v_f if s > 0 else -v_f  # s v_f, without a copy for s = 1
     k_pk = int(np.argmax(sv))
     peak = sv[k_pk]
     q = log.resolution.get("position", 0.0)

@@ -158,3 +158,22 @@ def test_plain_blocks_take_the_c_reader(tmp_path, small_blocks, monkeypatch):
     # the head's remainder (the first block) and every later block are plain rows
     monkeypatch.setattr(logs_mod, "_slow_block", refuse)
     _same(read_log(e, fast=True), ref)
+
+
+def test_filters_in_blocks_equal_one_pass(monkeypatch):
+    from scipy.signal import lfilter
+
+    from servoforge.identify import filters
+
+    monkeypatch.setattr(filters, "_BLOCK", 1000)  # many blocks with the state carried over
+    x = np.random.default_rng(3).normal(size=10_007)
+    a = filters._coef(1e-3, 0.01)
+    f_ref = lfilter([1 - a], [1, -a], x, zi=[a * x[0]])[0]
+    b_ref = lfilter([1 - a], [1, -a], x[::-1], zi=[a * x[-1]])[0][::-1]
+    # exact: the same recursion, only cut into calls
+    np.testing.assert_array_equal(filters.forward_pass(x, 1e-3, 0.01), f_ref)
+    np.testing.assert_array_equal(filters.backward_pass(x, 1e-3, 0.01), b_ref)
+    np.testing.assert_array_equal(filters.fb_average(x, 1e-3, 0.01), 0.5 * (f_ref + b_ref))
+    t = np.cumsum(np.full(x.size, 1e-3))
+    v = filters.backward_difference(t, x)
+    np.testing.assert_array_equal(v[1:], np.diff(x) / np.diff(t))

@@ -191,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
         from ..design.interp import interpolate
         from ..design.interp_io import write_trajectory
 
-        res = interpolate(pf.X, cfg, rest=pf.rest, t0=float(pf.t[0]))
+        res = interpolate(pf.X, cfg, rest=pf.rest, t0=float(pf.t[0]), jerk=plots is not None)
         K, na = pf.X.shape
         err = float(np.max(np.abs(res.x[res.point_index[1:]] - pf.X[1:])))
         print(
