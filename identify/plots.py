@@ -130,7 +130,7 @@ def _hysteresis(res: ProcedureResult, out: Path) -> list[Path]:
 
 
 def _sigma0z(res: ProcedureResult, out: Path) -> list[Path]:
-    if res.sigma0_fit is None and res.table46_fit is None:
+    if res.sigma0_fit is None:
         return []
     fig, ax = plt.subplots(figsize=(7, 4.5))
     zmax = 0.013
@@ -146,16 +146,6 @@ def _sigma0z(res: ProcedureResult, out: Path) -> list[Path]:
             "-",
             color="C0",
             label=f"fit: k = {s.k1:.2f}, {s.k2:.2f}, {s.k3:.4f}",
-        )
-    if res.table46_fit is not None:
-        s = res.table46_fit
-        ax.plot(s.z * 1e3, s.sigma0, "s", color="C1", label="thesis Table 4.6 (z = T0/sigma_0)")
-        ax.plot(
-            z * 1e3,
-            sigma0_z(z, s.k1, s.k2, s.k3),
-            "-",
-            color="C1",
-            label=f"fit to Table 4.6: k = {s.k1:.2f}, {s.k2:.2f}, {s.k3:.4f}",
         )
     ax.plot(
         z * 1e3,

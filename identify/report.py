@@ -27,7 +27,6 @@ from ..models.paramset import ParameterSet, load_parameter_file
 from .logs import Log, UnusableLog, read_log
 from .manifest import KINDS, Manifest
 from .procedure import (
-    TABLE_4_6,
     BreakAwayResult,
     HysteresisResult,
     IntegralResult,
@@ -61,7 +60,6 @@ class ProcedureResult:
     breakaway: list[BreakAwayResult] = field(default_factory=list)
     hysteresis: list[HysteresisResult] = field(default_factory=list)
     sigma0_fit: Sigma0Fit | None = None
-    table46_fit: Sigma0Fit | None = None
     steps: list[StepResult] = field(default_factory=list)
     start_stop: list[StartStopResult] = field(default_factory=list)
     kept: list[str] = field(default_factory=list)
@@ -91,7 +89,6 @@ class ProcedureResult:
                 "breakaway": [_dc_json(r) for r in self.breakaway],
                 "hysteresis": [_dc_json(r) for r in self.hysteresis],
                 "sigma0_z_fit": None if self.sigma0_fit is None else self.sigma0_fit.to_json(),
-                "table_4_6_fit": None if self.table46_fit is None else self.table46_fit.to_json(),
                 "thesis_k": dict(zip(("k1", "k2", "k3"), THESIS_K, strict=True)),
                 "step_response": [_dc_json(r) for r in self.steps],
                 "start_stop": [_dc_json(r) for r in self.start_stop],
@@ -214,9 +211,6 @@ def run_procedure(
     if len(stick) >= 3:
         say(f"sigma0(z) (Eq. 4.33): least squares on {len(stick)} amplitudes")
         res.sigma0_fit = fit_sigma0_z([h.z for h in stick], [h.sigma0_spring for h in stick])
-    if res.hysteresis:
-        z46 = [p / 100 * 0.095 / s for p, s in TABLE_4_6]
-        res.table46_fit = fit_sigma0_z(z46, [s for _, s in TABLE_4_6])
 
     sigma2_est = _mean([r.sigma2 for r in res.integral])
     if sigma2_est is None and res.maps:
@@ -478,12 +472,6 @@ def summary_lines(res: ProcedureResult) -> list[str]:
         L.append(
             f"sigma_0(z) fit (Eq. 4.33): k1 {_g(s.k1)}, k2 {_g(s.k2)}, k3 {_g(s.k3)} "
             f"(thesis, from literature: {THESIS_K[0]}, {THESIS_K[1]}, {THESIS_K[2]})"
-        )
-    if res.table46_fit is not None:
-        s = res.table46_fit
-        L.append(
-            f"least squares on the thesis's own Table 4.6: k1 {_g(s.k1)}, k2 {_g(s.k2)}, "
-            f"k3 {_g(s.k3)}"
         )
     for s in res.steps:
         L.append(
