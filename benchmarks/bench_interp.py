@@ -7,10 +7,12 @@ Prints, measured in this run:
   command period, i.e. per 16 samples);
 * nanoseconds per call of the generated C (gcc -O2, strict flags) for the same Functions, timed
   in a C loop so that no Python overhead is counted, with the ratio to the spline piece;
-* Python-level: a batch interpolation of a 2-axis file per output sample, scipy CubicSpline
-  construction plus evaluation per output sample, for the same points.
+* Python level, per output sample of a 2-axis file of 5001 points (build plus evaluation,
+  best of 9 interleaved runs): the vectorized batch interpolator (``interpolate``, the
+  streaming Functions' instructions in NumPy), scipy's CubicSpline, both with and without
+  the jerk, and the streaming Functions called through CasADi's VM (the former batch path).
 
-Run: ``python benchmarks/bench_interp.py`` (about 10 s on 2 cores).
+Run: ``python benchmarks/bench_interp.py`` (about 20 s on 2 cores).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from servoforge.codegen.build import STRICT_FLAGS, compile_c, generate_c
 from servoforge.design.interp import InterpConfig, build_stream, interpolate
@@ -100,17 +103,38 @@ def c_timings(cfg: InterpConfig) -> dict[str, float]:
     return {ln.split()[0]: float(ln.split()[1]) for ln in out.splitlines() if ln[:4] != "sink"}
 
 
-def python_timings(cfg: InterpConfig, K: int = 501) -> dict[str, float]:
+def python_timings(cfg: InterpConfig, K: int = 5001, reps: int = 9) -> dict[str, float]:
+    """CPU ns per output sample, 2 axes x K points: each variant's best of ``reps`` runs,
+    the variants interleaved so that a change of load on the machine hits them alike."""
     rng = np.random.default_rng(0)
     X = np.cumsum(rng.normal(scale=1e-3, size=(K, 2)), axis=0)
     interpolate(X[:10], cfg)  # build and cache the Functions first
+    m_spl = (K - 1) * cfg.n + 1
+
+    def spline_xva():
+        cs = CubicSpline(np.arange(K) * cfg.Tsu, X, axis=0)
+        t = np.arange(m_spl) * cfg.Ts
+        return [cs(t, nu) for nu in range(3)]
+
+    m_new = interpolate(X, cfg).t.size
+    variants = {
+        "vectorized x, v, a, j": (lambda: interpolate(X, cfg), m_new),
+        "scipy CubicSpline x, v, a, j": (lambda: spline_interpolate(X, cfg), m_spl),
+        "vectorized x, v, a": (lambda: interpolate(X, cfg, jerk=False), m_new),
+        "scipy CubicSpline x, v, a": (spline_xva, m_spl),
+    }
+    best = dict.fromkeys(variants, float("inf"))
+    for _ in range(reps):
+        for name, (fn, _) in variants.items():
+            t0 = time.process_time()  # CPU time: waiting for a shared core is not counted
+            fn()
+            best[name] = min(best[name], time.process_time() - t0)
+    out = {name: 1e9 * best[name] / m for name, (_, m) in variants.items()}
+    Ks = min(K, 301)  # the CasADi VM path is slow: time it on fewer points
     t0 = time.perf_counter()
-    r = interpolate(X, cfg)
-    t_new = (time.perf_counter() - t0) / r.t.size
-    t0 = time.perf_counter()
-    s = spline_interpolate(X, cfg)
-    t_spl = (time.perf_counter() - t0) / s.t.size
-    return {"batch successive per sample": 1e9 * t_new, "scipy spline per sample": 1e9 * t_spl}
+    rs = interpolate(X[:Ks], cfg, method="stream")
+    out[f"streaming Functions (VM, {Ks} pts)"] = 1e9 * (time.perf_counter() - t0) / rs.t.size
+    return out
 
 
 def main() -> None:
@@ -136,11 +160,18 @@ def main() -> None:
         f"  successive per sample incl. update/{n}: {per_sample:.2f} ns = {per_sample / base:.2f} x"
     )
     pt = python_timings(cfg)
-    print("Python level, 2 axes x 501 points, ns per output sample:")
+    print(
+        "Python level, 2 axes x 5001 points, ns per output sample (build + evaluation, best of 7):"
+    )
     for k, v in pt.items():
-        print(f"  {k:<30}{v:10.1f}")
-    ratio = pt["batch successive per sample"] / pt["scipy spline per sample"]
-    print(f"  ratio successive / spline: {ratio:.2f} (Python call overhead per segment dominates)")
+        print(f"  {k:<38}{v:10.1f}")
+    r4 = pt["vectorized x, v, a, j"] / pt["scipy CubicSpline x, v, a, j"]
+    r3 = pt["vectorized x, v, a"] / pt["scipy CubicSpline x, v, a"]
+    rv = pt[next(k for k in pt if k.startswith("streaming"))] / pt["vectorized x, v, a, j"]
+    print(
+        f"  ratio vectorized / spline: {r4:.2f} (x, v, a, j), {r3:.2f} (x, v, a); "
+        f"streaming VM / vectorized: {rv:.0f}"
+    )
 
 
 if __name__ == "__main__":

@@ -610,21 +610,22 @@ def _interpolate_vectorized(X, R, cfg: InterpConfig, t0: float, hold: int, jerk:
     from .interp_batch import stream_samples, stream_states
 
     K, na = X.shape
-    fs = build_stream(cfg, na)
+    fs = build_stream(cfg, 1)  # axes are independent: the one-axis Functions, per axis
     n, U = cfg.n, K - 1 + 3
     xin = np.vstack([X[1:], np.repeat(X[-1:], 3, axis=0)]).T
     rin = np.hstack([R[1:].T, np.zeros((na, 3))])
     ein = np.r_[np.zeros(K - 1), np.ones(3)]
-    S = stream_states(fs, X[0], xin, rin, ein)
-    # results as (n_axes, samples) rows, filled through views in the (segment, i)
-    # order of the samples; returned transposed (sample-major views, no copy)
-    rows = [np.empty((na, U * n + hold + 1)) for _ in range(3 + jerk)]
-    body = [r[:, : U * n].reshape(na, U, n).transpose(0, 2, 1) for r in rows]
-    stream_samples(fs, S[:, :U], np.arange(n, dtype=float), jerk=jerk, out=body)
-    tail = stream_samples(fs, S[:, U:], np.zeros(hold + 1), jerk=jerk)
-    for r, e in zip(rows, tail, strict=True):
-        r[:, U * n :] = e[:, :, 0]
-    outs = [r.T for r in rows]
+    S = stream_states(fs, X[0], xin, rin, ein)  # (n_state, n_axes, U + 1)
+    # results as (n_axes, samples) rows, filled through views in the (segment, i) order of
+    # the samples, returned transposed (sample-major views, no copy). The final state (at
+    # rest) is sampled with the others; its i = 0 sample starts the hold, repeated.
+    M = U * n + hold + 1
+    rows = [np.empty((na, max(M, (U + 1) * n))) for _ in range(3 + jerk)]
+    body = [r[:, : (U + 1) * n].reshape(na, U + 1, n).transpose(2, 0, 1) for r in rows]
+    stream_samples(fs, S, np.arange(n, dtype=float), jerk=jerk, out=body)
+    for r in rows:
+        r[:, U * n + 1 : M] = r[:, U * n : U * n + 1]
+    outs = [r[:, :M].T for r in rows]
     x, v, a = outs[:3]
     j = outs[3] if jerk else None
     t = t0 + np.arange(x.shape[0]) * cfg.Ts

@@ -47,22 +47,24 @@ def test_vectorized_within_4_ulp_of_the_streaming_functions(cfg, K, na):
 
 def test_states_fixed_point_from_a_bad_guess(monkeypatch):
     # the iteration, not the NumPy guess, makes the states right: from a zero guess it must
-    # still reach the mapaccum recursion exactly
+    # still reach the mapaccum recursion exactly, axis by axis
     cfg = InterpConfig()
     X, R = _points(30, 2, seed=4)
-    fs = build_stream(cfg, 2)
+    fs = build_stream(cfg, 1)
     U = X.shape[0] + 2
     xin = np.vstack([X[1:], np.repeat(X[-1:], 3, axis=0)]).T
     rin = np.hstack([R[1:].T.astype(float), np.zeros((2, 3))])
     ein = np.r_[np.zeros(U - 3), np.ones(3)]
-    ref = np.array(fs.update.mapaccum("acc", U)(fs.init(X[0]), xin, rin, ein[None, :]))
-    ref = ref.reshape(2, U, fs.n_state).transpose(2, 0, 1).reshape(-1, U, order="C")
-    monkeypatch.setattr(
-        interp_batch, "_guess", lambda fs, x0, x, r, e: np.zeros((2 * fs.n_state, x.shape[1]))
-    )
-    S = interp_batch.stream_states(fs, X[0], xin, rin, ein)
-    got = S[:, 1:].reshape(fs.n_state, 2, U)  # column-major nonzeros: (state col, axis, U)
-    np.testing.assert_array_equal(got.reshape(-1, U), ref)
+
+    def zero_guess(fs, x0, x, r, e, out):
+        out[:] = 0.0
+
+    monkeypatch.setattr(interp_batch, "_guess", zero_guess)
+    S = interp_batch.stream_states(fs, X[0], xin, rin, ein)  # (n_state, axes, U + 1)
+    for ax in range(2):
+        acc = fs.update.mapaccum("acc", U)(fs.init(X[0, ax]), xin[ax], rin[ax], ein[None, :])
+        ref = np.array(acc).reshape(U, fs.n_state).T
+        np.testing.assert_array_equal(S[:, ax, 1:], ref)
 
 
 def test_unknown_operation_falls_back_to_the_functions(monkeypatch):
