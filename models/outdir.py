@@ -12,7 +12,9 @@ Every servoforge command that writes a directory of results (``identify --out``,
    the run is refused and nothing changes.
 4. A listed file whose content the user has changed since servoforge wrote it is not
    overwritten: the run is refused and says which file.
-5. A non-empty directory without the file list is not a servoforge result set: refused.
+5. A non-empty directory without the file list is not a servoforge result set: refused, and
+   so is a result set of another kind (each writer names its kind, e.g. ``identify``; an
+   ``identify --out`` onto a ``simulate rig`` data set would otherwise replace the logs).
 6. The new result set is written in a temporary directory next to ``--out`` and renamed into
    place; on any error (including a read-only parent) the old one is left as it was.
 
@@ -67,7 +69,7 @@ def _files(root: Path) -> list[str]:
     )
 
 
-def _read_list(target: Path) -> dict[str, str] | None:
+def _read_list(target: Path) -> tuple[str, dict[str, str]] | None:
     f = target / FILE_LIST
     if not f.is_file():
         return None
@@ -76,7 +78,7 @@ def _read_list(target: Path) -> dict[str, str] | None:
         files = data["files"]
         if not isinstance(files, dict):
             raise TypeError
-        return {str(k): str(v) for k, v in files.items()}
+        return str(data.get("kind", "")), {str(k): str(v) for k, v in files.items()}
     except (ValueError, KeyError, TypeError, UnicodeDecodeError):
         raise InputError(
             f"the list of servoforge's files ({FILE_LIST}) is damaged",
@@ -85,7 +87,7 @@ def _read_list(target: Path) -> dict[str, str] | None:
         ) from None
 
 
-def _plan(target: Path, option: str) -> list[str]:
+def _plan(target: Path, option: str, kind: str) -> list[str]:
     """Validate an existing ``target``; return the user's files to carry over."""
     if target.exists() and not target.is_dir():
         raise InputError(
@@ -99,7 +101,16 @@ def _plan(target: Path, option: str) -> list[str]:
     present = _files(target)
     if not present:
         return []
-    own = _read_list(target)
+    listed = _read_list(target)
+    if listed is not None and listed[0] != kind:
+        raise InputError(
+            f"output directory is a result set of '{listed[0]}', not of '{kind}'; replacing "
+            "it would delete what that command wrote (e.g. the logs you identify from)",
+            path=target,
+            field=option,
+            hint="choose a new directory for this result set",
+        )
+    own = None if listed is None else listed[1]
     if own is None:
         raise InputError(
             f"output directory exists, is not empty and is not a servoforge result set (no "
@@ -122,21 +133,23 @@ def _plan(target: Path, option: str) -> list[str]:
 
 
 @contextmanager
-def result_dir(out: str | Path, *, option: str = "--out") -> Iterator[Path]:
+def result_dir(out: str | Path, *, kind: str, option: str = "--out") -> Iterator[Path]:
     """Yield a temporary directory to write a result set into; on success it becomes ``out``.
 
-    See the module docstring for the rule. ``option`` names the command-line option in
-    messages. The body writes files into the yielded directory only; on any exception there,
-    ``out`` is left untouched.
+    See the module docstring for the rule. ``kind`` names the writer (``"identify"``,
+    ``"simulate rig"``, ``"codegen"``): a result set is only ever replaced by one of its own
+    kind. ``option`` names the command-line option in messages. The body writes files into
+    the yielded directory only; on any exception there, ``out`` is left untouched.
 
     Raises
     ------
     InputError
-        ``out`` is a file, a foreign non-empty directory, holds a changed servoforge file or a
-        user file the new result set would overwrite, or cannot be written.
+        ``out`` is a file, a foreign non-empty directory or a result set of another kind,
+        holds a changed servoforge file or a user file the new result set would overwrite, or
+        cannot be written.
     """
     target = Path(out)
-    keep = _plan(target, option)
+    keep = _plan(target, option, kind)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
@@ -156,7 +169,7 @@ def result_dir(out: str | Path, *, option: str = "--out") -> Iterator[Path]:
             )
         listing = {rel: _sha256(tmp / rel) for rel in written}
         (tmp / FILE_LIST).write_text(
-            json.dumps({"writer": "servoforge", "files": listing}, indent=1) + "\n",
+            json.dumps({"writer": "servoforge", "kind": kind, "files": listing}, indent=1) + "\n",
             encoding="utf-8",
         )
     except OSError as err:

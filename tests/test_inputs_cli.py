@@ -119,11 +119,11 @@ def test_identify_refuses_to_overwrite_a_changed_servoforge_file(
 
 def test_result_dir_refuses_a_user_file_the_new_set_would_overwrite(tmp_path: Path):
     out = tmp_path / "out"
-    with result_dir(out) as tmp:
+    with result_dir(out, kind="test") as tmp:
         (tmp / "a.txt").write_text("servoforge")
     (out / "b.txt").write_text("user")
     before = snapshot(tmp_path)
-    with pytest.raises(InputError, match="user added") as exc, result_dir(out) as tmp:
+    with pytest.raises(InputError, match="user added") as exc, result_dir(out, kind="test") as tmp:
         (tmp / "a.txt").write_text("new")
         (tmp / "b.txt").write_text("would clobber the user's")
     assert exc.value.path == out / "b.txt"
@@ -133,14 +133,24 @@ def test_result_dir_refuses_a_user_file_the_new_set_would_overwrite(tmp_path: Pa
 
 def test_result_dir_body_error_leaves_the_old_set(tmp_path: Path):
     out = tmp_path / "out"
-    with result_dir(out) as tmp:
+    with result_dir(out, kind="test") as tmp:
         (tmp / "a.txt").write_text("v1")
     (out / "keep.txt").write_text("user")
     before = snapshot(tmp_path)
-    with pytest.raises(RuntimeError), result_dir(out) as tmp:
+    with pytest.raises(RuntimeError), result_dir(out, kind="test") as tmp:
         (tmp / "a.txt").write_text("v2")
         raise RuntimeError("a failure half-way")
     assert snapshot(tmp_path) == before
+
+
+def test_identify_out_onto_its_own_data_set_is_refused(virtual: Path, capsys):
+    # the virtual data set is a 'simulate rig' result set: identify must not replace its logs
+    refused(
+        capsys,
+        ["identify", str(virtual), "--out", str(virtual.parent), "--quiet", "--no-plots"],
+        virtual.parent,
+        "result set of 'simulate rig', not of 'identify'",
+    )
 
 
 def test_simulate_rig_refuses_a_foreign_directory(tmp_path: Path, capsys):
