@@ -10,10 +10,13 @@ results are those of the streaming Functions bit for bit (tested: at most 4 ulp 
 The update is a recursion in form only: the state after update ``k`` depends on the state
 before it through the last two points, the last V, U and rest flag, and the flags started and
 ended, so it depends on the point sequence within a few updates back. :func:`stream_states`
-evaluates the update for all ``k`` at once from the previous pass's states and repeats until
-the states stop changing; a fixed point is exactly the sequential recursion (each state is
-the update of the one before, from the same initial state), reached after a handful of
-passes.
+guesses those carried entries in NumPy, evaluates the update for all ``k`` at once from
+them, and repeats while any input state changed; a fixed point is exactly the sequential
+recursion (each state is the update of the one before, from the same initial state), and
+with the guess it is reached in one pass.
+
+The axes are independent, and the ``n_axes`` Functions repeat the one-axis operations row by
+row, so the one-axis Functions are run over (axis, segment, sample) instances.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from .interp import StreamFunctions
 __all__ = ["vm_eval", "stream_states", "stream_samples"]
 
 
-def _f(x):
+def _as_float(x):
     return x.astype(float)
 
 
@@ -45,12 +48,12 @@ _BINARY: dict[int, Callable] = {
     ca.OP_FMIN: np.fmin,
     ca.OP_POW: np.power,
     ca.OP_CONSTPOW: np.power,
-    ca.OP_LT: lambda x, y: _f(x < y),
-    ca.OP_LE: lambda x, y: _f(x <= y),
-    ca.OP_EQ: lambda x, y: _f(x == y),
-    ca.OP_NE: lambda x, y: _f(x != y),
-    ca.OP_AND: lambda x, y: _f((x != 0) & (y != 0)),
-    ca.OP_OR: lambda x, y: _f((x != 0) | (y != 0)),
+    ca.OP_LT: lambda x, y: _as_float(x < y),
+    ca.OP_LE: lambda x, y: _as_float(x <= y),
+    ca.OP_EQ: lambda x, y: _as_float(x == y),
+    ca.OP_NE: lambda x, y: _as_float(x != y),
+    ca.OP_AND: lambda x, y: _as_float((x != 0) & (y != 0)),
+    ca.OP_OR: lambda x, y: _as_float((x != 0) | (y != 0)),
     ca.OP_IF_ELSE_ZERO: lambda x, y: np.where(x == 0, 0.0, y),
     ca.OP_COPYSIGN: np.copysign,
     ca.OP_ATAN2: np.arctan2,
@@ -64,7 +67,7 @@ _UNARY: dict[int, Callable] = {
     ca.OP_INV: lambda x: 1.0 / x,
     ca.OP_FABS: np.abs,
     ca.OP_SQRT: np.sqrt,
-    ca.OP_NOT: lambda x: _f(x == 0),
+    ca.OP_NOT: lambda x: _as_float(x == 0),
     ca.OP_SIGN: np.sign,
     ca.OP_FLOOR: np.floor,
     ca.OP_CEIL: np.ceil,
