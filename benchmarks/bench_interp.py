@@ -131,9 +131,9 @@ def python_timings(cfg: InterpConfig, K: int = 5001, reps: int = 9) -> dict[str,
             best[name] = min(best[name], time.process_time() - t0)
     out = {name: 1e9 * best[name] / m for name, (_, m) in variants.items()}
     Ks = min(K, 301)  # the CasADi VM path is slow: time it on fewer points
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     rs = interpolate(X[:Ks], cfg, method="stream")
-    out[f"streaming Functions (VM, {Ks} pts)"] = 1e9 * (time.perf_counter() - t0) / rs.t.size
+    out[f"streaming Functions (VM, {Ks} pts)"] = 1e9 * (time.process_time() - t0) / rs.t.size
     return out
 
 
@@ -161,7 +161,8 @@ def main() -> None:
     )
     pt = python_timings(cfg)
     print(
-        "Python level, 2 axes x 5001 points, ns per output sample (build + evaluation, best of 7):"
+        "Python level, 2 axes x 5001 points, CPU ns per output sample (build + evaluation, "
+        "best of 9, interleaved; the VM line: one run):"
     )
     for k, v in pt.items():
         print(f"  {k:<38}{v:10.1f}")

@@ -429,9 +429,10 @@ def sigma0_hysteresis(
         sigma0_spring=2 * T0 / pp - log.entry.rig.K_C,
         sliding=bool(sliding),
         peak_displacement=float(np.max(np.abs(th - th[0]))),
-        t=t,
-        theta=th,
-        torque=tq,
+        # for the loop plot; a long log keeps its last period (the loop measured)
+        t=_for_plot(t if t.size <= PLOT_SAMPLES else t[last]),
+        theta=_for_plot(th if t.size <= PLOT_SAMPLES else th[last]),
+        torque=_for_plot(tq if t.size <= PLOT_SAMPLES else tq[last]),
     )
 
 
