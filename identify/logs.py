@@ -224,7 +224,7 @@ def _find_header(path: Path, lines: list[str], fmt: LogFormat) -> tuple[int, lis
     )
 
 
-_BLOCK = 1 << 22  # bytes of data rows parsed at a time (bounded memory)
+_BLOCK = 1 << 20  # bytes of data rows parsed at a time (bounded memory, cache-sized)
 _HEAD_LINES = 202  # the header is looked for in the first 200 lines, the units row under it
 
 
@@ -422,7 +422,7 @@ def read_log(entry: LogEntry, *, fast: bool = True) -> Log:
     """Read, convert and validate one log file, in bounded memory.
 
     The file is streamed: the head (header, units row) as text, the data rows in blocks of
-    about 4 MiB. A block of plain rows (no blank, skipped or debris-carrying lines; every row
+    about 1 MiB. A block of plain rows (no blank, skipped or debris-carrying lines; every row
     with the header's number of fields) is parsed by numpy's C reader; any other block, and
     any block the C reader refuses or that holds NaN/Inf, is parsed line by line, which
     raises the located error (``fast=False`` parses every block line by line: the reference
