@@ -677,7 +677,8 @@ def _read(entry: LogEntry, src: _Source, *, fast: bool) -> Log:
             )
         lim = fmt.columns[sig].limit
         if lim is not None:
-            over = np.flatnonzero(np.abs(x) >= lim * factors[sig] * (1 - 1e-12))
+            cap = lim * factors[sig] * (1 - 1e-12)
+            over = np.flatnonzero((x >= cap) | (x <= -cap))  # |x| >= cap, no float temporary
             if over.size:
                 k = over[0]
                 raw_k = x[k] / factors[sig] / sign[sig]
@@ -743,10 +744,14 @@ def _flat_top(path: Path, sig: str, x: np.ndarray, lines: np.ndarray, col: int, 
     peak = float(np.max(np.abs(x)))
     if peak == 0.0:
         return
-    at = np.abs(x) >= peak * (1 - 1e-12)
+    lim = peak * (1 - 1e-12)
+    at = x >= lim  # |x| >= lim, without a full-length float temporary
+    at |= x <= -lim
     need = max(10, int(0.05 * x.size))
-    # Runs of samples at the extreme: starts and ends from the edges of the boolean mask.
-    edge = np.diff(np.concatenate(([0], at.view(np.int8), [0])))
+    # Runs of samples at the extreme: starts and ends from the edges of the boolean mask
+    # (int8 throughout: a log of millions of samples needs no wide temporaries).
+    pad = np.zeros(1, np.int8)
+    edge = np.diff(np.concatenate((pad, at.view(np.int8), pad)))
     starts, ends = np.flatnonzero(edge == 1), np.flatnonzero(edge == -1)
     long = np.flatnonzero(ends - starts >= need)
     if long.size:
