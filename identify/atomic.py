@@ -1,47 +1,28 @@
-"""Atomic output directories: a result set appears whole or not at all."""
+"""Atomic output directories for identify (the rule: :mod:`servoforge.models.outdir`)."""
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..models.errors import InputError
+from ..models.outdir import result_dir
 
 __all__ = ["atomic_dir"]
 
 
 @contextmanager
-def atomic_dir(out: str | Path, marker: str) -> Iterator[Path]:
-    """Yield a temporary directory next to ``out``; on success it replaces ``out``.
+def atomic_dir(out: str | Path, marker: str | None = None) -> Iterator[Path]:
+    """Yield a temporary directory that replaces ``out`` on success.
 
-    On any exception the temporary directory is removed and ``out`` is left as it was.
-    An existing ``out`` is replaced only if it is empty or holds ``marker`` (a file every
-    result set of this kind has), so a mistyped ``--out`` never deletes unrelated files; its
-    old content is removed after the new one is in place.
+    This is :func:`servoforge.models.outdir.result_dir` (servoforge replaces only the files it
+    wrote, keeps the user's, refuses a foreign directory). ``marker``, the file every
+    result set of the caller's kind has, names that kind: ``report.json`` identify,
+    ``truth.toml`` simulate rig; a result set is only replaced by one of its own kind.
     """
-    target = Path(out)
-    if target.exists() and not target.is_dir():
-        raise InputError("output path exists and is not a directory", path=target)
-    if target.is_dir() and any(target.iterdir()) and not (target / marker).is_file():
-        raise InputError(
-            f"output directory exists and is not a previous result set (no {marker})",
-            path=target,
-            hint="choose a new --out directory, or empty this one",
-        )
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
-    try:
+    with result_dir(out, kind=_KINDS.get(marker or "", marker or "servoforge")) as tmp:
         yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if target.exists():
-        old = target.parent / f".{target.name}.old-{tmp.name}"
-        target.rename(old)
-    tmp.rename(target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+
+
+#: The kind of result set each caller's marker file stands for (see ``result_dir``).
+_KINDS = {"report.json": "identify", "truth.toml": "simulate rig"}

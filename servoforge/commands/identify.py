@@ -33,9 +33,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="procedure",
         help="'procedure': the step-by-step identification of Sec. 4.3.4",
     )
-    p.add_argument("--out", type=Path, required=True, help="output directory (replaced whole)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output directory; a rerun replaces only the files servoforge wrote there",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse a log the procedure cannot use (motion below the encoder resolution) "
+        "instead of skipping it with a warning",
+    )
     p.set_defaults(func=run)
 
 
@@ -47,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"  ... {msg}", file=sys.stderr, flush=True)
 
     manifest = load_manifest(args.manifest)
-    res = run_procedure(manifest, progress=progress)
+    res = run_procedure(manifest, progress=progress, strict=args.strict)
     lines = summary_lines(res)
     with atomic_dir(args.out, marker="report.json") as tmp:
         if res.params is not None:
