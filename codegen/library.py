@@ -1,0 +1,495 @@
+"""The servo-rate controller as a static, re-entrant C library (interpolator + controller).
+
+:func:`generate_library` writes, for a controller given as CasADi Functions with the agreed
+signature (``init(theta_m[2]) -> state``, ``step(state, theta_aref[2], theta_m[2]) ->
+(next_state, T_ref[2], diag)``) and the streaming interpolator of
+:func:`servoforge.design.interp.build_stream`:
+
+``<prefix>_kernels.c/.h``
+    CasADi's code for four kernel Functions (:func:`kernel_functions`), made float-clean by
+    :mod:`.floatclean` in single precision;
+``<prefix>_params.h``
+    the constants (rates, resolutions, limits, memory sizes) with their provenance;
+``<prefix>_ctrl.c/.h``
+    the API layer from :mod:`.templates`: ``init``/``reset``/``step``, the 2 ms point protocol,
+    underrun, safety.
+
+The interpolator's positions are relative to an integer origin (the last point, in command
+counts) that moves with every point, so its state holds only small numbers in either
+precision; measured angles are ``origin + (counts - origin) * rad_per_count`` with the
+difference taken modulo 2^32. The controller itself receives absolute angles (it has gravity
+and ``M(theta)`` in it), exactly as the Python design does.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import re
+import shutil
+import string
+import subprocess
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+
+from ..design.interp import Q1, Q2, XS, InterpConfig, build_stream
+from . import templates
+from .floatclean import explicit_truth, float_clean
+
+__all__ = [
+    "ControllerFunctions",
+    "LibraryConfig",
+    "Kernels",
+    "GeneratedLibrary",
+    "STRICT_API_FLAGS",
+    "KERNEL_EXTRA_FLAGS",
+    "CORTEX_M4_FLAGS",
+    "kernel_functions",
+    "generate_library",
+    "compile_library",
+    "find_compiler",
+    "servoforge_version",
+]
+
+#: Flags for every C file of the library (API layer: nothing suppressed).
+STRICT_API_FLAGS: tuple[str, ...] = (
+    "-std=c99",
+    "-Wall",
+    "-Wextra",
+    "-Wpedantic",
+    "-Werror",
+    "-Wshadow",
+    "-Wdouble-promotion",
+    "-Wfloat-conversion",
+)
+#: Added for the CasADi kernels only: their fixed signature f(arg, res, iw, w, mem).
+KERNEL_EXTRA_FLAGS: tuple[str, ...] = ("-Wno-unused-parameter",)
+#: Cortex-M4F with its single-precision FPU (STM32F4 class, 168 MHz).
+CORTEX_M4_FLAGS: tuple[str, ...] = (
+    "-mcpu=cortex-m4",
+    "-mfpu=fpv4-sp-d16",
+    "-mfloat-abi=hard",
+    "-mthumb",
+    "-O2",
+)
+
+
+def servoforge_version() -> str:
+    """The installed servoforge version (written into every generated header)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("servoforge")
+    except PackageNotFoundError:  # pragma: no cover - source tree without install
+        return "unknown"
+
+
+@dataclass(frozen=True)
+class ControllerFunctions:
+    """A discrete servo-rate controller as CasADi Functions (the MFC design's interface).
+
+    Attributes
+    ----------
+    init
+        ``init(theta_m[2]) -> state[n_state]``: bumpless start at the measured motor angles.
+    step
+        ``step(state, theta_aref[2], theta_m[2]) -> (next_state, T_ref[2], diag)``: one tick;
+        ``theta_aref`` link angle references [rad], ``theta_m`` motor angles [rad], ``T_ref``
+        motor torque references [N m].
+    n_state, diag_names
+        State size and the names of the ``diag`` entries.
+    description
+        One line for the generated headers (what design this is).
+    """
+
+    init: ca.Function
+    step: ca.Function
+    n_state: int
+    diag_names: tuple[str, ...]
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        s, i = self.step, self.init
+        if s.n_in() != 3 or s.n_out() != 3 or i.n_in() != 1 or i.n_out() != 1:
+            raise ValueError("step must be (state, theta_aref, theta_m) -> (state, T_ref, diag)")
+        if s.numel_in(0) != self.n_state or s.numel_out(0) != self.n_state:
+            raise ValueError(f"step's state must have {self.n_state} elements")
+        if i.numel_out(0) != self.n_state:
+            raise ValueError(f"init must return {self.n_state} state elements")
+        if s.numel_in(1) != 2 or s.numel_in(2) != 2 or s.numel_out(1) != 2:
+            raise ValueError("theta_aref, theta_m and T_ref must have 2 elements (L, U)")
+        if s.numel_out(2) != len(self.diag_names):
+            raise ValueError(f"diag has {s.numel_out(2)} entries, {len(self.diag_names)} names")
+
+    @classmethod
+    def from_discrete(cls, dc, description: str = "") -> ControllerFunctions:
+        """From an object with ``.init``, ``.step``, ``.n_state``, ``.diag_names``
+        (:class:`servoforge.design.mfc.DiscreteController`)."""
+        return cls(dc.init, dc.step, int(dc.n_state), tuple(dc.diag_names), description)
+
+
+@dataclass(frozen=True)
+class LibraryConfig:
+    """What the library needs besides the controller (all SI; link L first).
+
+    Attributes
+    ----------
+    interp
+        Interpolator settings (``Ts`` is the controller's tick).
+    rad_per_count_motor
+        Motor encoder resolution [rad/count], > 0.
+    rad_per_count_cmd
+        Link-side command resolution [rad/count], > 0 (default: one motor count seen through
+        the gear, ``rad_per_count_motor / N``).
+    torque_limit
+        Saturation of the torque references [N m], > 0.
+    max_cmd_step
+        Largest accepted change between consecutive points [rad, link side], > 0.
+    max_enc_step
+        Largest plausible motor encoder change within one tick [counts] (a larger one is an
+        encoder fault).
+    safe_action
+        ``"zero"`` (zero torque on a fault) or ``"hold"`` (hold the last torque and request
+        the brake: zero torque drops a gravity-loaded arm).
+    precision
+        ``"double"`` or ``"single"``.
+    provenance
+        Lines written at the top of the parameters header (preset, design, files).
+    prefix
+        C identifier prefix of the library (``sf``).
+    """
+
+    interp: InterpConfig = field(default_factory=InterpConfig)
+    rad_per_count_motor: tuple[float, float] = (2 * math.pi / 2**17, 2 * math.pi / 2**17)
+    rad_per_count_cmd: tuple[float, float] | None = None
+    gear: tuple[float, float] = (1.0, 1.0)
+    torque_limit: tuple[float, float] = (1.0, 1.0)
+    max_cmd_step: tuple[float, float] = (0.05, 0.05)
+    max_enc_step: int = 100_000
+    safe_action: str = "zero"
+    precision: str = "double"
+    provenance: tuple[str, ...] = ()
+    prefix: str = "sf"
+
+    def __post_init__(self) -> None:
+        if self.precision not in ("double", "single"):
+            raise ValueError(f"precision must be 'double' or 'single', got {self.precision!r}")
+        if self.safe_action not in ("zero", "hold"):
+            raise ValueError(f"safe_action must be 'zero' or 'hold', got {self.safe_action!r}")
+        if not re.fullmatch(r"[a-z][a-z0-9_]{0,15}", self.prefix):
+            raise ValueError(f"prefix must be a short lower-case C identifier, got {self.prefix!r}")
+        for name in ("rad_per_count_motor", "gear", "torque_limit", "max_cmd_step"):
+            v = getattr(self, name)
+            if len(v) != 2 or not all(math.isfinite(x) and x > 0 for x in v):
+                raise ValueError(f"{name} must be two positive finite numbers, got {v!r}")
+        if self.rad_per_count_cmd is not None and not all(
+            math.isfinite(x) and x > 0 for x in self.rad_per_count_cmd
+        ):
+            raise ValueError("rad_per_count_cmd must be two positive numbers")
+        if not 0 < self.max_enc_step < 2**31:
+            raise ValueError("max_enc_step must be a positive int32")
+
+    @property
+    def cmd_resolution(self) -> tuple[float, float]:
+        """Link-side rad per command count."""
+        if self.rad_per_count_cmd is not None:
+            return tuple(self.rad_per_count_cmd)
+        return tuple(r / n for r, n in zip(self.rad_per_count_motor, self.gear, strict=True))
+
+    @property
+    def max_cmd_counts(self) -> tuple[int, int]:
+        """``max_cmd_step`` in command counts (rounded down, at least 1)."""
+        return tuple(
+            max(1, min(2**31 - 1, int(s / r)))
+            for s, r in zip(self.max_cmd_step, self.cmd_resolution, strict=True)
+        )
+
+    @property
+    def real(self) -> str:
+        """The C type: ``double`` or ``float``."""
+        return "float" if self.precision == "single" else "double"
+
+
+@dataclass(frozen=True)
+class Kernels:
+    """The four CasADi Functions the library is generated from (double, Python-callable).
+
+    ``init(theta_m[2], x0[2]) -> (s_int, s_ctl)``; ``iinit(x0[2]) -> s_int``;
+    ``update(s_int, x[2], rest[2], end) -> s_int`` (the interpolator's update);
+    ``tick(s_int, i, org[2], s_ctl, theta_m[2]) -> (s_ctl, T_ref, diag, theta_aref, v, a)``:
+    sample ``i`` of the segment, ``theta_aref = org + x`` and one controller step.
+    """
+
+    init: ca.Function
+    iinit: ca.Function
+    update: ca.Function
+    tick: ca.Function
+    n_int: int
+    n_ctl: int
+    n_diag: int
+
+    @property
+    def functions(self) -> list[ca.Function]:
+        return [self.init, self.iinit, self.update, self.tick]
+
+
+def _sx_call(f: ca.Function, args: Sequence) -> list:
+    """Call ``f`` on SX arguments (expanding an MX Function), outputs as dense SX."""
+    if not f.is_a("SXFunction"):
+        f = f.expand()
+    outs = f(*args)
+    outs = outs if isinstance(outs, tuple | list) else [outs]
+    return [ca.densify(o) for o in outs]
+
+
+def kernel_functions(
+    ctrl: ControllerFunctions, interp: InterpConfig, prefix: str = "sf"
+) -> Kernels:
+    """Compose the interpolator and the controller into the library's kernel Functions.
+
+    The interpolator's own Functions are called unchanged (their arithmetic is the design's);
+    only the composition (sample, ``org + x``, step) is new.
+    """
+    st = build_stream(interp, 2)
+    ns = st.n_state
+    th = ca.SX.sym("theta_m", 2)
+    x0 = ca.SX.sym("x0", 2)
+    (s_int0,) = _sx_call(st.init, [x0])
+    (s_ctl0,) = _sx_call(ctrl.init, [ca.reshape(th, ctrl.init.size_in(0))])
+    k_init = ca.Function(
+        f"{prefix}_k_init",
+        [th, x0],
+        [s_int0, ca.vec(s_ctl0)],
+        ["theta_m", "x0"],
+        ["s_int", "s_ctl"],
+        {"cse": True},
+    )
+    k_iinit = ca.Function(f"{prefix}_k_iinit", [x0], [s_int0], ["x0"], ["s_int"], {"cse": True})
+    S = ca.SX.sym("s_int", 2, ns)
+    x = ca.SX.sym("x", 2)
+    rest = ca.SX.sym("rest", 2)
+    end = ca.SX.sym("end")
+    (S1,) = _sx_call(st.update, [S, x, rest, end])
+    k_update = ca.Function(
+        f"{prefix}_k_update",
+        [S, x, rest, end],
+        [S1],
+        ["s_int", "x", "rest", "end"],
+        ["s_int_next"],
+        {"cse": True},
+    )
+    i = ca.SX.sym("i")
+    org = ca.SX.sym("org", 2)
+    sc = ca.SX.sym("s_ctl", ctrl.n_state)
+    xr, v, a = _sx_call(st.sample, [S, i])
+    aref = org + xr
+    s_in = ca.reshape(sc, ctrl.step.size_in(0))
+    sc1, T, d = _sx_call(
+        ctrl.step,
+        [s_in, ca.reshape(aref, ctrl.step.size_in(1)), ca.reshape(th, ctrl.step.size_in(2))],
+    )
+    k_tick = ca.Function(
+        f"{prefix}_k_tick",
+        [S, i, org, sc, th],
+        [ca.vec(sc1), ca.vec(T), ca.vec(d), aref, v, a],
+        ["s_int", "i", "org", "s_ctl", "theta_m"],
+        ["s_ctl_next", "T_ref", "diag", "theta_aref", "v_ref", "a_ref"],
+        {"cse": True},
+    )
+    return Kernels(k_init, k_iinit, k_update, k_tick, 2 * ns, ctrl.n_state, len(ctrl.diag_names))
+
+
+@dataclass(frozen=True)
+class GeneratedLibrary:
+    """Files of a generated library and what they were made from."""
+
+    directory: Path
+    files: tuple[Path, ...]
+    kernels: Kernels
+    config: LibraryConfig
+    controller: ControllerFunctions
+
+    @property
+    def sources(self) -> tuple[Path, Path]:
+        """``(<prefix>_ctrl.c, <prefix>_kernels.c)``."""
+        p = self.config.prefix
+        return (self.directory / f"{p}_ctrl.c", self.directory / f"{p}_kernels.c")
+
+
+def _lit(v: float, precision: str) -> str:
+    if precision == "single":
+        return f"{v:.9e}f"
+    return f"{v:.17e}"
+
+
+def _c_name(s: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]", "_", s).upper()
+
+
+def _work_sizes(fns: Sequence[ca.Function]) -> tuple[int, int, int, int]:
+    return (
+        max(1, *(f.sz_arg() for f in fns)),
+        max(1, *(f.sz_res() for f in fns)),
+        max(1, *(f.sz_iw() for f in fns)),
+        max(1, *(f.sz_w() for f in fns)),
+    )
+
+
+def _write(path: Path, text: str, written: list[Path]) -> None:
+    path.write_text(text, encoding="utf-8")
+    written.append(path)
+
+
+def generate_library(
+    ctrl: ControllerFunctions, config: LibraryConfig, directory: str | Path
+) -> GeneratedLibrary:
+    """Write the five C files of the library into ``directory`` (created if needed).
+
+    Existing files of the same names are overwritten; callers that write into a user's
+    directory check first (the CLI's ``--out`` rule).
+    """
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    p = config.prefix
+    k = kernel_functions(ctrl, config.interp, p)
+    written: list[Path] = []
+    # kernels: CasADi, then float-clean / explicit truth tests
+    gen = ca.CodeGenerator(
+        f"{p}_kernels.c", {"with_header": True, "casadi_real": config.real, "casadi_int": "int"}
+    )
+    for f in k.functions:
+        gen.add(f)
+    gen.generate(str(d) + "/")
+    for suffix in (".c", ".h"):
+        fp = d / f"{p}_kernels{suffix}"
+        text = fp.read_text(encoding="utf-8")
+        if config.precision == "single":
+            text = float_clean(text)
+        text = explicit_truth(text)
+        banner = (
+            f"/* Generated by servoforge {servoforge_version()} with CasADi {ca.__version__} "
+            f"({config.precision} precision); do not edit. */\n"
+        )
+        _write(fp, banner + text, written)
+    sz = _work_sizes(k.functions)
+    ver = servoforge_version()
+    rpc_c = config.cmd_resolution
+    mc = config.max_cmd_counts
+    diag_defs = "\n".join(
+        f"#define SF_DIAG_{_c_name(n)} {j}" for j, n in enumerate(ctrl.diag_names)
+    )
+    prov = [f" * {line}" for line in config.provenance]
+    if ctrl.description:
+        prov.append(f" * controller: {ctrl.description}")
+    prov.append(
+        f" * interpolator: Tsu = {config.interp.Tsu} s, Ts = {config.interp.Ts} s, "
+        f"N = {config.interp.N}, auto_rest = {config.interp.auto_rest}"
+    )
+    prec = config.precision
+    subs = dict(
+        prefix=p,
+        guard=p.upper(),
+        version=ver,
+        date=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        provenance="\n".join(prov),
+        precision=prec,
+        real=config.real,
+        int="int",
+        single=1 if prec == "single" else 0,
+        ts=_lit(config.interp.Ts, prec),
+        tsu=_lit(config.interp.Tsu, prec),
+        ts_us=f"{config.interp.Ts * 1e6:g}",
+        n_sub=config.interp.n,
+        rpc_m_l=_lit(config.rad_per_count_motor[0], prec),
+        rpc_m_u=_lit(config.rad_per_count_motor[1], prec),
+        rpc_c_l=_lit(rpc_c[0], prec),
+        rpc_c_u=_lit(rpc_c[1], prec),
+        tmax_l=_lit(config.torque_limit[0], prec),
+        tmax_u=_lit(config.torque_limit[1], prec),
+        max_cmd_l=mc[0],
+        max_cmd_u=mc[1],
+        max_enc=config.max_enc_step,
+        safe_hold=1 if config.safe_action == "hold" else 0,
+        ns_int=k.n_int // 2,
+        n_int=k.n_int,
+        col_xs=XS,
+        col_q1=Q1,
+        col_q2=Q2,
+        n_ctl=k.n_ctl,
+        n_diag=k.n_diag,
+        n_diag_alloc=max(1, k.n_diag),
+        sz_arg=sz[0],
+        sz_res=sz[1],
+        sz_iw=sz[2],
+        sz_w=sz[3],
+        diag_defs=diag_defs,
+    )
+    for name, tmpl in (
+        (f"{p}_params.h", templates.PARAMS),
+        (f"{p}_ctrl.h", templates.HEADER),
+        (f"{p}_ctrl.c", templates.SOURCE),
+    ):
+        _write(d / name, string.Template(tmpl).substitute(subs), written)
+    return GeneratedLibrary(d, tuple(written), k, config, ctrl)
+
+
+def find_compiler(name: str) -> str | None:
+    """Path of ``name`` (``gcc``, ``clang``, ``arm-none-eabi-gcc``) or None."""
+    return shutil.which(name)
+
+
+class CompileError(RuntimeError):
+    """A compiler failed or warned; the message is the command and its full output."""
+
+
+def _run(cmd: list[str]) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0 or proc.stderr.strip():
+        raise CompileError(f"{' '.join(cmd)}\n{proc.stdout}{proc.stderr}")
+
+
+def compile_library(
+    lib: GeneratedLibrary,
+    output: str | Path,
+    *,
+    compiler: str = "gcc",
+    kind: str = "shared",
+    opt: Sequence[str] = ("-O2",),
+    extra: Sequence[str] = (),
+    extra_sources: Sequence[str | Path] = (),
+) -> Path:
+    """Compile the library with :data:`STRICT_API_FLAGS` (kernels: plus
+    :data:`KERNEL_EXTRA_FLAGS`) into ``output``.
+
+    ``kind``: ``"shared"`` (``-fPIC -shared``, for ctypes), ``"objects"`` (two ``.o`` files
+    next to ``output``; returns the directory) or ``"exe"`` (with ``extra_sources`` holding a
+    ``main``). Any warning is an error (:class:`CompileError`).
+    """
+    cc = find_compiler(compiler) or compiler
+    out = Path(output)
+    api_c, ker_c = lib.sources
+    inc = ["-I", str(lib.directory)]
+    if kind == "objects":
+        out.mkdir(parents=True, exist_ok=True)
+        for src, fl in ((api_c, ()), (ker_c, KERNEL_EXTRA_FLAGS)):
+            obj = out / (src.stem + ".o")
+            _run([cc, *STRICT_API_FLAGS, *fl, *opt, *extra, *inc, "-c", str(src), "-o", str(obj)])
+        return out
+    objs = []
+    pic = ["-fPIC"] if kind == "shared" else []
+    for src, fl in ((api_c, ()), (ker_c, KERNEL_EXTRA_FLAGS)):
+        obj = out.parent / (out.name + "." + src.stem + ".o")
+        _run([cc, *STRICT_API_FLAGS, *fl, *opt, *pic, *extra, *inc, "-c", str(src), "-o", str(obj)])
+        objs.append(str(obj))
+    for src in extra_sources:
+        obj = out.parent / (out.name + "." + Path(src).stem + ".o")
+        _run([cc, *STRICT_API_FLAGS, *opt, *extra, *inc, "-c", str(src), "-o", str(obj)])
+        objs.append(str(obj))
+    link = [cc, *opt, *extra, *objs, "-o", str(out), "-lm"]
+    if kind == "shared":
+        link[1:1] = ["-shared"]
+    _run(link)
+    return out

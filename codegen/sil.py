@@ -1,0 +1,431 @@
+"""Software-in-the-loop: the compiled library through ctypes, its Python twin, the plant loop.
+
+* :class:`CLibrary` loads a host build of a :class:`~.library.GeneratedLibrary` and gives
+  ``init``/``reset``/``step`` with numpy in and out; one :class:`CLibrary` can hold several
+  controller instances (each is just a buffer of ``sf_ctrl_size()`` bytes owned by Python).
+* :class:`ReferenceController` is the same API in Python: the same point protocol, origin
+  shifts, underrun and safety logic, evaluating the *Python* kernel Functions in double. The
+  C build must agree with it tick by tick.
+* :func:`closed_loop` runs either against the nonlinear plant (:mod:`servoforge.models.plant`)
+  with encoder quantization, fed by 2 ms command points.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .library import GeneratedLibrary
+
+__all__ = [
+    "ST_RUNNING",
+    "ST_AT_REST",
+    "ST_SAT_L",
+    "ST_SAT_U",
+    "ST_BRAKE",
+    "ST_SAFE",
+    "FL_UNDERRUN",
+    "FL_CMD_JUMP",
+    "FL_OVERRUN",
+    "FL_REFUSED",
+    "FAULT_NONFINITE",
+    "FAULT_ENC_JUMP",
+    "Point",
+    "StepOutput",
+    "CLibrary",
+    "ReferenceController",
+    "wrap_int32",
+    "plant_tick_function",
+    "LoopResult",
+    "closed_loop",
+]
+
+ST_RUNNING, ST_AT_REST, ST_SAT_L, ST_SAT_U, ST_BRAKE, ST_SAFE = 1, 2, 4, 8, 16, 32
+FL_UNDERRUN, FL_CMD_JUMP, FL_OVERRUN, FL_REFUSED = 1, 2, 4, 8
+FAULT_NONFINITE, FAULT_ENC_JUMP = 1, 2
+
+
+def wrap_int32(v) -> np.ndarray:
+    """Integers modulo 2^32 as int32 (what a wrapping counter holds)."""
+    a = np.asarray(v, dtype=np.int64)
+    return ((a + 2**31) % 2**32 - 2**31).astype(np.int64)
+
+
+def _diff(a: int, b: int) -> int:
+    return int(wrap_int32(int(a) - int(b)))
+
+
+@dataclass(frozen=True)
+class Point:
+    """A command point: link-side command counts with rest/end flags."""
+
+    counts: tuple[int, int]
+    rest: tuple[int, int] = (0, 0)
+    end: int = 0
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What ``step`` returned (numpy copies)."""
+
+    torque: np.ndarray
+    theta_aref: np.ndarray
+    vel_ref: np.ndarray
+    acc_ref: np.ndarray
+    diag: np.ndarray
+    status: int
+    flags: int
+    faults: int
+
+
+class _CPoint(ctypes.Structure):
+    _fields_ = [
+        ("counts", ctypes.c_int32 * 2),
+        ("rest", ctypes.c_uint8 * 2),
+        ("end", ctypes.c_uint8),
+    ]
+
+
+class CLibrary:
+    """A host build (shared object) of a generated library, loaded with ctypes."""
+
+    def __init__(self, so: str | Path, lib: GeneratedLibrary) -> None:
+        self.lib = lib
+        self.path = Path(so)
+        self._dll = ctypes.CDLL(str(self.path))
+        p = lib.config.prefix
+        R = ctypes.c_float if lib.config.precision == "single" else ctypes.c_double
+        self.real = R
+        nd = max(1, lib.kernels.n_diag)
+
+        class _COut(ctypes.Structure):
+            _fields_ = [
+                ("torque", R * 2),
+                ("theta_aref", R * 2),
+                ("vel_ref", R * 2),
+                ("acc_ref", R * 2),
+                ("diag", R * nd),
+                ("status", ctypes.c_uint32),
+                ("flags", ctypes.c_uint32),
+                ("faults", ctypes.c_uint32),
+            ]
+
+        self._COut = _COut
+        for fn in ("ctrl_size", "output_size"):
+            getattr(self._dll, f"{p}_{fn}").restype = ctypes.c_size_t
+        self.ctrl_size = int(getattr(self._dll, f"{p}_ctrl_size")())
+        if getattr(self._dll, f"{p}_output_size")() != ctypes.sizeof(_COut):
+            raise RuntimeError("output struct layout of the library differs from the binding")
+        i32p = ctypes.POINTER(ctypes.c_int32)
+        self._init = getattr(self._dll, f"{p}_ctrl_init")
+        self._reset = getattr(self._dll, f"{p}_ctrl_reset")
+        for f in (self._init, self._reset):
+            f.restype = ctypes.c_int
+            f.argtypes = [ctypes.c_void_p, i32p, i32p]
+        self._step = getattr(self._dll, f"{p}_ctrl_step")
+        self._step.restype = ctypes.c_uint32
+        self._step.argtypes = [
+            ctypes.c_void_p,
+            i32p,
+            ctypes.POINTER(_CPoint),
+            ctypes.POINTER(_COut),
+        ]
+
+    def new(self) -> CInstance:
+        """A new controller instance (its own memory; call ``init`` before ``step``)."""
+        return CInstance(self)
+
+
+def _i32(v) -> ctypes.Array:
+    return (ctypes.c_int32 * 2)(*[int(x) for x in wrap_int32(v)])
+
+
+class CInstance:
+    """One ``sf_ctrl`` struct in Python-owned memory (8-byte aligned)."""
+
+    def __init__(self, clib: CLibrary) -> None:
+        self.clib = clib
+        self.buf = (ctypes.c_double * (clib.ctrl_size // 8 + 1))()
+        self._out = clib._COut()
+
+    def init(self, enc, cmd0) -> int:
+        return int(self.clib._init(self.buf, _i32(enc), _i32(cmd0)))
+
+    def reset(self, enc, cmd0) -> int:
+        return int(self.clib._reset(self.buf, _i32(enc), _i32(cmd0)))
+
+    def step(self, enc, point: Point | None = None) -> StepOutput:
+        cp = None
+        if point is not None:
+            cp = _CPoint(_i32(point.counts), (ctypes.c_uint8 * 2)(*point.rest), point.end)
+        self.clib._step(self.buf, _i32(enc), None if cp is None else ctypes.byref(cp), self._out)
+        o = self._out
+        nd = self.clib.lib.kernels.n_diag
+        return StepOutput(
+            np.array(o.torque[:], dtype=float),
+            np.array(o.theta_aref[:], dtype=float),
+            np.array(o.vel_ref[:], dtype=float),
+            np.array(o.acc_ref[:], dtype=float),
+            np.array(o.diag[:nd], dtype=float),
+            int(o.status),
+            int(o.flags),
+            int(o.faults),
+        )
+
+
+class ReferenceController:
+    """The library's logic in Python over the Python kernel Functions (double precision).
+
+    A line-by-line twin of ``<prefix>_ctrl.c`` (same origins, same order of operations), so
+    a double build must agree with it to rounding.
+    """
+
+    def __init__(self, lib: GeneratedLibrary) -> None:
+        self.k = lib.kernels
+        cfg = lib.config
+        self.rpc_m = np.array(cfg.rad_per_count_motor, dtype=float)
+        self.rpc_c = np.array(cfg.cmd_resolution, dtype=float)
+        self.tmax = np.array(cfg.torque_limit, dtype=float)
+        self.max_cmd = np.array(cfg.max_cmd_counts)
+        self.max_enc = cfg.max_enc_step
+        self.hold = cfg.safe_action == "hold"
+        self.n = cfg.interp.n
+        from ..design.interp import Q1, Q2, XS
+
+        self.pos_cols = (XS, Q1, Q2)
+
+    def init(self, enc, cmd0) -> int:
+        return self.reset(enc, cmd0)
+
+    def reset(self, enc, cmd0) -> int:
+        enc = wrap_int32(enc)
+        self.enc_org = enc.copy()
+        self.enc_last = enc.copy()
+        self.enc_org_rad = enc.astype(float) * self.rpc_m
+        self.flags = self.faults = 0
+        self.sample = 0
+        self.pending: Point | None = None
+        self.mode = 0
+        self.end_updates = 0
+        self.restart = False
+        self.torque_last = np.zeros(2)
+        self.diag = np.zeros(self.k.n_diag)
+        self.cmd_out = np.zeros(6)
+        self._measure(enc)
+        cmd0 = wrap_int32(cmd0)
+        self.cmd_org = cmd0.copy()
+        self.cmd_org_rad = cmd0.astype(float) * self.rpc_c
+        s_int, s_ctl = self.k.init(self.theta_m, np.zeros(2))
+        self.s_int = np.array(s_int)
+        self.s_ctl = np.array(s_ctl).ravel()
+        if not np.all(np.isfinite(self.s_ctl)):
+            self.faults |= FAULT_NONFINITE
+            return -1
+        return 0
+
+    def _measure(self, enc) -> None:
+        d = np.array([_diff(enc[k], self.enc_org[k]) for k in range(2)], dtype=float)
+        self.theta_m = self.enc_org_rad + d * self.rpc_m
+
+    def _update(self, p: Point | None) -> None:
+        if self.restart and p is not None:
+            self.s_int = np.array(self.k.iinit(np.zeros(2)))
+            self.restart = False
+        if p is not None:
+            d = np.array([_diff(p.counts[k], self.cmd_org[k]) for k in range(2)])
+            x = d.astype(float) * self.rpc_c
+            rest = np.array([1.0 if r else 0.0 for r in p.rest])
+            end = 0.0
+        else:
+            x, rest, end = np.zeros(2), np.zeros(2), 1.0
+        self.s_int = np.array(self.k.update(self.s_int, x, rest, end))
+        if p is not None:
+            shift = d.astype(float) * self.rpc_c
+            for c in self.pos_cols:
+                self.s_int[:, c] -= shift
+            self.cmd_org = wrap_int32(p.counts)
+            self.cmd_org_rad = self.cmd_org.astype(float) * self.rpc_c
+
+    def _accept(self, p: Point) -> None:
+        if self.pending is not None:
+            self.flags |= FL_OVERRUN
+            return
+        if self.mode == 2:
+            self.flags |= FL_REFUSED
+            return
+        for k in range(2):
+            if abs(_diff(p.counts[k], self.cmd_org[k])) > self.max_cmd[k]:
+                self.flags |= FL_CMD_JUMP
+                return
+        self.pending = p
+
+    def step(self, enc, point: Point | None = None) -> StepOutput:
+        enc = wrap_int32(enc)
+        status = 0
+        for k in range(2):
+            if abs(_diff(enc[k], self.enc_last[k])) > self.max_enc:
+                self.faults |= FAULT_ENC_JUMP
+        self.enc_last = enc.copy()
+        self._measure(enc)
+        if point is not None:
+            self._accept(point)
+        if self.sample == 0:
+            updated = False
+            if self.pending is not None:
+                p, self.pending = self.pending, None
+                self._update(p)
+                updated = True
+                self.mode = 2 if p.end else 1
+                self.end_updates = 0
+            elif self.mode == 1:
+                self.flags |= FL_UNDERRUN
+                self.mode = 2
+                self.end_updates = 0
+            if not updated and self.mode == 2:
+                self._update(None)
+                self.end_updates += 1
+                if self.end_updates >= 3:
+                    self.mode = 0
+                    self.restart = True
+            if not np.all(np.isfinite(self.s_int)):
+                self.faults |= FAULT_NONFINITE
+        torque = np.zeros(2)
+        if self.faults == 0:
+            out = self.k.tick(
+                self.s_int, float(self.sample), self.cmd_org_rad, self.s_ctl, self.theta_m
+            )
+            s1, T, dg, ar, v, a = (np.array(o).ravel() for o in out)
+            self.diag = dg
+            self.cmd_out = np.r_[ar, v, a]
+            if not (np.all(np.isfinite(T)) and np.all(np.isfinite(s1))):
+                self.faults |= FAULT_NONFINITE
+            else:
+                self.s_ctl = s1
+                for k in range(2):
+                    if T[k] > self.tmax[k] or T[k] < -self.tmax[k]:
+                        T[k] = np.clip(T[k], -self.tmax[k], self.tmax[k])
+                        status |= ST_SAT_L if k == 0 else ST_SAT_U
+                torque = T
+                self.torque_last = T.copy()
+        if self.faults:
+            torque = self.torque_last.copy() if self.hold else np.zeros(2)
+            status |= ST_SAFE | (ST_BRAKE if self.hold else 0)
+        status |= ST_RUNNING if self.mode == 1 else 0
+        status |= ST_AT_REST if self.mode == 0 else 0
+        self.sample = (self.sample + 1) % self.n
+        c = self.cmd_out
+        return StepOutput(
+            torque, c[:2].copy(), c[2:4].copy(), c[4:].copy(), self.diag.copy(), status,
+            self.flags, self.faults,
+        )  # fmt: skip
+
+
+def plant_tick_function(ps, Ts: float, *, substeps: int = 4, friction: str | None = None):
+    """``tick(x, u) -> x_next``: the nonlinear plant over one servo period with the torque
+    held (zero-order hold), by ``substeps`` classical RK4 steps, as a CasADi Function."""
+    from ..models.plant import plant_args, plant_function
+
+    f = plant_function(friction)
+    x = ca.SX.sym("x", f.size1_in(0))
+    u = ca.SX.sym("u", 2)
+    args = [ca.DM(a) for a in plant_args(ps, friction)]
+    h = Ts / substeps
+
+    def rhs(z):
+        return f(z, u, *args)
+
+    z = x
+    for _ in range(substeps):
+        k1 = rhs(z)
+        k2 = rhs(z + h / 2 * k1)
+        k3 = rhs(z + h / 2 * k2)
+        k4 = rhs(z + h * k3)
+        z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("plant_tick", [x, u], [z], ["x", "u"], ["x_next"])
+
+
+@dataclass(frozen=True)
+class LoopResult:
+    """Tick-by-tick record of a closed-loop run (``ticks`` rows)."""
+
+    t: np.ndarray
+    enc: np.ndarray  # (ticks, 2) int64 encoder counts fed to the controller
+    torque: np.ndarray  # (ticks, 2)
+    theta_aref: np.ndarray
+    vel_ref: np.ndarray
+    diag: np.ndarray
+    x: np.ndarray  # (ticks + 1, nx) plant states
+    status: np.ndarray
+    flags: np.ndarray
+    faults: np.ndarray
+
+
+def closed_loop(
+    ctrl,
+    plant_tick: ca.Function,
+    x0: np.ndarray,
+    points: np.ndarray,
+    *,
+    rad_per_count_motor,
+    rad_per_count_cmd,
+    n_sub: int,
+    Ts: float,
+    extra_ticks: int = 0,
+    replay_enc: np.ndarray | None = None,
+) -> LoopResult:
+    """Run ``ctrl`` (a :class:`CInstance` or :class:`ReferenceController`) in closed loop.
+
+    ``points`` ``(K, 2)`` link angles [rad] every ``n_sub`` ticks (``points[0]`` is the start
+    point given to ``init``; point ``k`` is passed with tick ``(k - 1) n_sub``, the last one
+    flagged ``end``); motor angles are quantized to encoder counts. With ``replay_enc`` the
+    plant is not run: the given counts are fed instead (to evaluate a twin on exactly the
+    measurements another run saw).
+    """
+    rpc_m = np.asarray(rad_per_count_motor, dtype=float)
+    rpc_c = np.asarray(rad_per_count_cmd, dtype=float)
+    cnt = wrap_int32(np.round(np.asarray(points) / rpc_c))
+    K = cnt.shape[0]
+    ticks = (K - 1) * n_sub + extra_ticks
+    x = np.asarray(x0, dtype=float).copy()
+    xs = [x.copy()]
+
+    def enc_of(xv):
+        return wrap_int32(np.round(np.array([xv[0], xv[4]]) / rpc_m))
+
+    enc0 = enc_of(x) if replay_enc is None else replay_enc[0]
+    ctrl.init(enc0, cnt[0])
+    rec = {k: [] for k in ("enc", "torque", "aref", "vref", "diag", "st", "fl", "fa")}
+    for m in range(ticks):
+        enc = enc_of(x) if replay_enc is None else replay_enc[m]
+        pt = None
+        if m % n_sub == 0 and m // n_sub + 1 < K:
+            j = m // n_sub + 1
+            pt = Point((int(cnt[j, 0]), int(cnt[j, 1])), end=1 if j == K - 1 else 0)
+        o = ctrl.step(enc, pt)
+        rec["enc"].append(enc)
+        rec["torque"].append(o.torque)
+        rec["aref"].append(o.theta_aref)
+        rec["vref"].append(o.vel_ref)
+        rec["diag"].append(o.diag)
+        rec["st"].append(o.status)
+        rec["fl"].append(o.flags)
+        rec["fa"].append(o.faults)
+        if replay_enc is None:
+            x = np.array(plant_tick(x, o.torque)).ravel()
+            xs.append(x.copy())
+    return LoopResult(
+        np.arange(ticks) * Ts,
+        np.array(rec["enc"]),
+        np.array(rec["torque"]),
+        np.array(rec["aref"]),
+        np.array(rec["vref"]),
+        np.array(rec["diag"]),
+        np.array(xs),
+        np.array(rec["st"]),
+        np.array(rec["fl"]),
+        np.array(rec["fa"]),
+    )
