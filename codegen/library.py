@@ -313,6 +313,11 @@ class GeneratedLibrary:
     controller: ControllerFunctions
 
     @property
+    def sil_main(self) -> Path:
+        """The replay driver (a ``main`` for sanitizer/cross runs; not part of the library)."""
+        return self.directory / f"{self.config.prefix}_sil_main.c"
+
+    @property
     def sources(self) -> tuple[Path, Path]:
         """``(<prefix>_ctrl.c, <prefix>_kernels.c)``."""
         p = self.config.prefix
@@ -428,6 +433,7 @@ def generate_library(
         diag_defs=diag_defs,
     )
     for name, tmpl in (
+        (f"{p}_sil_main.c", templates.SIL_MAIN),
         (f"{p}_params.h", templates.PARAMS),
         (f"{p}_ctrl.h", templates.HEADER),
         (f"{p}_ctrl.c", templates.SOURCE),

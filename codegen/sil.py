@@ -362,6 +362,15 @@ class LoopResult:
     status: np.ndarray
     flags: np.ndarray
     faults: np.ndarray
+    points: np.ndarray  # (ticks, 4): has point, counts L, counts U, end flag
+    cmd0: np.ndarray  # the start point given to init [command counts]
+
+    def replay_text(self) -> str:
+        """Input of the ``<prefix>_sil_main`` replay driver for this run."""
+        lines = [f"{self.enc[0, 0]} {self.enc[0, 1]} {self.cmd0[0]} {self.cmd0[1]}"]
+        for e, p in zip(self.enc, self.points, strict=True):
+            lines.append(f"{e[0]} {e[1]} {p[0]} {p[1]} {p[2]} 0 0 {p[3]}")
+        return "\n".join(lines) + "\n"
 
 
 def closed_loop(
@@ -397,8 +406,9 @@ def closed_loop(
         return wrap_int32(np.round(np.array([xv[0], xv[4]]) / rpc_m))
 
     enc0 = enc_of(x) if replay_enc is None else replay_enc[0]
+    # the start: init sees the same counts as the first tick
     ctrl.init(enc0, cnt[0])
-    rec = {k: [] for k in ("enc", "torque", "aref", "vref", "diag", "st", "fl", "fa")}
+    rec = {k: [] for k in ("enc", "torque", "aref", "vref", "diag", "st", "fl", "fa", "pt")}
     for m in range(ticks):
         enc = enc_of(x) if replay_enc is None else replay_enc[m]
         pt = None
@@ -406,6 +416,7 @@ def closed_loop(
             j = m // n_sub + 1
             pt = Point((int(cnt[j, 0]), int(cnt[j, 1])), end=1 if j == K - 1 else 0)
         o = ctrl.step(enc, pt)
+        rec["pt"].append([0, 0, 0, 0] if pt is None else [1, *pt.counts, pt.end])
         rec["enc"].append(enc)
         rec["torque"].append(o.torque)
         rec["aref"].append(o.theta_aref)
@@ -428,4 +439,6 @@ def closed_loop(
         np.array(rec["st"]),
         np.array(rec["fl"]),
         np.array(rec["fa"]),
+        np.array(rec["pt"], dtype=np.int64),
+        np.asarray(cnt[0]),
     )

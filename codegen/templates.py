@@ -433,3 +433,36 @@ ${provenance} */
 ${diag_defs}
 #endif
 """
+
+SIL_MAIN = r"""/* ${prefix}_sil_main.c: replay driver for sanitizer and cross builds.
+ * Not part of the library.
+ * stdin: "e0 e1 c0 c1" (init), then per tick "e0 e1 p c0 c1 r0 r1 end" (p = 1: a point).
+ * stdout: per tick "T0 T1 status flags faults". Two instances run side by side on the same
+ * input; the second must produce the same output (re-entrancy). */
+#include <stdio.h>
+
+#include "${prefix}_ctrl.h"
+
+int main(void)
+{
+  ${prefix}_ctrl a, b;
+  ${prefix}_output oa, ob;
+  ${prefix}_point pt;
+  long e0, e1, p, c0, c1, r0, r1, end;
+  int32_t enc[2], cmd[2];
+  if (scanf("%ld %ld %ld %ld", &e0, &e1, &c0, &c1) != 4) return 2;
+  enc[0] = (int32_t)e0; enc[1] = (int32_t)e1; cmd[0] = (int32_t)c0; cmd[1] = (int32_t)c1;
+  if (${prefix}_ctrl_init(&a, enc, cmd) != 0 || ${prefix}_ctrl_init(&b, enc, cmd) != 0) return 3;
+  while (scanf("%ld %ld %ld %ld %ld %ld %ld %ld", &e0, &e1, &p, &c0, &c1, &r0, &r1, &end) == 8) {
+    enc[0] = (int32_t)e0; enc[1] = (int32_t)e1;
+    pt.counts[0] = (int32_t)c0; pt.counts[1] = (int32_t)c1;
+    pt.rest[0] = (uint8_t)r0; pt.rest[1] = (uint8_t)r1; pt.end = (uint8_t)end;
+    (void)${prefix}_ctrl_step(&a, enc, p ? &pt : NULL, &oa);
+    (void)${prefix}_ctrl_step(&b, enc, p ? &pt : NULL, &ob);
+    if (oa.torque[0] != ob.torque[0] || oa.torque[1] != ob.torque[1]) return 4;
+    printf("%.17g %.17g %lu %lu %lu\n", (double)oa.torque[0], (double)oa.torque[1],
+           (unsigned long)oa.status, (unsigned long)oa.flags, (unsigned long)oa.faults);
+  }
+  return 0;
+}
+"""
