@@ -23,6 +23,7 @@ from typing import Any
 import tomli_w
 
 from .errors import InputError, ParameterError
+from .outdir import write_error
 from .params import (
     ArmParams,
     DriveParams,
@@ -256,6 +257,8 @@ def read_user_text(
 ) -> str:
     """Read a user-supplied UTF-8 text file, turning the usual failures into located errors.
 
+    A UTF-8 byte-order mark (written by some Windows editors) is accepted and dropped.
+
     Raises
     ------
     InputError
@@ -263,27 +266,52 @@ def read_user_text(
     """
     p = Path(path)
     try:
-        return p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise error(f"{what} not found", path=p, hint=hint) from None
     except IsADirectoryError:
         raise error(f"{what} is a directory", path=p, hint=hint) from None
+    except PermissionError:
+        raise error(f"{what} cannot be read (permission denied)", path=p, hint=hint) from None
     except UnicodeDecodeError as err:
-        raise error(f"{what} is not UTF-8 text ({err.reason})", path=p) from None
+        raw = p.read_bytes()
+        line = raw[: err.start].count(b"\n") + 1
+        col = err.start - (raw.rfind(b"\n", 0, err.start) + 1) + 1
+        raise error(
+            f"{what} is not UTF-8 text ({err.reason}, byte 0x{raw[err.start]:02x})",
+            path=p,
+            line=line,
+            column=col,
+            hint="save it as UTF-8",
+        ) from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` through a temporary file and a rename.
 
     A reader never sees a half-written file, and on any error the target is untouched.
+
+    Raises
+    ------
+    InputError
+        ``path`` is a directory, or its folder cannot be written (read-only, immutable, full):
+        the message names the path (see :func:`servoforge.models.outdir.write_error`).
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    if target.is_dir():
+        raise write_error(IsADirectoryError(21, "Is a directory"), target)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as err:
+        raise write_error(err, target) from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
         os.replace(tmp, target)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        raise write_error(err, target) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
