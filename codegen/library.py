@@ -246,12 +246,20 @@ def _sx_call(f: ca.Function, args: Sequence) -> list:
 
 
 def kernel_functions(
-    ctrl: ControllerFunctions, interp: InterpConfig, prefix: str = "sf"
+    ctrl: ControllerFunctions,
+    interp: InterpConfig,
+    prefix: str = "sf",
+    *,
+    friction=None,
+    gear: tuple[float, float] = (1.0, 1.0),
 ) -> Kernels:
     """Compose the interpolator and the controller into the library's kernel Functions.
 
     The interpolator's own Functions are called unchanged (their arithmetic is the design's);
-    only the composition (sample, ``org + x``, step) is new.
+    only the composition (sample, ``org + x``, step) is new. With ``friction`` (a
+    :class:`servoforge.design.friction_comp.FrictionCompensation`) the controller state gets
+    the two bristle states (starting relaxed, ``z = 0``) and the torque the predicted friction
+    at the motor speed command ``gear * v_ref``; ``diag`` gets its four entries.
     """
     st = build_stream(interp, 2)
     ns = st.n_state
@@ -259,10 +267,14 @@ def kernel_functions(
     x0 = ca.SX.sym("x0", 2)
     (s_int0,) = _sx_call(st.init, [x0])
     (s_ctl0,) = _sx_call(ctrl.init, [ca.reshape(th, ctrl.init.size_in(0))])
+    s_ctl0 = ca.vec(s_ctl0)
+    nf = 0 if friction is None else friction.n_state
+    if nf:
+        s_ctl0 = ca.vertcat(s_ctl0, ca.SX.zeros(nf))
     k_init = ca.Function(
         f"{prefix}_k_init",
         [th, x0],
-        [s_int0, ca.vec(s_ctl0)],
+        [s_int0, s_ctl0],
         ["theta_m", "x0"],
         ["s_int", "s_ctl"],
         {"cse": True},
@@ -283,23 +295,30 @@ def kernel_functions(
     )
     i = ca.SX.sym("i")
     org = ca.SX.sym("org", 2)
-    sc = ca.SX.sym("s_ctl", ctrl.n_state)
+    sc = ca.SX.sym("s_ctl", ctrl.n_state + nf)
     xr, v, a = _sx_call(st.sample, [S, i])
     aref = org + xr
-    s_in = ca.reshape(sc, ctrl.step.size_in(0))
+    s_in = ca.reshape(sc[: ctrl.n_state], ctrl.step.size_in(0))
     sc1, T, d = _sx_call(
         ctrl.step,
         [s_in, ca.reshape(aref, ctrl.step.size_in(1)), ca.reshape(th, ctrl.step.size_in(2))],
     )
+    sc1, T, d = ca.vec(sc1), ca.vec(T), ca.vec(d)
+    if nf:
+        z1, t_fc = _sx_call(friction.function(), [sc[ctrl.n_state :], ca.DM(list(gear)) * v])
+        sc1 = ca.vertcat(sc1, z1)
+        T = T + t_fc
+        d = ca.vertcat(d, t_fc, z1)
     k_tick = ca.Function(
         f"{prefix}_k_tick",
         [S, i, org, sc, th],
-        [ca.vec(sc1), ca.vec(T), ca.vec(d), aref, v, a],
+        [sc1, T, d, aref, v, a],
         ["s_int", "i", "org", "s_ctl", "theta_m"],
         ["s_ctl_next", "T_ref", "diag", "theta_aref", "v_ref", "a_ref"],
         {"cse": True},
     )
-    return Kernels(k_init, k_iinit, k_update, k_tick, 2 * ns, ctrl.n_state, len(ctrl.diag_names))
+    n_diag = len(ctrl.diag_names) + (0 if friction is None else len(friction.diag_names))
+    return Kernels(k_init, k_iinit, k_update, k_tick, 2 * ns, ctrl.n_state + nf, n_diag)
 
 
 @dataclass(frozen=True)
@@ -311,6 +330,7 @@ class GeneratedLibrary:
     kernels: Kernels
     config: LibraryConfig
     controller: ControllerFunctions
+    diag_names: tuple[str, ...] = ()
 
     @property
     def sil_main(self) -> Path:
@@ -349,9 +369,11 @@ def _write(path: Path, text: str, written: list[Path]) -> None:
 
 
 def generate_library(
-    ctrl: ControllerFunctions, config: LibraryConfig, directory: str | Path
+    ctrl: ControllerFunctions, config: LibraryConfig, directory: str | Path, *, friction=None
 ) -> GeneratedLibrary:
-    """Write the five C files of the library into ``directory`` (created if needed).
+    """Write the C files of the library into ``directory`` (created if needed).
+
+    ``friction``: optional :class:`servoforge.design.friction_comp.FrictionCompensation`.
 
     Existing files of the same names are overwritten; callers that write into a user's
     directory check first (the CLI's ``--out`` rule).
@@ -359,7 +381,8 @@ def generate_library(
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     p = config.prefix
-    k = kernel_functions(ctrl, config.interp, p)
+    k = kernel_functions(ctrl, config.interp, p, friction=friction, gear=config.gear)
+    diag_names = tuple(ctrl.diag_names) + (() if friction is None else friction.diag_names)
     written: list[Path] = []
     # kernels: CasADi, then float-clean / explicit truth tests
     gen = ca.CodeGenerator(
@@ -383,12 +406,21 @@ def generate_library(
     ver = servoforge_version()
     rpc_c = config.cmd_resolution
     mc = config.max_cmd_counts
-    diag_defs = "\n".join(
-        f"#define SF_DIAG_{_c_name(n)} {j}" for j, n in enumerate(ctrl.diag_names)
-    )
+    diag_defs = "\n".join(f"#define SF_DIAG_{_c_name(n)} {j}" for j, n in enumerate(diag_names))
     prov = [f" * {line}" for line in config.provenance]
     if ctrl.description:
         prov.append(f" * controller: {ctrl.description}")
+    if friction is not None:
+        for link, prm in zip(("L", "U"), friction.params, strict=True):
+            prov.append(
+                f" * LuGre friction compensation {link}: "
+                + (
+                    "none"
+                    if prm is None
+                    else ", ".join(f"{k}={v:.6g}" for k, v in prm.to_mapping().items())
+                )
+                + f" (bristle update: {friction.method})"
+            )
     prov.append(
         f" * interpolator: Tsu = {config.interp.Tsu} s, Ts = {config.interp.Ts} s, "
         f"N = {config.interp.N}, auto_rest = {config.interp.auto_rest}"
@@ -439,7 +471,7 @@ def generate_library(
         (f"{p}_ctrl.c", templates.SOURCE),
     ):
         _write(d / name, string.Template(tmpl).substitute(subs), written)
-    return GeneratedLibrary(d, tuple(written), k, config, ctrl)
+    return GeneratedLibrary(d, tuple(written), k, config, ctrl, diag_names)
 
 
 def find_compiler(name: str) -> str | None:

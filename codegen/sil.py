@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import ctypes
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,13 +91,31 @@ class _CPoint(ctypes.Structure):
     ]
 
 
+_LOADED: set[str] = set()
+
+
+def _load_fresh(so: Path) -> ctypes.CDLL:
+    """dlopen ``so``; a path loaded before in this process is copied to a new name first
+    (the dynamic loader would return the old, possibly rebuilt-over, library)."""
+    key = str(so.resolve())
+    if key in _LOADED:
+        k = 1
+        while (so.parent / f"{so.stem}.{k}{so.suffix}").exists():
+            k += 1
+        fresh = so.parent / f"{so.stem}.{k}{so.suffix}"
+        shutil.copy2(so, fresh)
+        so, key = fresh, str(fresh.resolve())
+    _LOADED.add(key)
+    return ctypes.CDLL(key)
+
+
 class CLibrary:
     """A host build (shared object) of a generated library, loaded with ctypes."""
 
     def __init__(self, so: str | Path, lib: GeneratedLibrary) -> None:
         self.lib = lib
         self.path = Path(so)
-        self._dll = ctypes.CDLL(str(self.path))
+        self._dll = _load_fresh(self.path)
         p = lib.config.prefix
         R = ctypes.c_float if lib.config.precision == "single" else ctypes.c_double
         self.real = R

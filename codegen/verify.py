@@ -121,10 +121,11 @@ def library_for(
         f"disturbance_comp={disturbance_comp})"
     )
     ctrl = ControllerFunctions.from_discrete(dc, desc)
+    fc = None
     if friction is not None and any(f is not None for f in friction):
-        from ..design.friction_comp import with_friction_compensation
+        from ..design.friction_comp import FrictionCompensation
 
-        ctrl = with_friction_compensation(ctrl, friction, TS, drive_config(ps)["torque_limit"])
+        fc = FrictionCompensation(tuple(friction), TS)
     cfg = LibraryConfig(
         interp=InterpConfig(Ts=TS),
         precision=precision,
@@ -132,7 +133,7 @@ def library_for(
         provenance=(f"parameters: {ps.name}", *provenance),
         **drive_config(ps),
     )
-    return generate_library(ctrl, cfg, directory)
+    return generate_library(ctrl, cfg, directory, friction=fc)
 
 
 def demo_move(
@@ -252,4 +253,72 @@ def sil_case(
         track_err_final=float(np.max(np.abs(runs["double"].x[-1, [2, 6]] - pts[-1]))),
         saturated_ticks=sat,
         loops=runs,
+    )
+
+
+@dataclass(frozen=True)
+class FrictionSilResult:
+    """Closed loop on a plant with LuGre motor friction, with and without compensation."""
+
+    rms_without: tuple[float, float]  # RMS of load angle - FF model's load angle [rad], L/U
+    rms_with: tuple[float, float]
+    max_without: tuple[float, float]
+    max_with: tuple[float, float]
+    double_rel: float  # C (with compensation) vs Python twin, as in :class:`SilResult`
+    loops: dict
+
+
+def sil_friction(
+    workdir: str | Path,
+    friction: tuple,
+    *,
+    ps: ParameterSet | None = None,
+    points: np.ndarray | None = None,
+    disturbance_comp: bool = False,
+    compensation: bool = True,
+    extra_ticks: int = 160,
+) -> FrictionSilResult:
+    """The nominal case on a plant whose motors have the LuGre ``friction`` ``(L, U)``; the
+    double library with and without the model-based compensation (same design otherwise)."""
+    from ..models.plant import equilibrium
+
+    ps = ps or load_preset("thesis-2link")
+    pts = demo_move() if points is None else np.asarray(points, dtype=float)
+    plant_ps = ps.replace(friction_L=friction[0], friction_U=friction[1])
+    x0, _ = equilibrium(plant_ps, tuple(pts[0]), friction="lugre")
+    ptick = plant_tick_function(plant_ps, TS, friction="lugre")
+    work = Path(workdir)
+    runs = {}
+    for name, fr in (("without", None), ("with", friction)):
+        lib = library_for(
+            ps,
+            work / f"fr-{name}",
+            friction=fr,
+            compensation=compensation,
+            disturbance_comp=disturbance_comp,
+        )
+        so = compile_library(lib, work / f"fr-{name}" / "libsf.so")
+        kw = dict(
+            rad_per_count_motor=lib.config.rad_per_count_motor,
+            rad_per_count_cmd=lib.config.cmd_resolution,
+            n_sub=lib.config.interp.n,
+            Ts=TS,
+            extra_ticks=extra_ticks,
+        )
+        runs[name] = closed_loop(CLibrary(so, lib).new(), ptick, x0, pts, **kw)
+        if name == "with":
+            runs["py"] = closed_loop(
+                ReferenceController(lib), ptick, x0, pts, replay_enc=runs[name].enc, **kw
+            )
+    err = {}
+    for name in ("without", "with"):
+        r = runs[name]
+        # model following error: load angle vs the FF model's (diag theta_aLFF, theta_aUFF)
+        e = r.x[1:, [2, 6]] - r.diag[:, :2]
+        err[name] = (tuple(np.sqrt(np.mean(e**2, axis=0))), tuple(np.max(np.abs(e), axis=0)))
+    Tc, Tp = runs["with"].torque, runs["py"].torque
+    floor = 1e-9 * float(np.max(np.abs(Tp)))
+    rel = float(np.max(np.abs(Tc - Tp) / np.maximum(np.abs(Tp), floor)))
+    return FrictionSilResult(
+        err["without"][0], err["with"][0], err["without"][1], err["with"][1], rel, runs
     )

@@ -1,0 +1,249 @@
+"""Speed of the generated library: ns per step on the host, instructions (callgrind), and the
+Cortex-M4F dynamic instruction count and cycle estimate (qemu-arm, one instruction per block).
+
+The drivers (:data:`~.templates.BENCH_MAIN`, :data:`~.templates.M4_MAIN`) are written next to
+the build, never into the library's directory.
+
+Cycle model of the Cortex-M4 (from its Technical Reference Manual, conservative where the
+timing depends on the neighbours): 1 cycle per instruction, plus 1 for a single load/store
+(``ldr``/``str``/``vldr``/``vstr`` and variants), ``N`` for a multiple transfer of ``N``
+registers (``push``/``pop``/``ldm``/``stm``/``vpush``/``vpop``/``vldm``/``vstm``), 2 for a
+taken branch (pipeline refill), 13 for ``vdiv.f32``/``vsqrt.f32`` (14 cycles), 11 for
+``sdiv``/``udiv`` (up to 12). Zero wait-state memory (code in flash with the ART accelerator,
+data in SRAM/CCM, as on an STM32F4 at 168 MHz).
+"""
+
+from __future__ import annotations
+
+import re
+import string
+import subprocess
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import templates
+from .library import CORTEX_M4_FLAGS, GeneratedLibrary, compile_library, find_compiler
+
+__all__ = [
+    "M4_CLOCK_HZ",
+    "bench_drivers",
+    "host_ns_per_step",
+    "callgrind_instructions",
+    "M4Count",
+    "m4_count",
+    "m4_sizes",
+]
+
+M4_CLOCK_HZ = 168e6
+
+
+def _start_counts(lib: GeneratedLibrary, pose=(0.5, -0.5)) -> dict:
+    cfg = lib.config
+    rpc_m, rpc_c = cfg.rad_per_count_motor, cfg.cmd_resolution
+    enc = [int(round(n * p / r)) for n, p, r in zip(cfg.gear, pose, rpc_m, strict=True)]
+    cmd = [int(round(p / r)) for p, r in zip(pose, rpc_c, strict=True)]
+    return dict(
+        prefix=cfg.prefix,
+        enc0_l=enc[0],
+        enc0_u=enc[1],
+        cmd0_l=cmd[0],
+        cmd0_u=cmd[1],
+        gear_l=int(round(cfg.gear[0])),
+        gear_u=int(round(cfg.gear[1])),
+    )
+
+
+def bench_drivers(lib: GeneratedLibrary, directory: str | Path) -> tuple[Path, Path]:
+    """Write the host and the M4 driver into ``directory``; return their paths."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    subs = _start_counts(lib)
+    host = d / f"{lib.config.prefix}_bench_main.c"
+    m4 = d / f"{lib.config.prefix}_m4_main.c"
+    host.write_text(string.Template(templates.BENCH_MAIN).substitute(subs), encoding="utf-8")
+    m4.write_text(string.Template(templates.M4_MAIN).substitute(subs), encoding="utf-8")
+    return host, m4
+
+
+def _host_exe(lib: GeneratedLibrary, workdir: Path, opt=("-O2",)) -> Path:
+    host, _ = bench_drivers(lib, workdir)
+    return compile_library(lib, workdir / "bench_host", kind="exe", opt=opt, extra_sources=[host])
+
+
+def host_ns_per_step(
+    lib: GeneratedLibrary, workdir: str | Path, n: int = 200_000, repeats: int = 5
+) -> float:
+    """Median ns per ``step`` of ``repeats`` C loops of ``n`` steps (gcc -O2)."""
+    w = Path(workdir)
+    exe = _host_exe(lib, w)
+    times = []
+    for _ in range(repeats):
+        out = subprocess.run([str(exe), str(n)], capture_output=True, text=True, check=True)
+        times.append(float(out.stdout.split()[0]))
+    return float(np.median(times))
+
+
+def callgrind_instructions(lib: GeneratedLibrary, workdir: str | Path, n: int = 2000) -> float:
+    """x86-64 instructions per ``step`` (callgrind, collected inside ``<prefix>_ctrl_step``)."""
+    if find_compiler("valgrind") is None:
+        raise RuntimeError("valgrind is not installed")
+    w = Path(workdir)
+    exe = _host_exe(lib, w)
+    out = w / "callgrind.out"
+    fn = f"{lib.config.prefix}_ctrl_step"
+    subprocess.run(
+        ["valgrind", "--tool=callgrind", f"--toggle-collect={fn}", f"--callgrind-out-file={out}",
+         str(exe), str(n)],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    text = out.read_text(encoding="utf-8", errors="replace")
+    m = re.search(r"^summary:\s+(\d+)", text, re.M) or re.search(r"^totals:\s+(\d+)", text, re.M)
+    if m is None:
+        raise RuntimeError("no instruction total in the callgrind output")
+    return int(m.group(1)) / n
+
+
+def m4_sizes(lib: GeneratedLibrary, workdir: str | Path) -> dict[str, dict[str, int]]:
+    """``.text``/``.data``/``.bss`` of the two objects of the Cortex-M4F build (-O2)."""
+    objs = compile_library(
+        lib, Path(workdir) / "m4obj", compiler="arm-none-eabi-gcc", kind="objects", opt=(),
+        extra=CORTEX_M4_FLAGS,
+    )  # fmt: skip
+    out = {}
+    for o in sorted(objs.glob("*.o")):
+        res = subprocess.run(["arm-none-eabi-size", str(o)], capture_output=True, text=True)
+        t, d, b = (int(v) for v in res.stdout.splitlines()[1].split()[:3])
+        out[o.stem] = {"text": t, "data": d, "bss": b}
+    return out
+
+
+_MULTI = re.compile(r"^(push|pop|ldm\w*|stm\w*|vpush|vpop|vldm\w*|vstm\w*)")
+_LOADSTORE = re.compile(r"^(ldr\w*|str\w*|vldr\w*|vstr\w*)")
+_BRANCH = re.compile(r"^(b|bl|blx|bx|cbz|cbnz|b\w\w|beq\.w|bne\.w|b\.w|tbb|tbh)(\.w|\.n)?$")
+
+
+def _cycles(mn: str, ops: str, taken: bool) -> int:
+    base = mn.split(".")[0] if not mn.startswith("v") else mn
+    if mn.startswith(("vdiv", "vsqrt")):
+        return 14
+    if mn.startswith(("sdiv", "udiv")):
+        return 12
+    if _MULTI.match(mn):
+        regs = ops[ops.find("{") + 1 : ops.find("}")]
+        n = 0
+        for part in regs.split(","):
+            part = part.strip()
+            if "-" in part:
+                a, b = part.split("-")
+                n += int(re.sub(r"\D", "", b)) - int(re.sub(r"\D", "", a)) + 1
+            elif part:
+                n += 1
+        return 1 + max(1, n)
+    if _LOADSTORE.match(mn):
+        return 2
+    if taken or (_BRANCH.match(base) and mn != "b"):
+        return 3 if taken else 1
+    return 1
+
+
+@dataclass(frozen=True)
+class M4Count:
+    """Dynamic count of one ``step`` on the Cortex-M4F build (average over the steps run)."""
+
+    instructions: float
+    cycles: float  # by the cycle model of the module docstring
+    budget_fraction: float  # cycles at 168 MHz / 125 us
+    float_div_sqrt: float  # vdiv/vsqrt per step
+    calls_to_libm: float  # bl to sinf/cosf/expf/... per step
+    soft_double_calls: float  # bl to __aeabi_d* per step (0 for a true single build)
+
+
+def _trace(elf: Path, log: Path) -> list[tuple[int, str, str, int]]:
+    subprocess.run(
+        ["qemu-arm", "-singlestep", "-d", "nochain,in_asm,exec", "-D", str(log), str(elf)],
+        check=True, capture_output=True, timeout=600,
+    )  # fmt: skip
+    asm: dict[int, tuple[str, str, int]] = {}
+    seq: list[int] = []
+    pat_asm = re.compile(r"^0x([0-9a-f]+):\s+([0-9a-f]+(?: [0-9a-f]+)?)\s+(\S+)\s*(.*)$")
+    pat_exe = re.compile(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/")
+    with log.open(encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            m = pat_exe.match(line)
+            if m:
+                seq.append(int(m.group(1), 16))
+                continue
+            m = pat_asm.match(line)
+            if m:
+                size = len(m.group(2).replace(" ", "")) // 2
+                asm[int(m.group(1), 16)] = (m.group(3), m.group(4), size)
+    out = []
+    for k, pc in enumerate(seq):
+        mn, ops, size = asm.get(pc, ("?", "", 2))
+        nxt = seq[k + 1] if k + 1 < len(seq) else pc + size
+        out.append((pc, mn, ops, int(nxt != pc + size)))
+    return out
+
+
+def _symbols(elf: Path) -> dict[int, str]:
+    res = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True)
+    out = {}
+    for line in res.stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 3:
+            out[int(parts[0], 16) & ~1] = parts[2]
+    return out
+
+
+def m4_count(lib: GeneratedLibrary, workdir: str | Path, steps: int = 64) -> M4Count:
+    """Run ``1`` and ``1 + steps`` ticks of the M4 build under qemu-arm (one instruction per
+    translation block) and count what one tick executes, libm included."""
+    w = Path(workdir)
+    _, m4 = bench_drivers(lib, w)
+    cc = "arm-none-eabi-gcc"
+    counts = {}
+    for k in (1, 1 + steps):
+        elf = w / f"m4_{k}.elf"
+        objs = compile_library(
+            lib, w / f"m4o_{k}", compiler=cc, kind="objects", opt=(), extra=CORTEX_M4_FLAGS
+        )
+        o_main = w / f"m4o_{k}" / "main.o"
+        subprocess.run(
+            [cc, *CORTEX_M4_FLAGS, "-std=c99", "-Wall", "-Wextra", "-Werror", "-I",
+             str(lib.directory), f"-DSF_BENCH_STEPS={k}", "-c", str(m4), "-o", str(o_main)],
+            check=True, capture_output=True, text=True,
+        )  # fmt: skip
+        subprocess.run(
+            [cc, *CORTEX_M4_FLAGS, "-nostartfiles", "-static", str(o_main),
+             *[str(p) for p in sorted(objs.glob("sf*.o"))], "-lm", "-lc", "-lgcc", "-o",
+             str(elf)],
+            check=True, capture_output=True, text=True,
+        )  # fmt: skip
+        tr = _trace(elf, w / f"m4_{k}.log")
+        syms = _symbols(elf)
+        cyc = sum(_cycles(mn, ops, bool(t)) for _, mn, ops, t in tr)
+        hist = Counter()
+        for pc, mn, _ops, _t in tr:
+            if mn.startswith(("vdiv", "vsqrt")):
+                hist["divsqrt"] += 1
+            name = syms.get(pc)
+            if name:
+                if name.startswith("__aeabi_d") or name in ("__adddf3", "__muldf3", "__divdf3"):
+                    hist["softdouble"] += 1
+                if re.fullmatch(r"(sin|cos|exp|log|sqrt|atan2|pow|tan|fabs|fmax|fmin)f?", name):
+                    hist["libm"] += 1
+        counts[k] = (len(tr), cyc, hist)
+    (n1, c1, h1), (n2, c2, h2) = counts[1], counts[1 + steps]
+    ins = (n2 - n1) / steps
+    cyc = (c2 - c1) / steps
+    return M4Count(
+        instructions=ins,
+        cycles=cyc,
+        budget_fraction=cyc / M4_CLOCK_HZ / lib.config.interp.Ts,
+        float_div_sqrt=(h2["divsqrt"] - h1["divsqrt"]) / steps,
+        calls_to_libm=(h2["libm"] - h1["libm"]) / steps,
+        soft_double_calls=(h2["softdouble"] - h1["softdouble"]) / steps,
+    )

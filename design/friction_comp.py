@@ -1,0 +1,135 @@
+"""Model-based LuGre friction compensation for the servo-rate controller (thesis future work).
+
+Feed-forward of the friction the identified LuGre model (Eqs. 4.4-4.6, 4.33;
+:func:`servoforge.models.friction.lugre_expr`) predicts at the commanded motor speed
+``v = N theta_aref'`` (the interpolator's velocity command, not a difference of measured
+angles), added to the controller's torque on each motor.
+
+The bristle state needs a discrete update that stays stable at the servo period for any
+stiffness. With ``v`` held over a tick (zero-order hold) and ``sigma_0`` frozen at the tick's
+start, LuGre's bristle equation is *linear* in ``z``::
+
+    dz/dt = b - a z,   b = v,   a = |v| sigma_0(z_k) / S(v) >= 0
+
+(``a`` and ``b`` are taken from the model expression itself: ``b`` its value at ``z = 0``,
+``a`` minus its derivative in ``z``). Its exact solution over ``Ts`` is::
+
+    z_{k+1} = z_k exp(-a Ts) + b Ts phi(a Ts),   phi(x) = (1 - exp(-x)) / x
+
+whose multiplier ``exp(-a Ts)`` lies in ``(0, 1]`` for every ``a``: unconditionally stable,
+and exact for a constant ``sigma_0`` (Table 4.1). For a deflection-dependent ``sigma_0(z)``
+(Eq. 4.33) the step is taken twice, the second time with ``sigma_0`` at the midpoint of the
+first (a predictor-corrector of the same exact form, still a multiplier in ``(0, 1]``).
+Explicit Euler (``method="euler"``, kept to show the point) multiplies by ``1 - a Ts``,
+unstable once ``a Ts > 2``: for Table 4.1's ``sigma_0 = 1e5`` N m/rad that is any speed
+above ``2 S(v) / (sigma_0 Ts)`` = 0.16 rad/s.
+The friction torque is the model's ``T_fr`` at the updated state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..models.friction import FRICTION_P, friction_vector, lugre_expr, sigma0_expr
+from ..models.params import LuGreParams
+
+__all__ = ["FrictionCompensation", "bristle_update_expr", "friction_comp_function"]
+
+_K1, _K2 = FRICTION_P.index("k1"), FRICTION_P.index("k2")
+
+
+def _exact_step(z, z_sigma, v, p, Ts: float):
+    """Exact solution over ``Ts`` of the bristle equation with sigma_0 frozen at
+    ``sigma0(z_sigma)`` (linear in z): ``z exp(-a Ts) + b Ts phi(a Ts)``."""
+    # the same parameter vector with k1 = sigma0(z_sigma), k2 = 0: sigma_0 constant
+    pf = ca.vertcat(p[:_K1], sigma0_expr(z_sigma, p), 0, p[_K2 + 1 :])
+    zeta = ca.SX.sym("zeta")
+    dz_lin, _ = lugre_expr(zeta, v, pf)
+    a = ca.substitute(-ca.jacobian(dz_lin, zeta), zeta, 0)  # affine: slope independent of zeta
+    b = ca.substitute(dz_lin, zeta, 0)
+    x = a * Ts
+    small = x < 1e-4
+    x_safe = ca.if_else(small, 1, x)
+    phi = ca.if_else(small, 1 - x / 2 + x * x / 6, (1 - ca.exp(-x_safe)) / x_safe)
+    return z * ca.exp(-x) + b * Ts * phi
+
+
+def bristle_update_expr(z, v, p, Ts: float, method: str = "exact"):
+    """One tick of the bristle state: returns ``(z_next, T_fr(z_next, v))`` as SX.
+
+    ``p`` is a friction vector (:data:`~servoforge.models.friction.FRICTION_P` layout);
+    ``method`` ``"exact"`` (see the module docstring) or ``"euler"``.
+    """
+    if method not in ("exact", "euler"):
+        raise ValueError(f"method must be 'exact' or 'euler', got {method!r}")
+    p = ca.SX(ca.DM(p)) if not isinstance(p, ca.SX) else p
+    if method == "euler":
+        dz, _ = lugre_expr(z, v, p)
+        z1 = z + Ts * dz
+    else:
+        z1 = _exact_step(z, z, v, p, Ts)  # sigma_0 at z_k
+        z1 = _exact_step(z, (z + z1) / 2, v, p, Ts)  # corrected: sigma_0 at the midpoint
+    _, t_fr = lugre_expr(z1, v, p)
+    return z1, t_fr
+
+
+@dataclass(frozen=True)
+class FrictionCompensation:
+    """LuGre friction feed-forward on the two motors (``None``: no compensation on that one).
+
+    Attributes
+    ----------
+    params
+        ``(L, U)`` identified :class:`~servoforge.models.params.LuGreParams` (motor side).
+    Ts
+        Servo period [s].
+    method
+        Bristle update, ``"exact"`` (default) or ``"euler"`` (to show its instability).
+    """
+
+    params: tuple[LuGreParams | None, LuGreParams | None]
+    Ts: float = 125e-6
+    method: str = "exact"
+
+    @property
+    def n_state(self) -> int:
+        return 2
+
+    @property
+    def diag_names(self) -> tuple[str, ...]:
+        return ("T_frL_comp", "T_frU_comp", "z_L", "z_U")
+
+    def function(self) -> ca.Function:
+        """``friction_comp(z[2], v_m[2]) -> (z_next[2], T_comp[2])``: one tick for both motors
+        (``v_m`` motor speed commands [rad/s], ``T_comp`` the predicted friction [N m])."""
+        return friction_comp_function(self.params, self.Ts, self.method)
+
+
+def friction_comp_function(
+    params: Sequence[LuGreParams | None], Ts: float, method: str = "exact"
+) -> ca.Function:
+    """See :meth:`FrictionCompensation.function`."""
+    z = ca.SX.sym("z", 2)
+    v = ca.SX.sym("v_m", 2)
+    zn, tc = [], []
+    for i, prm in enumerate(params):
+        if prm is None:
+            zn.append(ca.SX(0))
+            tc.append(ca.SX(0))
+            continue
+        if not isinstance(prm, LuGreParams):
+            raise TypeError("friction compensation needs LuGre parameters ([friction] section)")
+        z1, t = bristle_update_expr(z[i], v[i], np.asarray(friction_vector(prm)), Ts, method)
+        zn.append(z1)
+        tc.append(t)
+    return ca.Function(
+        "friction_comp",
+        [z, v],
+        [ca.vertcat(*zn), ca.vertcat(*tc)],
+        ["z", "v_m"],
+        ["z_next", "T_comp"],
+    )
