@@ -1,0 +1,127 @@
+"""``servoforge codegen``: the servo-rate controller as a C library, built and verified."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..models.errors import InputError
+from ..models.outdir import result_dir
+from ..models.params import LuGreParams
+from ..models.paramset import ParameterSet, load_parameter_file
+from ._common import add_param_args, load_params, output_dir
+
+NAME = "codegen"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``codegen`` subcommand."""
+    p = sub.add_parser(
+        NAME,
+        help="generate the servo-rate controller (interpolator + MFC) as a C library",
+        description="Design the MFC for a parameter set, generate interpolator + controller "
+        "(+ optional LuGre friction compensation) as a static, re-entrant C99 library "
+        "(CasADi kernels + API layer), compile it strictly, verify it in closed loop with "
+        "the nonlinear plant against the Python design, time it, and write the C files, a "
+        "README for the firmware engineer, a Makefile, a CMake snippet and the verification "
+        "report to --out.",
+    )
+    add_param_args(p, "thesis-2link")
+    p.add_argument(
+        "--friction-L",
+        type=Path,
+        help="LuGre parameter file ([friction] section) of motor L: adds friction compensation",
+    )
+    p.add_argument("--friction-U", type=Path, help="the same for motor U")
+    p.add_argument(
+        "--precision",
+        choices=("single", "double"),
+        default=None,
+        help="sf_real = float or double (default: double for host, single for cortex-m4)",
+    )
+    p.add_argument("--target", choices=("host", "cortex-m4"), default="host")
+    p.add_argument(
+        "--safe-action",
+        choices=("zero", "hold"),
+        default="zero",
+        help="output on a fault: zero torque, or hold the last torque with a brake request",
+    )
+    p.add_argument("--no-verify", action="store_true", help="skip the SIL verification")
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output directory; a rerun replaces only the files servoforge wrote there",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+
+
+def load_friction(path: Path | None, option: str) -> LuGreParams | None:
+    """The ``[friction]`` LuGre section of a parameter file (or None)."""
+    if path is None:
+        return None
+    ps = load_parameter_file(path)
+    sec = ps.get("friction")
+    if not isinstance(sec, LuGreParams):
+        raise InputError(
+            "the file has no LuGre [friction] section (sigma0 or k1..k3, sigma1, Tc, Ts, "
+            "sigma2, vs)",
+            path=path,
+            field=f"{option} friction",
+            hint="give an identified parameter file (servoforge identify writes params.toml) "
+            "or a preset file such as axis-b.toml",
+        )
+    return sec
+
+
+def check_drive(ps: ParameterSet) -> None:
+    """The torque limits and encoders the library needs are in the parameter set."""
+    for link in ("L", "U"):
+        drv = ps.get(f"drive_{link}")
+        if drv is None or getattr(drv, "counts_per_rev", None) is None:
+            raise InputError(
+                "the controller library needs the motor torque limit and encoder resolution",
+                path=ps.path or ps.name,
+                field=f"drive_{link}",
+                hint=f"add [drive_{link}] with T_max [N m] and counts_per_rev",
+            )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Generate, verify and write the package."""
+    from ..codegen.package import build_package
+
+    output_dir(args.out, "--out")
+    ps = load_params(args)
+    check_drive(ps)
+    fr = (
+        load_friction(args.friction_L, "--friction-L"),
+        load_friction(args.friction_U, "--friction-U"),
+    )
+    precision = args.precision or ("single" if args.target == "cortex-m4" else "double")
+    prov = [f"target: {args.target}", f"safe action: {args.safe_action}"]
+    for opt, path in (("--friction-L", args.friction_L), ("--friction-U", args.friction_U)):
+        if path is not None:
+            prov.append(f"{opt}: {path}")
+
+    def progress(msg: str) -> None:
+        if not args.quiet:
+            print(f"  ... {msg}", file=sys.stderr, flush=True)
+
+    with result_dir(args.out, option="--out") as tmp:
+        res = build_package(
+            ps,
+            tmp,
+            precision=precision,
+            target=args.target,
+            friction=fr if any(f is not None for f in fr) else None,
+            safe_action=args.safe_action,
+            provenance=tuple(prov),
+            verify=not args.no_verify,
+            progress=progress,
+        )
+    print("\n".join(res.summary))
+    print(f"wrote {args.out}/: " + ", ".join(res.files))
+    return 0
