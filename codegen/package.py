@@ -58,8 +58,8 @@ def _plot(res, path: Path, title: str) -> None:
         ax[0].plot(t, d.torque[:, k], c, label=f"T_ref{lab} C double")
         ax[0].plot(t, pyd.torque[:, k], "k:", lw=1)
         ax[1].semilogy(
-            t, np.abs(s.torque[:, k] - res.loops["py-single"].torque[:, k]) + 1e-12, c, lw=0.8,
-            label=f"{lab}: |C single - Python| on the single run",
+            t, np.abs(s.torque[:, k] - d.torque[:, k]) + 1e-12, c, lw=0.8,
+            label=f"{lab}: |single loop - double loop|",
         )  # fmt: skip
         ax[1].semilogy(t, np.abs(d.torque[:, k] - pyd.torque[:, k]) + 1e-18, c + "--", lw=0.8,
                        label=f"{lab}: |C double - Python| (+1e-18: 0 shows at 1e-18)")  # fmt: skip

@@ -344,18 +344,25 @@ class ReferenceController:
 
 
 def plant_tick_function(ps, Ts: float, *, substeps: int = 4, friction: str | None = None):
-    """``tick(x, u) -> x_next``: the nonlinear plant over one servo period with the torque
-    held (zero-order hold), by ``substeps`` classical RK4 steps, as a CasADi Function."""
+    """``tick(x, u, T_ext) -> x_next``: the nonlinear plant over one servo period with the
+    motor torques ``u`` held (zero-order hold) and external load torques ``T_ext`` on the
+    links (entering as ``M(theta_a)^-1 T_ext`` in the load accelerations), by ``substeps``
+    classical RK4 steps, as a CasADi Function."""
+    from ..models.arm import arm_functions
     from ..models.plant import plant_args, plant_function
 
     f = plant_function(friction)
     x = ca.SX.sym("x", f.size1_in(0))
     u = ca.SX.sym("u", 2)
+    T_ext = ca.SX.sym("T_ext", 2)
     args = [ca.DM(a) for a in plant_args(ps, friction)]
     h = Ts / substeps
+    e = ca.DM.zeros(f.size1_in(0), 2)
+    e[3, 0] = e[7, 1] = 1  # load-acceleration rows
 
     def rhs(z):
-        return f(z, u, *args)
+        acc = ca.solve(arm_functions()["M"](ca.vertcat(z[2], z[6]), args[0]), T_ext)
+        return f(z, u, *args) + ca.mtimes(e, acc)
 
     z = x
     for _ in range(substeps):
@@ -364,7 +371,7 @@ def plant_tick_function(ps, Ts: float, *, substeps: int = 4, friction: str | Non
         k3 = rhs(z + h / 2 * k2)
         k4 = rhs(z + h * k3)
         z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("plant_tick", [x, u], [z], ["x", "u"], ["x_next"])
+    return ca.Function("plant_tick", [x, u, T_ext], [z], ["x", "u", "T_ext"], ["x_next"])
 
 
 @dataclass(frozen=True)
@@ -404,6 +411,9 @@ def closed_loop(
     Ts: float,
     extra_ticks: int = 0,
     replay_enc: np.ndarray | None = None,
+    delay: int = 0,
+    u0=(0.0, 0.0),
+    T_ext=None,
 ) -> LoopResult:
     """Run ``ctrl`` (a :class:`CInstance` or :class:`ReferenceController`) in closed loop.
 
@@ -411,7 +421,9 @@ def closed_loop(
     point given to ``init``; point ``k`` is passed with tick ``(k - 1) n_sub``, the last one
     flagged ``end``); motor angles are quantized to encoder counts. With ``replay_enc`` the
     plant is not run: the given counts are fed instead (to evaluate a twin on exactly the
-    measurements another run saw).
+    measurements another run saw). ``delay = 1``: the torque of tick ``k`` is applied during
+    tick ``k + 1`` (a computation delay; ``u0`` during the first tick). ``T_ext(t) -> (2,)``
+    external load torques [N m].
     """
     rpc_m = np.asarray(rad_per_count_motor, dtype=float)
     rpc_c = np.asarray(rad_per_count_cmd, dtype=float)
@@ -424,6 +436,7 @@ def closed_loop(
     def enc_of(xv):
         return wrap_int32(np.round(np.array([xv[0], xv[4]]) / rpc_m))
 
+    u_prev = np.asarray(u0, dtype=float)
     enc0 = enc_of(x) if replay_enc is None else replay_enc[0]
     # the start: init sees the same counts as the first tick
     ctrl.init(enc0, cnt[0])
@@ -445,8 +458,11 @@ def closed_loop(
         rec["fl"].append(o.flags)
         rec["fa"].append(o.faults)
         if replay_enc is None:
-            x = np.array(plant_tick(x, o.torque)).ravel()
+            u = o.torque if delay == 0 else u_prev
+            te = np.zeros(2) if T_ext is None else np.asarray(T_ext(m * Ts), dtype=float)
+            x = np.array(plant_tick(x, u, te)).ravel()
             xs.append(x.copy())
+        u_prev = o.torque
     return LoopResult(
         np.arange(ticks) * Ts,
         np.array(rec["enc"]),

@@ -7,15 +7,16 @@ design, its discrete controller, the drive sections' torque limits and encoders)
 1. the double C build in the loop;
 2. the Python twin (:class:`~.sil.ReferenceController`, Python kernel Functions) replayed on
    exactly the encoder counts the C build saw: the torques must agree tick by tick;
-3. the single C build in its own closed loop, and the Python twin replayed on *its*
-   measurements (the single build's own arithmetic error), and its load angles against the
-   double loop's.
+3. the single C build in its own closed loop: its torques and load angles against the double
+   loop's (a double twin replayed on the single loop's measurements would run open loop, its
+   observers' integrators drifting, so that is not a measure of the single arithmetic).
 
-The cases (:data:`SEC35_CASES`) are the thesis's: nominal, without the compensation, the
-plant's spring constants +20 %, and the 5 % load-inertia error with Table 3.5's gains. The
-command is a spot-welding-sized move (quintic, 0.1 rad on each link in 0.25 s from
-:data:`servoforge.design.mfc.DEFAULT_POSE`, then held), interpolated by the library itself
-from 2 ms points.
+The cases (:data:`SEC35_CASES`) are those of :mod:`servoforge.design.mfc_sim` (same names,
+same plant errors, same command): nominal, without the decoupling compensation, a step load
+disturbance, the plant's spring constants +20 %, the masses +5 % with Table 3.5's gains. The
+command is mfc_sim's spot-welding line (40 mm of the tip in 0.4 s), given to the library as
+its 2 ms joint points (which the interpolator passes exactly), started from the controller's
+own estimate of the load angles, with the one-tick computation delay of the controller.
 """
 
 from __future__ import annotations
@@ -43,7 +44,10 @@ __all__ = [
     "SilResult",
     "drive_config",
     "library_for",
-    "demo_move",
+    "weld_points",
+    "sil_friction",
+    "FrictionSilResult",
+    "TABLE_HEADER",
     "sil_case",
 ]
 
@@ -52,10 +56,12 @@ TS = 125e-6
 
 @dataclass(frozen=True)
 class SilCase:
-    """One closed-loop verification case.
+    """One closed-loop verification case (named as in :data:`servoforge.design.mfc_sim.CASES`).
 
-    ``preset``: the design's parameters; ``compensation``: the MFC's decoupling compensation;
-    ``plant_Kc_factor``/``plant_mU_factor``: how the simulated plant differs from the design.
+    ``preset``: the design's parameters; ``compensation``/``disturbance_comp``: the MFC's
+    switches; ``plant_Kc_factor``/``plant_mass_factor``: how the simulated plant differs from
+    the design; ``dist_fraction``: step load torque from ``t_dist`` (fraction of each link's
+    gravity torque at the end pose, against its sign).
     """
 
     name: str
@@ -63,19 +69,22 @@ class SilCase:
     compensation: bool = True
     disturbance_comp: bool = True
     plant_Kc_factor: float = 1.0
-    plant_mU_factor: float = 1.0
+    plant_mass_factor: float = 1.0
+    dist_fraction: float = 0.0
+    t_dist: float = 0.5
     title: str = ""
 
 
 SEC35_CASES: tuple[SilCase, ...] = (
     SilCase("nominal", title="no parameter error (Figs. 3.8-3.9)"),
-    SilCase("no-compensation", compensation=False, title="without T_refCFF"),
-    SilCase("spring+20%", plant_Kc_factor=1.2, title="K_c of the plant +20 % (Figs. 3.12-3.13)"),
+    SilCase("uncompensated", compensation=False, title="without T_refCFF"),
+    SilCase("disturbance", dist_fraction=0.10, title="step load torque (Figs. 3.10-3.11)"),
+    SilCase("spring-error", plant_Kc_factor=1.2, title="K_c of the plant +20 % (Figs. 3.12-3.13)"),
     SilCase(
-        "inertia+5%",
+        "inertia-error",
         preset="thesis-2link-inertia",
-        plant_mU_factor=1.05,
-        title="m_U of the plant +5 %, Table 3.5 gains (Figs. 3.14-3.15)",
+        plant_mass_factor=1.05,
+        title="masses of the plant +5 %, Table 3.5 gains (Figs. 3.14-3.15)",
     ),
 )
 
@@ -106,6 +115,7 @@ def library_for(
     safe_action: str = "zero",
     provenance: tuple[str, ...] = (),
     friction: tuple | None = None,
+    delay: int = 1,
 ) -> GeneratedLibrary:
     """Design the MFC for ``ps`` and generate its library in ``directory``.
 
@@ -115,10 +125,10 @@ def library_for(
     from ..design.mfc import design_mfc, discrete_controller
 
     d = design_mfc(ps, compensation=compensation, disturbance_comp=disturbance_comp)
-    dc = discrete_controller(d, TS)
+    dc = discrete_controller(d, TS, delay=delay)
     desc = (
         f"MFC of {ps.name} (inertia={d.inertia}, compensation={compensation}, "
-        f"disturbance_comp={disturbance_comp})"
+        f"disturbance_comp={disturbance_comp}, computation delay {delay} tick)"
     )
     ctrl = ControllerFunctions.from_discrete(dc, desc)
     fc = None
@@ -136,17 +146,61 @@ def library_for(
     return generate_library(ctrl, cfg, directory, friction=fc)
 
 
-def demo_move(
-    pose=None, delta=(0.1, 0.1), T_move: float = 0.25, T_hold: float = 0.15
-) -> np.ndarray:
-    """2 ms points of a quintic point-to-point move from ``pose`` by ``delta`` [rad], held."""
-    from ..design.mfc import DEFAULT_POSE
+def weld_points(ps: ParameterSet, duration: float = 0.6) -> np.ndarray:
+    """The 2 ms joint points of mfc_sim's spot-welding line (held to ``duration``).
 
-    p0 = np.array(DEFAULT_POSE if pose is None else pose, dtype=float)
-    K = int(round((T_move + T_hold) / 2e-3)) + 1
-    s = np.clip(np.arange(K) * 2e-3 / T_move, 0, 1)
-    sh = 10 * s**3 - 15 * s**4 + 6 * s**5
-    return p0[None, :] + sh[:, None] * np.asarray(delta, dtype=float)[None, :]
+    Taken from :func:`servoforge.design.mfc_sim.spot_weld_command`'s interpolated output at
+    the samples where it passes its points (``(j + 2) n``, exact by construction).
+    """
+    from ..design.mfc_sim import spot_weld_command
+
+    cmd = spot_weld_command(ps, duration=duration + 0.02)
+    n = InterpConfig().n
+    K = int(round(duration / 2e-3)) + 1
+    idx = [0] + [(j + 2) * n for j in range(1, K)]
+    return cmd.theta[idx]
+
+
+def _plant_params(ps: ParameterSet, case: SilCase) -> ParameterSet:
+    new = {}
+    if case.plant_Kc_factor != 1.0:
+        for link in ("L", "U"):
+            j = ps.joint(link)
+            new[f"joint_{link}"] = replace(j, K_c=j.K_c * case.plant_Kc_factor)
+    if case.plant_mass_factor != 1.0:
+        a, f = ps.arm, case.plant_mass_factor
+        new["arm"] = replace(a, m_L=f * a.m_L, m_U=f * a.m_U, I_L=f * a.I_L, I_U=f * a.I_U)
+    return ps.replace(**new) if new else ps
+
+
+def _loop_setup(lib: GeneratedLibrary, plant_ps: ParameterSet, pts: np.ndarray, case=None):
+    """Plant start, planned points (from the controller's estimate) and the loop options."""
+    from ..models.arm import arm_functions, arm_vector
+    from ..models.plant import equilibrium
+
+    fric = "lugre" if "friction_L" in plant_ps else None
+    x0, u0 = equilibrium(plant_ps, tuple(pts[0]), friction=fric)
+    rpc = np.array(lib.config.rad_per_count_motor)
+    th0 = np.round(np.array([x0[0], x0[4]]) / rpc) * rpc
+    s0 = np.array(lib.controller.init(th0)).ravel()
+    # the robot plans from where its model says the load is (as mfc_sim does)
+    pts = pts + (s0[[2, 6]] - pts[0])[None, :]
+    T_ext = None
+    if case is not None and case.dist_fraction:
+        G = np.array(arm_functions()["G"](list(pts[-1]), arm_vector(plant_ps.arm))).ravel()
+        step = -case.dist_fraction * np.abs(G)
+        t_dist = case.t_dist
+        T_ext = lambda t: step if t >= t_dist else np.zeros(2)  # noqa: E731
+    kw = dict(
+        rad_per_count_motor=lib.config.rad_per_count_motor,
+        rad_per_count_cmd=lib.config.cmd_resolution,
+        n_sub=lib.config.interp.n,
+        Ts=TS,
+        delay=1,
+        u0=u0,
+        T_ext=T_ext,
+    )
+    return x0, pts, kw
 
 
 @dataclass(frozen=True)
@@ -158,10 +212,10 @@ class SilResult:
     T_max: float  # max |T| of the double run [N m]
     double_rel: float  # max |T_C - T_py| / max(|T_py|, 1e-9 max|T_py|), double build
     double_abs: float  # [N m]
-    single_abs: float  # max |T_C,single - T_py| on the single run's own measurements [N m]
+    single_abs: float  # max |T single loop - T double loop| [N m]
     single_rel_of_max: float  # single_abs / max|T|
     load_angle_diff: float  # max |theta_a single loop - theta_a double loop| [rad]
-    track_err_final: float  # max |theta_a - point| at the end of the double run [rad]
+    track_err_final: float  # max |theta_a - last point| at the end of the double run [rad]
     saturated_ticks: int  # ticks with a saturated torque in the double run
     loops: dict
 
@@ -175,21 +229,10 @@ class SilResult:
 
 TABLE_HEADER = (
     "| case | ticks | max abs(T) [N m] | double: rel. diff C vs Python "
-    "| single: abs(T) error [N m] | "
+    "| single vs double loop: max abs(dT) [N m] | "
     "single vs double load angle [rad] | final tracking error [rad] | saturated ticks |\n"
     "|---|---|---|---|---|---|---|---|"
 )
-
-
-def _plant_params(ps: ParameterSet, case: SilCase) -> ParameterSet:
-    new = {}
-    if case.plant_Kc_factor != 1.0:
-        for link in ("L", "U"):
-            j = ps.joint(link)
-            new[f"joint_{link}"] = replace(j, K_c=j.K_c * case.plant_Kc_factor)
-    if case.plant_mU_factor != 1.0:
-        new["arm"] = replace(ps.arm, m_U=ps.arm.m_U * case.plant_mU_factor)
-    return ps.replace(**new) if new else ps
 
 
 def sil_case(
@@ -198,20 +241,19 @@ def sil_case(
     *,
     points: np.ndarray | None = None,
     ps: ParameterSet | None = None,
-    extra_ticks: int = 160,
+    duration: float = 0.6,
 ) -> SilResult:
     """Run one case (double C + Python twin + single C) and measure the agreement."""
-    from ..models.plant import equilibrium
-
     ps = ps or load_preset(case.preset)
     work = Path(workdir)
-    pts = demo_move() if points is None else np.asarray(points, dtype=float)
+    if case.dist_fraction:
+        duration = max(duration, case.t_dist + 0.2)
+    pts0 = weld_points(ps, duration) if points is None else np.asarray(points, dtype=float)
     plant_ps = _plant_params(ps, case)
-    x0, _ = equilibrium(plant_ps, tuple(pts[0]))
     ptick = plant_tick_function(plant_ps, TS)
     runs, libs = {}, {}
     for prec in ("double", "single"):
-        d = work / f"{case.name}-{prec}".replace("%", "pct").replace("+", "p")
+        d = work / f"{case.name}-{prec}"
         lib = library_for(
             ps,
             d,
@@ -221,26 +263,24 @@ def sil_case(
         )
         so = compile_library(lib, d / f"lib{lib.config.prefix}.so")
         libs[prec] = lib
-        inst = CLibrary(so, lib).new()
-        kw = dict(
-            rad_per_count_motor=lib.config.rad_per_count_motor,
-            rad_per_count_cmd=lib.config.cmd_resolution,
-            n_sub=lib.config.interp.n,
-            Ts=TS,
-            extra_ticks=extra_ticks,
-        )
-        runs[prec] = closed_loop(inst, ptick, x0, pts, **kw)
-        runs[f"py-{prec}"] = closed_loop(
-            ReferenceController(lib), ptick, x0, pts, replay_enc=runs[prec].enc, **kw
-        )
+        x0, pts, kw = _loop_setup(lib, plant_ps, pts0, case)
+        runs[prec] = closed_loop(CLibrary(so, lib).new(), ptick, x0, pts, **kw)
+        if prec == "double":
+            runs["py-double"] = closed_loop(
+                ReferenceController(lib), ptick, x0, pts, replay_enc=runs[prec].enc, **kw
+            )
+        runs[f"points-{prec}"] = pts
     Tc, Tp = runs["double"].torque, runs["py-double"].torque
     Tmax = float(np.max(np.abs(Tp)))
     floor = max(1e-9 * Tmax, np.finfo(float).tiny)
     dabs = np.abs(Tc - Tp)
-    s_abs = float(np.max(np.abs(runs["single"].torque - runs["py-single"].torque)))
+    # single: its own closed loop against the double loop (a replay of the single loop's
+    # measurements into a double twin is an open loop: its integrators would drift)
+    s_abs = float(np.max(np.abs(runs["single"].torque - Tc)))
     la = np.max(np.abs(runs["single"].x[:, [2, 6]] - runs["double"].x[:, [2, 6]]))
     lim = np.array(libs["double"].config.torque_limit)
     sat = int(np.sum(np.any(np.abs(Tc) >= lim * (1 - 1e-12), axis=1)))  # inside or outside
+    final = runs["points-double"][-1]
     return SilResult(
         case=case,
         ticks=len(Tc),
@@ -250,7 +290,7 @@ def sil_case(
         single_abs=s_abs,
         single_rel_of_max=s_abs / Tmax if Tmax > 0 else 0.0,
         load_angle_diff=float(la),
-        track_err_final=float(np.max(np.abs(runs["double"].x[-1, [2, 6]] - pts[-1]))),
+        track_err_final=float(np.max(np.abs(runs["double"].x[-1, [2, 6]] - final))),
         saturated_ticks=sat,
         loops=runs,
     )
@@ -273,38 +313,24 @@ def sil_friction(
     friction: tuple,
     *,
     ps: ParameterSet | None = None,
-    points: np.ndarray | None = None,
-    disturbance_comp: bool = False,
-    compensation: bool = True,
-    extra_ticks: int = 160,
+    duration: float = 0.6,
 ) -> FrictionSilResult:
     """The nominal case on a plant whose motors have the LuGre ``friction`` ``(L, U)``; the
     double library with and without the model-based compensation (same design otherwise)."""
-    from ..models.plant import equilibrium
-
     ps = ps or load_preset("thesis-2link")
-    pts = demo_move() if points is None else np.asarray(points, dtype=float)
-    plant_ps = ps.replace(friction_L=friction[0], friction_U=friction[1])
-    x0, _ = equilibrium(plant_ps, tuple(pts[0]), friction="lugre")
+    pts0 = weld_points(ps, duration)
+    plant_ps = ps.replace(
+        **{f"friction_{k}": f for k, f in zip("LU", friction, strict=True) if f is not None}
+    )
+    if "friction_L" not in plant_ps or "friction_U" not in plant_ps:
+        raise ValueError("the friction plant needs LuGre parameters on both motors")
     ptick = plant_tick_function(plant_ps, TS, friction="lugre")
     work = Path(workdir)
     runs = {}
     for name, fr in (("without", None), ("with", friction)):
-        lib = library_for(
-            ps,
-            work / f"fr-{name}",
-            friction=fr,
-            compensation=compensation,
-            disturbance_comp=disturbance_comp,
-        )
+        lib = library_for(ps, work / f"fr-{name}", friction=fr)
         so = compile_library(lib, work / f"fr-{name}" / "libsf.so")
-        kw = dict(
-            rad_per_count_motor=lib.config.rad_per_count_motor,
-            rad_per_count_cmd=lib.config.cmd_resolution,
-            n_sub=lib.config.interp.n,
-            Ts=TS,
-            extra_ticks=extra_ticks,
-        )
+        x0, pts, kw = _loop_setup(lib, plant_ps, pts0)
         runs[name] = closed_loop(CLibrary(so, lib).new(), ptick, x0, pts, **kw)
         if name == "with":
             runs["py"] = closed_loop(
