@@ -46,6 +46,7 @@ __all__ = [
     "GeneratedLibrary",
     "STRICT_API_FLAGS",
     "KERNEL_EXTRA_FLAGS",
+    "SINGLE_KERNEL_FLAGS",
     "CORTEX_M4_FLAGS",
     "kernel_functions",
     "generate_library",
@@ -67,6 +68,11 @@ STRICT_API_FLAGS: tuple[str, ...] = (
 )
 #: Added for the CasADi kernels only: their fixed signature f(arg, res, iw, w, mem).
 KERNEL_EXTRA_FLAGS: tuple[str, ...] = ("-Wno-unused-parameter",)
+#: Added for the single-precision kernels: a division by a constant becomes a multiplication
+#: by its (compile-time) reciprocal, <= 1 ulp different; the M4F's vdiv.f32 takes 14 cycles
+#: (65 per step of the thesis MFC otherwise: 23 % instead of 27 % of the tick). IEEE
+#: semantics otherwise (NaN/Inf kept). The double build divides exactly.
+SINGLE_KERNEL_FLAGS: tuple[str, ...] = ("-freciprocal-math",)
 #: Cortex-M4F with its single-precision FPU (STM32F4 class, 168 MHz).
 CORTEX_M4_FLAGS: tuple[str, ...] = (
     "-mcpu=cortex-m4",
@@ -500,7 +506,8 @@ def compile_library(
     extra_sources: Sequence[str | Path] = (),
 ) -> Path:
     """Compile the library with :data:`STRICT_API_FLAGS` (kernels: plus
-    :data:`KERNEL_EXTRA_FLAGS`) into ``output``.
+    :data:`KERNEL_EXTRA_FLAGS`, and :data:`SINGLE_KERNEL_FLAGS` in single precision) into
+    ``output``.
 
     ``kind``: ``"shared"`` (``-fPIC -shared``, for ctypes), ``"objects"`` (two ``.o`` files
     next to ``output``; returns the directory) or ``"exe"`` (with ``extra_sources`` holding a
@@ -510,15 +517,16 @@ def compile_library(
     out = Path(output)
     api_c, ker_c = lib.sources
     inc = ["-I", str(lib.directory)]
+    kflags = KERNEL_EXTRA_FLAGS + (SINGLE_KERNEL_FLAGS if lib.config.precision == "single" else ())
     if kind == "objects":
         out.mkdir(parents=True, exist_ok=True)
-        for src, fl in ((api_c, ()), (ker_c, KERNEL_EXTRA_FLAGS)):
+        for src, fl in ((api_c, ()), (ker_c, kflags)):
             obj = out / (src.stem + ".o")
             _run([cc, *STRICT_API_FLAGS, *fl, *opt, *extra, *inc, "-c", str(src), "-o", str(obj)])
         return out
     objs = []
     pic = ["-fPIC"] if kind == "shared" else []
-    for src, fl in ((api_c, ()), (ker_c, KERNEL_EXTRA_FLAGS)):
+    for src, fl in ((api_c, ()), (ker_c, kflags)):
         obj = out.parent / (out.name + "." + src.stem + ".o")
         _run([cc, *STRICT_API_FLAGS, *fl, *opt, *pic, *extra, *inc, "-c", str(src), "-o", str(obj)])
         objs.append(str(obj))
