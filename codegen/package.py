@@ -305,12 +305,13 @@ def build_package(
                 }
             text = (
                 "Closed loop with the nonlinear plant (servoforge.models.plant, RK4 at 4 "
-                "substeps per tick, 17-bit-style encoder quantization from [drive_*]) on a "
-                "quintic 0.1 rad move of both links from (0.5, -0.5) rad, fed by 2 ms points "
-                "through the library's own interpolator. The double build is compared tick "
-                "by tick with the Python twin (the same kernel Functions evaluated by CasADi "
-                "in Python, the same protocol logic) on the same encoder counts; the single "
-                "build runs its own loop.\n\n" + "\n".join(lines)
+                "substeps per tick, encoder quantization from [drive_*], one-tick computation "
+                "delay) on the spot-welding line of servoforge.design.mfc_sim (40 mm of the "
+                "tip in 0.4 s), given to the library as 2 ms joint points and interpolated by "
+                "the library itself. The double build is compared tick by tick with the "
+                "Python twin (the same kernel Functions evaluated by CasADi in Python, the "
+                "same protocol logic) on the same encoder counts; the single build runs its "
+                "own loop and is compared with the double loop.\n\n" + "\n".join(lines)
             )
             m["sil"] = {"text": text}
         progress("timing (host C loop, callgrind)")

@@ -38,6 +38,7 @@ __all__ = [
     "Point",
     "StepOutput",
     "CLibrary",
+    "KernelCall",
     "ReferenceController",
     "wrap_int32",
     "plant_tick_function",
@@ -154,9 +155,41 @@ class CLibrary:
             ctypes.POINTER(_COut),
         ]
 
+    def kernel(self, name: str) -> KernelCall:
+        """A generated kernel (``tick``, ``update``, ...) of this build, callable directly."""
+        f = getattr(self.lib.kernels, name)
+        return KernelCall(self._dll, f, self.real)
+
     def new(self) -> CInstance:
         """A new controller instance (its own memory; call ``init`` before ``step``)."""
         return CInstance(self)
+
+
+class KernelCall:
+    """Call one CasADi kernel of a loaded build on numpy inputs (dense, column-major)."""
+
+    def __init__(self, dll: ctypes.CDLL, f: ca.Function, real) -> None:
+        self.f, self.R = f, real
+        self._call = getattr(dll, f.name())
+        self._call.restype = ctypes.c_int
+        self.sz = (f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w())
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        R, f = self.R, self.f
+        ins = []
+        for a in args:
+            v = np.asarray(a, dtype=float).ravel(order="F")
+            ins.append((R * max(1, v.size))(*v))
+        outs = [(R * max(1, f.nnz_out(k)))() for k in range(f.n_out())]
+        arg = (ctypes.c_void_p * max(1, self.sz[0]))(*[ctypes.cast(b, ctypes.c_void_p).value
+                                                        for b in ins])  # fmt: skip
+        res = (ctypes.c_void_p * max(1, self.sz[1]))(*[ctypes.cast(b, ctypes.c_void_p).value
+                                                        for b in outs])  # fmt: skip
+        iw = (ctypes.c_int * max(1, self.sz[2]))()
+        w = (R * max(1, self.sz[3]))()
+        if self._call(arg, res, iw, w, ctypes.c_int(0)) != 0:
+            raise RuntimeError(f"{f.name()} failed")
+        return [np.array(b[: f.nnz_out(k)], dtype=float) for k, b in enumerate(outs)]
 
 
 def _i32(v) -> ctypes.Array:
@@ -203,7 +236,9 @@ class ReferenceController:
     a double build must agree with it to rounding.
     """
 
-    def __init__(self, lib: GeneratedLibrary) -> None:
+    def __init__(self, lib: GeneratedLibrary, *, record: bool = False) -> None:
+        self.record = record
+        self.trace: list[tuple] = []  # with record: the tick kernel's inputs, every tick
         self.k = lib.kernels
         cfg = lib.config
         self.rpc_m = np.array(cfg.rad_per_count_motor, dtype=float)
@@ -314,6 +349,11 @@ class ReferenceController:
                 self.faults |= FAULT_NONFINITE
         torque = np.zeros(2)
         if self.faults == 0:
+            if self.record:
+                self.trace.append(
+                    (self.s_int.copy(), float(self.sample), self.cmd_org_rad.copy(),
+                     self.s_ctl.copy(), self.theta_m.copy())
+                )  # fmt: skip
             out = self.k.tick(
                 self.s_int, float(self.sample), self.cmd_org_rad, self.s_ctl, self.theta_m
             )

@@ -213,6 +213,7 @@ class SilResult:
     double_rel: float  # max |T_C - T_py| / max(|T_py|, 1e-9 max|T_py|), double build
     double_abs: float  # [N m]
     single_abs: float  # max |T single loop - T double loop| [N m]
+    single_tick_abs: float  # max |T single kernel - T double| on the double run's inputs
     single_rel_of_max: float  # single_abs / max|T|
     load_angle_diff: float  # max |theta_a single loop - theta_a double loop| [rad]
     track_err_final: float  # max |theta_a - last point| at the end of the double run [rad]
@@ -222,16 +223,16 @@ class SilResult:
     def row(self) -> str:
         return (
             f"| {self.case.name} | {self.ticks} | {self.T_max:.3g} | {self.double_rel:.2e} | "
-            f"{self.single_abs:.2e} ({self.single_rel_of_max:.1e} of max) | "
+            f"{self.single_tick_abs:.2e} | {self.single_abs:.2e} | "
             f"{self.load_angle_diff:.2e} | {self.track_err_final:.2e} | {self.saturated_ticks} |"
         )
 
 
 TABLE_HEADER = (
     "| case | ticks | max abs(T) [N m] | double: rel. diff C vs Python "
-    "| single vs double loop: max abs(dT) [N m] | "
+    "| single: one-tick abs(dT) [N m] | single vs double loop: max abs(dT) [N m] | "
     "single vs double load angle [rad] | final tracking error [rad] | saturated ticks |\n"
-    "|---|---|---|---|---|---|---|---|"
+    "|---|---|---|---|---|---|---|---|---|"
 )
 
 
@@ -251,7 +252,7 @@ def sil_case(
     pts0 = weld_points(ps, duration) if points is None else np.asarray(points, dtype=float)
     plant_ps = _plant_params(ps, case)
     ptick = plant_tick_function(plant_ps, TS)
-    runs, libs = {}, {}
+    runs, libs, clibs, twin = {}, {}, {}, None
     for prec in ("double", "single"):
         d = work / f"{case.name}-{prec}"
         lib = library_for(
@@ -264,11 +265,11 @@ def sil_case(
         so = compile_library(lib, d / f"lib{lib.config.prefix}.so")
         libs[prec] = lib
         x0, pts, kw = _loop_setup(lib, plant_ps, pts0, case)
-        runs[prec] = closed_loop(CLibrary(so, lib).new(), ptick, x0, pts, **kw)
+        clibs[prec] = CLibrary(so, lib)
+        runs[prec] = closed_loop(clibs[prec].new(), ptick, x0, pts, **kw)
         if prec == "double":
-            runs["py-double"] = closed_loop(
-                ReferenceController(lib), ptick, x0, pts, replay_enc=runs[prec].enc, **kw
-            )
+            twin = ReferenceController(lib, record=True)
+            runs["py-double"] = closed_loop(twin, ptick, x0, pts, replay_enc=runs[prec].enc, **kw)
         runs[f"points-{prec}"] = pts
     Tc, Tp = runs["double"].torque, runs["py-double"].torque
     Tmax = float(np.max(np.abs(Tp)))
@@ -277,6 +278,9 @@ def sil_case(
     # single: its own closed loop against the double loop (a replay of the single loop's
     # measurements into a double twin is an open loop: its integrators would drift)
     s_abs = float(np.max(np.abs(runs["single"].torque - Tc)))
+    # single arithmetic: the single build's tick kernel on the double run's inputs, each tick
+    k1 = clibs["single"].kernel("tick")
+    one = max(float(np.max(np.abs(k1(*args)[1] - Tp[m]))) for m, args in enumerate(twin.trace))
     la = np.max(np.abs(runs["single"].x[:, [2, 6]] - runs["double"].x[:, [2, 6]]))
     lim = np.array(libs["double"].config.torque_limit)
     sat = int(np.sum(np.any(np.abs(Tc) >= lim * (1 - 1e-12), axis=1)))  # inside or outside
@@ -288,6 +292,7 @@ def sil_case(
         double_rel=float(np.max(dabs / np.maximum(np.abs(Tp), floor))),
         double_abs=float(np.max(dabs)),
         single_abs=s_abs,
+        single_tick_abs=one,
         single_rel_of_max=s_abs / Tmax if Tmax > 0 else 0.0,
         load_angle_diff=float(la),
         track_err_final=float(np.max(np.abs(runs["double"].x[-1, [2, 6]] - final))),

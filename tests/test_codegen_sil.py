@@ -18,8 +18,9 @@ CASES = {c.name: c for c in SEC35_CASES}
 # single vs double load angles [rad]: the issue asks 1e-4; measured 9.2e-5 (nominal),
 # 9.1e-5, 9.0e-5, 9.0e-5 (spring-error) and 4.5e-4 (inertia-error, where the double loop
 # itself touches the 2.23 N m limit). The MFC's states hold absolute motor angles (~120 rad,
-# float32 quantum 7.6e-6 rad) that its 100 Hz observers differentiate: the single build's
-# torque carries up to 0.6 N m of rounding noise (reported); bounds = measured, rounded up.
+# float32 quantum 7.6e-6 rad) and its torque chatters with the encoder quantization in
+# either precision, so two loops drift apart by a count here and there (their torques by up
+# to 0.6 N m tick by tick; reported); bounds = measured, rounded up.
 LOAD_ANGLE_BOUND = {
     "nominal": 1e-4,
     "uncompensated": 1e-4,
@@ -38,6 +39,9 @@ def test_sil_case(name, tmp_path):
     r = sil_case(CASES[name], tmp_path)
     assert r.double_rel <= 1e-9  # the issue's criterion (observed: 0, the same IEEE operations)
     assert r.load_angle_diff <= LOAD_ANGLE_BOUND[name]
+    # single arithmetic, the single build's tick kernel on the double run's inputs: measured
+    # <= 9.3e-4 of max|T| (1.6e-4 N m nominal, 2.6e-4 N m spring-error)
+    assert r.single_tick_abs <= 2e-3 * r.T_max
     d, s = r.loops["double"], r.loops["single"]
     assert np.all(d.faults == 0) and np.all(s.faults == 0)
     assert np.all(np.isfinite(s.torque))
