@@ -289,7 +289,7 @@ def build_package(
             m["sil_nominal"] = {
                 k: getattr(r, k)
                 for k in (
-                    "ticks", "T_max", "double_rel", "double_abs", "single_abs",
+                    "ticks", "T_max", "double_rel", "double_abs", "single_abs", "single_tick_abs",
                     "single_rel_of_max", "load_angle_diff", "track_err_final", "saturated_ticks",
                 )
             }  # fmt: skip
@@ -390,9 +390,9 @@ def _summary(m: dict) -> list[str]:
     if "sil_nominal" in m:
         s = m["sil_nominal"]
         out.append(
-            f"SIL nominal: double C vs Python {s['double_rel']:.1e} rel; single |dT| "
-            f"{s['single_abs']:.1e} N m; single vs double load angle {s['load_angle_diff']:.1e}"
-            " rad"
+            f"SIL nominal: double C vs Python {s['double_rel']:.1e} rel; single one-tick |dT| "
+            f"{s['single_tick_abs']:.1e} N m; single vs double load angle "
+            f"{s['load_angle_diff']:.1e} rad"
         )
     t = m.get("timing", {})
     out.append(f"host: {t.get('host_ns_per_step', float('nan')):.0f} ns/step")
