@@ -324,7 +324,8 @@ def test_single_precision_far_from_origin(tmp_path):
         st = raw["interp_update"](st, np.float32(X[j]), 0.0, 0.0)[0]
         vs += [float(raw["interp_sample"](st, float(i))[1].item()) for i in range(N_SUB)]
     vs = np.array(vs[2 * N_SUB :])
-    assert np.max(np.abs(vs - step * rpc / 2e-3)) / (step * rpc / 2e-3) > 1e-2
+    contrast = np.max(np.abs(vs - step * rpc / 2e-3)) / (step * rpc / 2e-3)
+    assert contrast > 1e-2  # observed 0.74 (ours: 1.5e-4)
 
 
 def test_sanitizer_replay_and_two_instances_in_c(libs, tmp_path):
