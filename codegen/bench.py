@@ -35,6 +35,7 @@ __all__ = [
     "M4Count",
     "m4_count",
     "m4_sizes",
+    "m4_tick_replay",
 ]
 
 M4_CLOCK_HZ = 168e6
@@ -247,3 +248,87 @@ def m4_count(lib: GeneratedLibrary, workdir: str | Path, steps: int = 64) -> M4C
         calls_to_libm=(h2["libm"] - h1["libm"]) / steps,
         soft_double_calls=(h2["softdouble"] - h1["softdouble"]) / steps,
     )
+
+
+def m4_tick_replay(lib: GeneratedLibrary, trace, workdir) -> np.ndarray:
+    """Evaluate the Cortex-M4F build's tick kernel under qemu-arm on recorded inputs.
+
+    ``trace``: the tick kernel's inputs per tick (``ReferenceController(record=True).trace``:
+    interpolator state, sample, origin, controller state, motor angles), converted to
+    ``sf_real``. Returns the torque output ``T_ref`` per entry. The inputs are compiled into
+    the program as constant tables; results come back through the Linux ``write`` system call
+    (qemu-arm user mode) as raw ``sf_real`` values. A kernel-level comparison: replaying a
+    whole closed loop open-loop would let the controller's internal loop (observer ->
+    disturbance compensation -> torque -> observer) drift apart on rounding differences.
+    """
+    w = Path(workdir)
+    w.mkdir(parents=True, exist_ok=True)
+    p = lib.config.prefix
+    real = lib.config.real
+    fmt = "{:.9e}f" if real == "float" else "{:.17e}"
+    f = lib.kernels.tick
+    n = len(trace)
+    tables = []
+    for j in range(f.n_in()):
+        size = f.nnz_in(j)
+        rows = []
+        for tr in trace:
+            v = np.asarray(tr[j], dtype=float).ravel(order="F")
+            rows.append("{" + ", ".join(fmt.format(x) for x in v) + "}")
+        tables.append(f"static const {real} sf_in{j}[{n}][{size}] = {{" + ",\n".join(rows) + "};")
+    n_out = [f.nnz_out(k) for k in range(f.n_out())]
+    outs = "\n".join(f"  {real} o{k}[{max(1, m)}];" for k, m in enumerate(n_out))
+    src = w / f"{p}_m4_tick_replay.c"
+    src.write_text(
+        f"""/* tick-kernel replay under qemu-arm (test driver, not part of the library) */
+#include <stdint.h>
+#include "{p}_kernels.h"
+{chr(10).join(tables)}
+static long sf_sys(long nr, long a, long b, long c)
+{{
+  register long r0 __asm__("r0") = a;
+  register long r1 __asm__("r1") = b;
+  register long r2 __asm__("r2") = c;
+  register long r7 __asm__("r7") = nr;
+  __asm__ volatile("svc 0" : "+r"(r0) : "r"(r1), "r"(r2), "r"(r7) : "memory");
+  return r0;
+}}
+void _start(void);
+void _start(void)
+{{
+  const {real} *arg[{max(1, f.sz_arg())}];
+  {real} *res[{max(1, f.sz_res())}];
+  int iw[{max(1, f.sz_iw())}];
+  {real} w[{max(1, f.sz_w())}];
+{outs}
+  long k;
+  for (k = 0; k < {n}; ++k) {{
+{chr(10).join(f"    arg[{j}] = sf_in{j}[k];" for j in range(f.n_in()))}
+{chr(10).join(f"    res[{k}] = o{k};" for k in range(f.n_out()))}
+    {f.name()}(arg, res, iw, w, 0);
+    sf_sys(4, 1, (long)o1, (long)sizeof(o1));
+  }}
+  sf_sys(1, 0, 0, 0);
+  for (;;) {{
+  }}
+}}
+""",
+        encoding="utf-8",
+    )
+    cc = "arm-none-eabi-gcc"
+    objs = compile_library(lib, w / "o", compiler=cc, kind="objects", opt=(), extra=CORTEX_M4_FLAGS)
+    main_o = w / "o" / "replay_main.o"
+    subprocess.run(
+        [cc, *CORTEX_M4_FLAGS, "-std=gnu99", "-Wall", "-Werror", "-I", str(lib.directory),
+         "-c", str(src), "-o", str(main_o)],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    elf = w / "replay.elf"
+    subprocess.run(
+        [cc, *CORTEX_M4_FLAGS, "-nostartfiles", "-static", str(main_o),
+         str(objs / f"{p}_kernels.o"), "-lm", "-lc", "-lgcc", "-o", str(elf)],
+        check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    out = subprocess.run(["qemu-arm", str(elf)], capture_output=True, check=True, timeout=300)
+    dt = "<f4" if real == "float" else "<f8"
+    return np.frombuffer(out.stdout, dtype=dt).astype(float).reshape(n, -1)

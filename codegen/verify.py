@@ -219,6 +219,7 @@ class SilResult:
     track_err_final: float  # max |theta_a - last point| at the end of the double run [rad]
     saturated_ticks: int  # ticks with a saturated torque in the double run
     loops: dict
+    libs: dict  # the generated libraries, by precision
 
     def row(self) -> str:
         return (
@@ -280,7 +281,10 @@ def sil_case(
     s_abs = float(np.max(np.abs(runs["single"].torque - Tc)))
     # single arithmetic: the single build's tick kernel on the double run's inputs, each tick
     k1 = clibs["single"].kernel("tick")
-    one = max(float(np.max(np.abs(k1(*args)[1] - Tp[m]))) for m, args in enumerate(twin.trace))
+    T1 = np.array([k1(*args)[1] for args in twin.trace])
+    one = float(np.max(np.abs(T1 - Tp[: len(T1)])))
+    runs["trace"] = twin.trace  # the tick kernel's inputs of the double run, every tick
+    runs["single_tick_T"] = T1  # the host single kernel's torque on them
     la = np.max(np.abs(runs["single"].x[:, [2, 6]] - runs["double"].x[:, [2, 6]]))
     lim = np.array(libs["double"].config.torque_limit)
     sat = int(np.sum(np.any(np.abs(Tc) >= lim * (1 - 1e-12), axis=1)))  # inside or outside
@@ -298,6 +302,7 @@ def sil_case(
         track_err_final=float(np.max(np.abs(runs["double"].x[-1, [2, 6]] - final))),
         saturated_ticks=sat,
         loops=runs,
+        libs=libs,
     )
 
 

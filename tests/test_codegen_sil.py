@@ -48,3 +48,27 @@ def test_sil_case(name, tmp_path):
     # the double loop tracks: the tip is back on its end point within 1 % of the 40 mm move
     # seen at the joints (observed <= 9.2e-3 rad, spring-error)
     assert r.track_err_final <= 2e-2
+
+
+def test_cortex_m4_build_under_qemu_matches_host_single(tmp_path):
+    """The cross-compiled tick kernel, run by qemu-arm on the double run's recorded inputs
+    (every 8th tick), against the host single build on the same inputs."""
+    import os
+    import shutil
+
+    from servoforge.codegen.bench import m4_tick_replay
+
+    for tool in ("arm-none-eabi-gcc", "qemu-arm"):
+        if shutil.which(tool) is None:
+            msg = f"{tool} not installed (apt-get install it; .ci/run does)"
+            if os.environ.get("CI", "").lower() == "true":
+                pytest.fail(msg + " -- required under CI=true")
+            pytest.skip(msg)
+    r = sil_case(CASES["nominal"], tmp_path)
+    idx = np.arange(0, len(r.loops["trace"]), 8)
+    T = m4_tick_replay(r.libs["single"], [r.loops["trace"][i] for i in idx], tmp_path / "m4")
+    d = np.abs(T - r.loops["single_tick_T"][idx])
+    # newlib's and glibc's sinf/cosf differ by an ulp here and there, amplified like the
+    # single build's own rounding: observed 88 % of ticks bit-identical, max 4.2e-4 max|T|
+    assert np.mean(d == 0) >= 0.5
+    assert np.max(d) <= 2e-3 * r.T_max
