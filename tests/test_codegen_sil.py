@@ -48,6 +48,15 @@ def test_sil_case(name, tmp_path):
     # the double loop tracks: the tip is back on its end point within 1 % of the 40 mm move
     # seen at the joints (observed <= 9.2e-3 rad, spring-error)
     assert r.track_err_final <= 2e-2
+    if name == "nominal":  # bumpless start: the first torque is the plant's holding torque
+        from servoforge.codegen.verify import weld_points
+        from servoforge.models.paramset import load_preset
+        from servoforge.models.plant import equilibrium
+
+        ps = load_preset("thesis-2link")
+        _, u0 = equilibrium(ps, tuple(weld_points(ps)[0]))
+        # encoder quantization of the start angles: observed 1.0e-3 relative (L), 2.7e-3 (U)
+        np.testing.assert_allclose(d.torque[0], u0, rtol=5e-3)
 
 
 def test_cortex_m4_build_under_qemu_matches_host_single(tmp_path):
