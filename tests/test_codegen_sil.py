@@ -30,13 +30,37 @@ LOAD_ANGLE_BOUND = {
 }
 
 
+@pytest.fixture(scope="module")
+def run_case(tmp_path_factory):
+    """``run_case(name)``: the case's SIL result, computed once per module."""
+    cache: dict = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = sil_case(CASES[name], tmp_path_factory.mktemp(name))
+        return cache[name]
+
+    return get
+
+
+def _need(tool: str) -> None:
+    import os
+    import shutil
+
+    if shutil.which(tool) is None:
+        msg = f"{tool} not installed (apt-get install it; .ci/run does)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(msg + " -- required under CI=true")
+        pytest.skip(msg)
+
+
 def test_case_names_follow_mfc_sim():
     assert set(CASES) <= set(MFC_CASES)
 
 
 @pytest.mark.parametrize("name", list(CASES))
-def test_sil_case(name, tmp_path):
-    r = sil_case(CASES[name], tmp_path)
+def test_sil_case(name, run_case):
+    r = run_case(name)
     assert r.double_rel <= 1e-9  # the issue's criterion (observed: 0, the same IEEE operations)
     assert r.load_angle_diff <= LOAD_ANGLE_BOUND[name]
     # single arithmetic, the single build's tick kernel on the double run's inputs: measured
@@ -59,21 +83,14 @@ def test_sil_case(name, tmp_path):
         np.testing.assert_allclose(d.torque[0], u0, rtol=5e-3)
 
 
-def test_cortex_m4_build_under_qemu_matches_host_single(tmp_path):
+def test_cortex_m4_build_under_qemu_matches_host_single(run_case, tmp_path):
     """The cross-compiled tick kernel, run by qemu-arm on the double run's recorded inputs
     (every 8th tick), against the host single build on the same inputs."""
-    import os
-    import shutil
-
     from servoforge.codegen.bench import m4_tick_replay
 
     for tool in ("arm-none-eabi-gcc", "qemu-arm"):
-        if shutil.which(tool) is None:
-            msg = f"{tool} not installed (apt-get install it; .ci/run does)"
-            if os.environ.get("CI", "").lower() == "true":
-                pytest.fail(msg + " -- required under CI=true")
-            pytest.skip(msg)
-    r = sil_case(CASES["nominal"], tmp_path)
+        _need(tool)
+    r = run_case("nominal")
     idx = np.arange(0, len(r.loops["trace"]), 8)
     T = m4_tick_replay(r.libs["single"], [r.loops["trace"][i] for i in idx], tmp_path / "m4")
     d = np.abs(T - r.loops["single_tick_T"][idx])
@@ -81,3 +98,24 @@ def test_cortex_m4_build_under_qemu_matches_host_single(tmp_path):
     # single build's own rounding: observed 88 % of ticks bit-identical, max 4.2e-4 max|T|
     assert np.mean(d == 0) >= 0.5
     assert np.max(d) <= 2e-3 * r.T_max
+
+
+def test_sanitizer_build_replays_the_mfc_sil_case(run_case, tmp_path):
+    """ASan/UBSan build of the MFC library + replay driver on the nominal case's measurements:
+    clean, and the same torques as the closed loop (same code, same inputs)."""
+    import subprocess
+
+    from servoforge.codegen.library import compile_library
+
+    _need("gcc")
+    r = run_case("nominal")
+    lib, loop = r.libs["double"], r.loops["double"]
+    san = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g"]
+    exe = compile_library(lib, tmp_path / "sil", kind="exe", opt=("-O1",), extra=san,
+                          extra_sources=[lib.sil_main])  # fmt: skip
+    proc = subprocess.run([str(exe)], input=loop.replay_text(), capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr[-2000:]
+    T = np.array([[float(v) for v in ln.split()[:2]] for ln in proc.stdout.splitlines()])
+    # IEEE double without FMA: -O1 + sanitizers computes the same bits as the -O2 build
+    np.testing.assert_array_equal(T, loop.torque)
