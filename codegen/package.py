@@ -221,7 +221,12 @@ apply_torque(out.torque[0], out.torque[1]);   /* N m, motor side, saturated */
     }). Never a NaN torque.
 - Torques are saturated at `SF_TORQUE_MAX_L/U` ({cfg.torque_limit[0]:g}, {
         cfg.torque_limit[1]:g} N m; `SF_ST_SAT_L/U`); the controller itself limits its torque
-  and feeds its observers the limited torque, so they do not wind up.
+  and feeds its observers the limited torque, so they do not wind up.{
+        " The LuGre compensation is added after the controller's own limit, so the API "
+        "layer's saturation acts on the sum; the observers see the controller's part."
+        if m.get("friction")
+        else ""
+    }
 - No heap, no mutable static or global data; re-entrant: several `sf_ctrl` may run side by
   side. Memory per instance: `sizeof(sf_ctrl)` = {m["struct_bytes"]} bytes on the host build.
 
