@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"  ... {msg}", file=sys.stderr, flush=True)
 
-    with result_dir(args.out, option="--out") as tmp:
+    with result_dir(args.out, kind=NAME, option="--out") as tmp:
         res = build_package(
             ps,
             tmp,

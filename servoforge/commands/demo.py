@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         summary.append(f"{name:<9} {dt:5.1f} s  {line}")
         print(f"[{len(stages)}/6] {name:<9} {dt:5.1f} s  {line}", file=sys.stderr, flush=True)
 
-    with result_dir(args.out, option="--out") as tmp:
+    with result_dir(args.out, kind=NAME, option="--out") as tmp:
         t0 = time.perf_counter()
         rows = [r for pat in CHECK_PATTERNS for r in run_checks(pat)]
         verdicts = {v: sum(r.verdict == v for r in rows) for v in ("PASS", "FAIL", "ERRATUM")}
