@@ -81,3 +81,16 @@ def test_none_axis_gives_zero():
     assert np.all(z == 0) and np.all(t == 0)
     with pytest.raises(ValueError, match="method"):
         FrictionCompensation((prm, prm), TS, method="rk4").function()
+
+
+def test_compensation_in_closed_loop_with_a_lugre_plant(tmp_path):
+    """The generated library with the compensation, on a plant whose motors have the axis-B
+    LuGre friction: C equals its Python twin, and the model-following error drops."""
+    from servoforge.codegen.verify import sil_friction
+
+    fr = load_preset("axis-b").friction
+    r = sil_friction(tmp_path, (fr, fr))
+    assert r.double_rel <= 1e-9
+    # observed RMS (load angle - FF model) L/U: 0.030/0.066 rad without, 0.015/0.032 with
+    for without, with_ in zip(r.rms_without, r.rms_with, strict=True):
+        assert with_ <= 0.7 * without
