@@ -37,7 +37,8 @@ def test_stiff_table41_exact_update_is_stable_and_euler_is_not():
     v = np.full(400, 1.0)  # a Ts = 1e5 * 1 / 1.0 * 125e-6 = 12.5 > 2
     z, t = _run(FrictionCompensation((prm, prm), TS), v)
     S = prm.Tc + (prm.Ts - prm.Tc) * np.exp(-((1.0 / prm.vs) ** 2))
-    # steady state z = S/sigma_0, T = S + sigma_2 v (Eq. 4.7); monotone approach, no overshoot
+    # steady state z = S/sigma_0, T = S + sigma_2 v (Eq. 4.7); monotone approach, no overshoot;
+    # exp(-12.5)^400 has long vanished: only double rounding is left (1e-12)
     np.testing.assert_allclose(z[-1], S / prm.sigma0, rtol=1e-12)
     np.testing.assert_allclose(t[-1], S + prm.sigma2 * 1.0, rtol=1e-12)
     assert np.all(np.diff(z) >= 0) and np.all(z <= S / prm.sigma0 * (1 + 1e-12))

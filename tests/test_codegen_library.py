@@ -153,7 +153,8 @@ def test_underrun_comes_to_rest_without_a_jump(libs):
     assert np.all(stop <= start * (1 + 1e-9)) and np.all(dx <= 2 * ramp_step)
     assert np.all(np.abs(v[-N_SUB:]) == 0)  # at rest
     assert out[10 * N_SUB].flags & FL_UNDERRUN and not out[10 * N_SUB - 1].flags
-    np.testing.assert_allclose(x[-1], [18000 * rpc[0], -9000 * rpc[1]], rtol=1e-12)  # last point
+    # at rest on the last point: counts times resolution, up to double rounding
+    np.testing.assert_allclose(x[-1], [18000 * rpc[0], -9000 * rpc[1]], rtol=1e-12)
 
 
 def test_two_instances_side_by_side(libs):
@@ -227,7 +228,9 @@ def test_counter_wraparound_is_harmless(libs):
     out = run(cl.new(), enc, pts, cmd0=(top - 20000, top))
     v = np.array([o.vel_ref for o in out])
     rpc = lib.config.cmd_resolution
-    np.testing.assert_allclose(v[8 * N_SUB :, 0], 3000 * rpc[0] / 2e-3, rtol=1e-9)  # ramp
+    # on a ramp the segment polynomial's velocity is the constant slope; 1e-9: the degree-11
+    # Horner sum in double, relative positions of a few thousand counts
+    np.testing.assert_allclose(v[8 * N_SUB :, 0], 3000 * rpc[0] / 2e-3, rtol=1e-9)
     np.testing.assert_allclose(v[8 * N_SUB :, 1], -3000 * rpc[1] / 2e-3, rtol=1e-9)
     assert all(o.faults == 0 for o in out)
 
