@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..identify.atomic import atomic_dir
+from ..identify.fleet_cli import add_fleet_arguments, run_fleet_cli, wants_fleet
 from ..identify.manifest import load_manifest
 from ..identify.plots import write_plots
 from ..identify.report import run_procedure, summary_lines
@@ -26,7 +27,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "identification procedure step by step, and write params.toml (preset format, "
         "loadable with --params), report.json and plots into --out.",
     )
-    p.add_argument("manifest", type=Path, help="manifest TOML listing the logs")
+    p.add_argument(
+        "manifest",
+        type=Path,
+        nargs="+",
+        help="manifest TOML listing the logs (several, or a "
+        "fleet file: fleet identification, see README 'Fleet identification')",
+    )
     p.add_argument(
         "--method",
         choices=["procedure"],
@@ -36,11 +43,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output directory (replaced whole)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    add_fleet_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the procedure and write the result set atomically."""
+    if wants_fleet(args):
+        return run_fleet_cli(args)
+    args.manifest = args.manifest[0]
 
     def progress(msg: str) -> None:
         if not args.quiet:
