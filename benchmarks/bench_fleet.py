@@ -1,0 +1,84 @@
+"""Throughput of fleet identification: serial, a 2-process pool, and a Dask LocalCluster.
+
+A simulated fleet (8 joints x 3 dates, the full Sec. 4.3.4 experiment set of the virtual rig
+per entry) is made first, outside the timed part. Then the same fleet is identified with the
+procedure method by ``run_fleet`` with ``jobs=1``, ``jobs=2`` (spawned worker processes,
+BLAS threads pinned to 1) and on a ``dask.distributed.LocalCluster`` (2 worker processes,
+1 thread each, loopback). Timed: the identification of all entries, including the pool's or
+cluster's start-up (a user pays it too; the cluster's own start is reported separately);
+the fleet report and plots are outside the timed part.
+
+Prints fits per minute for each, the pool's parallel efficiency T1 / (2 T2) against the serial
+run of the same session (target >= 0.80), and the Dask figure (scheduler and workers share
+the same 2 cores). With the procedure a fit is about 0.5 s of work, not the >= 10 s the
+issue asks of each fit: worker start-up (importing CasADi, ~1-3 s) is then a visible share
+of the pool's time. Run: ``python benchmarks/bench_fleet.py [--joints N]`` (about 2 min).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from servoforge.identify.fleet import load_fleet, run_fleet
+from servoforge.identify.fleet_sim import make_virtual_fleet
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--joints", type=int, default=8)
+    args = ap.parse_args()
+    kinds = ("constant_speed", "position_square_accel", "sine_torque", "step_torque")
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        truth = make_virtual_fleet(Path(tmp) / "fleet", n_joints=args.joints, kinds=kinds)
+        fleet = load_fleet(truth.fleet_file)
+        n = len(fleet.entries)
+        print(
+            f"fleet: {n} entries (full experiment set each), simulated in "
+            f"{time.perf_counter() - t0:.1f} s (not timed)"
+        )
+
+        def timed(**kw) -> float:
+            t = time.perf_counter()
+            fr = run_fleet(fleet, **kw)
+            dt = time.perf_counter() - t
+            assert all(r["status"] == "ok" for r in fr.rows), [r["status"] for r in fr.rows]
+            return dt
+
+        t1 = timed(jobs=1)
+        print(
+            f"jobs 1: {n} fits in {t1:6.1f} s = {60 * n / t1:6.1f} fits/min "
+            f"({t1 / n:.2f} s per fit)"
+        )
+        t2 = timed(jobs=2)
+        print(
+            f"jobs 2: {n} fits in {t2:6.1f} s = {60 * n / t2:6.1f} fits/min, "
+            f"speed-up {t1 / t2:.2f}, parallel efficiency {t1 / (2 * t2):.0%} (target >= 80 %)"
+        )
+        try:
+            from distributed import LocalCluster
+        except ImportError:
+            print("dask: not installed (pip install 'servoforge[dask]'), skipped")
+            return
+        tc = time.perf_counter()
+        with LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as cluster:
+            start = time.perf_counter() - tc
+            t3 = timed(scheduler=cluster.scheduler_address)
+        print(
+            f"dask LocalCluster (2 workers): {n} fits in {t3:6.1f} s = {60 * n / t3:6.1f} "
+            f"fits/min, speed-up {t1 / t3:.2f}, efficiency {t1 / (2 * t3):.0%} "
+            f"(cluster start {start:.1f} s, not included)"
+        )
+
+
+if __name__ == "__main__":
+    main()
