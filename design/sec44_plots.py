@@ -115,8 +115,7 @@ def plot_pd(runs: dict[str, PDRun], path_pos: Path, path_vel: Path) -> list[Path
             ax.set_xlabel("time [s]")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
-        if what == "velocity":
-            axs[0].set_xlim(0, 0.2)
+        axs[0].set_xlim(0, 0.2)  # the transient; the enlarged view shows the end
         out.append(_save(fig, path))
     return out
 

@@ -152,9 +152,12 @@ def test_pd_settings_validated():
         sec44.PDSettings(t_end=0.1, window=0.5)
 
 
-def test_cli_json(capsys):
-    assert main(["simulate", "verify", "--json"]) == 0
-    num = json.loads(capsys.readouterr().out)
+def test_cli_json(capsys, tmp_path):
+    assert main(["simulate", "verify", "--json", "--plot", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    num = json.loads(out[: out.rindex("}") + 1])
+    names = {"sec44_sine.png", "sec44_square.png", "sec44_pd_position.png", "sec44_pd_velocity.png"}
+    assert {p.name for p in tmp_path.iterdir()} == names
     assert set(num["sine"]) == {"10", "15", "32"}
     assert num["square"]["30"]["slides"] is True
     assert num["pd"]["sgn-euler"]["limit_cycle"] is True
