@@ -6,7 +6,8 @@ procedure method by ``run_fleet`` with ``jobs=1``, ``jobs=2`` (spawned worker pr
 BLAS threads pinned to 1) and on a ``dask.distributed.LocalCluster`` (2 worker processes,
 1 thread each, loopback). Timed: the identification of all entries, including the pool's or
 cluster's start-up (a user pays it too; the cluster's own start is reported separately);
-the fleet report and plots are outside the timed part.
+the fleet report and plots are outside the timed part. The pool is also timed warm (workers
+started and the code imported first), which is how the Dask figure is taken.
 
 Prints fits per minute for each, the pool's parallel efficiency T1 / (2 T2) against the serial
 run of the same session (target >= 0.80), and the Dask figure (scheduler and workers share
@@ -22,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from servoforge.identify.fleet import load_fleet, run_fleet
+from servoforge.identify.fleet import load_fleet, process_pool, run_fleet, warm_up
 from servoforge.identify.fleet_sim import make_virtual_fleet
 
 
@@ -56,7 +57,18 @@ def main() -> None:
         t2 = timed(jobs=2)
         print(
             f"jobs 2: {n} fits in {t2:6.1f} s = {60 * n / t2:6.1f} fits/min, "
-            f"speed-up {t1 / t2:.2f}, parallel efficiency {t1 / (2 * t2):.0%} (target >= 80 %)"
+            f"speed-up {t1 / t2:.2f}, parallel efficiency {t1 / (2 * t2):.0%} "
+            "(target >= 80 %; includes starting 2 spawned workers)"
+        )
+        tw = time.perf_counter()
+        with process_pool(2) as ex:
+            warm_up(ex, 2)
+            start = time.perf_counter() - tw
+            t2w = timed(executor=ex)
+        print(
+            f"jobs 2, warm pool: {n} fits in {t2w:6.1f} s = {60 * n / t2w:6.1f} fits/min, "
+            f"speed-up {t1 / t2w:.2f}, parallel efficiency {t1 / (2 * t2w):.0%} "
+            f"(pool start {start:.1f} s, not included)"
         )
         try:
             from distributed import LocalCluster

@@ -50,7 +50,8 @@ import re
 import tempfile
 import tomllib
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,8 @@ __all__ = [
     "outlier_flags",
     "drift_flags",
     "BLAS_ENV",
+    "process_pool",
+    "warm_up",
 ]
 
 #: Environment that pins BLAS/OpenMP thread pools to one thread per worker process.
@@ -340,22 +343,44 @@ def _fit_plots(entry: FleetEntry) -> dict[str, Any]:
 
 
 # -- executors -------------------------------------------------------------------------------
-def _map_pool(func, entries: list[FleetEntry], jobs: int) -> list[dict]:
+@contextmanager
+def process_pool(jobs: int) -> Iterator[Any]:
+    """A spawned process pool whose workers have BLAS/OpenMP pinned to one thread each.
+
+    spawn, not fork: fresh interpreters read the pinned environment before numpy loads its
+    BLAS (a forked child would inherit the parent's thread pools).
+    """
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    # spawn: fresh interpreters that read the pinned BLAS environment before numpy loads
     saved = {k: os.environ.get(k) for k in BLAS_ENV}
     os.environ.update(BLAS_ENV)
     try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-            return list(ex.map(func, entries))
+        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
     finally:
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+    with ex:
+        yield ex
+
+
+def warm_up(executor: Any, n: int) -> None:
+    """Start ``n`` workers and import the identification code in each (for timing)."""
+    list(executor.map(_warm, range(n)))
+
+
+def _warm(_i: int) -> int:
+    from . import manifest, report  # noqa: F401  (the imports are the point)
+
+    return os.getpid()
+
+
+def _map_pool(func, entries: list[FleetEntry], jobs: int) -> list[dict]:
+    with process_pool(jobs) as ex:
+        return list(ex.map(func, entries))
 
 
 def _map_dask(func, entries: list[FleetEntry], scheduler: Any) -> list[dict]:
@@ -434,15 +459,20 @@ def run_fleet(
     *,
     jobs: int = 1,
     scheduler: Any = None,
+    executor: Any = None,
     plots: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> FleetResult:
     """Identify every entry (serially, in ``jobs`` processes, or on a Dask scheduler), flag.
 
-    ``scheduler`` is a Dask scheduler address (``tcp://host:port``) or a ``Client``.
+    ``scheduler`` is a Dask scheduler address (``tcp://host:port``) or a ``Client``;
+    ``executor`` an already running ``concurrent.futures`` executor (e.g. from
+    :func:`process_pool`).
     """
     func = _fit_plots if plots else _fit_no_plots
-    if scheduler is not None:
+    if executor is not None:
+        results = list(executor.map(func, fleet.entries))
+    elif scheduler is not None:
         if progress:
             progress(f"{len(fleet.entries)} entries to the Dask scheduler")
         results = _map_dask(func, fleet.entries, scheduler)
