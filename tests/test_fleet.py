@@ -214,3 +214,21 @@ def test_drift_without_intervals_is_not_tested():
     tests, notes = drift_flags(rows)
     assert tests == []
     assert any("no interval" in n for n in notes)
+
+
+def test_cli_several_manifests(fleet1, tmp_path, capsys):
+    _, fleet, _ = fleet1
+    m1, m2 = fleet.entries[0].manifest, fleet.entries[3].manifest
+    out = tmp_path / "out"
+    rc = main(["identify", str(m1), str(m2), "--out", str(out), "--no-plots", "--quiet"])
+    assert rc == 0
+    rows = list(csv.DictReader((out / "fleet.csv").open()))
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert {r["drive"] for r in rows} == {"unknown"}
+    assert "nothing tested" in capsys.readouterr().out  # undated: no drift
+    # a mistyped --out that holds other files is refused, nothing deleted
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "keep.txt").write_text("x")
+    assert main(["identify", str(m1), str(m2), "--out", str(other), "--quiet"]) == 2
+    assert (other / "keep.txt").read_text() == "x"
