@@ -65,6 +65,9 @@ __all__ = [
     "Manifest",
     "load_manifest",
     "DEFAULT_FORMAT",
+    "ROLES",
+    "FitSpec",
+    "FIT_FRICTION",
 ]
 
 #: Experiment kinds: name -> (signals needed (alternatives separated by '|'), regular sampling
@@ -147,8 +150,11 @@ _LOG_KEYS = {
     "label",
     "note",
     "frequency",
+    "role",
 }
-_TOP_KEYS = {"meta", "rig", "format", "log"}
+_TOP_KEYS = {"meta", "rig", "format", "log", "fit"}
+#: Roles of a log: fitted, or only simulated with the identified model (held-out validation).
+ROLES = ("fit", "validation")
 
 
 @dataclass(frozen=True)
@@ -233,6 +239,7 @@ class LogEntry:
     note: str = ""
     frequency: float | None = None
     table: int = 0  # index of the [[log]] table it came from (for messages)
+    role: str = "fit"  # "fit" or "validation" (held out: simulated, not fitted)
 
 
 @dataclass(frozen=True)
@@ -244,6 +251,7 @@ class Manifest:
     rigs: Mapping[str, RigConfig]
     formats: Mapping[str, LogFormat]
     logs: tuple[LogEntry, ...]
+    fit: FitSpec = field(default_factory=lambda: FitSpec())
 
     @property
     def name(self) -> str:
@@ -510,6 +518,14 @@ def load_manifest(path: str | Path) -> Manifest:
             raise ctx.err(
                 "skip_rows is a list of data row numbers >= 1", where="skip_rows", field=lf
             )
+        role = tab.get("role", "fit")
+        if role not in ROLES:
+            raise ctx.err(
+                f"unknown role {role!r}",
+                where="role",
+                field=f"{lf}.role",
+                hint='role = "fit" (default) or "validation" (held out, only simulated)',
+            )
         freq = tab.get("frequency")
         if freq is not None:
             freq = _number(ctx, freq, f"{lf}.frequency", positive=True)
@@ -560,9 +576,195 @@ def load_manifest(path: str | Path) -> Manifest:
                         note=str(tab.get("note", "")),
                         frequency=freq,
                         table=i,
+                        role=role,
                     )
                 )
     meta = data.get("meta", {})
     if not isinstance(meta, Mapping):
         raise ctx.err("[meta] must be a table", where="[meta]", field="meta")
-    return Manifest(p, dict(meta), rigs, formats, tuple(logs))
+    fit = parse_fit_table(ctx, data.get("fit", {}), rigs)
+    return Manifest(p, dict(meta), rigs, formats, tuple(logs), fit)
+
+
+# -- the [fit] table of the NLS method --------------------------------------------------------
+#: Friction parameters the NLS fit knows (LuGre, Eqs. 4.4-4.6 with Eq. 4.33; Eq. 4.3 for the
+#: classical model uses the first four and the direction-dependent ones).
+FIT_FRICTION = (
+    "Tc",
+    "Ts",
+    "sigma2",
+    "vs",
+    "sigma0",
+    "k1",
+    "k2",
+    "k3",
+    "sigma1",
+    "Tc_neg",
+    "Ts_neg",
+    "sigma2_neg",
+    "vs_neg",
+)
+_FIT_KEYS = {
+    "model",
+    "sigma0",
+    "free",
+    "fixed",
+    "per_direction",
+    "offset",
+    "inertia",
+    "bounds",
+    "start",
+    "max_substep",
+    "horizon",
+    "block",
+    "burn_in",
+    "level",
+    "bic_threshold",
+    "max_iterations",
+}
+
+
+@dataclass(frozen=True)
+class FitSpec:
+    """What the NLS fit estimates, from the manifest's ``[fit]`` table (all keys optional).
+
+    ``model``: ``"lugre"`` (default) or ``"classical"`` (Eq. 4.3). ``sigma0``: ``"select"``
+    (default: fit both laws, keep the one the model-selection test prefers), ``"z"`` (Eq.
+    4.33) or ``"constant"``. ``free``: the friction parameters fitted (default: all of the
+    model's); ``fixed``: name -> value, held (a name cannot be both). ``per_direction``: fit
+    T_C, T_S, sigma_2, v_s for v < 0 separately. ``offset``: a constant torque offset per rig
+    (``true``, or a list of rig names). ``inertia``: J_m fitted per rig (``true`` or a list of
+    rig names). ``bounds``: name -> [lo, hi] on a free parameter (``Ts_minus_Tc`` bounds
+    T_S - T_C). ``start``: name -> start value (otherwise the procedure's estimates).
+    ``max_substep`` [s], ``horizon`` [s] (closed-loop logs on a fixed-load rig,
+    position_square_accel and closed_loop_run, are restarted from the measured position every
+    ``horizon``, default 0.01 s; 0: simulated whole; open-loop torque logs start at rest and
+    are always simulated whole), ``block`` [s] (blocks of
+    the sandwich covariance), ``burn_in`` [s] (torque-residual samples dropped while the
+    bristle state forgets its start), ``level`` (of the intervals, 0.95), ``bic_threshold``
+    (BIC decrease that selects sigma0(z), 10), ``max_iterations``.
+    """
+
+    model: str = "lugre"
+    sigma0: str = "select"
+    free: tuple[str, ...] | None = None
+    fixed: Mapping[str, float] = field(default_factory=dict)
+    per_direction: bool = False
+    offset: tuple[str, ...] = ()
+    inertia: tuple[str, ...] = ()
+    bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    start: Mapping[str, float] = field(default_factory=dict)
+    max_substep: float = 2.5e-4
+    horizon: float = 0.01
+    block: float = 0.1
+    burn_in: float = 0.02
+    level: float = 0.95
+    bic_threshold: float = 10.0
+    max_iterations: int = 50
+    declared: tuple[str, ...] = ()  # keys given in the manifest (for messages)
+
+
+def _rig_list(ctx: _Ctx, value: Any, fieldname: str, rigs: Mapping[str, RigConfig]):
+    if isinstance(value, bool):
+        return tuple(rigs) if value else ()
+    names = _as_list(ctx, value, fieldname)
+    for n in names:
+        if n not in rigs:
+            raise ctx.err(
+                f"no rig configuration named '{n}'",
+                where=n,
+                field=fieldname,
+                hint=f"known: {', '.join(rigs) or 'none'}",
+            )
+    return tuple(names)
+
+
+def parse_fit_table(ctx: _Ctx, table: Any, rigs: Mapping[str, RigConfig]) -> FitSpec:
+    """Validate the ``[fit]`` table (see :class:`FitSpec`); errors name the field."""
+    if not isinstance(table, Mapping):
+        raise ctx.err("[fit] must be a table", where="[fit]", field="fit")
+    _check_keys(ctx, table, _FIT_KEYS, "[fit]", "fit")
+    kw: dict[str, Any] = {"declared": tuple(table)}
+    model = table.get("model", "lugre")
+    if model not in ("lugre", "classical"):
+        raise ctx.err(
+            f"unknown model {model!r}", where="model", field="fit.model", hint="lugre or classical"
+        )
+    kw["model"] = model
+    s0 = table.get("sigma0", "select")
+    if s0 not in ("select", "z", "constant"):
+        raise ctx.err(
+            f"unknown sigma0 law {s0!r}",
+            where="sigma0",
+            field="fit.sigma0",
+            hint='"select" (test both), "z" (Eq. 4.33) or "constant"',
+        )
+    kw["sigma0"] = s0
+
+    def names(value, fieldname):
+        lst = _as_list(ctx, value, fieldname)
+        for n in lst:
+            if n not in FIT_FRICTION:
+                raise ctx.err(
+                    f"unknown friction parameter '{n}'",
+                    where=n,
+                    field=fieldname,
+                    hint=f"known: {', '.join(FIT_FRICTION)}",
+                )
+        return tuple(lst)
+
+    if "free" in table:
+        kw["free"] = names(table["free"], "fit.free")
+    for key in ("fixed", "start"):
+        if key in table:
+            tab = table[key]
+            if not isinstance(tab, Mapping):
+                raise ctx.err(f"fit.{key} is a table name = value", where=key, field=f"fit.{key}")
+            names(list(tab), f"fit.{key}")
+            kw[key] = {n: _number(ctx, v, f"fit.{key}.{n}") for n, v in tab.items()}
+    both = set(kw.get("free") or ()) & set(kw.get("fixed", {}))
+    if both:
+        n = sorted(both)[0]
+        raise ctx.err(
+            f"parameter '{n}' is both free and fixed",
+            where=n,
+            field=f"fit.fixed.{n}",
+            hint="remove it from fit.free or from fit.fixed",
+        )
+    if "per_direction" in table:
+        if not isinstance(table["per_direction"], bool):
+            raise ctx.err("per_direction is true or false", where="per_direction", field="fit")
+        kw["per_direction"] = table["per_direction"]
+    for key in ("offset", "inertia"):
+        if key in table:
+            kw[key] = _rig_list(ctx, table[key], f"fit.{key}", rigs)
+    if "bounds" in table:
+        tab = table["bounds"]
+        if not isinstance(tab, Mapping):
+            raise ctx.err("fit.bounds is a table name = [lo, hi]", where="bounds", field="fit")
+        out = {}
+        for n, v in tab.items():
+            fn = f"fit.bounds.{n}"
+            if n not in (*FIT_FRICTION, "Ts_minus_Tc", "offset", "J_m"):
+                raise ctx.err(f"unknown parameter '{n}'", where=n, field=fn)
+            if not (isinstance(v, list) and len(v) == 2):
+                raise ctx.err("a bound is [lo, hi]", where=n, field=fn)
+            lo, hi = (_number(ctx, x, fn) for x in v)
+            if not lo < hi:
+                raise ctx.err(f"lower bound {lo} is not below upper bound {hi}", where=n, field=fn)
+            out[n] = (lo, hi)
+        kw["bounds"] = out
+    for key in ("max_substep", "block", "level", "bic_threshold"):
+        if key in table:
+            kw[key] = _number(ctx, table[key], f"fit.{key}", positive=True)
+    for key in ("horizon", "burn_in"):
+        if key in table:
+            kw[key] = _number(ctx, table[key], f"fit.{key}", nonneg=True)
+    if not 0 < kw.get("level", 0.95) < 1:
+        raise ctx.err("level is a probability, e.g. 0.95", where="level", field="fit.level")
+    if "max_iterations" in table:
+        v = table["max_iterations"]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ctx.err("max_iterations is an integer >= 1", where="max_iterations", field="fit")
+        kw["max_iterations"] = v
+    return FitSpec(**kw)

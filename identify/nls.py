@@ -1,0 +1,899 @@
+"""LuGre friction by nonlinear least squares: one CasADi fit over every log of a manifest.
+
+The model is the Eq. 4.13 rig with LuGre friction (Eqs. 4.4-4.6, sigma_0 constant or
+sigma_0(z) of Eq. 4.33) exactly as :mod:`servoforge.models.rig` builds it; the discretization
+is :mod:`servoforge.identify.nls_steps` (2-stage Radau IIA sub-steps, L-stable, exact
+derivatives by CasADi). Every log with ``role = "fit"`` enters one weighted least-squares
+problem, each on its own rig configuration.
+
+Residuals, and why they cannot drift
+------------------------------------
+- Logs on a rig with a fixed load (``K_C > 0``: sine_torque, step_torque,
+  position_square_accel, closed_loop_run) give a **position residual** (output error): the rig
+  is simulated from the log's first sample at rest (theta measured, omega = 0, z = 0) with the
+  logged torque as input, and the simulated position is compared with the logged one. The gear
+  spring K_C holds the motor near T/K_C, so the simulation cannot wander off even under a
+  position loop; with ``[fit] horizon = H`` the simulation is restarted every H seconds from
+  the measured position and its central-difference velocity while the bristle state is carried
+  on (multiple shooting anchored on the measured position, for logs that do not start at rest
+  or are too long to trust one simulation).
+- Logs on a free rig (``K_C = 0``: the constant-speed runs on the link without its load,
+  closed-loop runs of a free axis) give a **torque residual** along the measured motion: the
+  velocity and acceleration are central differences of the logged position, the bristle
+  state is integrated along that velocity by the same Radau step, and the residual is
+  J_m a + K_C theta + T_fr(z, v) - T_logged. Nothing integrates position, so nothing can drift;
+  an output-error simulation of a free link is not usable: below v_s the Stribeck slope makes
+  the open-loop axis unstable (about 600 1/s for axis B) and the logged loop is not part of
+  the model. The first ``burn_in`` seconds are dropped while z forgets its start.
+
+Weights: the residual of log i is divided by s_i, its own noise level. Rule: s_i is the RMS of
+the log's residual at the start point; after a first solve s_i is reset to the RMS at that
+solution (floored at the quantum / sqrt(12) of the residual's signal) and the problem solved
+again (two-pass feasible weighted least squares). The same weights are used by both sigma_0
+laws, so their costs compare.
+
+Solver: Gauss-Newton trust region (scipy ``least_squares``, 'trf', box bounds) on the exact
+CasADi Jacobian of the weighted residual with respect to scaled variables (each parameter
+divided by its start magnitude, so the solver sees O(1) variables). T_S >= T_C is the bound
+T_S - T_C >= 0 on an internal variable; k3 > 0, positivity and user bounds are boxes.
+
+Uncertainty: the residuals of quantized, filtered logs are correlated (an input-noise
+residual in position is a filtered random walk), so the covariance is the **sandwich
+(cluster-robust) estimator** over blocks of ``block`` seconds within each log (default 0.1 s,
+several correlation times): Cov = H^-1 (sum_b g_b g_b^T) H^-1 B/(B - p) with H = J^T J and
+g_b = J_b^T r_b. 95 % intervals are estimate +- 1.96 SE. A parameter at an active bound is
+named and gets no interval. A parameter is **undetermined** when its relative SE exceeds
+0.5 or when it loads (|v| > 0.5) on a right singular vector of the column-normalized Jacobian
+with singular value below 1e-4 of the largest.
+
+Model selection (constant sigma_0 against sigma_0(z)): **BIC on an effective sample size**.
+With correlated residuals the Gaussian log-likelihood of N samples counts each correlation
+time once: n_eff = sum_i N_i / tau_i, tau_i the integrated autocorrelation time of log i's
+weighted residual (initial positive sequence). BIC = n_eff ln(SSR/N) + k ln(n_eff);
+sigma_0(z) is kept when it lowers BIC by more than ``bic_threshold`` (10: "very strong" on the
+Kass-Raftery scale). BIC needs no chi-square limit, so k2 = 0 on its bound (where k3 is not
+identified and a likelihood-ratio test would lose its chi-square law) does not invalidate it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..models.errors import InputError
+from ..models.friction import FRICTION_P
+from ..models.params import LuGreParams, RigParams
+from .logs import Log
+from .manifest import FitSpec, Manifest, RigConfig
+from .nls_steps import position_log_function, substeps_for, torque_log_function
+
+__all__ = [
+    "LogProblem",
+    "NLSFit",
+    "prepare_logs",
+    "fit_lugre",
+    "fit_nls",
+    "NLSResult",
+    "POSITION_KINDS",
+    "TORQUE_KINDS",
+]
+
+#: Kinds fitted by the position residual on a fixed-load rig.
+POSITION_KINDS = ("sine_torque", "step_torque", "position_square_accel", "closed_loop_run")
+#: Kinds fitted by the torque residual (always, or on a free rig).
+TORQUE_KINDS = ("constant_speed", "closed_loop_run", "position_square_accel")
+#: Kinds run under a loop: restarted from the measured position every ``[fit] horizon``.
+CLOSED_LOOP_KINDS = ("position_square_accel", "closed_loop_run")
+_IX = {n: i for i, n in enumerate(FRICTION_P)}
+_Z = 1.959963984540054  # 97.5 % normal quantile (used when level = 0.95)
+
+
+def _quantile(level: float) -> float:
+    from scipy.stats import norm
+
+    return float(norm.ppf(0.5 + level / 2))
+
+
+@dataclass
+class LogProblem:
+    """One log prepared for the fit: its residual type and data."""
+
+    log: Log
+    rig: RigConfig
+    residual: str  # "position" or "torque"
+    t: np.ndarray  # times of the residual samples [s]
+    data: dict[str, np.ndarray]
+    substeps: int
+    hold: str
+    unit: str  # unit of the residual
+    floor: float  # quantum / sqrt(12) of the residual's signal
+
+    @property
+    def name(self) -> str:
+        """Log file name relative to the manifest folder, or its name."""
+        return self.log.name
+
+    @property
+    def kind(self) -> str:
+        """Experiment kind."""
+        return self.log.entry.kind
+
+
+def _central(theta: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Central-difference velocity and acceleration at the interior samples (non-uniform t)."""
+    h1 = t[1:-1] - t[:-2]
+    h2 = t[2:] - t[1:-1]
+    d1 = (theta[1:-1] - theta[:-2]) / h1
+    d2 = (theta[2:] - theta[1:-1]) / h2
+    v = (d1 * h2 + d2 * h1) / (h1 + h2)
+    a = 2 * (d2 - d1) / (h1 + h2)
+    return v, a
+
+
+def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
+    """Turn logs into fit problems (position or torque residual, see the module docstring).
+
+    Raises
+    ------
+    InputError
+        A log without the signals its residual needs, or a rig without J_m.
+    """
+    out: list[LogProblem] = []
+    for lg in logs:
+        kind, rig = lg.entry.kind, lg.entry.rig
+        if kind in ("square_torque_pd", "start_stop"):
+            continue
+        if rig.J_m is None and rig.name not in spec.inertia:
+            raise InputError(
+                f"the NLS fit of a {kind} log needs the rig's inertia",
+                path=lg.path,
+                field=f"rig.{rig.name}.J_m",
+                hint="give J_m in the manifest, or fit it: [fit] inertia = true",
+            )
+        t = np.asarray(lg.t, dtype=float)
+        tq = np.asarray(lg["torque"], dtype=float)
+        dtmax = float(np.max(np.diff(t)))
+        m = substeps_for(dtmax, spec.max_substep)
+        res_t = lg.resolution.get("torque", 0.0) or 0.0
+        res_p = lg.resolution.get("position", 0.0) or 0.0
+        if not rig.free and kind in POSITION_KINDS:
+            th = np.asarray(lg["position"], dtype=float)
+            anchor = np.zeros((3, len(t) - 1))
+            if spec.horizon > 0 and kind in CLOSED_LOOP_KINDS:
+                v, _ = _central(th, t)
+                vfull = np.concatenate([[0.0], v, [v[-1] if len(v) else 0.0]])
+                k_reset = np.floor((t[:-1] - t[0]) / spec.horizon + 1e-9).astype(int)
+                first = np.concatenate([[True], k_reset[1:] != k_reset[:-1]])
+                anchor[0] = first
+                anchor[1] = th[:-1]
+                anchor[2] = vfull[:-1]
+            data = {
+                "theta0": np.array([th[0] - th[0]]),  # positions relative to the first sample
+                "theta_ref": th[0],
+                "u": np.vstack([tq[:-1], tq[1:]]),
+                "dt": np.diff(t)[None, :],
+                "anchor": anchor - np.array([[0.0], [th[0]], [0.0]]),
+                "y": th[1:] - th[0],
+            }
+            hold = "zoh" if kind == "step_torque" else "foh"
+            out.append(
+                LogProblem(lg, rig, "position", t[1:], data, m, hold, "rad", res_p / math.sqrt(12))
+            )
+            continue
+        if "position" in lg.signals:
+            th = np.asarray(lg["position"], dtype=float)
+            v, a = _central(th, t)
+            th_i = th[1:-1] - (th[0] if rig.free else 0.0)
+        else:
+            vel = np.asarray(lg["velocity"], dtype=float)
+            if not rig.free:
+                raise InputError(
+                    f"a {kind} log on a rig with a fixed load needs the position",
+                    path=lg.path,
+                    field="position",
+                )
+            v = vel[1:-1]
+            a = (vel[2:] - vel[:-2]) / (t[2:] - t[:-2])
+            th_i = np.zeros_like(v)
+        ti = t[1:-1]
+        keep = ti - ti[0] >= spec.burn_in
+        if keep.sum() < 5:
+            keep[:] = True
+        data = {
+            "theta": th_i,
+            "v": v,
+            "a": a,
+            "T": tq[1:-1],
+            "dt": np.diff(ti)[None, :],
+            "keep": keep,
+        }
+        out.append(
+            LogProblem(lg, rig, "torque", ti[keep], data, m, "foh", "N m", res_t / math.sqrt(12))
+        )
+    return out
+
+
+# -- parameters: names, internal variables, bounds ---------------------------------------------
+@dataclass(frozen=True)
+class _Par:
+    name: str  # reported name (Ts, offset@fixed, J_m@free, ...)
+    internal: str  # internal variable (Ts -> Ts_minus_Tc)
+    lo: float
+    hi: float
+
+
+def _free_list(spec: FitSpec, law: str, rigs: list[str]) -> list[str]:
+    if law == "constant":
+        base = ["Tc", "Ts", "sigma2", "vs", "sigma0", "sigma1"]
+    else:
+        base = ["Tc", "Ts", "sigma2", "vs", "k1", "k2", "k3", "sigma1"]
+    if spec.per_direction:
+        base += ["Tc_neg", "Ts_neg", "sigma2_neg", "vs_neg"]
+    if spec.free is not None:
+        declared = set(spec.free)
+        if law == "constant" and {"k1"} & declared:
+            declared.add("sigma0")
+        base = [n for n in base if n in declared]
+    base = [n for n in base if n not in spec.fixed]
+    base += [f"offset@{r}" for r in spec.offset if r in rigs]
+    base += [f"J_m@{r}" for r in spec.inertia if r in rigs]
+    return base
+
+
+_LOWER = {
+    "Tc": 0.0,
+    "Ts": 0.0,
+    "sigma2": 0.0,
+    "vs": 1e-6,
+    "sigma0": 1e-9,
+    "k1": 0.0,
+    "k2": 0.0,
+    "k3": 1e-9,
+    "sigma1": 0.0,
+}
+
+
+def _pars(names: list[str], spec: FitSpec) -> list[_Par]:
+    out = []
+    for n in names:
+        base = n.split("@")[0]
+        internal = base.replace("Ts", "Ts_minus_Tc") if base in ("Ts", "Ts_neg") else base
+        key = "Ts_minus_Tc" if base == "Ts" else base
+        lo = _LOWER.get(base.replace("_neg", ""), -np.inf)
+        if base == "J_m":
+            lo = 1e-12
+        hi = np.inf
+        if key in spec.bounds:
+            lo, hi = spec.bounds[key]
+        out.append(_Par(n, internal, lo, hi))
+    return out
+
+
+def _internal_value(name: str, values: dict[str, float]) -> float:
+    base = name.split("@")[0]
+    if base == "Ts":
+        return values["Ts"] - values["Tc"]
+    if base == "Ts_neg":
+        return values["Ts_neg"] - values.get("Tc_neg", values["Tc"])
+    return values[name]
+
+
+# -- the fit ---------------------------------------------------------------------------------
+@dataclass
+class NLSFit:
+    """One solved NLS problem (one sigma_0 law)."""
+
+    law: str  # "z" or "constant"
+    names: list[str]
+    estimate: dict[str, float]
+    se: dict[str, float | None]
+    interval: dict[str, tuple[float, float] | None]
+    at_bound: list[str]
+    correlation: np.ndarray
+    undetermined: dict[str, str]
+    determined_by: dict[str, list[str]]
+    singular_values: list[float]
+    ssr: float
+    n: int
+    n_eff: float
+    bic: float
+    rms: dict[str, dict[str, Any]]
+    rms_kind: dict[str, dict[str, Any]]
+    status: int
+    message: str
+    success: bool
+    iterations: int
+    seconds: float
+    values: dict[str, float]  # all friction/rig values (free and held)
+    weights: np.ndarray = field(repr=False)
+    residuals: list[np.ndarray] = field(repr=False, default_factory=list)
+    predictions: list[np.ndarray] = field(repr=False, default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready summary."""
+        return {
+            "sigma0_law": self.law,
+            "parameters": {
+                n: {
+                    "estimate": self.estimate[n],
+                    "standard_error": self.se.get(n),
+                    "interval": self.interval.get(n),
+                    "at_bound": n in self.at_bound,
+                    "undetermined": self.undetermined.get(n),
+                    "determined_by": self.determined_by.get(n, []),
+                }
+                for n in self.names
+            },
+            "correlation": {"names": self.names, "matrix": self.correlation.tolist()},
+            "singular_values": self.singular_values,
+            "residual_rms_by_log": self.rms,
+            "residual_rms_by_kind": self.rms_kind,
+            "weighted_ssr": self.ssr,
+            "samples": self.n,
+            "effective_samples": self.n_eff,
+            "bic": self.bic,
+            "solver": {
+                "method": "Gauss-Newton trust region (scipy least_squares 'trf') on exact "
+                "CasADi Jacobians",
+                "status": self.status,
+                "message": self.message,
+                "success": self.success,
+                "iterations": self.iterations,
+                "seconds": self.seconds,
+            },
+            "covariance": "sandwich (cluster-robust) over blocks within each log",
+        }
+
+
+def _friction_values(p: LuGreParams) -> dict[str, float]:
+    vals = {
+        "Tc": p.Tc,
+        "Ts": p.Ts,
+        "sigma2": p.sigma2,
+        "vs": p.vs,
+        "sigma1": p.sigma1,
+        "offset": p.offset,
+        "Tc_neg": p.negative("Tc"),
+        "Ts_neg": p.negative("Ts"),
+        "sigma2_neg": p.negative("sigma2"),
+        "vs_neg": p.negative("vs"),
+    }
+    if p.deflection_dependent:
+        vals.update(k1=p.k1, k2=p.k2, k3=p.k3, sigma0=p.k1 + p.k2)
+    else:
+        vals.update(k1=p.sigma0, k2=0.0, k3=1e-3, sigma0=p.sigma0)
+    return vals
+
+
+class _Builder:
+    """Weighted residual and its exact Jacobian with respect to the scaled variables y.
+
+    Each log has a CasADi Function of its rig's [p_rig; p_fric] returning the residual and its
+    derivative (forward sensitivities of the Radau steps); the map y -> [p_rig; p_fric] per
+    rig is a small CasADi Function whose Jacobian chains them to y.
+    """
+
+    def __init__(self, probs: list[LogProblem], pars: list[_Par], values: dict, law: str, spec):
+        self.probs, self.pars, self.law, self.spec = probs, pars, law, spec
+        self.scale = np.array(
+            [max(abs(_internal_value(p.name, values)), 1e-3 * _typ(p.name, values)) for p in pars]
+        )
+        y = ca.SX.sym("y", len(pars))
+        internal = {p.name: y[i] * self.scale[i] for i, p in enumerate(pars)}
+        self.rigs = sorted({pb.rig.name for pb in probs})
+        self.pmap = {}
+        for rig in self.rigs:
+            pr, pf = self._vectors(internal, values, rig)
+            pv = ca.vertcat(pr, pf)
+            self.pmap[rig] = ca.Function(f"p_{rig}", [y], [pv, ca.jacobian(pv, y)])
+        self._funs: dict = {}
+        self.sizes = [pb.t.size for pb in probs]
+
+    def _vectors(self, internal: dict, values: dict, rig: str):
+        def val(n):
+            key = f"{n}@{rig}" if n in ("offset", "J_m") else n
+            if key in internal:
+                return internal[key]
+            return values[key] if key in values else values[n]
+
+        tc = val("Tc")
+        ts = tc + internal["Ts"] if "Ts" in internal else values["Ts"]
+        if self.spec.per_direction:
+            tcn = val("Tc_neg")
+            tsn = tcn + internal["Ts_neg"] if "Ts_neg" in internal else values["Ts_neg"]
+            s2n, vsn = val("sigma2_neg"), val("vs_neg")
+        else:
+            tcn, tsn, s2n, vsn = tc, ts, val("sigma2"), val("vs")
+        if self.law == "constant":
+            k1, k2, k3 = val("sigma0"), 0.0, 1.0
+        else:
+            k1, k2, k3 = val("k1"), val("k2"), val("k3")
+        comp = {
+            "Tc": tc,
+            "Ts": ts,
+            "sigma2": val("sigma2"),
+            "vs": val("vs"),
+            "k1": k1,
+            "k2": k2,
+            "k3": k3,
+            "sigma1": val("sigma1"),
+            "offset": val("offset"),
+            "Tc_neg": tcn,
+            "Ts_neg": tsn,
+            "sigma2_neg": s2n,
+            "vs_neg": vsn,
+        }
+        pf = ca.vertcat(*[comp[n] for n in FRICTION_P])
+        pr = ca.vertcat(val("J_m"), values[f"K_C@{rig}"])
+        return pr, pf
+
+    def log_eval(self, pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
+        """(prediction, raw residual, d residual / d[p_rig; p_fric] or None) of one log."""
+        return log_residual(pb, pv, jac=jac)
+
+    def evaluate(self, y: np.ndarray, w: np.ndarray, *, jac: bool = True):
+        """Weighted residual (and Jacobian in y), raw residual, predictions."""
+        pvs = {}
+        for rig in self.rigs:
+            pv, dp = self.pmap[rig](y)
+            pvs[rig] = (np.array(pv).ravel(), np.array(dp))
+        rs, raws, Js, preds = [], [], [], []
+        for i, pb in enumerate(self.probs):
+            pv, dp = pvs[pb.rig.name]
+            pred, raw, dr = self.log_eval(pb, pv, jac=jac)
+            raws.append(raw)
+            preds.append(pred)
+            rs.append(w[i] * raw)
+            if jac:
+                Js.append(w[i] * (dr @ dp))
+        r = np.concatenate(rs)
+        J = np.vstack(Js) if jac else None
+        return r, J, np.concatenate(raws), preds
+
+
+_FUN_CACHE: dict = {}
+
+
+def _log_function(pb: LogProblem, jac: bool) -> ca.Function:
+    if pb.residual == "position":
+        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac)
+        if key not in _FUN_CACHE:
+            _FUN_CACHE[key] = position_log_function(key[1], key[2], key[3], sens=jac)
+    else:
+        key = ("tq", pb.data["v"].size, pb.substeps, jac)
+        if key not in _FUN_CACHE:
+            _FUN_CACHE[key] = torque_log_function(key[1], key[2], sens=jac)
+    return _FUN_CACHE[key]
+
+
+def log_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
+    """Prediction, raw residual and (with ``jac``) its derivative in [p_rig; p_fric].
+
+    The prediction is the simulated position (position residual) or the model torque J_m a +
+    K_C theta + T_fr (torque residual) at the residual's samples ``pb.t``.
+    """
+    d = pb.data
+    pr, pf = pv[:2], pv[2:]
+    f = _log_function(pb, jac)
+    if pb.residual == "position":
+        th, dth = f([d["theta0"][0], 0, 0], d["u"], d["dt"], d["anchor"], pr, pf)
+        th = np.array(th).ravel()
+        return th, th - d["y"], (np.array(dth) if jac else None)
+    r, dr = f(d["theta"][None], d["v"][None], d["a"][None], d["T"][None], d["dt"], pr, pf)
+    keep = d["keep"]
+    r = np.array(r).ravel()[keep]
+    return d["T"][keep] + r, r, (np.array(dr)[keep] if jac else None)
+
+
+def _typ(name: str, values: dict) -> float:
+    base = name.split("@")[0]
+    if base in ("Ts", "Ts_neg", "offset"):
+        return max(abs(values["Tc"]), 1e-9)
+    return 1.0
+
+
+def _iat(r: np.ndarray, max_lag: int = 2000) -> float:
+    """Integrated autocorrelation time (initial positive sequence of pair sums)."""
+    r = r - r.mean()
+    n = r.size
+    if n < 4 or not np.any(r):
+        return 1.0
+    f = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[: min(n, max_lag)]
+    acf = acf / acf[0]
+    tau = 1.0
+    for k in range(1, acf.size - 1, 2):
+        pair = acf[k] + acf[k + 1]
+        if pair <= 0:
+            break
+        tau += 2 * pair
+    return float(min(tau, n))
+
+
+def fit_lugre(
+    probs: list[LogProblem],
+    start: LuGreParams,
+    rigs: dict[str, RigConfig],
+    spec: FitSpec,
+    law: str,
+    *,
+    weights: np.ndarray | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> NLSFit:
+    """Solve the weighted NLS for one sigma_0 law (``"z"`` or ``"constant"``).
+
+    ``weights`` (1/s_i per log) are estimated by the two-pass rule when not given.
+    """
+    values = _friction_values(start)
+    values.update({k: v for k, v in spec.start.items()})
+    values.update({k: v for k, v in spec.fixed.items()})
+    if "sigma0" in spec.fixed or "sigma0" in spec.start:
+        values["k1"] = values["sigma0"]
+    for name, rig in rigs.items():
+        values[f"K_C@{name}"] = rig.K_C
+        values[f"J_m@{name}"] = rig.J_m if rig.J_m is not None else 1e-6
+        values[f"offset@{name}"] = values.get("offset", 0.0)
+    used = sorted({pb.rig.name for pb in probs})
+    names = _free_list(spec, law, used)
+    pars = _pars(names, spec)
+    b = _Builder(probs, pars, values, law, spec)
+    y0 = np.array([_internal_value(p.name, values) for p in pars]) / b.scale
+    lo = np.array([p.lo for p in pars]) / b.scale
+    hi = np.array([p.hi for p in pars]) / b.scale
+    y0 = np.clip(y0, lo + 1e-9 * np.abs(lo), hi)
+    t0 = time.perf_counter()
+    sizes = np.array(b.sizes)
+    idx = np.repeat(np.arange(len(probs)), sizes)
+    floors = np.array([max(pb.floor, 1e-15) for pb in probs])
+
+    def rms_per_log(r_raw: np.ndarray) -> np.ndarray:
+        s = np.bincount(idx, weights=r_raw**2, minlength=len(probs))
+        return np.sqrt(s / np.maximum(sizes, 1))
+
+    ones = np.ones(len(probs))
+    iters = 0
+    cache: dict = {}
+
+    def rj(y, w):
+        key = (y.tobytes(), w.tobytes())
+        if key not in cache:
+            cache.clear()
+            cache[key] = b.evaluate(y, w)
+        return cache[key][:2]
+
+    def raw_at(y):
+        return b.evaluate(y, ones, jac=False)[2]
+
+    def solve(w, label):
+        nonlocal iters
+        count = [0]
+
+        def fun(y):
+            return b.evaluate(y, w, jac=False)[0]
+
+        def jac(y):
+            count[0] += 1
+            r, J = rj(y, w)
+            if progress:
+                progress(f"NLS {label}: iteration {count[0]}, cost {0.5 * float(r @ r):.6g}")
+            return J
+
+        sol = least_squares(
+            fun,
+            y0_cur[0],
+            jac=jac,
+            bounds=(lo, hi),
+            method="trf",
+            x_scale="jac",
+            max_nfev=spec.max_iterations * 3,
+            xtol=1e-6,
+            ftol=1e-6,
+            gtol=1e-6,
+        )
+        iters += sol.njev or 0
+        return sol
+
+    y0_cur = [y0]
+    if weights is None:
+        r0 = raw_at(y0)
+        w = 1.0 / np.maximum(rms_per_log(r0), floors)
+        sol = solve(w, f"sigma0 {law}, pass 1")
+        y0_cur[0] = sol.x
+        r1 = raw_at(sol.x)
+        w = 1.0 / np.maximum(rms_per_log(r1), floors)
+    else:
+        w = np.asarray(weights, dtype=float)
+    sol = solve(w, f"sigma0 {law}")
+    seconds = time.perf_counter() - t0
+    r, J, raw, preds = b.evaluate(sol.x, w)
+    return _statistics(
+        b, probs, pars, values, law, spec, sol, r, J, raw, w, preds, iters, seconds, sizes
+    )
+
+
+def _statistics(b, probs, pars, values, law, spec, sol, r, J, raw, w, preds, iters, seconds, sizes):
+    p = len(pars)
+    names = [q.name for q in pars]
+    s = b.scale
+    est_int = sol.x * s
+    # reported values: Ts = Tc + (Ts - Tc)
+    T = np.eye(p)
+    for i, q in enumerate(pars):
+        if q.internal in ("Ts_minus_Tc",) and "Tc" in names:
+            T[i, names.index("Tc")] = 1.0
+        if q.name == "Ts_neg" and "Tc_neg" in names:
+            T[i, names.index("Tc_neg")] = 1.0
+    est = T @ est_int
+    for i, q in enumerate(pars):
+        if q.internal == "Ts_minus_Tc" and "Tc" not in names:
+            est[i] += values["Tc"]
+        if q.name == "Ts_neg" and "Tc_neg" not in names:
+            est[i] += values.get("Tc_neg", values["Tc"])
+    active = np.asarray(sol.active_mask) != 0
+    at_bound = [n for n, a in zip(names, active, strict=True) if a]
+    # sandwich over blocks
+    free = ~active
+    Jf = J[:, free]
+    H = Jf.T @ Jf
+    cov_y = np.full((p, p), np.nan)
+    blocks = []
+    off = 0
+    for pb, n in zip(probs, sizes, strict=True):
+        tt = pb.t - pb.t[0]
+        bid = np.floor(tt / spec.block + 1e-9).astype(int)
+        for k in np.unique(bid):
+            blocks.append(off + np.flatnonzero(bid == k))
+        off += n
+    nb = len(blocks)
+    meat = np.zeros((free.sum(), free.sum()))
+    for ix in blocks:
+        g = Jf[ix].T @ r[ix]
+        meat += np.outer(g, g)
+    meat *= nb / max(nb - free.sum(), 1)
+    try:
+        Hi = np.linalg.pinv(H, rcond=1e-14)
+        cf = Hi @ meat @ Hi
+        cov_y[np.ix_(free, free)] = cf
+    except np.linalg.LinAlgError:
+        pass
+    cov_int = cov_y * np.outer(s, s)
+    cov_int = np.where(np.isnan(cov_int), 0.0, cov_int)
+    cov = T @ cov_int @ T.T
+    for i in np.flatnonzero(active):
+        cov[i, :] = np.nan
+        cov[:, i] = np.nan
+    se = np.sqrt(np.abs(np.diag(cov)))
+    zq = _quantile(spec.level)
+    d = np.sqrt(np.abs(np.diag(cov)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(d, d)
+    # determinedness
+    undet: dict[str, str] = {}
+    cn = np.linalg.norm(Jf, axis=0)
+    sv_list: list[float] = []
+    if Jf.size:
+        U, sv, Vt = np.linalg.svd(Jf / np.where(cn > 0, cn, 1.0), full_matrices=False)
+        sv_list = [float(x) for x in sv]
+        fnames = [n for n, f in zip(names, free, strict=True) if f]
+        for k, val in enumerate(sv):
+            if val < 1e-4 * sv[0]:
+                for j in np.flatnonzero(np.abs(Vt[k]) > 0.5):
+                    undet[fnames[j]] = f"small singular value {val / sv[0]:.1e} of the Jacobian"
+        for j, nm in enumerate(fnames):
+            if cn[j] == 0:
+                undet[nm] = "no log is sensitive to it"
+    for i, nm in enumerate(names):
+        if not active[i] and est[i] != 0 and se[i] > 0.5 * abs(est[i]) and nm not in undet:
+            undet[nm] = f"relative standard error {se[i] / abs(est[i]):.2f} > 0.5"
+    # which kinds determine each parameter: share of the Fisher diagonal
+    kinds = [pb.kind for pb in probs]
+    det_by: dict[str, list[str]] = {}
+    off = 0
+    share = {}
+    for pb, n in zip(probs, sizes, strict=True):
+        share.setdefault(pb.kind, np.zeros(p))
+        share[pb.kind] += np.sum(J[off : off + n] ** 2, axis=0)
+        off += n
+    tot = sum(share.values())
+    for i, nm in enumerate(names):
+        det_by[nm] = [k for k in dict.fromkeys(kinds) if tot[i] > 0 and share[k][i] / tot[i] >= 0.1]
+    # rms
+    rms, rms_kind = {}, {}
+    off = 0
+    resid = []
+    for pb, n in zip(probs, sizes, strict=True):
+        rr = raw[off : off + n]
+        resid.append(rr)
+        key = str(pb.log.path.name)
+        rms[key] = {"kind": pb.kind, "rms": float(np.sqrt(np.mean(rr**2))), "unit": pb.unit}
+        rk = rms_kind.setdefault(pb.kind, {"sum": 0.0, "n": 0, "unit": pb.unit})
+        rk["sum"] += float(rr @ rr)
+        rk["n"] += n
+        off += n
+    rms_kind = {
+        k: {"rms": math.sqrt(v["sum"] / v["n"]), "unit": v["unit"], "samples": v["n"]}
+        for k, v in rms_kind.items()
+    }
+    N = int(r.size)
+    off = 0
+    n_eff = 0.0
+    for n in sizes:
+        n_eff += n / _iat(r[off : off + n])
+        off += n
+    ssr = float(r @ r)
+    k = p
+    bic = n_eff * math.log(ssr / N) + k * math.log(n_eff)
+    estimate = {n: float(e) for n, e in zip(names, est, strict=True)}
+    se_d = {n: (None if active[i] else float(se[i])) for i, n in enumerate(names)}
+    interval = {
+        n: (None if active[i] else (float(est[i] - zq * se[i]), float(est[i] + zq * se[i])))
+        for i, n in enumerate(names)
+    }
+    vals = dict(values)
+    vals.update(estimate)
+    if law == "constant":
+        s0 = vals.get("sigma0", values["k1"])
+        vals.update(k1=s0, k2=0.0, k3=values.get("k3", 1e-3), sigma0=s0)
+    return NLSFit(
+        law=law,
+        names=names,
+        estimate=estimate,
+        se=se_d,
+        interval=interval,
+        at_bound=at_bound,
+        correlation=corr,
+        undetermined=undet,
+        determined_by=det_by,
+        singular_values=sv_list,
+        ssr=ssr,
+        n=N,
+        n_eff=n_eff,
+        bic=bic,
+        rms=rms,
+        rms_kind=rms_kind,
+        status=int(sol.status),
+        message=str(sol.message),
+        success=bool(sol.status > 0),
+        iterations=int(iters),
+        seconds=seconds,
+        values=vals,
+        weights=w,
+        residuals=resid,
+        predictions=preds,
+    )
+
+
+@dataclass
+class NLSResult:
+    """The NLS method's result over a manifest: one or two sigma_0 laws and the selection."""
+
+    fits: dict[str, NLSFit]
+    chosen: str
+    selection: dict[str, Any] | None
+    problems: list[LogProblem]
+    params: LuGreParams | None
+    rigs: dict[str, RigParams]
+    failed: bool
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def fit(self) -> NLSFit:
+        """The fit of the chosen sigma_0 law."""
+        return self.fits[self.chosen]
+
+
+def _lugre_from(fit: NLSFit, law: str) -> LuGreParams:
+    v = fit.values
+    kw: dict[str, Any] = dict(
+        Tc=v["Tc"], Ts=max(v["Ts"], v["Tc"]), sigma2=v["sigma2"], vs=v["vs"], sigma1=v["sigma1"]
+    )
+    if law == "z":
+        kw.update(k1=v["k1"], k2=v["k2"], k3=v["k3"])
+    else:
+        kw.update(sigma0=v["sigma0"])
+    off = [v[k] for k in v if k.startswith("offset@") and k in fit.names]
+    kw["offset"] = float(off[0]) if len(off) == 1 else float(v.get("offset", 0.0))
+    if any(n.endswith("_neg") for n in fit.names):
+        kw.update(
+            Tc_neg=v["Tc_neg"],
+            Ts_neg=max(v["Ts_neg"], v["Tc_neg"]),
+            sigma2_neg=v["sigma2_neg"],
+            vs_neg=v["vs_neg"],
+        )
+    return LuGreParams(**kw)
+
+
+def fit_nls(
+    manifest: Manifest,
+    logs: list[Log],
+    start: LuGreParams,
+    *,
+    progress: Callable[[str], None] | None = None,
+) -> NLSResult:
+    """Fit every ``role = "fit"`` log of ``manifest`` at once (see the module docstring).
+
+    Raises
+    ------
+    InputError
+        A manifest that cannot support the fit (named field), before anything is solved.
+    """
+    spec = manifest.fit
+    fit_logs = [lg for lg in logs if lg.entry.role == "fit"]
+    probs = prepare_logs(fit_logs, spec)
+    check_supports(manifest, probs)
+    rigs = {pb.rig.name: pb.rig for pb in probs}
+    laws = ["z", "constant"] if spec.sigma0 == "select" else [spec.sigma0]
+    fits: dict[str, NLSFit] = {}
+    w = None
+    for law in laws:
+        fits[law] = fit_lugre(probs, start, rigs, spec, law, weights=w, progress=progress)
+        w = fits[law].weights
+    selection = None
+    chosen = laws[0]
+    if len(laws) == 2:
+        fz, fc = fits["z"], fits["constant"]
+        d = fc.bic - fz.bic
+        chosen = "z" if d > spec.bic_threshold else "constant"
+        selection = {
+            "test": "BIC on an effective sample size (n_eff = sum N_i / tau_i, tau_i the "
+            "integrated autocorrelation time of log i's weighted residual)",
+            "bic_constant": fc.bic,
+            "bic_sigma0_z": fz.bic,
+            "delta_bic": d,
+            "threshold": spec.bic_threshold,
+            "effective_samples": fz.n_eff,
+            "samples": fz.n,
+            "prefers": "sigma0(z) (Eq. 4.33)" if chosen == "z" else "constant sigma0",
+        }
+    failed = not all(f.success for f in fits.values())
+    params = None
+    rig_params: dict[str, RigParams] = {}
+    if not failed:
+        params = _lugre_from(fits[chosen], chosen)
+        for name, rig in rigs.items():
+            J = fits[chosen].values.get(f"J_m@{name}", rig.J_m)
+            rig_params[name] = RigParams(
+                J_m=J, K_C=rig.K_C, rated_torque=rig.rated_torque, counts_per_rev=rig.counts_per_rev
+            )
+    return NLSResult(fits, chosen, selection, probs, params, rig_params, failed)
+
+
+def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
+    """Refuse, before solving, a manifest that cannot determine the chosen model."""
+    spec = manifest.fit
+    kinds = {pb.kind for pb in probs}
+    if not probs:
+        raise InputError(
+            "the NLS fit has no log to fit",
+            path=manifest.path,
+            field="log",
+            hint='add [[log]] tables with role = "fit" (the default)',
+        )
+    need = {"Tc": "constant_speed|position_square_accel|closed_loop_run"}
+    if spec.model == "lugre":
+        need["sigma0"] = "sine_torque|step_torque|position_square_accel|closed_loop_run"
+    for name, alts in need.items():
+        if not kinds & set(alts.split("|")):
+            raise InputError(
+                f"the {spec.model} model's {name} needs a log of kind {alts.replace('|', ' or ')}",
+                path=manifest.path,
+                field="fit.model" if name == "sigma0" else "log",
+                hint="add such logs, or fix the parameter in [fit] fixed",
+            )
+    fitted_rigs = {pb.rig.name for pb in probs}
+    for e in manifest.logs:
+        if e.role == "validation" and e.rig.name not in fitted_rigs:
+            raise InputError(
+                f"validation log {e.path.name} is on rig '{e.rig.name}', which no fitted log "
+                "calibrates",
+                path=manifest.path,
+                field=f"log[{e.table}].rig",
+                hint="fit at least one log on that rig, or move the log to a fitted rig",
+            )

@@ -1,0 +1,286 @@
+"""The discretization the NLS fit uses: 2-stage Radau IIA sub-steps of the Eq. 4.13 rig ODE.
+
+Every per-sample map here is built from :func:`servoforge.models.rig.rig_lugre_function` (the
+Eq. 4.13 rig with the LuGre friction of :mod:`servoforge.models.friction`), so the fit and the
+simulations use one copy of the model.
+
+Why Radau IIA
+-------------
+The bristle dynamics are stiff: in stiction the LuGre damping sigma_1 dz/dt acts on the motor
+like a damper, with an eigenvalue near -sigma_1 / J_m (-3.6e4 1/s for axis B, a 28 us time
+constant), and in sliding the deflection relaxes at |v| sigma_0 / S(v) (up to ~1e4 1/s),
+against sample periods of 125 us to 2 ms. An explicit step would need microsecond steps. The
+2-stage Radau IIA collocation (order 3, L-stable: the fast modes are damped to zero in one
+step, not left ringing as with the trapezoidal rule) is solved per sub-step by a fixed number
+of Newton iterations started from the previous state, unrolled in SX. Derivatives with respect
+to the parameters are CasADi's exact derivatives of this computed map. The input torque is
+piecewise linear between samples (first-order hold), or held (zero-order hold) for step logs,
+whose step falls on a sample.
+
+Sub-steps: ``m = ceil(dt / max_substep)`` per sample, ``max_substep = 0.25 ms`` by default.
+``tests/test_nls_steps.py`` measures the error against CVODES at rtol 1e-10 on the bundled
+logs' inputs: below 0.5 count RMS on a sliding sine log, far below the logs' noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from ..models.friction import FRICTION_P
+from ..models.rig import RIG_P, rig_lugre_function
+
+__all__ = [
+    "RADAU_A",
+    "RADAU_C",
+    "NEWTON_ITERATIONS",
+    "MAX_SUBSTEP",
+    "substeps_for",
+    "rig_step_function",
+    "z_step_function",
+    "torque_balance_function",
+    "N_SENS",
+    "position_log_function",
+    "torque_log_function",
+]
+
+#: Number of model parameters the sensitivities are taken for: [p_rig; p_fric].
+N_SENS = len(RIG_P) + len(FRICTION_P)
+
+#: Butcher matrix and nodes of the 2-stage Radau IIA method (order 3, stiffly accurate).
+RADAU_A = np.array([[5.0 / 12.0, -1.0 / 12.0], [3.0 / 4.0, 1.0 / 4.0]])
+RADAU_C = np.array([1.0 / 3.0, 1.0])
+#: Newton iterations per sub-step (converged to round-off in the tests; see the module doc).
+NEWTON_ITERATIONS = 3
+#: Largest sub-step [s].
+MAX_SUBSTEP = 2.5e-4
+
+
+def substeps_for(dt: float, max_substep: float = MAX_SUBSTEP) -> int:
+    """Number of Radau sub-steps per sample period ``dt``."""
+    return max(1, math.ceil(dt / max_substep - 1e-9))
+
+
+def _radau_residual(nx: int, rhs):
+    """``(X, x, u1, u2, h, *p) -> (G, dG/dX)`` of the stage equations of one sub-step."""
+    X = ca.SX.sym("X", 2 * nx)
+    x = ca.SX.sym("x", nx)
+    ua, ub, h = ca.SX.sym("ua"), ca.SX.sym("ub"), ca.SX.sym("h")
+    pr = ca.SX.sym("p_rig", len(RIG_P))
+    pf = ca.SX.sym("p_fric", len(FRICTION_P))
+    F1 = rhs(X[:nx], ua, pr, pf)
+    F2 = rhs(X[nx:], ub, pr, pf)
+    G = ca.vertcat(
+        X[:nx] - x - h * (RADAU_A[0, 0] * F1 + RADAU_A[0, 1] * F2),
+        X[nx:] - x - h * (RADAU_A[1, 0] * F1 + RADAU_A[1, 1] * F2),
+    )
+    return ca.Function("radau_G", [X, x, ua, ub, h, pr, pf], [G, ca.jacobian(G, X)])
+
+
+def _stepper(nx: int, rhs, m: int, hold: str, name: str, *, sens: bool = False):
+    """One sample period of ``m`` Radau sub-steps, Newton-solved.
+
+    With ``sens`` the step also maps the sensitivity S = dx/d[p_rig; p_fric] (nx x N_SENS)
+    by the implicit function theorem at the solved stages: dX = -G_X^-1 (G_x dx + G_p dp),
+    the exact derivative of the Radau step (Newton's own iterations are not differentiated).
+    """
+    gfun = _radau_residual(nx, rhs)
+    x0 = ca.SX.sym("x", nx)
+    S0 = ca.SX.sym("S", nx * N_SENS)
+    u = ca.SX.sym("u", 2)  # input at the start and at the end of the sample period
+    dt = ca.SX.sym("dt")
+    pr = ca.SX.sym("p_rig", len(RIG_P))
+    pf = ca.SX.sym("p_fric", len(FRICTION_P))
+    if sens:
+        Xs = ca.SX.sym("X", 2 * nx)
+        xs = ca.SX.sym("xa", nx)
+        ua, ub, hh = ca.SX.sym("ua"), ca.SX.sym("ub"), ca.SX.sym("hh")
+        G = gfun(Xs, xs, ua, ub, hh, pr, pf)[0]
+        P = ca.vertcat(pr, pf)
+        dfun = ca.Function(
+            "radau_dG",
+            [Xs, xs, ua, ub, hh, pr, pf],
+            [ca.jacobian(G, Xs), ca.jacobian(G, xs), ca.jacobian(G, P)],
+        )
+    h = dt / m
+    x = x0
+    S = ca.reshape(S0, nx, N_SENS)
+    for j in range(m):
+        if hold == "zoh":
+            us = [u[0], u[0]]
+        else:
+            us = [u[0] + (u[1] - u[0]) * (j + RADAU_C[i]) / m for i in range(2)]
+        X = ca.vertcat(x, x)
+        for _ in range(NEWTON_ITERATIONS):
+            g, jg = gfun(X, x, us[0], us[1], h, pr, pf)
+            X = X - ca.solve(jg, g)
+        if sens:
+            gX, gx, gp = dfun(X, x, us[0], us[1], h, pr, pf)
+            dX = -ca.solve(gX, ca.horzcat(ca.mtimes(gx, S) + gp))
+            S = dX[nx:, :]
+        x = X[nx:]  # stiffly accurate: the last stage is the step's end
+    if sens:
+        return ca.Function(
+            name,
+            [x0, S0, u, dt, pr, pf],
+            [x, ca.vec(S)],
+            ["x", "S", "u", "dt", "p_rig", "p_fric"],
+            ["x_next", "S_next"],
+        )
+    return ca.Function(
+        name, [x0, u, dt, pr, pf], [x], ["x", "u", "dt", "p_rig", "p_fric"], ["x_next"]
+    )
+
+
+def rig_step_function(m: int, hold: str = "foh", *, sens: bool = False) -> ca.Function:
+    """``rig_step: (x, u, dt, p_rig, p_fric) -> x_next``: one sample of Eq. 4.13 with LuGre.
+
+    ``x = [theta, omega, z]``; ``u = [T_k, T_k+1]`` (applied torque at both ends of the
+    period; ``hold="zoh"`` uses ``T_k`` throughout); ``m`` Radau IIA sub-steps.
+    """
+    f = rig_lugre_function()
+
+    def rhs(x, T, pr, pf):
+        return f(x, T, pr, pf)[0]
+
+    return _stepper(3, rhs, m, hold, "rig_step", sens=sens)
+
+
+def z_step_function(m: int, *, sens: bool = False) -> ca.Function:
+    """``z_step: (z, u, dt, p_rig, p_fric) -> z_next`` along a prescribed velocity.
+
+    ``u = [v_k, v_k+1]`` (piecewise linear). The bristle equation is the third row of the
+    rig ODE of :func:`~servoforge.models.rig.rig_lugre_function` (it depends on v and z only).
+    """
+    f = rig_lugre_function()
+
+    def rhs(z, v, pr, pf):
+        return f(ca.vertcat(0, v, z), 0, pr, pf)[0][2]
+
+    return _stepper(1, rhs, m, "foh", "z_step", sens=sens)
+
+
+def torque_balance_function() -> ca.Function:
+    """``torque_balance: (theta, v, a, z, T, p_rig, p_fric) -> (r, T_fr)`` along measured motion.
+
+    ``r = J_m (a - theta''_model)``, with theta''_model the rig ODE's acceleration at the
+    measured state and torque: r = J_m a + K_C theta + T_fr(z, v) - T, the torque residual of
+    Eq. 4.13 (model torque minus measured torque).
+    """
+    f = rig_lugre_function()
+    th, v, a, z, T = (ca.SX.sym(n) for n in ("theta", "v", "a", "z", "T"))
+    pr = ca.SX.sym("p_rig", len(RIG_P))
+    pf = ca.SX.sym("p_fric", len(FRICTION_P))
+    xdot, tfr = f(ca.vertcat(th, v, z), T, pr, pf)
+    r = pr[0] * (a - xdot[1])
+    return ca.Function(
+        "torque_balance",
+        [th, v, a, z, T, pr, pf],
+        [r, tfr],
+        ["theta", "v", "a", "z", "T", "p_rig", "p_fric"],
+        ["r", "T_fr"],
+    )
+
+
+def position_log_function(n: int, m: int, hold: str = "foh", *, sens: bool = True) -> ca.Function:
+    """``(x0, u, dt, anchor, p_rig, p_fric) -> (theta, dtheta/dp)`` over ``n`` samples.
+
+    ``u`` is 2 x n (torque at both ends of each period), ``dt`` 1 x n, ``anchor`` 3 x n
+    (restart flag, measured theta, velocity: where the flag is 1 the step starts from the
+    measured theta and velocity, the bristle state carried on). Returns the simulated
+    position at the end of each period (n) and its derivative with respect to
+    [p_rig; p_fric] (n x N_SENS; without ``sens`` only the position).
+    """
+    if not sens:
+        st = rig_step_function(m, hold)
+        x = ca.SX.sym("x", 3)
+        anc = ca.SX.sym("anc", 3)
+        u, dt = ca.SX.sym("u", 2), ca.SX.sym("dt")
+        pr, pf = ca.SX.sym("pr", len(RIG_P)), ca.SX.sym("pf", len(FRICTION_P))
+        xin = ca.vertcat(x[0] + anc[0] * (anc[1] - x[0]), x[1] + anc[0] * (anc[2] - x[1]), x[2])
+        F = ca.Function("anchored", [x, u, dt, anc, pr, pf], [st(xin, u, dt, pr, pf)]).mapaccum(n)
+        x0 = ca.MX.sym("x0", 3)
+        U, DT, AN = ca.MX.sym("u", 2, n), ca.MX.sym("dt", 1, n), ca.MX.sym("anchor", 3, n)
+        PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
+        X = F(x0, U, DT, AN, PR, PF)
+        return ca.Function(
+            "position_log_states",
+            [x0, U, DT, AN, PR, PF],
+            [X[0, :].T, X.T],
+            ["x0", "u", "dt", "anchor", "p_rig", "p_fric"],
+            ["theta", "x"],
+        )
+    st = rig_step_function(m, hold, sens=True)
+    x = ca.SX.sym("x", 3)
+    S = ca.SX.sym("S", 3 * N_SENS)
+    anc = ca.SX.sym("anc", 3)
+    u, dt = ca.SX.sym("u", 2), ca.SX.sym("dt")
+    pr, pf = ca.SX.sym("pr", len(RIG_P)), ca.SX.sym("pf", len(FRICTION_P))
+    keep = 1 - anc[0]
+    xin = ca.vertcat(x[0] + anc[0] * (anc[1] - x[0]), x[1] + anc[0] * (anc[2] - x[1]), x[2])
+    Sm = ca.reshape(S, 3, N_SENS)
+    Sin = ca.vertcat(keep * Sm[0, :], keep * Sm[1, :], Sm[2, :])
+    xn, Sn = st(xin, ca.vec(Sin), u, dt, pr, pf)
+    anchored = ca.Function("anchored", [x, S, u, dt, anc, pr, pf], [xn, Sn])
+    F = anchored.mapaccum("position_steps", n, 2)
+    x0 = ca.MX.sym("x0", 3)
+    U, DT, AN = ca.MX.sym("u", 2, n), ca.MX.sym("dt", 1, n), ca.MX.sym("anchor", 3, n)
+    PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
+    X, S = F(x0, ca.MX.zeros(3 * N_SENS), U, DT, AN, PR, PF)
+    dth = S[0 : 3 * N_SENS : 3, :].T  # row 0 of each 3 x N_SENS sensitivity
+    return ca.Function(
+        "position_log",
+        [x0, U, DT, AN, PR, PF],
+        [X[0, :].T, dth],
+        ["x0", "u", "dt", "anchor", "p_rig", "p_fric"],
+        ["theta", "dtheta_dp"],
+    )
+
+
+def torque_log_function(n: int, m: int, *, sens: bool = True) -> ca.Function:
+    """``(theta, v, a, T, dt, p_rig, p_fric) -> (r, dr/dp)``: torque residual along motion.
+
+    The bristle state starts at 0 at the first sample and is integrated along the piecewise
+    linear measured velocity ``v`` (1 x n) by :func:`z_step_function`; the residual is that of
+    :func:`torque_balance_function` at every sample (n), with its derivative (n x N_SENS;
+    without ``sens``, the bristle state instead).
+    """
+    if not sens:
+        zs0 = z_step_function(m).mapaccum(n - 1)
+        tb0 = torque_balance_function().map(n)
+        TH, V, A, TT = (ca.MX.sym(k, 1, n) for k in ("theta", "v", "a", "T"))
+        DT = ca.MX.sym("dt", 1, n - 1)
+        PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
+        Z = ca.horzcat(ca.MX.zeros(1, 1), zs0(0.0, ca.vertcat(V[:, :-1], V[:, 1:]), DT, PR, PF))
+        R, _ = tb0(TH, V, A, Z, TT, PR, PF)
+        return ca.Function(
+            "torque_log_states",
+            [TH, V, A, TT, DT, PR, PF],
+            [R.T, Z.T],
+            ["theta", "v", "a", "T", "dt", "p_rig", "p_fric"],
+            ["r", "z"],
+        )
+    zs = z_step_function(m, sens=True).mapaccum("z_steps", n - 1, 2)
+    tb = torque_balance_function()
+    th, v, a, z, T = (ca.SX.sym(k) for k in ("theta", "v", "a", "z", "T"))
+    Sz = ca.SX.sym("Sz", N_SENS)
+    pr, pf = ca.SX.sym("pr", len(RIG_P)), ca.SX.sym("pf", len(FRICTION_P))
+    r, _ = tb(th, v, a, z, T, pr, pf)
+    dr = ca.jacobian(r, z) @ Sz.T + ca.jacobian(r, ca.vertcat(pr, pf))
+    tbs = ca.Function("tb_sens", [th, v, a, z, T, Sz, pr, pf], [r, dr.T]).map(n)
+    TH, V, A, TT = (ca.MX.sym(k, 1, n) for k in ("theta", "v", "a", "T"))
+    DT = ca.MX.sym("dt", 1, n - 1)
+    PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
+    Z, SZ = zs(0.0, ca.MX.zeros(N_SENS), ca.vertcat(V[:, :-1], V[:, 1:]), DT, PR, PF)
+    Z = ca.horzcat(ca.MX.zeros(1, 1), Z)
+    SZ = ca.horzcat(ca.MX.zeros(N_SENS, 1), SZ)
+    R, DR = tbs(TH, V, A, Z, TT, SZ, PR, PF)
+    return ca.Function(
+        "torque_log",
+        [TH, V, A, TT, DT, PR, PF],
+        [R.T, DR.T],
+        ["theta", "v", "a", "T", "dt", "p_rig", "p_fric"],
+        ["r", "dr_dp"],
+    )
