@@ -53,6 +53,7 @@ from collections import defaultdict
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -290,8 +291,29 @@ def _row_from_result(res) -> dict[str, Any]:
     return row
 
 
-def fit_entry(entry: FleetEntry, *, plots: bool = False) -> dict[str, Any]:
+def _nls_rows(nres) -> dict[str, Any]:
+    """NLS estimates with their sandwich standard errors and intervals (``nls.NAME``)."""
+    fit = nres.fit
+    row: dict[str, Any] = {"nls.sigma0_law": fit.law}
+    for name in fit.names:
+        key = f"nls.{name}"
+        row[key] = float(fit.estimate[name])
+        se, iv = fit.se.get(name), fit.interval.get(name)
+        if se is not None and math.isfinite(se) and iv is not None:
+            row[key + ":se"] = float(se)
+            row[key + ":lo"], row[key + ":hi"] = float(iv[0]), float(iv[1])
+    return row
+
+
+def fit_entry(
+    entry: FleetEntry, *, plots: bool = False, method: str = "procedure"
+) -> dict[str, Any]:
     """Identify one entry; never raises: a failure is a row with status ``failed: reason``.
+
+    ``method`` ``"procedure"`` runs the Sec. 4.3.4 steps; ``"nls"`` runs them for starting
+    values and then the NLS fit (:func:`servoforge.identify.nls.fit_nls`), whose estimates,
+    sandwich standard errors and intervals go into the row as ``nls.NAME`` next to the
+    procedure's values.
 
     Returns ``{"id", "row", "files"}``: the table row and the entry's result set as
     ``{relative path: bytes}`` (returned, not written, so a remote worker needs no access
@@ -308,15 +330,42 @@ def fit_entry(entry: FleetEntry, *, plots: bool = False) -> dict[str, Any]:
         "date": entry.date.isoformat() if entry.date else "",
         "temperature": "" if entry.temperature is None else entry.temperature,
         "manifest": str(entry.manifest),
-        "method": "procedure",
+        "method": method,
     }
     files: dict[str, bytes] = {}
     try:
-        res = run_procedure(load_manifest(entry.manifest))
+        man = load_manifest(entry.manifest)
+        res = run_procedure(man)
         row = {**base, "status": "ok", **_row_from_result(res)}
-        files["report.json"] = (json.dumps(res.report(), indent=1) + "\n").encode()
+        report = res.report()
+        if method == "nls":
+            from ..models.paramset import ParameterSet
+            from .nls import fit_nls
+
+            if res.params is None or "friction" not in res.params.sections:
+                raise InputError(
+                    "the NLS fit needs LuGre starting values from the procedure (sine or step "
+                    "logs for sigma_0, sigma_1)",
+                    path=entry.manifest,
+                )
+            nres = fit_nls(man, res.logs, res.params.friction)
+            if nres.failed:
+                raise RuntimeError(f"NLS fit did not converge: {nres.fit.message}")
+            row.update(_nls_rows(nres))
+            report = {"procedure": report, "nls": {k: f.to_json() for k, f in nres.fits.items()}}
+            files["params.toml"] = (
+                ParameterSet(
+                    {"friction": nres.params},
+                    {"name": f"{entry.id}-nls", "title": "NLS fit (servoforge fleet)"},
+                )
+                .to_toml()
+                .encode()
+            )
+        elif method != "procedure":
+            raise InputError(f"unknown method {method!r}", field="--method")
+        files["report.json"] = (json.dumps(report, indent=1, default=str) + "\n").encode()
         files["summary.txt"] = ("\n".join(summary_lines(res)) + "\n").encode()
-        if res.params is not None:
+        if res.params is not None and "params.toml" not in files:
             files["params.toml"] = res.params.to_toml().encode()
         if plots:
             from .plots import write_plots
@@ -332,14 +381,6 @@ def fit_entry(entry: FleetEntry, *, plots: bool = False) -> dict[str, Any]:
         row = {**base, "status": f"failed: {type(exc).__name__}: {exc}"}
         files = {"error.txt": (f"{type(exc).__name__}: {exc}\n").encode()}
     return {"id": entry.id, "row": row, "files": files}
-
-
-def _fit_no_plots(entry: FleetEntry) -> dict[str, Any]:
-    return fit_entry(entry, plots=False)
-
-
-def _fit_plots(entry: FleetEntry) -> dict[str, Any]:
-    return fit_entry(entry, plots=True)
 
 
 # -- executors -------------------------------------------------------------------------------
@@ -461,6 +502,7 @@ def run_fleet(
     scheduler: Any = None,
     executor: Any = None,
     plots: bool = False,
+    method: str = "procedure",
     progress: Callable[[str], None] | None = None,
 ) -> FleetResult:
     """Identify every entry (serially, in ``jobs`` processes, or on a Dask scheduler), flag.
@@ -469,7 +511,7 @@ def run_fleet(
     ``executor`` an already running ``concurrent.futures`` executor (e.g. from
     :func:`process_pool`).
     """
-    func = _fit_plots if plots else _fit_no_plots
+    func = partial(fit_entry, plots=plots, method=method)
     if executor is not None:
         results = list(executor.map(func, fleet.entries))
     elif scheduler is not None:
@@ -506,7 +548,7 @@ def _value_params(rows: list[dict]) -> list[str]:
             for k, v in r.items()
             if ":" not in k
             and isinstance(v, float)
-            and (k.startswith("map_") or k.startswith("friction."))
+            and k.startswith(("map_", "friction.", "nls."))
             and k.split(".")[-1] in OUTLIER_PARAMS
         }
     )
@@ -579,18 +621,24 @@ def drift_flags(rows: list[dict], alpha: float = 0.05) -> tuple[list[dict], list
             keys = [
                 k
                 for k in a
-                if ":" not in k and k.startswith("map_") and k.split(".")[-1] in DRIFT_PARAMS
+                if ":" not in k
+                and (k.startswith("map_") or k.startswith("nls."))
+                and k.split(".")[-1] in DRIFT_PARAMS
             ]
             for k in keys:
                 if k + ":se" not in a or k + ":se" not in b:
                     untested += 1
                     continue
                 s1, s2 = a[k + ":se"], b[k + ":se"]
-                n1, n2 = a[k + ":dof"], b[k + ":dof"]
                 se = math.sqrt(s1**2 + s2**2)
-                dof = se**4 / (s1**4 / n1 + s2**4 / n2)  # Welch-Satterthwaite
                 t = (b[k] - a[k]) / se
-                p = float(2 * stats.t.sf(abs(t), dof))
+                if k + ":dof" in a and k + ":dof" in b:
+                    n1, n2 = a[k + ":dof"], b[k + ":dof"]
+                    dof = se**4 / (s1**4 / n1 + s2**4 / n2)  # Welch-Satterthwaite
+                    p = float(2 * stats.t.sf(abs(t), dof))
+                else:  # NLS: sandwich SE over many samples, normal reference
+                    dof = math.inf
+                    p = float(2 * stats.norm.sf(abs(t)))
                 tests.append(
                     {
                         "id": b["id"],

@@ -82,7 +82,12 @@ def run_fleet_cli(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     fr = run_fleet(
-        fleet, jobs=jobs, scheduler=args.scheduler, plots=not args.no_plots, progress=progress
+        fleet,
+        jobs=jobs,
+        scheduler=args.scheduler,
+        plots=not args.no_plots,
+        method=getattr(args, "method", "procedure"),
+        progress=progress,
     )
     dt = time.perf_counter() - t0
     with atomic_dir(args.out, marker="fleet.csv") as tmp:

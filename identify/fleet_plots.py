@@ -18,6 +18,9 @@ PLOT_PARAMS = ("Tc", "sigma2")
 
 
 def _param_key(rows: list[dict], name: str) -> str | None:
+    """``nls.NAME`` when the NLS ran, else the first map's ``map_LABEL.NAME``."""
+    if any(f"nls.{name}" in r for r in rows):
+        return f"nls.{name}"
     keys = sorted({k for r in rows for k in r if k.startswith("map_") and k.endswith("." + name)})
     return keys[0] if keys else None
 

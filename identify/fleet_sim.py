@@ -85,13 +85,15 @@ def make_virtual_fleet(
     spread: float = 0.05,
     speeds_rpm: Sequence[float] = FLEET_SPEEDS_RPM,
     kinds: tuple[str, ...] = ("constant_speed",),
+    settings: Mapping[str, object] | None = None,
 ) -> FleetTruth:
     """Simulate ``n_joints`` joints (3 per robot, alternating drive types) at ``dates``.
 
     ``changed`` maps a joint index to the factor its friction gets at the last date
     (default: joints 2, 7, 10 at 1.3, 1.4, 1.5). ``spread`` is the joint-to-joint standard
-    deviation of the friction (log-normal). Writes one data set per entry under ``out``
-    and ``out/fleet.toml``.
+    deviation of the friction (log-normal). ``settings`` overrides fields of
+    :class:`~servoforge.identify.virtual_rig.RigSettings` (e.g. fewer sine amplitudes).
+    Writes one data set per entry under ``out`` and ``out/fleet.toml``.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -107,7 +109,7 @@ def make_virtual_fleet(
     ]
     truth: dict[str, ParameterSet] = {}
     ch_names: dict[str, float] = {}
-    settings = replace(RigSettings(), speeds_rpm=tuple(speeds_rpm))
+    rig_settings = replace(RigSettings(), speeds_rpm=tuple(speeds_rpm), **dict(settings or {}))
     for j in range(n_joints):
         robot, joint = f"R{j // 3 + 1:02d}", f"J{j % 3 + 1}"
         dtype = DRIVE_TYPES[j % 3 % 2]  # J1, J3 one type, J2 the other
@@ -118,7 +120,7 @@ def make_virtual_fleet(
             ps = _scaled(base, float(k), dtype)
             eid = f"{robot}.{joint}.{date.isoformat()}"
             rel = Path(robot) / joint / date.isoformat()
-            st = replace(settings, seed=int(seed * 100003 + j * 101 + d_i))
+            st = replace(rig_settings, seed=int(seed * 100003 + j * 101 + d_i))
             write_rig_dataset(ps, out / rel, st, only=kinds)
             truth[eid] = ps
             lines += [

@@ -232,3 +232,28 @@ def test_cli_several_manifests(fleet1, tmp_path, capsys):
     (other / "keep.txt").write_text("x")
     assert main(["identify", str(m1), str(m2), "--out", str(other), "--quiet"]) == 2
     assert (other / "keep.txt").read_text() == "x"
+
+
+def test_nls_method_intervals_and_drift(tmp_path):
+    # one joint, two dates, a small experiment set the NLS can fit (constant speed, 3 sines,
+    # one step): the NLS intervals go into the table and drive the drift test
+    truth = make_virtual_fleet(
+        tmp_path / "f",
+        n_joints=1,
+        dates=(date(2026, 1, 15), date(2026, 4, 15)),
+        changed={},
+        speeds_rpm=(10, 30, 60, 150),
+        kinds=("constant_speed", "sine_torque", "step_torque"),
+        settings={"amplitudes_pct": (15, 32), "step_pct": (5.0,), "sine_periods": 1.5},
+    )
+    fr = run_fleet(load_fleet(truth.fleet_file), jobs=2, method="nls")
+    assert [r["status"] for r in fr.rows] == ["ok", "ok"]
+    for r in fr.rows:
+        assert r["method"] == "nls"
+        tc = truth.truth[r["id"]].friction.Tc
+        # the sandwich interval holds the truth (4 SE: the interval is asymptotic)
+        assert r["nls.Tc:lo"] < r["nls.Tc"] < r["nls.Tc:hi"]
+        assert abs(r["nls.Tc"] - tc) < 4 * r["nls.Tc:se"], (r["nls.Tc"], tc, r["nls.Tc:se"])
+    tested = {d["param"] for d in fr.drift}
+    assert {"nls.Tc", "nls.sigma2"} <= tested
+    assert not any(d["flag"] for d in fr.drift)  # same truth at both dates
