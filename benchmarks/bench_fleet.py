@@ -13,7 +13,9 @@ Prints fits per minute for each, the pool's parallel efficiency T1 / (2 T2) agai
 run of the same session (target >= 0.80), and the Dask figure (scheduler and workers share
 the same 2 cores). With the procedure a fit is about 0.5 s of work, not the >= 10 s the
 issue asks of each fit: worker start-up (importing CasADi, ~1-3 s) is then a visible share
-of the pool's time. Run: ``python benchmarks/bench_fleet.py [--joints N]`` (about 2 min).
+of the pool's time; ``--method nls`` (4 joints x 3 dates, a small experiment set each) gives
+fits of about 10 s. Run: ``python benchmarks/bench_fleet.py [--method nls] [--joints N]``
+(about 2 min; 5 min with nls).
 """
 
 from __future__ import annotations
@@ -29,12 +31,28 @@ from servoforge.identify.fleet_sim import make_virtual_fleet
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--joints", type=int, default=8)
+    ap.add_argument("--joints", type=int, default=None, help="default 8 (procedure), 4 (nls)")
+    ap.add_argument(
+        "--method",
+        choices=["procedure", "nls"],
+        default="procedure",
+        help="nls: the NLS fit on a small experiment set per entry (about 10 s per fit)",
+    )
     args = ap.parse_args()
-    kinds = ("constant_speed", "position_square_accel", "sine_torque", "step_torque")
+    method = args.method
+    if method == "procedure":
+        kinds = ("constant_speed", "position_square_accel", "sine_torque", "step_torque")
+        fleet_kw: dict = {"n_joints": args.joints or 8, "kinds": kinds}
+    else:
+        fleet_kw = {
+            "n_joints": args.joints or 4,
+            "kinds": ("constant_speed", "sine_torque", "step_torque"),
+            "speeds_rpm": (10, 30, 60, 150),
+            "settings": {"amplitudes_pct": (15, 32), "step_pct": (5.0,), "sine_periods": 1.5},
+        }
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        truth = make_virtual_fleet(Path(tmp) / "fleet", n_joints=args.joints, kinds=kinds)
+        truth = make_virtual_fleet(Path(tmp) / "fleet", **fleet_kw)
         fleet = load_fleet(truth.fleet_file)
         n = len(fleet.entries)
         print(
@@ -44,7 +62,7 @@ def main() -> None:
 
         def timed(**kw) -> float:
             t = time.perf_counter()
-            fr = run_fleet(fleet, **kw)
+            fr = run_fleet(fleet, method=method, **kw)
             dt = time.perf_counter() - t
             assert all(r["status"] == "ok" for r in fr.rows), [r["status"] for r in fr.rows]
             return dt
