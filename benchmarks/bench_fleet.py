@@ -20,13 +20,20 @@ fits of about 10 s. Run: ``python benchmarks/bench_fleet.py [--method nls] [--jo
 
 from __future__ import annotations
 
-import argparse
-import tempfile
-import time
-from pathlib import Path
+import os
 
-from servoforge.identify.fleet import load_fleet, process_pool, run_fleet, warm_up
-from servoforge.identify.fleet_sim import make_virtual_fleet
+# Pin BLAS/OpenMP here too, before numpy loads: the jobs-1 baseline must use one core, as each
+# pool worker does, or the parallel efficiency compares 2 BLAS threads with 2 processes.
+for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS"):
+    os.environ[_k] = "1"
+
+import argparse  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from servoforge.identify.fleet import load_fleet, process_pool, run_fleet, warm_up  # noqa: E402
+from servoforge.identify.fleet_sim import make_virtual_fleet  # noqa: E402
 
 
 def main() -> None:
@@ -56,7 +63,7 @@ def main() -> None:
         fleet = load_fleet(truth.fleet_file)
         n = len(fleet.entries)
         print(
-            f"fleet: {n} entries (full experiment set each), simulated in "
+            f"fleet: {n} entries, method {method}, simulated in "
             f"{time.perf_counter() - t0:.1f} s (not timed)"
         )
 
@@ -67,6 +74,9 @@ def main() -> None:
             assert all(r["status"] == "ok" for r in fr.rows), [r["status"] for r in fr.rows]
             return dt
 
+        print(
+            "load average (1, 5, 15 min) before: " + ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        )
         t1 = timed(jobs=1)
         print(
             f"jobs 1: {n} fits in {t1:6.1f} s = {60 * n / t1:6.1f} fits/min "
@@ -108,6 +118,7 @@ def main() -> None:
             f"fits/min, speed-up {t1 / t3:.2f}, efficiency {t1 / (2 * t3):.0%} "
             f"(cluster start {start:.1f} s, not included)"
         )
+        print("load average after: " + ", ".join(f"{x:.1f}" for x in os.getloadavg()))
 
 
 if __name__ == "__main__":
