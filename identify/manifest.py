@@ -621,6 +621,7 @@ _FIT_KEYS = {
     "level",
     "bic_threshold",
     "max_iterations",
+    "closed_loop",
 }
 
 
@@ -636,6 +637,9 @@ class FitSpec:
     (``true``, or a list of rig names). ``inertia``: J_m fitted per rig (``true`` or a list of
     rig names). ``bounds``: name -> [lo, hi] on a free parameter (``Ts_minus_Tc`` bounds
     T_S - T_C). ``start``: name -> start value (otherwise the procedure's estimates).
+    ``closed_loop``: the residual of closed-loop logs (position_square_accel,
+    closed_loop_run) on a fixed-load rig: ``"torque"`` (default, along the measured motion) or
+    ``"position"`` (simulated, anchored every ``horizon``).
     ``max_substep`` [s], ``horizon`` [s] (closed-loop logs on a fixed-load rig,
     position_square_accel and closed_loop_run, are restarted from the measured position every
     ``horizon``, default 0.01 s; 0: simulated whole; open-loop torque logs start at rest and
@@ -661,6 +665,7 @@ class FitSpec:
     level: float = 0.95
     bic_threshold: float = 10.0
     max_iterations: int = 50
+    closed_loop: str = "torque"
     declared: tuple[str, ...] = ()  # keys given in the manifest (for messages)
 
 
@@ -762,6 +767,15 @@ def parse_fit_table(ctx: _Ctx, table: Any, rigs: Mapping[str, RigConfig]) -> Fit
             kw[key] = _number(ctx, table[key], f"fit.{key}", nonneg=True)
     if not 0 < kw.get("level", 0.95) < 1:
         raise ctx.err("level is a probability, e.g. 0.95", where="level", field="fit.level")
+    if "closed_loop" in table:
+        if table["closed_loop"] not in ("torque", "position"):
+            raise ctx.err(
+                'closed_loop is "torque" or "position"',
+                where="closed_loop",
+                field="fit.closed_loop",
+                hint="the residual of closed-loop logs on a fixed-load rig",
+            )
+        kw["closed_loop"] = table["closed_loop"]
     if "max_iterations" in table:
         v = table["max_iterations"]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:

@@ -32,9 +32,11 @@ solution (floored at the quantum / sqrt(12) of the residual's signal) and the pr
 again (two-pass feasible weighted least squares). The same weights are used by both sigma_0
 laws, so their costs compare.
 
-Solver: Gauss-Newton trust region (scipy ``least_squares``, 'trf', box bounds) on the exact
+Solver: projected Levenberg-Marquardt (damped Gauss-Newton, :func:`gauss_newton`) on the exact
 CasADi Jacobian of the weighted residual with respect to scaled variables (each parameter
-divided by its start magnitude, so the solver sees O(1) variables). T_S >= T_C is the bound
+divided by its start magnitude, so the solver sees O(1) variables); converged when the
+Gauss-Newton predicted cost decrease is below 1e-3
+(a step of ~0.05 standard errors). T_S >= T_C is the bound
 T_S - T_C >= 0 on an internal variable; k3 > 0, positivity and user bounds are boxes.
 
 Uncertainty: the residuals of quantized, filtered logs are correlated (an input-noise
@@ -65,7 +67,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..models.errors import InputError
 from ..models.friction import FRICTION_P
@@ -80,6 +81,7 @@ __all__ = [
     "prepare_logs",
     "fit_lugre",
     "fit_nls",
+    "check_validation_rigs",
     "NLSResult",
     "POSITION_KINDS",
     "TORQUE_KINDS",
@@ -89,6 +91,8 @@ __all__ = [
 POSITION_KINDS = ("sine_torque", "step_torque", "position_square_accel", "closed_loop_run")
 #: Kinds fitted by the torque residual (always, or on a free rig).
 TORQUE_KINDS = ("constant_speed", "closed_loop_run", "position_square_accel")
+#: Iteration cap of the constant-sigma0 fit when it is only the alternative of a selection.
+ALTERNATIVE_CAP = 8
 #: Kinds run under a loop: restarted from the measured position every ``[fit] horizon``.
 CLOSED_LOOP_KINDS = ("position_square_accel", "closed_loop_run")
 _IX = {n: i for i, n in enumerate(FRICTION_P)}
@@ -163,7 +167,10 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
         m = substeps_for(dtmax, spec.max_substep)
         res_t = lg.resolution.get("torque", 0.0) or 0.0
         res_p = lg.resolution.get("position", 0.0) or 0.0
-        if not rig.free and kind in POSITION_KINDS:
+        output_error = kind in ("sine_torque", "step_torque") or (
+            kind in CLOSED_LOOP_KINDS and spec.closed_loop == "position"
+        )
+        if not rig.free and output_error:
             th = np.asarray(lg["position"], dtype=float)
             anchor = np.zeros((3, len(t) - 1))
             if spec.horizon > 0 and kind in CLOSED_LOOP_KINDS:
@@ -313,6 +320,8 @@ class NLSFit:
     seconds: float
     values: dict[str, float]  # all friction/rig values (free and held)
     weights: np.ndarray = field(repr=False)
+    cov: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0)))
+    predicted_decrease: float = 0.0
     residuals: list[np.ndarray] = field(repr=False, default_factory=list)
     predictions: list[np.ndarray] = field(repr=False, default_factory=list)
 
@@ -340,7 +349,7 @@ class NLSFit:
             "effective_samples": self.n_eff,
             "bic": self.bic,
             "solver": {
-                "method": "Gauss-Newton trust region (scipy least_squares 'trf') on exact "
+                "method": "projected Levenberg-Marquardt (damped Gauss-Newton) on exact "
                 "CasADi Jacobians",
                 "status": self.status,
                 "message": self.message,
@@ -517,6 +526,89 @@ def _iat(r: np.ndarray, max_lag: int = 2000) -> float:
     return float(min(tau, n))
 
 
+@dataclass
+class GNSolution:
+    """Result of :func:`gauss_newton` (fields named as scipy's ``OptimizeResult``)."""
+
+    x: np.ndarray
+    status: int  # 1: converged; 0: iteration limit; -1: no descent from the start
+    message: str
+    njev: int
+    active_mask: np.ndarray
+    predicted_decrease: float
+
+
+def gauss_newton(
+    fun: Callable[[np.ndarray], np.ndarray],
+    fun_jac: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    y0: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    max_iterations: int = 50,
+    tol: float = 1e-4,
+    progress: Callable[[int, float], None] | None = None,
+) -> GNSolution:
+    """Projected Levenberg-Marquardt (Gauss-Newton with damping) on box bounds.
+
+    Step: (J^T J + lam diag(J^T J)) d = -J^T r on the variables not held at a bound (a bound
+    holds a variable when the gradient pushes it outward); the step is clipped to the box,
+    accepted when the cost falls (lam / 4) and retried with lam * 8 otherwise. Converged when
+    the Gauss-Newton predicted decrease of the cost 0.5 |r|^2 is below ``tol`` (the step is
+    then a few hundredths of a standard error: 0.5 d^T J^T J d < tol).
+    """
+    y = np.clip(np.asarray(y0, dtype=float), lo, hi)
+    r, J = fun_jac(y)
+    cost = 0.5 * float(r @ r)
+    lam = 1e-3
+    active = np.zeros(y.size, dtype=bool)
+    pred = np.inf
+    for k in range(1, max_iterations + 1):
+        if progress:
+            progress(k, cost)
+        g = J.T @ r
+        active = ((y <= lo) & (g > 0)) | ((y >= hi) & (g < 0))
+        free = ~active
+        H = J[:, free].T @ J[:, free]
+        # undamped Gauss-Newton decrease (what a full step would gain)
+        d_gn = np.linalg.lstsq(J[:, free], -r, rcond=1e-12)[0]
+        pred = 0.5 * float(np.sum((J[:, free] @ d_gn) ** 2))
+        if pred < tol:
+            return GNSolution(
+                y, 1, "converged: predicted decrease below tolerance", k, active, pred
+            )
+        accepted = False
+        for _ in range(12):
+            D = np.diag(np.diag(H)) + 1e-12 * np.eye(H.shape[0])
+            d = np.linalg.solve(H + lam * D, -g[free])
+            y_try = y.copy()
+            y_try[free] = np.clip(y[free] + d, lo[free], hi[free])
+            r_try = fun(y_try)
+            c_try = 0.5 * float(r_try @ r_try)
+            if np.isfinite(c_try) and c_try < cost:
+                y, lam = y_try, max(lam / 4, 1e-9)
+                r, J = fun_jac(y)
+                cost = 0.5 * float(r @ r)
+                accepted = True
+                break
+            lam *= 8
+        if not accepted:
+            ok = pred < 100 * tol
+            return GNSolution(
+                y,
+                1 if ok else -1,
+                "converged: no further decrease at round-off"
+                if ok
+                else "no descent: the damped Gauss-Newton step does not lower the cost",
+                k,
+                active,
+                pred,
+            )
+    return GNSolution(
+        y, 0, f"iteration limit {max_iterations} reached", max_iterations, active, pred
+    )
+
+
 def fit_lugre(
     probs: list[LogProblem],
     start: LuGreParams,
@@ -525,11 +617,13 @@ def fit_lugre(
     law: str,
     *,
     weights: np.ndarray | None = None,
+    max_iterations: int | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> NLSFit:
     """Solve the weighted NLS for one sigma_0 law (``"z"`` or ``"constant"``).
 
-    ``weights`` (1/s_i per log) are estimated by the two-pass rule when not given.
+    ``weights`` (1/s_i per log) are estimated by the two-pass rule when not given;
+    ``max_iterations`` caps this solve (default ``spec.max_iterations``).
     """
     values = _friction_values(start)
     values.update({k: v for k, v in spec.start.items()})
@@ -571,31 +665,19 @@ def fit_lugre(
     def raw_at(y):
         return b.evaluate(y, ones, jac=False)[2]
 
-    def solve(w, label):
+    def solve(w, label, tol=1e-3, cap=None):
         nonlocal iters
-        count = [0]
-
-        def fun(y):
-            return b.evaluate(y, w, jac=False)[0]
-
-        def jac(y):
-            count[0] += 1
-            r, J = rj(y, w)
-            if progress:
-                progress(f"NLS {label}: iteration {count[0]}, cost {0.5 * float(r @ r):.6g}")
-            return J
-
-        sol = least_squares(
-            fun,
+        sol = gauss_newton(
+            lambda y: b.evaluate(y, w, jac=False)[0],
+            lambda y: rj(y, w),
             y0_cur[0],
-            jac=jac,
-            bounds=(lo, hi),
-            method="trf",
-            x_scale="jac",
-            max_nfev=spec.max_iterations * 3,
-            xtol=1e-6,
-            ftol=1e-6,
-            gtol=1e-6,
+            lo,
+            hi,
+            max_iterations=cap or spec.max_iterations,
+            tol=tol,
+            progress=(lambda k, c: progress(f"NLS {label}: iteration {k}, cost {c:.8g}"))
+            if progress
+            else None,
         )
         iters += sol.njev or 0
         return sol
@@ -604,13 +686,14 @@ def fit_lugre(
     if weights is None:
         r0 = raw_at(y0)
         w = 1.0 / np.maximum(rms_per_log(r0), floors)
-        sol = solve(w, f"sigma0 {law}, pass 1")
+        # pass 1 only sets the weights: a loose tolerance (a cost decrease below 1)
+        sol = solve(w, f"sigma0 {law}, pass 1 (weights)", tol=1.0)
         y0_cur[0] = sol.x
         r1 = raw_at(sol.x)
         w = 1.0 / np.maximum(rms_per_log(r1), floors)
     else:
         w = np.asarray(weights, dtype=float)
-    sol = solve(w, f"sigma0 {law}")
+    sol = solve(w, f"sigma0 {law}", cap=max_iterations)
     seconds = time.perf_counter() - t0
     r, J, raw, preds = b.evaluate(sol.x, w)
     return _statistics(
@@ -765,6 +848,8 @@ def _statistics(b, probs, pars, values, law, spec, sol, r, J, raw, w, preds, ite
         seconds=seconds,
         values=vals,
         weights=w,
+        cov=cov,
+        predicted_decrease=float(sol.predicted_decrease),
         residuals=resid,
         predictions=preds,
     )
@@ -833,15 +918,38 @@ def fit_nls(
     fits: dict[str, NLSFit] = {}
     w = None
     for law in laws:
-        fits[law] = fit_lugre(probs, start, rigs, spec, law, weights=w, progress=progress)
+        # The alternative law of a selection is capped: its cost only has to rank it (see
+        # the selection's "alternative" entry); the law that is kept must converge.
+        cap = ALTERNATIVE_CAP if (law == "constant" and len(laws) == 2) else None
+        fits[law] = fit_lugre(
+            probs, start, rigs, spec, law, weights=w, max_iterations=cap, progress=progress
+        )
         w = fits[law].weights
     selection = None
     chosen = laws[0]
     if len(laws) == 2:
         fz, fc = fits["z"], fits["constant"]
-        d = fc.bic - fz.bic
+        n_eff = fz.n_eff
+
+        def bic(f, ssr):
+            return n_eff * math.log(ssr / f.n) + len(f.names) * math.log(n_eff)
+
+        # the capped alternative: ranked at its Gauss-Newton predicted minimum (lower SSR)
+        ssr_c = fc.ssr if fc.success else max(fc.ssr - 2 * fc.predicted_decrease, 1e-300)
+        d = bic(fc, ssr_c) - bic(fz, fz.ssr)
+        if not fc.success and d <= spec.bic_threshold:
+            fc = fits["constant"] = fit_lugre(
+                probs, start, rigs, spec, "constant", weights=w, progress=progress
+            )
+            ssr_c = fc.ssr
+            d = bic(fc, ssr_c) - bic(fz, fz.ssr)
+        fz.bic, fc.bic = bic(fz, fz.ssr), bic(fc, fc.ssr)
         chosen = "z" if d > spec.bic_threshold else "constant"
         selection = {
+            "alternative": "converged"
+            if fc.success
+            else f"constant-sigma0 fit stopped at {ALTERNATIVE_CAP} iterations; ranked at its "
+            "Gauss-Newton predicted minimum (a lower cost than it reached)",
             "test": "BIC on an effective sample size (n_eff = sum N_i / tau_i, tau_i the "
             "integrated autocorrelation time of log i's weighted residual)",
             "bic_constant": fc.bic,
@@ -852,7 +960,7 @@ def fit_nls(
             "samples": fz.n,
             "prefers": "sigma0(z) (Eq. 4.33)" if chosen == "z" else "constant sigma0",
         }
-    failed = not all(f.success for f in fits.values())
+    failed = not fits[chosen].success
     params = None
     rig_params: dict[str, RigParams] = {}
     if not failed:
@@ -887,7 +995,13 @@ def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
                 field="fit.model" if name == "sigma0" else "log",
                 hint="add such logs, or fix the parameter in [fit] fixed",
             )
-    fitted_rigs = {pb.rig.name for pb in probs}
+    check_validation_rigs(manifest, {pb.rig.name for pb in probs})
+
+
+def check_validation_rigs(manifest: Manifest, fitted_rigs: set[str] | None = None) -> None:
+    """Refuse a validation log on a rig that no fitted log calibrates (names the field)."""
+    if fitted_rigs is None:
+        fitted_rigs = {e.rig.name for e in manifest.logs if e.role == "fit"}
     for e in manifest.logs:
         if e.role == "validation" and e.rig.name not in fitted_rigs:
             raise InputError(

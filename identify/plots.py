@@ -21,7 +21,7 @@ from .procedure import sigma0_z  # noqa: E402
 from .report import THESIS_K, ProcedureResult  # noqa: E402
 from .stribeck import stribeck_magnitude  # noqa: E402
 
-__all__ = ["write_plots"]
+__all__ = ["write_plots", "write_nls_plots"]
 
 
 def _save(fig, path: Path) -> Path:
@@ -210,3 +210,139 @@ def write_plots(res: ProcedureResult, out: str | Path) -> list[Path]:
     for f in (_stribeck, _integral, _hysteresis, _sigma0z, _steps):
         paths += f(res, out)
     return paths
+
+
+# -- the NLS method's figures ----------------------------------------------------------------
+def _nls_kinds(run, out: Path) -> list[Path]:
+    """Measured vs fitted, and the residual, for the first log of each kind."""
+    paths = []
+    f = run.result.fit
+    seen = set()
+    for pb, pred, res in zip(run.result.problems, f.predictions, f.residuals, strict=True):
+        if pb.kind in seen:
+            continue
+        seen.add(pb.kind)
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+        t = pb.t - pb.t[0]
+        if pb.residual == "position":
+            meas = (pred - res) * 1e3
+            a1.plot(t, meas, ".", ms=2, color="0.4", label="measured")
+            a1.plot(t, pred * 1e3, "-", color="C0", lw=1, label="NLS model (simulated)")
+            a1.set_ylabel("position from start [mrad]")
+            a2.plot(t, res * 1e3, "-", color="C3", lw=0.7)
+            a2.set_ylabel("model - measured [mrad]")
+        else:
+            meas = (pred - res) * 1e3
+            a1.plot(t, meas, ".", ms=2, color="0.4", label="measured torque")
+            a1.plot(t, pred * 1e3, "-", color="C0", lw=1, label="J a + K_C theta + T_fr (model)")
+            a1.set_ylabel("torque [mN m]")
+            a2.plot(t, res * 1e3, "-", color="C3", lw=0.7)
+            a2.set_ylabel("model - measured [mN m]")
+        a1.set_title(f"NLS fit, {pb.kind}: {pb.name} ({pb.residual} residual)")
+        a1.legend(fontsize=8)
+        a1.grid(alpha=0.3)
+        a2.grid(alpha=0.3)
+        a2.set_xlabel("time [s]")
+        paths.append(_save(fig, out / f"nls_fit_{pb.kind}.png"))
+    return paths
+
+
+def _nls_stribeck(run, res: ProcedureResult, out: Path) -> list[Path]:
+    p = run.result.params
+    if p is None or not res.maps:
+        return []
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    vmax = 1.0
+    for label, fit in res.maps.items():
+        for d, col, name in ((fit.pos, "C0", "v > 0"), (fit.neg, "C3", "v < 0")):
+            if d is None:
+                continue
+            vmax = max(vmax, float(d.speeds.max()))
+            ax.plot(
+                d.speeds * 30 / math.pi,
+                d.torques * 1e3,
+                "o",
+                color=col,
+                ms=4,
+                label=f"map points '{label}' {name}",
+            )
+    s = np.geomspace(vmax * 1e-3, vmax * 1.05, 400)
+    for sgn, col, name in ((1, "C0", "v > 0"), (-1, "C3", "v < 0")):
+        tc, ts = p.Tc if sgn > 0 else p.negative("Tc"), p.Ts if sgn > 0 else p.negative("Ts")
+        s2, vs = (p.sigma2, p.vs) if sgn > 0 else (p.negative("sigma2"), p.negative("vs"))
+        y = stribeck_magnitude(s, tc, ts - tc, vs, s2)
+        ax.plot(s * 30 / math.pi, y * 1e3, "-", color=col, lw=1.2, label=f"NLS Eq. 4.3, {name}")
+    ax.set_xscale("log")
+    ax.set_xlabel("|velocity| [rpm, motor side]")
+    ax.set_ylabel("|friction torque| [mN m]")
+    ax.set_title("Stribeck curve of the NLS fit over the constant-speed map points")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return [_save(fig, out / "nls_stribeck.png")]
+
+
+def _nls_sigma0(run, out: Path) -> list[Path]:
+    fz = run.result.fits.get("z")
+    if fz is None or not all(k in fz.names for k in ("k1", "k2", "k3")):
+        return []
+    ix = [fz.names.index(k) for k in ("k1", "k2", "k3")]
+    k1, k2, k3 = (fz.estimate[k] for k in ("k1", "k2", "k3"))
+    C = fz.cov[np.ix_(ix, ix)]
+    z = np.linspace(0, 4 * max(k3, 1e-9), 300)
+    e = np.exp(-((z / k3) ** 2))
+    s0 = k1 + k2 * e
+    G = np.vstack([np.ones_like(z), e, k2 * e * 2 * z**2 / k3**3]).T
+    band = 1.96 * np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", G, np.nan_to_num(C), G), 0))
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.fill_between(z * 1e3, s0 - band, s0 + band, color="C0", alpha=0.25, label="95 % band")
+    ax.plot(z * 1e3, s0, "-", color="C0", label="NLS sigma0(z), Eq. 4.33")
+    truth = run.truth.friction if run.truth is not None and run.truth.get("friction") else None
+    if truth is not None:
+        ax.plot(z * 1e3, [truth.sigma0_at(x) for x in z], "--", color="k", lw=1, label="truth")
+    fc = run.result.fits.get("constant")
+    if fc is not None and "sigma0" in fc.estimate:
+        ax.axhline(fc.estimate["sigma0"], color="C2", ls=":", label="constant-sigma0 fit")
+    ax.set_xlabel("bristle deflection z [mrad]")
+    ax.set_ylabel("sigma0 [N m/rad]")
+    ax.set_title(f"sigma0(z) by NLS (chosen law: {run.result.chosen})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return [_save(fig, out / "nls_sigma0_z.png")]
+
+
+def _nls_validation(run, out: Path) -> list[Path]:
+    paths = []
+    for sim, simp in run.simulated:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        sc = 1e3
+        unit = "mrad" if sim.signal == "position" else "mN m"
+        ax.plot(sim.t, sim.measured * sc, ".", ms=2, color="0.4", label="measured")
+        ax.plot(sim.t, sim.simulated * sc, "-", color="C0", lw=1, label=f"NLS (RMS {sim.rms:.3g})")
+        if simp is not None:
+            ax.plot(
+                simp.t,
+                simp.simulated * sc,
+                "-",
+                color="C1",
+                lw=1,
+                label=f"procedure (RMS {simp.rms:.3g})",
+            )
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(f"{sim.signal} [{unit}]")
+        ax.set_title(f"validation (held out): {sim.name}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        paths.append(_save(fig, out / f"validation_{Path(sim.name).stem}.png"))
+    return paths
+
+
+def write_nls_plots(run, res: ProcedureResult, out: str | Path) -> list[Path]:
+    """Write the NLS figures (fits per kind, Stribeck, sigma0(z) band, validation logs)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return [
+        *_nls_kinds(run, out),
+        *_nls_stribeck(run, res, out),
+        *_nls_sigma0(run, out),
+        *_nls_validation(run, out),
+    ]

@@ -100,7 +100,9 @@ def test_identify_cli_on_screw_drives(tmp_path, capsys):
 
 def test_identify_cli_on_virtual_rig_against_truth(tmp_path):
     out = tmp_path / "virt"
-    assert main(["identify", str(VIRTUAL), "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(["identify", str(VIRTUAL), "--out", str(out), "--quiet", "--method", "procedure"]) == 0
+    )
     est = load_parameter_file(out / "params.toml")
     truth = load_parameter_file(VIRTUAL.parent / "truth.toml").friction
     f = est.friction
@@ -183,7 +185,21 @@ def test_simulate_rig_refuses_a_preset_without_encoder_and_writes_nothing(tmp_pa
 
 def test_output_replaced_whole_and_kept_on_error(tmp_path):
     out = tmp_path / "o"
-    assert main(["identify", str(VIRTUAL), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    assert (
+        main(
+            [
+                "identify",
+                str(VIRTUAL),
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-plots",
+                "--method",
+                "procedure",
+            ]
+        )
+        == 0
+    )
     before = (out / "params.toml").read_text()
     bad = tmp_path / "bad.toml"
     bad.write_text(VIRTUAL.read_text().replace('kind = "step_torque"', 'kind = "steps"'))

@@ -1,0 +1,291 @@
+"""The NLS method end to end: start from the procedure, fit, validate, report, parameter file.
+
+:func:`run_nls` takes the procedure's result (its estimates start the fit; on the constant-
+speed map's T_C, T_S, sigma_2, v_s where a map exists, because the break-away reading of T_S
+carries the bristle damping), fits every ``role = "fit"`` log (:func:`~.nls.fit_nls`),
+simulates every ``role = "validation"`` log with both methods' parameters
+(:func:`~.validation.simulate_log`), and compares with ``meta.truth`` where given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..models.errors import InputError
+from ..models.params import LuGreParams
+from ..models.paramset import ParameterSet
+from .logs import Log, read_log
+from .manifest import Manifest
+from .nls import NLSResult, fit_nls
+from .report import ProcedureResult
+from .validation import SimulatedLog, simulate_log
+
+__all__ = ["NLSRun", "nls_start", "run_nls", "nls_summary_lines", "TRUTH_NAMES"]
+
+#: Report order of the friction parameters.
+TRUTH_NAMES = ("Tc", "Ts", "sigma2", "vs", "sigma0", "k1", "k2", "k3", "sigma1")
+
+
+@dataclass
+class NLSRun:
+    """Result of the NLS method over a manifest."""
+
+    result: NLSResult
+    start: LuGreParams
+    validation: list[dict[str, Any]] = field(default_factory=list)
+    simulated: list[tuple[SimulatedLog, SimulatedLog | None]] = field(default_factory=list)
+    truth: ParameterSet | None = None
+    comparison: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def failed(self) -> bool:
+        """True if the solver did not converge (nothing is written as a result)."""
+        return self.result.failed
+
+    def params(self, manifest: Manifest) -> ParameterSet | None:
+        """The parameter file (preset format), None when the fit failed."""
+        r = self.result
+        if r.failed or r.params is None:
+            return None
+        secs: dict[str, Any] = {"friction": r.params}
+        fixed = {n: p for n, p in r.rigs.items() if p.K_C > 0}
+        for name, p in (fixed or r.rigs).items():
+            secs["rig" if len(fixed or r.rigs) == 1 else f"rig_{name}"] = p
+        f = r.fit
+        und = [f"{n}: undetermined ({why})" for n, why in f.undetermined.items()]
+        meta = {
+            "name": f"{manifest.name}-nls",
+            "title": f"Identified by servoforge identify --method nls from {manifest.name}",
+            "sources": [f"manifest {manifest.path.name}: {len(r.problems)} logs fitted"],
+            "assumptions": [
+                "NLS over every fitted log (Eq. 4.13 + LuGre, Radau IIA sub-steps); "
+                f"sigma0 law: {'Eq. 4.33 sigma0(z)' if r.chosen == 'z' else 'constant'}",
+                *und,
+            ],
+        }
+        return ParameterSet(secs, meta)
+
+    def report(self) -> dict[str, Any]:
+        """JSON-ready NLS part of report.json."""
+        r = self.result
+        return {
+            "status": "failed" if r.failed else "ok",
+            "start": self.start.to_mapping(),
+            "chosen_sigma0_law": r.chosen,
+            "model_selection": r.selection,
+            "fits": {k: f.to_json() for k, f in r.fits.items()},
+            "validation": self.validation,
+            "comparison_with_truth": self.comparison,
+            "notes": r.notes,
+        }
+
+
+def nls_start(proc: ProcedureResult, manifest: Manifest) -> LuGreParams:
+    """Start point of the fit: the procedure's LuGre set, map values where a map exists.
+
+    Raises
+    ------
+    InputError
+        Neither the procedure nor ``[fit] start`` gives a complete start (names the field).
+    """
+    spec = manifest.fit
+    fr = proc.params.get("friction") if proc.params is not None else None
+    if fr is None:
+        need = ("Tc", "Ts", "sigma2", "vs", "sigma1")
+        missing = [n for n in need if n not in spec.start and n not in spec.fixed]
+        if "sigma0" not in spec.start and "k1" not in spec.start:
+            missing.append("sigma0")
+        if missing:
+            raise InputError(
+                "the NLS fit needs a start point: the procedure gave no LuGre set and "
+                f"[fit] start lacks {', '.join(missing)}",
+                path=manifest.path,
+                field="fit.start",
+                hint="give [fit.start] values, or add the logs each procedure step needs",
+            )
+        vals = {**spec.start, **spec.fixed}
+        kw = {n: vals[n] for n in ("Tc", "Ts", "sigma2", "vs", "sigma1")}
+        if "k1" in vals:
+            kw.update(k1=vals["k1"], k2=vals.get("k2", 0.0), k3=vals.get("k3", 1e-3))
+        else:
+            kw["sigma0"] = vals["sigma0"]
+        return LuGreParams(**kw)
+    if proc.maps:
+        mp = next(iter(proc.maps.values())).pos
+        fr = dataclasses.replace(fr, Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
+    if not fr.deflection_dependent:
+        fr = dataclasses.replace(fr, k1=fr.sigma0, k2=0.0, k3=1e-3)
+    return fr
+
+
+def run_nls(
+    manifest: Manifest,
+    proc: ProcedureResult,
+    validation_logs: list[Log] | None = None,
+    *,
+    progress: Callable[[str], None] | None = None,
+) -> NLSRun:
+    """Fit, validate and compare (see the module docstring)."""
+    start = nls_start(proc, manifest)
+    res = fit_nls(manifest, proc.logs, start, progress=progress)
+    run = NLSRun(res, start, truth=proc.truth)
+    if validation_logs is None:
+        validation_logs = [read_log(e) for e in manifest.logs if e.role == "validation"]
+    proc_fr = proc.params.get("friction") if proc.params is not None else None
+    for lg in validation_logs:
+        if res.params is None:
+            break
+        rig = res.rigs.get(lg.entry.rig.name)
+        sim = simulate_log(lg, res.params, rig, spec=manifest.fit)
+        simp = simulate_log(lg, proc_fr, rig, spec=manifest.fit) if proc_fr else None
+        run.simulated.append((sim, simp))
+        run.validation.append(
+            {
+                **sim.to_json(),
+                "rms_nls": sim.rms,
+                "rms_procedure": None if simp is None else simp.rms,
+            }
+        )
+    if proc.truth is not None and proc.truth.get("friction") is not None:
+        run.comparison = _compare(run, proc)
+    return run
+
+
+def _truth_value(truth: LuGreParams, name: str) -> float | None:
+    if name == "sigma0":
+        if truth.deflection_dependent:
+            return truth.k1 + truth.k2 if truth.k2 == 0 else None
+        return truth.sigma0
+    if name in ("k1", "k2", "k3") and not truth.deflection_dependent:
+        return {"k1": truth.sigma0, "k2": 0.0, "k3": None}[name]
+    base = name.split("@")[0]
+    if base.endswith("_neg"):
+        return truth.negative(base[:-4])
+    if base == "offset":
+        return truth.offset
+    return getattr(truth, base, None)
+
+
+def _compare(run: NLSRun, proc: ProcedureResult) -> list[dict[str, Any]]:
+    truth = proc.truth.friction
+    f = run.result.fit
+    pe = proc.params.get("friction") if proc.params is not None else None
+    out = []
+    for n in f.names:
+        tv = _truth_value(truth, n)
+        if tv is None:
+            continue
+        e, se = f.estimate[n], f.se.get(n)
+        pv = getattr(pe, n, None) if pe is not None and n in TRUTH_NAMES else None
+        if n == "sigma0" and pe is not None and not pe.deflection_dependent:
+            pv = pe.sigma0
+        out.append(
+            {
+                "parameter": n,
+                "truth": tv,
+                "nls": e,
+                "nls_se": se,
+                "nls_interval": f.interval.get(n),
+                "nls_relative_error": (e - tv) / tv if tv else None,
+                "nls_error_in_se": (e - tv) / se if se else None,
+                "undetermined": f.undetermined.get(n),
+                "procedure": pv,
+                "procedure_relative_error": (pv - tv) / tv if (pv is not None and tv) else None,
+            }
+        )
+    return out
+
+
+def _g(v, fmt=".4g") -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:{fmt}}"
+
+
+def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
+    """Side-by-side summary: procedure, NLS with SE and interval, truth."""
+    r = run.result
+    L = []
+    if r.failed:
+        for law, f in r.fits.items():
+            L.append(
+                f"NLS FAILED (sigma0 {law}): solver status {f.status}: {f.message}; "
+                f"{f.iterations} iterations. Best iterate (not a result): "
+                + ", ".join(f"{n} {_g(v)}" for n, v in f.estimate.items())
+            )
+        return L
+    f = r.fit
+    pe = proc.params.get("friction") if (proc and proc.params is not None) else None
+    truth = run.truth.friction if (run.truth and run.truth.get("friction")) else None
+    L.append(
+        f"NLS fit ({'sigma0(z), Eq. 4.33' if r.chosen == 'z' else 'constant sigma0'}): "
+        f"{len(r.problems)} logs, {f.n} residuals, {f.iterations} Gauss-Newton iterations, "
+        f"{f.seconds:.1f} s, solver: {f.message}"
+    )
+    L.append(
+        "  intervals: sandwich covariance over blocks of the logs (correlated residuals), "
+        f"{100 * 0.95:g} % = estimate +- 1.96 SE"
+    )
+    head = f"  {'parameter':<12}{'procedure':>11}{'NLS':>12}{'SE':>10}  {'95 % interval':<25}"
+    if truth is not None:
+        head += f"{'truth':>10}{'proc err':>10}{'NLS err':>9}{'err/SE':>8}"
+    L.append(head)
+    for n in f.names:
+        e, se, ci = f.estimate[n], f.se.get(n), f.interval.get(n)
+        pv = getattr(pe, n, None) if (pe is not None and n in TRUTH_NAMES) else None
+        if n == "sigma0" and pe is not None:
+            pv = pe.sigma0 if not pe.deflection_dependent else None
+        cis = "at bound" if n in f.at_bound else (f"[{_g(ci[0])}, {_g(ci[1])}]" if ci else "-")
+        line = f"  {n:<12}{_g(pv):>11}{_g(e):>12}{_g(se, '.2g'):>10}  {cis:<25}"
+        if truth is not None:
+            tv = _truth_value(truth, n)
+            pr = f"{100 * (pv - tv) / tv:+.1f}%" if (pv is not None and tv) else "-"
+            er = f"{100 * (e - tv) / tv:+.2f}%" if tv else "-"
+            zs = f"{(e - tv) / se:+.1f}" if (se and tv is not None) else "-"
+            line += f"{_g(tv):>10}{pr:>10}{er:>9}{zs:>8}"
+        if n in f.undetermined:
+            line += f"  UNDETERMINED ({f.undetermined[n]})"
+        L.append(line)
+    for n in f.names:
+        if f.determined_by.get(n):
+            pass
+    L.append(
+        "  determined by: "
+        + "; ".join(f"{n}: {', '.join(f.determined_by.get(n, [])) or '-'}" for n in f.names)
+    )
+    L.append(
+        "  residual RMS by kind: "
+        + ", ".join(f"{k} {_g(v['rms'], '.3g')} {v['unit']}" for k, v in f.rms_kind.items())
+    )
+    big = np.argsort([-abs(x) for x in f.correlation[np.triu_indices(len(f.names), 1)]])
+    iu = np.triu_indices(len(f.names), 1)
+    pairs = [
+        f"{f.names[iu[0][k]]}/{f.names[iu[1][k]]} {f.correlation[iu[0][k], iu[1][k]]:+.2f}"
+        for k in big[:4]
+        if np.isfinite(f.correlation[iu[0][k], iu[1][k]])
+    ]
+    if pairs:
+        L.append("  largest correlations: " + ", ".join(pairs))
+    if f.undetermined:
+        L.append(
+            "  WARNING undetermined by these logs: "
+            + ", ".join(f"{n} ({why})" for n, why in f.undetermined.items())
+        )
+    if r.selection:
+        s = r.selection
+        L.append(
+            f"model selection (BIC on n_eff = {s['effective_samples']:.0f} of {s['samples']} "
+            f"samples): BIC constant {s['bic_constant']:.1f}, sigma0(z) {s['bic_sigma0_z']:.1f}, "
+            f"decrease {s['delta_bic']:.1f} vs threshold {s['threshold']:g}: prefers "
+            f"{s['prefers']}"
+        )
+    for v in run.validation:
+        L.append(
+            f"validation {v['log']} ({v['kind']}): RMS {v['signal']} NLS {_g(v['rms_nls'], '.3g')} "
+            f"{v['unit']}, procedure {_g(v['rms_procedure'], '.3g')} {v['unit']}"
+        )
+    return L

@@ -1,0 +1,202 @@
+"""The NLS method on reduced sets of the bundled virtual axis-B logs (CVODES-simulated)."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+
+from servoforge.cli import main
+from servoforge.identify.logs import read_log
+from servoforge.identify.manifest import load_manifest
+from servoforge.identify.validation import simulate_log
+from servoforge.models.errors import InputError
+from servoforge.models.paramset import load_parameter_file
+
+EX = Path(__file__).resolve().parents[1] / "examples" / "axis-b-virtual"
+Q = 2 * math.pi / 65536
+
+HEAD = """
+[meta]
+name = "reduced"
+truth = "truth.toml"
+
+[rig.free]
+rated_torque = 0.095
+counts_per_rev = 65536.0
+J_m = 1.66e-06
+K_C = 0.0
+
+[rig.fixed]
+rated_torque = 0.095
+counts_per_rev = 65536.0
+J_m = 1.66e-06
+K_C = 0.01577
+
+[format.trace]
+delimiter = ";"
+units_row = true
+sampling_tolerance = 0.001
+[format.trace.columns.time]
+name = "Time"
+unit = "ms"
+[format.trace.columns.position]
+name = "Position actual value"
+unit = "counts"
+[format.trace.columns.torque]
+name = "Torque actual value"
+unit = "%"
+limit = 300.0
+"""
+
+
+def _log(files, kind, rig, extra=""):
+    fl = ", ".join(f'"{f}"' for f in files)
+    return f'\n[[log]]\nfiles = [{fl}]\nkind = "{kind}"\nrig = "{rig}"\nformat = "trace"\n{extra}'
+
+
+SMALL_MAP = [f"stribeck/{d}{s}rpm.csv" for s in (5, 20, 50, 200) for d in ("", "n")]
+
+
+def _dataset(tmp: Path, *, fit: str = "", logs: str | None = None) -> Path:
+    for sub in ("stribeck", "sine", "step", "position"):
+        shutil.copytree(EX / sub, tmp / sub)
+    shutil.copy(EX / "truth.toml", tmp / "truth.toml")
+    if logs is None:
+        speeds = (5, 15, 30, 50, 100, 300)
+        logs = (
+            _log(
+                [f"stribeck/{s}rpm.csv" for s in speeds]
+                + [f"stribeck/n{s}rpm.csv" for s in speeds],
+                "constant_speed",
+                "free",
+            )
+            + _log(
+                [f"sine/sine_{p}pct.csv" for p in (2, 5, 10, 15, 20, 27)],
+                "sine_torque",
+                "fixed",
+                "frequency = 2.0\n",
+            )
+            + _log(["step/step_10pct.csv"], "step_torque", "fixed")
+        )
+    (tmp / "manifest.toml").write_text(HEAD + fit + logs)
+    return tmp / "manifest.toml"
+
+
+@pytest.fixture(scope="module")
+def reduced_fit(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("nls_reduced")
+    man = _dataset(tmp, fit='\n[fit]\nsigma0 = "z"\n')
+    out = tmp / "out"
+    rc = main(["identify", str(man), "--out", str(out), "--quiet", "--no-plots"])
+    return rc, out
+
+
+def test_reduced_set_recovers_truth(reduced_fit):
+    """12 constant-speed runs, 6 sine amplitudes and one step, all fitted at once: every LuGre
+    parameter within 3 % of the truth the logs were simulated with (the procedure is off by
+    +48 % in T_S and -23 % in k1 on the full set), and within 4 of its sandwich standard
+    errors (3 would be the 99.7 % band; the fit's own stopping leaves ~0.05 SE)."""
+    rc, out = reduced_fit
+    assert rc == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["status"] == "ok"
+    rows = {c["parameter"]: c for c in rep["nls"]["comparison_with_truth"]}
+    for name in ("Tc", "Ts", "sigma2", "vs", "k1", "k2", "k3", "sigma1"):
+        c = rows[name]
+        assert abs(c["nls_relative_error"]) < 0.03, (name, c)
+        assert abs(c["nls_error_in_se"]) < 4.0, (name, c)
+    p = load_parameter_file(out / "params.toml")
+    assert p.friction.deflection_dependent
+
+
+def test_reduced_report_contents(reduced_fit):
+    """The report names the covariance, the solver, the residual RMS per log and per kind,
+    the kinds that determine each parameter, and the correlation matrix."""
+    _, out = reduced_fit
+    f = json.loads((out / "report.json").read_text())["nls"]["fits"]["z"]
+    assert f["covariance"].startswith("sandwich")
+    assert f["solver"]["success"] and f["solver"]["iterations"] >= 1
+    assert set(f["residual_rms_by_kind"]) == {"constant_speed", "sine_torque", "step_torque"}
+    assert len(f["residual_rms_by_log"]) == 19
+    assert "constant_speed" in f["parameters"]["Tc"]["determined_by"]
+    assert "sine_torque" in f["parameters"]["k3"]["determined_by"]
+    n = len(f["correlation"]["names"])
+    m = f["correlation"]["matrix"]
+    assert all(abs(m[i][i] - 1) < 1e-9 for i in range(n))
+    text = (out / "summary.txt").read_text()
+    assert "95 % interval" in text and "NLS fit" in text
+
+
+def test_solver_failure_exit_1_no_params(tmp_path, capsys):
+    """A solve stopped at its iteration limit is a failure: exit 1, report marked failed,
+    no params.toml (the best iterate is only printed as such)."""
+    logs = (
+        _log(SMALL_MAP, "constant_speed", "free")
+        + _log(["sine/sine_8pct.csv"], "sine_torque", "fixed", "frequency = 2.0\n")
+        + _log(["step/step_10pct.csv"], "step_torque", "fixed")
+    )
+    man = _dataset(tmp_path, fit='\n[fit]\nsigma0 = "constant"\nmax_iterations = 1\n', logs=logs)
+    out = tmp_path / "out"
+    rc = main(["identify", str(man), "--out", str(out), "--quiet", "--no-plots"])
+    assert rc == 1
+    assert not (out / "params.toml").exists()
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["status"] == "failed" and rep["nls"]["status"] == "failed"
+    assert "Best iterate (not a result)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("fit", "field"),
+    [
+        ('\n[fit]\nfree = ["Tc"]\nfixed = { Tc = 0.02 }\n', "fit.fixed.Tc"),
+        ("\n[fit]\nsmoothing = 1\n", "fit.smoothing"),
+        ('\n[fit]\nsigma0 = "quadratic"\n', "fit.sigma0"),
+        ("\n[fit]\nbounds = { Tc = [0.1, 0.01] }\n", "fit.bounds.Tc"),
+    ],
+)
+def test_bad_fit_table_refused(tmp_path, fit, field):
+    """A bad [fit] table is refused when the manifest is read, naming the field."""
+    man = _dataset(tmp_path, fit=fit, logs=_log(["step/step_10pct.csv"], "step_torque", "fixed"))
+    with pytest.raises(InputError) as err:
+        load_manifest(man)
+    assert err.value.field == field
+
+
+def test_validation_log_on_unfitted_rig_refused(tmp_path, capsys):
+    """A validation log on a rig no fitted log calibrates: exit 2 before solving."""
+    logs = (
+        _log(["stribeck/10rpm.csv"], "constant_speed", "free")
+        + _log(
+            ["sine/sine_8pct.csv"], "sine_torque", "free2", 'frequency = 2.0\nrole = "validation"\n'
+        )
+        + _log(["step/step_10pct.csv"], "step_torque", "fixed")
+    )
+    man = _dataset(
+        tmp_path,
+        fit="\n[rig.free2]\nrated_torque = 0.095\ncounts_per_rev = 65536.0\nJ_m = 1.66e-06\n"
+        "K_C = 0.01577\n",
+        logs=logs,
+    )
+    rc = main(["identify", str(man), "--out", str(tmp_path / "o"), "--quiet", "--method", "nls"])
+    assert rc == 2
+    assert "which no fitted log" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_simulate_log_with_truth_is_at_the_noise_floor():
+    """simulate_log with the true parameters reproduces a stiction sine log to its encoder
+    quantum (RMS < 0.5 count; rounding alone gives 0.29) and a sliding one to the input-noise
+    level (~30 counts), each log on its manifest rig."""
+    man = load_manifest(EX / "manifest.toml")
+    truth = load_parameter_file(EX / "truth.toml").friction
+    ent = {e.path.name: e for e in man.logs}
+    s = simulate_log(read_log(ent["sine_8pct.csv"]), truth)
+    assert s.signal == "position" and s.rms / Q < 0.5
+    s = simulate_log(read_log(ent["sine_25pct.csv"]), truth)
+    assert 5 < s.rms / Q < 60
+    s = simulate_log(read_log(ent["50rpm.csv"]), truth)
+    assert s.signal == "torque" and s.rms < 0.3e-3  # torque noise 0.19e-3 N m + quantum
