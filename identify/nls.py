@@ -91,7 +91,10 @@ __all__ = [
 POSITION_KINDS = ("sine_torque", "step_torque", "position_square_accel", "closed_loop_run")
 #: Kinds fitted by the torque residual (always, or on a free rig).
 TORQUE_KINDS = ("constant_speed", "closed_loop_run", "position_square_accel")
-#: Iteration cap of the constant-sigma0 fit when it is only the alternative of a selection.
+#: Iteration cap of the first (weight-setting) pass: its solution only sets the weights and
+#: starts the second pass.
+PASS1_CAP = 6
+#: Iteration cap of each law's first solve in a selection (the kept law then converges).
 ALTERNATIVE_CAP = 8
 #: Kinds run under a loop: restarted from the measured position every ``[fit] horizon``.
 CLOSED_LOOP_KINDS = ("position_square_accel", "closed_loop_run")
@@ -687,7 +690,7 @@ def fit_lugre(
         r0 = raw_at(y0)
         w = 1.0 / np.maximum(rms_per_log(r0), floors)
         # pass 1 only sets the weights: a loose tolerance (a cost decrease below 1)
-        sol = solve(w, f"sigma0 {law}, pass 1 (weights)", tol=1.0)
+        sol = solve(w, f"sigma0 {law}, pass 1 (weights)", tol=1.0, cap=PASS1_CAP)
         y0_cur[0] = sol.x
         r1 = raw_at(sol.x)
         w = 1.0 / np.maximum(rms_per_log(r1), floors)
@@ -917,39 +920,82 @@ def fit_nls(
     laws = ["z", "constant"] if spec.sigma0 == "select" else [spec.sigma0]
     fits: dict[str, NLSFit] = {}
     w = None
+    select = len(laws) == 2
     for law in laws:
-        # The alternative law of a selection is capped: its cost only has to rank it (see
-        # the selection's "alternative" entry); the law that is kept must converge.
-        cap = ALTERNATIVE_CAP if (law == "constant" and len(laws) == 2) else None
+        # In a selection both laws are first solved to at most ALTERNATIVE_CAP iterations:
+        # a cost only has to rank a law; the law that is kept is then solved to convergence.
         fits[law] = fit_lugre(
-            probs, start, rigs, spec, law, weights=w, max_iterations=cap, progress=progress
+            probs,
+            start,
+            rigs,
+            spec,
+            law,
+            weights=w,
+            max_iterations=ALTERNATIVE_CAP if select else None,
+            progress=progress,
         )
         w = fits[law].weights
     selection = None
     chosen = laws[0]
-    if len(laws) == 2:
-        fz, fc = fits["z"], fits["constant"]
-        n_eff = fz.n_eff
+    if select:
+        n_eff = fits["z"].n_eff
 
-        def bic(f, ssr):
+        def bic(f, lower=False):
+            ssr = f.ssr
+            if lower and not f.success:  # ranked at its Gauss-Newton predicted minimum
+                ssr = max(f.ssr - 2 * f.predicted_decrease, 1e-300)
             return n_eff * math.log(ssr / f.n) + len(f.names) * math.log(n_eff)
 
-        # the capped alternative: ranked at its Gauss-Newton predicted minimum (lower SSR)
-        ssr_c = fc.ssr if fc.success else max(fc.ssr - 2 * fc.predicted_decrease, 1e-300)
-        d = bic(fc, ssr_c) - bic(fz, fz.ssr)
-        if not fc.success and d <= spec.bic_threshold:
-            fc = fits["constant"] = fit_lugre(
-                probs, start, rigs, spec, "constant", weights=w, progress=progress
+        def verdict():
+            # sigma0(z) kept only if even the most favourable constant fit loses by the
+            # threshold; constant kept only if even the most favourable sigma0(z) fit does
+            # not win by it
+            d_hi = bic(fits["constant"]) - bic(fits["z"], lower=True)
+            d_lo = bic(fits["constant"], lower=True) - bic(fits["z"])
+            if d_lo > spec.bic_threshold:
+                return "z"
+            if d_hi <= spec.bic_threshold:
+                return "constant"
+            return None
+
+        chosen = verdict()
+        for law in ("z", "constant"):
+            if chosen is not None:
+                break
+            if not fits[law].success:
+                fits[law] = fit_lugre(
+                    probs,
+                    _lugre_from(fits[law], law),
+                    rigs,
+                    spec,
+                    law,
+                    weights=w,
+                    progress=progress,
+                )
+                chosen = verdict()
+        if chosen is None:
+            chosen = (
+                "z" if bic(fits["constant"]) - bic(fits["z"]) > spec.bic_threshold else "constant"
             )
-            ssr_c = fc.ssr
-            d = bic(fc, ssr_c) - bic(fz, fz.ssr)
-        fz.bic, fc.bic = bic(fz, fz.ssr), bic(fc, fc.ssr)
-        chosen = "z" if d > spec.bic_threshold else "constant"
+        if not fits[chosen].success:
+            fits[chosen] = fit_lugre(
+                probs,
+                _lugre_from(fits[chosen], chosen),
+                rigs,
+                spec,
+                chosen,
+                weights=w,
+                progress=progress,
+            )
+        fz, fc = fits["z"], fits["constant"]
+        d = bic(fc, lower=True) - bic(fz, lower=True)
+        fz.bic, fc.bic = bic(fz), bic(fc)
+        alt = fits["constant" if chosen == "z" else "z"]
         selection = {
             "alternative": "converged"
-            if fc.success
-            else f"constant-sigma0 fit stopped at {ALTERNATIVE_CAP} iterations; ranked at its "
-            "Gauss-Newton predicted minimum (a lower cost than it reached)",
+            if alt.success
+            else f"the rejected law's fit stopped at {ALTERNATIVE_CAP} iterations; ranked at "
+            "its Gauss-Newton predicted minimum (a lower cost than it reached)",
             "test": "BIC on an effective sample size (n_eff = sum N_i / tau_i, tau_i the "
             "integrated autocorrelation time of log i's weighted residual)",
             "bic_constant": fc.bic,

@@ -200,3 +200,37 @@ def test_simulate_log_with_truth_is_at_the_noise_floor():
     assert 5 < s.rms / Q < 60
     s = simulate_log(read_log(ent["50rpm.csv"]), truth)
     assert s.signal == "torque" and s.rms < 0.3e-3  # torque noise 0.19e-3 N m + quantum
+
+
+def test_constant_sigma0_data_select_constant(tmp_path):
+    """Logs simulated with a constant sigma_0 (k2 = 0 in Eq. 4.33; reduced set): BIC on the
+    effective sample size keeps the constant law, and its sigma_0 is within 3 % of the truth
+    (the sigma_0(z) alternative has its k2 on a flat ridge, where a likelihood-ratio test
+    would lose its chi-square law)."""
+    import dataclasses
+
+    from servoforge.identify.nls_report import run_nls
+    from servoforge.identify.report import run_procedure
+    from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
+    from servoforge.models.paramset import load_preset
+
+    ps = load_preset("axis-b")
+    const = dataclasses.replace(ps.friction, k1=None, k2=None, k3=None, sigma0=4.06)
+    settings = RigSettings(
+        speeds_rpm=(5, 15, 30, 50, 100, 300),
+        amplitudes_pct=(2, 5, 10, 15, 20, 27),
+        step_pct=(10.0,),
+    )
+    out = write_rig_dataset(
+        ps.replace(friction=const),
+        tmp_path / "c",
+        settings,
+        only=("constant_speed", "sine_torque", "step_torque"),
+    )
+    man = load_manifest(out / "manifest.toml")
+    run = run_nls(man, run_procedure(man), [])
+    assert not run.failed
+    assert run.result.chosen == "constant"
+    assert run.result.selection["delta_bic"] <= run.result.selection["threshold"]
+    s0 = run.result.fits["constant"].estimate["sigma0"]
+    assert abs(s0 / 4.06 - 1) < 0.03
