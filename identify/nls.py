@@ -28,7 +28,9 @@ Residuals, and why they cannot drift
 
 Weights: the residual of log i is divided by s_i, its own noise level. Rule: s_i is the RMS of
 the log's residual at the start point; after a first solve s_i is reset to the RMS at that
-solution (floored at the quantum / sqrt(12) of the residual's signal) and the problem solved
+solution (floored at the larger of the quantum / sqrt(12) of the residual's signal and 1e-4
+of that signal's RMS over the log, so that a log fitted to round-off cannot
+outweigh the others) and the problem solved
 again (two-pass feasible weighted least squares). The same weights are used by both sigma_0
 laws, so their costs compare.
 
@@ -511,6 +513,13 @@ def _typ(name: str, values: dict) -> float:
     return 1.0
 
 
+def _signal_std(pb: LogProblem) -> float:
+    """RMS of the measured signal the residual compares with."""
+    d = pb.data
+    x = d["y"] if pb.residual == "position" else d["T"][d["keep"]]
+    return float(np.sqrt(np.mean(x**2)))
+
+
 def _iat(r: np.ndarray, max_lag: int = 2000) -> float:
     """Integrated autocorrelation time (initial positive sequence of pair sums)."""
     r = r - r.mean()
@@ -596,7 +605,7 @@ def gauss_newton(
                 break
             lam *= 8
         if not accepted:
-            ok = pred < 100 * tol
+            ok = pred < max(100 * tol, 1e-5 * cost)  # at the round-off of the residual
             return GNSolution(
                 y,
                 1 if ok else -1,
@@ -648,7 +657,7 @@ def fit_lugre(
     t0 = time.perf_counter()
     sizes = np.array(b.sizes)
     idx = np.repeat(np.arange(len(probs)), sizes)
-    floors = np.array([max(pb.floor, 1e-15) for pb in probs])
+    floors = np.array([max(pb.floor, 1e-4 * _signal_std(pb), 1e-15) for pb in probs])
 
     def rms_per_log(r_raw: np.ndarray) -> np.ndarray:
         s = np.bincount(idx, weights=r_raw**2, minlength=len(probs))

@@ -78,6 +78,9 @@ class RigSettings:
 
     torque_noise: float = 0.002  # fraction of rated torque (std)
     torque_quantum: float = 0.001  # fraction of rated torque
+    #: Ideal sensors: no torque noise, no rounding of counts or torque (written to
+    #: significant digits: 12 for counts, 15 for torque), for testing an identifier's own accuracy.
+    ideal_sensor: bool = False
     seed: int = 20210405
     kv: float = 0.03  # PI velocity loop [N m s/rad] (see the module docstring)
     kp: float = 1.0  # PD position loop [N m/rad]
@@ -257,11 +260,15 @@ def simulate_experiment(
     torque = np.array(tq_fun.map(n)(xs.T, t_log)).ravel()
     rated = rig.rated_torque
     q = 2 * math.pi / rig.counts_per_rev
-    counts = np.round(xs[:, 0] / q).astype(np.int64)
-    meas = torque + settings.torque_noise * rated * rng.standard_normal(n)
-    pct = np.round(meas / rated * 100 / (settings.torque_quantum * 100)) * (
-        settings.torque_quantum * 100
-    )
+    if settings.ideal_sensor:
+        counts = xs[:, 0] / q
+        pct = torque / rated * 100
+    else:
+        counts = np.round(xs[:, 0] / q).astype(np.int64)
+        meas = torque + settings.torque_noise * rated * rng.standard_normal(n)
+        pct = np.round(meas / rated * 100 / (settings.torque_quantum * 100)) * (
+            settings.torque_quantum * 100
+        )
     return {
         "t": t_log - exp.t_log,
         "theta": xs[:, 0],
@@ -284,8 +291,12 @@ def _export_text(exp: Experiment, sim: dict, preset: str, settings: RigSettings)
         "Time;Position actual value;Torque actual value",
         "ms;counts;%",
     ]
+    ideal = settings.ideal_sensor
     for t, c, p in zip(sim["t"], sim["counts"], sim["torque_pct"], strict=True):
-        lines.append(f"{t * 1e3:.3f};{int(c)};{p:.1f}")
+        if ideal:
+            lines.append(f"{t * 1e3:.3f};{c:.12g};{p:.15g}")
+        else:
+            lines.append(f"{t * 1e3:.3f};{int(c)};{p:.1f}")
     return "\n".join(lines) + "\n"
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -207,7 +208,6 @@ def test_constant_sigma0_data_select_constant(tmp_path):
     effective sample size keeps the constant law, and its sigma_0 is within 3 % of the truth
     (the sigma_0(z) alternative has its k2 on a flat ridge, where a likelihood-ratio test
     would lose its chi-square law)."""
-    import dataclasses
 
     from servoforge.identify.nls_report import run_nls
     from servoforge.identify.report import run_procedure
@@ -234,3 +234,31 @@ def test_constant_sigma0_data_select_constant(tmp_path):
     assert run.result.selection["delta_bic"] <= run.result.selection["threshold"]
     s0 = run.result.fits["constant"].estimate["sigma0"]
     assert abs(s0 / 4.06 - 1) < 0.03
+
+
+def test_ideal_sensor_every_parameter_within_1pct(tmp_path):
+    """Ideal sensors (no noise, no rounding; the virtual rig's CVODES data, not the fit's own
+    discretization): every LuGre parameter within 1 % of the truth (observed: 0.42 % at
+    most, k3). What remains is the
+    Radau sub-step error (< 0.5 count RMS) and the finite-difference velocity of the
+    constant-speed runs."""
+    from servoforge.identify.nls_report import run_nls
+    from servoforge.identify.report import run_procedure
+    from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
+    from servoforge.models.paramset import load_preset
+
+    ps = load_preset("axis-b")
+    # the bundled experiment set (a reduced one lets the fit settle in a local minimum of
+    # the sigma0(z) shape: k1 +9 % with sine amplitudes up to 20 % only)
+    settings = RigSettings(ideal_sensor=True)
+    out = write_rig_dataset(
+        ps, tmp_path / "ideal", settings, only=("constant_speed", "sine_torque", "step_torque")
+    )
+    man = load_manifest(out / "manifest.toml")
+    man = dataclasses.replace(man, fit=dataclasses.replace(man.fit, sigma0="z"))
+    run = run_nls(man, run_procedure(man), [])
+    assert not run.failed
+    f = run.result.fit
+    for name in ("Tc", "Ts", "sigma2", "vs", "k1", "k2", "k3", "sigma1"):
+        tv = getattr(ps.friction, name)
+        assert abs(f.estimate[name] / tv - 1) < 0.01, (name, f.estimate[name], tv)
