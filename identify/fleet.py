@@ -305,6 +305,21 @@ def _nls_rows(nres) -> dict[str, Any]:
     return row
 
 
+def _run_nls(man, res, entry: FleetEntry):
+    from .nls import fit_nls
+
+    if res.params is None or "friction" not in res.params.sections:
+        raise InputError(
+            "the NLS fit needs LuGre starting values from the procedure (sine or step logs "
+            "for sigma_0, sigma_1)",
+            path=entry.manifest,
+        )
+    nres = fit_nls(man, res.logs, res.params.friction)
+    if nres.failed:
+        raise RuntimeError(f"NLS fit did not converge: {nres.fit.message}")
+    return nres
+
+
 def fit_entry(
     entry: FleetEntry, *, plots: bool = False, method: str = "procedure"
 ) -> dict[str, Any]:
@@ -313,7 +328,9 @@ def fit_entry(
     ``method`` ``"procedure"`` runs the Sec. 4.3.4 steps; ``"nls"`` runs them for starting
     values and then the NLS fit (:func:`servoforge.identify.nls.fit_nls`), whose estimates,
     sandwich standard errors and intervals go into the row as ``nls.NAME`` next to the
-    procedure's values.
+    procedure's values (an NLS failure fails the entry); ``"both"`` (the CLI default) does
+    the same but keeps the procedure's row when the data cannot support the NLS fit or it
+    fails, with the reason in ``nls_status``.
 
     Returns ``{"id", "row", "files"}``: the table row and the entry's result set as
     ``{relative path: bytes}`` (returned, not written, so a remote worker needs no access
@@ -338,29 +355,30 @@ def fit_entry(
         res = run_procedure(man)
         row = {**base, "status": "ok", **_row_from_result(res)}
         report = res.report()
-        if method == "nls":
-            from ..models.paramset import ParameterSet
-            from .nls import fit_nls
+        if method in ("nls", "both"):
+            try:
+                nres = _run_nls(man, res, entry)
+            except (InputError, RuntimeError) as exc:
+                if method == "nls":
+                    raise
+                row["nls_status"] = f"not fitted: {exc}"  # both: the procedure's row stands
+            else:
+                from ..models.paramset import ParameterSet
 
-            if res.params is None or "friction" not in res.params.sections:
-                raise InputError(
-                    "the NLS fit needs LuGre starting values from the procedure (sine or step "
-                    "logs for sigma_0, sigma_1)",
-                    path=entry.manifest,
+                row["nls_status"] = "ok"
+                row.update(_nls_rows(nres))
+                report = {
+                    "procedure": report,
+                    "nls": {k: f.to_json() for k, f in nres.fits.items()},
+                }
+                files["params.toml"] = (
+                    ParameterSet(
+                        {"friction": nres.params},
+                        {"name": f"{entry.id}-nls", "title": "NLS fit (servoforge fleet)"},
+                    )
+                    .to_toml()
+                    .encode()
                 )
-            nres = fit_nls(man, res.logs, res.params.friction)
-            if nres.failed:
-                raise RuntimeError(f"NLS fit did not converge: {nres.fit.message}")
-            row.update(_nls_rows(nres))
-            report = {"procedure": report, "nls": {k: f.to_json() for k, f in nres.fits.items()}}
-            files["params.toml"] = (
-                ParameterSet(
-                    {"friction": nres.params},
-                    {"name": f"{entry.id}-nls", "title": "NLS fit (servoforge fleet)"},
-                )
-                .to_toml()
-                .encode()
-            )
         elif method != "procedure":
             raise InputError(f"unknown method {method!r}", field="--method")
         files["report.json"] = (json.dumps(report, indent=1, default=str) + "\n").encode()
@@ -468,6 +486,7 @@ class FleetResult:
             "temperature",
             "status",
             "method",
+            "nls_status",
             "manifest",
         ]
         params = sorted({k.split(":")[0] for r in self.rows for k in r if k not in fixed})
