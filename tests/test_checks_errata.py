@@ -9,7 +9,7 @@ from servoforge.checks import run_checks
 
 @pytest.fixture(scope="module")
 def rows():
-    ids = ("arm.eq3.17-theta_gL", "units.table4.7-KV", "pd.eq4.37-stiffness")
+    ids = ("arm.eq3.17-theta_gL", "units.table4.7-KV")
     return {r.id: r for rid in ids for r in run_checks(rid) if r.id == rid}
 
 
@@ -23,7 +23,5 @@ def test_theta_gl_is_a_reading_not_an_erratum(rows):
     assert read < 1e-12 and literal > 1.0
 
 
-def test_kv_unit_and_pd_stiffness(rows):
+def test_kv_unit(rows):
     assert rows["units.table4.7-KV"].verdict == "ERRATUM"
-    # J_m K_V K_P with the axis-b J_m and Table 4.7's gains
-    assert rows["pd.eq4.37-stiffness"].value == pytest.approx(1.66e-6 * 160 * 40, rel=1e-12)

@@ -84,7 +84,21 @@ def virtual(tmp_path: Path) -> Path:
 # -- result directories ------------------------------------------------------------------
 def test_identify_rerun_keeps_the_users_file(virtual: Path, tmp_path: Path, capsys):
     out = tmp_path / "out"
-    assert main(["identify", str(virtual), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    assert (
+        main(
+            [
+                "identify",
+                str(virtual),
+                "--method",
+                "procedure",
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
     listed = json.loads((out / FILE_LIST).read_text())["files"]
     assert set(listed) == {"params.toml", "report.json", "summary.txt"}
     (out / "notes.txt").write_text("my notes\n")
@@ -92,7 +106,21 @@ def test_identify_rerun_keeps_the_users_file(virtual: Path, tmp_path: Path, caps
     (out / "figs" / "mine.png").write_bytes(b"\x89PNG user figure")
     old_summary = (out / "summary.txt").read_bytes()
     (out / "report.json").unlink()  # a servoforge file the user removed: simply rewritten
-    assert main(["identify", str(virtual), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    assert (
+        main(
+            [
+                "identify",
+                str(virtual),
+                "--method",
+                "procedure",
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
     assert (out / "notes.txt").read_bytes() == b"my notes\n"
     assert (out / "figs" / "mine.png").read_bytes() == b"\x89PNG user figure"
     assert (out / "summary.txt").read_bytes() == old_summary  # same data, same result
@@ -105,12 +133,35 @@ def test_identify_refuses_to_overwrite_a_changed_servoforge_file(
     virtual: Path, tmp_path: Path, capsys
 ):
     out = tmp_path / "out"
-    assert main(["identify", str(virtual), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    assert (
+        main(
+            [
+                "identify",
+                str(virtual),
+                "--method",
+                "procedure",
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
     (out / "summary.txt").write_text("edited by hand\n")
     capsys.readouterr()
     refused(
         capsys,
-        ["identify", str(virtual), "--out", str(out), "--quiet", "--no-plots"],
+        [
+            "identify",
+            str(virtual),
+            "--method",
+            "procedure",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-plots",
+        ],
         tmp_path,
         f"{out / 'summary.txt'}",
         "changed after servoforge wrote it",
@@ -147,7 +198,16 @@ def test_identify_out_onto_its_own_data_set_is_refused(virtual: Path, capsys):
     # the virtual data set is a 'simulate rig' result set: identify must not replace its logs
     refused(
         capsys,
-        ["identify", str(virtual), "--out", str(virtual.parent), "--quiet", "--no-plots"],
+        [
+            "identify",
+            str(virtual),
+            "--method",
+            "procedure",
+            "--out",
+            str(virtual.parent),
+            "--quiet",
+            "--no-plots",
+        ],
         virtual.parent,
         "result set of 'simulate rig', not of 'identify'",
     )
@@ -173,7 +233,16 @@ def test_read_only_out_identify(virtual: Path, tmp_path: Path, capsys):
     with immutable(ro):
         refused(
             capsys,
-            ["identify", str(virtual), "--out", str(ro / "res"), "--quiet", "--no-plots"],
+            [
+                "identify",
+                str(virtual),
+                "--method",
+                "procedure",
+                "--out",
+                str(ro / "res"),
+                "--quiet",
+                "--no-plots",
+            ],
             tmp_path,
             str(ro / "res"),
             "cannot be written",

@@ -48,6 +48,8 @@ def test_zero_truth_k2_compared_in_absolute_terms(virtual: Path, tmp_path: Path,
         str(virtual / "manifest.toml"),
         "--out",
         str(out),
+        "--method",
+        "procedure",  # the procedure's comparison; NLS's handles a zero truth on its own
         "--no-plots",
         "--quiet",
     )
@@ -83,6 +85,8 @@ def test_log_below_resolution_is_skipped_with_a_warning(virtual: Path, tmp_path:
         str(virtual / "manifest.toml"),
         "--out",
         str(out),
+        "--method",
+        "procedure",  # the procedure's skip rule and its report
         "--no-plots",
         "--quiet",
     )

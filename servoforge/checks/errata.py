@@ -69,7 +69,7 @@ def _theta_gl() -> list[Row]:
     ]
 
 
-@register("units.table4.7-KV", "pd.eq4.37-stiffness")
+@register("units.table4.7-KV")
 def _pd_law() -> list[Row]:
     """Eq. 4.37: T_ref = J_m K_V [K_P (theta_ref - theta_m) - theta_m'] must be a torque."""
     j_m = _exponents(_unit_of(RigParams, "J_m"))  # the rig model's motor inertia
@@ -83,9 +83,6 @@ def _pd_law() -> list[Row]:
         terms = (j_m + k_v + k_p + angle, j_m + k_v + rate)
         return float(max(np.abs(t - torque).max() for t in terms))
 
-    ps = load_preset("axis-b")
-    kv, kp = 160.0, 40.0  # Table 4.7, in 1/s (erratum 9)
-    k_eff = ps.rig.J_m * kv * kp
     return [
         erratum(
             "units.table4.7-KV",
@@ -104,17 +101,5 @@ def _pd_law() -> list[Row]:
             f"[{_unit_of(LuGreParams, 'vs')}], torque [{_unit_of(LuGreParams, 'Tc')}]; K_P "
             "[1/s] as printed; largest |exponent difference| with K_V in 1/s (derived) and in "
             "s (printed)",
-        ),
-        note(
-            "pd.eq4.37-stiffness",
-            "Eq. 4.37, Table 4.7, preset axis-b (arithmetic on Table 4.7)",
-            "Arithmetic on Table 4.7 (not a model path yet): position stiffness of the PD "
-            "loop J_m K_V K_P [N m/rad], and the position error "
-            "it needs to reach the break-away torque T_S",
-            value=k_eff,
-            detail=f"with the preset's J_m = {ps.rig.J_m:g} kg m^2 (not printed by the thesis): "
-            f"T_S / (J_m K_V K_P) = {ps.friction.Ts / k_eff:.3g} rad of error before the motor "
-            "can break away; the Sec. 4.4.3 verification must use a larger J_m or gains in other "
-            "units",
         ),
     ]
