@@ -99,15 +99,20 @@ __all__ = [
     "LinkDesign",
     "MFCDesign",
     "design_mfc",
+    "MFC_SECTIONS",
+    "DRIVE_SECTIONS",
+    "require_sections",
     "ContinuousController",
     "continuous_controller",
     "DiscreteController",
     "discrete_controller",
     "DIAG_NAMES",
     "N_CONT",
+    "STATE_SLICES",
     "discrete_observer",
     "compensation_loop_matrix",
     "ff_model_function",
+    "ff_open_loop_function",
 ]
 
 #: Start pose of the spot-welding move of Sec. 3.5 [rad]: link L at 1.0 rad, link U at
@@ -124,6 +129,19 @@ DEFAULT_POSE: tuple[float, float] = (1.0, -2.0)
 N_CONT = 38
 _FF, _OBL, _OBU, _OFL, _OFU = slice(0, 8), slice(8, 13), slice(13, 18), slice(18, 23), slice(23, 28)
 _CFL, _CFU = slice(28, 33), slice(33, 38)
+#: The same layout by name: ``ff`` (FF model, ``[theta_mL, theta_mL', theta_aL, theta_aL',
+#: theta_mU, ...]``), ``obs_L``/``obs_U`` (observers, ``[theta_m, theta_m', theta_a,
+#: theta_a', u_d]``), ``ffobs_L``/``ffobs_U`` (their FF copies), ``corr_L``/``corr_U``
+#: (coupling-correction filters).
+STATE_SLICES: dict[str, slice] = {
+    "ff": _FF,
+    "obs_L": _OBL,
+    "obs_U": _OBU,
+    "ffobs_L": _OFL,
+    "ffobs_U": _OFU,
+    "corr_L": _CFL,
+    "corr_U": _CFU,
+}
 
 DIAG_NAMES: list[str] = [
     "theta_aLFF",
@@ -291,6 +309,49 @@ class MFCDesign:
         return out
 
 
+#: Sections the MFC design reads; ``[drive_L]``/``[drive_U]`` (torque limits, encoder) are
+#: optional for the design and needed by the Sec. 3.5 simulations (:data:`DRIVE_SECTIONS`).
+MFC_SECTIONS: tuple[str, ...] = ("arm", "joint_L", "joint_U", "gains")
+DRIVE_SECTIONS: tuple[str, ...] = ("drive_L", "drive_U")
+
+_SECTION_HINTS = {
+    "arm": "masses, lengths, centres of mass and inertias of Table 3.3",
+    "joint_L": "J_m, J_a, K_c, N of link L (Table 3.3)",
+    "joint_U": "J_m, J_a, K_c, N of link U (Table 3.3)",
+    "gains": "f_gLFF, f_gUFF, f_gLFB, f_gUFB, f_gLOB, f_gUOB (Table 3.4)",
+    "drive_L": "T_max and counts_per_rev of link L's motor",
+    "drive_U": "T_max and counts_per_rev of link U's motor",
+}
+
+
+def require_sections(ps: ParameterSet, names: tuple[str, ...], *, purpose: str) -> None:
+    """Raise one located :class:`ParameterError` naming every section of ``names`` ``ps`` lacks.
+
+    Parameters
+    ----------
+    ps
+        The parameter set.
+    names
+        Section names needed.
+    purpose
+        What needs them, for the message (``"servoforge simulate mfc"``).
+    """
+    missing = [n for n in names if n not in ps]
+    if not missing:
+        return
+    what = "; ".join(
+        f"[{n}]: {_SECTION_HINTS.get(n, 'servoforge presets --fields')}" for n in missing
+    )
+    raise ParameterError(
+        f"{purpose} needs the section(s) {', '.join(f'[{n}]' for n in missing)}, which this "
+        "parameter set lacks",
+        path=ps.path or ps.name,
+        field=", ".join(missing),
+        hint=f"{what}; it has: {', '.join(ps) or 'no section'}; "
+        "'servoforge presets thesis-2link --export FILE' writes a complete set",
+    )
+
+
 def _link_design(j, J_a: float, g, link: str, T_max: float) -> LinkDesign:
     f_ff, f_fb, f_ob = (getattr(g, f"f_g{link}{k}") for k in ("FF", "FB", "OB"))
     K_PFF, K_VFF, K_a2, K_a3 = (
@@ -354,15 +415,10 @@ def design_mfc(
     Raises
     ------
     ParameterError
-        If ``[gains]`` is missing.
+        If ``[arm]``, ``[joint_L]``, ``[joint_U]`` or ``[gains]`` is missing
+        (:func:`require_sections`).
     """
-    if "gains" not in ps:
-        raise ParameterError(
-            "the MFC design needs the natural frequencies of Table 3.4",
-            path=ps.path or ps.name,
-            field="gains",
-            hint="add a [gains] section with f_gLFF, f_gUFF, f_gLFB, f_gUFB, f_gLOB, f_gUOB",
-        )
+    require_sections(ps, MFC_SECTIONS, purpose="the MFC design")
     cm = coupling_model(ps, pose, inertia=inertia)
     g = ps.gains
     lims = []
@@ -492,6 +548,20 @@ def ff_model_function(d: MFCDesign) -> ca.Function:
         ["x_ff", "theta_aref"],
         ["dx", "T_ii", "T_c", "T_ff"],
     )
+
+
+def ff_open_loop_function(d: MFCDesign) -> ca.Function:
+    """``mfc_ff_open(x_ff, T_ff) -> dx``: the FF model alone, driven by a given motor torque.
+
+    The model the FF torques are computed for (Eq. 3.26 at the FF state with
+    ``d.ff_nonlinear``, else Eq. 3.30 frozen at ``d.pose`` plus ``a_g = W G``, Eq. 3.41),
+    without its FF law: for comparing the two forms and the plant.
+    """
+    x = ca.SX.sym("x_ff", 8)
+    T = ca.SX.sym("T_ff", 2)
+    ff = _ff_pieces(d, x, ca.DM(list(d.pose)))
+    dx = ca.substitute(ff["f_T"], ff["T_sym"], T)
+    return ca.Function("mfc_ff_open", [x, T], [dx], ["x_ff", "T_ff"], ["dx"])
 
 
 def _observer_numeric(ld: LinkDesign) -> tuple[np.ndarray, np.ndarray]:

@@ -1,8 +1,8 @@
 """Smoke subset of the mutation harness (benchmarks/mutations.py): check rows that can fail.
 
-The full run (19 mutations, about 2 minutes on 2 cores) is ``python benchmarks/mutations.py``;
-here four mutations that the issue names (the joint's K_c/N, Eq. 2.26's /4, LuGre's |v|, a
-preset value) run on a copy of the tree, plus the unmutated baseline.
+The full run (33 mutations, several minutes on 2 cores) is ``python benchmarks/mutations.py``;
+here five mutations that the issues name (the joint's K_c/N, Eq. 2.26's /4, LuGre's |v|, a
+preset value, the MFC's K_P = K_V/4) run on a copy of the tree, plus the unmutated baseline.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ mut = importlib.util.module_from_spec(_spec)
 sys.modules[_spec.name] = mut  # dataclasses look their module up while the class is built
 _spec.loader.exec_module(mut)
 
-SMOKE = ("joint-KcN", "eq2.26-quarter", "lugre-abs-v", "preset-mU")
+SMOKE = ("joint-KcN", "eq2.26-quarter", "lugre-abs-v", "preset-mU", "mfc-fb-quarter")
 
 
 def test_every_target_occurs_exactly_once():

@@ -187,16 +187,36 @@ def _gain_rows() -> list[Row]:
     ]
 
 
+def _fb_torque_gains(d: mfc.MFCDesign) -> tuple[np.ndarray, np.ndarray]:
+    """``dT_FB/dtheta_m`` and ``dT_FB/d(theta_m'-hat)`` of each link from the controller step.
+
+    Taken from the discrete controller's ``T_LFB``/``T_UFB`` diagnostics (its Eq. 3.76), the
+    rate being the observer's motor-rate state (observer state 1).
+    """
+    ctrl = mfc.discrete_controller(d)
+    s = ca.SX.sym("s", ctrl.n_state)
+    th = ca.SX.sym("th", 2)
+    diag = ctrl.step(s, list(d.pose), th)[2]
+    names = ctrl.diag_names
+    T = ca.vertcat(diag[names.index("T_LFB")], diag[names.index("T_UFB")])
+    idx = [mfc.STATE_SLICES[f"obs_{k}"].start + 1 for k in "LU"]
+    f = ca.Function("fbjac", [s, th], [ca.jacobian(T, th), ca.jacobian(T, s)])
+    J_th, J_s = (np.array(v) for v in f(np.zeros(ctrl.n_state), np.zeros(2)))
+    return np.diag(J_th), J_s[[0, 1], idx]
+
+
 @register("mfc.fb-rigid-double-pole", "mfc.fb-flexible-poles")
 def _fb_rows() -> list[Row]:
     err = 0.0
     lines = []
     for name in _PRESETS:
         d = mfc.design_mfc(load_preset(name))
-        for link, ld in zip("LU", d.links, strict=True):
-            # the controller's PD law (Eq. 3.76) on a rigid J_T: J_T e'' = -J_T K_V (K_P e + e')
-            A = np.array([[0.0, 1.0], [-ld.K_VFB * ld.K_PFB, -ld.K_VFB]])
-            err = max(err, _poly_err(A, [ld.K_VFB / 2] * 2))
+        k_th, k_w = _fb_torque_gains(d)
+        for i, (link, ld) in enumerate(zip("LU", d.links, strict=True)):
+            # the controller's own PD torque (Eq. 3.76) on the rigid J_T: J_T theta_m'' =
+            # k_th theta_m + k_w theta_m' (FF model fixed), against (s + w_gFB/2)^2
+            A = np.array([[0.0, 1.0], [k_th[i] / ld.J_T, k_w[i] / ld.J_T]])
+            err = max(err, _poly_err(A, [math.pi * ld.f_gFB] * 2))
             p = mfc_gains.fb_flexible_poles(ld.J_m, ld.K_c, ld.N, ld.J_a, ld.K_PFB, ld.K_VFB)
             osc = p[np.abs(p.imag) > 1e-6]
             zeta = float(-osc.real[0] / abs(osc[0]))
@@ -214,7 +234,9 @@ def _fb_rows() -> list[Row]:
             value=err,
             rtol=0,
             atol=1e-9,
-            detail="characteristic polynomial of the PD loop on J_T against (s + K_V/2)^2",
+            detail="the controller's PD torque (T_LFB, T_UFB of the discrete step, "
+            "differentiated by theta_m and by the observer's motor rate) on J_T: its "
+            "characteristic polynomial against (s + K_V/2)^2 with K_V = 2 pi f_gFB; both presets",
         ),
         note(
             "mfc.fb-flexible-poles",
@@ -323,6 +345,53 @@ def _decoupling_rows() -> list[Row]:
             detail="1/det of the diagonal-normalized solve matrix of the derived compensation "
             "vs the printed prefactor (relative); the rest of 3.62-3.63 is garbled in the text",
         ),
+    ]
+
+
+@register("mfc.ff-model-eq3.30")
+def _ff_model_forms() -> list[Row]:
+    """The FF model's two forms (Eq. 3.26 at the FF state; Eq. 3.30 + a_g) agree to 1st order."""
+    err = 0.0
+    names = []
+    sets = [(n, load_preset(n), mfc.DEFAULT_POSE) for n in _PRESETS]
+    sets += [(f"random {k}", ps, pose) for k, (ps, pose) in enumerate(_random_paramsets(3))]
+    xs, Ts = ca.SX.sym("x", 8), ca.SX.sym("T", 2)
+    for name, ps, pose in sets:
+        names.append(name)
+        d = mfc.design_mfc(ps, pose=pose)  # J_a and the ratios from M at the pose
+        ctrl = mfc.discrete_controller(d)
+        th0 = mfc_analysis.controller_rest_angles(ctrl)
+        x0 = np.array(ctrl.init(th0)).ravel()[:8]
+        T0 = np.array(ctrl.T_hold(th0)).ravel()
+        lin = []
+        for dd in (d, replace(d, ff_nonlinear=False)):
+            f = mfc.ff_open_loop_function(dd)
+            dx = f(xs, Ts)
+            J = ca.Function("ffj", [xs, Ts], [dx, ca.jacobian(dx, xs), ca.jacobian(dx, Ts)])
+            lin.append([np.array(v) for v in J(x0, T0)])
+        (f1, A1, B1), (f2, A2, B2) = lin
+        err = max(
+            err,
+            float(np.max(np.abs(A1 - A2)) / np.max(np.abs(A1))),
+            float(np.max(np.abs(B1 - B2)) / np.max(np.abs(B1))),
+            # both at rest with the holding torque (scaled like the A entries times 1 rad)
+            float(np.max(np.abs(np.r_[f1.ravel(), f2.ravel()])) / np.max(np.abs(A1))),
+        )
+    return [
+        compare(
+            "mfc.ff-model-eq3.30",
+            "Eqs. 3.26, 3.30, 3.41",
+            "the FF model of Eq. 3.30 (ratios frozen at the pose) with a_g = W G (Eq. 3.41) is "
+            "the linearization of the nonlinear FF model (Eq. 3.26 at the FF state) at rest "
+            "at the pose",
+            expected=0.0,
+            value=err,
+            rtol=0,
+            atol=1e-9,
+            detail="max relative difference of the two forms' A, B (8x8, 8x2) and rest "
+            "derivative at the controller's rest state with its holding torque, J_a from M; "
+            f"{', '.join(names)}",
+        )
     ]
 
 
@@ -476,6 +545,54 @@ def _disturbance() -> list[Row]:
             atol=0.01,
             detail=f"step -10 % of each link's gravity torque at 0.7 s, error averaged over the "
             f"last 20 ms of 2 s; {txt}",
+        )
+    ]
+
+
+#: Torque limits of the saturation row [N m]: about 97 % of the nominal move's unlimited peak
+#: torques (0.1186 / 0.0653 N m without quantization; the holding torques are 0.093 / 0.060).
+_SAT_LIMITS = (0.115, 0.063)
+
+
+@register("mfc.saturation-windup")
+def _saturation() -> list[Row]:
+    ps = load_preset("thesis-2link")
+    lim = {
+        f"drive_{k}": replace(ps[f"drive_{k}"], T_max=t)
+        for k, t in zip("LU", _SAT_LIMITS, strict=True)
+    }
+    # delay 0 and ideal encoders: the torque the observers integrate is the one limited in
+    # the same tick, and no quantization noise touches the limit
+    o = replace(mfc_sim.SimOptions(), delay=0, quantize=False, duration=1.2)
+    r = mfc_sim.run_case("nominal", ps=ps.replace(**lim), opts=o, own_runs=False)
+    b = r.both
+    late = b.t >= b.t[-1] - 0.1
+    frac, over, late_err, t_ad = [], [], [], []
+    for i, k in enumerate("LU"):
+        frac.append(float(np.mean(np.abs(b.T[:, i]) >= _SAT_LIMITS[i] * (1 - 1e-9))))
+        over.append(float(np.max(np.abs(b.T[:, i])) / _SAT_LIMITS[i] - 1))
+        move = abs(b.ref[-1, i] - b.ref[0, i])
+        late_err.append(float(np.max(np.abs(b.theta_a[late, i] - b.ref[-1, i])) / move))
+        t_ad.append(float(np.max(np.abs(b.d(f"T_ad{k}_hat")))))
+    value = max(late_err)
+    ok = all(f > 0 for f in frac) and max(over) <= 1e-12 and value < 0.01
+    return [
+        Row(
+            "mfc.saturation-windup",
+            "Secs. 3.4-3.5 (project's property)",
+            "with the torque limit active during the move, the limit holds, the observers "
+            "(fed the limited torque) do not wind up and the load angles come back to the "
+            "goal: error over the last 100 ms of 1.2 s below 1 % of the move",
+            "< 0.01, limit active and held",
+            value,
+            "error/move < 0.01; saturated time > 0; |T| <= T_max",
+            "PASS" if ok else "FAIL",
+            detail=f"T_max = {_SAT_LIMITS[0]}/{_SAT_LIMITS[1]} N m (L/U), nominal move, delay 0, "
+            f"no quantization; limited {frac[0] * 100:.1f}/{frac[1] * 100:.1f} % of the time; "
+            f"peak |T|/T_max - 1 = {max(over):.1e}; late error/move "
+            f"{late_err[0]:.2e}/{late_err[1]:.2e}; overshoot "
+            f"{r.metrics['L']['overshoot_pct']:.2f}/{r.metrics['U']['overshoot_pct']:.2f} %; "
+            f"peak |T_ad-hat| {t_ad[0]:.3f}/{t_ad[1]:.3f} N m",
         )
     ]
 

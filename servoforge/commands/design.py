@@ -10,7 +10,8 @@ import numpy as np
 
 from ..design import mfc, mfc_analysis
 from ..models.errors import InputError
-from ._common import add_param_args, load_params, plot_dir
+from ._common import add_param_args, load_params
+from .simulate_mfc import checked_plot_dir
 
 NAME = "design"
 
@@ -73,6 +74,16 @@ def _discrete_gains(d: mfc.MFCDesign, Ts: float) -> dict[str, list[float]]:
     }
 
 
+def _finite_or_none(v):
+    if isinstance(v, dict):
+        return {k: _finite_or_none(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite_or_none(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
 def run(args: argparse.Namespace) -> int:
     """Print the design (and the robustness grid)."""
     if not (math.isfinite(args.Ts) and args.Ts > 0):
@@ -80,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None and not args.robustness:
         raise InputError("--plot needs --robustness (the design itself has no plot)")
     ps = load_params(args)
+    mfc.require_sections(ps, mfc.MFC_SECTIONS, purpose="servoforge design")
+    pdir = checked_plot_dir(args.plot)  # before the grid's work
     d = mfc.design_mfc(ps, inertia=args.inertia)
     out = d.to_json()
     out["Ts_s"] = args.Ts
@@ -98,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
             ],
         }
     if args.json:
-        print(json.dumps(out, indent=1))
+        # no limit ([drive_*] absent) is T_max = inf: null in JSON (Infinity is not JSON)
+        print(json.dumps(_finite_or_none(out), indent=1, allow_nan=False))
     else:
         print(f"MFC design of {ps.name} (inertia={d.inertia}, pose {d.pose} rad)")
         print(f"{'quantity':<10} {'unit':<9} {'link L':>14} {'link U':>14}  meaning")
@@ -136,7 +150,6 @@ def run(args: argparse.Namespace) -> int:
             for ej, lo, hi in grid.boundary():
                 txt = "none" if lo is None else f"{lo * 100:+.0f} % .. {hi * 100:+.0f} %"
                 print(f"  J_a {ej * 100:+.0f} %: stable for K_c errors {txt}")
-    pdir = plot_dir(args.plot)
     if pdir is not None and grid is not None:
         from ..design import mfc_plots
 

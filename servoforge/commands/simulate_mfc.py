@@ -5,10 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import tempfile
 from dataclasses import replace
+from pathlib import Path
 
-from ..design import mfc_sim
-from ._common import plot_dir
+from ..design import mfc, mfc_sim
+from ..models.errors import InputError
+from ..models.paramset import ParameterSet
+from ._common import add_param_args, load_params, plot_dir
 
 GROUP = "simulate"
 NAME = "mfc"
@@ -30,11 +34,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         NAME,
         help="Sec. 3.5 cases of the MFC against the nonlinear plant (metrics, plots)",
-        description="Run the Model Following Control (design from the thesis-2link presets) "
-        "against the nonlinear plant (gravity, Coriolis) on a 40 mm straight line of the end "
-        "effector in 0.4 s, interpolated from 2 ms to 125 us, with torque limits, 17-bit "
-        "encoder quantization and a one-tick computation delay, and print the metrics.",
+        description="Run the Model Following Control against the nonlinear plant (gravity, "
+        "Coriolis) on a 40 mm straight line of the end effector in 0.4 s, interpolated from "
+        "2 ms to 125 us, with torque limits, encoder quantization ([drive_*]) and a one-tick "
+        "computation delay, and print the metrics. Without --preset/--params each case uses "
+        "its thesis preset (thesis-2link; thesis-2link-inertia, Table 3.5's gains, for "
+        "inertia-error); with them, the given set for every case (it needs [arm], [joint_L], "
+        "[joint_U], [gains], [drive_L], [drive_U]).",
     )
+    add_param_args(p, "thesis-2link")
     p.add_argument(
         "--case",
         choices=(*mfc_sim.CASES, "all"),
@@ -54,14 +62,70 @@ def _clean(v):
     return v
 
 
+def checked_plot_dir(value: str | None, option: str = "--plot") -> Path | None:
+    """The plot folder, created and checked writable before any work (None: no plots).
+
+    Raises
+    ------
+    InputError
+        If the path is an existing file, or the folder cannot be created or written.
+    """
+    if value is None:
+        return None
+    p = Path(value)
+    if p.exists() and not p.is_dir():
+        raise InputError(
+            "the plot path is an existing file, not a folder",
+            path=p,
+            field=option,
+            hint="give a folder for the PNGs (it is created if missing)",
+        )
+    try:
+        out = plot_dir(value)
+        with tempfile.TemporaryFile(dir=out):  # a probe: can a new file be made there?
+            pass
+    except OSError as err:
+        raise InputError(
+            f"cannot write plots into this folder ({err.strerror or err})",
+            path=p,
+            field=option,
+            hint="choose a writable folder",
+        ) from None
+    return out
+
+
+def _params(args: argparse.Namespace, cases: tuple[str, ...]) -> ParameterSet | None:
+    """The user's set (checked for every section the cases read), or None: thesis presets."""
+    if args.preset is None and args.params is None:
+        return None
+    ps = load_params(args)
+    mfc.require_sections(
+        ps, (*mfc.MFC_SECTIONS, *mfc.DRIVE_SECTIONS), purpose="servoforge simulate mfc"
+    )
+    if "thesis-inertias" in cases:
+        for link in ("L", "U"):
+            if ps.joint(link).J_a is None:
+                raise InputError(
+                    "the thesis-inertias case runs the controller with the joints' J_a, "
+                    "which this set does not give",
+                    path=ps.path or ps.name,
+                    field=f"joint_{link}.J_a",
+                    hint="add J_a, or run the other cases (--case nominal, ...)",
+                )
+    return ps
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the cases, print the table, optionally plot."""
     cases = mfc_sim.CASES if args.case == "all" else (args.case,)
+    # every user error before the (long) simulations
+    out = checked_plot_dir(args.plot)
+    ps = _params(args, cases)
     opts = replace(mfc_sim.SimOptions(), quantize=not args.no_quantize, delay=args.delay)
     results = []
     for c in cases:
         for v in _VARIANTS[c]:
-            results.append(mfc_sim.run_case(c, variant=v, opts=opts))
+            results.append(mfc_sim.run_case(c, variant=v, opts=opts, ps=ps))
     if args.json:
         print(
             json.dumps(
@@ -70,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
                         "case": r.name,
                         "variant": r.variant,
                         "doc": r.doc,
+                        "params": ps.name if ps is not None else None,
                         "metrics": {
                             k: {kk: _clean(float(vv)) for kk, vv in m.items()}
                             for k, m in r.metrics.items()
@@ -81,8 +146,9 @@ def run(args: argparse.Namespace) -> int:
             )
         )
     else:
+        if ps is not None:
+            print(f"parameter set: {ps.name}" + (f" ({ps.path})" if ps.path else ""))
         print(mfc_sim.metrics_table(results))
-    out = plot_dir(args.plot)
     if out is not None:
         from ..design import mfc_plots
 
