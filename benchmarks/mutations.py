@@ -292,9 +292,17 @@ MUTATIONS: tuple[Mutation, ...] = (
         "design/mfc.py",
         "acc = ca.mtimes(ca.inv(M), tau - Cdq - G)",
         "acc = ca.mtimes(ca.inv(M), tau - Cdq)",
-        ("mfc.decoupling-gravity-step", "mfc.ff-model-eq3.30"),
+        ("mfc.decoupling-gravity-step", "mfc.ff-model-eq3.30", "mfc.bumpless-init"),
         "Eq. 3.26 in the FF model: gravity G(theta_aFF) dropped (so is the compensation's "
         "gravity term)",
+    ),
+    Mutation(
+        "mfc-hold-gravity",
+        "design/mfc.py",
+        "T_c = ca.vertcat(G[0] / d.L.N, G[1] / d.U.N)",
+        "T_c = ca.DM.zeros(2)",
+        ("mfc.bumpless-init",),
+        "T_refCFF off: the FF model's gravity holding torque G_i/N_i dropped too",
     ),
     Mutation(
         "mfc-ff-rLU",

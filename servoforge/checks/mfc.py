@@ -395,6 +395,45 @@ def _ff_model_forms() -> list[Row]:
     ]
 
 
+@register("mfc.bumpless-init")
+def _bumpless() -> list[Row]:
+    """init at measured motor angles + one step: nothing moves, the holding torque comes out."""
+    err = 0.0
+    cases = []
+    for name in _PRESETS:
+        ps = load_preset(name)
+        for comp in (True, False):
+            d = mfc.design_mfc(ps, compensation=comp)
+            ctrl = mfc.discrete_controller(d, delay=1)
+            th_rest = mfc_analysis.controller_rest_angles(ctrl)
+            # at the design pose's rest angles and 25/-25 mrad of load angle away from them
+            for th in (th_rest, th_rest + np.array([0.025 * d.L.N, -0.025 * d.U.N])):
+                s0 = np.array(ctrl.init(th)).ravel()
+                s1, T, _ = (np.array(v).ravel() for v in ctrl.step(s0, s0[[2, 6]], th))
+                T0 = np.array(ctrl.T_hold(th)).ravel()
+                err = max(
+                    err,
+                    float(np.max(np.abs(s1 - s0) / np.maximum(1.0, np.abs(s0)))),
+                    float(np.max(np.abs(T - T0) / np.abs(T0))),
+                )
+            cases.append(f"{name} {'with' if comp else 'without'} T_refCFF")
+    return [
+        compare(
+            "mfc.bumpless-init",
+            "issue 9 item 4 (project's property)",
+            "the controller started at measured motor angles (init) is at rest: one step "
+            "leaves its state unchanged and outputs the gravity holding torque G(theta_a)/N",
+            expected=0.0,
+            value=err,
+            rtol=0,
+            atol=1e-9,
+            detail="max relative change of the 42 states (delay 1) and of the torque against "
+            "G/N at the FF model's rest angles, reference = the FF load angles; two motor-angle "
+            f"points each; {', '.join(cases)}",
+        )
+    ]
+
+
 @register("mfc.decoupling-gravity-step")
 def _gravity_step() -> list[Row]:
     ps = load_preset("thesis-2link")
