@@ -156,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
             group = [r for r in results if r.name == c]
             if c == "nominal":
                 group += [r for r in results if r.name == "uncompensated" and r.variant == "dc-on"]
-            path = mfc_plots.plot_case(group, out / f"mfc_{c}.png", f"MFC, Sec. 3.5: {c}")
+            title = f"MFC, Sec. 3.5: {c}" + (f" ({ps.name})" if ps is not None else "")
+            path = mfc_plots.plot_case(group, out / f"mfc_{c}.png", title)
             print(f"wrote {path}")
     return 0
