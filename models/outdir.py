@@ -43,13 +43,15 @@ FILE_LIST = ".servoforge-files"
 def write_error(err: OSError, path: str | Path, *, option: str | None = None) -> InputError:
     """An :class:`InputError` for an ``OSError`` met while writing ``path`` (what to do)."""
     p = Path(path)
-    if isinstance(err, IsADirectoryError) or p.is_dir():
-        what, hint = "is an existing directory", "give a file name (e.g. DIR/name.csv)"
-    elif isinstance(err, PermissionError) or err.errno in (1, 13, 30):
+    # Permission first: an unwritable folder given as a folder (--plot) is not "a directory
+    # where a file was expected".
+    if isinstance(err, PermissionError) or err.errno in (1, 13, 30):
         what, hint = (
             f"cannot be written ({err.strerror}: a read-only or immutable location?)",
             "choose a writable location",
         )
+    elif isinstance(err, IsADirectoryError) or p.is_dir():
+        what, hint = "is an existing directory", "give a file name (e.g. DIR/name.csv)"
     else:
         what, hint = f"cannot be written ({err.strerror})", "check the path and free space"
     return InputError(f"output {what}", path=p, field=option, hint=hint)

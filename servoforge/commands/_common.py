@@ -134,7 +134,10 @@ def plot_dir(value: str | None, option: str = "--plot") -> Path | None:
     p = Path(value)
     if p.exists() and not p.is_dir():
         raise InputError(
-            "plot path exists and is not a directory", path=p, field=option, hint="give a folder"
+            "the plot path is an existing file, not a folder",
+            path=p,
+            field=option,
+            hint="give a folder for the PNGs (it is created if missing)",
         )
     try:
         p.mkdir(parents=True, exist_ok=True)
