@@ -389,6 +389,7 @@ def plant_tick_function(ps, Ts: float, *, substeps: int = 4, friction: str | Non
     links (entering as ``M(theta_a)^-1 T_ext`` in the load accelerations), by ``substeps``
     classical RK4 steps, as a CasADi Function."""
     from ..models.arm import arm_functions
+    from ..models.integrate import rk4
     from ..models.plant import plant_args, plant_function
 
     f = plant_function(friction)
@@ -404,13 +405,7 @@ def plant_tick_function(ps, Ts: float, *, substeps: int = 4, friction: str | Non
         acc = ca.solve(arm_functions()["M"](ca.vertcat(z[2], z[6]), args[0]), T_ext)
         return f(z, u, *args) + ca.mtimes(e, acc)
 
-    z = x
-    for _ in range(substeps):
-        k1 = rhs(z)
-        k2 = rhs(z + h / 2 * k1)
-        k3 = rhs(z + h / 2 * k2)
-        k4 = rhs(z + h * k3)
-        z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    z = rk4(rhs, x, h, substeps)
     return ca.Function("plant_tick", [x, u, T_ext], [z], ["x", "u", "T_ext"], ["x_next"])
 
 

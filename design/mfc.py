@@ -85,6 +85,7 @@ import numpy as np
 from ..models.arm import arm_functions, arm_vector
 from ..models.coupling import coupling_model
 from ..models.errors import ParameterError
+from ..models.integrate import rk4
 from ..models.paramset import ParameterSet
 from .mfc_gains import (
     fb_gain_function,
@@ -882,11 +883,7 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     def f(z):
         return ffm(z, T_ff_on)
 
-    k1 = f(xf)
-    k2 = f(xf + Ts / 2 * k1)
-    k3 = f(xf + Ts / 2 * k2)
-    k4 = f(xf + Ts * k3)
-    xf_next = xf + Ts / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xf_next = rk4(f, xf, Ts)
     T_ff = T_ff_on
     parts = [xf_next, None, None, None, None]
     for i, ld in enumerate(d.links):

@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from ..models.arm import arm_functions, arm_vector
+from ..models.integrate import rk4
 from ..models.paramset import ParameterSet, load_preset
 from ..models.plant import equilibrium, plant_args, plant_function
 from . import mfc
@@ -210,13 +211,7 @@ def closed_loop_tick(
     s_next, T_ref, diag = ctrl.step(s, r, th)
     T_on = s[mfc.N_CONT : mfc.N_CONT + 2] if ctrl.delay else T_ref
     h = opts.Ts / opts.substeps
-    x = xp
-    for _ in range(opts.substeps):
-        k1 = f(x, T_on, T_ext)
-        k2 = f(x + h / 2 * k1, T_on, T_ext)
-        k3 = f(x + h / 2 * k2, T_on, T_ext)
-        k4 = f(x + h * k3, T_on, T_ext)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = rk4(lambda xx: f(xx, T_on, T_ext), xp, h, opts.substeps)
     y = ca.vertcat(xp[2], xp[6], xp[0], xp[4], T_on, diag)
     return ca.Function(
         "mfc_tick",
@@ -335,13 +330,7 @@ def simulate_continuous(
         return ca.vertcat(f(xp, T, ca.DM.zeros(2)), cc.rhs(xc, r, th, T))
 
     h = ctrl.Ts / substeps
-    zz = z
-    for _ in range(substeps):
-        k1 = rhs(zz)
-        k2 = rhs(zz + h / 2 * k1)
-        k3 = rhs(zz + h / 2 * k2)
-        k4 = rhs(zz + h * k3)
-        zz = zz + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    zz = rk4(rhs, z, h, substeps)
     T0, diag0 = cc.output(z[8:], r, ca.vertcat(z[0], z[4]))
     y = ca.vertcat(z[2], z[6], z[0], z[4], T0, diag0)
     tick = ca.Function("mfc_cont_tick", [z, r], [zz, y])

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import casadi as ca
 import numpy as np
 
-__all__ = ["integrate_ode"]
+__all__ = ["integrate_ode", "rk4"]
 
 
 def integrate_ode(
@@ -91,3 +91,19 @@ def integrate_ode(
         out[idx] = xs[: idx.size]
         xk = xs[-1]
     return out
+
+
+def rk4(f: Callable, x, h: float, substeps: int = 1):
+    """``substeps`` classical Runge-Kutta steps of size ``h`` of ``dx/dt = f(x)``.
+
+    For fixed-step loops that must be expressible in SX (a controller tick, a plant tick in
+    a mapaccum, generated C): CVODES cannot be generated. ``f`` may return SX, MX or DM; the
+    arithmetic is the same in every caller, so twins built on it agree to the last bit.
+    """
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x

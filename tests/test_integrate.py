@@ -36,3 +36,26 @@ def test_rejects_bad_grid():
     f = ca.Function("f", [ca.SX.sym("x")], [ca.SX(0)])
     with pytest.raises(ValueError, match="strictly increasing"):
         integrate_ode(f, [0.0], [0.0, 0.0])
+
+
+def test_rk4_is_fourth_order_on_the_harmonic_oscillator():
+    # x'' = -x from (1, 0): closed form (cos t, -sin t). Halving h must divide the error at
+    # t = 1 by 2^4 = 16; 14..18 allows the higher-order terms at these step sizes.
+    from servoforge.models.integrate import rk4
+
+    def f(x):
+        return ca.vertcat(x[1], -x[0])
+
+    exact = np.array([np.cos(1.0), -np.sin(1.0)])
+    errs = []
+    for n in (10, 20, 40):
+        x = np.array(rk4(f, ca.DM([1.0, 0.0]), 1.0 / n, n)).ravel()
+        errs.append(np.linalg.norm(x - exact))
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    assert all(14.0 < r < 18.0 for r in ratios), ratios
+    # symbolic and numeric use give the same arithmetic (the SX graph evaluated = the DM loop)
+    xs = ca.SX.sym("x", 2)
+    g = ca.Function("g", [xs], [rk4(f, xs, 0.05, 20)])
+    np.testing.assert_array_equal(
+        np.array(g([1.0, 0.0])).ravel(), np.array(rk4(f, ca.DM([1.0, 0.0]), 0.05, 20)).ravel()
+    )

@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..design import mfc, mfc_analysis, mfc_gains, mfc_sim
+from ..models.integrate import rk4
 from ..models.paramset import load_preset
 from . import Row, compare, note, register
 
@@ -445,11 +446,7 @@ def _gravity_step() -> list[Row]:
     r = np.array(d.pose) + np.array([0.01, 0.0])  # 10 mrad step on link L only
     xs = ca.SX.sym("x", 8)
     h = 20e-6
-    k1 = f(xs, r)[0]
-    k2 = f(xs + h / 2 * k1, r)[0]
-    k3 = f(xs + h / 2 * k2, r)[0]
-    k4 = f(xs + h * k3, r)[0]
-    step = ca.Function("ffstep", [xs], [xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    step = ca.Function("ffstep", [xs], [rk4(lambda z: f(z, r)[0], xs, h)])
     X = np.array(step.mapaccum("ffrun", 25000)(x)).T  # 0.5 s
     dev = float(np.max(np.abs(X[:, 6] - u0)))
     moved = float(X[-1, 2] - x[2])
