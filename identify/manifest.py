@@ -103,6 +103,13 @@ KINDS: dict[str, tuple[tuple[str, ...], bool, int, str]] = {
         30,
         "kept for the verification of Sec. 4.4 (a later issue)",
     ),
+    "closed_loop_run": (
+        ("position", "torque"),
+        True,
+        30,
+        "any excitation with torque (force) and position logged, e.g. a machine's trace "
+        "under its own loops: NLS only (torque residual along the measured motion)",
+    ),
     "start_stop": (
         ("velocity|position", "torque"),
         False,

@@ -543,7 +543,7 @@ class GNSolution:
     """Result of :func:`gauss_newton` (fields named as scipy's ``OptimizeResult``)."""
 
     x: np.ndarray
-    status: int  # 1: converged; 0: iteration limit; -1: no descent from the start
+    status: int  # 1: converged; 0: iteration limit; -1: no descent; -2: non-finite
     message: str
     njev: int
     active_mask: np.ndarray
@@ -578,6 +578,10 @@ def gauss_newton(
     for k in range(1, max_iterations + 1):
         if progress:
             progress(k, cost)
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+            return GNSolution(
+                y, -2, "non-finite residual or Jacobian (model unstable here)", k, active, np.inf
+            )
         g = J.T @ r
         active = ((y <= lo) & (g > 0)) | ((y >= hi) & (g < 0))
         free = ~active
@@ -653,7 +657,7 @@ def fit_lugre(
     y0 = np.array([_internal_value(p.name, values) for p in pars]) / b.scale
     lo = np.array([p.lo for p in pars]) / b.scale
     hi = np.array([p.hi for p in pars]) / b.scale
-    y0 = np.clip(y0, lo + 1e-9 * np.abs(lo), hi)
+    y0 = np.clip(y0, lo, hi)
     t0 = time.perf_counter()
     sizes = np.array(b.sizes)
     idx = np.repeat(np.arange(len(probs)), sizes)

@@ -90,6 +90,7 @@ class RigSettings:
     sine_hz: float = 2.0
     sine_periods: float = 3.0
     step_pct: tuple[float, ...] = (5.0, 10.0, -10.0)
+    step_dt: float = 125e-6  # [s] sample period of the step logs
     speeds_rpm: tuple[float, ...] = STRIBECK_SPEEDS_RPM
     amplitudes_pct: tuple[float, ...] = SINE_AMPLITUDES
 
@@ -154,7 +155,7 @@ def experiments(settings: RigSettings = RigSettings()) -> list[Experiment]:
                 "step_torque",
                 f"step/step_{tag}pct.csv",
                 "fixed",
-                125e-6,
+                settings.step_dt,
                 0.1,
                 0.0,
                 {"pct": pct, "t_step": 5e-3},
