@@ -1,6 +1,6 @@
 """Benchmark: the CasADi NLS fit against scipy least_squares over solve_ivp (a script).
 
-    python benchmarks/bench_identify.py
+    python benchmarks/bench_identify.py [--per-iteration]
 
 Same logs (virtual axis B: sine torque at 2, 5, 10, 15 % and a 10 % step, CVODES-simulated,
 rounded and noisy as bundled), same start point (the truth with sigma_1, k1, k2, k3 off by
@@ -10,7 +10,8 @@ count). Baseline: scipy ``least_squares`` ('trf', 2-point finite differences) ov
 ``solve_ivp`` ('Radau', rtol 1e-6, atol 1e-9, max_step = the sample period because the input
 is piecewise linear), with the LuGre right-hand side as a numpy twin. Prints wall time, final
 cost and parameter errors of both, the ratio, and the CasADi fit's time at 1x, 2x and 4x the
-log length (more sine periods).
+log length (more sine periods). ``--per-iteration`` times one residual and Jacobian of
+each method on two logs only (the full baseline fit takes tens of minutes on 2 cores).
 """
 
 from __future__ import annotations
@@ -96,7 +97,65 @@ def _casadi(ps, logs, start):
     return fit, time.perf_counter() - t0
 
 
+def _per_iteration(ps, logs, start):
+    """One residual + Jacobian of each method on the same logs (the cost of an iteration)."""
+    from servoforge.identify.nls import _Builder, _internal_value, _pars
+
+    spec = FitSpec(sigma0="z", free=FREE)
+    probs = prepare_logs(logs, spec)
+    from servoforge.identify.nls import _friction_values
+
+    values = _friction_values(start)
+    for pb in probs:
+        values[f"K_C@{pb.rig.name}"] = pb.rig.K_C
+        values[f"J_m@{pb.rig.name}"] = pb.rig.J_m
+        values[f"offset@{pb.rig.name}"] = 0.0
+    pars = _pars(list(FREE), spec)
+    b = _Builder(probs, pars, values, "z", spec)
+    y = np.array([_internal_value(p.name, values) for p in pars]) / b.scale
+    w = np.ones(len(probs))
+    b.evaluate(y, w)  # build the Functions once
+    t0 = time.perf_counter()
+    b.evaluate(y, w)
+    t_ca = time.perf_counter() - t0
+    fr, J, K = ps.friction, ps.rig.J_m, ps.rig.K_C
+    f = _rhs_numpy(fr, J, K)
+    p0 = np.array([getattr(start, n) for n in FREE])
+    t0 = time.perf_counter()
+    for k in range(len(FREE) + 1):  # 2-point differences: 1 + n_free residuals
+        p = p0.copy()
+        if k:
+            p[k - 1] *= 1 + 1e-6
+        for lg in logs:
+            t, tq = lg.t, lg["torque"]
+            solve_ivp(
+                f,
+                (t[0], t[-1]),
+                [0.0, 0.0, 0.0],
+                method="Radau",
+                t_eval=t,
+                rtol=1e-6,
+                atol=1e-9,
+                max_step=float(np.median(np.diff(t))),
+                args=(t, tq, p),
+            )
+    t_b = time.perf_counter() - t0
+    print(
+        f"one residual + Jacobian ({sum(lg.t.size for lg in logs)} samples): CasADi "
+        f"{t_ca:.3f} s, scipy 2-point over solve_ivp Radau {t_b:.2f} s: {t_b / t_ca:.0f}x"
+    )
+
+
 def main() -> int:
+    import sys
+
+    if "--per-iteration" in sys.argv:
+        with tempfile.TemporaryDirectory() as tmp:
+            ps, logs = _data(3.0, Path(tmp))
+            truth = ps.friction
+            start = dataclasses.replace(truth, **{n: getattr(truth, n) * OFF[n] for n in FREE})
+            _per_iteration(ps, logs[:2], start)
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         ps, logs = _data(3.0, Path(tmp))
         truth = ps.friction

@@ -60,7 +60,14 @@ def _sets():
     yield (
         "sensor-4096",
         ps.replace(rig=enc),
-        dataclasses.replace(base, torque_noise=noise, step_dt=1e-3),
+        # sine amplitudes below 10 % move the motor by less than one count at 4,096
+        # counts/rev; the log reader refuses such a log as a constant signal
+        dataclasses.replace(
+            base,
+            torque_noise=noise,
+            step_dt=1e-3,
+            amplitudes_pct=tuple(a for a in base.amplitudes_pct if a >= 10),
+        ),
     )
 
 
@@ -74,18 +81,28 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--extra-sets", action="store_true", help="run the four parameter sets")
     ap.add_argument("--quick", action="store_true", help="reduced experiment set")
+    ap.add_argument("--only", help="run only the set of this name")
     args = ap.parse_args()
     if not args.extra_sets:
         ap.error("only --extra-sets is implemented")
     for name, ps, settings in _sets():
+        if args.only and name != args.only:
+            continue
         if args.quick:
             settings = dataclasses.replace(
                 settings, speeds_rpm=(5, 15, 30, 50, 100, 300), step_pct=(10.0,)
             )
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory() as tmp:
-            out = write_rig_dataset(ps, Path(tmp) / name, settings, only=KINDS)
+            # at 4,096 counts the torque steps move the motor by about one count and the
+            # procedure refuses them (below two counts): that set fits without steps, with
+            # sigma_1 started from [fit] start
+            kinds = KINDS[:2] if name == "sensor-4096" else KINDS
+            out = write_rig_dataset(ps, Path(tmp) / name, settings, only=kinds)
             man = load_manifest(out / "manifest.toml")
+            if name == "sensor-4096":
+                fit = dataclasses.replace(man.fit, start={"sigma1": 0.05})
+                man = dataclasses.replace(man, fit=fit)
             run = run_nls(man, run_procedure(man), [])
         res = run.result
         f = res.fit

@@ -97,9 +97,21 @@ def nls_start(proc: ProcedureResult, manifest: Manifest) -> LuGreParams:
     spec = manifest.fit
     fr = proc.params.get("friction") if proc.params is not None else None
     if fr is None:
+        # what the procedure did find (map, sigma0 fit), completed by [fit] start / fixed
+        vals: dict[str, float] = {}
+        if proc.maps:
+            mp = next(iter(proc.maps.values())).pos
+            vals.update(Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
+        if proc.sigma0_fit is not None:
+            s0 = proc.sigma0_fit
+            vals.update(k1=s0.k1, k2=s0.k2, k3=s0.k3)
+        if proc.steps:
+            vals["sigma1"] = float(np.mean([st.sigma1 for st in proc.steps]))
+        vals.update(spec.start)
+        vals.update(spec.fixed)
         need = ("Tc", "Ts", "sigma2", "vs", "sigma1")
-        missing = [n for n in need if n not in spec.start and n not in spec.fixed]
-        if "sigma0" not in spec.start and "k1" not in spec.start:
+        missing = [n for n in need if n not in vals]
+        if "sigma0" not in vals and "k1" not in vals:
             missing.append("sigma0")
         if missing:
             raise InputError(
@@ -109,8 +121,8 @@ def nls_start(proc: ProcedureResult, manifest: Manifest) -> LuGreParams:
                 field="fit.start",
                 hint="give [fit.start] values, or add the logs each procedure step needs",
             )
-        vals = {**spec.start, **spec.fixed}
-        kw = {n: vals[n] for n in ("Tc", "Ts", "sigma2", "vs", "sigma1")}
+        kw = {n: vals[n] for n in need}
+        kw["Ts"] = max(kw["Ts"], kw["Tc"])
         if "k1" in vals:
             kw.update(k1=vals["k1"], k2=vals.get("k2", 0.0), k3=vals.get("k3", 1e-3))
         else:
