@@ -1,6 +1,6 @@
 """Benchmark: the CasADi NLS fit against scipy least_squares over solve_ivp (a script).
 
-    python benchmarks/bench_identify.py [--per-iteration]
+    python benchmarks/bench_identify.py [--per-iteration | --scaling]
 
 Same logs (virtual axis B: sine torque at 2, 5, 10, 15 % and a 10 % step, CVODES-simulated,
 rounded and noisy as bundled), same start point (the truth with sigma_1, k1, k2, k3 off by
@@ -149,6 +149,21 @@ def _per_iteration(ps, logs, start):
 def main() -> int:
     import sys
 
+    if "--scaling" in sys.argv:
+        with tempfile.TemporaryDirectory() as tmp:
+            base = None
+            for k in (1, 2, 4):
+                psk, lk = _data(3.0 * k, Path(tmp))
+                truth = psk.friction
+                st = dataclasses.replace(truth, **{n: getattr(truth, n) * OFF[n] for n in FREE})
+                fit, tk = _casadi(psk, lk, st)
+                base = base or tk
+                n = sum(lg.t.size for lg in lk)
+                print(
+                    f"CasADi fit at {k}x log length ({n} samples): {tk:.2f} s ({tk / base:.2f}x), "
+                    f"{fit.iterations} iterations, {tk / fit.iterations:.3f} s per iteration"
+                )
+        return 0
     if "--per-iteration" in sys.argv:
         with tempfile.TemporaryDirectory() as tmp:
             ps, logs = _data(3.0, Path(tmp))
