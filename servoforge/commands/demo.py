@@ -99,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from ..design.interp import interpolate
     from ..design.mfc import design_mfc
     from ..identify.manifest import load_manifest
+    from ..identify.nls_report import run_nls
     from ..identify.plots import write_plots
     from ..identify.report import run_procedure
 
@@ -123,14 +124,23 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("a check row the demo relies on fails; run servoforge check")
 
         t0 = time.perf_counter()
-        res = run_procedure(load_manifest(_examples()))
-        fr = res.params.get("friction") if res.params is not None else None
-        if fr is None:
+        manifest = load_manifest(_examples())
+        res = run_procedure(manifest)
+        proc_fr = res.params.get("friction") if res.params is not None else None
+        # The procedure only starts the fit: its T_S reads about 50 % high on these logs (the
+        # bristle damping at the run's torque rate), and the compensation must get the fit's.
+        nls = run_nls(manifest, res)
+        ident = nls.params(manifest)
+        fr = ident.get("friction") if ident is not None else None
+        if fr is None or proc_fr is None:
             raise InputError("the identification of the bundled logs gave no [friction]")
-        res.params.write(tmp / "identified.toml")
+        ident.write(tmp / "identified.toml")
         idplots = write_plots(res, tmp / "identify")
-        stage("identify", t0, f"axis B LuGre: T_C {fr.Tc:.4g} N m, T_S {fr.Ts:.4g} N m, "
-                              f"sigma_1 {fr.sigma1:.3g} N m s/rad")  # fmt: skip
+        line = (
+            f"axis B LuGre (NLS): T_C {fr.Tc:.4g} N m, T_S {fr.Ts:.4g} N m "
+            f"(procedure {proc_fr.Ts:.4g}), sigma_1 {fr.sigma1:.3g} N m s/rad"
+        )
+        stage("identify", t0, line)
 
         t0 = time.perf_counter()
         ps = load_preset("thesis-2link")
