@@ -92,7 +92,7 @@ def numpy_function(f: ca.Function):
 
 def _inputs(lib, ref):
     s_int = np.array(ref.s_int, dtype=float).ravel(order="F")
-    return [s_int, np.array([3.0]), ref.cmd_org_rad, ref.s_ctl, ref.theta_m]
+    return [s_int, np.array([3.0]), ref.cmd_org_rad, ref.s_ctl, ref.theta_m, ref.enc_org_rad]
 
 
 def main() -> None:
@@ -114,7 +114,8 @@ def main() -> None:
         py_twin = (time.perf_counter() - t0) / n_py * 1e9
         tick = lib.kernels.tick
         args = _inputs(lib, ref)  # nonzeros (column-major), as the generated code takes them
-        ca_args = [np.array(ref.s_int), 3.0, ref.cmd_org_rad, ref.s_ctl, ref.theta_m]
+        ca_args = [np.array(ref.s_int), 3.0, ref.cmd_org_rad, ref.s_ctl, ref.theta_m,
+                   ref.enc_org_rad]  # fmt: skip
         t0 = time.perf_counter()
         for _ in range(n_py):
             tick(*ca_args)

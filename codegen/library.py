@@ -17,8 +17,10 @@ signature (``init(theta_m[2]) -> state``, ``step(state, theta_aref[2], theta_m[2
 The interpolator's positions are relative to an integer origin (the last point, in command
 counts) that moves with every point, so its state holds only small numbers in either
 precision; measured angles are ``origin + (counts - origin) * rad_per_count`` with the
-difference taken modulo 2^32. The controller itself receives absolute angles (it has gravity
-and ``M(theta)`` in it), exactly as the Python design does.
+difference taken modulo 2^32. The controller receives the measured motor angles relative to
+the encoder origin of ``init``/``reset`` (``(counts - origin) * rad_per_count``) and that
+origin; a controller with a relative form (``step_rel``, e.g. the MFC's) keeps its angle states
+relative to it, so single precision never holds a large absolute motor angle.
 """
 
 from __future__ import annotations
@@ -109,6 +111,11 @@ class ControllerFunctions:
         State size and the names of the ``diag`` entries.
     description
         One line for the generated headers (what design this is).
+    step_rel, init_rel
+        Optional relative form: ``step_rel(state, dtheta_aref, dtheta_m, origin)`` with
+        ``dtheta_m = theta_m - origin`` (motor side), ``dtheta_aref = theta_aref - origin /
+        gear`` (link side) and ``init_rel(origin) -> state`` (at rest at the origin); used
+        by the library when given (:class:`servoforge.design.mfc.DiscreteController`).
     """
 
     init: ca.Function
@@ -116,6 +123,8 @@ class ControllerFunctions:
     n_state: int
     diag_names: tuple[str, ...]
     description: str = ""
+    step_rel: ca.Function | None = None
+    init_rel: ca.Function | None = None
 
     def __post_init__(self) -> None:
         s, i = self.step, self.init
@@ -134,7 +143,15 @@ class ControllerFunctions:
     def from_discrete(cls, dc, description: str = "") -> ControllerFunctions:
         """From an object with ``.init``, ``.step``, ``.n_state``, ``.diag_names``
         (:class:`servoforge.design.mfc.DiscreteController`)."""
-        return cls(dc.init, dc.step, int(dc.n_state), tuple(dc.diag_names), description)
+        return cls(
+            dc.init,
+            dc.step,
+            int(dc.n_state),
+            tuple(dc.diag_names),
+            description,
+            getattr(dc, "step_rel", None),
+            getattr(dc, "init_rel", None),
+        )
 
 
 @dataclass(frozen=True)
@@ -225,8 +242,10 @@ class Kernels:
 
     ``init(theta_m[2], x0[2]) -> (s_int, s_ctl)``; ``iinit(x0[2]) -> s_int``;
     ``update(s_int, x[2], rest[2], end) -> s_int`` (the interpolator's update);
-    ``tick(s_int, i, org[2], s_ctl, theta_m[2]) -> (s_ctl, T_ref, diag, theta_aref, v, a)``:
-    sample ``i`` of the segment, ``theta_aref = org + x`` and one controller step.
+    ``tick(s_int, i, org[2], s_ctl, dtheta_m[2], m_org[2]) -> (s_ctl, T_ref, diag,
+    theta_aref, v, a)``: sample ``i`` of the segment, ``theta_aref = org + x`` and one
+    controller step at the motor angles ``m_org + dtheta_m`` (``init``'s ``theta_m`` is the
+    origin ``m_org``).
     """
 
     init: ca.Function
@@ -272,7 +291,10 @@ def kernel_functions(
     th = ca.SX.sym("theta_m", 2)
     x0 = ca.SX.sym("x0", 2)
     (s_int0,) = _sx_call(st.init, [x0])
-    (s_ctl0,) = _sx_call(ctrl.init, [ca.reshape(th, ctrl.init.size_in(0))])
+    if ctrl.init_rel is not None:  # states relative to the origin, at rest there
+        (s_ctl0,) = _sx_call(ctrl.init_rel, [th])
+    else:
+        (s_ctl0,) = _sx_call(ctrl.init, [ca.reshape(th, ctrl.init.size_in(0))])
     s_ctl0 = ca.vec(s_ctl0)
     nf = 0 if friction is None else friction.n_state
     if nf:
@@ -305,10 +327,20 @@ def kernel_functions(
     xr, v, a = _sx_call(st.sample, [S, i])
     aref = org + xr
     s_in = ca.reshape(sc[: ctrl.n_state], ctrl.step.size_in(0))
-    sc1, T, d = _sx_call(
-        ctrl.step,
-        [s_in, ca.reshape(aref, ctrl.step.size_in(1)), ca.reshape(th, ctrl.step.size_in(2))],
-    )
+    morg = ca.SX.sym("m_org", 2)
+    if ctrl.step_rel is not None:
+        # the reference relative to the link-side origin: org - c is exact (Sterbenz)
+        c_l = morg / ca.DM(list(gear))
+        sc1, T, d = _sx_call(ctrl.step_rel, [s_in, (org - c_l) + xr, th, morg])
+    else:
+        sc1, T, d = _sx_call(
+            ctrl.step,
+            [
+                s_in,
+                ca.reshape(aref, ctrl.step.size_in(1)),
+                ca.reshape(morg + th, ctrl.step.size_in(2)),
+            ],
+        )
     sc1, T, d = ca.vec(sc1), ca.vec(T), ca.vec(d)
     if nf:
         z1, t_fc = _sx_call(friction.function(), [sc[ctrl.n_state :], ca.DM(list(gear)) * v])
@@ -317,9 +349,9 @@ def kernel_functions(
         d = ca.vertcat(d, t_fc, z1)
     k_tick = ca.Function(
         f"{prefix}_k_tick",
-        [S, i, org, sc, th],
+        [S, i, org, sc, th, morg],
         [sc1, T, d, aref, v, a],
-        ["s_int", "i", "org", "s_ctl", "theta_m"],
+        ["s_int", "i", "org", "s_ctl", "dtheta_m", "m_org"],
         ["s_ctl_next", "T_ref", "diag", "theta_aref", "v_ref", "a_ref"],
         {"cse": True},
     )

@@ -273,7 +273,7 @@ class ReferenceController:
         cmd0 = wrap_int32(cmd0)
         self.cmd_org = cmd0.copy()
         self.cmd_org_rad = cmd0.astype(float) * self.rpc_c
-        s_int, s_ctl = self.k.init(self.theta_m, np.zeros(2))
+        s_int, s_ctl = self.k.init(self.enc_org_rad, np.zeros(2))
         self.s_int = np.array(s_int)
         self.s_ctl = np.array(s_ctl).ravel()
         if not np.all(np.isfinite(self.s_ctl)):
@@ -283,7 +283,7 @@ class ReferenceController:
 
     def _measure(self, enc) -> None:
         d = np.array([_diff(enc[k], self.enc_org[k]) for k in range(2)], dtype=float)
-        self.theta_m = self.enc_org_rad + d * self.rpc_m
+        self.theta_m = d * self.rpc_m  # relative to enc_org_rad, as the C layer
 
     def _update(self, p: Point | None) -> None:
         if self.restart and p is not None:
@@ -352,10 +352,15 @@ class ReferenceController:
             if self.record:
                 self.trace.append(
                     (self.s_int.copy(), float(self.sample), self.cmd_org_rad.copy(),
-                     self.s_ctl.copy(), self.theta_m.copy())
+                     self.s_ctl.copy(), self.theta_m.copy(), self.enc_org_rad.copy())
                 )  # fmt: skip
             out = self.k.tick(
-                self.s_int, float(self.sample), self.cmd_org_rad, self.s_ctl, self.theta_m
+                self.s_int,
+                float(self.sample),
+                self.cmd_org_rad,
+                self.s_ctl,
+                self.theta_m,
+                self.enc_org_rad,
             )
             s1, T, dg, ar, v, a = (np.array(o).ravel() for o in out)
             self.diag = dg

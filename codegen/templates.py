@@ -80,7 +80,7 @@ typedef struct {
   sf_real s_int_next[SF_N_INT];
   /* controller state: two buffers, s_ctl[cur] is the current one (no copy per tick) */
   sf_real s_ctl[2][SF_N_CTL];
-  sf_real theta_m[2];      /* measured motor angles of this tick [rad] */
+  sf_real theta_m[2];      /* measured motor angles of this tick - enc_org_rad [rad] */
   sf_real enc_org_rad[2];  /* motor angle at enc_org [rad] */
   sf_real cmd_org_rad[2];  /* link angle at cmd_org [rad] */
   sf_real x_in[2];         /* point relative to cmd_org [rad] */
@@ -183,7 +183,7 @@ static int sf_kernel_init(${prefix}_ctrl *c, const int32_t cmd0[2])
     c->cmd_org_rad[k] = (sf_real)cmd0[k] * sf_rpc_c[k];
     c->x_in[k] = (sf_real)0;
   }
-  c->arg[0] = c->theta_m;
+  c->arg[0] = c->enc_org_rad; /* the controller starts at rest at its origin */
   c->arg[1] = c->x_in;
   c->res[0] = c->s_int;
   c->res[1] = c->s_ctl[c->cur];
@@ -194,7 +194,9 @@ static void sf_measure(${prefix}_ctrl *c, const int32_t enc[2])
 {
   int k;
   for (k = 0; k < 2; ++k) {
-    c->theta_m[k] = c->enc_org_rad[k] + (sf_real)sf_diff(enc[k], c->enc_org[k]) * sf_rpc_m[k];
+    /* relative to the origin: small in either precision (the controller adds enc_org_rad
+     * only where it needs an absolute angle) */
+    c->theta_m[k] = (sf_real)sf_diff(enc[k], c->enc_org[k]) * sf_rpc_m[k];
   }
 }
 
@@ -344,6 +346,7 @@ uint32_t ${prefix}_ctrl_step(${prefix}_ctrl *c, const int32_t enc[2], const ${pr
     c->arg[2] = c->cmd_org_rad;
     c->arg[3] = c->s_ctl[c->cur];
     c->arg[4] = c->theta_m;
+    c->arg[5] = c->enc_org_rad;
     c->res[0] = c->s_ctl[c->cur ^ 1u];
     c->res[1] = out->torque;
     c->res[2] = c->diag;

@@ -18,8 +18,10 @@ start, LuGre's bristle equation is *linear* in ``z``::
 
 whose multiplier ``exp(-a Ts)`` lies in ``(0, 1]`` for every ``a``: unconditionally stable,
 and exact for a constant ``sigma_0`` (Table 4.1). For a deflection-dependent ``sigma_0(z)``
-(Eq. 4.33) the step is taken twice, the second time with ``sigma_0`` at the midpoint of the
-first (a predictor-corrector of the same exact form, still a multiplier in ``(0, 1]``).
+(Eq. 4.33) an implicit-Euler predictor (multiplier ``1/(1 + a Ts)`` in ``(0, 1]``, no exp)
+gives the midpoint, and the exact step is taken with ``sigma_0`` there (still a multiplier
+``exp(-a Ts)`` in ``(0, 1]``). ``b Ts phi(a Ts)`` is evaluated as ``(b/a)(1 - exp(-a Ts))``
+(``b/a`` the steady deflection): one exp per step and no small-x branch.
 Explicit Euler (``method="euler"``, kept to show the point) multiplies by ``1 - a Ts``,
 unstable once ``a Ts > 2``: for Table 4.1's ``sigma_0 = 1e5`` N m/rad that is any speed
 above ``2 S(v) / (sigma_0 Ts)`` = 0.16 rad/s.
@@ -42,20 +44,44 @@ __all__ = ["FrictionCompensation", "bristle_update_expr", "friction_comp_functio
 _K1, _K2 = FRICTION_P.index("k1"), FRICTION_P.index("k2")
 
 
-def _exact_step(z, z_sigma, v, p, Ts: float):
-    """Exact solution over ``Ts`` of the bristle equation with sigma_0 frozen at
-    ``sigma0(z_sigma)`` (linear in z): ``z exp(-a Ts) + b Ts phi(a Ts)``."""
+def _linear_coeffs(z_sigma, v, p):
+    """``(a, b)`` of the bristle equation ``dz/dt = b - a z`` with sigma_0 frozen at
+    ``sigma0(z_sigma)``, taken from the model expression."""
     # the same parameter vector with k1 = sigma0(z_sigma), k2 = 0: sigma_0 constant
     pf = ca.vertcat(p[:_K1], sigma0_expr(z_sigma, p), 0, p[_K2 + 1 :])
     zeta = ca.SX.sym("zeta")
     dz_lin, _ = lugre_expr(zeta, v, pf)
     a = ca.substitute(-ca.jacobian(dz_lin, zeta), zeta, 0)  # affine: slope independent of zeta
     b = ca.substitute(dz_lin, zeta, 0)
-    x = a * Ts
-    small = x < 1e-4
-    x_safe = ca.if_else(small, 1, x)
-    phi = ca.if_else(small, 1 - x / 2 + x * x / 6, (1 - ca.exp(-x_safe)) / x_safe)
-    return z * ca.exp(-x) + b * Ts * phi
+    return a, b
+
+
+def _exact_step(z, z_sigma, v, p, Ts: float):
+    """Exact solution over ``Ts`` of the bristle equation with sigma_0 frozen at
+    ``sigma0(z_sigma)`` (linear in z): ``z e + (b/a) (1 - e)``, ``e = exp(-a Ts)``.
+
+    ``b/a = sgn(v) S(v)/sigma_0`` is the steady deflection, bounded for every v != 0; at
+    ``a = 0`` (v = 0) ``e = 1`` and the step is ``z`` (``a`` replaced by 1 in the unused
+    quotient). The same value as ``z e + b Ts phi(a Ts)``, ``phi(x) = (1 - e^-x)/x``, without
+    its small-x series branch: ``1 - e`` carries an absolute error of one ulp, i.e. one ulp of
+    the steady deflection in ``z``.
+    """
+    a, b = _linear_coeffs(z_sigma, v, p)
+    e = ca.exp(-a * Ts)
+    return z * e + b / ca.if_else(a > 0, a, 1) * (1 - e)
+
+
+def _implicit_step(z, v, p, Ts: float):
+    """Implicit Euler over ``Ts`` with sigma_0 at ``z``: ``(z + b Ts) / (1 + a Ts)``, a convex
+    combination of ``z`` and the steady deflection (multiplier ``1/(1 + a Ts)`` in (0, 1]);
+    the predictor of the midpoint, one exp cheaper than the exact step."""
+    a, b = _linear_coeffs(z, v, p)
+    return (z + b * Ts) / (1 + a * Ts)
+
+
+def _constant_sigma0(p) -> bool:
+    k2 = p[_K2]
+    return bool(k2.is_constant() and float(k2) == 0.0)
 
 
 def bristle_update_expr(z, v, p, Ts: float, method: str = "exact"):
@@ -71,8 +97,11 @@ def bristle_update_expr(z, v, p, Ts: float, method: str = "exact"):
         dz, _ = lugre_expr(z, v, p)
         z1 = z + Ts * dz
     else:
-        z1 = _exact_step(z, z, v, p, Ts)  # sigma_0 at z_k
-        z1 = _exact_step(z, (z + z1) / 2, v, p, Ts)  # corrected: sigma_0 at the midpoint
+        if _constant_sigma0(p):  # sigma_0 constant: one exact step is the exact solution
+            z1 = _exact_step(z, z, v, p, Ts)
+        else:
+            zp = _implicit_step(z, v, p, Ts)  # predictor, sigma_0 at z_k
+            z1 = _exact_step(z, (z + zp) / 2, v, p, Ts)  # exact, sigma_0 at the midpoint
     _, t_fr = lugre_expr(z1, v, p)
     return z1, t_fr
 

@@ -66,6 +66,11 @@ Discrete form
       of Eq. 3.67 (:func:`discrete_observer`). One RK4 step of the continuous observer, with
       its gains up to 1.4e9, was unstable in the sampled loop (a mode near 15,000 rad/s).
 
+    - ``step_rel``/``init_rel``: the same step with every angle (states, measurement,
+      reference) relative to an origin, for the C library: float32 holding absolute motor
+      angles (~120 rad, spacing 7.6e-6 rad) put the single build's closed loop 9e-5 rad
+      away from the double one; relative, 2e-6 rad. ``step`` is this form at origin 0.
+
     The torque limits are applied inside the step; the observers integrate the applied
     torque. With ``delay=1`` the torque output at tick k is applied during tick k+1 (one-tick
     computation delay) and the controller keeps it in its state. The difference to the
@@ -451,10 +456,15 @@ def design_mfc(
 
 
 # --- the FF model and its torques -----------------------------------------------------------
-def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX) -> dict[str, ca.SX]:
-    """FF model drift, derivatives of the FF load angles and all FF torques (symbolic in x)."""
+def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict[str, ca.SX]:
+    """FF model drift, derivatives of the FF load angles and all FF torques (symbolic in x).
+
+    ``c``: link-side origin of the angle states (``x``'s angles and ``r`` relative to
+    ``(N c, c)``, see :func:`discrete_controller`); None: absolute angles.
+    """
     A, B = ca.DM(d.A_ff), ca.DM(d.B_ff)
-    q = ca.vertcat(x[2], x[6])
+    y = ca.vertcat(x[2], x[6])  # FF load angles (relative to c if given)
+    q = y if c is None else y + c  # absolute: gravity and M(q) need them
     p_arm = ca.DM(list(d.p_arm))
     G = arm_functions()["G"](q, p_arm)
     if d.ff_nonlinear:
@@ -479,7 +489,6 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX) -> dict[str, ca.SX]:
     Tsym = ca.SX.sym("T_ff", 2)
     f_T = f(Tsym)
     f0 = f(ca.DM.zeros(2))
-    y = q
     y1 = ca.vertcat(x[3], x[7])
     y2 = ca.vertcat(f0[3], f0[7])  # Eqs. 3.42-3.43 (torque-free)
     y3 = ca.jtimes(y2, x, f0)  # Eqs. 3.44-3.45, a_g' exact
@@ -636,14 +645,18 @@ def _t_ad(d: MFCDesign, x: ca.SX, y_corr: ca.SX) -> ca.SX:
     return t
 
 
-def _torques(d: MFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX) -> dict[str, ca.SX]:
+def _torques(
+    d: MFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX, org: tuple | None = None
+) -> dict[str, ca.SX]:
     """All torques of the controller from its state and inputs (no observer innovation).
 
     Shared by the continuous and the discrete forms, which differ only in how the states
     advance and in the output matrix of the coupling-correction filters (``y_corr``).
+    ``org``: ``(o, c)``, motor- and link-side origin of relative angle states and ``th``
+    (:func:`discrete_controller`); the diagnostics stay absolute.
     """
     xf = x[_FF]
-    ff = _ff_pieces(d, xf, r)
+    ff = _ff_pieces(d, xf, r, None if org is None else org[1])
     t_ad = _t_ad(d, x, y_corr)
     obs = [x[_OBL], x[_OBU]]
     T_fb, T_dc, T_dh = [], [], []
@@ -667,11 +680,11 @@ def _torques(d: MFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX) -> dict
         T_ref = ca.fmin(ca.fmax(T_cmd, -lim), lim)
     else:
         T_ref = T_cmd
+    ang = ca.vertcat(xf[2], xf[6], xf[0], xf[4])
+    if org is not None:
+        ang = ang + ca.vertcat(org[1], org[0])
     diag = ca.vertcat(
-        xf[2],
-        xf[6],
-        xf[0],
-        xf[4],
+        ang,
         ff["T_ii"],
         ff["T_c"],
         T_fb,
@@ -769,20 +782,27 @@ def discrete_observer(ld: LinkDesign, Ts: float) -> tuple[np.ndarray, np.ndarray
     return Phi, Gam, Ts * L_delta
 
 
-def _rest_state(d: MFCDesign, th_m: ca.SX, iters: int = 12) -> tuple[ca.SX, ca.SX]:
+def _rest_state(
+    d: MFCDesign, th_m: ca.SX, iters: int = 12, c: ca.SX | None = None
+) -> tuple[ca.SX, ca.SX]:
     """Controller state at rest at measured motor angles (bumpless start) and holding torque.
 
     The FF model rests where its springs carry gravity, ``K_c theta_s = G(theta_a)``
     (``W (tau - G) = 0``), with ``theta_m = N (theta_a + theta_s)``: solved for ``theta_a`` by
-    fixed-point iteration (contraction factor ``|dG/dtheta| / K_c`` ~ 0.1 here).
+    fixed-point iteration (contraction factor ``|dG/dtheta| / K_c`` ~ 0.1 here). With ``c``
+    (link-side origin) ``th_m`` and the returned angles are relative to ``(N c, c)``.
     """
     p = ca.DM(list(d.p_arm))
     Gf = arm_functions()["G"]
+
+    def G_at(q):
+        return Gf(q if c is None else q + c, p)
+
     q = ca.vertcat(th_m[0] / d.L.N, th_m[1] / d.U.N)
     for _ in range(iters):
-        G = Gf(q, p)
+        G = G_at(q)
         q = ca.vertcat(th_m[0] / d.L.N - G[0] / d.L.K_c, th_m[1] / d.U.N - G[1] / d.U.K_c)
-    G = Gf(q, p)
+    G = G_at(q)
     xs = []
     ff = ca.SX.zeros(8)
     for i, ld in enumerate(d.links):
@@ -817,6 +837,13 @@ class DiscreteController:
         The design.
     continuous
         The continuous form it discretizes.
+    step_rel, init_rel
+        The same controller with its angle states relative to an origin (for the C
+        library's single precision): ``mfc_step_rel(state, dtheta_aref, dtheta_m, origin)``
+        with ``dtheta_m = theta_m - origin`` [rad, motor side] and ``dtheta_aref =
+        theta_aref - origin / N`` [rad, link side], and ``mfc_init_rel(origin)`` at rest
+        there. Its state holds ``theta_m - o``, ``theta_a - o/N`` where the absolute
+        one holds ``theta_m``, ``theta_a``; ``diag`` is absolute in both.
     """
 
     step: ca.Function
@@ -827,6 +854,8 @@ class DiscreteController:
     delay: int
     design: MFCDesign
     continuous: ContinuousController
+    step_rel: ca.Function | None = None
+    init_rel: ca.Function | None = None
 
     @cached_property
     def T_hold(self) -> ca.Function:
@@ -866,7 +895,16 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     y_corr = ca.vertcat(
         *[-ca.mtimes(ca.DM((A_ed[i] - np.eye(5))[4:5, :]), xc[(_CFL, _CFU)[i]]) for i in (0, 1)]
     )
-    tq = _torques(d, xc, r, th, y_corr)
+    # Relative angle states: all angles in the state, theta_m and theta_aref are taken
+    # relative to an origin o (motor side, the C library's encoder origin) and c = o/N (link
+    # side). The
+    # dynamics are translation invariant (springs see theta_m/N - theta_a; only gravity,
+    # M and Cdq need absolute load angles, q = c + theta_a,rel), so the single build never
+    # holds or adds a large absolute motor angle (~120 rad, float32 spacing 7.6e-6 rad) in
+    # its integrating states. At o = 0 this is the absolute form, operation for operation.
+    o = ca.SX.sym("origin", 2)
+    c = ca.SX.sym("c", 2)
+    tq = _torques(d, xc, r, th, y_corr, org=(o, c))
     T_new, diag = tq["T_ref"], tq["diag"]
     T_ff_new = tq["ff"]["T_ff"]
     T_on = s[N_CONT : N_CONT + 2] if delay else T_new
@@ -876,12 +914,12 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     xf = xc[_FF]
     ffm = ca.Function(
         "ff_model",
-        [xf_sym := ca.SX.sym("xf", 8), tq["ff"]["T_sym"]],
+        [xf_sym := ca.SX.sym("xf", 8), tq["ff"]["T_sym"], c],
         [ca.substitute(tq["ff"]["f_T"], xc[_FF], xf_sym)],
     )
 
     def f(z):
-        return ffm(z, T_ff_on)
+        return ffm(z, T_ff_on, c)
 
     xf_next = rk4(f, xf, Ts)
     T_ff = T_ff_on
@@ -897,15 +935,29 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
         parts.append(ca.mtimes(ca.DM(A_ed[i]), xc[(_CFL, _CFU)[i]]) + ca.DM(np.eye(5)[4]) * u_c[i])
     x_next = ca.vertcat(*parts)
     s_next = ca.vertcat(x_next, T_new, T_ff_new) if delay else x_next
+    outs = [s_next, T_new, diag]
+    abs_outs = ca.substitute(outs, [o, c], [ca.DM.zeros(2), ca.DM.zeros(2)])
+    c_of_o = ca.vertcat(o[0] / d.L.N, o[1] / d.U.N)
+    rel_outs = ca.substitute(outs, [c], [c_of_o])
+    names_out = ["next_state", "T_ref", "diag"]
     step = ca.Function(
-        "mfc_step",
-        [s, r, th],
-        [s_next, T_new, diag],
-        ["state", "theta_aref", "theta_m"],
-        ["next_state", "T_ref", "diag"],
+        "mfc_step", [s, r, th], abs_outs, ["state", "theta_aref", "theta_m"], names_out
+    )
+    step_rel = ca.Function(
+        "mfc_step_rel",
+        [s, r, th, o],
+        rel_outs,
+        ["state", "dtheta_aref", "dtheta_m", "origin"],
+        names_out,
     )
     th0 = ca.SX.sym("theta_m", 2)
     x0, T_hold = _rest_state(d, th0)
     s0 = ca.vertcat(x0, T_hold, T_hold) if delay else x0
     init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
-    return DiscreteController(step, init, n, list(DIAG_NAMES), float(Ts), delay, d, cc)
+    # relative form: at rest at the origin itself (dtheta_m = 0)
+    x0r, T_hold_r = _rest_state(d, ca.DM.zeros(2), c=c_of_o)
+    s0r = ca.vertcat(x0r, T_hold_r, T_hold_r) if delay else x0r
+    init_rel = ca.Function("mfc_init_rel", [o], [s0r], ["origin"], ["state"])
+    return DiscreteController(
+        step, init, n, list(DIAG_NAMES), float(Ts), delay, d, cc, step_rel, init_rel
+    )

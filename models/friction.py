@@ -106,7 +106,16 @@ def _get(p, name):
 
 def directional(v, p, name: str):
     """Parameter ``name`` for the sign of ``v`` (``name_neg`` when v < 0)."""
-    return ca.if_else(v >= 0, _get(p, name), _get(p, f"{name}_neg"))
+    pos, neg = _get(p, name), _get(p, f"{name}_neg")
+    if (
+        isinstance(pos, ca.SX)
+        and pos.is_constant()
+        and neg.is_constant()
+        and float(pos) == float(neg)
+    ):
+        # numeric and symmetric (generated code): no sign test, the same value either way
+        return pos
+    return ca.if_else(v >= 0, pos, neg)
 
 
 def stribeck_level(v, p, *, printed_eq46: bool = False):

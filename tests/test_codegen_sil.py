@@ -15,18 +15,21 @@ from servoforge.design.mfc_sim import CASES as MFC_CASES
 
 CASES = {c.name: c for c in SEC35_CASES}
 
-# single vs double load angles [rad]: the issue asks 1e-4; measured 9.2e-5 (nominal),
-# 9.1e-5, 9.0e-5, 9.0e-5 (spring-error) and 4.5e-4 (inertia-error, where the double loop
-# itself touches the 2.23 N m limit). The MFC's states hold absolute motor angles (~120 rad,
-# float32 quantum 7.6e-6 rad) and its torque chatters with the encoder quantization in
-# either precision, so two loops drift apart by a count here and there (their torques by up
-# to 0.6 N m tick by tick; reported); bounds = measured, rounded up.
+# single vs double load angles [rad]: the issue asks 1e-4. With the MFC's angle states
+# relative to the encoder origin (step_rel) measured 2.7e-6 (nominal), 1.9e-6, 6.3e-6,
+# 4.7e-6 (spring-error): 2e-5 (3x the largest) so that a return to absolute states (9e-5
+# here: float32 spacing 7.6e-6 rad at ~120 rad) fails. Inertia-error: 2.05e-4 (was 4.5e-4),
+# above the issue's 1e-4: in that loop (Table 3.5 gains, the double loop touches the 2.23 N m
+# limit at the start) the motors oscillate, and the two loops are hundreds of encoder
+# counts apart on the motor side within 50 ticks; even the double build's own rounding
+# (absolute vs relative frame, 1e-16) moves its load angles by 1.2e-6 rad. Bound = measured,
+# rounded up.
 LOAD_ANGLE_BOUND = {
-    "nominal": 1e-4,
-    "uncompensated": 1e-4,
-    "disturbance": 1e-4,
-    "spring-error": 1e-4,
-    "inertia-error": 6e-4,
+    "nominal": 2e-5,
+    "uncompensated": 2e-5,
+    "disturbance": 2e-5,
+    "spring-error": 2e-5,
+    "inertia-error": 3e-4,
 }
 
 
@@ -64,7 +67,7 @@ def test_sil_case(name, run_case):
     assert r.double_rel <= 1e-9  # the issue's criterion (observed: 0, the same IEEE operations)
     assert r.load_angle_diff <= LOAD_ANGLE_BOUND[name]
     # single arithmetic, the single build's tick kernel on the double run's inputs: measured
-    # <= 9.3e-4 of max|T| (1.6e-4 N m nominal, 2.6e-4 N m spring-error)
+    # <= 5.6e-4 of max|T| (1.0e-4 N m nominal, 1.05e-4 N m spring-error)
     assert r.single_tick_abs <= 2e-3 * r.T_max
     d, s = r.loops["double"], r.loops["single"]
     assert np.all(d.faults == 0) and np.all(s.faults == 0)
@@ -81,6 +84,31 @@ def test_sil_case(name, run_case):
         _, u0 = equilibrium(ps, tuple(weld_points(ps)[0]))
         # encoder quantization of the start angles: observed 1.0e-3 relative (L), 2.7e-3 (U)
         np.testing.assert_allclose(d.torque[0], u0, rtol=5e-3)
+
+
+def test_relative_form_is_the_absolute_design(run_case):
+    """The library runs the MFC with its angles relative to the encoder origin
+    (``step_rel``); the Python design (``step``, absolute angles, as mfc_sim runs it) on the
+    same state, shifted back, and the same absolute inputs gives the same torques every tick
+    of the nominal run: the two are one controller in two coordinate frames."""
+    r = run_case("nominal")
+    ctrl = r.libs["double"].controller
+    py = r.loops["py-double"]
+    m_org = r.loops["trace"][0][5]
+    # shift of the state between the frames: the rest states at the origin in both
+    offset = np.array(ctrl.init(m_org)).ravel() - np.array(ctrl.init_rel(m_org)).ravel()
+    idx = np.arange(0, len(r.loops["trace"]), 4)  # every 4th tick keeps it < 1 s
+    T_abs = []
+    for k in idx:
+        _, _, _, s_ctl, dth, morg = r.loops["trace"][k]
+        _, T, _ = ctrl.step(s_ctl + offset, py.theta_aref[k], morg + dth)
+        T_abs.append(np.array(T).ravel())
+    T_abs, T_rel = np.array(T_abs), py.torque[idx]
+    floor = 1e-9 * np.max(np.abs(T_rel))
+    rel = np.abs(T_abs - T_rel) / np.maximum(np.abs(T_rel), floor)
+    # the issue's criterion for the double build vs the Python design (the frames differ by
+    # rounding of ~120 rad angles: observed 8.6e-11, relative to the 1e-9 max|T| floor)
+    assert np.max(rel) <= 1e-9, np.max(rel)
 
 
 def test_cortex_m4_build_under_qemu_matches_host_single(run_case, tmp_path):
