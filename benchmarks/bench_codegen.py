@@ -10,7 +10,8 @@ Prints, for the thesis-2link MFC library (one-tick delay, as simulated in Sec. 3
   instruction), both per tick;
 * instructions per step: x86-64 (callgrind, inside ``sf_ctrl_step``) and the Cortex-M4F
   build's dynamic count under qemu-arm (libm included) with the cycle model of
-  :mod:`servoforge.codegen.bench`, as a fraction of the 125 us tick at 168 MHz.
+  :mod:`servoforge.codegen.bench`, as a fraction of the 125 us tick at 168 MHz, without and
+  with the LuGre friction compensation (identified axis-B friction on both motors).
 
 Targets (issue): <= 1 us per step in double on this machine; <= 25 % of the budget on the
 M4F (10 % stretch). Run: ``python benchmarks/bench_codegen.py``.
@@ -168,6 +169,16 @@ def main() -> None:
                   f"stretch 10 %: {'met' if c.budget_fraction <= 0.10 else 'missed'}); "
                   f"{c.calls_to_libm:.0f} libm calls, {c.float_div_sqrt:.0f} vdiv/vsqrt, "
                   f"{c.soft_double_calls:.0f} soft-double calls per step")  # fmt: skip
+            # the same with the LuGre compensation (identified axis-B friction on both motors)
+            fr = load_preset("axis-b").friction
+            lib2 = library_for(ps, w / "lugre", precision="single", friction=(fr, fr))
+            c2 = bench.m4_count(lib2, w / "m4c2", steps=32)
+            print(f"Cortex-M4F single + LuGre compensation: {c2.instructions:.0f} "
+                  f"instructions/step, ~{c2.cycles:.0f} cycles = "
+                  f"{100 * c2.budget_fraction:.1f} % of 125 us (target 25 %: "
+                  f"{'met' if c2.budget_fraction <= 0.25 else 'MISSED'}); "
+                  f"{c2.calls_to_libm:.0f} libm calls, {c2.float_div_sqrt:.0f} vdiv/vsqrt "
+                  "per step")  # fmt: skip
         else:
             print("Cortex-M4F: arm-none-eabi-gcc or qemu-arm not installed, not measured")
 

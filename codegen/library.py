@@ -283,8 +283,8 @@ def kernel_functions(
     The interpolator's own Functions are called unchanged (their arithmetic is the design's);
     only the composition (sample, ``org + x``, step) is new. With ``friction`` (a
     :class:`servoforge.design.friction_comp.FrictionCompensation`) the controller state gets
-    the two bristle states (starting relaxed, ``z = 0``) and the torque the predicted friction
-    at the motor speed command ``gear * v_ref``; ``diag`` gets its four entries.
+    its states (bristles relaxed, ``z = 0``, its ``init_state``) and the torque the predicted
+    friction at the motor speed command ``gear * v_ref``; ``diag`` gets its four entries.
     """
     st = build_stream(interp, 2)
     ns = st.n_state
@@ -298,7 +298,7 @@ def kernel_functions(
     s_ctl0 = ca.vec(s_ctl0)
     nf = 0 if friction is None else friction.n_state
     if nf:
-        s_ctl0 = ca.vertcat(s_ctl0, ca.SX.zeros(nf))
+        s_ctl0 = ca.vertcat(s_ctl0, friction.init_state())
     k_init = ca.Function(
         f"{prefix}_k_init",
         [th, x0],
@@ -346,7 +346,7 @@ def kernel_functions(
         z1, t_fc = _sx_call(friction.function(), [sc[ctrl.n_state :], ca.DM(list(gear)) * v])
         sc1 = ca.vertcat(sc1, z1)
         T = T + t_fc
-        d = ca.vertcat(d, t_fc, z1)
+        d = ca.vertcat(d, t_fc, z1[:2])
     k_tick = ca.Function(
         f"{prefix}_k_tick",
         [S, i, org, sc, th, morg],

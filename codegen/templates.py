@@ -167,12 +167,12 @@ static int32_t sf_iabs(int32_t v) { return v < 0 ? -v : v; }
  * library must not be built with -ffast-math / -ffinite-math-only). Inline, no libm call. */
 static int sf_finite(const sf_real *v, int n)
 {
+  /* v - v is 0 for a finite v and NaN for NaN/Inf; the sum is 0 only if all are finite
+   * (one subtract and one add per element, no branch: IEEE arithmetic, no -ffast-math) */
   int k;
-  for (k = 0; k < n; ++k) {
-    sf_real d = v[k] - v[k];
-    if (d != d) return 0;
-  }
-  return 1;
+  sf_real acc = (sf_real)0;
+  for (k = 0; k < n; ++k) acc += v[k] - v[k];
+  return acc == (sf_real)0;
 }
 
 static int sf_kernel_init(${prefix}_ctrl *c, const int32_t cmd0[2])

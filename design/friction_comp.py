@@ -34,7 +34,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
-import numpy as np
 
 from ..models.friction import FRICTION_P, friction_vector, lugre_expr, sigma0_expr
 from ..models.params import LuGreParams
@@ -44,11 +43,11 @@ __all__ = ["FrictionCompensation", "bristle_update_expr", "friction_comp_functio
 _K1, _K2 = FRICTION_P.index("k1"), FRICTION_P.index("k2")
 
 
-def _linear_coeffs(z_sigma, v, p):
-    """``(a, b)`` of the bristle equation ``dz/dt = b - a z`` with sigma_0 frozen at
-    ``sigma0(z_sigma)``, taken from the model expression."""
-    # the same parameter vector with k1 = sigma0(z_sigma), k2 = 0: sigma_0 constant
-    pf = ca.vertcat(p[:_K1], sigma0_expr(z_sigma, p), 0, p[_K2 + 1 :])
+def _linear_coeffs(s0, v, p):
+    """``(a, b)`` of the bristle equation ``dz/dt = b - a z`` with sigma_0 frozen at the value
+    ``s0``, taken from the model expression."""
+    # the same parameter vector with k1 = s0, k2 = 0: sigma_0 constant
+    pf = ca.vertcat(p[:_K1], s0, 0, p[_K2 + 1 :])
     zeta = ca.SX.sym("zeta")
     dz_lin, _ = lugre_expr(zeta, v, pf)
     a = ca.substitute(-ca.jacobian(dz_lin, zeta), zeta, 0)  # affine: slope independent of zeta
@@ -66,16 +65,16 @@ def _exact_step(z, z_sigma, v, p, Ts: float):
     its small-x series branch: ``1 - e`` carries an absolute error of one ulp, i.e. one ulp of
     the steady deflection in ``z``.
     """
-    a, b = _linear_coeffs(z_sigma, v, p)
+    a, b = _linear_coeffs(sigma0_expr(z_sigma, p), v, p)
     e = ca.exp(-a * Ts)
     return z * e + b / ca.if_else(a > 0, a, 1) * (1 - e)
 
 
-def _implicit_step(z, v, p, Ts: float):
-    """Implicit Euler over ``Ts`` with sigma_0 at ``z``: ``(z + b Ts) / (1 + a Ts)``, a convex
+def _implicit_step(z, s0, v, p, Ts: float):
+    """Implicit Euler over ``Ts`` with sigma_0 = ``s0``: ``(z + b Ts) / (1 + a Ts)``, a convex
     combination of ``z`` and the steady deflection (multiplier ``1/(1 + a Ts)`` in (0, 1]);
     the predictor of the midpoint, one exp cheaper than the exact step."""
-    a, b = _linear_coeffs(z, v, p)
+    a, b = _linear_coeffs(s0, v, p)
     return (z + b * Ts) / (1 + a * Ts)
 
 
@@ -84,11 +83,12 @@ def _constant_sigma0(p) -> bool:
     return bool(k2.is_constant() and float(k2) == 0.0)
 
 
-def bristle_update_expr(z, v, p, Ts: float, method: str = "exact"):
+def bristle_update_expr(z, v, p, Ts: float, method: str = "exact", s0=None):
     """One tick of the bristle state: returns ``(z_next, T_fr(z_next, v))`` as SX.
 
     ``p`` is a friction vector (:data:`~servoforge.models.friction.FRICTION_P` layout);
-    ``method`` ``"exact"`` (see the module docstring) or ``"euler"``.
+    ``method`` ``"exact"`` (see the module docstring) or ``"euler"``; ``s0``: ``sigma0(z)``
+    if known (the value cached from the last tick; computed when None).
     """
     if method not in ("exact", "euler"):
         raise ValueError(f"method must be 'exact' or 'euler', got {method!r}")
@@ -100,7 +100,8 @@ def bristle_update_expr(z, v, p, Ts: float, method: str = "exact"):
         if _constant_sigma0(p):  # sigma_0 constant: one exact step is the exact solution
             z1 = _exact_step(z, z, v, p, Ts)
         else:
-            zp = _implicit_step(z, v, p, Ts)  # predictor, sigma_0 at z_k
+            s0 = sigma0_expr(z, p) if s0 is None else s0
+            zp = _implicit_step(z, s0, v, p, Ts)  # predictor, sigma_0 at z_k
             z1 = _exact_step(z, (z + zp) / 2, v, p, Ts)  # exact, sigma_0 at the midpoint
     _, t_fr = lugre_expr(z1, v, p)
     return z1, t_fr
@@ -126,15 +127,26 @@ class FrictionCompensation:
 
     @property
     def n_state(self) -> int:
-        return 2
+        """``[z_L, z_U, sigma0(z_L), sigma0(z_U)]``: the deflections and their sigma_0, kept
+        from the last tick (the next tick's predictor needs it: one exp less per motor)."""
+        return 4
+
+    def init_state(self) -> ca.DM:
+        """Relaxed bristles, ``z = 0``, and ``sigma0(0)`` (0 for an axis without)."""
+        s0 = [
+            0.0 if prm is None else float(sigma0_expr(0.0, ca.DM(friction_vector(prm))))
+            for prm in self.params
+        ]
+        return ca.DM([0.0, 0.0, *s0])
 
     @property
     def diag_names(self) -> tuple[str, ...]:
         return ("T_frL_comp", "T_frU_comp", "z_L", "z_U")
 
     def function(self) -> ca.Function:
-        """``friction_comp(z[2], v_m[2]) -> (z_next[2], T_comp[2])``: one tick for both motors
-        (``v_m`` motor speed commands [rad/s], ``T_comp`` the predicted friction [N m])."""
+        """``friction_comp(x[4], v_m[2]) -> (x_next[4], T_comp[2])``: one tick for both motors
+        (``x`` see :attr:`n_state`, start at :meth:`init_state`; ``v_m`` motor speed commands
+        [rad/s], ``T_comp`` the predicted friction [N m])."""
         return friction_comp_function(self.params, self.Ts, self.method)
 
 
@@ -142,23 +154,26 @@ def friction_comp_function(
     params: Sequence[LuGreParams | None], Ts: float, method: str = "exact"
 ) -> ca.Function:
     """See :meth:`FrictionCompensation.function`."""
-    z = ca.SX.sym("z", 2)
+    x = ca.SX.sym("x", 4)
     v = ca.SX.sym("v_m", 2)
-    zn, tc = [], []
+    zn, sn, tc = [], [], []
     for i, prm in enumerate(params):
         if prm is None:
             zn.append(ca.SX(0))
+            sn.append(ca.SX(0))
             tc.append(ca.SX(0))
             continue
         if not isinstance(prm, LuGreParams):
             raise TypeError("friction compensation needs LuGre parameters ([friction] section)")
-        z1, t = bristle_update_expr(z[i], v[i], np.asarray(friction_vector(prm)), Ts, method)
+        p = ca.SX(ca.DM(friction_vector(prm)))
+        z1, t = bristle_update_expr(x[i], v[i], p, Ts, method, s0=x[2 + i])
         zn.append(z1)
+        sn.append(sigma0_expr(z1, p))  # the same subexpression as in T_fr (merged by CSE)
         tc.append(t)
     return ca.Function(
         "friction_comp",
-        [z, v],
-        [ca.vertcat(*zn), ca.vertcat(*tc)],
-        ["z", "v_m"],
-        ["z_next", "T_comp"],
+        [x, v],
+        [ca.vertcat(*zn, *sn), ca.vertcat(*tc)],
+        ["x", "v_m"],
+        ["x_next", "T_comp"],
     )

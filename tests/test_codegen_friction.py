@@ -23,7 +23,7 @@ def _ode_tick(prm):
 
 def _run(fc, v):
     f = fc.function()
-    z = np.zeros(2)
+    z = np.array(fc.init_state()).ravel()
     zs, ts = [], []
     for vk in v:
         z, t = (np.array(o).ravel() for o in f(z, [vk, vk]))
