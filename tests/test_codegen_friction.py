@@ -92,6 +92,6 @@ def test_compensation_in_closed_loop_with_a_lugre_plant(tmp_path):
     fr = load_preset("axis-b").friction
     r = sil_friction(tmp_path, (fr, fr))
     assert r.double_rel <= 1e-9
-    # observed RMS (load angle - FF model) L/U: 0.030/0.066 rad without, 0.015/0.032 with
+    # observed RMS (load angle - FF model) L/U: 0.031/0.068 rad without, 0.014/0.032 with
     for without, with_ in zip(r.rms_without, r.rms_with, strict=True):
         assert with_ <= 0.7 * without
