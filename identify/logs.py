@@ -61,6 +61,13 @@ _TORQUE = {
     "‰": "permille",
     "permille": "permille",
 }
+#: Units of a linear axis (``[rig.NAME] units = "linear"``): SI m, m/s, N.
+_LINEAR_TABLES = {
+    "position": {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6},
+    "velocity": {"m/s": 1.0, "mm/s": 1e-3, "m/min": 1.0 / 60},
+    "torque": {"n": 1.0, "kn": 1e3, "%": "percent", "‰": "permille", "permille": "permille"},
+}
+_LINEAR_TABLES["torque_ref"] = _LINEAR_TABLES["torque"]
 _TABLES = {
     "time": _TIME,
     "position": _POSITION,
@@ -73,6 +80,13 @@ _TABLES = {
 KNOWN_UNITS = {s: sorted(t) for s, t in _TABLES.items()}
 
 
+def _known(signal: str, rig: RigConfig) -> list[str]:
+    """Units known for ``signal`` on ``rig`` (linear or rotary), for messages."""
+    if rig.units == "linear" and signal in _LINEAR_TABLES:
+        return sorted(_LINEAR_TABLES[signal])
+    return KNOWN_UNITS[signal]
+
+
 def _norm_unit(u: str) -> str:
     u = u.strip().replace("·", "").replace("*", "").replace(" ", "")
     return u if u in ("°", "µs", "‰") else u.lower()
@@ -82,9 +96,12 @@ def unit_factor(signal: str, unit: str, rig: RigConfig) -> float | None:
     """Factor from ``unit`` to the SI unit of ``signal``; None if the unit is unknown.
 
     Rig-dependent units: counts (needs ``counts_per_rev``), % and per mille of rated torque
-    (need ``rated_torque``); a missing rig value raises :class:`InputError`.
+    (need ``rated_torque``); a missing rig value raises :class:`InputError`. A linear rig
+    (``units = "linear"``) knows m, mm, um, m/s, mm/s, m/min, N, kN and % of its rated force
+    only, so a rotary unit in a linear log (and the reverse) is an unknown unit.
     """
-    f = _TABLES[signal].get(_norm_unit(unit))
+    tables = _LINEAR_TABLES if rig.units == "linear" else _TABLES
+    f = tables.get(signal, _TABLES[signal]).get(_norm_unit(unit))
     if f is None or isinstance(f, float):
         return f
     if f == "counts":
@@ -532,7 +549,7 @@ def _read(entry: LogEntry, src: _Source, *, fast: bool) -> Log:
                 path=path,
                 line=hline + (2 if found else 1),
                 column=j + 1,
-                hint=f"known units for {sig}: {', '.join(KNOWN_UNITS[sig])}",
+                hint=f"known units for {sig}: {', '.join(_known(sig, rig))}",
             )
         units[sig], factors[sig] = unit, fac
 

@@ -66,6 +66,8 @@ __all__ = [
     "Manifest",
     "load_manifest",
     "DEFAULT_FORMAT",
+    "DEFAULT_LINEAR_FORMAT",
+    "LINEAR_SIGNALS",
     "ROLES",
     "FitSpec",
     "FIT_FRICTION",
@@ -137,6 +139,7 @@ _RIG_KEYS = {
     "torque_sign",
     "position_sign",
     "note",
+    "units",
 }
 _FORMAT_KEYS = {
     "delimiter",
@@ -201,6 +204,19 @@ class LogFormat:
 
 
 DEFAULT_FORMAT = LogFormat(optional_columns=True)
+#: SI units of a linear axis's signals (``[rig.NAME] units = "linear"``).
+LINEAR_SIGNALS: dict[str, str] = {
+    "time": "s",
+    "position": "m",
+    "velocity": "m/s",
+    "torque": "N",
+    "torque_ref": "N",
+}
+#: The default format of a log on a linear rig (SI linear units).
+DEFAULT_LINEAR_FORMAT = LogFormat(
+    optional_columns=True,
+    columns={s: ColumnSpec(name=s, unit=u) for s, u in LINEAR_SIGNALS.items()},
+)
 
 
 @dataclass(frozen=True)
@@ -216,6 +232,9 @@ class RigConfig:
     torque_sign: float = 1.0
     position_sign: float = 1.0
     note: str = ""
+    #: "rotary" (rad, N m, kg m^2) or "linear" (m, N, kg: J_m is the mass, K_C in N/m,
+    #: rated_torque the rated force; log units m, mm, um, m/s, mm/s, N, kN, % of it)
+    units: str = "rotary"
 
     @property
     def free(self) -> bool:
@@ -387,6 +406,22 @@ def _parse_rig(ctx: _Ctx, name: str, table: Any) -> RigConfig:
             kw[key] = float(v)
     if "note" in table:
         kw["note"] = str(table["note"])
+    if "units" in table:
+        if table["units"] not in ("rotary", "linear"):
+            raise ctx.err(
+                f"unknown unit system {table['units']!r}",
+                where="units",
+                field=f"{fname}.units",
+                hint='"rotary" (rad, N m, kg m^2; default) or "linear" (m, N, kg)',
+            )
+        kw["units"] = table["units"]
+        if kw["units"] == "linear" and "counts_per_rev" in table:
+            raise ctx.err(
+                "a linear axis has no counts per revolution",
+                where="counts_per_rev",
+                field=f"{fname}.counts_per_rev",
+                hint="declare the position column's resolution in m (format columns)",
+            )
     return RigConfig(**kw)
 
 
@@ -555,6 +590,15 @@ def load_manifest(path: str | Path) -> Manifest:
     for n, t in data.get("rig", {}).items():
         ctx.scope = ("table", f"rig.{n}")
         rigs[n] = _parse_rig(ctx, n, t)
+    systems = {r.units for r in rigs.values()}
+    if len(systems) > 1:
+        lin = next(r for r in rigs.values() if r.units == "linear")
+        raise ctx.err(
+            "the manifest mixes linear and rotary rigs (one friction set cannot be both)",
+            where="units",
+            field=f"rig.{lin.name}.units",
+            hint="a manifest describes one axis: give every rig the same units",
+        )
     for n, t in data.get("format", {}).items():
         ctx.scope = ("table", f"format.{n}")
         formats[n] = _parse_format(ctx, n, t)
@@ -606,7 +650,7 @@ def load_manifest(path: str | Path) -> Manifest:
                 field=f"{lf}.rig",
                 hint=f"declare [rig.{tab['rig']}] (known: {', '.join(rigs) or 'none'})",
             )
-        fmt = DEFAULT_FORMAT
+        fmt = DEFAULT_LINEAR_FORMAT if rig.units == "linear" else DEFAULT_FORMAT
         if "format" in tab:
             fmt = formats.get(tab["format"])
             if fmt is None:

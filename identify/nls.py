@@ -76,6 +76,7 @@ from ..models.params import LuGreParams, RigParams
 from .logs import Log
 from .manifest import FitSpec, Manifest, RigConfig
 from .nls_steps import position_log_function, substeps_for, torque_log_function
+from .nls_units import apply_unit_labels
 
 __all__ = [
     "LogProblem",
@@ -242,7 +243,9 @@ class _Par:
 
 
 def _free_list(spec: FitSpec, law: str, rigs: list[str]) -> list[str]:
-    if law == "constant":
+    if law == "classical":  # Eq. 4.3 (identify/nls_classical.py)
+        base = ["Tc", "Ts", "sigma2", "vs"]
+    elif law == "constant":
         base = ["Tc", "Ts", "sigma2", "vs", "sigma0", "sigma1"]
     else:
         base = ["Tc", "Ts", "sigma2", "vs", "k1", "k2", "k3", "sigma1"]
@@ -493,6 +496,10 @@ def log_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
     The prediction is the simulated position (position residual) or the model torque J_m a +
     K_C theta + T_fr (torque residual) at the residual's samples ``pb.t``.
     """
+    if pb.residual == "static":  # classical model, Eq. 4.3
+        from .nls_classical import classical_residual
+
+        return classical_residual(pb, pv, jac=jac)
     d = pb.data
     pr, pf = pv[:2], pv[2:]
     f = _log_function(pb, jac)
@@ -883,6 +890,8 @@ class NLSResult:
     rigs: dict[str, RigParams]
     failed: bool
     notes: list[str] = field(default_factory=list)
+    #: classical model only: the sgn(v) smoothing (rule and v_eps)
+    smoothing: dict[str, Any] | None = None
 
     @property
     def fit(self) -> NLSFit:
@@ -926,8 +935,13 @@ def fit_nls(
         A manifest that cannot support the fit (named field), before anything is solved.
     """
     spec = manifest.fit
+    if spec.model == "classical":
+        from .nls_classical import fit_classical
+
+        return fit_classical(manifest, logs, start, progress=progress)
     fit_logs = [lg for lg in logs if lg.entry.role == "fit"]
     probs = prepare_logs(fit_logs, spec)
+    apply_unit_labels(probs)  # linear axes: N, m (identify/nls_units.py)
     check_supports(manifest, probs)
     rigs = {pb.rig.name: pb.rig for pb in probs}
     laws = ["z", "constant"] if spec.sigma0 == "select" else [spec.sigma0]

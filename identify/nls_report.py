@@ -23,6 +23,7 @@ from ..models.paramset import ParameterSet
 from .logs import Log, read_log
 from .manifest import Manifest
 from .nls import NLSResult, fit_nls
+from .nls_units import unit_system
 from .report import ProcedureResult
 from .validation import SimulatedLog, simulate_log
 
@@ -53,19 +54,20 @@ class NLSRun:
         r = self.result
         if r.failed or r.params is None:
             return None
-        secs: dict[str, Any] = {"friction": r.params}
+        # LuGreParams -> [friction], StribeckParams (--model classical) -> [classical]
+        secs: dict[str, Any] = {r.params.section: r.params}
         fixed = {n: p for n, p in r.rigs.items() if p.K_C > 0}
         for name, p in (fixed or r.rigs).items():
             secs["rig" if len(fixed or r.rigs) == 1 else f"rig_{name}"] = p
         f = r.fit
         und = [f"{n}: undetermined ({why})" for n, why in f.undetermined.items()]
         meta = {
+            **({"units": "linear"} if unit_system(r.problems) == "linear" else {}),
             "name": f"{manifest.name}-nls",
             "title": f"Identified by servoforge identify --method nls from {manifest.name}",
             "sources": [f"manifest {manifest.path.name}: {len(r.problems)} logs fitted"],
             "assumptions": [
-                "NLS over every fitted log (Eq. 4.13 + LuGre, Radau IIA sub-steps); "
-                f"sigma0 law: {'Eq. 4.33 sigma0(z)' if r.chosen == 'z' else 'constant'}",
+                *_model_assumptions(r),
                 *und,
             ],
         }
@@ -76,6 +78,9 @@ class NLSRun:
         r = self.result
         return {
             "status": "failed" if r.failed else "ok",
+            "model": "classical" if r.chosen == "classical" else "lugre",
+            "units": unit_system(r.problems),
+            "smoothing": r.smoothing,
             "start": self.start.to_mapping(),
             "chosen_sigma0_law": r.chosen,
             "model_selection": r.selection,
@@ -84,6 +89,16 @@ class NLSRun:
             "comparison_with_truth": self.comparison,
             "notes": r.notes,
         }
+
+
+def _model_assumptions(r: NLSResult) -> list[str]:
+    if r.chosen == "classical":
+        return [
+            "NLS over every fitted log: classical Eq. 4.3 (torque residual along the measured "
+            f"motion), sgn(v) smoothed as tanh(v / v_eps), v_eps = {r.smoothing['v_eps']:.3g}"
+        ]
+    law = "Eq. 4.33 sigma0(z)" if r.chosen == "z" else "constant"
+    return [f"NLS over every fitted log (Eq. 4.13 + LuGre, Radau IIA sub-steps); sigma0 law: {law}"]
 
 
 def nls_start(proc: ProcedureResult, manifest: Manifest) -> LuGreParams:
@@ -144,12 +159,20 @@ def run_nls(
     progress: Callable[[str], None] | None = None,
 ) -> NLSRun:
     """Fit, validate and compare (see the module docstring)."""
-    start = nls_start(proc, manifest)
+    if manifest.fit.model == "classical":
+        from .nls_classical import classical_start
+
+        start = classical_start(proc, manifest)
+    else:
+        start = nls_start(proc, manifest)
     res = fit_nls(manifest, proc.logs, start, progress=progress)
     run = NLSRun(res, start, truth=proc.truth)
     if validation_logs is None:
         validation_logs = [read_log(e) for e in manifest.logs if e.role == "validation"]
     proc_fr = proc.params.get("friction") if proc.params is not None else None
+    if res.chosen == "classical" and validation_logs:
+        res.notes.append("validation logs are not simulated with the classical model")
+        validation_logs = []
     for lg in validation_logs:
         if res.params is None:
             break
@@ -233,8 +256,11 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
     f = r.fit
     pe = proc.params.get("friction") if (proc and proc.params is not None) else None
     truth = run.truth.friction if (run.truth and run.truth.get("friction")) else None
+    label = {"z": "sigma0(z), Eq. 4.33", "constant": "constant sigma0"}.get(
+        r.chosen, f"classical Eq. 4.3, sgn(v) ~ tanh(v / {_g((r.smoothing or {}).get('v_eps'))})"
+    )
     L.append(
-        f"NLS fit ({'sigma0(z), Eq. 4.33' if r.chosen == 'z' else 'constant sigma0'}): "
+        f"NLS fit ({label}): "
         f"{len(r.problems)} logs, {f.n} residuals, {f.iterations} Gauss-Newton iterations, "
         f"{f.seconds:.1f} s, solver: {f.message}"
     )

@@ -36,6 +36,7 @@ __all__ = [
     "directional",
     "stribeck_level",
     "stribeck_expr",
+    "stribeck_smooth_expr",
     "coulomb_viscous_expr",
     "static_coulomb_viscous_expr",
     "sigma0_expr",
@@ -122,6 +123,21 @@ def stribeck_level(v, p, *, printed_eq46: bool = False):
 def stribeck_expr(v, p):
     """Eq. 4.3 / 4.7: T_fr = sgn(v) S(v) + sigma2 v + offset (0 at v = 0 besides offset)."""
     return ca.sign(v) * stribeck_level(v, p) + directional(v, p, "sigma2") * v + _get(p, "offset")
+
+
+def stribeck_smooth_expr(v, p, v_eps):
+    """Eq. 4.3 with sgn(v) smoothed: tanh(v / v_eps) S(v) + sigma2 v + offset.
+
+    sgn(v) has no derivative at v = 0 and the least-squares fit of the classical model needs
+    one; tanh(v / v_eps) equals sgn(v) to 1e-4 for |v| > 5 v_eps. ``v_eps`` > 0 [rad/s or
+    m/s] is the velocity below which the model treats the motion as stiction; the NLS fit
+    chooses it from the logs' velocity resolution (:mod:`servoforge.identify.nls_classical`).
+    """
+    return (
+        ca.tanh(v / v_eps) * stribeck_level(v, p)
+        + directional(v, p, "sigma2") * v
+        + _get(p, "offset")
+    )
 
 
 def coulomb_viscous_expr(v, p):

@@ -234,6 +234,9 @@ class StribeckParams(Params):
     Values without suffix hold for v >= 0; the ``*_neg`` values, where given, replace them
     for v < 0 (given as magnitudes). ``offset`` is a constant torque added to the friction
     in both directions (for example gravity on an inclined screw drive).
+
+    In a linear-axis file (``[meta] units = "linear"``) the same fields hold forces [N],
+    N s/m, m/s (and, for LuGre, N/m and m): see ``servoforge.models.paramset.LINEAR_UNITS``.
     """
 
     section: ClassVar[str] = "classical"
@@ -319,6 +322,9 @@ class RigParams(Params):
     """One motor with its gear spring to a fixed (or absent) load, Eq. 4.13.
 
     J_m theta_m'' = T_ref - K_C theta_m - T_fr. ``K_C = 0`` is a free axis (Eq. 4.11).
+    In a linear-axis file (``[meta] units = "linear"``) ``J_m`` is the moving mass [kg],
+    ``K_C`` is in N/m and ``rated_torque`` is the rated force [N]; ``counts_per_rev`` is not
+    used (a linear encoder's quantum is the log column's resolution in m).
     """
 
     section: ClassVar[str] = "rig"

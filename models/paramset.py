@@ -5,6 +5,15 @@ A parameter file has an optional ``[meta]`` table (``name``, ``title``, ``source
 (``arm``, ``joint``, ``gains``, ``friction``, ``classical``, ``rig``) optionally followed by
 ``_`` and a qualifier: ``joint_L``, ``friction_U``, ``classical_driveNo1``. All values are SI.
 
+Units: ``[meta] units = "rotary"`` (default: angles in rad, torques in N m, inertias in
+kg m^2) or ``"linear"`` (a linear axis: positions in m, forces in N, masses in kg; the same
+fields, see :data:`LINEAR_UNITS`). The marker is file-wide because the unit system is a
+property of the axis, not of one section, and Eq. 4.13 is the same equation in both, so the
+same dataclasses and model Functions serve both. A linear file holds only the sections that
+make sense for a linear axis (``friction``, ``classical``, ``rig``), and a reader states
+which system it expects (:func:`load_parameter_file` ``units=``): a file without the marker
+is rotary and is refused by a linear reader, and the reverse.
+
 Presets are such files shipped in ``servoforge/models/presets``; every value there cites its
 table, and every value the thesis does not print is listed under ``meta.assumptions``.
 """
@@ -45,6 +54,9 @@ __all__ = [
     "atomic_write_text",
     "read_user_text",
     "section_kind",
+    "UNIT_SYSTEMS",
+    "LINEAR_UNITS",
+    "LINEAR_SECTIONS",
 ]
 
 #: Section kind -> parameter class. A section ``kind_qualifier`` uses the class of ``kind``.
@@ -58,7 +70,21 @@ SECTION_KINDS: dict[str, type[Params]] = {
     "drive": DriveParams,
 }
 
-_META_KEYS = {"name", "title", "sources", "assumptions", "notes"}
+_META_KEYS = {"name", "title", "sources", "assumptions", "notes", "units"}
+#: Values of ``[meta] units``.
+UNIT_SYSTEMS = ("rotary", "linear")
+#: Rotary unit of a field -> its unit in a linear file (``[meta] units = "linear"``).
+LINEAR_UNITS = {
+    "N m": "N",
+    "rad": "m",
+    "rad/s": "m/s",
+    "kg m^2": "kg",
+    "N m/rad": "N/m",
+    "N m s/rad": "N s/m",
+    "-": "- (counts_per_rev: not used; declare the position resolution in m)",
+}
+#: Section kinds allowed in a linear file.
+LINEAR_SECTIONS = ("friction", "classical", "rig")
 
 
 def section_kind(name: str) -> str | None:
@@ -138,6 +164,11 @@ class ParameterSet:
         """The ``[rig]`` section."""
         return self["rig"]  # type: ignore[return-value]
 
+    @property
+    def units(self) -> str:
+        """``"rotary"`` (default) or ``"linear"`` (``[meta] units``; see the module doc)."""
+        return str(self.meta.get("units", "rotary"))
+
     def replace(self, **sections: Params) -> ParameterSet:
         """Copy with some sections replaced or added."""
         new = dict(self.sections)
@@ -182,6 +213,14 @@ class ParameterSet:
                     field=f"meta.{key}",
                     hint=f"known: {', '.join(sorted(_META_KEYS))}",
                 )
+        units = meta.get("units", "rotary")
+        if units not in UNIT_SYSTEMS:
+            raise ParameterError(
+                f"unknown unit system {units!r}",
+                path=path,
+                field="meta.units",
+                hint='"rotary" (rad, N m, kg m^2; the default) or "linear" (m, N, kg)',
+            )
         sections: dict[str, Params] = {}
         for name, table in data.items():
             if name == "meta":
@@ -197,18 +236,28 @@ class ParameterSet:
                 )
             if not isinstance(table, Mapping):
                 raise ParameterError("must be a table of values", path=path, field=name)
+            if units == "linear" and kind not in LINEAR_SECTIONS:
+                raise ParameterError(
+                    f"a [{kind}] section is rotary only and cannot be in a linear file",
+                    path=path,
+                    field=name,
+                    hint=f'a file with meta.units = "linear" holds {", ".join(LINEAR_SECTIONS)}',
+                )
             sections[name] = SECTION_KINDS[kind].from_mapping(dict(table), section=name, path=path)
         return cls(sections, dict(meta), path)
 
 
-def load_parameter_file(path: str | Path) -> ParameterSet:
+def load_parameter_file(path: str | Path, *, units: str | None = None) -> ParameterSet:
     """Read and validate a parameter TOML file.
+
+    ``units``: the unit system the reader expects (``"rotary"`` or ``"linear"``); a file of the
+    other system is refused. None accepts either (read :attr:`ParameterSet.units`).
 
     Raises
     ------
     ParameterError
-        If the file is missing, is not valid TOML (with its line and column), or holds an
-        unknown, missing or out-of-range field.
+        If the file is missing, is not valid TOML (with its line and column), holds an
+        unknown, missing or out-of-range field, or is in the other unit system.
     """
     p = Path(path)
     text = read_user_text(p, what="file", hint="check the --params path", error=ParameterError)
@@ -217,7 +266,15 @@ def load_parameter_file(path: str | Path) -> ParameterSet:
     except tomllib.TOMLDecodeError as err:
         # tomllib puts "(at line L, column C)" in its message; keep it whole.
         raise ParameterError(f"malformed TOML: {err}", path=p) from None
-    return ParameterSet.from_dict(data, path=p)
+    ps = ParameterSet.from_dict(data, path=p)
+    if units is not None and ps.units != units:
+        raise ParameterError(
+            f"the file is in {ps.units} units, the reader expects {units} units",
+            path=p,
+            field="meta.units",
+            hint='a linear axis file says [meta] units = "linear"; a rotary one omits it',
+        )
+    return ps
 
 
 def _preset_dir():

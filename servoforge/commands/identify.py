@@ -52,6 +52,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "both reported, params.toml from NLS",
     )
     p.add_argument(
+        "--model",
+        choices=["lugre", "classical"],
+        default=None,
+        help="friction model of the NLS fit: 'lugre' (Eqs. 4.4-4.6) or 'classical' (Eq. 4.3, "
+        "sgn(v) smoothed by tanh(v / v_eps), written as a [classical] section); default: the "
+        "manifest's [fit] model, lugre if none",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         required=True,
@@ -80,6 +88,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"  ... {msg}", file=sys.stderr, flush=True)
 
     manifest = load_manifest(args.manifest)
+    if args.model is not None:
+        manifest = dataclasses.replace(
+            manifest, fit=dataclasses.replace(manifest.fit, model=args.model)
+        )
     if args.method != "procedure":
         from ..identify.nls import check_validation_rigs
 
@@ -129,7 +141,7 @@ def _compute(args, manifest, tmp: Path, progress):
         progress("plots")
         if args.method != "nls":
             write_plots(res, tmp / "plots")
-        if nls is not None and not failed:
+        if nls is not None and not failed and nls.result.chosen != "classical":
             from ..identify.plots import write_nls_plots
 
             write_nls_plots(nls, res, tmp / "plots")
