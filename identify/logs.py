@@ -68,12 +68,14 @@ _LINEAR_TABLES = {
     "torque": {"n": 1.0, "kn": 1e3, "%": "percent", "‰": "permille", "permille": "permille"},
 }
 _LINEAR_TABLES["torque_ref"] = _LINEAR_TABLES["torque"]
+_LINEAR_TABLES["position_ref"] = _LINEAR_TABLES["position"]
 _TABLES = {
     "time": _TIME,
     "position": _POSITION,
     "velocity": _VELOCITY,
     "torque": _TORQUE,
     "torque_ref": _TORQUE,
+    "position_ref": _POSITION,
 }
 
 #: Units the converter knows, per signal (for messages and docs).
@@ -601,6 +603,7 @@ def _read(entry: LogEntry, src: _Source, *, fast: bool) -> Log:
         "velocity": rig.velocity_sign,
         "torque": rig.torque_sign,
         "torque_ref": rig.torque_sign,
+        "position_ref": rig.position_sign,
         "time": 1.0,
     }
     signals = {}

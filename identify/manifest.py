@@ -14,6 +14,13 @@ relative to the manifest. Layout::
     velocity_sign = 1              # +1 or -1: multiply the logged signal (sign conventions)
     torque_sign = 1
     position_sign = 1
+    units = "rotary"               # or "linear": m, N, kg (J_m is the mass; no counts_per_rev)
+
+    [rig.fixed.loop]               # optional: the PD position loop the closed-loop logs ran
+    type = "pd"                    # under; the NLS fit then simulates through it
+    kp = 2.0                       # [N m/rad] (linear: N/m)
+    kd = 0.05                      # [N m s/rad] (linear: N s/m)
+    reference = "position_ref"     # the logged reference position (a signal of the format)
 
     [format.drive]                 # a log format; the default format is plain comma CSV
     delimiter = ";"                # one header row, SI columns named time, position, ...
@@ -128,6 +135,7 @@ SIGNALS: dict[str, str] = {
     "velocity": "rad/s",
     "torque": "N m",
     "torque_ref": "N m",
+    "position_ref": "rad",
 }
 
 _RIG_KEYS = {
@@ -140,6 +148,7 @@ _RIG_KEYS = {
     "position_sign",
     "note",
     "units",
+    "loop",
 }
 _FORMAT_KEYS = {
     "delimiter",
@@ -211,6 +220,7 @@ LINEAR_SIGNALS: dict[str, str] = {
     "velocity": "m/s",
     "torque": "N",
     "torque_ref": "N",
+    "position_ref": "m",
 }
 #: The default format of a log on a linear rig (SI linear units).
 DEFAULT_LINEAR_FORMAT = LogFormat(
@@ -235,6 +245,9 @@ class RigConfig:
     #: "rotary" (rad, N m, kg m^2) or "linear" (m, N, kg: J_m is the mass, K_C in N/m,
     #: rated_torque the rated force; log units m, mm, um, m/s, mm/s, N, kN, % of it)
     units: str = "rotary"
+    #: the position loop the logs ran under, ``[rig.NAME.loop]``: (K_P, K_D) of a PD loop
+    #: on the ``position_ref`` signal, or None (see :func:`_parse_loop`)
+    loop: tuple[float, float] | None = None
 
     @property
     def free(self) -> bool:
@@ -385,6 +398,37 @@ def _number(ctx: _Ctx, value: Any, fieldname: str, *, positive=False, nonneg=Fal
     return float(value)
 
 
+def _parse_loop(ctx: _Ctx, table: Any, fname: str) -> tuple[float, float]:
+    """``[rig.NAME.loop]``: ``type = "pd"``, ``kp`` [N m/rad or N/m] > 0, ``kd`` [N m s/rad or
+    N s/m] >= 0, ``reference = "position_ref"`` (the signal holding the position reference).
+
+    The drive applied T = kp (theta_ref - theta) + kd (d theta_ref/dt - omega); with the loop
+    declared the NLS fit simulates the rig under it (prediction error, a position residual).
+    """
+    if not isinstance(table, Mapping):
+        raise ctx.err("[rig.NAME.loop] must be a table", where="loop", field=fname)
+    _check_keys(ctx, table, {"type", "kp", "kd", "reference"}, f"[{fname}]", fname)
+    if table.get("type") != "pd":
+        raise ctx.err(
+            f"unknown loop type {table.get('type')!r}",
+            where="type",
+            field=f"{fname}.type",
+            hint='type = "pd" (T = kp (ref - theta) + kd (dref/dt - omega))',
+        )
+    if table.get("reference", "position_ref") != "position_ref":
+        raise ctx.err(
+            f"unknown reference signal {table['reference']!r}",
+            where="reference",
+            field=f"{fname}.reference",
+            hint='reference = "position_ref" (map its column in the format)',
+        )
+    if "kp" not in table:
+        raise ctx.err("a PD loop needs kp", where="loop", field=f"{fname}.kp")
+    kp = _number(ctx, table["kp"], f"{fname}.kp", positive=True)
+    kd = _number(ctx, table.get("kd", 0.0), f"{fname}.kd", nonneg=True)
+    return (kp, kd)
+
+
 def _parse_rig(ctx: _Ctx, name: str, table: Any) -> RigConfig:
     fname = f"rig.{name}"
     if not isinstance(table, Mapping):
@@ -406,6 +450,8 @@ def _parse_rig(ctx: _Ctx, name: str, table: Any) -> RigConfig:
             kw[key] = float(v)
     if "note" in table:
         kw["note"] = str(table["note"])
+    if "loop" in table:
+        kw["loop"] = _parse_loop(ctx, table["loop"], f"{fname}.loop")
     if "units" in table:
         if table["units"] not in ("rotary", "linear"):
             raise ctx.err(

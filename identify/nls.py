@@ -26,6 +26,13 @@ Residuals, and why they cannot drift
   the open-loop axis unstable (about 600 1/s for axis B) and the logged loop is not part of
   the model. The first ``burn_in`` seconds are dropped while z forgets its start.
 
+- Closed-loop logs (closed_loop_run, position_square_accel) on a rig whose manifest declares
+  its loop (``[rig.NAME.loop]``, a PD loop on the logged ``position_ref``) give a **position
+  residual through the loop** (prediction error): the rig is simulated whole from rest under
+  T = K_P (theta_ref - theta) + K_D (dtheta_ref/dt - omega); the loop holds the simulation on
+  the reference, so it cannot drift, and no differentiated position enters a regressor (the
+  torque residual's acceleration noise biases J low: errors in variables).
+
 Weights: the residual of log i is divided by s_i, its own noise level. Rule: s_i is the RMS of
 the log's residual at the start point; after a first solve s_i is reset to the RMS at that
 solution (floored at the larger of the quantum / sqrt(12) of the residual's signal and 1e-4
@@ -124,6 +131,7 @@ class LogProblem:
     hold: str
     unit: str  # unit of the residual
     floor: float  # quantum / sqrt(12) of the residual's signal
+    loop: tuple[float, float] | None = None  # (K_P, K_D) of a declared PD loop
 
     @property
     def name(self) -> str:
@@ -176,6 +184,10 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
         output_error = kind in ("sine_torque", "step_torque") or (
             kind in CLOSED_LOOP_KINDS and spec.closed_loop == "position"
         )
+        if rig.loop is not None and kind in CLOSED_LOOP_KINDS and "position_ref" in lg.signals:
+            # prediction error through the declared loop (manifest [rig.NAME.loop])
+            out.append(_loop_problem(lg, rig, t, m, res_p))
+            continue
         if not rig.free and output_error:
             th = np.asarray(lg["position"], dtype=float)
             anchor = np.zeros((3, len(t) - 1))
@@ -231,6 +243,33 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
             LogProblem(lg, rig, "torque", ti[keep], data, m, "foh", "N m", res_t / math.sqrt(12))
         )
     return out
+
+
+def _loop_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: float) -> LogProblem:
+    """Position residual of a log simulated under its declared PD loop, whole, from rest.
+
+    The loop's input is its reference torque K_P theta_ref + K_D dtheta_ref/dt (central
+    differences of the logged reference); the loop keeps the simulated axis on the
+    reference, so a whole-log simulation does not drift, and the logged torque is not used:
+    the position residual carries only the encoder's rounding, not a differentiated
+    position in the regressor (no errors-in-variables bias on J).
+    """
+    kp, kd = rig.loop
+    th = np.asarray(lg["position"], dtype=float)
+    ref = np.asarray(lg["position_ref"], dtype=float)
+    dref = np.gradient(ref, t)
+    u = kp * (ref - th[0]) + kd * dref  # positions relative to the first sample
+    data = {
+        "theta0": np.array([0.0]),
+        "theta_ref": th[0],
+        "u": np.vstack([u[:-1], u[1:]]),
+        "dt": np.diff(t)[None, :],
+        "anchor": np.zeros((3, len(t) - 1)),
+        "y": th[1:] - th[0],
+    }
+    return LogProblem(
+        lg, rig, "position", t[1:], data, m, "foh", "rad", res_p / math.sqrt(12), rig.loop
+    )
 
 
 # -- parameters: names, internal variables, bounds ---------------------------------------------
@@ -480,9 +519,9 @@ _FUN_CACHE: dict = {}
 
 def _log_function(pb: LogProblem, jac: bool) -> ca.Function:
     if pb.residual == "position":
-        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac)
+        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac, pb.loop)
         if key not in _FUN_CACHE:
-            _FUN_CACHE[key] = position_log_function(key[1], key[2], key[3], sens=jac)
+            _FUN_CACHE[key] = position_log_function(key[1], key[2], key[3], sens=jac, loop=pb.loop)
     else:
         key = ("tq", pb.data["v"].size, pb.substeps, jac)
         if key not in _FUN_CACHE:

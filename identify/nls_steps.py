@@ -134,16 +134,26 @@ def _stepper(nx: int, rhs, m: int, hold: str, name: str, *, sens: bool = False):
     )
 
 
-def rig_step_function(m: int, hold: str = "foh", *, sens: bool = False) -> ca.Function:
+def rig_step_function(
+    m: int,
+    hold: str = "foh",
+    *,
+    sens: bool = False,
+    loop: tuple[float, float] | None = None,
+) -> ca.Function:
     """``rig_step: (x, u, dt, p_rig, p_fric) -> x_next``: one sample of Eq. 4.13 with LuGre.
 
     ``x = [theta, omega, z]``; ``u = [T_k, T_k+1]`` (applied torque at both ends of the
     period; ``hold="zoh"`` uses ``T_k`` throughout); ``m`` Radau IIA sub-steps.
+    With ``loop = (K_P, K_D)`` the rig runs under that PD position loop: ``u`` is then the
+    loop's reference torque K_P theta_ref + K_D omega_ref and the applied torque is
+    u - K_P theta - K_D omega (the manifest's ``[rig.NAME.loop]``).
     """
     f = rig_lugre_function()
+    kp, kd = loop if loop is not None else (0.0, 0.0)
 
     def rhs(x, T, pr, pf):
-        return f(x, T, pr, pf)[0]
+        return f(x, T - kp * x[0] - kd * x[1], pr, pf)[0]
 
     return _stepper(3, rhs, m, hold, "rig_step", sens=sens)
 
@@ -184,17 +194,25 @@ def torque_balance_function() -> ca.Function:
     )
 
 
-def position_log_function(n: int, m: int, hold: str = "foh", *, sens: bool = True) -> ca.Function:
+def position_log_function(
+    n: int,
+    m: int,
+    hold: str = "foh",
+    *,
+    sens: bool = True,
+    loop: tuple[float, float] | None = None,
+) -> ca.Function:
     """``(x0, u, dt, anchor, p_rig, p_fric) -> (theta, dtheta/dp)`` over ``n`` samples.
 
     ``u`` is 2 x n (torque at both ends of each period), ``dt`` 1 x n, ``anchor`` 3 x n
     (restart flag, measured theta, velocity: where the flag is 1 the step starts from the
     measured theta and velocity, the bristle state carried on). Returns the simulated
     position at the end of each period (n) and its derivative with respect to
-    [p_rig; p_fric] (n x N_SENS; without ``sens`` only the position).
+    [p_rig; p_fric] (n x N_SENS; without ``sens`` only the position). ``loop``: see
+    :func:`rig_step_function` (``u`` is then the loop's reference torque).
     """
     if not sens:
-        st = rig_step_function(m, hold)
+        st = rig_step_function(m, hold, loop=loop)
         x = ca.SX.sym("x", 3)
         anc = ca.SX.sym("anc", 3)
         u, dt = ca.SX.sym("u", 2), ca.SX.sym("dt")
@@ -212,7 +230,7 @@ def position_log_function(n: int, m: int, hold: str = "foh", *, sens: bool = Tru
             ["x0", "u", "dt", "anchor", "p_rig", "p_fric"],
             ["theta", "x"],
         )
-    st = rig_step_function(m, hold, sens=True)
+    st = rig_step_function(m, hold, sens=True, loop=loop)
     x = ca.SX.sym("x", 3)
     S = ca.SX.sym("S", 3 * N_SENS)
     anc = ca.SX.sym("anc", 3)

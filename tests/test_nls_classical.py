@@ -52,8 +52,11 @@ def simulate_pd_axis(fr, path: Path, *, n: int = 4000, seed: int = 8) -> None:
     rng = np.random.default_rng(seed)
     pos = np.round(xs[:, 0] / Q) * Q
     Fm = F + NOISE * rng.standard_normal(F.size)
-    rows = "\n".join(f"{a:.6f},{b:.7f},{c:.5f}" for a, b, c in zip(tt, pos, Fm, strict=True))
-    path.write_text("time,position,torque\n" + rows + "\n")
+    R = np.array([float(ca.substitute(ref, t, tk)) for tk in tt])
+    rows = "\n".join(
+        f"{a:.6f},{b:.7f},{c:.5f},{d:.9f}" for a, b, c, d in zip(tt, pos, Fm, R, strict=True)
+    )
+    path.write_text("time,position,torque,position_ref\n" + rows + "\n")
 
 
 def _manifest(folder: Path, fit: str) -> Path:
@@ -195,11 +198,14 @@ def test_rotary_file_refused_by_a_linear_reader():
             "rig.axis.counts_per_rev",
         ),
         ('[rig.axis]\nJ_m = 1.5\nunits = "imperial"\n', "rig.axis.units"),
+        ('[rig.axis]\nJ_m = 1.5\n[rig.axis.loop]\ntype = "pid"\nkp = 1.0\n', "rig.axis.loop.type"),
+        ('[rig.axis]\nJ_m = 1.5\n[rig.axis.loop]\ntype = "pd"\nkd = 1.0\n', "rig.axis.loop.kp"),
+        ('[rig.axis]\nJ_m = 1.5\n[rig.axis.loop]\ntype = "pd"\nkp = -1.0\n', "rig.axis.loop.kp"),
     ],
 )
 def test_manifest_linear_rig_validated(tmp_path, rigs, field):
-    """Mixed linear and rotary rigs, counts per revolution on a linear rig and an unknown unit
-    system are refused when the manifest is read, naming the field."""
+    """Mixed linear and rotary rigs, counts per revolution on a linear rig, an unknown unit
+    system and a bad loop table are refused when the manifest is read, naming the field."""
     from servoforge.identify.manifest import load_manifest
     from servoforge.models.errors import InputError
 
@@ -228,3 +234,35 @@ def test_rotary_unit_in_a_linear_log_refused(tmp_path):
     with pytest.raises(InputError) as err:
         read_log(load_manifest(tmp_path / "m.toml").logs[0])
     assert "unknown unit 'rad'" in str(err.value) and "mm" in str(err.value)
+
+
+def test_rigid_linear_axis_through_its_declared_pd_loop(lugre_logs, tmp_path):
+    """The same linear-axis log with its PD loop declared (``[rig.axis.loop]``: kp, kd, the
+    logged position reference): the fit simulates the axis under the loop from the reference
+    (prediction error, position residual, 1 um rounding only) instead of regressing the
+    logged force on a differentiated position, so the errors-in-variables bias on the mass
+    is gone. The issue's 2 % for mass, viscous, Coulomb and offset; observed: mass +0.017 %,
+    viscous -0.025 %, Coulomb -0.19 %, offset -0.008 % (what remains is the encoder rounding
+    and the Radau sub-steps)."""
+    d = tmp_path / "loop"
+    d.mkdir()
+    (d / "run.csv").write_text((lugre_logs / "run.csv").read_text())
+    man = _manifest(d, START_L)
+    man.write_text(
+        man.read_text().replace(
+            "K_C = 0.0\n",
+            f'K_C = 0.0\nunits = "linear"\n[rig.axis.loop]\ntype = "pd"\nkp = {KP}\nkd = {KD}\n'
+            'reference = "position_ref"\n',
+        )
+    )
+    rep = _identify(man, tmp_path / "out", "lugre")
+    f = rep["fits"]["constant"]
+    assert f["residual_rms_by_kind"]["closed_loop_run"]["unit"] == "m"
+    est = {n: p["estimate"] for n, p in f["parameters"].items()}
+    for name, truth in (
+        ("offset@axis", LUGRE.offset),
+        ("Tc", LUGRE.Tc),
+        ("sigma2", LUGRE.sigma2),
+        ("J_m@axis", MASS),
+    ):
+        assert abs(est[name] / truth - 1) < 0.02, (name, est[name], truth)
