@@ -14,6 +14,13 @@ relative to the manifest. Layout::
     velocity_sign = 1              # +1 or -1: multiply the logged signal (sign conventions)
     torque_sign = 1
     position_sign = 1
+    units = "rotary"               # or "linear": m, N, kg (J_m is the mass; no counts_per_rev)
+
+    [rig.fixed.loop]               # optional: the PD position loop the closed-loop logs ran
+    type = "pd"                    # under; the NLS fit then simulates through it
+    kp = 2.0                       # [N m/rad] (linear: N/m)
+    kd = 0.05                      # [N m s/rad] (linear: N s/m)
+    reference = "position_ref"     # the logged reference position (a signal of the format)
 
     [format.drive]                 # a log format; the default format is plain comma CSV
     delimiter = ";"                # one header row, SI columns named time, position, ...
@@ -66,6 +73,8 @@ __all__ = [
     "Manifest",
     "load_manifest",
     "DEFAULT_FORMAT",
+    "DEFAULT_LINEAR_FORMAT",
+    "LINEAR_SIGNALS",
     "ROLES",
     "FitSpec",
     "FIT_FRICTION",
@@ -126,6 +135,7 @@ SIGNALS: dict[str, str] = {
     "velocity": "rad/s",
     "torque": "N m",
     "torque_ref": "N m",
+    "position_ref": "rad",
 }
 
 _RIG_KEYS = {
@@ -137,6 +147,8 @@ _RIG_KEYS = {
     "torque_sign",
     "position_sign",
     "note",
+    "units",
+    "loop",
 }
 _FORMAT_KEYS = {
     "delimiter",
@@ -201,6 +213,20 @@ class LogFormat:
 
 
 DEFAULT_FORMAT = LogFormat(optional_columns=True)
+#: SI units of a linear axis's signals (``[rig.NAME] units = "linear"``).
+LINEAR_SIGNALS: dict[str, str] = {
+    "time": "s",
+    "position": "m",
+    "velocity": "m/s",
+    "torque": "N",
+    "torque_ref": "N",
+    "position_ref": "m",
+}
+#: The default format of a log on a linear rig (SI linear units).
+DEFAULT_LINEAR_FORMAT = LogFormat(
+    optional_columns=True,
+    columns={s: ColumnSpec(name=s, unit=u) for s, u in LINEAR_SIGNALS.items()},
+)
 
 
 @dataclass(frozen=True)
@@ -216,6 +242,12 @@ class RigConfig:
     torque_sign: float = 1.0
     position_sign: float = 1.0
     note: str = ""
+    #: "rotary" (rad, N m, kg m^2) or "linear" (m, N, kg: J_m is the mass, K_C in N/m,
+    #: rated_torque the rated force; log units m, mm, um, m/s, mm/s, N, kN, % of it)
+    units: str = "rotary"
+    #: the position loop the logs ran under, ``[rig.NAME.loop]``: (K_P, K_D) of a PD loop
+    #: on the ``position_ref`` signal, or None (see :func:`_parse_loop`)
+    loop: tuple[float, float] | None = None
 
     @property
     def free(self) -> bool:
@@ -366,6 +398,37 @@ def _number(ctx: _Ctx, value: Any, fieldname: str, *, positive=False, nonneg=Fal
     return float(value)
 
 
+def _parse_loop(ctx: _Ctx, table: Any, fname: str) -> tuple[float, float]:
+    """``[rig.NAME.loop]``: ``type = "pd"``, ``kp`` [N m/rad or N/m] > 0, ``kd`` [N m s/rad or
+    N s/m] >= 0, ``reference = "position_ref"`` (the signal holding the position reference).
+
+    The drive applied T = kp (theta_ref - theta) + kd (d theta_ref/dt - omega); with the loop
+    declared the NLS fit simulates the rig under it (prediction error, a position residual).
+    """
+    if not isinstance(table, Mapping):
+        raise ctx.err("[rig.NAME.loop] must be a table", where="loop", field=fname)
+    _check_keys(ctx, table, {"type", "kp", "kd", "reference"}, f"[{fname}]", fname)
+    if table.get("type") != "pd":
+        raise ctx.err(
+            f"unknown loop type {table.get('type')!r}",
+            where="type",
+            field=f"{fname}.type",
+            hint='type = "pd" (T = kp (ref - theta) + kd (dref/dt - omega))',
+        )
+    if table.get("reference", "position_ref") != "position_ref":
+        raise ctx.err(
+            f"unknown reference signal {table['reference']!r}",
+            where="reference",
+            field=f"{fname}.reference",
+            hint='reference = "position_ref" (map its column in the format)',
+        )
+    if "kp" not in table:
+        raise ctx.err("a PD loop needs kp", where="loop", field=f"{fname}.kp")
+    kp = _number(ctx, table["kp"], f"{fname}.kp", positive=True)
+    kd = _number(ctx, table.get("kd", 0.0), f"{fname}.kd", nonneg=True)
+    return (kp, kd)
+
+
 def _parse_rig(ctx: _Ctx, name: str, table: Any) -> RigConfig:
     fname = f"rig.{name}"
     if not isinstance(table, Mapping):
@@ -387,6 +450,24 @@ def _parse_rig(ctx: _Ctx, name: str, table: Any) -> RigConfig:
             kw[key] = float(v)
     if "note" in table:
         kw["note"] = str(table["note"])
+    if "loop" in table:
+        kw["loop"] = _parse_loop(ctx, table["loop"], f"{fname}.loop")
+    if "units" in table:
+        if table["units"] not in ("rotary", "linear"):
+            raise ctx.err(
+                f"unknown unit system {table['units']!r}",
+                where="units",
+                field=f"{fname}.units",
+                hint='"rotary" (rad, N m, kg m^2; default) or "linear" (m, N, kg)',
+            )
+        kw["units"] = table["units"]
+        if kw["units"] == "linear" and "counts_per_rev" in table:
+            raise ctx.err(
+                "a linear axis has no counts per revolution",
+                where="counts_per_rev",
+                field=f"{fname}.counts_per_rev",
+                hint="declare the position column's resolution in m (format columns)",
+            )
     return RigConfig(**kw)
 
 
@@ -555,6 +636,15 @@ def load_manifest(path: str | Path) -> Manifest:
     for n, t in data.get("rig", {}).items():
         ctx.scope = ("table", f"rig.{n}")
         rigs[n] = _parse_rig(ctx, n, t)
+    systems = {r.units for r in rigs.values()}
+    if len(systems) > 1:
+        lin = next(r for r in rigs.values() if r.units == "linear")
+        raise ctx.err(
+            "the manifest mixes linear and rotary rigs (one friction set cannot be both)",
+            where="units",
+            field=f"rig.{lin.name}.units",
+            hint="a manifest describes one axis: give every rig the same units",
+        )
     for n, t in data.get("format", {}).items():
         ctx.scope = ("table", f"format.{n}")
         formats[n] = _parse_format(ctx, n, t)
@@ -606,7 +696,7 @@ def load_manifest(path: str | Path) -> Manifest:
                 field=f"{lf}.rig",
                 hint=f"declare [rig.{tab['rig']}] (known: {', '.join(rigs) or 'none'})",
             )
-        fmt = DEFAULT_FORMAT
+        fmt = DEFAULT_LINEAR_FORMAT if rig.units == "linear" else DEFAULT_FORMAT
         if "format" in tab:
             fmt = formats.get(tab["format"])
             if fmt is None:

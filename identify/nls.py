@@ -26,6 +26,13 @@ Residuals, and why they cannot drift
   the open-loop axis unstable (about 600 1/s for axis B) and the logged loop is not part of
   the model. The first ``burn_in`` seconds are dropped while z forgets its start.
 
+- Closed-loop logs (closed_loop_run, position_square_accel) on a rig whose manifest declares
+  its loop (``[rig.NAME.loop]``, a PD loop on the logged ``position_ref``) give a **position
+  residual through the loop** (prediction error): the rig is simulated whole from rest under
+  T = K_P (theta_ref - theta) + K_D (dtheta_ref/dt - omega); the loop holds the simulation on
+  the reference, so it cannot drift, and no differentiated position enters a regressor (the
+  torque residual's acceleration noise biases J low: errors in variables).
+
 Weights: the residual of log i is divided by s_i, its own noise level. Rule: s_i is the RMS of
 the log's residual at the start point; after a first solve s_i is reset to the RMS at that
 solution (floored at the larger of the quantum / sqrt(12) of the residual's signal and 1e-4
@@ -76,6 +83,7 @@ from ..models.params import LuGreParams, RigParams
 from .logs import Log
 from .manifest import FitSpec, Manifest, RigConfig
 from .nls_steps import position_log_function, substeps_for, torque_log_function
+from .nls_units import apply_unit_labels
 
 __all__ = [
     "LogProblem",
@@ -123,6 +131,7 @@ class LogProblem:
     hold: str
     unit: str  # unit of the residual
     floor: float  # quantum / sqrt(12) of the residual's signal
+    loop: tuple[float, float] | None = None  # (K_P, K_D) of a declared PD loop
 
     @property
     def name(self) -> str:
@@ -175,6 +184,10 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
         output_error = kind in ("sine_torque", "step_torque") or (
             kind in CLOSED_LOOP_KINDS and spec.closed_loop == "position"
         )
+        if rig.loop is not None and kind in CLOSED_LOOP_KINDS and "position_ref" in lg.signals:
+            # prediction error through the declared loop (manifest [rig.NAME.loop])
+            out.append(_loop_problem(lg, rig, t, m, res_p))
+            continue
         if not rig.free and output_error:
             th = np.asarray(lg["position"], dtype=float)
             anchor = np.zeros((3, len(t) - 1))
@@ -232,6 +245,33 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
     return out
 
 
+def _loop_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: float) -> LogProblem:
+    """Position residual of a log simulated under its declared PD loop, whole, from rest.
+
+    The loop's input is its reference torque K_P theta_ref + K_D dtheta_ref/dt (central
+    differences of the logged reference); the loop keeps the simulated axis on the
+    reference, so a whole-log simulation does not drift, and the logged torque is not used:
+    the position residual carries only the encoder's rounding, not a differentiated
+    position in the regressor (no errors-in-variables bias on J).
+    """
+    kp, kd = rig.loop
+    th = np.asarray(lg["position"], dtype=float)
+    ref = np.asarray(lg["position_ref"], dtype=float)
+    dref = np.gradient(ref, t)
+    u = kp * (ref - th[0]) + kd * dref  # positions relative to the first sample
+    data = {
+        "theta0": np.array([0.0]),
+        "theta_ref": th[0],
+        "u": np.vstack([u[:-1], u[1:]]),
+        "dt": np.diff(t)[None, :],
+        "anchor": np.zeros((3, len(t) - 1)),
+        "y": th[1:] - th[0],
+    }
+    return LogProblem(
+        lg, rig, "position", t[1:], data, m, "foh", "rad", res_p / math.sqrt(12), rig.loop
+    )
+
+
 # -- parameters: names, internal variables, bounds ---------------------------------------------
 @dataclass(frozen=True)
 class _Par:
@@ -242,7 +282,9 @@ class _Par:
 
 
 def _free_list(spec: FitSpec, law: str, rigs: list[str]) -> list[str]:
-    if law == "constant":
+    if law == "classical":  # Eq. 4.3 (identify/nls_classical.py)
+        base = ["Tc", "Ts", "sigma2", "vs"]
+    elif law == "constant":
         base = ["Tc", "Ts", "sigma2", "vs", "sigma0", "sigma1"]
     else:
         base = ["Tc", "Ts", "sigma2", "vs", "k1", "k2", "k3", "sigma1"]
@@ -477,9 +519,9 @@ _FUN_CACHE: dict = {}
 
 def _log_function(pb: LogProblem, jac: bool) -> ca.Function:
     if pb.residual == "position":
-        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac)
+        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac, pb.loop)
         if key not in _FUN_CACHE:
-            _FUN_CACHE[key] = position_log_function(key[1], key[2], key[3], sens=jac)
+            _FUN_CACHE[key] = position_log_function(key[1], key[2], key[3], sens=jac, loop=pb.loop)
     else:
         key = ("tq", pb.data["v"].size, pb.substeps, jac)
         if key not in _FUN_CACHE:
@@ -493,6 +535,10 @@ def log_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
     The prediction is the simulated position (position residual) or the model torque J_m a +
     K_C theta + T_fr (torque residual) at the residual's samples ``pb.t``.
     """
+    if pb.residual == "static":  # classical model, Eq. 4.3
+        from .nls_classical import classical_residual
+
+        return classical_residual(pb, pv, jac=jac)
     d = pb.data
     pr, pf = pv[:2], pv[2:]
     f = _log_function(pb, jac)
@@ -883,6 +929,8 @@ class NLSResult:
     rigs: dict[str, RigParams]
     failed: bool
     notes: list[str] = field(default_factory=list)
+    #: classical model only: the sgn(v) smoothing (rule and v_eps)
+    smoothing: dict[str, Any] | None = None
 
     @property
     def fit(self) -> NLSFit:
@@ -926,8 +974,13 @@ def fit_nls(
         A manifest that cannot support the fit (named field), before anything is solved.
     """
     spec = manifest.fit
+    if spec.model == "classical":
+        from .nls_classical import fit_classical
+
+        return fit_classical(manifest, logs, start, progress=progress)
     fit_logs = [lg for lg in logs if lg.entry.role == "fit"]
     probs = prepare_logs(fit_logs, spec)
+    apply_unit_labels(probs)  # linear axes: N, m (identify/nls_units.py)
     check_supports(manifest, probs)
     rigs = {pb.rig.name: pb.rig for pb in probs}
     laws = ["z", "constant"] if spec.sigma0 == "select" else [spec.sigma0]
