@@ -1,6 +1,16 @@
-"""NLS accuracy on virtual parameter sets that differ from axis B (a script, not a test).
+"""NLS coverage study and accuracy on other parameter sets (a script, not a test).
 
+    python benchmarks/coverage_nls.py --coverage [-n 20] [--quick] [--jobs 2]
     python benchmarks/coverage_nls.py --extra-sets [--quick]
+
+``--coverage``: ``n`` seeded realizations of the bundled axis-B experiment set (the kinds the
+bundled manifest fits: constant-speed runs, sine and step torques), each with its own torque
+measurement noise, its own encoder offset per log (random sub-count phase; random integer
+offset on the free link) and process noise on the applied torque (0.1 % of rated, RMS; see
+:mod:`servoforge.identify.virtual_rig`), identified by the procedure and the NLS
+(:func:`~servoforge.identify.nls_report.run_nls`). For each parameter it prints how many of
+the NLS's 95 % intervals cover the truth (target: at least 16 of 20), the mean |error| of
+the NLS and of the procedure, and the mean |error| in NLS standard errors.
 
 Four sets, each simulated by the virtual rig (CVODES, rounding and noise) with its experiment
 amplitudes in % of its own rated torque and identified by ``run_nls``:
@@ -13,17 +23,19 @@ amplitudes in % of its own rated torque and identified by ``run_nls``:
 For each parameter it prints the truth, the estimate, its error in % and in standard errors,
 and the undetermined flag. The bounds of the issue (T_C, T_S, sigma_2 within 3 %, v_s,
 sigma_1, k1, k2, k3 within 10 %, and within 3 SE) apply to every parameter the report
-declares determined. The 20-realization coverage study of the issue is not implemented here
-yet (the virtual rig has no process noise or random encoder offset).
+declares determined.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from servoforge.identify.manifest import load_manifest
 from servoforge.identify.nls_report import run_nls
@@ -71,6 +83,99 @@ def _sets():
     )
 
 
+#: Process noise of the coverage study's realizations (fraction of rated torque, RMS).
+PROCESS_NOISE = 0.001
+
+
+def realization_settings(k: int, base: RigSettings | None = None) -> RigSettings:
+    """Settings of realization ``k``: own seed, random encoder offsets, process noise."""
+    base = base or RigSettings()
+    return dataclasses.replace(
+        base, seed=base.seed + 1000 * (k + 1), random_offset=True, process_noise=PROCESS_NOISE
+    )
+
+
+def run_realization(
+    k: int, base: RigSettings | None = None, kinds=KINDS, sigma0: str | None = None
+) -> dict:
+    """Simulate and identify realization ``k``; return truth, NLS and procedure values.
+
+    ``sigma0`` overrides the manifest's ``[fit] sigma0`` (e.g. ``"z"``: no selection, faster).
+
+    Returns
+    -------
+    dict
+        ``rows``: per parameter ``truth``, ``nls``, ``se``, ``interval``, ``undetermined``,
+        ``procedure``; ``chosen`` (sigma_0 law), ``status``, ``first_counts`` (first logged
+        count of every log, to show that realizations differ), ``seconds``.
+    """
+    t0 = time.perf_counter()
+    ps = load_preset("axis-b")
+    settings = realization_settings(k, base)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = write_rig_dataset(ps, Path(tmp) / f"r{k}", settings, only=kinds)
+        man = load_manifest(out / "manifest.toml")
+        if sigma0 is not None:
+            man = dataclasses.replace(man, fit=dataclasses.replace(man.fit, sigma0=sigma0))
+        proc = run_procedure(man)
+        first = [
+            round(float(lg["position"][0]) / (2 * math.pi / lg.entry.rig.counts_per_rev))
+            for lg in proc.logs
+        ]
+        run = run_nls(man, proc, [])
+    rows = {
+        c["parameter"]: {
+            "truth": c["truth"],
+            "nls": c["nls"],
+            "se": c["nls_se"],
+            "interval": c["nls_interval"],
+            "undetermined": c["undetermined"],
+            "procedure": c["procedure"],
+        }
+        for c in run.comparison
+    }
+    return {
+        "rows": rows,
+        "chosen": run.result.chosen,
+        "status": run.result.fit.message,
+        "failed": run.failed,
+        "first_counts": first,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def coverage_table(results: list[dict]) -> list[str]:
+    """The coverage table: per parameter, intervals covering the truth and mean |errors|."""
+    names = list(dict.fromkeys(n for r in results for n in r["rows"]))
+    n = len(results)
+    out = [
+        f"{'param':8s} {'truth':>11s} {'covered':>8s} {'mean|err| NLS':>14s} "
+        f"{'mean|err| proc':>15s} {'NLS<=proc':>9s} {'mean|err|/SE':>12s} {'undet':>5s}"
+    ]
+    for nm in names:
+        rs = [r["rows"][nm] for r in results if nm in r["rows"]]
+        tv = rs[0]["truth"]
+        cov = sum(1 for x in rs if x["interval"] and x["interval"][0] <= tv <= x["interval"][1])
+        en = np.mean([abs(x["nls"] - tv) / abs(tv) for x in rs])
+        pv = [abs(x["procedure"] - tv) / abs(tv) for x in rs if x["procedure"] is not None]
+        ep = np.mean(pv) if pv else float("nan")
+        zs = [abs(x["nls"] - tv) / x["se"] for x in rs if x["se"]]
+        und = sum(1 for x in rs if x["undetermined"])
+        better = "-" if not pv else ("yes" if en <= ep else "NO")
+        out.append(
+            f"{nm:8s} {tv:11.5g} {cov:>4d}/{len(rs):<3d} {100 * en:13.2f}% "
+            f"{(100 * ep if pv else float('nan')):14.2f}% {better:>9s} "
+            f"{np.mean(zs) if zs else float('nan'):12.2f} {und:>5d}"
+        )
+    laws = [r["chosen"] for r in results]
+    out.append(
+        f"{n} realizations; sigma0 law chosen: "
+        + ", ".join(f"{law} {laws.count(law)}" for law in dict.fromkeys(laws))
+        + f"; failed fits: {sum(r['failed'] for r in results)}"
+    )
+    return out
+
+
 def _truth(fr, name):
     if name == "sigma0":
         return fr.sigma0 if not fr.deflection_dependent else None
@@ -80,11 +185,37 @@ def _truth(fr, name):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--extra-sets", action="store_true", help="run the four parameter sets")
+    ap.add_argument("--coverage", action="store_true", help="run the coverage study")
+    ap.add_argument("-n", type=int, default=20, help="realizations of the coverage study")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes (coverage study)")
     ap.add_argument("--quick", action="store_true", help="reduced experiment set")
     ap.add_argument("--only", help="run only the set of this name")
     args = ap.parse_args()
-    if not args.extra_sets:
-        ap.error("only --extra-sets is implemented")
+    if not (args.extra_sets or args.coverage):
+        ap.error("give --coverage or --extra-sets")
+    if args.coverage:
+        base = RigSettings()
+        if args.quick:
+            base = dataclasses.replace(
+                base, speeds_rpm=(5, 15, 30, 50, 100, 300), amplitudes_pct=(2, 5, 10, 15, 20, 27)
+            )
+        t0 = time.perf_counter()
+        if args.jobs > 1:
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(args.jobs) as ex:
+                results = list(ex.map(run_realization, range(args.n), [base] * args.n))
+        else:
+            results = [run_realization(k, base) for k in range(args.n)]
+        for k, r in enumerate(results):
+            print(
+                f"realization {k}: {r['status']}, law {r['chosen']}, {r['seconds']:.0f} s, "
+                f"first counts {r['first_counts'][:3]}..."
+            )
+        print("\n".join(coverage_table(results)))
+        print(f"wall time {time.perf_counter() - t0:.0f} s")
+        if not args.extra_sets:
+            return 0
     for name, ps, settings in _sets():
         if args.only and name != args.only:
             continue

@@ -48,7 +48,9 @@ several correlation times): Cov = H^-1 (sum_b g_b g_b^T) H^-1 B/(B - p) with H =
 g_b = J_b^T r_b. 95 % intervals are estimate +- 1.96 SE. A parameter at an active bound is
 named and gets no interval. A parameter is **undetermined** when its relative SE exceeds
 0.5 or when it loads (|v| > 0.5) on a right singular vector of the column-normalized Jacobian
-with singular value below 1e-4 of the largest.
+with singular value below 1e-4 of the largest, and k3 (a deflection scale) when it is below
+5 counts of the finest encoder of the position logs (``K3_COUNTS``): sigma_0(z) would then
+change within a few counts, and the fit would read it from the rounding pattern.
 
 Model selection (constant sigma_0 against sigma_0(z)): **BIC on an effective sample size**.
 With correlated residuals the Gaussian log-likelihood of N samples counts each correlation
@@ -101,6 +103,8 @@ ALTERNATIVE_CAP = 8
 #: Kinds run under a loop: restarted from the measured position every ``[fit] horizon``.
 CLOSED_LOOP_KINDS = ("position_square_accel", "closed_loop_run")
 _IX = {n: i for i, n in enumerate(FRICTION_P)}
+#: k3 below this many counts of the finest position log is flagged undetermined.
+K3_COUNTS = 5.0
 _Z = 1.959963984540054  # 97.5 % normal quantile (used when level = 0.95)
 
 
@@ -788,6 +792,17 @@ def _statistics(b, probs, pars, values, law, spec, sol, r, J, raw, w, preds, ite
         for j, nm in enumerate(fnames):
             if cn[j] == 0:
                 undet[nm] = "no log is sensitive to it"
+    # k3 is a deflection scale: sigma_0(z) changes over a few k3. Below K3_COUNTS encoder
+    # counts of the position logs that change lies within a few counts, and what the fit
+    # reads of it comes from the rounding pattern, not from resolved motion.
+    qs = [pb.floor * math.sqrt(12) for pb in probs if pb.residual == "position" and pb.floor > 0]
+    if "k3" in names and qs and "k3" not in undet:
+        i3 = names.index("k3")
+        if not active[i3] and est[i3] < K3_COUNTS * min(qs):
+            undet["k3"] = (
+                f"k3 = {est[i3]:.3g} rad is below {K3_COUNTS:g} encoder counts "
+                f"({K3_COUNTS * min(qs):.3g} rad): sigma_0(z) would change within a few counts"
+            )
     for i, nm in enumerate(names):
         if not active[i] and est[i] != 0 and se[i] > 0.5 * abs(est[i]) and nm not in undet:
             undet[nm] = f"relative standard error {se[i] / abs(est[i]):.2f} > 0.5"

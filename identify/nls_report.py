@@ -109,6 +109,12 @@ def nls_start(proc: ProcedureResult, manifest: Manifest) -> LuGreParams:
             vals["sigma1"] = float(np.mean([st.sigma1 for st in proc.steps]))
         vals.update(spec.start)
         vals.update(spec.fixed)
+        stiff = vals.get("sigma0", vals.get("k1", 0.0) + vals.get("k2", 0.0))
+        J = [lg.entry.rig.J_m for lg in proc.logs if lg.entry.rig.J_m and lg.entry.rig.K_C > 0]
+        if "sigma1" not in vals and stiff > 0 and J:
+            # every step log at the resolution limit (skipped): start sigma_1 at the critical
+            # damping of the bristle spring against the motor inertia, 2 sqrt(sigma_0 J_m)
+            vals["sigma1"] = 2 * math.sqrt(stiff * J[0])
         need = ("Tc", "Ts", "sigma2", "vs", "sigma1")
         missing = [n for n in need if n not in vals]
         if "sigma0" not in vals and "k1" not in vals:

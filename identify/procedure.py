@@ -574,12 +574,14 @@ def sigma1_step(log: Log, *, sigma2: float) -> StepResult:
     y = th - th0
     final = float(np.mean(y[-max(5, len(y) // 10) :]))
     if abs(final) <= 2 * log.resolution.get("position", 0.0):
-        raise InputError(
+        # valid data at the resolution limit: skipped with a warning (refused in strict mode)
+        raise UnusableLog(
             "the step response moves less than two encoder counts",
             path=log.path,
             line=int(log.lines[k_on]),
             field="position",
-            hint="raise the step amplitude (still below T_S)",
+            hint="valid data at the resolution limit, but no sigma_1 from it: raise the step "
+            "amplitude (still below T_S) or use a finer encoder",
         )
     k0 = amp / final
     # initial damping guess: 63 % rise time of a first-order response, c = k tau

@@ -224,7 +224,10 @@ def run_procedure(
                 hint="add the logs of step (1) or (2) of Sec. 4.3.4",
             )
         say(f"step response (Eqs. 4.34-4.36): {lg.name}")
-        res.steps.append(sigma1_step(lg, sigma2=sigma2_est))
+        try:
+            res.steps.append(sigma1_step(lg, sigma2=sigma2_est))
+        except UnusableLog as err:
+            unusable(err)
 
     for lg in by_kind["start_stop"]:
         res.start_stop.append(start_stop_breakaway(lg))

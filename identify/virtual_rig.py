@@ -32,6 +32,16 @@ What the thesis does not state, and what is chosen here (also written into the m
   (2-32 % of rated), from rest with z = 0, 1.5 s (3 periods) at 1 ms.
 - Step torque (load fixed): 5 % and 10 % of rated (and -10 %) applied at 5 ms, 0.1 s logged at
   the thesis's servo period 125 us (the stiction response's time constant is ~10 ms).
+- Realizations (off by default; the coverage study of ``benchmarks/coverage_nls.py`` turns
+  them on): ``random_offset`` gives each log its own encoder reading offset, drawn from the
+  seeded generator: a sub-count phase uniform in [0, 1) count on every log (where the plant's
+  start position lies on the encoder grid, which changes every rounding pattern), plus a
+  random integer offset up to half a revolution on the free link's logs (whose absolute
+  position nothing uses; on the fixed rig the drive zeroes the position at the spring's rest,
+  which K_C theta needs). ``process_noise`` (fraction of rated torque, RMS) adds a
+  disturbance to the torque the plant receives, not to the logged one: a sum of 24 sinusoids
+  with random frequencies uniform in 0.5-100 Hz and random phases (smooth, so CVODES needs no
+  restarts), scaled to that RMS; the loops react to it, the log does not show it.
 - Square-wave torque under the PD law of Eq. 4.37 with Table 4.7's gains is not simulated
   here; the kind is accepted by the manifest for the verification of a later issue.
 """
@@ -93,6 +103,10 @@ class RigSettings:
     step_dt: float = 125e-6  # [s] sample period of the step logs
     speeds_rpm: tuple[float, ...] = STRIBECK_SPEEDS_RPM
     amplitudes_pct: tuple[float, ...] = SINE_AMPLITUDES
+    #: Random encoder offset per log (see the module docstring); off for the bundled data.
+    random_offset: bool = False
+    #: Disturbance on the applied torque, RMS as a fraction of rated torque (0: none).
+    process_noise: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -169,22 +183,40 @@ def _closed_loop(kind: str, settings: RigSettings, rig: RigParams) -> ca.Functio
     f = rig_lugre_function()
     pr = ca.SX.sym("p_rig", 2)
     pf = ca.SX.sym("p_fric", f.size1_in(3))
+    # the last input is the disturbance on the applied torque: the plant gets torque + d, the
+    # controller and the log see the torque
     if kind == "constant_speed":
         x = ca.SX.sym("x", 4)  # theta, omega, z, integral of the velocity error
-        r = ca.SX.sym("r")
+        r = ca.SX.sym("r", 2)  # omega_ref, d
         kv, ki = settings.kv, settings.kv * 100.0
-        e = r - x[1]
+        e = r[0] - x[1]
         torque = kv * e + ki * x[3]
-        xd = f(x[:3], torque, pr, pf)[0]
+        xd = f(x[:3], torque + r[1], pr, pf)[0]
         return ca.Function("cl", [x, r, pr, pf], [ca.vertcat(xd, e), torque])
     if kind == "position_square_accel":
         x = ca.SX.sym("x", 3)
-        r = ca.SX.sym("r", 2)  # theta_ref, omega_ref
+        r = ca.SX.sym("r", 3)  # theta_ref, omega_ref, d
         torque = settings.kp * (r[0] - x[0]) + settings.kd * (r[1] - x[1])
-        return ca.Function("cl", [x, r, pr, pf], [f(x, torque, pr, pf)[0], torque])
+        return ca.Function("cl", [x, r, pr, pf], [f(x, torque + r[2], pr, pf)[0], torque])
     x = ca.SX.sym("x", 3)
-    r = ca.SX.sym("r")  # open-loop torque
-    return ca.Function("cl", [x, r, pr, pf], [f(x, r, pr, pf)[0], r])
+    r = ca.SX.sym("r", 2)  # open-loop torque, d
+    return ca.Function("cl", [x, r, pr, pf], [f(x, r[0] + r[1], pr, pf)[0], r[0]])
+
+
+def _disturbance(settings: RigSettings, rated: float, rng: np.random.Generator) -> Callable:
+    """Process noise on the applied torque: 24 random sinusoids of total RMS process_noise."""
+    if settings.process_noise <= 0:
+        return lambda t: 0.0
+    n = 24
+    freq = rng.uniform(0.5, 100.0, n)
+    phase = rng.uniform(0.0, 2 * math.pi, n)
+    amp = settings.process_noise * rated * math.sqrt(2.0 / n)  # RMS of the sum = target
+
+    def dist(t):
+        terms = zip(freq, phase, strict=True)
+        return amp * sum(ca.sin(2 * math.pi * fk * t + pk) for fk, pk in terms)
+
+    return dist
 
 
 def _reference(exp: Experiment, rated: float) -> tuple[Callable, list[float]]:
@@ -237,7 +269,12 @@ def simulate_experiment(
         counts_per_rev=rig.counts_per_rev,
     )
     cl = _closed_loop(exp.kind, settings, the_rig)
-    ref, breaks = _reference(exp, rig.rated_torque)
+    ref0, breaks = _reference(exp, rig.rated_torque)
+    dist = _disturbance(settings, rig.rated_torque, rng)
+
+    def ref(t):
+        return ca.vertcat(ref0(t), dist(t))
+
     n = int(round((exp.t_end - exp.t_log) / exp.dt))
     t_log = exp.t_log + exp.dt * np.arange(n)
     t_grid = t_log if exp.t_log == 0 else np.concatenate([[0.0], t_log])
@@ -261,11 +298,17 @@ def simulate_experiment(
     torque = np.array(tq_fun.map(n)(xs.T, t_log)).ravel()
     rated = rig.rated_torque
     q = 2 * math.pi / rig.counts_per_rev
+    offset = 0.0  # encoder reading offset [counts]
+    if settings.random_offset:
+        offset = float(rng.uniform(0.0, 1.0))
+        if exp.rig == "free":
+            half = int(rig.counts_per_rev) // 2
+            offset += float(rng.integers(-half, half))
     if settings.ideal_sensor:
-        counts = xs[:, 0] / q
+        counts = xs[:, 0] / q + offset
         pct = torque / rated * 100
     else:
-        counts = np.round(xs[:, 0] / q).astype(np.int64)
+        counts = np.round(xs[:, 0] / q + offset).astype(np.int64)
         meas = torque + settings.torque_noise * rated * rng.standard_normal(n)
         pct = np.round(meas / rated * 100 / (settings.torque_quantum * 100)) * (
             settings.torque_quantum * 100
