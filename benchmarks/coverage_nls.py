@@ -72,14 +72,10 @@ def _sets():
     yield (
         "sensor-4096",
         ps.replace(rig=enc),
-        # sine amplitudes below 10 % move the motor by less than one count at 4,096
-        # counts/rev; the log reader refuses such a log as a constant signal
-        dataclasses.replace(
-            base,
-            torque_noise=noise,
-            step_dt=1e-3,
-            amplitudes_pct=tuple(a for a in base.amplitudes_pct if a >= 10),
-        ),
+        # the 2-8 % sines and the torque steps move the motor by about one count at 4,096
+        # counts/rev: the procedure skips them with a warning, the NLS fits what the reader
+        # accepts (a log constant in position is skipped by the reader)
+        dataclasses.replace(base, torque_noise=noise, step_dt=1e-3),
     )
 
 
@@ -225,15 +221,8 @@ def main() -> int:
             )
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory() as tmp:
-            # at 4,096 counts the torque steps move the motor by about one count and the
-            # procedure refuses them (below two counts): that set fits without steps, with
-            # sigma_1 started from [fit] start
-            kinds = KINDS[:2] if name == "sensor-4096" else KINDS
-            out = write_rig_dataset(ps, Path(tmp) / name, settings, only=kinds)
+            out = write_rig_dataset(ps, Path(tmp) / name, settings, only=KINDS)
             man = load_manifest(out / "manifest.toml")
-            if name == "sensor-4096":
-                fit = dataclasses.replace(man.fit, start={"sigma1": 0.05})
-                man = dataclasses.replace(man, fit=fit)
             run = run_nls(man, run_procedure(man), [])
         res = run.result
         f = res.fit
