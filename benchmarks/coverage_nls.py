@@ -3,8 +3,10 @@
     python benchmarks/coverage_nls.py --coverage [-n 20] [--quick] [--jobs 2]
     python benchmarks/coverage_nls.py --extra-sets [--quick]
 
-``--coverage``: ``n`` seeded realizations of the bundled axis-B experiment set (the kinds the
-bundled manifest fits: constant-speed runs, sine and step torques), each with its own torque
+``--coverage``: ``n`` seeded realizations of the bundled axis-B experiment set without its two
+position-control runs (constant-speed runs, sine and step torques, as the extra sets and the
+check rows; the procedure's T_C, T_S, sigma_2, v_s then come from its constant-speed map,
+not from the break-away reading), each with its own torque
 measurement noise, its own encoder offset per log (random sub-count phase; random integer
 offset on the free link) and process noise on the applied torque (0.1 % of rated, RMS; see
 :mod:`servoforge.identify.virtual_rig`), identified by the procedure and the NLS
