@@ -52,7 +52,10 @@ CHILD = textwrap.dedent(
         from servoforge.cli import build_parser, main
         build_parser()  # every command module imported: imports are not the run's cost
         t0, c0 = time.perf_counter(), time.process_time()
-        code = main(["identify", sys.argv[2], "--out", sys.argv[3], "--quiet", *sys.argv[4:]])
+        # the procedure: this times reading, validation and its windows (one log cannot start
+        # the NLS fit, which needs every experiment kind)
+        code = main(["identify", sys.argv[2], "--method", "procedure", "--out", sys.argv[3],
+                     "--quiet", *sys.argv[4:]])  # fmt: skip
         assert code == 0, code
     out = {
         "wall": time.perf_counter() - t0,
