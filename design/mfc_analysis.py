@@ -89,18 +89,7 @@ def closed_loop_matrix(plant_ps: ParameterSet, ctrl: DiscreteController) -> np.n
     d = ctrl.design
     A, B, _, _ = linearize(plant_ps, d.pose)
     Ad, Bd = _zoh(A, B, ctrl.Ts)
-    th0 = controller_rest_angles(ctrl)
-    s0 = np.array(ctrl.init(th0)).ravel()
-    s = ca.SX.sym("s", ctrl.n_state)
-    th = ca.SX.sym("th", 2)
-    s1, _, diag = ctrl.step(s, list(d.pose), th)
-    T = diag[-2:]  # the unsaturated command (the loop is analysed inside the limits)
-    jac = ca.Function(
-        "mfc_lin",
-        [s, th],
-        [ca.jacobian(s1, s), ca.jacobian(s1, th), ca.jacobian(T, s), ca.jacobian(T, th)],
-    )
-    Fs, Fth, Gs, Gth = (np.array(v) for v in jac(s0, th0))
+    Fs, Fth, Gs, Gth = _controller_lin(ctrl)
     C = np.zeros((2, 8))
     C[0, 0] = C[1, 4] = 1.0
     n = ctrl.n_state

@@ -953,15 +953,12 @@ class NLSResult:
         return self.fits[self.chosen]
 
 
-def _lugre_from(fit: NLSFit, law: str) -> LuGreParams:
+def stribeck_fields(fit: NLSFit) -> dict[str, Any]:
+    """The Stribeck-curve fields of a solved fit (shared by the LuGre and classical models):
+    T_C, T_S (at least T_C), sigma_2, v_s, the offset (one rig's, or the common one) and the
+    negative-direction values where they were fitted."""
     v = fit.values
-    kw: dict[str, Any] = dict(
-        Tc=v["Tc"], Ts=max(v["Ts"], v["Tc"]), sigma2=v["sigma2"], vs=v["vs"], sigma1=v["sigma1"]
-    )
-    if law == "z":
-        kw.update(k1=v["k1"], k2=v["k2"], k3=v["k3"])
-    else:
-        kw.update(sigma0=v["sigma0"])
+    kw: dict[str, Any] = dict(Tc=v["Tc"], Ts=max(v["Ts"], v["Tc"]), sigma2=v["sigma2"], vs=v["vs"])
     off = [v[k] for k in v if k.startswith("offset@") and k in fit.names]
     kw["offset"] = float(off[0]) if len(off) == 1 else float(v.get("offset", 0.0))
     if any(n.endswith("_neg") for n in fit.names):
@@ -971,6 +968,16 @@ def _lugre_from(fit: NLSFit, law: str) -> LuGreParams:
             sigma2_neg=v["sigma2_neg"],
             vs_neg=v["vs_neg"],
         )
+    return kw
+
+
+def _lugre_from(fit: NLSFit, law: str) -> LuGreParams:
+    v = fit.values
+    kw = stribeck_fields(fit) | {"sigma1": v["sigma1"]}
+    if law == "z":
+        kw.update(k1=v["k1"], k2=v["k2"], k3=v["k3"])
+    else:
+        kw.update(sigma0=v["sigma0"])
     return LuGreParams(**kw)
 
 

@@ -209,18 +209,9 @@ def classical_start(proc, manifest: Manifest) -> LuGreParams:
 
 def classical_params(fit) -> StribeckParams:
     """The Eq. 4.3 parameter set (``[classical]`` section) of a solved classical fit."""
-    v = fit.values
-    kw = dict(Tc=v["Tc"], Ts=max(v["Ts"], v["Tc"]), sigma2=v["sigma2"], vs=v["vs"])
-    off = [v[k] for k in v if k.startswith("offset@") and k in fit.names]
-    kw["offset"] = float(off[0]) if len(off) == 1 else float(v.get("offset", 0.0))
-    if any(n.endswith("_neg") for n in fit.names):
-        kw.update(
-            Tc_neg=v["Tc_neg"],
-            Ts_neg=max(v["Ts_neg"], v["Tc_neg"]),
-            sigma2_neg=v["sigma2_neg"],
-            vs_neg=v["vs_neg"],
-        )
-    return StribeckParams(**kw)
+    from .nls import stribeck_fields  # nls imports this module: resolve at call time
+
+    return StribeckParams(**stribeck_fields(fit))
 
 
 def fit_classical(
