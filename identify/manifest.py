@@ -866,19 +866,24 @@ class FitSpec:
     declared: tuple[str, ...] = ()  # keys given in the manifest (for messages)
 
 
+def _known_names(ctx: _Ctx, value: Any, fieldname: str, known, what: str) -> tuple[str, ...]:
+    """A list of names from the manifest, each one of ``known`` (else a located error)."""
+    names = _as_list(ctx, value, fieldname)
+    for n in names:
+        if n not in known:
+            raise ctx.err(
+                f"{what} '{n}'",
+                where=n,
+                field=fieldname,
+                hint=f"known: {', '.join(known) or 'none'}",
+            )
+    return tuple(names)
+
+
 def _rig_list(ctx: _Ctx, value: Any, fieldname: str, rigs: Mapping[str, RigConfig]):
     if isinstance(value, bool):
         return tuple(rigs) if value else ()
-    names = _as_list(ctx, value, fieldname)
-    for n in names:
-        if n not in rigs:
-            raise ctx.err(
-                f"no rig configuration named '{n}'",
-                where=n,
-                field=fieldname,
-                hint=f"known: {', '.join(rigs) or 'none'}",
-            )
-    return tuple(names)
+    return _known_names(ctx, value, fieldname, rigs, "no rig configuration named")
 
 
 def parse_fit_table(ctx: _Ctx, table: Any, rigs: Mapping[str, RigConfig]) -> FitSpec:
@@ -904,16 +909,7 @@ def parse_fit_table(ctx: _Ctx, table: Any, rigs: Mapping[str, RigConfig]) -> Fit
     kw["sigma0"] = s0
 
     def names(value, fieldname):
-        lst = _as_list(ctx, value, fieldname)
-        for n in lst:
-            if n not in FIT_FRICTION:
-                raise ctx.err(
-                    f"unknown friction parameter '{n}'",
-                    where=n,
-                    field=fieldname,
-                    hint=f"known: {', '.join(FIT_FRICTION)}",
-                )
-        return tuple(lst)
+        return _known_names(ctx, value, fieldname, FIT_FRICTION, "unknown friction parameter")
 
     if "free" in table:
         kw["free"] = names(table["free"], "fit.free")

@@ -116,6 +116,18 @@ K3_COUNTS = 5.0
 _Z = 1.959963984540054  # 97.5 % normal quantile (used when level = 0.95)
 
 
+def require_inertia(lg: Log, spec: FitSpec, what: str) -> None:
+    """Refuse a log whose rig has no inertia when ``[fit]`` does not fit it either."""
+    rig = lg.entry.rig
+    if rig.J_m is None and rig.name not in spec.inertia:
+        raise InputError(
+            f"the {what} of a {lg.entry.kind} log needs the rig's inertia",
+            path=lg.path,
+            field=f"rig.{rig.name}.J_m",
+            hint="give J_m in the manifest, or fit it: [fit] inertia = true",
+        )
+
+
 def _quantile(level: float) -> float:
     from scipy.stats import norm
 
@@ -172,13 +184,7 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
         kind, rig = lg.entry.kind, lg.entry.rig
         if kind in ("square_torque_pd", "start_stop"):
             continue
-        if rig.J_m is None and rig.name not in spec.inertia:
-            raise InputError(
-                f"the NLS fit of a {kind} log needs the rig's inertia",
-                path=lg.path,
-                field=f"rig.{rig.name}.J_m",
-                hint="give J_m in the manifest, or fit it: [fit] inertia = true",
-            )
+        require_inertia(lg, spec, "NLS fit")
         t = np.asarray(lg.t, dtype=float)
         tq = np.asarray(lg["torque"], dtype=float)
         dtmax = float(np.max(np.diff(t)))

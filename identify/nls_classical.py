@@ -106,7 +106,7 @@ def prepare_classical(logs: list[Log], spec: FitSpec) -> list:
     InputError
         A log on a fixed-load rig without the position, or a rig without J_m not fitted.
     """
-    from .nls import LogProblem, _central
+    from .nls import LogProblem, _central, require_inertia
 
     v_eps = smoothing_velocity(logs)
     out = []
@@ -114,13 +114,7 @@ def prepare_classical(logs: list[Log], spec: FitSpec) -> list:
         kind, rig = lg.entry.kind, lg.entry.rig
         if kind in _SKIP:
             continue
-        if rig.J_m is None and rig.name not in spec.inertia:
-            raise InputError(
-                f"the classical NLS fit of a {kind} log needs the rig's inertia",
-                path=lg.path,
-                field=f"rig.{rig.name}.J_m",
-                hint="give J_m in the manifest, or fit it: [fit] inertia = true",
-            )
+        require_inertia(lg, spec, "classical NLS fit")
         t = np.asarray(lg.t, dtype=float)
         tq = np.asarray(lg["torque"], dtype=float)
         if "position" in lg.signals:
