@@ -815,6 +815,7 @@ _FIT_KEYS = {
     "horizon",
     "block",
     "burn_in",
+    "preroll",
     "level",
     "bic_threshold",
     "max_iterations",
@@ -842,8 +843,10 @@ class FitSpec:
     ``horizon``, default 0.01 s; 0: simulated whole; open-loop torque logs start at rest and
     are always simulated whole), ``block`` [s] (blocks of
     the sandwich covariance), ``burn_in`` [s] (torque-residual samples dropped while the
-    bristle state forgets its start), ``level`` (of the intervals, 0.95), ``bic_threshold``
-    (BIC decrease that selects sigma0(z), 10), ``max_iterations``.
+    bristle state forgets its start), ``preroll`` [s] (the bristle state of a torque-residual
+    log is first integrated this long along the log's first velocity, 0.25 s), ``level``
+    (of the intervals, 0.95), ``bic_threshold`` (BIC decrease that selects sigma0(z), 10),
+    ``max_iterations``.
     """
 
     model: str = "lugre"
@@ -859,6 +862,7 @@ class FitSpec:
     horizon: float = 0.01
     block: float = 0.1
     burn_in: float = 0.02
+    preroll: float = 0.25
     level: float = 0.95
     bic_threshold: float = 10.0
     max_iterations: int = 50
@@ -955,7 +959,7 @@ def parse_fit_table(ctx: _Ctx, table: Any, rigs: Mapping[str, RigConfig]) -> Fit
     for key in ("max_substep", "block", "level", "bic_threshold"):
         if key in table:
             kw[key] = _number(ctx, table[key], f"fit.{key}", positive=True)
-    for key in ("horizon", "burn_in"):
+    for key in ("horizon", "burn_in", "preroll"):
         if key in table:
             kw[key] = _number(ctx, table[key], f"fit.{key}", nonneg=True)
     if not 0 < kw.get("level", 0.95) < 1:

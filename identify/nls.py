@@ -113,6 +113,9 @@ CLOSED_LOOP_KINDS = ("position_square_accel", "closed_loop_run")
 _IX = {n: i for i, n in enumerate(FRICTION_P)}
 #: k3 below this many counts of the finest position log is flagged undetermined.
 K3_COUNTS = 5.0
+#: Blocks of the sandwich covariance span at least this many integrated autocorrelation
+#: times of their log's residual (and at least ``[fit] block`` seconds).
+BLOCK_TAUS = 10.0
 _Z = 1.959963984540054  # 97.5 % normal quantile (used when level = 0.95)
 
 
@@ -241,18 +244,43 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
         keep = ti - ti[0] >= spec.burn_in
         if keep.sum() < 5:
             keep[:] = True
+        T = tq[1:-1]
+        dts = np.diff(ti)
+        n_pre = _preroll_samples(ti, spec.preroll)
+        if n_pre:
+            # pre-roll: the bristle state is integrated along the log's first velocity for
+            # spec.preroll seconds before the first sample, so that z starts near its steady
+            # state (from z = 0, the transient lasts ~ g(v) / (sigma_0 |v|): 20 ms at 5 rpm
+            # on axis B, 10x the torque noise). The pre-roll samples are not residuals.
+            v0 = float(np.mean(v[: min(5, v.size)]))
+            th_i = np.concatenate([np.full(n_pre, th_i[0]), th_i])
+            v = np.concatenate([np.full(n_pre, v0), v])
+            a = np.concatenate([np.zeros(n_pre), a])
+            T = np.concatenate([np.full(n_pre, T[0]), T])
+            dts = np.concatenate([np.full(n_pre, dts[0]), dts])
+            keep = np.concatenate([np.zeros(n_pre, dtype=bool), keep])
         data = {
             "theta": th_i,
             "v": v,
             "a": a,
-            "T": tq[1:-1],
-            "dt": np.diff(ti)[None, :],
+            "T": T,
+            "dt": dts[None, :],
             "keep": keep,
+            "preroll": n_pre,
         }
         out.append(
-            LogProblem(lg, rig, "torque", ti[keep], data, m, "foh", "N m", res_t / math.sqrt(12))
+            LogProblem(
+                lg, rig, "torque", ti[keep[n_pre:]], data, m, "foh", "N m", res_t / math.sqrt(12)
+            )
         )
     return out
+
+
+def _preroll_samples(ti: np.ndarray, preroll: float) -> int:
+    """Number of pre-roll samples (at the log's first sample period) covering ``preroll`` s."""
+    if preroll <= 0 or ti.size < 2:
+        return 0
+    return int(math.ceil(preroll / float(ti[1] - ti[0]) - 1e-9))
 
 
 def _loop_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: float) -> LogProblem:
@@ -802,7 +830,11 @@ def _statistics(b, probs, pars, values, law, spec, sol, r, J, raw, w, preds, ite
     off = 0
     for pb, n in zip(probs, sizes, strict=True):
         tt = pb.t - pb.t[0]
-        bid = np.floor(tt / spec.block + 1e-9).astype(int)
+        # a block spans BLOCK_TAUS correlation times of the log's residual (a slow
+        # output-error residual gets long blocks), and at least spec.block seconds
+        dt = float(np.median(np.diff(pb.t))) if n > 1 else spec.block
+        span = max(spec.block, BLOCK_TAUS * _iat(r[off : off + n]) * dt)
+        bid = np.floor(tt / span + 1e-9).astype(int)
         for k in np.unique(bid):
             blocks.append(off + np.flatnonzero(bid == k))
         off += n

@@ -8,6 +8,7 @@ import math
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from servoforge.cli import main
@@ -262,3 +263,28 @@ def test_ideal_sensor_every_parameter_within_1pct(tmp_path):
     for name in ("Tc", "Ts", "sigma2", "vs", "k1", "k2", "k3", "sigma1"):
         tv = getattr(ps.friction, name)
         assert abs(f.estimate[name] / tv - 1) < 0.01, (name, f.estimate[name], tv)
+
+
+@pytest.mark.parametrize("speed", ["5", "n5", "10"])
+def test_preroll_removes_the_bristle_start_transient(tmp_path, speed):
+    """From z = 0 the bristle state of a 5 rpm run settles over ~g(v) / (sigma_0 |v|) = 20 ms:
+    the torque residual at the truth starts ~10x the torque noise (0.2 % of rated = 1.9e-4
+    N m) above zero. With the default pre-roll the first 25 kept samples average within 3
+    standard errors of their mean (3 x 1.9e-4 / 5 = 1.2e-4 N m); without it they do not."""
+    from servoforge.identify.nls import log_residual, prepare_logs
+    from servoforge.models.friction import friction_vector
+
+    man = load_manifest(
+        _dataset(tmp_path, logs=_log([f"stribeck/{speed}rpm.csv"], "constant_speed", "free"))
+    )
+    truth = load_parameter_file(EX / "truth.toml")
+    pv = np.concatenate([[truth.rig.J_m, 0.0], friction_vector(truth.friction)])
+    lg = read_log(man.logs[0])
+    heads = {}
+    for pre in (0.0, man.fit.preroll):
+        spec = dataclasses.replace(man.fit, preroll=pre)
+        (pb,) = prepare_logs([lg], spec)
+        _, r, _ = log_residual(pb, pv, jac=False)
+        heads[pre] = abs(float(np.mean(r[:25])))
+    assert heads[man.fit.preroll] < 1.2e-4
+    assert heads[0.0] > 5e-4
