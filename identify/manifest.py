@@ -820,6 +820,7 @@ _FIT_KEYS = {
     "bic_threshold",
     "max_iterations",
     "closed_loop",
+    "sine_input",
 }
 
 
@@ -846,7 +847,9 @@ class FitSpec:
     bristle state forgets its start), ``preroll`` [s] (the bristle state of a torque-residual
     log is first integrated this long along the log's first velocity, 0.25 s), ``level``
     (of the intervals, 0.95), ``bic_threshold`` (BIC decrease that selects sigma0(z), 10),
-    ``max_iterations``.
+    ``max_iterations``. ``sine_input``: what drives the simulation of sine_torque logs,
+    ``"fitted"`` (default: the least-squares sine at the log's frequency through the logged
+    torque) or ``"logged"`` (the logged samples).
     """
 
     model: str = "lugre"
@@ -867,6 +870,7 @@ class FitSpec:
     bic_threshold: float = 10.0
     max_iterations: int = 50
     closed_loop: str = "torque"
+    sine_input: str = "fitted"
     declared: tuple[str, ...] = ()  # keys given in the manifest (for messages)
 
 
@@ -973,6 +977,15 @@ def parse_fit_table(ctx: _Ctx, table: Any, rigs: Mapping[str, RigConfig]) -> Fit
                 hint="the residual of closed-loop logs on a fixed-load rig",
             )
         kw["closed_loop"] = table["closed_loop"]
+    if "sine_input" in table:
+        if table["sine_input"] not in ("fitted", "logged"):
+            raise ctx.err(
+                'sine_input is "fitted" or "logged"',
+                where="sine_input",
+                field="fit.sine_input",
+                hint="the torque that drives the simulation of sine_torque logs",
+            )
+        kw["sine_input"] = table["sine_input"]
     if "max_iterations" in table:
         v = table["max_iterations"]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:

@@ -24,7 +24,14 @@ Residuals, and why they cannot drift
   J_m a + K_C theta + T_fr(z, v) - T_logged. Nothing integrates position, so nothing can drift;
   an output-error simulation of a free link is not usable: below v_s the Stribeck slope makes
   the open-loop axis unstable (about 600 1/s for axis B) and the logged loop is not part of
-  the model. The first ``burn_in`` seconds are dropped while z forgets its start.
+  the model. The bristle state is first integrated for ``preroll`` seconds (0.25 s) along
+  the log's first velocity, so that it starts near its steady state (from z = 0 a 5 rpm run
+  of axis B needs ~20 ms, 10x the torque noise at its start), and the first ``burn_in``
+  seconds are dropped while z forgets what is left of its start.
+- A sine_torque log is driven by the least-squares sine (and offset) at its frequency
+  through the logged torque (``[fit] sine_input = "fitted"``), not by the logged samples,
+  whose noise would be an input error integrated by the sliding rig; the RMS of what the sine
+  leaves of the logged torque is reported per log.
 
 - Closed-loop logs (closed_loop_run, position_square_accel) on a rig whose manifest declares
   its loop (``[rig.NAME.loop]``, a PD loop on the logged ``position_ref``) give a **position
@@ -34,11 +41,14 @@ Residuals, and why they cannot drift
   torque residual's acceleration noise biases J low: errors in variables).
 
 Weights: the residual of log i is divided by s_i, its own noise level. Rule: s_i is the RMS of
-the log's residual at the start point; after a first solve s_i is reset to the RMS at that
-solution (floored at the larger of the quantum / sqrt(12) of the residual's signal and 1e-4
-of that signal's RMS over the log, so that a log fitted to round-off cannot
-outweigh the others) and the problem solved
-again (two-pass feasible weighted least squares). The same weights are used by both sigma_0
+the log's residual at the start point; after a first (loose) solve s_i is reset to the RMS at
+that solution (floored at the larger of the quantum / sqrt(12) of the residual's signal and
+1e-4 of that signal's RMS over the log, so that a log fitted to round-off cannot outweigh the
+others) and the problem solved again; then s_i is reset at each solution and the problem
+re-solved until no weight changes by more than 25 % (at most 4 times: iteratively reweighted
+least squares). Stopping after the first reset kept a sliding sine, tens of counts off at
+the procedure's start, at a weight ~1000x below its fitted residual's (4,096-count set: k1
+-19 %, sigma_1 -32 %; iterated: +0.2 %, -0.6 %). The same weights are used by both sigma_0
 laws, so their costs compare.
 
 Solver: projected Levenberg-Marquardt (damped Gauss-Newton, :func:`gauss_newton`) on the exact
@@ -50,8 +60,10 @@ T_S - T_C >= 0 on an internal variable; k3 > 0, positivity and user bounds are b
 
 Uncertainty: the residuals of quantized, filtered logs are correlated (an input-noise
 residual in position is a filtered random walk), so the covariance is the **sandwich
-(cluster-robust) estimator** over blocks of ``block`` seconds within each log (default 0.1 s,
-several correlation times): Cov = H^-1 (sum_b g_b g_b^T) H^-1 B/(B - p) with H = J^T J and
+(cluster-robust) estimator** over blocks within each log, each block ``BLOCK_TAUS`` (10)
+integrated autocorrelation times of its log's residual long and at least ``block`` seconds
+(default 0.1 s; a sliding sine's output error is correlated over 0.1-0.2 s, so its blocks
+are ~1-2 s, the whole log): Cov = H^-1 (sum_b g_b g_b^T) H^-1 B/(B - p) with H = J^T J and
 g_b = J_b^T r_b. 95 % intervals are estimate +- 1.96 SE. A parameter at an active bound is
 named and gets no interval. A parameter is **undetermined** when its relative SE exceeds
 0.5 or when it loads (|v| > 0.5) on a right singular vector of the column-normalized Jacobian
@@ -106,6 +118,10 @@ TORQUE_KINDS = ("constant_speed", "closed_loop_run", "position_square_accel")
 #: Iteration cap of the first (weight-setting) pass: its solution only sets the weights and
 #: starts the second pass.
 PASS1_CAP = 6
+#: Weight updates after the second pass, at most (iteratively reweighted least squares) ...
+MAX_REWEIGHTS = 4
+#: ... until no log's weight changes by more than this factor.
+REWEIGHT_TOL = 1.25
 #: Iteration cap of each law's first solve in a selection (the kept law then converges).
 ALTERNATIVE_CAP = 8
 #: Kinds run under a loop: restarted from the measured position every ``[fit] horizon``.
@@ -212,10 +228,12 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
                 anchor[0] = first
                 anchor[1] = th[:-1]
                 anchor[2] = vfull[:-1]
+            u, input_rms = _model_input(lg, t, tq, spec)
             data = {
                 "theta0": np.array([th[0] - th[0]]),  # positions relative to the first sample
                 "theta_ref": th[0],
-                "u": np.vstack([tq[:-1], tq[1:]]),
+                "u": np.vstack([u[:-1], u[1:]]),
+                "input_rms": input_rms,
                 "dt": np.diff(t)[None, :],
                 "anchor": anchor - np.array([[0.0], [th[0]], [0.0]]),
                 "y": th[1:] - th[0],
@@ -274,6 +292,30 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
             )
         )
     return out
+
+
+def _model_input(lg: Log, t: np.ndarray, tq: np.ndarray, spec: FitSpec):
+    """Torque input of an output-error log and the RMS of (logged - input) (None: logged).
+
+    A sine_torque log is an open-loop excitation of one known frequency: with ``[fit]
+    sine_input = "fitted"`` (default) the model is driven by the least-squares sine (and
+    offset) through the logged torque at that frequency, not by the logged samples. The
+    logged torque's noise and rounding would otherwise enter the simulation as an input error
+    (errors in variables): while the rig slides, the Stribeck dip integrates it into a
+    random walk of the simulated position that biases the fit and is ~100 samples
+    correlated. The RMS of what the sine leaves of the log is reported per log: it is
+    the torque noise when the drive tracks the sine; more says the excitation was not one.
+    """
+    if lg.entry.kind != "sine_torque" or spec.sine_input != "fitted":
+        return tq, None
+    from .procedure import sine_coefficients, sine_frequency
+
+    f = sine_frequency(lg)
+    tt = t - t[0]
+    a, b, c = sine_coefficients(tt, tq, f)
+    w = 2 * math.pi * f
+    u = a * np.sin(w * tt) + b * np.cos(w * tt) + c
+    return u, float(np.sqrt(np.mean((tq - u) ** 2)))
 
 
 def _preroll_samples(ti: np.ndarray, preroll: float) -> int:
@@ -794,6 +836,18 @@ def fit_lugre(
     else:
         w = np.asarray(weights, dtype=float)
     sol = solve(w, f"sigma0 {law}", cap=max_iterations)
+    # iterate the weights to a fixed point (iteratively reweighted least squares): the first
+    # pass's residuals are those of an unconverged start, where a sliding sine can be
+    # tens of counts off and would keep a weight that its fitted residual no longer has
+    reweights = 0
+    while weights is None and sol.status >= 0 and reweights < MAX_REWEIGHTS:
+        w_new = 1.0 / np.maximum(rms_per_log(raw_at(sol.x)), floors)
+        if np.max(np.abs(np.log(w_new / w))) < math.log(REWEIGHT_TOL):
+            break
+        reweights += 1
+        w = w_new
+        y0_cur[0] = sol.x
+        sol = solve(w, f"sigma0 {law}, reweighted {reweights}", cap=max_iterations)
     seconds = time.perf_counter() - t0
     r, J, raw, preds = b.evaluate(sol.x, w)
     return _statistics(
@@ -911,6 +965,8 @@ def _statistics(b, probs, pars, values, law, spec, sol, r, J, raw, w, preds, ite
         resid.append(rr)
         key = str(pb.log.path.name)
         rms[key] = {"kind": pb.kind, "rms": float(np.sqrt(np.mean(rr**2))), "unit": pb.unit}
+        if pb.data.get("input_rms") is not None:
+            rms[key]["fitted_sine_input_rms"] = pb.data["input_rms"]
         rk = rms_kind.setdefault(pb.kind, {"sum": 0.0, "n": 0, "unit": pb.unit})
         rk["sum"] += float(rr @ rr)
         rk["n"] += n

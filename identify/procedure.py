@@ -359,12 +359,13 @@ class HysteresisResult:
 _BIG = 1 << 20
 
 
-def _sine_amplitude(t, tq, f):
+def sine_coefficients(t: np.ndarray, tq: np.ndarray, f: float) -> tuple[float, float, float]:
+    """Least-squares (a, b, c) of tq ~ a sin(2 pi f t) + b cos(2 pi f t) + c."""
     w = 2 * math.pi * f
     if len(t) <= _BIG:
         A = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
         c, *_ = np.linalg.lstsq(A, tq, rcond=None)
-        return float(math.hypot(c[0], c[1]))
+        return float(c[0]), float(c[1]), float(c[2])
     # A long log: the 3x3 normal equations, block by block (sin, cos and 1 are nearly
     # orthogonal over the many periods of such a log, so they are well conditioned).
     G, h = np.zeros((3, 3)), np.zeros(3)
@@ -374,7 +375,17 @@ def _sine_amplitude(t, tq, f):
         G += A.T @ A
         h += A.T @ tq[s : s + _BIG]
     c = np.linalg.solve(G, h)
-    return float(math.hypot(c[0], c[1]))
+    return float(c[0]), float(c[1]), float(c[2])
+
+
+def _sine_amplitude(t, tq, f):
+    a, b, _ = sine_coefficients(t, tq, f)
+    return float(math.hypot(a, b))
+
+
+def sine_frequency(log: Log) -> float:
+    """The sine-torque log's frequency: declared in the manifest, else the FFT peak."""
+    return log.entry.frequency or _estimate_frequency(log.t, log["torque"], log.dt)
 
 
 def _estimate_frequency(t, tq, dt: float | None = None):
@@ -400,7 +411,7 @@ def sigma0_hysteresis(
     milliradians), or if T0 >= ``Ts`` when ``Ts`` is given.
     """
     t, th, tq = log.t, log["position"], log["torque"]
-    f = log.entry.frequency or _estimate_frequency(t, tq, log.dt)
+    f = sine_frequency(log)
     T0 = _sine_amplitude(t - t[0], tq, f)
     # The extremes of the last full loop: the first quarter period is the virgin curve from
     # z = 0, and near T_S the loop creeps from period to period.

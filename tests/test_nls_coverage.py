@@ -167,7 +167,12 @@ def test_coarse_sensor_nls_runs_and_flags_k3(coarse):
     """--method nls on the coarse set: the procedure gives no sigma_1 (its step is skipped),
     the fit starts sigma_1 at the bristle's critical damping and converges, fits the step
     log the procedure skipped, and flags k3 (4 mrad, 2.6 counts at 4,096 counts/rev)
-    undetermined."""
+    undetermined. Every parameter it declares determined is within the issue's bounds
+    (T_C, T_S, sigma_2 3 %; v_s, sigma_1, k1, k2 10 %): the fit's weights are iterated to a
+    fixed point (from the first pass alone the sliding sines kept the weight of a start tens
+    of counts off, and k1 came out -19 %, sigma_1 -32 % on the full set). The 3-SE bound is
+    scored on the full set (benchmarks/coverage_nls.py --extra-sets); on this reduced set
+    (one sliding sine) sigma_1 is -3.4 % at -5.4 SE, so here errors are bounded by 6 SE."""
     proc = run_procedure(coarse)
     run = run_nls(coarse, proc, [])
     assert not run.failed
@@ -175,6 +180,17 @@ def test_coarse_sensor_nls_runs_and_flags_k3(coarse):
     assert any("step_10pct" in n for n in fitted)
     k3_flag = run.result.fit.undetermined.get("k3") if run.result.chosen == "z" else "constant"
     assert k3_flag is not None
+    truth = load_preset("axis-b").friction
+    f = run.result.fit
+    for nm in f.names:
+        if nm in f.undetermined or f.se.get(nm) is None:
+            continue
+        tv = getattr(truth, nm) if run.result.chosen == "z" or nm != "sigma0" else None
+        if tv is None:
+            continue
+        tol = 0.03 if nm in ("Tc", "Ts", "sigma2") else 0.10
+        assert abs(f.estimate[nm] / tv - 1) <= tol, (nm, f.estimate[nm], tv)
+        assert abs(f.estimate[nm] - tv) <= 6 * f.se[nm], (nm, (f.estimate[nm] - tv) / f.se[nm])
     assert run.start.sigma1 == pytest.approx(
         2 * math.sqrt((proc.sigma0_fit.k1 + proc.sigma0_fit.k2) * 1.66e-6), rel=1e-9
     )  # the rule of nls_start, to round-off

@@ -158,6 +158,8 @@ def test_solver_failure_exit_1_no_params(tmp_path, capsys):
         ("\n[fit]\nsmoothing = 1\n", "fit.smoothing"),
         ('\n[fit]\nsigma0 = "quadratic"\n', "fit.sigma0"),
         ("\n[fit]\nbounds = { Tc = [0.1, 0.01] }\n", "fit.bounds.Tc"),
+        ('\n[fit]\nsine_input = "smoothed"\n', "fit.sine_input"),
+        ("\n[fit]\npreroll = -0.1\n", "fit.preroll"),
     ],
 )
 def test_bad_fit_table_refused(tmp_path, fit, field):
