@@ -51,6 +51,7 @@ __all__ = [
     "classical_start",
     "fit_classical",
     "classical_params",
+    "procedure_classical",
 ]
 
 #: Friction parameters of Eq. 4.3 (per direction: the ``_neg`` ones too).
@@ -98,8 +99,11 @@ def static_log_function(n: int) -> ca.Function:
 _FUN: dict[int, ca.Function] = {}
 
 
-def prepare_classical(logs: list[Log], spec: FitSpec) -> list:
+def prepare_classical(logs: list[Log], spec: FitSpec, *, v_eps: float | None = None) -> list:
     """Torque-residual problems (``residual = "static"``) of every usable log.
+
+    ``v_eps``: the sgn(v) smoothing velocity; default :func:`smoothing_velocity` of ``logs``
+    (a held-out log is evaluated with the fit's own v_eps, the model that was identified).
 
     Raises
     ------
@@ -108,7 +112,8 @@ def prepare_classical(logs: list[Log], spec: FitSpec) -> list:
     """
     from .nls import LogProblem, _central, require_inertia
 
-    v_eps = smoothing_velocity(logs)
+    if v_eps is None:
+        v_eps = smoothing_velocity(logs)
     out = []
     for lg in logs:
         kind, rig = lg.entry.kind, lg.entry.rig
@@ -199,6 +204,19 @@ def classical_start(proc, manifest: Manifest) -> LuGreParams:
         sigma0=1.0,
         sigma1=0.0,
     )
+
+
+def procedure_classical(proc) -> StribeckParams | None:
+    """The procedure's Eq. 4.3 estimate: its first constant-speed map's fit, per direction
+    where the map has both (the values the classical fit starts from), else the Stribeck
+    part of its LuGre set; None when the procedure found neither."""
+    if proc.maps:
+        return next(iter(proc.maps.values())).params()
+    fr = proc.params.get("friction") if proc.params is not None else None
+    if fr is None:
+        return None
+    names = StribeckParams.quantity_names()
+    return StribeckParams(**{k: v for k, v in fr.to_mapping().items() if k in names})
 
 
 def classical_params(fit) -> StribeckParams:

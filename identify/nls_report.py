@@ -22,7 +22,7 @@ from ..models.params import LuGreParams
 from ..models.paramset import ParameterSet
 from .logs import Log, read_log
 from .manifest import Manifest
-from .nls import NLSResult, fit_nls
+from .nls import NLSResult, check_manifest_supports, fit_nls
 from .nls_units import unit_system
 from .report import ProcedureResult
 from .validation import SimulatedLog, simulate_log
@@ -165,6 +165,7 @@ def run_nls(
     progress: Callable[[str], None] | None = None,
 ) -> NLSRun:
     """Fit, validate and compare (see the module docstring)."""
+    check_manifest_supports(manifest, proc.logs)  # before a start the logs cannot give
     if manifest.fit.model == "classical":
         from .nls_classical import classical_start
 
@@ -175,16 +176,18 @@ def run_nls(
     run = NLSRun(res, start, truth=proc.truth)
     if validation_logs is None:
         validation_logs = [read_log(e) for e in manifest.logs if e.role == "validation"]
-    proc_fr = proc.params.get("friction") if proc.params is not None else None
-    if res.chosen == "classical" and validation_logs:
-        res.notes.append("validation logs are not simulated with the classical model")
-        validation_logs = []
+    proc_fr = _procedure_set(res, proc)
+    # the classical model's held-out logs by its own residual and smoothing (validation.py)
+    v_eps = res.smoothing["v_eps"] if res.chosen == "classical" else None
     for lg in validation_logs:
         if res.params is None:
             break
         rig = res.rigs.get(lg.entry.rig.name)
-        sim = simulate_log(lg, res.params, rig, spec=manifest.fit)
-        simp = simulate_log(lg, proc_fr, rig, spec=manifest.fit) if proc_fr else None
+        par = res.params
+        if f"offset@{lg.entry.rig.name}" in res.fit.names:  # that rig's own offset
+            par = dataclasses.replace(par, offset=res.fit.estimate[f"offset@{lg.entry.rig.name}"])
+        sim = simulate_log(lg, par, rig, spec=manifest.fit, v_eps=v_eps)
+        simp = simulate_log(lg, proc_fr, rig, spec=manifest.fit, v_eps=v_eps) if proc_fr else None
         run.simulated.append((sim, simp))
         run.validation.append(
             {
@@ -196,6 +199,16 @@ def run_nls(
     if proc.truth is not None and proc.truth.get("friction") is not None:
         run.comparison = _compare(run, proc)
     return run
+
+
+def _procedure_set(r: NLSResult, proc: ProcedureResult):
+    """The procedure's estimate of the fitted model: its LuGre set, or for the classical
+    model its Eq. 4.3 map (side by side with the NLS values)."""
+    if r.chosen == "classical":
+        from .nls_classical import procedure_classical
+
+        return procedure_classical(proc)
+    return proc.params.get("friction") if proc.params is not None else None
 
 
 def _truth_value(truth: LuGreParams, name: str) -> float | None:
@@ -216,7 +229,7 @@ def _truth_value(truth: LuGreParams, name: str) -> float | None:
 def _compare(run: NLSRun, proc: ProcedureResult) -> list[dict[str, Any]]:
     truth = proc.truth.friction
     f = run.result.fit
-    pe = proc.params.get("friction") if proc.params is not None else None
+    pe = _procedure_set(run.result, proc)
     out = []
     for n in f.names:
         tv = _truth_value(truth, n)
@@ -260,7 +273,7 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
             )
         return L
     f = r.fit
-    pe = proc.params.get("friction") if (proc and proc.params is not None) else None
+    pe = _procedure_set(r, proc) if proc is not None else None
     truth = run.truth.friction if (run.truth and run.truth.get("friction")) else None
     label = {"z": "sigma0(z), Eq. 4.33", "constant": "constant sigma0"}.get(
         r.chosen, f"classical Eq. 4.3, sgn(v) ~ tanh(v / {_g((r.smoothing or {}).get('v_eps'))})"

@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .nls_units import unit_system  # noqa: E402
 from .procedure import sigma0_z  # noqa: E402
 from .report import THESIS_K, ProcedureResult  # noqa: E402
 from .stribeck import stribeck_magnitude  # noqa: E402
@@ -203,33 +204,46 @@ def write_plots(res: ProcedureResult, out: str | Path) -> list[Path]:
 
 
 # -- the NLS method's figures ----------------------------------------------------------------
+def _model_label(run) -> str:
+    """Name of the fitted friction model, for titles and legends."""
+    if run.result.chosen == "classical":
+        return "classical Eq. 4.3"
+    return {"z": "LuGre, sigma0(z)", "constant": "LuGre, constant sigma0"}[run.result.chosen]
+
+
 def _nls_kinds(run, out: Path) -> list[Path]:
     """Measured vs fitted, and the residual, for the first log of each kind."""
     paths = []
     f = run.result.fit
     seen = set()
+    model = _model_label(run)
     for pb, pred, res in zip(run.result.problems, f.predictions, f.residuals, strict=True):
         if pb.kind in seen:
             continue
         seen.add(pb.kind)
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
         t = pb.t - pb.t[0]
+        meas = (pred - res) * 1e3
+        mu = f"m{pb.unit}"  # plotted in milli-units: mrad, mN m (linear axes: mm, mN)
         if pb.residual == "position":
-            meas = (pred - res) * 1e3
             a1.plot(t, meas, ".", ms=2, color="0.4", label="measured")
-            a1.plot(t, pred * 1e3, "-", color="C0", lw=1, label="NLS model (simulated)")
-            a1.set_ylabel("position from start [mrad]")
-            a2.plot(t, res * 1e3, "-", color="C3", lw=0.7)
-            a2.set_ylabel("model - measured [mrad]")
+            a1.plot(t, pred * 1e3, "-", color="C0", lw=1, label=f"NLS model ({model}), simulated")
+            a1.set_ylabel(f"position from start [{mu}]")
         else:
-            meas = (pred - res) * 1e3
+            static = pb.residual == "static"
+            friction = "T_fr(v), sgn(v) ~ tanh(v/v_eps)" if static else "T_fr(z, v)"
             a1.plot(t, meas, ".", ms=2, color="0.4", label="measured torque")
-            a1.plot(t, pred * 1e3, "-", color="C0", lw=1, label="J a + K_C theta + T_fr (model)")
-            a1.set_ylabel("torque [mN m]")
-            a2.plot(t, res * 1e3, "-", color="C3", lw=0.7)
-            a2.set_ylabel("model - measured [mN m]")
-        a1.set_title(f"NLS fit, {pb.kind}: {pb.name} ({pb.residual} residual)")
+            a1.plot(
+                t, pred * 1e3, "-", color="C0", lw=1, label=f"model: J a + K_C theta + {friction}"
+            )
+            a1.set_ylabel(f"{'force' if pb.unit == 'N' else 'torque'} [{mu}]")
+        a2.set_ylabel(f"model - measured [{mu}]")
+        rms = float(np.sqrt(np.mean(res**2)))
+        a2.plot(t, res * 1e3, "-", color="C3", lw=0.7, label=f"RMS {rms * 1e3:.3g} {mu}")
+        kind = "position" if pb.residual == "position" else "torque along the measured motion"
+        a1.set_title(f"NLS fit ({model}), {pb.kind}: {pb.name}\n(residual: {kind})", fontsize=10)
         a1.legend(fontsize=8)
+        a2.legend(fontsize=8, loc="upper right")
         a1.grid(alpha=0.3)
         a2.grid(alpha=0.3)
         a2.set_xlabel("time [s]")
@@ -238,34 +252,51 @@ def _nls_kinds(run, out: Path) -> list[Path]:
 
 
 def _nls_stribeck(run, res: ProcedureResult, out: Path) -> list[Path]:
+    """The fitted Stribeck curve (per direction, with the offset) over the map points."""
     p = run.result.params
     if p is None or not res.maps:
         return []
+    linear = unit_system(run.result.problems) == "linear"
+    # rotary: rpm and mN m as the procedure's map (Fig. 4.19); linear: mm/s and N
+    vs_, ts_ = (1e3, 1.0) if linear else (30 / math.pi, 1e3)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     vmax = 1.0
     for label, fit in res.maps.items():
-        for d, col, name in ((fit.pos, "C0", "v > 0"), (fit.neg, "C3", "v < 0")):
+        for d, col, mk, name in ((fit.pos, "C0", "o", "v > 0"), (fit.neg, "C3", "s", "v < 0")):
             if d is None:
                 continue
             vmax = max(vmax, float(d.speeds.max()))
             ax.plot(
-                d.speeds * 30 / math.pi,
-                d.torques * 1e3,
-                "o",
+                d.speeds * vs_,
+                d.torques * ts_,
+                mk,
                 color=col,
-                ms=4,
+                mfc="none" if name == "v < 0" else col,
+                ms=5,
                 label=f"map points '{label}' {name}",
             )
     s = np.geomspace(vmax * 1e-3, vmax * 1.05, 400)
-    for sgn, col, name in ((1, "C0", "v > 0"), (-1, "C3", "v < 0")):
+    model = _model_label(run)
+    for sgn, col, ls, name in ((1, "C0", "-", "v > 0"), (-1, "C3", "--", "v < 0")):
         tc, ts = p.Tc if sgn > 0 else p.negative("Tc"), p.Ts if sgn > 0 else p.negative("Ts")
         s2, vs = (p.sigma2, p.vs) if sgn > 0 else (p.negative("sigma2"), p.negative("vs"))
-        y = stribeck_magnitude(s, tc, ts - tc, vs, s2)
-        ax.plot(s * 30 / math.pi, y * 1e3, "-", color=col, lw=1.2, label=f"NLS Eq. 4.3, {name}")
+        # |T_fr| at constant speed: the offset adds in one direction, subtracts in the other
+        y = stribeck_magnitude(s, tc, ts - tc, vs, s2) + sgn * p.offset
+        ax.plot(s * vs_, y * ts_, ls, color=col, lw=1.2, label=f"NLS Eq. 4.3, {name}")
+    v_eps = (run.result.smoothing or {}).get("v_eps")
+    if v_eps:
+        ax.axvline(v_eps * vs_, color="k", ls=":", lw=1, label="v_eps of sgn(v) ~ tanh(v/v_eps)")
     ax.set_xscale("log")
-    ax.set_xlabel("|velocity| [rpm, motor side]")
-    ax.set_ylabel("|friction torque| [mN m]")
-    ax.set_title("Stribeck curve of the NLS fit over the constant-speed map points")
+    if linear:
+        ax.set_xlabel("|velocity| [mm/s]")
+        ax.set_ylabel("|friction force| [N]")
+    else:
+        ax.set_xlabel("|velocity| [rpm, motor side]")
+        ax.set_ylabel("|friction torque| [mN m]")
+    ax.set_title(
+        f"Stribeck curve of the NLS fit ({model})\nover the constant-speed map points",
+        fontsize=10,
+    )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     return [_save(fig, out / "nls_stribeck.png")]
@@ -304,22 +335,29 @@ def _nls_validation(run, out: Path) -> list[Path]:
     paths = []
     for sim, simp in run.simulated:
         fig, ax = plt.subplots(figsize=(8, 4))
-        sc = 1e3
-        unit = "mrad" if sim.signal == "position" else "mN m"
+        sc, unit = 1e3, f"m{sim.unit}"  # milli-units: mrad, mN m (linear axes: mm, mN)
         ax.plot(sim.t, sim.measured * sc, ".", ms=2, color="0.4", label="measured")
-        ax.plot(sim.t, sim.simulated * sc, "-", color="C0", lw=1, label=f"NLS (RMS {sim.rms:.3g})")
+        ax.plot(
+            sim.t,
+            sim.simulated * sc,
+            "-",
+            color="C0",
+            lw=1.6,
+            label=f"NLS (RMS {sim.rms * sc:.3g} {unit})",
+        )
         if simp is not None:
             ax.plot(
                 simp.t,
                 simp.simulated * sc,
-                "-",
+                "--",
                 color="C1",
                 lw=1,
-                label=f"procedure (RMS {simp.rms:.3g})",
+                label=f"procedure (RMS {simp.rms * sc:.3g} {unit})",
             )
         ax.set_xlabel("time [s]")
-        ax.set_ylabel(f"{sim.signal} [{unit}]")
-        ax.set_title(f"validation (held out): {sim.name}")
+        ax.set_ylabel(f"{'force' if sim.unit == 'N' else sim.signal} [{unit}]")
+        how = "model torque along the measured motion" if sim.signal == "torque" else "simulated"
+        ax.set_title(f"validation (held out), {_model_label(run)}, {how}: {sim.name}", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         paths.append(_save(fig, out / f"validation_{Path(sim.name).stem}.png"))
@@ -327,7 +365,12 @@ def _nls_validation(run, out: Path) -> list[Path]:
 
 
 def write_nls_plots(run, res: ProcedureResult, out: str | Path) -> list[Path]:
-    """Write the NLS figures (fits per kind, Stribeck, sigma0(z) band, validation logs)."""
+    """Write the NLS figures (fits per kind, Stribeck, sigma0(z) band, validation logs).
+
+    For the classical model (``--model classical``) the same figures without the sigma0(z)
+    band (the model has no bristles); its fits and validation logs compare the torque along
+    the measured motion, the classical fit's residual.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     return [

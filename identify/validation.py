@@ -12,7 +12,18 @@ so a validation residual and a fit residual mean the same thing:
 - a log on a free rig gives the model torque J_m a + T_fr(z, v) along the measured motion,
   compared with the logged torque [N m].
 
-Interface (stable): ``simulate_log(log, friction, rig=None, *, spec=None) -> SimulatedLog``.
+A classical set (Eq. 4.3, :class:`~servoforge.models.params.StribeckParams`, what
+``identify --model classical`` identifies) is evaluated the way the classical fit is
+(:mod:`servoforge.identify.nls_classical`): on every rig, the model torque
+J_m a + K_C theta + T_fr(v) along the measured motion, T_fr with sgn(v) smoothed as
+tanh(v / v_eps), compared with the logged torque [N m]. ``v_eps`` is the fit's (given by the
+caller; default the log's own velocity resolution, the classical fit's rule). The classical
+model has no state, so nothing is integrated; an output-error simulation would cross its
+stiction switch with the smoothing's slope 1/v_eps and compare it in position, a residual
+the classical fit never minimized.
+
+Interface (stable): ``simulate_log(log, friction, rig=None, *, spec=None, v_eps=None) ->
+SimulatedLog``.
 """
 
 from __future__ import annotations
@@ -28,6 +39,8 @@ from ..models.params import LuGreParams, RigParams, StribeckParams
 from .logs import Log
 from .manifest import FitSpec
 from .nls import log_residual, prepare_logs
+from .nls_classical import classical_residual, prepare_classical
+from .nls_units import apply_unit_labels
 
 __all__ = ["SimulatedLog", "simulate_log"]
 
@@ -82,6 +95,7 @@ def simulate_log(
     rig: RigParams | None = None,
     *,
     spec: FitSpec | None = None,
+    v_eps: float | None = None,
 ) -> SimulatedLog:
     """Simulate ``log`` with ``friction`` on ``rig`` (default: the log's rig from its manifest).
 
@@ -90,11 +104,16 @@ def simulate_log(
     log
         A log read by :func:`servoforge.identify.logs.read_log`.
     friction
-        LuGre parameters (:class:`~servoforge.models.params.LuGreParams`).
+        LuGre parameters (:class:`~servoforge.models.params.LuGreParams`), or classical Eq.
+        4.3 parameters (:class:`~servoforge.models.params.StribeckParams`: the torque along
+        the measured motion, see the module docstring).
     rig
         Rig parameters (J_m and K_C are used); default: the manifest's rig of the log.
     spec
         The manifest's ``[fit]`` settings (sub-step, horizon, burn-in); default settings if None.
+    v_eps
+        Classical model only: the sgn(v) smoothing velocity of the fit [rad/s or m/s];
+        default the log's own velocity resolution. Ignored for LuGre parameters.
 
     Returns
     -------
@@ -106,15 +125,21 @@ def simulate_log(
     InputError
         A log kind that is not simulated (square_torque_pd, start_stop), or a rig without J_m.
     """
-    if not isinstance(friction, LuGreParams):
+    if not isinstance(friction, StribeckParams):
         raise InputError(
-            "simulate_log needs LuGre parameters ([friction] section)",
+            f"simulate_log needs LuGre or classical friction parameters, not "
+            f"{type(friction).__name__}",
             path=log.path,
             field="friction",
-            hint="identify with --model lugre (the classical model is not simulated here)",
+            hint="give a [friction] (LuGre) or [classical] (Eq. 4.3) section",
         )
     spec = spec or FitSpec()
-    probs = prepare_logs([log], spec)
+    classical = not isinstance(friction, LuGreParams)
+    if classical:
+        probs = prepare_classical([log], spec, v_eps=v_eps)
+    else:
+        probs = prepare_logs([log], spec)
+    apply_unit_labels(probs)  # a linear rig's log: N and m
     if not probs:
         raise InputError(
             f"a {log.entry.kind} log is not simulated",
@@ -129,8 +154,15 @@ def simulate_log(
     if J is None:
         raise InputError("the rig has no J_m", path=log.path, field=f"rig.{pb.rig.name}.J_m")
     pv = np.concatenate([[J, K], friction_vector(friction)])
-    pred, raw, _ = log_residual(pb, pv, jac=False)
-    if pb.residual == "position":
+    if classical:
+        pred, raw, _ = classical_residual(pb, pv, jac=False)
+    else:
+        pred, raw, _ = log_residual(pb, pv, jac=False)
+    if pb.residual == "static":  # classical: model torque along the measured motion
+        measured = pb.data["T"]
+        simulated = pred
+        signal = "torque"
+    elif pb.residual == "position":
         measured = pb.data["y"] + pb.data["theta_ref"]
         simulated = pred + pb.data["theta_ref"]
         signal = "position"

@@ -141,7 +141,7 @@ def _compute(args, manifest, tmp: Path, progress):
         progress("plots")
         if args.method != "nls":
             write_plots(res, tmp / "plots")
-        if nls is not None and not failed and nls.result.chosen != "classical":
+        if nls is not None and not failed:
             from ..identify.plots import write_nls_plots
 
             write_nls_plots(nls, res, tmp / "plots")
