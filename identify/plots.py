@@ -211,6 +211,13 @@ def _model_label(run) -> str:
     return {"z": "LuGre, sigma0(z)", "constant": "LuGre, constant sigma0"}[run.result.chosen]
 
 
+def _display(unit: str, x: np.ndarray) -> tuple[float, str]:
+    """(factor, unit label) that shows ``x`` [SI ``unit``] readably: milli-units (mrad,
+    mN m) below 1, SI above (a linear axis's forces of tens of N)."""
+    big = x.size and float(np.max(np.abs(x))) >= 1.0
+    return (1.0, unit) if big else (1e3, f"m{unit}")
+
+
 def _nls_kinds(run, out: Path) -> list[Path]:
     """Measured vs fitted, and the residual, for the first log of each kind."""
     paths = []
@@ -223,24 +230,26 @@ def _nls_kinds(run, out: Path) -> list[Path]:
         seen.add(pb.kind)
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
         t = pb.t - pb.t[0]
-        meas = (pred - res) * 1e3
-        mu = f"m{pb.unit}"  # plotted in milli-units: mrad, mN m (linear axes: mm, mN)
+        sc, mu = _display(pb.unit, pred - res)
+        meas = (pred - res) * sc
+        what = "force" if pb.unit == "N" else "torque"
         if pb.residual == "position":
             a1.plot(t, meas, ".", ms=2, color="0.4", label="measured")
-            a1.plot(t, pred * 1e3, "-", color="C0", lw=1, label=f"NLS model ({model}), simulated")
+            a1.plot(t, pred * sc, "-", color="C0", lw=1, label=f"NLS model ({model}), simulated")
             a1.set_ylabel(f"position from start [{mu}]")
         else:
             static = pb.residual == "static"
             friction = "T_fr(v), sgn(v) ~ tanh(v/v_eps)" if static else "T_fr(z, v)"
-            a1.plot(t, meas, ".", ms=2, color="0.4", label="measured torque")
+            a1.plot(t, meas, ".", ms=2, color="0.4", label=f"measured {what}")
             a1.plot(
-                t, pred * 1e3, "-", color="C0", lw=1, label=f"model: J a + K_C theta + {friction}"
+                t, pred * sc, "-", color="C0", lw=1, label=f"model: J a + K_C theta + {friction}"
             )
-            a1.set_ylabel(f"{'force' if pb.unit == 'N' else 'torque'} [{mu}]")
-        a2.set_ylabel(f"model - measured [{mu}]")
+            a1.set_ylabel(f"{what} [{mu}]")
+        sr, mr = _display(pb.unit, res)  # the residual on its own scale
+        a2.set_ylabel(f"model - measured [{mr}]")
         rms = float(np.sqrt(np.mean(res**2)))
-        a2.plot(t, res * 1e3, "-", color="C3", lw=0.7, label=f"RMS {rms * 1e3:.3g} {mu}")
-        kind = "position" if pb.residual == "position" else "torque along the measured motion"
+        a2.plot(t, res * sr, "-", color="C3", lw=0.7, label=f"RMS {rms * sr:.3g} {mr}")
+        kind = "position" if pb.residual == "position" else f"{what} along the measured motion"
         a1.set_title(f"NLS fit ({model}), {pb.kind}: {pb.name}\n(residual: {kind})", fontsize=10)
         a1.legend(fontsize=8)
         a2.legend(fontsize=8, loc="upper right")
@@ -335,7 +344,7 @@ def _nls_validation(run, out: Path) -> list[Path]:
     paths = []
     for sim, simp in run.simulated:
         fig, ax = plt.subplots(figsize=(8, 4))
-        sc, unit = 1e3, f"m{sim.unit}"  # milli-units: mrad, mN m (linear axes: mm, mN)
+        sc, unit = _display(sim.unit, sim.measured)
         ax.plot(sim.t, sim.measured * sc, ".", ms=2, color="0.4", label="measured")
         ax.plot(
             sim.t,
@@ -355,8 +364,9 @@ def _nls_validation(run, out: Path) -> list[Path]:
                 label=f"procedure (RMS {simp.rms * sc:.3g} {unit})",
             )
         ax.set_xlabel("time [s]")
-        ax.set_ylabel(f"{'force' if sim.unit == 'N' else sim.signal} [{unit}]")
-        how = "model torque along the measured motion" if sim.signal == "torque" else "simulated"
+        what = "force" if sim.unit == "N" else "torque"
+        ax.set_ylabel(f"{what if sim.signal == 'torque' else sim.signal} [{unit}]")
+        how = f"model {what} along the measured motion" if sim.signal == "torque" else "simulated"
         ax.set_title(f"validation (held out), {_model_label(run)}, {how}: {sim.name}", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
