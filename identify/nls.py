@@ -1118,24 +1118,25 @@ def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
 
     The rule is per parameter actually fitted: the free set of each law that will be solved
     (``[fit] sigma0 = "select"``: both; the classical model: Eq. 4.3's) after ``[fit] free``
-    and ``[fit] fixed``, plus the offsets and inertias ``[fit]`` asks for. Each needs a log of a
-    kind that moves it (:data:`SUPPORT_KINDS`): the Stribeck parameters a sliding motion
-    (constant_speed, position_square_accel, closed_loop_run), the bristle parameters (sigma0
-    or k1, k2, k3, and sigma1) a log with presliding dynamics (sine_torque, step_torque,
+    and ``[fit] fixed``, plus the offsets and inertias ``[fit]`` asks for. Each needs a fitted
+    log of a kind that moves it (:data:`SUPPORT_KINDS`): the Stribeck parameters a sliding
+    motion (constant_speed, position_square_accel, closed_loop_run), the bristle parameters
+    (sigma0 or k1, k2, k3, and sigma1) presliding dynamics (sine_torque, step_torque,
     position_square_accel, closed_loop_run), a fitted J_m an accelerated log on its own rig
-    (any kind but constant_speed). A parameter held in ``[fit] fixed`` (or left out of
-    ``[fit] free``) needs nothing: a manifest of constant-speed runs fits the Stribeck curve
-    with the bristle parameters fixed.
+    (any kind but constant_speed), the ``*_neg`` values of ``[fit] per_direction`` a sliding
+    log moving in v < 0 (in at least 5 % of its samples). A parameter held in ``[fit] fixed``
+    (or left out of ``[fit] free``) needs nothing: constant-speed runs alone fit the Stribeck
+    curve with the bristle parameters fixed.
 
     Raises
     ------
     InputError
         No fitted log; every parameter held (``fit.fixed``); or a free parameter without a log
         of a kind it needs, naming the field that makes it free: ``fit.free`` when listed
-        there, ``fit.inertia`` for J_m, ``fit.sigma0`` for a bristle parameter of a selection
-        whose other law is supported (fitting that law alone would do), ``fit.model`` for the
-        other bristle parameters (the LuGre model needs them), ``log`` for the Stribeck
-        parameters (add the logs), as before.
+        there, ``fit.inertia`` for J_m, ``fit.per_direction`` for the ``*_neg`` values,
+        ``fit.sigma0`` for a bristle parameter of a selection whose other law is supported
+        (fitting that law alone would do), ``fit.model`` for the other bristle parameters
+        (the LuGre model needs them), ``log`` for the Stribeck parameters (add the logs).
     """
     spec = manifest.fit
     if not probs:
@@ -1148,6 +1149,7 @@ def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
     rigs = sorted({pb.rig.name for pb in probs})
     kinds_on = {r: {pb.kind for pb in probs if pb.rig.name == r} for r in rigs}
     kinds = set().union(*kinds_on.values())
+    kinds_on["v<0"] = {pb.kind for pb in probs if _moves_negative(pb)}  # for the *_neg values
     if spec.model == "classical":
         laws = ["classical"]
     else:
@@ -1178,6 +1180,8 @@ def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
             groups.setdefault((fld, SUPPORT_KINDS[base]), []).append(n)
         (fld, alts), missing = next(iter(groups.items()))
         on = f" on rig '{missing[0].partition('@')[2]}'" if fld == "fit.inertia" else ""
+        if fld == "fit.per_direction" or missing[0].endswith("_neg"):
+            on = " moving in v < 0"
         # what to hold so that every law of the fit is supported, not only this one
         held = list(dict.fromkeys(m for ms in unsupported.values() for m in ms))
         held = [m for m in held if "@" not in m and SUPPORT_KINDS[m] is alts]
@@ -1189,6 +1193,8 @@ def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
             hint += f', or fit one law: [fit] sigma0 = "{other}"'
         if fld == "fit.inertia":
             hint += ", or give the rig's J_m and drop it from [fit] inertia"
+        if fld == "fit.per_direction":
+            hint += ", or fit one set for both directions: [fit] per_direction = false"
         raise InputError(
             f"{', '.join(missing)} ({_law_label(law)}) "
             f"{'needs' if len(missing) == 1 else 'need'} a fitted log of kind "
@@ -1234,13 +1240,22 @@ def _law_label(law: str) -> str:
     return "LuGre model, " + {"z": "sigma0(z) law", "constant": "constant-sigma0 law"}[law]
 
 
+def _moves_negative(pb: LogProblem) -> bool:
+    """The log moves in v < 0 for at least 5 % of its samples (the negative direction)."""
+    d = pb.data
+    v = np.diff(d["y"]) if pb.residual == "position" else np.asarray(d["v"])
+    return bool(v.size and np.mean(v < 0) >= 0.05)
+
+
 def _supported(name: str, kinds: set[str], kinds_on: dict[str, set[str]]) -> bool:
-    """A free parameter has a fitted log of a kind that determines it (an offset: any log)."""
+    """A free parameter has a fitted log of a kind that determines it (an offset: any log;
+    a J_m: on its rig; a ``*_neg`` value: moving in v < 0)."""
     base, _, rig = name.partition("@")
     alts = SUPPORT_KINDS.get(base)
     if alts is None:
         return True
-    return bool((kinds_on[rig] if base == "J_m" else kinds) & set(alts))
+    have = kinds_on[rig] if base == "J_m" else kinds_on["v<0"] if base.endswith("_neg") else kinds
+    return bool(have & set(alts))
 
 
 def _support_field(spec: FitSpec, base: str, law: str, alone: bool) -> str:
@@ -1252,6 +1267,8 @@ def _support_field(spec: FitSpec, base: str, law: str, alone: bool) -> str:
         return "fit.inertia"
     if base in declared:
         return "fit.free"
+    if base.endswith("_neg"):
+        return "fit.per_direction"
     if SUPPORT_KINDS[base] is _SLIDING:
         return "log"
     return "fit.sigma0" if alone else "fit.model"

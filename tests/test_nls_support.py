@@ -189,3 +189,18 @@ def test_cli_refuses_with_exit_2_and_fits_when_held(tmp_path, capsys):
     rows = {c["parameter"]: c for c in rep["comparison_with_truth"]}
     for name, tol in (("Tc", 0.03), ("Ts", 0.03), ("sigma2", 0.03), ("vs", 0.10)):
         assert abs(rows[name]["nls_relative_error"]) < tol, (name, rows[name])
+
+
+def test_per_direction_values_need_a_log_moving_in_negative_velocity(tmp_path):
+    """``[fit] per_direction``: the v < 0 values need a sliding log that moves in v < 0;
+    positive-speed runs alone are refused naming ``fit.per_direction`` (LuGre and classical),
+    runs in both directions are accepted."""
+    pos_only = _log([f"stribeck/{s}rpm.csv" for s in SPEEDS], "constant_speed", "free")
+    for fit in (f'sigma0 = "z"\nfixed = {{ {BRISTLE_Z} }}\n', 'model = "classical"\n'):
+        with pytest.raises(InputError) as err:
+            _check(_manifest(tmp_path, pos_only, fit + "per_direction = true"))
+        assert err.value.field == "fit.per_direction", str(err.value)
+        assert err.value.message.startswith("Tc_neg, Ts_neg, sigma2_neg, vs_neg (")
+        assert "moving in v < 0" in err.value.message
+        _check(_manifest(tmp_path, CONST, fit + "per_direction = true"))
+        _check(_manifest(tmp_path, pos_only, fit))  # one set for both directions
