@@ -39,7 +39,7 @@ from ..models.params import LuGreParams, RigParams, StribeckParams
 from .logs import Log
 from .manifest import FitSpec
 from .nls import log_residual, prepare_logs
-from .nls_classical import classical_residual, prepare_classical
+from .nls_classical import prepare_classical
 from .nls_units import apply_unit_labels
 
 __all__ = ["SimulatedLog", "simulate_log"]
@@ -154,10 +154,7 @@ def simulate_log(
     if J is None:
         raise InputError("the rig has no J_m", path=log.path, field=f"rig.{pb.rig.name}.J_m")
     pv = np.concatenate([[J, K], friction_vector(friction)])
-    if classical:
-        pred, raw, _ = classical_residual(pb, pv, jac=False)
-    else:
-        pred, raw, _ = log_residual(pb, pv, jac=False)
+    pred, _, _ = log_residual(pb, pv, jac=False)  # dispatches the classical ("static") one
     if pb.residual == "static":  # classical: model torque along the measured motion
         measured = pb.data["T"]
         simulated = pred
