@@ -172,8 +172,9 @@ def test_cli_refuses_with_exit_2_and_fits_when_held(tmp_path, capsys):
     """Through ``servoforge identify --method nls``: constant-speed runs with the bristle
     parameters free exit 2 with the field named and nothing written; with them held at the
     truth the fit runs and recovers the Stribeck curve from these 8 runs (observed: T_C -0.4 %,
-    T_S -0.4 %, sigma_2 +0.9 %, v_s +3.4 %; bounds: the issue's 3 % for T_C, T_S, sigma_2 and
-    10 % for v_s on the bundled set)."""
+    T_S -0.4 %, sigma_2 +0.9 %, v_s +3.4 %; with the torque residual's bristle pre-roll,
+    T_C +0.04 %, T_S +0.01 %, sigma_2 -0.09 %, v_s -0.64 %; bounds: the issue's 3 % for T_C,
+    T_S, sigma_2 and 10 % for v_s on the bundled set)."""
     man = _manifest(tmp_path, CONST)
     rc = main(["identify", str(man), "--out", str(tmp_path / "o"), "--method", "nls", "--quiet"])
     assert rc == 2
