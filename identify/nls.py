@@ -41,12 +41,19 @@ Residuals, and why they cannot drift
   torque residual's acceleration noise biases J low: errors in variables).
 
 Weights: the residual of log i is divided by s_i, its own noise level. Rule: s_i is the RMS of
-the log's residual at the start point; after a first (loose) solve s_i is reset to the RMS at
-that solution (floored at the larger of the quantum / sqrt(12) of the residual's signal and
-1e-4 of that signal's RMS over the log, so that a log fitted to round-off cannot outweigh the
-others) and the problem solved again; then s_i is reset at each solution and the problem
-re-solved until no weight changes by more than 25 % (at most 4 times: iteratively reweighted
-least squares). Stopping after the first reset kept a sliding sine, tens of counts off at
+the log's residual (floored at the larger of the quantum / sqrt(12) of the residual's signal
+and 1e-4 of that signal's RMS over the log, so that a log fitted to round-off cannot outweigh
+the others), times sqrt(tau_i) for a position (output-error) residual, tau_i the integrated
+autocorrelation time of that residual in samples. An output-error residual is a filtered
+random walk of what drives the rig but is not logged (process noise, input rounding): a
+sliding sine's is correlated over ~100-190 samples, so its 1,500 samples carry ~10
+independent ones, and counted as white they outweighed the constant-speed runs on T_C, T_S,
+sigma_2, v_s (coverage study: NLS mean |error| of T_S 0.12 % against the procedure's 0.025 %;
+with sqrt(tau_i) 0.020 % against 0.028 %). The torque residuals along the measured motion
+are near white after the pre-roll (tau ~1-2). s_i is set at the start point, reset after a
+first (loose) solve and the problem solved again; then s_i is reset at each solution and the
+problem re-solved until no weight changes by more than 25 % (at most 4 times: iteratively
+reweighted least squares). Stopping after the first reset kept a sliding sine, tens of counts off at
 the procedure's start, at a weight ~1000x below its fitted residual's (4,096-count set: k1
 -19 %, sigma_1 -32 %; iterated: +0.2 %, -0.6 %). The same weights are used by both sigma_0
 laws, so their costs compare.
@@ -60,12 +67,14 @@ T_S - T_C >= 0 on an internal variable; k3 > 0, positivity and user bounds are b
 
 Uncertainty: the residuals of quantized, filtered logs are correlated (an input-noise
 residual in position is a filtered random walk), so the covariance is the **sandwich
-(cluster-robust) estimator** over blocks within each log, each block ``BLOCK_TAUS`` (10)
+(cluster-robust) estimator** in its jackknife form (:func:`cluster_jackknife`, CR3) over
+blocks within each log, each block ``BLOCK_TAUS`` (10)
 integrated autocorrelation times of its log's residual long and at least ``block`` seconds
 (default 0.1 s; a sliding sine's output error is correlated over 0.1-0.2 s, so its blocks
-are ~1-2 s, the whole log): Cov = H^-1 (sum_b g_b g_b^T) H^-1 B/(B - p) with H = J^T J and
-g_b = J_b^T r_b. 95 % intervals are estimate +- 1.96 SE. A parameter at an active bound is
-named and gets no interval. A parameter is **undetermined** when its relative SE exceeds
+are ~1-2 s, the whole log): Cov = (B - 1)/B sum_b (d_b - mean d)(d_b - mean d)^T with
+d_b = (H - H_b)^-1 g_b, H = J^T J, H_b = J_b^T J_b, g_b = J_b^T r_b. 95 % intervals are
+estimate +- 1.96 SE. A parameter at an active bound is named and gets no interval.
+A parameter is **undetermined** when its relative SE exceeds
 0.5 or when it loads (|v| > 0.5) on a right singular vector of the column-normalized Jacobian
 with singular value below 1e-4 of the largest, and k3 (a deflection scale) when it is below
 5 counts of the finest encoder of the position logs (``K3_COUNTS``): sigma_0(z) would then
@@ -484,7 +493,8 @@ class NLSFit:
                 "iterations": self.iterations,
                 "seconds": self.seconds,
             },
-            "covariance": "sandwich (cluster-robust) over blocks within each log",
+            "covariance": "cluster jackknife (CR3 sandwich) over blocks within each log, "
+            "each >= 10 integrated autocorrelation times of the log's residual",
         }
 
 
@@ -797,6 +807,17 @@ def fit_lugre(
     iters = 0
     cache: dict = {}
 
+    def noise(r_raw):
+        # 1 / s_i per log: the residual's RMS (floored); an output-error (position) residual
+        # counts its correlation too: s_i = RMS_i sqrt(tau_i)
+        s = np.maximum(rms_per_log(r_raw), floors)
+        off = 0
+        for i, n in enumerate(sizes):
+            if probs[i].residual == "position":
+                s[i] *= math.sqrt(_iat(r_raw[off : off + n]))
+            off += n
+        return 1.0 / s
+
     def rj(y, w):
         key = (y.tobytes(), w.tobytes())
         if key not in cache:
@@ -827,12 +848,12 @@ def fit_lugre(
     y0_cur = [y0]
     if weights is None:
         r0 = raw_at(y0)
-        w = 1.0 / np.maximum(rms_per_log(r0), floors)
+        w = noise(r0)
         # pass 1 only sets the weights: a loose tolerance (a cost decrease below 1)
         sol = solve(w, f"sigma0 {law}, pass 1 (weights)", tol=1.0, cap=PASS1_CAP)
         y0_cur[0] = sol.x
         r1 = raw_at(sol.x)
-        w = 1.0 / np.maximum(rms_per_log(r1), floors)
+        w = noise(r1)
     else:
         w = np.asarray(weights, dtype=float)
     sol = solve(w, f"sigma0 {law}", cap=max_iterations)
@@ -841,7 +862,7 @@ def fit_lugre(
     # tens of counts off and would keep a weight that its fitted residual no longer has
     reweights = 0
     while weights is None and sol.status >= 0 and reweights < MAX_REWEIGHTS:
-        w_new = 1.0 / np.maximum(rms_per_log(raw_at(sol.x)), floors)
+        w_new = noise(raw_at(sol.x))
         if np.max(np.abs(np.log(w_new / w))) < math.log(REWEIGHT_TOL):
             break
         reweights += 1
@@ -853,6 +874,26 @@ def fit_lugre(
     return _statistics(
         b, probs, pars, values, law, spec, sol, r, J, raw, w, preds, iters, seconds, sizes
     )
+
+
+def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=None):
+    """Cluster jackknife covariance of a least-squares estimate (CR3 / CV3).
+
+    Leaving block b out moves the Gauss-Newton solution by d_b = (H - H_b)^-1 g_b, with
+    H = J^T J, H_b = J_b^T J_b and g_b = J_b^T r_b (one Newton step from the full solution,
+    where sum_b g_b = 0); Cov = (B - 1) / B sum_b (d_b - mean d)(d_b - mean d)^T. Unlike
+    the plain sandwich H^-1 (sum_b g_b g_b^T) H^-1, it does not shrink when a few blocks
+    dominate a parameter (their residuals at the fit are pulled toward them): with one block
+    per sliding sine and a handful of sliding sines determining T_S, the plain sandwich
+    covered the truth in 9 of 15 realizations, the jackknife in 15.
+    """
+    H = J.T @ J if H is None else H
+    d = np.array(
+        [np.linalg.pinv(H - J[ix].T @ J[ix], rcond=1e-12) @ (J[ix].T @ r[ix]) for ix in blocks]
+    )
+    nb = len(blocks)
+    dc = d - d.mean(axis=0)
+    return (nb - 1) / nb * (dc.T @ dc)
 
 
 def _statistics(b, probs, pars, values, law, spec, sol, r, J, raw, w, preds, iters, seconds, sizes):
@@ -892,16 +933,8 @@ def _statistics(b, probs, pars, values, law, spec, sol, r, J, raw, w, preds, ite
         for k in np.unique(bid):
             blocks.append(off + np.flatnonzero(bid == k))
         off += n
-    nb = len(blocks)
-    meat = np.zeros((free.sum(), free.sum()))
-    for ix in blocks:
-        g = Jf[ix].T @ r[ix]
-        meat += np.outer(g, g)
-    meat *= nb / max(nb - free.sum(), 1)
     try:
-        Hi = np.linalg.pinv(H, rcond=1e-14)
-        cf = Hi @ meat @ Hi
-        cov_y[np.ix_(free, free)] = cf
+        cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
     except np.linalg.LinAlgError:
         pass
     cov_int = cov_y * np.outer(s, s)

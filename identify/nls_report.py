@@ -284,7 +284,8 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
         f"{f.seconds:.1f} s, solver: {f.message}"
     )
     L.append(
-        "  intervals: sandwich covariance over blocks of the logs (correlated residuals), "
+        "  intervals: cluster-jackknife sandwich covariance over blocks of the logs "
+        "(correlated residuals), "
         f"{100 * 0.95:g} % = estimate +- 1.96 SE"
     )
     head = f"  {'parameter':<12}{'procedure':>11}{'NLS':>12}{'SE':>10}  {'95 % interval':<25}"

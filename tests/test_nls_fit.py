@@ -120,7 +120,7 @@ def test_reduced_report_contents(reduced_fit):
     the kinds that determine each parameter, and the correlation matrix."""
     _, out = reduced_fit
     f = json.loads((out / "report.json").read_text())["nls"]["fits"]["z"]
-    assert f["covariance"].startswith("sandwich")
+    assert f["covariance"].startswith("cluster jackknife")
     assert f["solver"]["success"] and f["solver"]["iterations"] >= 1
     assert set(f["residual_rms_by_kind"]) == {"constant_speed", "sine_torque", "step_torque"}
     assert len(f["residual_rms_by_log"]) == 19
