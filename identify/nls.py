@@ -43,20 +43,17 @@ Residuals, and why they cannot drift
 Weights: the residual of log i is divided by s_i, its own noise level. Rule: s_i is the RMS of
 the log's residual (floored at the larger of the quantum / sqrt(12) of the residual's signal
 and 1e-4 of that signal's RMS over the log, so that a log fitted to round-off cannot outweigh
-the others), times sqrt(tau_i) for a position (output-error) residual, tau_i the integrated
-autocorrelation time of that residual in samples. An output-error residual is a filtered
-random walk of what drives the rig but is not logged (process noise, input rounding): a
-sliding sine's is correlated over ~100-190 samples, so its 1,500 samples carry ~10
-independent ones, and counted as white they outweighed the constant-speed runs on T_C, T_S,
-sigma_2, v_s (coverage study: NLS mean |error| of T_S 0.12 % against the procedure's 0.025 %;
-with sqrt(tau_i) 0.020 % against 0.028 %). The torque residuals along the measured motion
-are near white after the pre-roll (tau ~1-2). s_i is set at the start point, reset after a
-first (loose) solve and the problem solved again; then s_i is reset at each solution and the
-problem re-solved until no weight changes by more than 25 % (at most 4 times: iteratively
-reweighted least squares). Stopping after the first reset kept a sliding sine, tens of counts off at
+the others). s_i is set at the start point, reset after a first (loose) solve and the problem
+solved again; then s_i is reset at each solution and the problem re-solved until no weight
+changes by more than 25 % (at most 4 times: iteratively reweighted least squares).
+Stopping after the first reset kept a sliding sine, tens of counts off at
 the procedure's start, at a weight ~1000x below its fitted residual's (4,096-count set: k1
 -19 %, sigma_1 -32 %; iterated: +0.2 %, -0.6 %). The same weights are used by both sigma_0
-laws, so their costs compare.
+laws, so their costs compare. Tried and not used: counting each output-error residual's
+correlation in its weight (s_i sqrt(tau_i)) made the NLS more accurate than the procedure on
+T_C, T_S, sigma_2, v_s in the coverage study, but on the T_S = 2 T_C set it left the bristle
+parameters to the wrong minimum (k1 +23 %, sigma_1 -89 %); an AR(p) whitening (GLS) missed
+by 3-7 SE (slip onsets are heavy-tailed timing errors, not Gaussian AR noise).
 
 Solver: projected Levenberg-Marquardt (damped Gauss-Newton, :func:`gauss_newton`) on the exact
 CasADi Jacobian of the weighted residual with respect to scaled variables (each parameter
@@ -808,15 +805,8 @@ def fit_lugre(
     cache: dict = {}
 
     def noise(r_raw):
-        # 1 / s_i per log: the residual's RMS (floored); an output-error (position) residual
-        # counts its correlation too: s_i = RMS_i sqrt(tau_i)
-        s = np.maximum(rms_per_log(r_raw), floors)
-        off = 0
-        for i, n in enumerate(sizes):
-            if probs[i].residual == "position":
-                s[i] *= math.sqrt(_iat(r_raw[off : off + n]))
-            off += n
-        return 1.0 / s
+        # 1 / s_i per log: the residual's RMS, floored
+        return 1.0 / np.maximum(rms_per_log(r_raw), floors)
 
     def rj(y, w):
         key = (y.tobytes(), w.tobytes())
