@@ -49,11 +49,17 @@ changes by more than 25 % (at most 4 times: iteratively reweighted least squares
 Stopping after the first reset kept a sliding sine, tens of counts off at
 the procedure's start, at a weight ~1000x below its fitted residual's (4,096-count set: k1
 -19 %, sigma_1 -32 %; iterated: +0.2 %, -0.6 %). The same weights are used by both sigma_0
-laws, so their costs compare. Tried and not used: counting each output-error residual's
-correlation in its weight (s_i sqrt(tau_i)) made the NLS more accurate than the procedure on
-T_C, T_S, sigma_2, v_s in the coverage study, but on the T_S = 2 T_C set it left the bristle
-parameters to the wrong minimum (k1 +23 %, sigma_1 -89 %); an AR(p) whitening (GLS) missed
-by 3-7 SE (slip onsets are heavy-tailed timing errors, not Gaussian AR noise).
+laws, so their costs compare. Last, from the converged residuals, the weight of each
+output-error (position) residual also counts its correlation, s_i -> s_i sqrt(tau_i) with
+tau_i its integrated autocorrelation time in samples, and the problem is solved once more.
+A sliding sine's output error is a filtered random walk of what drives the rig unlogged
+(process noise): correlated over ~100-190 samples, its 1,500 samples carry ~10 independent
+ones, and counted as white they outweighed the constant-speed runs on T_C, T_S, sigma_2,
+v_s (coverage study: NLS mean |error| of T_S 0.12-0.15 % against the procedure's 0.025 %).
+Applied from the first pass instead, this weighting locked a log still systematically
+misfitted (long-correlated) at a weight too small to correct it (T_S = 2 T_C set: k1 +23 %,
+sigma_1 -89 %). An AR(p) whitening (GLS) was tried and rejected: errors of 3-7 SE (slip
+onsets are heavy-tailed timing errors, not Gaussian AR noise).
 
 Solver: projected Levenberg-Marquardt (damped Gauss-Newton, :func:`gauss_newton`) on the exact
 CasADi Jacobian of the weighted residual with respect to scaled variables (each parameter
@@ -859,6 +865,19 @@ def fit_lugre(
         w = w_new
         y0_cur[0] = sol.x
         sol = solve(w, f"sigma0 {law}, reweighted {reweights}", cap=max_iterations)
+    if weights is None and sol.status >= 0:
+        # last stage: an output-error residual's correlation counts in its weight, from
+        # the converged fit's residuals (from the start it would lock a log whose misfit is
+        # still systematic, and so long-correlated, at a weight too small to correct it)
+        raw1 = raw_at(sol.x)
+        w = noise(raw1)
+        off = 0
+        for i, n in enumerate(sizes):
+            if probs[i].residual == "position":
+                w[i] /= math.sqrt(_iat(raw1[off : off + n]))
+            off += n
+        y0_cur[0] = sol.x
+        sol = solve(w, f"sigma0 {law}, correlation-weighted", cap=max_iterations)
     seconds = time.perf_counter() - t0
     r, J, raw, preds = b.evaluate(sol.x, w)
     return _statistics(
