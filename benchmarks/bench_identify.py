@@ -1,207 +1,417 @@
-"""Benchmark: the CasADi NLS fit against scipy least_squares over solve_ivp (a script).
+"""Benchmark: the CasADi NLS fit against a scipy baseline fit, both to the end (a script).
 
-    python benchmarks/bench_identify.py [--per-iteration | --scaling]
+    python benchmarks/bench_identify.py                 # both fits, ratio, 1x/2x/4x scaling
+    python benchmarks/bench_identify.py --per-iteration # one residual + Jacobian of each only
+    python benchmarks/bench_identify.py --smoke         # tiny logs, capped baseline (CI)
 
-Same logs (virtual axis B: sine torque at 2, 5, 10, 15 % and a 10 % step, CVODES-simulated,
-rounded and noisy as bundled), same start point (the truth with sigma_1, k1, k2, k3 off by
-+20 %, -15 %, +15 %, +10 %), same free parameters (sigma_1, k1, k2, k3; T_C, T_S, sigma_2,
-v_s held at the truth, which these stiction logs hardly determine), same weights (1 per
-count). Baseline: scipy ``least_squares`` ('trf', 2-point finite differences) over
-``solve_ivp`` ('Radau', rtol 1e-6, atol 1e-9, max_step = the sample period because the input
-is piecewise linear), with the LuGre right-hand side as a numpy twin. Prints wall time, final
-cost and parameter errors of both, the ratio, and the CasADi fit's time at 1x, 2x and 4x the
-log length (more sine periods). ``--per-iteration`` times one residual and Jacobian of
-each method on two logs only (the full baseline fit takes tens of minutes on 2 cores).
+Problem (the same for both methods)
+-----------------------------------
+- Logs: virtual axis B (``servoforge.identify.virtual_rig``, CVODES at rtol 1e-9, rounded to
+  counts and with the bundled torque noise), ``sine_torque`` at 5, 15 and 25 % of rated
+  torque, **one period** (0.5 s at 1 ms) each: 1497 position residuals. This is a smaller
+  set than the bundled one so that the baseline fit finishes (about 10 min of CPU here); it
+  still determines every free parameter (the 25 % sine slides, T_C being 19.7 % of rated, so
+  z spans several k3 and k1 is seen; the 5 and 15 % sines stay in presliding).
+- Free: sigma_1, k1, k2, k3, started at +20 %, -15 %, +15 %, +10 % off the truth; T_C, T_S,
+  sigma_2, v_s held at the truth. Lower bounds 0 (k3: 1e-9), as the NLS has them. Both
+  methods work on the parameters divided by their start values.
+- Residual: simulated minus logged position, from rest at the first sample, with the logged
+  torque as input (first-order hold between samples, as the NLS uses for sine logs), weight 1
+  per encoder count for every log. Cost = 0.5 sum(r^2) [counts^2] for both, evaluated by both
+  models at both estimates.
+
+Methods
+-------
+- CasADi: ``servoforge.identify.nls.fit_lugre`` with these weights (2-stage Radau IIA
+  sub-steps, exact sensitivities, projected Levenberg-Marquardt). Its wall time includes
+  building the CasADi Functions for the logs' lengths (the cache is cleared first).
+- Baseline: scipy ``least_squares(method="trf", jac="2-point")`` over ``solve_ivp(method=
+  "Radau", rtol=1e-6, atol=1e-9)`` on a numpy twin of the rig right-hand side (Eq. 4.13 with
+  LuGre, as :func:`servoforge.models.rig.rig_lugre_function`). Fair speed-ups a competent
+  user would take: the analytic state Jacobian of the twin (``jac=``), and integration
+  **sample by sample** (one ``solve_ivp`` per sample period, started from the previous end
+  state), so that each call sees a smooth, linear input and no step straddles an input kink
+  (faster than one call with ``max_step`` = the period and ``t_eval``, and exact in the
+  input). Stopping: ``ftol = xtol = 1e-6`` (the CasADi fit stops at a predicted decrease of
+  1e-3 counts^2, about 1.4e-6 of this cost; scipy's default 1e-8 would only add iterations
+  at the noise floor of the finite differences), ``max_nfev = 50``; ``diff_step`` default.
+
+The model check prints the largest difference of the two simulated positions at the truth,
+in counts. Times: wall and process CPU time (the machine is shared; ratios in one run
+count). The scaling part times the CasADi fit on the same set with 1, 2 and 4 sine periods
+(its iteration count varies with the data, so the time per iteration is printed too).
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
+from servoforge.identify import nls
 from servoforge.identify.logs import read_log
 from servoforge.identify.manifest import FitSpec, load_manifest
-from servoforge.identify.nls import fit_lugre, prepare_logs
+from servoforge.identify.nls import LogProblem, fit_lugre, log_residual, prepare_logs
 from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
-from servoforge.models.paramset import load_preset
+from servoforge.models.friction import FRICTION_P, friction_vector
+from servoforge.models.params import LuGreParams
+from servoforge.models.paramset import ParameterSet, load_preset
 
 FREE = ("sigma1", "k1", "k2", "k3")
 OFF = {"sigma1": 1.2, "k1": 0.85, "k2": 1.15, "k3": 1.1}
+LOWER = {"sigma1": 0.0, "k1": 0.0, "k2": 0.0, "k3": 1e-9}  # as identify.nls bounds them
+AMPLITUDES = (5.0, 15.0, 25.0)  # % of rated torque
+PERIODS = 1.0  # sine periods per log (2 Hz, 1 ms sampling)
+RTOL, ATOL = 1e-6, 1e-9  # the baseline's solve_ivp tolerances (the issue's)
+#: Sub-step of the "CasADi fine" fit [s]: 16 per 1 ms sample, so that its simulated position
+#: agrees with the baseline's within a tenth of a count also on the sliding 25 % log.
+FINE_SUBSTEP = 62.5e-6
+_IX = {n: i for i, n in enumerate(FRICTION_P)}
 
 
-def _data(periods: float, tmp: Path):
+# -- data ---------------------------------------------------------------------------------------
+def make_problems(
+    tmp: Path,
+    periods: float = PERIODS,
+    amplitudes: Sequence[float] = AMPLITUDES,
+    max_substep: float | None = None,
+) -> tuple[ParameterSet, list[LogProblem]]:
+    """Simulate the sine logs of virtual axis B and prepare them as NLS position problems.
+
+    ``max_substep`` [s]: the NLS discretization's largest Radau sub-step (default: the
+    fit's own default); the baseline does not use it.
+    """
     ps = load_preset("axis-b")
-    st = RigSettings(amplitudes_pct=(2, 5, 10, 15), step_pct=(10.0,), sine_periods=periods)
-    out = write_rig_dataset(ps, tmp / f"p{periods:g}", st, only=("sine_torque", "step_torque"))
-    man = load_manifest(out / "manifest.toml")
-    return ps, [read_log(e) for e in man.logs]
-
-
-def _rhs_numpy(fr, J, K):
-    def f(t, x, tt, tq, p):
-        s1, k1, k2, k3 = p
-        th, w, z = x
-        u = np.interp(t, tt, tq)
-        s0 = k1 + k2 * math.exp(-((z / k3) ** 2))
-        S = fr.Tc + (fr.Ts - fr.Tc) * math.exp(-((w / fr.vs) ** 2))
-        dz = w - abs(w) * s0 * z / S
-        tfr = s0 * z + s1 * dz + fr.sigma2 * w
-        return [w, (u - K * th - tfr) / J, dz]
-
-    return f
-
-
-def _baseline(ps, logs, p0):
-    fr, J, K = ps.friction, ps.rig.J_m, ps.rig.K_C
-    f = _rhs_numpy(fr, J, K)
-    q = 2 * math.pi / ps.rig.counts_per_rev
-
-    def resid(p):
-        out = []
-        for lg in logs:
-            t, tq, th = lg.t, lg["torque"], lg["position"]
-            sol = solve_ivp(
-                f,
-                (t[0], t[-1]),
-                [0.0, 0.0, 0.0],
-                method="Radau",
-                t_eval=t,
-                rtol=1e-6,
-                atol=1e-9,
-                max_step=float(np.median(np.diff(t))),
-                args=(t, tq, p),
-            )
-            out.append((sol.y[0][1:] - (th[1:] - th[0])) / q)
-        return np.concatenate(out)
-
-    t0 = time.perf_counter()
-    sol = least_squares(resid, p0, method="trf", jac="2-point", x_scale=np.abs(p0))
-    return sol.x, 0.5 * float(sol.fun @ sol.fun), time.perf_counter() - t0
-
-
-def _casadi(ps, logs, start):
-    spec = FitSpec(sigma0="z", free=FREE)
-    probs = prepare_logs(logs, spec)
-    rigs = {pb.rig.name: pb.rig for pb in probs}
-    q = 2 * math.pi / ps.rig.counts_per_rev
-    w = np.full(len(probs), 1.0 / q)
-    t0 = time.perf_counter()
-    fit = fit_lugre(probs, start, rigs, spec, "z", weights=w)
-    return fit, time.perf_counter() - t0
-
-
-def _per_iteration(ps, logs, start):
-    """One residual + Jacobian of each method on the same logs (the cost of an iteration)."""
-    from servoforge.identify.nls import _Builder, _internal_value, _pars
-
-    spec = FitSpec(sigma0="z", free=FREE)
-    probs = prepare_logs(logs, spec)
-    from servoforge.identify.nls import _friction_values
-
-    values = _friction_values(start)
+    st = RigSettings(amplitudes_pct=tuple(amplitudes), step_pct=(), sine_periods=periods)
+    out = tmp / f"p{periods:g}"
+    if not (out / "manifest.toml").exists():
+        write_rig_dataset(ps, out, st, only=("sine_torque",))
+    logs = [read_log(e) for e in load_manifest(out / "manifest.toml").logs]
+    probs = prepare_logs(logs, _spec(max_substep))
     for pb in probs:
-        values[f"K_C@{pb.rig.name}"] = pb.rig.K_C
-        values[f"J_m@{pb.rig.name}"] = pb.rig.J_m
-        values[f"offset@{pb.rig.name}"] = 0.0
-    pars = _pars(list(FREE), spec)
-    b = _Builder(probs, pars, values, "z", spec)
-    y = np.array([_internal_value(p.name, values) for p in pars]) / b.scale
-    w = np.ones(len(probs))
-    b.evaluate(y, w)  # build the Functions once
-    t0 = time.perf_counter()
-    b.evaluate(y, w)
-    t_ca = time.perf_counter() - t0
-    fr, J, K = ps.friction, ps.rig.J_m, ps.rig.K_C
-    f = _rhs_numpy(fr, J, K)
-    p0 = np.array([getattr(start, n) for n in FREE])
-    t0 = time.perf_counter()
-    for k in range(len(FREE) + 1):  # 2-point differences: 1 + n_free residuals
-        p = p0.copy()
-        if k:
-            p[k - 1] *= 1 + 1e-6
-        for lg in logs:
-            t, tq = lg.t, lg["torque"]
-            solve_ivp(
-                f,
-                (t[0], t[-1]),
-                [0.0, 0.0, 0.0],
-                method="Radau",
-                t_eval=t,
-                rtol=1e-6,
-                atol=1e-9,
-                max_step=float(np.median(np.diff(t))),
-                args=(t, tq, p),
-            )
-    t_b = time.perf_counter() - t0
+        if pb.residual != "position" or pb.loop is not None or np.any(pb.data["anchor"][0]):
+            raise ValueError(f"{pb.name}: the baseline simulates open-loop logs from rest only")
+    return ps, probs
+
+
+def _spec(max_substep: float | None = None) -> FitSpec:
+    spec = FitSpec(sigma0="z", free=FREE)
+    return spec if max_substep is None else dataclasses.replace(spec, max_substep=max_substep)
+
+
+def start_point(truth: LuGreParams) -> LuGreParams:
+    """The truth with the free parameters off by ``OFF``."""
+    return dataclasses.replace(truth, **{n: getattr(truth, n) * OFF[n] for n in FREE})
+
+
+def quantum(ps: ParameterSet) -> float:
+    """One encoder count [rad]."""
+    return 2 * math.pi / ps.rig.counts_per_rev
+
+
+# -- the baseline: numpy twin of the rig ODE, scipy solve_ivp and least_squares -----------------
+def twin(pr: np.ndarray, pf: np.ndarray):
+    """``(f, jac)`` of x' = f(x, u): Eq. 4.13 with LuGre, a numpy copy of ``rig_lugre``.
+
+    x = [theta, omega, z]; the input is ``u(s) = ua + du s`` on a sample period (``args``).
+    Direction-dependent values are taken for omega >= 0 / < 0 as ``models.friction`` does.
+    """
+    J, K = float(pr[0]), float(pr[1])
+    p = {n: float(pf[i]) for n, i in _IX.items()}
+    k1, k2, k3, s1, off = p["k1"], p["k2"], p["k3"], p["sigma1"], p["offset"]
+    pos = (p["Tc"], p["Ts"], p["vs"], p["sigma2"])
+    neg = (p["Tc_neg"], p["Ts_neg"], p["vs_neg"], p["sigma2_neg"])
+
+    def f(s, x, ua, du):
+        th, w, z = x.tolist()  # Python floats: math.* on them is faster than numpy scalars
+        tc, ts, vs, s2 = pos if w >= 0 else neg
+        s0 = k1 + k2 * math.exp(-((z / k3) ** 2))
+        S = tc + (ts - tc) * math.exp(-((w / vs) ** 2))
+        dz = w - abs(w) * s0 * z / S
+        tfr = s0 * z + s1 * dz + s2 * w + off
+        return [w, (ua + du * s - K * th - tfr) / J, dz]
+
+    def jac(s, x, ua, du):
+        th, w, z = x.tolist()
+        tc, ts, vs, s2 = pos if w >= 0 else neg
+        e = math.exp(-((z / k3) ** 2))
+        s0 = k1 + k2 * e
+        ds0 = -2.0 * k2 * e * z / k3**2
+        g = math.exp(-((w / vs) ** 2))
+        S = tc + (ts - tc) * g
+        dS = -2.0 * (ts - tc) * g * w / vs**2
+        sg = 1.0 if w > 0 else (-1.0 if w < 0 else 0.0)
+        dzw = 1.0 - sg * s0 * z / S + abs(w) * s0 * z * dS / S**2
+        dzz = -abs(w) * (ds0 * z + s0) / S
+        tw = s1 * dzw + s2
+        tz = ds0 * z + s0 + s1 * dzz
+        return np.array([[0.0, 1.0, 0.0], [-K / J, -tw / J, -tz / J], [0.0, dzw, dzz]])
+
+    return f, jac
+
+
+def simulate_twin(pb: LogProblem, pr: np.ndarray, pf: np.ndarray) -> np.ndarray:
+    """Position at the residual samples of ``pb`` by solve_ivp Radau, one call per sample."""
+    f, jac = twin(pr, pf)
+    u, dts = pb.data["u"], pb.data["dt"][0]
+    x = np.array([pb.data["theta0"][0], 0.0, 0.0])
+    out = np.empty(dts.size)
+    for k, h in enumerate(dts):
+        du = 0.0 if pb.hold == "zoh" else (u[1, k] - u[0, k]) / h
+        sol = solve_ivp(
+            f, (0.0, h), x, method="Radau", rtol=RTOL, atol=ATOL, jac=jac, args=(u[0, k], du)
+        )
+        if not sol.success:
+            raise RuntimeError(f"{pb.name}: solve_ivp failed at sample {k + 1}: {sol.message}")
+        x = sol.y[:, -1]
+        out[k] = x[0]
+    return out
+
+
+class Baseline:
+    """Weighted residual (counts) of the free parameters / their start values, by the twin."""
+
+    def __init__(self, probs: list[LogProblem], ps: ParameterSet, start: LuGreParams):
+        self.probs, self.q = probs, quantum(ps)
+        self.pr = np.array([ps.rig.J_m, ps.rig.K_C], dtype=float)
+        self.pf0 = friction_vector(start)
+        self.scale = np.array([self.pf0[_IX[n]] for n in FREE])
+        self.sweeps = 0  # residual evaluations (each simulates every log)
+
+    def pf(self, y: np.ndarray) -> np.ndarray:
+        """Friction vector at scaled free parameters ``y``."""
+        pf = self.pf0.copy()
+        for i, n in enumerate(FREE):
+            pf[_IX[n]] = y[i] * self.scale[i]
+        return pf
+
+    def residual(self, y: np.ndarray) -> np.ndarray:
+        """(simulated - logged position) / count over every log."""
+        self.sweeps += 1
+        pf = self.pf(y)
+        return np.concatenate(
+            [(simulate_twin(pb, self.pr, pf) - pb.data["y"]) / self.q for pb in self.probs]
+        )
+
+
+def casadi_residual(probs: list[LogProblem], ps: ParameterSet, fric: LuGreParams) -> np.ndarray:
+    """(simulated - logged position) / count by the NLS fit's own discretization."""
+    pv = np.concatenate([[ps.rig.J_m, ps.rig.K_C], friction_vector(fric)])
+    return np.concatenate([log_residual(pb, pv, jac=False)[1] for pb in probs]) / quantum(ps)
+
+
+def _cost(r: np.ndarray) -> float:
+    return 0.5 * float(r @ r)
+
+
+# -- the two fits -------------------------------------------------------------------------------
+def fit_casadi(probs: list[LogProblem], ps: ParameterSet, start: LuGreParams):
+    """The CasADi NLS fit, cold (its Function cache cleared): (fit, wall s, CPU s)."""
+    spec = _spec()  # fit_lugre reads the sub-steps from the problems
+    rigs = {pb.rig.name: pb.rig for pb in probs}
+    w = np.full(len(probs), 1.0 / quantum(ps))
+    nls._FUN_CACHE.clear()  # the Functions for these log lengths are part of the fit's time
+    t0, c0 = time.perf_counter(), time.process_time()
+    fit = fit_lugre(probs, start, rigs, spec, "z", weights=w)
+    return fit, time.perf_counter() - t0, time.process_time() - c0
+
+
+def fit_baseline(base: Baseline, max_nfev: int = 50):
+    """scipy least_squares trf, 2-point differences, on the twin: (result, wall s, CPU s)."""
+    y0 = np.ones(len(FREE))
+    lo = np.array([LOWER[n] for n in FREE]) / base.scale
+    t0, c0 = time.perf_counter(), time.process_time()
+    sol = least_squares(
+        base.residual,
+        y0,
+        jac="2-point",
+        method="trf",
+        bounds=(lo, np.inf),
+        ftol=1e-6,
+        xtol=1e-6,
+        max_nfev=max_nfev,
+    )
+    return sol, time.perf_counter() - t0, time.process_time() - c0
+
+
+# -- printing -----------------------------------------------------------------------------------
+def _header(probs: list[LogProblem], amplitudes: Sequence[float], periods: float) -> None:
+    n = sum(pb.t.size for pb in probs)
+    amps = ", ".join(f"{a:g}" for a in amplitudes)
     print(
-        f"one residual + Jacobian ({sum(lg.t.size for lg in logs)} samples): CasADi "
-        f"{t_ca:.3f} s, scipy 2-point over solve_ivp Radau {t_b:.2f} s: {t_b / t_ca:.0f}x"
+        f"logs: virtual axis B, sine_torque {amps} % of rated, {periods:g} period(s) at 1 ms "
+        f"each ({n} position residuals, weight 1 per count)"
+    )
+    print(
+        "free: sigma1, k1, k2, k3 from +20/-15/+15/+10 % off the truth; Tc, Ts, sigma2, vs at "
+        "the truth; cost = 0.5 sum(((theta_model - theta_log) / count)^2)"
     )
 
 
-def main() -> int:
-    import sys
+def model_check(probs: list[LogProblem], ps: ParameterSet, fric: LuGreParams) -> float:
+    """Largest |theta_CasADi - theta_scipy| over the logs at ``fric`` [counts]; prints it."""
+    pr = np.array([ps.rig.J_m, ps.rig.K_C], dtype=float)
+    pf = friction_vector(fric)
+    pv = np.concatenate([pr, pf])
+    q = quantum(ps)
+    worst, sq, n = 0.0, 0.0, 0
+    for pb in probs:
+        d = (log_residual(pb, pv, jac=False)[0] - simulate_twin(pb, pr, pf)) / q
+        worst = max(worst, float(np.max(np.abs(d))))
+        sq += float(d @ d)
+        n += d.size
+    print(
+        f"model check at the truth: CasADi Radau IIA ({probs[0].substeps} sub-steps/sample) vs "
+        f"solve_ivp Radau rtol {RTOL:g}: max |d theta| {worst:.4f} counts, "
+        f"RMS {math.sqrt(sq / n):.4f} counts"
+    )
+    return worst
 
-    if "--scaling" in sys.argv:
-        with tempfile.TemporaryDirectory() as tmp:
-            base = None
-            for k in (1, 2, 4):
-                psk, lk = _data(3.0 * k, Path(tmp))
-                truth = psk.friction
-                st = dataclasses.replace(truth, **{n: getattr(truth, n) * OFF[n] for n in FREE})
-                fit, tk = _casadi(psk, lk, st)
-                base = base or tk
-                n = sum(lg.t.size for lg in lk)
-                print(
-                    f"CasADi fit at {k}x log length ({n} samples): {tk:.2f} s ({tk / base:.2f}x), "
-                    f"{fit.iterations} iterations, {tk / fit.iterations:.3f} s per iteration"
-                )
-        return 0
-    if "--per-iteration" in sys.argv:
-        with tempfile.TemporaryDirectory() as tmp:
-            ps, logs = _data(3.0, Path(tmp))
-            truth = ps.friction
-            start = dataclasses.replace(truth, **{n: getattr(truth, n) * OFF[n] for n in FREE})
-            _per_iteration(ps, logs[:2], start)
-        return 0
+
+def _errors_table(truth: LuGreParams, est: dict[str, dict[str, float]], se) -> None:
+    cols = list(est)
+    print(f"  {'':8s}{'truth':>10s}" + "".join(f"{c:>13s}" for c in cols) + f"{'CasADi SE':>11s}")
+    for n in FREE:
+        tv = getattr(truth, n)
+        cells = "".join(f"{100 * (est[c][n] / tv - 1):+12.3f}%" for c in cols)
+        s = se.get(n)
+        s_txt = f"{100 * s / tv:10.3f}%" if s is not None else "       n/a"
+        print(f"  {n:8s}{tv:10.4g}{cells}{s_txt}")
+
+
+def scaling(tmp: Path, amplitudes: Sequence[float], periods: float, factors=(1, 2, 4)) -> None:
+    """The CasADi fit on the same set with 1x, 2x, 4x the sine periods."""
+    base = None
+    for k in factors:
+        psk, pk = make_problems(tmp, periods * k, amplitudes)
+        fit, wall, cpu = fit_casadi(pk, psk, start_point(psk.friction))
+        n = sum(pb.t.size for pb in pk)
+        per_it = cpu / max(fit.iterations, 1)
+        base = base or (cpu, per_it, n)
+        print(
+            f"CasADi fit at {k}x log length ({n} samples): wall {wall:.2f} s, CPU {cpu:.2f} s "
+            f"({cpu / base[0]:.2f}x), {fit.iterations} iterations, {per_it:.3f} s CPU per "
+            f"iteration ({per_it / base[1]:.2f}x for {n / base[2]:.0f}x the samples)"
+        )
+
+
+def per_iteration(probs: list[LogProblem], ps: ParameterSet, start: LuGreParams) -> None:
+    """One residual + Jacobian of each method (the cost of one iteration), warm."""
+    pv = np.concatenate([[ps.rig.J_m, ps.rig.K_C], friction_vector(start)])
+    for pb in probs:
+        log_residual(pb, pv, jac=True)  # build the Functions
+    c0 = time.process_time()
+    for pb in probs:
+        log_residual(pb, pv, jac=True)
+    t_ca = time.process_time() - c0
+    base = Baseline(probs, ps, start)
+    c0 = time.process_time()
+    y0 = np.ones(len(FREE))
+    r0 = base.residual(y0)
+    for i in range(len(FREE)):  # 2-point differences: 1 + n_free residuals
+        y = y0.copy()
+        y[i] += 1e-6
+        base.residual(y)
+    t_b = time.process_time() - c0
+    print(
+        f"one residual + Jacobian ({r0.size} samples): CasADi {t_ca:.3f} s CPU, scipy 2-point "
+        f"over solve_ivp Radau {t_b:.2f} s CPU: {t_b / t_ca:.0f}x"
+    )
+
+
+def run(
+    tmp: Path,
+    amplitudes: Sequence[float] = AMPLITUDES,
+    periods: float = PERIODS,
+    max_nfev: int = 50,
+    factors: Sequence[int] = (1, 2, 4),
+) -> dict[str, float]:
+    """Both fits, the comparison and the scaling; returns the main numbers."""
+    ps, probs = make_problems(tmp, periods, amplitudes)
+    _, fine = make_problems(tmp, periods, amplitudes, FINE_SUBSTEP)
+    truth = ps.friction
+    start = start_point(truth)
+    _header(probs, amplitudes, periods)
+    fits = {}  # first: nothing cached yet
+    for label, pk in (("CasADi", probs), ("CasADi fine", fine)):
+        fits[label] = fit_casadi(pk, ps, start)
+    worst = {
+        label: model_check(pk, ps, truth)
+        for label, pk in (("CasADi", probs), ("CasADi fine", fine))
+    }
+    base = Baseline(probs, ps, start)
+    sol, wall_b, cpu_b = fit_baseline(base, max_nfev)
+    sweeps = base.sweeps
+    est = {label: {n: f.estimate[n] for n in FREE} for label, (f, _, _) in fits.items()}
+    est["scipy"] = {n: float(sol.x[i] * base.scale[i]) for i, n in enumerate(FREE)}
+    own = {
+        "CasADi": _cost(casadi_residual(probs, ps, dataclasses.replace(truth, **est["CasADi"]))),
+        "CasADi fine": _cost(
+            casadi_residual(fine, ps, dataclasses.replace(truth, **est["CasADi fine"]))
+        ),
+        "scipy": _cost(sol.fun),
+    }
+    ref = {label: _cost(base.residual(_scaled(est[label], base))) for label in fits}
+    ref["scipy"] = own["scipy"]
+    for label, (fit, wall, cpu) in fits.items():
+        m = (probs if label == "CasADi" else fine)[0].substeps
+        print(
+            f"{label} NLS ({m} Radau IIA sub-steps/sample, exact sensitivities, projected LM): "
+            f"wall {wall:.2f} s, CPU {cpu:.2f} s, {fit.iterations} iterations (Jacobians), "
+            f"cost {own[label]:.4f} (own model), {ref[label]:.4f} (scipy model); {fit.message}"
+        )
+    print(
+        f"scipy least_squares trf 2-point over solve_ivp Radau (rtol {RTOL:g}, atol {ATOL:g}): "
+        f"wall {wall_b:.1f} s, CPU {cpu_b:.1f} s, {sol.nfev} iterations (nfev), {sol.njev} "
+        f"Jacobians, {sweeps} residual sweeps, cost {own['scipy']:.4f}; "
+        f"status {sol.status}: {sol.message}"
+    )
+    print("parameter errors vs truth:")
+    _errors_table(truth, est, fits["CasADi"][0].se)
+    err = {k: max(abs(v[n] / getattr(truth, n) - 1) for n in FREE) for k, v in est.items()}
+    for label, (_, wall, cpu) in fits.items():
+        print(
+            f"speed-up scipy/{label}: wall {wall_b / wall:.0f}x, CPU {cpu_b / cpu:.0f}x "
+            f"(target >= 20x); largest |error| {100 * err[label]:.2f} % vs scipy's "
+            f"{100 * err['scipy']:.2f} %; cost under the scipy model {ref[label]:.4f} vs "
+            f"{ref['scipy']:.4f}"
+        )
+    scaling(tmp, amplitudes, periods, factors)
+    return {
+        "model_check_counts": worst["CasADi fine"],
+        "cpu_casadi": fits["CasADi"][2],
+        "cpu_scipy": cpu_b,
+        "cost_casadi": ref["CasADi"],
+        "cost_scipy": ref["scipy"],
+    }
+
+
+def _scaled(est: dict[str, float], base: Baseline) -> np.ndarray:
+    return np.array([est[n] for n in FREE]) / base.scale
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line entry (see the module docstring)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--per-iteration", action="store_true", help="one residual + Jacobian only")
+    ap.add_argument("--smoke", action="store_true", help="tiny logs, baseline capped (CI)")
+    args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        ps, logs = _data(3.0, Path(tmp))
-        truth = ps.friction
-        start = dataclasses.replace(truth, **{n: getattr(truth, n) * OFF[n] for n in FREE})
-        p0 = np.array([getattr(start, n) for n in FREE])
-        fit, t_ca = _casadi(ps, logs, start)
-        print(
-            f"CasADi NLS (Radau IIA + IFT sensitivities, LM): {t_ca:.2f} s, cost {fit.ssr / 2:.6g}"
-        )
-        print(
-            "  errors: "
-            + ", ".join(
-                f"{n} {100 * (fit.estimate[n] / getattr(truth, n) - 1):+.2f} %" for n in FREE
-            )
-        )
-        xb, cb, t_b = _baseline(ps, logs, p0)
-        print(f"scipy least_squares trf 2-point over solve_ivp Radau: {t_b:.2f} s, cost {cb:.6g}")
-        print(
-            "  errors: "
-            + ", ".join(
-                f"{n} {100 * (xb[i] / getattr(truth, n) - 1):+.2f} %" for i, n in enumerate(FREE)
-            )
-        )
-        print(f"speed-up: {t_b / t_ca:.1f}x (target >= 20x)")
-        base = None
-        for k in (1, 2, 4):
-            psk, lk = _data(3.0 * k, Path(tmp))
-            _, tk = _casadi(psk, lk, start)
-            base = base or tk
-            n = sum(lg.t.size for lg in lk)
-            print(f"CasADi fit at {k}x log length ({n} samples): {tk:.2f} s ({tk / base:.2f}x)")
+        if args.per_iteration:
+            ps, probs = make_problems(Path(tmp))
+            per_iteration(probs, ps, start_point(ps.friction))
+        elif args.smoke:
+            run(Path(tmp), amplitudes=(5.0, 25.0), periods=0.1, max_nfev=2, factors=(1, 2))
+        else:
+            run(Path(tmp))
     return 0
 
 
