@@ -7,11 +7,15 @@
 Problem (the same for both methods)
 -----------------------------------
 - Logs: virtual axis B (``servoforge.identify.virtual_rig``, CVODES at rtol 1e-9, rounded to
-  counts and with the bundled torque noise), ``sine_torque`` at 5, 15 and 25 % of rated
-  torque, **one period** (0.5 s at 1 ms) each: 1497 position residuals. This is a smaller
-  set than the bundled one so that the baseline fit finishes (about 10 min of CPU here); it
-  still determines every free parameter (the 25 % sine slides, T_C being 19.7 % of rated, so
-  z spans several k3 and k1 is seen; the 5 and 15 % sines stay in presliding).
+  counts and with the bundled torque noise), ``sine_torque`` at 5, 10, 15 and 20 % of rated
+  torque, **one period** (0.5 s at 1 ms) each: 1996 position residuals. This is a smaller
+  set than the bundled one so that the baseline fit finishes (about 5 min of CPU here). It
+  determines every free parameter (standard errors below 0.5 %): the 20 % sine passes T_C
+  (19.7 % of rated) but not T_S (22.6 %), so z reaches about 2 k3. A log that slides through a
+  reversal (25 % over a whole period) is left out: from this start its cost is 1e5 times the
+  optimum's, trf then needs ~250 residual sweeps (~20 min of CPU; measured with trf on the
+  NLS's own residual as a stand-in), and there the NLS's default 0.25 ms sub-steps differ
+  from the tight solution by up to 7 counts (0.08 count at 62.5 us; see the test).
 - Free: sigma_1, k1, k2, k3, started at +20 %, -15 %, +15 %, +10 % off the truth; T_C, T_S,
   sigma_2, v_s held at the truth. Lower bounds 0 (k3: 1e-9), as the NLS has them. Both
   methods work on the parameters divided by their start values.
@@ -33,8 +37,10 @@ Methods
   state), so that each call sees a smooth, linear input and no step straddles an input kink
   (faster than one call with ``max_step`` = the period and ``t_eval``, and exact in the
   input). Stopping: ``ftol = xtol = 1e-6`` (the CasADi fit stops at a predicted decrease of
-  1e-3 counts^2, about 1.4e-6 of this cost; scipy's default 1e-8 would only add iterations
-  at the noise floor of the finite differences), ``max_nfev = 50``; ``diff_step`` default.
+  1e-3 counts^2, about 1e-5 of this cost; scipy's default 1e-8 asks for far less than a
+  standard error), ``max_nfev = 50``; ``diff_step`` and ``x_scale`` default (on a 5/15/25 %
+  set the 2-point Jacobian at the start was within 0.5 % of the exact one, column by column;
+  ``x_scale="jac"`` wandered off there, to 1e5 times the optimal cost).
 
 The model check prints the largest difference of the two simulated positions at the truth,
 in counts. Times: wall and process CPU time (the machine is shared; ratios in one run
@@ -68,12 +74,9 @@ from servoforge.models.paramset import ParameterSet, load_preset
 FREE = ("sigma1", "k1", "k2", "k3")
 OFF = {"sigma1": 1.2, "k1": 0.85, "k2": 1.15, "k3": 1.1}
 LOWER = {"sigma1": 0.0, "k1": 0.0, "k2": 0.0, "k3": 1e-9}  # as identify.nls bounds them
-AMPLITUDES = (5.0, 15.0, 25.0)  # % of rated torque
+AMPLITUDES = (5.0, 10.0, 15.0, 20.0)  # % of rated torque
 PERIODS = 1.0  # sine periods per log (2 Hz, 1 ms sampling)
 RTOL, ATOL = 1e-6, 1e-9  # the baseline's solve_ivp tolerances (the issue's)
-#: Sub-step of the "CasADi fine" fit [s]: 16 per 1 ms sample, so that its simulated position
-#: agrees with the baseline's within a tenth of a count also on the sliding 25 % log.
-FINE_SUBSTEP = 62.5e-6
 _IX = {n: i for i, n in enumerate(FRICTION_P)}
 
 
@@ -287,19 +290,41 @@ def _errors_table(truth: LuGreParams, est: dict[str, dict[str, float]], se) -> N
         print(f"  {n:8s}{tv:10.4g}{cells}{s_txt}")
 
 
+def _jacobian_time(probs: list[LogProblem], ps: ParameterSet, fric: LuGreParams) -> float:
+    """CPU time of one residual + exact Jacobian over every log (warm, best of 3) [s]."""
+    pv = np.concatenate([[ps.rig.J_m, ps.rig.K_C], friction_vector(fric)])
+    for pb in probs:
+        log_residual(pb, pv, jac=True)  # built by the fit already; this only warms up
+    best = math.inf
+    for _ in range(3):
+        c0 = time.process_time()
+        for pb in probs:
+            log_residual(pb, pv, jac=True)
+        best = min(best, time.process_time() - c0)
+    return best
+
+
 def scaling(tmp: Path, amplitudes: Sequence[float], periods: float, factors=(1, 2, 4)) -> None:
-    """The CasADi fit on the same set with 1x, 2x, 4x the sine periods."""
+    """The CasADi fit on the same set with 1x, 2x, 4x the sine periods.
+
+    Per fit: cold wall and CPU time, iterations, CPU per iteration (includes building the
+    Functions and the rejected Levenberg-Marquardt trials, so it varies with the data), and
+    the warm CPU time of one residual + Jacobian, the cost of an iteration proper.
+    """
     base = None
     for k in factors:
         psk, pk = make_problems(tmp, periods * k, amplitudes)
-        fit, wall, cpu = fit_casadi(pk, psk, start_point(psk.friction))
+        start = start_point(psk.friction)
+        fit, wall, cpu = fit_casadi(pk, psk, start)
+        t_j = _jacobian_time(pk, psk, start)
         n = sum(pb.t.size for pb in pk)
         per_it = cpu / max(fit.iterations, 1)
-        base = base or (cpu, per_it, n)
+        base = base or (cpu, per_it, t_j, n)
         print(
-            f"CasADi fit at {k}x log length ({n} samples): wall {wall:.2f} s, CPU {cpu:.2f} s "
-            f"({cpu / base[0]:.2f}x), {fit.iterations} iterations, {per_it:.3f} s CPU per "
-            f"iteration ({per_it / base[1]:.2f}x for {n / base[2]:.0f}x the samples)"
+            f"CasADi fit at {k}x log length ({n} samples, {n / base[3]:.2f}x): wall {wall:.2f} s, "
+            f"CPU {cpu:.2f} s ({cpu / base[0]:.2f}x), {fit.iterations} iterations, "
+            f"{per_it:.3f} s CPU per iteration ({per_it / base[1]:.2f}x); one residual + "
+            f"Jacobian {t_j:.3f} s CPU ({t_j / base[2]:.2f}x)"
         )
 
 
@@ -336,61 +361,60 @@ def run(
 ) -> dict[str, float]:
     """Both fits, the comparison and the scaling; returns the main numbers."""
     ps, probs = make_problems(tmp, periods, amplitudes)
-    _, fine = make_problems(tmp, periods, amplitudes, FINE_SUBSTEP)
     truth = ps.friction
     start = start_point(truth)
     _header(probs, amplitudes, periods)
-    fits = {}  # first: nothing cached yet
-    for label, pk in (("CasADi", probs), ("CasADi fine", fine)):
-        fits[label] = fit_casadi(pk, ps, start)
-    worst = {
-        label: model_check(pk, ps, truth)
-        for label, pk in (("CasADi", probs), ("CasADi fine", fine))
-    }
+    fit, wall_ca, cpu_ca = fit_casadi(probs, ps, start)  # first: nothing cached yet
+    worst = model_check(probs, ps, truth)
     base = Baseline(probs, ps, start)
     sol, wall_b, cpu_b = fit_baseline(base, max_nfev)
     sweeps = base.sweeps
-    est = {label: {n: f.estimate[n] for n in FREE} for label, (f, _, _) in fits.items()}
-    est["scipy"] = {n: float(sol.x[i] * base.scale[i]) for i, n in enumerate(FREE)}
-    own = {
-        "CasADi": _cost(casadi_residual(probs, ps, dataclasses.replace(truth, **est["CasADi"]))),
-        "CasADi fine": _cost(
-            casadi_residual(fine, ps, dataclasses.replace(truth, **est["CasADi fine"]))
-        ),
-        "scipy": _cost(sol.fun),
+    est = {
+        "CasADi": {n: fit.estimate[n] for n in FREE},
+        "scipy": {n: float(sol.x[i] * base.scale[i]) for i, n in enumerate(FREE)},
     }
-    ref = {label: _cost(base.residual(_scaled(est[label], base))) for label in fits}
-    ref["scipy"] = own["scipy"]
-    for label, (fit, wall, cpu) in fits.items():
-        m = (probs if label == "CasADi" else fine)[0].substeps
-        print(
-            f"{label} NLS ({m} Radau IIA sub-steps/sample, exact sensitivities, projected LM): "
-            f"wall {wall:.2f} s, CPU {cpu:.2f} s, {fit.iterations} iterations (Jacobians), "
-            f"cost {own[label]:.4f} (own model), {ref[label]:.4f} (scipy model); {fit.message}"
-        )
+    # the same cost, 0.5 sum(r^2) in counts, of each estimate under each model
+    cost = {
+        ("CasADi", "CasADi"): _cost(
+            casadi_residual(probs, ps, dataclasses.replace(truth, **est["CasADi"]))
+        ),
+        ("CasADi", "scipy"): _cost(
+            casadi_residual(probs, ps, dataclasses.replace(truth, **est["scipy"]))
+        ),
+        ("scipy", "CasADi"): _cost(base.residual(_scaled(est["CasADi"], base))),
+        ("scipy", "scipy"): _cost(sol.fun),
+    }
+    print(
+        f"CasADi NLS ({probs[0].substeps} Radau IIA sub-steps/sample, exact sensitivities, "
+        f"projected LM): wall {wall_ca:.2f} s, CPU {cpu_ca:.2f} s, {fit.iterations} iterations "
+        f"(Jacobians), cost {cost['CasADi', 'CasADi']:.4f}; {fit.message}"
+    )
     print(
         f"scipy least_squares trf 2-point over solve_ivp Radau (rtol {RTOL:g}, atol {ATOL:g}): "
         f"wall {wall_b:.1f} s, CPU {cpu_b:.1f} s, {sol.nfev} iterations (nfev), {sol.njev} "
-        f"Jacobians, {sweeps} residual sweeps, cost {own['scipy']:.4f}; "
+        f"Jacobians, {sweeps} residual sweeps, cost {cost['scipy', 'scipy']:.4f}; "
         f"status {sol.status}: {sol.message}"
     )
+    print(
+        "cost of each estimate under each model: CasADi model: CasADi est "
+        f"{cost['CasADi', 'CasADi']:.4f}, scipy est {cost['CasADi', 'scipy']:.4f}; scipy "
+        f"model: CasADi est {cost['scipy', 'CasADi']:.4f}, scipy est {cost['scipy', 'scipy']:.4f}"
+    )
     print("parameter errors vs truth:")
-    _errors_table(truth, est, fits["CasADi"][0].se)
+    _errors_table(truth, est, fit.se)
     err = {k: max(abs(v[n] / getattr(truth, n) - 1) for n in FREE) for k, v in est.items()}
-    for label, (_, wall, cpu) in fits.items():
-        print(
-            f"speed-up scipy/{label}: wall {wall_b / wall:.0f}x, CPU {cpu_b / cpu:.0f}x "
-            f"(target >= 20x); largest |error| {100 * err[label]:.2f} % vs scipy's "
-            f"{100 * err['scipy']:.2f} %; cost under the scipy model {ref[label]:.4f} vs "
-            f"{ref['scipy']:.4f}"
-        )
+    print(
+        f"speed-up scipy/CasADi: wall {wall_b / wall_ca:.0f}x, CPU {cpu_b / cpu_ca:.0f}x "
+        f"(target >= 20x); largest |error| CasADi {100 * err['CasADi']:.2f} %, scipy "
+        f"{100 * err['scipy']:.2f} %"
+    )
     scaling(tmp, amplitudes, periods, factors)
     return {
-        "model_check_counts": worst["CasADi fine"],
-        "cpu_casadi": fits["CasADi"][2],
+        "model_check_counts": worst,
+        "cpu_casadi": cpu_ca,
         "cpu_scipy": cpu_b,
-        "cost_casadi": ref["CasADi"],
-        "cost_scipy": ref["scipy"],
+        "cost_casadi": cost["scipy", "CasADi"],
+        "cost_scipy": cost["scipy", "scipy"],
     }
 
 

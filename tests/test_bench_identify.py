@@ -1,6 +1,6 @@
 """The identification benchmark's baseline is the NLS model, and the script runs (smoke).
 
-The full benchmark (both fits to the end, about 10 min of CPU) is ``python
+The full benchmark (both fits to the end, about 5 min of CPU) is ``python
 benchmarks/bench_identify.py``; here: its numpy twin of the rig ODE against the CasADi model
 (``models.rig`` through the NLS discretization), its analytic state Jacobian against finite
 differences, and a smoke run on tiny logs with the baseline capped at 2 iterations.
