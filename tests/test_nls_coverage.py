@@ -164,17 +164,32 @@ def test_coarse_sensor_logs_at_the_resolution_limit_are_skipped_not_refused(coar
     assert "sine_2pct" in str(ei.value.path) or "step_10pct" in str(ei.value.path)
 
 
+@pytest.fixture(scope="module")
+def coarse_full(tmp_path_factory):
+    """The issue's coarse-sensor set: the full bundled experiment set (Table 4.5 amplitudes,
+    30 constant speeds, three steps) at 4,096 counts/rev, steps at 1 kHz, torque noise 2 % of
+    T_C (benchmarks/coverage_nls.py's ``sensor-4096``)."""
+    ps = load_preset("axis-b")
+    rig = dataclasses.replace(ps.rig, counts_per_rev=4096.0)
+    st = dataclasses.replace(
+        RigSettings(), torque_noise=0.02 * ps.friction.Tc / ps.rig.rated_torque, step_dt=1e-3
+    )
+    out = write_rig_dataset(
+        ps.replace(rig=rig),
+        tmp_path_factory.mktemp("coarse_full") / "s",
+        st,
+        only=("constant_speed", "sine_torque", "step_torque"),
+    )
+    return load_manifest(out / "manifest.toml")
+
+
 def test_coarse_sensor_nls_runs_and_flags_k3(coarse):
     """--method nls on the coarse set: the procedure gives no sigma_1 (its step is skipped),
     the fit starts sigma_1 at the bristle's critical damping and converges, fits the step
     log the procedure skipped, and flags k3 (4 mrad, 2.6 counts at 4,096 counts/rev)
-    undetermined. Every parameter it declares determined is within the issue's bounds
-    (T_C, T_S, sigma_2 3 %; v_s, sigma_1, k1, k2 10 %): the fit's weights are iterated to a
-    fixed point (from the first pass alone the sliding sines kept the weight of a start tens
-    of counts off, and k1 came out -19 %, sigma_1 -32 % on the full set). The 3-SE bound is
-    scored on the full set (benchmarks/coverage_nls.py --extra-sets); on this reduced set
-    (one sliding sine) sigma_1 came out -3.4 % at -5.4 SE under the plain sandwich, so here
-    errors are bounded by 6 SE."""
+    undetermined. (On this reduced set, six sines and one sliding, k1 is -7 % at -5.3 SE and
+    sigma_1 -17 % at -4.5 SE: too few logs for the coarse encoder, and not flagged; the
+    issue's bounds are scored on the full set below.)"""
     proc = run_procedure(coarse)
     run = run_nls(coarse, proc, [])
     assert not run.failed
@@ -182,17 +197,30 @@ def test_coarse_sensor_nls_runs_and_flags_k3(coarse):
     assert any("step_10pct" in n for n in fitted)
     k3_flag = run.result.fit.undetermined.get("k3") if run.result.chosen == "z" else "constant"
     assert k3_flag is not None
-    truth = load_preset("axis-b").friction
-    f = run.result.fit
-    for nm in f.names:
-        if nm in f.undetermined or f.se.get(nm) is None:
-            continue
-        tv = getattr(truth, nm) if run.result.chosen == "z" or nm != "sigma0" else None
-        if tv is None:
-            continue
-        tol = 0.03 if nm in ("Tc", "Ts", "sigma2") else 0.10
-        assert abs(f.estimate[nm] / tv - 1) <= tol, (nm, f.estimate[nm], tv)
-        assert abs(f.estimate[nm] - tv) <= 6 * f.se[nm], (nm, (f.estimate[nm] - tv) / f.se[nm])
     assert run.start.sigma1 == pytest.approx(
         2 * math.sqrt((proc.sigma0_fit.k1 + proc.sigma0_fit.k2) * 1.66e-6), rel=1e-9
     )  # the rule of nls_start, to round-off
+
+
+def test_coarse_sensor_full_set_within_the_bounds(coarse_full):
+    """The issue's coarse-sensor set: k3 is flagged undetermined, and every parameter the
+    report declares determined is within the issue's bounds (T_C, T_S, sigma_2 3 %; v_s,
+    sigma_1, k1, k2 10 %) and within 3 standard errors of the truth. The fit's weights are
+    iterated to a fixed point: from the first pass alone the sliding sines kept the weight of
+    a start tens of counts off, and k1 came out -19 %, sigma_1 -32 %."""
+    run = run_nls(coarse_full, run_procedure(coarse_full), [])
+    assert not run.failed
+    assert run.result.chosen == "z"
+    f = run.result.fit
+    assert "k3" in f.undetermined
+    truth = load_preset("axis-b").friction
+    scored = 0
+    for nm in f.names:
+        if nm in f.undetermined or f.se.get(nm) is None:
+            continue
+        tv = getattr(truth, nm)
+        tol = 0.03 if nm in ("Tc", "Ts", "sigma2") else 0.10
+        assert abs(f.estimate[nm] / tv - 1) <= tol, (nm, f.estimate[nm], tv)
+        assert abs(f.estimate[nm] - tv) <= 3 * f.se[nm], (nm, (f.estimate[nm] - tv) / f.se[nm])
+        scored += 1
+    assert scored == 7
