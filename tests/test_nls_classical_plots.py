@@ -25,38 +25,9 @@ TRUTH = load_parameter_file(EX / "truth.toml").friction
 CLASSICAL_TRUTH = StribeckParams(Tc=TRUTH.Tc, Ts=TRUTH.Ts, sigma2=TRUTH.sigma2, vs=TRUTH.vs)
 Q = 2 * math.pi / 65536  # encoder quantum [rad]
 
-HEAD = """
-[meta]
-name = "classical-plots"
-truth = "truth.toml"
-
-[rig.free]
-rated_torque = 0.095
-counts_per_rev = 65536.0
-J_m = 1.66e-06
-K_C = 0.0
-
-[rig.fixed]
-rated_torque = 0.095
-counts_per_rev = 65536.0
-J_m = 1.66e-06
-K_C = 0.01577
-
-[format.trace]
-delimiter = ";"
-units_row = true
-sampling_tolerance = 0.001
-[format.trace.columns.time]
-name = "Time"
-unit = "ms"
-[format.trace.columns.position]
-name = "Position actual value"
-unit = "counts"
-[format.trace.columns.torque]
-name = "Torque actual value"
-unit = "%"
-limit = 300.0
-"""
+# the rig and format tables of the bundled manifest (everything before its first [[log]])
+_BUNDLED = (EX / "manifest.toml").read_text()
+HEAD = _BUNDLED[: _BUNDLED.index("[[log]]")]
 FIT_MAP = [f"stribeck/{d}{s}rpm.csv" for s in (5, 15, 30, 50, 100, 300) for d in ("", "n")]
 HELD_MAP = ["stribeck/20rpm.csv", "stribeck/n150rpm.csv"]
 ACCEL = ["position/square_accel_pos.csv", "position/square_accel_neg.csv"]

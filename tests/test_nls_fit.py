@@ -21,38 +21,9 @@ from servoforge.models.paramset import load_parameter_file
 EX = Path(__file__).resolve().parents[1] / "examples" / "axis-b-virtual"
 Q = 2 * math.pi / 65536
 
-HEAD = """
-[meta]
-name = "reduced"
-truth = "truth.toml"
-
-[rig.free]
-rated_torque = 0.095
-counts_per_rev = 65536.0
-J_m = 1.66e-06
-K_C = 0.0
-
-[rig.fixed]
-rated_torque = 0.095
-counts_per_rev = 65536.0
-J_m = 1.66e-06
-K_C = 0.01577
-
-[format.trace]
-delimiter = ";"
-units_row = true
-sampling_tolerance = 0.001
-[format.trace.columns.time]
-name = "Time"
-unit = "ms"
-[format.trace.columns.position]
-name = "Position actual value"
-unit = "counts"
-[format.trace.columns.torque]
-name = "Torque actual value"
-unit = "%"
-limit = 300.0
-"""
+# the rig and format tables of the bundled manifest (everything before its first [[log]])
+_BUNDLED = (EX / "manifest.toml").read_text()
+HEAD = _BUNDLED[: _BUNDLED.index("[[log]]")]
 
 
 def _log(files, kind, rig, extra=""):
