@@ -968,24 +968,27 @@ def parse_fit_table(ctx: _Ctx, table: Any, rigs: Mapping[str, RigConfig]) -> Fit
             kw[key] = _number(ctx, table[key], f"fit.{key}", nonneg=True)
     if not 0 < kw.get("level", 0.95) < 1:
         raise ctx.err("level is a probability, e.g. 0.95", where="level", field="fit.level")
-    if "closed_loop" in table:
-        if table["closed_loop"] not in ("torque", "position"):
-            raise ctx.err(
-                'closed_loop is "torque" or "position"',
-                where="closed_loop",
-                field="fit.closed_loop",
-                hint="the residual of closed-loop logs on a fixed-load rig",
-            )
-        kw["closed_loop"] = table["closed_loop"]
-    if "sine_input" in table:
-        if table["sine_input"] not in ("fitted", "logged"):
-            raise ctx.err(
-                'sine_input is "fitted" or "logged"',
-                where="sine_input",
-                field="fit.sine_input",
-                hint="the torque that drives the simulation of sine_torque logs",
-            )
-        kw["sine_input"] = table["sine_input"]
+    for key, options, hint in (
+        (
+            "closed_loop",
+            ("torque", "position"),
+            "the residual of closed-loop logs on a fixed-load rig",
+        ),
+        (
+            "sine_input",
+            ("fitted", "logged"),
+            "the torque that drives the simulation of sine_torque logs",
+        ),
+    ):
+        if key in table:
+            if table[key] not in options:
+                raise ctx.err(
+                    f'{key} is "{options[0]}" or "{options[1]}"',
+                    where=key,
+                    field=f"fit.{key}",
+                    hint=hint,
+                )
+            kw[key] = table[key]
     if "max_iterations" in table:
         v = table["max_iterations"]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:

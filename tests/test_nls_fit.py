@@ -130,6 +130,7 @@ def test_solver_failure_exit_1_no_params(tmp_path, capsys):
         ('\n[fit]\nsigma0 = "quadratic"\n', "fit.sigma0"),
         ("\n[fit]\nbounds = { Tc = [0.1, 0.01] }\n", "fit.bounds.Tc"),
         ('\n[fit]\nsine_input = "smoothed"\n', "fit.sine_input"),
+        ('\n[fit]\nclosed_loop = "velocity"\n', "fit.closed_loop"),
         ("\n[fit]\npreroll = -0.1\n", "fit.preroll"),
     ],
 )
