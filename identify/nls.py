@@ -296,7 +296,6 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
             "T": T,
             "dt": dts[None, :],
             "keep": keep,
-            "preroll": n_pre,
         }
         out.append(
             LogProblem(
