@@ -1181,35 +1181,25 @@ def fit_nls(
                 return "constant"
             return None
 
+        def refit(law):
+            # solved to convergence from where the capped solve stopped, same weights
+            return fit_lugre(
+                probs, _lugre_from(fits[law], law), rigs, spec, law, weights=w, progress=progress
+            )
+
         chosen = verdict()
         for law in ("z", "constant"):
             if chosen is not None:
                 break
             if not fits[law].success:
-                fits[law] = fit_lugre(
-                    probs,
-                    _lugre_from(fits[law], law),
-                    rigs,
-                    spec,
-                    law,
-                    weights=w,
-                    progress=progress,
-                )
+                fits[law] = refit(law)
                 chosen = verdict()
         if chosen is None:
             chosen = (
                 "z" if bic(fits["constant"]) - bic(fits["z"]) > spec.bic_threshold else "constant"
             )
         if not fits[chosen].success:
-            fits[chosen] = fit_lugre(
-                probs,
-                _lugre_from(fits[chosen], chosen),
-                rigs,
-                spec,
-                chosen,
-                weights=w,
-                progress=progress,
-            )
+            fits[chosen] = refit(chosen)
         fz, fc = fits["z"], fits["constant"]
         d = bic(fc, lower=True) - bic(fz, lower=True)
         fz.bic, fc.bic = bic(fz), bic(fc)
