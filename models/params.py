@@ -358,6 +358,13 @@ class DriveParams(Params):
     counts_per_rev: float | None = quantity(
         "encoder counts per motor revolution (None: ideal sensor)", "-", lo=1, optional=True
     )
+    T_noise_max: float | None = quantity(
+        "limit on the torque-reference noise std at rest from encoder quantization",
+        "N m",
+        lo=0,
+        lo_open=True,
+        optional=True,
+    )
 
     @property
     def resolution(self) -> float:

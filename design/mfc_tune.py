@@ -1,0 +1,866 @@
+"""MFC design frequencies by optimization (``servoforge tune``): the sampled loop as CasADi SX.
+
+The sampled closed loop of :func:`servoforge.design.mfc_analysis.closed_loop_matrix` (plant
+linearized at the pose, ZOH-exact; the discrete controller; one-tick delay) is block
+triangular: the FF model, its observer copies and the delayed FF torque are driven by the
+reference only, never by the measurement. The **feedback block** (plant 8, observers 2 x 5,
+coupling-correction filters 2 x 5, the delayed torque 2: 30 states) carries every eigenvalue
+that a plant error can move and every path from the encoders to the torque. It depends on
+``f_gFB`` and ``f_gOB`` only; the FF block's eigenvalues are the FF design's own
+(``exp(-2 pi f_gFF Ts)``-like, stable for every ``f_gFF > 0``) and ``f_gFF`` acts on
+tracking alone.
+
+:func:`feedback_loop` builds that block symbolically in ``(f_gLFB, f_gUFB, f_gLOB, f_gUOB)``
+the way :func:`~servoforge.design.mfc.discrete_controller` builds the controller:
+
+- observers ``x+ = Phi x + Gamma T_on / J_m + L_d (theta_m - x_0)`` with ``Phi``, ``Gamma``
+  the ZOH-exact matrices (independent of the frequencies) and ``L_d`` by Ackermann's formula
+  in delta form, a polynomial in ``p = (exp(-2 pi f_gOB Ts) - 1)/Ts``;
+- coupling-correction filters ``z+ = (Phi - L_d C) z + e5 u_c``, ``y = -e5' (Phi - L_d C - I)
+  z``, ``u_c`` the other link's estimated spring-twist deviation times ``r_ij K_cj``;
+- ``T_ad-hat = (I - R)^-1 (J_a u_d-hat + y)`` (coupling-aware), the PD ``J_T K_VFB (K_PFB
+  (-theta_m) - theta_m'-hat)`` with ``K_VFB = 2 pi f_gFB``, ``K_PFB = K_VFB / 4`` and the
+  disturbance compensation ``-(1/N + J_T N K_VFB K_PFB / K_c) T_ad-hat``;
+- the torque computed at tick k is applied during tick k+1 (state ``T_on``).
+
+It is checked entry by entry against the numeric linearization of the real controller
+(``tests/test_tune.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import expm
+
+from ..models.arm import arm_functions, arm_vector
+from ..models.paramset import ParameterSet
+from ..models.plant import linearize
+from .mfc import MFCDesign, discrete_observer
+from .mfc_analysis import scaled_plant
+
+__all__ = [
+    "N_FB",
+    "FB_SLICES",
+    "FREQ_NAMES",
+    "PlantVertex",
+    "plant_vertex",
+    "feedback_loop",
+    "FeedbackLoop",
+]
+
+#: Design frequencies in the order of the decision vector [Hz].
+FREQ_NAMES: tuple[str, ...] = ("f_gLFF", "f_gUFF", "f_gLFB", "f_gUFB", "f_gLOB", "f_gUOB")
+
+#: Feedback-block state layout: plant 8, observer L, U (5 each), coupling-correction filters
+#: L, U (5 each), torque on the motors during this tick (2).
+N_FB = 30
+FB_SLICES: dict[str, slice] = {
+    "plant": slice(0, 8),
+    "obs_L": slice(8, 13),
+    "obs_U": slice(13, 18),
+    "corr_L": slice(18, 23),
+    "corr_U": slice(23, 28),
+    "T_on": slice(28, 30),
+}
+
+
+def _zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = expm(M * Ts)
+    return E[:n, :n], E[:n, n:]
+
+
+@dataclass(frozen=True)
+class PlantVertex:
+    """The plant linearized at the pose and sampled (ZOH) for one parameter error.
+
+    Attributes
+    ----------
+    e_KL, e_KU, e_JL, e_JU
+        Spring and load-inertia error fractions of links L and U.
+    Ad, Bd, Ed
+        8x8 transition, 8x2 torque input, 8x2 external load-torque input (ZOH over ``Ts``).
+    """
+
+    e_KL: float
+    e_KU: float
+    e_JL: float
+    e_JU: float
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Ed: np.ndarray
+
+    @property
+    def label(self) -> str:
+        """``K_c +a/+b %, J_a +c/+d %`` (L/U)."""
+        return (
+            f"K_c {self.e_KL * 100:+.0f}/{self.e_KU * 100:+.0f} %, "
+            f"J_a {self.e_JL * 100:+.0f}/{self.e_JU * 100:+.0f} %"
+        )
+
+
+def _per_link_plant(ps: ParameterSet, e_KL, e_KU, e_JL, e_JU) -> ParameterSet:
+    """Plant with per-link errors.
+
+    ``K_c`` of each link scaled by its own factor; the load inertias: link U's mass and
+    inertia scaled by ``1 + e_JU``, link L's by ``1 + e_JL`` (with ``e_JL = e_JU`` this is
+    :func:`~servoforge.design.mfc_analysis.scaled_plant`; per link it scales the mass-matrix
+    terms each link contributes, the way a payload or a link-model error would).
+    """
+    from dataclasses import replace
+
+    a = ps.arm
+    arm = replace(
+        a,
+        m_L=(1 + e_JL) * a.m_L,
+        I_L=(1 + e_JL) * a.I_L,
+        m_U=(1 + e_JU) * a.m_U,
+        I_U=(1 + e_JU) * a.I_U,
+    )
+    jL, jU = ps.joint("L"), ps.joint("U")
+    return ps.replace(
+        arm=arm,
+        joint_L=replace(jL, K_c=(1 + e_KL) * jL.K_c),
+        joint_U=replace(jU, K_c=(1 + e_KU) * jU.K_c),
+    )
+
+
+def plant_vertex(
+    ps: ParameterSet,
+    pose: tuple[float, float],
+    Ts: float,
+    e_KL: float = 0.0,
+    e_KU: float | None = None,
+    e_JL: float = 0.0,
+    e_JU: float | None = None,
+) -> PlantVertex:
+    """Sample the plant with errors (``e_KU``/``e_JU`` default to link L's: both scaled)."""
+    e_KU = e_KL if e_KU is None else e_KU
+    e_JU = e_JL if e_JU is None else e_JU
+    if e_KL == e_KU and e_JL == e_JU:
+        pps = scaled_plant(ps, e_KL, e_JL)
+    else:
+        pps = _per_link_plant(ps, e_KL, e_KU, e_JL, e_JU)
+    A, B, _, _ = linearize(pps, pose)
+    Minv = np.linalg.inv(np.array(arm_functions()["M"](list(pose), arm_vector(pps.arm))))
+    E = np.zeros((8, 2))
+    E[3], E[7] = Minv[0], Minv[1]
+    Ad, BE = _zoh(A, np.hstack([B, E]), Ts)
+    return PlantVertex(e_KL, e_KU, e_JL, e_JU, Ad, BE[:, :2], BE[:, 2:])
+
+
+def _ackermann_delta(Phi: np.ndarray, Ts: float, f_ob) -> ca.SX:
+    """``L_d`` of :func:`~servoforge.design.mfc.discrete_observer`, symbolic in ``f_gOB``."""
+    D = (Phi - np.eye(5)) / Ts
+    C = np.eye(5)[0]
+    O = np.vstack([C @ np.linalg.matrix_power(D, k) for k in range(5)])
+    v = np.linalg.solve(O, np.eye(5)[:, 4])
+    p = (ca.exp(-2 * math.pi * f_ob * Ts) - 1) / Ts
+    # (D - p I)^5 v by Horner-free repeated products (v numeric, p symbolic)
+    w = ca.DM(v)
+    Dm = ca.DM(D)
+    for _ in range(5):
+        w = ca.mtimes(Dm, w) - p * w
+    return Ts * w
+
+
+@dataclass(frozen=True)
+class FeedbackLoop:
+    """The feedback block of the sampled loop for one plant vertex, symbolic in frequencies.
+
+    Attributes
+    ----------
+    f
+        The symbols ``(f_gLFB, f_gUFB, f_gLOB, f_gUOB)`` [Hz].
+    A
+        30x30 transition matrix (SX in ``f``).
+    Bq
+        30x2 input matrix of the encoder quantization error (added to the measured motor
+        angles) [per rad].
+    Bd
+        30x2 input of an external load torque on the links [per N m].
+    C_T
+        2x30 selecting the torque applied to the motors [N m].
+    C_a
+        2x30 selecting the load angles [rad].
+    """
+
+    f: ca.SX
+    A: ca.SX
+    Bq: ca.SX
+    Bd: ca.SX
+    C_T: np.ndarray
+    C_a: np.ndarray
+
+
+def feedback_loop(
+    d: MFCDesign, vertex: PlantVertex, Ts: float, f: ca.SX | None = None
+) -> FeedbackLoop:
+    """Build the feedback block (module doc) of design ``d`` against plant ``vertex``.
+
+    ``d`` supplies the nominal link data (J_m, K_c, N, J_a, J_T, r_LU, r_UL) and the
+    switches (``disturbance_comp``, ``dc_coupling_aware``); its own FB/OB frequencies are
+    replaced by the symbols ``f`` (new ones if None).
+    """
+    f = ca.SX.sym("f", 4) if f is None else f
+    n = N_FB
+    A = ca.SX.zeros(n, n)
+    Bq = ca.SX.zeros(n, 2)
+    Bd = ca.SX.zeros(n, 2)
+    sl = FB_SLICES
+    ip, it = sl["plant"], sl["T_on"]
+    A[ip, ip] = ca.DM(vertex.Ad)
+    A[ip, it] = ca.DM(vertex.Bd)
+    Bd[ip, :] = ca.DM(vertex.Ed)
+    obs = (sl["obs_L"], sl["obs_U"])
+    corr = (sl["corr_L"], sl["corr_U"])
+    meas = (0, 4)  # motor angles in the plant state
+    Ld, Aed = [], []
+    for i, ld in enumerate(d.links):
+        Phi, Gam, _ = discrete_observer(ld, Ts)
+        L_i = _ackermann_delta(Phi, Ts, f[2 + i])
+        Ld.append(L_i)
+        C5 = ca.DM(np.eye(5)[0:1, :])
+        Aed.append(ca.DM(Phi) - ca.mtimes(L_i, C5))
+        io = obs[i]
+        # observer: Phi x + Gam T_on / J_m + L_d (theta_m - x_0)
+        A[io, io] = Aed[i]
+        A[io, it.start + i] = ca.DM(Gam) / ld.J_m
+        A[io, meas[i]] = L_i
+        Bq[io, i] = L_i
+    # coupling-correction filters: z+ = A_ed z + e5 u_c
+    for i in (0, 1):
+        j = 1 - i
+        oj = d.links[j]
+        r_ij = d.r_LU if i == 0 else d.r_UL
+        ic = corr[i]
+        A[ic, ic] = Aed[i]
+        # u_c = r_ij K_cj (x_j0 / N_j - x_j2) (the FF copy's part is a constant at rest)
+        A[ic.start + 4, obs[j].start + 0] = r_ij * oj.K_c / oj.N
+        A[ic.start + 4, obs[j].start + 2] = -r_ij * oj.K_c
+    # torque computed this tick (row vectors over the state)
+    t_ad = []
+    for i, ld in enumerate(d.links):
+        row = ca.SX.zeros(1, n)
+        row[0, obs[i].start + 4] = ld.J_a
+        t_ad.append(row)
+    if d.dc_coupling_aware:
+        for i in (0, 1):
+            E5 = ca.DM(np.eye(5)[4:5, :])
+            y = -ca.mtimes(E5, Aed[i] - ca.DM.eye(5))
+            t_ad[i][0, corr[i]] = t_ad[i][0, corr[i]] + y
+        Rinv = np.linalg.inv([[1.0, -d.r_LU], [-d.r_UL, 1.0]])
+        t_ad = [Rinv[i, 0] * t_ad[0] + Rinv[i, 1] * t_ad[1] for i in (0, 1)]
+    for i, ld in enumerate(d.links):
+        K_V = 2 * math.pi * f[i]
+        K_P = K_V / 4  # fb_gain_function: double pole of the rigid J_T loop
+        row = ca.SX.zeros(1, n)
+        row[0, obs[i].start + 1] = -ld.J_T * K_V
+        row[0, meas[i]] = -ld.J_T * K_V * K_P
+        if d.disturbance_comp:
+            row = row - (1 / ld.N + ld.J_T * ld.N / ld.K_c * K_V * K_P) * t_ad[i]
+        A[it.start + i, :] = row
+        Bq[it.start + i, i] = -ld.J_T * K_V * K_P
+    C_T = np.zeros((2, n))
+    C_T[0, it.start], C_T[1, it.start + 1] = 1.0, 1.0
+    C_a = np.zeros((2, n))
+    C_a[0, 2], C_a[1, 6] = 1.0, 1.0
+    return FeedbackLoop(f, A, Bq, Bd, C_T, C_a)
+
+
+# --- evaluations of a frequency set (numeric) -----------------------------------------------
+def _tril_vec(M: ca.SX) -> ca.SX:
+    n = M.shape[0]
+    return ca.vertcat(*[M[i, j] for j in range(n) for i in range(j, n)])
+
+
+def _tril_mat(v: ca.SX, n: int) -> ca.SX:
+    L = ca.SX.zeros(n, n)
+    k = 0
+    for j in range(n):
+        for i in range(j, n):
+            L[i, j] = v[k]
+            k += 1
+    return L
+
+
+def _tril_numeric(M: np.ndarray) -> np.ndarray:
+    n = M.shape[0]
+    return np.array([M[i, j] for j in range(n) for i in range(j, n)])
+
+
+def quantization_cov(d_ps: ParameterSet) -> np.ndarray:
+    """``diag(q_i^2 / 12)`` [rad^2]: white uniform rounding error of each encoder.
+
+    ``q = 2 pi / counts_per_rev`` of ``[drive_L]``/``[drive_U]`` (rounding to the nearest
+    count, as the simulation does).
+    """
+    q = [d_ps.get(f"drive_{k}").resolution if d_ps.get(f"drive_{k}") else 0.0 for k in "LU"]
+    return np.diag([v * v / 12.0 for v in q])
+
+
+def decay_rate(A: np.ndarray, Ts: float) -> float:
+    """``-ln(rho(A)) / Ts`` [1/s]: the slowest mode's decay rate (negative: unstable)."""
+    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+    return -math.log(rho) / Ts
+
+
+@dataclass
+class LoopModels:
+    """Numeric/symbolic feedback blocks of one design at many plant vertices (cached).
+
+    ``A(v, f4)`` evaluates the 30x30 matrix of vertex ``v`` at ``f4 = (f_gLFB, f_gUFB,
+    f_gLOB, f_gUOB)``; ``loop(v)`` is the :class:`FeedbackLoop` itself.
+    """
+
+    d: MFCDesign
+    ps: ParameterSet
+    Ts: float
+
+    def __post_init__(self):
+        self._f = ca.SX.sym("f", 4)
+        self._cache: dict[tuple, tuple[FeedbackLoop, ca.Function]] = {}
+        self._base: dict[tuple, np.ndarray] = {}
+        self._pv: dict[tuple, PlantVertex] = {}
+
+    def key(self, e: tuple[float, float, float, float]) -> tuple:
+        return tuple(round(float(x), 12) for x in e)
+
+    def loop(self, e) -> FeedbackLoop:
+        return self._get(e)[0]
+
+    def A(self, e, f4) -> np.ndarray:
+        """The 30x30 matrix at vertex ``e``: the nominal controller rows with the plant's."""
+        k = self.key(e)
+        fk = tuple(float(x) for x in f4)
+        base = self._base.get(fk)
+        if base is None:
+            base = np.array(self._get((0.0, 0.0, 0.0, 0.0))[1](f4)[0])
+            self._base = {fk: base}
+        pv = self._pv.get(k)
+        if pv is None:
+            pv = plant_vertex(self.ps, self.d.pose, self.Ts, *k)
+            self._pv[k] = pv
+        A = base.copy()
+        A[FB_SLICES["plant"], FB_SLICES["plant"]] = pv.Ad
+        A[FB_SLICES["plant"], FB_SLICES["T_on"]] = pv.Bd
+        return A
+
+    def AB(self, e, f4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        A, Bq, Bd = self._get(e)[1](f4)
+        return np.array(A), np.array(Bq), np.array(Bd)
+
+    def _get(self, e):
+        k = self.key(e)
+        hit = self._cache.get(k)
+        if hit is None:
+            v = plant_vertex(self.ps, self.d.pose, self.Ts, *k)
+            fl = feedback_loop(self.d, v, self.Ts, self._f)
+            fn = ca.Function("fb", [self._f], [fl.A, fl.Bq, fl.Bd])
+            hit = (fl, fn)
+            self._cache[k] = hit
+        return hit
+
+
+def noise_std(models: LoopModels, f4, Q: np.ndarray, e=(0.0, 0.0, 0.0, 0.0)) -> np.ndarray:
+    """Std [N m] of the torque on each motor from encoder quantization (Lyapunov)."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    A, Bq, _ = models.AB(e, f4)
+    if decay_rate(A, models.Ts) <= 0:
+        return np.full(2, math.inf)
+    P = solve_discrete_lyapunov(A, Bq @ Q @ Bq.T)
+    fl = models.loop(e)
+    return np.sqrt(np.diag(fl.C_T @ P @ fl.C_T.T))
+
+
+def grid_points(lim: float = 0.3, n: int = 13) -> list[tuple[float, float, float, float]]:
+    """The ``design --robustness`` grid (both links scaled together): ``n x n`` over ``+-lim``."""
+    ax = np.linspace(-lim, lim, n)
+    return [(float(k), float(k), float(j), float(j)) for j in ax for k in ax]
+
+
+def link_vertices(lim: float = 0.3) -> list[tuple[float, float, float, float]]:
+    """The 16 per-link vertices ``K_cL, K_cU, J_aL, J_aU`` each ``+-lim``."""
+    import itertools
+
+    return [tuple(float(s * lim) for s in v) for v in itertools.product((-1, 1), repeat=4)]
+
+
+def scan_decay(models: LoopModels, f4, points) -> np.ndarray:
+    """Decay rate [1/s] at each point (eigenvalues)."""
+    return np.array([decay_rate(models.A(p, f4), models.Ts) for p in points])
+
+
+# --- the disturbance case and the move, as linear simulations (SX) ---------------------------
+#: Decimation of the disturbance simulation: steps of ``DIST_DECIM`` ticks (4 ms at 125 us).
+DIST_DECIM = 32
+#: Step of the FF-loop simulation of the move [s].
+MOVE_STEP = 2e-3
+
+
+@dataclass(frozen=True)
+class DisturbanceCase:
+    """The Sec. 3.5 disturbance step, linearized: load torques, 1 % bands, time axis.
+
+    Attributes
+    ----------
+    u
+        Step load torques on the links [N m] (-10 % of each link's gravity torque at the end
+        pose, as :func:`~servoforge.design.mfc_sim.run_case`).
+    band
+        1 % of each link's move [rad] (the settling band of the metrics).
+    n
+        Number of decimated steps simulated (horizon ``n * DIST_DECIM * Ts``).
+    """
+
+    u: np.ndarray
+    band: np.ndarray
+    n: int
+
+
+def disturbance_case(ps: ParameterSet, Ts: float, horizon: float = 1.6) -> DisturbanceCase:
+    """The disturbance case of ``ps`` (see :class:`DisturbanceCase`)."""
+    from .mfc_sim import spot_weld_command
+
+    cmd = spot_weld_command(ps, duration=0.5)
+    G = np.array(arm_functions()["G"](list(cmd.theta[-1]), arm_vector(ps.arm))).ravel()
+    band = 0.01 * np.abs(cmd.theta[-1] - cmd.theta[0])
+    return DisturbanceCase(-0.10 * np.abs(G), band, int(round(horizon / (DIST_DECIM * Ts))))
+
+
+def disturbance_response(fl: FeedbackLoop, dc: DisturbanceCase) -> ca.Function:
+    """Load-angle deviations ``(n, 2)`` [rad] after the step, every ``DIST_DECIM`` ticks.
+
+    ``A^m`` and ``S_m = I + A + ... + A^(m-1)`` by doubling (SX in the frequencies), then the
+    ``n`` decimated steps as a CasADi ``mapaccum`` over one step Function (MX: the graph stays
+    small and its derivatives cheap): ``dist_y(f) -> (n x 2)``, ``f`` as ``fl.f`` (symbols).
+    """
+    A, S = fl.A, ca.SX.eye(N_FB)
+    m = 1
+    while m < DIST_DECIM:
+        S = S + ca.mtimes(A, S)
+        A = ca.mtimes(A, A)
+        m *= 2
+    b = ca.mtimes(S, ca.mtimes(fl.Bd, ca.DM(dc.u)))
+    fAb = ca.Function("dist_Ab", [fl.f], [A, b])
+    x = ca.SX.sym("x", N_FB)
+    As = ca.SX.sym("A", N_FB, N_FB)
+    bs = ca.SX.sym("b", N_FB)
+    xn = ca.mtimes(As, x) + bs
+    step = ca.Function("dist_step", [x, As, bs], [xn, ca.mtimes(ca.DM(fl.C_a), xn)])
+    run = step.mapaccum("dist_run", dc.n, [0], [0])
+    fm = ca.MX.sym("f", fl.f.shape[0])
+    Am, bm = fAb(fm)
+    _, Y = run(ca.DM.zeros(N_FB), Am, bm)
+    return ca.Function("dist_y", [fm], [Y.T])
+
+
+def dist_metrics(y: np.ndarray, dc: DisturbanceCase, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Peak |deviation| [rad] and 1 % settling time [s] per link of a response ``(n, 2)``."""
+    dt = DIST_DECIM * Ts
+    peak = np.max(np.abs(y), axis=0)
+    settle = np.zeros(2)
+    for i in (0, 1):
+        out = np.nonzero(np.abs(y[:, i]) > dc.band[i])[0]
+        settle[i] = math.nan if out.size and out[-1] == y.shape[0] - 1 else (
+            (out[-1] + 1) * dt if out.size else 0.0
+        )
+    return peak, settle
+
+
+@dataclass(frozen=True)
+class MoveCase:
+    """The Sec. 3.5 line at ``MOVE_STEP``: joint references, line, arm data."""
+
+    r: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
+    p_arm: np.ndarray
+    M0: np.ndarray
+
+
+def move_case(ps: ParameterSet, pose, duration: float = 0.6) -> MoveCase:
+    """The spot-welding line of :func:`~servoforge.design.mfc_sim.spot_weld_command`."""
+    from .mfc_sim import spot_weld_command
+
+    cmd = spot_weld_command(ps, pose=tuple(pose), duration=duration)
+    step = int(round(MOVE_STEP / (cmd.t[1] - cmd.t[0])))
+    p_arm = np.array(arm_vector(ps.arm), float)
+    M0 = np.array(arm_functions()["M"](list(pose), list(p_arm)))
+    return MoveCase(cmd.theta[::step].copy(), cmd.p0, cmd.p1, p_arm, M0)
+
+
+def move_response(d: MFCDesign, w: ca.SX, mc: MoveCase) -> tuple[ca.SX, ca.SX]:
+    """Tip deviation from the line [m] ``(n,)`` and FF motor torques [N m] ``(n, 2)`` (SX).
+
+    Each FF load angle obeys ``(s + w_i)^4 theta_a = w_i^4 theta_aref`` (Eq. 3.49 with the
+    decoupling compensation, Eq. 3.48's placement); simulated as a chain of four first-order
+    lags by one RK4 step per ``MOVE_STEP`` (``w h <= 0.38`` at 30 Hz: local error < 1e-4 relative). The
+    torque is the inverse dynamics of the motion with the mass matrix frozen at the pose:
+    ``T = J_m N (theta_a'' + (M theta_a'''')/K_c) + (M theta_a'')/N + G(theta_a)/N``.
+    """
+    h = MOVE_STEP
+    n = mc.r.shape[0]
+    th, acc, d4 = [], [], []
+    for i in (0, 1):
+        S = np.diag(np.ones(3), -1)
+        Ac = w[i] * (ca.DM(S) - ca.DM.eye(4))
+        e1 = ca.DM(np.eye(4)[:, 0]) * w[i]
+
+        def f(x, r, Ac=Ac, e1=e1):
+            return ca.mtimes(Ac, x) + e1 * r
+
+        x = ca.SX.zeros(4)
+        r0 = mc.r[0, i]
+        thi, acci, d4i = [], [], []
+        for k in range(n):
+            r = mc.r[k, i] - r0
+            x1, x2, x3, x4 = x[0], x[1], x[2], x[3]
+            thi.append(r0 + x4)
+            acci.append(w[i] ** 2 * (x2 - 2 * x3 + x4))
+            d4i.append(w[i] ** 4 * (r - 4 * x1 + 6 * x2 - 4 * x3 + x4))
+            k1 = f(x, r)
+            k2 = f(x + h / 2 * k1, r)
+            k3 = f(x + h / 2 * k2, r)
+            k4 = f(x + h * k3, r)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        th.append(ca.vertcat(*thi))
+        acc.append(ca.vertcat(*acci))
+        d4.append(ca.vertcat(*d4i))
+    l_L, l_U = float(mc.p_arm[2]), float(mc.p_arm[3])
+    tx = l_L * ca.cos(th[0]) + l_U * ca.cos(th[0] + th[1])
+    ty = l_L * ca.sin(th[0]) + l_U * ca.sin(th[0] + th[1])
+    u = (mc.p1 - mc.p0) / np.linalg.norm(mc.p1 - mc.p0)
+    dev = (tx - mc.p0[0]) * u[1] - (ty - mc.p0[1]) * u[0]
+    Gf = arm_functions()["G"]
+    Gk = [Gf(ca.vertcat(th[0][k], th[1][k]), list(mc.p_arm)) for k in range(n)]
+    T = []
+    for i, ld in enumerate(d.links):
+        G_i = ca.vertcat(*[g[i] for g in Gk])
+        Macc = mc.M0[i, 0] * acc[0] + mc.M0[i, 1] * acc[1]
+        Md4 = mc.M0[i, 0] * d4[0] + mc.M0[i, 1] * d4[1]
+        T.append(ld.J_m * ld.N * (acc[i] + Md4 / ld.K_c) + Macc / ld.N + G_i / ld.N)
+    return dev, ca.horzcat(*T)
+
+
+# --- the NLP ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TuneOptions:
+    """Bounds of the tuning problem (all stated defaults, SI).
+
+    Attributes
+    ----------
+    margin
+        Decay-rate margin ``sigma_min`` [1/s]: every certified plant point must have all
+        closed-loop eigenvalues inside ``|z| <= exp(-sigma_min Ts)``.
+    lim
+        Plant-error range certified: ``K_c`` and ``J_a`` errors within ``+-lim`` (both links
+        scaled together on a grid, and the 16 per-link vertices).
+    grid_n
+        Points per axis of the fine confirmation grid (odd; contains the 13 x 13 grid of
+        ``design --robustness``).
+    dist_factor
+        The disturbance case's peak deviation and 1 % settling time (linear) may be at most
+        this factor times the default design's (per link).
+    max_tip_mm
+        Largest tip deviation from the Sec. 3.5 line [mm] (FF loops, linear).
+    torque_frac
+        FF motor torque peak during the move at most this fraction of ``[drive_*] T_max``.
+    weights
+        Objective weights of links L and U on the torque-noise std [1/(N m)].
+    f_lo, f_hi
+        Bounds of ``(f_gLFF, f_gUFF, f_gLFB, f_gUFB, f_gLOB, f_gUOB)`` [Hz].
+    starts
+        Start points (frequency sets) of the NLP.
+    max_rounds
+        Solve / confirm / add-violators rounds per start.
+    noise_margin
+        ``T_noise_max`` written to ``tuned.toml``: (1 + this) times the achieved rest noise.
+    """
+
+    margin: float = 1.0
+    lim: float = 0.3
+    grid_n: int = 25
+    dist_factor: float = 3.0
+    max_tip_mm: float = 0.1
+    torque_frac: float = 0.8
+    weights: tuple[float, float] = (1.0, 1.0)
+    f_lo: tuple[float, ...] = (1.0, 1.0, 0.3, 0.3, 3.0, 3.0)
+    f_hi: tuple[float, ...] = (30.0, 30.0, 30.0, 30.0, 300.0, 300.0)
+    starts: tuple[tuple[float, ...], ...] = (
+        (8.0, 8.0, 1.2, 2.0, 11.0, 7.0),
+        (8.0, 8.0, 2.0, 2.0, 10.0, 10.0),
+    )
+    max_rounds: int = 4
+    noise_margin: float = 0.25
+
+
+class _Progress(ca.Callback):
+    """IPOPT iteration callback: iteration, objective and constraint violation on stderr."""
+
+    def __init__(self, nx: int, ng: int, lbg: np.ndarray, ubg: np.ndarray, log, every: int = 5):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.lbg, self.ubg, self.log, self.every = nx, ng, lbg, ubg, log, every
+        self.it = 0
+        self.construct("tune_progress", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        if self.it % self.every == 0 and self.log is not None:
+            g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+            viol = float(np.max(np.r_[0.0, self.lbg - g, g - self.ubg]))
+            f = float(arg[ca.nlpsol_out().index("f")])
+            self.log(f"    iter {self.it:4d}  objective {f:.6g}  constraint violation {viol:.3g}")
+        self.it += 1
+        return [0]
+
+
+@dataclass
+class TuneProblem:
+    """Everything the NLP needs that does not depend on the vertex set."""
+
+    ps: ParameterSet
+    d: MFCDesign
+    Ts: float
+    opts: TuneOptions
+    models: LoopModels
+    Q: np.ndarray
+    dc: DisturbanceCase
+    mc: MoveCase
+    default_f: np.ndarray
+    default_noise: np.ndarray
+    default_peak: np.ndarray
+    default_settle: np.ndarray
+    T_max: np.ndarray
+    dist: ca.Function
+
+
+def default_frequencies(d: MFCDesign) -> np.ndarray:
+    """``(f_gLFF, f_gUFF, f_gLFB, f_gUFB, f_gLOB, f_gUOB)`` of a design [Hz]."""
+    return np.array([d.L.f_gFF, d.U.f_gFF, d.L.f_gFB, d.U.f_gFB, d.L.f_gOB, d.U.f_gOB])
+
+
+def dist_function(models: LoopModels, dc: DisturbanceCase) -> ca.Function:
+    """``dist(f4) -> y (n x 2)``: the linear disturbance response of the nominal loop."""
+    f4 = ca.SX.sym("f4", 4)
+    fl = feedback_loop(models.d, plant_vertex(models.ps, models.d.pose, models.Ts), models.Ts, f4)
+    return disturbance_response(fl, dc)
+
+
+def make_problem(ps: ParameterSet, opts: TuneOptions, Ts: float = 125e-6) -> TuneProblem:
+    """Set up the problem for parameter set ``ps`` (its ``[gains]`` are the default design)."""
+    from .mfc import design_mfc
+
+    d = design_mfc(ps)
+    models = LoopModels(d, ps, Ts)
+    Q = quantization_cov(ps)
+    dc = disturbance_case(ps, Ts)
+    mc = move_case(ps, d.pose)
+    f0 = default_frequencies(d)
+    dist = dist_function(models, dc)
+    y = np.array(dist(f0[2:]))
+    peak, settle = dist_metrics(y, dc, Ts)
+    T_max = np.array([d.L.T_max, d.U.T_max])
+    return TuneProblem(
+        ps, d, Ts, opts, models, Q, dc, mc, f0, noise_std(models, f0[2:], Q), peak, settle,
+        T_max, dist,
+    )
+
+
+def _dist_bounds(pb: TuneProblem) -> np.ndarray:
+    """Per-sample bound ``(n, 2)`` of the disturbance response: the peak bound, and the 1 %
+    band from ``dist_factor`` times the default settling time on."""
+    k = pb.opts.dist_factor
+    t = (np.arange(pb.dc.n) + 1) * DIST_DECIM * pb.Ts
+    b = np.tile(k * pb.default_peak, (pb.dc.n, 1))
+    for i in (0, 1):
+        ts = pb.default_settle[i]
+        if math.isfinite(ts):
+            b[t >= k * ts, i] = np.minimum(b[t >= k * ts, i], pb.dc.band[i])
+    return b
+
+
+@dataclass
+class NLPResult:
+    """One solve: frequencies, status, objective, iterations, the vertex set, time."""
+
+    f: np.ndarray
+    success: bool
+    status: str
+    objective: float
+    iterations: int
+    vertices: list
+    seconds: float
+    x: np.ndarray
+
+
+def solve_nlp(
+    pb: TuneProblem,
+    f_start,
+    vertices: list,
+    log=None,
+    x_warm: np.ndarray | None = None,
+    hessian: str = "limited-memory",
+) -> NLPResult:
+    """Minimize the quantization torque noise over the 6 frequencies for the vertex set.
+
+    Decision variables: ``log f`` (6), the noise covariance (lower triangle, in balanced and
+    scaled coordinates) and per vertex the lower-triangular factor ``L_v`` of its Lyapunov
+    certificate ``A_hat P_v A_hat' - P_v + I = 0``, ``P_v = L_v L_v'``, ``diag(L_v) >= eps``,
+    ``A_hat = A_v exp(sigma_min Ts)`` (solvable with a positive definite ``P_v`` iff
+    ``rho(A_v) < exp(-sigma_min Ts)``).
+    """
+    import time
+
+    from scipy.linalg import cholesky, matrix_balance, solve_discrete_lyapunov
+
+    t0 = time.perf_counter()
+    o, Ts, n = pb.opts, pb.Ts, N_FB
+    nt = n * (n + 1) // 2
+    f_start = np.clip(np.asarray(f_start, float), o.f_lo, o.f_hi)
+    u = ca.SX.sym("logf", 6)
+    f = ca.exp(u)
+    f4 = f[2:]
+    # state scaling from the nominal loop at the start (a similarity: eigenvalues unchanged)
+    A0 = pb.models.A((0.0, 0.0, 0.0, 0.0), f_start[2:])
+    _, Dv = matrix_balance(A0, permute=False, separate=True)
+    Dv = Dv[0] if isinstance(Dv, tuple) else Dv
+    D, Di = np.diag(Dv), np.diag(1.0 / Dv)
+    eps = 1e-4
+    x_parts, lbx, ubx, x0 = [u], list(np.log(o.f_lo)), list(np.log(o.f_hi)), list(np.log(f_start))
+    g, lbg, ubg = [], [], []
+    # noise
+    nom = plant_vertex(pb.ps, pb.d.pose, Ts)
+    fl = feedback_loop(pb.d, nom, Ts, f4)
+    As = ca.mtimes(ca.mtimes(ca.DM(Di), fl.A), ca.DM(D))
+    Bs = ca.mtimes(ca.DM(Di), fl.Bq)
+    A_n, Bq_n, _ = pb.models.AB((0.0, 0.0, 0.0, 0.0), f_start[2:])
+    As_n, Bs_n = Di @ A_n @ D, Di @ Bq_n
+    if decay_rate(A_n, Ts) > 0:
+        Pn = solve_discrete_lyapunov(As_n, Bs_n @ pb.Q @ Bs_n.T)
+    else:
+        Pn = np.eye(n) * 1e-12
+    sn = float(np.max(np.diag(Pn))) or 1.0
+    pvar = ca.SX.sym("Pn", nt)
+    Ps = _tril_mat(pvar, n)
+    Ps = Ps + Ps.T - ca.diag(ca.diag(Ps))
+    g.append(_tril_vec(ca.mtimes(ca.mtimes(As, Ps), As.T) - Ps + ca.mtimes(ca.mtimes(Bs, ca.DM(pb.Q / sn)), Bs.T)))
+    lbg += [0.0] * nt
+    ubg += [0.0] * nt
+    x_parts.append(pvar)
+    lbx += [-ca.inf] * nt
+    ubx += [ca.inf] * nt
+    x0 += list(_tril_numeric(Pn / sn))
+    it = FB_SLICES["T_on"].start
+    var = [sn * Dv[it + i] ** 2 * Ps[it + i, it + i] for i in (0, 1)]
+    # objective scaled by its value at the start (IPOPT's tolerances are absolute)
+    obj0 = float(np.dot(o.weights, noise_std(pb.models, f_start[2:], pb.Q)))
+    obj0 = obj0 if math.isfinite(obj0) and obj0 > 0 else float(np.dot(o.weights, pb.default_noise))
+    J = sum(o.weights[i] * ca.sqrt(var[i] + 1e-30) for i in (0, 1)) / obj0
+    # robust stability certificates
+    gam = math.exp(o.margin * Ts)
+    for e in vertices:
+        flv = feedback_loop(pb.d, plant_vertex(pb.ps, pb.d.pose, Ts, *e), Ts, f4)
+        Ah = gam * ca.mtimes(ca.mtimes(ca.DM(Di), flv.A), ca.DM(D))
+        lv = ca.SX.sym("L", nt)
+        L = _tril_mat(lv, n)
+        P = ca.mtimes(L, L.T)
+        g.append(_tril_vec(ca.mtimes(ca.mtimes(Ah, P), Ah.T) - P + ca.SX.eye(n)))
+        lbg += [0.0] * nt
+        ubg += [0.0] * nt
+        x_parts.append(lv)
+        diag_idx = set()
+        k = 0
+        for j in range(n):
+            diag_idx.add(k)
+            k += n - j
+        lbx += [eps if k in diag_idx else -ca.inf for k in range(nt)]
+        ubx += [ca.inf] * nt
+        Ahn = gam * Di @ pb.models.A(e, f_start[2:]) @ D
+        rho = float(np.max(np.abs(np.linalg.eigvals(Ahn))))
+        if rho >= 0.9999:
+            Ahn = Ahn * 0.9999 / rho  # an infeasible start: the nearest stable certificate
+        Pv = solve_discrete_lyapunov(Ahn, np.eye(n))
+        x0 += list(_tril_numeric(cholesky(0.5 * (Pv + Pv.T), lower=True)))
+    # the move: tip deviation and FF torque
+    w = 2 * math.pi * f[:2]
+    dev, T = move_response(pb.d, w, pb.mc)
+    g.append(dev / (o.max_tip_mm * 1e-3))
+    lbg += [-1.0] * dev.shape[0]
+    ubg += [1.0] * dev.shape[0]
+    if np.all(np.isfinite(pb.T_max)):
+        Tl = ca.DM(np.tile(o.torque_frac * pb.T_max, (T.shape[0], 1)))
+        g.append(ca.vec(T / Tl))
+        lbg += [-1.0] * (2 * T.shape[0])
+        ubg += [1.0] * (2 * T.shape[0])
+    Xs = ca.vertcat(*x_parts)
+    core = ca.Function("tune_core", [Xs], [J, ca.vertcat(*g)])
+    # the disturbance case (nominal plant, linear; MX mapaccum, see disturbance_response)
+    X = ca.MX.sym("X", Xs.shape[0])
+    Jm, Gm = core(X)
+    y = pb.dist(ca.exp(X[2:6]))
+    bnd = _dist_bounds(pb)
+    G = ca.vertcat(Gm, ca.vec(y / ca.DM(bnd)))
+    lbg += [-1.0] * (2 * pb.dc.n)
+    ubg += [1.0] * (2 * pb.dc.n)
+    J = Jm
+    lbg, ubg = np.array(lbg), np.array(ubg)
+    cb = _Progress(X.shape[0], G.shape[0], lbg, ubg, log)
+    solver = ca.nlpsol(
+        "tune",
+        "ipopt",
+        {"x": X, "f": J, "g": G},
+        {
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "print_time": False,
+            "ipopt.max_iter": 200,
+            "ipopt.tol": 1e-7,
+            "ipopt.acceptable_tol": 1e-5,
+            "ipopt.mu_strategy": "adaptive",
+            "ipopt.hessian_approximation": hessian,
+            "iteration_callback": cb,
+        },
+    )
+    xs = np.array(x0) if x_warm is None else x_warm
+    sol = solver(x0=xs, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    st = solver.stats()
+    xopt = np.array(sol["x"]).ravel()
+    return NLPResult(
+        np.exp(xopt[:6]),
+        bool(st["success"]),
+        str(st["return_status"]),
+        float(sol["f"]) * obj0,
+        int(st["iter_count"]),
+        list(vertices),
+        time.perf_counter() - t0,
+        xopt,
+    )
