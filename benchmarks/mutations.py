@@ -82,6 +82,15 @@ class Mutation:
 
 MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
+        "tune-noise-input",
+        "design/mfc_tune.py",
+        "        Bq[io, i] = L_i",
+        "        Bq[io, i] = 2 * L_i",
+        ("tune.noise-lyapunov-vs-sim-L", "tune.noise-lyapunov-vs-sim-U"),
+        "tuner's noise input matrix: the encoder error enters the observers twice",
+        require="all",
+    ),
+    Mutation(
         "arm-mass-in-K",
         "models/arm.py",
         'K = 0.5 * (a["m_L"] * vL2',

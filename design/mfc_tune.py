@@ -469,8 +469,10 @@ def dist_metrics(y: np.ndarray, dc: DisturbanceCase, Ts: float) -> tuple[np.ndar
     settle = np.zeros(2)
     for i in (0, 1):
         out = np.nonzero(np.abs(y[:, i]) > dc.band[i])[0]
-        settle[i] = math.nan if out.size and out[-1] == y.shape[0] - 1 else (
-            (out[-1] + 1) * dt if out.size else 0.0
+        settle[i] = (
+            math.nan
+            if out.size and out[-1] == y.shape[0] - 1
+            else ((out[-1] + 1) * dt if out.size else 0.0)
         )
     return peak, settle
 
@@ -502,8 +504,9 @@ def move_response(d: MFCDesign, w: ca.SX, mc: MoveCase) -> tuple[ca.SX, ca.SX]:
 
     Each FF load angle obeys ``(s + w_i)^4 theta_a = w_i^4 theta_aref`` (Eq. 3.49 with the
     decoupling compensation, Eq. 3.48's placement); simulated as a chain of four first-order
-    lags by one RK4 step per ``MOVE_STEP`` (``w h <= 0.38`` at 30 Hz: local error < 1e-4 relative). The
-    torque is the inverse dynamics of the motion with the mass matrix frozen at the pose:
+    lags by one RK4 step per ``MOVE_STEP`` (``w h <= 0.38`` at 30 Hz: local error < 1e-4
+    relative). The torque is the inverse dynamics of the motion with the mass matrix frozen at
+    the pose:
     ``T = J_m N (theta_a'' + (M theta_a'''')/K_c) + (M theta_a'')/N + G(theta_a)/N``.
     """
     h = MOVE_STEP
@@ -690,8 +693,20 @@ def make_problem(ps: ParameterSet, opts: TuneOptions, Ts: float = 125e-6) -> Tun
     peak, settle = dist_metrics(y, dc, Ts)
     T_max = np.array([d.L.T_max, d.U.T_max])
     return TuneProblem(
-        ps, d, Ts, opts, models, Q, dc, mc, f0, noise_std(models, f0[2:], Q), peak, settle,
-        T_max, dist,
+        ps,
+        d,
+        Ts,
+        opts,
+        models,
+        Q,
+        dc,
+        mc,
+        f0,
+        noise_std(models, f0[2:], Q),
+        peak,
+        settle,
+        T_max,
+        dist,
     )
 
 
@@ -772,7 +787,13 @@ def solve_nlp(
     pvar = ca.SX.sym("Pn", nt)
     Ps = _tril_mat(pvar, n)
     Ps = Ps + Ps.T - ca.diag(ca.diag(Ps))
-    g.append(_tril_vec(ca.mtimes(ca.mtimes(As, Ps), As.T) - Ps + ca.mtimes(ca.mtimes(Bs, ca.DM(pb.Q / sn)), Bs.T)))
+    g.append(
+        _tril_vec(
+            ca.mtimes(ca.mtimes(As, Ps), As.T)
+            - Ps
+            + ca.mtimes(ca.mtimes(Bs, ca.DM(pb.Q / sn)), Bs.T)
+        )
+    )
     lbg += [0.0] * nt
     ubg += [0.0] * nt
     x_parts.append(pvar)
@@ -864,3 +885,126 @@ def solve_nlp(
         time.perf_counter() - t0,
         xopt,
     )
+
+
+# --- verification: the Lyapunov prediction against a seeded linear simulation ---------------
+#: Indices of the feedback block in the state of ``closed_loop_matrix`` (plant 8 + controller).
+def fb_indices() -> list[int]:
+    """Positions of the feedback block's states in the full sampled loop's state."""
+    from .mfc import N_CONT, STATE_SLICES
+
+    c = [STATE_SLICES[k] for k in ("obs_L", "obs_U", "corr_L", "corr_U")]
+    idx = list(range(8))
+    for s in c:
+        idx += [8 + i for i in range(s.start, s.stop)]
+    return idx + [8 + N_CONT, 8 + N_CONT + 1]
+
+
+def measurement_input(d: MFCDesign, Ts: float) -> np.ndarray:
+    """``d next_state / d theta_m`` of the real discrete controller (delay 1) on the block.
+
+    From CasADi's Jacobian of :func:`~servoforge.design.mfc.discrete_controller`'s step at
+    rest (independent of :func:`feedback_loop`'s ``Bq``): the path of an encoder error.
+    """
+    from .mfc import discrete_controller
+    from .mfc_analysis import controller_rest_angles
+
+    ctrl = discrete_controller(d, Ts, delay=1)
+    th0 = controller_rest_angles(ctrl)
+    s0 = np.array(ctrl.init(th0)).ravel()
+    s = ca.SX.sym("s", ctrl.n_state)
+    th = ca.SX.sym("th", 2)
+    s1 = ctrl.step(s, list(d.pose), th)[0]
+    J = np.array(ca.Function("jth", [s, th], [ca.jacobian(s1, th)])(s0, th0))
+    B = np.zeros((N_FB, 2))
+    B[8:] = J[[i - 8 for i in fb_indices()[8:]]]
+    return B
+
+
+@dataclass(frozen=True)
+class NoiseCheck:
+    """Predicted and simulated torque-noise std per link [N m] and the run's length."""
+
+    predicted: np.ndarray
+    simulated: np.ndarray
+    n_ticks: int
+    sampling_error: np.ndarray
+
+
+def noise_check(
+    models: LoopModels, f4, Q: np.ndarray, *, seed: int = 20261218, max_se: float = 0.01
+) -> NoiseCheck:
+    """Simulate the linear loop driven by seeded uniform rounding errors; compare its std.
+
+    The loop is driven through :func:`measurement_input` (the controller's own Jacobian),
+    uniform errors of width ``q`` on each encoder. The length is chosen so that the relative
+    sampling error of the std estimate, ``sqrt(sum_k rho_k^2 / (2 n))`` for a Gaussian-like
+    process with autocorrelation ``rho_k`` (from the Lyapunov solution), is ``<= max_se``.
+    """
+    from scipy.linalg import solve_discrete_lyapunov
+
+    A, Bq, _ = models.AB((0.0, 0.0, 0.0, 0.0), f4)
+    fl = models.loop((0.0, 0.0, 0.0, 0.0))
+    d = models.d
+    Bm = measurement_input(replace_freqs(d, f4), models.Ts)
+    P = solve_discrete_lyapunov(A, Bq @ Q @ Bq.T)
+    var = np.diag(fl.C_T @ P @ fl.C_T.T)
+    # autocorrelation of each torque: rho_k = C A^k P C' / var
+    s2 = np.zeros(2)
+    M = P @ fl.C_T.T
+    for _ in range(200000):
+        r = (fl.C_T @ M).diagonal() / var
+        s2 += r * r
+        M = A @ M
+        if np.all(np.abs(r) < 1e-6):
+            break
+    s2 = 2 * s2 - 1  # lags -inf..inf
+    n = int(math.ceil(np.max(s2) / (2 * max_se**2)))
+    rng = np.random.default_rng(seed)
+    q = np.sqrt(12 * np.diag(Q))
+    x = np.zeros(N_FB)
+    y = np.empty((n, 2))
+    CT = fl.C_T
+    burn = 20000
+    for k in range(-burn, n):
+        nk = (rng.random(2) - 0.5) * q
+        if k >= 0:
+            y[k] = CT @ x
+        x = A @ x + Bm @ nk
+    sim = y.std(axis=0)
+    return NoiseCheck(np.sqrt(var), sim, n, np.sqrt(s2 / (2 * n)))
+
+
+def replace_freqs(d: MFCDesign, f4) -> MFCDesign:
+    """``d`` with new ``(f_gLFB, f_gUFB, f_gLOB, f_gUOB)`` (gains re-derived)."""
+    return design_with(d, f_fb=(f4[0], f4[1]), f_ob=(f4[2], f4[3]))
+
+
+def design_with(d: MFCDesign, *, f_ff=None, f_fb=None, f_ob=None) -> MFCDesign:
+    """Re-derive a design's gains at new frequencies (the rest of the design kept)."""
+    from dataclasses import replace
+
+    from .mfc_gains import fb_gain_function, ff_gain_function, observer_gain_function
+
+    links = []
+    for i, ld in enumerate(d.links):
+        kw = {}
+        if f_ff is not None:
+            K = ff_gain_function()(ld.J_m, ld.K_c, ld.N, ld.J_a, 2 * math.pi * f_ff[i])
+            kw.update(
+                f_gFF=float(f_ff[i]),
+                K_PFF=float(K[0]),
+                K_VFF=float(K[1]),
+                K_a2FF=float(K[2]),
+                K_a3FF=float(K[3]),
+            )
+        if f_fb is not None:
+            K = fb_gain_function()(2 * math.pi * f_fb[i])
+            kw.update(f_gFB=float(f_fb[i]), K_PFB=float(K[0]), K_VFB=float(K[1]))
+        if f_ob is not None:
+            l = np.array(
+                observer_gain_function()(ld.J_m, ld.K_c, ld.N, ld.J_a, 2 * math.pi * f_ob[i])
+            ).ravel()
+            kw.update(f_gOB=float(f_ob[i]), l=tuple(float(v) for v in l))
+        links.append(replace(ld, **kw))
+    return replace(d, L=links[0], U=links[1])

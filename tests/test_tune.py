@@ -1,0 +1,70 @@
+"""Tests of the tuning problem's loop model (design/mfc_tune.py)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from servoforge.design import mfc, mfc_analysis, mfc_tune
+from servoforge.models.paramset import load_preset
+
+TS = 125e-6
+
+
+@pytest.fixture(scope="module")
+def setup():
+    ps = load_preset("thesis-2link")
+    d = mfc.design_mfc(ps)
+    return ps, d, mfc_tune.LoopModels(d, ps, TS)
+
+
+@pytest.mark.parametrize("f4", [(6.0, 7.0, 100.0, 100.0), (1.5, 3.0, 20.0, 40.0)])
+@pytest.mark.parametrize("err", [(0.0, 0.0), (0.2, -0.1)])
+def test_feedback_block_is_the_real_loop(setup, f4, err):
+    """The symbolic block equals the real controller's linearized loop, entry by entry."""
+    ps, d0, models = setup
+    d = mfc_tune.replace_freqs(d0, f4)
+    ctrl = mfc.discrete_controller(d, TS, delay=1)
+    full = mfc_analysis.closed_loop_matrix(mfc_analysis.scaled_plant(ps, *err), ctrl)
+    idx = mfc_tune.fb_indices()
+    A = models.A((err[0], err[0], err[1], err[1]), f4)
+    # 1e-12 of the largest entry (~1e5): round-off of the two constructions only
+    assert_allclose(A, full[np.ix_(idx, idx)], rtol=0, atol=1e-12 * np.abs(full).max())
+    # block triangular: nothing of the feedback block drives the FF block
+    other = [k for k in range(full.shape[0]) if k not in idx]
+    assert np.abs(full[np.ix_(other, idx)]).max() == 0.0
+    # the symbolic Function agrees with the patched numeric one
+    fl = models.loop((0.0, 0.0, 0.0, 0.0))
+    An = np.array(ca.Function("a", [fl.f], [fl.A])(f4))
+    assert_allclose(models.A((0.0, 0.0, 0.0, 0.0), f4), An, rtol=0, atol=0)
+
+
+def test_spring_error_boundary(setup):
+    """Issue 18: the default sampled loop is stable up to +21.2 % K_c (both links)."""
+    _, d, models = setup
+    f4 = (d.L.f_gFB, d.U.f_gFB, d.L.f_gOB, d.U.f_gOB)
+    assert mfc_tune.scan_decay(models, f4, [(0.21, 0.21, 0.0, 0.0)])[0] > 0
+    assert mfc_tune.scan_decay(models, f4, [(0.22, 0.22, 0.0, 0.0)])[0] < 0
+
+
+def test_noise_lyapunov_matches_simulation(setup):
+    """Lyapunov std vs a seeded simulation through the controller's own measurement path."""
+    ps, d, models = setup
+    Q = mfc_tune.quantization_cov(ps)
+    r = mfc_tune.noise_check(models, (d.L.f_gFB, d.U.f_gFB, d.L.f_gOB, d.U.f_gOB), Q, max_se=0.02)
+    # 5 % + 3 sampling errors (2 % each at this length)
+    assert_allclose(r.predicted, r.simulated, rtol=0.05 + 3 * 0.02)
+    # the issue's nonlinear figures at rest: std 0.017 / 0.030 N m (2 digits printed)
+    assert_allclose(r.predicted, [0.017, 0.030], rtol=0.03)
+
+
+def test_noise_input_is_the_measurement_jacobian(setup):
+    """The tuner's Bq equals d(next state)/d(theta_m) of the real controller."""
+    _, d, models = setup
+    f4 = (d.L.f_gFB, d.U.f_gFB, d.L.f_gOB, d.U.f_gOB)
+    _, Bq, _ = models.AB((0.0, 0.0, 0.0, 0.0), f4)
+    Bm = mfc_tune.measurement_input(d, TS)
+    # relative round-off of the gains (~1e5 entries)
+    assert_allclose(Bq, Bm, rtol=0, atol=1e-10 * np.abs(Bm).max())
