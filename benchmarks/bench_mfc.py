@@ -26,7 +26,8 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from servoforge.design import mfc, mfc_sim
+from servoforge.design import mfc
+from servoforge.design.mfc import simulation as mfc_sim
 from servoforge.models.paramset import load_preset
 from servoforge.models.plant import equilibrium
 

@@ -222,7 +222,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-ff-eq3.48-coef",
-        "design/mfc_gains.py",
+        "design/mfc/gains.py",
         "sol = _solve_affine(char_poly_coeffs(A), k, _binomial_targets(w, 4))",
         "sol = _solve_affine(char_poly_coeffs(A), k, [*_binomial_targets(w, 4)[:3], 3 * w])",
         ("mfc.ff-link-poles", "mfc.ff-gains-eq3.48"),
@@ -231,7 +231,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-ob-eq3.67-binom",
-        "design/mfc_gains.py",
+        "design/mfc/gains.py",
         "sol = _solve_affine(char_poly_coeffs(A), l, _binomial_targets(eta, 5))",
         "sol = _solve_affine(char_poly_coeffs(A), l, "
         "[*_binomial_targets(eta, 5)[:2], 9 * eta**3, *_binomial_targets(eta, 5)[3:]])",
@@ -241,7 +241,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-ob-zoh-pole",
-        "design/mfc.py",
+        "design/mfc/observers.py",
         "p = (math.exp(-2 * math.pi * ld.f_gOB * Ts) - 1) / Ts",
         "p = (math.exp(-math.pi * ld.f_gOB * Ts) - 1) / Ts",
         ("mfc.observer-discrete-poles",),
@@ -249,7 +249,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-fb-quarter",
-        "design/mfc_gains.py",
+        "design/mfc/gains.py",
         "disc = c1**2 - 4 * c0",
         "disc = c1**2 - 2 * c0",
         ("mfc.fb-rigid-double-pole",),
@@ -257,7 +257,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-fb-JT",
-        "design/mfc.py",
+        "design/mfc/controllers.py",
         "T_fb.append(ld.J_T * ld.K_VFB *",
         "T_fb.append(ld.J_m * ld.K_VFB *",
         ("mfc.fb-rigid-double-pole",),
@@ -265,7 +265,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-ff-Ka3-sign",
-        "design/mfc.py",
+        "design/mfc/feedforward.py",
         "- ld.K_a3FF * y3[i]",
         "+ ld.K_a3FF * y3[i]",
         ("mfc.ff-model-poles", "mfc.decoupling-diag-eq3.47"),
@@ -273,7 +273,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-comp-sign",
-        "design/mfc.py",
+        "design/mfc/feedforward.py",
         "T_ff = T_ii + T_c",
         "T_ff = T_ii - T_c",
         ("mfc.decoupling-offdiag", "mfc.ff-model-poles", "mfc.decoupling-gravity-step"),
@@ -281,7 +281,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-comp-eq3.49",
-        "design/mfc.py",
+        "design/mfc/feedforward.py",
         "res = ca.substitute(y4, Tsym, T_ii + Tc) - (-w_m * y2 + c * T_ii)",
         "res = ca.substitute(y4, Tsym, T_ii + Tc) - (w_m * y2 + c * T_ii)",
         ("mfc.ff-model-poles", "mfc.decoupling-diag-eq3.47", "mfc.comp-eq3.60"),
@@ -289,7 +289,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-ff-gravity",
-        "design/mfc.py",
+        "design/mfc/feedforward.py",
         "acc = ca.mtimes(ca.inv(M), tau - Cdq - G)",
         "acc = ca.mtimes(ca.inv(M), tau - Cdq)",
         ("mfc.decoupling-gravity-step", "mfc.ff-model-eq3.30", "mfc.bumpless-init"),
@@ -298,7 +298,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-hold-gravity",
-        "design/mfc.py",
+        "design/mfc/feedforward.py",
         "T_c = ca.vertcat(G[0] / d.L.N, G[1] / d.U.N)",
         "T_c = ca.DM.zeros(2)",
         ("mfc.bumpless-init",),
@@ -306,7 +306,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-ff-rLU",
-        "design/mfc.py",
+        "design/mfc/feedforward.py",
         "W = ca.DM([[1 / d.L.J_a, -d.r_LU / d.L.J_a]",
         "W = ca.DM([[1 / d.L.J_a, -d.r_UL / d.L.J_a]",
         ("mfc.ff-model-eq3.30",),
@@ -314,7 +314,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-ob-commanded",
-        "design/mfc.py",
+        "design/mfc/controllers.py",
         "T_on = s[N_CONT : N_CONT + 2] if delay else T_new",
         'T_on = s[N_CONT : N_CONT + 2] if delay else tq["T_cmd"]',
         ("mfc.saturation-windup",),
@@ -322,7 +322,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-no-limit",
-        "design/mfc.py",
+        "design/mfc/controllers.py",
         "T_ref = ca.fmin(ca.fmax(T_cmd, -lim), lim)",
         "T_ref = T_cmd",
         ("mfc.saturation-windup",),
@@ -330,7 +330,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "mfc-dc-sign",
-        "design/mfc.py",
+        "design/mfc/controllers.py",
         "dc1 = -t_ad[i] / ld.N",
         "dc1 = t_ad[i] / ld.N",
         ("mfc.disturbance-ss",),

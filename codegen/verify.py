@@ -152,7 +152,7 @@ def weld_points(ps: ParameterSet, duration: float = 0.6) -> np.ndarray:
     Taken from :func:`servoforge.design.mfc_sim.spot_weld_command`'s interpolated output at
     the samples where it passes its points (``(j + 2) n``, exact by construction).
     """
-    from ..design.mfc_sim import spot_weld_command
+    from ..design.mfc.simulation import spot_weld_command
 
     cmd = spot_weld_command(ps, duration=duration + 0.02)
     n = InterpConfig().n

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from servoforge.codegen.verify import SEC35_CASES, sil_case
-from servoforge.design.mfc_sim import CASES as MFC_CASES
+from servoforge.design.mfc.simulation import CASES as MFC_CASES
 
 CASES = {c.name: c for c in SEC35_CASES}
 

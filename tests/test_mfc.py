@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 
 from servoforge.cli import main
-from servoforge.design import mfc, mfc_analysis, mfc_gains, mfc_sim
+from servoforge.design import mfc
+from servoforge.design.mfc import analysis as mfc_analysis
+from servoforge.design.mfc import gains as mfc_gains
+from servoforge.design.mfc import simulation as mfc_sim
 from servoforge.models.paramset import load_preset
 from servoforge.models.plant import equilibrium
 

@@ -1,7 +1,7 @@
 """Check rows of thesis Secs. 3.3-3.5: MFC gains, decoupling, observers, feedback, Sec. 3.5.
 
-Every derived value comes from the design code (``design.mfc_gains``, ``design.mfc``,
-``design.mfc_sim``, ``design.mfc_analysis``); expected values are the thesis's statements
+Every derived value comes from the design code (``design.mfc.gains``, ``design.mfc``,
+``design.mfc.simulation``, ``design.mfc.analysis``); expected values are the thesis's statements
 (pole placements, Eq. 3.47, the printed gain formulas read with erratum 7, the Sec. 3.5
 claims) or, where marked, the project's own properties.
 """
@@ -15,7 +15,10 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..design import mfc, mfc_analysis, mfc_gains, mfc_sim
+from ..design import mfc
+from ..design.mfc import analysis as mfc_analysis
+from ..design.mfc import gains as mfc_gains
+from ..design.mfc import simulation as mfc_sim
 from ..models.integrate import rk4
 from ..models.paramset import load_preset
 from . import Row, compare, note, register

@@ -8,7 +8,8 @@ import math
 
 import numpy as np
 
-from ..design import mfc, mfc_analysis
+from ..design import mfc
+from ..design.mfc import analysis as mfc_analysis
 from ..models.errors import InputError
 from ._common import add_param_args, load_params, plot_dir
 
@@ -150,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
                 txt = "none" if lo is None else f"{lo * 100:+.0f} % .. {hi * 100:+.0f} %"
                 print(f"  J_a {ej * 100:+.0f} %: stable for K_c errors {txt}")
     if pdir is not None and grid is not None:
-        from ..design import mfc_plots
+        from ..design.mfc import plots as mfc_plots
 
         print(f"wrote {mfc_plots.plot_robustness(grid, pdir / 'mfc_robustness.png', ps.name)}")
         f = np.logspace(-1, 2.5, 300)

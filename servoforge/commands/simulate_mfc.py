@@ -7,7 +7,8 @@ import json
 import math
 from dataclasses import replace
 
-from ..design import mfc, mfc_sim
+from ..design import mfc
+from ..design.mfc import simulation as mfc_sim
 from ..models.errors import InputError
 from ..models.paramset import ParameterSet
 from ._common import add_param_args, load_params, plot_dir
@@ -116,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"parameter set: {ps.name}" + (f" ({ps.path})" if ps.path else ""))
         print(mfc_sim.metrics_table(results))
     if out is not None:
-        from ..design import mfc_plots
+        from ..design.mfc import plots as mfc_plots
 
         for c in cases:
             group = [r for r in results if r.name == c]

@@ -20,9 +20,9 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
-from ..models.paramset import ParameterSet
-from ..models.plant import linearize
-from .mfc import DiscreteController, continuous_controller
+from ...models.paramset import ParameterSet
+from ...models.plant import linearize
+from .controllers import DiscreteController, continuous_controller
 
 __all__ = [
     "scaled_plant",
@@ -95,7 +95,7 @@ def closed_loop_matrix(plant_ps: ParameterSet, ctrl: DiscreteController) -> np.n
     n = ctrl.n_state
     if ctrl.delay:
         # the torque on the plant during this tick is the one stored in the state
-        from .mfc import N_CONT
+        from .controllers import N_CONT
 
         Tsel = np.zeros((2, n))
         Tsel[:, N_CONT : N_CONT + 2] = np.eye(2)
@@ -113,7 +113,7 @@ def controller_rest_angles(ctrl: DiscreteController) -> np.ndarray:
     controller is linearized there (it is linear apart from the FF model's gravity, so the
     plant's own rest angles would do as well up to second order).
     """
-    from ..models.arm import arm_functions
+    from ...models.arm import arm_functions
 
     d = ctrl.design
     G = np.array(arm_functions()["G"](list(d.pose), list(d.p_arm))).ravel()
@@ -180,7 +180,7 @@ def continuous_closed_loop(
     d = ctrl.design
     cc = continuous_controller(d)
     A_p, B_p, x0, u0 = linearize(plant_ps, d.pose)
-    from ..models.arm import arm_functions, arm_vector
+    from ...models.arm import arm_functions, arm_vector
 
     Minv = np.linalg.inv(np.array(arm_functions()["M"](list(d.pose), arm_vector(plant_ps.arm))))
     E = np.zeros((8, 2))

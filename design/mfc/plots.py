@@ -13,8 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .mfc_analysis import RobustnessGrid  # noqa: E402
-from .mfc_sim import CaseResult, forward_tip  # noqa: E402
+from .analysis import RobustnessGrid  # noqa: E402
+from .simulation import CaseResult, forward_tip  # noqa: E402
 
 __all__ = ["plot_case", "plot_robustness", "plot_bode"]
 

@@ -34,13 +34,13 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from ..models.arm import arm_functions, arm_vector
-from ..models.integrate import rk4
-from ..models.paramset import ParameterSet, load_preset
-from ..models.plant import equilibrium, plant_args, plant_function
-from . import mfc
-from .interp import InterpConfig, interpolate
-from .mfc import DEFAULT_POSE, DiscreteController, design_mfc, discrete_controller
+from ...models.arm import arm_functions, arm_vector
+from ...models.integrate import rk4
+from ...models.paramset import ParameterSet, load_preset
+from ...models.plant import equilibrium, plant_args, plant_function
+from ..interp import InterpConfig, interpolate
+from .controllers import N_CONT, DiscreteController, discrete_controller
+from .design import DEFAULT_POSE, design_mfc
 
 __all__ = [
     "MOVE_MM",
@@ -209,7 +209,7 @@ def closed_loop_tick(
             ]
         )
     s_next, T_ref, diag = ctrl.step(s, r, th)
-    T_on = s[mfc.N_CONT : mfc.N_CONT + 2] if ctrl.delay else T_ref
+    T_on = s[N_CONT : N_CONT + 2] if ctrl.delay else T_ref
     h = opts.Ts / opts.substeps
     x = rk4(lambda xx: f(xx, T_on, T_ext), xp, h, opts.substeps)
     y = ca.vertcat(xp[2], xp[6], xp[0], xp[4], T_on, diag)

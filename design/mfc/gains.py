@@ -30,7 +30,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..models.joint import joint_function
+from ...models.joint import joint_function
 
 __all__ = [
     "LINK_P",

@@ -1,0 +1,469 @@
+"""Model Following Control of the 2-link flexible-joint arm (thesis Secs. 3.3-3.4): the controller.
+
+One controller, built from a design of :mod:`.design` (gains derived in :mod:`.gains`), the
+feed-forward of :mod:`.feedforward` (Sec. 3.3: FF model, oscillation suppression, decoupling
+compensation; see there) and the observers of :mod:`.observers`:
+
+
+Feedback (Sec. 3.4)
+    Per link a 5th-order **disturbance observer** (Eq. 3.64, gains Eq. 3.67) fed with the
+    measured motor angle and the torque actually applied (after the limit), so its
+    disturbance state cannot wind up. ``T_d`` is the load torque in
+    ``J_a theta_a'' = K_c theta_s + T_d`` (positive along theta_a; the thesis subtracts its
+    ``T_ad``, so the signs of Eqs. 3.68-3.91 flip accordingly).
+    The **filtered FF coupling torque** (Eqs. 3.68-3.73; the filter is missing from the text)
+    is the FF model's own coupling-and-gravity load torque passed through *the observer's own
+    T_d -> T_d-hat transfer function*: a second copy of each observer runs on the FF model's
+    motor angle and FF torque. It lags exactly like the real observer's estimate, which is
+    what the thesis asks ("to adjust to the phase lags of the disturbance observers").
+    **Coupling-aware estimate** (project's choice, ``dc_coupling_aware``): taken literally,
+    Eqs. 3.68-3.69 leave in each link's ``T_ad-hat`` the other link's spring-torque deviation
+    (it reaches the load through M), so each link's DC cancels the other's feedback: a
+    positive loop of static gain ``r_LU r_UL``, unstable with this arm. The deviation is
+    added back from the other link's observer (filtered by the same observer response) and the
+    remaining ``(I - R) T_ext`` is solved for the external joint torques (the algebraic loop of
+    Eqs. 3.62-3.63 again).
+    The **PD loop** (Eqs. 3.76-3.79) acts on ``theta_mFF - theta_m`` (measured) and
+    ``theta_mFF' - theta_m'-hat`` (the motor rate **from the observer**, not a difference of
+    quantized angles). The **disturbance compensation** (Eqs. 3.80-3.91):
+    ``T_DC1 = -T_ad-hat / N`` (Eq. 3.81 with ``T_ad'' = 0``, as the thesis) and
+    ``T_DC2 = -J_T (N/K_c) K_VFB K_PFB T_ad-hat`` (Eq. 3.89 with ``T_ad-hat' = 0`` under the
+    same assumption: from the observer's innovation it would feed the measured angle through
+    with ~2e5 N m/rad, by backward difference one encoder count becomes ~8 N m).
+
+Discrete form
+    :func:`discrete_controller` bakes every parameter in (numbers only) and is a sampled-data
+    design, not a numerical integration of the continuous form:
+
+    - the **FF model** is a sampled replica of the plant: its torque is held over the tick
+      (and delayed by a tick with ``delay=1``, like the plant's), and the model is advanced
+      by **one classical RK4 step** per tick (it is nonlinear; its fastest eigenvalue,
+      ``-2 pi 19`` rad/s, gives ``|lambda Ts| = 0.015``);
+    - the **observers** (and their FF copies and the coupling filters) are the **ZOH-exact
+      discretization** of Eq. 3.64 (``scipy.linalg.expm`` at design time) with the gains
+      placing the error poles at ``exp(-2 pi f_gOB Ts)`` (5-fold), the discrete counterpart
+      of Eq. 3.67 (:func:`discrete_observer`). One RK4 step of the continuous observer, with
+      its gains up to 1.4e9, was unstable in the sampled loop (a mode near 15,000 rad/s).
+
+    - ``step_rel``/``init_rel``: the same step with every angle (states, measurement,
+      reference) relative to an origin, for the C library: float32 holding absolute motor
+      angles (~120 rad, spacing 7.6e-6 rad) put the single build's closed loop 9e-5 rad
+      away from the double one; relative, 2e-6 rad. ``step`` is this form at origin 0.
+
+    The torque limits are applied inside the step; the observers integrate the applied
+    torque. With ``delay=1`` the torque output at tick k is applied during tick k+1 (one-tick
+    computation delay) and the controller keeps it in its state. The difference to the
+    continuous form on the nominal case is reported by ``servoforge check``
+    (``mfc.discrete-vs-continuous``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from ...models.arm import arm_functions
+from ...models.integrate import rk4
+from .design import MFCDesign
+from .feedforward import _ff_pieces
+from .observers import _error_matrix, _observer_numeric, discrete_observer
+
+__all__ = [
+    "ContinuousController",
+    "continuous_controller",
+    "DiscreteController",
+    "discrete_controller",
+    "DIAG_NAMES",
+    "N_CONT",
+    "STATE_SLICES",
+]
+
+#: Controller state layout (continuous part): FF model (8, coupling order), observer L (5),
+#: observer U (5), FF-copy observer L (5), FF-copy observer U (5), coupling-correction
+#: filters L, U (5 each, the observers' own T_d -> T_d-hat response).
+N_CONT = 38
+_FF, _OBL, _OBU, _OFL, _OFU = slice(0, 8), slice(8, 13), slice(13, 18), slice(18, 23), slice(23, 28)
+_CFL, _CFU = slice(28, 33), slice(33, 38)
+#: The same layout by name: ``ff`` (FF model, ``[theta_mL, theta_mL', theta_aL, theta_aL',
+#: theta_mU, ...]``), ``obs_L``/``obs_U`` (observers, ``[theta_m, theta_m', theta_a,
+#: theta_a', u_d]``), ``ffobs_L``/``ffobs_U`` (their FF copies), ``corr_L``/``corr_U``
+#: (coupling-correction filters).
+STATE_SLICES: dict[str, slice] = {
+    "ff": _FF,
+    "obs_L": _OBL,
+    "obs_U": _OBU,
+    "ffobs_L": _OFL,
+    "ffobs_U": _OFU,
+    "corr_L": _CFL,
+    "corr_U": _CFU,
+}
+
+DIAG_NAMES: list[str] = [
+    "theta_aLFF",
+    "theta_aUFF",
+    "theta_mLFF",
+    "theta_mUFF",
+    "T_LLFF",
+    "T_UUFF",
+    "T_LCFF",
+    "T_UCFF",
+    "T_LFB",
+    "T_UFB",
+    "T_LDC",
+    "T_UDC",
+    "T_dL_hat",
+    "T_dU_hat",
+    "T_adL_hat",
+    "T_adU_hat",
+    "T_cmdL",
+    "T_cmdU",
+]
+
+
+@dataclass(frozen=True)
+class ContinuousController:
+    """Continuous-time MFC (analysis form).
+
+    Attributes
+    ----------
+    rhs
+        ``mfc_rhs(x, theta_aref, theta_m, T_app) -> dx``: the controller ODE (38 states,
+        :data:`N_CONT`) given the torque actually applied.
+    output
+        ``mfc_out(x, theta_aref, theta_m) -> (T_ref, diag)``: saturated torque and the
+        diagnostics :data:`DIAG_NAMES`.
+    design
+        The design it was built from.
+    """
+
+    rhs: ca.Function
+    output: ca.Function
+    design: MFCDesign
+
+    @property
+    def n_state(self) -> int:
+        """Number of controller states."""
+        return N_CONT
+
+
+def _corr_input(d: MFCDesign, x: ca.SX) -> ca.SX:
+    """Coupling torque deviation reaching each load from the other link's spring.
+
+    ``-(-r_ij K_cj (theta_sj-hat - theta_sj-hat_FF))``: from the other link's observer minus
+    its FF copy (Eq. 3.70's ``J_a omega_ij theta_sj`` with the estimated twist).
+    """
+    obs = [(x[_OBL], x[_OFL]), (x[_OBU], x[_OFU])]
+    out = []
+    for i in (0, 1):
+        j = 1 - i
+        oj = d.links[j]
+        xo_j, xs_j = obs[j]
+        r_ij = d.r_LU if i == 0 else d.r_UL
+        out.append(r_ij * oj.K_c * ((xo_j[0] / oj.N - xo_j[2]) - (xs_j[0] / oj.N - xs_j[2])))
+    return ca.vertcat(*out)
+
+
+def _t_ad(d: MFCDesign, x: ca.SX, y_corr: ca.SX) -> ca.SX:
+    """``T_ad-hat`` of both links (Eqs. 3.68-3.69) from the observer states.
+
+    ``T_d-hat - T_couFF_lpf`` per link, the filter being the observer's own ``T_d -> T_d-hat``
+    response (the FF-copy observers). With ``d.dc_coupling_aware`` (default) it is made an
+    estimate of the external joint torques: each link's ``T_d`` also contains the other
+    link's spring-torque deviation through M (``-r_ij K_cj dtheta_sj``), added back here as
+    ``y_corr`` (:func:`_corr_input` through the same observer response, so that it lags like
+    the part of ``T_d-hat`` it cancels); what is left is ``d = (I - R) T_ext`` with
+    ``R = [[0, r_LU], [r_UL, 0]]``, solved for ``T_ext`` (the same algebraic loop as
+    Eqs. 3.62-3.63, factor ``1/(1 - r_LU r_UL)``).
+    """
+    out = []
+    for i, ld in enumerate(d.links):
+        xo, xs = (x[_OBL], x[_OFL]) if i == 0 else (x[_OBU], x[_OFU])
+        out.append(ld.J_a * (xo[4] - xs[4]))
+    t = ca.vertcat(*out)
+    if d.dc_coupling_aware:
+        t = t + y_corr
+        t = ca.mtimes(ca.DM(np.linalg.inv([[1.0, -d.r_LU], [-d.r_UL, 1.0]])), t)
+    return t
+
+
+def _torques(
+    d: MFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX, org: tuple | None = None
+) -> dict[str, ca.SX]:
+    """All torques of the controller from its state and inputs (no observer innovation).
+
+    Shared by the continuous and the discrete forms, which differ only in how the states
+    advance and in the output matrix of the coupling-correction filters (``y_corr``).
+    ``org``: ``(o, c)``, motor- and link-side origin of relative angle states and ``th``
+    (:func:`discrete_controller`); the diagnostics stay absolute.
+    """
+    xf = x[_FF]
+    ff = _ff_pieces(d, xf, r, None if org is None else org[1])
+    t_ad = _t_ad(d, x, y_corr)
+    obs = [x[_OBL], x[_OBU]]
+    T_fb, T_dc, T_dh = [], [], []
+    for i, ld in enumerate(d.links):
+        xo = obs[i]
+        th_mff, dth_mff = xf[4 * i], xf[4 * i + 1]
+        T_dh.append(ld.J_a * xo[4])
+        # Eq. 3.76: PD on the motor angle (measured) and rate (observer estimate)
+        T_fb.append(ld.J_T * ld.K_VFB * (ld.K_PFB * (th_mff - th[i]) + (dth_mff - xo[1])))
+        dc1 = -t_ad[i] / ld.N  # Eq. 3.81 (T_ad'' term zero, as the thesis)
+        # Eq. 3.89 with T_ad-hat' = 0: the observer model holds the disturbance constant (the
+        # thesis's own assumption for T_ad'' in Eq. 3.81). A derivative from the innovation
+        # feeds theta_m through with ~2e5 N m/rad (unstable when sampled), a backward
+        # difference turns one encoder count into ~8 N m.
+        dc2 = -ld.J_T * ld.N / ld.K_c * ld.K_VFB * ld.K_PFB * t_ad[i]
+        T_dc.append((dc1 + dc2) if d.disturbance_comp else ca.SX(0))
+    T_fb, T_dc = ca.vertcat(*T_fb), ca.vertcat(*T_dc)
+    T_cmd = ff["T_ff"] + T_fb + T_dc
+    lim = ca.DM([d.L.T_max, d.U.T_max])
+    if np.all(np.isfinite([d.L.T_max, d.U.T_max])):
+        T_ref = ca.fmin(ca.fmax(T_cmd, -lim), lim)
+    else:
+        T_ref = T_cmd
+    ang = ca.vertcat(xf[2], xf[6], xf[0], xf[4])
+    if org is not None:
+        ang = ang + ca.vertcat(org[1], org[0])
+    diag = ca.vertcat(
+        ang,
+        ff["T_ii"],
+        ff["T_c"],
+        T_fb,
+        T_dc,
+        ca.vertcat(*T_dh),
+        t_ad,
+        T_cmd,
+    )
+    return {"ff": ff, "T_ref": T_ref, "T_cmd": T_cmd, "diag": diag, "t_ad": t_ad}
+
+
+def continuous_controller(d: MFCDesign) -> ContinuousController:
+    """Build the continuous-time controller Functions of a design (parameters baked in)."""
+    x = ca.SX.sym("x", N_CONT)
+    r = ca.SX.sym("theta_aref", 2)
+    th = ca.SX.sym("theta_m", 2)
+    T_app = ca.SX.sym("T_app", 2)
+    xf = x[_FF]
+    ff = _ff_pieces(d, xf, r)
+    obs = [(x[_OBL], x[_OFL]), (x[_OBU], x[_OFU])]
+    dobs = []
+    for i, ld in enumerate(d.links):
+        A_o, B_o = _observer_numeric(ld)
+        l = ca.DM(list(ld.l))
+        xo, xs = obs[i]
+        dxo = ca.mtimes(ca.DM(A_o), xo) + ca.DM(B_o) * T_app[i] / ld.J_m + l * (th[i] - xo[0])
+        dxs = (
+            ca.mtimes(ca.DM(A_o), xs)
+            + ca.DM(B_o) * ff["T_ff"][i] / ld.J_m
+            + l * (xf[4 * i] - xs[0])
+        )
+        dobs.append((dxo, dxs))
+    # coupling-correction filters: z' = A_e z + e5 u, y = -e5' A_e z  (= the observer's
+    # T_d -> T_d-hat transfer function, see _error_filter)
+    u_c = _corr_input(d, x)
+    dzs, ys = [], []
+    for i, ld in enumerate(d.links):
+        A_e = _error_matrix(ld)
+        z = x[(_CFL, _CFU)[i]]
+        dzs.append(ca.mtimes(ca.DM(A_e), z) + ca.DM(np.eye(5)[4]) * u_c[i])
+        ys.append(-ca.mtimes(ca.DM(A_e[4:5, :]), z))
+    y_corr = ca.vertcat(*ys)
+    dx = ca.vertcat(ff["dx"], dobs[0][0], dobs[1][0], dobs[0][1], dobs[1][1], *dzs)
+    tq = _torques(d, x, r, th, y_corr)
+    rhs = ca.Function(
+        "mfc_rhs", [x, r, th, T_app], [dx], ["x", "theta_aref", "theta_m", "T_app"], ["dx"]
+    )
+    out = ca.Function(
+        "mfc_out",
+        [x, r, th],
+        [tq["T_ref"], tq["diag"]],
+        ["x", "theta_aref", "theta_m"],
+        ["T_ref", "diag"],
+    )
+    return ContinuousController(rhs, out, d)
+
+
+def _rest_state(
+    d: MFCDesign, th_m: ca.SX, iters: int = 12, c: ca.SX | None = None
+) -> tuple[ca.SX, ca.SX]:
+    """Controller state at rest at measured motor angles (bumpless start) and holding torque.
+
+    The FF model rests where its springs carry gravity, ``K_c theta_s = G(theta_a)``
+    (``W (tau - G) = 0``), with ``theta_m = N (theta_a + theta_s)``: solved for ``theta_a`` by
+    fixed-point iteration (contraction factor ``|dG/dtheta| / K_c`` ~ 0.1 here). With ``c``
+    (link-side origin) ``th_m`` and the returned angles are relative to ``(N c, c)``.
+    """
+    p = ca.DM(list(d.p_arm))
+    Gf = arm_functions()["G"]
+
+    def G_at(q):
+        return Gf(q if c is None else q + c, p)
+
+    q = ca.vertcat(th_m[0] / d.L.N, th_m[1] / d.U.N)
+    for _ in range(iters):
+        G = G_at(q)
+        q = ca.vertcat(th_m[0] / d.L.N - G[0] / d.L.K_c, th_m[1] / d.U.N - G[1] / d.U.K_c)
+    G = G_at(q)
+    xs = []
+    ff = ca.SX.zeros(8)
+    for i, ld in enumerate(d.links):
+        th_s = G[i] / ld.K_c
+        ff[4 * i] = th_m[i]
+        ff[4 * i + 2] = q[i]
+        xs.append(ca.vertcat(th_m[i], 0, q[i], 0, -ld.K_c * th_s / ld.J_a))
+    T_hold = ca.vertcat(G[0] / d.L.N, G[1] / d.U.N)
+    return ca.vertcat(ff, xs[0], xs[1], xs[0], xs[1], ca.DM.zeros(10)), T_hold
+
+
+@dataclass(frozen=True)
+class DiscreteController:
+    """Discrete-time MFC at the servo period.
+
+    Attributes
+    ----------
+    step
+        ``mfc_step(state, theta_aref[2], theta_m[2]) -> (next_state, T_ref[2], diag)``.
+    init
+        ``mfc_init(theta_m[2]) -> state``: the FF model and observers at rest at the
+        measured angles (bumpless).
+    n_state
+        State length (38, :data:`N_CONT`; 42 with ``delay=1``: plus the torque applied
+        during the tick and the FF model's torque, 2 each).
+    diag_names
+        Names of ``diag``'s entries.
+    Ts
+        Servo period [s].
+    delay
+        Computation delay modelled, in ticks (0 or 1).
+    design
+        The design.
+    continuous
+        The continuous form it discretizes.
+    step_rel, init_rel
+        The same controller with its angle states relative to an origin (for the C
+        library's single precision): ``mfc_step_rel(state, dtheta_aref, dtheta_m, origin)``
+        with ``dtheta_m = theta_m - origin`` [rad, motor side] and ``dtheta_aref =
+        theta_aref - origin / N`` [rad, link side], and ``mfc_init_rel(origin)`` at rest
+        there. Its state holds ``theta_m - o``, ``theta_a - o/N`` where the absolute
+        one holds ``theta_m``, ``theta_a``; ``diag`` is absolute in both.
+    """
+
+    step: ca.Function
+    init: ca.Function
+    n_state: int
+    diag_names: list[str]
+    Ts: float
+    delay: int
+    design: MFCDesign
+    continuous: ContinuousController
+    step_rel: ca.Function | None = None
+    init_rel: ca.Function | None = None
+
+    @cached_property
+    def T_hold(self) -> ca.Function:
+        """``mfc_hold(theta_m) -> T`` holding torque at rest (for the plant's first tick)."""
+        th = ca.SX.sym("theta_m", 2)
+        return ca.Function("mfc_hold", [th], [_rest_state(self.design, th)[1]])
+
+
+def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> DiscreteController:
+    """The controller as one discrete step Function (sampled-data form, see the module doc).
+
+    Parameters
+    ----------
+    d
+        The design.
+    Ts
+        Servo period [s] (Table 2.1: 125 us).
+    delay
+        0: the torque computed from this tick's measurement is applied during this tick.
+        1: it is applied during the next tick (one-tick computation delay); the observers then
+        integrate the torque actually on the motor (stored in the state).
+    """
+    if not (math.isfinite(Ts) and Ts > 0):
+        raise ValueError(f"Ts must be a positive number of seconds, got {Ts!r}")
+    if delay not in (0, 1):
+        raise ValueError(f"delay must be 0 or 1 tick, got {delay!r}")
+    cc = continuous_controller(d)
+    n = N_CONT + 4 * delay
+    s = ca.SX.sym("state", n)
+    r = ca.SX.sym("theta_aref", 2)
+    th = ca.SX.sym("theta_m", 2)
+    xc = s[:N_CONT]
+    obs_d = [discrete_observer(ld, Ts) for ld in d.links]
+    # coupling-correction filters, discrete: the sampled observer's own T_d -> T_d-hat response
+    # z+ = A_ed z + e5 u, y = -e5' (A_ed - I) z, A_ed = Phi - L_d C
+    A_ed = [Phi - np.outer(Ld, np.eye(5)[0]) for Phi, _, Ld in obs_d]
+    y_corr = ca.vertcat(
+        *[-ca.mtimes(ca.DM((A_ed[i] - np.eye(5))[4:5, :]), xc[(_CFL, _CFU)[i]]) for i in (0, 1)]
+    )
+    # Relative angle states: all angles in the state, theta_m and theta_aref are taken
+    # relative to an origin o (motor side, the C library's encoder origin) and c = o/N (link
+    # side). The
+    # dynamics are translation invariant (springs see theta_m/N - theta_a; only gravity,
+    # M and Cdq need absolute load angles, q = c + theta_a,rel), so the single build never
+    # holds or adds a large absolute motor angle (~120 rad, float32 spacing 7.6e-6 rad) in
+    # its integrating states. At o = 0 this is the absolute form, operation for operation.
+    o = ca.SX.sym("origin", 2)
+    c = ca.SX.sym("c", 2)
+    tq = _torques(d, xc, r, th, y_corr, org=(o, c))
+    T_new, diag = tq["T_ref"], tq["diag"]
+    T_ff_new = tq["ff"]["T_ff"]
+    T_on = s[N_CONT : N_CONT + 2] if delay else T_new
+    T_ff_on = s[N_CONT + 2 :] if delay else T_ff_new
+    # FF model: a sampled replica of the plant: its torque is held over the tick (and delayed
+    # like the plant's with delay=1), one RK4 step (nonlinear in gravity)
+    xf = xc[_FF]
+    ffm = ca.Function(
+        "ff_model",
+        [xf_sym := ca.SX.sym("xf", 8), tq["ff"]["T_sym"], c],
+        [ca.substitute(tq["ff"]["f_T"], xc[_FF], xf_sym)],
+    )
+
+    def f(z):
+        return ffm(z, T_ff_on, c)
+
+    xf_next = rk4(f, xf, Ts)
+    T_ff = T_ff_on
+    parts = [xf_next, None, None, None, None]
+    for i, ld in enumerate(d.links):
+        Phi, Gam, Ld = (ca.DM(v) for v in obs_d[i])
+        xo = xc[(_OBL, _OBU)[i]]
+        xs = xc[(_OFL, _OFU)[i]]
+        parts[1 + i] = ca.mtimes(Phi, xo) + Gam * T_on[i] / ld.J_m + Ld * (th[i] - xo[0])
+        parts[3 + i] = ca.mtimes(Phi, xs) + Gam * T_ff[i] / ld.J_m + Ld * (xf[4 * i] - xs[0])
+    u_c = _corr_input(d, xc)
+    for i in (0, 1):
+        parts.append(ca.mtimes(ca.DM(A_ed[i]), xc[(_CFL, _CFU)[i]]) + ca.DM(np.eye(5)[4]) * u_c[i])
+    x_next = ca.vertcat(*parts)
+    s_next = ca.vertcat(x_next, T_new, T_ff_new) if delay else x_next
+    outs = [s_next, T_new, diag]
+    abs_outs = ca.substitute(outs, [o, c], [ca.DM.zeros(2), ca.DM.zeros(2)])
+    c_of_o = ca.vertcat(o[0] / d.L.N, o[1] / d.U.N)
+    rel_outs = ca.substitute(outs, [c], [c_of_o])
+    names_out = ["next_state", "T_ref", "diag"]
+    step = ca.Function(
+        "mfc_step", [s, r, th], abs_outs, ["state", "theta_aref", "theta_m"], names_out
+    )
+    step_rel = ca.Function(
+        "mfc_step_rel",
+        [s, r, th, o],
+        rel_outs,
+        ["state", "dtheta_aref", "dtheta_m", "origin"],
+        names_out,
+    )
+    th0 = ca.SX.sym("theta_m", 2)
+    x0, T_hold = _rest_state(d, th0)
+    s0 = ca.vertcat(x0, T_hold, T_hold) if delay else x0
+    init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
+    # relative form: at rest at the origin itself (dtheta_m = 0)
+    x0r, T_hold_r = _rest_state(d, ca.DM.zeros(2), c=c_of_o)
+    s0r = ca.vertcat(x0r, T_hold_r, T_hold_r) if delay else x0r
+    init_rel = ca.Function("mfc_init_rel", [o], [s0r], ["origin"], ["state"])
+    return DiscreteController(
+        step, init, n, list(DIAG_NAMES), float(Ts), delay, d, cc, step_rel, init_rel
+    )
