@@ -155,6 +155,84 @@ def test_nominal_closed_loop_independent_and_stable(ctrl, ps):
         assert nom.metrics[k]["peak_torque_Nm"] < 2.23
 
 
+def test_rest_torque_chatter_recomputed_from_the_trace():
+    """T_rest_std / T_rest_pp are the std and range of the applied torque over the last 0.2 s.
+
+    Recomputed here from the returned torque trace with the window chosen by time (not by the
+    metric's tick count); with ideal encoders the chatter vanishes (issue 18: 1.8e-7 N m),
+    with the 17-bit encoders it is 1e-2 N m (a window over the whole run, move included,
+    would be ~1 N m).
+    """
+    from dataclasses import replace
+
+    chatter = {}
+    for quantize in (True, False):
+        opts = replace(mfc_sim.SimOptions(), quantize=quantize)
+        r = mfc_sim.run_case("nominal", opts=opts, own_runs=False)
+        t, T = r.both.t, r.both.T
+        win = t > t[-1] - mfc_sim.T_REST_WINDOW + 0.5 * opts.Ts  # the last 0.2 s of ticks
+        assert win.sum() == 1600  # 0.2 s at 125 us
+        for i, k in enumerate("LU"):
+            x = T[win, i]
+            std = math.sqrt(sum((v - x.mean()) ** 2 for v in x) / x.size)
+            m = r.metrics[k]
+            # same samples, other summation order: rounding only
+            np.testing.assert_allclose(m["T_rest_std"], std, rtol=1e-9, atol=1e-15)
+            assert m["T_rest_pp"] == float(x.max() - x.min())
+            assert m["T_rest_pp"] >= 2 * m["T_rest_std"]  # holds for any sample
+            chatter[quantize, k] = m["T_rest_std"]
+    for k in "LU":
+        assert 1e-3 < chatter[True, k] < 0.1
+        assert chatter[False, k] < 1e-6
+
+
+def test_robustness_max_spectral_radius_over_20pct(ps, ctrl):
+    """Over K_c and J_a errors of +-20 % (one-tick delay) the sampled loop is stable.
+
+    Issue 18: max 0.99993 (at J_a -20 %, K_c +20 %), stable up to +21.2 % K_c. The maximum is
+    recomputed from the eigenvalues of each grid point's closed-loop matrix.
+    """
+    e = [-0.2, 0.0, 0.2]
+    grid = mfc_analysis.robustness_grid(ps, ctrl, e_K=e, e_J=e)
+    eig_max = max(
+        float(np.max(np.abs(np.linalg.eigvals(mfc_analysis.closed_loop_matrix(pl, ctrl)))))
+        for pl in (mfc_analysis.scaled_plant(ps, k, j) for k in e for j in e)
+    )
+    assert grid.max_spectral_radius == eig_max
+    assert 0.9999 < grid.max_spectral_radius < 1.0
+    b = grid.bounds()
+    assert b == {
+        "e_K_min": -0.2,
+        "e_K_max": 0.2,
+        "n_K": 3,
+        "e_J_min": -0.2,
+        "e_J_max": 0.2,
+        "n_J": 3,
+    }
+
+
+def test_cli_design_robustness_json_max_and_bounds(capsys):
+    """``design --robustness --json``: the max and the bounds are those of the printed grid.
+
+    The default grid (+-30 %, 13 x 13) reaches K_c +30 %, beyond the stability boundary at
+    +21.2 %, so its maximum exceeds 1.
+    """
+    assert main(["design", "--robustness", "--json"]) == 0
+    rob = json.loads(capsys.readouterr().out)["robustness"]
+    assert rob["max_spectral_radius"] == max(max(row) for row in rob["spectral_radius"])
+    assert rob["max_spectral_radius"] > 1.0
+    assert rob["grid_bounds"] == {
+        "e_K_min": min(rob["e_K"]),
+        "e_K_max": max(rob["e_K"]),
+        "n_K": len(rob["e_K"]),
+        "e_J_min": min(rob["e_J"]),
+        "e_J_max": max(rob["e_J"]),
+        "n_J": len(rob["e_J"]),
+    }
+    assert (rob["grid_bounds"]["n_K"], rob["grid_bounds"]["n_J"]) == (13, 13)
+    np.testing.assert_allclose(rob["grid_bounds"]["e_K_max"], 0.3, rtol=1e-15)  # linspace end
+
+
 def test_literal_dc_is_unstable(ps):
     lit = mfc.discrete_controller(mfc.design_mfc(ps, dc_coupling_aware=False), delay=1)
     assert mfc_analysis.spectral_radius(ps, lit) > 1.0
@@ -176,6 +254,9 @@ def test_cli_simulate_mfc_json(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out[0]["case"] == "spring-error"
     assert out[0]["metrics"]["U"]["peak_torque_Nm"] < 2.23
+    for k in "LU":  # the rest-chatter keys are in the JSON (their values: test above)
+        m = out[0]["metrics"][k]
+        assert 0 < 2 * m["T_rest_std"] <= m["T_rest_pp"] < 1.0
 
 
 def test_cli_design_without_gains_is_a_user_error(tmp_path, capsys):

@@ -141,6 +141,23 @@ class RobustnessGrid:
     e_J: np.ndarray
     rho: np.ndarray
 
+    @property
+    def max_spectral_radius(self) -> float:
+        """Largest spectral radius over the grid (< 1: stable at every grid point)."""
+        return float(np.max(self.rho))
+
+    def bounds(self) -> dict[str, float | int]:
+        """The grid's error ranges (fractions) and sizes: ``e_K_min``, ``e_K_max``, ``n_K``,
+        ``e_J_min``, ``e_J_max``, ``n_J``."""
+        return {
+            "e_K_min": float(np.min(self.e_K)),
+            "e_K_max": float(np.max(self.e_K)),
+            "n_K": int(self.e_K.size),
+            "e_J_min": float(np.min(self.e_J)),
+            "e_J_max": float(np.max(self.e_J)),
+            "n_J": int(self.e_J.size),
+        }
+
     def boundary(self) -> list[tuple[float, float | None, float | None]]:
         """Per inertia error: the smallest and largest stable spring error on the grid."""
         out = []

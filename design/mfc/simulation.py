@@ -45,6 +45,7 @@ from .design import DEFAULT_POSE, design_mfc
 __all__ = [
     "MOVE_MM",
     "T_MOVE",
+    "T_REST_WINDOW",
     "SimOptions",
     "Command",
     "spot_weld_command",
@@ -61,6 +62,8 @@ __all__ = [
 
 MOVE_MM = 40.0
 T_MOVE = 0.4
+#: Window at the end of a case over which the torque chatter at rest is measured [s].
+T_REST_WINDOW = 0.2
 
 
 @dataclass(frozen=True)
@@ -458,11 +461,20 @@ def _line_deviation(tip, p0, p1) -> np.ndarray:
 
 
 def case_metrics(res: CaseResult, opts: SimOptions) -> dict[str, dict[str, float]]:
-    """Metrics per link (and the end effector) of a case."""
+    """Metrics per link (and the end effector) of a case.
+
+    Per link (SI: rad, s, N m, %): coupling deviation, overshoot, settling times, steady-state
+    error, peak torque, tracking peak, and the torque chatter at rest: ``T_rest_std`` and
+    ``T_rest_pp`` [N m], the standard deviation and the peak-to-peak range of the applied
+    torque reference over the last :data:`T_REST_WINDOW` (0.2 s) of the case. The end
+    effector (``tip``): deviation from the commanded line and end error [mm].
+    """
     b, cmd = res.both, res.cmd
     out: dict[str, dict[str, float]] = {}
     t_end = cmd.t_end
     last = b.t >= b.t[-1] - 0.02
+    # the last T_REST_WINDOW of the case, as a tick count (no float comparison at the edge)
+    n_rest = min(b.t.size, int(round(T_REST_WINDOW / opts.Ts)))
     for i, link in enumerate(("L", "U")):
         th = b.theta_a[:, i]
         goal = b.ref[-1, i]
@@ -484,6 +496,10 @@ def case_metrics(res: CaseResult, opts: SimOptions) -> dict[str, dict[str, float
             "ss_error_rad": float(np.mean(err[last])),
             "peak_torque_Nm": float(np.max(np.abs(b.T[:, i]))),
             "tracking_peak_rad": float(np.max(np.abs(th - b.ref[:, i]))),
+            # torque chatter at rest (encoder quantization): std and peak to peak of the
+            # torque reference as applied to the motor (SimResult.T) over the last 0.2 s
+            "T_rest_std": float(np.std(b.T[-n_rest:, i])),
+            "T_rest_pp": float(np.ptp(b.T[-n_rest:, i])),
         }
     tip = forward_tip(b.theta_a, res.p_arm)
     # the commanded line (shifted with the plan, see simulate_closed_loop)

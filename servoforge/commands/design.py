@@ -105,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
             "e_K": grid.e_K.tolist(),
             "e_J": grid.e_J.tolist(),
             "spectral_radius": grid.rho.tolist(),
+            "max_spectral_radius": grid.max_spectral_radius,
+            "grid_bounds": grid.bounds(),
             "boundary": [
                 {"e_J": ej, "e_K_min_stable": lo, "e_K_max_stable": hi}
                 for ej, lo, hi in grid.boundary()
@@ -147,6 +149,13 @@ def run(args: argparse.Namespace) -> int:
             print("  e_J \\ e_K " + " ".join(f"{k * 100:+7.0f}%" for k in grid.e_K))
             for i, ej in enumerate(grid.e_J):
                 print(f"  {ej * 100:+8.0f}% " + " ".join(f"{v:8.5f}" for v in grid.rho[i]))
+            gb = grid.bounds()
+            print(
+                f"  max spectral radius {grid.max_spectral_radius:.5f} over K_c errors "
+                f"{gb['e_K_min'] * 100:+.0f}..{gb['e_K_max'] * 100:+.0f} %, J_a errors "
+                f"{gb['e_J_min'] * 100:+.0f}..{gb['e_J_max'] * 100:+.0f} % "
+                f"({gb['n_J']} x {gb['n_K']} grid)"
+            )
             for ej, lo, hi in grid.boundary():
                 txt = "none" if lo is None else f"{lo * 100:+.0f} % .. {hi * 100:+.0f} %"
                 print(f"  J_a {ej * 100:+.0f} %: stable for K_c errors {txt}")
