@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from servoforge.design import mfc, mfc_analysis, mfc_tune
+from servoforge.design import mfc
+from servoforge.design.mfc import analysis as mfc_analysis
+from servoforge.design.mfc import tune as mfc_tune
 from servoforge.models.paramset import load_preset
 
 TS = 125e-6

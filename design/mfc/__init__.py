@@ -10,6 +10,7 @@ One module per role:
 - :mod:`.controllers`: the continuous and discrete controller Functions (Sec. 3.4);
 - :mod:`.simulation`: closed loop on the nonlinear plant, the Sec. 3.5 cases and metrics;
 - :mod:`.analysis`: linearized sampled loop, spectral radius over parameter errors, Bode data;
+- :mod:`.tune`: the design frequencies by optimization (``servoforge tune``);
 - :mod:`.plots`: figures (matplotlib; imported on demand, not here).
 
 The names below are re-exported (the controller's public API); the simulation and analysis

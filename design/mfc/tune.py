@@ -1,6 +1,6 @@
 """MFC design frequencies by optimization (``servoforge tune``): the sampled loop as CasADi SX.
 
-The sampled closed loop of :func:`servoforge.design.mfc_analysis.closed_loop_matrix` (plant
+The sampled closed loop of :func:`servoforge.design.mfc.analysis.closed_loop_matrix` (plant
 linearized at the pose, ZOH-exact; the discrete controller; one-tick delay) is block
 triangular: the FF model, its observer copies and the delayed FF torque are driven by the
 reference only, never by the measurement. The **feedback block** (plant 8, observers 2 x 5,
@@ -36,11 +36,12 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
-from ..models.arm import arm_functions, arm_vector
-from ..models.paramset import ParameterSet
-from ..models.plant import linearize
-from .mfc import MFCDesign, discrete_observer
-from .mfc_analysis import scaled_plant
+from ...models.arm import arm_functions, arm_vector
+from ...models.paramset import ParameterSet
+from ...models.plant import linearize
+from .analysis import scaled_plant
+from .design import MFCDesign
+from .observers import discrete_observer
 
 __all__ = [
     "N_FB",
@@ -110,7 +111,7 @@ def _per_link_plant(ps: ParameterSet, e_KL, e_KU, e_JL, e_JU) -> ParameterSet:
 
     ``K_c`` of each link scaled by its own factor; the load inertias: link U's mass and
     inertia scaled by ``1 + e_JU``, link L's by ``1 + e_JL`` (with ``e_JL = e_JU`` this is
-    :func:`~servoforge.design.mfc_analysis.scaled_plant`; per link it scales the mass-matrix
+    :func:`~servoforge.design.mfc.analysis.scaled_plant`; per link it scales the mass-matrix
     terms each link contributes, the way a payload or a link-model error would).
     """
     from dataclasses import replace
@@ -413,7 +414,7 @@ class DisturbanceCase:
     ----------
     u
         Step load torques on the links [N m] (-10 % of each link's gravity torque at the end
-        pose, as :func:`~servoforge.design.mfc_sim.run_case`).
+        pose, as :func:`~servoforge.design.mfc.simulation.run_case`).
     band
         1 % of each link's move [rad] (the settling band of the metrics).
     n
@@ -427,7 +428,7 @@ class DisturbanceCase:
 
 def disturbance_case(ps: ParameterSet, Ts: float, horizon: float = 1.6) -> DisturbanceCase:
     """The disturbance case of ``ps`` (see :class:`DisturbanceCase`)."""
-    from .mfc_sim import spot_weld_command
+    from .simulation import spot_weld_command
 
     cmd = spot_weld_command(ps, duration=0.5)
     G = np.array(arm_functions()["G"](list(cmd.theta[-1]), arm_vector(ps.arm))).ravel()
@@ -489,8 +490,8 @@ class MoveCase:
 
 
 def move_case(ps: ParameterSet, pose, duration: float = 0.6) -> MoveCase:
-    """The spot-welding line of :func:`~servoforge.design.mfc_sim.spot_weld_command`."""
-    from .mfc_sim import spot_weld_command
+    """The spot-welding line of :func:`~servoforge.design.mfc.simulation.spot_weld_command`."""
+    from .simulation import spot_weld_command
 
     cmd = spot_weld_command(ps, pose=tuple(pose), duration=duration)
     step = int(round(MOVE_STEP / (cmd.t[1] - cmd.t[0])))
@@ -680,7 +681,7 @@ def dist_function(models: LoopModels, dc: DisturbanceCase) -> ca.Function:
 
 def make_problem(ps: ParameterSet, opts: TuneOptions, Ts: float = 125e-6) -> TuneProblem:
     """Set up the problem for parameter set ``ps`` (its ``[gains]`` are the default design)."""
-    from .mfc import design_mfc
+    from .design import design_mfc
 
     d = design_mfc(ps)
     models = LoopModels(d, ps, Ts)
@@ -891,7 +892,7 @@ def solve_nlp(
 #: Indices of the feedback block in the state of ``closed_loop_matrix`` (plant 8 + controller).
 def fb_indices() -> list[int]:
     """Positions of the feedback block's states in the full sampled loop's state."""
-    from .mfc import N_CONT, STATE_SLICES
+    from .controllers import N_CONT, STATE_SLICES
 
     c = [STATE_SLICES[k] for k in ("obs_L", "obs_U", "corr_L", "corr_U")]
     idx = list(range(8))
@@ -906,8 +907,8 @@ def measurement_input(d: MFCDesign, Ts: float) -> np.ndarray:
     From CasADi's Jacobian of :func:`~servoforge.design.mfc.discrete_controller`'s step at
     rest (independent of :func:`feedback_loop`'s ``Bq``): the path of an encoder error.
     """
-    from .mfc import discrete_controller
-    from .mfc_analysis import controller_rest_angles
+    from .analysis import controller_rest_angles
+    from .controllers import discrete_controller
 
     ctrl = discrete_controller(d, Ts, delay=1)
     th0 = controller_rest_angles(ctrl)
@@ -984,7 +985,7 @@ def design_with(d: MFCDesign, *, f_ff=None, f_fb=None, f_ob=None) -> MFCDesign:
     """Re-derive a design's gains at new frequencies (the rest of the design kept)."""
     from dataclasses import replace
 
-    from .mfc_gains import fb_gain_function, ff_gain_function, observer_gain_function
+    from .gains import fb_gain_function, ff_gain_function, observer_gain_function
 
     links = []
     for i, ld in enumerate(d.links):
