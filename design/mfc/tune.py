@@ -587,12 +587,19 @@ class TuneOptions:
         Solve / confirm / add-violators rounds per start.
     noise_margin
         ``T_noise_max`` written to ``tuned.toml``: (1 + this) times the achieved rest noise.
+    cert_cond
+        Bound on ``trace(P_v) / n`` of each certificate (balanced coordinates, ``P_v >= I``).
+    max_iter
+        IPOPT iterations per solve.
+    ff_weight
+        Weight of ``sum (ln f_gFF - ln f_gFF,default)^2`` in the objective (the noise does
+        not depend on ``f_gFF``; this picks the FF frequencies nearest the default's).
     """
 
     margin: float = 1.0
     lim: float = 0.3
     grid_n: int = 25
-    dist_factor: float = 3.0
+    dist_factor: float = 3.5
     max_tip_mm: float = 0.1
     torque_frac: float = 0.8
     weights: tuple[float, float] = (1.0, 1.0)
@@ -600,10 +607,13 @@ class TuneOptions:
     f_hi: tuple[float, ...] = (30.0, 30.0, 30.0, 30.0, 300.0, 300.0)
     starts: tuple[tuple[float, ...], ...] = (
         (8.0, 8.0, 1.2, 2.0, 11.0, 7.0),
-        (8.0, 8.0, 2.0, 2.0, 10.0, 10.0),
+        (8.0, 8.0, 1.5, 2.5, 9.0, 6.0),
     )
     max_rounds: int = 4
     noise_margin: float = 0.25
+    cert_cond: float = 1e13
+    max_iter: int = 80
+    ff_weight: float = 1e-3
 
 
 class _Progress(ca.Callback):
@@ -738,124 +748,181 @@ class NLPResult:
     x: np.ndarray
 
 
+class _LyapJac(ca.Callback):
+    """Jacobian of :class:`_LyapTerms` (inputs: ``f4`` and the nominal output)."""
+
+    def __init__(self, outer: _LyapTerms, name: str, opts: dict):
+        ca.Callback.__init__(self)
+        self.outer = outer
+        self.construct(name, opts)
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(4, 1) if i == 0 else ca.Sparsity.dense(self.outer.m, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.outer.m, 4)
+
+    def eval(self, arg):
+        return [self.outer.evaluate(np.array(arg[0]).ravel(), jac=True)[1]]
+
+
+class _LyapTerms(ca.Callback):
+    """``f4 -> [var_T,L; var_T,U; log(trace(P_v)/n) per vertex]``, exact derivatives.
+
+    The discrete Lyapunov equations are solved numerically (Bartels-Stewart, scipy) and
+    differentiated by their adjoints: for ``h = tr(C P C')`` with ``A P A' - P + W = 0``,
+    ``dh = tr(Lam (dA P A' + A P dA' + dW))`` with ``A' Lam A - Lam + C'C = 0``; ``dA/df``
+    and ``dBq/df`` from CasADi (:func:`feedback_loop` is SX in ``f``). A certificate that is
+    not positive definite (``rho(A_v) >= exp(-sigma_min Ts)``) returns NaN: IPOPT shortens a
+    trial step that lands there.
+    """
+
+    def __init__(self, pb: TuneProblem, vertices: list, Dv: np.ndarray, opts: dict | None = None):
+        ca.Callback.__init__(self)
+        self.pb, self.vertices, self.Dv = pb, list(vertices), Dv
+        self.m = 2 + len(self.vertices)
+        f = ca.SX.sym("f", 4)
+        fl = feedback_loop(pb.d, plant_vertex(pb.ps, pb.d.pose, pb.Ts), pb.Ts, f)
+        self._dAB = ca.Function(
+            "dAB", [f], [ca.jacobian(ca.vec(fl.A), f), ca.jacobian(ca.vec(fl.Bq), f)]
+        )
+        self.C_T = fl.C_T
+        self.gam = math.exp(pb.opts.margin * pb.Ts)
+        self.construct("lyap_terms", opts or {})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(4, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.m, 1)
+
+    def evaluate(self, f4: np.ndarray, jac: bool = False):
+        from scipy.linalg import solve_discrete_lyapunov as dlyap
+
+        pb, n = self.pb, N_FB
+        out = np.empty(self.m)
+        J = np.zeros((self.m, 4))
+        A, Bq, _ = pb.models.AB((0.0, 0.0, 0.0, 0.0), f4)
+        W = Bq @ pb.Q @ Bq.T
+        P = dlyap(A, W)
+        if jac:
+            dA, dB = (np.array(v) for v in self._dAB(f4))
+            dA = [dA[:, k].reshape(n, n, order="F") for k in range(4)]
+            dB = [dB[:, k].reshape(n, 2, order="F") for k in range(4)]
+        for i in (0, 1):
+            c = self.C_T[i]
+            out[i] = c @ P @ c
+            if jac:
+                Lam = dlyap(A.T, np.outer(c, c))
+                for k in range(4):
+                    dW = dB[k] @ pb.Q @ Bq.T
+                    J[i, k] = np.sum(Lam * (2 * dA[k] @ P @ A.T + dW + dW.T))
+        D, Di = self.Dv, 1.0 / self.Dv
+        for j, e in enumerate(self.vertices):
+            Ah = self.gam * (Di[:, None] * pb.models.A(e, f4) * D[None, :])
+            Pv = dlyap(Ah, np.eye(n))
+            Pv = 0.5 * (Pv + Pv.T)
+            if not np.all(np.isfinite(Pv)) or np.linalg.eigvalsh(Pv).min() <= 0:
+                # no certificate: NaN makes IPOPT shorten the trial step
+                out[2 + j] = math.nan
+                J[2 + j] = math.nan
+                continue
+            tr = np.trace(Pv)
+            out[2 + j] = math.log(tr / n)
+            if jac:
+                Lam = dlyap(Ah.T, np.eye(n))
+                for k in range(4):
+                    dAh = self.gam * (Di[:, None] * dA[k] * D[None, :])
+                    J[2 + j, k] = np.sum(Lam * (2 * dAh @ Pv @ Ah.T)) / tr
+        return out, J
+
+    def eval(self, arg):
+        return [self.evaluate(np.array(arg[0]).ravel())[0]]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _LyapJac(self, name, opts)
+        return self._jac
+
+
 def solve_nlp(
     pb: TuneProblem,
     f_start,
     vertices: list,
     log=None,
-    x_warm: np.ndarray | None = None,
-    hessian: str = "limited-memory",
 ) -> NLPResult:
     """Minimize the quantization torque noise over the 6 frequencies for the vertex set.
 
-    Decision variables: ``log f`` (6), the noise covariance (lower triangle, in balanced and
-    scaled coordinates) and per vertex the lower-triangular factor ``L_v`` of its Lyapunov
-    certificate ``A_hat P_v A_hat' - P_v + I = 0``, ``P_v = L_v L_v'``, ``diag(L_v) >= eps``,
-    ``A_hat = A_v exp(sigma_min Ts)`` (solvable with a positive definite ``P_v`` iff
-    ``rho(A_v) < exp(-sigma_min Ts)``).
+    Reduced space: the decision variables are ``log f`` (6). The noise covariance and, per
+    vertex, the certificate ``P_v`` of ``A_hat P_v A_hat' - P_v + I = 0`` (``A_hat = A_v
+    exp(sigma_min Ts)``, balanced coordinates) are implicit functions of them, solved and
+    differentiated exactly by :class:`_LyapTerms` (adjoint Lyapunov equations). ``P_v`` must
+    be positive definite (it is iff ``rho(A_v) < exp(-sigma_min Ts)``) and ``trace(P_v) / n
+    <= cert_cond`` (a finite certificate: the bound makes the margin constraint smooth where
+    it is active instead of at the pole of ``P_v``). Tip, torque and disturbance
+    constraints are CasADi expressions (SX / MX). IPOPT with a limited-memory Hessian.
     """
     import time
 
-    from scipy.linalg import cholesky, matrix_balance, solve_discrete_lyapunov
+    from scipy.linalg import matrix_balance
 
     t0 = time.perf_counter()
-    o, Ts, n = pb.opts, pb.Ts, N_FB
-    nt = n * (n + 1) // 2
+    o = pb.opts
     f_start = np.clip(np.asarray(f_start, float), o.f_lo, o.f_hi)
     u = ca.SX.sym("logf", 6)
     f = ca.exp(u)
-    f4 = f[2:]
     # state scaling from the nominal loop at the start (a similarity: eigenvalues unchanged)
     A0 = pb.models.A((0.0, 0.0, 0.0, 0.0), f_start[2:])
-    _, Dv = matrix_balance(A0, permute=False, separate=True)
-    Dv = Dv[0] if isinstance(Dv, tuple) else Dv
-    D, Di = np.diag(Dv), np.diag(1.0 / Dv)
-    eps = 1e-4
-    x_parts, lbx, ubx, x0 = [u], list(np.log(o.f_lo)), list(np.log(o.f_hi)), list(np.log(f_start))
+    _, (Dv, _) = matrix_balance(A0, permute=False, separate=True)
+    X = ca.MX.sym("logf", 6)
     g, lbg, ubg = [], [], []
-    # noise
-    nom = plant_vertex(pb.ps, pb.d.pose, Ts)
-    fl = feedback_loop(pb.d, nom, Ts, f4)
-    As = ca.mtimes(ca.mtimes(ca.DM(Di), fl.A), ca.DM(D))
-    Bs = ca.mtimes(ca.DM(Di), fl.Bq)
-    A_n, Bq_n, _ = pb.models.AB((0.0, 0.0, 0.0, 0.0), f_start[2:])
-    As_n, Bs_n = Di @ A_n @ D, Di @ Bq_n
-    if decay_rate(A_n, Ts) > 0:
-        Pn = solve_discrete_lyapunov(As_n, Bs_n @ pb.Q @ Bs_n.T)
-    else:
-        Pn = np.eye(n) * 1e-12
-    sn = float(np.max(np.diag(Pn))) or 1.0
-    pvar = ca.SX.sym("Pn", nt)
-    Ps = _tril_mat(pvar, n)
-    Ps = Ps + Ps.T - ca.diag(ca.diag(Ps))
-    g.append(
-        _tril_vec(
-            ca.mtimes(ca.mtimes(As, Ps), As.T)
-            - Ps
-            + ca.mtimes(ca.mtimes(Bs, ca.DM(pb.Q / sn)), Bs.T)
-        )
-    )
-    lbg += [0.0] * nt
-    ubg += [0.0] * nt
-    x_parts.append(pvar)
-    lbx += [-ca.inf] * nt
-    ubx += [ca.inf] * nt
-    x0 += list(_tril_numeric(Pn / sn))
-    it = FB_SLICES["T_on"].start
-    var = [sn * Dv[it + i] ** 2 * Ps[it + i, it + i] for i in (0, 1)]
-    # objective scaled by its value at the start (IPOPT's tolerances are absolute)
+    terms = _LyapTerms(pb, vertices, Dv)
+    h = terms(ca.exp(X[2:6]))
     obj0 = float(np.dot(o.weights, noise_std(pb.models, f_start[2:], pb.Q)))
-    obj0 = obj0 if math.isfinite(obj0) and obj0 > 0 else float(np.dot(o.weights, pb.default_noise))
-    J = sum(o.weights[i] * ca.sqrt(var[i] + 1e-30) for i in (0, 1)) / obj0
-    # robust stability certificates
-    gam = math.exp(o.margin * Ts)
-    for e in vertices:
-        flv = feedback_loop(pb.d, plant_vertex(pb.ps, pb.d.pose, Ts, *e), Ts, f4)
-        Ah = gam * ca.mtimes(ca.mtimes(ca.DM(Di), flv.A), ca.DM(D))
-        lv = ca.SX.sym("L", nt)
-        L = _tril_mat(lv, n)
-        P = ca.mtimes(L, L.T)
-        g.append(_tril_vec(ca.mtimes(ca.mtimes(Ah, P), Ah.T) - P + ca.SX.eye(n)))
-        lbg += [0.0] * nt
-        ubg += [0.0] * nt
-        x_parts.append(lv)
-        diag_idx = set()
-        k = 0
-        for j in range(n):
-            diag_idx.add(k)
-            k += n - j
-        lbx += [eps if k in diag_idx else -ca.inf for k in range(nt)]
-        ubx += [ca.inf] * nt
-        Ahn = gam * Di @ pb.models.A(e, f_start[2:]) @ D
-        rho = float(np.max(np.abs(np.linalg.eigvals(Ahn))))
-        if rho >= 0.9999:
-            Ahn = Ahn * 0.9999 / rho  # an infeasible start: the nearest stable certificate
-        Pv = solve_discrete_lyapunov(Ahn, np.eye(n))
-        x0 += list(_tril_numeric(cholesky(0.5 * (Pv + Pv.T), lower=True)))
-    # the move: tip deviation and FF torque
+    if not (math.isfinite(obj0) and obj0 > 0):
+        obj0 = float(np.dot(o.weights, pb.default_noise))
+    J = sum(o.weights[i] * ca.sqrt(ca.fmax(h[i], 0) + 1e-40) for i in (0, 1)) / obj0
+    # f_gFF does not enter the noise (the FF block never sees the encoders): among the
+    # FF frequencies the tip and torque constraints allow, keep the nearest to the default's
+    J = J + o.ff_weight * ca.sumsqr(X[:2] - np.log(pb.default_f[:2]))
+    if vertices:
+        g.append(h[2:])
+        lbg += [-ca.inf] * len(vertices)
+        ubg += [math.log(o.cert_cond)] * len(vertices)
+    # the move: tip deviation and FF torque (SX)
     w = 2 * math.pi * f[:2]
     dev, T = move_response(pb.d, w, pb.mc)
-    g.append(dev / (o.max_tip_mm * 1e-3))
+    parts = [dev / (o.max_tip_mm * 1e-3)]
     lbg += [-1.0] * dev.shape[0]
     ubg += [1.0] * dev.shape[0]
     if np.all(np.isfinite(pb.T_max)):
         Tl = ca.DM(np.tile(o.torque_frac * pb.T_max, (T.shape[0], 1)))
-        g.append(ca.vec(T / Tl))
+        parts.append(ca.vec(T / Tl))
         lbg += [-1.0] * (2 * T.shape[0])
         ubg += [1.0] * (2 * T.shape[0])
-    Xs = ca.vertcat(*x_parts)
-    core = ca.Function("tune_core", [Xs], [J, ca.vertcat(*g)])
+    g.append(ca.Function("move", [u], [ca.vertcat(*parts)])(X))
     # the disturbance case (nominal plant, linear; MX mapaccum, see disturbance_response)
-    X = ca.MX.sym("X", Xs.shape[0])
-    Jm, Gm = core(X)
     y = pb.dist(ca.exp(X[2:6]))
-    bnd = _dist_bounds(pb)
-    G = ca.vertcat(Gm, ca.vec(y / ca.DM(bnd)))
+    g.append(ca.vec(y / ca.DM(_dist_bounds(pb))))
     lbg += [-1.0] * (2 * pb.dc.n)
     ubg += [1.0] * (2 * pb.dc.n)
-    J = Jm
-    lbg, ubg = np.array(lbg), np.array(ubg)
-    cb = _Progress(X.shape[0], G.shape[0], lbg, ubg, log)
+    G = ca.vertcat(*g)
+    lbg, ubg = np.array(lbg, float), np.array(ubg, float)
+    cb = _Progress(6, G.shape[0], lbg, ubg, log)
     solver = ca.nlpsol(
         "tune",
         "ipopt",
@@ -864,20 +931,19 @@ def solve_nlp(
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
             "print_time": False,
-            "ipopt.max_iter": 200,
-            "ipopt.tol": 1e-7,
-            "ipopt.acceptable_tol": 1e-5,
-            "ipopt.mu_strategy": "adaptive",
-            "ipopt.hessian_approximation": hessian,
+            "show_eval_warnings": False,
+            "ipopt.max_iter": o.max_iter,
+            "ipopt.tol": 1e-6,
+            "ipopt.acceptable_tol": 1e-4,
+            "ipopt.hessian_approximation": "limited-memory",
             "iteration_callback": cb,
         },
     )
-    xs = np.array(x0) if x_warm is None else x_warm
-    sol = solver(x0=xs, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    sol = solver(x0=np.log(f_start), lbx=np.log(o.f_lo), ubx=np.log(o.f_hi), lbg=lbg, ubg=ubg)
     st = solver.stats()
     xopt = np.array(sol["x"]).ravel()
     return NLPResult(
-        np.exp(xopt[:6]),
+        np.exp(xopt),
         bool(st["success"]),
         str(st["return_status"]),
         float(sol["f"]) * obj0,
@@ -1009,3 +1075,355 @@ def design_with(d: MFCDesign, *, f_ff=None, f_fb=None, f_ob=None) -> MFCDesign:
             kw.update(f_gOB=float(f_ob[i]), l=tuple(float(v) for v in l))
         links.append(replace(ld, **kw))
     return replace(d, L=links[0], U=links[1])
+
+
+# --- the tuner: several starts, confirmation by eigenvalues, violators added -------------------
+@dataclass
+class TuneResult:
+    """The tuned frequency set and everything measured on the linear loop.
+
+    Attributes
+    ----------
+    f
+        ``(f_gLFF, f_gUFF, f_gLFB, f_gUFB, f_gLOB, f_gUOB)`` [Hz].
+    noise, default_noise
+        Torque-noise std per link [N m] (Lyapunov) of the tuned and the default set.
+    decay_grid, decay_vertices, decay_nominal
+        Worst decay rate [1/s] on the confirmation grid, at the 16 per-link vertices, and
+        nominal.
+    dist_peak, dist_settle
+        Linear disturbance-case peak [rad] and 1 % settling time [s] per link (the
+        default's in ``problem``).
+    tip_mm, torque_peak
+        Linear tip deviation [mm] and FF torque peak [N m].
+    solves
+        Every NLP solve (start, round) in order.
+    seconds
+        Wall time of the tuning.
+    problem
+        The :class:`TuneProblem`.
+    """
+
+    f: np.ndarray
+    noise: np.ndarray
+    default_noise: np.ndarray
+    decay_grid: float
+    decay_vertices: float
+    decay_nominal: float
+    dist_peak: np.ndarray
+    dist_settle: np.ndarray
+    tip_mm: float
+    torque_peak: np.ndarray
+    solves: list
+    seconds: float
+    problem: TuneProblem
+
+
+def confirmation_points(opts: TuneOptions) -> list[tuple[float, float, float, float]]:
+    """Fine grid (both links scaled) followed by the 16 per-link vertices."""
+    return grid_points(opts.lim, opts.grid_n) + link_vertices(opts.lim)
+
+
+def linear_metrics(pb: TuneProblem, f) -> dict:
+    """Noise, decay rates, disturbance, tip and torque of a frequency set (linear loop)."""
+    f = np.asarray(f, float)
+    o = pb.opts
+    g = scan_decay(pb.models, f[2:], grid_points(o.lim, o.grid_n))
+    v = scan_decay(pb.models, f[2:], link_vertices(o.lim))
+    y = np.array(pb.dist(f[2:]))
+    peak, settle = dist_metrics(y, pb.dc, pb.Ts)
+    u = ca.SX.sym("u", 2)
+    dev, T = move_response(pb.d, 2 * math.pi * u, pb.mc)
+    dv, Tv = (np.array(x) for x in ca.Function("mv", [u], [dev, T])(f[:2]))
+    return {
+        "noise": noise_std(pb.models, f[2:], pb.Q),
+        "decay_grid": float(g.min()),
+        "decay_vertices": float(v.min()),
+        "decay_nominal": float(scan_decay(pb.models, f[2:], [(0.0,) * 4])[0]),
+        "dist_peak": peak,
+        "dist_settle": settle,
+        "tip_mm": float(np.max(np.abs(dv)) * 1e3),
+        "torque_peak": np.max(np.abs(Tv), axis=0),
+    }
+
+
+def tune(ps: ParameterSet, opts: TuneOptions | None = None, log=None, Ts: float = 125e-6):
+    """Tune the six design frequencies of ``ps`` (its ``[gains]`` are the default).
+
+    Per start: solve (:func:`solve_nlp`) with the worst confirmation point of the start as
+    the first vertex; confirm by eigenvalues on :func:`confirmation_points`; add the worst
+    point below the margin and re-solve (up to ``max_rounds``). A start must itself meet
+    the margin on every point (the certificates start positive definite); others are
+    skipped.
+    The best confirmed solution is returned.
+
+    Raises
+    ------
+    ParameterError
+        If no start gives a solution confirmed stable with the margin on every point (the
+        bounds cannot be met: lower ``--margin`` or relax ``--dist-factor``).
+    """
+    import time
+
+    from ...models.errors import ParameterError
+
+    opts = opts or TuneOptions()
+    t0 = time.perf_counter()
+    say = log or (lambda s: None)
+    pb = make_problem(ps, opts, Ts)
+    pts = confirmation_points(opts)
+    say(
+        f"tune {ps.name}: default noise {pb.default_noise[0]:.4g} / {pb.default_noise[1]:.4g}"
+        f" N m; margin {opts.margin:g} 1/s on {len(pts)} plant points"
+    )
+    solves, best = [], None
+    tol = 0.02 * opts.margin  # the final iterate's constraint tolerance
+    for si, start in enumerate(opts.starts):
+        f = np.clip(np.asarray(start, float), opts.f_lo, opts.f_hi)
+        dec = scan_decay(pb.models, f[2:], pts)
+        if dec.min() < opts.margin:
+            # the certificate needs a start inside the region (IPOPT starts from P_v > 0)
+            say(
+                f"  start {si + 1} skipped: decay {dec.min():.3f} 1/s < margin at "
+                f"{pts[int(np.argmin(dec))]}"
+            )
+            solves.append({"start": si + 1, "skipped": True, "worst_decay": float(dec.min())})
+            continue
+        V = [pts[int(np.argmin(dec))]]
+        for rnd in range(opts.max_rounds):
+            say(f"  start {si + 1}, round {rnd + 1}: {len(V)} certified vertices")
+            r = solve_nlp(pb, f, V, log=say)
+            dec = scan_decay(pb.models, r.f[2:], pts)
+            k = int(np.argmin(dec))
+            ok = bool(dec[k] >= opts.margin - tol)
+            solves.append(
+                {
+                    "start": si + 1,
+                    "round": rnd + 1,
+                    "f": r.f.tolist(),
+                    "status": r.status,
+                    "iterations": r.iterations,
+                    "objective": r.objective,
+                    "vertices": [list(v) for v in V],
+                    "worst_decay": float(dec[k]),
+                    "worst_point": list(pts[k]),
+                    "confirmed": ok,
+                    "seconds": r.seconds,
+                }
+            )
+            say(
+                f"  -> {r.status}, {r.iterations} iterations, {r.seconds:.1f} s, noise "
+                f"{r.objective:.4g} N m, worst decay {dec[k]:.3f} 1/s at {pts[k]}"
+            )
+            if ok:
+                if best is None or r.objective < best.objective:
+                    best = r
+                break
+            # re-solve from the start, which is certified at every point (the last iterate
+            # is not at the violator just added)
+            V.append(pts[k])
+    if best is None:
+        raise ParameterError(
+            f"no frequency set met the decay-rate margin {opts.margin:g} 1/s on all "
+            f"{len(pts)} plant points with the other bounds",
+            path=ps.path or ps.name,
+            field="--margin",
+            hint="lower --margin, raise --dist-factor or --max-tip-mm",
+        )
+    m = linear_metrics(pb, best.f)
+    return TuneResult(
+        best.f,
+        m["noise"],
+        pb.default_noise,
+        m["decay_grid"],
+        m["decay_vertices"],
+        m["decay_nominal"],
+        m["dist_peak"],
+        m["dist_settle"],
+        m["tip_mm"],
+        m["torque_peak"],
+        solves,
+        time.perf_counter() - t0,
+        pb,
+    )
+
+
+def tuned_params(ps: ParameterSet, f, T_noise: np.ndarray, margin: float) -> ParameterSet:
+    """``ps`` with the tuned ``[gains]`` and ``[drive_*] T_noise_max = (1 + margin) T_noise``."""
+    from dataclasses import replace
+
+    g = replace(ps.gains, **{k: float(v) for k, v in zip(FREQ_NAMES, f, strict=True)})
+    out = {"gains": g}
+    for i, link in enumerate("LU"):
+        dr = ps.get(f"drive_{link}")
+        if dr is not None:
+            out[f"drive_{link}"] = replace(dr, T_noise_max=float((1 + margin) * T_noise[i]))
+    return ps.replace(**out)
+
+
+# --- comparison on the nonlinear plant, boundaries, Pareto samples -----------------------------
+def stability_boundary(models: LoopModels, f4, axis: str, hi: float = 2.0) -> float:
+    """Largest error (fraction) of ``K_c`` (``axis="K"``) or ``J_a`` (``"J"``), both links,
+    up to which the loop stays stable (bisection on the decay rate; ``hi`` if never lost)."""
+
+    def dec(x):
+        e = (x, x, 0.0, 0.0) if axis == "K" else (0.0, 0.0, x, x)
+        return scan_decay(models, f4, [e])[0]
+
+    lo, up = 0.0, hi
+    if dec(up) > 0:
+        return hi
+    for _ in range(30):
+        mid = 0.5 * (lo + up)
+        lo, up = (mid, up) if dec(mid) > 0 else (lo, mid)
+    return lo
+
+
+def nonlinear_comparison(sets: dict[str, ParameterSet], log=None) -> dict[str, dict]:
+    """Each set on the nonlinear plant with quantization (``simulate mfc`` cases).
+
+    Per set: rest chatter (``T_rest_std``/``T_rest_pp`` of the nominal case), the
+    quantization torque std during the move (nominal run with minus without quantization,
+    0 to 0.6 s), coupling deviation per case, tip deviation, settling, peak torque, the
+    disturbance case's peak deviation after the step and 1 % settling, the stability
+    boundary in ``K_c`` and ``J_a`` and the max spectral radius over +-30 %.
+    """
+    from dataclasses import replace
+
+    from .design import design_mfc
+    from .simulation import SimOptions, run_case
+
+    out = {}
+    for name, ps in sets.items():
+        if log:
+            log(f"  nonlinear simulation: {name}")
+        r = {}
+        for case in ("nominal", "disturbance", "spring-error", "inertia-error"):
+            res = run_case(case, ps=ps)
+            r[case] = res.metrics
+            if case == "nominal":
+                nom = res
+            if case == "disturbance":
+                b = res.both
+                on = b.t >= 0.7
+                r[case]["dist_peak_rad"] = [
+                    float(np.max(np.abs(b.theta_a[on, i] - b.ref[-1, i]))) for i in (0, 1)
+                ]
+        nq = run_case("nominal", ps=ps, opts=replace(SimOptions(), quantize=False), own_runs=False)
+        move = nom.both.t <= 0.6
+        r["T_move_std"] = [float(np.std(nom.both.T[move, i] - nq.both.T[move, i])) for i in (0, 1)]
+        d = design_mfc(ps)
+        models = LoopModels(d, ps, 125e-6)
+        f4 = default_frequencies(d)[2:]
+        r["K_c_boundary"] = stability_boundary(models, f4, "K")
+        r["J_a_boundary"] = stability_boundary(models, f4, "J")
+        g = scan_decay(models, f4, grid_points(0.3, 13))
+        v = scan_decay(models, f4, link_vertices(0.3))
+        r["max_spectral_radius_grid"] = float(np.exp(-g.min() * 125e-6))
+        r["max_spectral_radius_vertices"] = float(np.exp(-v.min() * 125e-6))
+        r["decay_grid"] = float(g.min())
+        r["decay_vertices"] = float(v.min())
+        r["noise_lyapunov"] = noise_std(models, f4, quantization_cov(ps)).tolist()
+        r["f"] = default_frequencies(d).tolist()
+        out[name] = r
+    return out
+
+
+def pareto_samples(pb: TuneProblem, f, n: int = 6) -> list[dict]:
+    """Designs around ``f``: FB and OB frequencies scaled (``n x n``), each with its noise,
+    worst decay rate (13 x 13 grid and 16 vertices) and disturbance ratios; FF frequency
+    (both links) against the tip deviation."""
+    f = np.asarray(f, float)
+    pts = grid_points(pb.opts.lim, 13) + link_vertices(pb.opts.lim)
+    out = []
+    for a in np.logspace(-0.25, 0.35, n):
+        for b in np.logspace(-0.25, 0.35, n):
+            f4 = np.r_[a * f[2:4], b * f[4:6]]
+            dec = float(scan_decay(pb.models, f4, pts).min())
+            pk, st = dist_metrics(np.array(pb.dist(f4)), pb.dc, pb.Ts)
+            out.append(
+                {
+                    "fb_scale": float(a),
+                    "ob_scale": float(b),
+                    "noise": float(np.dot(pb.opts.weights, noise_std(pb.models, f4, pb.Q)))
+                    if dec > 0
+                    else math.inf,
+                    "decay": dec,
+                    "dist_ratio": float(np.max(pk / pb.default_peak)),
+                }
+            )
+    return out
+
+
+def ff_samples(pb: TuneProblem, f_ff: np.ndarray) -> list[dict]:
+    """Tip deviation [mm] and FF torque peak of equal FF frequencies on both links."""
+    u = ca.SX.sym("u", 2)
+    dev, T = move_response(pb.d, 2 * math.pi * u, pb.mc)
+    fn = ca.Function("mv", [u], [dev, T])
+    rows = []
+    for ff in f_ff:
+        dv, Tv = (np.array(x) for x in fn([ff, ff]))
+        rows.append(
+            {
+                "f_gFF": float(ff),
+                "tip_mm": float(np.max(np.abs(dv)) * 1e3),
+                "T_peak": np.max(np.abs(Tv), axis=0).tolist(),
+            }
+        )
+    return rows
+
+
+def plot_pareto(samples, ffrows, res: TuneResult, path, title: str):
+    """Noise vs decay-rate margin (colour: disturbance peak ratio) and tip vs FF bandwidth."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
+    ok = [s for s in samples if math.isfinite(s["noise"])]
+    x = np.array([s["decay"] for s in ok])
+    y = np.array([s["noise"] for s in ok])
+    c = np.array([s["dist_ratio"] for s in ok])
+    sc = a1.scatter(x, y, c=c, cmap="viridis", s=30)
+    fig.colorbar(sc, ax=a1, label="disturbance peak / default's (linear)")
+    # non-dominated: no other sample with more margin, less noise and less disturbance
+    nd = [
+        i
+        for i in range(len(ok))
+        if not any(
+            (x[j] >= x[i])
+            and (y[j] <= y[i])
+            and (c[j] <= c[i])
+            and j != i
+            and ((x[j] > x[i]) or (y[j] < y[i]) or (c[j] < c[i]))
+            for j in range(len(ok))
+        )
+    ]
+    a1.scatter(x[nd], y[nd], facecolors="none", edgecolors="r", s=80, label="non-dominated")
+    a1.plot(
+        [res.decay_vertices and min(res.decay_grid, res.decay_vertices)],
+        [float(np.dot(res.problem.opts.weights, res.noise))],
+        "k*",
+        ms=16,
+        label="tuned",
+    )
+    a1.axvline(res.problem.opts.margin, color="k", ls="--", lw=1, label="margin sigma_min")
+    a1.axvline(0.0, color="r", ls=":", lw=1)
+    a1.set_yscale("log")
+    a1.set_xlabel("worst decay rate over K_c, J_a +-30 % (grid and vertices) [1/s]")
+    a1.set_ylabel("torque-noise std, L + U [N m] (Lyapunov)")
+    a1.legend(fontsize=8)
+    a1.set_title("FB/OB frequencies scaled around the tuned set")
+    fx = [r["f_gFF"] for r in ffrows]
+    a2.plot(fx, [r["tip_mm"] for r in ffrows], "b.-", label="tip deviation, f_gLFF = f_gUFF")
+    a2.axhline(res.problem.opts.max_tip_mm, color="k", ls="--", lw=1, label="--max-tip-mm")
+    a2.axvline(res.f[0], color="g", lw=1, label=f"tuned f_gLFF {res.f[0]:.2f} Hz")
+    a2.set_xlabel("FF bandwidth f_gFF [Hz] (noise does not depend on it)")
+    a2.set_ylabel("tip deviation from the line [mm] (linear)")
+    a2.set_yscale("log")
+    a2.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
