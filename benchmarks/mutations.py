@@ -83,7 +83,7 @@ class Mutation:
 MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "tune-noise-input",
-        "design/mfc/tune.py",
+        "design/mfc/tuning.py",
         "        Bq[io, i] = L_i",
         "        Bq[io, i] = 2 * L_i",
         ("tune.noise-lyapunov-vs-sim-L", "tune.noise-lyapunov-vs-sim-U"),

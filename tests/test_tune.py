@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 
 from servoforge.design import mfc
 from servoforge.design.mfc import analysis as mfc_analysis
-from servoforge.design.mfc import tune as mfc_tune
+from servoforge.design.mfc import tuning as mfc_tune
 from servoforge.models.paramset import load_preset
 
 TS = 125e-6
@@ -70,3 +70,19 @@ def test_noise_input_is_the_measurement_jacobian(setup):
     Bm = mfc_tune.measurement_input(d, TS)
     # relative round-off of the gains (~1e5 entries)
     assert_allclose(Bq, Bm, rtol=0, atol=1e-10 * np.abs(Bm).max())
+
+
+def test_bench_smoke_prints_both(capsys):
+    """The benchmark script runs both optimizers (tiny budgets) and prints the comparison."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_tune.py"
+    spec = importlib.util.spec_from_file_location("sf_bench_tune", path)
+    bench = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = bench
+    spec.loader.exec_module(bench)
+    assert bench.main(["--smoke"]) == 0
+    out = capsys.readouterr().out
+    assert "tune (IPOPT)" in out and "Nelder-Mead" in out and "time ratio" in out

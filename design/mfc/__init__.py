@@ -10,7 +10,7 @@ One module per role:
 - :mod:`.controllers`: the continuous and discrete controller Functions (Sec. 3.4);
 - :mod:`.simulation`: closed loop on the nonlinear plant, the Sec. 3.5 cases and metrics;
 - :mod:`.analysis`: linearized sampled loop, spectral radius over parameter errors, Bode data;
-- :mod:`.tune`: the design frequencies by optimization (``servoforge tune``);
+- :mod:`.tuning`: the design frequencies by optimization (:func:`tune`, ``servoforge tune``);
 - :mod:`.plots`: figures (matplotlib; imported on demand, not here).
 
 The names below are re-exported (the controller's public API); the simulation and analysis
@@ -37,6 +37,7 @@ from .design import (
 )
 from .feedforward import compensation_loop_matrix, ff_model_function, ff_open_loop_function
 from .observers import discrete_observer
+from .tuning import TuneOptions, TuneResult, tune
 
 __all__ = [
     "DEFAULT_POSE",
@@ -57,4 +58,7 @@ __all__ = [
     "compensation_loop_matrix",
     "ff_model_function",
     "ff_open_loop_function",
+    "TuneOptions",
+    "TuneResult",
+    "tune",
 ]

@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..design import mfc
-from ..design.mfc import tune as mfc_tune
+from ..design.mfc import tuning as mfc_tune
 from ..models.paramset import load_preset
 from . import Row, compare, note, register
 

@@ -1,0 +1,119 @@
+"""``servoforge tune``'s NLP (IPOPT, exact derivatives) against a derivative-free baseline.
+
+Both minimize the same objective, the torque-noise std from encoder quantization (L + U,
+discrete Lyapunov equation of the sampled loop), over the same six frequencies and bounds,
+on thesis-2link, in the same run:
+
+* **tune**: :func:`servoforge.design.mfc.tuning.tune` (IPOPT via CasADi, Lyapunov certificates
+  at vertices added until the eigenvalue confirmation passes);
+* **baseline**: ``scipy.optimize.minimize(method="Nelder-Mead")`` in ``log f`` from the
+  same first start, with the constraints as a quadratic penalty: the decay rate by
+  eigenvalues on the 13 x 13 grid and the 16 per-link vertices, the disturbance, tip and
+  torque bounds from the same linear simulations; its result confirmed stable the same way
+  (eigenvalues on the tuner's fine confirmation grid and the vertices).
+
+Prints time, objective and worst decay of each and the time ratio (target: tune >= 10x
+faster at an equal or better objective). ``--smoke`` (CI): tiny budgets, checks that both
+paths run and print. Run: ``python benchmarks/bench_tune.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import minimize
+
+from servoforge.design.mfc import tuning as mt
+from servoforge.models.paramset import load_preset
+
+
+def baseline(pb: mt.TuneProblem, f_start, maxfev: int) -> tuple[np.ndarray, float, int]:
+    """Nelder-Mead on the penalized problem; returns ``(f, objective, evaluations)``."""
+    o = pb.opts
+    pts = mt.grid_points(o.lim, 13) + mt.link_vertices(o.lim)
+    u = ca.SX.sym("u", 2)
+    dev, T = mt.move_response(pb.d, 2 * math.pi * u, pb.mc)
+    mv = ca.Function("mv", [u], [dev, T])
+    bnd = mt._dist_bounds(pb)
+    lo, hi = np.log(o.f_lo), np.log(o.f_hi)
+    n_eval = [0]
+
+    def cost(x):
+        n_eval[0] += 1
+        x = np.clip(x, lo, hi)
+        f = np.exp(x)
+        dec = mt.scan_decay(pb.models, f[2:], pts)
+        pen = np.sum(np.maximum(0.0, o.margin - dec) ** 2)
+        if dec.min() <= 0:
+            return 1e6 * (1 + pen)
+        noise = float(np.dot(o.weights, mt.noise_std(pb.models, f[2:], pb.Q)))
+        y = np.abs(np.array(pb.dist(f[2:]))) / bnd
+        dv, Tv = (np.array(v) for v in mv(f[:2]))
+        pen += np.sum(np.maximum(0.0, y - 1) ** 2)
+        pen += np.sum(np.maximum(0.0, np.abs(dv) / (o.max_tip_mm * 1e-3) - 1) ** 2)
+        pen += np.sum(np.maximum(0.0, np.abs(Tv) / (o.torque_frac * pb.T_max) - 1) ** 2)
+        J = noise / float(np.dot(o.weights, pb.default_noise))
+        J += o.ff_weight * float(np.sum((x[:2] - np.log(pb.default_f[:2])) ** 2))
+        return J + 1e3 * pen
+
+    r = minimize(
+        cost,
+        np.log(f_start),
+        method="Nelder-Mead",
+        options={"maxfev": maxfev, "xatol": 1e-4, "fatol": 1e-9, "adaptive": True},
+    )
+    f = np.exp(np.clip(r.x, lo, hi))
+    return f, float(np.dot(o.weights, mt.noise_std(pb.models, f[2:], pb.Q))), n_eval[0]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--smoke", action="store_true", help="tiny budgets (CI)")
+    args = ap.parse_args(argv)
+    ps = load_preset("thesis-2link")
+    opts = mt.TuneOptions()
+    if args.smoke:
+        opts = mt.TuneOptions(max_iter=2, max_rounds=1, starts=opts.starts[:1], grid_n=5)
+    t0 = time.perf_counter()
+    res = mt.tune(ps, opts) if not args.smoke else None
+    t_tune = time.perf_counter() - t0
+    pb = mt.make_problem(ps, opts)
+    if args.smoke:
+        t0 = time.perf_counter()
+        r = mt.solve_nlp(pb, opts.starts[0], [mt.link_vertices()[0]])
+        t_tune = time.perf_counter() - t0
+        obj_t = r.objective
+        f_t = r.f
+    else:
+        obj_t = float(np.dot(opts.weights, res.noise))
+        f_t = res.f
+    pts = mt.confirmation_points(opts)
+    dec_t = float(mt.scan_decay(pb.models, f_t[2:], pts).min())
+    t0 = time.perf_counter()
+    f_b, obj_b, n_b = baseline(pb, opts.starts[0], 10 if args.smoke else 1500)
+    t_base = time.perf_counter() - t0
+    dec_b = float(mt.scan_decay(pb.models, f_b[2:], pts).min())
+    print(
+        f"tune (IPOPT):        {t_tune:8.1f} s  objective {obj_t:.5g} N m  worst decay "
+        f"{dec_t:.3f} 1/s  f = {np.round(f_t, 3).tolist()}"
+    )
+    print(
+        f"Nelder-Mead ({n_b:4d} ev): {t_base:8.1f} s  objective {obj_b:.5g} N m  worst decay "
+        f"{dec_b:.3f} 1/s  f = {np.round(f_b, 3).tolist()}"
+    )
+    ok = dec_b >= opts.margin * 0.98
+    print(
+        f"time ratio baseline/tune = {t_base / t_tune:.1f} (target >= 10), objective ratio "
+        f"baseline/tune = {obj_b / obj_t:.3f} (target >= 1); baseline "
+        + ("confirmed" if ok else "NOT confirmed")
+        + " stable with the margin"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,317 @@
+"""``servoforge tune``: the MFC design frequencies chosen by an NLP (IPOPT via CasADi)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..models.outdir import result_dir
+from ._common import add_param_args, load_params, nonneg_float, output_dir, positive_float
+
+NAME = "tune"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``tune``."""
+    p = sub.add_parser(
+        NAME,
+        help="MFC design frequencies by optimization: least encoder-quantization torque noise "
+        "under robust-stability, disturbance, tracking and torque bounds",
+        description="Minimize the torque-reference noise from encoder quantization (discrete "
+        "Lyapunov equation of the sampled loop: plant linearized at the pose, one-tick delay, "
+        "Ts = 125 us) over f_gFF, f_gFB, f_gOB of both links with IPOPT, subject to a "
+        "decay-rate margin certified by a Lyapunov equation at plant vertices (K_c, J_a errors; "
+        "confirmed by eigenvalues on a fine grid and the 16 per-link vertices, violators added "
+        "and re-solved), the Sec. 3.5 disturbance case's peak and settling (a factor of the "
+        "default's), the tip deviation from the Sec. 3.5 line and the FF torque peak. Writes "
+        "tuned.toml, tune.json, tune.md and plots to --out.",
+    )
+    add_param_args(p, "thesis-2link")
+    p.add_argument("--out", required=True, help="result folder (tuned.toml, tune.md, ...)")
+    p.add_argument(
+        "--margin",
+        type=positive_float,
+        default=1.0,
+        help="decay-rate margin sigma_min [1/s] on every certified plant point (default 1.0)",
+    )
+    p.add_argument(
+        "--error",
+        type=positive_float,
+        default=0.3,
+        help="plant errors certified: K_c and J_a within +-this fraction (default 0.3)",
+    )
+    p.add_argument(
+        "--dist-factor",
+        type=positive_float,
+        default=3.5,
+        help="disturbance case: peak and 1 %% settling at most this factor times the "
+        "default's, per link (default 3.5)",
+    )
+    p.add_argument(
+        "--max-tip-mm",
+        type=positive_float,
+        default=0.1,
+        help="tip deviation from the Sec. 3.5 line [mm] (default 0.1)",
+    )
+    p.add_argument(
+        "--torque-frac",
+        type=positive_float,
+        default=0.8,
+        help="FF torque peak at most this fraction of [drive_*] T_max (default 0.8)",
+    )
+    p.add_argument(
+        "--noise-margin",
+        type=nonneg_float,
+        default=0.25,
+        help="[drive_*] T_noise_max = (1 + this) x the achieved rest noise (default 0.25)",
+    )
+    p.add_argument(
+        "--no-compare",
+        action="store_true",
+        help="skip the nonlinear comparison of Table 3.5, default and tuned sets",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def _fmt(v, unit_scale=1.0, digits=4):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "never"
+    return f"{v * unit_scale:.{digits}g}"
+
+
+def _table(cmp: dict) -> list[str]:
+    names = list(cmp)
+    lines = ["| quantity | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+
+    def row(label, fn):
+        lines.append(f"| {label} | " + " | ".join(fn(cmp[n]) for n in names) + " |")
+
+    row("f_gFF L/U [Hz]", lambda r: f"{r['f'][0]:.3g} / {r['f'][1]:.3g}")
+    row("f_gFB L/U [Hz]", lambda r: f"{r['f'][2]:.3g} / {r['f'][3]:.3g}")
+    row("f_gOB L/U [Hz]", lambda r: f"{r['f'][4]:.3g} / {r['f'][5]:.3g}")
+    row(
+        "T_rest_std L/U [N m] (nonlinear)",
+        lambda r: f"{r['nominal']['L']['T_rest_std']:.3g} / {r['nominal']['U']['T_rest_std']:.3g}",
+    )
+    row(
+        "T_rest_pp L/U [N m] (nonlinear)",
+        lambda r: f"{r['nominal']['L']['T_rest_pp']:.3g} / {r['nominal']['U']['T_rest_pp']:.3g}",
+    )
+    row(
+        "quantization T std during the move L/U [N m]",
+        lambda r: f"{r['T_move_std'][0]:.3g} / {r['T_move_std'][1]:.3g}",
+    )
+    row(
+        "noise std, Lyapunov L/U [N m]",
+        lambda r: f"{r['noise_lyapunov'][0]:.3g} / {r['noise_lyapunov'][1]:.3g}",
+    )
+    for case in ("nominal", "disturbance", "spring-error", "inertia-error"):
+        row(
+            f"coupling dev. {case} L/U [urad]",
+            lambda r, c=case: (
+                f"{r[c]['L']['coupling_dev_rad'] * 1e6:.3g} / "
+                f"{r[c]['U']['coupling_dev_rad'] * 1e6:.3g}"
+            ),
+        )
+    row("tip deviation, nominal [mm]", lambda r: f"{r['nominal']['tip']['line_dev_mm']:.3g}")
+    row(
+        "settling 1 %, nominal L/U [ms]",
+        lambda r: (
+            f"{_fmt(r['nominal']['L']['settle_1pct_s'], 1e3)} / "
+            f"{_fmt(r['nominal']['U']['settle_1pct_s'], 1e3)}"
+        ),
+    )
+    row(
+        "disturbance peak L/U [mrad]",
+        lambda r: (
+            f"{r['disturbance']['dist_peak_rad'][0] * 1e3:.3g} / "
+            f"{r['disturbance']['dist_peak_rad'][1] * 1e3:.3g}"
+        ),
+    )
+    row(
+        "disturbance settling 1 % L/U [ms]",
+        lambda r: (
+            f"{_fmt(r['disturbance']['L']['settle_1pct_s'], 1e3)} / "
+            f"{_fmt(r['disturbance']['U']['settle_1pct_s'], 1e3)}"
+        ),
+    )
+    row(
+        "peak torque nominal L/U [N m]",
+        lambda r: (
+            f"{r['nominal']['L']['peak_torque_Nm']:.3g} / {r['nominal']['U']['peak_torque_Nm']:.3g}"
+        ),
+    )
+    row("stable up to K_c error (both links)", lambda r: f"+{r['K_c_boundary'] * 100:.1f} %")
+    row("stable up to J_a error (both links)", lambda r: f"+{r['J_a_boundary'] * 100:.1f} %")
+    row(
+        "max spectral radius, +-30 % grid / 16 vertices",
+        lambda r: f"{r['max_spectral_radius_grid']:.6f} / {r['max_spectral_radius_vertices']:.6f}",
+    )
+    row(
+        "worst decay rate, grid / vertices [1/s]",
+        lambda r: f"{r['decay_grid']:.3g} / {r['decay_vertices']:.3g}",
+    )
+    return lines
+
+
+def _clean(v):
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _clean(v.tolist())
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def run(args: argparse.Namespace) -> int:
+    """Tune, confirm, write the result folder."""
+    from ..design import mfc
+    from ..design.mfc import analysis, plots
+    from ..design.mfc import tuning as mt
+    from ..models.paramset import load_preset
+
+    output_dir(Path(args.out), "--out")
+    ps = load_params(args)
+    mfc.require_sections(ps, (*mfc.MFC_SECTIONS, *mfc.DRIVE_SECTIONS), purpose="servoforge tune")
+
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    opts = mt.TuneOptions(
+        margin=args.margin,
+        lim=args.error,
+        dist_factor=args.dist_factor,
+        max_tip_mm=args.max_tip_mm,
+        torque_frac=args.torque_frac,
+        noise_margin=args.noise_margin,
+    )
+    t0 = time.perf_counter()
+    res = mt.tune(ps, opts, log=say)
+    t_tune = time.perf_counter() - t0
+    say(f"tuned in {t_tune:.1f} s: f = {np.round(res.f, 3).tolist()} Hz")
+    pb = res.problem
+    tuned0 = mt.tuned_params(ps, res.f, res.noise, opts.noise_margin)
+    cmp = None
+    T_rest = res.noise
+    if not args.no_compare:
+        t1 = time.perf_counter()
+        sets = {"default (" + ps.name + ")": ps}
+        if ps.name == "thesis-2link":
+            sets = {"Table 3.5": load_preset("thesis-2link-inertia"), **sets}
+        sets["tuned"] = tuned0
+        cmp = mt.nonlinear_comparison(sets, log=say)
+        tr = cmp["tuned"]["nominal"]
+        # the nonlinear rest chatter is the reported figure (quantization limit cycles)
+        T_rest = np.array([tr["L"]["T_rest_std"], tr["U"]["T_rest_std"]])
+        T_rest = np.maximum(T_rest, res.noise)
+        say(f"nonlinear comparison in {time.perf_counter() - t1:.1f} s")
+    tuned = mt.tuned_params(ps, res.f, T_rest, opts.noise_margin)
+    say("Pareto samples")
+    samples = mt.pareto_samples(pb, res.f)
+    ffrows = mt.ff_samples(pb, np.linspace(4.0, 20.0, 17))
+    summary = {
+        "params": ps.name,
+        "options": {
+            "margin_1_per_s": opts.margin,
+            "error": opts.lim,
+            "grid_n": opts.grid_n,
+            "dist_factor": opts.dist_factor,
+            "max_tip_mm": opts.max_tip_mm,
+            "torque_frac": opts.torque_frac,
+            "noise_margin": opts.noise_margin,
+            "weights": list(opts.weights),
+            "f_lo_Hz": list(opts.f_lo),
+            "f_hi_Hz": list(opts.f_hi),
+        },
+        "frequencies_Hz": dict(zip(mt.FREQ_NAMES, res.f.tolist(), strict=True)),
+        "default_frequencies_Hz": dict(zip(mt.FREQ_NAMES, pb.default_f.tolist(), strict=True)),
+        "linear": {
+            "noise_std_Nm": res.noise.tolist(),
+            "default_noise_std_Nm": res.default_noise.tolist(),
+            "decay_grid_1_per_s": res.decay_grid,
+            "decay_vertices_1_per_s": res.decay_vertices,
+            "decay_nominal_1_per_s": res.decay_nominal,
+            "dist_peak_rad": res.dist_peak.tolist(),
+            "default_dist_peak_rad": pb.default_peak.tolist(),
+            "dist_settle_s": res.dist_settle.tolist(),
+            "default_dist_settle_s": pb.default_settle.tolist(),
+            "tip_mm": res.tip_mm,
+            "ff_torque_peak_Nm": res.torque_peak.tolist(),
+        },
+        "T_noise_max_Nm": [tuned.get(f"drive_{k}").T_noise_max for k in "LU"],
+        "solves": res.solves,
+        "tune_seconds": t_tune,
+        "comparison": cmp,
+        "pareto": samples,
+        "ff_sweep": ffrows,
+    }
+    md = [
+        f"# servoforge tune: {ps.name}",
+        "",
+        f"Tuned in {t_tune:.1f} s (IPOPT via CasADi, {len(res.solves)} solves).",
+        "",
+        "| frequency | default [Hz] | tuned [Hz] |",
+        "|---|---|---|",
+    ]
+    for k, a, b in zip(mt.FREQ_NAMES, pb.default_f, res.f, strict=True):
+        md.append(f"| {k} | {a:.4g} | {b:.4g} |")
+    ratio_p = res.dist_peak / pb.default_peak
+    ratio_s = res.dist_settle / pb.default_settle
+    md += [
+        "",
+        "## Linear loop (the NLP's model)",
+        "",
+        f"- noise std L/U: {res.noise[0]:.3g} / {res.noise[1]:.3g} N m "
+        f"(default {res.default_noise[0]:.3g} / {res.default_noise[1]:.3g})",
+        f"- worst decay rate: {res.decay_grid:.3f} 1/s on the {opts.grid_n}x{opts.grid_n} grid, "
+        f"{res.decay_vertices:.3f} 1/s at the 16 per-link vertices (margin {opts.margin:g})",
+        f"- disturbance peak / default's L/U: {ratio_p[0]:.3f} / {ratio_p[1]:.3f}; "
+        f"settling / default's: {ratio_s[0]:.3f} / {ratio_s[1]:.3f} (bound {opts.dist_factor:g})",
+        f"- tip deviation {res.tip_mm:.4f} mm (bound {opts.max_tip_mm:g}); FF torque peak "
+        f"{res.torque_peak[0]:.3f} / {res.torque_peak[1]:.3f} N m",
+    ]
+    if cmp is not None:
+        md += ["", "## Nonlinear plant with quantization (simulate mfc cases)", ""]
+        md += _table(cmp)
+    md += [
+        "",
+        f"T_noise_max written: {summary['T_noise_max_Nm'][0]:.3g} / "
+        f"{summary['T_noise_max_Nm'][1]:.3g} N m ((1 + {opts.noise_margin:g}) x the rest noise).",
+    ]
+    with result_dir(args.out, kind=NAME, option="--out") as tmp:
+        (tmp / "tuned.toml").write_text(tuned.to_toml(), encoding="utf-8")
+        (tmp / "tune.json").write_text(
+            json.dumps(_clean(summary), indent=1, allow_nan=False) + "\n", encoding="utf-8"
+        )
+        (tmp / "tune.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+        mt.plot_pareto(samples, ffrows, res, tmp / "pareto.png", f"{ps.name}: tuning trade-offs")
+        d_t = mfc.design_mfc(tuned)
+        ctrl = mfc.discrete_controller(d_t, 125e-6, delay=1)
+        grid = analysis.robustness_grid(tuned, ctrl)
+        plots.plot_robustness(grid, tmp / "robustness.png", f"tuned ({ps.name})")
+        f = np.logspace(-1, 2.5, 200)
+        curves = {
+            "default": analysis.bode_data(
+                ps, mfc.discrete_controller(mfc.design_mfc(ps), 125e-6), f
+            ),
+            "tuned": analysis.bode_data(tuned, mfc.discrete_controller(d_t, 125e-6), f),
+        }
+        plots.plot_bode(f, curves, tmp / "bode.png", f"{ps.name}: default vs tuned")
+    print("\n".join(md))
+    print(
+        f"wrote {args.out}/ (tuned.toml, tune.json, tune.md, pareto.png, robustness.png, bode.png)"
+    )
+    return 0
