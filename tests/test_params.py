@@ -15,7 +15,13 @@ from servoforge.models.paramset import (
     load_preset,
 )
 
-PRESETS = ["axis-b", "lugre-table-4.1", "thesis-2link", "thesis-2link-inertia"]
+PRESETS = [
+    "axis-b",
+    "lugre-table-4.1",
+    "thesis-2link",
+    "thesis-2link-inertia",
+    "thesis-2link-tuned",
+]
 
 
 def test_presets_listed_and_loadable():

@@ -1248,8 +1248,14 @@ def tune(ps: ParameterSet, opts: TuneOptions | None = None, log=None, Ts: float 
     )
 
 
-def tuned_params(ps: ParameterSet, f, T_noise: np.ndarray, margin: float) -> ParameterSet:
-    """``ps`` with the tuned ``[gains]`` and ``[drive_*] T_noise_max = (1 + margin) T_noise``."""
+def tuned_params(
+    ps: ParameterSet, f, T_noise: np.ndarray, margin: float, provenance: str = ""
+) -> ParameterSet:
+    """``ps`` with the tuned ``[gains]`` and ``[drive_*] T_noise_max = (1 + margin) T_noise``.
+
+    ``[meta]``: name ``<name>-tuned``; the sources say the gains come from ``servoforge
+    tune`` (``provenance``: its options), replacing any source line about ``f_g`` values.
+    """
     from dataclasses import replace
 
     g = replace(ps.gains, **{k: float(v) for k, v in zip(FREQ_NAMES, f, strict=True)})
@@ -1258,7 +1264,18 @@ def tuned_params(ps: ParameterSet, f, T_noise: np.ndarray, margin: float) -> Par
         dr = ps.get(f"drive_{link}")
         if dr is not None:
             out[f"drive_{link}"] = replace(dr, T_noise_max=float((1 + margin) * T_noise[i]))
-    return ps.replace(**out)
+    new = ps.replace(**out)
+    meta = dict(new.meta)
+    meta["name"] = f"{ps.name}-tuned"
+    meta["title"] = f"{meta.get('title', ps.name)}, design frequencies by servoforge tune"
+    src = [s for s in meta.get("sources", []) if "f_g" not in s]
+    src.append(
+        "[gains] f_g*: servoforge tune (IPOPT, least encoder-quantization torque noise)"
+        + (f" with {provenance}" if provenance else "")
+        + f"; [drive_*] T_noise_max = (1 + {margin:g}) x the achieved rest noise"
+    )
+    meta["sources"] = src
+    return type(new)(new.sections, meta, None)
 
 
 # --- comparison on the nonlinear plant, boundaries, Pareto samples -----------------------------

@@ -4,7 +4,9 @@ The noise objective of the tuning problem is the discrete Lyapunov solution of t
 feedback block (:mod:`servoforge.design.mfc_tune`). The PASS row confirms it against a seeded
 linear simulation of the same loop driven by uniform rounding errors through the real
 controller's measurement Jacobian (not through the tuner's own noise input matrix). The NOTE
-rows put the thesis's Table 3.5 frequencies beside the default (Table 3.4) ones.
+rows put the thesis's Table 3.5 frequencies beside the default (Table 3.4) ones and the tuned
+set shipped as the preset ``thesis-2link-tuned`` (written by ``servoforge tune`` with its
+default options; its ``[meta]`` says so).
 """
 
 from __future__ import annotations
@@ -65,9 +67,11 @@ def _noise_sim() -> list[Row]:
 def _table35() -> list[Row]:
     models, Q = _models()
     d = models.d
+    tg = load_preset("thesis-2link-tuned").gains
     sets = {
         "Table 3.4 (default)": [d.L.f_gFB, d.U.f_gFB, d.L.f_gOB, d.U.f_gOB],
         "Table 3.5": [5.0, 15.0, 100.0, 100.0],
+        "tuned (preset thesis-2link-tuned)": [tg.f_gLFB, tg.f_gUFB, tg.f_gLOB, tg.f_gUOB],
     }
     txt_n, txt_s = [], []
     for name, f4 in sets.items():

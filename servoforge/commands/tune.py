@@ -203,7 +203,11 @@ def run(args: argparse.Namespace) -> int:
     t_tune = time.perf_counter() - t0
     say(f"tuned in {t_tune:.1f} s: f = {np.round(res.f, 3).tolist()} Hz")
     pb = res.problem
-    tuned0 = mt.tuned_params(ps, res.f, res.noise, opts.noise_margin)
+    prov = (
+        f"--margin {opts.margin:g} --error {opts.lim:g} --dist-factor {opts.dist_factor:g} "
+        f"--max-tip-mm {opts.max_tip_mm:g} --torque-frac {opts.torque_frac:g}"
+    )
+    tuned0 = mt.tuned_params(ps, res.f, res.noise, opts.noise_margin, prov)
     cmp = None
     T_rest = res.noise
     if not args.no_compare:
@@ -218,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
         T_rest = np.array([tr["L"]["T_rest_std"], tr["U"]["T_rest_std"]])
         T_rest = np.maximum(T_rest, res.noise)
         say(f"nonlinear comparison in {time.perf_counter() - t1:.1f} s")
-    tuned = mt.tuned_params(ps, res.f, T_rest, opts.noise_margin)
+    tuned = mt.tuned_params(ps, res.f, T_rest, opts.noise_margin, prov)
     say("Pareto samples")
     samples = mt.pareto_samples(pb, res.f)
     ffrows = mt.ff_samples(pb, np.linspace(4.0, 20.0, 17))
