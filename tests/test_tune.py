@@ -86,3 +86,24 @@ def test_bench_smoke_prints_both(capsys):
     assert bench.main(["--smoke"]) == 0
     out = capsys.readouterr().out
     assert "tune (IPOPT)" in out and "Nelder-Mead" in out and "time ratio" in out
+
+
+def test_cli_refuses_a_file_as_out_before_any_work(tmp_path, capsys):
+    """A user error (--out is a file) exits 2 with the path, nothing written."""
+    from servoforge.cli import main
+
+    f = tmp_path / "x.txt"
+    f.write_text("mine")
+    assert main(["tune", "--out", str(f), "--quiet"]) == 2
+    assert "x.txt" in capsys.readouterr().err
+    assert f.read_text() == "mine"
+
+
+def test_tuned_preset_meets_the_hard_stability_target(setup):
+    """The shipped tuned set: every +-30 % grid point and per-link vertex decays >= 0.9 1/s."""
+    _, _, models = setup
+    g = load_preset("thesis-2link-tuned").gains
+    f4 = (g.f_gLFB, g.f_gUFB, g.f_gLOB, g.f_gUOB)
+    pts = mfc_tune.grid_points(0.3, 13) + mfc_tune.link_vertices(0.3)
+    # margin 1 1/s, rounded to 4 digits; 0.9 leaves room for the rounding only
+    assert mfc_tune.scan_decay(models, f4, pts).min() > 0.9
