@@ -223,6 +223,7 @@ def run(args: argparse.Namespace) -> int:
         T_rest = np.maximum(T_rest, res.noise)
         say(f"nonlinear comparison in {time.perf_counter() - t1:.1f} s")
     tuned = mt.tuned_params(ps, res.f, T_rest, opts.noise_margin, prov)
+    full = {"tuned": mt.full_loop_tracking(tuned0), "default": mt.full_loop_tracking(ps)}
     say("Pareto samples")
     samples = mt.pareto_samples(pb, res.f)
     ffrows = mt.ff_samples(pb, np.linspace(4.0, 20.0, 17))
@@ -255,6 +256,7 @@ def run(args: argparse.Namespace) -> int:
             "tip_mm": res.tip_mm,
             "ff_torque_peak_Nm": res.torque_peak.tolist(),
         },
+        "full_loop_linear": full,
         "T_noise_max_Nm": [tuned.get(f"drive_{k}").T_noise_max for k in "LU"],
         "solves": res.solves,
         "tune_seconds": t_tune,
@@ -287,9 +289,56 @@ def run(args: argparse.Namespace) -> int:
         f"- tip deviation {res.tip_mm:.4f} mm (bound {opts.max_tip_mm:g}); FF torque peak "
         f"{res.torque_peak[0]:.3f} / {res.torque_peak[1]:.3f} N m",
     ]
+    ft, fd = full["tuned"], full["default"]
+    md += [
+        f"- full linearized loop (FF block included; a confirmation, not in the NLP): nominal "
+        f"coupling deviation L/U {ft['coupling_dev_L_rad'] * 1e6:.3g} / "
+        f"{ft['coupling_dev_U_rad'] * 1e6:.3g} urad (default "
+        f"{fd['coupling_dev_L_rad'] * 1e6:.3g} / {fd['coupling_dev_U_rad'] * 1e6:.3g})",
+    ]
     if cmp is not None:
         md += ["", "## Nonlinear plant with quantization (simulate mfc cases)", ""]
         md += _table(cmp)
+    active = []
+    if min(res.decay_grid, res.decay_vertices) <= opts.margin * 1.02:
+        active.append(f"the decay-rate margin ({opts.margin:g} 1/s over +-{opts.lim * 100:.0f} %)")
+    for i, link in enumerate("LU"):
+        if ratio_p[i] >= 0.99 * opts.dist_factor:
+            active.append(f"link {link}'s disturbance peak ({ratio_p[i]:.2f} x the default's)")
+        if ratio_s[i] >= 0.99 * opts.dist_factor:
+            active.append(f"link {link}'s disturbance settling ({ratio_s[i]:.2f} x)")
+    if res.tip_mm >= 0.99 * opts.max_tip_mm:
+        active.append(f"the tip deviation of the FF loops ({res.tip_mm:.3f} mm)")
+    md += [
+        "",
+        "## Closing note",
+        "",
+        "Active bounds at the optimum: " + ("; ".join(active) if active else "none") + ".",
+    ]
+    if cmp is not None:
+        t, dflt = cmp["tuned"], cmp[next(k for k in cmp if k.startswith("default"))]
+        checks = [
+            (
+                "T_rest_std <= 1/5 of the default's (both links)",
+                all(
+                    t["nominal"][k]["T_rest_std"] <= dflt["nominal"][k]["T_rest_std"] / 5
+                    for k in "LU"
+                ),
+            ),
+            (
+                "max spectral radius < 1 over +-30 % and the 16 vertices",
+                max(t["max_spectral_radius_grid"], t["max_spectral_radius_vertices"]) < 1,
+            ),
+            ("tip deviation <= 0.1 mm (nonlinear)", t["nominal"]["tip"]["line_dev_mm"] <= 0.1),
+            (
+                "nominal coupling deviation no worse than the default's",
+                all(
+                    t["nominal"][k]["coupling_dev_rad"] <= dflt["nominal"][k]["coupling_dev_rad"]
+                    for k in "LU"
+                ),
+            ),
+        ]
+        md += [""] + [f"- {'met' if ok else 'NOT met'}: {txt}" for txt, ok in checks]
     md += [
         "",
         f"T_noise_max written: {summary['T_noise_max_Nm'][0]:.3g} / "
