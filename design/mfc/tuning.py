@@ -935,6 +935,8 @@ def solve_nlp(
             "ipopt.max_iter": o.max_iter,
             "ipopt.tol": 1e-6,
             "ipopt.acceptable_tol": 1e-4,
+            "ipopt.acceptable_iter": 5,
+            "ipopt.acceptable_obj_change_tol": 1e-4,
             "ipopt.hessian_approximation": "limited-memory",
             "iteration_callback": cb,
         },
