@@ -3,8 +3,6 @@ the Cartesian-kinematics twin of the energies, the passivity identity and exact 
 
 from __future__ import annotations
 
-import math
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -12,30 +10,6 @@ from numpy.testing import assert_allclose
 
 from servoforge.models import arm, printer
 from servoforge.models.paramset import load_preset
-
-RNG_SEED = 12345
-
-
-def _samples(n=50, seed=RNG_SEED):
-    rng = np.random.default_rng(seed)
-    for _ in range(n):
-        l_L, l_U = rng.uniform(0.1, 1.0, 2)
-        vals = {
-            "m_L": rng.uniform(0.5, 10),
-            "m_U": rng.uniform(0.5, 10),
-            "l_L": l_L,
-            "l_U": l_U,
-            "l_gL": rng.uniform(0, 1) * l_L,
-            "l_gU": rng.uniform(0, 1) * l_U,
-            "I_L": rng.uniform(0, 0.2),
-            "I_U": rng.uniform(0, 0.2),
-            "g": 9.81,
-        }
-        yield (
-            rng.uniform(-math.pi, math.pi, 2),
-            rng.uniform(-5, 5, 2),
-            np.array([vals[k] for k in arm.ARM_P]),
-        )
 
 
 def test_parameter_vector_order_follows_armparams():
@@ -46,9 +20,9 @@ def test_parameter_vector_order_follows_armparams():
     assert p[arm.ARM_P.index("g")] == 9.81
 
 
-def test_lagrange_equals_corrected_eq323():
+def test_lagrange_equals_corrected_eq323(arm_samples):
     f = arm.arm_functions()
-    for q, dq, p in _samples():
+    for q, dq, p, _ in arm_samples:
         M3, h3, G3 = arm.closed_form_eq323(q, dq, p)
         # Same exact algebra evaluated two ways: only rounding differs (a few ulps of O(1)).
         assert_allclose(np.array(f["M"](q, p)), M3, rtol=1e-12, atol=1e-13)
@@ -56,34 +30,34 @@ def test_lagrange_equals_corrected_eq323():
         assert_allclose(np.array(f["G"](q, p)).ravel(), G3, rtol=1e-12, atol=1e-12)
 
 
-def test_joint_energy_form_equals_cartesian_kinematics():
+def test_joint_energy_form_equals_cartesian_kinematics(arm_samples):
     qs, dqs, ps = arm.arm_symbols()
     fj = ca.Function("kj", [qs, dqs, ps], list(arm.energies(qs, dqs, ps)))
     fc = ca.Function("kc", [qs, dqs, ps], list(arm.energies(qs, dqs, ps, form="cartesian")))
-    for q, dq, p in _samples():
+    for q, dq, p, _ in arm_samples:
         # Law of cosines vs differentiated positions: identical up to rounding.
         assert_allclose(
             np.array(fj(q, dq, p), float), np.array(fc(q, dq, p), float), rtol=1e-12, atol=1e-12
         )
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="form must be 'joint' or 'cartesian', not 'polar'"):
         arm.energies(qs, dqs, ps, form="polar")
 
 
-def test_passivity_and_lagrange_split():
+def test_passivity_and_lagrange_split(arm_samples):
     e = arm.arm_expressions()
     N = ca.jtimes(e.M, e.q, e.dq) - 2 * e.C
     fN = ca.Function("N", [e.q, e.dq, e.p], [N + N.T, e.n - e.Cdq - e.G])
-    for q, dq, p in _samples():
+    for q, dq, p, _ in arm_samples:
         skew, split = (np.array(v) for v in fN(q, dq, p))
         # Exact identities; terms are O(10) N m, rounding O(1e-14).
         assert_allclose(skew, 0.0, atol=1e-12)
         assert_allclose(split, 0.0, atol=1e-12)
 
 
-def test_forward_dynamics_inverts_inverse_dynamics():
+def test_forward_dynamics_inverts_inverse_dynamics(arm_samples):
     f = arm.arm_functions()
     rng = np.random.default_rng(7)
-    for q, dq, p in _samples(20):
+    for q, dq, p, _ in arm_samples[:20]:
         ddq = rng.uniform(-10, 10, 2)
         tau = f["tau"](q, dq, ddq, p)
         # A 2x2 solve of a well-conditioned M: relative error ~ cond(M) eps.

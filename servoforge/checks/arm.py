@@ -11,6 +11,7 @@ import numpy as np
 
 from ..models import arm, coupling, joint, plant
 from ..models.paramset import load_preset
+from ..models.samples import ArmSample, random_arm_samples
 from . import Row, compare, erratum, note, register
 
 _PRESET = "thesis-2link"
@@ -18,28 +19,9 @@ _N_STATES = 100
 _SEED = 20260312
 
 
-def _random_samples(n: int = _N_STATES, seed: int = _SEED):
+def _random_samples(n: int = _N_STATES) -> list[ArmSample]:
     """Seeded random states and arm parameter vectors (I_L, I_U > 0 so every term shows)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        l_L, l_U = rng.uniform(0.1, 1.0, 2)
-        a = {
-            "m_L": rng.uniform(0.5, 10.0),
-            "m_U": rng.uniform(0.5, 10.0),
-            "l_L": l_L,
-            "l_U": l_U,
-            "l_gL": rng.uniform(0.0, 1.0) * l_L,
-            "l_gU": rng.uniform(0.0, 1.0) * l_U,
-            "I_L": rng.uniform(0.0, 0.2),
-            "I_U": rng.uniform(0.0, 0.2),
-            "g": 9.81,
-        }
-        p = np.array([a[n] for n in arm.ARM_P])
-        q = rng.uniform(-math.pi, math.pi, 2)
-        dq = rng.uniform(-5.0, 5.0, 2)
-        out.append((q, dq, p, a))
-    return out
+    return random_arm_samples(n, _SEED)
 
 
 def _scaled_err(value, ref, scale) -> float:

@@ -18,6 +18,7 @@ import numpy as np
 from ..design import mfc, mfc_analysis, mfc_gains, mfc_sim
 from ..models.integrate import rk4
 from ..models.paramset import load_preset
+from ..models.samples import random_arm_values
 from . import Row, compare, note, register
 
 _PRESETS = ("thesis-2link", "thesis-2link-inertia")
@@ -60,19 +61,10 @@ def _random_paramsets(n: int):
     rng = np.random.default_rng(_SEED + 1)
     base = load_preset("thesis-2link")
     for _ in range(n):
-        a = base.arm
-        l_L, l_U = rng.uniform(0.2, 0.8, 2)
-        arm = replace(
-            a,
-            m_L=rng.uniform(1, 6),
-            m_U=rng.uniform(1, 6),
-            l_L=l_L,
-            l_U=l_U,
-            l_gL=rng.uniform(0.2, 0.9) * l_L,
-            l_gU=rng.uniform(0.2, 0.9) * l_U,
-            I_L=rng.uniform(0, 0.05),
-            I_U=rng.uniform(0, 0.05),
+        vals = random_arm_values(
+            rng, mass=(1, 6), length=(0.2, 0.8), com_fraction=(0.2, 0.9), inertia=(0, 0.05)
         )
+        arm = replace(base.arm, **{k: v for k, v in vals.items() if k != "g"})
         jL = replace(base.joint("L"), K_c=rng.uniform(100, 500), N=rng.uniform(50, 150))
         jU = replace(base.joint("U"), K_c=rng.uniform(50, 300), N=rng.uniform(50, 150))
         g = replace(

@@ -1,0 +1,95 @@
+"""Shared builders of the test suite, and its CI policy for missing optional imports.
+
+Builders (fixtures):
+
+- ``arm_samples``: seeded random arm states and parameter sets, from the same generator as the
+  check rows (:func:`servoforge.models.samples.random_arm_samples`).
+- ``axis_b_virtual``: manifests over the bundled virtual axis-B logs
+  (``examples/axis-b-virtual``): its rig and format tables, ``[[log]]`` blocks, copies of
+  chosen logs into a test folder.
+
+Policy: under ``CI=true`` a test skipped by ``pytest.importorskip`` fails instead (the test
+extra installs everything the suite imports, so a missing module in CI is a broken install,
+not an optional feature); the compiler tests follow the same rule for missing compilers.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Iterable
+from pathlib import Path
+
+import pytest
+
+from servoforge.models.samples import ArmSample, random_arm_samples
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _under_ci() -> bool:
+    return os.environ.get("CI", "").lower() == "true"
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Turn an ``importorskip`` skip into a failure under ``CI=true``."""
+    rep = yield
+    exc = call.excinfo
+    if (
+        rep.skipped
+        and _under_ci()
+        and exc is not None
+        and exc.errisinstance(pytest.skip.Exception)
+        and str(exc.value).startswith("could not import")
+    ):
+        rep.outcome = "failed"
+        rep.longrepr = f"{exc.value} -- required under CI=true (tests/conftest.py)"
+    return rep
+
+
+@pytest.fixture(scope="session")
+def arm_samples() -> list[ArmSample]:
+    """50 random arm states and parameter sets (seed 12345); the first k of them are the
+    samples of ``random_arm_samples(k, 12345)``."""
+    return random_arm_samples(50, 12345)
+
+
+class VirtualAxisB:
+    """Manifests over the bundled virtual axis-B logs (CVODES-simulated, truth known)."""
+
+    root = EXAMPLES / "axis-b-virtual"
+
+    def __init__(self) -> None:
+        bundled = (self.root / "manifest.toml").read_text()
+        #: the rig and format tables of the bundled manifest (everything before its [[log]])
+        self.head = bundled[: bundled.index("[[log]]")]
+
+    @staticmethod
+    def log(files: Iterable[str], kind: str, rig: str, extra: str = "") -> str:
+        """A ``[[log]]`` block in the bundled ``trace`` format; ``extra``: more keys."""
+        fl = ", ".join(f'"{f}"' for f in files)
+        return (
+            f'\n[[log]]\nfiles = [{fl}]\nkind = "{kind}"\nrig = "{rig}"\nformat = "trace"\n{extra}'
+        )
+
+    def copy(self, dest: Path, files: Iterable[str]) -> None:
+        """Copy the bundled logs ``files`` (paths relative to the example) and the truth."""
+        for f in files:
+            (dest / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(self.root / f, dest / f)
+        shutil.copy(self.root / "truth.toml", dest / "truth.toml")
+
+    def manifest(self, dest: Path, logs: str, fit: str = "", files: Iterable[str] = ()) -> Path:
+        """Write ``dest/manifest.toml``: the bundled head, a ``[fit]`` table with the lines
+        ``fit`` (if any) and the ``logs`` blocks; ``files`` are copied in first."""
+        self.copy(dest, files)
+        path = dest / "manifest.toml"
+        path.write_text(self.head + (f"\n[fit]\n{fit}\n" if fit else "") + logs)
+        return path
+
+
+@pytest.fixture(scope="session")
+def axis_b_virtual() -> VirtualAxisB:
+    """Builder of manifests over the bundled virtual axis-B logs (see :class:`VirtualAxisB`)."""
+    return VirtualAxisB()
