@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import ast
+import importlib
 import math
+import re
+from pathlib import Path
 
 import pytest
 
@@ -87,7 +91,45 @@ def test_duplicate_ids_refused(registry):
         register("lugre.breakaway")(lambda: [])
 
 
+def test_register_refuses_duplicates_in_a_fresh_registry(monkeypatch):
+    monkeypatch.setattr(checks, "_REGISTRY", [])
+    register("zz.one", "zz.two")(lambda: [])
+    with pytest.raises(ValueError, match=r"check ids registered twice: \['zz.two'\]"):
+        register("zz.two", "zz.three")(lambda: [])
+    with pytest.raises(ValueError, match=r"check ids registered twice: \['zz.four'\]"):
+        register("zz.four", "zz.four")(lambda: [])  # twice in one declaration
+    assert [e.ids for e in checks._REGISTRY] == [("zz.one", "zz.two")]  # nothing half-added
+
+
+def _declared_ids() -> dict[str, list[str]]:
+    """Row ids of every ``@register(...)`` in the checks' source, read with ast (not through
+    ``register``, whose own refusal is what is being tested): id -> modules declaring it."""
+    out: dict[str, list[str]] = {}
+    for path in sorted(Path(checks.__file__).parent.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Name)
+                and node.func.id == "register"
+            ):
+                for arg in node.args:
+                    if isinstance(arg, ast.Starred):  # ids generated from a module table
+                        ns = vars(importlib.import_module(f"servoforge.checks.{path.stem}"))
+                        ids = list(eval(ast.unparse(arg.value), ns))
+                    else:
+                        ids = [arg.value]
+                    for i in ids:
+                        out.setdefault(i, []).append(f"{path.name}:{arg.lineno}")
+    return out
+
+
 def test_every_registered_id_is_unique_and_dotted():
-    ids = [i for e in checks.collect() for i in e.ids]
-    assert len(ids) == len(set(ids))
-    assert all("." in i for i in ids)
+    declared = _declared_ids()
+    dups = {i: where for i, where in declared.items() if len(where) > 1}
+    assert not dups, dups
+    registered = [i for e in checks.collect() for i in e.ids]
+    assert sorted(registered) == sorted(declared)  # every declaration is registered, once
+    assert len(declared) > 100  # the scan found the rows (about 150 today)
+    assert all(re.fullmatch(r"[a-z0-9]+(\.[A-Za-z0-9_.+-]+)+", i) for i in declared), [
+        i for i in declared if "." not in i
+    ]

@@ -72,6 +72,17 @@ def test_fb_gains(design):
     assert design.L.K_PFB == pytest.approx(design.L.K_VFB / 4, rel=1e-15)
 
 
+#: Scalar operations a plain-arithmetic SX Function may hold (casadi_math.hpp op codes).
+_SCALAR_OPS = {
+    getattr(ca, f"OP_{n}")
+    for n in (
+        "CONST INPUT OUTPUT ASSIGN ADD SUB MUL DIV NEG TWICE SQ SQRT INV POW CONSTPOW EXP LOG "
+        "SIN COS TAN TANH FABS SIGN FLOOR CEIL FMIN FMAX COPYSIGN LT LE EQ NE NOT AND OR "
+        "IF_ELSE_ZERO ATAN2 HYPOT"
+    ).split()
+}
+
+
 def test_step_interface(ctrl):
     st = ctrl.step
     assert st.name() == "mfc_step"
@@ -81,10 +92,11 @@ def test_step_interface(ctrl):
     assert st.size1_out(2) == len(ctrl.diag_names)
     assert ctrl.init.name() == "mfc_init" and ctrl.init.name_in() == ["theta_m"]
     assert isinstance(st, ca.Function) and st.is_a("SXFunction")
-    # no integrator inside: every node is plain arithmetic
-    assert not any(
-        "integrator" in st.instruction_id(k).__class__.__name__.lower() for k in range(3)
-    )
+    # no integrator or other Function call inside: every instruction is scalar arithmetic
+    # (what the C export and the batch evaluator take), none is a call node
+    ops = {st.instruction_id(k) for k in range(st.n_instructions())}
+    assert ca.OP_CALL not in ops
+    assert ops <= _SCALAR_OPS, sorted(ops - _SCALAR_OPS)
 
 
 def test_bumpless_init(ps, design, ctrl):

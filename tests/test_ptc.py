@@ -9,6 +9,7 @@ from scipy import signal
 
 from servoforge.design.ptc import (
     PTCConfig,
+    PTCResult,
     derive_ptc,
     ptc_command,
     simulate_ptc,
@@ -79,14 +80,43 @@ def test_feedback_only_matches_eq_2_31_step():
     assert np.max(np.abs(res0.x - yc)) < 1e-2  # O(omega Ts) = 2.4 %; measured 0.6 %
 
 
-def test_ptc_command_and_metrics():
+def test_ptc_command_knots():
     X = ptc_command()
-    assert X.size == 51 and X[0] == 0 and X[-1] == 0.05
-    t = np.arange(100) * PC.Ts
-    xr = np.full(100, 0.05)
-    res = simulate_ptc(t, xr, 0 * xr, 0 * xr, PC)
-    m = tracking_metrics(res, 0.05, 0.0)
-    assert m["max_abs_error"] == 0.0 and m["overshoot"] == 0.0
+    assert X.size == 51
+    assert X[0] == 0.0 and X[-1] == 0.05
+    # Tsu = 2 ms: rest until sample 8 (16 ms), goal from sample 40 (80 ms), linear between
+    assert_allclose(X[:9], 0.0, atol=0)
+    assert_allclose(X[40:], 0.05, rtol=1e-15)
+    assert_allclose(X[24], 0.025, rtol=1e-12)  # the ramp's midpoint, 48 ms; interp rounding
+    assert np.all(np.diff(X) >= 0)
+
+
+def _result(x_ref, x):
+    t = np.arange(len(x)) * PC.Ts
+    z = np.zeros(len(x))
+    return PTCResult(t, np.asarray(x_ref, float), z, z, np.asarray(x, float), z, z)
+
+
+def test_tracking_metrics_hand_worked():
+    """A five-sample response worked by hand: errors x_ref - x = [0, 0.3, -0.4, 0.1, -0.05]."""
+    res = _result([0, 0.5, 1, 1, 1], [0, 0.2, 1.4, 0.9, 1.05])
+    m = tracking_metrics(res, 1.0, 2 * PC.Ts)
+    expected = dict(
+        max_abs_error=0.4,  # the largest error is negative
+        rms_error=np.sqrt((0.09 + 0.16 + 0.01 + 0.0025) / 5),
+        ref_overshoot=0.0,
+        overshoot=0.4,  # after t_goal: x = [1.4, 0.9, 1.05]
+        final_error=0.05,
+    )
+    assert set(m) == set(expected)
+    for k, v in expected.items():
+        assert_allclose(m[k], v, rtol=1e-12, atol=1e-15, err_msg=k)  # decimal inputs: rounding
+    # a move downwards: overshoot is below the goal; before t_goal nothing counts
+    down = _result([1, 0.5, 0, 0, 0], [1, -0.7, -0.2, 0.1, 0.0])
+    m = tracking_metrics(down, 0.0, 2 * PC.Ts)
+    assert_allclose(m["overshoot"], 0.2, rtol=1e-12)  # x = [-0.2, 0.1, 0.0] after t_goal
+    assert m["ref_overshoot"] == 0.0 and m["final_error"] == 0.0
+    assert_allclose(m["max_abs_error"], 1.2, rtol=1e-12)
 
 
 def test_zoh_matched_feedforward_removes_half_sample_lag():

@@ -218,7 +218,7 @@ def register(*ids: str) -> Callable[[Callable[[], Iterable[Row]]], Callable[[], 
 
     def deco(func: Callable[[], Iterable[Row]]) -> Callable[[], Iterable[Row]]:
         taken = {i for e in _REGISTRY for i in e.ids}
-        dup = taken.intersection(ids)
+        dup = taken.intersection(ids) | {i for i in ids if ids.count(i) > 1}
         if dup:
             raise ValueError(f"check ids registered twice: {sorted(dup)}")
         _REGISTRY.append(_Entry(tuple(ids), func, func.__module__))
