@@ -24,4 +24,10 @@ def test_theta_gl_is_a_reading_not_an_erratum(rows):
 
 
 def test_kv_unit(rows):
-    assert rows["units.table4.7-KV"].verdict == "ERRATUM"
+    """Worked by hand: J_m [kg m^2] K_V [1/s] K_P [1/s] rad is kg m^2 s^-2 = N m, and so is
+    J_m K_V omega [rad/s]; with the printed K_V [s] both terms are kg m^2, two powers of s off."""
+    r = rows["units.table4.7-KV"]
+    assert r.verdict == "ERRATUM" and r.erratum == "9"
+    assert r.expected == 0.0 and r.value == 0.0  # integer exponents: exact
+    assert r.printed == "K_V in [s]: exponents off by 2"
+    assert "J_m [kg m^2], speed [rad/s], torque [N m]" in r.detail

@@ -17,7 +17,11 @@ def test_demo_end_to_end(tmp_path, capsys):
         assert fig in report
     assert (out / "interp.png").stat().st_size > 10_000
     s = json.loads((out / "summary.json").read_text())
-    assert s["total_s"] < 180  # the budget on this machine
+    # the wall time is benchmarks/bench_demo.py's (budget 180 s); here only its bookkeeping
+    assert [st[0] for st in s["stages"]] == [
+        "check", "identify", "design", "interp", "codegen", "sil"
+    ]  # fmt: skip
+    assert 0 < sum(st[1] for st in s["stages"]) <= s["total_s"]
     sil = s["codegen"]["sil_nominal"]
     assert sil["double_rel"] <= 1e-9 and sil["load_angle_diff"] <= 1e-4
     assert s["codegen"]["friction"] and s["codegen"]["precision"] == "single"

@@ -101,7 +101,7 @@ def test_pool_gives_the_same_table(fleet1):
 
 
 def test_local_cluster_gives_the_same_table(fleet1):
-    distributed = pytest.importorskip("distributed")  # in the test extra: runs in CI
+    distributed = pytest.importorskip("distributed")  # test extra; CI=true: fails (conftest)
     _, fleet, fr1 = fleet1
     with distributed.LocalCluster(
         n_workers=2,

@@ -9,6 +9,7 @@ from numpy.testing import assert_allclose
 from scipy.optimize import brentq
 
 from servoforge.models import friction as fr
+from servoforge.models.errors import ParameterError
 from servoforge.models.params import LuGreParams, StribeckParams
 from servoforge.models.paramset import load_preset
 
@@ -121,5 +122,8 @@ def test_karnopp_sticks_and_breaks_away():
 
 
 def test_sigma0_param_validation():
-    with pytest.raises(Exception, match="k1 \\+ k2"):
+    with pytest.raises(
+        ParameterError, match=r"^field 'friction\.k1': sigma0\(0\) = k1 \+ k2 must be positive$"
+    ) as e:
         LuGreParams(Tc=1, Ts=1.5, sigma2=0, vs=1, sigma1=0, k1=0.0, k2=0.0, k3=1.0)
+    assert e.value.field == "friction.k1"  # located: the CLI names the field
