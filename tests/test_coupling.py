@@ -104,7 +104,7 @@ def test_preset_inertia_needs_j_a(ps):
         coupling.coupling_model(no_ja, inertia="preset")
     cm = coupling.coupling_model(no_ja, inertia="M")
     assert cm.inertia == "M"
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="inertia must be one of \\('M', 'preset'\\), not 'table'"):
         coupling.coupling_function("table")
     with pytest.raises(TypeError):  # the inertia source must be chosen explicitly
         coupling.coupling_model(ps)

@@ -174,9 +174,14 @@ def test_result_dir_refuses_a_user_file_the_new_set_would_overwrite(tmp_path: Pa
         (tmp / "a.txt").write_text("servoforge")
     (out / "b.txt").write_text("user")
     before = snapshot(tmp_path)
-    with pytest.raises(InputError, match="user added") as exc, result_dir(out, kind="test") as tmp:
-        (tmp / "a.txt").write_text("new")
-        (tmp / "b.txt").write_text("would clobber the user's")
+
+    def write_set() -> None:  # the whole with-block is what is refused, at its exit
+        with result_dir(out, kind="test") as tmp:
+            (tmp / "a.txt").write_text("new")
+            (tmp / "b.txt").write_text("would clobber the user's")
+
+    with pytest.raises(InputError, match="user added") as exc:
+        write_set()
     assert exc.value.path == out / "b.txt"
     assert snapshot(tmp_path) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # temporary set removed
@@ -188,9 +193,14 @@ def test_result_dir_body_error_leaves_the_old_set(tmp_path: Path):
         (tmp / "a.txt").write_text("v1")
     (out / "keep.txt").write_text("user")
     before = snapshot(tmp_path)
-    with pytest.raises(RuntimeError), result_dir(out, kind="test") as tmp:
-        (tmp / "a.txt").write_text("v2")
-        raise RuntimeError("a failure half-way")
+
+    def fail_half_way() -> None:
+        with result_dir(out, kind="test") as tmp:
+            (tmp / "a.txt").write_text("v2")
+            raise RuntimeError("a failure half-way")
+
+    with pytest.raises(RuntimeError, match="a failure half-way"):
+        fail_half_way()
     assert snapshot(tmp_path) == before
 
 
@@ -346,7 +356,7 @@ def test_points_semicolon_and_decimal_comma(tmp_path: Path, capsys):
 
 
 @pytest.mark.parametrize(
-    "option, value",
+    ("option", "value"),
     [
         ("--servo-period", "0"),
         ("--servo-period", "nan"),

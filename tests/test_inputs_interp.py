@@ -25,7 +25,7 @@ def _points(K: int, na: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize(
-    "cfg, K, na",
+    ("cfg", "K", "na"),
     [
         (InterpConfig(), 200, 2),
         (InterpConfig(N=1), 50, 1),

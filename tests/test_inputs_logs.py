@@ -114,7 +114,7 @@ def test_blocks_with_blank_skipped_crlf_and_decimal_comma(tmp_path, small_blocks
 
 
 @pytest.mark.parametrize(
-    "bad, words",
+    ("bad", "words"),
     [
         ("2171.000;12;x7", ("text 'x7' in numeric column torque", "column 3 (Torque)")),
         ("2171.000;12;nan", ("nan in column torque",)),

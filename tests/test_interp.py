@@ -298,9 +298,9 @@ def test_point_commands_twin_matches_stream_state():
 def test_config_validation():
     with pytest.raises(ValueError, match="integer"):
         InterpConfig(Tsu=2e-3, Ts=3e-4)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"N must be a natural number \(>= 1\), got 0"):
         InterpConfig(N=0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="start must be 'corrected' or 'printed', got 'other'"):
         InterpConfig(start="other")
     with pytest.raises(ValueError, match="at least 2"):
         interpolate([1.0])

@@ -49,7 +49,7 @@ def test_align_and_rest_column(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "rows, header, extra, where",
+    ("rows", "header", "extra", "where"),
     [
         (["0,0,0", "0.002,1,1", "0.005,2,2"], "time,j1,j2", [], ":4, column time"),
         (["0,0,0", "0.002,nan,1", "0.004,2,2"], "time,j1,j2", [], ":3, column j1"),

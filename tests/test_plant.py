@@ -32,7 +32,9 @@ def test_state_names():
     assert plant.state_names()[:4] == ("theta_mL", "dtheta_mL", "theta_aL", "dtheta_aL")
     assert plant.state_names() == coupling.COUPLING_STATES
     assert plant.state_names("lugre")[-2:] == ("z_L", "z_U")
-    with pytest.raises(ValueError):
+    with pytest.raises(
+        ValueError, match=r"friction must be one of \(None, 'lugre'\), not 'coulomb'"
+    ):
         plant.state_names("coulomb")
 
 
