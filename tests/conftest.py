@@ -31,10 +31,11 @@ def _under_ci() -> bool:
     return os.environ.get("CI", "").lower() == "true"
 
 
-@pytest.hookimpl(wrapper=True)
+@pytest.hookimpl(hookwrapper=True)  # old-style wrapper: pytest >= 7.4 (the test extra's floor)
 def pytest_runtest_makereport(item, call):
     """Turn an ``importorskip`` skip into a failure under ``CI=true``."""
-    rep = yield
+    outcome = yield
+    rep = outcome.get_result()
     exc = call.excinfo
     if (
         rep.skipped
@@ -45,7 +46,6 @@ def pytest_runtest_makereport(item, call):
     ):
         rep.outcome = "failed"
         rep.longrepr = f"{exc.value} -- required under CI=true (tests/conftest.py)"
-    return rep
 
 
 @pytest.fixture(scope="session")
