@@ -25,19 +25,29 @@ SUBPACKAGES = set(ALLOWED)
 
 
 def _imports(path: Path, package: str) -> set[str]:
-    """servoforge subpackages imported by a module of ``package`` (absolute or relative)."""
+    """servoforge subpackages imported by a module of ``package`` (absolute or relative).
+
+    A relative import is resolved from the module's own package path, so a module of a
+    nested package (``design/mfc/simulation.py``) importing ``..interp`` is read as
+    ``servoforge.design.interp``, not as a top-level ``servoforge`` module.
+    """
     tree = ast.parse(path.read_text(encoding="utf-8"))
+    # Installed package path of the module: servoforge.<package>[.<sub>...]
+    rel = path.relative_to(ROOT / package).parent.parts if package != "servoforge" else ()
+    own = ["servoforge"] + ([] if package == "servoforge" else [package]) + list(rel)
     found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
             if node.level == 0 and node.module and node.module.startswith("servoforge"):
                 parts = node.module.split(".")
                 found.add(parts[1] if len(parts) > 1 else "servoforge")
-            elif node.level == 1:
-                found.add(package)
-            elif node.level >= 2:
-                head = (node.module or "").split(".")[0]
-                found.add(head if head in SUBPACKAGES else "servoforge")
+            elif node.level >= 1:
+                base = own[: len(own) - (node.level - 1)]
+                parts = base + ((node.module or "").split(".") if node.module else [])
+                if len(parts) >= 2 and parts[1] in SUBPACKAGES:
+                    found.add(parts[1])
+                else:
+                    found.add("servoforge")
         elif isinstance(node, ast.Import):
             for alias in node.names:
                 if alias.name.startswith("servoforge"):
