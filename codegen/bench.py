@@ -1,7 +1,7 @@
 """Speed of the generated library: ns per step on the host, instructions (callgrind), and the
 Cortex-M4F dynamic instruction count and cycle estimate (qemu-arm, one instruction per block).
 
-The drivers (:data:`~.templates.BENCH_MAIN`, :data:`~.templates.M4_MAIN`) are written next to
+The drivers (templates ``bench_main.c.in``, ``m4_main.c.in``) are written next to
 the build, never into the library's directory.
 
 Cycle model of the Cortex-M4 (from its Technical Reference Manual, conservative where the
@@ -16,7 +16,6 @@ data in SRAM/CCM, as on an STM32F4 at 168 MHz).
 from __future__ import annotations
 
 import re
-import string
 import subprocess
 from collections import Counter
 from dataclasses import dataclass
@@ -24,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import templates
 from .library import CORTEX_M4_FLAGS, GeneratedLibrary, compile_library, find_compiler
+from .templating import render
 
 __all__ = [
     "M4_CLOCK_HZ",
@@ -64,8 +63,8 @@ def bench_drivers(lib: GeneratedLibrary, directory: str | Path) -> tuple[Path, P
     subs = _start_counts(lib)
     host = d / f"{lib.config.prefix}_bench_main.c"
     m4 = d / f"{lib.config.prefix}_m4_main.c"
-    host.write_text(string.Template(templates.BENCH_MAIN).substitute(subs), encoding="utf-8")
-    m4.write_text(string.Template(templates.M4_MAIN).substitute(subs), encoding="utf-8")
+    host.write_text(render("bench_main.c.in", **subs), encoding="utf-8")
+    m4.write_text(render("m4_main.c.in", **subs), encoding="utf-8")
     return host, m4
 
 

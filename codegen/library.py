@@ -11,8 +11,8 @@ signature (``init(theta_m[2]) -> state``, ``step(state, theta_aref[2], theta_m[2
 ``<prefix>_params.h``
     the constants (rates, resolutions, limits, memory sizes) with their provenance;
 ``<prefix>_ctrl.c/.h``
-    the API layer from :mod:`.templates`: ``init``/``reset``/``step``, the 2 ms point protocol,
-    underrun, safety.
+    the API layer, rendered from ``codegen/c_templates/ctrl.c.in``/``ctrl.h.in``:
+    ``init``/``reset``/``step``, the 2 ms point protocol, underrun, safety.
 
 The interpolator's positions are relative to an integer origin (the last point, in command
 counts) that moves with every point, so its state holds only small numbers in either
@@ -29,7 +29,6 @@ import datetime as _dt
 import math
 import re
 import shutil
-import string
 import subprocess
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -38,8 +37,8 @@ from pathlib import Path
 import casadi as ca
 
 from ..design.interp import Q1, Q2, XS, InterpConfig, build_stream
-from . import templates
 from .floatclean import explicit_truth, float_clean
+from .templating import render
 
 __all__ = [
     "ControllerFunctions",
@@ -503,12 +502,12 @@ def generate_library(
         diag_defs=diag_defs,
     )
     for name, tmpl in (
-        (f"{p}_sil_main.c", templates.SIL_MAIN),
-        (f"{p}_params.h", templates.PARAMS),
-        (f"{p}_ctrl.h", templates.HEADER),
-        (f"{p}_ctrl.c", templates.SOURCE),
+        (f"{p}_sil_main.c", "sil_main.c.in"),
+        (f"{p}_params.h", "params.h.in"),
+        (f"{p}_ctrl.h", "ctrl.h.in"),
+        (f"{p}_ctrl.c", "ctrl.c.in"),
     ):
-        _write(d / name, string.Template(tmpl).substitute(subs), written)
+        _write(d / name, render(tmpl, **subs), written)
     return GeneratedLibrary(d, tuple(written), k, config, ctrl, diag_names)
 
 
