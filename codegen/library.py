@@ -49,6 +49,7 @@ __all__ = [
     "KERNEL_EXTRA_FLAGS",
     "SINGLE_KERNEL_FLAGS",
     "CORTEX_M4_FLAGS",
+    "DEFAULT_MAX_SPEED",
     "kernel_functions",
     "generate_library",
     "compile_library",
@@ -84,6 +85,11 @@ CORTEX_M4_FLAGS: tuple[str, ...] = (
 )
 
 
+#: Motor speed assumed when ``[drive_*] max_speed`` is absent [rad/s]: 6000 rpm, the top of
+#: common industrial AC servo motors; the encoder-jump limit is twice its change per tick.
+DEFAULT_MAX_SPEED: float = 6000 * 2 * math.pi / 60
+
+
 def servoforge_version() -> str:
     """The installed servoforge version (written into every generated header)."""
     from importlib.metadata import PackageNotFoundError, version
@@ -115,6 +121,12 @@ class ControllerFunctions:
         ``dtheta_m = theta_m - origin`` (motor side), ``dtheta_aref = theta_aref - origin /
         gear`` (link side) and ``init_rel(origin) -> state`` (at rest at the origin); used
         by the library when given (:class:`servoforge.design.mfc.DiscreteController`).
+    unsat_diag
+        Names of the two ``diag`` entries that hold the controller's torque *before* its own
+        limit (L, U), for a controller that limits its torque itself (the MFC: ``T_cmdL``,
+        ``T_cmdU``); the library's saturation flags ``SF_ST_SAT_L/U`` then come from them
+        (the API layer's own clamp never fires on an already limited torque). None: the
+        controller does not limit; only the API layer's clamp sets the flags.
     """
 
     init: ca.Function
@@ -124,6 +136,7 @@ class ControllerFunctions:
     description: str = ""
     step_rel: ca.Function | None = None
     init_rel: ca.Function | None = None
+    unsat_diag: tuple[str, str] | None = None
 
     def __post_init__(self) -> None:
         s, i = self.step, self.init
@@ -137,11 +150,19 @@ class ControllerFunctions:
             raise ValueError("theta_aref, theta_m and T_ref must have 2 elements (L, U)")
         if s.numel_out(2) != len(self.diag_names):
             raise ValueError(f"diag has {s.numel_out(2)} entries, {len(self.diag_names)} names")
+        if self.unsat_diag is not None and not set(self.unsat_diag) <= set(self.diag_names):
+            raise ValueError(f"unsat_diag {self.unsat_diag} are not diag entries")
 
     @classmethod
     def from_discrete(cls, dc, description: str = "") -> ControllerFunctions:
         """From an object with ``.init``, ``.step``, ``.n_state``, ``.diag_names``
-        (:class:`servoforge.design.mfc.DiscreteController`)."""
+        (:class:`servoforge.design.mfc.DiscreteController`); its unlimited torque command
+        for the saturation flags from ``.unsat_torque_diag`` if it has one, else the MFC's
+        ``T_cmdL``/``T_cmdU`` diagnostics if present."""
+        names = tuple(dc.diag_names)
+        unsat = getattr(dc, "unsat_torque_diag", None)
+        if unsat is None and {"T_cmdL", "T_cmdU"} <= set(names):
+            unsat = ("T_cmdL", "T_cmdU")
         return cls(
             dc.init,
             dc.step,
@@ -150,6 +171,7 @@ class ControllerFunctions:
             description,
             getattr(dc, "step_rel", None),
             getattr(dc, "init_rel", None),
+            None if unsat is None else tuple(unsat),
         )
 
 
@@ -170,9 +192,13 @@ class LibraryConfig:
         Saturation of the torque references [N m], > 0.
     max_cmd_step
         Largest accepted change between consecutive points [rad, link side], > 0.
+    max_speed
+        Largest motor speed [rad/s] (``[drive_*] max_speed``), > 0; default
+        :data:`DEFAULT_MAX_SPEED` (6000 rpm, the top of common industrial AC servo motors).
     max_enc_step
         Largest plausible motor encoder change within one tick [counts] (a larger one is an
-        encoder fault).
+        encoder fault): one int for both axes, two, or None (default): ``max_speed x Ts x 2``
+        in counts, twice the largest change a motor at its top speed makes.
     safe_action
         ``"zero"`` (zero torque on a fault) or ``"hold"`` (hold the last torque and request
         the brake: zero torque drops a gravity-loaded arm).
@@ -190,7 +216,8 @@ class LibraryConfig:
     gear: tuple[float, float] = (1.0, 1.0)
     torque_limit: tuple[float, float] = (1.0, 1.0)
     max_cmd_step: tuple[float, float] = (0.05, 0.05)
-    max_enc_step: int = 100_000
+    max_speed: tuple[float, float] | None = None
+    max_enc_step: int | tuple[int, int] | None = None
     safe_action: str = "zero"
     precision: str = "double"
     provenance: tuple[str, ...] = ()
@@ -211,8 +238,37 @@ class LibraryConfig:
             math.isfinite(x) and x > 0 for x in self.rad_per_count_cmd
         ):
             raise ValueError("rad_per_count_cmd must be two positive numbers")
-        if not 0 < self.max_enc_step < 2**31:
-            raise ValueError("max_enc_step must be a positive int32")
+        if self.max_speed is not None and (
+            len(self.max_speed) != 2 or not all(math.isfinite(x) and x > 0 for x in self.max_speed)
+        ):
+            raise ValueError(f"max_speed must be two positive numbers, got {self.max_speed!r}")
+        if self.max_enc_step is not None:
+            m = self.max_enc_step
+            m = (m, m) if isinstance(m, int) else tuple(m)
+            if len(m) != 2 or not all(isinstance(x, int) and 0 < x < 2**31 for x in m):
+                raise ValueError("max_enc_step must be one or two positive int32")
+
+    @property
+    def max_enc_counts(self) -> tuple[int, int]:
+        """The encoder-jump limits [counts per tick], L and U (see ``max_enc_step``)."""
+        m = self.max_enc_step
+        if m is not None:
+            return (m, m) if isinstance(m, int) else (int(m[0]), int(m[1]))
+        w = self.max_speed or (DEFAULT_MAX_SPEED, DEFAULT_MAX_SPEED)
+        return tuple(
+            max(1, min(2**31 - 1, math.ceil(2 * v * self.interp.Ts / r)))
+            for v, r in zip(w, self.rad_per_count_motor, strict=True)
+        )
+
+    @property
+    def max_enc_note(self) -> str:
+        """Where :attr:`max_enc_counts` comes from (for headers and reports)."""
+        if self.max_enc_step is not None:
+            return "given (max_enc_step)"
+        if self.max_speed is not None:
+            w = ", ".join(f"{v:g}" for v in self.max_speed)
+            return f"2 x max_speed ({w} rad/s, [drive_*]) x Ts, rounded up"
+        return f"2 x {DEFAULT_MAX_SPEED:.4g} rad/s (6000 rpm, default: no [drive_*] max_speed) x Ts"
 
     @property
     def cmd_resolution(self) -> tuple[float, float]:
@@ -406,11 +462,17 @@ def _write(path: Path, text: str, written: list[Path]) -> None:
 
 
 def generate_library(
-    ctrl: ControllerFunctions, config: LibraryConfig, directory: str | Path, *, friction=None
+    ctrl: ControllerFunctions,
+    config: LibraryConfig,
+    directory: str | Path,
+    *,
+    friction=None,
+    verification: str = "not run by the generator (see the package's verification.md)",
 ) -> GeneratedLibrary:
     """Write the C files of the library into ``directory`` (created if needed).
 
     ``friction``: optional :class:`servoforge.design.friction_comp.FrictionCompensation`.
+    ``verification``: the text of the ``Verification:`` line of the headers' comment.
 
     Existing files of the same names are overwritten; callers that write into a user's
     directory check first (the CLI's ``--out`` rule).
@@ -444,6 +506,12 @@ def generate_library(
     rpc_c = config.cmd_resolution
     mc = config.max_cmd_counts
     diag_defs = "\n".join(f"#define SF_DIAG_{_c_name(n)} {j}" for j, n in enumerate(diag_names))
+    if ctrl.unsat_diag is not None:
+        unsat = [diag_names.index(n) for n in ctrl.unsat_diag]
+        unsat_note = f"diag {ctrl.unsat_diag[0]}, {ctrl.unsat_diag[1]}"
+    else:
+        unsat, unsat_note = [0, 0], "none (the controller does not limit its torque)"
+    enc_l, enc_u = config.max_enc_counts
     prov = [f" * {line}" for line in config.provenance]
     if ctrl.description:
         prov.append(f" * controller: {ctrl.description}")
@@ -483,9 +551,17 @@ def generate_library(
         rpc_c_u=_lit(rpc_c[1], prec),
         tmax_l=_lit(config.torque_limit[0], prec),
         tmax_u=_lit(config.torque_limit[1], prec),
-        max_cmd_l=mc[0],
-        max_cmd_u=mc[1],
-        max_enc=config.max_enc_step,
+        max_cmd_l=f"{mc[0]}u",
+        max_cmd_u=f"{mc[1]}u",
+        max_enc=max(enc_l, enc_u),
+        max_enc_l=f"{enc_l}u",
+        max_enc_u=f"{enc_u}u",
+        max_enc_note=config.max_enc_note,
+        has_unsat=int(ctrl.unsat_diag is not None),
+        unsat_l=unsat[0],
+        unsat_u=unsat[1],
+        unsat_note=unsat_note,
+        verification=verification,
         safe_hold=1 if config.safe_action == "hold" else 0,
         ns_int=k.n_int // 2,
         n_int=k.n_int,

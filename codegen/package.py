@@ -296,6 +296,7 @@ def build_package(
                 for k in (
                     "ticks", "T_max", "double_rel", "double_abs", "single_abs", "single_tick_abs",
                     "single_rel_of_max", "load_angle_diff", "track_err_final", "saturated_ticks",
+                    "torque_noise_rest",
                 )
             }  # fmt: skip
             _plot(r, out / "sil.png", f"{ps.name}: nominal move, C in closed loop")

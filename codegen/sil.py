@@ -35,6 +35,7 @@ __all__ = [
     "FL_REFUSED",
     "FAULT_NONFINITE",
     "FAULT_ENC_JUMP",
+    "FAULT_NOT_INITIALIZED",
     "Point",
     "StepOutput",
     "CLibrary",
@@ -48,7 +49,7 @@ __all__ = [
 
 ST_RUNNING, ST_AT_REST, ST_SAT_L, ST_SAT_U, ST_BRAKE, ST_SAFE = 1, 2, 4, 8, 16, 32
 FL_UNDERRUN, FL_CMD_JUMP, FL_OVERRUN, FL_REFUSED = 1, 2, 4, 8
-FAULT_NONFINITE, FAULT_ENC_JUMP = 1, 2
+FAULT_NONFINITE, FAULT_ENC_JUMP, FAULT_NOT_INITIALIZED = 1, 2, 4
 
 
 def wrap_int32(v) -> np.ndarray:
@@ -245,7 +246,10 @@ class ReferenceController:
         self.rpc_c = np.array(cfg.cmd_resolution, dtype=float)
         self.tmax = np.array(cfg.torque_limit, dtype=float)
         self.max_cmd = np.array(cfg.max_cmd_counts)
-        self.max_enc = cfg.max_enc_step
+        self.max_enc = np.array(cfg.max_enc_counts)
+        names = lib.diag_names or lib.controller.diag_names
+        u = lib.controller.unsat_diag
+        self.unsat = None if u is None else [list(names).index(n) for n in u]
         self.hold = cfg.safe_action == "hold"
         self.n = cfg.interp.n
         from ..design.interp import Q1, Q2, XS
@@ -271,8 +275,10 @@ class ReferenceController:
         self.cmd_out = np.zeros(6)
         self._measure(enc)
         cmd0 = wrap_int32(cmd0)
+        self.cmd_base = cmd0.copy()
+        self.cmd_base_rad = cmd0.astype(float) * self.rpc_c
         self.cmd_org = cmd0.copy()
-        self.cmd_org_rad = cmd0.astype(float) * self.rpc_c
+        self._cmd_origin()
         s_int, s_ctl = self.k.init(self.enc_org_rad, np.zeros(2))
         self.s_int = np.array(s_int)
         self.s_ctl = np.array(s_ctl).ravel()
@@ -280,6 +286,11 @@ class ReferenceController:
             self.faults |= FAULT_NONFINITE
             return -1
         return 0
+
+    def _cmd_origin(self) -> None:
+        # the init point's angle plus the counts since then (continuous through a wrap)
+        d = np.array([_diff(self.cmd_org[k], self.cmd_base[k]) for k in range(2)], dtype=float)
+        self.cmd_org_rad = self.cmd_base_rad + d * self.rpc_c
 
     def _measure(self, enc) -> None:
         d = np.array([_diff(enc[k], self.enc_org[k]) for k in range(2)], dtype=float)
@@ -302,7 +313,7 @@ class ReferenceController:
             for c in self.pos_cols:
                 self.s_int[:, c] -= shift
             self.cmd_org = wrap_int32(p.counts)
-            self.cmd_org_rad = self.cmd_org.astype(float) * self.rpc_c
+            self._cmd_origin()
 
     def _accept(self, p: Point) -> None:
         if self.pending is not None:
@@ -321,7 +332,7 @@ class ReferenceController:
         enc = wrap_int32(enc)
         status = 0
         for k in range(2):
-            if abs(_diff(enc[k], self.enc_last[k])) > self.max_enc:
+            if abs(_diff(enc[k], self.enc_last[k])) > self.max_enc[k]:
                 self.faults |= FAULT_ENC_JUMP
         self.enc_last = enc.copy()
         self._measure(enc)
@@ -365,11 +376,15 @@ class ReferenceController:
             s1, T, dg, ar, v, a = (np.array(o).ravel() for o in out)
             self.diag = dg
             self.cmd_out = np.r_[ar, v, a]
-            if not (np.all(np.isfinite(T)) and np.all(np.isfinite(s1))):
+            fin = (np.isfinite(T).all() and np.isfinite(s1).all() and np.isfinite(dg).all()
+                   and np.isfinite(self.cmd_out).all())  # fmt: skip
+            if not fin:
                 self.faults |= FAULT_NONFINITE
             else:
                 self.s_ctl = s1
                 for k in range(2):
+                    if self.unsat is not None and abs(dg[self.unsat[k]]) > self.tmax[k]:
+                        status |= ST_SAT_L if k == 0 else ST_SAT_U
                     if T[k] > self.tmax[k] or T[k] < -self.tmax[k]:
                         T[k] = np.clip(T[k], -self.tmax[k], self.tmax[k])
                         status |= ST_SAT_L if k == 0 else ST_SAT_U
@@ -377,7 +392,12 @@ class ReferenceController:
                 self.torque_last = T.copy()
         if self.faults:
             torque = self.torque_last.copy() if self.hold else np.zeros(2)
+            torque[~np.isfinite(torque) | (np.abs(torque) > self.tmax)] = 0.0
             status |= ST_SAFE | (ST_BRAKE if self.hold else 0)
+            if not np.isfinite(self.cmd_out).all():
+                self.cmd_out = np.zeros(6)
+            if not np.isfinite(self.diag).all():
+                self.diag = np.zeros_like(self.diag)
         status |= ST_RUNNING if self.mode == 1 else 0
         status |= ST_AT_REST if self.mode == 0 else 0
         self.sample = (self.sample + 1) % self.n

@@ -28,15 +28,24 @@ from pathlib import Path
 import numpy as np
 
 from ..design.interp import InterpConfig
+from ..models.params import VerifyParams
 from ..models.paramset import ParameterSet, load_preset
 from .library import (
+    DEFAULT_MAX_SPEED,
     ControllerFunctions,
     GeneratedLibrary,
     LibraryConfig,
     compile_library,
     generate_library,
 )
-from .sil import CLibrary, ReferenceController, closed_loop, plant_tick_function
+from .sil import (
+    ST_SAT_L,
+    ST_SAT_U,
+    CLibrary,
+    ReferenceController,
+    closed_loop,
+    plant_tick_function,
+)
 
 __all__ = [
     "SEC35_CASES",
@@ -49,7 +58,19 @@ __all__ = [
     "FrictionSilResult",
     "TABLE_HEADER",
     "sil_case",
+    "Criterion",
+    "Gate",
+    "verify_params",
+    "robustness",
+    "evaluate_gate",
+    "skipped_gate",
+    "mark_package",
+    "NOISE_WINDOW",
 ]
+
+#: The window at the end of the nominal move over which the torque noise at rest is measured
+#: (the std of T_ref; the move ends at 0.4 s, the run at 0.6 s) [s].
+NOISE_WINDOW = 0.2
 
 TS = 125e-6
 
@@ -90,8 +111,9 @@ SEC35_CASES: tuple[SilCase, ...] = (
 
 
 def drive_config(ps: ParameterSet) -> dict:
-    """Torque limits, encoder resolutions and gears of a parameter set (``[drive_*]``)."""
-    out = {"torque_limit": [], "rad_per_count_motor": [], "gear": []}
+    """Torque limits, encoder resolutions, gears and top speeds of a parameter set
+    (``[drive_*]``; a missing ``max_speed`` is :data:`~.library.DEFAULT_MAX_SPEED`)."""
+    out = {"torque_limit": [], "rad_per_count_motor": [], "gear": [], "max_speed": []}
     for link in ("L", "U"):
         drv = ps.get(f"drive_{link}")
         if drv is None or drv.counts_per_rev is None:
@@ -102,7 +124,12 @@ def drive_config(ps: ParameterSet) -> dict:
         out["torque_limit"].append(drv.T_max)
         out["rad_per_count_motor"].append(2 * math.pi / drv.counts_per_rev)
         out["gear"].append(ps.joint(link).N)
-    return {k: tuple(v) for k, v in out.items()}
+        out["max_speed"].append(drv.max_speed)
+    if all(v is None for v in out["max_speed"]):
+        out["max_speed"] = None  # the library's default, and its note says so
+    else:
+        out["max_speed"] = [DEFAULT_MAX_SPEED if v is None else v for v in out["max_speed"]]
+    return {k: (None if v is None else tuple(v)) for k, v in out.items()}
 
 
 def library_for(
@@ -218,6 +245,7 @@ class SilResult:
     load_angle_diff: float  # max |theta_a single loop - theta_a double loop| [rad]
     track_err_final: float  # max |theta_a - last point| at the end of the double run [rad]
     saturated_ticks: int  # ticks with a saturated torque in the double run
+    torque_noise_rest: tuple  # std of T_ref over the last NOISE_WINDOW s, double loop [N m]
     loops: dict
     libs: dict  # the generated libraries, by precision
 
@@ -287,7 +315,11 @@ def sil_case(
     runs["single_tick_T"] = T1  # the host single kernel's torque on them
     la = np.max(np.abs(runs["single"].x[:, [2, 6]] - runs["double"].x[:, [2, 6]]))
     lim = np.array(libs["double"].config.torque_limit)
-    sat = int(np.sum(np.any(np.abs(Tc) >= lim * (1 - 1e-12), axis=1)))  # inside or outside
+    # at the limit (the controller's own clamp or the API layer's) or flagged by the library
+    flagged = (runs["double"].status & (ST_SAT_L | ST_SAT_U)) != 0
+    sat = int(np.sum(np.any(np.abs(Tc) >= lim * (1 - 1e-12), axis=1) | flagged))
+    nw = int(round(NOISE_WINDOW / TS))
+    noise = tuple(float(v) for v in np.std(Tc[-nw:], axis=0))
     final = runs["points-double"][-1]
     return SilResult(
         case=case,
@@ -301,6 +333,7 @@ def sil_case(
         load_angle_diff=float(la),
         track_err_final=float(np.max(np.abs(runs["double"].x[-1, [2, 6]] - final))),
         saturated_ticks=sat,
+        torque_noise_rest=noise,
         loops=runs,
         libs=libs,
     )
@@ -358,3 +391,244 @@ def sil_friction(
     return FrictionSilResult(
         err["without"][0], err["with"][0], err["without"][1], err["with"][1], rel, runs
     )
+
+
+# -- the verification gate -------------------------------------------------------------------
+@dataclass(frozen=True)
+class Criterion:
+    """One acceptance criterion: ``value`` against ``limit`` (``op`` ``"<"`` or ``"<="``).
+
+    ``gated = False``: reported only (it does not decide ``verified``).
+    """
+
+    name: str
+    what: str
+    value: float
+    limit: float | None
+    op: str = "<="
+    unit: str = ""
+    gated: bool = True
+    note: str = ""
+
+    @property
+    def passed(self) -> bool:
+        """Within the limit (a NaN value never passes; no limit: passes)."""
+        if self.limit is None:
+            return True
+        v = float(self.value)
+        return bool(v < self.limit if self.op == "<" else v <= self.limit)
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name,
+            "what": self.what,
+            "value": float(self.value),
+            "limit": None if self.limit is None else float(self.limit),
+            "op": self.op,
+            "unit": self.unit,
+            "gated": self.gated,
+            "passed": self.passed,
+            "note": self.note,
+        }
+
+
+@dataclass(frozen=True)
+class Gate:
+    """The verification verdict of a generated package.
+
+    ``verified``: every gated criterion passed and the verification ran.
+    """
+
+    criteria: tuple[Criterion, ...] = ()
+    skipped: bool = False
+    robustness: dict | None = None
+
+    @property
+    def verified(self) -> bool:
+        return not self.skipped and all(c.passed for c in self.criteria if c.gated)
+
+    @property
+    def failed(self) -> list[Criterion]:
+        return [c for c in self.criteria if c.gated and not c.passed]
+
+    @property
+    def mark(self) -> str:
+        """``VERIFIED``, ``NOT-VERIFIED`` or ``NOT-VERIFIED (skipped)``."""
+        if self.skipped:
+            return "NOT-VERIFIED (skipped)"
+        return "VERIFIED" if self.verified else "NOT-VERIFIED"
+
+    def headline(self) -> str:
+        """One line for the headers' comment, the README and the CLI."""
+        if self.skipped:
+            return "NOT-VERIFIED (skipped): built with --no-verify, no closed-loop verification ran"
+        n = sum(c.gated for c in self.criteria)
+        if self.verified:
+            return f"VERIFIED: all {n} acceptance criteria passed (verification.md)"
+        return (
+            f"NOT-VERIFIED: {len(self.failed)} of {n} acceptance criteria failed ("
+            + ", ".join(c.name for c in self.failed)
+            + "); see verification.md. Do not ship."
+        )
+
+    def to_json(self) -> dict:
+        return {
+            "verified": self.verified,
+            "skipped": self.skipped,
+            "mark": self.mark,
+            "criteria": [c.to_json() for c in self.criteria],
+            "robustness": self.robustness,
+        }
+
+    def markdown(self) -> str:
+        """The criteria table of ``verification.md``."""
+        out = ["## Acceptance criteria", "", f"**{self.headline()}**", ""]
+        if not self.criteria:
+            return "\n".join(out) + "\n"
+        out += ["| criterion | value | limit | result |", "|---|---|---|---|"]
+        for c in self.criteria:
+            lim = "-" if c.limit is None else f"{c.op} {c.limit:.4g} {c.unit}".rstrip()
+            res = ("PASS" if c.passed else "FAIL") if c.gated else "reported"
+            val = f"{c.value:.6g} {c.unit}".rstrip()
+            what = c.what + (f" ({c.note})" if c.note else "")
+            out.append(f"| {c.name}: {what} | {val} | {lim} | {res} |")
+        return "\n".join(out) + "\n"
+
+
+def verify_params(ps: ParameterSet) -> VerifyParams:
+    """The ``[verify]`` section of ``ps``, or the defaults (:class:`VerifyParams`)."""
+    v = ps.get("verify")
+    return v if isinstance(v, VerifyParams) else VerifyParams()
+
+
+def robustness(
+    ps: ParameterSet,
+    vp: VerifyParams | None = None,
+    *,
+    compensation: bool = True,
+    disturbance_comp: bool = True,
+    delay: int = 1,
+) -> dict:
+    """Spectral radius of the linearized sampled loop at the design point and over the
+    robustness set (:class:`VerifyParams`: both links' K_c and J_a scaled, one-tick delay).
+
+    Returns ``{"design": rho0, "max": rho_max, "at": [e_K, e_J], "e_K": [...], "e_J": [...]}``.
+    """
+    from ..design.mfc import design_mfc, discrete_controller
+    from ..design.mfc_analysis import robustness_grid, spectral_radius
+
+    vp = vp or VerifyParams()
+    d = design_mfc(ps, compensation=compensation, disturbance_comp=disturbance_comp)
+    ctrl = discrete_controller(d, TS, delay=delay)
+    n = int(vp.robust_grid)
+    e_K = np.linspace(-vp.robust_Kc, vp.robust_Kc, n)
+    e_J = np.linspace(-vp.robust_Ja, vp.robust_Ja, n)
+    grid = robustness_grid(ps, ctrl, e_K, e_J)
+    j, k = np.unravel_index(int(np.argmax(grid.rho)), grid.rho.shape)
+    return {
+        "design": spectral_radius(ps, ctrl),
+        "max": float(grid.rho[j, k]),
+        "at": [float(e_K[k]), float(e_J[j])],
+        "e_K": [float(v) for v in e_K],
+        "e_J": [float(v) for v in e_J],
+        "delay_ticks": delay,
+    }
+
+
+def evaluate_gate(ps: ParameterSet, sil: dict, rob: dict, vp: VerifyParams | None = None) -> Gate:
+    """The acceptance criteria of a package from its nominal SIL metrics (``sil``: the
+    :class:`SilResult` fields, as ``verification.json``'s ``sil_nominal``) and
+    :func:`robustness`."""
+    vp = vp or verify_params(ps)
+    rng = f"K_c x 1+-{vp.robust_Kc:g}, J_a x 1+-{vp.robust_Ja:g}, {int(vp.robust_grid)}^2 grid"
+    cs = [
+        Criterion("stable", "spectral radius of the sampled loop at the design point",
+                  rob["design"], 1.0, "<"),
+        Criterion("robust", f"max spectral radius over the robustness set ({rng}, "
+                  f"{rob['delay_ticks']}-tick delay)", rob["max"], 1.0, "<",
+                  note=f"worst at e_K {rob['at'][0]:+.2g}, e_J {rob['at'][1]:+.2g}"),
+        Criterion("no-saturation", "ticks with a saturated torque (double loop)",
+                  sil["saturated_ticks"], vp.saturated_ticks_max, "<=", "ticks",
+                  note=f"of {sil['ticks']}"),
+        Criterion("tracking", "final tracking error, max over L/U (double loop)",
+                  sil["track_err_final"], vp.track_err_max, "<=", "rad"),
+        Criterion("single-vs-double", "max load-angle difference, single loop vs double loop",
+                  sil["load_angle_diff"], vp.single_double_angle_max, "<=", "rad"),
+        Criterion("single-tick", "one-tick torque error of the single kernel on the double "
+                  "run's inputs", sil["single_tick_abs"], vp.single_tick_torque_max, "<=",
+                  "N m"),
+        Criterion("c-vs-python", "double C build vs the Python twin, relative torque",
+                  sil["double_rel"], vp.double_rel_max, "<=", ""),
+        Criterion("loop-vs-loop", "max torque difference single loop vs double loop (encoder "
+                  "chatter amplifies the rounding; not a measure of the arithmetic)",
+                  sil["single_abs"], None, "<=", "N m", gated=False),
+    ]  # fmt: skip
+    noise = sil.get("torque_noise_rest")
+    if noise is not None:
+        for link, val in zip(("L", "U"), noise, strict=True):
+            drv = ps.get(f"drive_{link}")
+            lim = getattr(drv, "T_noise_max", None)
+            cs.append(
+                Criterion(
+                    f"noise-{link}",
+                    f"torque-reference noise at rest, std of T_ref{link} over the last "
+                    f"{NOISE_WINDOW:g} s (encoder quantization)",
+                    val,
+                    lim,
+                    "<=",
+                    "N m",
+                    gated=lim is not None,
+                    note="gated by [drive_" + link + "] T_noise_max"
+                    if lim is not None
+                    else "reported; gated when [drive_" + link + "] T_noise_max is set",
+                )
+            )
+    return Gate(tuple(cs), skipped=False, robustness=rob)
+
+
+def skipped_gate() -> Gate:
+    """The verdict of a package built with ``--no-verify``."""
+    return Gate((), skipped=True)
+
+
+#: Files of a package whose header comment carries the verification line.
+_MARKED_SOURCES = ("sf_ctrl.h", "sf_ctrl.c", "sf_params.h")
+
+
+def mark_package(directory: str | Path, gate: Gate, *, accepted: bool = False) -> None:
+    """Write the verdict into a package in ``directory``: the ``Verification:`` line of the C
+    headers' comment, a first line in ``README.md``, the criteria table at the top of
+    ``verification.md`` and ``verified``/``skipped``/``criteria`` in ``verification.json``.
+
+    ``accepted``: the user passed ``--accept-unverified`` (stated next to the mark).
+    """
+    import json
+    import re
+
+    d = Path(directory)
+    line = gate.headline()
+    if accepted and not gate.verified:
+        line += " Accepted with --accept-unverified."
+    for name in _MARKED_SOURCES:
+        p = d / name
+        if p.is_file():
+            text = p.read_text(encoding="utf-8")
+            text, n = re.subn(r"^ \* Verification: .*$", lambda m: f" * Verification: {line}",
+                              text, count=1, flags=re.M)  # fmt: skip
+            if n != 1:
+                raise RuntimeError(f"{p}: no 'Verification:' line in its header comment")
+            p.write_text(text, encoding="utf-8")
+    readme = d / "README.md"
+    if readme.is_file():
+        text = readme.read_text(encoding="utf-8")
+        readme.write_text(f"> **{line}**\n\n" + text, encoding="utf-8")
+    vmd = d / "verification.md"
+    if vmd.is_file():
+        head, _, rest = vmd.read_text(encoding="utf-8").partition("\n")
+        vmd.write_text(head + "\n\n" + gate.markdown() + rest, encoding="utf-8")
+    vj = d / "verification.json"
+    if vj.is_file():
+        m = json.loads(vj.read_text(encoding="utf-8"))
+        m.update(gate.to_json())
+        m["accepted_unverified"] = bool(accepted and not gate.verified)
+        vj.write_text(json.dumps(m, indent=1, default=float) + "\n", encoding="utf-8")

@@ -27,6 +27,7 @@ __all__ = [
     "LuGreParams",
     "RigParams",
     "DriveParams",
+    "VerifyParams",
     "field_table",
 ]
 
@@ -358,11 +359,87 @@ class DriveParams(Params):
     counts_per_rev: float | None = quantity(
         "encoder counts per motor revolution (None: ideal sensor)", "-", lo=1, optional=True
     )
+    max_speed: float | None = quantity(
+        "maximum motor speed (the generated controller's encoder-jump limit is max_speed x "
+        "Ts x 2 in counts; absent: 6000 rpm)",
+        "rad/s",
+        lo=0,
+        lo_open=True,
+        optional=True,
+    )
+    T_noise_max: float | None = quantity(
+        "limit on the torque-reference noise std at rest from encoder quantization (absent: "
+        "reported by codegen's verification, not gated)",
+        "N m",
+        lo=0,
+        lo_open=True,
+        optional=True,
+    )
 
     @property
     def resolution(self) -> float:
         """Encoder quantum in rad of motor angle (0 for an ideal sensor)."""
         return 0.0 if self.counts_per_rev is None else 2.0 * math.pi / self.counts_per_rev
+
+
+# -- acceptance criteria of the generated controller (servoforge codegen's verification) ----
+@dataclass(frozen=True, kw_only=True)
+class VerifyParams(Params):
+    """Limits of the verification gate of ``servoforge codegen`` (section ``verify``).
+
+    Every field has a default (the one stated here); a ``[verify]`` section overrides some.
+    The closed-loop limits apply to the SIL of the Sec. 3.5 nominal move; the robustness set
+    is the plant's K_c and J_a of both links scaled by ``1 +- robust_Kc`` / ``1 +- robust_Ja``
+    on a ``robust_grid`` x ``robust_grid`` grid, with the one-tick computation delay.
+    """
+
+    section: ClassVar[str] = "verify"
+    robust_Kc: float = quantity(
+        "half-width of the spring-constant scaling of the robustness set (0.2: K_c x 0.8..1.2)",
+        "-",
+        lo=0,
+        hi=0.9,
+        default=0.2,
+    )
+    robust_Ja: float = quantity(
+        "half-width of the load-inertia scaling of the robustness set (0.2: J_a x 0.8..1.2)",
+        "-",
+        lo=0,
+        hi=0.9,
+        default=0.2,
+    )
+    robust_grid: float = quantity(
+        "grid points per axis of the robustness set (odd: the design point is on it)",
+        "-",
+        lo=2,
+        hi=41,
+        default=9,
+    )
+    saturated_ticks_max: float = quantity(
+        "ticks with a saturated torque allowed in the nominal move", "-", lo=0, default=0
+    )
+    track_err_max: float = quantity(
+        "final tracking error (load angle - last point) of the double loop", "rad", lo=0,
+        lo_open=True, default=1e-4,
+    )  # fmt: skip
+    single_double_angle_max: float = quantity(
+        "load angle of the single-precision loop - the double loop's", "rad", lo=0,
+        lo_open=True, default=1e-5,
+    )  # fmt: skip
+    single_tick_torque_max: float = quantity(
+        "one-tick torque error of the single-precision kernel on the double run's inputs",
+        "N m", lo=0, lo_open=True, default=2e-4,
+    )  # fmt: skip
+    double_rel_max: float = quantity(
+        "relative torque difference of the double C build and the Python twin", "-", lo=0,
+        lo_open=True, default=1e-9,
+    )  # fmt: skip
+
+    def _check_consistency(self) -> None:
+        if self.robust_grid != int(self.robust_grid):
+            raise ParameterError(
+                f"must be a whole number, got {self.robust_grid!r}", field=self._qual("robust_grid")
+            )
 
 
 def field_table(cls: type[Params]) -> list[tuple[str, str, str, str]]:

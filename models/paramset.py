@@ -42,6 +42,7 @@ from .params import (
     Params,
     RigParams,
     StribeckParams,
+    VerifyParams,
 )
 
 __all__ = [
@@ -68,6 +69,7 @@ SECTION_KINDS: dict[str, type[Params]] = {
     "classical": StribeckParams,
     "rig": RigParams,
     "drive": DriveParams,
+    "verify": VerifyParams,
 }
 
 _META_KEYS = {"name", "title", "sources", "assumptions", "notes", "units"}

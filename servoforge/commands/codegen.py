@@ -5,12 +5,16 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..models.errors import InputError
 from ..models.outdir import result_dir
 from ..models.params import LuGreParams
 from ..models.paramset import ParameterSet, load_parameter_file
 from ._common import add_param_args, load_params, output_dir
+
+if TYPE_CHECKING:
+    from ..codegen.verify import Gate
 
 NAME = "codegen"
 
@@ -25,7 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(CasADi kernels + API layer), compile it strictly, verify it in closed loop with "
         "the nonlinear plant against the Python design, time it, and write the C files, a "
         "README for the firmware engineer, a Makefile, a CMake snippet and the verification "
-        "report to --out.",
+        "report to --out. The verification gates: a failed acceptance criterion (stability "
+        "over the robustness set, saturation, tracking, single vs double, see [verify]) "
+        "exits 3 with the package marked NOT-VERIFIED.",
     )
     add_param_args(p, "thesis-2link")
     p.add_argument(
@@ -47,7 +53,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="zero",
         help="output on a fault: zero torque, or hold the last torque with a brake request",
     )
-    p.add_argument("--no-verify", action="store_true", help="skip the SIL verification")
+    p.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="skip the verification (exit 0; the package is marked NOT-VERIFIED (skipped))",
+    )
+    p.add_argument(
+        "--accept-unverified",
+        action="store_true",
+        help="exit 0 even if an acceptance criterion fails (the package stays marked "
+        "NOT-VERIFIED); without it a failed criterion exits 3, the package still written",
+    )
     p.add_argument(
         "--out",
         type=Path,
@@ -92,6 +108,7 @@ def check_drive(ps: ParameterSet) -> None:
 def run(args: argparse.Namespace) -> int:
     """Generate, verify and write the package."""
     from ..codegen.package import build_package
+    from ..codegen.verify import mark_package, verify_params
 
     output_dir(args.out, "--out")
     ps = load_params(args)
@@ -111,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"  ... {msg}", file=sys.stderr, flush=True)
 
     with result_dir(args.out, kind=NAME, option="--out") as tmp:
+        vp = verify_params(ps)  # a bad [verify] section fails before any work
         res = build_package(
             ps,
             tmp,
@@ -122,6 +140,35 @@ def run(args: argparse.Namespace) -> int:
             verify=not args.no_verify,
             progress=progress,
         )
+        gate = gate_package(ps, res.metrics, vp, skip=args.no_verify, progress=progress)
+        mark_package(tmp, gate, accepted=args.accept_unverified)
     print("\n".join(res.summary))
     print(f"wrote {args.out}/: " + ", ".join(res.files))
-    return 0
+    return report_gate(gate, args.out, accepted=args.accept_unverified)
+
+
+def gate_package(ps: ParameterSet, metrics: dict, vp, *, skip: bool, progress) -> Gate:
+    """The verdict on a package built by ``build_package`` (``skip``: ``--no-verify``)."""
+    from ..codegen.verify import evaluate_gate, robustness, skipped_gate
+
+    if skip:
+        return skipped_gate()
+    progress("robustness: spectral radius over the [verify] set")
+    rob = robustness(ps, vp)
+    return evaluate_gate(ps, metrics["sil_nominal"], rob, vp)
+
+
+def report_gate(gate: Gate, out: Path, *, accepted: bool) -> int:
+    """Print the verdict; the exit code (3: a criterion failed and it was not accepted)."""
+    print(gate.headline())
+    if gate.verified or gate.skipped:
+        return 0
+    for c in gate.failed:
+        print(f"  FAIL {c.name}: {c.value:.4g} {c.unit} (limit {c.op} {c.limit:.4g})",
+              file=sys.stderr)  # fmt: skip
+    if accepted:
+        print(f"--accept-unverified: {out}/ is marked NOT-VERIFIED", file=sys.stderr)
+        return 0
+    print(f"{out}/ was written and is marked NOT-VERIFIED (exit 3; --accept-unverified exits 0)",
+          file=sys.stderr)  # fmt: skip
+    return 3
