@@ -21,6 +21,7 @@ from servoforge.codegen.build import build_shared
 from servoforge.codegen.floatclean import double_literals, explicit_truth, float_clean
 from servoforge.codegen.library import (
     CORTEX_M4_FLAGS,
+    DEFAULT_MAX_SPEED,
     CompileError,
     ControllerFunctions,
     LibraryConfig,
@@ -31,6 +32,7 @@ from servoforge.codegen.library import (
 from servoforge.codegen.sil import (
     FAULT_ENC_JUMP,
     FAULT_NONFINITE,
+    FAULT_NOT_INITIALIZED,
     FL_CMD_JUMP,
     FL_OVERRUN,
     FL_UNDERRUN,
@@ -39,6 +41,7 @@ from servoforge.codegen.sil import (
     ST_RUNNING,
     ST_SAFE,
     ST_SAT_L,
+    ST_SAT_U,
     CLibrary,
     Point,
     ReferenceController,
@@ -52,27 +55,29 @@ N_SUB = 16
 
 def fixture_controller(poison: float | None = None, tmax: float = 2.0) -> ControllerFunctions:
     """Fixture with the MFC signature; ``poison``: NaN torque L when theta_m[0] > poison,
-    +Inf torque U when theta_m[1] > poison + 1."""
+    +Inf torque U when theta_m[1] > poison + 1. Like the MFC it limits its torque at ``tmax``
+    itself and reports the unlimited command in ``diag`` (``T_cmdL``, ``T_cmdU``)."""
     th = ca.SX.sym("theta_m", 2)
     s = ca.SX.sym("state", 4)
     ar = ca.SX.sym("theta_aref", 2)
     N = ca.DM(list(GEAR))
     ref = s[2:4] + 0.2 * (N * ar - s[2:4])
     vel = (th - s[0:2]) / TS
-    T = 2e-2 * (ref - th) - 2e-4 * vel + 0.05 * ca.sin(ar)
-    T = ca.fmin(ca.fmax(T, -tmax), tmax)
+    T_cmd = 2e-2 * (ref - th) - 2e-4 * vel + 0.05 * ca.sin(ar)
+    T = ca.fmin(ca.fmax(T_cmd, -tmax), tmax)
     if poison is not None:
         T[0] = T[0] + 1e-12 * ca.sqrt(poison - th[0])  # NaN beyond poison
         T[1] = T[1] + ca.if_else(th[1] > poison + 1, ca.inf, 0)
     step = ca.Function(
         "mfc_step",
         [s, ar, th],
-        [ca.vertcat(th, ref), T, ca.vertcat(ref, vel)],
+        [ca.vertcat(th, ref), T, ca.vertcat(ref, vel, T_cmd)],
         ["state", "theta_aref", "theta_m"],
         ["next_state", "T_ref", "diag"],
     )
     init = ca.Function("mfc_init", [th], [ca.vertcat(th, th)], ["theta_m"], ["state"])
-    return ControllerFunctions(init, step, 4, ("ref_L", "ref_U", "vel_L", "vel_U"), "fixture")
+    names = ("ref_L", "ref_U", "vel_L", "vel_U", "T_cmdL", "T_cmdU")
+    return ControllerFunctions(init, step, 4, names, "fixture", unsat_diag=("T_cmdL", "T_cmdU"))
 
 
 def need(compiler: str) -> str:
@@ -207,11 +212,19 @@ def test_nonfinite_gives_safe_action_and_latched_fault(tmp_path, action):
 
 
 def test_encoder_jump_fault_and_saturation(tmp_path):
-    lib, cl = make(tmp_path, tl=(0.05, 0.05), max_enc_step=1000)
+    """Measured case 4: the controller limits at the library's limit itself (as the MFC
+    does), so the API layer's clamp never fires; the flag comes from its diagnostics."""
+    lib, cl = make(tmp_path, ctrl=fixture_controller(tmax=0.05), tl=(0.05, 0.05),
+                   max_enc_step=1000)  # fmt: skip
     c = cl.new()
     c.init([0, 0], [0, 0])
     o = c.step([900, 0])
+    assert abs(o.diag[4]) > 0.05  # the unlimited command is beyond the limit
     assert o.faults == 0 and o.status & ST_SAT_L and abs(o.torque[0]) == np.float64(0.05)
+    assert not o.status & ST_SAT_U
+    ref = ReferenceController(lib)  # the twin flags it the same way
+    ref.init([0, 0], [0, 0])
+    assert ref.step([900, 0]).status == o.status
     o = c.step([2000, 0])  # 1100 counts in a tick
     assert o.faults & FAULT_ENC_JUMP and np.all(o.torque == 0)
     c.reset([2000, 0], [0, 0])
@@ -378,3 +391,93 @@ def test_compile_error_is_reported(tmp_path):
     )
     with pytest.raises(CompileError, match="unused"):
         compile_library(lib, tmp_path / "b.so")
+
+
+# -- the issue's measured cases 2, 3, 5 (count arithmetic, step before init, jump limit) ----
+def test_jumps_of_exactly_2_31_counts_are_detected(libs):
+    """Measured case 2: |INT32_MIN| was undefined (sf_iabs) and in practice negative, so an
+    encoder jump of exactly 2^31 counts passed and a point 2^31 counts away was accepted."""
+    for prec in ("double", "single"):
+        lib, cl = libs[prec]
+        c = cl.new()
+        c.init([0, 0], [0, 0])
+        o = c.step([-(2**31), 0])
+        assert o.faults & FAULT_ENC_JUMP and np.all(o.torque == 0)
+        c.reset([5, 7], [0, 0])
+        o = c.step([5, 7], Point((-(2**31), 0)))
+        assert o.flags & FL_CMD_JUMP and not o.faults
+        for twin in (ReferenceController(lib),):  # the twin agrees
+            twin.init([0, 0], [0, 0])
+            assert twin.step([-(2**31), 0]).faults & FAULT_ENC_JUMP
+
+
+def test_command_counter_wrap_keeps_the_reference_continuous(libs):
+    """Measured case 2: the command origin was absolute (counts x rad/count), so the
+    reference jumped by 2^32 counts (-1715.7 rad) where the command counter wrapped."""
+    lib, cl = libs["double"]
+    top = 2**31 - 1
+    rpc = np.array(lib.config.cmd_resolution)
+    step = np.array([3000, -2000])
+    start = np.array([top - 20000, -(2**31) + 15000])  # L wraps up, U wraps down
+    out = {}
+    for name, base in (("wrap", start), ("low", start - np.array([2**30, -(2**30)]))):
+        pts = {j * N_SUB: Point(tuple(int(x) for x in base + j * step)) for j in range(1, 20)}
+        enc = np.tile(base, (20 * N_SUB, 1))  # the encoders stand still (fixture: any motion)
+        out[name] = np.array([o.theta_aref for o in run(cl.new(), enc, pts, cmd0=base)])
+    x = out["wrap"]
+    # the reference moves by at most the ramp's step per tick: no jump at the wrap
+    assert np.max(np.abs(np.diff(x, axis=0))) <= 1.1 * np.max(np.abs(step) * rpc) / N_SUB
+    # and it is the same motion as 2^30 counts away, shifted by exactly that angle; 1e-9 rad:
+    # double rounding of angles of ~900 rad (2e-13 each), far below one count (4e-7 rad)
+    shift = np.array([2**30, -(2**30)]) * rpc
+    np.testing.assert_allclose(x - out["low"], np.tile(shift, (len(x), 1)), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("fill", ["zeroed", "garbage"])
+def test_step_before_init_is_refused(libs, fill):
+    """Measured case 3: a zeroed (static) struct stepped without init gave (-2.23, -2.23)-like
+    torques with faults 0; garbage memory gave garbage fault bits."""
+    import ctypes
+
+    for prec in ("double", "single"):
+        lib, cl = libs[prec]
+        c = cl.new()  # zero-filled memory, as a static struct
+        if fill == "garbage":
+            rng = np.random.default_rng(4)
+            raw = rng.integers(0, 256, ctypes.sizeof(c.buf), dtype=np.uint8).tobytes()
+            ctypes.memmove(c.buf, raw, len(raw))
+        for _ in range(3):
+            o = c.step([123, -456], Point((7, 8)))
+            assert o.faults == FAULT_NOT_INITIALIZED and np.all(o.torque == 0)
+            assert np.all(np.isfinite(o.diag)) and np.all(o.theta_aref == 0)
+        assert c.init([123, -456], [7, 8]) == 0 and c.step([123, -456]).faults == 0
+
+
+def test_encoder_jump_limit_from_max_speed(tmp_path):
+    """Measured case 5: the default limit was 100 000 counts per tick (~366 000 rpm) and a
+    single-bit glitch of 2^16 counts passed. Now 2 x max_speed x Ts in counts; default
+    6000 rpm."""
+    rpc = 2 * math.pi / 2**17
+    default = LibraryConfig()
+    assert (
+        default.max_enc_counts
+        == (math.ceil(2 * DEFAULT_MAX_SPEED * TS / rpc),) * 2
+        == (
+            3277,
+            3277,
+        )
+    )
+    cfg = LibraryConfig(max_speed=(300.0, 150.0))
+    assert cfg.max_enc_counts == (math.ceil(2 * 300 * TS / rpc), math.ceil(2 * 150 * TS / rpc))
+    lib, cl = make(tmp_path, max_speed=(300.0, 150.0))
+    assert f"#define SF_MAX_ENC_STEP_U {cfg.max_enc_counts[1]}u" in (
+        (tmp_path / "sf_params.h").read_text()
+    )
+    c = cl.new()
+    c.init([0, 0], [0, 0])
+    lim = cfg.max_enc_counts
+    assert c.step([lim[0], -lim[1]]).faults == 0  # at the limit: plausible
+    c.reset([0, 0], [0, 0])
+    assert c.step([0, lim[1] + 1]).faults & FAULT_ENC_JUMP  # one count more: a fault
+    c.reset([0, 0], [0, 0])
+    assert c.step([2**16, 0]).faults & FAULT_ENC_JUMP  # the single-bit glitch
