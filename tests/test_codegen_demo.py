@@ -21,3 +21,5 @@ def test_demo_end_to_end(tmp_path, capsys):
     sil = s["codegen"]["sil_nominal"]
     assert sil["double_rel"] <= 1e-9 and sil["load_angle_diff"] <= 1e-4
     assert s["codegen"]["friction"] and s["codegen"]["precision"] == "single"
+    assert s["codegen"]["verified"] is True  # the gate passed (a failure exits 3)
+    assert "VERIFIED: all" in (out / "codegen" / "README.md").read_text().splitlines()[0]

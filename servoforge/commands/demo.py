@@ -95,13 +95,14 @@ def run(args: argparse.Namespace) -> int:
     """Run every stage and write the report."""
     from ..checks import run_checks
     from ..codegen.package import build_package
-    from ..codegen.verify import weld_points
+    from ..codegen.verify import mark_package, verify_params, weld_points
     from ..design.interp import interpolate
     from ..design.mfc import design_mfc
     from ..identify.manifest import load_manifest
     from ..identify.nls_report import run_nls
     from ..identify.plots import write_plots
     from ..identify.report import run_procedure
+    from .codegen import gate_package, report_gate
 
     output_dir(args.out, "--out")
     t_start = time.perf_counter()
@@ -166,6 +167,10 @@ def run(args: argparse.Namespace) -> int:
                         "motors (axis B stands in for the 2-link motors)",),
         )  # fmt: skip
         m = pkg.metrics
+        # the same gate as servoforge codegen: the package is marked, a failure exits 3
+        gate = gate_package(ps, m, verify_params(ps), skip=False, progress=lambda s: None)
+        mark_package(tmp / "codegen", gate)
+        m["verified"] = gate.verified
         stage("codegen", t0, f"C library single, compiled with {', '.join(m['compiled_with'])}"
                              + (", cortex-m4" if "cortex_m4" in m else ""))  # fmt: skip
         s = m["sil_nominal"]
@@ -174,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
             f"|dT| {s['single_tick_abs']:.1e} N m; single vs double load angle "
             f"{s['load_angle_diff']:.1e} rad"
         )
+        sil += f"; {gate.mark}"
         stages.append(("sil", 0.0, sil + " (run inside codegen)"))
         summary.append(f"{'SIL':<9} {'':>7}  {sil}")
         print(f"[6/6] {'sil':<9} {'':>7}  {sil}", file=sys.stderr, flush=True)
@@ -214,4 +220,4 @@ def run(args: argparse.Namespace) -> int:
     print(f"servoforge demo: {total:.0f} s")
     print("\n".join(summary))
     print(f"report: {args.out}/report.md")
-    return 0
+    return report_gate(gate, args.out / "codegen", accepted=False)
