@@ -156,13 +156,9 @@ class ControllerFunctions:
     @classmethod
     def from_discrete(cls, dc, description: str = "") -> ControllerFunctions:
         """From an object with ``.init``, ``.step``, ``.n_state``, ``.diag_names``
-        (:class:`servoforge.design.mfc.DiscreteController`); its unlimited torque command
-        for the saturation flags from ``.unsat_torque_diag`` if it has one, else the MFC's
-        ``T_cmdL``/``T_cmdU`` diagnostics if present."""
-        names = tuple(dc.diag_names)
+        (:class:`servoforge.design.mfc.DiscreteController`); the diag entries of its torque
+        before its own limit (saturation flags) from ``.unsat_torque_diag`` if it has one."""
         unsat = getattr(dc, "unsat_torque_diag", None)
-        if unsat is None and {"T_cmdL", "T_cmdU"} <= set(names):
-            unsat = ("T_cmdL", "T_cmdU")
         return cls(
             dc.init,
             dc.step,

@@ -11,7 +11,7 @@ design, its discrete controller, the drive sections' torque limits and encoders)
    loop's (a double twin replayed on the single loop's measurements would run open loop, its
    observers' integrators drifting, so that is not a measure of the single arithmetic).
 
-The cases (:data:`SEC35_CASES`) are those of :mod:`servoforge.design.mfc_sim` (same names,
+The cases (:data:`SEC35_CASES`) are those of :mod:`servoforge.design.mfc.simulation` (same names,
 same plant errors, same command): nominal, without the decoupling compensation, a step load
 disturbance, the plant's spring constants +20 %, the masses +5 % with Table 3.5's gains. The
 command is mfc_sim's spot-welding line (40 mm of the tip in 0.4 s), given to the library as
@@ -77,7 +77,7 @@ TS = 125e-6
 
 @dataclass(frozen=True)
 class SilCase:
-    """One closed-loop verification case (named as in :data:`servoforge.design.mfc_sim.CASES`).
+    """One closed-loop verification case (as in :data:`servoforge.design.mfc.simulation.CASES`).
 
     ``preset``: the design's parameters; ``compensation``/``disturbance_comp``: the MFC's
     switches; ``plant_Kc_factor``/``plant_mass_factor``: how the simulated plant differs from
@@ -176,10 +176,10 @@ def library_for(
 def weld_points(ps: ParameterSet, duration: float = 0.6) -> np.ndarray:
     """The 2 ms joint points of mfc_sim's spot-welding line (held to ``duration``).
 
-    Taken from :func:`servoforge.design.mfc_sim.spot_weld_command`'s interpolated output at
+    Taken from :func:`servoforge.design.mfc.simulation.spot_weld_command`'s interpolated output at
     the samples where it passes its points (``(j + 2) n``, exact by construction).
     """
-    from ..design.mfc_sim import spot_weld_command
+    from ..design.mfc.simulation import spot_weld_command
 
     cmd = spot_weld_command(ps, duration=duration + 0.02)
     n = InterpConfig().n
@@ -515,7 +515,7 @@ def robustness(
     Returns ``{"design": rho0, "max": rho_max, "at": [e_K, e_J], "e_K": [...], "e_J": [...]}``.
     """
     from ..design.mfc import design_mfc, discrete_controller
-    from ..design.mfc_analysis import robustness_grid, spectral_radius
+    from ..design.mfc.analysis import robustness_grid, spectral_radius
 
     vp = vp or VerifyParams()
     d = design_mfc(ps, compensation=compensation, disturbance_comp=disturbance_comp)

@@ -8,7 +8,8 @@ import math
 
 import numpy as np
 
-from ..design import mfc, mfc_analysis
+from ..design import mfc
+from ..design.mfc import analysis as mfc_analysis
 from ..models.errors import InputError
 from ._common import add_param_args, load_params, plot_dir
 
@@ -104,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
             "e_K": grid.e_K.tolist(),
             "e_J": grid.e_J.tolist(),
             "spectral_radius": grid.rho.tolist(),
+            "max_spectral_radius": grid.max_spectral_radius,
+            "grid_bounds": grid.bounds(),
             "boundary": [
                 {"e_J": ej, "e_K_min_stable": lo, "e_K_max_stable": hi}
                 for ej, lo, hi in grid.boundary()
@@ -146,11 +149,18 @@ def run(args: argparse.Namespace) -> int:
             print("  e_J \\ e_K " + " ".join(f"{k * 100:+7.0f}%" for k in grid.e_K))
             for i, ej in enumerate(grid.e_J):
                 print(f"  {ej * 100:+8.0f}% " + " ".join(f"{v:8.5f}" for v in grid.rho[i]))
+            gb = grid.bounds()
+            print(
+                f"  max spectral radius {grid.max_spectral_radius:.5f} over K_c errors "
+                f"{gb['e_K_min'] * 100:+.0f}..{gb['e_K_max'] * 100:+.0f} %, J_a errors "
+                f"{gb['e_J_min'] * 100:+.0f}..{gb['e_J_max'] * 100:+.0f} % "
+                f"({gb['n_J']} x {gb['n_K']} grid)"
+            )
             for ej, lo, hi in grid.boundary():
                 txt = "none" if lo is None else f"{lo * 100:+.0f} % .. {hi * 100:+.0f} %"
                 print(f"  J_a {ej * 100:+.0f} %: stable for K_c errors {txt}")
     if pdir is not None and grid is not None:
-        from ..design import mfc_plots
+        from ..design.mfc import plots as mfc_plots
 
         print(f"wrote {mfc_plots.plot_robustness(grid, pdir / 'mfc_robustness.png', ps.name)}")
         f = np.logspace(-1, 2.5, 300)
