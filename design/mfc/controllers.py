@@ -363,6 +363,13 @@ class DiscreteController:
     step_rel: ca.Function | None = None
     init_rel: ca.Function | None = None
 
+    @property
+    def unsat_torque_diag(self) -> tuple[str, str]:
+        """Names of the ``diag`` entries holding the torque command *before* the limit at
+        ``[drive_*] T_max`` (L, U): ``T_ref = clamp(T_cmd)``, so ``|T_cmd| > T_max`` is the
+        controller's own saturation (the C library's ``SF_ST_SAT_L/U`` come from them)."""
+        return ("T_cmdL", "T_cmdU")
+
     @cached_property
     def T_hold(self) -> ca.Function:
         """``mfc_hold(theta_m) -> T`` holding torque at rest (for the plant's first tick)."""
