@@ -8,6 +8,7 @@ single-entry behaviour.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 import tomllib
@@ -17,7 +18,13 @@ from ..models.errors import InputError
 from .atomic import atomic_dir
 from .fleet import fleet_from_manifests, load_fleet, run_fleet, summary_text, write_fleet
 
-__all__ = ["add_fleet_arguments", "wants_fleet", "run_fleet_cli", "is_fleet_file"]
+__all__ = [
+    "add_fleet_arguments",
+    "wants_fleet",
+    "run_fleet_cli",
+    "is_fleet_file",
+    "connect_scheduler",
+]
 
 
 def add_fleet_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,6 +42,95 @@ def add_fleet_arguments(parser: argparse.ArgumentParser) -> None:
         help="fleet: send the entries to a Dask distributed scheduler (tcp://host:port; "
         "needs pip install 'servoforge[dask]'; workers must see the manifests' paths)",
     )
+    parser.add_argument(
+        "--scheduler-timeout",
+        metavar="S",
+        type=_positive_seconds,
+        default=10.0,
+        help="fleet: seconds to wait for the --scheduler to answer before giving up (default 10)",
+    )
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return v
+
+
+def connect_scheduler(address: str, timeout: float):
+    """A Dask ``Client`` on the scheduler at ``address``, or a located refusal.
+
+    The address is checked before connecting (``bogus`` has no port: a ``ValueError`` deep in
+    distributed otherwise), and a scheduler that does not answer within ``timeout`` seconds
+    is reported as such, not as a file problem.
+
+    Raises
+    ------
+    InputError
+        dask.distributed is missing, the address is malformed, or nothing answers there.
+    """
+    try:
+        from distributed import Client
+        from distributed.comm.addressing import parse_address, parse_host_port
+    except ImportError:
+        raise InputError(
+            "--scheduler needs dask.distributed, which is not installed",
+            field="--scheduler",
+            hint="pip install 'servoforge[dask]'",
+        ) from None
+    try:
+        scheme, loc = parse_address(address)
+        if scheme in ("tcp", "tls"):
+            parse_host_port(loc)
+    except (ValueError, TypeError) as err:
+        raise InputError(
+            f"{address!r} is not a scheduler address ({err})",
+            field="--scheduler",
+            hint="give tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786 (what 'dask scheduler' prints)",
+        ) from None
+    try:
+        return Client(address, timeout=f"{timeout:g}s")
+    except (OSError, TimeoutError, ValueError) as err:
+        raise InputError(
+            f"no Dask scheduler answered at {address} within {timeout:g} s: nothing listens "
+            f"there or it cannot be reached ({type(err).__name__})",
+            field="--scheduler",
+            hint="start one ('dask scheduler') and give the address it prints, or allow more "
+            "time with --scheduler-timeout S",
+        ) from None
+
+
+def _refuse_duplicates(paths: list[Path]) -> None:
+    """The same manifest twice would fit one joint twice under two names: refused."""
+    seen: dict[Path, Path] = {}
+    for p in paths:
+        try:
+            r = p.resolve()
+        except (OSError, RuntimeError):
+            continue  # the manifest reader reports it, located
+        twin = seen.get(r)
+        if twin is None:
+            for q_res, q in seen.items():
+                try:
+                    if os.path.samefile(q_res, r):
+                        twin = q
+                        break
+                except OSError:
+                    pass
+        if twin is not None:
+            raise InputError(
+                f"the same manifest is given twice (as {twin} and {p}); it would fit one joint "
+                "twice under two names",
+                path=p,
+                field="MANIFEST",
+                hint="give each joint's manifest once (a fleet file with the same duplicate is "
+                "refused too)",
+            )
+        seen[r] = p
 
 
 def is_fleet_file(path: Path) -> bool:
@@ -43,7 +139,8 @@ def is_fleet_file(path: Path) -> bool:
         data = tomllib.loads(Path(path).read_text(encoding="utf-8-sig"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return False  # the single-manifest path reports it with its location
-    return "entry" in data and "log" not in data
+    # [fleet] alone (no entries yet) is a fleet file too: load_fleet says it lists no entry
+    return ("entry" in data or "fleet" in data) and "log" not in data
 
 
 def wants_fleet(args: argparse.Namespace) -> bool:
@@ -69,6 +166,7 @@ def run_fleet_cli(args: argparse.Namespace) -> int:
             hint="list every joint in the fleet file, or give plain manifests only",
         )
     else:
+        _refuse_duplicates(paths)
         fleet = fleet_from_manifests(paths)
     jobs = 1 if args.jobs is None else args.jobs
     if jobs < 1:
@@ -80,15 +178,22 @@ def run_fleet_cli(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"  ... {msg}", file=sys.stderr, flush=True)
 
+    client = None
+    if args.scheduler is not None:
+        client = connect_scheduler(args.scheduler, getattr(args, "scheduler_timeout", 10.0))
     t0 = time.perf_counter()
-    fr = run_fleet(
-        fleet,
-        jobs=jobs,
-        scheduler=args.scheduler,
-        plots=not args.no_plots,
-        method=getattr(args, "method", "procedure"),
-        progress=progress,
-    )
+    try:
+        fr = run_fleet(
+            fleet,
+            jobs=jobs,
+            scheduler=client,
+            plots=not args.no_plots,
+            method=getattr(args, "method", "procedure"),
+            progress=progress,
+        )
+    finally:
+        if client is not None:
+            client.close()
     dt = time.perf_counter() - t0
     with atomic_dir(args.out, marker="fleet.csv") as tmp:
         names = write_fleet(fr, tmp, plots=not args.no_plots)

@@ -50,8 +50,10 @@ the manifest path, the TOML line where it can be found, and what to write instea
 
 from __future__ import annotations
 
+import errno
 import glob
 import math
+import os
 import re
 import tomllib
 from collections.abc import Mapping
@@ -587,6 +589,27 @@ def _parse_format(ctx: _Ctx, name: str, table: Any) -> LogFormat:
     return LogFormat(**kw)
 
 
+def _not_a_log(f: Path, base: Path) -> tuple[str, str]:
+    """What is wrong with a listed path that is not a regular file, and what to do."""
+    if f.is_symlink():
+        try:
+            f.resolve(strict=True)
+        except RuntimeError:
+            return "is a symbolic link in a loop", "point the link at the log file"
+        except OSError as err:
+            if err.errno == errno.ELOOP:
+                return "is a symbolic link in a loop", "point the link at the log file"
+            return (
+                f"is a symbolic link to a missing file ({os.readlink(f)})",
+                "point the link at the log file",
+            )
+    if f.is_dir():
+        return "is a directory, not a log file", "list the files in it (e.g. 'folder/*.csv')"
+    if f.exists():
+        return "is not a regular file", "give the path of the log file"
+    return "does not exist", f"paths are relative to the manifest's folder {base}"
+
+
 def _as_list(ctx: _Ctx, value: Any, fieldname: str) -> list[str]:
     if isinstance(value, str):
         return [value]
@@ -741,14 +764,20 @@ def load_manifest(path: str | Path) -> Manifest:
             else:
                 f = base / pat
                 if not f.is_file():
+                    what, hint = _not_a_log(f, base)
                     raise ctx.err(
-                        f"log file '{pat}' does not exist",
-                        where=pat,
-                        field=f"{lf}.files",
-                        hint=f"paths are relative to the manifest's folder {base}",
+                        f"log file '{pat}' {what}", where=pat, field=f"{lf}.files", hint=hint
                     )
                 matches = [f]
             for m in matches:
+                if not m.is_file():
+                    what, hint = _not_a_log(m, base)
+                    raise ctx.err(
+                        f"pattern '{pat}' matches '{m.relative_to(base)}', which {what}",
+                        where=pat,
+                        field=f"{lf}.files",
+                        hint=f"{hint}; or leave it out with 'exclude'",
+                    )
                 r = m.resolve()
                 if r in excluded:
                     continue

@@ -27,6 +27,7 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -34,10 +35,26 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["FILE_LIST", "result_dir", "write_error"]
+__all__ = ["FILE_LIST", "default_mode", "result_dir", "write_error"]
 
 #: Name of the list of servoforge's own files inside a result set.
 FILE_LIST = ".servoforge-files"
+
+
+def _umask() -> int:
+    """The process's file-creation mask (read by setting and restoring it)."""
+    mask = os.umask(0o077)
+    os.umask(mask)
+    return mask
+
+
+def default_mode(*, directory: bool = False) -> int:
+    """Permission bits a new file (0666) or folder (0777) gets under the current umask.
+
+    ``tempfile.mkstemp``/``mkdtemp`` create 0600/0700 whatever the umask; servoforge's results
+    must be readable by whoever the user's umask lets read them (a shared rig PC).
+    """
+    return (0o777 if directory else 0o666) & ~_umask()
 
 
 def write_error(err: OSError, path: str | Path, *, option: str | None = None) -> InputError:
@@ -55,6 +72,13 @@ def write_error(err: OSError, path: str | Path, *, option: str | None = None) ->
     else:
         what, hint = f"cannot be written ({err.strerror})", "check the path and free space"
     return InputError(f"output {what}", path=p, field=option, hint=hint)
+
+
+def _mode_of(path: Path, default: int) -> int:
+    try:
+        return stat.S_IMODE(path.stat().st_mode) if path.is_dir() else default
+    except OSError:
+        return default
 
 
 def _sha256(path: Path) -> str:
@@ -155,6 +179,9 @@ def result_dir(out: str | Path, *, kind: str, option: str = "--out") -> Iterator
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+        # mkdtemp makes 0700: a result set gets the mode of the one it replaces, else the
+        # umask's (others on a shared rig PC may read results if the umask lets them)
+        os.chmod(tmp, _mode_of(target, default_mode(directory=True)))
     except OSError as err:
         raise write_error(err, target, option=option) from None
     try:

@@ -20,7 +20,10 @@ table, and every value the thesis does not print is listed under ``meta.assumpti
 
 from __future__ import annotations
 
+import hashlib
 import os
+import re
+import stat
 import tempfile
 import tomllib
 from collections.abc import Iterator, Mapping
@@ -32,7 +35,7 @@ from typing import Any
 import tomli_w
 
 from .errors import InputError, ParameterError
-from .outdir import write_error
+from .outdir import default_mode, write_error
 from .params import (
     ArmParams,
     DriveParams,
@@ -52,6 +55,12 @@ __all__ = [
     "list_presets",
     "preset_path",
     "atomic_write_text",
+    "require_units",
+    "default_mode",
+    "own_text",
+    "is_own_file",
+    "refuse_foreign_file",
+    "OWN_MARK",
     "read_user_text",
     "section_kind",
     "UNIT_SYSTEMS",
@@ -267,14 +276,31 @@ def load_parameter_file(path: str | Path, *, units: str | None = None) -> Parame
         # tomllib puts "(at line L, column C)" in its message; keep it whole.
         raise ParameterError(f"malformed TOML: {err}", path=p) from None
     ps = ParameterSet.from_dict(data, path=p)
-    if units is not None and ps.units != units:
-        raise ParameterError(
-            f"the file is in {ps.units} units, the reader expects {units} units",
-            path=p,
-            field="meta.units",
-            hint='a linear axis file says [meta] units = "linear"; a rotary one omits it',
-        )
+    if units is not None:
+        require_units(ps, units)
     return ps
+
+
+def require_units(ps: ParameterSet, units: str, *, reader: str = "the reader") -> None:
+    """Refuse a parameter set of the other unit system than ``units`` expects.
+
+    ``reader`` says who expects ``units`` (e.g. ``"the manifest's rig 'fixed'"``, ``"the
+    controller library"``): a linear file's N and kg read as N m and kg m^2 would give
+    confident wrong numbers, never an error.
+
+    Raises
+    ------
+    ParameterError
+        ``ps.units != units``, naming the file, ``meta.units`` and what to do.
+    """
+    if ps.units != units:
+        raise ParameterError(
+            f"the file is in {ps.units} units, {reader} expects {units} units",
+            path=ps.path or ps.name,
+            field="meta.units",
+            hint='a linear axis file says [meta] units = "linear"; a rotary one omits it; '
+            "give a parameter file of the same axis type",
+        )
 
 
 def _preset_dir():
@@ -343,10 +369,58 @@ def read_user_text(
         ) from None
 
 
+#: First line of a file servoforge wrote and may replace (see :func:`own_text`).
+OWN_MARK = "# written by servoforge"
+_OWN_RE = re.compile(r"^# written by servoforge [^\n]*\(sha256 ([0-9a-f]{64})\)")
+
+
+def own_text(text: str, writer: str) -> str:
+    """``text`` with a first comment line saying servoforge (``writer``) wrote it.
+
+    The line carries the SHA-256 of the rest, so :func:`is_own_file` can tell a file
+    servoforge wrote and nobody edited (which a rerun may replace) from a user's file or an
+    edited copy (which it must not). The line is a ``#`` comment: TOML readers ignore it.
+    """
+    digest = hashlib.sha256(text.encode("utf-8")).hexdigest()
+    return f"{OWN_MARK} {writer}; do not edit this line (sha256 {digest})\n{text}"
+
+
+def is_own_file(path: str | Path) -> bool:
+    """True if ``path`` is a file :func:`own_text` wrote and nobody changed since."""
+    try:
+        raw = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return False
+    head, sep, body = raw.partition("\n")
+    m = _OWN_RE.match(head)
+    return bool(sep and m and hashlib.sha256(body.encode("utf-8")).hexdigest() == m.group(1))
+
+
+def refuse_foreign_file(path: str | Path, option: str) -> None:
+    """Refuse an existing ``path`` servoforge did not write (or that was edited since).
+
+    Raises
+    ------
+    InputError
+        ``path`` exists and is not an unchanged file of servoforge's (:func:`is_own_file`).
+    """
+    p = Path(path)
+    if (p.exists() or p.is_symlink()) and not is_own_file(p):
+        raise InputError(
+            "output file exists and servoforge did not write it (or it was edited since); "
+            "servoforge does not overwrite a file it did not write",
+            path=p,
+            field=option,
+            hint="choose another file name, or move or delete this one first",
+        )
+
+
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` through a temporary file and a rename.
 
-    A reader never sees a half-written file, and on any error the target is untouched.
+    A reader never sees a half-written file, and on any error the target is untouched. A
+    replaced file keeps its permission bits; a new one gets the umask's (not ``mkstemp``'s
+    0600).
 
     Raises
     ------
@@ -358,11 +432,16 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     if target.is_dir():
         raise write_error(IsADirectoryError(21, "Is a directory"), target)
     try:
+        mode = stat.S_IMODE(target.stat().st_mode) if target.is_file() else default_mode()
+    except OSError:
+        mode = default_mode()
+    try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     except OSError as err:
         raise write_error(err, target) from None
     try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
         os.replace(tmp, target)

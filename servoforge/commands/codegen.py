@@ -9,7 +9,7 @@ from pathlib import Path
 from ..models.errors import InputError
 from ..models.outdir import result_dir
 from ..models.params import LuGreParams
-from ..models.paramset import ParameterSet, load_parameter_file
+from ..models.paramset import ParameterSet, load_parameter_file, require_units
 from ._common import add_param_args, load_params, output_dir
 
 NAME = "codegen"
@@ -63,6 +63,7 @@ def load_friction(path: Path | None, option: str) -> LuGreParams | None:
     if path is None:
         return None
     ps = load_parameter_file(path)
+    require_units(ps, "rotary", reader=f"{option} (a robot joint's friction)")
     sec = ps.get("friction")
     if not isinstance(sec, LuGreParams):
         raise InputError(

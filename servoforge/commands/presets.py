@@ -7,7 +7,15 @@ from pathlib import Path
 
 from ..models.errors import InputError
 from ..models.params import field_table
-from ..models.paramset import SECTION_KINDS, list_presets, load_preset, preset_path
+from ..models.paramset import (
+    SECTION_KINDS,
+    atomic_write_text,
+    list_presets,
+    load_preset,
+    own_text,
+    preset_path,
+    refuse_foreign_file,
+)
 from ._common import output_file
 
 NAME = "presets"
@@ -22,7 +30,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "assumptions, or copy one out as a starting point for --params.",
     )
     p.add_argument("name", nargs="?", help="show this preset")
-    p.add_argument("--export", type=Path, metavar="FILE", help="write the preset NAME to FILE")
+    p.add_argument(
+        "--export",
+        type=Path,
+        metavar="FILE",
+        help="write the preset NAME to FILE (an existing FILE only if servoforge wrote it "
+        "and nobody edited it since)",
+    )
     p.add_argument(
         "--fields", action="store_true", help="print every section's fields, units and bounds"
     )
@@ -51,7 +65,9 @@ def run(args: argparse.Namespace) -> int:
     output_file(args.export, "--export")
     ps = load_preset(args.name)
     if args.export:
-        ps.write(args.export)
+        # a file of the user's (or an export edited since) is never replaced
+        refuse_foreign_file(args.export, "--export")
+        atomic_write_text(args.export, own_text(ps.to_toml(), f"presets {args.name} --export"))
         print(f"wrote {args.export}")
         return 0
     print(preset_path(args.name).read_text(encoding="utf-8"), end="")

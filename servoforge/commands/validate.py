@@ -34,7 +34,7 @@ from ..identify.manifest import Manifest, load_manifest
 from ..identify.validation import SimulatedLog, simulate_log
 from ..models.errors import InputError
 from ..models.params import LuGreParams, StribeckParams
-from ..models.paramset import ParameterSet, load_parameter_file
+from ..models.paramset import ParameterSet, load_parameter_file, require_units
 from ._common import plot_dir
 
 NAME = "validate"
@@ -227,6 +227,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--inertia must be a positive number of kg m^2", field="--inertia")
     manifest = load_manifest(args.manifest)
     params = load_parameter_file(args.params)
+    for e in manifest.logs:  # a linear file on a rotary rig (or back) is refused
+        require_units(params, e.rig.units, reader=f"the manifest's rig '{e.rig.name}'")
     results = validate_manifest(manifest, params, inertia=args.inertia)
     static = any(r.kind == "constant_speed" for r in results)
     if args.json:
