@@ -345,9 +345,11 @@ def _compare(res: ProcedureResult) -> list[dict]:
     out = []
     truth = res.truth.get("friction") if res.truth is not None else None
     est = res.params.get("friction") if res.params is not None else None
-    if truth is None or est is None:
+    if truth is None:
         return out
-    for name in ("Tc", "sigma2", "Ts", "vs", "sigma1", "k1", "k2", "k3", "sigma0"):
+    # the maps are compared below even without a LuGre estimate (constant-speed logs only)
+    names = ("Tc", "sigma2", "Ts", "vs", "sigma1", "k1", "k2", "k3", "sigma0") if est else ()
+    for name in names:
         tv, ev = getattr(truth, name, None), getattr(est, name, None)
         if tv is None or ev is None:
             continue
@@ -358,7 +360,7 @@ def _compare(res: ProcedureResult) -> list[dict]:
                 "see the sigma0(0) row"
             )
         out.append(_row(name, ev, tv, why))
-    if truth.deflection_dependent or est.deflection_dependent:
+    if est is not None and (truth.deflection_dependent or est.deflection_dependent):
         # sigma_0 at zero deflection is defined for both forms (and never zero), so it stays
         # comparable when the truth is a constant sigma_0 (k2 = 0) or the estimate is.
         out.append(
@@ -371,27 +373,34 @@ def _compare(res: ProcedureResult) -> list[dict]:
             )
         )
     for label, fit in res.maps.items():
+        if fit.asymmetry is not None:
+            out.append(
+                _row(
+                    f"map[{label}].offset + (T_C+ - T_C-)/2",
+                    fit.asymmetry,
+                    truth.offset + 0.5 * (truth.Tc - truth.negative("Tc")),
+                    "half the two maps' T_C difference: the offset and the asymmetry together",
+                )
+            )
         for d in (fit.pos, fit.neg):
             if d is None:
                 continue
             tag = "+" if d.direction > 0 else "-"
             for name in ("Tc", "Ts", "sigma2", "vs"):
-                tv = getattr(truth, name)
-                ev = getattr(d, name)
-                out.append(
-                    _row(
-                        f"map[{label}]{tag}.{name}",
-                        ev,
-                        tv,
-                        "constant-speed means of a PI-controlled free link; torque noise",
-                    )
-                )
+                # the v < 0 map is compared with the *_neg truth; a map sees T_C+ + offset
+                # and T_C- - offset (likewise T_S), the sliding torque it measures
+                tv = getattr(truth, name) if d.direction > 0 else truth.negative(name)
+                why = "constant-speed means of a PI-controlled free link; torque noise"
+                if name in ("Tc", "Ts") and truth.offset:
+                    tv += truth.offset if d.direction > 0 else -truth.offset
+                    why = f"truth {name}{tag} {tag} offset (what a map measures); {why}"
+                out.append(_row(f"map[{label}]{tag}.{name}", getattr(d, name), tv, why))
             if d.min_speed_fit is not None:
                 out.append(
                     _row(
                         f"map[{label}]{tag}.vs_thesis_reading",
                         d.min_speed_fit,
-                        truth.vs,
+                        truth.vs if d.direction > 0 else truth.negative("vs"),
                         "the thesis reads v_s as the speed of minimum friction; with "
                         "sigma_2 > 0 the minimum of Eq. 4.3 lies above v_s",
                     )
@@ -448,8 +457,10 @@ def summary_lines(res: ProcedureResult) -> list[str]:
             )
         if f.asymmetry is not None:
             L.append(
-                f"  direction asymmetry (T_C+ - T_C-)/2 = {_g(f.asymmetry)} N m "
-                "(a torque acting one way in both directions, e.g. the payload's gravity)"
+                f"  half the maps' T_C difference = offset + (T_C+ - T_C-)/2 = "
+                f"{_g(f.asymmetry)} N m (a constant torque such as the payload's gravity and "
+                "a direction asymmetry of the friction add here; sliding runs alone cannot "
+                "split them)"
             )
     for r in res.integral:
         L.append(

@@ -7,6 +7,14 @@ Stribeck curve measured on the link without its load). Each experiment is integr
 CVODES (BDF) at tight tolerances (rtol 1e-9, atol 1e-12 rad), independently of any
 discretization an identifier uses, then sampled, quantized and written.
 
+Per-direction friction and an offset (issue 16): a parameter set with ``Tc_neg``, ``Ts_neg``,
+``sigma2_neg``, ``vs_neg`` (v < 0) and ``offset`` is simulated as given (the torque balance
+T_ref = J_m theta'' + K_C theta + T_fr(z, v) + offset, on both rigs, like gravity on the axis);
+``examples/virtual-sets/`` holds such sets. Every experiment starts at rest in equilibrium:
+the bristle deflection at t = 0 carries T_ref(0) - K_C theta(0) - offset
+(:func:`servoforge.models.friction.rest_deflection`; 0 for a set without an offset, so the
+symmetric data are unchanged).
+
 What the thesis does not state, and what is chosen here (also written into the manifest):
 
 - Logging: time in ms, position in encoder counts (rounded to the nearest count of the
@@ -57,7 +65,7 @@ import casadi as ca
 import numpy as np
 import tomli_w
 
-from ..models.friction import friction_vector
+from ..models.friction import friction_vector, rest_deflection
 from ..models.integrate import integrate_ode
 from ..models.params import LuGreParams, RigParams
 from ..models.paramset import ParameterSet, atomic_write_text
@@ -280,9 +288,16 @@ def simulate_experiment(
     t_grid = t_log if exp.t_log == 0 else np.concatenate([[0.0], t_log])
     pr, pf = rig_vector(the_rig), friction_vector(fric)
     nx = cl.size1_in(0)
+    x0 = np.zeros(nx)
+    # at rest in equilibrium: the bristles carry T_ref(0) - K_C theta(0) - offset (0 without
+    # an offset, so the symmetric sets are unchanged bit for bit); z = 0 would set the body
+    # moving at t = 0. The process noise d(t) is a disturbance the log does not show, left
+    # out as before.
+    t_ref0 = float(cl(x0, ref(0.0), pr, pf)[1])
+    x0[2] = rest_deflection(fric, t_ref0 - the_rig.K_C * x0[0] - fric.offset)
     xs = integrate_ode(
         cl,
-        np.zeros(nx),
+        x0,
         t_grid,
         u=ref,
         params=[pr, pf],
@@ -385,6 +400,7 @@ def _manifest(params: ParameterSet, settings: RigSettings, exps: list[Experiment
                 f"sine_torque: {settings.sine_hz} Hz, Table 4.5 amplitudes, from rest, "
                 f"{settings.sine_periods:g} periods at 1 ms.",
                 "step_torque: step at 5 ms, 0.1 s at 125 us.",
+                *_direction_notes(params.friction),
             ],
         },
         "rig": {
@@ -405,6 +421,23 @@ def _manifest(params: ParameterSet, settings: RigSettings, exps: list[Experiment
         },
         "log": logs,
     }
+
+
+def _direction_notes(fric: LuGreParams) -> list[str]:
+    """Manifest notes on per-direction friction and the offset (none for a symmetric set)."""
+    notes = []
+    if fric.directional:
+        notes.append(
+            "per-direction friction: T_C, T_S, sigma_2, v_s for v > 0 and Tc_neg, Ts_neg, "
+            "sigma2_neg, vs_neg for v < 0 (truth.toml)."
+        )
+    if fric.offset:
+        notes.append(
+            f"constant offset {fric.offset:g} N m on both rigs (T_ref = J_m theta'' + K_C theta "
+            "+ T_fr + offset); every run starts at rest with the bristles carrying "
+            "T_ref(0) - K_C theta(0) - offset."
+        )
+    return notes
 
 
 def _readme(params: ParameterSet, man: dict, exps: list[Experiment]) -> str:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .errors import ParameterError
 from .params import LuGreParams, StribeckParams
 
 __all__ = [
@@ -50,6 +51,7 @@ __all__ = [
     "lugre_steady_state_function",
     "karnopp_function",
     "stiction_step_response",
+    "rest_deflection",
 ]
 
 FRICTION_P: tuple[str, ...] = (
@@ -258,6 +260,58 @@ def karnopp_function(*, slip: str = "stribeck") -> ca.Function:
         ["v", "T_ext", "p", "dv"],
         ["T_fr"],
     )
+
+
+def rest_deflection(p: LuGreParams, torque: float) -> float:
+    """Bristle deflection z at rest that carries ``torque`` [N m]: sigma0(z) z = torque.
+
+    At v = 0 LuGre's dz/dt is 0 for every z, so a body at rest is in equilibrium only where
+    the bristles carry the net torque on it. A rig started at rest under T_ref(0) with a
+    constant offset starts at torque = T_ref(0) - K_C theta(0) - offset (Eq. 4.13 with the
+    offset), not at z = 0 (which would set it moving at t = 0). For sigma0(z) (Eq. 4.33) the
+    root of sigma0(z) z = torque nearest 0 is returned (sigma0(z) z rises from 0 there).
+
+    Raises
+    ------
+    ParameterError
+        ``|torque|`` reaches the static friction of its direction (the body cannot start at
+        rest), or sigma0(z) z never reaches it.
+    """
+    from scipy.optimize import brentq
+
+    if torque == 0.0:
+        return 0.0
+    sgn = 1.0 if torque > 0 else -1.0
+    ts = p.Ts if torque > 0 else p.negative("Ts")
+    if abs(torque) >= ts:
+        raise ParameterError(
+            f"the net torque at rest ({torque:.4g} N m: T_ref(0) - K_C theta(0) - offset) "
+            f"reaches the static friction T_S = {ts:.4g} N m: the body cannot start at rest",
+            field=p._qual("offset"),
+            hint="give an offset below T_S (and below T_S_neg)",
+        )
+    if not p.deflection_dependent:
+        return torque / p.sigma0
+    f = abs(torque)
+
+    def g(z: float) -> float:
+        return p.sigma0_at(z) * z - f
+
+    # walk out from rest in steps of k3 / 4 to the first z with sigma0(z) z >= f (with
+    # k1 > 0 it is reached by z = f / k1, since sigma0(z) z >= k1 z), then bisect that step
+    z_max = f / p.k1 if p.k1 > 0 else 10 * p.k3
+    step = min(p.k3 / 4, z_max)
+    z = 0.0
+    while g(z) < 0:
+        if z >= z_max:
+            raise ParameterError(
+                f"sigma0(z) z never reaches the net torque at rest {torque:.4g} N m",
+                field=p._qual("k1"),
+                hint="check k1, k2, k3 and the offset",
+            )
+        z = min(z + step, z_max)
+    lo = max(z - step, 0.0)
+    return sgn * brentq(g, lo, z, xtol=1e-300, rtol=4 * np.finfo(float).eps)
 
 
 def stiction_step_response(t, amp: float, J: float, c: float, k: float) -> np.ndarray:

@@ -251,14 +251,18 @@ class StribeckParams(Params):
     vs_neg: float | None = quantity("v_s for v < 0", "rad/s", lo=0, lo_open=True, optional=True)
 
     def _check_consistency(self) -> None:
-        for ts, tc in (("Ts", "Tc"), ("Ts_neg", "Tc_neg")):
-            a, b = getattr(self, ts), getattr(self, tc)
-            if a is not None and b is not None and a < b:
+        # v < 0 with the fallbacks: Tc_neg alone above Ts is as wrong as Ts_neg < Tc_neg
+        pairs = (("Ts", self.Ts, self.Tc), ("Ts_neg", *self._neg_pair()))
+        for ts, a, b in pairs:
+            if a < b:
                 raise ParameterError(
                     f"static friction {a} N m is below the Coulomb friction {b} N m "
                     "(the Stribeck curve would rise, not drop, from rest)",
                     field=self._qual(ts),
                 )
+
+    def _neg_pair(self) -> tuple[float, float]:
+        return self.negative("Ts"), self.negative("Tc")
 
     def negative(self, name: str) -> float:
         """Value of ``name`` for v < 0 (falls back to the v >= 0 value)."""

@@ -22,7 +22,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Simulate the fixed-load link of Eq. 4.13 (and the free link for the "
         "constant-speed runs) with LuGre friction under each experiment of Sec. 4.3.4, with "
         "encoder quantization and torque noise, integrated by CVODES at tight tolerances; "
-        "write the logs like a drive's trace export, plus manifest.toml and truth.toml.",
+        "write the logs like a drive's trace export, plus manifest.toml and truth.toml. "
+        "Per-direction friction (Tc_neg, Ts_neg, sigma2_neg, vs_neg) and a constant offset in "
+        "the --params file are simulated as given, each run starting at rest in equilibrium "
+        "(examples/virtual-sets/ has such sets).",
     )
     add_param_args(p, "axis-b")
     p.add_argument(
