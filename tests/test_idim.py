@@ -1,0 +1,141 @@
+"""Inverse-model start values (issue 16, item 4): IDIM-LS and IDIM-IV on virtual rigid axes in
+closed loop under a P/PI cascade whose gains the identification is not told (1 kHz, 5e-8 m
+encoder, 1 % force noise), through a manifest with no ``[rig.NAME.loop]`` and no ``[fit]
+start``; the targets are the issue's: mass within 0.5 %, viscous, Coulomb, offset within 1 %,
+all within 3 standard errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from servoforge.identify.closed_loop_axis import (
+    LINEAR_AXIS,
+    ROTARY_AXIS,
+    simulate_axis,
+    write_axis_log,
+)
+from servoforge.identify.idim import _Segment, fit_control_law, idim_iv, idim_ls, start_values
+from servoforge.identify.manifest import load_manifest
+from servoforge.models.errors import InputError
+
+
+def _truth(axis) -> dict[str, float]:
+    tr = axis[0]
+    return {"M[axis]": tr.mass, "Fv": tr.viscous, "Fc": tr.coulomb, "OF[axis]": tr.offset}
+
+
+def _segment(sim, settings) -> _Segment:
+    return _Segment(
+        rig="axis", dt=settings.dt, x=sim["x_m"], force=sim["force_m"], k_c=0.0, ref=sim["ref"]
+    )
+
+
+@pytest.fixture(scope="module", params=["linear", "rotary"])
+def axis_manifest(request, tmp_path_factory):
+    axis = LINEAR_AXIS if request.param == "linear" else ROTARY_AXIS
+    m = write_axis_log(tmp_path_factory.mktemp(request.param), *axis)
+    return axis, load_manifest(m)
+
+
+def _check(res, truth, table):
+    for name, tol in (("M[axis]", 0.005), ("Fv", 0.01), ("Fc", 0.01), ("OF[axis]", 0.01)):
+        b, se, tv = res.value(name), res.stderr(name), truth[name]
+        table.append((res.method, name, tv, b, se, (b - tv) / tv, (b - tv) / se))
+        assert abs(b - tv) <= tol * abs(tv), (res.method, name, b, tv)
+        assert abs(b - tv) <= 3 * se, (res.method, name, b, tv, se)
+
+
+def test_ls_and_iv_meet_the_targets(axis_manifest):
+    """Both estimators on the log read through the manifest (SI columns, 12 digits)."""
+    from servoforge.identify.idim import segments
+    from servoforge.identify.logs import read_log
+
+    axis, man = axis_manifest
+    segs = segments([read_log(e) for e in man.logs])
+    assert segs and segs[0].ref is not None
+    ls, iv = idim_iv(segs)
+    table: list = []
+    _check(ls, _truth(axis), table)
+    _check(iv, _truth(axis), table)
+    assert iv.failed is None and iv.iterations >= 1
+    for row in table:  # the closing note's table (pytest -s shows it)
+        print("{:8s} {:9s} {:10.5g} {:10.5g} {:9.2g} {:+8.3%} {:+6.2f}".format(*row))
+
+
+def test_start_values_need_no_hand_start(axis_manifest):
+    """start_values(manifest): classical and LuGre start values from the data alone; no
+    Stribeck drop in these data, so T_S = T_C and v_s is flagged not determined."""
+    axis, man = axis_manifest
+    tr = axis[0]
+    sv = start_values(man, model="lugre")
+    assert sv["method"] == "IDIM-IV"
+    assert sv["Tc"] == pytest.approx(tr.coulomb, rel=0.01)  # the targets above
+    assert sv["sigma2"] == pytest.approx(tr.viscous, rel=0.01)
+    assert sv["offset"] == pytest.approx(tr.offset, rel=0.01)
+    assert sv["J_m"]["axis"] == pytest.approx(tr.mass, rel=0.005)
+    assert sv["Ts"] == sv["Tc"] and sv["vs_determined"] is False
+    assert 0 < sv["vs"] < 0.1 * np.max(np.abs(simulate_axis(*axis)["v"]))
+    # bristle critical damping with the start stiffness (README: sigma_1's start rule)
+    assert sv["sigma1"] == pytest.approx(2 * math.sqrt(sv["sigma0"] * sv["J_m"]["axis"]), rel=1e-12)
+    c = start_values(man, model="classical")
+    assert "sigma0" not in c and c["Tc"] == pytest.approx(sv["Tc"], rel=1e-12)
+
+
+def test_iv_removes_the_errors_in_variables_bias():
+    """With a coarse encoder (1e-5 m) and a wide filter (200 Hz) the acceleration regressor is
+    noisy and the drive reacts to the same noise: IDIM-LS's mass is far off (attenuated),
+    IDIM-IV's instruments from the simulated loop bring it back within 2 %."""
+    tr, lp, st = LINEAR_AXIS
+    st = dataclasses.replace(st, resolution=1e-5)
+    sim = simulate_axis(tr, lp, st)
+    ls, iv = idim_iv([_segment(sim, st)], cutoff=200.0)
+    assert ls.value("M[axis]") < 0.9 * tr.mass  # observed -34 %
+    assert iv.value("M[axis]") == pytest.approx(tr.mass, rel=0.02)  # observed -1.2 %
+    assert abs(iv.value("M[axis]") - tr.mass) < 3 * iv.stderr("M[axis]")
+
+
+def test_control_law_fit_recovers_the_cascade():
+    """From the force command the fitted law is the cascade's, exactly (an identity of the
+    regressors: F = kv kp e + (-kv + kv dt / ti) v_m + (kv kp / ti) int e - (kv / ti) (x - x0)
+    + offset, the integrator's start)."""
+    tr, lp, st = LINEAR_AXIS
+    sim = simulate_axis(tr, lp, dataclasses.replace(st, duration=2.0))
+    seg = _Segment(
+        rig="axis", dt=st.dt, x=sim["x_m"], force=sim["command"], k_c=0.0, ref=sim["ref"]
+    )
+    c = fit_control_law(seg)["coef"]
+    want = [
+        lp.kv * lp.kp,
+        -lp.kv + lp.kv * st.dt / lp.ti,
+        lp.kv * lp.kp / lp.ti,
+        -lp.kv / lp.ti,
+        0.0,
+        tr.offset,
+    ]
+    # least squares on exact data: round-off of a 2000 x 6 solve
+    np.testing.assert_allclose(c, want, rtol=1e-6, atol=1e-6 * lp.kv)
+
+
+def test_stribeck_drop_is_found_when_the_data_have_one():
+    """A drop T_S - T_C = 5 N at v_s = 0.02 m/s in the plant: the IDIM's Stribeck column
+    finds it (and the start T_S, v_s follow), instead of T_S = T_C."""
+    tr, lp, st = LINEAR_AXIS
+    tr = dataclasses.replace(tr, static=15.0, stribeck_v=0.02)
+    sim = simulate_axis(tr, lp, st)
+    res = idim_ls([_segment(sim, st)])
+    assert res.stribeck is not None
+    # v_s on a 16-point geometric grid (ratio ~1.2): within a grid step
+    assert res.stribeck["vs"] == pytest.approx(0.02, rel=0.2)
+    assert res.stribeck["Ts_minus_Tc"] == pytest.approx(5.0, rel=0.05)  # observed -1.4 %
+    assert res.stribeck["estimates"]["Fc"] == pytest.approx(10.0, rel=0.02)
+
+
+def test_no_usable_log_is_refused(tmp_path):
+    with pytest.raises(InputError, match="position and torque"):
+        start_values([])
+    with pytest.raises(InputError, match="unknown model"):
+        start_values([], model="bogus")
