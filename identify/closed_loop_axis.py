@@ -183,9 +183,11 @@ def write_axis_log(
     settings: AxisSettings = AxisSettings(),
     *,
     name: str = "axis",
+    declare_loop: bool = False,
 ) -> Path:
     """Write ``run.csv`` (time, position, torque, position_ref in SI) and ``manifest.toml``:
-    one ``closed_loop_run`` on a rigid rig, no ``[rig.NAME.loop]``, no ``[fit] start``.
+    one ``closed_loop_run`` on a rigid rig, no ``[fit] start``, and no ``[rig.NAME.loop]``
+    unless ``declare_loop`` (then the true cascade as ``type = "p-pi"``).
 
     The manifest's ``J_m`` is a placeholder the identification must not need (10x the truth:
     a start value nobody would guess right); the truth goes into the manifest's notes.
@@ -200,13 +202,19 @@ def write_axis_log(
     )
     atomic_write_text(d / "run.csv", "time,position,torque,position_ref\n" + rows + "\n")
     units = f'units = "{truth.units}"\n' if truth.units == "linear" else ""
-    atomic_write_text(
-        d / "manifest.toml",
+    declared = "declared" if declare_loop else "not declared"
+    head = (
         f'[meta]\nname = "{name}"\nnotes = ["virtual axis (servoforge.identify.closed_loop_axis):'
         f" mass {truth.mass:g}, viscous {truth.viscous:g}, Coulomb {truth.coulomb:g}, offset "
         f"{truth.offset:g} (SI); P/PI cascade kp {loop.kp:g}, kv {loop.kv:g}, ti {loop.ti:g}, "
-        f'kff {loop.kff:g}, not declared"]\n\n'
+        f'kff {loop.kff:g}, {declared}"]\n\n'
         f"[rig.{name}]\n{units}J_m = {10 * truth.mass:g}\nK_C = 0.0\n\n"
-        f'[[log]]\nfiles = ["run.csv"]\nkind = "closed_loop_run"\nrig = "{name}"\n',
     )
+    if declare_loop:
+        head += (
+            f'[rig.{name}.loop]\ntype = "p-pi"\nkp = {loop.kp!r}\nkv = {loop.kv!r}\n'
+            f"ti = {loop.ti!r}\nkff = {loop.kff!r}\ntf = {loop.tf!r}\n\n"
+        )
+    log = f'[[log]]\nfiles = ["run.csv"]\nkind = "closed_loop_run"\nrig = "{name}"\n'
+    atomic_write_text(d / "manifest.toml", head + log)
     return d / "manifest.toml"

@@ -149,6 +149,7 @@ class _Segment:
     force: np.ndarray  # measured force (K_C x not removed)
     k_c: float
     ref: np.ndarray | None
+    cascade: object | None = None  # a declared CascadeSpec ([rig.NAME.loop] type = "p-pi")
     xf: np.ndarray = None  # type: ignore[assignment]
     v: np.ndarray = None  # type: ignore[assignment]
     a: np.ndarray = None  # type: ignore[assignment]
@@ -411,6 +412,40 @@ def _simulate(seg: _Segment, law: dict, m, fv, fc, of) -> np.ndarray:
     return x
 
 
+def _declared_law(seg: _Segment) -> dict:
+    """The declared cascade: its integrator's start is the force the drive held at rest (the
+    mean logged force over the first 10 ms, the axis still on its reference)."""
+    if seg.ref is None:
+        raise InputError("IDIM-IV needs the logged position reference", field="position_ref")
+    k = max(1, int(round(0.01 / seg.dt)))
+    return {"cascade": seg.cascade, "f0": float(np.mean(seg.force[:k])), "rel_rms": 0.0}
+
+
+def _simulate_cascade(seg: _Segment, law: dict, m, fv, fc, of) -> np.ndarray:
+    """The axis with the estimate under the declared P/PI cascade (see
+    :class:`servoforge.identify.manifest.CascadeSpec`), driven by the logged reference."""
+    c = law["cascade"]
+    dt, r = seg.dt, seg.ref
+    n = r.size
+    x = np.empty(n)
+    xk, vk = float(seg.x[0]), 0.0
+    integ = law["f0"] * c.ti / c.kv
+    xprev, vf = xk, 0.0
+    a_f = 0.0 if c.tf <= 0 else math.exp(-dt / c.tf)
+    lam = max(fv, 0.0) / m
+    for k in range(n):
+        x[k] = xk
+        vm = (xk - xprev) / dt if k else 0.0
+        vf = a_f * vf + (1 - a_f) * vm
+        xprev = xk
+        drk = (r[k] - r[k - 1]) / dt if k else 0.0
+        e = c.kp * (r[k] - xk) + c.kff * drk - vf
+        f = c.kv * e + c.kv / c.ti * integ
+        integ += e * dt
+        xk, vk = _zoh(xk, vk, f - of - seg.k_c * xk, m, lam, fc, dt)
+    return x
+
+
 def _zoh(x, v, fnet, m, lam, fc, dt):
     """One held-force step with Coulomb friction (sticks at a zero crossing if it can)."""
     t_left = dt
@@ -455,7 +490,7 @@ def idim_iv(
     """IDIM-IV (see the module docstring); returns (the LS start, the IV result)."""
     ls = idim_ls(segs, cutoff=cutoff, v_min=v_min, stribeck=False)
     rigs = sorted({s.rig for s in segs})
-    laws = [fit_control_law(s) for s in segs]
+    laws = [fit_control_law(s) if s.cascade is None else _declared_law(s) for s in segs]
     w, y, names = _columns(segs, rigs)
     w, y, names, _ = _drop_empty(w, y, names)
     lag = _lag(segs, ls.cutoff)
@@ -467,7 +502,7 @@ def idim_iv(
         for s, law in zip(segs, laws, strict=True):
             p = _params_for(beta, names, s.rig)
             with np.errstate(all="ignore"):
-                xs = _simulate(s, law, *p)
+                xs = _simulate(s, law, *p) if s.cascade is None else _simulate_cascade(s, law, *p)
             if not np.all(np.isfinite(xs)) or np.max(np.abs(xs)) > 1e3 * np.ptp(s.x) + 1:
                 failed = (
                     f"the closed loop simulated with the estimate of iteration {it - 1} "
@@ -509,9 +544,15 @@ def idim_iv(
     iv.failed = failed or (None if converged else f"not converged in {it} iterations")
     if iv.failed:
         iv.notes.append(f"IDIM-IV failed: {iv.failed}; the last finite estimate is kept")
+    declared = all(s.cascade is not None for s in segs)
+    how = (
+        "the declared p-pi cascade"
+        if declared
+        else f"the fitted control law (relative RMS residual "
+        f"{max(law['rel_rms'] for law in laws):.3g})"
+    )
     iv.notes.append(
-        f"instruments: the closed loop simulated with the logged reference, the fitted control "
-        f"law (relative RMS residual {max(law['rel_rms'] for law in laws):.3g}) and the "
+        f"instruments: the closed loop simulated with the logged reference, {how} and the "
         f"previous estimate; {it} iterations"
     )
     return ls, iv
@@ -566,6 +607,7 @@ def segments(logs: Sequence) -> list[_Segment]:
                 force=np.asarray(sig["torque"], float),
                 k_c=float(rig.K_C or 0.0),
                 ref=None if "position_ref" not in sig else np.asarray(sig["position_ref"], float),
+                cascade=getattr(rig, "cascade", None),
             )
         )
     return out

@@ -21,6 +21,8 @@ relative to the manifest. Layout::
     kp = 2.0                       # [N m/rad] (linear: N/m)
     kd = 0.05                      # [N m s/rad] (linear: N s/m)
     reference = "position_ref"     # the logged reference position (a signal of the format)
+                                   # or type = "p-pi": kp [1/s], kv, ti [s], kff, tf [s] (the
+                                   # cascade; used by the IDIM-IV start values, not the NLS)
 
     [format.drive]                 # a log format; the default format is plain comma CSV
     delimiter = ";"                # one header row, SI columns named time, position, ...
@@ -250,6 +252,8 @@ class RigConfig:
     #: the position loop the logs ran under, ``[rig.NAME.loop]``: (K_P, K_D) of a PD loop
     #: on the ``position_ref`` signal, or None (see :func:`_parse_loop`)
     loop: tuple[float, float] | None = None
+    #: a declared P/PI cascade, ``[rig.NAME.loop] type = "p-pi"`` (:class:`CascadeSpec`)
+    cascade: CascadeSpec | None = None
 
     @property
     def free(self) -> bool:
@@ -400,22 +404,50 @@ def _number(ctx: _Ctx, value: Any, fieldname: str, *, positive=False, nonneg=Fal
     return float(value)
 
 
-def _parse_loop(ctx: _Ctx, table: Any, fname: str) -> tuple[float, float]:
-    """``[rig.NAME.loop]``: ``type = "pd"``, ``kp`` [N m/rad or N/m] > 0, ``kd`` [N m s/rad or
-    N s/m] >= 0, ``reference = "position_ref"`` (the signal holding the position reference).
+@dataclass(frozen=True)
+class CascadeSpec:
+    """A declared ``[rig.NAME.loop] type = "p-pi"``: P position loop, PI velocity loop.
 
-    The drive applied T = kp (theta_ref - theta) + kd (d theta_ref/dt - omega); with the loop
-    declared the NLS fit simulates the rig under it (prediction error, a position residual).
+    Every sample period the drive computed w = kp (r - x) + kff dr/dt from the measured
+    position, v_m = the backward difference of x (low-passed with time constant ``tf`` when
+    given), and applied F = kv (w - v_m) + (kv / ti) int (w - v_m) dt.
+    """
+
+    kp: float  # [1/s]
+    kv: float  # [N m s/rad or N s/m]
+    ti: float  # [s]
+    kff: float = 0.0  # [-]
+    tf: float = 0.0  # [s]
+
+
+_PPI_KEYS = {"type", "kp", "kv", "ti", "kff", "tf", "reference"}
+
+
+def _parse_loop(ctx: _Ctx, table: Any, fname: str) -> tuple[float, float] | CascadeSpec:
+    """``[rig.NAME.loop]``: ``type = "pd"``, ``kp`` [N m/rad or N/m] > 0, ``kd`` [N m s/rad or
+    N s/m] >= 0, ``reference = "position_ref"`` (the signal holding the position reference);
+    or ``type = "p-pi"``, a cascade (:class:`CascadeSpec`): ``kp`` [1/s] > 0, ``kv``
+    [N m s/rad or N s/m] > 0, ``ti`` [s] > 0, optional ``kff`` in [0, 1] (velocity
+    feedforward) and ``tf`` [s] >= 0 (velocity filter).
+
+    PD: the drive applied T = kp (theta_ref - theta) + kd (d theta_ref/dt - omega); with the
+    loop declared the NLS fit simulates the rig under it (prediction error, a position
+    residual). P-PI: used by the IDIM-IV instruments (:mod:`servoforge.identify.idim`) in
+    place of the control law it otherwise fits; the NLS's position residual knows the PD
+    loop only and fits a p-pi rig's logs by the torque residual, as without a loop.
     """
     if not isinstance(table, Mapping):
         raise ctx.err("[rig.NAME.loop] must be a table", where="loop", field=fname)
+    if table.get("type") == "p-pi":
+        return _parse_cascade(ctx, table, fname)
     _check_keys(ctx, table, {"type", "kp", "kd", "reference"}, f"[{fname}]", fname)
     if table.get("type") != "pd":
         raise ctx.err(
             f"unknown loop type {table.get('type')!r}",
             where="type",
             field=f"{fname}.type",
-            hint='type = "pd" (T = kp (ref - theta) + kd (dref/dt - omega))',
+            hint='type = "pd" (T = kp (ref - theta) + kd (dref/dt - omega)) or "p-pi" '
+            "(P position, PI velocity: kp, kv, ti, optional kff, tf)",
         )
     if table.get("reference", "position_ref") != "position_ref":
         raise ctx.err(
@@ -429,6 +461,37 @@ def _parse_loop(ctx: _Ctx, table: Any, fname: str) -> tuple[float, float]:
     kp = _number(ctx, table["kp"], f"{fname}.kp", positive=True)
     kd = _number(ctx, table.get("kd", 0.0), f"{fname}.kd", nonneg=True)
     return (kp, kd)
+
+
+def _parse_cascade(ctx: _Ctx, table: Mapping, fname: str) -> CascadeSpec:
+    _check_keys(ctx, table, _PPI_KEYS, f"[{fname}]", fname)
+    if table.get("reference", "position_ref") != "position_ref":
+        raise ctx.err(
+            f"unknown reference signal {table['reference']!r}",
+            where="reference",
+            field=f"{fname}.reference",
+            hint='reference = "position_ref" (map its column in the format)',
+        )
+    kw = {}
+    for key in ("kp", "kv", "ti"):
+        if key not in table:
+            raise ctx.err(
+                f"a p-pi loop needs {key}",
+                where="loop",
+                field=f"{fname}.{key}",
+                hint="kp [1/s] (position P), kv [N m s/rad or N s/m] and ti [s] (velocity PI)",
+            )
+        kw[key] = _number(ctx, table[key], f"{fname}.{key}", positive=True)
+    for key in ("kff", "tf"):
+        if key in table:
+            kw[key] = _number(ctx, table[key], f"{fname}.{key}", nonneg=True)
+    if kw.get("kff", 0.0) > 1.0:
+        raise ctx.err(
+            f"kff is a fraction of dr/dt in [0, 1], got {kw['kff']!r}",
+            where="kff",
+            field=f"{fname}.kff",
+        )
+    return CascadeSpec(**kw)
 
 
 def _parse_rig(ctx: _Ctx, name: str, table: Any) -> RigConfig:
@@ -453,7 +516,8 @@ def _parse_rig(ctx: _Ctx, name: str, table: Any) -> RigConfig:
     if "note" in table:
         kw["note"] = str(table["note"])
     if "loop" in table:
-        kw["loop"] = _parse_loop(ctx, table["loop"], f"{fname}.loop")
+        loop = _parse_loop(ctx, table["loop"], f"{fname}.loop")
+        kw["cascade" if isinstance(loop, CascadeSpec) else "loop"] = loop
     if "units" in table:
         if table["units"] not in ("rotary", "linear"):
             raise ctx.err(

@@ -139,3 +139,42 @@ def test_no_usable_log_is_refused(tmp_path):
         start_values([])
     with pytest.raises(InputError, match="unknown model"):
         start_values([], model="bogus")
+
+
+def test_declared_p_pi_loop_is_parsed_and_used(tmp_path):
+    """[rig.NAME.loop] type = "p-pi": parsed into the rig's cascade (not the NLS's PD loop),
+    and the IV instruments simulate through it instead of a fitted law."""
+    axis = LINEAR_AXIS
+    man = load_manifest(write_axis_log(tmp_path, *axis, declare_loop=True))
+    rig = man.logs[0].rig
+    assert rig.loop is None and rig.cascade.kv == axis[1].kv and rig.cascade.ti == axis[1].ti
+    sv = start_values(man)
+    res = sv["result"]
+    assert res.method == "IDIM-IV" and "declared p-pi cascade" in " ".join(res.notes)
+    _check(res, _truth(axis), [])
+
+
+@pytest.mark.parametrize(
+    ("loop", "words"),
+    [
+        ('type = "p-pi"\nkp = 60.0\nti = 0.02\n', ("a p-pi loop needs kv", "loop.kv")),
+        ('type = "p-pi"\nkp = 60.0\nkv = 600.0\nti = 0.0\n', ("loop.ti", "> 0")),
+        ('type = "p-pi"\nkp = 60.0\nkv = 600.0\nti = 0.02\nkff = 1.5\n', ("loop.kff", "[0, 1]")),
+        ('type = "p-pi"\nkp = 60.0\nkv = 600.0\nti = 0.02\nkd = 1.0\n', ("kd",)),
+        ('type = "pid"\nkp = 1.0\n', ("unknown loop type", '"p-pi"')),
+    ],
+)
+def test_bad_p_pi_loops_are_refused_with_their_line(tmp_path, loop, words):
+    (tmp_path / "run.csv").write_text("time,position,torque,position_ref\n0,0,0,0\n")
+    m = tmp_path / "manifest.toml"
+    m.write_text(
+        '[rig.axis]\nunits = "linear"\nJ_m = 2.0\n\n[rig.axis.loop]\n'
+        + loop
+        + '\n[[log]]\nfiles = ["run.csv"]\nkind = "closed_loop_run"\nrig = "axis"\n'
+    )
+    with pytest.raises(InputError) as err:
+        load_manifest(m)
+    text = str(err.value)
+    assert "manifest.toml:" in text  # located: file and line
+    for w in words:
+        assert w in text, (w, text)
