@@ -150,6 +150,7 @@ class _Segment:
     k_c: float
     ref: np.ndarray | None
     cascade: object | None = None  # a declared CascadeSpec ([rig.NAME.loop] type = "p-pi")
+    j_declared: float | None = None  # the manifest's J_m of the rig
     xf: np.ndarray = None  # type: ignore[assignment]
     v: np.ndarray = None  # type: ignore[assignment]
     a: np.ndarray = None  # type: ignore[assignment]
@@ -281,7 +282,8 @@ def idim_ls(
     res.delay = delay
     res.notes.extend(keep)
     res.notes.append(
-        f"force-to-position alignment: the force taken {delay * 1e3:+.3f} ms later (fitted)"
+        f"force-to-position alignment: the force taken {delay * 1e3:+.3f} ms later (fitted; "
+        "0 where the logs do not determine it)"
     )
     if stribeck:
         _stribeck(res, segs, rigs, lag)
@@ -313,7 +315,9 @@ def _fit_delay(segs, rigs, lag) -> float:
         den = a - 2 * b + c
         if den > 0:
             return float(grid[i] + 0.5 * (a - c) / den * (grid[1] - grid[0]))
-    return float(grid[i])
+    # a minimum on the edge of +-1.5 samples is no alignment of a held force: the logs do
+    # not determine it (e.g. little acceleration), and none is applied
+    return 0.0
 
 
 def _drop_empty(w, y, names):
@@ -608,6 +612,7 @@ def segments(logs: Sequence) -> list[_Segment]:
                 k_c=float(rig.K_C or 0.0),
                 ref=None if "position_ref" not in sig else np.asarray(sig["position_ref"], float),
                 cascade=getattr(rig, "cascade", None),
+                j_declared=rig.J_m,
             )
         )
     return out
@@ -630,8 +635,10 @@ def start_values(
     Returns
     -------
     dict
-        ``{"Tc", "Ts", "sigma2", "vs", "offset", "J_m": {rig: value}, "offset_by_rig",
-        ("sigma0", "sigma1"), "method", "result"}``; ``result`` is the :class:`IdimResult`.
+        ``{"Tc", "Ts", "sigma2", "vs", "vs_determined", "offset", "J_m": {rig: value},
+        "offset_by_rig", ("sigma0", "sigma1"), "method", "notes", "result"}``; ``result`` is
+        the :class:`IdimResult`. ``J_m`` holds only the rigs whose inertia (mass) is
+        positive at 3 standard errors; ``notes`` say what was not determined and why.
     """
     if model not in ("classical", "lugre"):
         raise InputError(f"unknown model {model!r}", field="model", hint="classical or lugre")
@@ -669,12 +676,22 @@ def start_values(
         "sigma2": max(d["Fv"], 0.0),
         "vs": float(strib["vs"] if strib else res.v_min),
         "vs_determined": bool(strib),
-        "J_m": {k[2:-1]: v for k, v in d.items() if k.startswith("M[")},  # mass if linear
+        "J_m": {},  # the mass on a linear rig
         "offset_by_rig": {k[3:-1]: v for k, v in d.items() if k.startswith("OF[")},
         "method": res.method,
         "result": res,
         "notes": notes + list(res.notes),
     }
+    for name in res.names:
+        if name.startswith("M["):
+            rig, m, se = name[2:-1], res.value(name), res.stderr(name)
+            if m > 3 * se:
+                out["J_m"][rig] = m
+            else:  # not positive at 3 SE: the logs do not determine this rig's inertia
+                out["notes"].append(
+                    f"J_m of rig '{rig}' not determined by the data ({m:.4g} +- {se:.2g}): "
+                    "no start value from the IDIM (keep the manifest's)"
+                )
     offs = list(out["offset_by_rig"].values())
     out["offset"] = float(np.mean(offs)) if offs else 0.0
     if model == "lugre":
@@ -682,6 +699,8 @@ def start_values(
         kc = max(s.k_c for s in segs)
         sigma0 = max(out["Ts"] / (20 * q), 100 * kc)
         j = max(out["J_m"].values()) if out["J_m"] else 0.0
+        if j == 0.0:  # the rigs' declared inertia (the manifest's J_m), if any
+            j = max((float(s.j_declared or 0.0) for s in segs), default=0.0)
         out["sigma0"] = sigma0
         out["sigma1"] = 2 * math.sqrt(sigma0 * j) if j > 0 else 0.0
     return out

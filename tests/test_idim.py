@@ -178,3 +178,22 @@ def test_bad_p_pi_loops_are_refused_with_their_line(tmp_path, loop, words):
     assert "manifest.toml:" in text  # located: file and line
     for w in words:
         assert w in text, (w, text)
+
+
+def test_start_values_of_the_bundled_axis_b():
+    """On the bundled virtual axis B (open-loop and PD logs, LuGre friction, no reference):
+    IDIM-LS start values near the truth with no hand start; the inertias, which presliding
+    and constant-speed logs do not determine in a rigid-body model, are left to the manifest
+    (with a note), and sigma_1 uses the manifest's J_m."""
+    from pathlib import Path
+
+    ex = Path(__file__).resolve().parents[1] / "examples" / "axis-b-virtual"
+    sv = start_values(load_manifest(ex / "manifest.toml"), model="lugre")
+    # start values, not estimates: within a few % (observed -0.3, -0.2, +0.6, +3.5 %)
+    assert sv["Tc"] == pytest.approx(1.87e-2, rel=0.03)
+    assert sv["Ts"] == pytest.approx(2.15e-2, rel=0.03)
+    assert sv["sigma2"] == pytest.approx(3.79e-4, rel=0.05)
+    assert sv["vs"] == pytest.approx(3.665, rel=0.10) and sv["vs_determined"]
+    assert sv["method"] == "IDIM-LS" and sv["J_m"] == {}
+    assert any("not determined" in n for n in sv["notes"])
+    assert sv["sigma1"] == pytest.approx(2 * math.sqrt(sv["sigma0"] * 1.66e-6), rel=1e-12)
