@@ -271,12 +271,19 @@ def idim_ls(
         )
     w, y, names, keep = _drop_empty(w, y, names)
     lag = _lag(segs, cutoff)
-    delay = _fit_delay(segs, rigs, lag) if delay is None else float(delay)
+    fitted = delay is None
+    delay = _fit_delay(segs, rigs, lag) if fitted else float(delay)
     for s in segs:
         s.shift(delay)
     w, y, names = _columns(segs, rigs)
     w, y, names, _ = _drop_empty(w, y, names)
     beta, cov, e = _solve(w, y, w, lag)
+    if fitted and delay != 0.0:
+        # the fitted alignment is a parameter too: its uncertainty (correlated with the mass,
+        # d y / d delay ~ F_v x'') enters the covariance through the linearized column
+        d = _delay_column(segs)
+        _, cov_aug, _ = _solve(np.column_stack([w, d]), y, np.column_stack([w, d]), lag)
+        cov = cov_aug[:-1, :-1]
     rms = float(np.sqrt(np.mean(e**2)))
     res = IdimResult("IDIM-LS", names, beta, cov, y.size, rms, cutoff, v_min)
     res.delay = delay
@@ -288,6 +295,15 @@ def idim_ls(
     if stribeck:
         _stribeck(res, segs, rigs, lag)
     return res
+
+
+def _delay_column(segs) -> np.ndarray:
+    """-d y / d delay at the used rows: minus the time derivative of the shifted force."""
+    cols = []
+    for s in segs:
+        ff = s.y + s.k_c * s.xf
+        cols.append(-np.gradient(ff, s.dt)[s.rows])
+    return np.concatenate(cols)
 
 
 def _fit_delay(segs, rigs, lag) -> float:
@@ -522,7 +538,12 @@ def idim_iv(
             zs.append(z)
         if failed:
             break
-        new, cov_new, e_new = _solve(w, y, np.vstack(zs), lag)
+        z = np.vstack(zs)
+        new, cov_new, e_new = _solve(w, y, z, lag)
+        if ls.delay != 0.0:  # the alignment's uncertainty, as in IDIM-LS
+            d = _delay_column(segs)
+            _, cov_aug, _ = _solve(np.column_stack([w, d]), y, np.column_stack([z, d]), lag)
+            cov_new = cov_aug[:-1, :-1]
         if not np.all(np.isfinite(new)):
             failed = f"iteration {it}: singular instrument matrix"
             break
