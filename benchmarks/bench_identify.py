@@ -26,7 +26,7 @@ Problem (the same for both methods)
 
 Methods
 -------
-- CasADi: ``servoforge.identify.nls.fit_lugre`` with these weights (2-stage Radau IIA
+- CasADi: ``servoforge.identify.nls.fit_law`` with these weights (2-stage Radau IIA
   sub-steps, exact sensitivities, projected Levenberg-Marquardt). Its wall time includes
   building the CasADi Functions for the logs' lengths (the cache is cleared first).
 - Baseline: scipy ``least_squares(method="trf", jac="2-point")`` over ``solve_ivp(method=
@@ -62,10 +62,16 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
-from servoforge.identify import nls
 from servoforge.identify.logs import read_log
 from servoforge.identify.manifest import FitSpec, load_manifest
-from servoforge.identify.nls import LogProblem, fit_lugre, log_residual, prepare_logs
+from servoforge.identify.nls import (
+    LogProblem,
+    fit_law,
+    get_model,
+    log_residual,
+    lugre,
+    prepare_logs,
+)
 from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
 from servoforge.models.friction import FRICTION_P, friction_vector
 from servoforge.models.params import LuGreParams
@@ -218,12 +224,12 @@ def _cost(r: np.ndarray) -> float:
 # -- the two fits -------------------------------------------------------------------------------
 def fit_casadi(probs: list[LogProblem], ps: ParameterSet, start: LuGreParams):
     """The CasADi NLS fit, cold (its Function cache cleared): (fit, wall s, CPU s)."""
-    spec = _spec()  # fit_lugre reads the sub-steps from the problems
+    spec = _spec()  # fit_law reads the sub-steps from the problems
     rigs = {pb.rig.name: pb.rig for pb in probs}
     w = np.full(len(probs), 1.0 / quantum(ps))
-    nls._FUN_CACHE.clear()  # the Functions for these log lengths are part of the fit's time
+    lugre._FUN_CACHE.clear()  # the Functions for these log lengths are part of the fit's time
     t0, c0 = time.perf_counter(), time.process_time()
-    fit = fit_lugre(probs, start, rigs, spec, "z", weights=w)
+    fit = fit_law(get_model("lugre"), probs, start, rigs, spec, "z", weights=w)
     return fit, time.perf_counter() - t0, time.process_time() - c0
 
 

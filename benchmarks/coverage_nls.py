@@ -10,7 +10,7 @@ not from the break-away reading), each with its own torque
 measurement noise, its own encoder offset per log (random sub-count phase; random integer
 offset on the free link) and process noise on the applied torque (0.1 % of rated, RMS; see
 :mod:`servoforge.identify.virtual_rig`), identified by the procedure and the NLS
-(:func:`~servoforge.identify.nls_report.run_nls`). For each parameter it prints how many of
+(:func:`~servoforge.identify.nls.report.run_nls`). For each parameter it prints how many of
 the NLS's 95 % intervals cover the truth (target: at least 16 of 20), the mean |error| of
 the NLS and of the procedure, and the mean |error| in NLS standard errors.
 
@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from servoforge.identify.manifest import load_manifest
-from servoforge.identify.nls_report import run_nls
+from servoforge.identify.nls.report import run_nls
 from servoforge.identify.report import run_procedure
 from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
 from servoforge.models.paramset import load_preset

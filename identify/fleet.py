@@ -15,9 +15,9 @@ A fleet file (TOML) lists one entry per identification of one joint on one date:
     temperature = 31.5               # optional: gearbox or ambient temperature [deg C]
     manifest = "R17/J2/2026-03-01/manifest.toml"   # relative to the fleet file
 
-Each entry is identified by :func:`servoforge.identify.report.run_procedure` (the Sec. 4.3.4
-procedure) on its manifest, in a process pool or on a Dask cluster. A failed entry becomes
-a row with its reason and does not stop the others.
+Each entry is identified by :func:`servoforge.identify.pipeline.run` (the Sec. 4.3.4
+procedure, and the NLS fit with ``--method nls/both``) on its manifest, in a process pool or
+on a Dask cluster. A failed entry becomes a row with its reason and does not stop the others.
 
 Intervals. A parameter gets a 95 % interval only where its method gives an honest standard
 error: the constant-speed (Stribeck) map's least-squares fit (independent runs, one point
@@ -47,7 +47,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import tomllib
 from collections import defaultdict
 from collections.abc import Callable, Iterator, Sequence
@@ -305,39 +304,27 @@ def _nls_rows(nres) -> dict[str, Any]:
     return row
 
 
-def _run_nls(man, res, entry: FleetEntry):
-    from .nls import fit_nls
-
-    if res.params is None or "friction" not in res.params.sections:
-        raise InputError(
-            "the NLS fit needs LuGre starting values from the procedure (sine or step logs "
-            "for sigma_0, sigma_1)",
-            path=entry.manifest,
-        )
-    nres = fit_nls(man, res.logs, res.params.friction)
-    if nres.failed:
-        raise RuntimeError(f"NLS fit did not converge: {nres.fit.message}")
-    return nres
-
-
 def fit_entry(
     entry: FleetEntry, *, plots: bool = False, method: str = "procedure"
 ) -> dict[str, Any]:
     """Identify one entry; never raises: a failure is a row with status ``failed: reason``.
 
-    ``method`` ``"procedure"`` runs the Sec. 4.3.4 steps; ``"nls"`` runs them for starting
-    values and then the NLS fit (:func:`servoforge.identify.nls.fit_nls`), whose estimates,
-    sandwich standard errors and intervals go into the row as ``nls.NAME`` next to the
-    procedure's values (an NLS failure fails the entry); ``"both"`` (the CLI default) does
-    the same but keeps the procedure's row when the data cannot support the NLS fit or it
-    fails, with the reason in ``nls_status``.
+    The identification is :func:`servoforge.identify.pipeline.run` on the entry's manifest
+    (the same as ``servoforge identify MANIFEST``): ``method`` ``"procedure"`` runs the
+    Sec. 4.3.4 steps; ``"nls"`` runs them for starting values and then the NLS fit of the
+    manifest's model, whose estimates, sandwich standard errors and intervals go into the
+    row as ``nls.NAME`` next to the procedure's values (an NLS failure, or data that cannot
+    support it, fails the entry); ``"both"`` (the CLI default) does the same but keeps the
+    procedure's row when the data cannot support the NLS fit or it fails, with the reason in
+    ``nls_status``. The entry's ``params.toml`` is the pipeline's: loadable, with the rig's
+    (fitted) inertia, ``[classical]`` for a classical fit.
 
     Returns ``{"id", "row", "files"}``: the table row and the entry's result set as
     ``{relative path: bytes}`` (returned, not written, so a remote worker needs no access
     to the output directory).
     """
+    from . import pipeline
     from .manifest import load_manifest
-    from .report import run_procedure, summary_lines
 
     base = {
         "id": entry.id,
@@ -352,46 +339,24 @@ def fit_entry(
     files: dict[str, bytes] = {}
     try:
         man = load_manifest(entry.manifest)
-        res = run_procedure(man)
-        row = {**base, "status": "ok", **_row_from_result(res)}
-        report = res.report()
+        result = pipeline.run(man, method)
+        row = {**base, "status": "ok", **_row_from_result(result.procedure)}
         if method in ("nls", "both"):
-            try:
-                nres = _run_nls(man, res, entry)
-            except (InputError, RuntimeError) as exc:
+            nls = result.nls
+            if nls is None:  # the data do not support the NLS fit (both: a warning)
+                row["nls_status"] = f"not fitted: {result.warnings[0]}"
+            elif nls.failed:
+                reason = f"NLS fit did not converge: {nls.result.fit.message}"
                 if method == "nls":
-                    raise
-                row["nls_status"] = f"not fitted: {exc}"  # both: the procedure's row stands
+                    raise RuntimeError(reason)
+                row["nls_status"] = f"not fitted: {reason}"
             else:
-                from ..models.paramset import ParameterSet
-
                 row["nls_status"] = "ok"
-                row.update(_nls_rows(nres))
-                report = {
-                    "procedure": report,
-                    "nls": {k: f.to_json() for k, f in nres.fits.items()},
-                }
-                files["params.toml"] = (
-                    ParameterSet(
-                        {"friction": nres.params},
-                        {"name": f"{entry.id}-nls", "title": "NLS fit (servoforge fleet)"},
-                    )
-                    .to_toml()
-                    .encode()
-                )
-        elif method != "procedure":
-            raise InputError(f"unknown method {method!r}", field="--method")
-        files["report.json"] = (json.dumps(report, indent=1, default=str) + "\n").encode()
-        files["summary.txt"] = ("\n".join(summary_lines(res)) + "\n").encode()
-        if res.params is not None and "params.toml" not in files:
-            files["params.toml"] = res.params.to_toml().encode()
-        if plots:
-            from .plots import write_plots
-
-            with tempfile.TemporaryDirectory() as tmp:
-                write_plots(res, Path(tmp) / "plots")
-                for f in sorted((Path(tmp) / "plots").glob("*.png")):
-                    files[f"plots/{f.name}"] = f.read_bytes()
+                row.update(_nls_rows(nls.result))
+        files = result.files(plots=plots)
+        if result.failed and result.procedure.params is not None:
+            # both: the NLS failed, the procedure's set stands as the entry's parameter file
+            files["params.toml"] = result.procedure.params.to_toml().encode()
     except InputError as exc:
         row = {**base, "status": f"failed: {exc}"}
         files = {"error.txt": (str(exc) + "\n").encode()}
@@ -432,7 +397,7 @@ def warm_up(executor: Any, n: int) -> None:
 
 
 def _warm(_i: int) -> int:
-    from . import manifest, report  # noqa: F401  (the imports are the point)
+    from . import manifest, pipeline, report  # noqa: F401  (the imports are the point)
 
     return os.getpid()
 

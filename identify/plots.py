@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .nls_units import unit_system  # noqa: E402
+from .nls.units import unit_system  # noqa: E402
 from .procedure import sigma0_z  # noqa: E402
 from .report import THESIS_K, ProcedureResult  # noqa: E402
 from .stribeck import stribeck_magnitude  # noqa: E402
@@ -206,9 +206,7 @@ def write_plots(res: ProcedureResult, out: str | Path) -> list[Path]:
 # -- the NLS method's figures ----------------------------------------------------------------
 def _model_label(run) -> str:
     """Name of the fitted friction model, for titles and legends."""
-    if run.result.chosen == "classical":
-        return "classical Eq. 4.3"
-    return {"z": "LuGre, sigma0(z)", "constant": "LuGre, constant sigma0"}[run.result.chosen]
+    return run.result.model.plot_label(run.result.chosen)
 
 
 def _display(unit: str, x: np.ndarray) -> tuple[float, str]:

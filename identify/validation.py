@@ -2,7 +2,7 @@
 
 :func:`simulate_log` is the one simulation used for ``role = "validation"`` logs by
 ``servoforge identify`` and for the Sec. 4.4 ``validate`` command. It uses the NLS fit's own
-model and discretization (:mod:`servoforge.identify.nls_steps`, Eq. 4.13 with LuGre friction),
+model and discretization (:mod:`servoforge.identify.nls.steps`, Eq. 4.13 with LuGre friction),
 so a validation residual and a fit residual mean the same thing:
 
 - a log on a rig with a fixed load (K_C > 0) is simulated from its first sample at rest with
@@ -14,7 +14,7 @@ so a validation residual and a fit residual mean the same thing:
 
 A classical set (Eq. 4.3, :class:`~servoforge.models.params.StribeckParams`, what
 ``identify --model classical`` identifies) is evaluated the way the classical fit is
-(:mod:`servoforge.identify.nls_classical`): on every rig, the model torque
+(:mod:`servoforge.identify.nls.classical`): on every rig, the model torque
 J_m a + K_C theta + T_fr(v) along the measured motion, T_fr with sgn(v) smoothed as
 tanh(v / v_eps), compared with the logged torque [N m]. ``v_eps`` is the fit's (given by the
 caller; default the log's own velocity resolution, the classical fit's rule). The classical
@@ -29,20 +29,29 @@ SimulatedLog``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import re
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..models.errors import InputError
 from ..models.friction import friction_vector
 from ..models.params import LuGreParams, RigParams, StribeckParams
-from .logs import Log
-from .manifest import FitSpec
-from .nls import log_residual, prepare_logs
-from .nls_classical import prepare_classical
-from .nls_units import apply_unit_labels
+from ..models.paramset import ParameterSet
+from .logs import Log, read_log
+from .manifest import FitSpec, Manifest
+from .nls.models import model_for_section
+from .nls.problems import log_residual
+from .nls.units import apply_unit_labels
 
-__all__ = ["SimulatedLog", "simulate_log"]
+__all__ = [
+    "SimulatedLog",
+    "simulate_log",
+    "LogValidation",
+    "friction_for",
+    "validate_manifest",
+    "STIFF_DEFLECTION",
+]
 
 
 @dataclass
@@ -134,11 +143,8 @@ def simulate_log(
             hint="give a [friction] (LuGre) or [classical] (Eq. 4.3) section",
         )
     spec = spec or FitSpec()
-    classical = not isinstance(friction, LuGreParams)
-    if classical:
-        probs = prepare_classical([log], spec, v_eps=v_eps)
-    else:
-        probs = prepare_logs([log], spec)
+    # the model whose section this is prepares the log the way its fit did
+    probs = model_for_section(friction).prepare([log], spec, v_eps=v_eps)
     apply_unit_labels(probs)  # a linear rig's log: N and m
     if not probs:
         raise InputError(
@@ -154,17 +160,13 @@ def simulate_log(
     if J is None:
         raise InputError("the rig has no J_m", path=log.path, field=f"rig.{pb.rig.name}.J_m")
     pv = np.concatenate([[J, K], friction_vector(friction)])
-    pred, _, _ = log_residual(pb, pv, jac=False)  # dispatches the classical ("static") one
-    if pb.residual == "static":  # classical: model torque along the measured motion
-        measured = pb.data["T"]
-        simulated = pred
-        signal = "torque"
-    elif pb.residual == "position":
+    pred, _, _ = log_residual(pb, pv, jac=False)
+    if pb.residual == "position":  # positions are relative to the first sample in the fit
         measured = pb.data["y"] + pb.data["theta_ref"]
         simulated = pred + pb.data["theta_ref"]
         signal = "position"
-    else:
-        measured = pb.data["T"][pb.data["keep"]]
+    else:  # the model torque along the measured motion
+        measured = pb.signal
         simulated = pred
         signal = "torque"
     residual = simulated - measured
@@ -179,3 +181,124 @@ def simulate_log(
         residual=residual,
         rms=float(math.sqrt(np.mean(residual**2))),
     )
+
+
+# -- a manifest against a parameter set (servoforge validate) ---------------------------------
+#: Presliding deflection [rad] of the stiff-bristle LuGre embedding of a classical set.
+STIFF_DEFLECTION = 1e-5
+
+
+@dataclass
+class LogValidation:
+    """One log's comparison (or the reason it was not simulated)."""
+
+    file: str
+    kind: str
+    section: str
+    sim: SimulatedLog | None
+    error: str = ""
+
+    @property
+    def peak(self) -> float:
+        """Largest |simulated - measured|."""
+        return float(np.max(np.abs(self.sim.residual))) if self.sim else math.nan
+
+    @property
+    def mean(self) -> float:
+        """Mean of simulated - measured (the static-map error for constant-speed logs)."""
+        return float(np.mean(self.sim.residual)) if self.sim else math.nan
+
+    @property
+    def measured_span(self) -> float:
+        """Peak-to-peak of the measured signal (scale for the errors)."""
+        return float(np.ptp(self.sim.measured)) if self.sim else math.nan
+
+    def to_json(self) -> dict:
+        """JSON-safe summary."""
+        if self.sim is None:
+            return {
+                "log": self.file,
+                "kind": self.kind,
+                "section": self.section,
+                "error": self.error,
+            }
+        return {
+            "log": self.file,
+            "kind": self.kind,
+            "section": self.section,
+            "signal": self.sim.signal,
+            "unit": self.sim.unit,
+            "rms": self.sim.rms,
+            "peak_error": self.peak,
+            "mean_error": self.mean,
+            "measured_mean": float(np.mean(self.sim.measured)),
+            "measured_span": self.measured_span,
+            "samples": int(self.sim.t.size),
+            "static_map_only": self.kind == "constant_speed",
+        }
+
+
+def _q(label: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "", label) or "map"
+
+
+def friction_for(params: ParameterSet, label: str) -> tuple[str, LuGreParams]:
+    """The section used for logs labelled ``label``, as LuGre parameters (see module doc)."""
+    for name in (f"friction_{_q(label)}", f"classical_{_q(label)}", "friction", "classical"):
+        sec = params.get(name)
+        if sec is None:
+            continue
+        if isinstance(sec, LuGreParams):
+            return name, sec
+        if isinstance(sec, StribeckParams):
+            kw = {k: v for k, v in sec.to_mapping().items() if v is not None}
+            ts = max(sec.Ts, sec.negative("Ts"))
+            return name, LuGreParams(**kw, sigma0=ts / STIFF_DEFLECTION, sigma1=0.0)
+    raise InputError(
+        f"the parameter set has no friction section for logs labelled '{label}'",
+        path=params.path or params.name,
+        field=f"friction_{_q(label)}",
+        hint=f"give [friction_{_q(label)}], [classical_{_q(label)}], [friction] or [classical]; "
+        f"it has: {', '.join(params.sections) or 'nothing'}",
+    )
+
+
+def validate_manifest(
+    manifest: Manifest, params: ParameterSet, *, inertia: float | None = None
+) -> list[LogValidation]:
+    """Simulate every log of ``manifest`` with ``params`` and compare.
+
+    ``inertia`` [kg m^2] is used for rigs whose manifest gives no J_m (else such logs are
+    refused with a hint). A log whose kind is not simulated is listed with the reason.
+    """
+    rig_ps = params.get("rig")
+    out: list[LogValidation] = []
+    for entry in manifest.logs:
+        label = entry.label or entry.rig.name
+        section, fric = friction_for(params, label)
+        try:
+            rel = str(entry.path.relative_to(manifest.path.parent))
+        except ValueError:  # a log outside the manifest's folder (an absolute path)
+            rel = str(entry.path)
+        if entry.kind in ("square_torque_pd", "start_stop"):
+            out.append(
+                LogValidation(
+                    rel, entry.kind, section, None, f"{entry.kind} logs are not simulated"
+                )
+            )
+            continue
+        if entry.rig.J_m is None:
+            j = inertia if inertia is not None else getattr(rig_ps, "J_m", None)
+            if j is None:
+                raise InputError(
+                    f"rig '{entry.rig.name}' has no J_m, which the simulation needs",
+                    path=manifest.path,
+                    field=f"rig.{entry.rig.name}.J_m",
+                    hint="give --inertia J_M (kg m^2), a [rig] section in the parameter file, "
+                    "or J_m in the manifest",
+                )
+            entry = replace(entry, rig=replace(entry.rig, J_m=float(j)))
+        log: Log = read_log(entry)
+        sim = simulate_log(log, fric, spec=manifest.fit)
+        out.append(LogValidation(rel, entry.kind, section, sim))
+    return out

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import shutil
 from datetime import date
 
@@ -19,6 +20,8 @@ from servoforge.identify.fleet import (
 )
 from servoforge.identify.fleet_sim import make_virtual_fleet
 from servoforge.models.errors import InputError
+from servoforge.models.params import StribeckParams
+from servoforge.models.paramset import load_parameter_file
 
 # 12 joints x 3 dates; joints 2, 7, 10 get +30/40/50 % friction at the last date
 CHANGED = {2: 1.3, 7: 1.4, 10: 1.5}
@@ -257,3 +260,32 @@ def test_nls_method_intervals_and_drift(tmp_path):
     tested = {d["param"] for d in fr.drift}
     assert {"nls.Tc", "nls.sigma2"} <= tested
     assert not any(d["flag"] for d in fr.drift)  # same truth at both dates
+
+
+def test_classical_entry_writes_a_loadable_classical_set(tmp_path):
+    """A fleet entry whose manifest says ``[fit] model = "classical"`` goes through the same
+    pipeline as ``servoforge identify``: its params.toml loads back with a ``[classical]``
+    section (not classical values under ``[friction]``) and the fitted inertia as
+    ``[rig] J_m``, and the row carries the NLS values."""
+    truth = make_virtual_fleet(
+        tmp_path / "f",
+        n_joints=1,
+        dates=(date(2026, 1, 15),),
+        changed={},
+        speeds_rpm=(10, 30, 60, 150),
+        kinds=("constant_speed", "position_square_accel"),
+    )
+    fleet = load_fleet(truth.fleet_file)
+    man = fleet.entries[0].manifest
+    man.write_text(man.read_text() + '\n[fit]\nmodel = "classical"\ninertia = ["fixed"]\n')
+    fr = run_fleet(fleet, method="both")
+    (res,) = fr.results
+    assert res["row"]["status"] == "ok" and res["row"]["nls_status"] == "ok", res["row"]
+    p = tmp_path / "params.toml"
+    p.write_bytes(res["files"]["params.toml"])
+    ps = load_parameter_file(p)
+    assert isinstance(ps["classical"], StribeckParams) and "friction" not in ps
+    j_fit = json.loads(res["files"]["report.json"])["nls"]["fits"]["classical"]["parameters"]
+    assert ps.rig.J_m == pytest.approx(j_fit["J_m@fixed"]["estimate"], rel=1e-12)
+    tc = truth.truth[res["id"]].friction.Tc
+    assert abs(ps["classical"].Tc / tc - 1) < 0.02  # the classical map of LuGre logs: T_C

@@ -125,7 +125,7 @@ def test_classical_validation_logs_and_fit_residual_agree(classical_run):
     for name in ("Tc", "Ts", "sigma2", "vs"):
         assert rows[name]["procedure"] is not None, rows[name]
     # a fitted log through simulate_log = the fit's residual for it
-    from servoforge.identify.nls_report import run_nls
+    from servoforge.identify.nls.report import run_nls
     from servoforge.identify.report import run_procedure
 
     man = load_manifest(man_path)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from servoforge.identify.manifest import load_manifest
-from servoforge.identify.nls_report import run_nls
+from servoforge.identify.nls.report import run_nls
 from servoforge.identify.report import run_procedure
 from servoforge.identify.virtual_rig import (
     RigSettings,

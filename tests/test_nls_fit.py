@@ -184,7 +184,7 @@ def test_constant_sigma0_data_select_constant(tmp_path):
     (the sigma_0(z) alternative has its k2 on a flat ridge, where a likelihood-ratio test
     would lose its chi-square law)."""
 
-    from servoforge.identify.nls_report import run_nls
+    from servoforge.identify.nls.report import run_nls
     from servoforge.identify.report import run_procedure
     from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
     from servoforge.models.paramset import load_preset
@@ -217,7 +217,7 @@ def test_ideal_sensor_every_parameter_within_1pct(tmp_path):
     most, k3). What remains is the
     Radau sub-step error (< 0.5 count RMS) and the finite-difference velocity of the
     constant-speed runs."""
-    from servoforge.identify.nls_report import run_nls
+    from servoforge.identify.nls.report import run_nls
     from servoforge.identify.report import run_procedure
     from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
     from servoforge.models.paramset import load_preset

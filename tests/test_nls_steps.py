@@ -11,7 +11,7 @@ import pytest
 
 from servoforge.identify.logs import read_log
 from servoforge.identify.manifest import load_manifest
-from servoforge.identify.nls_steps import (
+from servoforge.identify.nls.steps import (
     N_SENS,
     position_log_function,
     substeps_for,

@@ -13,7 +13,7 @@ from servoforge.cli import main
 from servoforge.identify.logs import read_log
 from servoforge.identify.manifest import load_manifest
 from servoforge.identify.nls import check_supports, prepare_logs
-from servoforge.identify.nls_classical import prepare_classical
+from servoforge.identify.nls.classical import prepare_classical
 from servoforge.models.errors import InputError
 from servoforge.models.paramset import load_parameter_file
 

@@ -2,7 +2,7 @@
 
 A reduced virtual axis-B experiment set (8 constant speeds per direction, 6 sine amplitudes,
 one torque step, CVODES-simulated with rounding and noise as bundled) is written fresh and
-identified by :func:`servoforge.identify.nls_report.run_nls` (the preset's sigma_0(z)).
+identified by :func:`servoforge.identify.pipeline.run` (the preset's sigma_0(z)).
 The rows compare the NLS estimates with
 the truth the logs were simulated with (expected values are the truth; the tolerances are the
 project's: 3 % for T_C, T_S, sigma_2, 10 % for v_s, sigma_1, k1, k2, k3) and state the
@@ -14,9 +14,8 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
+from ..identify import pipeline
 from ..identify.manifest import load_manifest
-from ..identify.nls_report import run_nls
-from ..identify.report import run_procedure
 from ..identify.virtual_rig import RigSettings, write_rig_dataset
 from ..models.paramset import load_preset
 from . import Row, compare, register
@@ -33,9 +32,7 @@ _TOL_K = {"k1": 0.1, "k2": 0.1, "k3": 0.1}
 
 def _identify(ps, tmp: Path, name: str):
     out = write_rig_dataset(ps, tmp / name, _SETTINGS, only=_KINDS)
-    man = load_manifest(out / "manifest.toml")
-    proc = run_procedure(man)
-    return run_nls(man, proc, [])
+    return pipeline.run(load_manifest(out / "manifest.toml"), "nls").nls
 
 
 @register(

@@ -98,10 +98,9 @@ def run(args: argparse.Namespace) -> int:
     from ..codegen.verify import weld_points
     from ..design.interp import interpolate
     from ..design.mfc import design_mfc
+    from ..identify import pipeline
     from ..identify.manifest import load_manifest
-    from ..identify.nls_report import run_nls
     from ..identify.plots import write_plots
-    from ..identify.report import run_procedure
 
     output_dir(args.out, "--out")
     t_start = time.perf_counter()
@@ -125,12 +124,12 @@ def run(args: argparse.Namespace) -> int:
 
         t0 = time.perf_counter()
         manifest = load_manifest(_examples())
-        res = run_procedure(manifest)
+        idres = pipeline.run(manifest, "both")
+        res = idres.procedure
         proc_fr = res.params.get("friction") if res.params is not None else None
         # The procedure only starts the fit: its T_S reads about 50 % high on these logs (the
         # bristle damping at the run's torque rate), and the compensation must get the fit's.
-        nls = run_nls(manifest, res)
-        ident = nls.params(manifest)
+        ident = idres.params() if idres.nls is not None else None
         fr = ident.get("friction") if ident is not None else None
         if fr is None or proc_fr is None:
             raise InputError("the identification of the bundled logs gave no [friction]")

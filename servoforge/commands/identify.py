@@ -2,25 +2,22 @@
 
 ``--method procedure`` runs the Sec. 4.3.4 steps; ``--method nls`` fits every log at once by
 nonlinear least squares (started from the procedure's estimates); ``both`` (default) reports
-the two side by side, with ``params.toml`` holding the NLS result. A solver failure exits 1
-with the report marked failed and no ``params.toml``.
+the two side by side, with ``params.toml`` holding the NLS result where the data determine
+the NLS fit, else the procedure's with a warning saying why. A solver failure exits 1 with
+the report marked failed and no ``params.toml``. All of it is
+:func:`servoforge.identify.pipeline.run`.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import sys
 from pathlib import Path
 
+from ..identify import pipeline
 from ..identify.atomic import atomic_dir
 from ..identify.fleet_cli import add_fleet_arguments, run_fleet_cli, wants_fleet
-from ..identify.logs import read_log
 from ..identify.manifest import load_manifest
-from ..identify.plots import write_plots
-from ..identify.report import _clean, run_procedure, summary_lines
-from ..models.paramset import atomic_write_text
 
 NAME = "identify"
 
@@ -78,7 +75,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the chosen method(s) and write the result set atomically."""
+    """Run the chosen method(s) (:func:`servoforge.identify.pipeline.run`) and write the
+    result set atomically."""
     if wants_fleet(args):
         return run_fleet_cli(args)
     args.manifest = args.manifest[0]
@@ -88,61 +86,17 @@ def run(args: argparse.Namespace) -> int:
             print(f"  ... {msg}", file=sys.stderr, flush=True)
 
     manifest = load_manifest(args.manifest)
-    if args.model is not None:
-        manifest = dataclasses.replace(
-            manifest, fit=dataclasses.replace(manifest.fit, model=args.model)
-        )
-    if args.method != "procedure":
-        from ..identify.nls import check_validation_rigs
-
-        check_validation_rigs(manifest)
     # The output directory is checked (and a temporary one made) before any computation.
     with atomic_dir(args.out, marker="report.json") as tmp:
-        lines, params, failed = _compute(args, manifest, tmp, progress)
-    print("\n".join(lines))
-    wrote = (
-        "report.json, summary.txt" if params is None else "params.toml, report.json, summary.txt"
-    )
-    print(f"wrote {args.out}/{wrote}" + ("" if args.no_plots else ", plots/"))
-    if failed:
+        result = pipeline.run(
+            manifest, args.method, args.model, progress=progress, strict=args.strict
+        )
+        result.write_into(tmp, plots=not args.no_plots, progress=progress)
+    print("\n".join(result.summary_lines()))
+    print(f"wrote {args.out}/{result.written(not args.no_plots)}")
+    for w in result.warnings:
+        print(f"WARNING: {w}", file=sys.stderr)
+    if result.failed:
         print("NLS solver failed: no params.toml written (see report.json)", file=sys.stderr)
         return 1
     return 0
-
-
-def _compute(args, manifest, tmp: Path, progress):
-    fit_entries = tuple(e for e in manifest.logs if e.role == "fit")
-    val_entries = [e for e in manifest.logs if e.role == "validation"]
-    fit_manifest = dataclasses.replace(manifest, logs=fit_entries)
-    res = run_procedure(fit_manifest, progress=progress, strict=args.strict)
-    lines = summary_lines(res)
-    report = res.report()
-    params = res.params
-    nls = None
-    failed = False
-    if args.method in ("nls", "both"):
-        from ..identify.nls_report import nls_summary_lines, run_nls
-
-        val_logs = [read_log(e) for e in val_entries]
-        nls = run_nls(manifest, res, val_logs, progress=progress)
-        nls_lines = nls_summary_lines(nls, res)
-        lines = nls_lines if args.method == "nls" else [*lines, "", *nls_lines]
-        report = {"procedure": report, "nls": nls.report()}
-        if args.method == "nls":
-            report = {"nls": nls.report()}
-        failed = nls.failed
-        params = None if failed else nls.params(manifest)
-        report["status"] = "failed" if failed else "ok"
-    if params is not None:
-        params.write(tmp / "params.toml")
-    atomic_write_text(tmp / "report.json", json.dumps(_clean(report), indent=1) + "\n")
-    atomic_write_text(tmp / "summary.txt", "\n".join(lines) + "\n")
-    if not args.no_plots:
-        progress("plots")
-        if args.method != "nls":
-            write_plots(res, tmp / "plots")
-        if nls is not None and not failed:
-            from ..identify.plots import write_nls_plots
-
-            write_nls_plots(nls, res, tmp / "plots")
-    return lines, params, failed

@@ -24,139 +24,21 @@ import argparse
 import json
 import math
 import re
-from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
-
-from ..identify.logs import Log, read_log
-from ..identify.manifest import Manifest, load_manifest
-from ..identify.validation import SimulatedLog, simulate_log
+from ..identify import pipeline
+from ..identify.manifest import load_manifest
+from ..identify.validation import (  # noqa: F401  (validate's interface, kept importable)
+    STIFF_DEFLECTION,
+    LogValidation,
+    friction_for,
+    validate_manifest,
+)
 from ..models.errors import InputError
-from ..models.params import LuGreParams, StribeckParams
-from ..models.paramset import ParameterSet, load_parameter_file
+from ..models.paramset import load_parameter_file
 from ._common import plot_dir
 
 NAME = "validate"
-
-#: Presliding deflection [rad] of the stiff-bristle LuGre embedding of a classical set.
-STIFF_DEFLECTION = 1e-5
-
-
-@dataclass
-class LogValidation:
-    """One log's comparison (or the reason it was not simulated)."""
-
-    file: str
-    kind: str
-    section: str
-    sim: SimulatedLog | None
-    error: str = ""
-
-    @property
-    def peak(self) -> float:
-        """Largest |simulated - measured|."""
-        return float(np.max(np.abs(self.sim.residual))) if self.sim else math.nan
-
-    @property
-    def mean(self) -> float:
-        """Mean of simulated - measured (the static-map error for constant-speed logs)."""
-        return float(np.mean(self.sim.residual)) if self.sim else math.nan
-
-    @property
-    def measured_span(self) -> float:
-        """Peak-to-peak of the measured signal (scale for the errors)."""
-        return float(np.ptp(self.sim.measured)) if self.sim else math.nan
-
-    def to_json(self) -> dict:
-        """JSON-safe summary."""
-        if self.sim is None:
-            return {
-                "log": self.file,
-                "kind": self.kind,
-                "section": self.section,
-                "error": self.error,
-            }
-        return {
-            "log": self.file,
-            "kind": self.kind,
-            "section": self.section,
-            "signal": self.sim.signal,
-            "unit": self.sim.unit,
-            "rms": self.sim.rms,
-            "peak_error": self.peak,
-            "mean_error": self.mean,
-            "measured_mean": float(np.mean(self.sim.measured)),
-            "measured_span": self.measured_span,
-            "samples": int(self.sim.t.size),
-            "static_map_only": self.kind == "constant_speed",
-        }
-
-
-def _q(label: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "", label) or "map"
-
-
-def friction_for(params: ParameterSet, label: str) -> tuple[str, LuGreParams]:
-    """The section used for logs labelled ``label``, as LuGre parameters (see module doc)."""
-    for name in (f"friction_{_q(label)}", f"classical_{_q(label)}", "friction", "classical"):
-        sec = params.get(name)
-        if sec is None:
-            continue
-        if isinstance(sec, LuGreParams):
-            return name, sec
-        if isinstance(sec, StribeckParams):
-            kw = {k: v for k, v in sec.to_mapping().items() if v is not None}
-            ts = max(sec.Ts, sec.negative("Ts"))
-            return name, LuGreParams(**kw, sigma0=ts / STIFF_DEFLECTION, sigma1=0.0)
-    raise InputError(
-        f"the parameter set has no friction section for logs labelled '{label}'",
-        path=params.path or params.name,
-        field=f"friction_{_q(label)}",
-        hint=f"give [friction_{_q(label)}], [classical_{_q(label)}], [friction] or [classical]; "
-        f"it has: {', '.join(params.sections) or 'nothing'}",
-    )
-
-
-def validate_manifest(
-    manifest: Manifest, params: ParameterSet, *, inertia: float | None = None
-) -> list[LogValidation]:
-    """Simulate every log of ``manifest`` with ``params`` and compare.
-
-    ``inertia`` [kg m^2] is used for rigs whose manifest gives no J_m (else such logs are
-    refused with a hint). A log whose kind is not simulated is listed with the reason.
-    """
-    rig_ps = params.get("rig")
-    out: list[LogValidation] = []
-    for entry in manifest.logs:
-        label = entry.label or entry.rig.name
-        section, fric = friction_for(params, label)
-        try:
-            rel = str(entry.path.relative_to(manifest.path.parent))
-        except ValueError:  # a log outside the manifest's folder (an absolute path)
-            rel = str(entry.path)
-        if entry.kind in ("square_torque_pd", "start_stop"):
-            out.append(
-                LogValidation(
-                    rel, entry.kind, section, None, f"{entry.kind} logs are not simulated"
-                )
-            )
-            continue
-        if entry.rig.J_m is None:
-            j = inertia if inertia is not None else getattr(rig_ps, "J_m", None)
-            if j is None:
-                raise InputError(
-                    f"rig '{entry.rig.name}' has no J_m, which the simulation needs",
-                    path=manifest.path,
-                    field=f"rig.{entry.rig.name}.J_m",
-                    hint="give --inertia J_M (kg m^2), a [rig] section in the parameter file, "
-                    "or J_m in the manifest",
-                )
-            entry = replace(entry, rig=replace(entry.rig, J_m=float(j)))
-        log: Log = read_log(entry)
-        sim = simulate_log(log, fric, spec=manifest.fit)
-        out.append(LogValidation(rel, entry.kind, section, sim))
-    return out
 
 
 def write_validation_plots(results: list[LogValidation], outdir: Path) -> list[Path]:
@@ -227,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--inertia must be a positive number of kg m^2", field="--inertia")
     manifest = load_manifest(args.manifest)
     params = load_parameter_file(args.params)
-    results = validate_manifest(manifest, params, inertia=args.inertia)
+    results = pipeline.validate(manifest, params, inertia=args.inertia)
     static = any(r.kind == "constant_speed" for r in results)
     if args.json:
         print(

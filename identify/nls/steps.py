@@ -29,8 +29,8 @@ import math
 import casadi as ca
 import numpy as np
 
-from ..models.friction import FRICTION_P
-from ..models.rig import RIG_P, rig_lugre_function
+from ...models.friction import FRICTION_P
+from ...models.rig import RIG_P, rig_lugre_function
 
 __all__ = [
     "RADAU_A",

@@ -22,48 +22,129 @@ smoothing's 1/v_eps. In stiction (sine_torque, step_torque below break-away) the
 model cannot carry the presliding torque a LuGre rig shows, and that misfit appears as its
 larger residual (``residual_rms_by_kind``): the model comparison.
 
-Weights, sandwich covariance, determinedness, report: those of :mod:`servoforge.identify.nls`
-(one ``law``, ``"classical"``; no sigma_0 selection).
+Weights, sandwich covariance, determinedness, report: the engine's
+(:mod:`servoforge.identify.nls.engine`; one law, ``"classical"``; no sigma_0 selection).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from ..models.errors import InputError
-from ..models.friction import FRICTION_P, stribeck_smooth_expr
-from ..models.params import LuGreParams, StribeckParams
-from ..models.rig import RIG_P
-from .logs import Log
-from .manifest import FitSpec, Manifest
-from .nls_units import apply_unit_labels
+from ...models.errors import InputError
+from ...models.friction import FRICTION_P, stribeck_smooth_expr
+from ...models.params import LuGreParams, StribeckParams
+from ...models.rig import RIG_P
+from ..logs import Log
+from ..manifest import FitSpec, Manifest
+from .problems import SKIPPED_KINDS, LogProblem, central_differences, require_inertia
+from .variables import stribeck_fields
 
 __all__ = [
+    "ClassicalModel",
     "CLASSICAL_FREE",
     "smoothing_velocity",
     "static_log_function",
     "prepare_classical",
     "classical_residual",
     "classical_start",
-    "fit_classical",
-    "classical_params",
     "procedure_classical",
 ]
 
 #: Friction parameters of Eq. 4.3 (per direction: the ``_neg`` ones too).
 CLASSICAL_FREE = ("Tc", "Ts", "sigma2", "vs")
-_SKIP = ("square_torque_pd", "start_stop")
+_FUN: dict[int, ca.Function] = {}
+
+
+class ClassicalModel:
+    """The classical Eq. 4.3 model: one law, ``"classical"``; written as ``[classical]``."""
+
+    name = "classical"
+    section = "classical"
+    selection_labels: dict[str, tuple[str, str]] = {}  # one law: nothing to select
+
+    def laws(self, spec: FitSpec) -> list[str]:
+        """One law (no sigma_0 selection)."""
+        return ["classical"]
+
+    def free_base(self, law: str) -> tuple[str, ...]:
+        """Eq. 4.3's parameters."""
+        return CLASSICAL_FREE
+
+    def declared(self, spec: FitSpec, law: str) -> set[str]:
+        """``[fit] free`` as names of this model."""
+        return set(spec.free or ())
+
+    def law_label(self, law: str) -> str:
+        """The model as named in messages."""
+        return "classical model, Eq. 4.3"
+
+    def short_label(self, law: str, smoothing: dict | None = None) -> str:
+        """The model as named in the summary."""
+        ve = (smoothing or {}).get("v_eps")
+        return f"classical Eq. 4.3, sgn(v) ~ tanh(v / {'-' if ve is None else f'{ve:.4g}'})"
+
+    def plot_label(self, law: str) -> str:
+        """The model as named in plot titles."""
+        return "classical Eq. 4.3"
+
+    def prepare(
+        self, logs: list[Log], spec: FitSpec, *, v_eps: float | None = None
+    ) -> list[LogProblem]:
+        """Torque-residual problems (:func:`prepare_classical`)."""
+        return prepare_classical(logs, spec, v_eps=v_eps)
+
+    def components(self, law: str, val) -> tuple[Any, Any, Any]:
+        """(k1, k2, k3): not read by the static residual (held at the carrier's)."""
+        return val("k1"), val("k2"), val("k3")
+
+    def complete_values(self, law: str, vals: dict, start: dict) -> None:
+        """Nothing to fill."""
+
+    def params(self, fit: Any) -> StribeckParams:
+        """The Eq. 4.3 parameter set (``[classical]`` section) of a solved fit."""
+        return StribeckParams(**stribeck_fields(fit))
+
+    def start(self, proc: Any, manifest: Manifest) -> LuGreParams:
+        """Start point (:func:`classical_start`)."""
+        return classical_start(proc, manifest)
+
+    def procedure_estimate(self, proc: Any) -> StribeckParams | None:
+        """The procedure's Eq. 4.3 estimate (:func:`procedure_classical`)."""
+        return procedure_classical(proc)
+
+    def smoothing(self, probs: list[LogProblem]) -> dict | None:
+        """The sgn(v) smoothing (rule and v_eps) of the fitted problems."""
+        return {
+            "rule": "sgn(v) ~ tanh(v / v_eps), v_eps = largest position quantum / (2 dt) of "
+            "the logs",
+            "v_eps": probs[0].data["v_eps"] if probs else None,
+        }
+
+    def notes(self, probs: list[LogProblem]) -> list[str]:
+        """The smoothing, stated in the report."""
+        v_eps = probs[0].data["v_eps"] if probs else None
+        return [
+            f"classical model (Eq. 4.3): sgn(v) smoothed as tanh(v / v_eps), v_eps = {v_eps:.3g} "
+            "(the logs' velocity resolution); torque residual along the measured motion"
+        ]
+
+    def assumptions(self, law: str, smoothing: dict | None) -> list[str]:
+        """The ``[meta] assumptions`` line of a result set."""
+        return [
+            "NLS over every fitted log: classical Eq. 4.3 (torque residual along the measured "
+            f"motion), sgn(v) smoothed as tanh(v / v_eps), v_eps = {smoothing['v_eps']:.3g}"
+        ]
 
 
 def smoothing_velocity(logs: list[Log]) -> float:
     """v_eps of the sgn(v) smoothing: the logs' largest velocity resolution (module doc)."""
     out = 1e-9
     for lg in logs:
-        if lg.entry.kind in _SKIP:
+        if lg.entry.kind in SKIPPED_KINDS:
             continue
         t = np.asarray(lg.t, dtype=float)
         dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
@@ -96,9 +177,6 @@ def static_log_function(n: int) -> ca.Function:
     return one.map(n)
 
 
-_FUN: dict[int, ca.Function] = {}
-
-
 def prepare_classical(logs: list[Log], spec: FitSpec, *, v_eps: float | None = None) -> list:
     """Torque-residual problems (``residual = "static"``) of every usable log.
 
@@ -110,21 +188,19 @@ def prepare_classical(logs: list[Log], spec: FitSpec, *, v_eps: float | None = N
     InputError
         A log on a fixed-load rig without the position, or a rig without J_m not fitted.
     """
-    from .nls import LogProblem, _central, require_inertia
-
     if v_eps is None:
         v_eps = smoothing_velocity(logs)
     out = []
     for lg in logs:
         kind, rig = lg.entry.kind, lg.entry.rig
-        if kind in _SKIP:
+        if kind in SKIPPED_KINDS:
             continue
         require_inertia(lg, spec, "classical NLS fit")
         t = np.asarray(lg.t, dtype=float)
         tq = np.asarray(lg["torque"], dtype=float)
         if "position" in lg.signals:
             th = np.asarray(lg["position"], dtype=float)
-            v, a = _central(th, t)
+            v, a = central_differences(th, t)
             tq_i = tq[1:-1]
             th_i = th[1:-1] - (th[0] if rig.free else 0.0)
         else:
@@ -149,7 +225,20 @@ def prepare_classical(logs: list[Log], spec: FitSpec, *, v_eps: float | None = N
             "keep": np.ones(ti.size, dtype=bool),
             "v_eps": v_eps,
         }
-        out.append(LogProblem(lg, rig, "static", ti, data, 1, "foh", "N m", res_t / math.sqrt(12)))
+        out.append(
+            LogProblem(
+                lg,
+                rig,
+                "static",
+                ti,
+                data,
+                1,
+                "foh",
+                "N m",
+                res_t / math.sqrt(12),
+                evaluator=classical_residual,
+            )
+        )
     return out
 
 
@@ -217,51 +306,3 @@ def procedure_classical(proc) -> StribeckParams | None:
         return None
     names = StribeckParams.quantity_names()
     return StribeckParams(**{k: v for k, v in fr.to_mapping().items() if k in names})
-
-
-def classical_params(fit) -> StribeckParams:
-    """The Eq. 4.3 parameter set (``[classical]`` section) of a solved classical fit."""
-    from .nls import stribeck_fields  # nls imports this module: resolve at call time
-
-    return StribeckParams(**stribeck_fields(fit))
-
-
-def fit_classical(
-    manifest: Manifest,
-    logs: list[Log],
-    start: LuGreParams,
-    *,
-    progress: Callable[[str], None] | None = None,
-):
-    """Fit Eq. 4.3 to every ``role = "fit"`` log (see the module docstring)."""
-    from ..models.params import RigParams
-    from .nls import NLSResult, check_supports, fit_lugre
-
-    spec = manifest.fit
-    fit_logs = [lg for lg in logs if lg.entry.role == "fit"]
-    probs = prepare_classical(fit_logs, spec)
-    apply_unit_labels(probs)
-    check_supports(manifest, probs)
-    rigs = {pb.rig.name: pb.rig for pb in probs}
-    fit = fit_lugre(probs, start, rigs, spec, "classical", progress=progress)
-    failed = not fit.success
-    params = None if failed else classical_params(fit)
-    rig_params = {}
-    if not failed:
-        for name, rig in rigs.items():
-            J = fit.values.get(f"J_m@{name}", rig.J_m)
-            rig_params[name] = RigParams(
-                J_m=J, K_C=rig.K_C, rated_torque=rig.rated_torque, counts_per_rev=rig.counts_per_rev
-            )
-    v_eps = probs[0].data["v_eps"] if probs else None
-    notes = [
-        f"classical model (Eq. 4.3): sgn(v) smoothed as tanh(v / v_eps), v_eps = {v_eps:.3g} "
-        "(the logs' velocity resolution); torque residual along the measured motion"
-    ]
-    smoothing = {
-        "rule": "sgn(v) ~ tanh(v / v_eps), v_eps = largest position quantum / (2 dt) of the logs",
-        "v_eps": v_eps,
-    }
-    return NLSResult(
-        {"classical": fit}, "classical", None, probs, params, rig_params, failed, notes, smoothing
-    )

@@ -2,9 +2,10 @@
 
 :func:`run_nls` takes the procedure's result (its estimates start the fit; on the constant-
 speed map's T_C, T_S, sigma_2, v_s where a map exists, because the break-away reading of T_S
-carries the bristle damping), fits every ``role = "fit"`` log (:func:`~.nls.fit_nls`),
+carries the bristle damping), fits every ``role = "fit"`` log (:func:`~.engine.fit_nls`),
 simulates every ``role = "validation"`` log with both methods' parameters
-(:func:`~.validation.simulate_log`), and compares with ``meta.truth`` where given.
+(:func:`~servoforge.identify.validation.simulate_log`), and compares with ``meta.truth``
+where given.
 """
 
 from __future__ import annotations
@@ -17,15 +18,16 @@ from typing import Any
 
 import numpy as np
 
-from ..models.errors import InputError
-from ..models.params import LuGreParams
-from ..models.paramset import ParameterSet
-from .logs import Log, read_log
-from .manifest import Manifest
-from .nls import NLSResult, check_manifest_supports, fit_nls
-from .nls_units import unit_system
-from .report import ProcedureResult
-from .validation import SimulatedLog, simulate_log
+from ...models.params import LuGreParams
+from ...models.paramset import ParameterSet
+from ..logs import Log, read_log
+from ..manifest import Manifest
+from ..report import ProcedureResult
+from ..validation import SimulatedLog, simulate_log
+from .engine import NLSResult, fit_nls
+from .models import get_model
+from .supports import check_manifest_supports
+from .units import unit_system
 
 __all__ = ["NLSRun", "nls_start", "run_nls", "nls_summary_lines", "TRUTH_NAMES"]
 
@@ -78,7 +80,7 @@ class NLSRun:
         r = self.result
         return {
             "status": "failed" if r.failed else "ok",
-            "model": "classical" if r.chosen == "classical" else "lugre",
+            "model": r.model.name,
             "units": unit_system(r.problems),
             "smoothing": r.smoothing,
             "start": self.start.to_mapping(),
@@ -92,69 +94,13 @@ class NLSRun:
 
 
 def _model_assumptions(r: NLSResult) -> list[str]:
-    if r.chosen == "classical":
-        return [
-            "NLS over every fitted log: classical Eq. 4.3 (torque residual along the measured "
-            f"motion), sgn(v) smoothed as tanh(v / v_eps), v_eps = {r.smoothing['v_eps']:.3g}"
-        ]
-    law = "Eq. 4.33 sigma0(z)" if r.chosen == "z" else "constant"
-    return [f"NLS over every fitted log (Eq. 4.13 + LuGre, Radau IIA sub-steps); sigma0 law: {law}"]
+    return r.model.assumptions(r.chosen, r.smoothing)
 
 
 def nls_start(proc: ProcedureResult, manifest: Manifest) -> LuGreParams:
-    """Start point of the fit: the procedure's LuGre set, map values where a map exists.
-
-    Raises
-    ------
-    InputError
-        Neither the procedure nor ``[fit] start`` gives a complete start (names the field).
-    """
-    spec = manifest.fit
-    fr = proc.params.get("friction") if proc.params is not None else None
-    if fr is None:
-        # what the procedure did find (map, sigma0 fit), completed by [fit] start / fixed
-        vals: dict[str, float] = {}
-        if proc.maps:
-            mp = next(iter(proc.maps.values())).pos
-            vals.update(Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
-        if proc.sigma0_fit is not None:
-            s0 = proc.sigma0_fit
-            vals.update(k1=s0.k1, k2=s0.k2, k3=s0.k3)
-        if proc.steps:
-            vals["sigma1"] = float(np.mean([st.sigma1 for st in proc.steps]))
-        vals.update(spec.start)
-        vals.update(spec.fixed)
-        stiff = vals.get("sigma0", vals.get("k1", 0.0) + vals.get("k2", 0.0))
-        J = [lg.entry.rig.J_m for lg in proc.logs if lg.entry.rig.J_m and lg.entry.rig.K_C > 0]
-        if "sigma1" not in vals and stiff > 0 and J:
-            # every step log at the resolution limit (skipped): start sigma_1 at the critical
-            # damping of the bristle spring against the motor inertia, 2 sqrt(sigma_0 J_m)
-            vals["sigma1"] = 2 * math.sqrt(stiff * J[0])
-        need = ("Tc", "Ts", "sigma2", "vs", "sigma1")
-        missing = [n for n in need if n not in vals]
-        if "sigma0" not in vals and "k1" not in vals:
-            missing.append("sigma0")
-        if missing:
-            raise InputError(
-                "the NLS fit needs a start point: the procedure gave no LuGre set and "
-                f"[fit] start lacks {', '.join(missing)}",
-                path=manifest.path,
-                field="fit.start",
-                hint="give [fit.start] values, or add the logs each procedure step needs",
-            )
-        kw = {n: vals[n] for n in need}
-        kw["Ts"] = max(kw["Ts"], kw["Tc"])
-        if "k1" in vals:
-            kw.update(k1=vals["k1"], k2=vals.get("k2", 0.0), k3=vals.get("k3", 1e-3))
-        else:
-            kw["sigma0"] = vals["sigma0"]
-        return LuGreParams(**kw)
-    if proc.maps:
-        mp = next(iter(proc.maps.values())).pos
-        fr = dataclasses.replace(fr, Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
-    if not fr.deflection_dependent:
-        fr = dataclasses.replace(fr, k1=fr.sigma0, k2=0.0, k3=1e-3)
-    return fr
+    """Start point of the fit of the manifest's model (its ``start``; LuGre:
+    :func:`~.lugre.lugre_start`, classical: :func:`~.classical.classical_start`)."""
+    return get_model(manifest.fit.model).start(proc, manifest)
 
 
 def run_nls(
@@ -166,19 +112,14 @@ def run_nls(
 ) -> NLSRun:
     """Fit, validate and compare (see the module docstring)."""
     check_manifest_supports(manifest, proc.logs)  # before a start the logs cannot give
-    if manifest.fit.model == "classical":
-        from .nls_classical import classical_start
-
-        start = classical_start(proc, manifest)
-    else:
-        start = nls_start(proc, manifest)
+    start = nls_start(proc, manifest)
     res = fit_nls(manifest, proc.logs, start, progress=progress)
     run = NLSRun(res, start, truth=proc.truth)
     if validation_logs is None:
         validation_logs = [read_log(e) for e in manifest.logs if e.role == "validation"]
     proc_fr = _procedure_set(res, proc)
     # the classical model's held-out logs by its own residual and smoothing (validation.py)
-    v_eps = res.smoothing["v_eps"] if res.chosen == "classical" else None
+    v_eps = (res.smoothing or {}).get("v_eps")
     for lg in validation_logs:
         if res.params is None:
             break
@@ -204,11 +145,7 @@ def run_nls(
 def _procedure_set(r: NLSResult, proc: ProcedureResult):
     """The procedure's estimate of the fitted model: its LuGre set, or for the classical
     model its Eq. 4.3 map (side by side with the NLS values)."""
-    if r.chosen == "classical":
-        from .nls_classical import procedure_classical
-
-        return procedure_classical(proc)
-    return proc.params.get("friction") if proc.params is not None else None
+    return r.model.procedure_estimate(proc)
 
 
 def _truth_value(truth: LuGreParams, name: str) -> float | None:
@@ -275,9 +212,7 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
     f = r.fit
     pe = _procedure_set(r, proc) if proc is not None else None
     truth = run.truth.friction if (run.truth and run.truth.get("friction")) else None
-    label = {"z": "sigma0(z), Eq. 4.33", "constant": "constant sigma0"}.get(
-        r.chosen, f"classical Eq. 4.3, sgn(v) ~ tanh(v / {_g((r.smoothing or {}).get('v_eps'))})"
-    )
+    label = r.model.short_label(r.chosen, r.smoothing)
     L.append(
         f"NLS fit ({label}): "
         f"{len(r.problems)} logs, {f.n} residuals, {f.iterations} Gauss-Newton iterations, "

@@ -9,7 +9,7 @@ rigs, so a fit is all linear or all rotary).
 
 from __future__ import annotations
 
-from ..models.paramset import LINEAR_UNITS
+from ...models.paramset import LINEAR_UNITS
 
 __all__ = ["unit_system", "apply_unit_labels"]
 

@@ -1,0 +1,363 @@
+"""The NLS engine: one weighted least-squares problem over every fitted log, for any friction
+model (:mod:`.models`): problem building (:class:`Builder`), the solve with its weights
+(:func:`fit_law`), statistics (:mod:`.statistics`), supports (:mod:`.supports`) and the
+selection between a model's laws (:mod:`.selection`) in :func:`fit_nls`. See
+:mod:`servoforge.identify.nls` for the residuals, weights and covariance and why.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ...models.friction import FRICTION_P
+from ...models.params import LuGreParams, RigParams
+from ..logs import Log
+from ..manifest import FitSpec, Manifest, RigConfig
+from .models import FrictionModel, get_model
+from .problems import LogProblem, log_residual
+from .selection import ALTERNATIVE_CAP, select_law
+from .solver import gauss_newton
+from .statistics import NLSFit, Solved, iat, statistics
+from .supports import check_supports
+from .units import apply_unit_labels
+from .variables import Par, free_list, internal_value, pars, start_values, typical
+
+__all__ = ["Builder", "NLSResult", "fit_law", "fit_nls"]
+
+#: Iteration cap of the first (weight-setting) pass: its solution only sets the weights and
+#: starts the second pass.
+PASS1_CAP = 6
+#: Weight updates after the second pass, at most (iteratively reweighted least squares) ...
+MAX_REWEIGHTS = 4
+#: ... until no log's weight changes by more than this factor.
+REWEIGHT_TOL = 1.25
+
+
+class Builder:
+    """Weighted residual and its exact Jacobian with respect to the scaled variables y.
+
+    Each log has a CasADi Function of its rig's [p_rig; p_fric] returning the residual and its
+    derivative (forward sensitivities of the Radau steps); the map y -> [p_rig; p_fric] per
+    rig is a small CasADi Function whose Jacobian chains them to y.
+    """
+
+    def __init__(
+        self, model, probs: list[LogProblem], pars: list[Par], values: dict, law: str, spec
+    ):
+        self.model, self.probs, self.pars, self.law, self.spec = model, probs, pars, law, spec
+        self.scale = np.array(
+            [max(abs(internal_value(p.name, values)), 1e-3 * typical(p.name, values)) for p in pars]
+        )
+        y = ca.SX.sym("y", len(pars))
+        internal = {p.name: y[i] * self.scale[i] for i, p in enumerate(pars)}
+        self.rigs = sorted({pb.rig.name for pb in probs})
+        self.pmap = {}
+        for rig in self.rigs:
+            pr, pf = self._vectors(internal, values, rig)
+            pv = ca.vertcat(pr, pf)
+            self.pmap[rig] = ca.Function(f"p_{rig}", [y], [pv, ca.jacobian(pv, y)])
+        self._funs: dict = {}
+        self.sizes = [pb.t.size for pb in probs]
+
+    def _vectors(self, internal: dict, values: dict, rig: str):
+        def val(n):
+            key = f"{n}@{rig}" if n in ("offset", "J_m") else n
+            if key in internal:
+                return internal[key]
+            return values[key] if key in values else values[n]
+
+        tc = val("Tc")
+        ts = tc + internal["Ts"] if "Ts" in internal else values["Ts"]
+        if self.spec.per_direction:
+            tcn = val("Tc_neg")
+            tsn = tcn + internal["Ts_neg"] if "Ts_neg" in internal else values["Ts_neg"]
+            s2n, vsn = val("sigma2_neg"), val("vs_neg")
+        else:
+            tcn, tsn, s2n, vsn = tc, ts, val("sigma2"), val("vs")
+        k1, k2, k3 = self.model.components(self.law, val)
+        comp = {
+            "Tc": tc,
+            "Ts": ts,
+            "sigma2": val("sigma2"),
+            "vs": val("vs"),
+            "k1": k1,
+            "k2": k2,
+            "k3": k3,
+            "sigma1": val("sigma1"),
+            "offset": val("offset"),
+            "Tc_neg": tcn,
+            "Ts_neg": tsn,
+            "sigma2_neg": s2n,
+            "vs_neg": vsn,
+        }
+        pf = ca.vertcat(*[comp[n] for n in FRICTION_P])
+        pr = ca.vertcat(val("J_m"), values[f"K_C@{rig}"])
+        return pr, pf
+
+    def evaluate(self, y: np.ndarray, w: np.ndarray, *, jac: bool = True):
+        """Weighted residual (and Jacobian in y), raw residual, predictions."""
+        pvs = {}
+        for rig in self.rigs:
+            pv, dp = self.pmap[rig](y)
+            pvs[rig] = (np.array(pv).ravel(), np.array(dp))
+        rs, raws, Js, preds = [], [], [], []
+        for i, pb in enumerate(self.probs):
+            pv, dp = pvs[pb.rig.name]
+            pred, raw, dr = log_residual(pb, pv, jac=jac)
+            raws.append(raw)
+            preds.append(pred)
+            rs.append(w[i] * raw)
+            if jac:
+                Js.append(w[i] * (dr @ dp))
+        r = np.concatenate(rs)
+        J = np.vstack(Js) if jac else None
+        return r, J, np.concatenate(raws), preds
+
+
+def fit_law(
+    model: FrictionModel,
+    probs: list[LogProblem],
+    start: LuGreParams,
+    rigs: dict[str, RigConfig],
+    spec: FitSpec,
+    law: str,
+    *,
+    weights: np.ndarray | None = None,
+    max_iterations: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> NLSFit:
+    """Solve the weighted NLS for one law of ``model`` (LuGre ``"z"``/``"constant"``, ...).
+
+    ``weights`` (1/s_i per log) are estimated by the two-pass rule when not given;
+    ``max_iterations`` caps this solve (default ``spec.max_iterations``).
+    """
+    values = start_values(start)
+    values.update({k: v for k, v in spec.start.items()})
+    values.update({k: v for k, v in spec.fixed.items()})
+    if "sigma0" in spec.fixed or "sigma0" in spec.start:
+        values["k1"] = values["sigma0"]
+    for name, rig in rigs.items():
+        values[f"K_C@{name}"] = rig.K_C
+        values[f"J_m@{name}"] = rig.J_m if rig.J_m is not None else 1e-6
+        values[f"offset@{name}"] = values.get("offset", 0.0)
+    used = sorted({pb.rig.name for pb in probs})
+    names = free_list(model, spec, law, used)
+    pars_ = pars(names, spec)
+    b = Builder(model, probs, pars_, values, law, spec)
+    y0 = np.array([internal_value(p.name, values) for p in pars_]) / b.scale
+    lo = np.array([p.lo for p in pars_]) / b.scale
+    hi = np.array([p.hi for p in pars_]) / b.scale
+    y0 = np.clip(y0, lo, hi)
+    t0 = time.perf_counter()
+    sizes = np.array(b.sizes)
+    idx = np.repeat(np.arange(len(probs)), sizes)
+    floors = np.array([max(pb.floor, 1e-4 * _signal_rms(pb), 1e-15) for pb in probs])
+
+    def rms_per_log(r_raw: np.ndarray) -> np.ndarray:
+        s = np.bincount(idx, weights=r_raw**2, minlength=len(probs))
+        return np.sqrt(s / np.maximum(sizes, 1))
+
+    ones = np.ones(len(probs))
+    iters = 0
+    cache: dict = {}
+
+    def noise(r_raw):
+        # 1 / s_i per log: the residual's RMS, floored
+        return 1.0 / np.maximum(rms_per_log(r_raw), floors)
+
+    def rj(y, w):
+        key = (y.tobytes(), w.tobytes())
+        if key not in cache:
+            cache.clear()
+            cache[key] = b.evaluate(y, w)
+        return cache[key][:2]
+
+    def raw_at(y):
+        return b.evaluate(y, ones, jac=False)[2]
+
+    def solve(w, label, tol=1e-3, cap=None):
+        nonlocal iters
+        sol = gauss_newton(
+            lambda y: b.evaluate(y, w, jac=False)[0],
+            lambda y: rj(y, w),
+            y0_cur[0],
+            lo,
+            hi,
+            max_iterations=cap or spec.max_iterations,
+            tol=tol,
+            progress=(lambda k, c: progress(f"NLS {label}: iteration {k}, cost {c:.8g}"))
+            if progress
+            else None,
+        )
+        iters += sol.njev or 0
+        return sol
+
+    y0_cur = [y0]
+    if weights is None:
+        r0 = raw_at(y0)
+        w = noise(r0)
+        # pass 1 only sets the weights: a loose tolerance (a cost decrease below 1)
+        sol = solve(w, f"sigma0 {law}, pass 1 (weights)", tol=1.0, cap=PASS1_CAP)
+        y0_cur[0] = sol.x
+        r1 = raw_at(sol.x)
+        w = noise(r1)
+    else:
+        w = np.asarray(weights, dtype=float)
+    sol = solve(w, f"sigma0 {law}", cap=max_iterations)
+    # iterate the weights to a fixed point (iteratively reweighted least squares): the first
+    # pass's residuals are those of an unconverged start, where a sliding sine can be
+    # tens of counts off and would keep a weight that its fitted residual no longer has
+    reweights = 0
+    while weights is None and sol.status >= 0 and reweights < MAX_REWEIGHTS:
+        w_new = noise(raw_at(sol.x))
+        if np.max(np.abs(np.log(w_new / w))) < math.log(REWEIGHT_TOL):
+            break
+        reweights += 1
+        w = w_new
+        y0_cur[0] = sol.x
+        sol = solve(w, f"sigma0 {law}, reweighted {reweights}", cap=max_iterations)
+    if weights is None and sol.status >= 0:
+        # last stage: an output-error residual's correlation counts in its weight, from
+        # the converged fit's residuals (from the start it would lock a log whose misfit is
+        # still systematic, and so long-correlated, at a weight too small to correct it)
+        raw1 = raw_at(sol.x)
+        w = noise(raw1)
+        off = 0
+        for i, n in enumerate(sizes):
+            if probs[i].residual == "position":
+                w[i] /= math.sqrt(iat(raw1[off : off + n]))
+            off += n
+        y0_cur[0] = sol.x
+        sol = solve(w, f"sigma0 {law}, correlation-weighted", cap=max_iterations)
+    seconds = time.perf_counter() - t0
+    r, J, raw, preds = b.evaluate(sol.x, w)
+    return statistics(
+        Solved(
+            model,
+            law,
+            spec,
+            probs,
+            pars_,
+            values,
+            b.scale,
+            sol,
+            r,
+            J,
+            raw,
+            w,
+            preds,
+            iters,
+            seconds,
+        )
+    )
+
+
+def _signal_rms(pb: LogProblem) -> float:
+    """RMS of the measured signal the residual compares with."""
+    return float(np.sqrt(np.mean(pb.signal**2)))
+
+
+@dataclass
+class NLSResult:
+    """The NLS method's result over a manifest: the fit of each law and the selection."""
+
+    fits: dict[str, NLSFit]
+    chosen: str
+    selection: dict[str, Any] | None
+    problems: list[LogProblem]
+    params: Any  # the model's section (LuGreParams, StribeckParams), None when failed
+    rigs: dict[str, RigParams]
+    failed: bool
+    notes: list[str] = field(default_factory=list)
+    #: the model's sgn(v) smoothing (rule and v_eps; the classical model's), else None
+    smoothing: dict[str, Any] | None = None
+    model: Any = None  # the friction model (:class:`.models.FrictionModel`)
+
+    @property
+    def fit(self) -> NLSFit:
+        """The fit of the chosen sigma_0 law."""
+        return self.fits[self.chosen]
+
+
+def fit_nls(
+    manifest: Manifest,
+    logs: list[Log],
+    start: LuGreParams,
+    *,
+    progress: Callable[[str], None] | None = None,
+) -> NLSResult:
+    """Fit every ``role = "fit"`` log of ``manifest`` at once with the manifest's model
+    (``[fit] model``), each of its laws, and select among them.
+
+    Raises
+    ------
+    InputError
+        A manifest that cannot support the fit (named field), before anything is solved.
+    """
+    spec = manifest.fit
+    model = get_model(spec.model)
+    fit_logs = [lg for lg in logs if lg.entry.role == "fit"]
+    probs = model.prepare(fit_logs, spec)
+    apply_unit_labels(probs)  # linear axes: N, m (identify/nls/units.py)
+    check_supports(manifest, probs)
+    rigs = {pb.rig.name: pb.rig for pb in probs}
+    laws = model.laws(spec)
+    fits: dict[str, NLSFit] = {}
+    w = None
+    select = len(laws) == 2
+    for law in laws:
+        # In a selection both laws are first solved to at most ALTERNATIVE_CAP iterations:
+        # a cost only has to rank a law; the law that is kept is then solved to convergence.
+        fits[law] = fit_law(
+            model,
+            probs,
+            start,
+            rigs,
+            spec,
+            law,
+            weights=w,
+            max_iterations=ALTERNATIVE_CAP if select else None,
+            progress=progress,
+        )
+        w = fits[law].weights
+    selection = None
+    chosen = laws[0]
+    if select:
+
+        def refit(law: str) -> NLSFit:
+            # solved to convergence from where the capped solve stopped, same weights
+            return fit_law(
+                model, probs, model.params(fits[law]), rigs, spec, law, weights=w,
+                progress=progress,
+            )  # fmt: skip
+
+        chosen, selection = select_law(model, fits, spec.bic_threshold, refit)
+    failed = not fits[chosen].success
+    params = None
+    rig_params: dict[str, RigParams] = {}
+    if not failed:
+        params = model.params(fits[chosen])
+        for name, rig in rigs.items():
+            J = fits[chosen].values.get(f"J_m@{name}", rig.J_m)
+            rig_params[name] = RigParams(
+                J_m=J, K_C=rig.K_C, rated_torque=rig.rated_torque, counts_per_rev=rig.counts_per_rev
+            )
+    return NLSResult(
+        fits,
+        chosen,
+        selection,
+        probs,
+        params,
+        rig_params,
+        failed,
+        model.notes(probs),
+        model.smoothing(probs),
+        model,
+    )

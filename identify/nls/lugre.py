@@ -1,0 +1,411 @@
+"""The LuGre friction model of the NLS fit (Eqs. 4.4-4.6 in the Eq. 4.13 rig; sigma_0 constant
+or sigma_0(z) of Eq. 4.33): its residuals, free parameters, start point and result set.
+
+Residuals (why they cannot drift: :mod:`servoforge.identify.nls`): a **position residual**
+(output error) for logs on a fixed-load rig, simulated from rest by the Radau IIA sub-steps of
+:mod:`.steps`, through a declared PD loop where the manifest gives one; a **torque residual**
+along the measured motion for logs on a free rig, the bristle state integrated along the
+central-difference velocity after a pre-roll.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ...models.errors import InputError
+from ...models.params import LuGreParams
+from ..logs import Log
+from ..manifest import FitSpec, Manifest, RigConfig
+from .problems import (
+    CLOSED_LOOP_KINDS,
+    SKIPPED_KINDS,
+    LogProblem,
+    central_differences,
+    require_inertia,
+)
+from .steps import position_log_function, substeps_for, torque_log_function
+from .variables import stribeck_fields
+
+__all__ = ["LuGreModel", "prepare_logs", "lugre_start"]
+
+_LAWS = ("z", "constant")
+_FREE = {
+    "constant": ("Tc", "Ts", "sigma2", "vs", "sigma0", "sigma1"),
+    "z": ("Tc", "Ts", "sigma2", "vs", "k1", "k2", "k3", "sigma1"),
+}
+
+
+class LuGreModel:
+    """LuGre friction: the laws ``"z"`` (sigma_0(z), Eq. 4.33) and ``"constant"``."""
+
+    name = "lugre"
+    section = "friction"
+    #: law -> (its key in the selection record, its name)
+    selection_labels = {
+        "z": ("sigma0_z", "sigma0(z) (Eq. 4.33)"),
+        "constant": ("constant", "constant sigma0"),
+    }
+
+    def laws(self, spec: FitSpec) -> list[str]:
+        """The sigma_0 laws to fit: both for ``[fit] sigma0 = "select"``."""
+        return list(_LAWS) if spec.sigma0 == "select" else [spec.sigma0]
+
+    def free_base(self, law: str) -> tuple[str, ...]:
+        """Friction parameters the law frees (before ``[fit]``'s rules)."""
+        return _FREE[law]
+
+    def declared(self, spec: FitSpec, law: str) -> set[str]:
+        """``[fit] free`` as names of this law (``k1`` frees sigma_0 of the constant law)."""
+        declared = set(spec.free or ())
+        if law == "constant" and "k1" in declared:
+            declared.add("sigma0")
+        return declared
+
+    def law_label(self, law: str) -> str:
+        """The law as named in messages."""
+        return "LuGre model, " + {"z": "sigma0(z) law", "constant": "constant-sigma0 law"}[law]
+
+    def short_label(self, law: str, smoothing: dict | None = None) -> str:
+        """The law as named in the summary."""
+        return {"z": "sigma0(z), Eq. 4.33", "constant": "constant sigma0"}[law]
+
+    def plot_label(self, law: str) -> str:
+        """The law as named in plot titles."""
+        return {"z": "LuGre, sigma0(z)", "constant": "LuGre, constant sigma0"}[law]
+
+    def prepare(self, logs: list[Log], spec: FitSpec, **_: Any) -> list[LogProblem]:
+        """Position/torque-residual problems (:func:`prepare_logs`)."""
+        return prepare_logs(logs, spec)
+
+    def components(self, law: str, val) -> tuple[Any, Any, Any]:
+        """(k1, k2, k3) of the friction vector from the law's variables."""
+        if law == "constant":
+            return val("sigma0"), 0.0, 1.0
+        return val("k1"), val("k2"), val("k3")
+
+    def complete_values(self, law: str, vals: dict, start: dict) -> None:
+        """Fill the names the law does not fit (constant law: k1 = sigma_0, k2 = 0)."""
+        if law == "constant":
+            s0 = vals.get("sigma0", start["k1"])
+            vals.update(k1=s0, k2=0.0, k3=start.get("k3", 1e-3), sigma0=s0)
+
+    def params(self, fit: Any) -> LuGreParams:
+        """The ``[friction]`` section of a solved fit."""
+        v = fit.values
+        kw = stribeck_fields(fit) | {"sigma1": v["sigma1"]}
+        if fit.law == "z":
+            kw.update(k1=v["k1"], k2=v["k2"], k3=v["k3"])
+        else:
+            kw.update(sigma0=v["sigma0"])
+        return LuGreParams(**kw)
+
+    def start(self, proc: Any, manifest: Manifest) -> LuGreParams:
+        """Start point from the procedure (:func:`lugre_start`)."""
+        return lugre_start(proc, manifest)
+
+    def procedure_estimate(self, proc: Any) -> LuGreParams | None:
+        """The procedure's LuGre set (side by side with the NLS values)."""
+        return proc.params.get("friction") if proc.params is not None else None
+
+    def notes(self, probs: list[LogProblem]) -> list[str]:
+        """Notes for the report (none)."""
+        return []
+
+    def smoothing(self, probs: list[LogProblem]) -> dict | None:
+        """No smoothing: the LuGre model is smooth."""
+        return None
+
+    def assumptions(self, law: str, smoothing: dict | None) -> list[str]:
+        """The ``[meta] assumptions`` line of a result set."""
+        name = "Eq. 4.33 sigma0(z)" if law == "z" else "constant"
+        return [
+            f"NLS over every fitted log (Eq. 4.13 + LuGre, Radau IIA sub-steps); sigma0 law: {name}"
+        ]
+
+
+def lugre_start(proc: Any, manifest: Manifest) -> LuGreParams:
+    """Start point of the fit: the procedure's LuGre set, map values where a map exists
+    (the break-away reading of T_S carries the bristle damping), completed by ``[fit] start``.
+
+    Raises
+    ------
+    InputError
+        Neither the procedure nor ``[fit] start`` gives a complete start (names the field).
+    """
+    spec = manifest.fit
+    fr = proc.params.get("friction") if proc.params is not None else None
+    if fr is None:
+        # what the procedure did find (map, sigma0 fit), completed by [fit] start / fixed
+        vals: dict[str, float] = {}
+        if proc.maps:
+            mp = next(iter(proc.maps.values())).pos
+            vals.update(Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
+        if proc.sigma0_fit is not None:
+            s0 = proc.sigma0_fit
+            vals.update(k1=s0.k1, k2=s0.k2, k3=s0.k3)
+        if proc.steps:
+            vals["sigma1"] = float(np.mean([st.sigma1 for st in proc.steps]))
+        vals.update(spec.start)
+        vals.update(spec.fixed)
+        stiff = vals.get("sigma0", vals.get("k1", 0.0) + vals.get("k2", 0.0))
+        J = [lg.entry.rig.J_m for lg in proc.logs if lg.entry.rig.J_m and lg.entry.rig.K_C > 0]
+        if "sigma1" not in vals and stiff > 0 and J:
+            # every step log at the resolution limit (skipped): start sigma_1 at the critical
+            # damping of the bristle spring against the motor inertia, 2 sqrt(sigma_0 J_m)
+            vals["sigma1"] = 2 * math.sqrt(stiff * J[0])
+        need = ("Tc", "Ts", "sigma2", "vs", "sigma1")
+        missing = [n for n in need if n not in vals]
+        if "sigma0" not in vals and "k1" not in vals:
+            missing.append("sigma0")
+        if missing:
+            raise InputError(
+                "the NLS fit needs a start point: the procedure gave no LuGre set and "
+                f"[fit] start lacks {', '.join(missing)}",
+                path=manifest.path,
+                field="fit.start",
+                hint="give [fit.start] values, or add the logs each procedure step needs",
+            )
+        kw = {n: vals[n] for n in need}
+        kw["Ts"] = max(kw["Ts"], kw["Tc"])
+        if "k1" in vals:
+            kw.update(k1=vals["k1"], k2=vals.get("k2", 0.0), k3=vals.get("k3", 1e-3))
+        else:
+            kw["sigma0"] = vals["sigma0"]
+        return LuGreParams(**kw)
+    if proc.maps:
+        mp = next(iter(proc.maps.values())).pos
+        fr = dataclasses.replace(fr, Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
+    if not fr.deflection_dependent:
+        fr = dataclasses.replace(fr, k1=fr.sigma0, k2=0.0, k3=1e-3)
+    return fr
+
+
+def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
+    """Turn logs into fit problems (position or torque residual, see the module docstring).
+
+    Raises
+    ------
+    InputError
+        A log without the signals its residual needs, or a rig without J_m.
+    """
+    out: list[LogProblem] = []
+    for lg in logs:
+        kind, rig = lg.entry.kind, lg.entry.rig
+        if kind in SKIPPED_KINDS:
+            continue
+        require_inertia(lg, spec, "NLS fit")
+        t = np.asarray(lg.t, dtype=float)
+        tq = np.asarray(lg["torque"], dtype=float)
+        dtmax = float(np.max(np.diff(t)))
+        m = substeps_for(dtmax, spec.max_substep)
+        res_t = lg.resolution.get("torque", 0.0) or 0.0
+        res_p = lg.resolution.get("position", 0.0) or 0.0
+        output_error = kind in ("sine_torque", "step_torque") or (
+            kind in CLOSED_LOOP_KINDS and spec.closed_loop == "position"
+        )
+        if rig.loop is not None and kind in CLOSED_LOOP_KINDS and "position_ref" in lg.signals:
+            # prediction error through the declared loop (manifest [rig.NAME.loop])
+            out.append(_loop_problem(lg, rig, t, m, res_p))
+            continue
+        if not rig.free and output_error:
+            th = np.asarray(lg["position"], dtype=float)
+            anchor = np.zeros((3, len(t) - 1))
+            if spec.horizon > 0 and kind in CLOSED_LOOP_KINDS:
+                v, _ = central_differences(th, t)
+                vfull = np.concatenate([[0.0], v, [v[-1] if len(v) else 0.0]])
+                k_reset = np.floor((t[:-1] - t[0]) / spec.horizon + 1e-9).astype(int)
+                first = np.concatenate([[True], k_reset[1:] != k_reset[:-1]])
+                anchor[0] = first
+                anchor[1] = th[:-1]
+                anchor[2] = vfull[:-1]
+            u, input_rms = _model_input(lg, t, tq, spec)
+            data = {
+                "theta0": np.array([th[0] - th[0]]),  # positions relative to the first sample
+                "theta_ref": th[0],
+                "u": np.vstack([u[:-1], u[1:]]),
+                "input_rms": input_rms,
+                "dt": np.diff(t)[None, :],
+                "anchor": anchor - np.array([[0.0], [th[0]], [0.0]]),
+                "y": th[1:] - th[0],
+            }
+            hold = "zoh" if kind == "step_torque" else "foh"
+            out.append(
+                LogProblem(
+                    lg,
+                    rig,
+                    "position",
+                    t[1:],
+                    data,
+                    m,
+                    hold,
+                    "rad",
+                    res_p / math.sqrt(12),
+                    evaluator=_position_residual,
+                )
+            )
+            continue
+        if "position" in lg.signals:
+            th = np.asarray(lg["position"], dtype=float)
+            v, a = central_differences(th, t)
+            th_i = th[1:-1] - (th[0] if rig.free else 0.0)
+        else:
+            vel = np.asarray(lg["velocity"], dtype=float)
+            if not rig.free:
+                raise InputError(
+                    f"a {kind} log on a rig with a fixed load needs the position",
+                    path=lg.path,
+                    field="position",
+                )
+            v = vel[1:-1]
+            a = (vel[2:] - vel[:-2]) / (t[2:] - t[:-2])
+            th_i = np.zeros_like(v)
+        ti = t[1:-1]
+        keep = ti - ti[0] >= spec.burn_in
+        if keep.sum() < 5:
+            keep[:] = True
+        T = tq[1:-1]
+        dts = np.diff(ti)
+        n_pre = _preroll_samples(ti, spec.preroll)
+        if n_pre:
+            # pre-roll: the bristle state is integrated along the log's first velocity for
+            # spec.preroll seconds before the first sample, so that z starts near its steady
+            # state (from z = 0, the transient lasts ~ g(v) / (sigma_0 |v|): 20 ms at 5 rpm
+            # on axis B, 10x the torque noise). The pre-roll samples are not residuals.
+            v0 = float(np.mean(v[: min(5, v.size)]))
+            th_i = np.concatenate([np.full(n_pre, th_i[0]), th_i])
+            v = np.concatenate([np.full(n_pre, v0), v])
+            a = np.concatenate([np.zeros(n_pre), a])
+            T = np.concatenate([np.full(n_pre, T[0]), T])
+            dts = np.concatenate([np.full(n_pre, dts[0]), dts])
+            keep = np.concatenate([np.zeros(n_pre, dtype=bool), keep])
+        data = {
+            "theta": th_i,
+            "v": v,
+            "a": a,
+            "T": T,
+            "dt": dts[None, :],
+            "keep": keep,
+        }
+        out.append(
+            LogProblem(
+                lg,
+                rig,
+                "torque",
+                ti[keep[n_pre:]],
+                data,
+                m,
+                "foh",
+                "N m",
+                res_t / math.sqrt(12),
+                evaluator=_torque_residual,
+            )
+        )
+    return out
+
+
+def _model_input(lg: Log, t: np.ndarray, tq: np.ndarray, spec: FitSpec):
+    """Torque input of an output-error log and the RMS of (logged - input) (None: logged).
+
+    A sine_torque log is an open-loop excitation of one known frequency: with ``[fit]
+    sine_input = "fitted"`` (default) the model is driven by the least-squares sine (and
+    offset) through the logged torque at that frequency, not by the logged samples. The
+    logged torque's noise and rounding would otherwise enter the simulation as an input error
+    (errors in variables): while the rig slides, the Stribeck dip integrates it into a
+    random walk of the simulated position that biases the fit and is ~100 samples
+    correlated. The RMS of what the sine leaves of the log is reported per log: it is
+    the torque noise when the drive tracks the sine; more says the excitation was not one.
+    """
+    if lg.entry.kind != "sine_torque" or spec.sine_input != "fitted":
+        return tq, None
+    from ..procedure import sine_coefficients, sine_frequency
+
+    f = sine_frequency(lg)
+    tt = t - t[0]
+    a, b, c = sine_coefficients(tt, tq, f)
+    w = 2 * math.pi * f
+    u = a * np.sin(w * tt) + b * np.cos(w * tt) + c
+    return u, float(np.sqrt(np.mean((tq - u) ** 2)))
+
+
+def _preroll_samples(ti: np.ndarray, preroll: float) -> int:
+    """Number of pre-roll samples (at the log's first sample period) covering ``preroll`` s."""
+    if preroll <= 0 or ti.size < 2:
+        return 0
+    return int(math.ceil(preroll / float(ti[1] - ti[0]) - 1e-9))
+
+
+def _loop_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: float) -> LogProblem:
+    """Position residual of a log simulated under its declared PD loop, whole, from rest.
+
+    The loop's input is its reference torque K_P theta_ref + K_D dtheta_ref/dt (central
+    differences of the logged reference); the loop keeps the simulated axis on the
+    reference, so a whole-log simulation does not drift, and the logged torque is not used:
+    the position residual carries only the encoder's rounding, not a differentiated
+    position in the regressor (no errors-in-variables bias on J).
+    """
+    kp, kd = rig.loop
+    th = np.asarray(lg["position"], dtype=float)
+    ref = np.asarray(lg["position_ref"], dtype=float)
+    dref = np.gradient(ref, t)
+    u = kp * (ref - th[0]) + kd * dref  # positions relative to the first sample
+    data = {
+        "theta0": np.array([0.0]),
+        "theta_ref": th[0],
+        "u": np.vstack([u[:-1], u[1:]]),
+        "dt": np.diff(t)[None, :],
+        "anchor": np.zeros((3, len(t) - 1)),
+        "y": th[1:] - th[0],
+    }
+    return LogProblem(
+        lg,
+        rig,
+        "position",
+        t[1:],
+        data,
+        m,
+        "foh",
+        "rad",
+        res_p / math.sqrt(12),
+        rig.loop,
+        evaluator=_position_residual,
+    )
+
+
+# -- residual functions (one CasADi Function per log length, cached) -------------------------
+_FUN_CACHE: dict = {}
+
+
+def _log_function(pb: LogProblem, jac: bool) -> ca.Function:
+    if pb.residual == "position":
+        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac, pb.loop)
+        if key not in _FUN_CACHE:
+            _FUN_CACHE[key] = position_log_function(key[1], key[2], key[3], sens=jac, loop=pb.loop)
+    else:
+        key = ("tq", pb.data["v"].size, pb.substeps, jac)
+        if key not in _FUN_CACHE:
+            _FUN_CACHE[key] = torque_log_function(key[1], key[2], sens=jac)
+    return _FUN_CACHE[key]
+
+
+def _position_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
+    """Simulated position (from rest, or through the declared loop), residual, d/d pv."""
+    d = pb.data
+    f = _log_function(pb, jac)
+    th, dth = f([d["theta0"][0], 0, 0], d["u"], d["dt"], d["anchor"], pv[:2], pv[2:])
+    th = np.array(th).ravel()
+    return th, th - d["y"], (np.array(dth) if jac else None)
+
+
+def _torque_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
+    """Model torque J_m a + K_C theta + T_fr(z, v) along the measured motion, residual, d/d pv."""
+    d = pb.data
+    f = _log_function(pb, jac)
+    r, dr = f(d["theta"][None], d["v"][None], d["a"][None], d["T"][None], d["dt"], pv[:2], pv[2:])
+    keep = d["keep"]
+    r = np.array(r).ravel()[keep]
+    return d["T"][keep] + r, r, (np.array(dr)[keep] if jac else None)

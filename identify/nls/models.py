@@ -1,0 +1,67 @@
+"""The friction models the NLS engine fits, behind one interface.
+
+A model (:class:`~.lugre.LuGreModel`, :class:`~.classical.ClassicalModel`) says which laws it
+fits (``laws``: LuGre's two sigma_0 laws, classical's one), which parameters a law frees
+(``free_base``, ``declared``), how logs become residual problems (``prepare``: each problem
+carries its residual function), how its variables fill the friction vector (``components``,
+``complete_values``), where it starts (``start``), what the procedure's estimate of it is
+(``procedure_estimate``), the section it writes (``params``, ``section``) and how it is named
+(``law_label``, ``short_label``, ``plot_label``, ``assumptions``, ``notes``, ``smoothing``).
+The engine (:mod:`.engine`: problem building, solver, statistics, supports, selection) calls
+only this interface, so nothing there depends on which model it fits.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+from ...models.errors import InputError
+from ...models.params import LuGreParams
+from .classical import ClassicalModel
+from .lugre import LuGreModel
+
+__all__ = ["FrictionModel", "MODELS", "get_model", "model_for_section"]
+
+
+class FrictionModel(Protocol):
+    """What the engine needs of a friction model (see the module docstring)."""
+
+    name: str
+    section: str
+
+    def laws(self, spec: Any) -> list[str]: ...
+    def free_base(self, law: str) -> tuple[str, ...]: ...
+    def declared(self, spec: Any, law: str) -> set[str]: ...
+    def law_label(self, law: str) -> str: ...
+    def short_label(self, law: str, smoothing: dict | None = None) -> str: ...
+    def plot_label(self, law: str) -> str: ...
+    def prepare(self, logs: list, spec: Any, **kw: Any) -> list: ...
+    def components(self, law: str, val: Any) -> tuple[Any, Any, Any]: ...
+    def complete_values(self, law: str, vals: dict, start: dict) -> None: ...
+    def params(self, fit: Any) -> Any: ...
+    def start(self, proc: Any, manifest: Any) -> LuGreParams: ...
+    def procedure_estimate(self, proc: Any) -> Any: ...
+    def smoothing(self, probs: list) -> dict | None: ...
+    def notes(self, probs: list) -> list[str]: ...
+    def assumptions(self, law: str, smoothing: dict | None) -> list[str]: ...
+
+
+#: The models by their ``[fit] model`` / ``--model`` name.
+MODELS: dict[str, FrictionModel] = {m.name: m for m in (LuGreModel(), ClassicalModel())}
+
+
+def get_model(name: str) -> FrictionModel:
+    """The model called ``name`` (``[fit] model``)."""
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise InputError(
+            f"unknown friction model {name!r}",
+            field="fit.model",
+            hint=f"one of {', '.join(MODELS)}",
+        ) from None
+
+
+def model_for_section(friction: Any) -> FrictionModel:
+    """The model whose result section ``friction`` is (a LuGre set or a classical one)."""
+    return MODELS["lugre" if isinstance(friction, LuGreParams) else "classical"]

@@ -1,0 +1,97 @@
+"""The solver of the NLS fit: projected Levenberg-Marquardt on box bounds (:func:`gauss_newton`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["GNSolution", "gauss_newton"]
+
+
+@dataclass
+class GNSolution:
+    """Result of :func:`gauss_newton` (fields named as scipy's ``OptimizeResult``)."""
+
+    x: np.ndarray
+    status: int  # 1: converged; 0: iteration limit; -1: no descent; -2: non-finite
+    message: str
+    njev: int
+    active_mask: np.ndarray
+    predicted_decrease: float
+
+
+def gauss_newton(
+    fun: Callable[[np.ndarray], np.ndarray],
+    fun_jac: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    y0: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    max_iterations: int = 50,
+    tol: float = 1e-4,
+    progress: Callable[[int, float], None] | None = None,
+) -> GNSolution:
+    """Projected Levenberg-Marquardt (Gauss-Newton with damping) on box bounds.
+
+    Step: (J^T J + lam diag(J^T J)) d = -J^T r on the variables not held at a bound (a bound
+    holds a variable when the gradient pushes it outward); the step is clipped to the box,
+    accepted when the cost falls (lam / 4) and retried with lam * 8 otherwise. Converged when
+    the Gauss-Newton predicted decrease of the cost 0.5 |r|^2 is below ``tol`` (the step is
+    then a few hundredths of a standard error: 0.5 d^T J^T J d < tol).
+    """
+    y = np.clip(np.asarray(y0, dtype=float), lo, hi)
+    r, J = fun_jac(y)
+    cost = 0.5 * float(r @ r)
+    lam = 1e-3
+    active = np.zeros(y.size, dtype=bool)
+    pred = np.inf
+    for k in range(1, max_iterations + 1):
+        if progress:
+            progress(k, cost)
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+            return GNSolution(
+                y, -2, "non-finite residual or Jacobian (model unstable here)", k, active, np.inf
+            )
+        g = J.T @ r
+        active = ((y <= lo) & (g > 0)) | ((y >= hi) & (g < 0))
+        free = ~active
+        H = J[:, free].T @ J[:, free]
+        # undamped Gauss-Newton decrease (what a full step would gain)
+        d_gn = np.linalg.lstsq(J[:, free], -r, rcond=1e-12)[0]
+        pred = 0.5 * float(np.sum((J[:, free] @ d_gn) ** 2))
+        if pred < tol:
+            return GNSolution(
+                y, 1, "converged: predicted decrease below tolerance", k, active, pred
+            )
+        accepted = False
+        for _ in range(12):
+            D = np.diag(np.diag(H)) + 1e-12 * np.eye(H.shape[0])
+            d = np.linalg.solve(H + lam * D, -g[free])
+            y_try = y.copy()
+            y_try[free] = np.clip(y[free] + d, lo[free], hi[free])
+            r_try = fun(y_try)
+            c_try = 0.5 * float(r_try @ r_try)
+            if np.isfinite(c_try) and c_try < cost:
+                y, lam = y_try, max(lam / 4, 1e-9)
+                r, J = fun_jac(y)
+                cost = 0.5 * float(r @ r)
+                accepted = True
+                break
+            lam *= 8
+        if not accepted:
+            ok = pred < max(100 * tol, 1e-5 * cost)  # at the round-off of the residual
+            return GNSolution(
+                y,
+                1 if ok else -1,
+                "converged: no further decrease at round-off"
+                if ok
+                else "no descent: the damped Gauss-Newton step does not lower the cost",
+                k,
+                active,
+                pred,
+            )
+    return GNSolution(
+        y, 0, f"iteration limit {max_iterations} reached", max_iterations, active, pred
+    )

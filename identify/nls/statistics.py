@@ -1,0 +1,333 @@
+"""Uncertainty and diagnostics of a solved NLS problem (one law of one friction model).
+
+Covariance: the cluster jackknife (CR3) sandwich over blocks within each log, each block
+``BLOCK_TAUS`` integrated autocorrelation times of its log's residual long and at least
+``[fit] block`` seconds (:func:`cluster_jackknife`; why: :mod:`servoforge.identify.nls`).
+Determinedness: relative SE > 0.5, a load on a near-null right singular vector of the
+column-normalized Jacobian, k3 below ``K3_COUNTS`` encoder counts. Model selection uses the
+BIC on the effective sample size computed here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .problems import LogProblem
+from .solver import GNSolution
+from .variables import Par
+
+__all__ = ["NLSFit", "Solved", "statistics", "cluster_jackknife", "iat", "quantile"]
+
+#: k3 below this many counts of the finest position log is flagged undetermined.
+K3_COUNTS = 5.0
+#: Blocks of the sandwich covariance span at least this many integrated autocorrelation
+#: times of their log's residual (and at least ``[fit] block`` seconds).
+BLOCK_TAUS = 10.0
+
+
+def quantile(level: float) -> float:
+    """Two-sided normal quantile of a ``level`` interval (1.96 at 0.95)."""
+    from scipy.stats import norm
+
+    return float(norm.ppf(0.5 + level / 2))
+
+
+@dataclass
+class NLSFit:
+    """One solved NLS problem (one sigma_0 law)."""
+
+    law: str  # "z" or "constant"
+    names: list[str]
+    estimate: dict[str, float]
+    se: dict[str, float | None]
+    interval: dict[str, tuple[float, float] | None]
+    at_bound: list[str]
+    correlation: np.ndarray
+    undetermined: dict[str, str]
+    determined_by: dict[str, list[str]]
+    singular_values: list[float]
+    ssr: float
+    n: int
+    n_eff: float
+    bic: float
+    rms: dict[str, dict[str, Any]]
+    rms_kind: dict[str, dict[str, Any]]
+    status: int
+    message: str
+    success: bool
+    iterations: int
+    seconds: float
+    values: dict[str, float]  # all friction/rig values (free and held)
+    weights: np.ndarray = field(repr=False)
+    cov: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0)))
+    predicted_decrease: float = 0.0
+    residuals: list[np.ndarray] = field(repr=False, default_factory=list)
+    predictions: list[np.ndarray] = field(repr=False, default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready summary."""
+        return {
+            "sigma0_law": self.law,
+            "parameters": {
+                n: {
+                    "estimate": self.estimate[n],
+                    "standard_error": self.se.get(n),
+                    "interval": self.interval.get(n),
+                    "at_bound": n in self.at_bound,
+                    "undetermined": self.undetermined.get(n),
+                    "determined_by": self.determined_by.get(n, []),
+                }
+                for n in self.names
+            },
+            "correlation": {"names": self.names, "matrix": self.correlation.tolist()},
+            "singular_values": self.singular_values,
+            "residual_rms_by_log": self.rms,
+            "residual_rms_by_kind": self.rms_kind,
+            "weighted_ssr": self.ssr,
+            "samples": self.n,
+            "effective_samples": self.n_eff,
+            "bic": self.bic,
+            "solver": {
+                "method": "projected Levenberg-Marquardt (damped Gauss-Newton) on exact "
+                "CasADi Jacobians",
+                "status": self.status,
+                "message": self.message,
+                "success": self.success,
+                "iterations": self.iterations,
+                "seconds": self.seconds,
+            },
+            "covariance": "cluster jackknife (CR3 sandwich) over blocks within each log, "
+            "each >= 10 integrated autocorrelation times of the log's residual",
+        }
+
+
+def iat(r: np.ndarray, max_lag: int = 2000) -> float:
+    """Integrated autocorrelation time (initial positive sequence of pair sums)."""
+    r = r - r.mean()
+    n = r.size
+    if n < 4 or not np.any(r):
+        return 1.0
+    f = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[: min(n, max_lag)]
+    acf = acf / acf[0]
+    tau = 1.0
+    for k in range(1, acf.size - 1, 2):
+        pair = acf[k] + acf[k + 1]
+        if pair <= 0:
+            break
+        tau += 2 * pair
+    return float(min(tau, n))
+
+
+def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=None):
+    """Cluster jackknife covariance of a least-squares estimate (CR3 / CV3).
+
+    Leaving block b out moves the Gauss-Newton solution by d_b = (H - H_b)^-1 g_b, with
+    H = J^T J, H_b = J_b^T J_b and g_b = J_b^T r_b (one Newton step from the full solution,
+    where sum_b g_b = 0); Cov = (B - 1) / B sum_b (d_b - mean d)(d_b - mean d)^T. Unlike
+    the plain sandwich H^-1 (sum_b g_b g_b^T) H^-1, it does not shrink when a few blocks
+    dominate a parameter (their residuals at the fit are pulled toward them): with one block
+    per sliding sine and a handful of sliding sines determining T_S, the plain sandwich
+    covered the truth in 9 of 15 realizations, the jackknife in 15.
+    """
+    H = J.T @ J if H is None else H
+    d = np.array(
+        [np.linalg.pinv(H - J[ix].T @ J[ix], rcond=1e-12) @ (J[ix].T @ r[ix]) for ix in blocks]
+    )
+    nb = len(blocks)
+    dc = d - d.mean(axis=0)
+    return (nb - 1) / nb * (dc.T @ dc)
+
+
+@dataclass
+class Solved:
+    """A solved problem as the statistics need it (the solution and everything at it)."""
+
+    model: Any  # the friction model (:class:`.models.FrictionModel`)
+    law: str
+    spec: Any  # the manifest's FitSpec
+    probs: list[LogProblem]
+    pars: list[Par]
+    values: dict[str, float]  # all start/held values by name
+    scale: np.ndarray  # internal variable = y * scale
+    sol: GNSolution
+    r: np.ndarray  # weighted residual at sol.x
+    J: np.ndarray  # its Jacobian in y
+    raw: np.ndarray  # unweighted residual
+    weights: np.ndarray  # 1 / s_i per log
+    predictions: list[np.ndarray]
+    iterations: int
+    seconds: float
+
+    @property
+    def sizes(self) -> np.ndarray:
+        """Residual samples per log."""
+        return np.array([pb.t.size for pb in self.probs])
+
+
+def statistics(s: Solved) -> NLSFit:
+    """Estimates, sandwich covariance, determinedness, residual RMS and BIC of a solve."""
+    probs, pars, values, law, spec, sol = s.probs, s.pars, s.values, s.law, s.spec, s.sol
+    r, J, raw, w, preds, sizes = s.r, s.J, s.raw, s.weights, s.predictions, s.sizes
+    p = len(pars)
+    names = [q.name for q in pars]
+    scale = s.scale
+    est_int = sol.x * scale
+    # reported values: Ts = Tc + (Ts - Tc)
+    T = np.eye(p)
+    for i, q in enumerate(pars):
+        if q.internal in ("Ts_minus_Tc",) and "Tc" in names:
+            T[i, names.index("Tc")] = 1.0
+        if q.name == "Ts_neg" and "Tc_neg" in names:
+            T[i, names.index("Tc_neg")] = 1.0
+    est = T @ est_int
+    for i, q in enumerate(pars):
+        if q.internal == "Ts_minus_Tc" and "Tc" not in names:
+            est[i] += values["Tc"]
+        if q.name == "Ts_neg" and "Tc_neg" not in names:
+            est[i] += values.get("Tc_neg", values["Tc"])
+    active = np.asarray(sol.active_mask) != 0
+    at_bound = [n for n, a in zip(names, active, strict=True) if a]
+    # sandwich over blocks
+    free = ~active
+    Jf = J[:, free]
+    H = Jf.T @ Jf
+    cov_y = np.full((p, p), np.nan)
+    blocks = []
+    off = 0
+    for pb, n in zip(probs, sizes, strict=True):
+        tt = pb.t - pb.t[0]
+        # a block spans BLOCK_TAUS correlation times of the log's residual (a slow
+        # output-error residual gets long blocks), and at least spec.block seconds
+        dt = float(np.median(np.diff(pb.t))) if n > 1 else spec.block
+        span = max(spec.block, BLOCK_TAUS * iat(r[off : off + n]) * dt)
+        bid = np.floor(tt / span + 1e-9).astype(int)
+        for k in np.unique(bid):
+            blocks.append(off + np.flatnonzero(bid == k))
+        off += n
+    try:
+        cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
+    except np.linalg.LinAlgError:
+        pass
+    cov_int = cov_y * np.outer(scale, scale)
+    cov_int = np.where(np.isnan(cov_int), 0.0, cov_int)
+    cov = T @ cov_int @ T.T
+    for i in np.flatnonzero(active):
+        cov[i, :] = np.nan
+        cov[:, i] = np.nan
+    se = np.sqrt(np.abs(np.diag(cov)))
+    zq = quantile(spec.level)
+    d = np.sqrt(np.abs(np.diag(cov)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(d, d)
+    # determinedness
+    undet: dict[str, str] = {}
+    cn = np.linalg.norm(Jf, axis=0)
+    sv_list: list[float] = []
+    if Jf.size:
+        U, sv, Vt = np.linalg.svd(Jf / np.where(cn > 0, cn, 1.0), full_matrices=False)
+        sv_list = [float(x) for x in sv]
+        fnames = [n for n, f in zip(names, free, strict=True) if f]
+        for k, val in enumerate(sv):
+            if val < 1e-4 * sv[0]:
+                for j in np.flatnonzero(np.abs(Vt[k]) > 0.5):
+                    undet[fnames[j]] = f"small singular value {val / sv[0]:.1e} of the Jacobian"
+        for j, nm in enumerate(fnames):
+            if cn[j] == 0:
+                undet[nm] = "no log is sensitive to it"
+    # k3 is a deflection scale: sigma_0(z) changes over a few k3. Below K3_COUNTS encoder
+    # counts of the position logs that change lies within a few counts, and what the fit
+    # reads of it comes from the rounding pattern, not from resolved motion.
+    qs = [pb.floor * math.sqrt(12) for pb in probs if pb.residual == "position" and pb.floor > 0]
+    if "k3" in names and qs and "k3" not in undet:
+        i3 = names.index("k3")
+        if not active[i3] and est[i3] < K3_COUNTS * min(qs):
+            undet["k3"] = (
+                f"k3 = {est[i3]:.3g} rad is below {K3_COUNTS:g} encoder counts "
+                f"({K3_COUNTS * min(qs):.3g} rad): sigma_0(z) would change within a few counts"
+            )
+    for i, nm in enumerate(names):
+        if not active[i] and est[i] != 0 and se[i] > 0.5 * abs(est[i]) and nm not in undet:
+            undet[nm] = f"relative standard error {se[i] / abs(est[i]):.2f} > 0.5"
+    # which kinds determine each parameter: share of the Fisher diagonal
+    kinds = [pb.kind for pb in probs]
+    det_by: dict[str, list[str]] = {}
+    off = 0
+    share = {}
+    for pb, n in zip(probs, sizes, strict=True):
+        share.setdefault(pb.kind, np.zeros(p))
+        share[pb.kind] += np.sum(J[off : off + n] ** 2, axis=0)
+        off += n
+    tot = sum(share.values())
+    for i, nm in enumerate(names):
+        det_by[nm] = [k for k in dict.fromkeys(kinds) if tot[i] > 0 and share[k][i] / tot[i] >= 0.1]
+    # rms
+    rms, rms_kind = {}, {}
+    off = 0
+    resid = []
+    for pb, n in zip(probs, sizes, strict=True):
+        rr = raw[off : off + n]
+        resid.append(rr)
+        key = str(pb.log.path.name)
+        rms[key] = {"kind": pb.kind, "rms": float(np.sqrt(np.mean(rr**2))), "unit": pb.unit}
+        if pb.data.get("input_rms") is not None:
+            rms[key]["fitted_sine_input_rms"] = pb.data["input_rms"]
+        rk = rms_kind.setdefault(pb.kind, {"sum": 0.0, "n": 0, "unit": pb.unit})
+        rk["sum"] += float(rr @ rr)
+        rk["n"] += n
+        off += n
+    rms_kind = {
+        k: {"rms": math.sqrt(v["sum"] / v["n"]), "unit": v["unit"], "samples": v["n"]}
+        for k, v in rms_kind.items()
+    }
+    N = int(r.size)
+    off = 0
+    n_eff = 0.0
+    for n in sizes:
+        n_eff += n / iat(r[off : off + n])
+        off += n
+    ssr = float(r @ r)
+    k = p
+    bic = n_eff * math.log(ssr / N) + k * math.log(n_eff)
+    estimate = {n: float(e) for n, e in zip(names, est, strict=True)}
+    se_d = {n: (None if active[i] else float(se[i])) for i, n in enumerate(names)}
+    interval = {
+        n: (None if active[i] else (float(est[i] - zq * se[i]), float(est[i] + zq * se[i])))
+        for i, n in enumerate(names)
+    }
+    vals = dict(values)
+    vals.update(estimate)
+    s.model.complete_values(law, vals, values)
+    return NLSFit(
+        law=law,
+        names=names,
+        estimate=estimate,
+        se=se_d,
+        interval=interval,
+        at_bound=at_bound,
+        correlation=corr,
+        undetermined=undet,
+        determined_by=det_by,
+        singular_values=sv_list,
+        ssr=ssr,
+        n=N,
+        n_eff=n_eff,
+        bic=bic,
+        rms=rms,
+        rms_kind=rms_kind,
+        status=int(sol.status),
+        message=str(sol.message),
+        success=bool(sol.status > 0),
+        iterations=int(s.iterations),
+        seconds=s.seconds,
+        values=vals,
+        weights=w,
+        cov=cov,
+        predicted_decrease=float(sol.predicted_decrease),
+        residuals=resid,
+        predictions=preds,
+    )

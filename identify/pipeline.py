@@ -1,0 +1,243 @@
+"""The one path from a manifest to an identification result: :func:`run`.
+
+``run(manifest, method=..., model=...) -> IdentifyResult`` is what ``servoforge identify``,
+the fleet (:mod:`.fleet`), ``servoforge demo`` and the checks call; ``validate`` (below) is what
+``servoforge validate`` calls. Steps:
+
+1. the Sec. 4.3.4 procedure on the ``role = "fit"`` logs (:func:`.report.run_procedure`): the
+   result of ``method = "procedure"``, and the start of the NLS fit;
+2. ``method = "nls"`` or ``"both"``: the NLS fit of the manifest's model (``[fit] model``, or
+   ``model``) over every fitted log (:func:`.nls.report.run_nls`), with the held-out
+   (``role = "validation"``) logs simulated by both methods' parameters.
+
+``both`` means both **where the data allow**: when the logs cannot determine the NLS fit
+(:func:`.nls.check_manifest_supports`: e.g. constant-speed runs only on a rig without J_m) or
+give it no start point, the procedure's result is the result and a warning says why and which
+manifest field would enable the NLS. With ``method = "nls"`` the same is a refusal (exit 2).
+A solver failure is a result too: marked failed (:attr:`IdentifyResult.failed`), with the best
+iterate and the reason in the report and no parameter file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..models.errors import InputError
+from ..models.paramset import ParameterSet, atomic_write_text
+from .atomic import atomic_dir
+from .logs import Log, read_log
+from .manifest import Manifest
+from .nls.report import NLSRun, nls_summary_lines, run_nls
+from .nls.supports import check_manifest_supports, check_validation_rigs
+from .report import ProcedureResult, _clean, run_procedure, summary_lines
+from .validation import LogValidation, validate_manifest
+
+__all__ = ["METHODS", "IdentifyResult", "run", "validate"]
+
+#: The identification methods (``--method``).
+METHODS = ("both", "nls", "procedure")
+
+
+@dataclass
+class IdentifyResult:
+    """Everything one identification of a manifest found.
+
+    Attributes
+    ----------
+    manifest
+        The manifest identified (with ``[fit] model`` as used).
+    method
+        ``"procedure"``, ``"nls"`` or ``"both"`` (as asked).
+    procedure
+        The Sec. 4.3.4 procedure's result (always run: it starts the NLS fit).
+    nls
+        The NLS run, None when it was not asked for or the data do not support it.
+    warnings
+        What the user must know about this result beyond the methods' own reports (an NLS
+        not fitted and why; skipped logs are in the procedure's report).
+    """
+
+    manifest: Manifest
+    method: str
+    procedure: ProcedureResult
+    nls: NLSRun | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> bool:
+        """The NLS solver failed: the result is marked failed and has no parameter set."""
+        return self.nls is not None and self.nls.failed
+
+    @property
+    def selection(self) -> dict[str, Any] | None:
+        """The NLS model selection record (None without an NLS fit or a selection)."""
+        return None if self.nls is None else self.nls.result.selection
+
+    @property
+    def validation(self) -> list[dict[str, Any]]:
+        """The held-out logs simulated with both methods' parameters (NLS runs only)."""
+        return [] if self.nls is None else self.nls.validation
+
+    def params(self) -> ParameterSet | None:
+        """The result's parameter set: the NLS's where it was fitted (None if it failed),
+        else the procedure's."""
+        if self.nls is not None:
+            return self.nls.params(self.manifest)
+        return self.procedure.params
+
+    def report(self) -> dict[str, Any]:
+        """JSON-ready ``report.json``."""
+        if self.method == "procedure":
+            return _clean(self.procedure.report())
+        rep: dict[str, Any] = {}
+        if self.method == "both" or self.nls is None:
+            rep["procedure"] = self.procedure.report()
+        if self.nls is not None:
+            rep["nls"] = self.nls.report()
+        else:
+            rep["nls"] = {"status": "not fitted", "reason": self.warnings[:1]}
+        rep["status"] = "failed" if self.failed else "ok"
+        rep["warnings"] = list(self.warnings)
+        return _clean(rep)
+
+    def summary_lines(self) -> list[str]:
+        """The printed summary (``summary.txt``)."""
+        proc = summary_lines(self.procedure)
+        warn = [f"WARNING: {w}" for w in self.warnings]
+        if self.nls is None:
+            return [*proc, *([""] if warn else []), *warn]
+        nls = nls_summary_lines(self.nls, self.procedure)
+        if self.method == "nls":
+            return [*nls, *warn]
+        return [*proc, "", *nls, *warn]
+
+    def written(self, plots: bool = True) -> str:
+        """The files :meth:`write` writes, as a line."""
+        files = "report.json, summary.txt" if self.params() is None else (
+            "params.toml, report.json, summary.txt"
+        )  # fmt: skip
+        return files + (", plots/" if plots else "")
+
+    def write_into(self, tmp: Path, *, plots: bool = True, progress=None) -> None:
+        """Write the result set into the (empty, temporary) directory ``tmp``."""
+        tmp = Path(tmp)
+        params = self.params()
+        if params is not None:
+            params.write(tmp / "params.toml")
+        atomic_write_text(tmp / "report.json", json.dumps(self.report(), indent=1) + "\n")
+        atomic_write_text(tmp / "summary.txt", "\n".join(self.summary_lines()) + "\n")
+        if not plots:
+            return
+        if progress:
+            progress("plots")
+        from .plots import write_nls_plots, write_plots
+
+        if self.method != "nls" or self.nls is None:
+            write_plots(self.procedure, tmp / "plots")
+        if self.nls is not None and not self.failed:
+            write_nls_plots(self.nls, self.procedure, tmp / "plots")
+
+    def write(self, out: str | Path, *, plots: bool = True) -> Path:
+        """Write the result set to ``out`` whole or not at all (:func:`.atomic.atomic_dir`)."""
+        with atomic_dir(out, marker="report.json") as tmp:
+            self.write_into(tmp, plots=plots)
+        return Path(out)
+
+    def files(self, *, plots: bool = False) -> dict[str, bytes]:
+        """The result set as ``{relative path: bytes}`` (for a fleet worker)."""
+        with tempfile.TemporaryDirectory() as d:
+            self.write_into(Path(d), plots=plots)
+            return {
+                str(p.relative_to(d)): p.read_bytes() for p in sorted(Path(d).rglob("*"))
+                if p.is_file()
+            }  # fmt: skip
+
+
+def _with_model(manifest: Manifest, model: str | None) -> Manifest:
+    if model is None or model == manifest.fit.model:
+        return manifest
+    return dataclasses.replace(manifest, fit=dataclasses.replace(manifest.fit, model=model))
+
+
+def _why_not(exc: InputError) -> str:
+    """The warning of an NLS that the data do not support: why, and the field that would."""
+    msg = f"NLS not fitted: {exc.message}"
+    if exc.field:
+        msg += f" (manifest field {exc.field})"
+    if exc.hint:
+        msg += f"; to fit it: {exc.hint}"
+    return msg + "; the procedure's result is the result"
+
+
+def run(
+    manifest: Manifest,
+    method: str = "both",
+    model: str | None = None,
+    *,
+    progress: Callable[[str], None] | None = None,
+    strict: bool = False,
+    validation_logs: list[Log] | None = None,
+) -> IdentifyResult:
+    """Identify ``manifest`` (see the module docstring).
+
+    Parameters
+    ----------
+    manifest
+        The loaded manifest.
+    method
+        ``"procedure"``, ``"nls"`` or ``"both"``.
+    model
+        The NLS friction model (``"lugre"``, ``"classical"``); default the manifest's.
+    progress
+        Called with progress lines.
+    strict
+        Refuse a log the procedure cannot use instead of skipping it.
+    validation_logs
+        The held-out logs, if already read (default: read from the manifest).
+
+    Raises
+    ------
+    InputError
+        A bad log or manifest; with ``method = "nls"`` also data that cannot support the fit.
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}", field="--method", hint=", ".join(METHODS))
+    manifest = _with_model(manifest, model)
+    if method != "procedure":
+        check_validation_rigs(manifest)
+    fit_manifest = dataclasses.replace(
+        manifest, logs=tuple(e for e in manifest.logs if e.role == "fit")
+    )
+    proc = run_procedure(fit_manifest, progress=progress, strict=strict)
+    result = IdentifyResult(manifest, method, proc)
+    if method == "procedure":
+        return result
+    try:
+        # before any solve: do the logs determine the fit, and is there a start point?
+        check_manifest_supports(manifest, proc.logs)
+        from .nls.report import nls_start
+
+        nls_start(proc, manifest)
+    except InputError as exc:
+        if method == "nls":
+            raise
+        result.warnings.insert(0, _why_not(exc))
+        return result
+    if validation_logs is None:
+        validation_logs = [read_log(e) for e in manifest.logs if e.role == "validation"]
+    result.nls = run_nls(manifest, proc, validation_logs, progress=progress)
+    return result
+
+
+def validate(
+    manifest: Manifest, params: ParameterSet, *, inertia: float | None = None
+) -> list[LogValidation]:
+    """Simulate every log of ``manifest`` with ``params`` and compare (``servoforge
+    validate``; the simulation is the one the NLS fit uses for its held-out logs)."""
+    return validate_manifest(manifest, params, inertia=inertia)
