@@ -98,6 +98,24 @@ def test_identify_cli_on_screw_drives(tmp_path, capsys):
     assert {"stribeck_driveNo1.png", "stribeck_driveNo2.png", "stribeck_driveNo3.png"} <= pngs
 
 
+def test_identify_default_method_on_screw_drives_falls_back_to_the_procedure(tmp_path, capsys):
+    """The README's command (default ``--method both``): the constant-speed-only logs on rigs
+    without an inertia cannot determine the NLS fit, so the procedure's result is the result
+    (exit 0, its [classical_*] sections), with a warning naming why and the field (J_m) that
+    would enable the NLS, in the summary and in report.json."""
+    out = tmp_path / "epos"
+    assert main(["identify", str(EPOS), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    assert "WARNING: NLS not fitted" in text and "J_m" in text
+    ps = load_parameter_file(out / "params.toml")
+    assert {"classical_driveNo1", "classical_driveNo2", "classical_driveNo3"} <= set(ps.sections)
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["status"] == "ok" and rep["nls"]["status"] == "not fitted"
+    (w,) = rep["warnings"]
+    assert "rig.driveNo1.J_m" in w and "constant-speed" in w
+    assert rep["procedure"]["logs"]["read"] == 114
+
+
 def test_identify_cli_on_virtual_rig_against_truth(tmp_path):
     out = tmp_path / "virt"
     assert (

@@ -266,3 +266,16 @@ def test_rigid_linear_axis_through_its_declared_pd_loop(lugre_logs, tmp_path):
         ("J_m@axis", MASS),
     ):
         assert abs(est[name] / truth - 1) < 0.02, (name, est[name], truth)
+
+
+def test_closed_loop_only_default_method_gives_the_nls_result(lugre_logs, tmp_path):
+    """Data the procedure cannot use at all (one closed_loop_run log) under the default
+    ``--method both``: the NLS result is the result, exit 0, params.toml from the fit."""
+    man = _manifest(lugre_logs, START_L)
+    out = tmp_path / "both"
+    assert main(["identify", str(man), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["status"] == "ok" and rep["nls"]["status"] == "ok"
+    ps = load_parameter_file(out / "params.toml")
+    est = rep["nls"]["fits"]["constant"]["parameters"]
+    assert ps.friction.Tc == pytest.approx(est["Tc"]["estimate"], rel=1e-12)  # the NLS's

@@ -122,6 +122,61 @@ def test_solver_failure_exit_1_no_params(tmp_path, capsys):
     assert "Best iterate (not a result)" in capsys.readouterr().out
 
 
+def _failing(monkeypatch, how: str, after: int):
+    """Make the LuGre position residual fail after ``after`` calls: a non-finite Jacobian
+    (what a stiff rig's overflowing sensitivities give), a raising evaluation, or an SVD
+    that does not converge in the statistics."""
+    from servoforge.identify.nls import lugre, statistics
+
+    real = lugre._position_residual
+    calls = [0]
+
+    def bad(pb, pv, *, jac=True):
+        calls[0] += 1
+        pred, res, d = real(pb, pv, jac=jac)
+        if calls[0] > after and how == "nan" and d is not None:
+            d = d.copy()
+            d[0, 0] = np.inf
+        if calls[0] > after and how == "raise":
+            raise RuntimeError("Error in Function::call for 'position_log' [MXFunction]")
+        return pred, res, d
+
+    monkeypatch.setattr(lugre, "_position_residual", bad)
+    if how == "svd":
+
+        def svd(*a, **k):
+            raise np.linalg.LinAlgError("SVD did not converge")
+
+        monkeypatch.setattr(statistics.np.linalg, "svd", svd)
+
+
+@pytest.mark.parametrize(("how", "after"), [("nan", 0), ("nan", 6), ("raise", 5), ("svd", 0)])
+def test_any_failure_inside_the_nls_is_a_failed_report(tmp_path, capsys, monkeypatch, how, after):
+    """No exception leaves the fit (issue 16, item 3): a non-finite Jacobian (at the start or
+    after some iterations), an evaluation that raises, an SVD that does not converge all end
+    in exit 1, report.json marked failed with the reason and the best iterate, no
+    params.toml, no traceback."""
+    logs = (
+        _log(SMALL_MAP, "constant_speed", "free")
+        + _log(["sine/sine_8pct.csv"], "sine_torque", "fixed", "frequency = 2.0\n")
+        + _log(["step/step_10pct.csv"], "step_torque", "fixed")
+    )
+    man = _dataset(tmp_path, fit='\n[fit]\nsigma0 = "constant"\n', logs=logs)
+    _failing(monkeypatch, how, after)
+    out = tmp_path / "out"
+    rc = main(["identify", str(man), "--out", str(out), "--quiet", "--no-plots", "--method", "nls"])
+    text = capsys.readouterr()
+    assert rc == 1, text.out + text.err
+    assert "Traceback" not in text.err
+    assert not (out / "params.toml").exists()
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["status"] == "failed" and rep["nls"]["status"] == "failed"
+    f = rep["nls"]["fits"]["constant"]
+    assert not f["solver"]["success"] and f["solver"]["message"]
+    assert all(math.isfinite(p["estimate"]) for p in f["parameters"].values())
+    assert "Best iterate (not a result)" in text.out
+
+
 @pytest.mark.parametrize(
     ("fit", "field"),
     [

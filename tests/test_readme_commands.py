@@ -7,17 +7,19 @@ that reads what an earlier one wrote (``validate --params out/screws/params.toml
 ``servoforge ...`` runs in-process through ``servoforge.cli.main`` and ``python SCRIPT ...``
 through ``runpy`` (no interpreter start per command); each must exit 0.
 
-Reductions (to keep this test near a minute of CPU; each still runs the command's code path
-with the README's arguments, and the full form is tested elsewhere, named per entry):
+Reductions (to keep this test near a minute of CPU on 2 cores; the full form of each is run
+elsewhere, named per entry):
 
-- the bundled axis-B identify without the NLS (``--method procedure``): the full fit is ~1 min
-  of CPU (``tests/test_identify_examples.py``, ``tests/test_nls_fit.py``);
-- ``check`` of a heavy group: only that the pattern selects rows (the rows run in
-  ``tests/test_checks_*.py`` and in CI's ``servoforge check``);
-- benchmarks: their smoke/quick options, or the smallest sizes they take;
-- ``simulate rig``: the README's command with fewer sine amplitudes and speeds (same code);
-- codegen: ``--no-verify`` (the SIL verification is ``tests/test_codegen_sil.py``) and the host
-  target when no Cortex-M4 compiler is installed.
+- :data:`REDUCED`: the README's arguments plus options that make it small: the bundled axis-B
+  identify without the NLS (``--method procedure --no-plots``; the full fit, ~1 min of CPU, is
+  ``tests/test_identify_examples.py``), the benchmarks' smoke options, ``codegen
+  --no-verify`` (the SIL verification is ``tests/test_codegen_sil.py``) and the host target when
+  no Cortex-M4 compiler is installed;
+- :data:`PARSE_ONLY` (each 15-120 s of CPU): the command line is parsed by the command's own
+  parser (a renamed option, a missing script or an import error fails) and its input files
+  must exist, but it is not run; the entry names the test or CI step that runs it;
+- ``check`` of a heavy group (:data:`CHECK_PATTERN_ONLY`): only that the pattern selects rows
+  (CI's ``servoforge check`` runs them all).
 
 Not run (:data:`NOT_RUN`): the two quick-start installs (they create the venv this test runs
 in), ``pip install`` (network) and the Dask cluster commands (daemons;
@@ -71,13 +73,23 @@ REDUCED = {
         "procedure",
         "--no-plots",
     ],
-    "python benchmarks/bench_models.py": ["--quick"],
     "python benchmarks/bench_identify.py": ["--smoke"],
-    "python benchmarks/coverage_nls.py --extra-sets": None,  # -> --quick
-    "python benchmarks/coverage_nls.py --coverage --jobs 2": None,  # -> --quick
-    "python benchmarks/bench_fleet.py": ["--joints", "2", "--method", "procedure"],
     "python benchmarks/bench_mfc.py": ["--baseline-ticks", "200"],
     "servoforge codegen --preset thesis-2link --out out/ctrl": ["--no-verify"],
+}
+#: README command -> where its full run is tested (here: parsed, inputs checked, not run).
+PARSE_ONLY = {
+    "python benchmarks/bench_models.py": "CI's servoforge check (plant rows); a benchmark",
+    "python benchmarks/bench_fleet.py": "tests/test_fleet.py (pool, LocalCluster)",
+    "python benchmarks/coverage_nls.py --extra-sets": "tests/test_nls_coverage.py",
+    "python benchmarks/coverage_nls.py --coverage --jobs 2": "tests/test_nls_coverage.py",
+    "servoforge simulate mfc --case all --plot out/": "tests/test_mfc_cli.py",
+    "servoforge simulate verify --plot plots/": "tests/test_sec44.py",
+    "servoforge simulate verify --search --json": "tests/test_sec44.py",
+    "servoforge validate examples/axis-b-virtual/manifest.toml --params "
+    "examples/axis-b-virtual/truth.toml --plot val/": "tests/test_sec44_validate.py",
+    "servoforge validate examples/screw-drives-tro2021/manifest.toml --params "
+    "out/screws/params.toml --inertia 1e-6": "tests/test_sec44_validate.py",
 }
 #: The heavy ``check`` groups: only the pattern is checked (it selects rows).
 CHECK_PATTERN_ONLY = ("identify.", "nls.", "sec44.", "mfc.*")
@@ -86,17 +98,45 @@ CHECK_PATTERN_ONLY = ("identify.", "nls.", "sec44.", "mfc.*")
 def _argv(cmd: str) -> list[str]:
     words = shlex.split(cmd)
     if cmd in REDUCED:
-        extra = REDUCED[cmd]
-        if extra is None:  # coverage_nls: one quick realization instead
-            return words[:2] + ["--quick"]
-        words = words + extra
+        words = words + REDUCED[cmd]
     if words[:2] == ["servoforge", "codegen"] and "cortex-m4" in words:
         if shutil.which("arm-none-eabi-gcc") is None:
             words[words.index("cortex-m4")] = "host"
         words.append("--no-verify")
-    if words[:3] == ["servoforge", "simulate", "rig"]:
-        words += ["--quiet"]
     return words
+
+
+class _Parsed(Exception):
+    """Raised by the patched ``parse_args`` once the command line has parsed."""
+
+
+def _parse_only(words: list[str]) -> None:
+    """Parse ``words`` with the command's own parser; its input files must exist."""
+    import argparse
+
+    if words[0] == "servoforge":
+        from servoforge.cli import build_parser
+
+        build_parser().parse_args(words[1:])
+    else:  # a script: run it until its argparse has parsed the README's arguments
+        real = argparse.ArgumentParser.parse_args
+
+        def parse(self, args=None, namespace=None):
+            real(self, args, namespace)
+            raise _Parsed
+
+        saved = sys.argv
+        sys.argv = words[1:]
+        argparse.ArgumentParser.parse_args = parse
+        try:
+            with pytest.raises(_Parsed):
+                runpy.run_path(words[1], run_name="__main__")
+        finally:
+            argparse.ArgumentParser.parse_args = real
+            sys.argv = saved
+    for w in words[1:]:
+        if w.endswith((".toml", ".csv", ".py")):
+            assert Path(w).exists(), f"{w} does not exist"
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +151,7 @@ def scratch(tmp_path_factory):
     for sub in ("examples", "benchmarks"):
         (d / sub).symlink_to(ROOT / sub)
     make_virtual_fleet(
-        d, n_joints=2, dates=(date(2026, 1, 15),), changed={}, speeds_rpm=(10, 60, 150)
+        d, n_joints=2, dates=(date(2026, 1, 15),), changed={}, speeds_rpm=(10, 30, 60, 150)
     )
     mans = sorted(p for p in d.rglob("manifest.toml") if "examples" not in p.parts)
     for name, m in zip(("a", "b"), mans[:2], strict=True):
@@ -123,6 +163,7 @@ def scratch(tmp_path_factory):
 
 
 def _run(words: list[str], stdout_to: str | None) -> int:
+    """Run one command in-process; its stdout is printed (or written to ``stdout_to``)."""
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         if words[0] == "servoforge":
@@ -140,6 +181,8 @@ def _run(words: list[str], stdout_to: str | None) -> int:
                 sys.argv = saved
     if stdout_to:
         Path(stdout_to).write_text(buf.getvalue())
+    else:
+        print(buf.getvalue()[-3000:])  # shown by pytest when the command fails
     return rc
 
 
@@ -158,6 +201,9 @@ def test_readme_command(cmd, scratch):
     for prefix, why in NOT_RUN.items():
         if cmd.startswith(prefix):
             pytest.skip(why)
+    if cmd in PARSE_ONLY:
+        _parse_only(shlex.split(cmd))
+        return
     words = _argv(cmd)
     stdout_to = None
     if ">" in words:  # `cmd > file`

@@ -23,7 +23,7 @@ from ..manifest import FitSpec, Manifest, RigConfig
 from .models import FrictionModel, get_model
 from .problems import LogProblem, log_residual
 from .selection import ALTERNATIVE_CAP, select_law
-from .solver import gauss_newton
+from .solver import GNSolution, gauss_newton
 from .statistics import NLSFit, Solved, iat, statistics
 from .supports import check_supports
 from .units import apply_unit_labels
@@ -115,7 +115,8 @@ class Builder:
             preds.append(pred)
             rs.append(w[i] * raw)
             if jac:
-                Js.append(w[i] * (dr @ dp))
+                with np.errstate(invalid="ignore", over="ignore"):  # checked by the solver
+                    Js.append(w[i] * (dr @ dp))
         r = np.concatenate(rs)
         J = np.vstack(Js) if jac else None
         return r, J, np.concatenate(raws), preds
@@ -200,44 +201,62 @@ def fit_law(
         return sol
 
     y0_cur = [y0]
-    if weights is None:
-        r0 = raw_at(y0)
-        w = noise(r0)
-        # pass 1 only sets the weights: a loose tolerance (a cost decrease below 1)
-        sol = solve(w, f"sigma0 {law}, pass 1 (weights)", tol=1.0, cap=PASS1_CAP)
-        y0_cur[0] = sol.x
-        r1 = raw_at(sol.x)
-        w = noise(r1)
-    else:
-        w = np.asarray(weights, dtype=float)
-    sol = solve(w, f"sigma0 {law}", cap=max_iterations)
-    # iterate the weights to a fixed point (iteratively reweighted least squares): the first
-    # pass's residuals are those of an unconverged start, where a sliding sine can be
-    # tens of counts off and would keep a weight that its fitted residual no longer has
-    reweights = 0
-    while weights is None and sol.status >= 0 and reweights < MAX_REWEIGHTS:
-        w_new = noise(raw_at(sol.x))
-        if np.max(np.abs(np.log(w_new / w))) < math.log(REWEIGHT_TOL):
-            break
-        reweights += 1
-        w = w_new
-        y0_cur[0] = sol.x
-        sol = solve(w, f"sigma0 {law}, reweighted {reweights}", cap=max_iterations)
-    if weights is None and sol.status >= 0:
-        # last stage: an output-error residual's correlation counts in its weight, from
-        # the converged fit's residuals (from the start it would lock a log whose misfit is
-        # still systematic, and so long-correlated, at a weight too small to correct it)
-        raw1 = raw_at(sol.x)
-        w = noise(raw1)
-        off = 0
-        for i, n in enumerate(sizes):
-            if probs[i].residual == "position":
-                w[i] /= math.sqrt(iat(raw1[off : off + n]))
-            off += n
-        y0_cur[0] = sol.x
-        sol = solve(w, f"sigma0 {law}, correlation-weighted", cap=max_iterations)
-    seconds = time.perf_counter() - t0
-    r, J, raw, preds = b.evaluate(sol.x, w)
+    w = np.ones(len(probs)) if weights is None else np.asarray(weights, dtype=float)
+    try:
+        if weights is None:
+            r0 = raw_at(y0)
+            w = noise(r0)
+            # pass 1 only sets the weights: a loose tolerance (a cost decrease below 1)
+            sol = solve(w, f"sigma0 {law}, pass 1 (weights)", tol=1.0, cap=PASS1_CAP)
+            y0_cur[0] = sol.x
+            r1 = raw_at(sol.x)
+            w = noise(r1)
+        else:
+            w = np.asarray(weights, dtype=float)
+        sol = solve(w, f"sigma0 {law}", cap=max_iterations)
+        # iterate the weights to a fixed point (iteratively reweighted least squares): the first
+        # pass's residuals are those of an unconverged start, where a sliding sine can be
+        # tens of counts off and would keep a weight that its fitted residual no longer has
+        reweights = 0
+        while weights is None and sol.status >= 0 and reweights < MAX_REWEIGHTS:
+            w_new = noise(raw_at(sol.x))
+            if np.max(np.abs(np.log(w_new / w))) < math.log(REWEIGHT_TOL):
+                break
+            reweights += 1
+            w = w_new
+            y0_cur[0] = sol.x
+            sol = solve(w, f"sigma0 {law}, reweighted {reweights}", cap=max_iterations)
+        if weights is None and sol.status >= 0:
+            # last stage: an output-error residual's correlation counts in its weight, from
+            # the converged fit's residuals (from the start it would lock a log whose misfit is
+            # still systematic, and so long-correlated, at a weight too small to correct it)
+            raw1 = raw_at(sol.x)
+            w = noise(raw1)
+            off = 0
+            for i, n in enumerate(sizes):
+                if probs[i].residual == "position":
+                    w[i] /= math.sqrt(iat(raw1[off : off + n]))
+                off += n
+            y0_cur[0] = sol.x
+            sol = solve(w, f"sigma0 {law}, correlation-weighted", cap=max_iterations)
+        seconds = time.perf_counter() - t0
+        r, J, raw, preds = b.evaluate(sol.x, w)
+    except Exception as exc:  # any failure inside the NLS is a failed fit, not a traceback
+        # a model evaluation that raised (CasADi, an overflow turned exception, ...): the fit
+        # is reported failed at the last point a solve reached, with the reason
+        y_last = y0_cur[0]
+        sol = GNSolution(
+            y_last, -3, f"the fit stopped: {type(exc).__name__}: {exc}", iters,
+            np.zeros(y_last.size, dtype=bool), np.inf,
+        )  # fmt: skip
+        seconds = time.perf_counter() - t0
+        try:
+            with np.errstate(all="ignore"):
+                r, J, raw, preds = b.evaluate(y_last, w)
+        except Exception:  # the start itself cannot be evaluated: report without residuals
+            n = int(sizes.sum())
+            r, raw, J = np.zeros(n), np.zeros(n), np.zeros((n, len(pars_)))
+            preds = [np.zeros(k) for k in sizes]
     return statistics(
         Solved(
             model,

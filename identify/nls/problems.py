@@ -102,9 +102,16 @@ def require_inertia(lg: Log, spec: FitSpec, what: str) -> None:
     """Refuse a log whose rig has no inertia when ``[fit]`` does not fit it either."""
     rig = lg.entry.rig
     if rig.J_m is None and rig.name not in spec.inertia:
+        hint = "give J_m in the manifest, or fit it: [fit] inertia = true"
+        if lg.entry.kind == "constant_speed":  # a = 0: these runs cannot determine J_m
+            hint = (
+                f"give [rig.{rig.name}] J_m in the manifest (constant-speed runs hold the "
+                "acceleration at zero and cannot determine it), or add an accelerated log on "
+                "that rig and fit it: [fit] inertia = true"
+            )
         raise InputError(
             f"the {what} of a {lg.entry.kind} log needs the rig's inertia",
             path=lg.path,
             field=f"rig.{rig.name}.J_m",
-            hint="give J_m in the manifest, or fit it: [fit] inertia = true",
+            hint=hint,
         )

@@ -15,7 +15,7 @@ class GNSolution:
     """Result of :func:`gauss_newton` (fields named as scipy's ``OptimizeResult``)."""
 
     x: np.ndarray
-    status: int  # 1: converged; 0: iteration limit; -1: no descent; -2: non-finite
+    status: int  # 1: converged; 0: iteration limit; -1: no descent; -2: non-finite; -3: error
     message: str
     njev: int
     active_mask: np.ndarray
@@ -40,8 +40,34 @@ def gauss_newton(
     accepted when the cost falls (lam / 4) and retried with lam * 8 otherwise. Converged when
     the Gauss-Newton predicted decrease of the cost 0.5 |r|^2 is below ``tol`` (the step is
     then a few hundredths of a standard error: 0.5 d^T J^T J d < tol).
+
+    The iterate stays where the model is finite: a trial point is accepted only if its
+    residual **and its Jacobian** are finite (a stiff rig's sensitivities can overflow where
+    its states do not); otherwise the step is shortened (lam * 8) like a cost increase. A
+    linear-algebra failure (a singular damped system, a non-converging least squares) ends
+    the solve with status -3 and its reason at the last accepted iterate; nothing is raised.
     """
     y = np.clip(np.asarray(y0, dtype=float), lo, hi)
+    best = [y]  # the last accepted iterate (what is returned when the solve raises)
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _lm(fun, fun_jac, y, lo, hi, max_iterations, tol, progress, best)
+    except (np.linalg.LinAlgError, FloatingPointError, ArithmeticError) as exc:
+        return GNSolution(
+            best[0],
+            -3,
+            f"linear algebra failed: {type(exc).__name__}: {exc}",
+            0,
+            np.zeros(y.size, dtype=bool),
+            np.inf,
+        )
+
+
+def _finite(*arrays: np.ndarray) -> bool:
+    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def _lm(fun, fun_jac, y, lo, hi, max_iterations, tol, progress, best) -> GNSolution:
     r, J = fun_jac(y)
     cost = 0.5 * float(r @ r)
     lam = 1e-3
@@ -74,11 +100,13 @@ def gauss_newton(
             r_try = fun(y_try)
             c_try = 0.5 * float(r_try @ r_try)
             if np.isfinite(c_try) and c_try < cost:
-                y, lam = y_try, max(lam / 4, 1e-9)
-                r, J = fun_jac(y)
-                cost = 0.5 * float(r @ r)
-                accepted = True
-                break
+                r_new, J_new = fun_jac(y_try)
+                if _finite(r_new, J_new):  # a point the next step can start from
+                    y, lam, r, J = y_try, max(lam / 4, 1e-9), r_new, J_new
+                    cost = 0.5 * float(r @ r)
+                    best[0] = y
+                    accepted = True
+                    break
             lam *= 8
         if not accepted:
             ok = pred < max(100 * tol, 1e-5 * cost)  # at the round-off of the residual

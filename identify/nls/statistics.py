@@ -176,6 +176,14 @@ def statistics(s: Solved) -> NLSFit:
     p = len(pars)
     names = [q.name for q in pars]
     scale = s.scale
+    message = str(sol.message)
+    finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
+    if not finite:
+        # a failed solve's last point (the fit is reported failed): the diagnostics below
+        # run on the finite part, the covariance is not computed
+        message += "; residual or Jacobian not finite at the reported point: no covariance"
+        r, J = np.nan_to_num(r, posinf=0.0, neginf=0.0), np.nan_to_num(J, posinf=0.0, neginf=0.0)
+        raw = np.nan_to_num(raw, posinf=0.0, neginf=0.0)
     est_int = sol.x * scale
     # reported values: Ts = Tc + (Ts - Tc)
     T = np.eye(p)
@@ -210,9 +218,10 @@ def statistics(s: Solved) -> NLSFit:
             blocks.append(off + np.flatnonzero(bid == k))
         off += n
     try:
-        cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
-    except np.linalg.LinAlgError:
-        pass
+        if finite:
+            cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
+    except (np.linalg.LinAlgError, ValueError):
+        message += "; the covariance could not be computed (singular blocks)"
     cov_int = cov_y * np.outer(scale, scale)
     cov_int = np.where(np.isnan(cov_int), 0.0, cov_int)
     cov = T @ cov_int @ T.T
@@ -228,8 +237,14 @@ def statistics(s: Solved) -> NLSFit:
     undet: dict[str, str] = {}
     cn = np.linalg.norm(Jf, axis=0)
     sv_list: list[float] = []
-    if Jf.size:
-        U, sv, Vt = np.linalg.svd(Jf / np.where(cn > 0, cn, 1.0), full_matrices=False)
+    sv = np.zeros(0)
+    try:
+        if Jf.size:
+            U, sv, Vt = np.linalg.svd(Jf / np.where(cn > 0, cn, 1.0), full_matrices=False)
+    except (np.linalg.LinAlgError, ValueError):
+        finite = False  # a fit whose determinedness cannot be assessed is not a result
+        message += "; the Jacobian's SVD did not converge: determinedness not assessed"
+    if sv.size:
         sv_list = [float(x) for x in sv]
         fnames = [n for n, f in zip(names, free, strict=True) if f]
         for k, val in enumerate(sv):
@@ -292,7 +307,8 @@ def statistics(s: Solved) -> NLSFit:
         off += n
     ssr = float(r @ r)
     k = p
-    bic = n_eff * math.log(ssr / N) + k * math.log(n_eff)
+    ok = ssr > 0 and math.isfinite(ssr) and n_eff > 0
+    bic = n_eff * math.log(ssr / N) + k * math.log(n_eff) if ok else math.nan
     estimate = {n: float(e) for n, e in zip(names, est, strict=True)}
     se_d = {n: (None if active[i] else float(se[i])) for i, n in enumerate(names)}
     interval = {
@@ -320,8 +336,8 @@ def statistics(s: Solved) -> NLSFit:
         rms=rms,
         rms_kind=rms_kind,
         status=int(sol.status),
-        message=str(sol.message),
-        success=bool(sol.status > 0),
+        message=message,
+        success=bool(sol.status > 0 and finite),
         iterations=int(s.iterations),
         seconds=s.seconds,
         values=vals,

@@ -94,8 +94,6 @@ def run(args: argparse.Namespace) -> int:
         result.write_into(tmp, plots=not args.no_plots, progress=progress)
     print("\n".join(result.summary_lines()))
     print(f"wrote {args.out}/{result.written(not args.no_plots)}")
-    for w in result.warnings:
-        print(f"WARNING: {w}", file=sys.stderr)
     if result.failed:
         print("NLS solver failed: no params.toml written (see report.json)", file=sys.stderr)
         return 1
