@@ -1,8 +1,20 @@
 """Benchmark: the CasADi NLS fit against a scipy baseline fit, both to the end (a script).
 
-    python benchmarks/bench_identify.py                 # both fits, ratio, 1x/2x/4x scaling
+    python benchmarks/bench_identify.py                 # fit speed-up, both fits, scaling
+    python benchmarks/bench_identify.py --fit-only      # the speed-up of the default fit only
     python benchmarks/bench_identify.py --per-iteration # one residual + Jacobian of each only
     python benchmarks/bench_identify.py --smoke         # tiny logs, capped baseline (CI)
+
+The default fit, before and after compiling its step Functions (issue 16, item 7)
+-----------------------------------------------------------------------------------
+The NLS fit of the bundled 47-log axis-B manifest (``examples/axis-b-virtual``, default
+``[fit]``: both sigma_0 laws, the selection, the weights), from the procedure's start, run
+three times in this process: with the per-sample Functions interpreted by CasADi's SX virtual
+machine (the fit as it was), compiled to C with an empty cache (the compile's CPU, in child
+processes, counted), and compiled from the warm cache (every later run). Printed side by side:
+CPU (process + children), wall, Gauss-Newton iterations per law, every estimate, and the
+largest relative difference of the estimates (target: CPU >= 3x less, estimates within
+0.05 %).
 
 Problem (the same for both methods)
 -----------------------------------
@@ -428,19 +440,95 @@ def _scaled(est: dict[str, float], base: Baseline) -> np.ndarray:
     return np.array([est[n] for n in FREE]) / base.scale
 
 
+def _cpu() -> float:
+    """Process CPU time plus that of finished child processes (the C compiler)."""
+    import resource
+
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
+def fit_speedup(manifest: Path | None = None) -> dict[str, float]:
+    """The default NLS fit interpreted, compiled (cold cache) and compiled (warm), side by side."""
+    import os
+
+    from servoforge.identify.nls import compiled
+    from servoforge.identify.nls.engine import fit_nls
+    from servoforge.identify.nls.report import nls_start
+    from servoforge.identify.report import run_procedure
+
+    manifest = manifest or Path(__file__).resolve().parents[1] / "examples/axis-b-virtual"
+    man = load_manifest(manifest / "manifest.toml" if manifest.is_dir() else manifest)
+    proc = run_procedure(man)
+    start = nls_start(proc, man)
+    saved = os.environ.get("SERVOFORGE_CACHE")
+    rows = {}
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["SERVOFORGE_CACHE"] = cache  # an empty cache: the compile is timed
+        try:
+            for label, on in (("interpreted", False), ("compiled", True), ("cached", True)):
+                compiled.set_enabled(on)
+                lugre._FUN_CACHE.clear()  # the Functions are part of each fit's time
+                compiled._LOADED.clear()
+                c0, w0 = _cpu(), time.perf_counter()
+                res = fit_nls(man, proc.logs, start)
+                rows[label] = (_cpu() - c0, time.perf_counter() - w0, res)
+        finally:
+            compiled.set_enabled(True)
+            if saved is None:
+                os.environ.pop("SERVOFORGE_CACHE", None)
+            else:
+                os.environ["SERVOFORGE_CACHE"] = saved
+    ref = rows["interpreted"][2]
+    print(
+        f"default NLS fit of {man.name} ({len(ref.problems)} logs, "
+        f"{sum(pb.t.size for pb in ref.problems)} residuals; sigma0 laws "
+        f"{', '.join(ref.fits)}; chosen {ref.chosen}):"
+    )
+    head = f"  {'':<34}" + "".join(f"{k:>16}" for k in rows)
+    print(head)
+    print(
+        f"  {'CPU [s] (process + compiler)':<34}" + "".join(f"{v[0]:>16.2f}" for v in rows.values())
+    )
+    print(f"  {'wall [s]':<34}" + "".join(f"{v[1]:>16.2f}" for v in rows.values()))
+    for law in ref.fits:
+        print(
+            f"  {'iterations, sigma0 ' + law:<34}"
+            + "".join(f"{v[2].fits[law].iterations:>16d}" for v in rows.values())
+        )
+    worst = 0.0
+    for law, f in ref.fits.items():
+        for n in f.names:
+            vals = [v[2].fits[law].estimate[n] for v in rows.values()]
+            d = max(abs(x / vals[0] - 1) if vals[0] else abs(x) for x in vals)
+            worst = max(worst, d)
+            print(f"  {law + ' ' + n:<34}" + "".join(f"{x:>16.10g}" for x in vals))
+    ratio = {k: rows["interpreted"][0] / v[0] for k, v in rows.items()}
+    print(
+        f"  CPU ratio interpreted/compiled: {ratio['compiled']:.2f}x with the compile, "
+        f"{ratio['cached']:.2f}x from the cache (target >= 3x); largest relative difference "
+        f"of the estimates {worst:.2e} (target <= 5e-4)"
+    )
+    return {"ratio_cold": ratio["compiled"], "ratio_cached": ratio["cached"], "worst": worst}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line entry (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--per-iteration", action="store_true", help="one residual + Jacobian only")
     ap.add_argument("--smoke", action="store_true", help="tiny logs, baseline capped (CI)")
+    ap.add_argument("--fit-only", action="store_true", help="the default fit's speed-up only")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        if args.per_iteration:
+        if args.fit_only:
+            fit_speedup()
+        elif args.per_iteration:
             ps, probs = make_problems(Path(tmp))
             per_iteration(probs, ps, start_point(ps.friction))
         elif args.smoke:
             run(Path(tmp), amplitudes=(5.0, 25.0), periods=0.1, max_nfev=2, factors=(1, 2))
         else:
+            fit_speedup()
             run(Path(tmp))
     return 0
 

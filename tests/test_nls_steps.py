@@ -19,7 +19,7 @@ from servoforge.identify.nls.steps import (
 )
 from servoforge.models.friction import friction_vector
 from servoforge.models.integrate import integrate_ode
-from servoforge.models.paramset import load_parameter_file
+from servoforge.models.paramset import load_parameter_file, load_preset
 from servoforge.models.rig import rig_lugre_function
 
 EX = Path(__file__).resolve().parents[1] / "examples" / "axis-b-virtual"
@@ -139,3 +139,40 @@ def test_torque_residual_is_zero_on_exact_motion(setup):
     )
     r = np.array(r).ravel()
     assert np.max(np.abs(r[50:])) < 1e-6 * pf[0]
+
+
+def test_compiled_steps_equal_the_interpreter_and_are_cached(tmp_path, monkeypatch):
+    """The per-sample step compiled to C (identify/nls/compiled.py) gives the SX
+    interpreter's values (same IEEE operations in the same order, no fast-math: equal to
+    1e-15 relative), is cached on disk under SERVOFORGE_CACHE and loaded from there without
+    compiling again, and falls back to the interpreter when disabled."""
+    import shutil
+    import subprocess
+
+    from servoforge.identify.nls import compiled as comp
+    from servoforge.identify.nls.steps import N_SENS, rig_step_function
+
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("SERVOFORGE_CACHE", str(tmp_path))
+    monkeypatch.setattr(comp, "_LOADED", {})
+    f = rig_step_function(2, "foh", sens=True)
+    g = comp.compiled(f)
+    assert g is not f and len(list(tmp_path.glob("nls-*.so"))) == 1
+    rng = np.random.default_rng(3)
+    pf = np.array(friction_vector(load_preset("axis-b").friction)).ravel()
+    args = (rng.normal(size=3) * 1e-3, rng.normal(size=3 * N_SENS), [0.01, 0.012], 1e-3)
+    for a, b in zip(f(*args, [1.66e-6, 0.0158], pf), g(*args, [1.66e-6, 0.0158], pf), strict=True):
+        np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-15, atol=0)  # same ops
+
+    def no_compiler(*a, **k):
+        raise AssertionError("compiled again despite the cache")
+
+    monkeypatch.setattr(comp, "_LOADED", {})
+    monkeypatch.setattr(subprocess, "run", no_compiler)
+    assert comp.compiled(f) is not f  # loaded from the cache
+    comp.set_enabled(False)
+    try:
+        assert comp.compiled(f) is f
+    finally:
+        comp.set_enabled(True)

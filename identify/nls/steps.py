@@ -17,6 +17,9 @@ to the parameters are CasADi's exact derivatives of this computed map. The input
 piecewise linear between samples (first-order hold), or held (zero-order hold) for step logs,
 whose step falls on a sample.
 
+The per-sample Functions are compiled to C where a compiler is available
+(:mod:`.compiled`: same values, ~6x faster than the SX interpreter, cached on disk).
+
 Sub-steps: ``m = ceil(dt / max_substep)`` per sample, ``max_substep = 0.25 ms`` by default.
 ``tests/test_nls_steps.py`` measures the error against CVODES at rtol 1e-10 on the bundled
 logs' inputs: below 0.5 count RMS on a sliding sine log, far below the logs' noise.
@@ -31,6 +34,7 @@ import numpy as np
 
 from ...models.friction import FRICTION_P
 from ...models.rig import RIG_P, rig_lugre_function
+from .compiled import compiled
 
 __all__ = [
     "RADAU_A",
@@ -218,7 +222,9 @@ def position_log_function(
         u, dt = ca.SX.sym("u", 2), ca.SX.sym("dt")
         pr, pf = ca.SX.sym("pr", len(RIG_P)), ca.SX.sym("pf", len(FRICTION_P))
         xin = ca.vertcat(x[0] + anc[0] * (anc[1] - x[0]), x[1] + anc[0] * (anc[2] - x[1]), x[2])
-        F = ca.Function("anchored", [x, u, dt, anc, pr, pf], [st(xin, u, dt, pr, pf)]).mapaccum(n)
+        F = compiled(
+            ca.Function("anchored", [x, u, dt, anc, pr, pf], [st(xin, u, dt, pr, pf)])
+        ).mapaccum(n)
         x0 = ca.MX.sym("x0", 3)
         U, DT, AN = ca.MX.sym("u", 2, n), ca.MX.sym("dt", 1, n), ca.MX.sym("anchor", 3, n)
         PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
@@ -241,7 +247,7 @@ def position_log_function(
     Sm = ca.reshape(S, 3, N_SENS)
     Sin = ca.vertcat(keep * Sm[0, :], keep * Sm[1, :], Sm[2, :])
     xn, Sn = st(xin, ca.vec(Sin), u, dt, pr, pf)
-    anchored = ca.Function("anchored", [x, S, u, dt, anc, pr, pf], [xn, Sn])
+    anchored = compiled(ca.Function("anchored_sens", [x, S, u, dt, anc, pr, pf], [xn, Sn]))
     F = anchored.mapaccum("position_steps", n, 2)
     x0 = ca.MX.sym("x0", 3)
     U, DT, AN = ca.MX.sym("u", 2, n), ca.MX.sym("dt", 1, n), ca.MX.sym("anchor", 3, n)
@@ -266,8 +272,8 @@ def torque_log_function(n: int, m: int, *, sens: bool = True) -> ca.Function:
     without ``sens``, the bristle state instead).
     """
     if not sens:
-        zs0 = z_step_function(m).mapaccum(n - 1)
-        tb0 = torque_balance_function().map(n)
+        zs0 = compiled(z_step_function(m)).mapaccum(n - 1)
+        tb0 = compiled(torque_balance_function()).map(n)
         TH, V, A, TT = (ca.MX.sym(k, 1, n) for k in ("theta", "v", "a", "T"))
         DT = ca.MX.sym("dt", 1, n - 1)
         PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
@@ -280,14 +286,14 @@ def torque_log_function(n: int, m: int, *, sens: bool = True) -> ca.Function:
             ["theta", "v", "a", "T", "dt", "p_rig", "p_fric"],
             ["r", "z"],
         )
-    zs = z_step_function(m, sens=True).mapaccum("z_steps", n - 1, 2)
+    zs = compiled(z_step_function(m, sens=True)).mapaccum("z_steps", n - 1, 2)
     tb = torque_balance_function()
     th, v, a, z, T = (ca.SX.sym(k) for k in ("theta", "v", "a", "z", "T"))
     Sz = ca.SX.sym("Sz", N_SENS)
     pr, pf = ca.SX.sym("pr", len(RIG_P)), ca.SX.sym("pf", len(FRICTION_P))
     r, _ = tb(th, v, a, z, T, pr, pf)
     dr = ca.jacobian(r, z) @ Sz.T + ca.jacobian(r, ca.vertcat(pr, pf))
-    tbs = ca.Function("tb_sens", [th, v, a, z, T, Sz, pr, pf], [r, dr.T]).map(n)
+    tbs = compiled(ca.Function("tb_sens", [th, v, a, z, T, Sz, pr, pf], [r, dr.T])).map(n)
     TH, V, A, TT = (ca.MX.sym(k, 1, n) for k in ("theta", "v", "a", "T"))
     DT = ca.MX.sym("dt", 1, n - 1)
     PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
