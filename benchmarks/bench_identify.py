@@ -9,9 +9,11 @@ The default fit, before and after compiling its step Functions (issue 16, item 7
 -----------------------------------------------------------------------------------
 The NLS fit of the bundled 47-log axis-B manifest (``examples/axis-b-virtual``, default
 ``[fit]``: both sigma_0 laws, the selection, the weights), from the procedure's start, run
-three times in this process: with the per-sample Functions interpreted by CasADi's SX virtual
-machine (the fit as it was), compiled to C with an empty cache (the compile's CPU, in child
-processes, counted), and compiled from the warm cache (every later run). Printed side by side:
+four times in this process: as the fit was (per-sample Functions interpreted by CasADi's SX
+virtual machine, every evaluation as before: ``compiled.set_enabled(False)``,
+``engine.REUSE_EVALUATIONS = False``), interpreted with the evaluations it now saves, compiled
+to C with an empty cache (the compile's CPU, in child processes, counted), and compiled from
+the warm cache (every later run). Printed side by side:
 CPU (process + children), wall, Gauss-Newton iterations per law, every estimate, and the
 largest relative difference of the estimates (target: CPU >= 3x less, estimates within
 0.05 %).
@@ -452,7 +454,7 @@ def fit_speedup(manifest: Path | None = None) -> dict[str, float]:
     """The default NLS fit interpreted, compiled (cold cache) and compiled (warm), side by side."""
     import os
 
-    from servoforge.identify.nls import compiled
+    from servoforge.identify.nls import compiled, engine
     from servoforge.identify.nls.engine import fit_nls
     from servoforge.identify.nls.report import nls_start
     from servoforge.identify.report import run_procedure
@@ -466,8 +468,15 @@ def fit_speedup(manifest: Path | None = None) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as cache:
         os.environ["SERVOFORGE_CACHE"] = cache  # an empty cache: the compile is timed
         try:
-            for label, on in (("interpreted", False), ("compiled", True), ("cached", True)):
+            modes = (
+                ("before", False, False),
+                ("interpreted", False, True),
+                ("compiled", True, True),
+                ("cached", True, True),
+            )
+            for label, on, reuse in modes:
                 compiled.set_enabled(on)
+                engine.REUSE_EVALUATIONS = reuse
                 lugre._FUN_CACHE.clear()  # the Functions are part of each fit's time
                 compiled._LOADED.clear()
                 c0, w0 = _cpu(), time.perf_counter()
@@ -475,11 +484,12 @@ def fit_speedup(manifest: Path | None = None) -> dict[str, float]:
                 rows[label] = (_cpu() - c0, time.perf_counter() - w0, res)
         finally:
             compiled.set_enabled(True)
+            engine.REUSE_EVALUATIONS = True
             if saved is None:
                 os.environ.pop("SERVOFORGE_CACHE", None)
             else:
                 os.environ["SERVOFORGE_CACHE"] = saved
-    ref = rows["interpreted"][2]
+    ref = rows["before"][2]
     print(
         f"default NLS fit of {man.name} ({len(ref.problems)} logs, "
         f"{sum(pb.t.size for pb in ref.problems)} residuals; sigma0 laws "
@@ -503,9 +513,10 @@ def fit_speedup(manifest: Path | None = None) -> dict[str, float]:
             d = max(abs(x / vals[0] - 1) if vals[0] else abs(x) for x in vals)
             worst = max(worst, d)
             print(f"  {law + ' ' + n:<34}" + "".join(f"{x:>16.10g}" for x in vals))
-    ratio = {k: rows["interpreted"][0] / v[0] for k, v in rows.items()}
+    ratio = {k: rows["before"][0] / v[0] for k, v in rows.items()}
     print(
-        f"  CPU ratio interpreted/compiled: {ratio['compiled']:.2f}x with the compile, "
+        f"  CPU ratio before/now: {ratio['interpreted']:.2f}x interpreted (fewer evaluations "
+        f"only), {ratio['compiled']:.2f}x compiled with the compile counted, "
         f"{ratio['cached']:.2f}x from the cache (target >= 3x); largest relative difference "
         f"of the estimates {worst:.2e} (target <= 5e-4)"
     )

@@ -38,6 +38,10 @@ PASS1_CAP = 6
 MAX_REWEIGHTS = 4
 #: ... until no log's weight changes by more than this factor.
 REWEIGHT_TOL = 1.25
+#: Reuse model evaluations where the values are already known (the solver's first trial with
+#: its Jacobian, the unweighted residual at a solve's end). False evaluates as the fit did
+#: before (the same estimates; kept so that benchmarks/bench_identify.py can time both).
+REUSE_EVALUATIONS = True
 
 
 class Builder:
@@ -181,6 +185,11 @@ def fit_law(
         return cache[key][:2]
 
     def raw_at(y):
+        # the unweighted residual does not depend on the weights: the last solve's final
+        # evaluation at y has it
+        for (yk, _), val in cache.items() if REUSE_EVALUATIONS else ():
+            if yk == y.tobytes():
+                return val[2]
         return b.evaluate(y, ones, jac=False)[2]
 
     def solve(w, label, tol=1e-3, cap=None):
@@ -193,6 +202,7 @@ def fit_law(
             hi,
             max_iterations=cap or spec.max_iterations,
             tol=tol,
+            jac_first=REUSE_EVALUATIONS,
             progress=(lambda k, c: progress(f"NLS {label}: iteration {k}, cost {c:.8g}"))
             if progress
             else None,
@@ -240,7 +250,9 @@ def fit_law(
             y0_cur[0] = sol.x
             sol = solve(w, f"sigma0 {law}, correlation-weighted", cap=max_iterations)
         seconds = time.perf_counter() - t0
-        r, J, raw, preds = b.evaluate(sol.x, w)
+        key = (sol.x.tobytes(), w.tobytes())
+        reuse = REUSE_EVALUATIONS and key in cache
+        r, J, raw, preds = cache[key] if reuse else b.evaluate(sol.x, w)
     except Exception as exc:  # any failure inside the NLS is a failed fit, not a traceback
         # a model evaluation that raised (CasADi, an overflow turned exception, ...): the fit
         # is reported failed at the last point a solve reached, with the reason

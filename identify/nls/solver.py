@@ -32,6 +32,7 @@ def gauss_newton(
     max_iterations: int = 50,
     tol: float = 1e-4,
     progress: Callable[[int, float], None] | None = None,
+    jac_first: bool = True,
 ) -> GNSolution:
     """Projected Levenberg-Marquardt (Gauss-Newton with damping) on box bounds.
 
@@ -46,12 +47,16 @@ def gauss_newton(
     its states do not); otherwise the step is shortened (lam * 8) like a cost increase. A
     linear-algebra failure (a singular damped system, a non-converging least squares) ends
     the solve with status -3 and its reason at the last accepted iterate; nothing is raised.
+
+    ``jac_first``: the first trial of an iteration is evaluated with its Jacobian (usually
+    accepted: one model evaluation instead of two; the same iterates). False evaluates the
+    cost first, as the solver did before (kept for ``benchmarks/bench_identify.py``).
     """
     y = np.clip(np.asarray(y0, dtype=float), lo, hi)
     best = [y]  # the last accepted iterate (what is returned when the solve raises)
     try:
         with np.errstate(over="ignore", invalid="ignore"):
-            return _lm(fun, fun_jac, y, lo, hi, max_iterations, tol, progress, best)
+            return _lm(fun, fun_jac, y, lo, hi, max_iterations, tol, progress, best, jac_first)
     except (np.linalg.LinAlgError, FloatingPointError, ArithmeticError) as exc:
         return GNSolution(
             best[0],
@@ -67,7 +72,7 @@ def _finite(*arrays: np.ndarray) -> bool:
     return all(bool(np.all(np.isfinite(a))) for a in arrays)
 
 
-def _lm(fun, fun_jac, y, lo, hi, max_iterations, tol, progress, best) -> GNSolution:
+def _lm(fun, fun_jac, y, lo, hi, max_iterations, tol, progress, best, jac_first) -> GNSolution:
     r, J = fun_jac(y)
     cost = 0.5 * float(r @ r)
     lam = 1e-3
@@ -92,15 +97,21 @@ def _lm(fun, fun_jac, y, lo, hi, max_iterations, tol, progress, best) -> GNSolut
                 y, 1, "converged: predicted decrease below tolerance", k, active, pred
             )
         accepted = False
-        for _ in range(12):
+        for attempt in range(12):
             D = np.diag(np.diag(H)) + 1e-12 * np.eye(H.shape[0])
             d = np.linalg.solve(H + lam * D, -g[free])
             y_try = y.copy()
             y_try[free] = np.clip(y[free] + d, lo[free], hi[free])
-            r_try = fun(y_try)
+            # the first trial of an iteration is usually accepted: evaluated with its Jacobian
+            # at once (one model evaluation instead of two); a retry only needs the cost
+            J_try = None
+            if attempt == 0 and jac_first:
+                r_try, J_try = fun_jac(y_try)
+            else:
+                r_try = fun(y_try)
             c_try = 0.5 * float(r_try @ r_try)
             if np.isfinite(c_try) and c_try < cost:
-                r_new, J_new = fun_jac(y_try)
+                r_new, J_new = (r_try, J_try) if J_try is not None else fun_jac(y_try)
                 if _finite(r_new, J_new):  # a point the next step can start from
                     y, lam, r, J = y_try, max(lam / 4, 1e-9), r_new, J_new
                     cost = 0.5 * float(r @ r)
