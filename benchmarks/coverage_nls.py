@@ -10,12 +10,12 @@ not from the break-away reading), each with its own torque
 measurement noise, its own encoder offset per log (random sub-count phase; random integer
 offset on the free link) and process noise on the applied torque (0.1 % of rated, RMS; see
 :mod:`servoforge.identify.virtual_rig`), identified by the procedure and the NLS
-(:func:`~servoforge.identify.nls.report.run_nls`). For each parameter it prints how many of
-the NLS's 95 % intervals cover the truth (target: at least 16 of 20), the mean |error| of
+(:func:`~servoforge.identify.pipeline.run`, method ``nls``). For each parameter it prints how
+many of the NLS's 95 % intervals cover the truth (target: at least 16 of 20), the mean |error| of
 the NLS and of the procedure, and the mean |error| in NLS standard errors.
 
 Four sets, each simulated by the virtual rig (CVODES, rounding and noise) with its experiment
-amplitudes in % of its own rated torque and identified by ``run_nls``:
+amplitudes in % of its own rated torque and identified by the pipeline's NLS:
 
 - ``motor-50x``: 50x the inertia, torques, damping, stiffness (and loop gains) of axis B;
 - ``stribeck-2x``: T_S = 2 T_C;
@@ -39,9 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from servoforge.identify import pipeline
 from servoforge.identify.manifest import load_manifest
-from servoforge.identify.nls.report import run_nls
-from servoforge.identify.report import run_procedure
 from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
 from servoforge.models.paramset import load_preset
 
@@ -115,12 +114,12 @@ def run_realization(
         man = load_manifest(out / "manifest.toml")
         if sigma0 is not None:
             man = dataclasses.replace(man, fit=dataclasses.replace(man.fit, sigma0=sigma0))
-        proc = run_procedure(man)
+        ident = pipeline.run(man, "nls")
         first = [
             round(float(lg["position"][0]) / (2 * math.pi / lg.entry.rig.counts_per_rev))
-            for lg in proc.logs
+            for lg in ident.procedure.logs
         ]
-        run = run_nls(man, proc, [])
+        run = ident.nls
     rows = {
         c["parameter"]: {
             "truth": c["truth"],
@@ -225,7 +224,7 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as tmp:
             out = write_rig_dataset(ps, Path(tmp) / name, settings, only=KINDS)
             man = load_manifest(out / "manifest.toml")
-            run = run_nls(man, run_procedure(man), [])
+            run = pipeline.run(man, "nls").nls
         res = run.result
         f = res.fit
         print(
