@@ -25,19 +25,21 @@ SUBPACKAGES = set(ALLOWED)
 
 
 def _imports(path: Path, package: str) -> set[str]:
-    """servoforge subpackages imported by a module of ``package`` (absolute or relative)."""
+    """servoforge subpackages imported by a module of ``package`` (absolute or relative; a
+    relative import is resolved from the module's folder, nested subpackages included)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
+    # the module's package as a path below servoforge: identify/nls/x.py -> [identify, nls]
+    here = [package, *path.relative_to(ROOT / package).parts[:-1]]
     found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
             if node.level == 0 and node.module and node.module.startswith("servoforge"):
                 parts = node.module.split(".")
                 found.add(parts[1] if len(parts) > 1 else "servoforge")
-            elif node.level == 1:
-                found.add(package)
-            elif node.level >= 2:
-                head = (node.module or "").split(".")[0]
-                found.add(head if head in SUBPACKAGES else "servoforge")
+            elif node.level >= 1:
+                base = here[: len(here) - (node.level - 1)]
+                target = base + [p for p in (node.module or "").split(".") if p]
+                found.add(target[0] if target and target[0] in SUBPACKAGES else "servoforge")
         elif isinstance(node, ast.Import):
             for alias in node.names:
                 if alias.name.startswith("servoforge"):
