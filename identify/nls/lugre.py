@@ -319,6 +319,13 @@ def _model_input(lg: Log, t: np.ndarray, tq: np.ndarray, spec: FitSpec):
     random walk of the simulated position that biases the fit and is ~100 samples
     correlated. The RMS of what the sine leaves of the log is reported per log: it is
     the torque noise when the drive tracks the sine; more says the excitation was not one.
+
+    Known limit: the fitted sine's own amplitude error (the torque noise over N/2 samples,
+    ~0.4 % of a 2 %-of-rated sine) is an input error the standard errors do not include. On
+    stiff rigs whose sines all stay in presliding it shows: three virtual sets with K_C 3-11x
+    axis B's gave k1 -0.04 to -0.09 % at 1.9-6.0 SE; with ``sine_input = "logged"`` every
+    parameter was within 2.7 SE. (Fitting each sine's coefficients with the friction would
+    carry that error into the covariance.)
     """
     if lg.entry.kind != "sine_torque" or spec.sine_input != "fitted":
         return tq, None
