@@ -142,7 +142,7 @@ def stribeck_smooth_expr(v, p, v_eps):
     sgn(v) has no derivative at v = 0 and the least-squares fit of the classical model needs
     one; tanh(v / v_eps) equals sgn(v) to 1e-4 for |v| > 5 v_eps. ``v_eps`` > 0 [rad/s or
     m/s] is the velocity below which the model treats the motion as stiction; the NLS fit
-    chooses it from the logs' velocity resolution (:mod:`servoforge.identify.nls_classical`).
+    chooses it from the logs' velocity resolution (:mod:`servoforge.identify.nls.classical`).
     """
     return (
         ca.tanh(v / v_eps) * stribeck_level(v, p)
