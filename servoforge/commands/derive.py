@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import textwrap
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -18,6 +19,7 @@ from ..models import arm, coupling, joint
 from ..models.errors import InputError
 from ..models.paramset import ParameterSet
 from ..models.printer import Printer, latex_name, to_poly
+from ..models.printer import _poly as _poly_of
 from ._common import add_param_args, load_params
 
 NAME = "derive"
@@ -59,11 +61,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--pose",
-        nargs=2,
+        nargs="+",
         type=float,
-        metavar=("THETA_AL", "THETA_AU"),
-        default=(0.0, 0.0),
-        help="load pose [rad] for the numeric values (default 0 0)",
+        metavar="THETA_A",
+        default=None,
+        help="load pose [rad] for the numeric values, one angle per joint (default all 0)",
+    )
+    p.add_argument(
+        "--robot",
+        type=Path,
+        default=None,
+        help="a robot file (TOML: URDF or DH table plus drive table; see the README, 'Your own "
+        "arm'): print its n-joint model instead of the 2-link parameter set's",
     )
     p.set_defaults(func=run)
 
@@ -303,7 +312,36 @@ def _numbers(d: _Doc, ps: ParameterSet, pose) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the derivation for the chosen parameter set."""
+    """Print the derivation for the chosen parameter set (or robot file)."""
+    if args.robot is not None:
+        if args.preset is not None or args.params is not None:
+            raise InputError(
+                "--robot cannot be combined with --preset/--params",
+                field="--robot",
+                hint="a robot file carries its own arm and drive parameters",
+            )
+        from ..models.robot import load_robot
+
+        robot = load_robot(args.robot)
+        pose = tuple(args.pose) if args.pose is not None else (0.0,) * robot.n
+        if len(pose) != robot.n:
+            raise InputError(
+                f"--pose has {len(pose)} angles, the robot has {robot.n} joints",
+                field="--pose",
+                hint=f"one angle [rad] per joint: {' '.join(robot.joint_names)}",
+            )
+        if not all(math.isfinite(v) for v in pose):
+            raise InputError("the pose must be finite", field="--pose")
+        print(robot_report(robot, args.format, pose), end="")
+        return 0
+    if args.pose is None:
+        args.pose = (0.0, 0.0)
+    if len(args.pose) != 2:
+        raise InputError(
+            f"--pose has {len(args.pose)} angles, the 2-link arm has 2",
+            field="--pose",
+            hint="--pose THETA_AL THETA_AU [rad]",
+        )
     ps = load_params(args)
     for sec in ("arm", "joint_L", "joint_U"):
         if sec not in ps:
@@ -317,3 +355,212 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("the pose must be finite", field="--pose")
     print(derive_report(ps, args.format, tuple(args.pose)), end="")
     return 0
+
+
+# -- n-joint robots (--robot FILE) -----------------------------------------------------------------
+#: An entry is printed term by term when its SX graph has at most this many operations and its
+#: trigonometric polynomial at most _MAX_TERMS terms; larger ones are given by the structural
+#: formula of their section, their size and their value at the pose.
+_MAX_OPS = 200
+_MAX_TERMS = 16
+#: Printed coefficients below this fraction of the entry's largest are left out of the print
+#: (URDF angles such as rpy = 1.570796325 leave 1e-13-sized terms); the model keeps them.
+_PRINT_REL = 1e-9
+
+
+def _reduce_trig(poly):
+    """Rewrite ``sin(x)^k`` (k >= 2) as ``sin(x)^(k-2) (1 - cos(x)^2)`` until no sine is squared.
+
+    This is the canonical form of a trigonometric polynomial (unique, so ``sin^2 + cos^2``
+    pairs cancel); the print shows it, the model is not changed.
+    """
+    acc: dict = {}
+    todo = list(poly)
+    while todo:
+        mono, coef = todo.pop()
+        hit = next(((a, k) for a, k in mono if a[0] == "f" and a[1] == "sin" and k >= 2), None)
+        if hit is None:
+            acc[mono] = acc.get(mono, 0) + coef
+            continue
+        a, k = hit
+        rest = [(x, j) for x, j in mono if x != a] + ([(a, k - 2)] if k > 2 else [])
+        cos_atom = ("f", "cos", a[2])
+        c2 = dict(rest)
+        c2[cos_atom] = c2.get(cos_atom, 0) + 2
+        todo.append((tuple(sorted(rest, key=lambda t: repr(t[0]))), coef))
+        todo.append((tuple(sorted(c2.items(), key=lambda t: repr(t[0]))), -coef))
+    return _poly_of(acc)
+
+
+def _entry(d: _Doc, pr: Printer, lhs: str, e: ca.SX, n_joints: int, factor: bool = False) -> None:
+    """Print one entry in full if it is small enough, else its size (see :data:`_MAX_OPS`)."""
+    syms = ca.symvar(e)
+    ops = ca.Function("entry", syms, [e]).n_instructions() if syms else 0
+    poly = None
+    if n_joints <= 2 or ops <= _MAX_OPS:
+        poly = to_poly(e)
+        if n_joints > 2 and len(poly) > 20 * _MAX_TERMS:
+            poly = None
+        else:
+            poly = _reduce_trig(poly)
+    if poly is not None:
+        big = max((abs(float(c)) for _, c in poly), default=0.0)
+        kept = tuple((m, c) for m, c in poly if abs(float(c)) >= _PRINT_REL * big)
+        if n_joints <= 2 or len(kept) <= _MAX_TERMS:
+            d.eq(lhs, pr.poly(kept, factor=factor))
+            return
+        size = f"{len(kept)} trigonometric terms"
+    else:
+        size = f"{ops} SX operations"
+    rhs = (
+        f"\\text{{({size}; structural form above)}}" if d.md else f"({size}; structural form above)"
+    )
+    d.eq(lhs, rhs)
+
+
+def robot_report(robot, fmt: str = "text", pose=None) -> str:
+    """The ``derive --robot`` output: the n-joint model of a robot file.
+
+    Parameters
+    ----------
+    robot
+        A :class:`servoforge.models.robot.Robot`.
+    fmt
+        ``"text"`` or ``"markdown"``.
+    pose
+        Load angles [rad], one per joint (default all 0), for the numeric part.
+    """
+    from ..models import chain
+
+    md = fmt == "markdown"
+    n = robot.n
+    pose = tuple(pose) if pose is not None else (0.0,) * n
+    tags = [str(i + 1) for i in range(n)]
+    d = _Doc(md)
+    d.title(f"Derived equations of robot '{robot.name}' ({n} joints)")
+    src = {
+        "urdf": "a URDF",
+        "dh-standard": "a standard DH table",
+        "dh-modified": "a modified DH table",
+    }
+    d.para(
+        f"From {src.get(robot.source, robot.source)}"
+        + (f" ({robot.path})" if robot.path else "")
+        + ". Joint angles q1..q"
+        + f"{n} = "
+        + ", ".join(f"{robot.joint_names[i]} (q{tags[i]})" for i in range(n))
+        + " [rad], rates dq*, SI units; gravity "
+        + f"{[round(float(g), 6) for g in robot.gravity]} m/s^2 in the base frame. Derived by "
+        "CasADi from the chain's forward kinematics: M through the link Jacobians, C from the "
+        "Christoffel symbols of M, G = dP/dq; the rigid arm obeys tau = M qddot + C qdot + G."
+    )
+    d.section("Chain (base to tip): joint, axis, moved body")
+    rows = [["joint", "axis", "mass [kg]", "centre of mass [m]", "principal inertia [kg m^2]"]]
+    for lk in robot.links:
+        ev = np.linalg.eigvalsh(lk.body.inertia)
+        rows.append(
+            [
+                lk.name,
+                " ".join(f"{v:g}" for v in lk.axis),
+                f"{lk.body.mass:.6g}",
+                " ".join(f"{v:.4g}" for v in lk.body.com),
+                " ".join(f"{v:.4g}" for v in ev),
+            ]
+        )
+    _table(d, rows)
+
+    e = chain.chain_expressions(robot, names=tags)
+    pr = Printer("latex" if md else "text", late=[f"{p}{t}" for p in ("q", "dq") for t in tags])
+    d.section("Mass matrix M(q)")
+    d.para(
+        "Structural form: M_ij = sum over bodies k moved by joints i and j of "
+        "m_k Jv_k[:, i] . Jv_k[:, j] + Jw_k[:, i] . I_k Jw_k[:, j], with Jv_k = d p_k/dq the "
+        "Jacobian of body k's centre of mass and Jw_k the joint axes seen in body k's frame "
+        "(I_k about the centre of mass). Entries (upper triangle; M is symmetric):"
+    )
+    for i in range(n):
+        for j in range(i, n):
+            _entry(d, pr, _lhs(f"M_{tags[i]}{tags[j]}", md), e.M[i, j], n)
+    d.end()
+    d.section("Coriolis and centripetal terms C(q, qdot) qdot")
+    d.para(
+        "Structural form: [C qdot]_i = sum_jk Gamma_ijk dq_j dq_k, Gamma_ijk = (dM_ij/dq_k + "
+        "dM_ik/dq_j - dM_jk/dq_i)/2 (Christoffel symbols of M), computed as "
+        "dM/dt qdot - J^T qdot/2 with J = d(M qdot)/dq."
+    )
+    for i in range(n):
+        lhs = f"[C(q,\\dot q)\\,\\dot q]_{{{tags[i]}}}" if md else f"[C(q,dq) dq]_{tags[i]}"
+        _entry(d, pr, lhs, e.Cdq[i], n, factor=True)
+    d.end()
+    d.section("Gravity G(q)")
+    d.para("Structural form: G_i = -sum_k m_k g . Jv_k[:, i] (= dP/dq_i, P = -sum_k m_k g . p_k).")
+    for i in range(n):
+        _entry(d, pr, f"G_{{{tags[i]}}}" if md else f"G_{tags[i]}", e.G[i], n, factor=True)
+    d.end()
+
+    d.section("Joints: 2-inertia drives (Eqs. 3.27-3.29 per joint)")
+    d.para(
+        "Load side, all joints together: M(theta_a) theta_a'' + C theta_a' + G = tau_s. Per "
+        "flexible joint i: twist theta_si = theta_mi/N_i - theta_ai, spring torque tau_si = "
+        "K_ci theta_si + D_ci theta_si', motor J_mi theta_mi'' = -tau_si/N_i + T_refi. A rigid "
+        "joint adds N_i^2 J_mi to M_ii and is driven by tau_si = N_i T_refi. Motor rotor "
+        "gyroscopic coupling is neglected, as in the thesis."
+    )
+    for i, js in enumerate(robot.joints):
+        t = tags[i]
+        if js.rigid:
+            d.eq(
+                _lhs(f"tau_s{t}", md),
+                f"{js.N:g} T_ref{t}   (rigid; M_{t}{t} + {js.N**2 * js.J_m:.6g})",
+            )
+            continue
+        d.eq(_lhs(f"theta_s{t}", md), f"theta_m{t}/{js.N:g} - theta_a{t}")
+        damp = f" + {js.D_c:.6g} dtheta_s{t}" if js.D_c else ""
+        d.eq(_lhs(f"tau_s{t}", md), f"{js.K_c:.6g} theta_s{t}{damp}")
+        d.eq(
+            _lhs(f"ddtheta_m{t}", md),
+            f"(T_ref{t} - tau_s{t}/{js.N:g}) / {js.J_m:.6g}",
+        )
+    d.end()
+
+    f = chain.chain_functions(robot)
+    q0 = np.asarray(pose, float)
+    M = np.array(f["M"](q0))
+    G = np.array(f["G"](q0)).ravel()
+    d.section(f"Values at theta_a = {' '.join(f'{v:g}' for v in pose)} rad")
+    d.para("M [kg m^2] = " + "; ".join(" ".join(f"{v:.6g}" for v in row) for row in M))
+    d.para("G [N m] = " + " ".join(f"{v:.6g}" for v in G))
+    Minv = np.linalg.inv(M)
+    rows = [
+        ["joint", "J_a = 1/(M^-1)_ii", "M_ii", "resonance Eq. 3.37 [Hz]", "holding T_ref [N m]"]
+    ]
+    for i, js in enumerate(robot.joints):
+        ja = 1.0 / Minv[i, i]
+        res = (
+            "rigid"
+            if js.rigid
+            else f"{math.sqrt(js.K_c / (js.J_m * js.N**2) + js.K_c / ja) / (2 * math.pi):.4g}"
+        )
+        rows.append([js.name, f"{ja:.6g}", f"{M[i, i]:.6g}", res, f"{G[i] / js.N:.6g}"])
+    _table(d, rows)
+    ops = chain.op_counts(robot)
+    d.para(
+        "Cost of the model Functions in SX operations: "
+        + ", ".join(f"{k} {v}" for k, v in ops.items())
+        + ". J_a: the load inertia a joint sees with the others held (the 2-link det M / M_jj)."
+    )
+    return d.text()
+
+
+def _table(d: _Doc, rows: list[list[str]]) -> None:
+    if d.md:
+        d.lines.append("| " + " | ".join(rows[0]) + " |")
+        d.lines.append("|" + "---|" * len(rows[0]))
+        d.lines += ["| " + " | ".join(r) + " |" for r in rows[1:]]
+        d.lines.append("")
+        return
+    widths = [max(len(r[c]) for r in rows) + 2 for c in range(len(rows[0]))]
+    d.lines += [
+        "  " + "".join(f"{c:<{w}}" for c, w in zip(r, widths, strict=True)).rstrip() for r in rows
+    ]
+    d.lines.append("")
