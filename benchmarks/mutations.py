@@ -321,6 +321,15 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Eq. 3.64: the observers integrate the commanded torque, not the limited one (delay 0)",
     ),
     Mutation(
+        "chain-cdq-sign",
+        "models/chain.py",
+        "self.Cdq = ca.mtimes(Mdot, dq) - 0.5 * ca.gradient(ca.dot(dq, Mdq), q)",
+        "self.Cdq = ca.mtimes(Mdot, dq) + 0.5 * ca.gradient(ca.dot(dq, Mdq), q)",
+        ("robot.thesis-urdf-vs-arm", "robot.thesis-dh-vs-arm"),
+        "n-joint chain: C qdot = dM/dt qdot + J^T qdot / 2 (sign of the Christoffel term)",
+        require="all",
+    ),
+    Mutation(
         "mfc-no-limit",
         "design/mfc.py",
         "T_ref = ca.fmin(ca.fmax(T_cmd, -lim), lim)",

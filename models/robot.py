@@ -78,6 +78,7 @@ __all__ = [
     "load_robot",
     "robot_from_dh",
     "DH_CONVENTIONS",
+    "bundled_robot_path",
 ]
 
 #: Values of ``[robot] dh``.
@@ -285,6 +286,19 @@ def _merge(parts: Sequence[tuple[float, np.ndarray, np.ndarray]]) -> Body:
         r = ci - com
         I += Ii + mi * (float(r @ r) * np.eye(3) - np.outer(r, r))
     return Body(float(m), np.asarray(com, float), I)
+
+
+def bundled_robot_path(name: str) -> Path:
+    """Path of a robot file shipped in ``servoforge/models/robots`` (the thesis arm).
+
+    The same files are in ``examples/robots`` for users to copy; a test keeps them identical.
+    """
+    from importlib import resources
+
+    entry = resources.files(__package__).joinpath("robots", f"{name}.toml")
+    if not entry.is_file():
+        raise ParameterError(f"no bundled robot file named '{name}'")
+    return Path(str(entry))
 
 
 # -- TOML location ------------------------------------------------------------------------------

@@ -202,3 +202,12 @@ def test_missing_meshes_are_fine_and_cli_errors_exit_2(tmp_path, capsys):
     assert "r.urdf" in err and "Traceback" not in err
     assert main(["derive", "--robot", str(ROBOTS / "thesis-2link.toml"), "--pose", "0"]) == 2
     assert "--pose has 1 angles" in capsys.readouterr().err
+
+
+def test_bundled_thesis_robot_files_equal_the_examples():
+    """The check rows read the bundled copies; users copy the examples: they must not diverge."""
+    from servoforge.models.robot import bundled_robot_path
+
+    for name in ("thesis-2link.toml", "thesis-2link.urdf", "thesis-2link-dh.toml"):
+        bundled = bundled_robot_path("thesis-2link").parent / name
+        assert bundled.read_bytes() == (ROBOTS / name).read_bytes(), name
