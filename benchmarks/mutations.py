@@ -321,12 +321,13 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Eq. 3.64: the observers integrate the commanded torque, not the limited one (delay 0)",
     ),
     Mutation(
-        "chain-cdq-sign",
+        "chain-rnea-centripetal",
         "models/chain.py",
-        "self.Cdq = ca.mtimes(Mdot, dq) - 0.5 * ca.gradient(ca.dot(dq, Mdq), q)",
-        "self.Cdq = ca.mtimes(Mdot, dq) + 0.5 * ca.gradient(ca.dot(dq, Mdq), q)",
+        "a_o = a_o + ca.cross(al, r) + ca.cross(w, ca.cross(w, r))",
+        "a_o = a_o + ca.cross(al, r) - ca.cross(w, ca.cross(w, r))",
         ("robot.thesis-urdf-vs-arm", "robot.thesis-dh-vs-arm"),
-        "n-joint chain: C qdot = dM/dt qdot + J^T qdot / 2 (sign of the Christoffel term)",
+        "n-joint chain, Newton-Euler pass: the centripetal acceleration of a joint's origin "
+        "with the wrong sign",
         require="all",
     ),
     Mutation(

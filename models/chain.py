@@ -10,16 +10,19 @@ Jacobians:
   (the joint axes seen from body k), i.e. ``K = qdot^T M qdot / 2``;
 - ``C`` from the Christoffel symbols of M, written as
   ``C = (dM/dt + J - J^T) / 2`` with ``J = d(M qdot)/dq`` (the three Christoffel sums are
-  ``dM/dt``, ``J`` and ``J^T``), so ``dM/dt - 2C`` is skew-symmetric;
-  ``C qdot = dM/dt qdot - J^T qdot / 2`` (one forward and one reverse sweep, no n^3 sum);
+  ``dM/dt``, ``J`` and ``J^T``), so ``dM/dt - 2C`` is skew-symmetric (also
+  ``C qdot = dM/dt qdot - J^T qdot / 2``, kept as ``Cdq_christoffel``);
 - ``G(q) = dP/dq`` with ``P = -sum_k m_k g . p_k``.
 
-This was chosen over a symbolic RNEA/CRBA because it is the same derivation as the 2-link
-model (energies, then CasADi differentiation), which the thesis arm reproduces to rounding;
-its cost is measured by ``benchmarks/bench_chain.py`` and printed in SX operations
-(``Function.n_instructions``) per output. The numbers of the robot file are constants of the
-expressions (a rotation entry within 1e-14 of 0 or +-1 is made exact in
-:mod:`~servoforge.models.robot`, so dead terms vanish).
+M and G are the same derivation as the 2-link model (energies, then CasADi differentiation).
+The velocity terms ``C qdot`` that the Functions return are computed by a symbolic recursive
+Newton-Euler pass instead (:func:`_rnea_velocity_terms`): differentiating M costs 5 to 9 times
+the SX operations (UR5: 6660 against 1216, Panda: 15967 against 1840; thesis arm: 240
+against 56), which matters for a controller that evaluates them every tick. The two are
+compared in the tests and by ``benchmarks/bench_chain.py`` (rounding-level agreement), which
+prints the costs (``Function.n_instructions`` less inputs and outputs). The numbers of the
+robot file are constants of the expressions (a rotation entry within 1e-14 of 0 or +-1 is
+made exact in :mod:`~servoforge.models.robot`, so dead terms vanish).
 
 The flexible plant has the form of :mod:`~servoforge.models.plant` for n joints: per flexible
 joint ``i`` the states ``[theta_mi, dtheta_mi, theta_ai, dtheta_ai]`` with
@@ -141,10 +144,11 @@ class ChainExpressions:
         self.robot, self.q, self.dq, self.ddq = robot, q, dq, ddq
         n = robot.n
         T = _const(np.eye(4))
-        frames, axes_world = [], []
+        frames, axes_world, origins = [], [], []
         for k, lk in enumerate(robot.links):
             TA = _matmul(T, _const(lk.A))
             axes_world.append([_dot3(TA, i, lk.axis) for i in range(3)])
+            origins.append(ca.vertcat(*[_sx(TA[i][3]) for i in range(3)]))
             T = _matmul(
                 _matmul(TA, _rot(lk.axis, q[k] + lk.offset if lk.offset else q[k])), _const(lk.B)
             )
@@ -192,10 +196,57 @@ class ChainExpressions:
         Mdot = ca.reshape(ca.jtimes(ca.vec(M), q, dq), n, n)
         J = ca.jacobian(Mdq, q)
         self.C = 0.5 * (Mdot + J - J.T)
-        self.Cdq = ca.mtimes(Mdot, dq) - 0.5 * ca.gradient(ca.dot(dq, Mdq), q)
+        self.Cdq_christoffel = ca.mtimes(Mdot, dq) - 0.5 * ca.gradient(ca.dot(dq, Mdq), q)
+        axes = [ca.vertcat(*[_sx(v) for v in z]) for z in axes_world]
+        self.Cdq = _rnea_velocity_terms(robot, self.frames, self.coms, origins, axes, dq)
         self.G = ca.gradient(self.P, q)
         self.K = 0.5 * ca.dot(dq, Mdq)
         self.tau = ca.mtimes(M, ddq) + self.Cdq + self.G
+
+
+def _rnea_velocity_terms(robot: Robot, frames, coms, origins, axes, dq) -> ca.SX:
+    """``C(q, dq) dq`` by the recursive Newton-Euler equations in the base frame.
+
+    Outward: angular velocity ``w_k = w_{k-1} + z_k dq_k``, angular acceleration
+    ``al_k = al_{k-1} + w_{k-1} x z_k dq_k`` and the acceleration of joint k's origin and of
+    body k's centre of mass (rigid-body transport); inward: force and moment about joint k's
+    origin, ``tau_k = z_k . n_k``. With qddot = 0 and no gravity this is exactly the velocity
+    part of the Euler-Lagrange residual, at a fraction of the operations of differentiating M.
+    """
+    n = robot.n
+    w = ca.SX.zeros(3)
+    al = ca.SX.zeros(3)
+    a_o = ca.SX.zeros(3)
+    o_prev = origins[0]
+    acc_c, ws, als, Iws = [], [], [], []
+    for k, lk in enumerate(robot.links):
+        r = origins[k] - o_prev
+        a_o = a_o + ca.cross(al, r) + ca.cross(w, ca.cross(w, r))
+        al = al + ca.cross(w, axes[k] * dq[k])
+        w = w + axes[k] * dq[k]
+        c = coms[k] - origins[k]
+        acc_c.append(a_o + ca.cross(al, c) + ca.cross(w, ca.cross(w, c)))
+        R = frames[k][:3, :3]
+        ws.append(w)
+        als.append(al)
+        Iws.append(ca.mtimes([R, ca.DM(lk.body.inertia), R.T]))
+        o_prev = origins[k]
+    tau = [None] * n
+    f_next, n_next = ca.SX.zeros(3), ca.SX.zeros(3)
+    for k in reversed(range(n)):
+        m = robot.links[k].body.mass
+        lever = origins[k + 1] - origins[k] if k + 1 < n else ca.SX.zeros(3)
+        n_k = (
+            n_next
+            + ca.cross(lever, f_next)
+            + ca.cross(coms[k] - origins[k], m * acc_c[k])
+            + ca.mtimes(Iws[k], als[k])
+            + ca.cross(ws[k], ca.mtimes(Iws[k], ws[k]))
+        )
+        f_next = m * acc_c[k] + f_next
+        n_next = n_k
+        tau[k] = ca.dot(axes[k], n_k)
+    return ca.vertcat(*tau)
 
 
 def _dot3(TA, i, axis):

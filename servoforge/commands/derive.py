@@ -485,8 +485,9 @@ def robot_report(robot, fmt: str = "text", pose=None) -> str:
     d.section("Coriolis and centripetal terms C(q, qdot) qdot")
     d.para(
         "Structural form: [C qdot]_i = sum_jk Gamma_ijk dq_j dq_k, Gamma_ijk = (dM_ij/dq_k + "
-        "dM_ik/dq_j - dM_jk/dq_i)/2 (Christoffel symbols of M), computed as "
-        "dM/dt qdot - J^T qdot/2 with J = d(M qdot)/dq."
+        "dM_ik/dq_j - dM_jk/dq_i)/2 (Christoffel symbols of M); the model evaluates it by a "
+        "recursive Newton-Euler pass (qddot = 0, no gravity), which the tests compare with "
+        "the Christoffel form."
     )
     for i in range(n):
         lhs = f"[C(q,\\dot q)\\,\\dot q]_{{{tags[i]}}}" if md else f"[C(q,dq) dq]_{tags[i]}"
