@@ -321,7 +321,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Eq. 3.64: the observers integrate the commanded torque, not the limited one (delay 0)",
     ),
     Mutation(
-        "chain-rnea-centripetal",
+        "chain-centripetal",
         "models/chain.py",
         "a_o = a_o + ca.cross(al, r) + ca.cross(w, ca.cross(w, r))",
         "a_o = a_o + ca.cross(al, r) - ca.cross(w, ca.cross(w, r))",

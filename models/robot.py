@@ -150,7 +150,7 @@ class JointSpec(Params):
 _RIGID_HINT = "give K_c [N m/rad] (and optionally D_c) for a flexible joint, or rigid = true"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Body:
     """Rigid body moved by one joint: mass, centre of mass and inertia in the link frame.
 
@@ -174,7 +174,7 @@ class Body:
         return self.mass == 0.0 and not np.any(self.inertia)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ChainLink:
     """One moving joint and the body it moves.
 
@@ -191,7 +191,7 @@ class ChainLink:
     line: int | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Robot:
     """A serial arm read from a robot file (see the module doc).
 

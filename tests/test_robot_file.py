@@ -211,3 +211,18 @@ def test_bundled_thesis_robot_files_equal_the_examples():
     for name in ("thesis-2link.toml", "thesis-2link.urdf", "thesis-2link-dh.toml"):
         bundled = bundled_robot_path("thesis-2link").parent / name
         assert bundled.read_bytes() == (ROBOTS / name).read_bytes(), name
+
+
+def test_friction_file_is_read_and_checked(tmp_path):
+    (tmp_path / "fr.toml").write_text(
+        "[friction]\nTc = 0.1\nTs = 0.15\nsigma2 = 0.001\nvs = 0.5\nsigma0 = 100.0\nsigma1 = 0.5\n"
+    )
+    p = _write(tmp_path, spring='K_c = 1000.0\nfriction = "fr.toml"')
+    robot = load_robot(p)
+    assert robot.joints[0].friction.Tc == 0.1 and robot.joints[0].friction_path.name == "fr.toml"
+    (tmp_path / "fr.toml").write_text("[friction]\nTc = 0.1\nTs = 0.05\nsigma2 = 0\nvs = 1\n")
+    e = _err(p)  # located in the friction file, by the parameter-file reader
+    assert Path(e.path).name == "fr.toml"
+    p = _write(tmp_path, spring='K_c = 1000.0\nfriction = "missing.toml"')
+    e = _err(p)
+    assert "not found" in e.message and e.line == _line(p, 'friction = "missing.toml"')
