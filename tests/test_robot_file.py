@@ -74,8 +74,9 @@ def _write(tmp_path, *, t1="revolute", m2=2.0, c2=0.2, i2=0.02, extra="", rows=(
 
 def test_urdf_reads_and_continuous_is_revolute(tmp_path):
     r1 = load_robot(_write(tmp_path))
-    r2 = load_robot(_write(tmp_path / "c" if (tmp_path / "c").mkdir() is None else None,
-                           t1="continuous"))  # fmt: skip
+    other = tmp_path / "continuous"
+    other.mkdir()
+    r2 = load_robot(_write(other, t1="continuous"))
     q = np.array([0.3, -0.7])
     np.testing.assert_array_equal(
         np.array(chain.chain_functions(r1)["M"](q)), np.array(chain.chain_functions(r2)["M"](q))
