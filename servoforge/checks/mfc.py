@@ -1,7 +1,7 @@
 """Check rows of thesis Secs. 3.3-3.5: MFC gains, decoupling, observers, feedback, Sec. 3.5.
 
-Every derived value comes from the design code (``design.mfc_gains``, ``design.mfc``,
-``design.mfc_sim``, ``design.mfc_analysis``); expected values are the thesis's statements
+Every derived value comes from the design code (``design.mfc.gains``, ``design.mfc``,
+``design.mfc.simulation``, ``design.mfc.analysis``); expected values are the thesis's statements
 (pole placements, Eq. 3.47, the printed gain formulas read with erratum 7, the Sec. 3.5
 claims) or, where marked, the project's own properties.
 """
@@ -15,9 +15,13 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..design import mfc, mfc_analysis, mfc_gains, mfc_sim
+from ..design import mfc
+from ..design.mfc import analysis as mfc_analysis
+from ..design.mfc import gains as mfc_gains
+from ..design.mfc import simulation as mfc_sim
 from ..models.integrate import rk4
 from ..models.paramset import load_preset
+from ..models.samples import random_arm_values
 from . import Row, compare, note, register
 
 _PRESETS = ("thesis-2link", "thesis-2link-inertia")
@@ -60,19 +64,10 @@ def _random_paramsets(n: int):
     rng = np.random.default_rng(_SEED + 1)
     base = load_preset("thesis-2link")
     for _ in range(n):
-        a = base.arm
-        l_L, l_U = rng.uniform(0.2, 0.8, 2)
-        arm = replace(
-            a,
-            m_L=rng.uniform(1, 6),
-            m_U=rng.uniform(1, 6),
-            l_L=l_L,
-            l_U=l_U,
-            l_gL=rng.uniform(0.2, 0.9) * l_L,
-            l_gU=rng.uniform(0.2, 0.9) * l_U,
-            I_L=rng.uniform(0, 0.05),
-            I_U=rng.uniform(0, 0.05),
+        vals = random_arm_values(
+            rng, mass=(1, 6), length=(0.2, 0.8), com_fraction=(0.2, 0.9), inertia=(0, 0.05)
         )
+        arm = replace(base.arm, **{k: v for k, v in vals.items() if k != "g"})
         jL = replace(base.joint("L"), K_c=rng.uniform(100, 500), N=rng.uniform(50, 150))
         jU = replace(base.joint("U"), K_c=rng.uniform(50, 300), N=rng.uniform(50, 150))
         g = replace(
