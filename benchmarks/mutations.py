@@ -330,6 +330,16 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Eq. 3.64: the observers integrate the commanded torque, not the limited one (delay 0)",
     ),
     Mutation(
+        "chain-centripetal",
+        "models/chain.py",
+        "a_o = a_o + ca.cross(al, r) + ca.cross(w, ca.cross(w, r))",
+        "a_o = a_o + ca.cross(al, r) - ca.cross(w, ca.cross(w, r))",
+        ("robot.thesis-urdf-vs-arm", "robot.thesis-dh-vs-arm"),
+        "n-joint chain, Newton-Euler pass: the centripetal acceleration of a joint's origin "
+        "with the wrong sign",
+        require="all",
+    ),
+    Mutation(
         "mfc-no-limit",
         "design/mfc/controllers.py",
         "T_ref = ca.fmin(ca.fmax(T_cmd, -lim), lim)",
