@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -197,6 +198,8 @@ class LogValidation:
     section: str
     sim: SimulatedLog | None
     error: str = ""
+    J_m: float | None = None  # the inertia simulated with [kg m^2 or kg]
+    inertia_source: str = ""  # where J_m came from (:func:`inertia_for`)
 
     @property
     def peak(self) -> float:
@@ -235,6 +238,8 @@ class LogValidation:
             "measured_span": self.measured_span,
             "samples": int(self.sim.t.size),
             "static_map_only": self.kind == "constant_speed",
+            "J_m": self.J_m,
+            "inertia_source": self.inertia_source,
         }
 
 
@@ -268,10 +273,10 @@ def validate_manifest(
 ) -> list[LogValidation]:
     """Simulate every log of ``manifest`` with ``params`` and compare.
 
-    ``inertia`` [kg m^2] is used for rigs whose manifest gives no J_m (else such logs are
-    refused with a hint). A log whose kind is not simulated is listed with the reason.
+    Each rig's J_m is :func:`inertia_for`'s: ``inertia`` [kg m^2] if given, else the
+    parameter file's fitted one, else the manifest's (no J_m anywhere: refused with a hint);
+    each result says which. A log whose kind is not simulated is listed with the reason.
     """
-    rig_ps = params.get("rig")
     out: list[LogValidation] = []
     for entry in manifest.logs:
         label = entry.label or entry.rig.name
@@ -287,18 +292,43 @@ def validate_manifest(
                 )
             )
             continue
-        if entry.rig.J_m is None:
-            j = inertia if inertia is not None else getattr(rig_ps, "J_m", None)
-            if j is None:
-                raise InputError(
-                    f"rig '{entry.rig.name}' has no J_m, which the simulation needs",
-                    path=manifest.path,
-                    field=f"rig.{entry.rig.name}.J_m",
-                    hint="give --inertia J_M (kg m^2), a [rig] section in the parameter file, "
-                    "or J_m in the manifest",
-                )
-            entry = replace(entry, rig=replace(entry.rig, J_m=float(j)))
+        j, source = inertia_for(params, entry.rig, len(manifest.rigs), inertia)
+        if j is None:
+            raise InputError(
+                f"rig '{entry.rig.name}' has no J_m, which the simulation needs",
+                path=manifest.path,
+                field=f"rig.{entry.rig.name}.J_m",
+                hint="give --inertia J_M (kg m^2), a [rig] section in the parameter file, "
+                "or J_m in the manifest",
+            )
+        entry = replace(entry, rig=replace(entry.rig, J_m=j))
         log: Log = read_log(entry)
         sim = simulate_log(log, fric, spec=manifest.fit)
-        out.append(LogValidation(rel, entry.kind, section, sim))
+        out.append(LogValidation(rel, entry.kind, section, sim, J_m=j, inertia_source=source))
     return out
+
+
+def inertia_for(
+    params: ParameterSet, rig: Any, n_rigs: int, inertia: float | None = None
+) -> tuple[float | None, str]:
+    """The J_m a log on ``rig`` is simulated with, and where it came from.
+
+    In this order: ``--inertia`` (``inertia``, the user's explicit value); the parameter
+    file's ``[rig_NAME]`` J_m, or its ``[rig]`` J_m where that section describes this rig (the
+    manifest has one rig, or the section's K_C is the rig's): the inertia ``identify``
+    fitted and wrote beside the friction it belongs with; the manifest's J_m only if the file
+    has none (a manifest's J_m may be a placeholder the fit corrected).
+    """
+    if inertia is not None:
+        return float(inertia), "--inertia"
+    for key in (f"rig_{rig.name}", "rig"):
+        p = params.get(key)
+        j = getattr(p, "J_m", None)
+        if j is None:
+            continue
+        if key == "rig" and n_rigs > 1 and float(getattr(p, "K_C", math.nan)) != rig.K_C:
+            continue  # a [rig] section of another rig of this manifest
+        return float(j), f"the parameter file's [{key}] J_m"
+    if rig.J_m is not None:
+        return float(rig.J_m), f"the manifest's [rig.{rig.name}] J_m (the parameter file has none)"
+    return None, ""

@@ -8,6 +8,8 @@ with what was logged: RMS, peak error and, for torque comparisons, the mean erro
 - Free rigs: the model torque J_m a + T_fr along the measured motion is compared with the
   logged torque. For constant-speed logs this compares the static friction map (a = 0 on
   average); it is all that logs of that kind can validate.
+- J_m: ``--inertia`` if given, else the parameter file's (``[rig_NAME]`` or ``[rig]``: what
+  ``identify`` fitted), else the manifest's; the output says which.
 
 Which section of the parameter file is used for a log with label L (the manifest's
 ``label``, default the rig name): ``friction_L``, ``classical_L``, ``friction``,
@@ -95,8 +97,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         metavar="J_M",
-        help="motor inertia [kg m^2] for rigs whose manifest gives none (else the parameter "
-        "file's [rig] J_m)",
+        help="motor inertia [kg m^2] of every rig, overriding the parameter file's [rig] J_m "
+        "(the inertia identify fitted, used by default) and the manifest's J_m (used only if "
+        "the file has none)",
     )
     p.add_argument("--plot", metavar="DIR", help="write one PNG per log to DIR")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -138,6 +141,12 @@ def run(args: argparse.Namespace) -> int:
                 f"  {r.file:<{w}} {r.kind:<22} {r.sim.signal:<8} {r.sim.rms * k:>10.4g} "
                 f"{r.peak * k:>10.4g} {r.mean * k:>10.3g} {u}"
             )
+        seen = {}
+        for r in results:  # which inertia each rig was simulated with, and from where
+            if r.sim is not None:
+                seen.setdefault((r.J_m, r.inertia_source), []).append(r.file)
+        for (j, src), files in seen.items():
+            print(f"  J_m {j:.6g} from {src} ({len(files)} log{'s' if len(files) > 1 else ''})")
         if static:
             print(
                 "  note: constant-speed logs validate the static friction map only (the "
