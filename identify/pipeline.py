@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -223,7 +224,10 @@ def run(
         check_manifest_supports(manifest, proc.logs)
         from .nls.report import nls_start
 
-        nls_start(proc, manifest)
+        # the procedure's estimates, [fit] start, and what is still missing from the logs'
+        # inverse model (identify/nls/starts.py): record holds each start value's origin
+        record: dict = {}
+        start = nls_start(proc, manifest, record)
     except InputError as exc:
         if method == "nls":
             raise
@@ -231,8 +235,44 @@ def run(
         return result
     if validation_logs is None:
         validation_logs = [read_log(e) for e in manifest.logs if e.role == "validation"]
-    result.nls = run_nls(manifest, proc, validation_logs, progress=progress)
+    result.nls = run_nls(
+        manifest, proc, validation_logs, progress=progress, start=start, record=record
+    )
+    result.warnings.extend(_inertia_warnings(manifest, result.nls, record.get("idim")))
     return result
+
+
+def _inertia_warnings(manifest: Manifest, nls: NLSRun, idim: dict | None) -> list[str]:
+    """Where the inverse model ran (the start values' fit): a held J_m the data contradict,
+    and a fitted J_m that differs from the IDIM's at 3 SE (errors in variables: the NLS
+    torque residual differentiates the noisy position twice; IDIM-IV has instruments)."""
+    if idim is None or nls.failed:
+        return []
+    res, out = idim["result"], []
+    fit = nls.result.fit
+    for rig, cfg in manifest.rigs.items():
+        name = f"M[{rig}]"
+        if name not in res.names:
+            continue
+        m, se = res.value(name), res.stderr(name)
+        key = f"J_m@{rig}"
+        if key in fit.names:
+            e, se_n = fit.estimate[key], fit.se.get(key) or 0.0
+            if abs(e - m) > 3 * math.hypot(se, se_n):
+                out.append(
+                    f"the NLS J_m of rig '{rig}' ({e:.5g} +- {se_n:.2g}) differs from the "
+                    f"inverse model's {res.method} estimate ({m:.5g} +- {se:.2g}) by more than "
+                    "3 SE: on closed-loop data the NLS torque residual's twice-differentiated "
+                    f"position biases the inertia (errors in variables); prefer the {res.method} "
+                    "value (report.json nls.inverse_model)"
+                )
+        elif cfg.J_m is not None and abs(cfg.J_m - m) > max(3 * se, 0.05 * abs(m)):
+            out.append(
+                f"rig '{rig}': the manifest's J_m {cfg.J_m:.5g} is held, but the data's inverse "
+                f"model ({res.method}) gives {m:.5g} +- {se:.2g}; fit it: [fit] inertia = true "
+                "(manifest field fit.inertia)"
+            )
+    return out
 
 
 def validate(

@@ -41,6 +41,7 @@ from ...models.rig import RIG_P
 from ..logs import Log
 from ..manifest import FitSpec, Manifest
 from .problems import SKIPPED_KINDS, LogProblem, central_differences, require_inertia
+from .starts import SOURCE_FIXED, SOURCE_PROCEDURE, SOURCE_START, fill_from_data
 from .variables import stribeck_fields
 
 __all__ = [
@@ -108,9 +109,9 @@ class ClassicalModel:
         """The Eq. 4.3 parameter set (``[classical]`` section) of a solved fit."""
         return StribeckParams(**stribeck_fields(fit))
 
-    def start(self, proc: Any, manifest: Manifest) -> LuGreParams:
+    def start(self, proc: Any, manifest: Manifest, record: dict | None = None) -> LuGreParams:
         """Start point (:func:`classical_start`)."""
-        return classical_start(proc, manifest)
+        return classical_start(proc, manifest, record)
 
     def procedure_estimate(self, proc: Any) -> StribeckParams | None:
         """The procedure's Eq. 4.3 estimate (:func:`procedure_classical`)."""
@@ -255,8 +256,10 @@ def classical_residual(pb, pv: np.ndarray, *, jac: bool = True):
     return d["T"] + r, r, (np.array(dr).T if jac else None)
 
 
-def classical_start(proc, manifest: Manifest) -> LuGreParams:
-    """Start of the classical fit: the procedure's map (or LuGre set), then ``[fit] start``.
+def classical_start(proc, manifest: Manifest, record: dict | None = None) -> LuGreParams:
+    """Start of the classical fit: the procedure's map (or LuGre set), then ``[fit] start``;
+    what is still missing from the data's inverse model (:func:`.starts.fill_from_data`).
+    ``record`` (if given) receives each start value's origin (``"sources"``) and the IDIM.
 
     Returned as a LuGre carrier (sigma0 = 1, sigma1 = 0) for the shared machinery; the
     classical residual reads only Tc, Ts, sigma2, vs, offset.
@@ -274,13 +277,19 @@ def classical_start(proc, manifest: Manifest) -> LuGreParams:
     if proc.maps:
         mp = next(iter(proc.maps.values())).pos
         vals.update(Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
-    vals.update({k: v for k, v in spec.start.items() if k in CLASSICAL_FREE})
-    vals.update({k: v for k, v in spec.fixed.items() if k in CLASSICAL_FREE})
+    src = dict.fromkeys(vals, SOURCE_PROCEDURE)
+    for key, tab in ((SOURCE_START, spec.start), (SOURCE_FIXED, spec.fixed)):
+        given = {k: v for k, v in tab.items() if k in CLASSICAL_FREE}
+        vals.update(given)
+        src.update(dict.fromkeys(given, key))
+    if record is not None:
+        record["sources"] = src
+    fill_from_data(proc, manifest, "classical", vals, CLASSICAL_FREE, record)
     missing = [n for n in CLASSICAL_FREE if n not in vals]
     if missing:
         raise InputError(
-            "the classical NLS fit needs a start point: the procedure gave no Stribeck map and "
-            f"[fit] start lacks {', '.join(missing)}",
+            "the classical NLS fit needs a start point: the procedure gave no Stribeck map, "
+            f"the logs no inverse-model fit, and [fit] start lacks {', '.join(missing)}",
             path=manifest.path,
             field="fit.start",
             hint="give [fit.start] values for Tc, Ts, sigma2, vs, or add constant_speed logs",

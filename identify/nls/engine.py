@@ -24,7 +24,7 @@ from .models import FrictionModel, get_model
 from .problems import LogProblem, log_residual
 from .selection import ALTERNATIVE_CAP, select_law
 from .solver import GNSolution, gauss_newton
-from .statistics import NLSFit, Solved, iat, statistics
+from .statistics import NLSFit, Solved, iat, not_moved, statistics
 from .supports import check_supports
 from .units import apply_unit_labels
 from .variables import Par, free_list, internal_value, pars, start_values, typical
@@ -137,11 +137,17 @@ def fit_law(
     weights: np.ndarray | None = None,
     max_iterations: int | None = None,
     progress: Callable[[str], None] | None = None,
+    rig_start: dict[str, float] | None = None,
+    origin: dict[str, float] | None = None,
 ) -> NLSFit:
     """Solve the weighted NLS for one law of ``model`` (LuGre ``"z"``/``"constant"``, ...).
 
     ``weights`` (1/s_i per log) are estimated by the two-pass rule when not given;
-    ``max_iterations`` caps this solve (default ``spec.max_iterations``).
+    ``max_iterations`` caps this solve (default ``spec.max_iterations``); ``rig_start``:
+    start values of fitted inertias and offsets by name (``J_m@rig``, ``offset@rig``; the
+    inverse model's, :mod:`.starts`); ``origin``: the start values a parameter is tested
+    against for "not moved by the data" (default this solve's start; a refit from a capped
+    solve passes the first start).
     """
     values = start_values(start)
     values.update({k: v for k, v in spec.start.items()})
@@ -152,6 +158,7 @@ def fit_law(
         values[f"K_C@{name}"] = rig.K_C
         values[f"J_m@{name}"] = rig.J_m if rig.J_m is not None else 1e-6
         values[f"offset@{name}"] = values.get("offset", 0.0)
+    values.update(rig_start or {})
     used = sorted({pb.rig.name for pb in probs})
     names = free_list(model, spec, law, used)
     pars_ = pars(names, spec)
@@ -269,7 +276,7 @@ def fit_law(
             n = int(sizes.sum())
             r, raw, J = np.zeros(n), np.zeros(n), np.zeros((n, len(pars_)))
             preds = [np.zeros(k) for k in sizes]
-    return statistics(
+    fit = statistics(
         Solved(
             model,
             law,
@@ -288,6 +295,9 @@ def fit_law(
             seconds,
         )
     )
+    fit.start = dict(values if origin is None else origin)
+    fit.not_moved = not_moved(fit, fit.start)
+    return fit
 
 
 def _signal_rms(pb: LogProblem) -> float:
@@ -323,9 +333,11 @@ def fit_nls(
     start: LuGreParams,
     *,
     progress: Callable[[str], None] | None = None,
+    rig_start: dict[str, float] | None = None,
 ) -> NLSResult:
     """Fit every ``role = "fit"`` log of ``manifest`` at once with the manifest's model
-    (``[fit] model``), each of its laws, and select among them.
+    (``[fit] model``), each of its laws, and select among them (``rig_start``: see
+    :func:`fit_law`).
 
     Raises
     ------
@@ -356,6 +368,7 @@ def fit_nls(
             weights=w,
             max_iterations=ALTERNATIVE_CAP if select else None,
             progress=progress,
+            rig_start=rig_start,
         )
         w = fits[law].weights
     selection = None
@@ -366,7 +379,7 @@ def fit_nls(
             # solved to convergence from where the capped solve stopped, same weights
             return fit_law(
                 model, probs, model.params(fits[law]), rigs, spec, law, weights=w,
-                progress=progress,
+                progress=progress, rig_start=rig_start, origin=fits[law].start,
             )  # fmt: skip
 
         chosen, selection = select_law(model, fits, spec.bic_threshold, refit)

@@ -28,6 +28,7 @@ from .problems import (
     central_differences,
     require_inertia,
 )
+from .starts import SOURCE_FIXED, SOURCE_PROCEDURE, SOURCE_START, fill_from_data
 from .steps import position_log_function, substeps_for, torque_log_function
 from .variables import stribeck_fields
 
@@ -104,9 +105,9 @@ class LuGreModel:
             kw.update(sigma0=v["sigma0"])
         return LuGreParams(**kw)
 
-    def start(self, proc: Any, manifest: Manifest) -> LuGreParams:
+    def start(self, proc: Any, manifest: Manifest, record: dict | None = None) -> LuGreParams:
         """Start point from the procedure (:func:`lugre_start`)."""
-        return lugre_start(proc, manifest)
+        return lugre_start(proc, manifest, record)
 
     def procedure_estimate(self, proc: Any) -> LuGreParams | None:
         """The procedure's LuGre set (side by side with the NLS values)."""
@@ -128,9 +129,12 @@ class LuGreModel:
         ]
 
 
-def lugre_start(proc: Any, manifest: Manifest) -> LuGreParams:
+def lugre_start(proc: Any, manifest: Manifest, record: dict | None = None) -> LuGreParams:
     """Start point of the fit: the procedure's LuGre set, map values where a map exists
-    (the break-away reading of T_S carries the bristle damping), completed by ``[fit] start``.
+    (the break-away reading of T_S carries the bristle damping), completed by ``[fit] start``
+    and what is still missing by the data's inverse model (:func:`.starts.fill_from_data`:
+    closed-loop-only logs need no hand start). ``record`` (if given) receives each start
+    value's origin (``"sources"``) and the IDIM.
 
     Raises
     ------
@@ -150,22 +154,43 @@ def lugre_start(proc: Any, manifest: Manifest) -> LuGreParams:
             vals.update(k1=s0.k1, k2=s0.k2, k3=s0.k3)
         if proc.steps:
             vals["sigma1"] = float(np.mean([st.sigma1 for st in proc.steps]))
-        vals.update(spec.start)
-        vals.update(spec.fixed)
+        src = dict.fromkeys(vals, SOURCE_PROCEDURE)
+        for key, tab in ((SOURCE_START, spec.start), (SOURCE_FIXED, spec.fixed)):
+            vals.update(tab)
+            src.update(dict.fromkeys(tab, key))
+        if record is not None:
+            record["sources"] = src
+        need = ("Tc", "Ts", "sigma2", "vs")
+        if "sigma0" not in vals and "k1" not in vals:
+            need += ("sigma0",)
+        fill_from_data(proc, manifest, "lugre", vals, need, record)
         stiff = vals.get("sigma0", vals.get("k1", 0.0) + vals.get("k2", 0.0))
         J = [lg.entry.rig.J_m for lg in proc.logs if lg.entry.rig.J_m and lg.entry.rig.K_C > 0]
         if "sigma1" not in vals and stiff > 0 and J:
             # every step log at the resolution limit (skipped): start sigma_1 at the critical
             # damping of the bristle spring against the motor inertia, 2 sqrt(sigma_0 J_m)
             vals["sigma1"] = 2 * math.sqrt(stiff * J[0])
+            if record is not None:
+                record["sources"]["sigma1"] = "critical damping 2 sqrt(sigma0 J_m) of the bristle"
+        elif "sigma1" not in vals and stiff > 0:
+            # a rigid rig: the same critical damping with the data's inertia (IDIM), else the
+            # rigs' declared J_m
+            J = list(((record or {}).get("idim") or {}).get("J_m", {}).values())
+            J = J or [lg.entry.rig.J_m for lg in proc.logs if lg.entry.rig.J_m]
+            if J:
+                vals["sigma1"] = 2 * math.sqrt(stiff * J[0])
+                if record is not None:
+                    record["sources"]["sigma1"] = (
+                        "critical damping 2 sqrt(sigma0 J_m) of the bristle"
+                    )
         need = ("Tc", "Ts", "sigma2", "vs", "sigma1")
         missing = [n for n in need if n not in vals]
         if "sigma0" not in vals and "k1" not in vals:
             missing.append("sigma0")
         if missing:
             raise InputError(
-                "the NLS fit needs a start point: the procedure gave no LuGre set and "
-                f"[fit] start lacks {', '.join(missing)}",
+                "the NLS fit needs a start point: the procedure gave no LuGre set, the logs no "
+                f"inverse-model fit, and [fit] start lacks {', '.join(missing)}",
                 path=manifest.path,
                 field="fit.start",
                 hint="give [fit.start] values, or add the logs each procedure step needs",
@@ -177,6 +202,12 @@ def lugre_start(proc: Any, manifest: Manifest) -> LuGreParams:
         else:
             kw["sigma0"] = vals["sigma0"]
         return LuGreParams(**kw)
+    if record is not None:  # [fit] start / fixed override these in the engine
+        names = ("Tc", "Ts", "sigma2", "vs", "sigma0", "sigma1")
+        src = dict.fromkeys(names, SOURCE_PROCEDURE)
+        for key, tab in ((SOURCE_START, spec.start), (SOURCE_FIXED, spec.fixed)):
+            src.update(dict.fromkeys(tab, key))
+        record["sources"] = src
     if proc.maps:
         mp = next(iter(proc.maps.values())).pos
         fr = dataclasses.replace(fr, Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)

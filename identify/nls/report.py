@@ -45,6 +45,10 @@ class NLSRun:
     simulated: list[tuple[SimulatedLog, SimulatedLog | None]] = field(default_factory=list)
     truth: ParameterSet | None = None
     comparison: list[dict[str, Any]] = field(default_factory=list)
+    #: origin of each fitted parameter's start value (procedure, [fit] start, IDIM-IV, ...)
+    start_sources: dict[str, str] = field(default_factory=dict)
+    #: the inverse-model (IDIM) fit that gave start values, where one did (JSON-ready)
+    inverse_model: dict[str, Any] | None = None
 
     @property
     def failed(self) -> bool:
@@ -63,6 +67,7 @@ class NLSRun:
             secs["rig" if len(fixed or r.rigs) == 1 else f"rig_{name}"] = p
         f = r.fit
         und = [f"{n}: undetermined ({why})" for n, why in f.undetermined.items()]
+        und += [f"{n}: not moved by the data ({why})" for n, why in f.not_moved.items()]
         meta = {
             **({"units": "linear"} if unit_system(r.problems) == "linear" else {}),
             "name": f"{manifest.name}-nls",
@@ -84,6 +89,8 @@ class NLSRun:
             "units": unit_system(r.problems),
             "smoothing": r.smoothing,
             "start": self.start.to_mapping(),
+            "start_sources": self.start_sources,
+            "inverse_model": self.inverse_model,
             "chosen_sigma0_law": r.chosen,
             "model_selection": r.selection,
             "fits": {k: f.to_json() for k, f in r.fits.items()},
@@ -97,10 +104,37 @@ def _model_assumptions(r: NLSResult) -> list[str]:
     return r.model.assumptions(r.chosen, r.smoothing)
 
 
-def nls_start(proc: ProcedureResult, manifest: Manifest) -> LuGreParams:
+def nls_start(proc: ProcedureResult, manifest: Manifest, record: dict | None = None) -> LuGreParams:
     """Start point of the fit of the manifest's model (its ``start``; LuGre:
-    :func:`~.lugre.lugre_start`, classical: :func:`~.classical.classical_start`)."""
-    return get_model(manifest.fit.model).start(proc, manifest)
+    :func:`~.lugre.lugre_start`, classical: :func:`~.classical.classical_start`): the
+    procedure's estimates, ``[fit] start``, and what is still missing from the logs' inverse
+    model (:mod:`.starts`). ``record`` (if given) receives ``"sources"`` (name -> origin),
+    and where the inverse model was used ``"idim"`` and ``"rig_start"`` (J_m / offset starts)."""
+    return get_model(manifest.fit.model).start(proc, manifest, record)
+
+
+def _sources(record: dict, start: LuGreParams, res: NLSResult, manifest: Manifest) -> dict:
+    """Origin of each fitted parameter's start value (the report's ``start_sources``)."""
+    src = dict(record.get("sources", {}))
+    spec = manifest.fit
+    out = {}
+    for n in res.fit.names:
+        base, _, rig = n.partition("@")
+        if n in src:
+            out[n] = src[n]
+        elif base in spec.start:
+            out[n] = "[fit] start"
+        elif base == "J_m":
+            out[n] = f"manifest [rig.{rig}] J_m"
+        elif base == "offset":
+            out[n] = "zero (no start given)"
+        elif base in src:
+            out[n] = src[base]
+        elif base in ("k1", "k2", "k3") and "sigma0" in src:
+            out[n] = src["sigma0"]
+        else:
+            out[n] = "procedure"
+    return out
 
 
 def run_nls(
@@ -109,12 +143,23 @@ def run_nls(
     validation_logs: list[Log] | None = None,
     *,
     progress: Callable[[str], None] | None = None,
+    start: LuGreParams | None = None,
+    record: dict | None = None,
 ) -> NLSRun:
-    """Fit, validate and compare (see the module docstring)."""
+    """Fit, validate and compare (see the module docstring).
+
+    ``start`` and its ``record`` (:func:`nls_start`), if the caller has them already (the
+    inverse model that may give the start is not fitted twice)."""
+    record = {} if record is None else record
     check_manifest_supports(manifest, proc.logs)  # before a start the logs cannot give
-    start = nls_start(proc, manifest)
-    res = fit_nls(manifest, proc.logs, start, progress=progress)
+    if start is None:
+        start = nls_start(proc, manifest, record)
+    res = fit_nls(manifest, proc.logs, start, progress=progress, rig_start=record.get("rig_start"))
     run = NLSRun(res, start, truth=proc.truth)
+    run.start_sources = _sources(record, start, res, manifest)
+    if record.get("idim") is not None:
+        run.inverse_model = record["idim"]["result"].to_json()
+        run.inverse_model["start_notes"] = list(record["idim"]["notes"])
     if validation_logs is None:
         validation_logs = [read_log(e) for e in manifest.logs if e.role == "validation"]
     proc_fr = _procedure_set(res, proc)
@@ -242,10 +287,23 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
             line += f"{_g(tv):>10}{pr:>10}{er:>9}{zs:>8}"
         if n in f.undetermined:
             line += f"  UNDETERMINED ({f.undetermined[n]})"
+        if n in f.not_moved:
+            line += "  NOT MOVED BY THE DATA"
         L.append(line)
-    for n in f.names:
-        if f.determined_by.get(n):
-            pass
+    if run.start_sources:
+        L.append(
+            "  start values from: "
+            + "; ".join(f"{n}: {run.start_sources[n]}" for n in f.names if n in run.start_sources)
+        )
+    if run.inverse_model is not None:
+        im = run.inverse_model
+        L.append(
+            f"  inverse model ({im['method']}, the start values' fit; no errors-in-variables "
+            "bias on the mass with instruments): "
+            + ", ".join(
+                f"{n} {_g(b)} +- {_g(im['stderr'][n], '.2g')}" for n, b in im["estimates"].items()
+            )
+        )
     L.append(
         "  determined by: "
         + "; ".join(f"{n}: {', '.join(f.determined_by.get(n, [])) or '-'}" for n in f.names)
@@ -267,6 +325,11 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
         L.append(
             "  WARNING undetermined by these logs: "
             + ", ".join(f"{n} ({why})" for n, why in f.undetermined.items())
+        )
+    if f.not_moved:
+        L.append(
+            "  WARNING not moved by the data (the start set these values): "
+            + ", ".join(f"{n} ({why})" for n, why in f.not_moved.items())
         )
     if r.selection:
         s = r.selection

@@ -20,10 +20,21 @@ from .problems import LogProblem
 from .solver import GNSolution
 from .variables import Par
 
-__all__ = ["NLSFit", "Solved", "statistics", "cluster_jackknife", "iat", "quantile"]
+__all__ = [
+    "NLSFit",
+    "Solved",
+    "statistics",
+    "not_moved",
+    "cluster_jackknife",
+    "iat",
+    "quantile",
+]
 
 #: k3 below this many counts of the finest position log is flagged undetermined.
 K3_COUNTS = 5.0
+#: A parameter whose estimate stays within one SE of its start while its relative SE exceeds
+#: this is flagged "not moved by the data": the start, not the logs, set its value.
+NOT_MOVED_RELATIVE_SE = 0.4
 #: Blocks of the sandwich covariance span at least this many integrated autocorrelation
 #: times of their log's residual (and at least ``[fit] block`` seconds).
 BLOCK_TAUS = 10.0
@@ -67,6 +78,10 @@ class NLSFit:
     predicted_decrease: float = 0.0
     residuals: list[np.ndarray] = field(repr=False, default_factory=list)
     predictions: list[np.ndarray] = field(repr=False, default_factory=list)
+    #: parameter -> why it is "not moved by the data" (:func:`not_moved`)
+    not_moved: dict[str, str] = field(default_factory=dict)
+    #: the start values by name the fit began from (for :func:`not_moved`)
+    start: dict[str, float] = field(repr=False, default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready summary."""
@@ -80,6 +95,7 @@ class NLSFit:
                     "at_bound": n in self.at_bound,
                     "undetermined": self.undetermined.get(n),
                     "determined_by": self.determined_by.get(n, []),
+                    "not_moved_by_the_data": self.not_moved.get(n),
                 }
                 for n in self.names
             },
@@ -347,3 +363,21 @@ def statistics(s: Solved) -> NLSFit:
         residuals=resid,
         predictions=preds,
     )
+
+
+def not_moved(fit: NLSFit, start: dict[str, float]) -> dict[str, str]:
+    """The parameters "not moved by the data": estimate within one SE of its start value and
+    relative SE above :data:`NOT_MOVED_RELATIVE_SE` (the data barely inform it, so the reported
+    value is mostly the start's). Parameters at a bound or without an SE are not judged."""
+    out = {}
+    for n in fit.names:
+        e, se, s0 = fit.estimate[n], fit.se.get(n), start.get(n)
+        if se is None or s0 is None or e == 0 or not math.isfinite(se):
+            continue
+        rel = se / abs(e)
+        if abs(e - s0) <= se and rel > NOT_MOVED_RELATIVE_SE:
+            out[n] = (
+                f"estimate {e:.4g} within one SE ({se:.2g}) of its start {s0:.4g}, "
+                f"relative SE {rel:.2f} > {NOT_MOVED_RELATIVE_SE:g}"
+            )
+    return out

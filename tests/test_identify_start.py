@@ -1,0 +1,167 @@
+"""Closed-loop-only data without hand start values (issue 16, item 4): the NLS starts from the
+logs' inverse model (IDIM-IV), every start value says where it came from, ``validate`` uses the
+fitted inertia, and a parameter the data did not move is flagged.
+
+The data: a virtual rigid linear axis in closed loop under a P/PI cascade whose gains the fit
+is not told (:mod:`servoforge.identify.closed_loop_axis`, 4 s at 1 kHz, 5e-8 m encoder, 1 %
+force noise), a manifest without ``[fit] start`` and without ``[rig.NAME.loop]``, whose J_m is
+a placeholder 10x the truth.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from servoforge.cli import main
+from servoforge.identify import pipeline
+from servoforge.identify.closed_loop_axis import LINEAR_AXIS, write_axis_log
+from servoforge.identify.manifest import load_manifest
+from servoforge.identify.nls.statistics import NOT_MOVED_RELATIVE_SE, not_moved
+from servoforge.identify.validation import inertia_for
+from servoforge.models.paramset import load_parameter_file
+
+TRUTH, LOOP, SETTINGS = LINEAR_AXIS
+FIT = '\n[fit]\nmodel = "classical"\ninertia = true\noffset = true\n'
+
+
+@pytest.fixture(scope="module")
+def axis(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("axis")
+    m = write_axis_log(d, TRUTH, LOOP, dataclasses.replace(SETTINGS, duration=4.0))
+    text = m.read_text()
+    assert "[fit" not in text and ".loop]" not in text  # no start values, no declared loop
+    m.write_text(text + FIT)
+    return m
+
+
+@pytest.fixture(scope="module")
+def result(axis):
+    return pipeline.run(load_manifest(axis), method="both")
+
+
+def test_closed_loop_only_fits_without_hand_start(result):
+    """Before: refused ('[fit] start lacks Tc, Ts, sigma2, vs'). Now: fitted from the IDIM
+    start, each start's origin recorded, and the IDIM-IV estimates reported beside."""
+    nls = result.nls
+    assert nls is not None and not result.failed
+    assert nls.start_sources["Tc"].startswith("IDIM-IV")
+    assert nls.start_sources["J_m@axis"].startswith("IDIM-IV")  # not the 10x placeholder
+    assert "no Stribeck drop" in nls.start_sources["vs"]
+    f = nls.result.fit
+    # Measured (4 s log): NLS mass -0.61 %, viscous +1.15 %, Coulomb -0.70 %, offset +0.04 %;
+    # the NLS torque residual differentiates the noisy position twice (errors in variables)
+    # and is biased on closed-loop data. Tolerances: the NLS's observed errors with margin,
+    # so a start that sends the fit elsewhere (the 10x J_m placeholder) fails.
+    for name, tv, tol in (
+        ("J_m@axis", TRUTH.mass, 0.01),
+        ("sigma2", TRUTH.viscous, 0.02),
+        ("Tc", TRUTH.coulomb, 0.015),
+        ("offset@axis", TRUTH.offset, 0.01),
+    ):
+        assert abs(f.estimate[name] - tv) <= tol * tv, (name, f.estimate[name], tv)
+    # the IDIM-IV estimates beside them meet the issue's targets (0.5 % mass, 1 % others)
+    im = nls.inverse_model
+    assert im["method"] == "IDIM-IV"
+    for name, tv, tol in (
+        ("M[axis]", TRUTH.mass, 0.005),
+        ("Fv", TRUTH.viscous, 0.01),
+        ("Fc", TRUTH.coulomb, 0.01),
+        ("OF[axis]", TRUTH.offset, 0.01),
+    ):
+        assert abs(im["estimates"][name] - tv) <= tol * tv, (name, im["estimates"][name], tv)
+    # the NLS mass is biased beyond 3 SE against the IV's: said, with the value to prefer
+    assert any("errors in variables" in w for w in result.warnings)
+    text = "\n".join(result.summary_lines())
+    assert "start values from: Tc: IDIM-IV" in text and "inverse model (IDIM-IV" in text
+    rep = result.report()["nls"]
+    assert rep["start_sources"]["sigma2"].startswith("IDIM-IV")
+    assert rep["inverse_model"]["estimates"]["M[axis]"] == pytest.approx(im["estimates"]["M[axis]"])
+
+
+def test_fit_start_still_overrides(axis):
+    """``[fit] start`` wins over the IDIM's value, and the source says so."""
+    man = load_manifest(axis)
+    man = dataclasses.replace(man, fit=dataclasses.replace(man.fit, start={"Tc": 8.0}))
+    rec: dict = {}
+    from servoforge.identify.nls.report import nls_start
+    from servoforge.identify.report import run_procedure
+
+    start = nls_start(run_procedure(man), man, rec)
+    assert start.Tc == 8.0 and rec["sources"]["Tc"] == "[fit] start"
+    assert rec["sources"]["sigma2"].startswith("IDIM-IV")
+
+
+def test_cli_identify_then_validate_uses_the_fitted_inertia(axis, tmp_path, capsys):
+    """``servoforge identify --model classical`` exits 0 and writes the fitted J_m; validate
+    then simulates with it, not the manifest's placeholder, and says which."""
+    out = tmp_path / "out"
+    rc = main(["identify", str(axis), "--model", "classical", "--out", str(out), "--no-plots"])
+    assert rc == 0
+    ps = load_parameter_file(out / "params.toml")
+    j_fit = ps.get("rig").J_m
+    assert abs(j_fit - TRUTH.mass) <= 0.01 * TRUTH.mass  # the fitted one (placeholder: 10x)
+    capsys.readouterr()
+    assert main(["validate", str(axis), "--params", str(out / "params.toml"), "--json"]) == 0
+    logs = json.loads(capsys.readouterr().out)["logs"]
+    assert logs[0]["J_m"] == pytest.approx(j_fit, rel=1e-12)  # the file's value, as read
+    assert "parameter file's [rig]" in logs[0]["inertia_source"]
+    assert main(["validate", str(axis), "--params", str(out / "params.toml")]) == 0
+    assert f"J_m {j_fit:.6g} from the parameter file's [rig] J_m" in capsys.readouterr().out
+
+
+def test_inertia_for_order():
+    """--inertia, then the file's [rig_NAME] / matching [rig], then the manifest's."""
+    rig = SimpleNamespace(name="a", J_m=5.0, K_C=0.0)
+    file_rig = SimpleNamespace(J_m=2.0, K_C=0.0)
+    with_rig = SimpleNamespace(get=lambda k: file_rig if k == "rig" else None)
+    named = SimpleNamespace(get=lambda k: file_rig if k == "rig_a" else None)
+    none = SimpleNamespace(get=lambda k: None)
+    assert inertia_for(with_rig, rig, 1) == (2.0, "the parameter file's [rig] J_m")
+    assert inertia_for(named, rig, 3)[0] == 2.0
+    assert inertia_for(with_rig, rig, 1, 7.0) == (7.0, "--inertia")
+    j, src = inertia_for(none, rig, 1)
+    assert j == 5.0 and "the parameter file has none" in src
+    # a [rig] section of another rig (a fixed-load rig's K_C) is not this free rig's
+    other = SimpleNamespace(get=lambda k: SimpleNamespace(J_m=2.0, K_C=0.3) if k == "rig" else None)
+    assert inertia_for(other, rig, 2)[0] == 5.0
+
+
+def _fit(est, se):
+    return SimpleNamespace(names=list(est), estimate=est, se=se)
+
+
+def test_not_moved_by_the_data():
+    """Within one SE of its start with relative SE > 0.4: flagged; moved, or well
+    determined, or at a bound (no SE): not."""
+    start = {"sigma0": 1.0e5, "Tc": 1.0, "k3": 1e-4, "vs": 0.01}
+    fit = _fit(
+        {"sigma0": 1.02e5, "Tc": 1.001, "k3": 3e-4, "vs": 0.02},
+        {"sigma0": 0.48e5, "Tc": 0.6, "k3": 1.5e-4, "vs": None},
+    )
+    flags = not_moved(fit, start)
+    assert set(flags) == {"sigma0", "Tc"}  # k3 moved 1.3 SE; vs at a bound
+    assert "relative SE 0.47" in flags["sigma0"]
+    # the relative-SE threshold is the issue's 0.4: 0.39 is not flagged
+    fit = _fit({"sigma0": 1.0e5}, {"sigma0": 0.39e5})
+    assert NOT_MOVED_RELATIVE_SE == 0.4 and not not_moved(fit, start)
+
+
+def test_not_moved_flag_reaches_summary_and_file(result):
+    """The flag is printed and written to the parameter file's assumptions; the fit of the
+    virtual axis (every parameter moved or well determined) flags none."""
+    f = result.nls.result.fit
+    assert f.not_moved == {}
+    assert all(p["not_moved_by_the_data"] is None for p in f.to_json()["parameters"].values())
+    f.not_moved = {"Tc": "estimate 9.9 within one SE"}
+    try:
+        text = "\n".join(result.summary_lines())
+        assert "NOT MOVED BY THE DATA" in text and "WARNING not moved by the data" in text
+        meta = result.params().meta["assumptions"]
+        assert any(a.startswith("Tc: not moved by the data") for a in meta)
+    finally:
+        f.not_moved = {}
