@@ -244,29 +244,41 @@ def run(
 
 def _inertia_warnings(manifest: Manifest, nls: NLSRun, idim: dict | None) -> list[str]:
     """Where the inverse model ran (the start values' fit): a held J_m the data contradict,
-    and a fitted J_m that differs from the IDIM's at 3 SE (errors in variables: the NLS
-    torque residual differentiates the noisy position twice; IDIM-IV has instruments)."""
+    and each fitted inertia, viscous, Coulomb and offset that differs from the IDIM's by more
+    than 3 combined SE (on closed-loop data the NLS torque residual differentiates the noisy
+    position twice, errors in variables, and smooths sgn(v) near rest where the IDIM leaves
+    samples out; IDIM-IV has instruments): the two are shown, not silently one."""
     if idim is None or nls.failed:
         return []
     res, out = idim["result"], []
     fit = nls.result.fit
+    pairs = [(f"M[{r}]", f"J_m@{r}") for r in manifest.rigs]
+    pairs += [(f"OF[{r}]", f"offset@{r}") for r in manifest.rigs]
+    if not idim["vs_determined"]:  # no Stribeck drop: the IDIM's Fv, Fc are Eq. 4.3's
+        pairs += [("Fv", "sigma2"), ("Fc", "Tc")]
+    differ = []
+    for iname, nname in pairs:
+        if iname not in res.names or nname not in fit.names:
+            continue
+        m, se = res.value(iname), res.stderr(iname)
+        e, se_n = fit.estimate[nname], fit.se.get(nname) or 0.0
+        if abs(e - m) > 3 * math.hypot(se, se_n):
+            rel = f"{100 * (e - m) / m:+.2f} %" if m else "-"
+            differ.append(f"{nname} {e:.5g} +- {se_n:.2g} vs {m:.5g} +- {se:.2g} ({rel})")
+    if differ:
+        out.append(
+            f"the NLS estimates differ from the inverse model's {res.method} ones by more than "
+            f"3 SE: {'; '.join(differ)}. On closed-loop data the NLS torque residual's "
+            "twice-differentiated position biases the inertia (errors in variables) and its "
+            f"smoothed sgn(v) near rest the friction; the {res.method} values are in report.json "
+            "nls.inverse_model"
+        )
     for rig, cfg in manifest.rigs.items():
         name = f"M[{rig}]"
-        if name not in res.names:
+        if name not in res.names or f"J_m@{rig}" in fit.names or cfg.J_m is None:
             continue
         m, se = res.value(name), res.stderr(name)
-        key = f"J_m@{rig}"
-        if key in fit.names:
-            e, se_n = fit.estimate[key], fit.se.get(key) or 0.0
-            if abs(e - m) > 3 * math.hypot(se, se_n):
-                out.append(
-                    f"the NLS J_m of rig '{rig}' ({e:.5g} +- {se_n:.2g}) differs from the "
-                    f"inverse model's {res.method} estimate ({m:.5g} +- {se:.2g}) by more than "
-                    "3 SE: on closed-loop data the NLS torque residual's twice-differentiated "
-                    f"position biases the inertia (errors in variables); prefer the {res.method} "
-                    "value (report.json nls.inverse_model)"
-                )
-        elif cfg.J_m is not None and abs(cfg.J_m - m) > max(3 * se, 0.05 * abs(m)):
+        if abs(cfg.J_m - m) > max(3 * se, 0.05 * abs(m)):
             out.append(
                 f"rig '{rig}': the manifest's J_m {cfg.J_m:.5g} is held, but the data's inverse "
                 f"model ({res.method}) gives {m:.5g} +- {se:.2g}; fit it: [fit] inertia = true "

@@ -74,13 +74,23 @@ def test_closed_loop_only_fits_without_hand_start(result):
         ("OF[axis]", TRUTH.offset, 0.01),
     ):
         assert abs(im["estimates"][name] - tv) <= tol * tv, (name, im["estimates"][name], tv)
-    # the NLS mass is biased beyond 3 SE against the IV's: said, with the value to prefer
-    assert any("errors in variables" in w for w in result.warnings)
+    # the NLS mass is biased beyond 3 SE against the IV's: said, with both values
+    (w,) = [w for w in result.warnings if "errors in variables" in w]
+    assert "J_m@axis" in w and "IDIM-IV" in w
     text = "\n".join(result.summary_lines())
     assert "start values from: Tc: IDIM-IV" in text and "inverse model (IDIM-IV" in text
     rep = result.report()["nls"]
     assert rep["start_sources"]["sigma2"].startswith("IDIM-IV")
     assert rep["inverse_model"]["estimates"]["M[axis]"] == pytest.approx(im["estimates"]["M[axis]"])
+
+
+def test_held_placeholder_inertia_is_warned(axis):
+    """Without ``[fit] inertia`` the manifest's J_m (10x the truth here) is held: the data's
+    inverse model contradicts it, and the result says so with the field that fixes it."""
+    man = load_manifest(axis)
+    man = dataclasses.replace(man, fit=dataclasses.replace(man.fit, inertia=()))
+    res = pipeline.run(man, method="nls")
+    assert any("is held" in w and "fit.inertia" in w for w in res.warnings), res.warnings
 
 
 def test_fit_start_still_overrides(axis):
