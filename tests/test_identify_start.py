@@ -175,3 +175,20 @@ def test_not_moved_flag_reaches_summary_and_file(result):
         assert any(a.startswith("Tc: not moved by the data") for a in meta)
     finally:
         f.not_moved = {}
+
+
+def test_lugre_closed_loop_only_starts_bristles_from_the_data(tmp_path):
+    """LuGre on the same kind of data (2 s): sigma_0 from T_S over 20 position quanta, sigma_1
+    the bristle's critical damping with the IDIM's mass; the fit runs without a hand start.
+    (The virtual plant has no bristles, so only the run and the origins are checked; observed
+    T_C -7.7 %, J_m -0.1 %.)"""
+    m = write_axis_log(tmp_path, TRUTH, LOOP, dataclasses.replace(SETTINGS, duration=2.0))
+    m.write_text(m.read_text() + FIT.replace("classical", "lugre"))
+    res = pipeline.run(load_manifest(m), method="nls")
+    assert not res.failed
+    src = res.nls.start_sources
+    assert "20 position quanta" in src["sigma0"] and "critical damping" in src["sigma1"]
+    sv = res.nls.inverse_model["estimates"]
+    assert res.nls.start.sigma1 == pytest.approx(
+        2 * (res.nls.start.sigma0 * sv["M[axis]"]) ** 0.5, rel=1e-9
+    )  # the critical damping with the IDIM's mass, to round-off
