@@ -19,7 +19,7 @@ import pytest
 
 from servoforge.cli import main
 from servoforge.identify import pipeline
-from servoforge.identify.closed_loop_axis import LINEAR_AXIS, write_axis_log
+from servoforge.identify.closed_loop_axis import LINEAR_AXIS, ROTARY_AXIS, write_axis_log
 from servoforge.identify.manifest import load_manifest
 from servoforge.identify.nls.statistics import NOT_MOVED_RELATIVE_SE, not_moved
 from servoforge.identify.validation import inertia_for
@@ -192,3 +192,18 @@ def test_lugre_closed_loop_only_starts_bristles_from_the_data(tmp_path):
     assert res.nls.start.sigma1 == pytest.approx(
         2 * (res.nls.start.sigma0 * sv["M[axis]"]) ** 0.5, rel=1e-9
     )  # the critical damping with the IDIM's mass, to round-off
+
+
+def test_rotary_nls_bias_is_not_silent(tmp_path):
+    """The rigid rotary axis (4 s): the classical NLS's viscous is +10.5 % and Coulomb -1.9 %
+    off at 5.4 SE (observed; its unfiltered twice-differentiated position in closed loop),
+    IDIM-IV's +0.3 % and -0.08 %. Not a silent confident wrong answer: the result warns and
+    names both values."""
+    tr, loop, st = ROTARY_AXIS
+    m = write_axis_log(tmp_path, tr, loop, dataclasses.replace(st, duration=4.0))
+    m.write_text(m.read_text() + FIT)
+    res = pipeline.run(load_manifest(m), method="nls")
+    (w,) = [w for w in res.warnings if "inverse model" in w]
+    assert "sigma2" in w and "Tc" in w
+    im = res.nls.inverse_model["estimates"]
+    assert abs(im["Fv"] / tr.viscous - 1) < 0.01 and abs(im["M[axis]"] / tr.mass - 1) < 0.005
