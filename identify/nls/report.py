@@ -297,9 +297,9 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
         )
     if run.inverse_model is not None:
         im = run.inverse_model
+        why = "; instruments: no errors-in-variables bias" if im["method"] == "IDIM-IV" else ""
         L.append(
-            f"  inverse model ({im['method']}, the start values' fit; no errors-in-variables "
-            "bias on the mass with instruments): "
+            f"  inverse model ({im['method']}, the start values' fit{why}): "
             + ", ".join(
                 f"{n} {_g(b)} +- {_g(im['stderr'][n], '.2g')}" for n, b in im["estimates"].items()
             )
