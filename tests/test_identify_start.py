@@ -53,17 +53,21 @@ def test_closed_loop_only_fits_without_hand_start(result):
     assert nls.start_sources["J_m@axis"].startswith("IDIM-IV")  # not the 10x placeholder
     assert "no Stribeck drop" in nls.start_sources["vs"]
     f = nls.result.fit
-    # Measured (4 s log): NLS mass -0.61 %, viscous +1.15 %, Coulomb -0.70 %, offset +0.04 %;
-    # the NLS torque residual differentiates the noisy position twice (errors in variables)
-    # and is biased on closed-loop data. Tolerances: the NLS's observed errors with margin,
-    # so a start that sends the fit elsewhere (the 10x J_m placeholder) fails.
+    # Measured (4 s log): NLS mass -0.57 % (-4.7 SE), viscous +0.18 %, Coulomb +0.04 %,
+    # offset -0.11 % (within 1.7 SE). The mass is biased: the NLS torque residual
+    # differentiates the noisy position twice in closed loop (errors in variables).
+    # Tolerances: the issue's 1 % for the friction and offset (with near-rest samples kept
+    # the viscous was +1.15 %), 1 % for the mass (observed bias with margin), so a start that
+    # sends the fit elsewhere (the 10x J_m placeholder) fails.
     for name, tv, tol in (
         ("J_m@axis", TRUTH.mass, 0.01),
-        ("sigma2", TRUTH.viscous, 0.02),
-        ("Tc", TRUTH.coulomb, 0.015),
+        ("sigma2", TRUTH.viscous, 0.01),
+        ("Tc", TRUTH.coulomb, 0.01),
         ("offset@axis", TRUTH.offset, 0.01),
     ):
         assert abs(f.estimate[name] - tv) <= tol * tv, (name, f.estimate[name], tv)
+        if name != "J_m@axis":
+            assert abs(f.estimate[name] - tv) <= 3 * f.se[name], (name, f.estimate[name], tv)
     # the IDIM-IV estimates beside them meet the issue's targets (0.5 % mass, 1 % others)
     im = nls.inverse_model
     assert im["method"] == "IDIM-IV"
@@ -194,16 +198,22 @@ def test_lugre_closed_loop_only_starts_bristles_from_the_data(tmp_path):
     )  # the critical damping with the IDIM's mass, to round-off
 
 
-def test_rotary_nls_bias_is_not_silent(tmp_path):
-    """The rigid rotary axis (4 s): the classical NLS's viscous is +10.5 % and Coulomb -1.9 %
-    off at 5.4 SE (observed; its unfiltered twice-differentiated position in closed loop),
-    IDIM-IV's +0.3 % and -0.08 %. Not a silent confident wrong answer: the result warns and
-    names both values."""
+def test_rotary_classical_nls_leaves_out_near_rest(tmp_path):
+    """The rigid rotary axis (4 s): with the closed-loop samples near rest left out the
+    classical NLS gives mass -0.04 %, Coulomb -0.06 %, offset -0.12 % and viscous +2.6 %
+    (3.5 SE; observed); kept, viscous was +10.5 % and Coulomb -1.9 % at 5.4 SE. IDIM-IV,
+    reported beside: mass +0.05 %, viscous +0.3 %, Coulomb -0.08 %, offset -0.08 %."""
     tr, loop, st = ROTARY_AXIS
     m = write_axis_log(tmp_path, tr, loop, dataclasses.replace(st, duration=4.0))
     m.write_text(m.read_text() + FIT)
     res = pipeline.run(load_manifest(m), method="nls")
-    (w,) = [w for w in res.warnings if "inverse model" in w]
-    assert "sigma2" in w and "Tc" in w
+    est = res.nls.result.fit.estimate
+    for name, tv, tol in (  # the viscous at 5 %: the observed +2.6 % with margin
+        ("J_m@axis", tr.mass, 0.005),
+        ("Tc", tr.coulomb, 0.01),
+        ("offset@axis", tr.offset, 0.01),
+        ("sigma2", tr.viscous, 0.05),
+    ):
+        assert abs(est[name] / tv - 1) < tol, (name, est[name], tv)
     im = res.nls.inverse_model["estimates"]
     assert abs(im["Fv"] / tr.viscous - 1) < 0.01 and abs(im["M[axis]"] / tr.mass - 1) < 0.005

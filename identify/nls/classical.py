@@ -16,6 +16,11 @@ loses nothing the logs hold; v_eps is written in the report (``smoothing``).
 
 Residual: always the **torque residual along the measured motion** (velocity and acceleration
 are central differences of the logged position), for every kind, on free and fixed-load rigs.
+In a ``closed_loop_run`` the samples near rest (|v| below :func:`slow_speed`, the inverse
+model's rule) are left out: there stick and presliding break Eq. 4.3's sgn model and the
+drive's reaction to the encoder's noise flips the sign of the differenced velocity; kept, they
+biased the virtual rigid axes' viscous by +1.1 % (linear) and +10.5 % (rotary) and Coulomb by
+-0.7 % and -1.9 %, left out +0.2 % / +2.6 % and +0.04 % / -0.06 %.
 The classical model has no internal state, so nothing is integrated and nothing can drift; an
 output-error simulation would have to cross the stiction switch, whose derivative is the
 smoothing's 1/v_eps. In stiction (sine_torque, step_torque below break-away) the classical
@@ -157,6 +162,14 @@ def smoothing_velocity(logs: list[Log]) -> float:
     return out
 
 
+def slow_speed(v: np.ndarray, q: float, dt: float) -> float:
+    """Speed below which a closed-loop run's samples are left out of the classical fit:
+    max(5 q / dt, 3 % of the 99th-percentile |v|) (the inverse model's rule,
+    :mod:`servoforge.identify.idim`)."""
+    top = float(np.percentile(np.abs(v), 99)) if v.size else 0.0
+    return max(5 * q / dt, 0.03 * top)
+
+
 def _data_quantum(x) -> float:
     """Smallest nonzero step of a logged signal (an upper bound of its quantum)."""
     d = np.abs(np.diff(np.asarray(x, dtype=float)))
@@ -199,11 +212,16 @@ def prepare_classical(logs: list[Log], spec: FitSpec, *, v_eps: float | None = N
         require_inertia(lg, spec, "classical NLS fit")
         t = np.asarray(lg.t, dtype=float)
         tq = np.asarray(lg["torque"], dtype=float)
+        ti = t[1:-1]
         if "position" in lg.signals:
             th = np.asarray(lg["position"], dtype=float)
             v, a = central_differences(th, t)
             tq_i = tq[1:-1]
             th_i = th[1:-1] - (th[0] if rig.free else 0.0)
+            if kind == "closed_loop_run":  # near rest left out (module docstring)
+                q = lg.resolution.get("position", 0.0) or _data_quantum(th)
+                k = np.abs(v) >= slow_speed(v, q, float(np.median(np.diff(t))))
+                ti, v, a, tq_i, th_i = t[1:-1][k], v[k], a[k], tq_i[k], th_i[k]
         else:
             if not rig.free:
                 raise InputError(
@@ -216,7 +234,6 @@ def prepare_classical(logs: list[Log], spec: FitSpec, *, v_eps: float | None = N
             a = (vel[2:] - vel[:-2]) / (t[2:] - t[:-2])
             th_i = np.zeros_like(v)
             tq_i = tq[1:-1]
-        ti = t[1:-1]
         res_t = lg.resolution.get("torque", 0.0) or 0.0
         data = {
             "theta": th_i,
