@@ -1,0 +1,234 @@
+"""Processor-in-the-loop: the firmware example on an emulated Cortex-M4 against the host plant.
+
+The package's own firmware example (``make pil``: start-up, vector table, SysTick servo
+interrupt, the semihosting board ``firmware/board_pil.c``) is booted in QEMU's ``mps2-an386``
+(a Cortex-M4 with FPU)::
+
+    qemu-system-arm -M mps2-an386 -cpu cortex-m4 -nographic -monitor none -serial none \\
+        -semihosting-config enable=on,target=native -kernel firmware/fw_pil.elf
+
+Each tick the servo interrupt reads one line from the host (encoder counts and, every
+``n`` ticks, the next command point) and writes one line back (the IEEE bits of the torques,
+status, flags, faults); the host integrates the nonlinear plant over the tick with those
+torques (:func:`~.sil.plant_tick_function`, one-tick computation delay, encoder quantization)
+and sends the next counts: lock-step, so the emulator's speed does not matter.
+
+The same Sec. 3.5 nominal loop is run with the host single-precision build
+(:class:`~.sil.CLibrary`, gcc -O2 on x86-64); their load angles are compared. Both builds use
+``-ffp-contract=off`` (no fused multiply-add: the M4F's ``vfma.f32`` rounds once where the
+host rounds twice); what differs is the C library's ``sinf``/``cosf``/``expf`` (newlib on the
+target, glibc on the host), within an ulp or two.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .library import GeneratedLibrary, compile_library, find_compiler
+from .sil import CLibrary, Point, StepOutput, closed_loop, plant_tick_function
+
+__all__ = ["QEMU_CMD", "PilController", "PilResult", "pil_unavailable", "build_pil", "run_pil"]
+
+#: The emulator command (the ELF follows ``-kernel``).
+QEMU_CMD: tuple[str, ...] = (
+    "qemu-system-arm", "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor",
+    "none", "-serial", "none", "-semihosting-config", "enable=on,target=native", "-kernel",
+)  # fmt: skip
+
+
+def pil_unavailable() -> str | None:
+    """Why PIL cannot run here (a missing tool), or None."""
+    for tool, pkg in (
+        ("qemu-system-arm", "qemu-system-arm"),
+        ("arm-none-eabi-gcc", "gcc-arm-none-eabi libnewlib-arm-none-eabi"),
+        ("make", "make"),
+    ):
+        if find_compiler(tool) is None:
+            return f"{tool} not installed (Debian: apt-get install {pkg})"
+    return None
+
+
+def build_pil(lib: GeneratedLibrary, directory: str | Path) -> Path:
+    """Copy the library and its firmware kit into ``directory``, run the package Makefile's
+    ``make pil`` there (as a firmware engineer would) and return ``firmware/fw_pil.elf``."""
+    from .firmware import write_kit
+
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    for src in lib.files:
+        shutil.copy2(src, d / src.name)
+    write_kit(lib, "cortex-m4", d)
+    proc = subprocess.run(["make", "-C", str(d), "pil"], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"make pil failed:\n{proc.stdout}{proc.stderr}")
+    return d / "firmware" / "fw_pil.elf"
+
+
+class PilController:
+    """The firmware under QEMU with the API of :class:`~.sil.CInstance` (``init``/``step``),
+    so that :func:`~.sil.closed_loop` drives it like the host build."""
+
+    def __init__(self, elf: str | Path, lib: GeneratedLibrary, timeout: float = 30.0) -> None:
+        self.elf = Path(elf)
+        self.lib = lib
+        self.timeout = timeout
+        self.single = lib.config.precision == "single"
+        self.proc: subprocess.Popen | None = None
+        self.ticks = 0
+
+    def _start(self) -> None:
+        self.close()
+        self.proc = subprocess.Popen(
+            [*QEMU_CMD, str(self.elf)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+        )
+
+    def _send(self, text: str) -> None:
+        assert self.proc is not None and self.proc.stdin is not None
+        self.proc.stdin.write(text + "\n")
+        self.proc.stdin.flush()
+
+    def init(self, enc, cmd0) -> int:
+        self._start()
+        self._send(f"{int(enc[0])} {int(enc[1])} {int(cmd0[0])} {int(cmd0[1])}")
+        return 0
+
+    def _torque(self, word: str) -> float:
+        raw = int(word, 16)
+        if self.single:
+            return float(np.array([raw], dtype=np.uint32).view(np.float32)[0])
+        return float(np.array([raw], dtype=np.uint64).view(np.float64)[0])
+
+    def step(self, enc, point: Point | None = None) -> StepOutput:
+        assert self.proc is not None and self.proc.stdout is not None
+        p = point
+        self._send(
+            f"{int(enc[0])} {int(enc[1])} "
+            + ("0 0 0 0" if p is None else f"1 {p.counts[0]} {p.counts[1]} {p.end}")
+        )
+        line = self.proc.stdout.readline()
+        if not line:
+            err = self.proc.stderr.read() if self.proc.stderr else ""
+            raise RuntimeError(f"the firmware under QEMU stopped at tick {self.ticks}: {err}")
+        w = line.split()
+        self.ticks += 1
+        z = np.full(2, np.nan)
+        return StepOutput(
+            np.array([self._torque(w[0]), self._torque(w[1])]),
+            z, z, z, np.zeros(self.lib.kernels.n_diag),
+            int(w[2], 16), int(w[3], 16), int(w[4], 16),
+        )  # fmt: skip
+
+    def close(self) -> int | None:
+        """End the run (``q``); return QEMU's exit code."""
+        if self.proc is None:
+            return None
+        proc, self.proc = self.proc, None
+        try:
+            if proc.stdin:
+                proc.stdin.write("q\n")
+                proc.stdin.close()
+            return proc.wait(timeout=self.timeout)
+        except (OSError, subprocess.TimeoutExpired):
+            proc.kill()
+            proc.wait()
+            return None
+        finally:
+            for f in (proc.stdout, proc.stderr):
+                if f:
+                    f.close()
+
+
+@dataclass(frozen=True)
+class PilResult:
+    """Agreement of the emulated Cortex-M4 with the host single build, same closed loop."""
+
+    ticks: int
+    duration: float  # simulated time [s]
+    load_angle_diff: float  # max |theta_a PIL - theta_a host single| [rad], both links
+    torque_diff: float  # max |T PIL - T host single| [N m]
+    track_err_final: float  # max |theta_a - last point| at the end of the PIL run [rad]
+    faults: int  # OR of the faults words the firmware returned
+    exit_code: int | None  # QEMU's (0: the firmware's exit(0) on "q")
+    seconds: float  # wall-clock time of the PIL loop
+    ns_per_tick: float
+    loops: dict
+
+    def line(self) -> str:
+        return (
+            f"PIL (qemu-system-arm mps2-an386, {self.ticks} ticks = {self.duration:g} s of the "
+            f"nominal move): max |load angle PIL - host single| {self.load_angle_diff:.2e} rad,"
+            f" max |dT| {self.torque_diff:.2e} N m, final tracking error "
+            f"{self.track_err_final:.2e} rad, faults {self.faults}, {self.seconds:.1f} s wall"
+        )
+
+
+def run_pil(
+    lib: GeneratedLibrary,
+    ps,
+    workdir: str | Path,
+    *,
+    duration: float = 0.6,
+    move: float = 0.6,
+) -> PilResult:
+    """Run the Sec. 3.5 nominal move in closed loop on the emulated M4 and on the host single
+    build and compare them.
+
+    ``move``: how long the command runs (:func:`~.verify.weld_points`, the 40 mm line in
+    0.4 s then held); ``duration``: how much of it is simulated (``duration < move``: a
+    slice from the start, for a short CI run; the full move is ``duration = move = 0.6``).
+    """
+    from .verify import TS, _loop_setup, weld_points
+
+    if lib.config.precision != "single":
+        raise ValueError("PIL compares with the host single-precision build: precision='single'")
+    why = pil_unavailable()
+    if why:
+        raise RuntimeError(why)
+    w = Path(workdir)
+    elf = build_pil(lib, w / "pil")
+    pts0 = weld_points(ps, move)
+    ptick = plant_tick_function(ps, TS)
+    x0, pts, kw = _loop_setup(lib, ps, pts0)
+    n_sub = lib.config.interp.n
+    K = int(round(duration / (n_sub * TS))) + 1
+    pts = pts[: min(K, len(pts))]
+    (w / "host").mkdir(parents=True, exist_ok=True)
+    host = CLibrary(compile_library(lib, w / "host" / "libsf_host.so"), lib)
+    ref = closed_loop(host.new(), ptick, x0, pts, **kw)
+    ctrl = PilController(elf, lib)
+    t0 = time.perf_counter()
+    try:
+        run = closed_loop(ctrl, ptick, x0, pts, **kw)
+    finally:
+        code = ctrl.close()
+    secs = time.perf_counter() - t0
+    la = float(np.max(np.abs(run.x[:, [2, 6]] - ref.x[:, [2, 6]])))
+    return PilResult(
+        ticks=len(run.torque),
+        duration=len(run.torque) * TS,
+        load_angle_diff=la,
+        torque_diff=float(np.max(np.abs(run.torque - ref.torque))),
+        track_err_final=float(np.max(np.abs(run.x[-1, [2, 6]] - pts[-1]))),
+        faults=int(np.bitwise_or.reduce(run.faults)) if len(run.faults) else 0,
+        exit_code=code,
+        seconds=secs,
+        ns_per_tick=secs / max(1, len(run.torque)) * 1e9,
+        loops={"pil": run, "host-single": ref},
+    )
+
+
+def ci_required() -> bool:
+    """Under ``CI=true`` PIL must run (a missing tool is an error, not a skip)."""
+    return os.environ.get("CI", "").lower() == "true"
