@@ -51,6 +51,9 @@ M4_ARCH: tuple[str, ...] = tuple(f for f in CORTEX_M4_FLAGS if not f.startswith(
 #: Bytes the Cortex-M4F pushes on exception entry with an active FPU context: 8 words basic
 #: frame + 16 S registers + FPSCR + reserved word (ARMv7-M ARM B1.5.7), + 4 B alignment.
 ISR_ENTRY_STACK = 4 * (8 + 18) + 4
+#: Cycles of the exception itself (Cortex-M4 TRM 3.3: 12 cycles entry latency, 10 return),
+#: plus 18 for the lazily stacked FPU context (18 words; main has used the FPU in init).
+ISR_ENTRY_CYCLES = 12 + 10 + 18
 #: Stack and heap the linker script reserves (checked against RAM at link time).
 MIN_STACK = 0x1000
 MIN_HEAP = 0x2000
@@ -285,3 +288,55 @@ def stack_report(elf: str | Path, build_dir: str | Path, entries: list[str]) -> 
             "note": "; ".join(sorted(notes)),
         }
     return rep
+
+
+# --- build the kit as shipped -----------------------------------------------------------------
+#: Entry points whose stack is reported: the API and the servo interrupt of the example.
+STACK_ENTRIES = ("ctrl_init", "ctrl_reset", "ctrl_step")
+
+
+class KitBuildError(RuntimeError):
+    """A build of the shipped kit failed (the message holds the command and its output)."""
+
+
+def _run(cmd: list[str], cwd: Path) -> str:
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise KitBuildError(f"{' '.join(cmd)} (in {cwd}):\n{proc.stdout}{proc.stderr}")
+    return proc.stdout
+
+
+def build_kit(lib: GeneratedLibrary, directory: str | Path, *, cmake: bool = True) -> dict:
+    """Build the Cortex-M4 kit as a firmware engineer would, in ``directory`` (a copy of the
+    package): plain ``make`` (the library), ``make firmware``, ``make pil`` and, with
+    ``cmake`` and CMake installed, the firmware example with CMake and the shipped toolchain
+    file. Return sizes and the stack report (see :func:`stack_report`)."""
+    import shutil
+
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    for src in lib.files:
+        shutil.copy2(src, d / src.name)
+    write_kit(lib, "cortex-m4", d)
+    p = lib.config.prefix
+    _run(["make"], d)
+    _run(["make", "firmware", "pil"], d)
+    out: dict = {"make": ["make", "make firmware", "make pil"]}
+    out["library_objects"] = {o: elf_sizes(d / f"{p}_{o}.o") for o in ("ctrl", "kernels")}
+    out["fw_elf"] = elf_sizes(d / "firmware" / "fw.elf")
+    entries = [f"{p}_{e}" for e in STACK_ENTRIES] + ["SysTick_Handler"]
+    rep = stack_report(d / "firmware" / "fw.elf", d, entries)
+    out["stack"] = {k: {kk: vv for kk, vv in v.items()} for k, v in rep.entries.items()}
+    out["stack_lines"] = rep.lines()
+    isr = rep.entries["SysTick_Handler"]["total"]
+    out["isr_stack"] = {"exception_entry": ISR_ENTRY_STACK, "handler": isr,
+                        "total": ISR_ENTRY_STACK + isr}  # fmt: skip
+    if cmake and shutil.which("cmake"):
+        b = d / "build-cmake"
+        _run(["cmake", "-S", "firmware", "-B", str(b)], d)
+        _run(["cmake", "--build", str(b)], d)
+        out["cmake_fw_elf"] = elf_sizes(b / "fw.elf")
+        out["cmake"] = "built"
+    else:
+        out["cmake"] = "cmake not installed" if cmake else "not requested"
+    return out

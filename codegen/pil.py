@@ -34,7 +34,20 @@ import numpy as np
 from .library import GeneratedLibrary, compile_library, find_compiler
 from .sil import CLibrary, Point, StepOutput, closed_loop, plant_tick_function
 
-__all__ = ["QEMU_CMD", "PilController", "PilResult", "pil_unavailable", "build_pil", "run_pil"]
+__all__ = [
+    "LOAD_ANGLE_LIMIT",
+    "QEMU_CMD",
+    "PilController",
+    "check_pil_args",
+    "PilResult",
+    "pil_unavailable",
+    "build_pil",
+    "run_pil",
+]
+
+#: Largest accepted |load angle PIL - host single| [rad] (issue: 1e-5; measured 9.3e-7 on
+#: the thesis-2link nominal move).
+LOAD_ANGLE_LIMIT = 1e-5
 
 #: The emulator command (the ELF follows ``-kernel``).
 QEMU_CMD: tuple[str, ...] = (
@@ -227,6 +240,30 @@ def run_pil(
         ns_per_tick=secs / max(1, len(run.torque)) * 1e9,
         loops={"pil": run, "host-single": ref},
     )
+
+
+def check_pil_args(pil: bool, target: str, precision: str) -> bool:
+    """Validate ``codegen --pil``: the emulated M4 runs the single-precision M4 build, and
+    under ``CI=true`` the tools must be there. Returns ``pil``."""
+    from ..models.errors import InputError
+
+    if not pil:
+        return False
+    if target != "cortex-m4" or precision != "single":
+        raise InputError(
+            f"--pil runs the Cortex-M4 single-precision build (got --target {target}, "
+            f"precision {precision})",
+            field="--pil",
+            hint="add --target cortex-m4 (single precision is its default)",
+        )
+    why = pil_unavailable()
+    if why and ci_required():
+        raise InputError(
+            f"--pil under CI=true, but {why}",
+            field="--pil",
+            hint="install qemu-system-arm and gcc-arm-none-eabi (.ci/run does)",
+        )
+    return True
 
 
 def ci_required() -> bool:

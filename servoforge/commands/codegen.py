@@ -49,6 +49,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-verify", action="store_true", help="skip the SIL verification")
     p.add_argument(
+        "--pil",
+        action="store_true",
+        help="cortex-m4: also run the nominal move on the firmware example under "
+        "qemu-system-arm (processor-in-the-loop; skipped with the reason if it is missing)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         required=True,
@@ -89,6 +95,13 @@ def check_drive(ps: ParameterSet) -> None:
             )
 
 
+def check_pil(args: argparse.Namespace, precision: str) -> bool:
+    """``--pil`` is for the single-precision Cortex-M4 build (else a located error)."""
+    from ..codegen.pil import check_pil_args
+
+    return check_pil_args(args.pil, args.target, precision)
+
+
 def run(args: argparse.Namespace) -> int:
     """Generate, verify and write the package."""
     from ..codegen.package import build_package
@@ -120,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
             safe_action=args.safe_action,
             provenance=tuple(prov),
             verify=not args.no_verify,
+            pil=check_pil(args, precision),
             progress=progress,
         )
     print("\n".join(res.summary))
