@@ -194,6 +194,7 @@ def run_pil(
     *,
     duration: float = 0.6,
     move: float = 0.6,
+    elf: str | Path | None = None,
 ) -> PilResult:
     """Run the Sec. 3.5 nominal move in closed loop on the emulated M4 and on the host single
     build and compare them.
@@ -201,6 +202,7 @@ def run_pil(
     ``move``: how long the command runs (:func:`~.verify.weld_points`, the 40 mm line in
     0.4 s then held); ``duration``: how much of it is simulated (``duration < move``: a
     slice from the start, for a short CI run; the full move is ``duration = move = 0.6``).
+    ``elf``: a firmware image built before (default: :func:`build_pil` of ``lib``).
     """
     from .verify import TS, _loop_setup, weld_points
 
@@ -210,7 +212,7 @@ def run_pil(
     if why:
         raise RuntimeError(why)
     w = Path(workdir)
-    elf = build_pil(lib, w / "pil")
+    elf = build_pil(lib, w / "pil") if elf is None else Path(elf)
     pts0 = weld_points(ps, move)
     ptick = plant_tick_function(ps, TS)
     x0, pts, kw = _loop_setup(lib, ps, pts0)

@@ -114,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         load_friction(args.friction_U, "--friction-U"),
     )
     precision = args.precision or ("single" if args.target == "cortex-m4" else "double")
+    pil = check_pil(args, precision)
     prov = [f"target: {args.target}", f"safe action: {args.safe_action}"]
     for opt, path in (("--friction-L", args.friction_L), ("--friction-U", args.friction_U)):
         if path is not None:
@@ -133,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             safe_action=args.safe_action,
             provenance=tuple(prov),
             verify=not args.no_verify,
-            pil=check_pil(args, precision),
+            pil=pil,
             progress=progress,
         )
     print("\n".join(res.summary))
