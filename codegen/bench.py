@@ -332,3 +332,181 @@ void _start(void)
     out = subprocess.run(["qemu-arm", str(elf)], capture_output=True, check=True, timeout=300)
     dt = "<f4" if real == "float" else "<f8"
     return np.frombuffer(out.stdout, dtype=dt).astype(float).reshape(n, -1)
+
+
+def m4_count_function(
+    f, inputs: list, workdir: str | Path, *, precision: str = "single", calls: int = 16
+) -> float:
+    """Cycles per call of one CasADi Function on the Cortex-M4F build (qemu-arm count and the
+    cycle model above, libm included), for the per-part figures of a tick.
+
+    ``inputs``: one list of input arrays per call (cycled through, so branches and libm see
+    the values of a real run). Generated like the library's kernels (CasADi, float-clean in
+    single precision, the kernel flags); run ``1`` and ``1 + calls`` times, the difference
+    divided by ``calls``.
+    """
+    import casadi as ca
+
+    from .floatclean import explicit_truth, float_clean
+    from .library import KERNEL_EXTRA_FLAGS, SINGLE_KERNEL_FLAGS, STRICT_API_FLAGS
+
+    w = Path(workdir)
+    w.mkdir(parents=True, exist_ok=True)
+    real = "float" if precision == "single" else "double"
+    name = f.name()
+    gen = ca.CodeGenerator(f"{name}_part.c", {"with_header": True, "casadi_real": real,
+                                              "casadi_int": "int"})  # fmt: skip
+    gen.add(f)
+    gen.generate(str(w) + "/")
+    for suffix in (".c", ".h"):
+        p = w / f"{name}_part{suffix}"
+        text = p.read_text(encoding="utf-8")
+        if precision == "single":
+            text = float_clean(text)
+        p.write_text(explicit_truth(text), encoding="utf-8")
+    fmt = "{:.9e}f" if real == "float" else "{:.17e}"
+    n = len(inputs)
+    tables = []
+    for j in range(f.n_in()):
+        rows = []
+        for args in inputs:
+            v = np.asarray(args[j], dtype=float).ravel(order="F")
+            rows.append("{" + ", ".join(fmt.format(x) for x in v) + "}")
+        tables.append(
+            f"static const {real} in{j}[{n}][{max(1, f.nnz_in(j))}] = {{" + ",\n".join(rows) + "};"
+        )
+    outs = "\n".join(f"static {real} o{k}[{max(1, f.nnz_out(k))}];" for k in range(f.n_out()))
+    src = w / f"{name}_count_main.c"
+    src.write_text(
+        f"""/* per-part cycle count driver (benchmark only) */
+#include "{name}_part.h"
+#ifndef SF_BENCH_STEPS
+#define SF_BENCH_STEPS 1
+#endif
+{chr(10).join(tables)}
+{outs}
+void _start(void);
+void _start(void)
+{{
+  const {real} *arg[{max(1, f.sz_arg())}];
+  {real} *res[{max(1, f.sz_res())}];
+  int iw[{max(1, f.sz_iw())}];
+  {real} w[{max(1, f.sz_w())}];
+  long k;
+  for (k = 0; k < SF_BENCH_STEPS; ++k) {{
+{chr(10).join(f"    arg[{j}] = in{j}[k % {n}];" for j in range(f.n_in()))}
+{chr(10).join(f"    res[{k}] = o{k};" for k in range(f.n_out()))}
+    {name}(arg, res, iw, w, 0);
+  }}
+  __asm__ volatile("mov r0, #0\\n\\tmov r7, #1\\n\\tsvc 0\\n");
+  for (;;) {{
+  }}
+}}
+""",
+        encoding="utf-8",
+    )
+    cc = "arm-none-eabi-gcc"
+    kflags = KERNEL_EXTRA_FLAGS + (SINGLE_KERNEL_FLAGS if precision == "single" else ())
+    cyc = {}
+    for k in (1, 1 + calls):
+        objs = []
+        for s, fl in ((w / f"{name}_part.c", kflags), (src, ("-std=gnu99",))):
+            o = w / f"{s.stem}_{k}.o"
+            subprocess.run(
+                [cc, *STRICT_API_FLAGS, *fl, *CORTEX_M4_FLAGS, f"-DSF_BENCH_STEPS={k}", "-I",
+                 str(w), "-c", str(s), "-o", str(o)],
+                check=True, capture_output=True, text=True,
+            )  # fmt: skip
+            objs.append(str(o))
+        elf = w / f"{name}_{k}.elf"
+        subprocess.run(
+            [cc, *CORTEX_M4_FLAGS, "-nostartfiles", "-static", *objs, "-lm", "-lc", "-lgcc",
+             "-o", str(elf)],
+            check=True, capture_output=True, text=True,
+        )  # fmt: skip
+        tr = _trace(elf, w / f"{name}_{k}.log")
+        cyc[k] = sum(_cycles(mn, ops, bool(t)) for _, mn, ops, t in tr)
+    return (cyc[1 + calls] - cyc[1]) / calls
+
+
+#: The parts of a tick reported by :func:`m4_tick_parts`.
+TICK_PARTS = ("FF model", "observers", "compensation", "interpolator")
+
+
+def m4_tick_parts(
+    lib: GeneratedLibrary, workdir: str | Path, *, friction=None, ticks: int = 32
+) -> dict[str, float]:
+    """Cycles per tick of each part of the MFC library's tick on the Cortex-M4F, each part
+    generated as its own kernel from the same expressions (:func:`m4_count_function`):
+
+    * ``FF model``: the FF model's next state and FF torques (decoupling included);
+    * ``observers``: the observers, their FF copies, the coupling-correction filters and the
+      feedback and disturbance-compensation torques;
+    * ``compensation``: the LuGre friction compensation (0 without ``friction``, a
+      :class:`servoforge.design.friction_comp.FrictionCompensation`);
+    * ``interpolator``: one sample plus 1/``n`` of a segment update.
+
+    Inputs: ``ticks`` ticks of the benchmark's ramp through the library's Python twin. The
+    tick shares subexpressions between the parts (CSE), so their sum exceeds the kernel's
+    own share; the whole tick is :func:`m4_count`.
+    """
+    import casadi as ca
+
+    from ..design.interp import build_stream
+    from ..design.mfc import N_CONT, STATE_SLICES
+    from .sil import Point, ReferenceController
+
+    w = Path(workdir)
+    cfg = lib.config
+    ctrl = lib.controller
+    if ctrl.step_rel is None:
+        raise ValueError("per-part counts need the controller's relative form (step_rel)")
+    ref = ReferenceController(lib, record=True)
+    c = _start_counts(lib)
+    enc0 = np.array([c["enc0_l"], c["enc0_u"]])
+    ref.init(enc0, [c["cmd0_l"], c["cmd0_u"]])
+    n = cfg.interp.n
+    for k in range(ticks):
+        d = (k // n) * 40
+        pt = Point((c["cmd0_l"] + d, c["cmd0_u"] - d))
+        ref.step(enc0 + np.array([d * c["gear_l"] // 8, -d * c["gear_u"] // 8]),
+                 pt if k % n == 0 else None)  # fmt: skip
+    st = build_stream(cfg.interp, 2)
+    gear = np.array(cfg.gear, dtype=float)
+    ns = ctrl.n_state
+    samp, ctl_in, fr_in, upd_in = [], [], [], []
+    for s_int, i, org, s_ctl, dth, morg in ref.trace:
+        samp.append([s_int, i])
+        xr, v, _a = (np.array(o).ravel() for o in st.sample(s_int, i))
+        ctl_in.append([s_ctl[:ns], (org - morg / gear) + xr, dth, morg])
+        fr_in.append([s_ctl[ns:], gear * v])
+        upd_in.append([s_int, np.zeros(2), np.zeros(2), 0.0])
+    s = ca.SX.sym("s", ns)
+    r = ca.SX.sym("r", 2)
+    th = ca.SX.sym("th", 2)
+    o = ca.SX.sym("o", 2)
+    s1, _T, dg = ctrl.step_rel(s, r, th, o)
+    names = list(ctrl.diag_names)
+    ff_idx = list(range(ns))[STATE_SLICES["ff"]]
+    extra = [k for k in ("ff_nl",) if k in STATE_SLICES]
+    for k in extra:
+        ff_idx += list(range(ns))[STATE_SLICES[k]]
+    t_ff = STATE_SLICES.get("T_ff_on", slice(N_CONT + 2, N_CONT + 4))
+    ff_idx += list(range(ns))[t_ff]
+    obs_idx = list(range(STATE_SLICES["obs_L"].start, STATE_SLICES["corr_U"].stop))
+    dg_idx = [names.index(x) for x in ("T_LFB", "T_UFB", "T_LDC", "T_UDC") if x in names]
+    parts = {
+        "FF model": ca.Function("part_ff", [s, r, th, o], [s1[ff_idx]]),
+        "observers": ca.Function("part_obs", [s, r, th, o], [s1[obs_idx], dg[dg_idx]]),
+    }
+    out = {}
+    for key, f in parts.items():
+        out[key] = m4_count_function(f, ctl_in, w / key.replace(" ", "_"))
+    out["compensation"] = (
+        m4_count_function(friction.function(), fr_in, w / "fr") if friction is not None else 0.0
+    )
+    out["interpolator"] = (
+        m4_count_function(st.sample, samp, w / "sample")
+        + m4_count_function(st.update, upd_in, w / "update") / n
+    )
+    return out
