@@ -11,6 +11,11 @@ soft-float library call) and flagged by ``-Wdouble-promotion -Wfloat-conversion`
 * floating literals get the ``f`` suffix (the compiler then rounds the printed 17-digit
   decimal to the nearest float, which is what the double-to-float conversion did at run time);
 * calls of C99 ``<math.h>`` functions become their ``f`` variants (``fabs`` -> ``fabsf``);
+* ``expf`` becomes :data:`EXPF_SOURCE`'s ``fc_expf`` (defined in the file, static inline),
+  and CasADi's ``casadi_fmax``/``casadi_fmin`` helpers compare instead of calling
+  ``fmaxf``/``fminf``: on the Cortex-M4F newlib's ``expf`` is fdlibm's behind an ``errno``
+  wrapper (~65 cycles, 8 calls per tick with the LuGre compensation) and ``fmaxf``/``fminf``
+  are library calls (~15 cycles each);
 
 and nothing else: integer literals (sparsity patterns, indices) and identifiers that merely
 contain a math name (``casadi_fabs``) are untouched. :func:`promotion_free_flags` are the
@@ -24,6 +29,7 @@ import re
 __all__ = [
     "MATH_FUNCTIONS",
     "FLOAT_CHECK_FLAGS",
+    "EXPF_SOURCE",
     "float_clean",
     "explicit_truth",
     "double_literals",
@@ -67,6 +73,49 @@ MATH_FUNCTIONS: tuple[str, ...] = (
     "trunc",
 )
 
+#: ``expf`` without ``errno``: ``x = k ln2 + r`` (Cody-Waite, ``ln2`` in two parts, the
+#: first exact in 16 bits so ``k * ln2_hi`` is exact for ``|k| <= 150``; ``k`` rounded by
+#: adding ``1.5 * 2^23``), ``|r| <= ln2/2``, ``exp(r)`` by a degree-6 polynomial fitted for
+#: relative error (7.6e-9 on the interval, below the float rounding), times ``2^k`` built in
+#: the exponent bits (two factors near the ends of the range, so subnormal results and
+#: ``k = 128`` are exact scalings). ``NaN -> NaN``, ``x > 88.7228`` -> ``+Inf``,
+#: ``x < -103.98`` -> ``+0``, as C99's expf; within 1.2 ulp (tested against double).
+EXPF_SOURCE = """
+/* expf without errno (servoforge.codegen.floatclean.EXPF_SOURCE) */
+static inline float fc_expf(float x)
+{
+  union { float f; unsigned int u; } t, s;
+  float kf, r, p;
+  int k;
+  if (!(x > -103.97283935546875f && x < 88.72283935546875f)) {
+    if (x != x) return x + x;
+    return x > 0.0f ? HUGE_VALF : 0.0f;
+  }
+  /* k = round(x / ln2): 1.5 * 2^23 added, k is in the low mantissa bits */
+  t.f = x * 1.44269502162933349609375f + 12582912.0f;
+  kf = t.f - 12582912.0f;
+  k = (int)(t.u & 0x7fffffu) - 0x400000;
+  r = (x - kf * 0.693145751953125f) - kf * 1.428606765330187045e-06f;
+  p = 1.0f + r * (1.0f + r * (4.999998510e-01f + r * (1.666649133e-01f + r * (4.167012498e-02f
+      + r * (8.370241150e-03f + r * 1.371720224e-03f)))));
+  if (k > 126) {
+    s.u = 253u << 23;
+    p *= s.f;
+    k -= 126;
+  } else if (k < -125) {
+    s.u = 2u << 23;
+    p *= s.f;
+    k += 125;
+  }
+  s.u = (unsigned int)(k + 127) << 23;
+  return p * s.f;
+}
+"""
+
+_EXPF_CALL = re.compile(r"(?<![\w.])expf(\s*\()")
+_FMAX_BODY = re.compile(r"return fmaxf\(x, y\);")
+_FMIN_BODY = re.compile(r"return fminf\(x, y\);")
+
 #: Warnings under which a single-precision build must compile cleanly (with -Werror).
 FLOAT_CHECK_FLAGS: tuple[str, ...] = ("-Wdouble-promotion", "-Wfloat-conversion")
 
@@ -101,12 +150,24 @@ def float_clean(c_text: str) -> str:
     string literals are left as they are.
     """
     out = []
+    uses_exp = False
     for is_code, chunk in _code_and_other(c_text):
         if is_code:
             chunk = _FLOAT_LIT.sub(lambda m: m.group(1) + "f", chunk)
             chunk = _MATH_CALL.sub(lambda m: m.group(1) + "f" + m.group(2), chunk)
+            chunk, n = _EXPF_CALL.subn(lambda m: "fc_expf" + m.group(1), chunk)
+            uses_exp = uses_exp or n > 0
+            # CasADi's helpers: NaN-aware like C99's fmaxf/fminf (the non-NaN operand)
+            chunk = _FMAX_BODY.sub("return (y != y || x > y) ? x : y;", chunk)
+            chunk = _FMIN_BODY.sub("return (y != y || x < y) ? x : y;", chunk)
         out.append(chunk)
-    return "".join(out)
+    text = "".join(out)
+    if uses_exp:
+        m = re.search(r"^#include <math.h>\n", text, re.M)
+        if m is None:
+            raise ValueError("float_clean: code calls exp but does not include <math.h>")
+        text = text[: m.end()] + EXPF_SOURCE + text[m.end() :]
+    return text
 
 
 def explicit_truth(c_text: str) -> str:

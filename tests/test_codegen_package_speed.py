@@ -1,0 +1,99 @@
+"""Speed pieces of the single-precision kernels (issue item 7), each against an oracle:
+the errno-free ``expf`` of :mod:`servoforge.codegen.floatclean` against double ``exp``, the
+NaN-aware compare helpers against C99's ``fmaxf``/``fminf``."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from servoforge.codegen.floatclean import EXPF_SOURCE, float_clean
+
+_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow",
+          "-Wdouble-promotion", "-Wfloat-conversion", "-ffp-contract=off"]  # fmt: skip
+
+
+def _exe(tmp_path, body: str):
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc not installed")
+    src = tmp_path / "t.c"
+    src.write_text(body, encoding="utf-8")
+    exe = tmp_path / "t"
+    subprocess.run(["gcc", *_FLAGS, str(src), "-o", str(exe), "-lm"], check=True)
+    return exe
+
+
+def test_errno_free_expf_within_1_2_ulp(tmp_path):
+    exe = _exe(tmp_path, "#include <math.h>\n#include <stdio.h>\n" + EXPF_SOURCE + r"""
+int main(void)
+{
+  float x, y;
+  while (fread(&x, sizeof x, 1, stdin) == 1) {
+    y = fc_expf(x);
+    fwrite(&y, sizeof y, 1, stdout);
+  }
+  return 0;
+}
+""")  # fmt: skip
+    rng = np.random.default_rng(20261218)
+    special = [0.0, -0.0, 1e-30, -1e-30, 88.72283, 88.8, -87.3, -103.9, -104.0, -150.0,
+               np.inf, -np.inf, np.nan]  # fmt: skip
+    x = np.concatenate(
+        [rng.uniform(-104, 89, 400_000), np.linspace(-1, 1, 20_001), special]
+    ).astype(np.float32)
+    out = subprocess.run([str(exe)], input=x.tobytes(), capture_output=True, check=True).stdout
+    y = np.frombuffer(out, dtype=np.float32).astype(np.float64)
+    with np.errstate(over="ignore"):
+        ref = np.exp(x.astype(np.float64))
+    ok = np.isfinite(ref) & (ref > 0) & (ref < 3.4e38)
+    ulp = np.spacing(ref[ok].astype(np.float32)).astype(np.float64)
+    # 1.19 ulp measured (numpy's own float32 exp: 2.4 ulp); a wrong polynomial coefficient or
+    # reduction constant gives thousands
+    assert np.max(np.abs(y[ok] - ref[ok]) / ulp) <= 1.25
+    tail = dict(zip(special, y[-len(special) :], strict=True))
+    assert tail[0.0] == 1.0 and tail[np.inf] == np.inf and tail[-np.inf] == 0.0
+    assert tail[88.8] == np.inf and tail[-150.0] == 0.0 and np.isnan(y[-1])
+    assert 0 < tail[-103.9] < 1.2e-38  # subnormal, as C99 expf
+
+
+def test_compare_helpers_are_nan_aware_like_c99(tmp_path):
+    helpers = float_clean(
+        "casadi_real casadi_fmax(casadi_real x, casadi_real y) {\n  return fmax(x, y);\n}\n"
+        "casadi_real casadi_fmin(casadi_real x, casadi_real y) {\n  return fmin(x, y);\n}\n"
+    )
+    assert "fmaxf(" not in helpers and "fminf(" not in helpers
+    exe = _exe(tmp_path, "#include <math.h>\n#include <stdio.h>\ntypedef float casadi_real;\n"
+               + helpers + r"""
+int main(void)
+{
+  const float v[] = {1.0f, -2.0f, 0.0f, NAN, INFINITY, -INFINITY};
+  int i, j, bad = 0;
+  for (i = 0; i < 6; ++i) {
+    for (j = 0; j < 6; ++j) {
+      float a = casadi_fmax(v[i], v[j]), b = fmaxf(v[i], v[j]);
+      float c = casadi_fmin(v[i], v[j]), d = fminf(v[i], v[j]);
+      bad += !((a == b) || (a != a && b != b));
+      bad += !((c == d) || (c != c && d != d));
+    }
+  }
+  printf("%d\n", bad);
+  return 0;
+}
+""")  # fmt: skip
+    assert subprocess.run([str(exe)], capture_output=True, text=True).stdout.strip() == "0"
+
+
+def test_single_kernels_call_no_expf(tmp_path):
+    """The LuGre compensation's exps go through the static fc_expf (no errno wrapper)."""
+    from servoforge.codegen.verify import library_for
+    from servoforge.models.paramset import load_preset
+
+    fr = load_preset("axis-b").friction
+    lib = library_for(load_preset("thesis-2link"), tmp_path, precision="single",
+                      friction=(fr, fr))  # fmt: skip
+    text = (lib.directory / "sf_kernels.c").read_text()
+    assert "fc_expf(" in text
+    assert " expf(" not in text and "=expf(" not in text and "(expf(" not in text
