@@ -20,9 +20,9 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
-from ..models.paramset import ParameterSet
-from ..models.plant import linearize
-from .mfc import DiscreteController, continuous_controller
+from ...models.paramset import ParameterSet
+from ...models.plant import linearize
+from .controllers import DiscreteController, continuous_controller
 
 __all__ = [
     "scaled_plant",
@@ -95,7 +95,7 @@ def closed_loop_matrix(plant_ps: ParameterSet, ctrl: DiscreteController) -> np.n
     n = ctrl.n_state
     if ctrl.delay:
         # the torque on the plant during this tick is the one stored in the state
-        from .mfc import N_CONT
+        from .controllers import N_CONT
 
         Tsel = np.zeros((2, n))
         Tsel[:, N_CONT : N_CONT + 2] = np.eye(2)
@@ -113,7 +113,7 @@ def controller_rest_angles(ctrl: DiscreteController) -> np.ndarray:
     controller is linearized there (it is linear apart from the FF model's gravity, so the
     plant's own rest angles would do as well up to second order).
     """
-    from ..models.arm import arm_functions
+    from ...models.arm import arm_functions
 
     d = ctrl.design
     G = np.array(arm_functions()["G"](list(d.pose), list(d.p_arm))).ravel()
@@ -140,6 +140,23 @@ class RobustnessGrid:
     e_K: np.ndarray
     e_J: np.ndarray
     rho: np.ndarray
+
+    @property
+    def max_spectral_radius(self) -> float:
+        """Largest spectral radius over the grid (< 1: stable at every grid point)."""
+        return float(np.max(self.rho))
+
+    def bounds(self) -> dict[str, float | int]:
+        """The grid's error ranges (fractions) and sizes: ``e_K_min``, ``e_K_max``, ``n_K``,
+        ``e_J_min``, ``e_J_max``, ``n_J``."""
+        return {
+            "e_K_min": float(np.min(self.e_K)),
+            "e_K_max": float(np.max(self.e_K)),
+            "n_K": int(self.e_K.size),
+            "e_J_min": float(np.min(self.e_J)),
+            "e_J_max": float(np.max(self.e_J)),
+            "n_J": int(self.e_J.size),
+        }
 
     def boundary(self) -> list[tuple[float, float | None, float | None]]:
         """Per inertia error: the smallest and largest stable spring error on the grid."""
@@ -180,7 +197,7 @@ def continuous_closed_loop(
     d = ctrl.design
     cc = continuous_controller(d)
     A_p, B_p, x0, u0 = linearize(plant_ps, d.pose)
-    from ..models.arm import arm_functions, arm_vector
+    from ...models.arm import arm_functions, arm_vector
 
     Minv = np.linalg.inv(np.array(arm_functions()["M"](list(d.pose), arm_vector(plant_ps.arm))))
     E = np.zeros((8, 2))
