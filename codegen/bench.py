@@ -488,11 +488,13 @@ def m4_tick_parts(
     s1, _T, dg = ctrl.step_rel(s, r, th, o)
     names = list(ctrl.diag_names)
     ff_idx = list(range(ns))[STATE_SLICES["ff"]]
-    extra = [k for k in ("ff_nl",) if k in STATE_SLICES]
-    for k in extra:
-        ff_idx += list(range(ns))[STATE_SLICES[k]]
-    t_ff = STATE_SLICES.get("T_ff_on", slice(N_CONT + 2, N_CONT + 4))
-    ff_idx += list(range(ns))[t_ff]
+    # after the continuous part: the applied and FF torques (one-tick delay: 4 states), then
+    # the FF model's nonlinear remainder of the last tick (2) (design.mfc.controllers)
+    extra = ns - N_CONT
+    if extra in (4, 6):
+        ff_idx += list(range(N_CONT + 2, N_CONT + 4))
+    if extra in (2, 6):
+        ff_idx += [ns - 2, ns - 1]
     obs_idx = list(range(STATE_SLICES["obs_L"].start, STATE_SLICES["corr_U"].stop))
     dg_idx = [names.index(x) for x in ("T_LFB", "T_UFB", "T_LDC", "T_UDC") if x in names]
     parts = {

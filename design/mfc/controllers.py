@@ -37,8 +37,15 @@ Discrete form
 
     - the **FF model** is a sampled replica of the plant: its torque is held over the tick
       (and delayed by a tick with ``delay=1``, like the plant's), and the model is advanced
-      by **one classical RK4 step** per tick (it is nonlinear; its fastest eigenvalue,
-      ``-2 pi 19`` rad/s, gives ``|lambda Ts| = 0.015``);
+      by an **exponential integrator** (:func:`ff_etd_matrices`): its linear part ``A_ff``
+      (Eq. 3.30 at the design pose) exactly, the nonlinear remainder (``M(q)^-1``, ``C``,
+      gravity against the frozen ratios, two load accelerations) evaluated once per tick at
+      the tick's start and extrapolated linearly from the last tick's (second order, ETD
+      Adams-Bashforth 2; the remainder of the last tick is kept in the state). One
+      evaluation of the arm per tick instead of RK4's four (20 -> 6 sin/cos): on the Sec. 3.5
+      move the FF angles stay within 2.1e-7 rad (motor) and 2.4e-9 rad (load) of the exact
+      held-torque solution, 230 and 170 times below the encoder quantum
+      (``tests/test_mfc_ff_integration.py``, with the convergence order);
     - the **observers** (and their FF copies and the coupling filters) are the **ZOH-exact
       discretization** of Eq. 3.64 (``scipy.linalg.expm`` at design time) with the gains
       placing the error poles at ``exp(-2 pi f_gOB Ts)`` (5-fold), the discrete counterpart
@@ -67,12 +74,12 @@ import casadi as ca
 import numpy as np
 
 from ...models.arm import arm_functions
-from ...models.integrate import rk4
 from .design import MFCDesign
 from .feedforward import _ff_pieces
 from .observers import _error_matrix, _observer_numeric, discrete_observer
 
 __all__ = [
+    "ff_etd_matrices",
     "ContinuousController",
     "continuous_controller",
     "DiscreteController",
@@ -331,8 +338,9 @@ class DiscreteController:
         ``mfc_init(theta_m[2]) -> state``: the FF model and observers at rest at the
         measured angles (bumpless).
     n_state
-        State length (38, :data:`N_CONT`; 42 with ``delay=1``: plus the torque applied
-        during the tick and the FF model's torque, 2 each).
+        State length (40: :data:`N_CONT` + the FF model's nonlinear load accelerations of the
+        last tick, 2, at the end; 44 with ``delay=1``: plus the torque applied during the
+        tick and the FF model's torque, 2 each, before them).
     diag_names
         Names of ``diag``'s entries.
     Ts
@@ -370,6 +378,38 @@ class DiscreteController:
         return ca.Function("mfc_hold", [th], [_rest_state(self.design, th)[1]])
 
 
+def ff_etd_matrices(A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """``Psi = int_0^h e^{A s} ds`` and ``Psi2 = int_0^h e^{A (h - s)} (s/h) ds`` (one
+    ``expm`` of the block matrix ``[[A, I, 0], [0, 0, I], [0, 0, 0]] h``).
+
+    With them one tick of ``x' = A x + u(t)`` is ``x + Psi (A x + u_k) + Psi2 (u_k -
+    u_{k-1})`` for ``u`` linear in time through ``u_{k-1}, u_k`` (exact for a constant ``u``):
+    the FF model's step with ``u = B T + n(x)``.
+    """
+    from scipy.linalg import expm
+
+    n = A.shape[0]
+    M = np.zeros((3 * n, 3 * n))
+    M[:n, :n] = A
+    M[:n, n : 2 * n] = np.eye(n)
+    M[n : 2 * n, 2 * n :] = np.eye(n)
+    E = expm(M * h)
+    return E[:n, n : 2 * n], E[:n, 2 * n :] / h
+
+
+#: Rows of the FF model's state where its nonlinear remainder enters (the load accelerations).
+_FF_NL_ROWS = [3, 7]
+
+
+def _ff_remainder(d: MFCDesign, fx: ca.SX, xf: ca.SX) -> ca.SX:
+    """The FF model's nonlinear remainder ``(f - A_ff x - B_ff T)`` on its load rows, ``fx``
+    being ``f`` at ``(xf, T)`` (``B_ff`` has no load rows: it drops out)."""
+    if np.any(np.asarray(d.B_ff)[_FF_NL_ROWS] != 0):
+        raise ValueError("the FF model's torque must act on its motor rows only")
+    lin = ca.mtimes(ca.DM(np.asarray(d.A_ff)[_FF_NL_ROWS]), xf)
+    return fx[_FF_NL_ROWS] - lin
+
+
 def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> DiscreteController:
     """The controller as one discrete step Function (sampled-data form, see the module doc).
 
@@ -389,7 +429,7 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     if delay not in (0, 1):
         raise ValueError(f"delay must be 0 or 1 tick, got {delay!r}")
     cc = continuous_controller(d)
-    n = N_CONT + 4 * delay
+    n = N_CONT + 4 * delay + 2
     s = ca.SX.sym("state", n)
     r = ca.SX.sym("theta_aref", 2)
     th = ca.SX.sym("theta_m", 2)
@@ -414,20 +454,17 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     T_new, diag = tq["T_ref"], tq["diag"]
     T_ff_new = tq["ff"]["T_ff"]
     T_on = s[N_CONT : N_CONT + 2] if delay else T_new
-    T_ff_on = s[N_CONT + 2 :] if delay else T_ff_new
+    T_ff_on = s[N_CONT + 2 : N_CONT + 4] if delay else T_ff_new
+    nl_prev = s[n - 2 :]
     # FF model: a sampled replica of the plant: its torque is held over the tick (and delayed
-    # like the plant's with delay=1), one RK4 step (nonlinear in gravity)
+    # like the plant's with delay=1); exponential integrator, see the module docstring. The
+    # vector field at the tick's start is the one the FF torques are computed from (the same
+    # M(q), C, G: shared subexpressions)
     xf = xc[_FF]
-    ffm = ca.Function(
-        "ff_model",
-        [xf_sym := ca.SX.sym("xf", 8), tq["ff"]["T_sym"], c],
-        [ca.substitute(tq["ff"]["f_T"], xc[_FF], xf_sym)],
-    )
-
-    def f(z):
-        return ffm(z, T_ff_on, c)
-
-    xf_next = rk4(f, xf, Ts)
+    fx = ca.substitute(tq["ff"]["f_T"], tq["ff"]["T_sym"], T_ff_on)
+    nl = _ff_remainder(d, fx, xf)
+    Psi, Psi2 = ff_etd_matrices(np.asarray(d.A_ff), Ts)
+    xf_next = xf + ca.mtimes(ca.DM(Psi), fx) + ca.mtimes(ca.DM(Psi2[:, _FF_NL_ROWS]), nl - nl_prev)
     T_ff = T_ff_on
     parts = [xf_next, None, None, None, None]
     for i, ld in enumerate(d.links):
@@ -440,7 +477,7 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     for i in (0, 1):
         parts.append(ca.mtimes(ca.DM(A_ed[i]), xc[(_CFL, _CFU)[i]]) + ca.DM(np.eye(5)[4]) * u_c[i])
     x_next = ca.vertcat(*parts)
-    s_next = ca.vertcat(x_next, T_new, T_ff_new) if delay else x_next
+    s_next = ca.vertcat(x_next, T_new, T_ff_new, nl) if delay else ca.vertcat(x_next, nl)
     outs = [s_next, T_new, diag]
     abs_outs = ca.substitute(outs, [o, c], [ca.DM.zeros(2), ca.DM.zeros(2)])
     c_of_o = ca.vertcat(o[0] / d.L.N, o[1] / d.U.N)
@@ -456,13 +493,19 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
         ["state", "dtheta_aref", "dtheta_m", "origin"],
         names_out,
     )
+    # the remainder at the rest state (torque-free: B_ff drops out), absolute and relative
+    xz = ca.SX.sym("xf", 8)
+    f0 = ca.substitute(tq["ff"]["f_T"], ca.vertcat(xf, tq["ff"]["T_sym"]), ca.vertcat(xz, 0, 0))
+    nl_of = ca.Function("ff_nl", [xz, c], [_ff_remainder(d, f0, xz)])
     th0 = ca.SX.sym("theta_m", 2)
     x0, T_hold = _rest_state(d, th0)
-    s0 = ca.vertcat(x0, T_hold, T_hold) if delay else x0
+    nl0 = nl_of(x0[_FF], ca.DM.zeros(2))
+    s0 = ca.vertcat(x0, T_hold, T_hold, nl0) if delay else ca.vertcat(x0, nl0)
     init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
     # relative form: at rest at the origin itself (dtheta_m = 0)
     x0r, T_hold_r = _rest_state(d, ca.DM.zeros(2), c=c_of_o)
-    s0r = ca.vertcat(x0r, T_hold_r, T_hold_r) if delay else x0r
+    nl0r = nl_of(x0r[_FF], c_of_o)
+    s0r = ca.vertcat(x0r, T_hold_r, T_hold_r, nl0r) if delay else ca.vertcat(x0r, nl0r)
     init_rel = ca.Function("mfc_init_rel", [o], [s0r], ["origin"], ["state"])
     return DiscreteController(
         step, init, n, list(DIAG_NAMES), float(Ts), delay, d, cc, step_rel, init_rel
