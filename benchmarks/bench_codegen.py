@@ -13,8 +13,13 @@ Prints, for the thesis-2link MFC library (one-tick delay, as simulated in Sec. 3
   :mod:`servoforge.codegen.bench`, as a fraction of the 125 us tick at 168 MHz, without and
   with the LuGre friction compensation (identified axis-B friction on both motors).
 
-Targets (issue): <= 1 us per step in double on this machine; <= 25 % of the budget on the
-M4F (10 % stretch). Run: ``python benchmarks/bench_codegen.py``.
+and the cycles per part of the tick with the compensation (FF model, observers, compensation,
+interpolator: :func:`servoforge.codegen.bench.m4_tick_parts`, each part its own kernel).
+
+Targets (issue 17 item 7): the C tick in double >= 450x faster than the ``casadi.Function``
+tick called from Python (both measured here, in this run); Cortex-M4F single with the LuGre
+compensation <= 12 % of 125 us at 168 MHz (2520 cycles). Run:
+``python benchmarks/bench_codegen.py``.
 """
 
 from __future__ import annotations
@@ -29,7 +34,8 @@ import numpy as np
 from servoforge.codegen import bench
 from servoforge.codegen.library import find_compiler
 from servoforge.codegen.sil import Point, ReferenceController
-from servoforge.codegen.verify import library_for
+from servoforge.codegen.verify import TS, library_for
+from servoforge.design.friction_comp import FrictionCompensation
 from servoforge.models.paramset import load_preset
 
 _BIN = {
@@ -142,9 +148,14 @@ def main() -> None:
         print(
             f"C loop, single:  {ns['single']:9.0f} ns/step   ({ns['single'] / ns['double']:.2f}x)"
         )
+        ratio = py_tick / ns["double"]
         print(f"casadi.Function tick from Python: {py_tick:9.0f} ns/tick "
-              f"({py_tick / ns['double']:.0f}x); Python twin step {py_twin:.0f} ns "
+              f"({ratio:.0f}x); Python twin step {py_twin:.0f} ns "
               f"({py_twin / ns['double']:.0f}x)")  # fmt: skip
+        print(
+            f"host ratio: C tick (double) {ratio:.0f}x faster than the casadi.Function tick "
+            f"from Python (target >= 450x: {'met' if ratio >= 450 else 'MISSED'})"
+        )
         print(f"NumPy straight-line tick (+1/16 update): {np_tick:9.0f} ns/tick "
               f"({np_tick / ns['double']:.0f}x; max |NumPy - CasADi| {err:.1e})")  # fmt: skip
         print(f"target <= 1000 ns/step in double: {'met' if ns['double'] <= 1000 else 'MISSED'}")
@@ -165,8 +176,7 @@ def main() -> None:
             print(f"Cortex-M4F single: {c.instructions:.0f} instructions/step, "
                   f"~{c.cycles:.0f} cycles = {1e6 * c.cycles / bench.M4_CLOCK_HZ:.1f} us at "
                   f"168 MHz = {100 * c.budget_fraction:.1f} % of 125 us "
-                  f"(target 25 %: {'met' if c.budget_fraction <= 0.25 else 'MISSED'}; "
-                  f"stretch 10 %: {'met' if c.budget_fraction <= 0.10 else 'missed'}); "
+                  f"(without compensation; the target is for the tick with it, below); "
                   f"{c.calls_to_libm:.0f} libm calls, {c.float_div_sqrt:.0f} vdiv/vsqrt, "
                   f"{c.soft_double_calls:.0f} soft-double calls per step")  # fmt: skip
             # the same with the LuGre compensation (identified axis-B friction on both motors)
@@ -175,10 +185,17 @@ def main() -> None:
             c2 = bench.m4_count(lib2, w / "m4c2", steps=32)
             print(f"Cortex-M4F single + LuGre compensation: {c2.instructions:.0f} "
                   f"instructions/step, ~{c2.cycles:.0f} cycles = "
-                  f"{100 * c2.budget_fraction:.1f} % of 125 us (target 25 %: "
-                  f"{'met' if c2.budget_fraction <= 0.25 else 'MISSED'}); "
+                  f"{100 * c2.budget_fraction:.1f} % of 125 us (target 12 % = 2520 cycles: "
+                  f"{'met' if c2.budget_fraction <= 0.12 else 'MISSED'}); "
                   f"{c2.calls_to_libm:.0f} libm calls, {c2.float_div_sqrt:.0f} vdiv/vsqrt "
                   "per step")  # fmt: skip
+            fc = FrictionCompensation((fr, fr), TS)
+            parts = bench.m4_tick_parts(lib2, w / "parts", friction=fc)
+            rest = c2.cycles - sum(parts.values())
+            print("  cycles per part (each its own kernel): "
+                  + ", ".join(f"{k} {v:.0f}" for k, v in parts.items())
+                  + f"; rest of the tick (API layer, output copies; minus the parts' shared "
+                  f"subexpressions) {rest:.0f}")  # fmt: skip
         else:
             print("Cortex-M4F: arm-none-eabi-gcc or qemu-arm not installed, not measured")
 

@@ -114,3 +114,38 @@ def test_ff_model_error_below_the_encoder_quantum_and_second_order(setup):
     for a, b in ((1, 2), (2, 4)):
         for j in (0, 1):
             assert 3.2 < err[a][j] / err[b][j] < 4.8, (a, b, j, err)
+
+
+def test_angle_sum_identities_keep_the_values_with_fewer_sines():
+    """The arm's sin/cos of theta_aL + theta_aU by the identities: the same G, M, C (to
+    rounding) with 4 instead of 6 sin/cos; a sum whose parts have no trig is left alone."""
+    from collections import Counter
+
+    from servoforge.design.mfc.feedforward import angle_sum_trig
+    from servoforge.models.arm import arm_functions
+
+    q = ca.SX.sym("q", 2)
+    dq = ca.SX.sym("dq", 2)
+    d = design_mfc(load_preset("thesis-2link"))
+    p = ca.DM(list(d.p_arm))
+    arm = arm_functions()
+    old = [arm["G"](q, p), arm["M"](q, p), arm["Cdq"](q, dq, p)]
+    new = angle_sum_trig(old)
+
+    def trig(exprs):
+        # with G's derivative, as the FF model's jerk term needs it
+        f = ca.Function("f", [q, dq], [*exprs, ca.jacobian(exprs[0], q)], {"cse": True})
+        ops = Counter(f.instruction_id(k) for k in range(f.n_instructions()))
+        return ops[ca.OP_SIN] + ops[ca.OP_COS], f
+
+    (n_old, f_old), (n_new, f_new) = trig(old), trig(new)
+    assert (n_old, n_new) == (6, 4)
+    rng = np.random.default_rng(17)
+    for _ in range(50):
+        a, b = rng.uniform(-4, 4, 2), rng.uniform(-3, 3, 2)
+        for u, v in zip(f_old(a, b), f_new(a, b), strict=True):
+            # a few ulp of the identities' products on entries of order 1-10
+            np.testing.assert_allclose(np.array(v), np.array(u), rtol=1e-13, atol=1e-13)
+    y, c = ca.SX.sym("y"), ca.SX.sym("c")
+    (e,) = angle_sum_trig([ca.sin(y + c)])
+    assert str(e) == "sin((y+c))"

@@ -41,6 +41,64 @@ __all__ = [
 ]
 
 
+def angle_sum_trig(exprs: list[ca.SX]) -> list[ca.SX]:
+    """The same expressions with ``sin(a + b)``/``cos(a + b)`` written by the angle-sum
+    identities wherever sines or cosines of both ``a`` and ``b`` are computed anyway.
+
+    The arm's ``G``, ``M``, ``C`` need ``theta_aL``, ``theta_aU`` and ``theta_aL +
+    theta_aU``: 6 sin/cos per evaluation, 4 this way (``sin(a + b) = sin a cos b + cos a
+    sin b``, ``cos(a + b) = cos a cos b - sin a sin b``); exact identities, the rounding
+    differs by an ulp or two. Applied before differentiating, so the FF model's derivatives
+    need no other sines either. A sum whose parts have no trig of their own (``y + c``, an
+    angle and its origin) is left as it is.
+    """
+    outs = [ca.SX(e) for e in exprs]
+    syms = ca.symvar(ca.vertcat(*[ca.vec(e) for e in outs])) if outs else []
+    f = ca.Function("angle_sum", syms, [ca.vec(e) for e in outs], {"cse": True})
+    slot: dict[int, int] = {}
+    ins: dict[int, tuple[int, ...]] = {}
+    ops: dict[int, int] = {}
+    trig_arg: set[int] = set()
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        o, i = f.instruction_output(k), f.instruction_input(k)
+        ops[k] = op
+        if op in (ca.OP_INPUT, ca.OP_CONST):
+            ins[k] = ()
+        elif op == ca.OP_OUTPUT:
+            ins[k] = (slot[i[0]],)
+            continue
+        else:
+            ins[k] = tuple(slot[j] for j in i if j >= 0)
+            if op in (ca.OP_SIN, ca.OP_COS):
+                trig_arg.add(ins[k][0])
+        slot[o[0]] = k
+    val: dict[int, ca.SX] = {}
+    res = [ca.SX.zeros(f.nnz_out(j)) for j in range(f.n_out())]
+    for k in range(f.n_instructions()):
+        op, a = ops[k], ins[k]
+        if op == ca.OP_INPUT:
+            val[k] = syms[f.instruction_input(k)[0]]
+        elif op == ca.OP_CONST:
+            val[k] = ca.SX(f.instruction_constant(k))
+        elif op == ca.OP_OUTPUT:
+            o = f.instruction_output(k)
+            res[o[0]][o[1]] = val[a[0]]
+        elif (
+            op in (ca.OP_SIN, ca.OP_COS)
+            and ops[a[0]] == ca.OP_ADD
+            and all(j in trig_arg for j in ins[a[0]])
+        ):
+            u, v = (val[j] for j in ins[a[0]])
+            su, cu, sv, cv = ca.sin(u), ca.cos(u), ca.sin(v), ca.cos(v)
+            val[k] = su * cv + cu * sv if op == ca.OP_SIN else cu * cv - su * sv
+        elif len(a) == 1:
+            val[k] = ca.SX.unary(op, val[a[0]])
+        else:
+            val[k] = ca.SX.binary(op, val[a[0]], val[a[1]])
+    return [ca.reshape(r, e.shape) for r, e in zip(res, outs, strict=True)]
+
+
 def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict[str, ca.SX]:
     """FF model drift, derivatives of the FF load angles and all FF torques (symbolic in x).
 
@@ -57,6 +115,8 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict
         dq = ca.vertcat(x[3], x[7])
         M = arm_functions()["M"](q, p_arm)
         Cdq = arm_functions()["Cdq"](q, dq, p_arm)
+        # 4 sin/cos instead of 6 per evaluation (theta_aL + theta_aU by the identities)
+        G, M, Cdq = angle_sum_trig([G, M, Cdq])
         tau = ca.vertcat(d.L.K_c * (x[0] / d.L.N - x[2]), d.U.K_c * (x[4] / d.U.N - x[6]))
         acc = ca.mtimes(ca.inv(M), tau - Cdq - G)
     else:
