@@ -384,7 +384,13 @@ def build_package(
                     "budget_fraction": cnt.budget_fraction,
                     "libm_calls": cnt.calls_to_libm,
                     "soft_double_calls": cnt.soft_double_calls,
+                    "compensation": bool(m["friction"]),
                 }
+                if lib.controller.step_rel is not None:
+                    progress("Cortex-M4F cycles per part of the tick")
+                    m["cortex_m4"]["parts"] = bench.m4_tick_parts(
+                        lib, scratch / "parts", friction=_friction_comp(friction)
+                    )
             else:
                 m["m4_note"] = "arm-none-eabi-gcc or qemu-arm not installed"
             if find_compiler("arm-none-eabi-gcc") and find_compiler("make"):
@@ -407,6 +413,14 @@ def build_package(
     res.files = sorted(p.name for p in out.iterdir())
     res.summary = _summary(m)
     return res
+
+
+def _friction_comp(friction):
+    if friction is None or all(f is None for f in friction):
+        return None
+    from ..design.friction_comp import FrictionCompensation
+
+    return FrictionCompensation(tuple(friction), TS)
 
 
 def _pil(lib: GeneratedLibrary, ps: ParameterSet, work: Path, progress) -> dict:
@@ -452,12 +466,26 @@ def _verification_md(m: dict) -> str:
         lines.append(f"- callgrind: {t['callgrind_instructions']:.0f} instructions/step")
     if "cortex_m4" in m:
         c = m["cortex_m4"]
-        lines.append(
-            f"- Cortex-M4F: .text {c['text']} B, .data {c['data']} B, .bss {c['bss']} B; "
-            f"{c['instructions']:.0f} instructions, ~{c['cycles']:.0f} cycles per step = "
-            f"{100 * c['budget_fraction']:.1f} % of 125 us at 168 MHz; {c['libm_calls']:.0f} "
-            f"libm calls, {c['soft_double_calls']:.0f} soft-double calls per step"
+        what = (
+            "the whole tick with the LuGre compensation"
+            if c.get("compensation")
+            else ("the whole tick")
         )
+        lines.append(
+            f"- Cortex-M4F ({what}): ~{c['cycles']:.0f} cycles per step = "
+            f"{100 * c['budget_fraction']:.1f} % of 125 us at 168 MHz "
+            f"({c['instructions']:.0f} instructions; qemu-arm count, cycle model of "
+            f"servoforge.codegen.bench); .text {c['text']} B, .data {c['data']} B, .bss "
+            f"{c['bss']} B; {c['libm_calls']:.0f} libm calls, {c['soft_double_calls']:.0f} "
+            "soft-double calls per step"
+        )
+        if "parts" in c:
+            lines.append(
+                "- cycles per part (each part generated as its own kernel; they share "
+                "subexpressions in the tick): "
+                + ", ".join(f"{k} {v:.0f}" for k, v in c["parts"].items())
+                + f"; API layer and the rest ~{c['cycles'] - sum(c['parts'].values()):.0f}"
+            )
     lines.append(f"- compiled strictly with: {', '.join(m.get('compiled_with', []))}")
     if m["target"] == "cortex-m4":
         lines += ["", _firmware_text(m, TS).rstrip()]
