@@ -308,7 +308,7 @@ def _run(cmd: list[str], cwd: Path) -> str:
 
 def build_kit(lib: GeneratedLibrary, directory: str | Path, *, cmake: bool = True) -> dict:
     """Build the Cortex-M4 kit as a firmware engineer would, in ``directory`` (a copy of the
-    package): plain ``make`` (the library), ``make firmware``, ``make pil`` and, with
+    package): plain ``make`` (the library), ``make firmware`` and, with
     ``cmake`` and CMake installed, the firmware example with CMake and the shipped toolchain
     file. Return sizes and the stack report (see :func:`stack_report`)."""
     import shutil
@@ -320,8 +320,8 @@ def build_kit(lib: GeneratedLibrary, directory: str | Path, *, cmake: bool = Tru
     write_kit(lib, "cortex-m4", d)
     p = lib.config.prefix
     _run(["make"], d)
-    _run(["make", "firmware", "pil"], d)
-    out: dict = {"make": ["make", "make firmware", "make pil"]}
+    _run(["make", "firmware"], d)  # (make pil: built by the PIL run itself)
+    out: dict = {"make": ["make", "make firmware"]}
     out["library_objects"] = {o: elf_sizes(d / f"{p}_{o}.o") for o in ("ctrl", "kernels")}
     out["fw_elf"] = elf_sizes(d / "firmware" / "fw.elf")
     entries = [f"{p}_{e}" for e in STACK_ENTRIES] + ["SysTick_Handler"]

@@ -304,14 +304,16 @@ def build_package(
     provenance: tuple[str, ...] = (),
     verify: bool = True,
     pil: bool = False,
+    m4_parts: bool = False,
     progress: Callable[[str], None] = lambda s: None,
 ) -> PackageResult:
     """Generate, build and verify the library; write the package into ``out``.
 
     ``target="cortex-m4"`` adds the firmware kit (built here as shipped: ``make``, ``make
-    firmware``, ``make pil``, CMake; sizes and stack); ``pil``: run the nominal move in
+    firmware``, CMake; sizes and stack); ``pil``: run the nominal move in
     closed loop on the emulated M4 (:mod:`.pil`; skipped with the reason if QEMU or the
-    cross compiler is missing, an error under ``CI=true``).
+    cross compiler is missing, an error under ``CI=true``); ``m4_parts``: also the M4F cycles
+    per part of the tick (:func:`.bench.m4_tick_parts`, ~10 s more).
     """
     res = PackageResult()
     m = res.metrics
@@ -386,7 +388,7 @@ def build_package(
                     "soft_double_calls": cnt.soft_double_calls,
                     "compensation": bool(m["friction"]),
                 }
-                if lib.controller.step_rel is not None:
+                if m4_parts and lib.controller.step_rel is not None:
                     progress("Cortex-M4F cycles per part of the tick")
                     m["cortex_m4"]["parts"] = bench.m4_tick_parts(
                         lib, scratch / "parts", friction=_friction_comp(friction)
@@ -394,7 +396,7 @@ def build_package(
             else:
                 m["m4_note"] = "arm-none-eabi-gcc or qemu-arm not installed"
             if find_compiler("arm-none-eabi-gcc") and find_compiler("make"):
-                progress("firmware kit as shipped: make, make firmware, make pil, CMake")
+                progress("firmware kit as shipped: make, make firmware, CMake")
                 m["firmware"] = firmware.build_kit(lib, scratch / "kit")
             else:
                 m["firmware_note"] = "arm-none-eabi-gcc or make not installed"

@@ -26,7 +26,7 @@ def package(tmp_path_factory):
     fr = load_preset("axis-b").friction
     res = build_package(
         load_preset("thesis-2link"), out, precision="single", target="cortex-m4",
-        friction=(fr, fr), verify=False,
+        friction=(fr, fr), verify=False, m4_parts=True,
     )  # fmt: skip
     return out, res
 
