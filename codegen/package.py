@@ -401,7 +401,7 @@ def build_package(
             else:
                 m["firmware_note"] = "arm-none-eabi-gcc or make not installed"
         if pil:
-            m["pil"] = _pil(lib, ps, scratch / "pil", progress)
+            m["pil"] = _pil(lib, ps, scratch / "pil", progress, friction)
         for name in LIB_FILES + ("sf_sil_main.c",):
             shutil.copy2(lib.directory / name, out / name)
         firmware.write_kit(lib, target, out)
@@ -425,7 +425,7 @@ def _friction_comp(friction):
     return FrictionCompensation(tuple(friction), TS)
 
 
-def _pil(lib: GeneratedLibrary, ps: ParameterSet, work: Path, progress) -> dict:
+def _pil(lib: GeneratedLibrary, ps: ParameterSet, work: Path, progress, friction=None) -> dict:
     from . import pil
 
     why = pil.pil_unavailable()
@@ -435,7 +435,7 @@ def _pil(lib: GeneratedLibrary, ps: ParameterSet, work: Path, progress) -> dict:
         progress(f"PIL skipped: {why}")
         return {"skipped": why}
     progress("PIL: nominal move, firmware under qemu-system-arm mps2-an386 vs host single")
-    r = pil.run_pil(lib, ps, work)
+    r = pil.run_pil(lib, ps, work, friction=friction)
     out = {
         k: getattr(r, k)
         for k in ("ticks", "duration", "load_angle_diff", "torque_diff", "track_err_final",
@@ -443,7 +443,10 @@ def _pil(lib: GeneratedLibrary, ps: ParameterSet, work: Path, progress) -> dict:
     }  # fmt: skip
     out["line"] = r.line()
     out["limit_load_angle"] = pil.LOAD_ANGLE_LIMIT
-    out["passed"] = bool(r.load_angle_diff <= pil.LOAD_ANGLE_LIMIT and r.faults == 0)
+    out["comparable"] = r.comparable
+    out["saturated_ticks"] = r.saturated_ticks
+    out["kernel_diff"] = r.kernel_diff
+    out["passed"] = r.passed
     return out
 
 
@@ -503,8 +506,7 @@ def _verification_md(m: dict) -> str:
                 "lock-step with the host plant (one line in, one line out per tick); the host "
                 "single-precision build runs the same loop. Both with `-ffp-contract=off`; the "
                 "C libraries differ (newlib's `sinf`/`cosf`/`expf` on the target, glibc's on "
-                f"the host). {p['line']}: load angles "
-                f"{'within' if p['passed'] else 'NOT within'} {p['limit_load_angle']:g} rad."
+                f"the host). {p['line']}: " + ("passed." if p["passed"] else "FAILED.")
             )
     return "\n".join(lines) + "\n"
 

@@ -77,3 +77,17 @@ def test_cli_pil_refuses_host_target(tmp_path, capsys):
     assert code == 2
     assert "--pil" in capsys.readouterr().err
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+def test_pil_with_compensation_at_the_limit_falls_back_to_the_kernel(tmp_path):
+    """With the axis-B LuGre compensation the Sec. 3.5 loop sits at its torque limit (the host
+    single and double loops part by 5e-3 rad too): the closed loops are not compared; the M4
+    tick kernel on the host loop's inputs is (measured 6e-7 N m)."""
+    _need_pil()
+    ps = load_preset("thesis-2link")
+    fr = load_preset("axis-b").friction
+    lib = library_for(ps, tmp_path / "lib", precision="single", friction=(fr, fr))
+    r = pil.run_pil(lib, ps, tmp_path / "run", duration=0.1, friction=(fr, fr))
+    assert r.saturated_ticks > 0 and not r.comparable
+    assert r.kernel_ticks == 400 and r.kernel_diff <= pil.KERNEL_LIMIT
+    assert r.passed and "not gated" in r.line()
