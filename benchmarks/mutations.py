@@ -82,6 +82,15 @@ class Mutation:
 
 MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
+        "tune-noise-input",
+        "design/mfc/tuning.py",
+        "        Bq[io, i] = L_i",
+        "        Bq[io, i] = 2 * L_i",
+        ("tune.noise-lyapunov-vs-sim-L", "tune.noise-lyapunov-vs-sim-U"),
+        "tuner's noise input matrix: the encoder error enters the observers twice",
+        require="all",
+    ),
+    Mutation(
         "arm-mass-in-K",
         "models/arm.py",
         'K = 0.5 * (a["m_L"] * vL2',
@@ -319,6 +328,16 @@ MUTATIONS: tuple[Mutation, ...] = (
         'T_on = s[N_CONT : N_CONT + 2] if delay else tq["T_cmd"]',
         ("mfc.saturation-windup",),
         "Eq. 3.64: the observers integrate the commanded torque, not the limited one (delay 0)",
+    ),
+    Mutation(
+        "chain-centripetal",
+        "models/chain.py",
+        "a_o = a_o + ca.cross(al, r) + ca.cross(w, ca.cross(w, r))",
+        "a_o = a_o + ca.cross(al, r) - ca.cross(w, ca.cross(w, r))",
+        ("robot.thesis-urdf-vs-arm", "robot.thesis-dh-vs-arm"),
+        "n-joint chain, Newton-Euler pass: the centripetal acceleration of a joint's origin "
+        "with the wrong sign",
+        require="all",
     ),
     Mutation(
         "mfc-no-limit",

@@ -1,6 +1,6 @@
 """SIL: the generated MFC library in closed loop with the nonlinear plant, Sec. 3.5 cases.
 
-The cases, command and plant errors are those of :mod:`servoforge.design.mfc_sim`. Double
+The cases, command and plant errors are those of :mod:`servoforge.design.mfc.simulation`. Double
 build vs the Python twin on the same measurements, tick by tick (the issue's 1e-9 relative
 with a floor of 1e-9 max|T|); single build: its own closed loop against the double loop.
 """

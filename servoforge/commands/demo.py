@@ -95,13 +95,13 @@ def run(args: argparse.Namespace) -> int:
     """Run every stage and write the report."""
     from ..checks import run_checks
     from ..codegen.package import build_package
-    from ..codegen.verify import weld_points
+    from ..codegen.verify import mark_package, verify_params, weld_points
     from ..design.interp import interpolate
     from ..design.mfc import design_mfc
+    from ..identify import pipeline
     from ..identify.manifest import load_manifest
-    from ..identify.nls_report import run_nls
     from ..identify.plots import write_plots
-    from ..identify.report import run_procedure
+    from .codegen import gate_package, report_gate
 
     output_dir(args.out, "--out")
     t_start = time.perf_counter()
@@ -125,12 +125,12 @@ def run(args: argparse.Namespace) -> int:
 
         t0 = time.perf_counter()
         manifest = load_manifest(_examples())
-        res = run_procedure(manifest)
+        idres = pipeline.run(manifest, "both")
+        res = idres.procedure
         proc_fr = res.params.get("friction") if res.params is not None else None
         # The procedure only starts the fit: its T_S reads about 50 % high on these logs (the
         # bristle damping at the run's torque rate), and the compensation must get the fit's.
-        nls = run_nls(manifest, res)
-        ident = nls.params(manifest)
+        ident = idres.params() if idres.nls is not None else None
         fr = ident.get("friction") if ident is not None else None
         if fr is None or proc_fr is None:
             raise InputError("the identification of the bundled logs gave no [friction]")
@@ -166,6 +166,10 @@ def run(args: argparse.Namespace) -> int:
                         "motors (axis B stands in for the 2-link motors)",),
         )  # fmt: skip
         m = pkg.metrics
+        # the same gate as servoforge codegen: the package is marked, a failure exits 3
+        gate = gate_package(ps, m, verify_params(ps), skip=False, progress=lambda s: None)
+        mark_package(tmp / "codegen", gate)
+        m["verified"] = gate.verified
         stage("codegen", t0, f"C library single, compiled with {', '.join(m['compiled_with'])}"
                              + (", cortex-m4" if "cortex_m4" in m else ""))  # fmt: skip
         s = m["sil_nominal"]
@@ -174,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
             f"|dT| {s['single_tick_abs']:.1e} N m; single vs double load angle "
             f"{s['load_angle_diff']:.1e} rad"
         )
+        sil += f"; {gate.mark}"
         stages.append(("sil", 0.0, sil + " (run inside codegen)"))
         summary.append(f"{'SIL':<9} {'':>7}  {sil}")
         print(f"[6/6] {'sil':<9} {'':>7}  {sil}", file=sys.stderr, flush=True)
@@ -214,4 +219,4 @@ def run(args: argparse.Namespace) -> int:
     print(f"servoforge demo: {total:.0f} s")
     print("\n".join(summary))
     print(f"report: {args.out}/report.md")
-    return 0
+    return report_gate(gate, args.out / "codegen", accepted=False)
