@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from ...models.errors import InputError
 
 __all__ = ["fill_from_data", "SOURCE_PROCEDURE", "SOURCE_START", "SOURCE_FIXED"]
@@ -56,7 +58,11 @@ def fill_from_data(
     logs = [lg for lg in proc.logs if lg.entry.role == "fit"]
     try:
         sv = start_values(logs, model=model)
-    except InputError:
+    except (InputError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        # no usable log, or a numerical failure of the inverse model: no start from the
+        # data, and the caller's refusal (which names [fit] start) stands
+        if record is not None:
+            record["idim_error"] = f"{type(exc).__name__}: {exc}"
         return
     for n in missing:
         if n in sv and (n != "sigma1" or sv[n] > 0):
