@@ -269,9 +269,9 @@ def _inertia_warnings(manifest: Manifest, nls: NLSRun, idim: dict | None) -> lis
         out.append(
             f"the NLS estimates differ from the inverse model's {res.method} ones by more than "
             f"3 SE: {'; '.join(differ)}. On closed-loop data the NLS torque residual's "
-            "twice-differentiated position biases the inertia (errors in variables) and its "
-            f"smoothed sgn(v) near rest the friction; the {res.method} values are in report.json "
-            "nls.inverse_model"
+            "twice-differentiated position biases the inertia (errors in variables) and, where "
+            f"it keeps samples near rest, its smoothed sgn(v) the friction; the {res.method} "
+            "values are in report.json nls.inverse_model"
         )
     for rig, cfg in manifest.rigs.items():
         name = f"M[{rig}]"
