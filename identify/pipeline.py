@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -223,7 +224,10 @@ def run(
         check_manifest_supports(manifest, proc.logs)
         from .nls.report import nls_start
 
-        nls_start(proc, manifest)
+        # the procedure's estimates, [fit] start, and what is still missing from the logs'
+        # inverse model (identify/nls/starts.py): record holds each start value's origin
+        record: dict = {}
+        start = nls_start(proc, manifest, record)
     except InputError as exc:
         if method == "nls":
             raise
@@ -231,8 +235,56 @@ def run(
         return result
     if validation_logs is None:
         validation_logs = [read_log(e) for e in manifest.logs if e.role == "validation"]
-    result.nls = run_nls(manifest, proc, validation_logs, progress=progress)
+    result.nls = run_nls(
+        manifest, proc, validation_logs, progress=progress, start=start, record=record
+    )
+    result.warnings.extend(_inertia_warnings(manifest, result.nls, record.get("idim")))
     return result
+
+
+def _inertia_warnings(manifest: Manifest, nls: NLSRun, idim: dict | None) -> list[str]:
+    """Where the inverse model ran (the start values' fit): a held J_m the data contradict,
+    and each fitted inertia, viscous, Coulomb and offset that differs from the IDIM's by more
+    than 3 combined SE (on closed-loop data the NLS torque residual differentiates the noisy
+    position twice, errors in variables, and smooths sgn(v) near rest where the IDIM leaves
+    samples out; IDIM-IV has instruments): the two are shown, not silently one."""
+    if idim is None or nls.failed:
+        return []
+    res, out = idim["result"], []
+    fit = nls.result.fit
+    pairs = [(f"M[{r}]", f"J_m@{r}") for r in manifest.rigs]
+    pairs += [(f"OF[{r}]", f"offset@{r}") for r in manifest.rigs]
+    if not idim["vs_determined"]:  # no Stribeck drop: the IDIM's Fv, Fc are Eq. 4.3's
+        pairs += [("Fv", "sigma2"), ("Fc", "Tc")]
+    differ = []
+    for iname, nname in pairs:
+        if iname not in res.names or nname not in fit.names:
+            continue
+        m, se = res.value(iname), res.stderr(iname)
+        e, se_n = fit.estimate[nname], fit.se.get(nname) or 0.0
+        if abs(e - m) > 3 * math.hypot(se, se_n):
+            rel = f"{100 * (e - m) / m:+.2f} %" if m else "-"
+            differ.append(f"{nname} {e:.5g} +- {se_n:.2g} vs {m:.5g} +- {se:.2g} ({rel})")
+    if differ:
+        out.append(
+            f"the NLS estimates differ from the inverse model's {res.method} ones by more than "
+            f"3 SE: {'; '.join(differ)}. On closed-loop data the NLS torque residual's "
+            "twice-differentiated position biases the inertia (errors in variables) and, where "
+            f"it keeps samples near rest, its smoothed sgn(v) the friction; the {res.method} "
+            "values are in report.json nls.inverse_model"
+        )
+    for rig, cfg in manifest.rigs.items():
+        name = f"M[{rig}]"
+        if name not in res.names or f"J_m@{rig}" in fit.names or cfg.J_m is None:
+            continue
+        m, se = res.value(name), res.stderr(name)
+        if abs(cfg.J_m - m) > max(3 * se, 0.05 * abs(m)):
+            out.append(
+                f"rig '{rig}': the manifest's J_m {cfg.J_m:.5g} is held, but the data's inverse "
+                f"model ({res.method}) gives {m:.5g} +- {se:.2g}; fit it: [fit] inertia = true "
+                "(manifest field fit.inertia)"
+            )
+    return out
 
 
 def validate(
