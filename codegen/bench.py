@@ -40,6 +40,20 @@ __all__ = [
 M4_CLOCK_HZ = 168e6
 
 
+def register_count(ops: str) -> int:
+    """Registers in the ``{...}`` list of a push/pop/ldm/stm/vpush operand (ranges counted)."""
+    body = ops[ops.find("{") + 1 : ops.find("}")]
+    n = 0
+    for part in body.split(","):
+        part = part.strip()
+        if "-" in part:
+            a, b = part.split("-")
+            n += int(re.sub(r"\D", "", b)) - int(re.sub(r"\D", "", a)) + 1
+        elif part:
+            n += 1
+    return n
+
+
 def _start_counts(lib: GeneratedLibrary, pose=(0.5, -0.5)) -> dict:
     cfg = lib.config
     rpc_m, rpc_c = cfg.rad_per_count_motor, cfg.cmd_resolution
@@ -132,16 +146,7 @@ def _cycles(mn: str, ops: str, taken: bool) -> int:
     if mn.startswith(("sdiv", "udiv")):
         return 12
     if _MULTI.match(mn):
-        regs = ops[ops.find("{") + 1 : ops.find("}")]
-        n = 0
-        for part in regs.split(","):
-            part = part.strip()
-            if "-" in part:
-                a, b = part.split("-")
-                n += int(re.sub(r"\D", "", b)) - int(re.sub(r"\D", "", a)) + 1
-            elif part:
-                n += 1
-        return 1 + max(1, n)
+        return 1 + max(1, register_count(ops))
     if _LOADSTORE.match(mn):
         return 2
     if taken or (_BRANCH.match(base) and mn != "b"):

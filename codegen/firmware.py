@@ -25,6 +25,7 @@ import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .bench import register_count
 from .library import (
     CORTEX_M4_FLAGS,
     KERNEL_EXTRA_FLAGS,
@@ -168,19 +169,6 @@ _INSN = re.compile(r"^\s*([0-9a-f]+):\s+(?:[0-9a-f]{4}\s?)+\s+(\S+)\s*(.*)$")
 _CALL = re.compile(r"^(bl|blx|b|b\.w|b\.n|b[a-z]{2}(?:\.w|\.n)?)$")
 
 
-def _regs(ops: str) -> int:
-    body = ops[ops.find("{") + 1 : ops.find("}")]
-    n = 0
-    for part in body.split(","):
-        part = part.strip()
-        if "-" in part:
-            a, b = part.split("-")
-            n += int(re.sub(r"\D", "", b)) - int(re.sub(r"\D", "", a)) + 1
-        elif part:
-            n += 1
-    return n
-
-
 def _disassembly_frames(elf: Path) -> tuple[dict[str, int], dict[str, set[str]], set[str]]:
     """Per function of ``elf``: prologue stack bytes, callees (bl and tail-call b to another
     function's start), and the functions with an indirect call or a dynamic sp change."""
@@ -205,9 +193,9 @@ def _disassembly_frames(elf: Path) -> tuple[dict[str, int], dict[str, set[str]],
             continue
         mn, ops = m.group(2), m.group(3)
         if mn in ("push", "push.w", "stmdb") and ("sp!" in ops or mn.startswith("push")):
-            frames[cur] += 4 * _regs(ops)
+            frames[cur] += 4 * register_count(ops)
         elif mn == "vpush":
-            regs = _regs(ops)
+            regs = register_count(ops)
             frames[cur] += (8 if re.search(r"\bd\d", ops) else 4) * regs
         elif mn.startswith("sub") and re.match(r"sp,\s*(sp,\s*)?#(\d+)", ops):
             frames[cur] += int(re.match(r"sp,\s*(sp,\s*)?#(\d+)", ops).group(2))

@@ -49,7 +49,8 @@ def scaled_plant(ps: ParameterSet, e_K: float = 0.0, e_J: float = 0.0) -> Parame
     )
 
 
-def _zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+def zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretization (Ad, Bd) of x' = A x + B u over Ts (one expm)."""
     n, m = B.shape
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A, B
@@ -88,7 +89,7 @@ def closed_loop_matrix(plant_ps: ParameterSet, ctrl: DiscreteController) -> np.n
     """Transition matrix of the linearized sampled closed loop (plant 8 + controller states)."""
     d = ctrl.design
     A, B, _, _ = linearize(plant_ps, d.pose)
-    Ad, Bd = _zoh(A, B, ctrl.Ts)
+    Ad, Bd = zoh(A, B, ctrl.Ts)
     Fs, Fth, Gs, Gth = _controller_lin(ctrl)
     C = np.zeros((2, 8))
     C[0, 0] = C[1, 4] = 1.0

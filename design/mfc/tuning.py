@@ -34,12 +34,11 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import expm
 
 from ...models.arm import arm_functions, arm_vector
 from ...models.paramset import ParameterSet
 from ...models.plant import linearize
-from .analysis import scaled_plant
+from .analysis import scaled_plant, zoh
 from .design import MFCDesign
 from .observers import discrete_observer
 
@@ -67,14 +66,6 @@ FB_SLICES: dict[str, slice] = {
     "corr_U": slice(23, 28),
     "T_on": slice(28, 30),
 }
-
-
-def _zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A, B
-    E = expm(M * Ts)
-    return E[:n, :n], E[:n, n:]
 
 
 @dataclass(frozen=True)
@@ -152,7 +143,7 @@ def plant_vertex(
     Minv = np.linalg.inv(np.array(arm_functions()["M"](list(pose), arm_vector(pps.arm))))
     E = np.zeros((8, 2))
     E[3], E[7] = Minv[0], Minv[1]
-    Ad, BE = _zoh(A, np.hstack([B, E]), Ts)
+    Ad, BE = zoh(A, np.hstack([B, E]), Ts)
     return PlantVertex(e_KL, e_KU, e_JL, e_JU, Ad, BE[:, :2], BE[:, 2:])
 
 
