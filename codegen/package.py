@@ -9,7 +9,6 @@ scratch directory, so only the deliverables end up in the package.
 from __future__ import annotations
 
 import ctypes
-import json
 import shutil
 import tempfile
 from collections.abc import Callable
@@ -18,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..models.jsonio import dumps
 from ..models.paramset import ParameterSet
 from . import bench
 from .library import (
@@ -349,9 +349,7 @@ def build_package(
         (out / "Makefile").write_text(_makefile(target, precision), encoding="utf-8")
         (out / "sf_ctrl.cmake").write_text(_cmake(precision), encoding="utf-8")
         (out / "README.md").write_text(_readme(lib, m, target), encoding="utf-8")
-        (out / "verification.json").write_text(
-            json.dumps(m, indent=1, default=float) + "\n", encoding="utf-8"
-        )
+        (out / "verification.json").write_text(dumps(m, indent=1) + "\n", encoding="utf-8")
         (out / "verification.md").write_text(_verification_md(m), encoding="utf-8")
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

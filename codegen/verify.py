@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design.interp import InterpConfig
+from ..models.jsonio import dumps
 from ..models.params import VerifyParams
 from ..models.paramset import ParameterSet, load_preset
 from .library import (
@@ -631,4 +632,4 @@ def mark_package(directory: str | Path, gate: Gate, *, accepted: bool = False) -
         m = json.loads(vj.read_text(encoding="utf-8"))
         m.update(gate.to_json())
         m["accepted_unverified"] = bool(accepted and not gate.verified)
-        vj.write_text(json.dumps(m, indent=1, default=float) + "\n", encoding="utf-8")
+        vj.write_text(dumps(m, indent=1) + "\n", encoding="utf-8")

@@ -43,7 +43,6 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import io
-import json
 import math
 import os
 import re
@@ -60,6 +59,7 @@ import numpy as np
 from scipy import stats
 
 from ..models.errors import InputError
+from ..models.jsonio import write_json
 from ..models.paramset import read_user_text
 
 __all__ = [
@@ -678,7 +678,7 @@ def write_fleet(fr: FleetResult, tmp: Path, *, plots: bool = True) -> list[str]:
         "drift": fr.drift,
         "notes": fr.notes,
     }
-    atomic_write_text(tmp / "fleet_report.json", json.dumps(report, indent=1, default=str) + "\n")
+    write_json(tmp / "fleet_report.json", report)
     atomic_write_text(tmp / "fleet_summary.txt", "\n".join(summary_text(fr)) + "\n")
     names = ["fleet.csv", "fleet_report.json", "fleet_summary.txt"]
     if plots:

@@ -21,7 +21,6 @@ iterate and the reason in the report and no parameter file.
 from __future__ import annotations
 
 import dataclasses
-import json
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from ..models.errors import InputError
+from ..models.jsonio import write_json
 from ..models.paramset import ParameterSet, atomic_write_text
 from .atomic import atomic_dir
 from .logs import Log, read_log
@@ -130,7 +130,7 @@ class IdentifyResult:
         params = self.params()
         if params is not None:
             params.write(tmp / "params.toml")
-        atomic_write_text(tmp / "report.json", json.dumps(self.report(), indent=1) + "\n")
+        write_json(tmp / "report.json", self.report())
         atomic_write_text(tmp / "summary.txt", "\n".join(self.summary_lines()) + "\n")
         if not plots:
             return

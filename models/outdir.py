@@ -34,6 +34,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import InputError
+from .jsonio import dumps
 
 __all__ = ["FILE_LIST", "default_mode", "result_dir", "write_error"]
 
@@ -198,7 +199,7 @@ def result_dir(out: str | Path, *, kind: str, option: str = "--out") -> Iterator
             )
         listing = {rel: _sha256(tmp / rel) for rel in written}
         (tmp / FILE_LIST).write_text(
-            json.dumps({"writer": "servoforge", "kind": kind, "files": listing}, indent=1) + "\n",
+            dumps({"writer": "servoforge", "kind": kind, "files": listing}, indent=1) + "\n",
             encoding="utf-8",
         )
     except OSError as err:

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
+import dataclasses
 import sys
 import textwrap
 import time
 
 from ..checks import Row, run_checks
+from ..models.jsonio import dumps
 
 NAME = "check"
 
@@ -73,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     rows = run_checks(args.only, progress)
     elapsed = time.perf_counter() - t0
     if args.json:
-        print(json.dumps([r.to_json() for r in rows], indent=1))
+        # the one JSON policy (NaN -> null), not Row.to_json()'s "nan" strings
+        print(dumps([dataclasses.asdict(r) for r in rows], indent=1))
     else:
         print(format_table(rows))
         counts = {v: sum(r.verdict == v for r in rows) for v in ("PASS", "FAIL", "ERRATUM", "NOTE")}

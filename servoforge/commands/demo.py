@@ -11,12 +11,12 @@ in ``--out``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 from ..models.errors import InputError
+from ..models.jsonio import write_json
 from ..models.outdir import result_dir
 from ..models.paramset import atomic_write_text, load_preset
 from ._common import output_dir
@@ -211,11 +211,7 @@ def run(args: argparse.Namespace) -> int:
             )
         summary.append(f"host     {m['timing']['host_ns_per_step']:.0f} ns/step (C loop)")
         atomic_write_text(tmp / "report.md", "\n".join(lines) + "\n")
-        atomic_write_text(
-            tmp / "summary.json",
-            json.dumps({"stages": stages, "total_s": total, "codegen": m}, indent=1, default=float)
-            + "\n",
-        )
+        write_json(tmp / "summary.json", {"stages": stages, "total_s": total, "codegen": m})
     print(f"servoforge demo: {total:.0f} s")
     print("\n".join(summary))
     print(f"report: {args.out}/report.md")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 
 import numpy as np
@@ -11,6 +10,7 @@ import numpy as np
 from ..design import mfc
 from ..design.mfc import analysis as mfc_analysis
 from ..models.errors import InputError
+from ..models.jsonio import dumps
 from ._common import add_param_args, load_params, plot_dir
 
 NAME = "design"
@@ -74,16 +74,6 @@ def _discrete_gains(d: mfc.MFCDesign, Ts: float) -> dict[str, list[float]]:
     }
 
 
-def _finite_or_none(v):
-    if isinstance(v, dict):
-        return {k: _finite_or_none(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_finite_or_none(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
 def run(args: argparse.Namespace) -> int:
     """Print the design (and the robustness grid)."""
     if not (math.isfinite(args.Ts) and args.Ts > 0):
@@ -114,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         }
     if args.json:
         # no limit ([drive_*] absent) is T_max = inf: null in JSON (Infinity is not JSON)
-        print(json.dumps(_finite_or_none(out), indent=1, allow_nan=False))
+        print(dumps(out, indent=1))
     else:
         print(f"MFC design of {ps.name} (inertia={d.inertia}, pose {d.pose} rad)")
         print(f"{'quantity':<10} {'unit':<9} {'link L':>14} {'link U':>14}  meaning")

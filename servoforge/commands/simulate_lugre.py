@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 
 from ..design import lugre_demo as demo
+from ..models.jsonio import dumps
 from ._common import add_param_args, load_params, plot_dir
 
 GROUP = "simulate"
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         "stiction_zeta_fit": st.zeta,
     }
     if args.json:
-        print(json.dumps(summary, indent=1))
+        print(dumps(summary, indent=1))
     else:
         for k, v in summary.items():
             print(f"{k:<42}{v:.6g}" if isinstance(v, float) else f"{k:<42}{v}")

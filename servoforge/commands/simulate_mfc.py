@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
-import math
 from dataclasses import replace
 
 from ..design import mfc
 from ..design.mfc import simulation as mfc_sim
 from ..models.errors import InputError
+from ..models.jsonio import dumps
 from ..models.paramset import ParameterSet
 from ._common import add_param_args, load_params, plot_dir
 
@@ -55,12 +54,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _clean(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
 def _params(args: argparse.Namespace, cases: tuple[str, ...]) -> ParameterSet | None:
     """The user's set (checked for every section the cases read), or None: thesis presets."""
     if args.preset is None and args.params is None:
@@ -95,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
             results.append(mfc_sim.run_case(c, variant=v, opts=opts, ps=ps))
     if args.json:
         print(
-            json.dumps(
+            dumps(
                 [
                     {
                         "case": r.name,
@@ -103,8 +96,7 @@ def run(args: argparse.Namespace) -> int:
                         "doc": r.doc,
                         "params": ps.name if ps is not None else None,
                         "metrics": {
-                            k: {kk: _clean(float(vv)) for kk, vv in m.items()}
-                            for k, m in r.metrics.items()
+                            k: {kk: float(vv) for kk, vv in m.items()} for k, m in r.metrics.items()
                         },
                     }
                     for r in results

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 
 from ..design import sec44
 from ..models.errors import ParameterError
+from ..models.jsonio import dumps
 from ..models.params import LuGreParams
 from ._common import add_param_args, load_params, plot_dir
 
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     res = sec44.summary(fric, rig, st, search=args.search)
     num = res["numbers"]
     if args.json:
-        print(json.dumps({"parameters": ps.name, **num}, indent=1))
+        print(dumps({"parameters": ps.name, **num}, indent=1))
     else:
         _print(ps.name, num, fric.Ts)
     out = plot_dir(args.plot)

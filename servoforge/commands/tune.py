@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -11,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..models.jsonio import dumps
 from ..models.outdir import result_dir
 from ._common import add_param_args, load_params, nonneg_float, output_dir, positive_float
 
@@ -159,20 +159,6 @@ def _table(cmp: dict) -> list[str]:
         lambda r: f"{r['decay_grid']:.3g} / {r['decay_vertices']:.3g}",
     )
     return lines
-
-
-def _clean(v):
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _clean(v.tolist())
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
 
 
 def run(args: argparse.Namespace) -> int:
@@ -346,9 +332,7 @@ def run(args: argparse.Namespace) -> int:
     ]
     with result_dir(args.out, kind=NAME, option="--out") as tmp:
         (tmp / "tuned.toml").write_text(tuned.to_toml(), encoding="utf-8")
-        (tmp / "tune.json").write_text(
-            json.dumps(_clean(summary), indent=1, allow_nan=False) + "\n", encoding="utf-8"
-        )
+        (tmp / "tune.json").write_text(dumps(summary, indent=1) + "\n", encoding="utf-8")
         (tmp / "tune.md").write_text("\n".join(md) + "\n", encoding="utf-8")
         mt.plot_pareto(samples, ffrows, res, tmp / "pareto.png", f"{ps.name}: tuning trade-offs")
         d_t = mfc.design_mfc(tuned)

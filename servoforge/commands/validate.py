@@ -21,7 +21,6 @@ above 0.01 rad/s, so along a measured motion it is the classical map.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import re
 from pathlib import Path
@@ -35,6 +34,7 @@ from ..identify.validation import (  # noqa: F401  (validate's interface, kept i
     validate_manifest,
 )
 from ..models.errors import InputError
+from ..models.jsonio import dumps
 from ..models.paramset import load_parameter_file, require_units
 from ._common import plot_dir
 
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     static = any(r.kind == "constant_speed" for r in results)
     if args.json:
         print(
-            json.dumps(
+            dumps(
                 {
                     "manifest": str(args.manifest),
                     "params": str(args.params),
