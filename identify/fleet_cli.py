@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 import tomllib
 from pathlib import Path
 
 from ..models.errors import InputError
+from ..models.reporter import Reporter
 from .atomic import atomic_dir
 from .fleet import fleet_from_manifests, load_fleet, run_fleet, summary_text, write_fleet
 
@@ -174,9 +174,7 @@ def run_fleet_cli(args: argparse.Namespace) -> int:
     if args.scheduler is not None and args.jobs is not None:
         raise InputError("give --jobs or --scheduler, not both", field="--scheduler")
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"  ... {msg}", file=sys.stderr, flush=True)
+    progress = Reporter(args.quiet)  # progress lines unless --quiet; warnings always
 
     client = None
     if args.scheduler is not None:

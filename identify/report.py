@@ -24,6 +24,7 @@ import numpy as np
 from ..models.errors import InputError
 from ..models.params import LuGreParams, Params
 from ..models.paramset import ParameterSet, load_parameter_file
+from ..models.reporter import warn
 from .logs import Log, UnusableLog, read_log
 from .manifest import KINDS, Manifest
 from .procedure import (
@@ -171,7 +172,7 @@ def run_procedure(
         with contextlib.suppress(ValueError):
             rel = rel.relative_to(manifest.path.parent)
         skipped.append({"file": str(rel), "line": err.line, "reason": err.message})
-        say(f"WARNING: skipped {rel}: {err.message}")
+        warn(progress, f"skipped {rel}: {err.message}")
 
     logs: list[Log] = []
     n = len(manifest.logs)

@@ -7,6 +7,8 @@ Builders (fixtures):
 - ``axis_b_virtual``: manifests over the bundled virtual axis-B logs
   (``examples/axis-b-virtual``): its rig and format tables, ``[[log]]`` blocks, copies of
   chosen logs into a test folder.
+- ``screw_subset``: a manifest over a few bundled EPOS logs of ``driveNo1``
+  (``examples/screw-drives-tro2021``), copied into a test folder.
 
 Policy: under ``CI=true`` a test skipped by ``pytest.importorskip`` fails instead (the test
 extra installs everything the suite imports, so a missing module in CI is a broken install,
@@ -93,3 +95,42 @@ class VirtualAxisB:
 def axis_b_virtual() -> VirtualAxisB:
     """Builder of manifests over the bundled virtual axis-B logs (see :class:`VirtualAxisB`)."""
     return VirtualAxisB()
+
+
+SCREW = EXAMPLES / "screw-drives-tro2021"
+
+
+def _screw_subset(tmp: Path, keep: list[str]) -> Path:
+    """``tmp/manifest.toml``: the bundled screw-drive manifest's rigs and formats and one
+    ``[[log]]`` block per file of ``keep`` (paths under ``experiments/driveNo1``, copied in;
+    ``steady_state/...`` is a constant-speed log, anything else a start-stop log)."""
+    text = (SCREW / "manifest.toml").read_text(encoding="utf-8")
+    head = text[: text.index("[[log]]")]
+    blocks = []
+    for rel in keep:
+        src = SCREW / "experiments" / "driveNo1" / rel
+        dst = tmp / "experiments" / "driveNo1" / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(src, dst)
+        kind = "constant_speed" if rel.startswith("steady_state") else "start_stop"
+        blocks.append(_block(text, rel, kind))
+    p = tmp / "manifest.toml"
+    p.write_text(head + "".join(blocks), encoding="utf-8")
+    return p
+
+
+def _block(text: str, rel: str, kind: str) -> str:
+    """The bundled manifest's driveNo1 [[log]] block of ``kind``, listing only ``rel``."""
+    for b in text.split("[[log]]")[1:]:
+        if "driveNo1" in b and f'kind = "{kind}"' in b:
+            keys = [ln for ln in b.splitlines()[1:] if not ln.startswith(("files", "exclude"))]
+            files = f'files = ["experiments/driveNo1/{rel}"]'
+            return "\n".join(["[[log]]", files, *keys]) + "\n"
+    raise AssertionError(f"no driveNo1 {kind} block in the bundled manifest")
+
+
+@pytest.fixture(scope="session")
+def screw_subset():
+    """Builder ``screw_subset(dest, files)`` of a manifest over a few bundled driveNo1 logs
+    (``files`` relative to ``experiments/driveNo1``; see :func:`_screw_subset`)."""
+    return _screw_subset

@@ -8,7 +8,6 @@ import datetime as dt
 import json
 import math
 import re
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +18,6 @@ from servoforge.cli import main
 from servoforge.commands import check as check_cmd
 from servoforge.models import jsonio
 from servoforge.models.paramset import preset_path
-
-EX = Path(__file__).resolve().parents[1] / "examples"
-SCREW = EX / "screw-drives-tro2021"
 
 
 def _reject(token: str):
@@ -163,8 +159,8 @@ def test_check_json_writes_a_non_finite_value_as_null(monkeypatch, capsys):
     assert r["expected"] is None and r["value"] is None and r["id"] == "x.y"
 
 
-def test_validate_json_is_strict(tmp_path, capsys):
-    man = _screw_subset(tmp_path, ["steady_state/0.096kg/50.csv", "start_stop/50.csv"])
+def test_validate_json_is_strict(screw_subset, tmp_path, capsys):
+    man = screw_subset(tmp_path, ["steady_state/0.096kg/50.csv", "start_stop/50.csv"])
     p = tmp_path / "p.toml"
     p.write_text("[classical_driveNo1]\nTc = 2.1e-3\nTs = 2.7e-3\nsigma2 = 4.9e-5\nvs = 4.5\n")
     argv = ["validate", str(man), "--params", str(p), "--inertia", "1e-6", "--json"]
@@ -173,34 +169,6 @@ def test_validate_json_is_strict(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------- every written JSON file
-
-
-def _screw_subset(tmp: Path, keep: list[str]) -> Path:
-    """The bundled screw-drive manifest's rigs and formats with two driveNo1 logs blocks:
-    its constant-speed files (copied in) and, if asked, one start-stop file."""
-    text = (SCREW / "manifest.toml").read_text(encoding="utf-8")
-    head = text[: text.index("[[log]]")]
-    blocks = []
-    for rel in keep:
-        src = SCREW / "experiments" / "driveNo1" / rel
-        dst = tmp / "experiments" / "driveNo1" / rel
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(src, dst)
-        kind = "constant_speed" if rel.startswith("steady_state") else "start_stop"
-        blocks.append(_block(text, rel, kind))
-    p = tmp / "manifest.toml"
-    p.write_text(head + "".join(blocks), encoding="utf-8")
-    return p
-
-
-def _block(text: str, rel: str, kind: str) -> str:
-    """The bundled manifest's driveNo1 [[log]] block of ``kind``, listing only ``rel``."""
-    for b in text.split("[[log]]")[1:]:
-        if "driveNo1" in b and f'kind = "{kind}"' in b:
-            keys = [ln for ln in b.splitlines()[1:] if not ln.startswith(("files", "exclude"))]
-            files = f'files = ["experiments/driveNo1/{rel}"]'
-            return "\n".join(["[[log]]", files, *keys]) + "\n"
-    raise AssertionError(f"no driveNo1 {kind} block in the bundled manifest")
 
 
 def _strict_files(d: Path) -> list[str]:
@@ -212,9 +180,9 @@ def _strict_files(d: Path) -> list[str]:
     return names
 
 
-def test_identify_out_json_is_strict(tmp_path):
+def test_identify_out_json_is_strict(screw_subset, tmp_path):
     speeds = ["2", "10", "20", "50", "100", "200", "n2", "n10", "n20", "n50", "n100", "n200"]
-    man = _screw_subset(tmp_path, [f"steady_state/0.096kg/{s}.csv" for s in speeds])
+    man = screw_subset(tmp_path, [f"steady_state/0.096kg/{s}.csv" for s in speeds])
     out = tmp_path / "out"
     assert main(["identify", str(man), "--out", str(out), "--quiet", "--no-plots"]) == 0
     assert {"report.json", ".servoforge-files"} <= set(_strict_files(out))

@@ -12,6 +12,7 @@ from pathlib import Path
 from ..models.errors import InputError
 from ..models.outdir import write_error
 from ..models.paramset import ParameterSet, load_parameter_file, load_preset
+from ..models.reporter import Reporter as Reporter  # the commands' progress/warning policy
 
 
 def add_param_args(parser: argparse.ArgumentParser, default_preset: str) -> None:

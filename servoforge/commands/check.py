@@ -10,6 +10,7 @@ import time
 
 from ..checks import Row, run_checks
 from ..models.jsonio import dumps
+from ._common import Reporter
 
 NAME = "check"
 
@@ -67,9 +68,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the checks; exit 1 if any row fails."""
     t0 = time.perf_counter()
 
-    def progress(ids: str) -> None:
-        if not args.quiet and not args.json:
-            print(f"  ... {ids}", file=sys.stderr, flush=True)
+    progress = Reporter(args.quiet or args.json)  # --json: stdout is the result, no chatter
 
     rows = run_checks(args.only, progress)
     elapsed = time.perf_counter() - t0

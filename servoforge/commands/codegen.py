@@ -11,7 +11,7 @@ from ..models.errors import InputError
 from ..models.outdir import result_dir
 from ..models.params import LuGreParams
 from ..models.paramset import ParameterSet, load_parameter_file, require_units
-from ._common import add_param_args, load_params, output_dir
+from ._common import Reporter, add_param_args, load_params, output_dir
 
 if TYPE_CHECKING:
     from ..codegen.verify import Gate
@@ -124,9 +124,7 @@ def run(args: argparse.Namespace) -> int:
         if path is not None:
             prov.append(f"{opt}: {path}")
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"  ... {msg}", file=sys.stderr, flush=True)
+    progress = Reporter(args.quiet)  # progress lines unless --quiet; warnings always
 
     with result_dir(args.out, kind=NAME, option="--out") as tmp:
         vp = verify_params(ps)  # a bad [verify] section fails before any work

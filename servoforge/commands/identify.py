@@ -18,6 +18,7 @@ from ..identify import pipeline
 from ..identify.atomic import atomic_dir
 from ..identify.fleet_cli import add_fleet_arguments, run_fleet_cli, wants_fleet
 from ..identify.manifest import load_manifest
+from ._common import Reporter
 
 NAME = "identify"
 
@@ -81,9 +82,7 @@ def run(args: argparse.Namespace) -> int:
         return run_fleet_cli(args)
     args.manifest = args.manifest[0]
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"  ... {msg}", file=sys.stderr, flush=True)
+    progress = Reporter(args.quiet)  # progress lines unless --quiet; warnings always
 
     manifest = load_manifest(args.manifest)
     # The output directory is checked (and a temporary one made) before any computation.
@@ -92,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
             manifest, args.method, args.model, progress=progress, strict=args.strict
         )
         result.write_into(tmp, plots=not args.no_plots, progress=progress)
+    for w in result.warnings:  # also in summary.txt and report.json; on stderr despite --quiet
+        progress.warning(w)
     print("\n".join(result.summary_lines()))
     print(f"wrote {args.out}/{result.written(not args.no_plots)}")
     if result.failed:

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import replace
 from pathlib import Path
 
 from ..identify.virtual_rig import RigSettings, write_rig_dataset
-from ._common import add_param_args, load_params, nonneg_float, nonneg_int, output_dir
+from ._common import Reporter, add_param_args, load_params, nonneg_float, nonneg_int, output_dir
 
 GROUP = "simulate"
 NAME = "rig"
@@ -51,9 +50,7 @@ def run(args: argparse.Namespace) -> int:
     params = load_params(args)
     settings = replace(RigSettings(), seed=args.seed, torque_noise=args.torque_noise / 100)
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"  ... {msg}", file=sys.stderr, flush=True)
+    progress = Reporter(args.quiet)  # progress lines unless --quiet; warnings always
 
     write_rig_dataset(params, args.out, settings, progress=progress)
     print(f"wrote {args.out}/manifest.toml, truth.toml and the logs")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -12,7 +11,7 @@ import numpy as np
 
 from ..models.jsonio import dumps
 from ..models.outdir import result_dir
-from ._common import add_param_args, load_params, nonneg_float, output_dir, positive_float
+from ._common import Reporter, add_param_args, load_params, nonneg_float, output_dir, positive_float
 
 NAME = "tune"
 
@@ -172,9 +171,7 @@ def run(args: argparse.Namespace) -> int:
     ps = load_params(args)
     mfc.require_sections(ps, (*mfc.MFC_SECTIONS, *mfc.DRIVE_SECTIONS), purpose="servoforge tune")
 
-    def say(msg: str) -> None:
-        if not args.quiet:
-            print(msg, file=sys.stderr, flush=True)
+    say = Reporter(args.quiet, prefix="")
 
     opts = mt.TuneOptions(
         margin=args.margin,
