@@ -65,6 +65,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "NOT-VERIFIED); without it a failed criterion exits 3, the package still written",
     )
     p.add_argument(
+        "--pil",
+        action="store_true",
+        help="cortex-m4: also run the nominal move on the firmware example under "
+        "qemu-system-arm (processor-in-the-loop; skipped with the reason if it is missing)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         required=True,
@@ -106,6 +112,13 @@ def check_drive(ps: ParameterSet) -> None:
             )
 
 
+def check_pil(args: argparse.Namespace, precision: str) -> bool:
+    """``--pil`` is for the single-precision Cortex-M4 build (else a located error)."""
+    from ..codegen.pil import check_pil_args
+
+    return check_pil_args(args.pil, args.target, precision)
+
+
 def run(args: argparse.Namespace) -> int:
     """Generate, verify and write the package."""
     from ..codegen.package import build_package
@@ -119,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
         load_friction(args.friction_U, "--friction-U"),
     )
     precision = args.precision or ("single" if args.target == "cortex-m4" else "double")
+    pil = check_pil(args, precision)
     prov = [f"target: {args.target}", f"safe action: {args.safe_action}"]
     for opt, path in (("--friction-L", args.friction_L), ("--friction-U", args.friction_U)):
         if path is not None:
@@ -137,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
             safe_action=args.safe_action,
             provenance=tuple(prov),
             verify=not args.no_verify,
+            pil=pil,
             progress=progress,
         )
         gate = gate_package(ps, res.metrics, vp, skip=args.no_verify, progress=progress)
