@@ -52,8 +52,8 @@ def jsonable(obj: Any) -> Any:
     """
     if obj is None or isinstance(obj, str | bool):
         return obj
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
+    if isinstance(obj, float):  # np.float64 too (a float subclass): a plain float out
+        return float(obj) if math.isfinite(obj) else None
     if isinstance(obj, int):
         return obj
     if isinstance(obj, np.ndarray):

@@ -100,6 +100,7 @@ def test_non_finite_and_numpy_map_as_specified():
         "ok": [None, "s", 1, 1.5, False],
     }
     assert type(out["i"]) is int and type(out["b"]) is bool
+    assert type(jsonio.jsonable(np.float64(0.5))) is float
 
 
 @pytest.mark.parametrize("bad", [{1, 2}, 1 + 2j, np.complex128(1j), object(), {(1, 2): 3}])
