@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import json
+import dataclasses
 import sys
 import textwrap
 import time
 
 from ..checks import Row, run_checks
+from ..models.jsonio import dumps
+from ._common import Reporter
 
 NAME = "check"
 
@@ -66,14 +68,13 @@ def run(args: argparse.Namespace) -> int:
     """Run the checks; exit 1 if any row fails."""
     t0 = time.perf_counter()
 
-    def progress(ids: str) -> None:
-        if not args.quiet and not args.json:
-            print(f"  ... {ids}", file=sys.stderr, flush=True)
+    progress = Reporter(args.quiet or args.json)  # --json: stdout is the result, no chatter
 
     rows = run_checks(args.only, progress)
     elapsed = time.perf_counter() - t0
     if args.json:
-        print(json.dumps([r.to_json() for r in rows], indent=1))
+        # the one JSON policy (NaN -> null), not Row.to_json()'s "nan" strings
+        print(dumps([dataclasses.asdict(r) for r in rows], indent=1))
     else:
         print(format_table(rows))
         counts = {v: sum(r.verdict == v for r in rows) for v in ("PASS", "FAIL", "ERRATUM", "NOTE")}
