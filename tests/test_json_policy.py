@@ -152,7 +152,7 @@ def test_design_json_writes_an_unlimited_torque_as_null(tmp_path, capsys):
 
 
 def test_check_json_writes_a_non_finite_value_as_null(monkeypatch, capsys):
-    # Row.to_json() writes "nan"/"inf" strings; the command must use the one policy instead
+    # a non-finite value is null in the output (the one JSON policy), never a "nan" string
     row = Row("x.y", "Eq. 0", "a statement", math.inf, math.nan, "rtol 0", "NOTE")
     monkeypatch.setattr(check_cmd, "run_checks", lambda only, progress: [row])
     main(["check", "--json"])

@@ -37,6 +37,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from ..models.jsonio import jsonable
+
 __all__ = [
     "Row",
     "register",
@@ -99,18 +101,8 @@ class Row:
             raise ValueError(f"unknown verdict {self.verdict!r}")
 
     def to_json(self) -> dict[str, Any]:
-        """JSON-safe dict (NaN and inf become strings)."""
-        return {k: _jsonable(v) for k, v in asdict(self).items()}
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return str(v)
-    if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
-    if hasattr(v, "item") and callable(v.item):  # numpy scalars
-        return _jsonable(v.item())
-    return v
+        """JSON-safe dict by the project's one policy (non-finite values become null)."""
+        return jsonable(asdict(self))
 
 
 def within(value: float, expected: float, rtol: float, atol: float) -> bool:

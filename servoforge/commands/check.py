@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     rows = run_checks(args.only, progress)
     elapsed = time.perf_counter() - t0
     if args.json:
-        # the one JSON policy (NaN -> null), not Row.to_json()'s "nan" strings
+        # the one JSON policy (NaN -> null)
         print(dumps([dataclasses.asdict(r) for r in rows], indent=1))
     else:
         print(format_table(rows))
