@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import fnmatch
 import importlib
-import math
 import pkgutil
 import time
 from collections.abc import Callable, Iterable
