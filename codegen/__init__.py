@@ -9,4 +9,54 @@
 - :mod:`.verify`: MFC design -> library, SIL on the Sec. 3.5 cases.
 - :mod:`.bench`: ns per step, callgrind, Cortex-M4F qemu count and cycle model.
 - :mod:`.package`: what ``servoforge codegen`` writes (C, README, Makefile, CMake, report).
+- :mod:`.generate`: :func:`generate_package`, the whole ``servoforge codegen`` (design, build,
+  verify, gate, write the package folder) as one function for scripts.
+
+The public names below are re-exported lazily (PEP 562): ``import servoforge.codegen`` imports
+no submodule; a name's submodule is imported on first use. (``verify`` is the submodule
+:mod:`.verify`; the generic build helper's ``verify`` function is ``build.verify``.)
 """
+
+from .._lazy import lazy_exports
+
+_NAMES = {
+    "GeneratedPackage": "generate",
+    "generate_package": "generate",
+    "load_friction": "generate",
+    "check_drive": "generate",
+    "gate_package": "generate",
+    "PackageResult": "package",
+    "build_package": "package",
+    "Gate": "verify",
+    "evaluate_gate": "verify",
+    "mark_package": "verify",
+    "robustness": "verify",
+    "sil_case": "verify",
+    "verify_params": "verify",
+    "CodegenError": "build",
+    "build_shared": "build",
+    "compile_c": "build",
+    "generate_c": "build",
+    "GeneratedLibrary": "library",
+    "LibraryConfig": "library",
+    "compile_library": "library",
+    "generate_library": "library",
+    "CLibrary": "sil",
+    "ReferenceController": "sil",
+    "closed_loop": "sil",
+    "render": "templating",
+}
+_SUBMODULES = (
+    "bench",
+    "build",
+    "floatclean",
+    "fuzz",
+    "generate",
+    "library",
+    "package",
+    "sil",
+    "templating",
+    "verify",
+)
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, _NAMES, _SUBMODULES)

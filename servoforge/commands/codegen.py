@@ -1,4 +1,9 @@
-"""``servoforge codegen``: the servo-rate controller as a C library, built and verified."""
+"""``servoforge codegen``: the servo-rate controller as a C library, built and verified.
+
+The work is :func:`servoforge.codegen.generate.generate_package` (callable from a script);
+this module parses the options, prints progress and the verdict, and sets the exit code.
+``check_drive`` and ``load_friction`` come from there too.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +12,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..models.errors import InputError
-from ..models.outdir import result_dir
-from ..models.params import LuGreParams
-from ..models.paramset import ParameterSet, load_parameter_file, require_units
+from ..codegen.generate import check_drive, generate_package, load_friction
 from ._common import add_param_args, load_params, output_dir
 
 if TYPE_CHECKING:
@@ -74,43 +76,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def load_friction(path: Path | None, option: str) -> LuGreParams | None:
-    """The ``[friction]`` LuGre section of a parameter file (or None)."""
-    if path is None:
-        return None
-    ps = load_parameter_file(path)
-    require_units(ps, "rotary", reader=f"{option} (a robot joint's friction)")
-    sec = ps.get("friction")
-    if not isinstance(sec, LuGreParams):
-        raise InputError(
-            "the file has no LuGre [friction] section (sigma0 or k1..k3, sigma1, Tc, Ts, "
-            "sigma2, vs)",
-            path=path,
-            field=f"{option} friction",
-            hint="give an identified parameter file (servoforge identify writes params.toml) "
-            "or a preset file such as axis-b.toml",
-        )
-    return sec
-
-
-def check_drive(ps: ParameterSet) -> None:
-    """The torque limits and encoders the library needs are in the parameter set."""
-    for link in ("L", "U"):
-        drv = ps.get(f"drive_{link}")
-        if drv is None or getattr(drv, "counts_per_rev", None) is None:
-            raise InputError(
-                "the controller library needs the motor torque limit and encoder resolution",
-                path=ps.path or ps.name,
-                field=f"drive_{link}",
-                hint=f"add [drive_{link}] with T_max [N m] and counts_per_rev",
-            )
-
-
 def run(args: argparse.Namespace) -> int:
-    """Generate, verify and write the package."""
-    from ..codegen.package import build_package
-    from ..codegen.verify import mark_package, verify_params
-
+    """Generate, verify and write the package (:func:`~servoforge.codegen.generate_package`)."""
     output_dir(args.out, "--out")
     ps = load_params(args)
     check_drive(ps)
@@ -118,7 +85,6 @@ def run(args: argparse.Namespace) -> int:
         load_friction(args.friction_L, "--friction-L"),
         load_friction(args.friction_U, "--friction-U"),
     )
-    precision = args.precision or ("single" if args.target == "cortex-m4" else "double")
     prov = [f"target: {args.target}", f"safe action: {args.safe_action}"]
     for opt, path in (("--friction-L", args.friction_L), ("--friction-U", args.friction_U)):
         if path is not None:
@@ -128,35 +94,22 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"  ... {msg}", file=sys.stderr, flush=True)
 
-    with result_dir(args.out, kind=NAME, option="--out") as tmp:
-        vp = verify_params(ps)  # a bad [verify] section fails before any work
-        res = build_package(
-            ps,
-            tmp,
-            precision=precision,
-            target=args.target,
-            friction=fr if any(f is not None for f in fr) else None,
-            safe_action=args.safe_action,
-            provenance=tuple(prov),
-            verify=not args.no_verify,
-            progress=progress,
-        )
-        gate = gate_package(ps, res.metrics, vp, skip=args.no_verify, progress=progress)
-        mark_package(tmp, gate, accepted=args.accept_unverified)
-    print("\n".join(res.summary))
-    print(f"wrote {args.out}/: " + ", ".join(res.files))
-    return report_gate(gate, args.out, accepted=args.accept_unverified)
-
-
-def gate_package(ps: ParameterSet, metrics: dict, vp, *, skip: bool, progress) -> Gate:
-    """The verdict on a package built by ``build_package`` (``skip``: ``--no-verify``)."""
-    from ..codegen.verify import evaluate_gate, robustness, skipped_gate
-
-    if skip:
-        return skipped_gate()
-    progress("robustness: spectral radius over the [verify] set")
-    rob = robustness(ps, vp)
-    return evaluate_gate(ps, metrics["sil_nominal"], rob, vp)
+    done = generate_package(
+        ps,
+        args.out,
+        friction=fr,
+        precision=args.precision,
+        target=args.target,
+        safe_action=args.safe_action,
+        verify=not args.no_verify,
+        accept_unverified=args.accept_unverified,
+        provenance=tuple(prov),
+        progress=progress,
+        option="--out",
+    )
+    print("\n".join(done.package.summary))
+    print(f"wrote {args.out}/: " + ", ".join(done.package.files))
+    return report_gate(done.gate, args.out, accepted=args.accept_unverified)
 
 
 def report_gate(gate: Gate, out: Path, *, accepted: bool) -> int:

@@ -94,6 +94,7 @@ def _interp_figure(points, res, path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run every stage and write the report."""
     from ..checks import run_checks
+    from ..codegen.generate import gate_package
     from ..codegen.package import build_package
     from ..codegen.verify import mark_package, verify_params, weld_points
     from ..design.interp import interpolate
@@ -101,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     from ..identify import pipeline
     from ..identify.manifest import load_manifest
     from ..identify.plots import write_plots
-    from .codegen import gate_package, report_gate
+    from .codegen import report_gate
 
     output_dir(args.out, "--out")
     t_start = time.perf_counter()
