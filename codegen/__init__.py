@@ -17,7 +17,7 @@ no submodule; a name's submodule is imported on first use. (``verify`` is the su
 :mod:`.verify`; the generic build helper's ``verify`` function is ``build.verify``.)
 """
 
-from .._lazy import lazy_exports
+from ..models._lazy import lazy_exports
 
 _NAMES = {
     "GeneratedPackage": "generate",

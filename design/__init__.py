@@ -13,7 +13,7 @@ matplotlib, only when asked for).
   Sec. 4.4 experiments (:mod:`.sec44`).
 """
 
-from .._lazy import lazy_exports
+from ..models._lazy import lazy_exports
 
 _NAMES = {
     # MFC design and controllers

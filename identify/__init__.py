@@ -19,7 +19,7 @@ The public names below are re-exported lazily (PEP 562): ``import servoforge.ide
 imports no submodule; a name's submodule is imported on first use.
 """
 
-from .._lazy import lazy_exports
+from ..models._lazy import lazy_exports
 
 _NAMES = {
     "IdentifyResult": "pipeline",

@@ -13,7 +13,7 @@ no submodule, no CasADi and no matplotlib; a name's submodule is imported on fir
   (:mod:`.robot`).
 """
 
-from .._lazy import lazy_exports
+from ._lazy import lazy_exports
 
 _NAMES = {
     # parameters

@@ -1,4 +1,4 @@
-"""PEP 562 lazy re-exports for the subpackages' ``__init__`` (import cost stays at first use).
+"""PEP 562 lazy re-exports for the subpackages' ``__init__`` (the import cost comes at first use).
 
 ``import servoforge.models`` must stay cheap (no CasADi graph building, no matplotlib): each
 subpackage lists its public names with the submodule that defines them, and the module-level
