@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         load_friction(args.friction_L, "--friction-L"),
         load_friction(args.friction_U, "--friction-U"),
     )
+    precision = args.precision or ("single" if args.target == "cortex-m4" else "double")
     prov = [f"target: {args.target}", f"safe action: {args.safe_action}"]
     for opt, path in (("--friction-L", args.friction_L), ("--friction-U", args.friction_U)):
         if path is not None:
@@ -98,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         ps,
         args.out,
         friction=fr,
-        precision=args.precision,
+        precision=precision,
         target=args.target,
         safe_action=args.safe_action,
         verify=not args.no_verify,
