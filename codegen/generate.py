@@ -102,6 +102,21 @@ def gate_package(
     return evaluate_gate(ps, metrics["sil_nominal"], rob, vp)
 
 
+def _check_friction_plant(ps: ParameterSet, friction: tuple) -> None:
+    """The verification's friction plant needs LuGre friction on both motors (before work)."""
+    for link, f in zip("LU", friction, strict=True):
+        if f is None and not isinstance(ps.get(f"friction_{link}"), LuGreParams):
+            raise InputError(
+                "the closed-loop verification with friction compensation simulates LuGre "
+                f"friction on both motors, and motor {link} has none",
+                path=ps.path or ps.name,
+                field=f"friction_{link}",
+                hint=f"give motor {link}'s friction too (--friction-{link} FILE; the same file "
+                "if the motors are alike), or a [friction_" + link + "] section in the "
+                "parameter set, or skip the verification (--no-verify)",
+            )
+
+
 @dataclass
 class GeneratedPackage:
     """What :func:`generate_package` wrote and decided.
@@ -191,6 +206,8 @@ def generate_package(
     if precision is None:
         precision = "single" if target == "cortex-m4" else "double"
     fr = friction if friction is not None and any(f is not None for f in friction) else None
+    if fr is not None and verify:
+        _check_friction_plant(ps, fr)
     out = Path(out)
     with result_dir(out, kind=KIND, option=option) as tmp:
         vp = verify_params(ps)  # a bad [verify] section fails before any work
