@@ -13,7 +13,8 @@ snippet, ``verification.md``) into ``./out-codegen_controller/`` of the current 
 The exit status is 0 if the package is VERIFIED, 3 if a criterion failed (as the command).
 
 Environment: ``SERVOFORGE_EXAMPLE_QUICK=1`` skips the closed-loop verification (the package
-is marked NOT-VERIFIED (skipped); what the test runs) instead of verifying it.
+is marked NOT-VERIFIED (skipped), about 5 s) instead of verifying it (about 15 s, what the
+test runs).
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ squares over every log), prints each estimate next to the truth and writes the r
 ``servoforge codegen --friction-L`` accepts), ``report.json``, ``summary.txt``.
 
 Environment: ``SERVOFORGE_EXAMPLE_QUICK=1`` runs the procedure only (``method="procedure"``,
-seconds; what the test runs) instead of procedure + NLS (about a minute).
+about a second; what the test runs) instead of procedure + NLS (about 10 s).
 """
 
 from __future__ import annotations
