@@ -8,6 +8,8 @@
 - :mod:`.sil`: ctypes binding, the library's Python twin, the closed loop with the plant.
 - :mod:`.verify`: MFC design -> library, SIL on the Sec. 3.5 cases.
 - :mod:`.bench`: ns per step, callgrind, Cortex-M4F qemu count and cycle model.
+- :mod:`.firmware`: the Cortex-M4 firmware kit (startup, linker script, board files);
+  :mod:`.pil`: the processor-in-the-loop run under qemu-system-arm (``--pil``).
 - :mod:`.package`: what ``servoforge codegen`` writes (C, README, Makefile, CMake, report).
 - :mod:`.generate`: :func:`generate_package`, the whole ``servoforge codegen`` (design, build,
   verify, gate, write the package folder) as one function for scripts.
@@ -49,11 +51,13 @@ _NAMES = {
 _SUBMODULES = (
     "bench",
     "build",
+    "firmware",
     "floatclean",
     "fuzz",
     "generate",
     "library",
     "package",
+    "pil",
     "sil",
     "templating",
     "verify",

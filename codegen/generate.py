@@ -150,6 +150,7 @@ def generate_package(
     target: str = "host",
     safe_action: str = "zero",
     verify: bool = True,
+    pil: bool = False,
     accept_unverified: bool = False,
     provenance: tuple[str, ...] = (),
     progress: Callable[[str], None] | None = None,
@@ -175,6 +176,9 @@ def generate_package(
         ``"hold"``).
     verify
         False skips the closed-loop verification (the package is marked NOT-VERIFIED).
+    pil
+        Also run the nominal move on the firmware example under qemu-system-arm
+        (``--pil``; Cortex-M4 single precision only, see :func:`.pil.check_pil_args`).
     accept_unverified
         Mark a package whose gate failed as accepted-unverified (``--accept-unverified``); the
         package is written either way.
@@ -185,7 +189,8 @@ def generate_package(
     option
         The name of ``out`` in error messages.
     build_options
-        Passed on to :func:`.package.build_package` (options newer than this wrapper).
+        Passed on to :func:`.package.build_package` (``m4_parts``, and options newer than
+        this wrapper).
 
     Returns
     -------
@@ -220,6 +225,7 @@ def generate_package(
             safe_action=safe_action,
             provenance=tuple(provenance),
             verify=verify,
+            pil=pil,
             progress=say,
             **build_options,
         )

@@ -67,6 +67,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "NOT-VERIFIED); without it a failed criterion exits 3, the package still written",
     )
     p.add_argument(
+        "--pil",
+        action="store_true",
+        help="cortex-m4: also run the nominal move on the firmware example under "
+        "qemu-system-arm (processor-in-the-loop; skipped with the reason if it is missing)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         required=True,
@@ -74,6 +80,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
+
+
+def check_pil(args: argparse.Namespace, precision: str) -> bool:
+    """``--pil`` is for the single-precision Cortex-M4 build (else a located error)."""
+    from ..codegen.pil import check_pil_args
+
+    return check_pil_args(args.pil, args.target, precision)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -86,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         load_friction(args.friction_U, "--friction-U"),
     )
     precision = args.precision or ("single" if args.target == "cortex-m4" else "double")
+    pil = check_pil(args, precision)
     prov = [f"target: {args.target}", f"safe action: {args.safe_action}"]
     for opt, path in (("--friction-L", args.friction_L), ("--friction-U", args.friction_U)):
         if path is not None:
@@ -103,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
         target=args.target,
         safe_action=args.safe_action,
         verify=not args.no_verify,
+        pil=pil,
         accept_unverified=args.accept_unverified,
         provenance=tuple(prov),
         progress=progress,
