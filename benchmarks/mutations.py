@@ -48,6 +48,8 @@ LAYOUT = {
     "identify": "servoforge/identify",
     "codegen": "servoforge/codegen",
 }
+#: What the tests read besides the package, copied next to it for a test-kind mutation.
+TEST_FILES = ("tests", "examples", "benchmarks", "pyproject.toml", "README.md")
 _RUN_CHECK = "import sys; from servoforge.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
@@ -69,6 +71,9 @@ class Mutation:
         One line: what the change means.
     require
         ``"any"``: caught if one ``about`` row fails; ``"all"``: every one must fail.
+    tests
+        For a mutation caught by the TESTS (not by ``check``): the pytest node ids or files
+        about the change (``about`` is then empty). Caught iff they fail on the mutated copy.
     """
 
     name: str
@@ -78,6 +83,7 @@ class Mutation:
     about: tuple[str, ...]
     what: str
     require: str = "any"
+    tests: tuple[str, ...] = ()
 
 
 MUTATIONS: tuple[Mutation, ...] = (
@@ -382,6 +388,21 @@ MUTATIONS: tuple[Mutation, ...] = (
 )
 
 
+#: Mutations caught by the TESTS (``check`` has no row about them): the nine survivors of issue
+#: 20 (each with the oracle written for it in ``tests/test_survivors_*.py``) and more.
+TEST_MUTATIONS: tuple[Mutation, ...] = (
+    Mutation(
+        "fleet-holm-continue",
+        "identify/fleet.py",
+        "            reject[i] = True\n        else:\n            break",
+        "            reject[i] = True\n        else:\n            continue",
+        (),
+        "Holm's step-down does not stop at its first non-rejection",
+        tests=("tests/test_survivors_fleet.py",),
+    ),
+)
+
+
 @dataclass
 class Outcome:
     """Result of one run of ``check`` on a (mutated) copy."""
@@ -404,6 +425,8 @@ class Outcome:
         m = self.mutation
         if m is None:
             return "baseline ok" if not self.failed else "BASELINE FAILS"
+        if m.tests:  # caught by the tests: pytest exit 1 on them
+            return "caught" if self.failed else "MISSED"
         rel = self.related()
         if m.require == "all":
             missing = [a for a in m.about if not any(fnmatch.fnmatchcase(r, a) for r in rel)]
@@ -436,11 +459,21 @@ def check_targets(mutations: Sequence[Mutation] = MUTATIONS, root: Path = ROOT) 
             raise AssertionError(f"mutation {m.name} changes nothing")
 
 
-def make_tree(dest: Path, root: Path = ROOT) -> Path:
-    """Copy the sources into ``dest`` in the installed package layout; return the PYTHONPATH."""
+def make_tree(dest: Path, root: Path = ROOT, with_tests: bool = False) -> Path:
+    """Copy the sources into ``dest`` in the installed package layout; return the PYTHONPATH.
+
+    ``with_tests`` also copies what the tests read (``tests/``, ``examples/``, ``benchmarks/``
+    and ``pyproject.toml``, whose pytest options set ``--import-mode=importlib``).
+    """
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     for src, rel in LAYOUT.items():
         shutil.copytree(root / src, dest / rel, ignore=ignore)
+    if with_tests:
+        for src in TEST_FILES:
+            if (root / src).is_dir():
+                shutil.copytree(root / src, dest / src, ignore=ignore)
+            else:
+                shutil.copy2(root / src, dest / src)
     return dest
 
 
@@ -505,6 +538,61 @@ def run_check(m: Mutation | None, python: str = sys.executable, root: Path = ROO
     return out
 
 
+_PROBE = "import servoforge; print(servoforge.__file__)"
+
+
+def run_tests(
+    m: Mutation | None,
+    tests: Sequence[str] = (),
+    python: str = sys.executable,
+    root: Path = ROOT,
+) -> Outcome:
+    """Copy the tree with its tests, apply ``m``, run pytest on ``m.tests`` (or ``tests``).
+
+    ``failed`` is ``["pytest exit N"]`` when pytest exits non-zero; the cwd is the copy, so
+    ``servoforge`` (probed first) resolves to the copy and not to the editable install.
+    """
+    out = Outcome(m)
+    t0 = time.perf_counter()
+    which = list(m.tests if m is not None else tests)
+    with tempfile.TemporaryDirectory(prefix="sf-mutt-") as tmp:
+        tree = make_tree(Path(tmp) / "pkg", root, with_tests=True)
+        if m is not None:
+            apply(tree, m)
+        env = _env(tree)
+        where = subprocess.run(
+            [python, "-c", _PROBE], env=env, capture_output=True, text=True, check=False, cwd=tree
+        )
+        if not where.stdout.strip().startswith(str(tree)):
+            out.error = f"servoforge imported from {where.stdout.strip()!r}, not the copy"
+            return out
+        cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
+        cmd += ["--import-mode=importlib", *which]
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False, cwd=tree)
+    out.seconds = time.perf_counter() - t0
+    out.ids = which
+    if proc.returncode == 1:  # tests ran and failed
+        out.failed = [f"pytest exit {proc.returncode}"]
+    elif proc.returncode != 0:  # collection error, usage error, interrupted: not a verdict
+        tail = (proc.stdout + proc.stderr).strip()[-300:]
+        out.error = f"pytest exited {proc.returncode}: {tail}"
+    return out
+
+
+def run_all_tests(
+    mutations: Sequence[Mutation], jobs: int | None = None, root: Path = ROOT
+) -> tuple[Outcome, list[Outcome]]:
+    """Baseline (every named test, unmutated, must pass) plus every test-kind mutation."""
+    check_targets(mutations, root)
+    names = list(dict.fromkeys(t for m in mutations for t in m.tests))
+    jobs = jobs or max(1, os.cpu_count() or 1)
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(run_tests, None, names, root=root)]
+        futures += [pool.submit(run_tests, m, root=root) for m in mutations]
+        results = [f.result() for f in futures]
+    return results[0], results[1:]
+
+
 def run_all(
     mutations: Sequence[Mutation] = MUTATIONS, jobs: int | None = None, root: Path = ROOT
 ) -> tuple[Outcome, list[Outcome]]:
@@ -526,7 +614,7 @@ def run_all(
 def format_table(base: Outcome, outs: Sequence[Outcome]) -> str:
     """The mutation table: one block per mutation, failed rows (about-rows marked *)."""
     lines = [
-        f"baseline (unmutated copy): {len(base.ids)} rows, {len(base.failed)} FAIL "
+        f"baseline (unmutated copy): {len(base.ids)} rows/tests, {len(base.failed)} FAIL "
         f"({base.seconds:.1f} s) -> {base.verdict()}" + (f": {base.error}" if base.error else ""),
         "",
         f"{'mutation':<20} {'verdict':<10} {'file':<36} FAIL rows (* = about the change)",
@@ -534,6 +622,8 @@ def format_table(base: Outcome, outs: Sequence[Outcome]) -> str:
     for o in outs:
         m = o.mutation
         rows = ", ".join(("*" if _about(r, m.about) else "") + r for r in o.failed) or "-"
+        if m.tests:
+            rows = f"{o.seconds:.0f} s, " + " ".join(m.tests)
         if o.error:
             rows = o.error
         head = f"{m.name:<20} {o.verdict():<10} {m.path:<36} "
@@ -543,7 +633,8 @@ def format_table(base: Outcome, outs: Sequence[Outcome]) -> str:
         lines.append(" " * 4 + m.what)
     n_ok = sum(o.verdict() == "caught" for o in outs)
     lines.append("")
-    lines.append(f"{n_ok} of {len(outs)} mutations caught by a row about the change")
+    by = "the tests about it" if outs and outs[0].mutation.tests else "a row about the change"
+    lines.append(f"{n_ok} of {len(outs)} mutations caught by {by}")
     return "\n".join(lines)
 
 
@@ -558,22 +649,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these mutations")
     ap.add_argument("--jobs", type=int, default=None, help="parallel runs (default: CPUs)")
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument(
+        "--kind",
+        choices=("check", "tests", "all"),
+        default="all",
+        help="mutations caught by check rows, by the tests, or both (default)",
+    )
     args = ap.parse_args(argv)
-    chosen = list(MUTATIONS)
+    every = MUTATIONS + TEST_MUTATIONS
     if args.only:
-        unknown = set(args.only) - {m.name for m in MUTATIONS}
+        unknown = set(args.only) - {m.name for m in every}
         if unknown:
             ap.error(f"unknown mutation(s): {', '.join(sorted(unknown))}")
-        chosen = [m for m in MUTATIONS if m.name in args.only]
+    chosen = [m for m in every if not args.only or m.name in args.only]
+    kinds = {"check": (False,), "tests": (True,), "all": (False, True)}[args.kind]
+    chosen = [m for m in chosen if bool(m.tests) in kinds]
     if args.list:
         for m in chosen:
             print(f"{m.name:<20} {m.path:<36} {m.what}")
         return 0
     t0 = time.perf_counter()
-    base, outs = run_all(chosen, args.jobs)
-    print(format_table(base, outs))
+    good = True
+    for by_tests in kinds:
+        sel = [m for m in chosen if bool(m.tests) == by_tests]
+        if not sel:
+            continue
+        base, outs = (run_all_tests if by_tests else run_all)(sel, args.jobs)
+        print(format_table(base, outs) + "\n")
+        good = good and ok(base, outs)
     print(f"({time.perf_counter() - t0:.0f} s wall, {args.jobs or os.cpu_count()} jobs)")
-    return 0 if ok(base, outs) else 1
+    return 0 if good else 1
 
 
 if __name__ == "__main__":
