@@ -1,8 +1,10 @@
-"""Smoke subset of the mutation harness (benchmarks/mutations.py): check rows that can fail.
+"""Smoke subset of the mutation harness (benchmarks/mutations.py): check rows and tests that
+can fail.
 
-The full run (33 mutations, several minutes on 2 cores) is ``python benchmarks/mutations.py``;
-here five mutations that the issues name (the joint's K_c/N, Eq. 2.26's /4, LuGre's |v|, a
-preset value, the MFC's K_P = K_V/4) run on a copy of the tree, plus the unmutated baseline.
+The full run (several minutes on 2 cores) is ``python benchmarks/mutations.py``; here five
+check-kind mutations that the issues name (the joint's K_c/N, Eq. 2.26's /4, LuGre's |v|, a
+preset value, the MFC's K_P = K_V/4) and three test-kind ones (Holm's break, the JSON NaN
+policy, the batch VM's <=) run on copies of the tree, each with its unmutated baseline.
 """
 
 from __future__ import annotations
@@ -20,12 +22,15 @@ sys.modules[_spec.name] = mut  # dataclasses look their module up while the clas
 _spec.loader.exec_module(mut)
 
 SMOKE = ("joint-KcN", "eq2.26-quarter", "lugre-abs-v", "preset-mU", "mfc-fb-quarter")
+SMOKE_TESTS = ("fleet-holm-continue", "json-nan-string", "batch-op-le")
 
 
 def test_every_target_occurs_exactly_once():
     # a refactor that moves a mutated line must break the harness, not silence a mutation
-    mut.check_targets()
+    mut.check_targets(mut.MUTATIONS + mut.TEST_MUTATIONS)  # names unique across both kinds
     assert len(mut.MUTATIONS) >= 15
+    assert len(mut.TEST_MUTATIONS) >= 10
+    assert all(m.tests and not m.about for m in mut.TEST_MUTATIONS)
 
 
 def test_a_missing_target_is_refused(tmp_path):
@@ -45,6 +50,11 @@ def test_verdicts_name_the_holes():
     m_all = mut.Mutation("m", "models/x.py", "a", "b", ("x.one", "x.two"), "w", require="all")
     assert mut.Outcome(m_all, failed=["x.one"]).verdict() == "PARTIAL"
     assert not mut.ok(mut.Outcome(None), [mut.Outcome(m, failed=[])])
+    # a test-kind mutation is caught iff its tests fail (pytest exit 1)
+    m_t = mut.Mutation("m", "models/x.py", "a", "b", (), "w", tests=("tests/test_x.py",))
+    assert mut.Outcome(m_t, failed=["pytest exit 1"]).verdict() == "caught"
+    assert mut.Outcome(m_t, failed=[]).verdict() == "MISSED"
+    assert mut.Outcome(m_t, error="pytest exited 4").verdict() == "ERROR"
 
 
 def test_smoke_subset_is_caught_by_the_rows_about_it():
@@ -59,3 +69,14 @@ def test_smoke_subset_is_caught_by_the_rows_about_it():
     assert {"coupling.resonance-L", "coupling.resonance-U", "coupling.erratum1-KcU"} <= set(
         kcn.failed
     )
+
+
+def test_smoke_subset_is_caught_by_the_tests_about_it():
+    # the copied tests import the copy: run_tests refuses (ERROR) if servoforge resolves to
+    # the editable install, and the installed, unmutated code would pass these tests
+    chosen = [m for m in mut.TEST_MUTATIONS if m.name in SMOKE_TESTS]
+    assert len(chosen) == len(SMOKE_TESTS)
+    base, outs = mut.run_all_tests(chosen)
+    table = mut.format_table(base, outs)
+    assert base.verdict() == "baseline ok", table
+    assert all(o.verdict() == "caught" for o in outs), table
