@@ -514,7 +514,10 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         "s += w * c",
         (),
         "IDIM's Newey-West covariance: only one of the two lag terms",
-        tests=("tests/test_idim.py",),
+        # measured: tests/test_idim.py alone does not catch it
+        tests=(
+            "tests/test_mutation_oracles.py::test_newey_west_is_the_bartlett_weighted_double_sum",
+        ),
     ),
     Mutation(
         "json-nan-string",
@@ -544,7 +547,10 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         "        out->torque[k] = sf_tmax[k];",
         (),
         "C torque limit: a negative torque clamped to +T_max",
-        tests=("tests/test_codegen_library.py::test_encoder_jump_fault_and_saturation",),
+        tests=(
+            "tests/test_codegen_library.py::test_encoder_jump_fault_and_saturation",
+            "tests/test_mutation_oracles.py::test_library_clamp_limits_both_signs",
+        ),
     ),
 )
 
@@ -763,7 +769,8 @@ def format_table(base: Outcome, outs: Sequence[Outcome]) -> str:
         f"baseline (unmutated copy): {len(base.ids)} rows/tests, {len(base.failed)} FAIL "
         f"({base.seconds:.1f} s) -> {base.verdict()}" + (f": {base.error}" if base.error else ""),
         "",
-        f"{'mutation':<20} {'verdict':<10} {'file':<36} FAIL rows (* = about the change)",
+        f"{'mutation':<20} {'verdict':<10} {'file':<36} "
+        + ("seconds, tests run" if outs and outs[0].mutation.tests else "FAIL rows (* = about it)"),
     ]
     for o in outs:
         m = o.mutation
