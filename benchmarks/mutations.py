@@ -15,9 +15,18 @@ for a changed Lagrangian) or no row at all is a hole in ``check``, and the harne
 Every substitution target must occur exactly once in its file, so that a refactor breaks the
 harness loudly instead of letting a mutation silently do nothing.
 
+A second kind (``TEST_MUTATIONS``) is caught by the TESTS: for code that ``check`` does not
+run (the fleet statistics, the NLS and IDIM fits, the friction compensation, the C templates,
+the JSON policy) each mutation names the pytest node ids about it. ``tests/``, ``examples/``,
+``benchmarks/`` and ``pyproject.toml`` are copied next to the package, pytest runs those tests
+with the copy first on ``PYTHONPATH`` and its cwd in the copy (``--import-mode=importlib``, so
+``servoforge`` is the copy, probed first), and the mutation is caught iff they fail (exit 1)
+while the unmutated baseline of all of them passes.
+
 Run::
 
     python benchmarks/mutations.py            # all mutations, table, exit 1 on a hole
+    python benchmarks/mutations.py --kind tests   # only the mutations caught by the tests
     python benchmarks/mutations.py --only joint-KcN eq2.26-quarter
     python benchmarks/mutations.py --list
 """
