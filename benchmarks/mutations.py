@@ -826,6 +826,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     chosen = [m for m in every if not args.only or m.name in args.only]
     kinds = {"check": (False,), "tests": (True,), "all": (False, True)}[args.kind]
     chosen = [m for m in chosen if bool(m.tests) in kinds]
+    if not chosen:
+        ap.error(f"no mutation of kind {args.kind!r} selected")
     if args.list:
         for m in chosen:
             print(f"{m.name:<20} {m.path:<36} {m.what}")
