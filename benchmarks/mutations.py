@@ -15,9 +15,18 @@ for a changed Lagrangian) or no row at all is a hole in ``check``, and the harne
 Every substitution target must occur exactly once in its file, so that a refactor breaks the
 harness loudly instead of letting a mutation silently do nothing.
 
+A second kind (``TEST_MUTATIONS``) is caught by the TESTS: for code that ``check`` does not
+run (the fleet statistics, the NLS and IDIM fits, the friction compensation, the C templates,
+the JSON policy) each mutation names the pytest node ids about it. ``tests/``, ``examples/``,
+``benchmarks/`` and ``pyproject.toml`` are copied next to the package, pytest runs those tests
+with the copy first on ``PYTHONPATH`` and its cwd in the copy (``--import-mode=importlib``, so
+``servoforge`` is the copy, probed first), and the mutation is caught iff they fail (exit 1)
+while the unmutated baseline of all of them passes.
+
 Run::
 
     python benchmarks/mutations.py            # all mutations, table, exit 1 on a hole
+    python benchmarks/mutations.py --kind tests   # only the mutations caught by the tests
     python benchmarks/mutations.py --only joint-KcN eq2.26-quarter
     python benchmarks/mutations.py --list
 """
@@ -48,6 +57,8 @@ LAYOUT = {
     "identify": "servoforge/identify",
     "codegen": "servoforge/codegen",
 }
+#: What the tests read besides the package, copied next to it for a test-kind mutation.
+TEST_FILES = ("tests", "examples", "benchmarks", "pyproject.toml", "README.md")
 _RUN_CHECK = "import sys; from servoforge.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
@@ -69,6 +80,9 @@ class Mutation:
         One line: what the change means.
     require
         ``"any"``: caught if one ``about`` row fails; ``"all"``: every one must fail.
+    tests
+        For a mutation caught by the TESTS (not by ``check``): the pytest node ids or files
+        about the change (``about`` is then empty). Caught iff they fail on the mutated copy.
     """
 
     name: str
@@ -78,6 +92,7 @@ class Mutation:
     about: tuple[str, ...]
     what: str
     require: str = "any"
+    tests: tuple[str, ...] = ()
 
 
 MUTATIONS: tuple[Mutation, ...] = (
@@ -382,6 +397,173 @@ MUTATIONS: tuple[Mutation, ...] = (
 )
 
 
+#: Mutations caught by the TESTS (``check`` has no row about them): the nine survivors of issue
+#: 20 (each with the oracle written for it in ``tests/test_survivors_*.py``) and more.
+TEST_MUTATIONS: tuple[Mutation, ...] = (
+    Mutation(
+        "friction-offset-sign",
+        "models/friction.py",
+        '_get(p, "sigma1") * dz + directional(v, p, "sigma2") * v + _get(p, "offset")',
+        '_get(p, "sigma1") * dz + directional(v, p, "sigma2") * v - _get(p, "offset")',
+        (),
+        "Eq. 4.4 with the offset: T_fr = ... - offset (its sign)",
+        tests=(
+            "tests/test_survivors_friction.py::test_one_way_torque_is_the_mean_of_a_constant_speed_pair",
+        ),
+    ),
+    Mutation(
+        "nls-bic-n",
+        "identify/nls/selection.py",
+        "n_eff = fits[rich].n_eff",
+        "n_eff = fits[rich].n",
+        (),
+        "NLS law selection: BIC on the sample count n instead of n_eff",
+        tests=("tests/test_survivors_nls.py::test_bic_uses_the_effective_sample_size",),
+    ),
+    Mutation(
+        "nls-ts-bound",
+        "identify/nls/variables.py",
+        '    "Ts": 0.0,',
+        '    "Ts": -np.inf,',
+        (),
+        "NLS: the bound T_S - T_C >= 0 removed",
+        tests=("tests/test_survivors_nls.py::test_ts_not_below_tc",),
+    ),
+    Mutation(
+        "fleet-z-6745",
+        "identify/fleet.py",
+        "z = 0.6745 * (r[p] - med) / mad",
+        "z = (r[p] - med) / mad",
+        (),
+        "fleet outliers: the modified z-score without its 0.6745",
+        tests=("tests/test_survivors_fleet.py::test_modified_z_is_the_normal_score",),
+    ),
+    Mutation(
+        "fleet-holm-continue",
+        "identify/fleet.py",
+        "            reject[i] = True\n        else:\n            break",
+        "            reject[i] = True\n        else:\n            continue",
+        (),
+        "Holm's step-down does not stop at its first non-rejection",
+        tests=(
+            "tests/test_survivors_fleet.py::test_holm_step_down_stops_at_the_first_non_rejection",
+        ),
+    ),
+    Mutation(
+        "fleet-one-sided",
+        "identify/fleet.py",
+        "if abs(z) > threshold:",
+        "if z > threshold:",
+        (),
+        "fleet outliers: the test one-sided (a low outlier never flagged)",
+        tests=("tests/test_survivors_fleet.py",),
+    ),
+    Mutation(
+        "comp-old-bristle",
+        "design/friction_comp.py",
+        "    _, t_fr = lugre_expr(z1, v, p)",
+        "    _, t_fr = lugre_expr(z, v, p)",
+        (),
+        "friction compensation torque at the old bristle state z instead of z1",
+        tests=(
+            "tests/test_survivors_friction.py::test_compensation_torque_is_lugre_at_the_updated_state",
+        ),
+    ),
+    Mutation(
+        "sec44-one-count",
+        "design/sec44.py",
+        "oscillation_counts > 1.0 + 1e-9",
+        "oscillation_counts >= 1.0 - 1e-9",
+        (),
+        "Sec. 4.4 limit cycle: a span of >= 1 count (a quantization toggle) instead of > 1",
+        tests=(
+            "tests/test_survivors_design.py::test_one_count_toggle_is_quantization_not_a_limit_cycle",
+        ),
+    ),
+    Mutation(
+        "batch-op-le",
+        "design/interp_batch.py",
+        "ca.OP_LE: lambda x, y: _as_float(x <= y),",
+        "ca.OP_LE: lambda x, y: _as_float(x < y),",
+        (),
+        "batch interpolator's VM: OP_LE executed as <",
+        tests=("tests/test_survivors_design.py::test_vm_eval_matches_casadi_on_ties",),
+    ),
+    Mutation(
+        "jackknife-factor",
+        "identify/nls/statistics.py",
+        "return (nb - 1) / nb * (dc.T @ dc)",
+        "return (dc.T @ dc) / nb",
+        (),
+        "cluster jackknife covariance scaled 1/nb instead of (nb-1)/nb",
+        tests=("tests/test_nls_jackknife.py",),
+    ),
+    Mutation(
+        "nls-weights-squared",
+        "identify/nls/engine.py",
+        "return 1.0 / np.maximum(rms_per_log(r_raw), floors)",
+        "return 1.0 / np.maximum(rms_per_log(r_raw), floors) ** 2",
+        (),
+        "NLS per-log weights 1/s_i^2 instead of 1/s_i (the residual is multiplied by them)",
+        tests=("tests/test_nls_fit.py",),
+    ),
+    Mutation(
+        "idim-iv-as-ls",
+        "identify/idim.py",
+        "new, cov_new, e_new = _solve(w, y, z, lag)",
+        "new, cov_new, e_new = _solve(w, y, w, lag)",
+        (),
+        "IDIM-IV: the instruments replaced by the regressors (back to biased least squares)",
+        tests=("tests/test_idim.py::test_iv_removes_the_errors_in_variables_bias",),
+    ),
+    Mutation(
+        "idim-hac-one-sided",
+        "identify/idim.py",
+        "s += w * (c + c.T)",
+        "s += w * c",
+        (),
+        "IDIM's Newey-West covariance: only one of the two lag terms",
+        # measured: tests/test_idim.py alone does not catch it
+        tests=(
+            "tests/test_mutation_oracles.py::test_newey_west_is_the_bartlett_weighted_double_sum",
+        ),
+    ),
+    Mutation(
+        "json-nan-string",
+        "models/jsonio.py",
+        "return float(obj) if math.isfinite(obj) else None",
+        "return float(obj) if math.isfinite(obj) else str(obj)",
+        (),
+        "JSON policy: a non-finite float written as the string 'nan' instead of null",
+        tests=("tests/test_json_policy.py::test_non_finite_and_numpy_map_as_specified",),
+    ),
+    Mutation(
+        "c-wrap-off-by-one",
+        "codegen/c_templates/ctrl.c.in",
+        "-(int32_t)(~d) - 1;",
+        "-(int32_t)(~d);",
+        (),
+        "C sf_diff: a negative difference modulo 2^32 off by one count",
+        tests=(
+            "tests/test_codegen_library.py::test_counter_wraparound_is_harmless",
+            "tests/test_codegen_library.py::test_command_counter_wrap_keeps_the_reference_continuous",
+        ),
+    ),
+    Mutation(
+        "c-clamp-sign",
+        "codegen/c_templates/ctrl.c.in",
+        "        out->torque[k] = -sf_tmax[k];",
+        "        out->torque[k] = sf_tmax[k];",
+        (),
+        "C torque limit: a negative torque clamped to +T_max",
+        tests=(
+            "tests/test_codegen_library.py::test_encoder_jump_fault_and_saturation",
+            "tests/test_mutation_oracles.py::test_library_clamp_limits_both_signs",
+        ),
+    ),
+)
+
+
 @dataclass
 class Outcome:
     """Result of one run of ``check`` on a (mutated) copy."""
@@ -404,6 +586,8 @@ class Outcome:
         m = self.mutation
         if m is None:
             return "baseline ok" if not self.failed else "BASELINE FAILS"
+        if m.tests:  # caught by the tests: pytest exit 1 on them
+            return "caught" if self.failed else "MISSED"
         rel = self.related()
         if m.require == "all":
             missing = [a for a in m.about if not any(fnmatch.fnmatchcase(r, a) for r in rel)]
@@ -436,11 +620,21 @@ def check_targets(mutations: Sequence[Mutation] = MUTATIONS, root: Path = ROOT) 
             raise AssertionError(f"mutation {m.name} changes nothing")
 
 
-def make_tree(dest: Path, root: Path = ROOT) -> Path:
-    """Copy the sources into ``dest`` in the installed package layout; return the PYTHONPATH."""
+def make_tree(dest: Path, root: Path = ROOT, with_tests: bool = False) -> Path:
+    """Copy the sources into ``dest`` in the installed package layout; return the PYTHONPATH.
+
+    ``with_tests`` also copies what the tests read (``tests/``, ``examples/``, ``benchmarks/``
+    and ``pyproject.toml``, whose pytest options set ``--import-mode=importlib``).
+    """
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     for src, rel in LAYOUT.items():
         shutil.copytree(root / src, dest / rel, ignore=ignore)
+    if with_tests:
+        for src in TEST_FILES:
+            if (root / src).is_dir():
+                shutil.copytree(root / src, dest / src, ignore=ignore)
+            else:
+                shutil.copy2(root / src, dest / src)
     return dest
 
 
@@ -505,6 +699,61 @@ def run_check(m: Mutation | None, python: str = sys.executable, root: Path = ROO
     return out
 
 
+_PROBE = "import servoforge; print(servoforge.__file__)"
+
+
+def run_tests(
+    m: Mutation | None,
+    tests: Sequence[str] = (),
+    python: str = sys.executable,
+    root: Path = ROOT,
+) -> Outcome:
+    """Copy the tree with its tests, apply ``m``, run pytest on ``m.tests`` (or ``tests``).
+
+    ``failed`` is ``["pytest exit N"]`` when pytest exits non-zero; the cwd is the copy, so
+    ``servoforge`` (probed first) resolves to the copy and not to the editable install.
+    """
+    out = Outcome(m)
+    t0 = time.perf_counter()
+    which = list(m.tests if m is not None else tests)
+    with tempfile.TemporaryDirectory(prefix="sf-mutt-") as tmp:
+        tree = make_tree(Path(tmp) / "pkg", root, with_tests=True)
+        if m is not None:
+            apply(tree, m)
+        env = _env(tree)
+        where = subprocess.run(
+            [python, "-c", _PROBE], env=env, capture_output=True, text=True, check=False, cwd=tree
+        )
+        if not where.stdout.strip().startswith(str(tree)):
+            out.error = f"servoforge imported from {where.stdout.strip()!r}, not the copy"
+            return out
+        cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
+        cmd += ["--import-mode=importlib", *which]
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False, cwd=tree)
+    out.seconds = time.perf_counter() - t0
+    out.ids = which
+    if proc.returncode == 1:  # tests ran and failed
+        out.failed = [f"pytest exit {proc.returncode}"]
+    elif proc.returncode != 0:  # collection error, usage error, interrupted: not a verdict
+        tail = (proc.stdout + proc.stderr).strip()[-300:]
+        out.error = f"pytest exited {proc.returncode}: {tail}"
+    return out
+
+
+def run_all_tests(
+    mutations: Sequence[Mutation], jobs: int | None = None, root: Path = ROOT
+) -> tuple[Outcome, list[Outcome]]:
+    """Baseline (every named test, unmutated, must pass) plus every test-kind mutation."""
+    check_targets(mutations, root)
+    names = list(dict.fromkeys(t for m in mutations for t in m.tests))
+    jobs = jobs or max(1, os.cpu_count() or 1)
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(run_tests, None, names, root=root)]
+        futures += [pool.submit(run_tests, m, root=root) for m in mutations]
+        results = [f.result() for f in futures]
+    return results[0], results[1:]
+
+
 def run_all(
     mutations: Sequence[Mutation] = MUTATIONS, jobs: int | None = None, root: Path = ROOT
 ) -> tuple[Outcome, list[Outcome]]:
@@ -526,14 +775,17 @@ def run_all(
 def format_table(base: Outcome, outs: Sequence[Outcome]) -> str:
     """The mutation table: one block per mutation, failed rows (about-rows marked *)."""
     lines = [
-        f"baseline (unmutated copy): {len(base.ids)} rows, {len(base.failed)} FAIL "
+        f"baseline (unmutated copy): {len(base.ids)} rows/tests, {len(base.failed)} FAIL "
         f"({base.seconds:.1f} s) -> {base.verdict()}" + (f": {base.error}" if base.error else ""),
         "",
-        f"{'mutation':<20} {'verdict':<10} {'file':<36} FAIL rows (* = about the change)",
+        f"{'mutation':<20} {'verdict':<10} {'file':<36} "
+        + ("seconds, tests run" if outs and outs[0].mutation.tests else "FAIL rows (* = about it)"),
     ]
     for o in outs:
         m = o.mutation
         rows = ", ".join(("*" if _about(r, m.about) else "") + r for r in o.failed) or "-"
+        if m.tests:
+            rows = f"{o.seconds:.0f} s, " + " ".join(m.tests)
         if o.error:
             rows = o.error
         head = f"{m.name:<20} {o.verdict():<10} {m.path:<36} "
@@ -543,7 +795,8 @@ def format_table(base: Outcome, outs: Sequence[Outcome]) -> str:
         lines.append(" " * 4 + m.what)
     n_ok = sum(o.verdict() == "caught" for o in outs)
     lines.append("")
-    lines.append(f"{n_ok} of {len(outs)} mutations caught by a row about the change")
+    by = "the tests about it" if outs and outs[0].mutation.tests else "a row about the change"
+    lines.append(f"{n_ok} of {len(outs)} mutations caught by {by}")
     return "\n".join(lines)
 
 
@@ -558,22 +811,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these mutations")
     ap.add_argument("--jobs", type=int, default=None, help="parallel runs (default: CPUs)")
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument(
+        "--kind",
+        choices=("check", "tests", "all"),
+        default="all",
+        help="mutations caught by check rows, by the tests, or both (default)",
+    )
     args = ap.parse_args(argv)
-    chosen = list(MUTATIONS)
+    every = MUTATIONS + TEST_MUTATIONS
     if args.only:
-        unknown = set(args.only) - {m.name for m in MUTATIONS}
+        unknown = set(args.only) - {m.name for m in every}
         if unknown:
             ap.error(f"unknown mutation(s): {', '.join(sorted(unknown))}")
-        chosen = [m for m in MUTATIONS if m.name in args.only]
+    chosen = [m for m in every if not args.only or m.name in args.only]
+    kinds = {"check": (False,), "tests": (True,), "all": (False, True)}[args.kind]
+    chosen = [m for m in chosen if bool(m.tests) in kinds]
+    if not chosen:
+        ap.error(f"no mutation of kind {args.kind!r} selected")
     if args.list:
         for m in chosen:
             print(f"{m.name:<20} {m.path:<36} {m.what}")
         return 0
     t0 = time.perf_counter()
-    base, outs = run_all(chosen, args.jobs)
-    print(format_table(base, outs))
+    good = True
+    for by_tests in kinds:
+        sel = [m for m in chosen if bool(m.tests) == by_tests]
+        if not sel:
+            continue
+        base, outs = (run_all_tests if by_tests else run_all)(sel, args.jobs)
+        print(format_table(base, outs) + "\n")
+        good = good and ok(base, outs)
     print(f"({time.perf_counter() - t0:.0f} s wall, {args.jobs or os.cpu_count()} jobs)")
-    return 0 if ok(base, outs) else 1
+    return 0 if good else 1
 
 
 if __name__ == "__main__":
