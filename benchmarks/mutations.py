@@ -561,6 +561,49 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
             "tests/test_mutation_oracles.py::test_library_clamp_limits_both_signs",
         ),
     ),
+    Mutation(
+        "iat-pair-once",
+        "identify/nls/statistics.py",
+        "tau += 2 * pair",
+        "tau += pair",
+        (),
+        "integrated autocorrelation time: each positive pair sum counted once, not twice "
+        "(n_eff of the BIC and the covariance blocks' length)",
+        tests=(
+            "tests/test_mutation_oracles.py::"
+            "test_integrated_autocorrelation_time_of_an_ar1_is_its_closed_form",
+        ),
+    ),
+    Mutation(
+        "quantile-one-sided",
+        "identify/nls/statistics.py",
+        "norm.ppf(0.5 + level / 2)",
+        "norm.ppf(level)",
+        (),
+        "NLS confidence intervals: the one-sided quantile (1.645 at 0.95, not 1.96)",
+        tests=("tests/test_mutation_oracles.py::test_interval_quantile_is_two_sided",),
+    ),
+    Mutation(
+        "sec44-no-detrend",
+        "design/sec44.py",
+        "return y - (icpt + slope * (tt - tt[0])), float(slope)",
+        "return y - icpt, float(slope)",
+        (),
+        "Sec. 4.4 limit cycle: the creep (least-squares slope) not removed before the span",
+        tests=(
+            "tests/test_survivors_design.py::"
+            "test_creep_is_removed_before_the_oscillation_is_measured",
+        ),
+    ),
+    Mutation(
+        "c-origin-shift-q2",
+        "codegen/c_templates/ctrl.c.in",
+        "for (j = 0; j < 3; ++j) c->s_int",
+        "for (j = 0; j < 2; ++j) c->s_int",
+        (),
+        "C interpolator: the origin shift skips the last position column of the state",
+        tests=("tests/test_codegen_library.py::test_underrun_comes_to_rest_without_a_jump",),
+    ),
 )
 
 

@@ -51,3 +51,33 @@ def test_library_clamp_limits_both_signs(tmp_path):
         assert o.torque[0] == np.sign(o.diag[4]) * 0.05  # clamped exactly, with its sign
         assert o.status & cg.ST_SAT_L and r.status == o.status
         assert r.torque[0] == o.torque[0]
+
+
+def test_integrated_autocorrelation_time_of_an_ar1_is_its_closed_form():
+    """AR(1) r_k = phi r_(k-1) + e_k has rho_k = phi^k, so tau = 1 + 2 sum phi^k =
+    (1 + phi) / (1 - phi): 3 at phi = 0.5 (the pairs' sum counted twice, the lag-0 term once)."""
+    from scipy.signal import lfilter
+
+    from servoforge.identify.nls.statistics import iat
+
+    phi = 0.5
+    e = np.random.default_rng(20).normal(size=200_000)
+    r = lfilter([1.0], [1.0, -phi], e)
+    # 10 %: over seeds 0..7 the estimate ranged 2.97..3.16 (sampling error of 2e5 samples,
+    # at most 5.4 %); a pair sum counted once gives 2.0, a lag-0 term dropped 2.0 too
+    assert_allclose(iat(r), (1 + phi) / (1 - phi), rtol=0.10)
+    # white noise: tau = 1 (the initial positive sequence stops at the first pair)
+    assert_allclose(iat(e), 1.0, atol=0.05)
+
+
+def test_interval_quantile_is_two_sided():
+    """The z of a two-sided level-L normal interval satisfies erf(z / sqrt 2) = L (math.erf,
+    independent of scipy's inverse): 1.96 at 0.95, 2.576 at 0.99."""
+    import math
+
+    from servoforge.identify.nls.statistics import quantile
+
+    for level in (0.5, 0.9, 0.95, 0.99):
+        z = quantile(level)
+        # the inverse CDF and erf agree to double rounding
+        assert_allclose(math.erf(z / math.sqrt(2)), level, rtol=1e-12, err_msg=str(level))

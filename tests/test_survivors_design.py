@@ -84,3 +84,22 @@ def test_vm_eval_matches_casadi_on_ties(name):
     want = np.array([float(f(a, b)) for a, b in zip(xs, ys, strict=True)])
     (got,) = vm_eval(f, [xs[None, :], ys[None, :]], (xs.size,))
     assert_array_equal(got[0], want)  # the same operation on the same operands: exact
+
+
+def test_creep_is_removed_before_the_oscillation_is_measured():
+    """A reading creeping 4 counts over the window (a straight line, t_end = 2 s): its
+    least-squares line is the reading itself, so the oscillation is 0 counts and the creep
+    4; the one-count toggle riding on the same creep still spans one count (the symmetric
+    toggle has no slope of its own, so the fitted slope is the creep's)."""
+    st = PDSettings()
+    t = np.arange(16001) * st.servo_period
+    creep = 4.0 * t / st.window  # counts
+    ramp = _run(1000.0 + creep)
+    # a line fitted to a line: round-off of polyfit on 4001 samples (~1e-12 counts)
+    assert ramp.oscillation_counts < 1e-9
+    assert abs(ramp.creep_counts - 4.0) < 1e-9
+    assert not ramp.limit_cycle and not ramp.at_rest  # creeping: not at rest
+    toggle = _run(_window_pattern([0, 1]) + creep)
+    assert abs(toggle.oscillation_counts - 1.0) < 1e-9  # round-off of the fit, as above
+    assert abs(toggle.creep_counts - 4.0) < 1e-9
+    assert not toggle.limit_cycle
