@@ -46,7 +46,6 @@ import io
 import math
 import os
 import re
-import tomllib
 from collections import defaultdict
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -61,6 +60,7 @@ from scipy import stats
 from ..models.errors import InputError
 from ..models.jsonio import write_json
 from ..models.paramset import read_user_text
+from ..models.tomlcheck import TomlDoc
 
 __all__ = [
     "FleetEntry",
@@ -122,17 +122,6 @@ class Fleet:
     path: Path | None = None
 
 
-def _line_of(text: str, k: int) -> int | None:
-    """1-based line of the k-th (0-based) ``[[entry]]`` header."""
-    n = -1
-    for i, line in enumerate(text.splitlines(), start=1):
-        if line.strip().startswith("[[entry]]"):
-            n += 1
-            if n == k:
-                return i
-    return None
-
-
 def load_fleet(path: str | Path) -> Fleet:
     """Read and validate a fleet file (schema in the module docstring).
 
@@ -144,33 +133,31 @@ def load_fleet(path: str | Path) -> Fleet:
     """
     p = Path(path)
     text = read_user_text(p, what="fleet file")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"malformed TOML: {err}", path=p) from None
-    for key in data:
-        if key not in ("fleet", "entry"):
-            raise InputError(
-                f"unknown table '{key}'",
-                path=p,
-                field=key,
-                hint="a fleet file has [fleet] and [[entry]]",
-            )
+    doc = TomlDoc(p, text)  # a syntax error with its line and column
+    data = doc.data
+    doc.check_tables(("fleet", "entry"), hint="a fleet file has [fleet] and [[entry]]")
     head = data.get("fleet", {})
-    for key in head:
-        if key not in _FLEET_KEYS:
-            raise InputError(
-                "unknown key in [fleet]",
-                path=p,
-                field=f"fleet.{key}",
-                hint=f"known: {', '.join(sorted(_FLEET_KEYS))}",
-            )
+    doc.check_keys(
+        head,
+        _FLEET_KEYS,
+        table="fleet",
+        prefix="fleet",
+        message="unknown key in [fleet]",
+        hint="known: {known}",
+    )
     alpha = head.get("alpha", 0.05)
     if not isinstance(alpha, float | int) or not 0 < alpha < 1:
-        raise InputError("alpha must be a number in (0, 1)", path=p, field="fleet.alpha")
+        raise doc.err(
+            "alpha must be a number in (0, 1)", table="fleet", key="alpha", field="fleet.alpha"
+        )
     oz = head.get("outlier_z", 3.5)
     if not isinstance(oz, float | int) or oz <= 0:
-        raise InputError("outlier_z must be a positive number", path=p, field="fleet.outlier_z")
+        raise doc.err(
+            "outlier_z must be a positive number",
+            table="fleet",
+            key="outlier_z",
+            field="fleet.outlier_z",
+        )
     tables = data.get("entry", [])
     if not isinstance(tables, list) or not tables:
         raise InputError(
@@ -179,18 +166,21 @@ def load_fleet(path: str | Path) -> Fleet:
     entries: list[FleetEntry] = []
     seen: dict[str, int] = {}
     for k, t in enumerate(tables):
-        line = _line_of(text, k)
 
-        def err(msg: str, fld: str | None = None, hint: str | None = None, line=line) -> InputError:
-            return InputError(msg, path=p, line=line, field=fld, hint=hint)
+        def err(msg: str, fld: str | None = None, hint: str | None = None, k=k) -> InputError:
+            # at the field's line in the k-th [[entry]] (its header line if it is missing)
+            key = fld.split(".")[-1] if fld else None
+            return doc.err(msg, table="entry", key=key, nth=k, field=fld, hint=hint)
 
-        for key in t:
-            if key not in _ENTRY_KEYS:
-                raise err(
-                    f"unknown key '{key}' in entry {k + 1}",
-                    f"entry.{key}",
-                    f"known: {', '.join(sorted(_ENTRY_KEYS))}",
-                )
+        doc.check_keys(
+            t,
+            _ENTRY_KEYS,
+            table="entry",
+            nth=k,
+            prefix="entry",
+            message=f"unknown key '{{key}}' in entry {k + 1}",
+            hint="known: {known}",
+        )
         vals = {}
         for key in ("robot", "joint", "drive", "manifest"):
             v = t.get(key)

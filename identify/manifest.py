@@ -54,10 +54,7 @@ from __future__ import annotations
 
 import errno
 import glob
-import math
 import os
-import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,6 +63,7 @@ from typing import Any
 from ..models.errors import InputError
 from ..models.params import RigParams
 from ..models.paramset import read_user_text
+from ..models.tomlcheck import TomlDoc
 
 __all__ = [
     "KINDS",
@@ -309,99 +307,41 @@ class Manifest:
         return [e for e in self.logs if e.kind == kind]
 
 
-_HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]\s][^\]]*?)\s*\]\]?\s*(#.*)?$")
+class _Ctx(TomlDoc):
+    """The manifest's locator (:class:`~servoforge.models.tomlcheck.TomlDoc`) with the table
+    being parsed: ``("table", "rig.fixed")`` or ``("array", "log", i)`` for the i-th
+    (1-based) ``[[log]]``, so messages point into it."""
 
-
-def _scope_range(lines: list[str], scope: tuple) -> tuple[int, int] | None:
-    """0-based [start, stop) line range of a TOML table (with its sub-tables).
-
-    ``scope`` is ``("table", "rig.fixed")`` for ``[rig.fixed]`` (and ``[rig.fixed.x]``), or
-    ``("array", "log", i)`` for the i-th (1-based) ``[[log]]``.
-    """
-    heads = []
-    for i, line in enumerate(lines):
-        m = _HEADER.match(line)
-        if m:
-            name = re.sub(r"\s*\.\s*", ".", m.group(2).replace('"', ""))
-            heads.append((i, name, m.group(1) == "[["))
-    if scope[0] == "table":
-        name = scope[1]
-        inside = [k for k, (_, n, _) in enumerate(heads) if n == name or n.startswith(name + ".")]
-    else:
-        name, nth = scope[1], scope[2]
-        arr = [k for k, (_, n, a) in enumerate(heads) if a and n == name]
-        if len(arr) < nth:
-            return None
-        first = arr[nth - 1]
-        inside = [first]
-        for k in range(first + 1, len(heads)):
-            if not heads[k][1].startswith(name + "."):
-                break
-            inside.append(k)
-    if not inside:
-        return None
-    start = heads[inside[0]][0]
-    last = inside[-1]
-    # The scope ends where the first header after its last own header starts.
-    stop = heads[last + 1][0] if last + 1 < len(heads) else len(lines)
-    return start, stop
-
-
-def _line_of(text: str, needle: str, scope: tuple | None = None) -> int | None:
-    """1-based line of ``needle`` in the TOML text, looked for inside ``scope`` first.
-
-    A line that assigns the key (``needle = ...``) wins over a mere mention (a comment, a
-    value); without any hit in the scope, the scope's header line is returned.
-    """
-    lines = text.splitlines()
-    rng = _scope_range(lines, scope) if scope is not None else None
-    lo, hi = rng if rng is not None else (0, len(lines))
-    key = re.compile(rf"^\s*\"?{re.escape(needle)}\"?\s*=")
-    for pattern in (key.search, lambda ln: needle in ln):
-        for i in range(lo, hi):
-            if pattern(lines[i]):
-                return i + 1
-    return lo + 1 if rng is not None else None
-
-
-class _Ctx:
     def __init__(self, path: Path, text: str):
-        self.path, self.text = path, text
-        #: The table being parsed (see :func:`_scope_range`), so messages point into it.
+        super().__init__(path, text)
         self.scope: tuple | None = None
 
+    def _table(self) -> tuple[str | None, int | None]:
+        if self.scope is None:
+            return None, None
+        if self.scope[0] == "table":
+            return self.scope[1], None
+        return self.scope[1], self.scope[2] - 1
+
     def err(self, message: str, *, where: str | None = None, field: str | None = None, hint=None):
-        line = _line_of(self.text, where, self.scope) if where else None
-        return InputError(message, path=self.path, line=line, field=field, hint=hint)
+        if where is None:  # no key to point at: the file only
+            return InputError(message, path=self.path, field=field, hint=hint)
+        table, nth = self._table()
+        return super().err(
+            message, table=table, key=where, nth=nth, field=field, hint=hint, mention=True
+        )
 
 
 def _check_keys(ctx: _Ctx, table: Mapping, known: set[str], where: str, fieldname: str) -> None:
-    for key in table:
-        if key not in known:
-            raise ctx.err(
-                f"unknown key '{key}'",
-                where=key,
-                field=f"{fieldname}.{key}",
-                hint=f"known keys: {', '.join(sorted(known))}",
-            )
+    scope, nth = ctx._table()
+    TomlDoc.check_keys(ctx, table, known, table=scope, nth=nth, prefix=fieldname, mention=True)
 
 
 def _number(ctx: _Ctx, value: Any, fieldname: str, *, positive=False, nonneg=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ctx.err(
-            f"expected a finite number, got {value!r}",
-            where=fieldname.split(".")[-1],
-            field=fieldname,
-        )
-    if positive and value <= 0:
-        raise ctx.err(
-            f"must be > 0, got {value!r}", where=fieldname.split(".")[-1], field=fieldname
-        )
-    if nonneg and value < 0:
-        raise ctx.err(
-            f"must be >= 0, got {value!r}", where=fieldname.split(".")[-1], field=fieldname
-        )
-    return float(value)
+    scope, nth = ctx._table()
+    return ctx.number(
+        value, field=fieldname, table=scope, nth=nth, positive=positive, nonneg=nonneg, mention=True
+    )
 
 
 @dataclass(frozen=True)
@@ -699,18 +639,10 @@ def load_manifest(path: str | Path) -> Manifest:
     p = Path(path)
     text = read_user_text(p, what="manifest")
     ctx = _Ctx(p, text)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"malformed TOML: {err}", path=p) from None
-    for key in data:
-        if key not in _TOP_KEYS:
-            raise ctx.err(
-                f"unknown table '{key}'",
-                where=key,
-                field=key,
-                hint="a manifest has [meta], [rig.NAME], [format.NAME] and [[log]] tables",
-            )
+    data = ctx.data
+    ctx.check_tables(
+        _TOP_KEYS, hint="a manifest has [meta], [rig.NAME], [format.NAME] and [[log]] tables"
+    )
     for key, what in (("rig", "[rig.NAME]"), ("format", "[format.NAME]"), ("meta", "[meta]")):
         if key in data and not isinstance(data[key], Mapping):
             raise ctx.err(

@@ -47,6 +47,7 @@ from .params import (
     StribeckParams,
     VerifyParams,
 )
+from .tomlcheck import TomlDoc
 
 __all__ = [
     "SECTION_KINDS",
@@ -272,12 +273,12 @@ def load_parameter_file(path: str | Path, *, units: str | None = None) -> Parame
     """
     p = Path(path)
     text = read_user_text(p, what="file", hint="check the --params path", error=ParameterError)
+    doc = TomlDoc(p, text, error=ParameterError)  # a syntax error with its line and column
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        # tomllib puts "(at line L, column C)" in its message; keep it whole.
-        raise ParameterError(f"malformed TOML: {err}", path=p) from None
-    ps = ParameterSet.from_dict(data, path=p)
+        ps = ParameterSet.from_dict(doc.data, path=p)
+    except ParameterError as err:
+        # from_dict validates dicts without positions: the field names the line here
+        raise doc.fill(err) from None
     if units is not None:
         require_units(ps, units)
     return ps

@@ -56,8 +56,6 @@ one serial chain from the root link. Everything is checked with located errors
 from __future__ import annotations
 
 import math
-import re
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,6 +66,7 @@ import numpy as np
 from .errors import ParameterError
 from .params import LuGreParams, Params, StribeckParams, quantity
 from .paramset import load_parameter_file, read_user_text
+from .tomlcheck import TomlDoc
 
 __all__ = [
     "DriveSpec",
@@ -302,104 +301,30 @@ def bundled_robot_path(name: str) -> Path:
 
 
 # -- TOML location ------------------------------------------------------------------------------
-_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\"-]+?)\s*\]\]?\s*(#.*)?$")
-
-
-class _Ctx:
-    """Finds the line of a key inside the k-th ``[[array]]`` table or a ``[table]``."""
+class _Ctx(TomlDoc):
+    """The robot file's locator (:class:`~servoforge.models.tomlcheck.TomlDoc`): errors are
+    ``ParameterError`` and point at line 1 when nothing better is known."""
 
     def __init__(self, path: Path, text: str) -> None:
-        self.path = path
-        self.lines = text.splitlines()
-        self.heads = []
-        for i, ln in enumerate(self.lines):
-            m = _HEADER.match(ln)
-            if m:
-                self.heads.append((i, m.group(2).replace('"', ""), m.group(1) == "[["))
+        super().__init__(path, text, error=ParameterError)
 
-    def _range(self, table: str | None, nth: int | None) -> tuple[int, int]:
-        if table is None:
-            stop = self.heads[0][0] if self.heads else len(self.lines)
-            return 0, stop
-        if nth is None:
-            idx = [k for k, (_, n, a) in enumerate(self.heads) if n == table and not a]
-        else:
-            arr = [k for k, (_, n, a) in enumerate(self.heads) if n == table and a]
-            idx = [arr[nth]] if nth < len(arr) else []
-        if not idx:
-            return 0, len(self.lines)
-        k = idx[0]
-        # Sub-tables ([joint.drive]) belong to the table they follow.
-        j = k + 1
-        while j < len(self.heads) and self.heads[j][1].startswith(table + "."):
-            j += 1
-        stop = self.heads[j][0] if j < len(self.heads) else len(self.lines)
-        return self.heads[k][0], stop
-
-    def line(self, table: str | None, key: str | None = None, nth: int | None = None) -> int:
-        lo, hi = self._range(table, nth)
-        if key is not None:
-            pat = re.compile(rf"^\s*\"?{re.escape(key)}\"?\s*=")
-            for i in range(lo, hi):
-                if pat.search(self.lines[i]):
-                    return i + 1
-        return lo + 1
-
-    def err(self, message, *, table=None, key=None, nth=None, field=None, hint=None):
-        return ParameterError(
-            message,
-            path=self.path,
-            line=self.line(table, key, nth),
-            field=field,
-            hint=hint,
-        )
+    def err(self, message, *, table=None, key=None, nth=None, field=None, hint=None, **kw):
+        kw.setdefault("default_line", 1)
+        return super().err(message, table=table, key=key, nth=nth, field=field, hint=hint, **kw)
 
 
 def _vec3(ctx: _Ctx, value: Any, *, table, key, nth=None, fieldname) -> np.ndarray:
-    ok = (
-        isinstance(value, list)
-        and len(value) == 3
-        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-        and all(math.isfinite(v) for v in value)
-    )
-    if not ok:
-        raise ctx.err(
-            f"expected a list of 3 finite numbers, got {value!r}",
-            table=table,
-            key=key,
-            nth=nth,
-            field=fieldname,
-        )
-    return np.array(value, dtype=float)
+    return np.array(ctx.vector(value, 3, field=fieldname, table=table, key=key, nth=nth))
 
 
 def _num(ctx: _Ctx, value: Any, *, table, key, nth=None, fieldname, nonneg=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ctx.err(
-            f"expected a finite number, got {value!r}",
-            table=table,
-            key=key,
-            nth=nth,
-            field=fieldname,
-        )
-    if nonneg and value < 0:
-        raise ctx.err(
-            f"must be >= 0, got {value!r}", table=table, key=key, nth=nth, field=fieldname
-        )
-    return float(value)
+    return ctx.number(
+        value, field=fieldname, table=table, key=key, nth=nth, nonneg=nonneg, default_line=1
+    )
 
 
 def _check_keys(ctx: _Ctx, data: Mapping, known: set[str], *, table, nth=None, prefix) -> None:
-    for key in data:
-        if key not in known:
-            raise ctx.err(
-                f"unknown key '{key}'",
-                table=table,
-                key=key,
-                nth=nth,
-                field=f"{prefix}.{key}",
-                hint=f"known keys: {', '.join(sorted(known))}",
-            )
+    ctx.check_keys(data, known, table=table, nth=nth, prefix=prefix)
 
 
 # -- [[joint]] rows -----------------------------------------------------------------------------
@@ -529,19 +454,12 @@ def load_robot(path: str | Path) -> Robot:
     """
     p = Path(path)
     text = read_user_text(p, what="robot file", hint="check the --robot path", error=ParameterError)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ParameterError(f"malformed TOML: {err}", path=p) from None
     ctx = _Ctx(p, text)
-    for key in data:
-        if key not in _TOP_KEYS:
-            raise ctx.err(
-                f"unknown table '{key}'",
-                table=key,
-                field=key,
-                hint="a robot file has [robot], [tool], [[joint]] rows and, for DH, [[link]] rows",
-            )
+    data = ctx.data
+    ctx.check_tables(
+        _TOP_KEYS,
+        hint="a robot file has [robot], [tool], [[joint]] rows and, for DH, [[link]] rows",
+    )
     rob = data.get("robot")
     if not isinstance(rob, Mapping):
         raise ctx.err("missing [robot] table", field="robot", hint="see the README, 'Your own arm'")
