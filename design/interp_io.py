@@ -12,14 +12,13 @@ the 1-based line and the column name.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..models.csvcore import cell_value, check_header, check_width, numbered_rows
 from ..models.errors import InputError
 from ..models.paramset import atomic_write_text, read_user_text
 from .interp import InterpResult
@@ -80,12 +79,10 @@ def read_points(
         text = read_user_text(p, what="points file", hint="check the POINTS path")
     except OSError as exc:
         raise InputError(f"cannot read the points file: {exc.strerror}", path=p) from None
-    rows = [(i + 1, r) for i, r in enumerate(csv.reader(io.StringIO(text)))]
-    rows = [(ln, r) for ln, r in rows if r and "".join(r).strip() and not r[0].startswith("#")]
+    rows = numbered_rows(text, ",")
     if not rows:
         raise InputError("the file is empty", path=p, line=1, hint="write a header row first")
     hline, header = rows[0]
-    header = [h.strip() for h in header]
     if len(header) < 2:
         other = next((d for d in (";", "\t", "|") if d in header[0]), None)
         if other is not None:
@@ -105,11 +102,7 @@ def read_points(
             column=2,
             hint="header like 'time,joint1,joint2' (comma-separated)",
         )
-    for k, h in enumerate(header):
-        if not h:
-            raise InputError("empty column name", path=p, line=hline, column=k + 1)
-    if len(set(header)) != len(header):
-        raise InputError("duplicate column names", path=p, line=hline, hint=", ".join(header))
+    check_header(header, path=p, line=hline)
     rest_col = header.index("rest") if "rest" in header[1:] else None
     axes = [k for k in range(1, len(header)) if k != rest_col]
     if not axes:
@@ -118,43 +111,26 @@ def read_points(
         )
     data = []
     for ln, r in rows[1:]:
-        if len(r) < len(header):
-            raise InputError(
-                f"missing columns: {len(r)} fields, the header has {len(header)}",
+        check_width(
+            r,
+            header,
+            path=p,
+            line=ln,
+            long_hint="a decimal comma (0,5) splits a number in two in a comma-separated file: "
+            "write decimal points",
+        )
+        vals = [
+            cell_value(
+                field,
+                name=header[k],
                 path=p,
                 line=ln,
-                column=header[len(r)],
+                column=header[k],
+                text_hint="write a decimal point, not a decimal comma" if "," in field else None,
+                nonfinite_hint="fill the gap or cut the file there",
             )
-        if len(r) > len(header):
-            raise InputError(
-                f"{len(r)} fields, the header has {len(header)}",
-                path=p,
-                line=ln,
-                column=len(r),
-                hint="a decimal comma (0,5) splits a number in two in a comma-separated file: "
-                "write decimal points",
-            )
-        vals = []
-        for k, field in enumerate(r):
-            try:
-                v = float(field)
-            except ValueError:
-                raise InputError(
-                    f"not a number: {field.strip()!r}",
-                    path=p,
-                    line=ln,
-                    column=header[k],
-                    hint="write a decimal point, not a decimal comma" if "," in field else None,
-                ) from None
-            if not math.isfinite(v):
-                raise InputError(
-                    f"{field.strip()} is not a finite value",
-                    path=p,
-                    line=ln,
-                    column=header[k],
-                    hint="fill the gap or cut the file there",
-                )
-            vals.append(v)
+            for k, field in enumerate(r)
+        ]
         data.append((ln, vals))
     if len(data) < 2:
         raise InputError(

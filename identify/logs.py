@@ -19,6 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..models.csvcore import (
+    cell_value,
+    check_width,
+    clean_line,
+    find_header,
+    norm_unit,
+    split_fields,
+    units_row,
+)
 from ..models.errors import InputError
 from .manifest import KINDS, SIGNALS, LogEntry, LogFormat, RigConfig
 
@@ -89,11 +98,6 @@ def _known(signal: str, rig: RigConfig) -> list[str]:
     return KNOWN_UNITS[signal]
 
 
-def _norm_unit(u: str) -> str:
-    u = u.strip().replace("·", "").replace("*", "").replace(" ", "")
-    return u if u in ("°", "µs", "‰") else u.lower()
-
-
 def unit_factor(signal: str, unit: str, rig: RigConfig) -> float | None:
     """Factor from ``unit`` to the SI unit of ``signal``; None if the unit is unknown.
 
@@ -103,7 +107,7 @@ def unit_factor(signal: str, unit: str, rig: RigConfig) -> float | None:
     only, so a rotary unit in a linear log (and the reverse) is an unknown unit.
     """
     tables = _LINEAR_TABLES if rig.units == "linear" else _TABLES
-    f = tables.get(signal, _TABLES[signal]).get(_norm_unit(unit))
+    f = tables.get(signal, _TABLES[signal]).get(norm_unit(unit))
     if f is None or isinstance(f, float):
         return f
     if f == "counts":
@@ -192,54 +196,25 @@ class Log:
             ) from None
 
 
-def _fields(line: str, fmt: LogFormat) -> list[str]:
-    out = []
-    for f in line.split(fmt.delimiter):
-        f = f.strip()
-        if len(f) >= 2 and f[0] == f[-1] == '"':
-            f = f[1:-1]
-        out.append(f)
-    return out
-
-
-def _clean(line: str, fmt: LogFormat) -> str:
-    line = line.rstrip("\r\n")
-    if fmt.strip_trailing:
-        line = line.rstrip(fmt.strip_trailing + " \t")
-    return line
+def _split(fmt: LogFormat):
+    """Line -> fields with the format's delimiter and trailing debris."""
+    return lambda line: split_fields(line, fmt.delimiter, strip_trailing=fmt.strip_trailing)
 
 
 def _find_header(path: Path, lines: list[str], fmt: LogFormat) -> tuple[int, list[str]] | None:
     names = [s.name for s in fmt.columns.values() if s.name]
     if not names:
         return None
-    need = [n for sig, s in fmt.columns.items() if s.name for n in [s.name]]
-    if fmt.optional_columns:
-        need = [fmt.columns["time"].name]
-    best, best_n = None, 0
-    for i, line in enumerate(lines[:200]):
-        fs = _fields(_clean(line, fmt), fmt)
-        n = sum(1 for nm in names if nm in fs)
-        if all(nm in fs for nm in need):
-            return i, fs
-        if n > best_n:
-            best, best_n = (i, fs), n
-    if best is not None:
-        i, fs = best
-        missing = [nm for nm in need if nm not in fs]
-        raise InputError(
-            f"missing column(s) {', '.join(repr(m) for m in missing)}",
-            path=path,
-            line=i + 1,
-            hint=f"this header has {', '.join(repr(f) for f in fs)}; fix the column names "
-            f"in the manifest's format '{fmt.name}'",
-        )
-    raise InputError(
-        f"no header row found: no line holds the column(s) {', '.join(repr(n) for n in need)}",
+    need = [fmt.columns["time"].name] if fmt.optional_columns else names
+    return find_header(
+        lines,
+        _split(fmt),
+        need,
+        names,
         path=path,
-        line=1,
-        hint=f"declare a format whose columns name this file's header (format '{fmt.name}', "
-        f"delimiter {fmt.delimiter!r})",
+        hint_missing=f"fix the column names in the manifest's format '{fmt.name}'",
+        hint_none=f"declare a format whose columns name this file's header (format "
+        f"'{fmt.name}', delimiter {fmt.delimiter!r})",
     )
 
 
@@ -381,58 +356,43 @@ def _slow_block(block: bytes, first_line: int, ctx: _RowCtx) -> tuple[list[float
     fmt, header, path, width, skip = ctx.fmt, ctx.header, ctx.path, ctx.width, ctx.skip
     values: list[float] = []
     line_no: list[int] = []
+    split = _split(fmt)
     for off, raw in enumerate(_decode(block).split("\n")[:-1]):
         ln = first_line + off
-        s = _clean(raw, fmt)
-        if not s.strip():
+        if not clean_line(raw, fmt.strip_trailing).strip():
             continue
         ctx.data_row += 1
         data_row = ctx.data_row
         if data_row in skip:
             ctx.skipped += 1
             continue
-        fs = _fields(s, fmt)
-        if len(fs) < width:
-            raise InputError(
-                f"row has {len(fs)} fields, the declared columns need {width}",
-                path=path,
-                line=ln,
-                hint="a truncated row? list it under skip_rows in the manifest",
-            )
-        if header and len(fs) > len(header) and any(fs[len(header) :]):
-            raise InputError(
-                f"row has {len(fs)} fields, the header has {len(header)}",
-                path=path,
-                line=ln,
-                column=len(header) + 1,
-                hint="declare strip_trailing for spreadsheet debris or skip the row",
-            )
+        fs = split(raw)
+        check_width(
+            fs,
+            header,
+            path=path,
+            line=ln,
+            need=width,
+            short_hint="a truncated row? list it under skip_rows in the manifest",
+            long_hint="declare strip_trailing for spreadsheet debris or skip the row",
+            allow_empty_extra=True,
+        )
         for sig in ctx.sigs:
             j = ctx.col_of[sig]
-            cell = fs[j]
-            if fmt.decimal == ",":
-                cell = cell.replace(",", ".")
-            try:
-                v = float(cell)
-            except ValueError:
-                raise InputError(
-                    f"text {cell!r} in numeric column {sig}",
+            values.append(
+                cell_value(
+                    fs[j],
+                    name=sig,
                     path=path,
                     line=ln,
                     column=f"{j + 1} ({header[j] if j < len(header) and header[j] else sig})",
-                    hint="fix the value, or list the data row "
+                    decimal=fmt.decimal,
+                    text_hint="fix the value, or list the data row "
                     f"{data_row} under skip_rows in the manifest",
-                ) from None
-            if not math.isfinite(v):
-                raise InputError(
-                    f"{cell} in column {sig}",
-                    path=path,
-                    line=ln,
-                    column=j + 1,
-                    hint=f"NaN/Inf cannot be identified from; skip data row {data_row} "
-                    "(skip_rows) or re-export the log",
+                    nonfinite_hint=f"NaN/Inf cannot be identified from; skip data row "
+                    f"{data_row} (skip_rows) or re-export the log",
                 )
-            values.append(v)
+            )
         line_no.append(ln)
     return values, line_no
 
@@ -514,16 +474,14 @@ def _read(entry: LogEntry, src: _Source, *, fast: bool) -> Log:
     row = hline + 1
     unit_fields: list[str] = []
     if fmt.units_row:
-        if row >= len(lines):
-            raise InputError("the units row under the header is missing", path=path, line=row + 1)
-        unit_fields = _fields(_clean(lines[row], fmt), fmt)
+        unit_fields = units_row(lines, row, _split(fmt), path=path)
         row += 1
     units: dict[str, str] = {}
     factors: dict[str, float] = {}
     for sig, j in col_of.items():
         declared = fmt.columns[sig].unit
         found = unit_fields[j] if j < len(unit_fields) else None
-        if declared and found and _norm_unit(declared) != _norm_unit(found):
+        if declared and found and norm_unit(declared) != norm_unit(found):
             raise InputError(
                 f"units row says '{found}' for {sig}, the manifest declares '{declared}'",
                 path=path,
@@ -621,7 +579,7 @@ def _read(entry: LogEntry, src: _Source, *, fast: bool) -> Log:
     if (
         "position" in signals
         and units["position"]
-        and _norm_unit(units["position"])
+        and norm_unit(units["position"])
         in (
             "counts",
             "count",
