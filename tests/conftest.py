@@ -9,6 +9,10 @@ Builders (fixtures):
   chosen logs into a test folder.
 - ``screw_subset``: a manifest over a few bundled EPOS logs of ``driveNo1``
   (``examples/screw-drives-tro2021``), copied into a test folder.
+- ``snapshot``: ``snapshot(root)`` maps every file under ``root`` to its bytes and permission
+  bits (:func:`snapshot_files`), to show that a refused command changed nothing.
+- ``refused``: ``refused(argv, root, *words)`` runs the CLI and asserts exit 2, every word in
+  the message, no traceback and nothing under ``root`` changed; returns the message.
 
 Policy: under ``CI=true`` a test skipped by ``pytest.importorskip`` fails instead (the test
 extra installs everything the suite imports, so a missing module in CI is a broken install,
@@ -19,7 +23,8 @@ from __future__ import annotations
 
 import os
 import shutil
-from collections.abc import Iterable
+import stat
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import pytest
@@ -134,3 +139,38 @@ def screw_subset():
     """Builder ``screw_subset(dest, files)`` of a manifest over a few bundled driveNo1 logs
     (``files`` relative to ``experiments/driveNo1``; see :func:`_screw_subset`)."""
     return _screw_subset
+
+
+def snapshot_files(root: Path) -> dict[str, tuple[bytes, int]]:
+    """Every file under ``root`` (symlinks not followed) with its bytes and permission bits."""
+    return {
+        str(p.relative_to(root)): (p.read_bytes(), stat.S_IMODE(p.stat().st_mode))
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and not p.is_symlink()
+    }
+
+
+@pytest.fixture
+def snapshot() -> Callable[[Path], dict[str, tuple[bytes, int]]]:
+    """:func:`snapshot_files`, for a test to compare the files before and after."""
+    return snapshot_files
+
+
+@pytest.fixture
+def refused(capsys) -> Callable[..., str]:
+    """``refused(argv, root, *words)``: the CLI exits 2 with every word in its message, no
+    traceback, and nothing under ``root`` changed (bytes and modes); returns the message."""
+    from servoforge.cli import main
+
+    def run(argv: list[str], root: Path, *words: str) -> str:
+        before = snapshot_files(root)
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code == 2, err
+        assert "Traceback" not in err
+        for w in words:
+            assert w in err, (w, err)
+        assert snapshot_files(root) == before
+        return err
+
+    return run

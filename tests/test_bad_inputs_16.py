@@ -37,28 +37,6 @@ vs = 0.01
 """
 
 
-def snapshot(root: Path) -> dict[str, tuple[bytes, int]]:
-    """Every file under ``root`` with its bytes and permission bits."""
-    return {
-        str(p.relative_to(root)): (p.read_bytes(), stat.S_IMODE(p.stat().st_mode))
-        for p in sorted(root.rglob("*"))
-        if p.is_file() and not p.is_symlink()
-    }
-
-
-def refused(capsys, argv: list[str], root: Path, *words: str) -> str:
-    """Exit 2, every word in the message, no traceback, nothing under ``root`` changed."""
-    before = snapshot(root)
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert "Traceback" not in err
-    for w in words:
-        assert w in err, (w, err)
-    assert snapshot(root) == before
-    return err
-
-
 @pytest.fixture
 def example(tmp_path: Path) -> Path:
     """A private copy of the bundled axis-B manifest and logs."""
@@ -68,12 +46,11 @@ def example(tmp_path: Path) -> Path:
 
 
 # -- presets --export over a user's file ------------------------------------------------------
-def test_export_refuses_a_hand_edited_file(tmp_path, capsys):
+def test_export_refuses_a_hand_edited_file(tmp_path, capsys, refused):
     p = tmp_path / "p.toml"
     p.write_text("# my own tuning\n[meta]\nname = 'mine'\n", encoding="utf-8")
     p.chmod(0o644)
     refused(
-        capsys,
         ["presets", "axis-b", "--export", str(p)],
         tmp_path,
         "p.toml",
@@ -83,7 +60,7 @@ def test_export_refuses_a_hand_edited_file(tmp_path, capsys):
     assert stat.S_IMODE(p.stat().st_mode) == 0o644
 
 
-def test_export_replaces_only_its_own_unchanged_file(tmp_path, capsys):
+def test_export_replaces_only_its_own_unchanged_file(tmp_path, capsys, refused):
     p = tmp_path / "p.toml"
     old = os.umask(0o022)
     try:
@@ -99,30 +76,29 @@ def test_export_replaces_only_its_own_unchanged_file(tmp_path, capsys):
     with p.open("a", encoding="utf-8") as fh:  # edited since: no longer servoforge's to replace
         fh.write("# tuned by hand\n")
     capsys.readouterr()
-    refused(capsys, ["presets", "axis-b", "--export", str(p)], tmp_path, "edited since")
+    refused(["presets", "axis-b", "--export", str(p)], tmp_path, "edited since")
 
 
 # -- the same manifest twice ------------------------------------------------------------------
-def test_identify_refuses_the_same_manifest_twice(example, tmp_path, capsys):
+def test_identify_refuses_the_same_manifest_twice(example, tmp_path, refused):
     m = str(example / "manifest.toml")
     out = tmp_path / "out"
-    refused(capsys, ["identify", m, m, "--out", str(out)], tmp_path, "given twice", "MANIFEST")
+    refused(["identify", m, m, "--out", str(out)], tmp_path, "given twice", "MANIFEST")
     assert not out.exists()
     # the same file under another spelling is the same joint
     other = str(example / ".." / "a" / "manifest.toml")
-    refused(capsys, ["identify", m, other, "--out", str(out)], tmp_path, "given twice")
+    refused(["identify", m, other, "--out", str(out)], tmp_path, "given twice")
     # as a fleet file with the same duplicate is refused
     fleet = tmp_path / "fleet.toml"
     entry = '[[entry]]\nrobot = "r"\njoint = "j"\ndrive = "d"\ndate = 2026-01-01\n'
     fleet.write_text(2 * (entry + 'manifest = "a/manifest.toml"\n'), encoding="utf-8")
-    refused(capsys, ["identify", str(fleet), "--out", str(out)], tmp_path, "repeats entry 1")
+    refused(["identify", str(fleet), "--out", str(out)], tmp_path, "repeats entry 1")
 
 
 # -- --scheduler ------------------------------------------------------------------------------
-def test_scheduler_address_without_port(example, tmp_path, capsys):
+def test_scheduler_address_without_port(example, tmp_path, capsys, refused):
     m = str(example / "manifest.toml")
     refused(
-        capsys,
         ["identify", m, "--scheduler", "bogus", "--out", str(tmp_path / "o")],
         tmp_path,
         "'--scheduler'",
@@ -131,12 +107,11 @@ def test_scheduler_address_without_port(example, tmp_path, capsys):
     )
 
 
-def test_scheduler_where_nothing_listens(example, tmp_path, capsys):
+def test_scheduler_where_nothing_listens(example, tmp_path, capsys, refused):
     pytest.importorskip("distributed")
     m = str(example / "manifest.toml")
     t0 = time.perf_counter()
     err = refused(
-        capsys,
         ["identify", m, "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", "1"]
         + ["--out", str(tmp_path / "o")],
         tmp_path,
@@ -150,11 +125,10 @@ def test_scheduler_where_nothing_listens(example, tmp_path, capsys):
 
 
 # -- a linear parameter file on a rotary manifest / as a joint's friction --------------------
-def test_validate_refuses_linear_params_on_a_rotary_manifest(example, tmp_path, capsys):
+def test_validate_refuses_linear_params_on_a_rotary_manifest(example, tmp_path, capsys, refused):
     lin = tmp_path / "lin.toml"
     lin.write_text(LINEAR, encoding="utf-8")
     refused(
-        capsys,
         ["validate", str(example / "manifest.toml"), "--params", str(lin)],
         tmp_path,
         "lin.toml",
@@ -164,12 +138,11 @@ def test_validate_refuses_linear_params_on_a_rotary_manifest(example, tmp_path, 
     )
 
 
-def test_codegen_refuses_a_linear_friction_file(tmp_path, capsys):
+def test_codegen_refuses_a_linear_friction_file(tmp_path, capsys, refused):
     lin = tmp_path / "lin.toml"
     lin.write_text(LINEAR, encoding="utf-8")
     out = tmp_path / "ctrl"
     refused(
-        capsys,
         ["codegen", "--no-verify", "--friction-L", str(lin), "--out", str(out)],
         tmp_path,
         "lin.toml",
@@ -180,12 +153,10 @@ def test_codegen_refuses_a_linear_friction_file(tmp_path, capsys):
 
 
 # -- a fleet file with no entry ---------------------------------------------------------------
-def test_fleet_file_without_entries(tmp_path, capsys):
+def test_fleet_file_without_entries(tmp_path, capsys, refused):
     f = tmp_path / "fleet.toml"
     f.write_text('[fleet]\nname = "line 3"\n', encoding="utf-8")
-    err = refused(
-        capsys, ["identify", str(f), "--out", str(tmp_path / "o")], tmp_path, "no [[entry]]"
-    )
+    err = refused(["identify", str(f), "--out", str(tmp_path / "o")], tmp_path, "no [[entry]]")
     assert "unknown table" not in err
 
 
@@ -194,12 +165,11 @@ def _first_sine(example: Path) -> Path:
     return sorted((example / "sine").glob("*.csv"))[0]
 
 
-def test_a_directory_in_place_of_a_log(example, tmp_path, capsys):
+def test_a_directory_in_place_of_a_log(example, tmp_path, capsys, refused):
     log = _first_sine(example)
     log.unlink()
     log.mkdir()
     refused(
-        capsys,
         ["identify", str(example / "manifest.toml"), "--out", str(tmp_path / "o")],
         tmp_path,
         "manifest.toml:",
@@ -208,12 +178,11 @@ def test_a_directory_in_place_of_a_log(example, tmp_path, capsys):
     )
 
 
-def test_a_symlink_loop_in_place_of_a_log(example, tmp_path, capsys):
+def test_a_symlink_loop_in_place_of_a_log(example, tmp_path, capsys, refused):
     log = _first_sine(example)
     log.unlink()
     log.symlink_to(log.name)
     err = refused(
-        capsys,
         ["identify", str(example / "manifest.toml"), "--out", str(tmp_path / "o")],
         tmp_path,
         "manifest.toml:",

@@ -50,6 +50,12 @@ def test_epos_manifest_reads_all_114_files(epos_logs):
     assert np.mean(n2["velocity"]) < 0
 
 
+def _read_all(manifest: Path) -> None:
+    """Read every log of ``manifest`` (the first refusal propagates)."""
+    for e in load_manifest(manifest).logs:
+        read_log(e)
+
+
 def test_epos_hand_edited_row_refused_without_its_declaration(tmp_path):
     shutil.copytree(EPOS.parent / "experiments" / "driveNo3", tmp_path / "experiments" / "driveNo3")
     text = EPOS.read_text().replace("skip_rows = [1]\n", "")
@@ -62,8 +68,7 @@ def test_epos_hand_edited_row_refused_without_its_declaration(tmp_path):
     man = tmp_path / "manifest.toml"
     man.write_text(text)
     with pytest.raises(InputError) as exc:
-        for e in load_manifest(man).logs:
-            read_log(e)
+        _read_all(man)
     err = exc.value
     assert err.line == 15 and str(err.column).startswith("3") and "was" in err.message
 

@@ -255,7 +255,7 @@ def test_step_response_closed_form_matches_ode():
         np.testing.assert_allclose(step_response(t, 0.01, Jx, c, k), sol.y[0], rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("Jx, sigma1", [(J, 0.06), (2e-4, 0.004)])  # over- and under-damped
+@pytest.mark.parametrize(("Jx", "sigma1"), [(J, 0.06), (2e-4, 0.004)])  # over-, under-damped
 def test_sigma1_from_exact_second_order_response(tmp_path, Jx, sigma1):
     dt, s0, amp = 125e-6, 5.0, 0.0095
     t = np.arange(0, 0.1, dt)

@@ -22,26 +22,6 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "axis-b-virtual"
 POINTS = "time,x,y\n0,0,0\n0.002,1,0.5\n0.004,2,1\n0.006,2,1\n"
 
 
-def snapshot(root: Path) -> dict[str, bytes]:
-    """Every file under ``root`` with its bytes."""
-    return {
-        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
-    }
-
-
-def refused(capsys, argv: list[str], root: Path, *words: str) -> str:
-    """Run the CLI, expect exit 2 and ``words`` in the message, and no file changed."""
-    before = snapshot(root)
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert "Traceback" not in err
-    for w in words:
-        assert w in err, (w, err)
-    assert snapshot(root) == before
-    return err
-
-
 def _chattr_works(tmp: Path) -> bool:
     d = tmp / ".probe"
     d.mkdir()
@@ -130,7 +110,7 @@ def test_identify_rerun_keeps_the_users_file(virtual: Path, tmp_path: Path, caps
 
 
 def test_identify_refuses_to_overwrite_a_changed_servoforge_file(
-    virtual: Path, tmp_path: Path, capsys
+    virtual: Path, tmp_path: Path, capsys, refused
 ):
     out = tmp_path / "out"
     assert (
@@ -151,7 +131,6 @@ def test_identify_refuses_to_overwrite_a_changed_servoforge_file(
     (out / "summary.txt").write_text("edited by hand\n")
     capsys.readouterr()
     refused(
-        capsys,
         [
             "identify",
             str(virtual),
@@ -168,7 +147,7 @@ def test_identify_refuses_to_overwrite_a_changed_servoforge_file(
     )
 
 
-def test_result_dir_refuses_a_user_file_the_new_set_would_overwrite(tmp_path: Path):
+def test_result_dir_refuses_a_user_file_the_new_set_would_overwrite(tmp_path: Path, snapshot):
     out = tmp_path / "out"
     with result_dir(out, kind="test") as tmp:
         (tmp / "a.txt").write_text("servoforge")
@@ -187,7 +166,7 @@ def test_result_dir_refuses_a_user_file_the_new_set_would_overwrite(tmp_path: Pa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # temporary set removed
 
 
-def test_result_dir_body_error_leaves_the_old_set(tmp_path: Path):
+def test_result_dir_body_error_leaves_the_old_set(tmp_path: Path, snapshot):
     out = tmp_path / "out"
     with result_dir(out, kind="test") as tmp:
         (tmp / "a.txt").write_text("v1")
@@ -204,10 +183,9 @@ def test_result_dir_body_error_leaves_the_old_set(tmp_path: Path):
     assert snapshot(tmp_path) == before
 
 
-def test_identify_out_onto_its_own_data_set_is_refused(virtual: Path, capsys):
+def test_identify_out_onto_its_own_data_set_is_refused(virtual: Path, capsys, refused):
     # the virtual data set is a 'simulate rig' result set: identify must not replace its logs
     refused(
-        capsys,
         [
             "identify",
             str(virtual),
@@ -223,12 +201,11 @@ def test_identify_out_onto_its_own_data_set_is_refused(virtual: Path, capsys):
     )
 
 
-def test_simulate_rig_refuses_a_foreign_directory(tmp_path: Path, capsys):
+def test_simulate_rig_refuses_a_foreign_directory(tmp_path: Path, capsys, refused):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "thesis.tex").write_text("precious")
     refused(
-        capsys,
         ["simulate", "rig", "--out", str(out), "--quiet"],
         tmp_path,
         str(out),
@@ -237,12 +214,11 @@ def test_simulate_rig_refuses_a_foreign_directory(tmp_path: Path, capsys):
 
 
 # -- read-only locations (chattr +i) ------------------------------------------------------
-def test_read_only_out_identify(virtual: Path, tmp_path: Path, capsys):
+def test_read_only_out_identify(virtual: Path, tmp_path: Path, capsys, refused):
     ro = tmp_path / "ro"
     ro.mkdir()
     with immutable(ro):
         refused(
-            capsys,
             [
                 "identify",
                 str(virtual),
@@ -259,12 +235,11 @@ def test_read_only_out_identify(virtual: Path, tmp_path: Path, capsys):
         )
 
 
-def test_read_only_out_simulate_rig(tmp_path: Path, capsys):
+def test_read_only_out_simulate_rig(tmp_path: Path, capsys, refused):
     ro = tmp_path / "ro"
     ro.mkdir()
     with immutable(ro):
         refused(
-            capsys,
             ["simulate", "rig", "--out", str(ro / "rig"), "--quiet"],
             tmp_path,
             str(ro / "rig"),
@@ -273,12 +248,11 @@ def test_read_only_out_simulate_rig(tmp_path: Path, capsys):
         )
 
 
-def test_read_only_out_interp(points: Path, tmp_path: Path, capsys):
+def test_read_only_out_interp(points: Path, tmp_path: Path, capsys, refused):
     ro = tmp_path / "ro"
     ro.mkdir()
     with immutable(ro):
         refused(
-            capsys,
             ["interp", str(points), "--out", str(ro / "t.csv")],
             tmp_path,
             str(ro / "t.csv"),
@@ -286,7 +260,6 @@ def test_read_only_out_interp(points: Path, tmp_path: Path, capsys):
             "cannot be written",
         )
         refused(
-            capsys,
             ["interp", str(points), "--plot", str(ro / "plots")],
             tmp_path,
             "'--plot'",
@@ -294,12 +267,11 @@ def test_read_only_out_interp(points: Path, tmp_path: Path, capsys):
         )
 
 
-def test_read_only_export_presets(tmp_path: Path, capsys):
+def test_read_only_export_presets(tmp_path: Path, capsys, refused):
     ro = tmp_path / "ro"
     ro.mkdir()
     with immutable(ro):
         refused(
-            capsys,
             ["presets", "axis-b", "--export", str(ro / "p.toml")],
             tmp_path,
             str(ro / "p.toml"),
@@ -309,9 +281,8 @@ def test_read_only_export_presets(tmp_path: Path, capsys):
 
 
 # -- output files --------------------------------------------------------------------------
-def test_interp_out_is_the_input(points: Path, tmp_path: Path, capsys):
+def test_interp_out_is_the_input(points: Path, tmp_path: Path, capsys, refused):
     refused(
-        capsys,
         ["interp", str(points), "--out", str(points)],
         tmp_path,
         "'--out'",
@@ -320,39 +291,39 @@ def test_interp_out_is_the_input(points: Path, tmp_path: Path, capsys):
     # the same file under another spelling
     alias = tmp_path / "sub" / ".." / "pts.csv"
     (tmp_path / "sub").mkdir()
-    refused(capsys, ["interp", str(points), "--out", str(alias)], tmp_path, "input file")
+    refused(["interp", str(points), "--out", str(alias)], tmp_path, "input file")
 
 
-def test_out_or_export_is_a_directory(points: Path, tmp_path: Path, capsys):
+def test_out_or_export_is_a_directory(points: Path, tmp_path: Path, refused):
     d = tmp_path / "d"
     d.mkdir()
     (d / "x").write_text("x")
-    refused(capsys, ["interp", str(points), "--out", str(d)], tmp_path, "existing directory")
-    refused(capsys, ["interp", "--demo", "ramp", "--out", str(d)], tmp_path, "existing directory")
-    refused(capsys, ["presets", "axis-b", "--export", str(d)], tmp_path, "existing directory")
+    refused(["interp", str(points), "--out", str(d)], tmp_path, "existing directory")
+    refused(["interp", "--demo", "ramp", "--out", str(d)], tmp_path, "existing directory")
+    refused(["presets", "axis-b", "--export", str(d)], tmp_path, "existing directory")
 
 
-def test_presets_export_without_name(tmp_path: Path, capsys):
+def test_presets_export_without_name(tmp_path: Path, refused):
     f = tmp_path / "p.toml"
-    err = refused(capsys, ["presets", "--export", str(f)], tmp_path, "field 'NAME'", "axis-b")
+    err = refused(["presets", "--export", str(f)], tmp_path, "field 'NAME'", "axis-b")
     assert "NAME" in err
     assert not f.exists()
 
 
 # -- points files and periods --------------------------------------------------------------
-def test_points_not_utf8(tmp_path: Path, capsys):
+def test_points_not_utf8(tmp_path: Path, refused):
     f = tmp_path / "p.csv"
     f.write_bytes(b"time,x\n0,0\n0.002,1\xe9\n")
-    refused(capsys, ["interp", str(f)], tmp_path, f"{f}:3", "column 8", "not UTF-8")
+    refused(["interp", str(f)], tmp_path, f"{f}:3", "column 8", "not UTF-8")
 
 
-def test_points_semicolon_and_decimal_comma(tmp_path: Path, capsys):
+def test_points_semicolon_and_decimal_comma(tmp_path: Path, refused):
     f = tmp_path / "p.csv"
     f.write_text("time;x\n0;0\n0,002;1,5\n0,004;2\n")
-    refused(capsys, ["interp", str(f)], tmp_path, f"{f}:1", "separated by ';'", "decimal comma")
+    refused(["interp", str(f)], tmp_path, f"{f}:1", "separated by ';'", "decimal comma")
     g = tmp_path / "q.csv"
     g.write_text("time,x\n0,0\n0,002,1\n")  # decimal comma in a comma file
-    refused(capsys, ["interp", str(g)], tmp_path, f"{g}:3", "decimal comma")
+    refused(["interp", str(g)], tmp_path, f"{g}:3", "decimal comma")
 
 
 @pytest.mark.parametrize(
@@ -366,7 +337,7 @@ def test_points_semicolon_and_decimal_comma(tmp_path: Path, capsys):
         ("--period", "nan"),
     ],
 )
-def test_bad_periods_name_the_option(points: Path, tmp_path: Path, capsys, option, value):
+def test_bad_periods_name_the_option(points: Path, tmp_path: Path, capsys, option, value, snapshot):
     before = snapshot(tmp_path)
     with pytest.raises(SystemExit) as exc:
         main(["interp", str(points), option, value, "--out", str(tmp_path / "t.csv")])
@@ -406,23 +377,23 @@ def _line(text: str, needle: str, nth: int = 1) -> int:
     return hits[nth - 1]
 
 
-def test_manifest_error_in_rig_fixed_is_located_there(tmp_path: Path, capsys):
+def test_manifest_error_in_rig_fixed_is_located_there(tmp_path: Path, refused):
     m = tmp_path / "m.toml"
     text = MANIFEST.format(jm="-1", logs=_logs(1))
     m.write_text(text)
     (tmp_path / "l1.csv").write_text("time,position,torque\n")
-    err = refused(capsys, ["identify", str(m), "--out", str(tmp_path / "o")], tmp_path)
+    err = refused(["identify", str(m), "--out", str(tmp_path / "o")], tmp_path)
     line = _line(text, "J_m", 2)  # the second J_m: [rig.fixed]'s, not [rig.free]'s
     assert f"{m}:{line}," in err and "rig.fixed.J_m" in err
 
 
-def test_manifest_error_in_fourth_log_is_located_there(tmp_path: Path, capsys):
+def test_manifest_error_in_fourth_log_is_located_there(tmp_path: Path, refused):
     m = tmp_path / "m.toml"
     text = MANIFEST.format(jm="1e-6", logs=_logs(4, bad=4))
     m.write_text(text)
     for i in range(1, 4):
         (tmp_path / f"l{i}.csv").write_text("time,position,torque\n")
-    err = refused(capsys, ["identify", str(m), "--out", str(tmp_path / "o")], tmp_path)
+    err = refused(["identify", str(m), "--out", str(tmp_path / "o")], tmp_path)
     assert f"{m}:{_line(text, 'files = 5')}," in err and "log[4].files" in err
 
 
