@@ -44,8 +44,11 @@ _K1, _K2 = FRICTION_P.index("k1"), FRICTION_P.index("k2")
 
 
 def _linear_coeffs(s0, v, p):
-    """``(a, b)`` of the bristle equation ``dz/dt = b - a z`` with sigma_0 frozen at the value
-    ``s0``, taken from the model expression."""
+    """Return ``(a, b)`` of the bristle equation ``dz/dt = b - a z``.
+
+    Return ``(a, b)`` of the bristle equation ``dz/dt = b - a z`` with sigma_0 frozen at the value
+    ``s0``, taken from the model expression.
+    """
     # the same parameter vector with k1 = s0, k2 = 0: sigma_0 constant
     pf = ca.vertcat(p[:_K1], s0, 0, p[_K2 + 1 :])
     zeta = ca.SX.sym("zeta")
@@ -56,7 +59,9 @@ def _linear_coeffs(s0, v, p):
 
 
 def _exact_step(z, z_sigma, v, p, Ts: float):
-    """Exact solution over ``Ts`` of the bristle equation with sigma_0 frozen at
+    """Step the bristle state exactly (sigma_0 frozen).
+
+    Exact solution over ``Ts`` of the bristle equation with sigma_0 frozen at
     ``sigma0(z_sigma)`` (linear in z): ``z e + (b/a) (1 - e)``, ``e = exp(-a Ts)``.
 
     ``b/a = sgn(v) S(v)/sigma_0`` is the steady deflection, bounded for every v != 0; at
@@ -71,9 +76,12 @@ def _exact_step(z, z_sigma, v, p, Ts: float):
 
 
 def _implicit_step(z, s0, v, p, Ts: float):
-    """Implicit Euler over ``Ts`` with sigma_0 = ``s0``: ``(z + b Ts) / (1 + a Ts)``, a convex
+    """Step the bristle state by implicit Euler (sigma_0 frozen).
+
+    Implicit Euler over ``Ts`` with sigma_0 = ``s0``: ``(z + b Ts) / (1 + a Ts)``, a convex
     combination of ``z`` and the steady deflection (multiplier ``1/(1 + a Ts)`` in (0, 1]);
-    the predictor of the midpoint, one exp cheaper than the exact step."""
+    the predictor of the midpoint, one exp cheaper than the exact step.
+    """
     a, b = _linear_coeffs(s0, v, p)
     return (z + b * Ts) / (1 + a * Ts)
 
@@ -127,8 +135,11 @@ class FrictionCompensation:
 
     @property
     def n_state(self) -> int:
-        """``[z_L, z_U, sigma0(z_L), sigma0(z_U)]``: the deflections and their sigma_0, kept
-        from the last tick (the next tick's predictor needs it: one exp less per motor)."""
+        """Return the state size, 4: both deflections and their sigma_0.
+
+        ``[z_L, z_U, sigma0(z_L), sigma0(z_U)]``: the deflections and their sigma_0, kept
+        from the last tick (the next tick's predictor needs it: one exp less per motor).
+        """
         return 4
 
     def init_state(self) -> ca.DM:
@@ -141,12 +152,16 @@ class FrictionCompensation:
 
     @property
     def diag_names(self) -> tuple[str, ...]:
+        """Return the names of the compensation's diagnostic outputs."""
         return ("T_frL_comp", "T_frU_comp", "z_L", "z_U")
 
     def function(self) -> ca.Function:
-        """``friction_comp(x[4], v_m[2]) -> (x_next[4], T_comp[2])``: one tick for both motors
+        """Return the compensation Function: one tick for both motors.
+
+        ``friction_comp(x[4], v_m[2]) -> (x_next[4], T_comp[2])``: one tick for both motors
         (``x`` see :attr:`n_state`, start at :meth:`init_state`; ``v_m`` motor speed commands
-        [rad/s], ``T_comp`` the predicted friction [N m])."""
+        [rad/s], ``T_comp`` the predicted friction [N m]).
+        """
         return friction_comp_function(self.params, self.Ts, self.method)
 
 

@@ -139,7 +139,7 @@ def _position_coeffs(N: int, T, X0, V0, U0, X1, V1, U1) -> list:
 
 
 def derive_segment(N: int = 2) -> dict:
-    """The segment equations of Section 2.3.2, derived symbolically for general ``N``.
+    """Return the segment equations of Section 2.3.2, derived symbolically for general ``N``.
 
     Symbols: ``t`` (time in the segment), ``Tsu``, the start ``X0, V0, U0`` and end ``X1, V1,
     U1`` commands. Returns SX expressions keyed by what they are (the thesis's equation numbers

@@ -151,8 +151,11 @@ _POOL: dict = {}
 
 
 def _plan(f: ca.Function, item_shapes: tuple, full: tuple) -> tuple[list, int, list[int]]:
-    """The instruction list of ``f`` as steps for :func:`vm_eval`, with each step's result
-    shape worked out once for these operand shapes (cached)."""
+    """Return the instruction list of ``f`` as steps for :func:`vm_eval` (cached).
+
+    The instruction list of ``f`` as steps for :func:`vm_eval`, with each step's result
+    shape worked out once for these operand shapes (cached).
+    """
     key = (id(f), item_shapes, full)
     hit = _PLANS.get(key)
     if hit is not None and hit[0] is f:
@@ -187,7 +190,7 @@ def _plan(f: ca.Function, item_shapes: tuple, full: tuple) -> tuple[list, int, l
 
 
 def _read_nonzeros(f: ca.Function, arg: int) -> np.ndarray:
-    """The nonzeros of input ``arg`` that ``f``'s instructions read."""
+    """Return the nonzeros of input ``arg`` that ``f``'s instructions read."""
     prog = _program(f)[0]
     return np.array(sorted({i[1] for op, _, i, _ in prog if op == ca.OP_INPUT and i[0] == arg}))
 
@@ -196,7 +199,7 @@ _PROGRAMS: dict[int, tuple] = {}
 
 
 def _program(f: ca.Function) -> tuple[list, int, list[int]]:
-    """The decoded instruction list of ``f`` (cached: reading it through SWIG is slow)."""
+    """Return the decoded instruction list of ``f`` (cached: reading it through SWIG is slow)."""
     key = id(f)
     hit = _PROGRAMS.get(key)
     if hit is not None and hit[0] is f:
@@ -248,11 +251,14 @@ def stream_states(
 
 
 def _guess(fs: StreamFunctions, x0, x_in, r_in, e_in, out: np.ndarray) -> None:
-    """Write into ``out`` (``(n_axes * n_state, U)``, column-major nonzeros) the states'
+    """Write a NumPy guess of the states into ``out``.
+
+    Write into ``out`` (``(n_axes * n_state, U)``, column-major nonzeros) the states'
     carried entries as the update's algebra gives them, in NumPy. Approximate: CasADi
     simplifies some expressions (e.g. ``(q1 + d/4) - q1`` to ``d/4``), so a few values may
     differ in the last bits; the coefficient entries are left as they are (the update does
-    not read them)."""
+    not read them).
+    """
     from .interp import A1, ENDED, Q1, Q2, R2, STARTED, V1, XS
 
     cfg = fs.config
@@ -316,7 +322,7 @@ def stream_samples(
     block: int = 8192,
     out: Sequence[np.ndarray] | None = None,
 ) -> list[np.ndarray]:
-    """The one-axis ``fs.sample`` (and ``fs.sample_jerk``) of states ``S`` at samples ``i``.
+    """Return the one-axis ``fs.sample`` (and ``fs.sample_jerk``) of states ``S`` at samples ``i``.
 
     ``S`` ``(n_state, n_axes, n_seg)``, ``i`` ``(m,)``: returns x, v, a (and j), each
     ``(m, n_axes, n_seg)`` (written into ``out`` if given, e.g. views of the final layout);

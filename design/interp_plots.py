@@ -108,8 +108,11 @@ _WINDOWS = (
 def plot_ptc(
     study: dict[tuple[str, float], tuple[PTCResult, dict]], directory: str | Path
 ) -> list[Path]:
-    """Figs. 2.10-2.17: per method, reference and responses (nominal, mass error) in four
-    windows, plus one figure of the tracking errors of all methods."""
+    """Plot Figs. 2.10-2.17 (the PTC study).
+
+    Figs. 2.10-2.17: per method, reference and responses (nominal, mass error) in four
+    windows, plus one figure of the tracking errors of all methods.
+    """
     d = Path(directory)
     outs = []
     methods = sorted(

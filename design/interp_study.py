@@ -45,7 +45,7 @@ DEMOS = ("ramp", "parabola", "random", "ramp-rest", "step-rest")
 
 
 def demo_points(name: str, goal: float = GOAL, seed: int = 7) -> np.ndarray:
-    """The 2 ms points of demo ``name`` (see the module docstring), shape ``(K,)``."""
+    """Return the 2 ms points of demo ``name`` (see the module docstring), shape ``(K,)``."""
     j = np.arange(7) / 6.0
     if name == "ramp":
         return goal * j
@@ -62,8 +62,11 @@ def demo_points(name: str, goal: float = GOAL, seed: int = 7) -> np.ndarray:
 
 
 def demo_rest_flags(points: np.ndarray) -> np.ndarray:
-    """Rest time 'known in advance' (Eqs. 2.28-2.29): the runs of equal points at the start
-    and at the end of the command. (Automatic detection finds more in general.)"""
+    """Return the rest flags 'known in advance' (Eqs. 2.28-2.29).
+
+    Rest time 'known in advance' (Eqs. 2.28-2.29): the runs of equal points at the start
+    and at the end of the command. (Automatic detection finds more in general.)
+    """
     X = np.asarray(points, float)
     flags = np.zeros(X.shape[0], bool)
     k = 0

@@ -90,7 +90,7 @@ class SteadyCurve:
 
     @property
     def max_rel_error(self) -> float:
-        """max |LuGre - Eq. 4.7| / |Eq. 4.7|."""
+        """Max |LuGre - Eq. 4.7| / |Eq. 4.7|."""
         return float(np.max(np.abs(self.lugre - self.eq47) / np.abs(self.eq47)))
 
     @property
@@ -199,7 +199,7 @@ class MicroDisplacement:
 
     @property
     def held_displacement(self) -> float:
-        """theta just before the torque is removed [rad]."""
+        """Theta just before the torque is removed [rad]."""
         return float(self.theta[np.searchsorted(self.t, self.t_off) - 1])
 
 

@@ -82,7 +82,7 @@ class PTCConfig:
                 raise ValueError(f"{name} must be positive and finite, got {v!r}")
 
     def with_mass_error(self, rel: float) -> PTCConfig:
-        """The same controller on a plant of mass ``M (1 + rel)``."""
+        """Return the same controller on a plant of mass ``M (1 + rel)``."""
         return replace(self, M_plant=self.M * (1 + rel))
 
 
@@ -186,8 +186,11 @@ def simulate_ptc(
     a_ref: np.ndarray,
     cfg: PTCConfig | None = None,
 ) -> PTCResult:
-    """Run the loop at ``Ts`` over 1-D reference samples (one axis), starting at rest on
-    ``x_ref[0]``; uses :func:`ptc_step_function` through ``mapaccum``."""
+    """Run the loop at ``Ts`` over 1-D reference samples (one axis).
+
+    Run the loop at ``Ts`` over 1-D reference samples (one axis), starting at rest on
+    ``x_ref[0]``; uses :func:`ptc_step_function` through ``mapaccum``.
+    """
     cfg = cfg or PTCConfig()
     xr, vr, ar = (np.asarray(q, dtype=float).reshape(-1) for q in (x_ref, v_ref, a_ref))
     n = xr.size
@@ -202,18 +205,24 @@ def simulate_ptc(
 
 
 def ptc_command(config: InterpConfig | None = None, goal: float = 0.05) -> np.ndarray:
-    """The PTC study's 2 ms command: rest at 0 until 16 ms, a ramp to ``goal`` [m] reaching it
+    """Return the PTC study's 2 ms command.
+
+    The PTC study's 2 ms command: rest at 0 until 16 ms, a ramp to ``goal`` [m] reaching it
     at 80 ms, rest until 100 ms (51 points at Table 2.1's ``Tsu``), like Fig. 2.8 (a) stretched
     to the thesis's Figs. 2.10-2.17 time windows (initial 16-24 ms, transient 49-55 ms,
-    steady state 79-100 ms)."""
+    steady state 79-100 ms).
+    """
     cfg = config or InterpConfig()
     tk = np.arange(0.0, 0.1 + cfg.Tsu / 2, cfg.Tsu)
     return np.interp(tk, [0.0, 0.016, 0.080, 0.1], [0.0, 0.0, goal, goal])
 
 
 def tracking_metrics(res: PTCResult, goal: float, t_goal: float) -> dict[str, float]:
-    """Max and RMS tracking error, and overshoot beyond ``goal`` of the reference and of the
-    response after ``t_goal`` (the time the reference first reaches the goal) [m]."""
+    """Return the tracking errors and the overshoots.
+
+    Max and RMS tracking error, and overshoot beyond ``goal`` of the reference and of the
+    response after ``t_goal`` (the time the reference first reaches the goal) [m].
+    """
     e = res.error
     after = res.t >= t_goal - 1e-12
     sgn = 1.0 if goal >= res.x_ref[0] else -1.0

@@ -114,7 +114,7 @@ def _plant_step(truth: AxisTruth, settings: AxisSettings) -> ca.Function:
 
 
 def reference(settings: AxisSettings, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The multisine position reference and its derivative, each tone faded in over 1 s."""
+    """Return the multisine position reference and its derivative, each tone faded in over 1 s."""
     r = np.zeros_like(t)
     dr = np.zeros_like(t)
     ramp = np.clip(t, 0.0, 1.0) ** 2 * (3 - 2 * np.clip(t, 0.0, 1.0))  # smoothstep, 0 -> 1
@@ -185,7 +185,9 @@ def write_axis_log(
     name: str = "axis",
     declare_loop: bool = False,
 ) -> Path:
-    """Write ``run.csv`` (time, position, torque, position_ref in SI) and ``manifest.toml``:
+    """Write ``run.csv`` and ``manifest.toml`` of a simulated run.
+
+    Write ``run.csv`` (time, position, torque, position_ref in SI) and ``manifest.toml``:
     one ``closed_loop_run`` on a rigid rig, no ``[fit] start``, and no ``[rig.NAME.loop]``
     unless ``declare_loop`` (then the true cascade as ``type = "p-pi"``).
 

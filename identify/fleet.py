@@ -226,7 +226,10 @@ def load_fleet(path: str | Path) -> Fleet:
 
 
 def fleet_from_manifests(paths: Sequence[str | Path]) -> Fleet:
-    """A fleet of plain manifests (no robot, joint, drive or date: one drive type "unknown")."""
+    """Return a fleet of plain manifests.
+
+    No robot, joint, drive or date: one drive type "unknown".
+    """
     entries = []
     seen: set[str] = set()
     for path in paths:
@@ -359,7 +362,7 @@ def fit_entry(
 # -- executors -------------------------------------------------------------------------------
 @contextmanager
 def process_pool(jobs: int) -> Iterator[Any]:
-    """A spawned process pool whose workers have BLAS/OpenMP pinned to one thread each.
+    """Return a spawned process pool whose workers have BLAS/OpenMP pinned to one thread each.
 
     spawn, not fork: fresh interpreters read the pinned environment before numpy loads its
     BLAS (a forked child would inherit the parent's thread pools).
@@ -431,7 +434,7 @@ class FleetResult:
         return [r["row"] for r in self.results]
 
     def table_csv(self) -> str:
-        """The fleet table: fixed columns, then every parameter with se, dof, lo, hi."""
+        """Return the fleet table: fixed columns, then every parameter with se, dof, lo, hi."""
         fixed = [
             "id",
             "robot",
@@ -529,7 +532,7 @@ def _value_params(rows: list[dict]) -> list[str]:
 
 
 def outlier_flags(rows: list[dict], threshold: float = 3.5) -> list[dict]:
-    """Modified z-scores within a drive type (and date, when >= 5 entries share it)."""
+    """Flag modified z-scores within a drive type (and date, when >= 5 entries share it)."""
     ok = [r for r in rows if r.get("status") == "ok"]
     flags = []
     by_drive: dict[str, list[dict]] = defaultdict(list)
@@ -679,7 +682,7 @@ def write_fleet(fr: FleetResult, tmp: Path, *, plots: bool = True) -> list[str]:
 
 
 def summary_text(fr: FleetResult) -> list[str]:
-    """Printed summary: counts, failures, flags."""
+    """Summarize for printing: counts, failures, flags."""
     rows = fr.rows
     n_ok = sum(r["status"] == "ok" for r in rows)
     lines = [

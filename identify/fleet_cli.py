@@ -62,7 +62,7 @@ def _positive_seconds(text: str) -> float:
 
 
 def connect_scheduler(address: str, timeout: float):
-    """A Dask ``Client`` on the scheduler at ``address``, or a located refusal.
+    """Return a Dask ``Client`` on the scheduler at ``address``, or a located refusal.
 
     The address is checked before connecting (``bogus`` has no port: a ``ValueError`` deep in
     distributed otherwise), and a scheduler that does not answer within ``timeout`` seconds
@@ -105,7 +105,7 @@ def connect_scheduler(address: str, timeout: float):
 
 
 def _refuse_duplicates(paths: list[Path]) -> None:
-    """The same manifest twice would fit one joint twice under two names: refused."""
+    """Refuse the same manifest twice (it would fit one joint twice under two names)."""
     seen: dict[Path, Path] = {}
     for p in paths:
         try:
@@ -134,7 +134,7 @@ def _refuse_duplicates(paths: list[Path]) -> None:
 
 
 def is_fleet_file(path: Path) -> bool:
-    """True for a TOML file with ``[[entry]]`` tables (a fleet file), False otherwise."""
+    """Return True for a TOML file with ``[[entry]]`` tables (a fleet file), False otherwise."""
     try:
         data = tomllib.loads(Path(path).read_text(encoding="utf-8-sig"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):

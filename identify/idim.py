@@ -118,7 +118,7 @@ class IdimResult:
         return float(self.beta[self.names.index(name)])
 
     def stderr(self, name: str) -> float:
-        """Standard error of ``name``."""
+        """Return the standard error of ``name``."""
         return float(self.se[self.names.index(name)])
 
     def to_json(self) -> dict:
@@ -221,7 +221,7 @@ def _hac(z: np.ndarray, e: np.ndarray, lag: int) -> np.ndarray:
 
 
 def _solve(w, y, z, lag):
-    """beta = (Z^T W)^-1 Z^T y (Z = W: least squares) with the HAC covariance."""
+    """Beta = (Z^T W)^-1 Z^T y (Z = W: least squares) with the HAC covariance."""
     scale = np.linalg.norm(w, axis=0)
     scale[scale == 0] = 1.0
     ws, zs = w / scale, z / scale
@@ -307,7 +307,7 @@ def _delay_column(segs) -> np.ndarray:
 
 
 def _fit_delay(segs, rigs, lag) -> float:
-    """The time shift of the force against the position that minimizes the LS residual.
+    """Return the time shift of the force against the position that minimizes the LS residual.
 
     A drive logs its force at the sample instant while the force acting around it is held
     or lagging (zero-order hold, current loop): half a sample of misalignment looks like
@@ -405,7 +405,7 @@ def _law_regressors(x, r, dt):
 
 
 def _simulate(seg: _Segment, law: dict, m, fv, fc, of) -> np.ndarray:
-    """The axis with the estimate under the fitted law, driven by the logged reference.
+    """Return the axis with the estimate under the fitted law, driven by the logged reference.
 
     Exact zero-order-hold steps of m v' = F - OF - F_c s - F_v v (s = sgn(v) constant in a
     step; at a zero crossing the body sticks while |F - OF - K_C x| <= F_c, else it slips the
@@ -433,8 +433,11 @@ def _simulate(seg: _Segment, law: dict, m, fv, fc, of) -> np.ndarray:
 
 
 def _declared_law(seg: _Segment) -> dict:
-    """The declared cascade: its integrator's start is the force the drive held at rest (the
-    mean logged force over the first 10 ms, the axis still on its reference)."""
+    """Return the declared cascade, its integrator started at the held force.
+
+    The declared cascade: its integrator's start is the force the drive held at rest (the
+    mean logged force over the first 10 ms, the axis still on its reference).
+    """
     if seg.ref is None:
         raise InputError("IDIM-IV needs the logged position reference", field="position_ref")
     k = max(1, int(round(0.01 / seg.dt)))
@@ -442,8 +445,11 @@ def _declared_law(seg: _Segment) -> dict:
 
 
 def _simulate_cascade(seg: _Segment, law: dict, m, fv, fc, of) -> np.ndarray:
-    """The axis with the estimate under the declared P/PI cascade (see
-    :class:`servoforge.identify.manifest.CascadeSpec`), driven by the logged reference."""
+    """Return the axis with the estimate under the declared P/PI cascade.
+
+    The axis with the estimate under the declared P/PI cascade (see
+    :class:`servoforge.identify.manifest.CascadeSpec`), driven by the logged reference.
+    """
     c = law["cascade"]
     dt, r = seg.dt, seg.ref
     n = r.size
@@ -616,8 +622,11 @@ _KINDS = (
 
 
 def segments(logs: Sequence) -> list[_Segment]:
-    """IDIM segments of read logs (:class:`servoforge.identify.logs.Log`) that hold position and
-    torque/force; the spring K_C x of a fixed-load rig is taken from the rig."""
+    """Return the IDIM segments of read logs.
+
+    IDIM segments of read logs (:class:`servoforge.identify.logs.Log`) that hold position and
+    torque/force; the spring K_C x of a fixed-load rig is taken from the rig.
+    """
     out = []
     for lg in logs:
         sig = lg.signals

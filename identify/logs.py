@@ -181,7 +181,7 @@ class Log:
         return float(np.median(np.diff(self.t)))
 
     def has(self, signal: str) -> bool:
-        """True if the log carries ``signal``."""
+        """Return True if the log carries ``signal``."""
         return signal in self.signals
 
     def __getitem__(self, signal: str) -> np.ndarray:
@@ -266,7 +266,7 @@ class _Source:
         self.fh.close()
 
     def data_lines(self, row: int) -> int:
-        """An upper bound of the data rows from head line ``row`` (0-based) on."""
+        """Return an upper bound of the data rows from head line ``row`` (0-based) on."""
         n = len(self.raw_head) - row
         self.fh.seek(self.head_end)
         last = b"\n"
@@ -695,8 +695,11 @@ def _median_inplace(a: np.ndarray) -> float:
 
 
 def _worst_period(t: np.ndarray, med: float, block: int = 1 << 20) -> tuple[int, float]:
-    """Index and size of the largest relative deviation of a sample period from ``med``,
-    block by block (no full-length temporary)."""
+    """Return the index and size of the largest period deviation.
+
+    Index and size of the largest relative deviation of a sample period from ``med``,
+    block by block (no full-length temporary).
+    """
     best_k, best = 0, -1.0
     for s in range(0, t.size - 1, block):
         dev = np.diff(t[s : s + block + 1])

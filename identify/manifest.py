@@ -259,7 +259,7 @@ class RigConfig:
         return self.K_C == 0.0
 
     def params(self) -> RigParams | None:
-        """The rig as :class:`RigParams` (None if J_m is not given)."""
+        """Return the rig as :class:`RigParams` (None if J_m is not given)."""
         if self.J_m is None:
             return None
         return RigParams(
@@ -303,14 +303,17 @@ class Manifest:
         return str(self.meta.get("name") or self.path.stem)
 
     def of_kind(self, kind: str) -> list[LogEntry]:
-        """The log entries of one experiment kind, in manifest order."""
+        """Return the log entries of one experiment kind, in manifest order."""
         return [e for e in self.logs if e.kind == kind]
 
 
 class _Ctx(TomlDoc):
-    """The manifest's locator (:class:`~servoforge.models.tomlcheck.TomlDoc`) with the table
+    """Locate the manifest's errors in the table being parsed.
+
+    The manifest's locator (:class:`~servoforge.models.tomlcheck.TomlDoc`) with the table
     being parsed: ``("table", "rig.fixed")`` or ``("array", "log", i)`` for the i-th
-    (1-based) ``[[log]]``, so messages point into it."""
+    (1-based) ``[[log]]``, so messages point into it.
+    """
 
     def __init__(self, path: Path, text: str):
         super().__init__(path, text)
@@ -364,7 +367,9 @@ _PPI_KEYS = {"type", "kp", "kv", "ti", "kff", "tf", "reference"}
 
 
 def _parse_loop(ctx: _Ctx, table: Any, fname: str) -> tuple[float, float] | CascadeSpec:
-    """``[rig.NAME.loop]``: ``type = "pd"``, ``kp`` [N m/rad or N/m] > 0, ``kd`` [N m s/rad or
+    """Parse ``[rig.NAME.loop]`` (a PD or a P/PI cascade).
+
+    ``[rig.NAME.loop]``: ``type = "pd"``, ``kp`` [N m/rad or N/m] > 0, ``kd`` [N m s/rad or
     N s/m] >= 0, ``reference = "position_ref"`` (the signal holding the position reference);
     or ``type = "p-pi"``, a cascade (:class:`CascadeSpec`): ``kp`` [1/s] > 0, ``kv``
     [N m s/rad or N s/m] > 0, ``ti`` [s] > 0, optional ``kff`` in [0, 1] (velocity
@@ -594,7 +599,7 @@ def _parse_format(ctx: _Ctx, name: str, table: Any) -> LogFormat:
 
 
 def _not_a_log(f: Path, base: Path) -> tuple[str, str]:
-    """What is wrong with a listed path that is not a regular file, and what to do."""
+    """Say what is wrong with a listed path that is not a regular file, and what to do."""
     if f.is_symlink():
         try:
             f.resolve(strict=True)
@@ -900,7 +905,7 @@ class FitSpec:
 
 
 def _known_names(ctx: _Ctx, value: Any, fieldname: str, known, what: str) -> tuple[str, ...]:
-    """A list of names from the manifest, each one of ``known`` (else a located error)."""
+    """Return a list of names from the manifest, each one of ``known`` (else a located error)."""
     names = _as_list(ctx, value, fieldname)
     for n in names:
         if n not in known:

@@ -86,8 +86,11 @@ class IdentifyResult:
         return [] if self.nls is None else self.nls.validation
 
     def params(self) -> ParameterSet | None:
-        """The result's parameter set: the NLS's where it was fitted (None if it failed),
-        else the procedure's."""
+        """Return the result's parameter set.
+
+        The result's parameter set: the NLS's where it was fitted (None if it failed),
+        else the procedure's.
+        """
         if self.nls is not None:
             return self.nls.params(self.manifest)
         return self.procedure.params
@@ -108,7 +111,7 @@ class IdentifyResult:
         return _clean(rep)
 
     def summary_lines(self) -> list[str]:
-        """The printed summary (``summary.txt``)."""
+        """Return the printed summary (``summary.txt``)."""
         proc = summary_lines(self.procedure)
         warn = [f"WARNING: {w}" for w in self.warnings]
         if self.nls is None:
@@ -119,7 +122,7 @@ class IdentifyResult:
         return [*proc, "", *nls, *warn]
 
     def written(self, plots: bool = True) -> str:
-        """The files :meth:`write` writes, as a line."""
+        """Return the files :meth:`write` writes, as a line."""
         files = "report.json, summary.txt" if self.params() is None else (
             "params.toml, report.json, summary.txt"
         )  # fmt: skip
@@ -151,7 +154,7 @@ class IdentifyResult:
         return Path(out)
 
     def files(self, *, plots: bool = False) -> dict[str, bytes]:
-        """The result set as ``{relative path: bytes}`` (for a fleet worker)."""
+        """Return the result set as ``{relative path: bytes}`` (for a fleet worker)."""
         with tempfile.TemporaryDirectory() as d:
             self.write_into(Path(d), plots=plots)
             return {
@@ -167,7 +170,7 @@ def _with_model(manifest: Manifest, model: str | None) -> Manifest:
 
 
 def _why_not(exc: InputError) -> str:
-    """The warning of an NLS that the data do not support: why, and the field that would."""
+    """Return the warning of an NLS that the data do not support: why, and the field that would."""
     msg = f"NLS not fitted: {exc.message}"
     if exc.field:
         msg += f" (manifest field {exc.field})"
@@ -243,11 +246,14 @@ def run(
 
 
 def _inertia_warnings(manifest: Manifest, nls: NLSRun, idim: dict | None) -> list[str]:
-    """Where the inverse model ran (the start values' fit): a held J_m the data contradict,
+    """Return where the inverse model ran (the start values' fit).
+
+    Where the inverse model ran (the start values' fit): a held J_m the data contradict,
     and each fitted inertia, viscous, Coulomb and offset that differs from the IDIM's by more
     than 3 combined SE (on closed-loop data the NLS torque residual differentiates the noisy
     position twice, errors in variables, and smooths sgn(v) near rest where the IDIM leaves
-    samples out; IDIM-IV has instruments): the two are shown, not silently one."""
+    samples out; IDIM-IV has instruments): the two are shown, not silently one.
+    """
     if idim is None or nls.failed:
         return []
     res, out = idim["result"], []
@@ -290,6 +296,9 @@ def _inertia_warnings(manifest: Manifest, nls: NLSRun, idim: dict | None) -> lis
 def validate(
     manifest: Manifest, params: ParameterSet, *, inertia: float | None = None
 ) -> list[LogValidation]:
-    """Simulate every log of ``manifest`` with ``params`` and compare (``servoforge
-    validate``; the simulation is the one the NLS fit uses for its held-out logs)."""
+    """Simulate every log of ``manifest`` with ``params`` and compare.
+
+    Simulate every log of ``manifest`` with ``params`` and compare (``servoforge
+    validate``; the simulation is the one the NLS fit uses for its held-out logs).
+    """
     return validate_manifest(manifest, params, inertia=inertia)

@@ -210,8 +210,11 @@ def _model_label(run) -> str:
 
 
 def _display(unit: str, x: np.ndarray) -> tuple[float, str]:
-    """(factor, unit label) that shows ``x`` [SI ``unit``] readably: milli-units (mrad,
-    mN m) below 1, SI above (a linear axis's forces of tens of N)."""
+    """Return (factor, unit label) that shows ``x`` readably.
+
+    (factor, unit label) that shows ``x`` [SI ``unit``] readably: milli-units (mrad,
+    mN m) below 1, SI above (a linear axis's forces of tens of N).
+    """
     big = x.size and float(np.max(np.abs(x))) >= 1.0
     return (1.0, unit) if big else (1e3, f"m{unit}")
 
@@ -259,7 +262,7 @@ def _nls_kinds(run, out: Path) -> list[Path]:
 
 
 def _nls_stribeck(run, res: ProcedureResult, out: Path) -> list[Path]:
-    """The fitted Stribeck curve (per direction, with the offset) over the map points."""
+    """Return the fitted Stribeck curve (per direction, with the offset) over the map points."""
     p = run.result.params
     if p is None or not res.maps:
         return []

@@ -239,8 +239,11 @@ def _farthest(x: np.ndarray) -> int:
 
 
 def _cumtrapz_at(t: np.ndarray, y: np.ndarray, idx: np.ndarray, block: int = 1 << 20):
-    """The cumulative trapezoid ``[0, cumsum(0.5 (y[1:] + y[:-1]) diff(t))]`` at the sorted
-    indices ``idx`` only (a dict index -> value): the same sequential sums, block by block."""
+    """Return the cumulative trapezoid of ``y`` over ``t``.
+
+    The cumulative trapezoid ``[0, cumsum(0.5 (y[1:] + y[:-1]) diff(t))]`` at the sorted
+    indices ``idx`` only (a dict index -> value): the same sequential sums, block by block.
+    """
     out = {}
     want = [int(i) for i in idx]
     carry = 0.0
@@ -384,7 +387,7 @@ def _sine_amplitude(t, tq, f):
 
 
 def sine_frequency(log: Log) -> float:
-    """The sine-torque log's frequency: declared in the manifest, else the FFT peak."""
+    """Return the sine-torque log's frequency: declared in the manifest, else the FFT peak."""
     return log.entry.frequency or _estimate_frequency(log.t, log["torque"], log.dt)
 
 

@@ -58,7 +58,7 @@ class MapPoint:
 
 
 def map_point(log: Log) -> MapPoint:
-    """The (velocity, friction) point of one constant-speed log.
+    """Return the (velocity, friction) point of one constant-speed log.
 
     Raises
     ------
@@ -116,8 +116,11 @@ def stribeck_magnitude(speed, Tc, D, vs, sigma2):
 
 
 def min_friction_speed(Tc: float, D: float, vs: float, sigma2: float) -> float | None:
-    """Speed where the fitted curve has its minimum (the thesis's reading of v_s); None if
-    the curve rises monotonically (no Stribeck dip)."""
+    """Return the speed of the fitted curve's minimum (v_s), or None.
+
+    Speed where the fitted curve has its minimum (the thesis's reading of v_s); None if
+    the curve rises monotonically (no Stribeck dip).
+    """
     if D <= 0:
         return None
 
@@ -270,12 +273,15 @@ class StribeckFit:
 
     @property
     def asymmetry(self) -> float | None:
-        """(T_C+ - T_C-)/2 [N m]: a torque acting the same way in both directions
-        (gravity on the payload of an inclined screw), None with one direction."""
+        """Return the offset, (T_C+ - T_C-)/2 [N m].
+
+        (T_C+ - T_C-)/2 [N m]: a torque acting the same way in both directions
+        (gravity on the payload of an inclined screw), None with one direction.
+        """
         return None if self.neg is None else 0.5 * (self.pos.Tc - self.neg.Tc)
 
     def params(self) -> StribeckParams:
-        """The fit as Eq. 4.3 parameters (``*_neg`` for the negative direction)."""
+        """Return the fit as Eq. 4.3 parameters (``*_neg`` for the negative direction)."""
         kw = {"Tc": self.pos.Tc, "Ts": self.pos.Ts, "sigma2": self.pos.sigma2, "vs": self.pos.vs}
         if self.neg is not None:
             kw.update(
@@ -301,8 +307,11 @@ class StribeckFit:
 
 
 def fit_stribeck(label: str, points: list[MapPoint]) -> StribeckFit:
-    """Fit each direction of a map (a direction needs >= 4 points; the positive one is
-    required, or the negative one is reported as the positive set's mirror)."""
+    """Fit each direction of a map.
+
+    Fit each direction of a map (a direction needs >= 4 points; the positive one is
+    required, or the negative one is reported as the positive set's mirror).
+    """
     v = np.array([p.v for p in points])
     T = np.array([p.T for p in points])
     pos_m, neg_m = v > 0, v < 0

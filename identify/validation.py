@@ -248,7 +248,7 @@ def _q(label: str) -> str:
 
 
 def friction_for(params: ParameterSet, label: str) -> tuple[str, LuGreParams]:
-    """The section used for logs labelled ``label``, as LuGre parameters (see module doc)."""
+    """Return the section used for logs labelled ``label``, as LuGre parameters (see module doc)."""
     for name in (f"friction_{_q(label)}", f"classical_{_q(label)}", "friction", "classical"):
         sec = params.get(name)
         if sec is None:
@@ -311,7 +311,7 @@ def validate_manifest(
 def inertia_for(
     params: ParameterSet, rig: Any, n_rigs: int, inertia: float | None = None
 ) -> tuple[float | None, str]:
-    """The J_m a log on ``rig`` is simulated with, and where it came from.
+    """Return the J_m a log on ``rig`` is simulated with, and where it came from.
 
     In this order: ``--inertia`` (``inertia``, the user's explicit value); the parameter
     file's ``[rig_NAME]`` J_m, or its ``[rig]`` J_m where that section describes this rig (the

@@ -131,7 +131,7 @@ class Experiment:
 
 
 def experiments(settings: RigSettings = RigSettings()) -> list[Experiment]:
-    """The experiment list of the example data set."""
+    """Return the experiment list of the example data set."""
     out = []
     for rpm in settings.speeds_rpm:
         for sgn, tag in ((1, ""), (-1, "n")):

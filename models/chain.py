@@ -345,7 +345,7 @@ def plant_state_names(robot: Robot) -> tuple[str, ...]:
 
 
 def _plant_parts(robot: Robot, x: ca.SX):
-    """Indices and load-side quantities of the plant state ``x``."""
+    """Return the indices and load-side quantities of the plant state ``x``."""
     q, dq, idx = [], [], []
     i = 0
     for js in robot.joints:
@@ -363,7 +363,7 @@ def _plant_parts(robot: Robot, x: ca.SX):
 
 
 def chain_plant_function(robot: Robot) -> ca.Function:
-    """The flexible-joint plant ODE ``chain_plant(x, u) -> dx`` (see the module doc).
+    """Return the flexible-joint plant ODE ``chain_plant(x, u) -> dx`` (see the module doc).
 
     ``u`` are the motor torque references ``T_ref`` [N m], one per joint.
     """
@@ -399,7 +399,7 @@ def chain_plant_function(robot: Robot) -> ca.Function:
 
 
 def chain_plant_energy_function(robot: Robot) -> ca.Function:
-    """Stored energy ``chain_plant_energy(x) -> (E, K_arm, P_arm, E_motor, E_spring)``.
+    """Build the stored energy ``chain_plant_energy(x) -> (E, K_arm, P_arm, E_motor, E_spring)``.
 
     With ``T_ref = 0`` and no spring damping ``E`` is constant along the plant's solutions.
     """

@@ -82,7 +82,7 @@ def load_inertias(M):
 
 
 def coupling_matrices(p_jL, p_jU, J_aL, J_aU, r_LU, r_UL) -> tuple[ca.SX, ca.SX]:
-    """A (8x8) and B (8x2) of Eq. 3.30 from the joint equations and the load inverse inertia.
+    """Return A (8x8) and B (8x2) of Eq. 3.30 from the joint equations and the load inverse inertia.
 
     The right-hand side is written from :mod:`~servoforge.models.joint` (Eqs. 3.27-3.29) and
     ``theta_a'' = W tau`` with ``W = [[1/J_aL, -r_LU/J_aL], [-r_UL/J_aU, 1/J_aU]]``; A and B
@@ -114,7 +114,7 @@ def coupling_matrices(p_jL, p_jU, J_aL, J_aU, r_LU, r_UL) -> tuple[ca.SX, ca.SX]
 
 @lru_cache(maxsize=2)
 def coupling_function(inertia: str) -> ca.Function:
-    """The coupling model at a pose as a CasADi Function.
+    """Return the coupling model at a pose as a CasADi Function.
 
     Parameters
     ----------
@@ -193,7 +193,7 @@ class CouplingModel:
 def coupling_model(
     ps: ParameterSet, pose: tuple[float, float] = (0.0, 0.0), *, inertia: str
 ) -> CouplingModel:
-    """The coupling model of a parameter set at ``pose``.
+    """Return the coupling model of a parameter set at ``pose``.
 
     Parameters
     ----------
@@ -238,7 +238,7 @@ def coupling_model(
 
 
 def eq330_entries(p_jL, p_jU, M, *, printed_J_aU: bool = False) -> dict[str, float]:
-    """The non-zero entries of A listed under Eq. 3.30, as printed (for checking only).
+    """Return the non-zero entries of A listed under Eq. 3.30, as printed (for checking only).
 
     ``N_L^{2^2}`` in the OCR is read ``N_L^2``. J_aL and J_aU are computed from ``M`` by the
     formulas printed there; ``printed_J_aU=False`` uses the corrected ``det M / M_LL``

@@ -34,8 +34,11 @@ OTHER_DELIMITERS = (";", "\t", "|", ",")
 
 
 def clean_line(line: str, strip_trailing: str = "") -> str:
-    """``line`` without its line end and, with ``strip_trailing``, without those trailing
-    characters (and blanks and tabs)."""
+    """Return ``line`` without its line end and trailing debris.
+
+    ``line`` without its line end and, with ``strip_trailing``, without those trailing
+    characters (and blanks and tabs).
+    """
     line = line.rstrip("\r\n")
     if strip_trailing:
         line = line.rstrip(strip_trailing + " \t")
@@ -43,7 +46,9 @@ def clean_line(line: str, strip_trailing: str = "") -> str:
 
 
 def split_fields(line: str, delimiter: str = ",", *, strip_trailing: str = "") -> list[str]:
-    """Fields of one line: split at ``delimiter``, blanks stripped, one pair of enclosing
+    """Return the fields of one line.
+
+    Fields of one line: split at ``delimiter``, blanks stripped, one pair of enclosing
     double quotes removed.
 
     Parameters
@@ -73,7 +78,9 @@ def split_fields(line: str, delimiter: str = ",", *, strip_trailing: str = "") -
 def numbered_rows(
     text: str, delimiter: str = ",", *, comment: str | None = "#"
 ) -> list[tuple[int, list[str]]]:
-    """The non-blank rows of ``text`` with their 1-based line numbers, split into fields;
+    """Return the numbered, non-blank rows of ``text``, split into fields.
+
+    The non-blank rows of ``text`` with their 1-based line numbers, split into fields;
     rows whose first field starts with ``comment`` are skipped.
 
     Returns
@@ -103,7 +110,7 @@ def find_header(
     hint_missing: str = "",
     hint_none: str = "",
 ) -> tuple[int, list[str]]:
-    """The first of the first ``limit`` lines that holds every column of ``need``.
+    """Return the first of the first ``limit`` lines that holds every column of ``need``.
 
     Parameters
     ----------
@@ -191,7 +198,9 @@ def check_width(
     long_hint: str | None = None,
     allow_empty_extra: bool = False,
 ) -> None:
-    """Refuse a row with fewer fields than ``need`` (default: the header's) or more than the
+    """Refuse a row with too few or too many fields.
+
+    Refuse a row with fewer fields than ``need`` (default: the header's) or more than the
     header has (empty extra fields allowed with ``allow_empty_extra``).
 
     Raises
@@ -237,7 +246,7 @@ def cell_value(
     text_hint: str | None = None,
     nonfinite_hint: str | None = None,
 ) -> float:
-    """A cell as a finite float (``decimal`` ``","``: a decimal comma).
+    """Return a cell as a finite float (``decimal`` ``","``: a decimal comma).
 
     Parameters
     ----------
@@ -285,8 +294,11 @@ def cell_value(
 
 
 def norm_unit(u: str) -> str:
-    """A unit as the unit tables spell it: blanks, ``*`` and ``·`` dropped, lower case except
-    for the symbols whose case matters (``°``, ``µs``, ``‰``)."""
+    """Return a unit as the unit tables spell it.
+
+    A unit as the unit tables spell it: blanks, ``*`` and ``·`` dropped, lower case except
+    for the symbols whose case matters (``°``, ``µs``, ``‰``).
+    """
     u = u.strip().replace("·", "").replace("*", "").replace(" ", "")
     return u if u in ("°", "µs", "‰") else u.lower()
 
@@ -298,7 +310,7 @@ def units_row(
     *,
     path: str | Path | None,
 ) -> list[str]:
-    """The fields of the units row at 0-based line ``row`` (under the header).
+    """Return the fields of the units row at 0-based line ``row`` (under the header).
 
     Raises
     ------

@@ -72,7 +72,7 @@ def load_acceleration(theta_s, J_a, p_joint, t_load=0):
 
 @lru_cache(maxsize=1)
 def joint_function() -> ca.Function:
-    """The isolated 2-inertia link as an ODE Function.
+    """Return the isolated 2-inertia link as an ODE Function.
 
     Returns
     -------

@@ -30,7 +30,7 @@ __all__ = ["dumps", "jsonable", "write_json"]
 
 
 def jsonable(obj: Any) -> Any:
-    """A copy of ``obj`` made of JSON types only, by the module's policy.
+    """Return a copy of ``obj`` made of JSON types only, by the module's policy.
 
     Parameters
     ----------

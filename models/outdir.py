@@ -43,7 +43,7 @@ FILE_LIST = ".servoforge-files"
 
 
 def _umask() -> int:
-    """The process's file-creation mask (read by setting and restoring it)."""
+    """Return the process's file-creation mask (read by setting and restoring it)."""
     mask = os.umask(0o077)
     os.umask(mask)
     return mask
@@ -59,7 +59,7 @@ def default_mode(*, directory: bool = False) -> int:
 
 
 def write_error(err: OSError, path: str | Path, *, option: str | None = None) -> InputError:
-    """An :class:`InputError` for an ``OSError`` met while writing ``path`` (what to do)."""
+    """Return an :class:`InputError` for an ``OSError`` met while writing ``path`` (what to do)."""
     p = Path(path)
     # Permission first: an unwritable folder given as a folder (--plot) is not "a directory
     # where a file was expected".

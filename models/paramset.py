@@ -158,7 +158,7 @@ class ParameterSet:
         return self["arm"]  # type: ignore[return-value]
 
     def joint(self, link: str) -> JointParams:
-        """The ``[joint_L]`` or ``[joint_U]`` section."""
+        """Return the ``[joint_L]`` or ``[joint_U]`` section."""
         return self[f"joint_{link}"]  # type: ignore[return-value]
 
     @property
@@ -389,7 +389,7 @@ def own_text(text: str, writer: str) -> str:
 
 
 def is_own_file(path: str | Path) -> bool:
-    """True if ``path`` is a file :func:`own_text` wrote and nobody changed since."""
+    """Return True if ``path`` is a file :func:`own_text` wrote and nobody changed since."""
     try:
         raw = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):

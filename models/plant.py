@@ -129,7 +129,7 @@ def _symbols(friction: str | None) -> tuple[list[ca.SX], list[str]]:
 
 @lru_cache(maxsize=2)
 def plant_function(friction: str | None = None) -> ca.Function:
-    """The plant ODE ``plant(x, u, p_arm, p_jL, p_jU[, p_frL, p_frU]) -> dx``.
+    """Return the plant ODE ``plant(x, u, p_arm, p_jL, p_jU[, p_frL, p_frU]) -> dx``.
 
     Named ``"plant"`` (or ``"plant_lugre"``); SX, so it can be code-generated or composed.
     """
@@ -152,7 +152,9 @@ def plant_jacobian_function(friction: str | None = None) -> ca.Function:
 
 @lru_cache(maxsize=1)
 def plant_energy_function() -> ca.Function:
-    """Stored energy ``plant_energy(x, p_arm, p_jL, p_jU) -> (E, K_arm, P_arm, E_motor, E_spring)``.
+    """Build the stored energy Function.
+
+    ``plant_energy(x, p_arm, p_jL, p_jU) -> (E, K_arm, P_arm, E_motor, E_spring)``.
 
     ``E`` is the arm's kinetic and potential energy, the motors' kinetic energy and the
     springs' ``K_c theta_s^2 / 2``; its rate is ``sum(T_refi - T_fri) theta_mi'``. Only the

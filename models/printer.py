@@ -103,7 +103,7 @@ def _mono_mul(a: Mono, b: Mono) -> Mono:
 
 
 def _expand_positive_reciprocals(m: Mono, c: Coef) -> Poly:
-    """A reciprocal atom at a positive power is its sum to that power: multiply it out."""
+    """Multiply out a reciprocal atom at a positive power (it is its sum to that power)."""
     keep = tuple((a, k) for a, k in m if not (a[0] == "r" and k > 0))
     if len(keep) == len(m):
         return _poly({m: c})
@@ -154,7 +154,7 @@ def _pow_int(p: Poly, n: int) -> Poly:
 
 
 def to_poly(e: ca.SX) -> Poly:
-    """Normal form of a scalar SX expression (see the module docstring)."""
+    """Return the normal form of a scalar SX expression (see the module docstring)."""
     if e.numel() != 1:
         raise ValueError("to_poly takes a scalar expression")
     memo: dict[int, Poly] = {}
@@ -284,7 +284,10 @@ _GREEK = {
 
 
 def latex_name(name: str) -> str:
-    """LaTeX for a symbol name: ``dtheta_aL`` -> ``\\dot{\\theta}_{aL}``, ``m_U`` -> ``m_{U}``."""
+    r"""Return the LaTeX of a symbol name.
+
+    ``dtheta_aL`` -> ``\dot{\theta}_{aL}``, ``m_U`` -> ``m_{U}``.
+    """
     dots = ""
     base, _, sub = name.partition("_")
     m = re.fullmatch(r"(d{1,2})([A-Za-z]+)", base)

@@ -169,7 +169,7 @@ class Body:
     inertia: np.ndarray
 
     def is_zero(self) -> bool:
-        """True if the body has neither mass nor rotational inertia."""
+        """Return True if the body has neither mass nor rotational inertia."""
         return self.mass == 0.0 and not np.any(self.inertia)
 
 
@@ -302,8 +302,11 @@ def bundled_robot_path(name: str) -> Path:
 
 # -- TOML location ------------------------------------------------------------------------------
 class _Ctx(TomlDoc):
-    """The robot file's locator (:class:`~servoforge.models.tomlcheck.TomlDoc`): errors are
-    ``ParameterError`` and point at line 1 when nothing better is known."""
+    """Locate the robot file's errors (``ParameterError``, line 1 by default).
+
+    The robot file's locator (:class:`~servoforge.models.tomlcheck.TomlDoc`): errors are
+    ``ParameterError`` and point at line 1 when nothing better is known.
+    """
 
     def __init__(self, path: Path, text: str) -> None:
         super().__init__(path, text, error=ParameterError)
@@ -569,7 +572,7 @@ def _check_moving_inertia(robot: Robot) -> None:
 
 # -- DH ----------------------------------------------------------------------------------------
 def _dh_factors(convention: str, a: float, alpha: float, d: float):
-    """(A, B) of a revolute DH row about z: T = A Rz(q + offset) B."""
+    """Return (A, B) of a revolute DH row about z: T = A Rz(q + offset) B."""
     if convention == "standard":
         return np.eye(4), _snap(_trans(0, 0, d) @ _trans(a, 0, 0) @ _rot_x(alpha))
     return _snap(_rot_x(alpha) @ _trans(a, 0, 0)), _trans(0, 0, d)

@@ -45,7 +45,9 @@ def random_arm_values(
     inertia: tuple[float, float] = (0.0, 0.2),
     g: float = 9.81,
 ) -> dict[str, float]:
-    """One uniform draw of the arm parameters (:class:`~servoforge.models.params.ArmParams`
+    """Return one uniform draw of the arm parameters.
+
+    One uniform draw of the arm parameters (:class:`~servoforge.models.params.ArmParams`
     fields).
 
     Parameters
@@ -83,7 +85,9 @@ def random_arm_values(
 
 
 def random_arm_samples(n: int, seed: int) -> list[ArmSample]:
-    """``n`` seeded random arm states and parameter sets (default ranges of
+    """Return ``n`` seeded random arm states and parameter sets.
+
+    ``n`` seeded random arm states and parameter sets (default ranges of
     :func:`random_arm_values`, I_L, I_U > 0 so every term shows; q uniform in [-pi, pi],
     dq in [-5, 5] rad/s).
 

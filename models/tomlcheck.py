@@ -110,8 +110,11 @@ class TomlDoc:
 
     # -- where -------------------------------------------------------------------------------
     def span(self, table: str | None, nth: int | None = None) -> tuple[int, int] | None:
-        """0-based ``[start, stop)`` lines of ``[table]`` (``nth`` None) or of the ``nth``
-        (0-based) ``[[table]]``, with the sub-tables that follow it; None if absent."""
+        """Return the 0-based ``[start, stop)`` lines of a table.
+
+        0-based ``[start, stop)`` lines of ``[table]`` (``nth`` None) or of the ``nth``
+        (0-based) ``[[table]]``, with the sub-tables that follow it; None if absent.
+        """
         if table is None:
             return None
         if nth is None:
@@ -188,7 +191,7 @@ class TomlDoc:
         column: bool = False,
         default_line: int | None = None,
     ) -> InputError:
-        """An error located at ``key`` in ``table`` (the column too when ``column``).
+        """Return an error located at ``key`` in ``table`` (the column too when ``column``).
 
         The refusals below build their errors here; a reader may wrap it as its own ``err``.
         """
@@ -203,7 +206,7 @@ class TomlDoc:
         )
 
     def table_header_err(self, key: str, message: str, *, hint: str | None = None) -> InputError:
-        """An error at the header of top-level table ``key`` (or its first assignment)."""
+        """Return an error at the header of top-level table ``key`` (or its first assignment)."""
         for i, n, _ in self.heads:
             if n == key or n.startswith(key + "."):
                 col = self.lines[i].find(key)
@@ -213,8 +216,11 @@ class TomlDoc:
         return self.located(message, key=key, field=key, hint=hint, column=True)
 
     def fill(self, err: InputError) -> InputError:
-        """Give an error raised without a position (``field`` "table.key" or "table") the
-        line of that key in this file; an error that has a line is returned unchanged."""
+        """Give a position-less error the line of its field in this file.
+
+        Give an error raised without a position (``field`` "table.key" or "table") the
+        line of that key in this file; an error that has a line is returned unchanged.
+        """
         if err.line is not None or not err.field:
             return err
         table, _, key = err.field.partition(".")
@@ -290,7 +296,7 @@ class TomlDoc:
         mention: bool = False,
         default_line: int | None = None,
     ) -> float:
-        """A finite number (not a bool), optionally > 0, >= 0 or in ``[lo, hi]``.
+        """Return a finite number (not a bool), optionally > 0, >= 0 or in ``[lo, hi]``.
 
         Parameters
         ----------
@@ -342,7 +348,7 @@ class TomlDoc:
         key: str | None = None,
         nth: int | None = None,
     ) -> list[float]:
-        """A list of ``n`` finite numbers (no bools).
+        """Return a list of ``n`` finite numbers (no bools).
 
         Returns
         -------

@@ -28,7 +28,7 @@ _GROUP_HELP = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser with every discovered subcommand."""
+    """Return the full argument parser with every discovered subcommand."""
     parser = argparse.ArgumentParser(
         prog="servoforge",
         description="Derive, design, identify, interpolate and export the servo control of a "

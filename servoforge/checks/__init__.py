@@ -158,7 +158,7 @@ def erratum(
     printed_value: float | None = None,
     detail: str = "",
 ) -> Row:
-    """A printed value or formula contradicts the thesis's own stated result.
+    """Make an ERRATUM row: a printed value or formula contradicts the thesis's own stated result.
 
     Verdict ERRATUM if ``value`` (the derivation with the correction) matches ``expected``
     (the stated result) and, when given, ``printed_value`` (what the printed version leads to)
@@ -183,12 +183,12 @@ def erratum(
 
 
 def note(id: str, ref: str, statement: str, *, value: Any, detail: str = "") -> Row:
-    """A derived figure without expectation."""
+    """Make a NOTE row: a derived figure without expectation."""
     return Row(id, ref, statement, None, value, "-", "NOTE", detail=detail)
 
 
 def fail(id: str, ref: str, statement: str, *, detail: str) -> Row:
-    """A row whose computation raised: reported as FAIL with the reason."""
+    """Return a row whose computation raised: reported as FAIL with the reason."""
     return Row(id, ref, statement, None, None, "-", "FAIL", detail=detail)
 
 

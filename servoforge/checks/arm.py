@@ -1,5 +1,8 @@
-"""Check rows of thesis Section 3.2: the arm (3.2.1), the joints (3.2.2), the coupling model
-(3.2.3) and the nonlinear plant, with errata 1, 4, 5, 6 and 8 of the thesis notes."""
+"""Check rows of thesis Section 3.2: arm, joints, coupling model.
+
+The arm (3.2.1), the joints (3.2.2), the coupling model (3.2.3) and the nonlinear plant,
+with errata 1, 4, 5, 6 and 8 of the thesis notes.
+"""
 
 from __future__ import annotations
 

@@ -15,8 +15,11 @@ _BASE = {"kg": (1, 0, 0), "m": (0, 1, 0), "s": (0, 0, 1), "N": (1, 1, -2), "rad"
 
 
 def _exponents(unit: str) -> np.ndarray:
-    """(kg, m, s) exponents of a unit string of the parameter docs (``"kg m^2"``, ``"rad/s"``,
-    ``"N m"``, ``"1/s"``): products of base units with integer powers, one optional ``/``."""
+    """Return the (kg, m, s) exponents of a unit string.
+
+    (kg, m, s) exponents of a unit string of the parameter docs (``"kg m^2"``, ``"rad/s"``,
+    ``"N m"``, ``"1/s"``): products of base units with integer powers, one optional ``/``.
+    """
     out = np.zeros(3, dtype=int)
     for sign, part in zip((1, -1), (unit.split("/", 1) + [""])[:2], strict=True):
         for tok in part.split():
@@ -33,9 +36,12 @@ def _unit_of(cls, name: str) -> str:
 
 @register("arm.eq3.17-theta_gL")
 def _theta_gl() -> list[Row]:
-    """Eqs. 3.17/3.19 write P with sin(theta_gL). Fig. 3.4, where theta_gL would be defined,
+    """Eqs. 3.17/3.19 write P with sin(theta_gL).
+
+    Fig. 3.4, where theta_gL would be defined,
     is lost in the text, so theta_gL = theta_aL is a reading: with it the model's gravity is
-    Eq. 3.23's; read as an independent angle it would not be. A NOTE, not an erratum."""
+    Eq. 3.23's; read as an independent angle it would not be. A NOTE, not an erratum.
+    """
     q, dq, p = arm.arm_symbols()
     theta_gl = ca.SX.sym("theta_gL")
     f = arm.arm_functions()

@@ -150,7 +150,7 @@ def _micro() -> list[Row]:
 
 
 def _rig_linearization(fric, rig) -> tuple[float, float]:
-    """omega and zeta of the LuGre rig model (models/rig.py) linearized at rest by CasADi.
+    """Omega and zeta of the LuGre rig model (models/rig.py) linearized at rest by CasADi.
 
     At v = 0 the |v| term of Eq. 4.5 has zero slope, so dz/dt = v and the model's jacobian
     has the eigenvalue 0 (theta - z is conserved) and the oscillatory pair of Eq. 4.10.

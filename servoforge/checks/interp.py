@@ -33,7 +33,7 @@ CFG = InterpConfig()
 
 
 def _holds(id: str, ref: str, statement: str, ok: bool, expected: str, value, detail: str) -> Row:
-    """A row for an inequality the thesis states (PASS when it holds)."""
+    """Return a row for an inequality the thesis states (PASS when it holds)."""
     return Row(id, ref, statement, expected, value, "-", "PASS" if ok else "FAIL", detail=detail)
 
 

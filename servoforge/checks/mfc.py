@@ -346,7 +346,10 @@ def _decoupling_rows() -> list[Row]:
 
 @register("mfc.ff-model-eq3.30")
 def _ff_model_forms() -> list[Row]:
-    """The FF model's two forms (Eq. 3.26 at the FF state; Eq. 3.30 + a_g) agree to 1st order."""
+    """Check that the FF model's two forms agree to 1st order.
+
+    Eq. 3.26 at the FF state against Eq. 3.30 + a_g.
+    """
     err = 0.0
     names = []
     sets = [(n, load_preset(n), mfc.DEFAULT_POSE) for n in _PRESETS]
@@ -393,7 +396,7 @@ def _ff_model_forms() -> list[Row]:
 
 @register("mfc.bumpless-init")
 def _bumpless() -> list[Row]:
-    """init at measured motor angles + one step: nothing moves, the holding torque comes out."""
+    """Init at measured motor angles + one step: nothing moves, the holding torque comes out."""
     err = 0.0
     cases = []
     for name in _PRESETS:

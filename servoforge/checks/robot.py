@@ -1,5 +1,8 @@
-"""Check rows of the n-joint chain model: the thesis arm read as a robot file (URDF and
-standard-DH table) gives the M, C, C qdot and G of the 2-link model of Sec. 3.2.1."""
+"""Check rows of the n-joint chain model.
+
+The thesis arm read as a robot file (URDF and standard-DH table) gives the M, C, C qdot and G
+of the 2-link model of Sec. 3.2.1.
+"""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ _REF1, _REF2, _REF3 = (
 
 
 def _flag(id: str, ref: str, statement: str, ok: bool, *, expected, value, detail: str) -> Row:
-    """A yes/no claim: PASS when it holds in the simulation, FAIL otherwise."""
+    """Make a row of a yes/no claim: PASS when it holds in the simulation, FAIL otherwise."""
     return Row(id, ref, statement, expected, value, "-", "PASS" if ok else "FAIL", detail=detail)
 
 

@@ -136,7 +136,7 @@ def _lhs(name: str, md: bool) -> str:
 
 
 def derive_report(ps: ParameterSet, fmt: str = "text", pose=(0.0, 0.0)) -> str:
-    """The full ``derive`` output for a parameter set.
+    """Return the full ``derive`` output for a parameter set.
 
     Parameters
     ----------
@@ -419,7 +419,7 @@ def _entry(d: _Doc, pr: Printer, lhs: str, e: ca.SX, n_joints: int, factor: bool
 
 
 def robot_report(robot, fmt: str = "text", pose=None) -> str:
-    """The ``derive --robot`` output: the n-joint model of a robot file.
+    """Return the ``derive --robot`` output: the n-joint model of a robot file.
 
     Parameters
     ----------

@@ -76,8 +76,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the chosen method(s) (:func:`servoforge.identify.pipeline.run`) and write the
-    result set atomically."""
+    """Run the chosen method(s) and write the results.
+
+    Run the chosen method(s) (:func:`servoforge.identify.pipeline.run`) and write the
+    result set atomically.
+    """
     if wants_fleet(args):
         return run_fleet_cli(args)
     args.manifest = args.manifest[0]

@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _params(args: argparse.Namespace, cases: tuple[str, ...]) -> ParameterSet | None:
-    """The user's set (checked for every section the cases read), or None: thesis presets."""
+    """Return the user's set (checked for every section the cases read), or None: thesis presets."""
     if args.preset is None and args.params is None:
         return None
     ps = load_params(args)
