@@ -168,7 +168,22 @@ class FrictionCompensation:
 def friction_comp_function(
     params: Sequence[LuGreParams | None], Ts: float, method: str = "exact"
 ) -> ca.Function:
-    """See :meth:`FrictionCompensation.function`."""
+    """See :meth:`FrictionCompensation.function`.
+
+    Parameters
+    ----------
+    params
+        The LuGre parameters of the two motors (None: no compensation on that motor).
+    Ts
+        The tick [s].
+    method
+        ``"exact"`` or ``"euler"`` (implicit Euler) bristle step.
+
+    Returns
+    -------
+    casadi.Function
+        ``friction_comp(x[4], v_m[2]) -> (x_next[4], T_comp[2])``.
+    """
     x = ca.SX.sym("x", 4)
     v = ca.SX.sym("v_m", 2)
     zn, sn, tc = [], [], []

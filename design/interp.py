@@ -372,6 +372,18 @@ def build_stream(config: InterpConfig | None = None, n_axes: int = 1) -> StreamF
     All logic (start, end, rest) is branch-free (``if_else``), so CasADi's C code generation
     emits the Functions unchanged; ``Tsu``, ``n``, ``N``, the rest rule and the start formula
     are compiled in as constants.
+
+    Parameters
+    ----------
+    config
+        The interpolator settings (default :class:`InterpConfig`).
+    n_axes
+        Axes interpolated together.
+
+    Returns
+    -------
+    StreamFunctions
+        The init, update and sample Functions and their state layout.
     """
     cfg = config or InterpConfig()
     if n_axes < 1:

@@ -66,6 +66,22 @@ def read_points(
 
     ``period`` (``Tsu``) defaults to the file's first time step; ``rel_tol`` is the allowed
     deviation of each step from ``Tsu``, relative to ``Tsu``.
+
+    Parameters
+    ----------
+    path
+        The CSV file.
+    period
+        ``Tsu`` [s], or None for the file's first time step.
+    servo_period
+        ``Ts`` [s].
+    rel_tol
+        Allowed deviation of a time step from ``Tsu``, relative to ``Tsu``.
+
+    Returns
+    -------
+    PointsFile
+        Times, positions, axis names, rest flags and ``Tsu``.
     """
     p = Path(path)
     for name, v in (("period", period), ("servo_period", servo_period)):
@@ -194,5 +210,22 @@ def format_trajectory(res: InterpResult, names: list[str], *, align: bool = Fals
 def write_trajectory(
     path: str | Path, res: InterpResult, names: list[str], *, align: bool = False
 ) -> Path:
-    """Write :func:`format_trajectory` atomically (no half-written file on any error)."""
+    """Write :func:`format_trajectory` atomically (no half-written file on any error).
+
+    Parameters
+    ----------
+    path
+        The CSV file written.
+    res
+        The interpolation.
+    names
+        The axis names (column stems).
+    align
+        Times aligned to the points (``res.t_aligned``).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     return atomic_write_text(path, format_trajectory(res, names, align=align))

@@ -105,6 +105,11 @@ def derive_ptc() -> dict[str, ca.SX]:
     Returns the SX symbols ``s, M, K1, K2`` and: ``closed_loop`` (``X/X_ref`` with feedback
     only), ``ff_over_xref`` (``F_FF/X_ref`` that makes ``X = X_ref``), ``closed_loop_ff``
     (``X/X_ref`` with feedback and that FF; identically 1).
+
+    Returns
+    -------
+    dict of str to casadi.SX
+        The symbols and transfer functions named above.
     """
     s, M, K1, K2 = (ca.SX.sym(n) for n in ("s", "M", "K1", "K2"))
     X, Xr, Fff = ca.SX.sym("X"), ca.SX.sym("Xr"), ca.SX.sym("Fff")
@@ -188,8 +193,22 @@ def simulate_ptc(
 ) -> PTCResult:
     """Run the loop at ``Ts`` over 1-D reference samples (one axis).
 
-    Run the loop at ``Ts`` over 1-D reference samples (one axis), starting at rest on
-    ``x_ref[0]``; uses :func:`ptc_step_function` through ``mapaccum``.
+    It starts at rest on ``x_ref[0]`` and uses :func:`ptc_step_function` through
+    ``mapaccum``.
+
+    Parameters
+    ----------
+    t
+        Sample times [s] at ``Ts``.
+    x_ref, v_ref, a_ref
+        Reference position [m], velocity and acceleration at ``t``.
+    cfg
+        The loop (default :class:`PTCConfig`).
+
+    Returns
+    -------
+    PTCResult
+        The response and the tracking error.
     """
     cfg = cfg or PTCConfig()
     xr, vr, ar = (np.asarray(q, dtype=float).reshape(-1) for q in (x_ref, v_ref, a_ref))

@@ -84,6 +84,11 @@ def spline_interpolate(
         Time of the first point [s].
     hold
         Extra samples after the last point, holding it with zero velocity and acceleration.
+
+    Returns
+    -------
+    SplineResult
+        Positions, velocities and accelerations at ``Ts``.
     """
     if bc not in BOUNDARY:
         raise ValueError(f"bc must be one of {sorted(BOUNDARY)}, got {bc!r}")

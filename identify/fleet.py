@@ -125,6 +125,16 @@ class Fleet:
 def load_fleet(path: str | Path) -> Fleet:
     """Read and validate a fleet file (schema in the module docstring).
 
+    Parameters
+    ----------
+    path
+        The fleet TOML file.
+
+    Returns
+    -------
+    Fleet
+        Its entries and settings.
+
     Raises
     ------
     InputError
@@ -487,6 +497,28 @@ def run_fleet(
     ``scheduler`` is a Dask scheduler address (``tcp://host:port``) or a ``Client``;
     ``executor`` an already running ``concurrent.futures`` executor (e.g. from
     :func:`process_pool`).
+
+    Parameters
+    ----------
+    fleet
+        The fleet (:func:`load_fleet`).
+    jobs
+        Processes (1: serially).
+    scheduler
+        A Dask scheduler address or ``Client``, or None.
+    executor
+        A running executor, or None.
+    plots
+        Write each entry's plots.
+    method
+        The identification path of every entry (``procedure``, ``nls``, ...).
+    progress
+        Called with a line per finished entry.
+
+    Returns
+    -------
+    FleetResult
+        One row per entry, with the outlier and drift flags.
     """
     func = partial(fit_entry, plots=plots, method=method)
     if executor is not None:

@@ -409,6 +409,18 @@ def read_log(entry: LogEntry, *, fast: bool = True) -> Log:
     decimal conversion). Memory: one float64 array per signal plus an int32 line index
     (about 8 bytes per value) and one block.
 
+    Parameters
+    ----------
+    entry
+        The manifest entry (file, format, rig).
+    fast
+        Parse plain blocks with numpy's C reader.
+
+    Returns
+    -------
+    Log
+        Time and signals in SI, with the line of each sample.
+
     Raises
     ------
     InputError

@@ -635,6 +635,16 @@ def _as_list(ctx: _Ctx, value: Any, fieldname: str) -> list[str]:
 def load_manifest(path: str | Path) -> Manifest:
     """Read and validate a manifest, resolving its glob patterns.
 
+    Parameters
+    ----------
+    path
+        The manifest TOML file.
+
+    Returns
+    -------
+    Manifest
+        Rigs, formats and log entries (paths resolved).
+
     Raises
     ------
     InputError

@@ -151,6 +151,20 @@ def run_procedure(
     resolution) is skipped, with a warning in the report (``skipped_logs``, ``warnings``) and
     the summary; with ``strict=True`` it is refused like a bad log.
 
+    Parameters
+    ----------
+    manifest
+        The manifest (:func:`~.manifest.load_manifest`).
+    progress
+        Called with a line per step.
+    strict
+        Refuse an unusable log instead of skipping it.
+
+    Returns
+    -------
+    ProcedureResult
+        The parameters, each step's result and the report.
+
     Raises
     ------
     InputError

@@ -276,6 +276,20 @@ def validate_manifest(
     Each rig's J_m is :func:`inertia_for`'s: ``inertia`` [kg m^2] if given, else the
     parameter file's fitted one, else the manifest's (no J_m anywhere: refused with a hint);
     each result says which. A log whose kind is not simulated is listed with the reason.
+
+    Parameters
+    ----------
+    manifest
+        The logs.
+    params
+        The parameter set simulated.
+    inertia
+        J_m [kg m^2] to use for every rig, or None.
+
+    Returns
+    -------
+    list of LogValidation
+        One per log.
     """
     out: list[LogValidation] = []
     for entry in manifest.logs:

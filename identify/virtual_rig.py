@@ -483,6 +483,24 @@ def write_rig_dataset(
 
     The directory appears complete or not at all (written in a temporary directory, then
     renamed). ``only`` restricts the experiment kinds (for quick tests).
+
+    Parameters
+    ----------
+    params
+        The truth simulated.
+    out
+        The directory written.
+    settings
+        Noise, excitation and controller of the virtual rig.
+    progress
+        Called with a line per experiment.
+    only
+        Experiment kinds to write, or None for all.
+
+    Returns
+    -------
+    Path
+        The directory written.
     """
     fric, rig = params.friction, params.rig
     if rig.rated_torque is None or rig.counts_per_rev is None:

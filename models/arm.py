@@ -217,7 +217,18 @@ class ArmExpressions:
 
 
 def arm_expressions(named: bool = False) -> ArmExpressions:
-    """Build the arm model on fresh symbols (``named=True`` for the printer)."""
+    """Build the arm model on fresh symbols (``named=True`` for the printer).
+
+    Parameters
+    ----------
+    named
+        Name the symbols for the LaTeX printer (``theta_aL``, ...) instead of plain ones.
+
+    Returns
+    -------
+    ArmExpressions
+        M, C, G, the energies and their symbols, as SX expressions.
+    """
     q, dq, p = arm_symbols(named)
     ddq = ca.vertcat(*[ca.SX.sym("dd" + n) for n in Q_NAMES]) if named else ca.SX.sym("ddq", 2)
     return ArmExpressions(q, dq, ddq, p)

@@ -282,6 +282,11 @@ def chain_expressions(robot: Robot, names: Sequence[str] | None = None) -> Chain
 def chain_functions(robot: Robot) -> dict[str, ca.Function]:
     """Named CasADi Functions of the rigid chain, built once per robot.
 
+    Parameters
+    ----------
+    robot
+        The chain (:func:`load_robot`).
+
     Returns
     -------
     dict
@@ -366,6 +371,16 @@ def chain_plant_function(robot: Robot) -> ca.Function:
     """Return the flexible-joint plant ODE ``chain_plant(x, u) -> dx`` (see the module doc).
 
     ``u`` are the motor torque references ``T_ref`` [N m], one per joint.
+
+    Parameters
+    ----------
+    robot
+        The chain with its joints' gears, stiffnesses and motor inertias.
+
+    Returns
+    -------
+    casadi.Function
+        ``chain_plant(x, u) -> dx``.
     """
     cached = robot.__dict__.get("_chain_plant")
     if cached is not None:

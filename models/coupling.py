@@ -206,6 +206,11 @@ def coupling_model(
         ``"preset"`` (J_a from the joints' sections, as the thesis) or ``"M"`` (derived).
         Required: the two differ a lot for Table 3.3 (erratum 8), so there is no default.
 
+    Returns
+    -------
+    CouplingModel
+        A (8x8), B (8x2) and the inertias used, at ``pose``.
+
     Raises
     ------
     ParameterError

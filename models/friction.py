@@ -210,13 +210,25 @@ def _sym(name: str, n: int = 1):
 
 
 def stribeck_function() -> ca.Function:
-    """``stribeck: (v, p) -> (T_fr)``, Eq. 4.3."""
+    """``stribeck: (v, p) -> (T_fr)``, Eq. 4.3.
+
+    Returns
+    -------
+    casadi.Function
+        ``stribeck(v, p) -> T_fr``.
+    """
     v, p = _sym("v"), _sym("p", len(FRICTION_P))
     return ca.Function("stribeck", [v, p], [stribeck_expr(v, p)], ["v", "p"], ["T_fr"])
 
 
 def coulomb_viscous_function() -> ca.Function:
-    """``coulomb_viscous: (v, p) -> (T_fr)``, Eq. 4.1."""
+    """``coulomb_viscous: (v, p) -> (T_fr)``, Eq. 4.1.
+
+    Returns
+    -------
+    casadi.Function
+        ``coulomb_viscous(v, p) -> T_fr``.
+    """
     v, p = _sym("v"), _sym("p", len(FRICTION_P))
     return ca.Function(
         "coulomb_viscous", [v, p], [coulomb_viscous_expr(v, p)], ["v", "p"], ["T_fr"]
@@ -224,7 +236,13 @@ def coulomb_viscous_function() -> ca.Function:
 
 
 def static_coulomb_viscous_function() -> ca.Function:
-    """``static_coulomb_viscous: (v, p) -> (T_fr)``, Eq. 4.2."""
+    """``static_coulomb_viscous: (v, p) -> (T_fr)``, Eq. 4.2.
+
+    Returns
+    -------
+    casadi.Function
+        ``static_coulomb_viscous(v, p) -> T_fr``.
+    """
     v, p = _sym("v"), _sym("p", len(FRICTION_P))
     return ca.Function(
         "static_coulomb_viscous",
@@ -236,7 +254,18 @@ def static_coulomb_viscous_function() -> ca.Function:
 
 
 def lugre_function(*, printed_eq46: bool = False) -> ca.Function:
-    """``lugre: (z, v, p) -> (dz, T_fr)``, Eqs. 4.4-4.6 (corrected unless ``printed_eq46``)."""
+    """``lugre: (z, v, p) -> (dz, T_fr)``, Eqs. 4.4-4.6 (corrected unless ``printed_eq46``).
+
+    Parameters
+    ----------
+    printed_eq46
+        Use Eq. 4.6 as printed (``T_S + T_C``) instead of the corrected ``T_S - T_C``.
+
+    Returns
+    -------
+    casadi.Function
+        ``lugre(z, v, p) -> (dz, T_fr)``.
+    """
     z, v, p = _sym("z"), _sym("v"), _sym("p", len(FRICTION_P))
     dz, t_fr = lugre_expr(z, v, p, printed_eq46=printed_eq46)
     name = "lugre_printed_eq46" if printed_eq46 else "lugre"
@@ -244,14 +273,36 @@ def lugre_function(*, printed_eq46: bool = False) -> ca.Function:
 
 
 def lugre_steady_state_function(*, printed_eq46: bool = False) -> ca.Function:
-    """``lugre_steady: (v, p) -> (T_fr)``: the LuGre friction at constant velocity."""
+    """``lugre_steady: (v, p) -> (T_fr)``: the LuGre friction at constant velocity.
+
+    Parameters
+    ----------
+    printed_eq46
+        As for :func:`lugre_function`.
+
+    Returns
+    -------
+    casadi.Function
+        ``lugre_steady(v, p) -> T_fr``.
+    """
     v, p = _sym("v"), _sym("p", len(FRICTION_P))
     t = lugre_steady_state_expr(v, p, printed_eq46=printed_eq46)
     return ca.Function("lugre_steady", [v, p], [t], ["v", "p"], ["T_fr"])
 
 
 def karnopp_function(*, slip: str = "stribeck") -> ca.Function:
-    """``karnopp: (v, T_ext, p, dv) -> (T_fr)``: see :func:`karnopp_expr`."""
+    """``karnopp: (v, T_ext, p, dv) -> (T_fr)``: see :func:`karnopp_expr`.
+
+    Parameters
+    ----------
+    slip
+        The slip law outside the stick band (see :func:`karnopp_expr`).
+
+    Returns
+    -------
+    casadi.Function
+        ``karnopp(v, T_ext, p, dv) -> T_fr``.
+    """
     v, t_ext, p, dv = _sym("v"), _sym("T_ext"), _sym("p", len(FRICTION_P)), _sym("dv")
     return ca.Function(
         "karnopp",

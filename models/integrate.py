@@ -99,6 +99,22 @@ def rk4(f: Callable, x, h: float, substeps: int = 1):
     For fixed-step loops that must be expressible in SX (a controller tick, a plant tick in
     a mapaccum, generated C): CVODES cannot be generated. ``f`` may return SX, MX or DM; the
     arithmetic is the same in every caller, so twins built on it agree to the last bit.
+
+    Parameters
+    ----------
+    f
+        ``x -> dx/dt``.
+    x
+        The state (SX, MX, DM or a NumPy array).
+    h
+        Step size [s].
+    substeps
+        Steps taken.
+
+    Returns
+    -------
+    same type as ``f``'s result
+        The state after ``substeps`` steps.
     """
     for _ in range(substeps):
         k1 = f(x)

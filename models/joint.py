@@ -112,6 +112,11 @@ def joint_state_space(joint: JointParams, J_a: float | None = None) -> tuple[np.
         The ``[joint_*]`` section.
     J_a
         Load inertia; default ``joint.J_a``.
+
+    Returns
+    -------
+    (A, B)
+        A (4x4) and B (4x1) of the states ``(theta_m, dtheta_m, theta_a, dtheta_a)``.
     """
     f = joint_function()
     x, u = ca.SX.sym("x", 4), ca.SX.sym("u")

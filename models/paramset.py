@@ -265,6 +265,18 @@ def load_parameter_file(path: str | Path, *, units: str | None = None) -> Parame
     ``units``: the unit system the reader expects (``"rotary"`` or ``"linear"``); a file of the
     other system is refused. None accepts either (read :attr:`ParameterSet.units`).
 
+    Parameters
+    ----------
+    path
+        The TOML file.
+    units
+        The unit system the reader expects, or None for either.
+
+    Returns
+    -------
+    ParameterSet
+        The validated sections.
+
     Raises
     ------
     ParameterError
@@ -291,6 +303,15 @@ def require_units(ps: ParameterSet, units: str, *, reader: str = "the reader") -
     controller library"``): a linear file's N and kg read as N m and kg m^2 would give
     confident wrong numbers, never an error.
 
+    Parameters
+    ----------
+    ps
+        The parameter set read.
+    units
+        ``"rotary"`` or ``"linear"``.
+    reader
+        Who expects ``units``, for the message.
+
     Raises
     ------
     ParameterError
@@ -311,7 +332,13 @@ def _preset_dir():
 
 
 def list_presets() -> list[tuple[str, str]]:
-    """(name, title) of every bundled preset, sorted by name."""
+    """(name, title) of every bundled preset, sorted by name.
+
+    Returns
+    -------
+    list of (str, str)
+        ``(name, title)`` per preset.
+    """
     out = []
     for entry in _preset_dir().iterdir():
         if entry.name.endswith(".toml"):
@@ -321,7 +348,18 @@ def list_presets() -> list[tuple[str, str]]:
 
 
 def preset_path(name: str) -> Path:
-    """Path of the bundled preset ``name``."""
+    """Path of the bundled preset ``name``.
+
+    Parameters
+    ----------
+    name
+        A name :func:`list_presets` lists.
+
+    Returns
+    -------
+    Path
+        The bundled TOML file.
+    """
     entry = _preset_dir().joinpath(f"{name}.toml")
     if not entry.is_file():
         names = ", ".join(n for n, _ in list_presets())
@@ -330,7 +368,18 @@ def preset_path(name: str) -> Path:
 
 
 def load_preset(name: str) -> ParameterSet:
-    """Load a bundled preset by name (see ``servoforge presets``)."""
+    """Load a bundled preset by name (see ``servoforge presets``).
+
+    Parameters
+    ----------
+    name
+        A name :func:`list_presets` lists.
+
+    Returns
+    -------
+    ParameterSet
+        The preset's sections.
+    """
     return load_parameter_file(preset_path(name))
 
 

@@ -60,7 +60,18 @@ def _check_friction(friction: str | None) -> None:
 
 
 def state_names(friction: str | None = None) -> tuple[str, ...]:
-    """Names of the plant states, in order."""
+    """Names of the plant states, in order.
+
+    Parameters
+    ----------
+    friction
+        None (no friction states) or the friction model, which adds its states.
+
+    Returns
+    -------
+    tuple of str
+        The state names.
+    """
     _check_friction(friction)
     return COUPLING_STATES + (("z_L", "z_U") if friction == "lugre" else ())
 
@@ -220,6 +231,18 @@ def equilibrium(
     The springs carry gravity, ``K_ci theta_si = G_i(pose)``, so ``theta_mi = N_i (theta_ai +
     G_i / K_ci)``; the motor torques balance the springs (and the friction at rest, z = 0).
 
+    Parameters
+    ----------
+    ps
+        Needs ``[arm]``, ``[joint_L]`` and ``[joint_U]`` (and the friction sections of
+        ``friction``).
+    pose
+        ``(theta_aL, theta_aU)`` [rad].
+    friction
+        None (no friction states) or the friction model of the plant's states.
+    gravity
+        Whether the springs carry gravity.
+
     Returns
     -------
     (x0, u0)
@@ -247,6 +270,11 @@ def linearize(
     gravity: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Jacobians of the plant at the rest state of ``pose`` (:func:`equilibrium`).
+
+    Parameters
+    ----------
+    ps, pose, friction, gravity
+        As for :func:`equilibrium`.
 
     Returns
     -------

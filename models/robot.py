@@ -291,6 +291,16 @@ def bundled_robot_path(name: str) -> Path:
     """Path of a robot file shipped in ``servoforge/models/robots`` (the thesis arm).
 
     The same files are in ``examples/robots`` for users to copy; a test keeps them identical.
+
+    Parameters
+    ----------
+    name
+        The file's name without ``.toml`` (``thesis-2link``, ``thesis-2link-dh``).
+
+    Returns
+    -------
+    Path
+        The bundled file.
     """
     from importlib import resources
 
@@ -450,6 +460,16 @@ _TOP_KEYS = {"robot", "tool", "joint", "link"}
 def load_robot(path: str | Path) -> Robot:
     """Read and validate a robot file (see the module doc).
 
+    Parameters
+    ----------
+    path
+        The robot TOML file.
+
+    Returns
+    -------
+    Robot
+        The chain, its joints and its tool point.
+
     Raises
     ------
     ParameterError
@@ -588,6 +608,26 @@ def robot_from_dh(
     name: str = "dh-robot",
 ) -> Robot:
     """Build a :class:`Robot` from DH rows in memory (same keys as ``[[link]]``).
+
+    Parameters
+    ----------
+    rows
+        One mapping per link with the keys of a ``[[link]]`` row.
+    joints
+        One :class:`JointSpec` per row.
+    convention
+        ``"standard"`` or ``"modified"`` (Craig) DH.
+    gravity
+        ``[gx, gy, gz]`` [m/s^2] in the base frame.
+    tool_xyz
+        The tool point in the last link's frame [m].
+    name
+        The robot's name.
+
+    Returns
+    -------
+    Robot
+        The validated chain.
 
     Raises
     ------
