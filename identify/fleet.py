@@ -147,6 +147,12 @@ def load_fleet(path: str | Path) -> Fleet:
     data = doc.data
     doc.check_tables(("fleet", "entry"), hint="a fleet file has [fleet] and [[entry]]")
     head = data.get("fleet", {})
+    if not isinstance(head, dict):
+        raise doc.table_header_err(
+            "fleet",
+            f"'fleet' must be a table ([fleet]), got {head!r}",
+            hint="a fleet file has [fleet] and [[entry]]",
+        )
     doc.check_keys(
         head,
         _FLEET_KEYS,
@@ -169,7 +175,7 @@ def load_fleet(path: str | Path) -> Fleet:
             field="fleet.outlier_z",
         )
     tables = data.get("entry", [])
-    if not isinstance(tables, list) or not tables:
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables) or not tables:
         raise InputError(
             "the fleet file lists no [[entry]]", path=p, hint="add one per joint and date"
         )

@@ -89,3 +89,10 @@ def test_locator_scopes():
     assert exc.value.line == 3
     with pytest.raises(InputError, match="finite number"):
         doc.number(True, field="a.k", table="a")
+
+
+def test_a_fleet_table_of_the_wrong_type_is_refused(tmp_path):
+    e = _refusal("fleet", tmp_path, "# x\nfleet = 3\n")
+    assert "must be a table" in e.message and (e.line, e.column) == (2, 1)
+    e = _refusal("fleet", tmp_path, '[fleet]\nname = "f"\n\nentry = 5\n')
+    assert e.field == "fleet.entry" and e.line == 4  # a key of [fleet], not the entry list

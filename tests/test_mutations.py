@@ -3,8 +3,9 @@ can fail.
 
 The full run (several minutes on 2 cores) is ``python benchmarks/mutations.py``; here five
 check-kind mutations that the issues name (the joint's K_c/N, Eq. 2.26's /4, LuGre's |v|, a
-preset value, the MFC's K_P = K_V/4) and three test-kind ones (Holm's break, the JSON NaN
-policy, the batch VM's <=) run on copies of the tree, each with its unmutated baseline.
+preset value, the MFC's K_P = K_V/4) and four test-kind ones (Holm's break, the JSON NaN
+policy, the batch VM's <=, Sec. 4.4's detrending) run on copies of the tree, each with its
+unmutated baseline.
 """
 
 from __future__ import annotations
@@ -22,14 +23,15 @@ sys.modules[_spec.name] = mut  # dataclasses look their module up while the clas
 _spec.loader.exec_module(mut)
 
 SMOKE = ("joint-KcN", "eq2.26-quarter", "lugre-abs-v", "preset-mU", "mfc-fb-quarter")
-SMOKE_TESTS = ("fleet-holm-continue", "json-nan-string", "batch-op-le")
+SMOKE_TESTS = ("fleet-holm-continue", "json-nan-string", "batch-op-le", "sec44-no-detrend")
 
 
 def test_every_target_occurs_exactly_once():
     # a refactor that moves a mutated line must break the harness, not silence a mutation
     mut.check_targets(mut.MUTATIONS + mut.TEST_MUTATIONS)  # names unique across both kinds
     assert len(mut.MUTATIONS) >= 15
-    assert len(mut.TEST_MUTATIONS) >= 10
+    # issue 20: the nine survivors plus at least ten more of our own
+    assert len(mut.TEST_MUTATIONS) >= 19
     assert all(m.tests and not m.about for m in mut.TEST_MUTATIONS)
 
 
