@@ -60,6 +60,14 @@ LAYOUT = {
 #: What the tests read besides the package, copied next to it for a test-kind mutation.
 TEST_FILES = ("tests", "examples", "benchmarks", "pyproject.toml", "README.md")
 _RUN_CHECK = "import sys; from servoforge.cli import main; sys.exit(main(sys.argv[1:]))"
+#: ``check --json`` restricted to the rows matching any of several patterns (``--only`` takes
+#: one): the smoke subset runs only the rows its mutations are about.
+_RUN_ROWS = (
+    "import dataclasses, sys; from servoforge.checks import run_checks; "
+    "from servoforge.models.jsonio import dumps; "
+    "rows = {r.id: r for p in sys.argv[1:] for r in run_checks(p)}; "
+    "print(dumps([dataclasses.asdict(r) for r in rows.values()]))"
+)
 
 
 @dataclass(frozen=True)
@@ -703,8 +711,17 @@ def _env(tree: Path) -> dict[str, str]:
     return env
 
 
-def run_check(m: Mutation | None, python: str = sys.executable, root: Path = ROOT) -> Outcome:
-    """Copy the tree, apply ``m`` (None: the unmutated baseline), run ``check --json``."""
+def run_check(
+    m: Mutation | None,
+    python: str = sys.executable,
+    root: Path = ROOT,
+    rows: Sequence[str] | None = None,
+) -> Outcome:
+    """Copy the tree, apply ``m`` (None: the unmutated baseline), run ``check --json``.
+
+    ``rows``: only the rows matching one of these patterns (a row about something else then
+    cannot fail, so ``UNRELATED`` is not detected: for the CI smoke subset only).
+    """
     out = Outcome(m)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="sf-mut-") as tmp:
@@ -723,8 +740,11 @@ def run_check(m: Mutation | None, python: str = sys.executable, root: Path = ROO
         if not where.stdout.strip().startswith(str(tree)):
             out.error = f"servoforge imported from {where.stdout.strip()!r}, not the copy"
             return out
+        cmd = [python, "-c", _RUN_CHECK, "check", "--json", "--quiet"]
+        if rows is not None:
+            cmd = [python, "-c", _RUN_ROWS, *rows]
         proc = subprocess.run(
-            [python, "-c", _RUN_CHECK, "check", "--json", "--quiet"],
+            cmd,
             env=env,
             capture_output=True,
             text=True,
@@ -798,13 +818,19 @@ def run_all_tests(
 
 
 def run_all(
-    mutations: Sequence[Mutation] = MUTATIONS, jobs: int | None = None, root: Path = ROOT
+    mutations: Sequence[Mutation] = MUTATIONS,
+    jobs: int | None = None,
+    root: Path = ROOT,
+    rows: Sequence[str] | None = None,
 ) -> tuple[Outcome, list[Outcome]]:
-    """Baseline plus every mutation, ``jobs`` at a time; the baseline's rows must all pass."""
+    """Baseline plus every mutation, ``jobs`` at a time; the baseline's rows must all pass.
+
+    ``rows`` restricts every run to the rows matching those patterns (see :func:`run_check`).
+    """
     check_targets(mutations, root)
     jobs = jobs or max(1, os.cpu_count() or 1)
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(run_check, m, root=root) for m in (None, *mutations)]
+        futures = [pool.submit(run_check, m, root=root, rows=rows) for m in (None, *mutations)]
         results = [f.result() for f in futures]
     base, outs = results[0], results[1:]
     known = set(base.ids)

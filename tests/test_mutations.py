@@ -62,7 +62,10 @@ def test_verdicts_name_the_holes():
 def test_smoke_subset_is_caught_by_the_rows_about_it():
     chosen = [m for m in mut.MUTATIONS if m.name in SMOKE]
     assert len(chosen) == len(SMOKE)
-    base, outs = mut.run_all(chosen)
+    # only the rows about these mutations run (the full harness runs all of check)
+    about = sorted({a for m in chosen for a in m.about})
+    base, outs = mut.run_all(chosen, rows=about)
+    assert set(about) <= set(base.ids)  # every row named exists and ran
     table = mut.format_table(base, outs)
     assert base.verdict() == "baseline ok", table
     assert all(o.verdict() == "caught" for o in outs), table
