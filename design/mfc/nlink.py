@@ -1,0 +1,757 @@
+"""Model Following Control of an n-axis flexible-joint arm read from a robot file.
+
+The 2-link MFC of :mod:`.feedforward`, :mod:`.observers` and :mod:`.controllers`, generalised
+from its definitions to the chain of :mod:`servoforge.models.chain` (``M``, ``C dq``, ``G``):
+
+- **Gains per joint** from its isolated 2-inertia model (the characteristic-polynomial
+  matching of :mod:`.gains`, through :func:`.design._link_design`), the load inertia being
+  what the arm presents to joint i alone at the design pose, ``J_a,i = 1 / (M^-1)_ii``
+  (for two links ``det M / M_jj``, the 2-link design's value).
+- **FF model**: the nominal arm at the FF state driven through the springs and motors,
+  ``theta_a'' = M(theta_aFF)^-1 (K theta_s - C dq - G)`` (:func:`_ff_pieces_n`), and per
+  joint the oscillation-suppression torque of Eq. 3.38 from the FF load angle's derivatives
+  taken from the model's states.
+- **Decoupling compensation** from its definition: every FF load angle obeys its own
+  isolated-link law ``theta_ai'''' = -omega_mi theta_ai'' + omega_ai/(J_mi N_i) T_iiFF``.
+  ``theta_a''''`` of the FF model is affine in the FF torques, so the n conditions are an
+  n x n linear system in the compensation torques ``T_CFF``, solved inside the Function (for
+  two links the 2x2 solve of :mod:`.feedforward`).
+- **Observers** per joint (Eq. 3.64, ZOH-exact, :func:`.observers.discrete_observer`), their
+  FF copies and the coupling-correction filters; the **disturbance-compensation
+  cross-correction** from its definition: joint i's observer sees ``T_d,i = T_ext,i +
+  sum_{j != i} rho_ij (K_cj theta_sj + T_ext,j)`` with ``rho_ij = (M^-1)_ij / (M^-1)_ii``
+  (``J_a,i theta_ai''`` row of ``theta_a'' = M^-1 (K theta_s + T_ext)``). The estimated
+  spring-torque deviations are added back (``R_ij = -rho_ij``, zero diagonal) and
+  ``(I - R) T_ext = d`` is solved, n x n (refused where ``I - R`` is numerically singular at
+  the pose; ``I - R = diag(M^-1)^-1 M^-1``, singular only with M).
+
+The discrete controller is the 2-link sampled-data design (see :mod:`.controllers`) with the
+same state layout per joint; for the thesis arm read as a robot file it is the 2-link
+controller to rounding (``servoforge check``, ``nlink.thesis-2link-controller``).
+
+Not covered (refused with a message): rigid joints (``rigid = true``: a rigid joint's torque
+reaches the other FF load accelerations directly, so the flexible joints' 4th-derivative
+conditions would contain its time derivatives; that needs a dynamic extension, not an
+n x n solve). Spring damping ``D_c`` of the robot file is not part of the FF model or the
+gains (the thesis's 2-inertia model has none); the plant of :mod:`servoforge.models.chain`
+keeps it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import casadi as ca
+import numpy as np
+
+from ...models.chain import chain_functions
+from ...models.errors import ParameterError
+from ...models.robot import Robot
+from .controllers import ff_etd_matrices
+from .design import LinkDesign, _link_design
+from .observers import _error_matrix, _observer_numeric, discrete_observer
+
+__all__ = [
+    "RobotMFCDesign",
+    "RobotController",
+    "design_mfc_robot",
+    "robot_ff_model_function",
+    "robot_controller",
+    "robot_ff_linear",
+    "diag_names",
+    "state_slices",
+    "joint_antiresonances_hz",
+    "ff_frequency_response",
+    "observer_pole_errors",
+    "observer_error_matrices",
+    "observer_models",
+]
+
+#: Largest ``1 / cond(I - R)`` refused: below it the cross-correction's solve amplifies the
+#: observers' estimates by more than 1e10 (a mass matrix that is numerically singular).
+_RCOND_MIN = 1e-10
+
+
+@dataclass(frozen=True)
+class RobotMFCDesign:
+    """The n-axis MFC design data (SI units).
+
+    Attributes
+    ----------
+    robot
+        The robot file's arm (the nominal model).
+    pose
+        Load angles [rad] of the design: the ``J_a,i`` of the gains, the FF model's linear
+        part ``A_ff`` and the cross-correction ``R`` are taken here.
+    joints
+        One :class:`~.design.LinkDesign` per joint, base to tip.
+    M0
+        Mass matrix at the pose [kg m^2].
+    R
+        Cross-coupling of the observers' disturbance estimates at the pose,
+        ``R_ij = -(M^-1)_ij / (M^-1)_ii`` (zero diagonal); for two links
+        ``[[0, r_LU], [r_UL, 0]]``.
+    A_ff, B_ff
+        The FF model's linear part (gravity-free, Coriolis-free, ``M`` frozen at the pose):
+        ``4n x 4n`` and ``4n x n``, per joint ``[theta_m, theta_m', theta_a, theta_a']``.
+    compensation, disturbance_comp, dc_coupling_aware
+        As in :class:`~.design.MFCDesign`.
+    """
+
+    robot: Robot = field(repr=False)
+    pose: tuple[float, ...]
+    joints: tuple[LinkDesign, ...]
+    M0: np.ndarray = field(repr=False)
+    R: np.ndarray = field(repr=False)
+    A_ff: np.ndarray = field(repr=False)
+    B_ff: np.ndarray = field(repr=False)
+    compensation: bool = True
+    disturbance_comp: bool = True
+    dc_coupling_aware: bool = True
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return len(self.joints)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Joint names, base to tip."""
+        return self.robot.joint_names
+
+    @property
+    def links(self) -> tuple[LinkDesign, ...]:
+        """The joints' designs (the 2-link design's name for them)."""
+        return self.joints
+
+    def to_json(self) -> dict:
+        """Every gain and coefficient as plain numbers (SI)."""
+        out: dict = {
+            "name": self.robot.name,
+            "n": self.n,
+            "pose_rad": list(self.pose),
+            "M_pose_kg_m2": self.M0.tolist(),
+            "R": self.R.tolist(),
+            "compensation": self.compensation,
+            "disturbance_comp": self.disturbance_comp,
+            "dc_coupling_aware": self.dc_coupling_aware,
+            "joints": {},
+        }
+        for name, ld in zip(self.names, self.joints, strict=True):
+            d = {k: getattr(ld, k) for k in LinkDesign.__dataclass_fields__}
+            d["l"] = list(ld.l)
+            out["joints"][name] = d
+        return out
+
+
+def _frequencies(robot: Robot, frequencies) -> list[tuple[float, float, float]]:
+    names = robot.joint_names
+    if isinstance(frequencies, Mapping):
+        unknown = sorted(set(frequencies) - set(names))
+        missing = [n for n in names if n not in frequencies]
+        if unknown or missing:
+            raise ParameterError(
+                "the design frequencies must name every joint of the robot once"
+                + (f"; unknown: {', '.join(unknown)}" if unknown else "")
+                + (f"; missing: {', '.join(missing)}" if missing else ""),
+                path=robot.path,
+                field="frequencies",
+                hint=f"joints: {', '.join(names)}",
+            )
+        rows = [frequencies[n] for n in names]
+    else:
+        rows = list(frequencies)
+        if len(rows) != robot.n:
+            raise ParameterError(
+                f"{len(rows)} design-frequency triples for {robot.n} joints",
+                path=robot.path,
+                field="frequencies",
+                hint="give (f_gFF, f_gFB, f_gOB) in Hz per joint, base to tip",
+            )
+    out = []
+    for name, row in zip(names, rows, strict=True):
+        vals = tuple(float(v) for v in row)
+        if len(vals) != 3 or not all(math.isfinite(v) and v > 0 for v in vals):
+            raise ParameterError(
+                f"joint '{name}': design frequencies must be three positive numbers, got {row!r}",
+                path=robot.path,
+                field=f"frequencies.{name}",
+                hint="(f_gFF, f_gFB, f_gOB) in Hz",
+            )
+        out.append(vals)
+    return out
+
+
+def _linear_ff(robot: Robot, Minv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``A_ff``, ``B_ff``: springs and motors with ``theta_a'' = M0^-1 K theta_s`` (Eq. 3.30)."""
+    n = robot.n
+    A = np.zeros((4 * n, 4 * n))
+    B = np.zeros((4 * n, n))
+    for i, js in enumerate(robot.joints):
+        b = 4 * i
+        A[b, b + 1] = 1.0
+        A[b + 1, b] = -js.K_c / (js.J_m * js.N**2)
+        A[b + 1, b + 2] = js.K_c / (js.J_m * js.N)
+        A[b + 2, b + 3] = 1.0
+        B[b + 1, i] = 1.0 / js.J_m
+        for j, jj in enumerate(robot.joints):
+            A[b + 3, 4 * j] = Minv[i, j] * jj.K_c / jj.N
+            A[b + 3, 4 * j + 2] = -Minv[i, j] * jj.K_c
+    return A, B
+
+
+def design_mfc_robot(
+    robot: Robot,
+    frequencies: Mapping[str, Sequence[float]] | Sequence[Sequence[float]],
+    pose: Sequence[float],
+    *,
+    compensation: bool = True,
+    disturbance_comp: bool = True,
+    dc_coupling_aware: bool = True,
+) -> RobotMFCDesign:
+    """Derive the n-axis MFC design of a robot.
+
+    Parameters
+    ----------
+    robot
+        From :func:`servoforge.models.robot.load_robot`; every joint flexible.
+    frequencies
+        Per joint ``(f_gFF, f_gFB, f_gOB)`` [Hz] (FF poles ``(s + 2 pi f_gFF)^4``, FB
+        ``K_V = 2 pi f_gFB``, observer poles ``(s + 2 pi f_gOB)^5``), by joint name or base
+        to tip.
+    pose
+        Load angles [rad] of the design (``J_a,i``, ``A_ff``, ``R``).
+    compensation, disturbance_comp, dc_coupling_aware
+        As in :func:`~.design.design_mfc`.
+
+    Raises
+    ------
+    ParameterError
+        For a rigid joint, wrong frequencies or pose, or where ``I - R`` is singular.
+    """
+    rigid = [js.name for js in robot.joints if js.rigid]
+    if rigid:
+        raise ParameterError(
+            f"the n-axis MFC needs flexible joints; rigid: {', '.join(rigid)}",
+            path=robot.path,
+            field="joint.rigid",
+            hint="a rigid joint's torque reaches every FF load acceleration directly, so the "
+            "decoupling would need its time derivatives (not implemented); give K_c instead",
+        )
+    pose_t = tuple(float(v) for v in pose)
+    if len(pose_t) != robot.n or not all(math.isfinite(v) for v in pose_t):
+        raise ParameterError(
+            f"the design pose needs {robot.n} finite load angles [rad], got {list(pose)!r}",
+            path=robot.path,
+            field="pose",
+        )
+    freqs = _frequencies(robot, frequencies)
+    M0 = np.array(chain_functions(robot)["M"](list(pose_t)), float)
+    Minv = np.linalg.inv(M0)
+    d_inv = np.diag(Minv)
+    R = -Minv / d_inv[:, None]
+    np.fill_diagonal(R, 0.0)
+    I_R = np.eye(robot.n) - R
+    rc = 1.0 / np.linalg.cond(I_R)
+    if not rc > _RCOND_MIN:
+        raise ParameterError(
+            f"the disturbance compensation's cross-correction (I - R) T_ext = d is singular at "
+            f"the pose {list(pose_t)} rad (1/cond(I - R) = {rc:.3g})",
+            path=robot.path,
+            field="pose",
+            hint="I - R = diag(M^-1)^-1 M^-1: the mass matrix is numerically singular there; "
+            "choose another design pose or run without the disturbance compensation's coupling "
+            "correction (dc_coupling_aware=False)",
+        )
+    joints = []
+    for i, (js, (f_ff, f_fb, f_ob)) in enumerate(zip(robot.joints, freqs, strict=True)):
+        g = SimpleNamespace(f_gXFF=f_ff, f_gXFB=f_fb, f_gXOB=f_ob)
+        T_max = math.inf if js.drive is None else float(js.drive.T_max)
+        joints.append(_link_design(js, float(1.0 / d_inv[i]), g, "X", T_max))
+    A, B = _linear_ff(robot, Minv)
+    return RobotMFCDesign(
+        robot=robot,
+        pose=pose_t,
+        joints=tuple(joints),
+        M0=M0,
+        R=R,
+        A_ff=A,
+        B_ff=B,
+        compensation=compensation,
+        disturbance_comp=disturbance_comp,
+        dc_coupling_aware=dc_coupling_aware,
+    )
+
+
+# --- FF model ----------------------------------------------------------------------------------
+def _ff_pieces_n(
+    d: RobotMFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None, robot: Robot | None = None
+) -> dict[str, ca.SX]:
+    """FF model drift, derivatives of the FF load angles and all FF torques (symbolic in x).
+
+    The n-joint form of :func:`.feedforward._ff_pieces` (``c``: link-side origin of the angle
+    states; ``robot``: the arm of the FF model, default ``d.robot``, e.g. without gravity).
+    """
+    n = d.n
+    rob = d.robot if robot is None else robot
+    f = chain_functions(rob)
+    A, B = ca.DM(d.A_ff), ca.DM(d.B_ff)
+    y = ca.vertcat(*[x[4 * i + 2] for i in range(n)])
+    y1 = ca.vertcat(*[x[4 * i + 3] for i in range(n)])
+    q = y if c is None else y + c
+    M, Cdq, G = f["M"](q), f["Cdq"](q, y1), f["G"](q)
+    tau = ca.vertcat(*[ld.K_c * (x[4 * i] / ld.N - x[4 * i + 2]) for i, ld in enumerate(d.joints)])
+    # Eq. 3.26 at the FF state; a linear solve (not inv(M)): O(n^3) instead of cofactors
+    acc = ca.solve(M, tau - Cdq - G)
+
+    def fx(T):
+        lin = ca.mtimes(A, x) + ca.mtimes(B, T)
+        rows = []
+        for i in range(n):
+            rows += [lin[4 * i : 4 * i + 3], acc[i]]
+        return ca.vertcat(*rows)
+
+    Tsym = ca.SX.sym("T_ff", n)
+    f_T = fx(Tsym)
+    f0 = fx(ca.DM.zeros(n))
+    y2 = ca.vertcat(*[f0[4 * i + 3] for i in range(n)])  # torque-free: T acts on motors only
+    y3 = ca.jtimes(y2, x, f0)
+    T_ii = ca.vertcat(
+        *[
+            ld.N
+            * ld.J_T
+            * (
+                ld.K_VFF * (ld.K_PFF * (r[i] - y[i]) - y1[i])
+                - ld.K_a2FF * y2[i]
+                - ld.K_a3FF * y3[i]
+            )
+            for i, ld in enumerate(d.joints)
+        ]
+    )
+    if d.compensation:
+        # each FF load angle's own isolated-link law: y4_i = -omega_mi y2_i + c_i T_ii,i
+        y4 = ca.jtimes(y3, x, f_T)  # affine in the FF torque
+        cc = ca.DM([ld.omega_a / (ld.J_m * ld.N) for ld in d.joints])
+        w_m = ca.DM([ld.omega_m for ld in d.joints])
+        Tc = ca.SX.sym("T_c", n)
+        res = ca.substitute(y4, Tsym, T_ii + Tc) - (-w_m * y2 + cc * T_ii)
+        J = ca.jacobian(res, Tc)
+        T_c = -ca.solve(J, ca.substitute(res, Tc, ca.DM.zeros(n)))
+    else:
+        J = ca.SX.eye(n)
+        T_c = ca.vertcat(*[G[i] / ld.N for i, ld in enumerate(d.joints)])
+    T_ff = T_ii + T_c
+    return {
+        "J_loop": J,
+        "f_T": f_T,
+        "T_sym": Tsym,
+        "dx": ca.substitute(f_T, Tsym, T_ff),
+        "T_ii": T_ii,
+        "T_c": T_c,
+        "T_ff": T_ff,
+        "y2": y2,
+        "y3": y3,
+        "G": G,
+    }
+
+
+def robot_ff_model_function(d: RobotMFCDesign, *, gravity: bool = True) -> ca.Function:
+    """``mfc_ff_n(x_ff, theta_aref) -> (dx, T_ii, T_c, T_ff)``: the closed FF loop (continuous).
+
+    ``gravity=False``: the FF model of the same arm without gravity (the decoupling is then
+    checked on the linearization, as the thesis's Eq. 3.30 model has no gravity).
+    """
+    import dataclasses
+
+    rob = d.robot if gravity else dataclasses.replace(d.robot, gravity=np.zeros(3))
+    x = ca.SX.sym("x_ff", 4 * d.n)
+    r = ca.SX.sym("theta_aref", d.n)
+    ff = _ff_pieces_n(d, x, r, robot=rob)
+    return ca.Function(
+        "mfc_ff_n",
+        [x, r],
+        [ff["dx"], ff["T_ii"], ff["T_c"], ff["T_ff"]],
+        ["x_ff", "theta_aref"],
+        ["dx", "T_ii", "T_c", "T_ff"],
+    )
+
+
+def robot_ff_linear(d: RobotMFCDesign, *, gravity: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_cl, B_cl)`` of the closed FF loop linearized at rest at the pose.
+
+    Without gravity the rest state is ``theta_m = N theta_a = N pose``, ``theta_aref = pose``;
+    with gravity the springs carry it (``theta_m = N (pose + G / K_c)``).
+    """
+    f = robot_ff_model_function(d, gravity=gravity)
+    x = ca.SX.sym("x", 4 * d.n)
+    r = ca.SX.sym("r", d.n)
+    dx = f(x, r)[0]
+    J = ca.Function("mfc_fflin_n", [x, r], [ca.jacobian(dx, x), ca.jacobian(dx, r)])
+    G = np.array(chain_functions(d.robot)["G"](list(d.pose))).ravel() if gravity else np.zeros(d.n)
+    x0 = np.zeros(4 * d.n)
+    for i, ld in enumerate(d.joints):
+        x0[4 * i] = ld.N * (d.pose[i] + G[i] / ld.K_c)
+        x0[4 * i + 2] = d.pose[i]
+    A, B = (np.array(v) for v in J(x0, list(d.pose)))
+    return A, B
+
+
+# --- the controller ----------------------------------------------------------------------------
+def state_slices(n: int) -> dict[str, slice]:
+    """Continuous-state layout by name: ``ff`` (4n), ``obs``, ``ffobs``, ``corr`` (5n each,
+    joint i at ``5 i``); the 2-link layout of :data:`.controllers.STATE_SLICES` for n = 2."""
+    return {
+        "ff": slice(0, 4 * n),
+        "obs": slice(4 * n, 9 * n),
+        "ffobs": slice(9 * n, 14 * n),
+        "corr": slice(14 * n, 19 * n),
+    }
+
+
+#: Diagnostic quantities, each per joint (the order of :data:`.controllers.DIAG_NAMES`).
+_DIAG_Q = ("theta_aFF", "theta_mFF", "T_iiFF", "T_CFF", "T_FB", "T_DC", "T_d_hat", "T_ad_hat",
+           "T_cmd")  # fmt: skip
+
+
+def diag_names(names: Sequence[str]) -> list[str]:
+    """Names of the controller's ``diag`` entries: ``{quantity}_{joint}``, quantity-major."""
+    return [f"{q}_{j}" for q in _DIAG_Q for j in names]
+
+
+def _blk(x: ca.SX, base: int, i: int) -> ca.SX:
+    return x[base + 5 * i : base + 5 * i + 5]
+
+
+def _corr_input_n(d: RobotMFCDesign, x: ca.SX) -> ca.SX:
+    """Spring-torque deviation reaching each load through M from the other joints:
+    ``sum_j R_ij K_cj (theta_sj-hat - theta_sj-hat_FF)`` (observer minus its FF copy)."""
+    n = d.n
+    so, sf = 4 * n, 9 * n
+    dev = []
+    for j, lj in enumerate(d.joints):
+        xo, xs = _blk(x, so, j), _blk(x, sf, j)
+        dev.append(lj.K_c * ((xo[0] / lj.N - xo[2]) - (xs[0] / lj.N - xs[2])))
+    out = []
+    for i in range(n):
+        acc = 0
+        for j in range(n):
+            if j != i and d.R[i, j] != 0.0:
+                acc = acc + float(d.R[i, j]) * dev[j]
+        out.append(ca.SX(acc))
+    return ca.vertcat(*out)
+
+
+def _t_ad_n(d: RobotMFCDesign, x: ca.SX, y_corr: ca.SX) -> ca.SX:
+    """``T_ad-hat`` per joint; coupling-aware: ``(I - R)^-1 (T_d-hat - T_d-hat_FF + y_corr)``."""
+    n = d.n
+    so, sf = 4 * n, 9 * n
+    t = ca.vertcat(
+        *[ld.J_a * (_blk(x, so, i)[4] - _blk(x, sf, i)[4]) for i, ld in enumerate(d.joints)]
+    )
+    if d.dc_coupling_aware:
+        t = t + y_corr
+        t = ca.mtimes(ca.DM(np.linalg.inv(np.eye(n) - d.R)), t)
+    return t
+
+
+def _torques_n(d: RobotMFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX, org=None):
+    """All torques from the controller state (the n-joint :func:`.controllers._torques`)."""
+    n = d.n
+    xf = x[: 4 * n]
+    ff = _ff_pieces_n(d, xf, r, None if org is None else org[1])
+    t_ad = _t_ad_n(d, x, y_corr)
+    T_fb, T_dc, T_dh = [], [], []
+    for i, ld in enumerate(d.joints):
+        xo = _blk(x, 4 * n, i)
+        th_mff, dth_mff = xf[4 * i], xf[4 * i + 1]
+        T_dh.append(ld.J_a * xo[4])
+        T_fb.append(ld.J_T * ld.K_VFB * (ld.K_PFB * (th_mff - th[i]) + (dth_mff - xo[1])))
+        dc1 = -t_ad[i] / ld.N
+        dc2 = -ld.J_T * ld.N / ld.K_c * ld.K_VFB * ld.K_PFB * t_ad[i]
+        T_dc.append((dc1 + dc2) if d.disturbance_comp else ca.SX(0))
+    T_fb, T_dc = ca.vertcat(*T_fb), ca.vertcat(*T_dc)
+    T_cmd = ff["T_ff"] + T_fb + T_dc
+    lims = [ld.T_max for ld in d.joints]
+    if np.all(np.isfinite(lims)):
+        lim = ca.DM(lims)
+        T_ref = ca.fmin(ca.fmax(T_cmd, -lim), lim)
+    else:
+        T_ref = T_cmd
+    ang = ca.vertcat(*[xf[4 * i + 2] for i in range(n)], *[xf[4 * i] for i in range(n)])
+    if org is not None:
+        ang = ang + ca.vertcat(org[1], org[0])
+    diag = ca.vertcat(ang, ff["T_ii"], ff["T_c"], T_fb, T_dc, ca.vertcat(*T_dh), t_ad, T_cmd)
+    return {"ff": ff, "T_ref": T_ref, "T_cmd": T_cmd, "diag": diag}
+
+
+def _rest_iterations(d: RobotMFCDesign) -> int:
+    """Fixed-point iterations of :func:`_rest_state_n` for a contraction to rounding.
+
+    The map ``q -> theta_m/N - K^-1 G(q)`` contracts by ``||K^-1 dG/dq||`` (at the pose);
+    refused if that is not below 0.5 (springs too soft to carry the arm's gravity gradient).
+    """
+    q = ca.SX.sym("q", d.n)
+    dG = ca.Function("dG", [q], [ca.jacobian(chain_functions(d.robot)["G"](q), q)])
+    Kinv = np.diag([1.0 / ld.K_c for ld in d.joints])
+    rho = float(np.linalg.norm(Kinv @ np.array(dG(list(d.pose))), 2))
+    if not rho < 0.5:
+        raise ParameterError(
+            f"the springs do not hold the arm's gravity gradient at the pose "
+            f"(||K^-1 dG/dq|| = {rho:.3g} >= 0.5): the rest state of the FF model is not "
+            "found by fixed-point iteration",
+            path=d.robot.path,
+            field="joint.K_c",
+        )
+    if rho == 0.0:
+        return 12
+    return max(12, math.ceil(math.log(1e-17) / math.log(rho)))
+
+
+def _rest_state_n(d: RobotMFCDesign, th_m, iters: int, c=None):
+    """Controller state at rest at measured motor angles and the holding torque (n joints)."""
+    n = d.n
+    Gf = chain_functions(d.robot)["G"]
+
+    def G_at(q):
+        return Gf(q if c is None else q + c)
+
+    q = ca.vertcat(*[th_m[i] / ld.N for i, ld in enumerate(d.joints)])
+    for _ in range(iters):
+        G = G_at(q)
+        q = ca.vertcat(*[th_m[i] / ld.N - G[i] / ld.K_c for i, ld in enumerate(d.joints)])
+    G = G_at(q)
+    ff = ca.SX.zeros(4 * n)
+    xs = []
+    for i, ld in enumerate(d.joints):
+        th_s = G[i] / ld.K_c
+        ff[4 * i] = th_m[i]
+        ff[4 * i + 2] = q[i]
+        xs.append(ca.vertcat(th_m[i], 0, q[i], 0, -ld.K_c * th_s / ld.J_a))
+    T_hold = ca.vertcat(*[G[i] / ld.N for i, ld in enumerate(d.joints)])
+    return ca.vertcat(ff, *xs, *xs, ca.DM.zeros(5 * n)), T_hold
+
+
+@dataclass(frozen=True)
+class RobotController:
+    """Discrete-time n-axis MFC at the servo period (the n-joint :class:`.DiscreteController`).
+
+    Attributes
+    ----------
+    step
+        ``mfc_step(state, theta_aref[n], theta_m[n]) -> (next_state, T_ref[n], diag)``.
+    init
+        ``mfc_init(theta_m[n]) -> state`` at rest at the measured angles.
+    step_rel, init_rel
+        The same with angles relative to a motor-side origin (as the 2-link controller's).
+    ff_model
+        ``mfc_ff_n``: the continuous closed FF loop (:func:`robot_ff_model_function`).
+    observers
+        ``mfc_obs_n(x_obs[5n], T[n], theta_m[n]) -> x_obs_next``: the n discrete observers.
+    n_state
+        ``19 n + n`` (+ ``2 n`` with ``delay=1``): continuous part (:func:`state_slices`),
+        applied and FF torque of the last tick (delay 1), FF remainder of the last tick.
+    diag_names, Ts, delay, design
+        As in :class:`.DiscreteController`.
+    """
+
+    step: ca.Function
+    init: ca.Function
+    step_rel: ca.Function
+    init_rel: ca.Function
+    ff_model: ca.Function
+    observers: ca.Function
+    n_state: int
+    diag_names: list[str]
+    Ts: float
+    delay: int
+    design: RobotMFCDesign
+
+
+def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> RobotController:
+    """The n-axis controller as one discrete step Function (see :func:`.discrete_controller`).
+
+    Parameters
+    ----------
+    d
+        The design.
+    Ts
+        Servo period [s].
+    delay
+        0 or 1 tick of computation delay.
+    """
+    if not (math.isfinite(Ts) and Ts > 0):
+        raise ValueError(f"Ts must be a positive number of seconds, got {Ts!r}")
+    if delay not in (0, 1):
+        raise ValueError(f"delay must be 0 or 1 tick, got {delay!r}")
+    n = d.n
+    n_cont = 19 * n
+    ns = n_cont + 2 * n * delay + n
+    sl = state_slices(n)
+    so, sf, sc = sl["obs"].start, sl["ffobs"].start, sl["corr"].start
+    s = ca.SX.sym("state", ns)
+    r = ca.SX.sym("theta_aref", n)
+    th = ca.SX.sym("theta_m", n)
+    xc = s[:n_cont]
+    obs_d = [discrete_observer(ld, Ts) for ld in d.joints]
+    A_ed = [Phi - np.outer(Ld, np.eye(5)[0]) for Phi, _, Ld in obs_d]
+    y_corr = ca.vertcat(
+        *[-ca.mtimes(ca.DM((A_ed[i] - np.eye(5))[4:5, :]), _blk(xc, sc, i)) for i in range(n)]
+    )
+    o = ca.SX.sym("origin", n)
+    c = ca.SX.sym("c", n)
+    tq = _torques_n(d, xc, r, th, y_corr, org=(o, c))
+    T_new, diag = tq["T_ref"], tq["diag"]
+    T_ff_new = tq["ff"]["T_ff"]
+    T_on = s[n_cont : n_cont + n] if delay else T_new
+    T_ff_on = s[n_cont + n : n_cont + 2 * n] if delay else T_ff_new
+    nl_prev = s[ns - n :]
+    nl_rows = [4 * i + 3 for i in range(n)]
+    if np.any(d.B_ff[nl_rows] != 0):
+        raise ValueError("the FF model's torque must act on its motor rows only")
+    A_nl = ca.DM(d.A_ff[nl_rows])
+    xf = xc[: 4 * n]
+    fx = ca.substitute(tq["ff"]["f_T"], tq["ff"]["T_sym"], T_ff_on)
+    nl = fx[nl_rows] - ca.mtimes(A_nl, xf)
+    Psi, Psi2 = ff_etd_matrices(d.A_ff, Ts)
+    xf_next = xf + ca.mtimes(ca.DM(Psi), fx) + ca.mtimes(ca.DM(Psi2[:, nl_rows]), nl - nl_prev)
+    obs_next, ffobs_next, corr_next = [], [], []
+    u_c = _corr_input_n(d, xc)
+    for i, ld in enumerate(d.joints):
+        Phi, Gam, Ld = (ca.DM(v) for v in obs_d[i])
+        xo, xs = _blk(xc, so, i), _blk(xc, sf, i)
+        obs_next.append(ca.mtimes(Phi, xo) + Gam * T_on[i] / ld.J_m + Ld * (th[i] - xo[0]))
+        ffobs_next.append(ca.mtimes(Phi, xs) + Gam * T_ff_on[i] / ld.J_m + Ld * (xf[4 * i] - xs[0]))
+        corr_next.append(ca.mtimes(ca.DM(A_ed[i]), _blk(xc, sc, i)) + ca.DM(np.eye(5)[4]) * u_c[i])
+    x_next = ca.vertcat(xf_next, *obs_next, *ffobs_next, *corr_next)
+    s_next = ca.vertcat(x_next, T_new, T_ff_new, nl) if delay else ca.vertcat(x_next, nl)
+    outs = [s_next, T_new, diag]
+    abs_outs = ca.substitute(outs, [o, c], [ca.DM.zeros(n), ca.DM.zeros(n)])
+    c_of_o = ca.vertcat(*[o[i] / ld.N for i, ld in enumerate(d.joints)])
+    rel_outs = ca.substitute(outs, [c], [c_of_o])
+    names_out = ["next_state", "T_ref", "diag"]
+    step = ca.Function(
+        "mfc_step", [s, r, th], abs_outs, ["state", "theta_aref", "theta_m"], names_out
+    )
+    step_rel = ca.Function(
+        "mfc_step_rel",
+        [s, r, th, o],
+        rel_outs,
+        ["state", "dtheta_aref", "dtheta_m", "origin"],
+        names_out,
+    )
+    iters = _rest_iterations(d)
+    xz = ca.SX.sym("xf", 4 * n)
+    f0 = ca.substitute(
+        tq["ff"]["f_T"], ca.vertcat(xf, tq["ff"]["T_sym"]), ca.vertcat(xz, ca.DM.zeros(n))
+    )
+    nl_of = ca.Function("ff_nl", [xz, c], [f0[nl_rows] - ca.mtimes(A_nl, xz)])
+    th0 = ca.SX.sym("theta_m", n)
+    x0, T_hold = _rest_state_n(d, th0, iters)
+    nl0 = nl_of(x0[: 4 * n], ca.DM.zeros(n))
+    s0 = ca.vertcat(x0, T_hold, T_hold, nl0) if delay else ca.vertcat(x0, nl0)
+    init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
+    x0r, T_hold_r = _rest_state_n(d, ca.DM.zeros(n), iters, c=c_of_o)
+    nl0r = nl_of(x0r[: 4 * n], c_of_o)
+    s0r = ca.vertcat(x0r, T_hold_r, T_hold_r, nl0r) if delay else ca.vertcat(x0r, nl0r)
+    init_rel = ca.Function("mfc_init_rel", [o], [s0r], ["origin"], ["state"])
+    # the observers alone (for their poles and for a simulation's diagnostics)
+    xo_all = ca.SX.sym("x_obs", 5 * n)
+    Tn = ca.SX.sym("T", n)
+    nxt = []
+    for i, ld in enumerate(d.joints):
+        Phi, Gam, Ld = (ca.DM(v) for v in obs_d[i])
+        xo = xo_all[5 * i : 5 * i + 5]
+        nxt.append(ca.mtimes(Phi, xo) + Gam * Tn[i] / ld.J_m + Ld * (th[i] - xo[0]))
+    observers = ca.Function(
+        "mfc_obs_n", [xo_all, Tn, th], [ca.vertcat(*nxt)], ["x_obs", "T", "theta_m"], ["x_next"]
+    )
+    return RobotController(
+        step=step,
+        init=init,
+        step_rel=step_rel,
+        init_rel=init_rel,
+        ff_model=robot_ff_model_function(d),
+        observers=observers,
+        n_state=ns,
+        diag_names=diag_names(d.names),
+        Ts=float(Ts),
+        delay=delay,
+        design=d,
+    )
+
+
+def observer_error_matrices(d: RobotMFCDesign) -> list[np.ndarray]:
+    """Per joint ``A_o - l C`` of the continuous observer (poles ``-2 pi f_gOB``, 5-fold)."""
+    return [_error_matrix(ld) for ld in d.joints]
+
+
+def observer_models(d: RobotMFCDesign) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per joint ``(A_o, B_o)`` of Eq. 3.64 (the isolated link plus the disturbance state)."""
+    return [_observer_numeric(ld) for ld in d.joints]
+
+
+def joint_antiresonances_hz(robot: Robot, pose: Sequence[float]) -> np.ndarray:
+    """Each joint's locked-motor anti-resonance at the pose, ``sqrt(K_ci (M^-1)_ii) / 2 pi``
+    [Hz] (the isolated 2-inertia link with ``J_a,i = 1/(M^-1)_ii``): a scale for the design
+    frequencies."""
+    M0 = np.array(chain_functions(robot)["M"](list(pose)), float)
+    d_inv = np.diag(np.linalg.inv(M0))
+    return np.array(
+        [math.sqrt(js.K_c * di) / (2 * math.pi) for js, di in zip(robot.joints, d_inv, strict=True)]
+    )
+
+
+def ff_frequency_response(
+    d: RobotMFCDesign, f_hz: Sequence[float], *, gravity: bool = False
+) -> np.ndarray:
+    """``H[k, i, j]``: theta_arefj -> theta_aiFF of the closed FF loop linearized at rest at
+    the pose (:func:`robot_ff_linear`), at the frequencies ``f_hz``.
+
+    The state matrix is balanced first (diagonal similarity, :func:`scipy.linalg.matrix_balance`):
+    its entries span ~1e-8..1e8 (motor rows carry the FF gains over J_m), and the unbalanced
+    solve's rounding (cond ~4e8 for the UR5) would show as cross-talk of ~1e-11.
+    """
+    from scipy.linalg import matrix_balance
+
+    A, B = robot_ff_linear(d, gravity=gravity)
+    Ab, T = matrix_balance(A, permute=False)
+    t = np.diag(T)
+    Bb = B / t[:, None]
+    rows = [4 * i + 2 for i in range(d.n)]
+    out = np.empty((len(f_hz), d.n, d.n), complex)
+    I = np.eye(A.shape[0])
+    for k, f in enumerate(f_hz):
+        s = 2j * math.pi * float(f)
+        out[k] = (np.linalg.solve(s * I - Ab, Bb) * t[:, None])[rows, :]
+    return out
+
+
+def _circle_poly_error(A: np.ndarray, root: float, order: int, radii: Sequence[float]) -> float:
+    """``max |det(zI - A) / (z - root)^order - 1|`` on circles around ``root`` (no eigenvalues:
+    the 5-fold root is ill-conditioned, its char. polynomial is not)."""
+    err = 0.0
+    for rad in radii:
+        for phi in np.linspace(0.1, 2 * math.pi, 9):
+            z = root + rad * np.exp(1j * phi)
+            ratio = np.linalg.det(z * np.eye(A.shape[0]) - A) / (z - root) ** order
+            err = max(err, abs(ratio - 1))
+    return float(err)
+
+
+def observer_pole_errors(d: RobotMFCDesign, Ts: float = 125e-6) -> tuple[float, float]:
+    """Largest error of the observers' characteristic polynomials, continuous
+    ``(s + 2 pi f_gOB)^5`` and ZOH-discrete ``(z - exp(-2 pi f_gOB Ts))^5``, over the joints
+    (relative, on circles of radius 0.5, 1.3 and 3 times the root; 0.05 around the z root)."""
+    e_c = e_d = 0.0
+    for ld in d.joints:
+        eta = 2 * math.pi * ld.f_gOB
+        e_c = max(
+            e_c, _circle_poly_error(_error_matrix(ld), -eta, 5, (0.5 * eta, 1.3 * eta, 3 * eta))
+        )
+        Phi, _, Ld = discrete_observer(ld, Ts)
+        z0 = math.exp(-eta * Ts)
+        e_d = max(e_d, _circle_poly_error(Phi - np.outer(Ld, np.eye(5)[0]), z0, 5, (0.05,)))
+    return e_c, e_d
