@@ -10,6 +10,8 @@ One module per role:
 - :mod:`.controllers`: the continuous and discrete controller Functions (Sec. 3.4);
 - :mod:`.simulation`: closed loop on the nonlinear plant, the Sec. 3.5 cases and metrics;
 - :mod:`.analysis`: linearized sampled loop, spectral radius over parameter errors, Bode data;
+- :mod:`.nlink`: the n-axis MFC of a robot file (:func:`design_mfc_robot`,
+  :func:`robot_controller`; issue 19);
 - :mod:`.tuning`: the design frequencies by optimization (:func:`tune`, ``servoforge tune``);
 - :mod:`.plots`: figures (matplotlib; imported on demand, not here).
 
@@ -36,6 +38,7 @@ from .design import (
     require_sections,
 )
 from .feedforward import compensation_loop_matrix, ff_model_function, ff_open_loop_function
+from .nlink import RobotController, RobotMFCDesign, design_mfc_robot, robot_controller
 from .observers import discrete_observer
 from .tuning import TuneOptions, TuneResult, tune
 
@@ -61,4 +64,8 @@ __all__ = [
     "TuneOptions",
     "TuneResult",
     "tune",
+    "RobotMFCDesign",
+    "RobotController",
+    "design_mfc_robot",
+    "robot_controller",
 ]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -64,7 +65,118 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--plot", metavar="DIR", help="with --robustness: write the grid and Bode PNGs")
     p.add_argument("--Ts", type=float, default=125e-6, help="servo period [s] (default 125e-6)")
+    # n-axis design of a robot file (design/mfc/nlink.py)
+    p.add_argument(
+        "--robot",
+        type=Path,
+        default=None,
+        help="a robot file (URDF or DH table plus drive table): the n-axis MFC design "
+        "(needs --f-ff, --f-fb, --f-ob; --pose)",
+    )
+    p.add_argument(
+        "--pose",
+        nargs="+",
+        type=float,
+        metavar="THETA_A",
+        default=None,
+        help="with --robot: design pose [rad], one angle per joint (default all 0)",
+    )
+    for opt, what in (("ff", "FF"), ("fb", "FB"), ("ob", "observer")):
+        p.add_argument(
+            f"--f-{opt}",
+            nargs="+",
+            type=float,
+            metavar="HZ",
+            default=None,
+            help=f"with --robot: {what} design frequency [Hz], one for all joints or one per joint",
+        )
     p.set_defaults(func=run)
+
+
+def _per_joint(values, n: int, option: str, names) -> list[float]:
+    if len(values) == 1:
+        values = list(values) * n
+    if len(values) != n or not all(math.isfinite(v) and v > 0 for v in values):
+        raise InputError(
+            f"{option} needs one positive frequency [Hz] or {n}, got {list(values)}",
+            field=option,
+            hint=f"joints: {' '.join(names)}",
+        )
+    return list(values)
+
+
+def _run_robot(args: argparse.Namespace) -> int:
+    """``design --robot FILE``: the n-axis design (gains per joint, R, discrete observers)."""
+    if args.preset is not None or args.params is not None:
+        raise InputError(
+            "--robot cannot be combined with --preset/--params",
+            field="--robot",
+            hint="a robot file carries its own arm and drive parameters",
+        )
+    if args.robustness or args.plot is not None or args.inertia != "M":
+        raise InputError(
+            "--robustness, --plot and --inertia are for the 2-link parameter sets",
+            field="--robot",
+            hint="the n-axis design takes its load inertias from M at --pose",
+        )
+    from ..design.mfc import nlink
+    from ..models.robot import load_robot
+
+    robot = load_robot(args.robot)
+    pose = tuple(args.pose) if args.pose is not None else (0.0,) * robot.n
+    if len(pose) != robot.n or not all(math.isfinite(v) for v in pose):
+        raise InputError(
+            f"--pose needs {robot.n} finite angles [rad], got {list(pose)}",
+            field="--pose",
+            hint=f"one angle per joint: {' '.join(robot.joint_names)}",
+        )
+    if args.f_ff is None or args.f_fb is None or args.f_ob is None:
+        fa = nlink.joint_antiresonances_hz(robot, pose)
+        raise InputError(
+            "--robot needs the design frequencies --f-ff, --f-fb and --f-ob [Hz]",
+            field="--f-ff",
+            hint="the joints' anti-resonances at the pose are "
+            + ", ".join(f"{n} {f:.3g} Hz" for n, f in zip(robot.joint_names, fa, strict=True))
+            + " (the thesis's Table 3.4 puts f_gFF at 1.7 and 4.9 times them, f_gFB at 1.3 and "
+            "1.8 times, f_gOB = 100 Hz)",
+        )
+    names = robot.joint_names
+    cols = [
+        _per_joint(v, robot.n, o, names)
+        for v, o in ((args.f_ff, "--f-ff"), (args.f_fb, "--f-fb"), (args.f_ob, "--f-ob"))
+    ]
+    d = nlink.design_mfc_robot(robot, list(zip(*cols, strict=True)), pose)
+    out = d.to_json()
+    out["Ts_s"] = args.Ts
+    out["observer_discrete_L_d"] = {
+        n: [float(v) for v in mfc.discrete_observer(ld, args.Ts)[2]]
+        for n, ld in zip(names, d.joints, strict=True)
+    }
+    if args.json:
+        print(dumps(out, indent=1))
+        return 0
+    print(f"n-axis MFC design of {robot.name} ({robot.n} joints, pose {list(pose)} rad)")
+    w = max(14, *(len(n) + 1 for n in names))
+    print(f"{'quantity':<10} {'unit':<9} " + " ".join(f"{n:>{w}}" for n in names) + "  meaning")
+    for key, unit, doc in _LINK_ROWS:
+        if key == "J_a":
+            doc = "load inertia 1/(M^-1)_ii at the pose"
+        elif key == "T_max":
+            doc = "torque limit ([joint.drive])"
+        vals = " ".join(f"{getattr(ld, key):>{w}.6g}" for ld in d.joints)
+        print(f"{key:<10} {unit:<9} {vals}  {doc}")
+    for k in range(5):
+        vals = " ".join(f"{ld.l[k]:>{w}.6g}" for ld in d.joints)
+        print(f"{'l_' + str(k + 1):<10} {_L_UNITS[k]:<9} {vals}  observer gain, Eq. 3.67")
+    for k in range(5):
+        vals = " ".join(f"{out['observer_discrete_L_d'][n][k]:>{w}.6g}" for n in names)
+        print(
+            f"{'L_d' + str(k + 1):<10} {'-':<9} {vals}  discrete observer gain, Ts = {args.Ts:g} s"
+        )
+    print("cross-correction R_ij = -(M^-1)_ij/(M^-1)_ii at the pose ((I - R) T_ext = d):")
+    for n, row in zip(names, d.R, strict=True):
+        print(f"  {n:<{w}} " + " ".join(f"{v:>10.5f}" for v in row))
+    return 0
 
 
 def _discrete_gains(d: mfc.MFCDesign, Ts: float) -> dict[str, list[float]]:
@@ -78,6 +190,14 @@ def run(args: argparse.Namespace) -> int:
     """Print the design (and the robustness grid)."""
     if not (math.isfinite(args.Ts) and args.Ts > 0):
         raise InputError(f"--Ts must be a positive number of seconds, got {args.Ts!r}")
+    if args.robot is not None:
+        return _run_robot(args)
+    if args.pose is not None or args.f_ff is not None or args.f_fb is not None or args.f_ob:
+        raise InputError(
+            "--pose, --f-ff, --f-fb and --f-ob are for --robot",
+            field="--pose",
+            hint="a 2-link parameter set has its pose built in and its frequencies in [gains]",
+        )
     if args.plot is not None and not args.robustness:
         raise InputError("--plot needs --robustness (the design itself has no plot)")
     ps = load_params(args)
