@@ -250,13 +250,15 @@ def design_mfc_robot(
         )
     freqs = _frequencies(robot, frequencies)
     M0 = np.array(chain_functions(robot)["M"](list(pose_t)), float)
-    Minv = np.linalg.inv(M0)
-    d_inv = np.diag(Minv)
-    R = -Minv / d_inv[:, None]
-    np.fill_diagonal(R, 0.0)
-    I_R = np.eye(robot.n) - R
-    rc = 1.0 / np.linalg.cond(I_R)
-    if not rc > _RCOND_MIN:
+    try:
+        Minv = np.linalg.inv(M0)
+        d_inv = np.diag(Minv)
+        R = -Minv / d_inv[:, None]
+        np.fill_diagonal(R, 0.0)
+        rc = float(1.0 / np.linalg.cond(np.eye(robot.n) - R))
+    except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError):
+        rc = 0.0  # M itself singular to working precision
+    if not (rc > _RCOND_MIN and np.all(np.isfinite(Minv)) and np.all(d_inv > 0)):
         raise ParameterError(
             f"the disturbance compensation's cross-correction (I - R) T_ext = d is singular at "
             f"the pose {list(pose_t)} rad (1/cond(I - R) = {rc:.3g})",

@@ -63,7 +63,9 @@ def decoupling_errors(d: nlink.RobotMFCDesign) -> tuple[float, float]:
     return float(ratio.max()), float(np.max(np.abs(dg / G - 1)))
 
 
-def thesis_controller_difference(n_states: int = 20) -> tuple[float, float]:
+def thesis_controller_difference(
+    n_states: int = 20, robot_name: str = "thesis-2link"
+) -> tuple[float, float]:
     """Largest relative difference between the n-axis controller from the thesis robot file
     and the 2-link controller of the thesis-2link preset (Table 3.4 frequencies, the
     Sec. 3.5 pose), delay 0 and 1: ``init`` at rest, ``step`` and ``step_rel`` (all outputs) at
@@ -74,7 +76,7 @@ def thesis_controller_difference(n_states: int = 20) -> tuple[float, float]:
     """
     ps = load_preset("thesis-2link")
     g = ps.gains
-    robot = load_robot(bundled_robot_path("thesis-2link"))
+    robot = load_robot(bundled_robot_path(robot_name))
     freqs = [(g.f_gLFF, g.f_gLFB, g.f_gLOB), (g.f_gUFF, g.f_gUFB, g.f_gUOB)]
     dn = nlink.design_mfc_robot(robot, freqs, mfc.DEFAULT_POSE)
     d2 = mfc.design_mfc(ps)

@@ -1,0 +1,216 @@
+"""The n-axis MFC (design/mfc/nlink.py): decoupling, 4th-order laws, observers, the thesis
+arm as the 2-link special case, refusals, and ``servoforge design --robot``."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from servoforge.checks import nlink as nlink_checks
+from servoforge.cli import main
+from servoforge.design import mfc
+from servoforge.design.mfc import nlink
+from servoforge.models import coupling
+from servoforge.models.chain import chain_functions
+from servoforge.models.errors import ParameterError
+from servoforge.models.paramset import load_preset
+from servoforge.models.robot import JointSpec, bundled_robot_path, load_robot, robot_from_dh
+
+ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
+
+
+@pytest.fixture(scope="module", params=[3, 6], ids=["n3", "n6"])
+def design(request):
+    return nlink_checks.scenario_design(request.param)
+
+
+def test_bundled_nlink_robot_files_equal_the_examples():
+    """The check rows read the bundled copies; users copy the examples."""
+    for name in ("slu-3axis-dh.toml", "ur5.toml"):
+        assert (bundled_robot_path("ur5").parent / name).read_bytes() == (
+            ROBOTS / name
+        ).read_bytes()
+    urdf = "example-robot-data/ur5_robot.urdf"
+    assert (bundled_robot_path("ur5").parent / urdf).read_bytes() == (ROBOTS / urdf).read_bytes()
+
+
+def test_load_inertia_is_one_over_the_inverse_mass_matrix_diagonal(design):
+    """J_a,i = 1/(M^-1)_ii: the inertia joint i accelerates when the others are free."""
+    Minv = np.linalg.inv(design.M0)
+    J_a = np.array([ld.J_a for ld in design.joints])
+    # both are 1/(M^-1)_ii from the same M: a few roundings
+    np.testing.assert_allclose(J_a * np.diag(Minv), 1.0, rtol=1e-14, atol=0)
+    # and I - R = diag(M^-1)^-1 M^-1 (the cross-correction's matrix, by its definition)
+    np.testing.assert_allclose(
+        np.eye(design.n) - design.R, Minv / np.diag(Minv)[:, None], rtol=0, atol=1e-14
+    )
+
+
+def test_thesis_robot_load_inertias_are_det_M_over_M_jj():
+    """For two links J_a,i = det M / M_jj (coupling model, erratum 4)."""
+    ps = load_preset("thesis-2link")
+    cm = coupling.coupling_model(ps, mfc.DEFAULT_POSE, inertia="M")
+    for name in ("thesis-2link", "thesis-2link-dh"):
+        robot = load_robot(bundled_robot_path(name))
+        d = nlink.design_mfc_robot(robot, [(8, 6, 100), (19, 7, 100)], mfc.DEFAULT_POSE)
+        # the chain's M equals the 2-link arm's to rounding (check row robot.thesis-*)
+        np.testing.assert_allclose(
+            [ld.J_a for ld in d.joints], [cm.J_aL, cm.J_aU], rtol=1e-14, atol=0
+        )
+        np.testing.assert_allclose(d.R, [[0, cm.r_LU], [cm.r_UL, 0]], rtol=0, atol=1e-14)
+
+
+def test_cross_transfer_functions_vanish_and_diagonals_are_the_4th_order_law(design):
+    cross, diag = nlink_checks.decoupling_errors(design)
+    # exact in exact arithmetic; the balanced 4n-state solve leaves rounding (~1e-15)
+    assert cross <= 1e-10
+    assert diag <= 1e-10
+    # with gravity the decoupling is exact too (gravity is in the conditions)
+    H = nlink.ff_frequency_response(design, [0.5, 5.0, 50.0], gravity=True)
+    off = np.abs(H) / np.abs(np.einsum("kii->ki", H))[:, :, None]
+    for i in range(design.n):
+        off[:, i, i] = 0
+    assert off.max() <= 1e-10
+
+
+def test_decoupling_fails_without_the_compensation(design):
+    """The cross-TF oracle can fail: without T_CFF the FF model is coupled."""
+    from dataclasses import replace
+
+    cross, _ = nlink_checks.decoupling_errors(replace(design, compensation=False))
+    assert cross > 1e-3
+
+
+def test_nonlinear_step_follows_its_own_law_and_moves_no_other_joint():
+    """Independent twin: the nonlinear FF model with gravity, integrated in time, after a step
+    of one joint's reference. Each FF load angle obeys its own linear 4th-order law exactly,
+    so joint j follows 1 - e^{-wt} sum_{k<4} (wt)^k/k! and the others stay at rest."""
+    d = nlink_checks.scenario_design(3)
+    f = nlink.robot_ff_model_function(d)
+    # rest state at the pose: theta_m from the springs carrying gravity
+    G = np.array(chain_functions(d.robot)["G"](list(d.pose))).ravel()
+    x0 = np.zeros(12)
+    for i, ld in enumerate(d.joints):
+        x0[4 * i] = ld.N * (d.pose[i] + G[i] / ld.K_c)
+        x0[4 * i + 2] = d.pose[i]
+    # at rest: the motor rows balance terms of ~1e3 rad/s^2 (K_c theta_s / (N J_m)): rounding
+    np.testing.assert_allclose(np.array(f(x0, list(d.pose))[0]).ravel(), 0, rtol=0, atol=1e-7)
+    j, step = 1, 0.05
+    r = np.array(d.pose)
+    r[j] += step
+    sol = solve_ivp(
+        lambda t, x: np.array(f(x, r)[0]).ravel(),
+        (0, 0.3),
+        x0,
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-12,
+        dense_output=True,
+    )
+    t = np.linspace(0, 0.3, 61)
+    y = sol.sol(t)[[2, 6, 10]]
+    w = 2 * math.pi * d.joints[j].f_gFF
+    wt = w * t
+    law = step * (1 - np.exp(-wt) * (1 + wt + wt**2 / 2 + wt**3 / 6))
+    # integrator tolerance 1e-11 relative on states of ~1e2 (motor angles): ~1e-9 rad
+    np.testing.assert_allclose(y[j] - d.pose[j], law, rtol=0, atol=1e-8)
+    for i in (0, 2):
+        np.testing.assert_allclose(y[i] - d.pose[i], 0, rtol=0, atol=1e-8)
+
+
+def test_observer_poles(design):
+    e_c, e_d = nlink.observer_pole_errors(design)
+    # continuous: affine solve of the char. polynomial; discrete: Ackermann in delta form
+    assert e_c <= 1e-8 and e_d <= 1e-6
+
+
+@pytest.mark.parametrize("name", ["thesis-2link", "thesis-2link-dh"])
+def test_thesis_robot_file_gives_the_2link_controller(name):
+    """n = 2: the controller from the robot file (URDF and DH) is the 2-link one."""
+    e_step, e_init = nlink_checks.thesis_controller_difference(n_states=8, robot_name=name)
+    # the same arithmetic up to the chain's M, C, G (rounding, robot.thesis-* rows) and more
+    # fixed-point iterations of the rest state (12 in the 2-link form, to rounding here)
+    assert e_step <= 1e-12 and e_init <= 1e-12
+
+
+def test_n6_controller_runs_bumpless_at_rest():
+    """At rest at the measured angles, with the reference at the rest pose, the torque is the
+    holding torque G/N and the state does not move (delay 1)."""
+    d = nlink_checks.scenario_design(6)
+    c = nlink.robot_controller(d, delay=1)
+    G = np.array(chain_functions(d.robot)["G"](list(d.pose))).ravel()
+    th = [ld.N * (q + g / ld.K_c) for ld, q, g in zip(d.joints, d.pose, G, strict=True)]
+    s0 = np.array(c.init(th)).ravel()
+    s1, T, diag = (np.array(v).ravel() for v in c.step(s0, list(d.pose), th))
+    hold = np.array([g / ld.N for g, ld in zip(G, d.joints, strict=True)])
+    # fixed point to rounding; the torques are sums of terms up to ~1e2 N m
+    np.testing.assert_allclose(T, hold, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(s1, s0, rtol=1e-9, atol=1e-9)
+    assert len(c.diag_names) == diag.size == 9 * 6
+    assert c.step.name_in() == ["state", "theta_aref", "theta_m"]
+
+
+def _two_link(mass1: float, offset2: float):
+    js = [JointSpec(name=n, J_m=2e-5, N=100.0, K_c=500.0, drive=None) for n in ("a", "b")]
+    rows = [
+        {"a": 0.3, "mass": mass1, "com": (-0.15, 0, 0)},
+        {"a": 0.3, "mass": 2.0, "com": (0.0, 0, 0), "theta_offset": offset2},
+    ]
+    return robot_from_dh(rows, js, convention="standard", gravity=(0, -9.81, 0))
+
+
+def test_singular_cross_correction_is_refused():
+    """A tip point mass on a massless link 1: M is singular with the arm stretched."""
+    robot = _two_link(0.0, math.pi / 2)
+    nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, (0.0, 0.0))  # bent: fine
+    with pytest.raises(ParameterError, match=r"\(I - R\) T_ext = d is singular"):
+        nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, (0.0, -math.pi / 2))
+
+
+def test_bad_inputs_are_refused():
+    robot = _two_link(1.0, 0.0)
+    with pytest.raises(ParameterError, match="2 joints"):
+        nlink.design_mfc_robot(robot, [(20, 10, 200)], (0.0, 0.5))
+    with pytest.raises(ParameterError, match="three positive"):
+        nlink.design_mfc_robot(robot, [(20, 10, 200), (20, -1, 200)], (0.0, 0.5))
+    with pytest.raises(ParameterError, match="missing: b"):
+        nlink.design_mfc_robot(robot, {"a": (20, 10, 200)}, (0.0, 0.5))
+    with pytest.raises(ParameterError, match="2 finite"):
+        nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, (0.0,))
+    rigid = [
+        JointSpec(name="a", J_m=2e-5, N=100.0, K_c=500.0),
+        JointSpec(name="b", J_m=2e-5, N=100.0, rigid=True),
+    ]
+    rr = robot_from_dh(
+        [{"a": 0.3, "mass": 1.0, "com": (-0.15, 0, 0)}, {"a": 0.3, "mass": 2.0}],
+        rigid,
+        convention="standard",
+        gravity=(0, -9.81, 0),
+    )
+    with pytest.raises(ParameterError, match="rigid: b"):
+        nlink.design_mfc_robot(rr, [(20, 10, 200)] * 2, (0.0, 0.5))
+
+
+def test_design_command_with_a_robot_file(capsys):
+    robot = str(ROBOTS / "slu-3axis-dh.toml")
+    args = ["design", "--robot", robot, "--pose", "0.3", "-1", "1.5"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "--f-ff" in err and "anti-resonances" in err and "Traceback" not in err
+    full = args + ["--f-ff", "33", "35", "47", "--f-fb", "22", "24", "32", "--f-ob", "200"]
+    assert main(full + ["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    d = nlink_checks.scenario_design(3)
+    assert out["n"] == 3 and list(out["joints"]) == ["S", "L", "U"]
+    for name, ld in zip(d.names, d.joints, strict=True):
+        assert out["joints"][name]["K_PFF"] == ld.K_PFF
+    assert main(full) == 0
+    assert "cross-correction R_ij" in capsys.readouterr().out
+    assert main(["design", "--robot", robot, "--f-ff", "1", "2"]) == 2
+    assert main(["design", "--pose", "1", "2"]) == 2
+    assert main(["design", "--robot", robot, "--preset", "thesis-2link"]) == 2
