@@ -214,3 +214,37 @@ def test_design_command_with_a_robot_file(capsys):
     assert main(["design", "--robot", robot, "--f-ff", "1", "2"]) == 2
     assert main(["design", "--pose", "1", "2"]) == 2
     assert main(["design", "--robot", robot, "--preset", "thesis-2link"]) == 2
+
+
+# --- closed loop on the nonlinear n-axis plant (issue 19 item 5, joint-space move) -------------
+def test_ptp_command_is_minimum_jerk():
+    from servoforge.design.mfc.nlink_sim import ptp_command
+
+    t, th = ptp_command([0.0, 1.0], [1.0, 0.0], t_move=0.4, duration=0.5, Ts=1e-3)
+    u = 0.2 / 0.4
+    # s(1/2) = 1/2 by symmetry; rests at the goal after t_move
+    np.testing.assert_allclose(th[200], [u, 1 - u], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(th[-1], [1.0, 0.0], rtol=0, atol=0)
+    # zero rate at both ends: the first difference is O(h^3)
+    assert np.max(np.abs(th[1] - th[0])) < 1e-6
+
+
+def test_n3_closed_loop_tracks_and_the_compensation_removes_the_coupling():
+    """Nonlinear 3-axis plant with quantization, torque limits and the one-tick delay: the
+    move ends on the goal, and the decoupling compensation cuts each axis's coupling deviation
+    (all joints moving minus the joint alone) to below 0.1 of the uncompensated one."""
+    from servoforge.design.mfc import nlink_sim
+
+    d = nlink_checks.scenario_design(3)
+    goal = np.array(d.pose) + [0.3, -0.3, 0.3]
+    opts = nlink_sim.RobotSimOptions(duration=0.8)
+    ctrl = nlink.robot_controller(d, delay=1)
+    t, th = nlink_sim.ptp_command(d.pose, goal, t_move=0.4, duration=opts.duration)
+    res = nlink_sim.simulate_robot(d.robot, ctrl, t, th, opts)
+    # at rest 0.4 s after the move: within a few encoder quanta (2 pi / 2^20 / N = 6e-8 rad)
+    np.testing.assert_allclose(res.theta_a[-1], res.ref[-1], rtol=0, atol=5e-7)
+    assert np.all(np.abs(res.T) <= 12.0)
+    dev = nlink_sim.coupling_deviations(d, goal, opts=opts)
+    # measured: ratios 0.004-0.008 and uncompensated deviations of 1.5e-5 to 2.8e-5 rad
+    assert np.all(dev["uncompensated"] > 5e-6)
+    assert np.all(dev["compensated"] < 0.1 * dev["uncompensated"])

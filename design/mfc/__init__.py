@@ -11,7 +11,7 @@ One module per role:
 - :mod:`.simulation`: closed loop on the nonlinear plant, the Sec. 3.5 cases and metrics;
 - :mod:`.analysis`: linearized sampled loop, spectral radius over parameter errors, Bode data;
 - :mod:`.nlink`: the n-axis MFC of a robot file (:func:`design_mfc_robot`,
-  :func:`robot_controller`; issue 19);
+  :func:`robot_controller`; issue 19), :mod:`.nlink_sim` its closed loop on the n-axis plant;
 - :mod:`.tuning`: the design frequencies by optimization (:func:`tune`, ``servoforge tune``);
 - :mod:`.plots`: figures (matplotlib; imported on demand, not here).
 
