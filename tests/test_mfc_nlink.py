@@ -248,3 +248,38 @@ def test_n3_closed_loop_tracks_and_the_compensation_removes_the_coupling():
     # measured: ratios 0.004-0.008 and uncompensated deviations of 1.5e-5 to 2.8e-5 rad
     assert np.all(dev["uncompensated"] > 5e-6)
     assert np.all(dev["compensated"] < 0.1 * dev["uncompensated"])
+
+
+@pytest.mark.parametrize("n", [3, 6])
+def test_line_command_follows_the_line_with_the_orientation_held(n):
+    from servoforge.design.mfc import nlink_sim
+
+    d = nlink_checks.scenario_design(n)
+    kin = nlink_sim.tool_kinematics(d.robot)
+    p0, R0 = (np.array(v) for v in kin(list(d.pose))[:2])
+    disp = np.array([0.01, -0.02, -0.04])
+    t, th, q = nlink_sim.line_command(d.robot, d.pose, disp, duration=0.5)
+    s = np.linspace(0, 1, q.shape[0])
+    prof = 10 * s**3 - 15 * s**4 + 6 * s**5
+    for k in range(q.shape[0]):
+        p, R = (np.array(v) for v in kin(q[k])[:2])
+        # the IK's convergence tolerance is 1e-12 on the task error
+        np.testing.assert_allclose(p.ravel(), p0.ravel() + prof[k] * disp, rtol=0, atol=1e-12)
+        if n >= 6:
+            np.testing.assert_allclose(R, R0, rtol=0, atol=1e-12)
+    assert th.shape == (4000, n) and t[1] - t[0] == pytest.approx(125e-6, rel=1e-12)
+    # the interpolator ends on the last IK point
+    np.testing.assert_allclose(th[-1], q[-1], rtol=0, atol=1e-12)
+    # own-reference runs: the other joints hold the start pose
+    _, th1, _ = nlink_sim.line_command(d.robot, d.pose, disp, duration=0.5, joints=[1])
+    np.testing.assert_array_equal(th1[:, 0], d.pose[0])
+    np.testing.assert_allclose(th1[:, 1], th[:, 1], rtol=0, atol=0)
+
+
+def test_line_command_is_refused_near_a_singularity():
+    """The S-L-U arm stretched (U = 0): the position Jacobian loses rank."""
+    from servoforge.design.mfc import nlink_sim
+
+    d = nlink_checks.scenario_design(3)
+    with pytest.raises(ValueError, match="near a singularity"):
+        nlink_sim.line_command(d.robot, (0.3, -1.0, 0.0), [0.0, 0.0, -0.04], duration=0.5)

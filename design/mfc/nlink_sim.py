@@ -13,8 +13,14 @@ start pose to a goal with a minimum-jerk profile (:func:`ptp_command`). The coup
 deviation of an axis is, as in Sec. 3.5, its load angle with every reference moving minus its
 load angle with only its own reference moving (:func:`coupling_deviations`).
 
-Not yet here (item 5's rest): the straight tool-point line by inverse kinematics, the
-robot file's ``[move]`` table and ``simulate mfc --robot``.
+The straight tool-point line (:func:`line_command`, like Sec. 3.5): the tool point moves
+along a line with a minimum-jerk path parameter; every 2 ms (the command period of Table 2.1)
+the joint angles come from damped-Newton inverse kinematics (:func:`inverse_kinematics`,
+warm-started from the previous point) with the tool orientation held for n >= 6 (position
+only below), refused near a singularity; the successive interpolator of
+:mod:`servoforge.design.interp` brings them to the servo rate, as for the 2-link arm.
+
+Not yet here (item 5's rest): the robot file's ``[move]`` table and ``simulate mfc --robot``.
 """
 
 from __future__ import annotations
@@ -38,6 +44,10 @@ __all__ = [
     "robot_closed_loop_tick",
     "simulate_robot",
     "coupling_deviations",
+    "line_coupling_deviations",
+    "tool_kinematics",
+    "inverse_kinematics",
+    "line_command",
 ]
 
 
@@ -165,6 +175,23 @@ def simulate_robot(
     )
 
 
+def _deviations(d: RobotMFCDesign, commands, opts: RobotSimOptions, plant: Robot):
+    """``commands``: ``[(t, theta_all), (t, theta_0 alone), ...]``; per variant the largest
+    ``|theta_ai(all) - theta_ai(i alone)|`` of each axis."""
+    out = {}
+    for key, comp in (("compensated", d.compensation), ("uncompensated", False)):
+        ctrl = robot_controller(replace(d, compensation=comp), opts.Ts, delay=opts.delay)
+        tick = robot_closed_loop_tick(plant, ctrl, opts, _quanta(d.robot))
+        (t, th_all), own = commands[0], commands[1:]
+        all_run = simulate_robot(plant, ctrl, t, th_all, opts, tick=tick)
+        dev = np.zeros(d.n)
+        for i, (ti, th_i) in enumerate(own):
+            run = simulate_robot(plant, ctrl, ti, th_i, opts, tick=tick)
+            dev[i] = float(np.max(np.abs(all_run.theta_a[:, i] - run.theta_a[:, i])))
+        out[key] = dev
+    return out
+
+
 def coupling_deviations(
     d: RobotMFCDesign,
     goal: Sequence[float],
@@ -173,7 +200,7 @@ def coupling_deviations(
     opts: RobotSimOptions | None = None,
     plant: Robot | None = None,
 ) -> dict[str, np.ndarray]:
-    """Coupling deviation per axis, with and without the decoupling compensation.
+    """Coupling deviation per axis of the joint-space move, with and without the decoupling.
 
     For each of ``compensated`` (the design as given) and ``uncompensated``
     (``compensation=False``: only the FF model's static gravity torque), ``n + 1`` runs of the
@@ -187,23 +214,166 @@ def coupling_deviations(
         ``{"compensated": (n,), "uncompensated": (n,)}`` [rad].
     """
     opts = opts or RobotSimOptions()
-    plant = plant or d.robot
-    n = d.n
     start = np.array(d.pose)
     goal = np.asarray(goal, float)
-    out = {}
-    for key, comp in (("compensated", d.compensation), ("uncompensated", False)):
-        dd = replace(d, compensation=comp)
-        ctrl = robot_controller(dd, opts.Ts, delay=opts.delay)
-        tick = robot_closed_loop_tick(plant, ctrl, opts, _quanta(d.robot))
-        t, th_all = ptp_command(start, goal, t_move=t_move, duration=opts.duration, Ts=opts.Ts)
-        all_run = simulate_robot(plant, ctrl, t, th_all, opts, tick=tick)
-        dev = np.zeros(n)
-        for i in range(n):
-            g_i = start.copy()
-            g_i[i] = goal[i]
-            _, th_i = ptp_command(start, g_i, t_move=t_move, duration=opts.duration, Ts=opts.Ts)
-            own = simulate_robot(plant, ctrl, t, th_i, opts, tick=tick)
-            dev[i] = float(np.max(np.abs(all_run.theta_a[:, i] - own.theta_a[:, i])))
-        out[key] = dev
-    return out
+    cmds = [ptp_command(start, goal, t_move=t_move, duration=opts.duration, Ts=opts.Ts)]
+    for i in range(d.n):
+        g_i = start.copy()
+        g_i[i] = goal[i]
+        cmds.append(ptp_command(start, g_i, t_move=t_move, duration=opts.duration, Ts=opts.Ts))
+    return _deviations(d, cmds, opts, plant or d.robot)
+
+
+def line_coupling_deviations(
+    d: RobotMFCDesign,
+    displacement: Sequence[float],
+    *,
+    t_move: float = 0.4,
+    opts: RobotSimOptions | None = None,
+    plant: Robot | None = None,
+) -> dict[str, np.ndarray]:
+    """As :func:`coupling_deviations` for the straight tool-point line of
+    :func:`line_command` from ``d.pose`` by ``displacement`` [m] (servo period 125 us)."""
+    opts = opts or RobotSimOptions()
+    if opts.Ts != 125e-6:
+        raise ValueError("the line command is interpolated to Ts = 125 us")
+    t, th, _ = line_command(d.robot, d.pose, displacement, t_move=t_move, duration=opts.duration)
+    cmds = [(t, th)]
+    for i in range(d.n):
+        cmds.append(
+            line_command(
+                d.robot, d.pose, displacement, t_move=t_move, duration=opts.duration, joints=[i]
+            )[:2]
+        )
+    return _deviations(d, cmds, opts, plant or d.robot)
+
+
+# --- the straight tool-point line -------------------------------------------------------------
+#: Smallest ``sigma_min / sigma_max`` of the IK task Jacobian accepted (below: near a
+#: singularity, where a small line step needs large joint steps).
+SINGULAR_RATIO = 1e-3
+
+
+def tool_kinematics(robot: Robot) -> ca.Function:
+    """``tool_kin(q) -> (p, R, Jp, dR)``: tool point [m], orientation, position Jacobian
+    (3 x n) and ``d vec(R) / dq`` (9 x n, for the angular Jacobian ``vee(dR/dq_j R^T)``)."""
+    from ...models.chain import chain_functions
+
+    q = ca.SX.sym("q", robot.n)
+    p, R = chain_functions(robot)["tool"](q)
+    return ca.Function(
+        "tool_kin",
+        [q],
+        [p, R, ca.jacobian(p, q), ca.jacobian(ca.vec(R), q)],
+        ["q"],
+        ["p", "R", "Jp", "dR"],
+    )
+
+
+def _task(kin: ca.Function, q: np.ndarray, orient: bool):
+    p, R, Jp, dR = (np.array(v, float) for v in kin(q))
+    p = p.ravel()
+    if not orient:
+        return p, R, Jp
+    n = q.size
+    Jw = np.empty((3, n))
+    for j in range(n):
+        W = dR[:, j].reshape(3, 3, order="F") @ R.T  # skew(omega_j)
+        Jw[:, j] = (W[2, 1], W[0, 2], W[1, 0])
+    return p, R, np.vstack([Jp, Jw])
+
+
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def inverse_kinematics(
+    kin: ca.Function,
+    p_goal: np.ndarray,
+    R_goal: np.ndarray | None,
+    q0: np.ndarray,
+    *,
+    tol: float = 1e-12,
+    max_iter: int = 50,
+    damping: float = 1e-6,
+) -> np.ndarray:
+    """Damped Newton (Levenberg-Marquardt) steps from ``q0`` to the tool pose.
+
+    ``R_goal`` None: position only. The step solves ``(J^T J + lambda^2 I) dq = J^T e``
+    (``e``: position error [m] and, with ``R_goal``, the rotation vector of ``R_goal R^T``
+    [rad]); converged when ``|e| <= tol``.
+
+    Raises
+    ------
+    ValueError
+        Near a singularity (``sigma_min/sigma_max`` of the task Jacobian below
+        :data:`SINGULAR_RATIO`) or without convergence.
+    """
+    q = np.array(q0, float)
+    orient = R_goal is not None
+    for _ in range(max_iter):
+        p, R, J = _task(kin, q, orient)
+        e = p_goal - p
+        if orient:
+            e = np.r_[e, _rotvec(R_goal @ R.T)]
+        sv = np.linalg.svd(J, compute_uv=False)[: min(J.shape)]
+        if not sv[-1] > SINGULAR_RATIO * sv[0]:
+            raise ValueError(
+                f"near a singularity at q = {np.round(q, 4).tolist()} rad (sigma_min/sigma_max "
+                f"= {sv[-1] / sv[0]:.2g} < {SINGULAR_RATIO:g}): the line cannot be followed"
+            )
+        if np.linalg.norm(e) <= tol:
+            return q
+        q = q + np.linalg.solve(J.T @ J + damping**2 * np.eye(q.size), J.T @ e)
+    raise ValueError(f"inverse kinematics did not converge (|e| = {np.linalg.norm(e):.2g})")
+
+
+def line_command(
+    robot: Robot,
+    pose: Sequence[float],
+    displacement: Sequence[float],
+    *,
+    t_move: float = 0.4,
+    duration: float = 1.0,
+    joints: Sequence[int] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The straight tool-point line from ``pose`` by ``displacement`` [m], at the servo rate.
+
+    ``joints``: only these joints follow their IK angles, the others hold ``pose`` (the
+    own-reference runs of the coupling deviation). The servo and command periods are those of
+    :class:`~servoforge.design.interp.InterpConfig` (125 us, 2 ms).
+
+    Returns
+    -------
+    (t, theta, q_points)
+        Servo times, ``(K, n)`` references [rad], and the 2 ms IK points ``(P, n)``.
+
+    Raises
+    ------
+    ValueError
+        From :func:`inverse_kinematics` (a singularity on the line).
+    """
+    from ..interp import InterpConfig, interpolate
+
+    cfg = InterpConfig()
+    kin = tool_kinematics(robot)
+    q0 = np.asarray(pose, float)
+    p0, R0 = (np.array(v, float) for v in kin(q0)[:2])
+    p0 = p0.ravel()
+    p1 = p0 + np.asarray(displacement, float)
+    n_pts = int(round(t_move / cfg.Tsu))
+    sgrid = np.linspace(0.0, 1.0, n_pts + 1)
+    prof = 10 * sgrid**3 - 15 * sgrid**4 + 6 * sgrid**5
+    R_goal = R0 if robot.n >= 6 else None
+    qs = [q0]
+    for k in range(1, n_pts + 1):
+        qs.append(inverse_kinematics(kin, p0 + prof[k] * (p1 - p0), R_goal, qs[-1]))
+    q = np.array(qs)
+    if joints is not None:
+        keep = [i for i in range(robot.n) if i not in set(joints)]
+        q[:, keep] = q0[keep]
+    n_total = int(round(duration / cfg.Ts))
+    res = interpolate(q, cfg, hold=max(0, n_total))
+    return np.arange(n_total) * cfg.Ts, res.x[:n_total], q
