@@ -394,6 +394,31 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("presets.lugre.table4.1",),
         "Table 4.1 transcription: sigma_2 = 0.04 instead of 0.4",
     ),
+    Mutation(
+        "nlink-ja-mii",
+        "design/mfc/nlink.py",
+        'joints.append(_link_design(js, float(1.0 / d_inv[i]), g, "X", T_max))',
+        'joints.append(_link_design(js, float(M0[i, i]), g, "X", T_max))',
+        ("nlink.n2-thesis-controller",),
+        "n-axis load inertia M_ii instead of 1/(M^-1)_ii (the arm with the others locked)",
+    ),
+    Mutation(
+        "nlink-decoupling-law",
+        "design/mfc/nlink.py",
+        "res = ca.substitute(y4, Tsym, T_ii + Tc) - (-w_m * y2 + cc * T_ii)",
+        "res = ca.substitute(y4, Tsym, T_ii + Tc) - (w_m * y2 + cc * T_ii)",
+        ("nlink.n3-diag-4th-order", "nlink.n6-diag-4th-order", "nlink.n2-thesis-controller"),
+        "n-axis decoupling: each FF load angle's law with +omega_m theta_a''",
+        require="all",
+    ),
+    Mutation(
+        "nlink-cross-correction-sign",
+        "design/mfc/nlink.py",
+        "    R = -Minv / d_inv[:, None]",
+        "    R = Minv / d_inv[:, None]",
+        ("nlink.n2-thesis-controller",),
+        "n-axis (I - R) T_ext = d with R of the wrong sign",
+    ),
 )
 
 
