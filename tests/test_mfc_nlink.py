@@ -250,6 +250,32 @@ def test_n3_closed_loop_tracks_and_the_compensation_removes_the_coupling():
     assert np.all(dev["compensated"] < 0.1 * dev["uncompensated"])
 
 
+def test_line_case_metrics_table_and_plot(tmp_path):
+    """The tool line on the 3-axis arm: metrics per axis and variant, the table, the figure."""
+    pytest.importorskip("matplotlib")
+    from servoforge.design.mfc import nlink_plots, nlink_sim
+
+    d = nlink_checks.scenario_design(3)
+    opts = nlink_sim.RobotSimOptions(duration=0.6)
+    res = nlink_sim.run_robot_case(d, "line", [0.0, 0.0, -0.04], opts=opts)
+    m = res.metrics
+    assert set(m) == {"compensated", "uncompensated"}
+    for key in m:
+        assert set(m[key]) == {"S", "L", "U", "tool"}
+        # the plant ends on the line's end (a few encoder quanta: 6e-8 rad on the load)
+        assert m[key]["tool"]["end_error_mm"] < 1e-3
+        # S does not move for a vertical line: no overshoot is computed for it
+        assert m[key]["S"]["overshoot_pct"] == 0.0
+    # the moving axes' coupling (measured 2.6e-6 and 3.8e-6 rad uncompensated, ratio < 0.02)
+    for ax in ("L", "U"):
+        un, co = (m[k][ax]["coupling_dev_rad"] for k in ("uncompensated", "compensated"))
+        assert un > 1e-6 and co < 0.1 * un
+    text = nlink_sim.robot_metrics_table(res)
+    assert text.count("\n") == 2 + 2 * 4 - 1 and "tool point" in text
+    png = nlink_plots.plot_robot_case(res, tmp_path / "line.png")
+    assert png.stat().st_size > 10_000
+
+
 @pytest.mark.parametrize("n", [3, 6])
 def test_line_command_follows_the_line_with_the_orientation_held(n):
     from servoforge.design.mfc import nlink_sim

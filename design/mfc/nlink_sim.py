@@ -45,6 +45,10 @@ __all__ = [
     "simulate_robot",
     "coupling_deviations",
     "line_coupling_deviations",
+    "RobotCaseResult",
+    "run_robot_case",
+    "robot_case_metrics",
+    "robot_metrics_table",
     "tool_kinematics",
     "inverse_kinematics",
     "line_command",
@@ -175,21 +179,142 @@ def simulate_robot(
     )
 
 
-def _deviations(d: RobotMFCDesign, commands, opts: RobotSimOptions, plant: Robot):
-    """``commands``: ``[(t, theta_all), (t, theta_0 alone), ...]``; per variant the largest
-    ``|theta_ai(all) - theta_ai(i alone)|`` of each axis."""
-    out = {}
+@dataclass
+class RobotCaseResult:
+    """A move with and without the decoupling compensation.
+
+    Attributes
+    ----------
+    move
+        ``"ptp"`` or ``"line"``.
+    runs
+        ``{"compensated": [all, alone_0, ..., alone_{n-1}], "uncompensated": [...]}``: the run
+        with every reference moving, then each joint alone.
+    metrics
+        :func:`robot_case_metrics`.
+    names
+        Joint names.
+    line
+        ``(p0, p1)`` of the tool line [m] (None for ``"ptp"``).
+    """
+
+    move: str
+    runs: dict[str, list[RobotSimResult]]
+    metrics: dict[str, dict[str, dict[str, float]]]
+    names: tuple[str, ...]
+    line: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def _run_variants(d: RobotMFCDesign, commands, opts: RobotSimOptions, plant: Robot):
+    runs = {}
     for key, comp in (("compensated", d.compensation), ("uncompensated", False)):
         ctrl = robot_controller(replace(d, compensation=comp), opts.Ts, delay=opts.delay)
         tick = robot_closed_loop_tick(plant, ctrl, opts, _quanta(d.robot))
-        (t, th_all), own = commands[0], commands[1:]
-        all_run = simulate_robot(plant, ctrl, t, th_all, opts, tick=tick)
-        dev = np.zeros(d.n)
-        for i, (ti, th_i) in enumerate(own):
-            run = simulate_robot(plant, ctrl, ti, th_i, opts, tick=tick)
-            dev[i] = float(np.max(np.abs(all_run.theta_a[:, i] - run.theta_a[:, i])))
-        out[key] = dev
+        runs[key] = [simulate_robot(plant, ctrl, t, th, opts, tick=tick) for t, th in commands]
+    return runs
+
+
+def _deviations_of(runs) -> dict[str, np.ndarray]:
+    out = {}
+    for key, rs in runs.items():
+        all_run, own = rs[0], rs[1:]
+        out[key] = np.array(
+            [np.max(np.abs(all_run.theta_a[:, i] - r.theta_a[:, i])) for i, r in enumerate(own)]
+        )
     return out
+
+
+def _settle(t, err, band, t0) -> float:
+    """Last time after ``t0`` that ``|err|`` exceeds ``band``, minus ``t0`` (nan: never in)."""
+    idx = np.nonzero((np.abs(err) > band) & (t >= t0))[0]
+    if idx.size == 0:
+        return 0.0
+    if idx[-1] >= t.size - 1:
+        return math.nan
+    return float(t[idx[-1] + 1] - t0)
+
+
+#: A reference change below this [rad] is no move (overshoot and 1 % settling are 0).
+_NO_MOVE = 1e-9
+
+
+def robot_case_metrics(
+    runs, t_end: float, robot: Robot | None = None, line=None
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Per variant and axis (SI: rad, s, N m, %): coupling deviation, overshoot, settling to
+    1 % of the move and to 1 urad after ``t_end``, steady-state error (mean of the last
+    20 ms), peak torque, tracking peak; with ``line`` also ``tool``: the tool point's largest
+    distance from the commanded line and its end error [mm] (forward kinematics of ``robot``)."""
+    dev = _deviations_of(runs)
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for key, rs in runs.items():
+        b = rs[0]
+        last = b.t >= b.t[-1] - 0.02
+        m: dict[str, dict[str, float]] = {}
+        names = robot.joint_names if robot is not None else range(b.ref.shape[1])
+        for i, name in enumerate(names):
+            th, goal = b.theta_a[:, i], b.ref[-1, i]
+            move = goal - b.ref[0, i]
+            if abs(move) <= _NO_MOVE:
+                move = 0.0  # an axis the move leaves at rest (IK round-off)
+            err = th - goal
+            over = max(0.0, float(np.max(np.sign(move) * err))) / abs(move) * 100 if move else 0.0
+            m[str(name)] = {
+                "coupling_dev_rad": float(dev[key][i]),
+                "overshoot_pct": over,
+                "settle_1pct_s": _settle(b.t, err, 0.01 * abs(move), t_end) if move else 0.0,
+                "settle_1urad_s": _settle(b.t, err, 1e-6, t_end),
+                "ss_error_rad": float(np.mean(err[last])),
+                "peak_torque_Nm": float(np.max(np.abs(b.T[:, i]))),
+                "tracking_peak_rad": float(np.max(np.abs(th - b.ref[:, i]))),
+            }
+        if line is not None and robot is not None:
+            from ...models.chain import chain_functions
+
+            tool = chain_functions(robot)["tool"].map(b.t.size)
+            p = np.array(tool(b.theta_a.T)[0]).T
+            p0, p1 = np.array(chain_functions(robot)["tool"].map(2)(b.ref[[0, -1]].T)[0]).T
+            u = (p1 - p0) / np.linalg.norm(p1 - p0)
+            rel = p - p0[None, :]
+            off = rel - np.outer(rel @ u, u)
+            m["tool"] = {
+                "line_dev_mm": float(np.max(np.linalg.norm(off, axis=1)) * 1e3),
+                "end_error_mm": float(np.linalg.norm(p[-1] - p1) * 1e3),
+            }
+        out[key] = m
+    return out
+
+
+def robot_metrics_table(res: RobotCaseResult) -> str:
+    """The case's metrics as a fixed-width text table (one line per variant and axis)."""
+    head = (
+        f"{'variant':<14} {'axis':<20} {'coup.dev':>10} {'overshoot':>9} {'t_1%':>7} "
+        f"{'t_1urad':>8} {'ss.err':>10} {'T_peak':>7}"
+    )
+    units = (
+        f"{'':<14} {'':<20} {'[urad]':>10} {'[%]':>9} {'[ms]':>7} {'[ms]':>8} {'[urad]':>10} "
+        f"{'[N m]':>7}"
+    )
+
+    def ms(v):
+        return "   never" if not math.isfinite(v) else f"{v * 1e3:7.1f}"
+
+    lines = [head, units]
+    for key, m in res.metrics.items():
+        for name in res.names:
+            a = m[name]
+            lines.append(
+                f"{key:<14} {name:<20} {a['coupling_dev_rad'] * 1e6:10.3f} "
+                f"{a['overshoot_pct']:9.2f} {ms(a['settle_1pct_s']):>7} "
+                f"{ms(a['settle_1urad_s']):>8} {a['ss_error_rad'] * 1e6:10.3f} "
+                f"{a['peak_torque_Nm']:7.3f}"
+            )
+        if "tool" in m:
+            lines.append(
+                f"{key:<14} {'tool point':<20} line deviation {m['tool']['line_dev_mm']:.4f} mm, "
+                f"end error {m['tool']['end_error_mm']:.4f} mm"
+            )
+    return "\n".join(lines)
 
 
 def coupling_deviations(
@@ -213,15 +338,9 @@ def coupling_deviations(
     dict
         ``{"compensated": (n,), "uncompensated": (n,)}`` [rad].
     """
-    opts = opts or RobotSimOptions()
-    start = np.array(d.pose)
-    goal = np.asarray(goal, float)
-    cmds = [ptp_command(start, goal, t_move=t_move, duration=opts.duration, Ts=opts.Ts)]
-    for i in range(d.n):
-        g_i = start.copy()
-        g_i[i] = goal[i]
-        cmds.append(ptp_command(start, g_i, t_move=t_move, duration=opts.duration, Ts=opts.Ts))
-    return _deviations(d, cmds, opts, plant or d.robot)
+    res = run_robot_case(d, "ptp", goal, t_move=t_move, opts=opts, plant=plant)
+    return {k: np.array([res.metrics[k][n]["coupling_dev_rad"] for n in res.names])
+            for k in res.metrics}  # fmt: skip
 
 
 def line_coupling_deviations(
@@ -234,18 +353,60 @@ def line_coupling_deviations(
 ) -> dict[str, np.ndarray]:
     """As :func:`coupling_deviations` for the straight tool-point line of
     :func:`line_command` from ``d.pose`` by ``displacement`` [m] (servo period 125 us)."""
+    res = run_robot_case(d, "line", displacement, t_move=t_move, opts=opts, plant=plant)
+    return {k: np.array([res.metrics[k][n]["coupling_dev_rad"] for n in res.names])
+            for k in res.metrics}  # fmt: skip
+
+
+def run_robot_case(
+    d: RobotMFCDesign,
+    move: str,
+    target: Sequence[float],
+    *,
+    t_move: float = 0.4,
+    opts: RobotSimOptions | None = None,
+    plant: Robot | None = None,
+) -> RobotCaseResult:
+    """A move from ``d.pose`` with and without the decoupling compensation, and its metrics.
+
+    Parameters
+    ----------
+    move
+        ``"ptp"`` (``target``: goal load angles [rad], :func:`ptp_command`) or ``"line"``
+        (``target``: tool-point displacement [m], :func:`line_command`, Ts = 125 us).
+    plant
+        The plant's robot (default: the design's, the nominal case).
+    """
     opts = opts or RobotSimOptions()
-    if opts.Ts != 125e-6:
-        raise ValueError("the line command is interpolated to Ts = 125 us")
-    t, th, _ = line_command(d.robot, d.pose, displacement, t_move=t_move, duration=opts.duration)
-    cmds = [(t, th)]
-    for i in range(d.n):
-        cmds.append(
-            line_command(
-                d.robot, d.pose, displacement, t_move=t_move, duration=opts.duration, joints=[i]
-            )[:2]
-        )
-    return _deviations(d, cmds, opts, plant or d.robot)
+    plant = plant or d.robot
+    start = np.array(d.pose)
+    if move == "ptp":
+        goal = np.asarray(target, float)
+        cmds = [ptp_command(start, goal, t_move=t_move, duration=opts.duration, Ts=opts.Ts)]
+        for i in range(d.n):
+            g_i = start.copy()
+            g_i[i] = goal[i]
+            cmds.append(ptp_command(start, g_i, t_move=t_move, duration=opts.duration, Ts=opts.Ts))
+        t_end, line = t_move, None
+    elif move == "line":
+        if opts.Ts != 125e-6:
+            raise ValueError("the line command is interpolated to Ts = 125 us")
+        kw = {"t_move": t_move, "duration": opts.duration}
+        cmds = [line_command(d.robot, d.pose, target, **kw)[:2]]
+        cmds += [line_command(d.robot, d.pose, target, joints=[i], **kw)[:2] for i in range(d.n)]
+        t_end, line = t_move + 3 * 2e-3, True  # the interpolator rests 2 Tsu after the last point
+    else:
+        raise ValueError(f"move must be 'ptp' or 'line', not {move!r}")
+    runs = _run_variants(d, cmds, opts, plant)
+    metrics = robot_case_metrics(runs, t_end, d.robot, line)
+    p_line = None
+    if line:
+        from ...models.chain import chain_functions
+
+        tool = chain_functions(d.robot)["tool"]
+        ref = runs["compensated"][0].ref
+        p_line = tuple(np.array(tool(ref[k])[0]).ravel() for k in (0, -1))
+    return RobotCaseResult(move, runs, metrics, d.robot.joint_names, p_line)
 
 
 # --- the straight tool-point line -------------------------------------------------------------
