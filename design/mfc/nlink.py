@@ -27,7 +27,7 @@ from its definitions to the chain of :mod:`servoforge.models.chain` (``M``, ``C 
 
 The discrete controller is the 2-link sampled-data design (see :mod:`.controllers`) with the
 same state layout per joint; for the thesis arm read as a robot file it is the 2-link
-controller to rounding (``servoforge check``, ``nlink.thesis-2link-controller``).
+controller to rounding (``servoforge check``, ``nlink.n2-thesis-controller``).
 
 Not covered (refused with a message): rigid joints (``rigid = true``: a rigid joint's torque
 reaches the other FF load accelerations directly, so the flexible joints' 4th-derivative
@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 
 import casadi as ca
@@ -366,9 +366,7 @@ def robot_ff_model_function(d: RobotMFCDesign, *, gravity: bool = True) -> ca.Fu
     ``gravity=False``: the FF model of the same arm without gravity (the decoupling is then
     checked on the linearization, as the thesis's Eq. 3.30 model has no gravity).
     """
-    import dataclasses
-
-    rob = d.robot if gravity else dataclasses.replace(d.robot, gravity=np.zeros(3))
+    rob = d.robot if gravity else replace(d.robot, gravity=np.zeros(3))
     x = ca.SX.sym("x_ff", 4 * d.n)
     r = ca.SX.sym("theta_aref", d.n)
     ff = _ff_pieces_n(d, x, r, robot=rob)
