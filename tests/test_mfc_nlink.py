@@ -309,3 +309,15 @@ def test_line_command_is_refused_near_a_singularity():
     d = nlink_checks.scenario_design(3)
     with pytest.raises(ValueError, match="near a singularity"):
         nlink_sim.line_command(d.robot, (0.3, -1.0, 0.0), [0.0, 0.0, -0.04], duration=0.5)
+
+
+def test_panda_7_axes_is_decoupled():
+    """n = 7 (the Panda URDF): the same statements hold beyond the check's n = 3 and 6."""
+    robot = load_robot(ROBOTS / "panda.toml")
+    pose = (0.2, -0.5, 0.3, -2.0, 0.2, 1.6, 0.5)
+    d = nlink.design_mfc_robot(robot, nlink_checks.scenario_frequencies(robot, pose), pose)
+    cross, diag = nlink_checks.decoupling_errors(d)
+    # measured 3.6e-14 and 1.1e-14 (balanced 28-state solve)
+    assert cross <= 1e-10 and diag <= 1e-10
+    e_c, e_d = nlink.observer_pole_errors(d)
+    assert e_c <= 1e-8 and e_d <= 1e-6
