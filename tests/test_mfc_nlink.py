@@ -321,3 +321,25 @@ def test_panda_7_axes_is_decoupled():
     assert cross <= 1e-10 and diag <= 1e-10
     e_c, e_d = nlink.observer_pole_errors(d)
     assert e_c <= 1e-8 and e_d <= 1e-6
+
+
+def test_torque_limit_per_joint():
+    """A joint without [joint.drive] has no limit; the other is clamped at its T_max."""
+    from servoforge.models.robot import DriveSpec
+
+    drive = DriveSpec(T_max=0.5, counts_per_rev=4096, max_speed=300.0)
+    js = [
+        JointSpec(name="a", J_m=2e-5, N=100.0, K_c=500.0, drive=drive),
+        JointSpec(name="b", J_m=2e-5, N=100.0, K_c=500.0),
+    ]
+    rows = [{"a": 0.3, "mass": 1.0, "com": (-0.15, 0, 0)}, {"a": 0.3, "mass": 2.0}]
+    robot = robot_from_dh(rows, js, convention="standard", gravity=(0, -9.81, 0))
+    d = nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, (0.3, 0.5))
+    c = nlink.robot_controller(d)
+    s0 = c.init([30.0, 50.0])
+    # a reference 1 rad away: FF torques far beyond 0.5 N m on both joints
+    _, T, diag = c.step(s0, [1.3, 1.5], [30.0, 50.0])
+    T_cmd = np.array(diag).ravel()[-2:]
+    assert abs(T_cmd[0]) > 0.5 and abs(T_cmd[1]) > 0.5
+    assert float(T[0]) == pytest.approx(np.sign(T_cmd[0]) * 0.5, abs=0)
+    assert float(T[1]) == float(T_cmd[1])

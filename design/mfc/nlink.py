@@ -474,12 +474,13 @@ def _torques_n(d: RobotMFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX, 
         T_dc.append((dc1 + dc2) if d.disturbance_comp else ca.SX(0))
     T_fb, T_dc = ca.vertcat(*T_fb), ca.vertcat(*T_dc)
     T_cmd = ff["T_ff"] + T_fb + T_dc
-    lims = [ld.T_max for ld in d.joints]
-    if np.all(np.isfinite(lims)):
-        lim = ca.DM(lims)
-        T_ref = ca.fmin(ca.fmax(T_cmd, -lim), lim)
-    else:
-        T_ref = T_cmd
+    # each joint limited at its drive's T_max (a joint without [joint.drive]: no limit)
+    T_ref = ca.vertcat(
+        *[
+            ca.fmin(ca.fmax(T_cmd[i], -ld.T_max), ld.T_max) if math.isfinite(ld.T_max) else T_cmd[i]
+            for i, ld in enumerate(d.joints)
+        ]
+    )
     ang = ca.vertcat(*[xf[4 * i + 2] for i in range(n)], *[xf[4 * i] for i in range(n)])
     if org is not None:
         ang = ang + ca.vertcat(org[1], org[0])
