@@ -24,6 +24,7 @@ PRODUCES = {
     "design_and_simulate": {"design.txt", "metrics.txt", "nominal.png"},
     "identify_axis_b": {"params.toml", "report.json", "summary.txt"},
     "codegen_controller": {"sf_ctrl.c", "sf_ctrl.h", "Makefile", "verification.md"},
+    "nlink_mfc": {"design.json", "metrics.txt", "line.png"},
 }
 
 
