@@ -1,0 +1,345 @@
+"""The n-axis MFC (design/mfc/nlink.py): decoupling, 4th-order laws, observers, the thesis
+arm as the 2-link special case, refusals, and ``servoforge design --robot``."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from servoforge.checks import nlink as nlink_checks
+from servoforge.cli import main
+from servoforge.design import mfc
+from servoforge.design.mfc import nlink
+from servoforge.models import coupling
+from servoforge.models.chain import chain_functions
+from servoforge.models.errors import ParameterError
+from servoforge.models.paramset import load_preset
+from servoforge.models.robot import JointSpec, bundled_robot_path, load_robot, robot_from_dh
+
+ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
+
+
+@pytest.fixture(scope="module", params=[3, 6], ids=["n3", "n6"])
+def design(request):
+    return nlink_checks.scenario_design(request.param)
+
+
+def test_bundled_nlink_robot_files_equal_the_examples():
+    """The check rows read the bundled copies; users copy the examples."""
+    for name in ("slu-3axis-dh.toml", "ur5.toml"):
+        assert (bundled_robot_path("ur5").parent / name).read_bytes() == (
+            ROBOTS / name
+        ).read_bytes()
+    urdf = "example-robot-data/ur5_robot.urdf"
+    assert (bundled_robot_path("ur5").parent / urdf).read_bytes() == (ROBOTS / urdf).read_bytes()
+
+
+def test_load_inertia_is_one_over_the_inverse_mass_matrix_diagonal(design):
+    """J_a,i = 1/(M^-1)_ii: the inertia joint i accelerates when the others are free."""
+    Minv = np.linalg.inv(design.M0)
+    J_a = np.array([ld.J_a for ld in design.joints])
+    # both are 1/(M^-1)_ii from the same M: a few roundings
+    np.testing.assert_allclose(J_a * np.diag(Minv), 1.0, rtol=1e-14, atol=0)
+    # and I - R = diag(M^-1)^-1 M^-1 (the cross-correction's matrix, by its definition)
+    np.testing.assert_allclose(
+        np.eye(design.n) - design.R, Minv / np.diag(Minv)[:, None], rtol=0, atol=1e-14
+    )
+
+
+def test_thesis_robot_load_inertias_are_det_M_over_M_jj():
+    """For two links J_a,i = det M / M_jj (coupling model, erratum 4)."""
+    ps = load_preset("thesis-2link")
+    cm = coupling.coupling_model(ps, mfc.DEFAULT_POSE, inertia="M")
+    for name in ("thesis-2link", "thesis-2link-dh"):
+        robot = load_robot(bundled_robot_path(name))
+        d = nlink.design_mfc_robot(robot, [(8, 6, 100), (19, 7, 100)], mfc.DEFAULT_POSE)
+        # the chain's M equals the 2-link arm's to rounding (check row robot.thesis-*)
+        np.testing.assert_allclose(
+            [ld.J_a for ld in d.joints], [cm.J_aL, cm.J_aU], rtol=1e-14, atol=0
+        )
+        np.testing.assert_allclose(d.R, [[0, cm.r_LU], [cm.r_UL, 0]], rtol=0, atol=1e-14)
+
+
+def test_cross_transfer_functions_vanish_and_diagonals_are_the_4th_order_law(design):
+    cross, diag = nlink_checks.decoupling_errors(design)
+    # exact in exact arithmetic; the balanced 4n-state solve leaves rounding (~1e-15)
+    assert cross <= 1e-10
+    assert diag <= 1e-10
+    # with gravity the decoupling is exact too (gravity is in the conditions)
+    H = nlink.ff_frequency_response(design, [0.5, 5.0, 50.0], gravity=True)
+    off = np.abs(H) / np.abs(np.einsum("kii->ki", H))[:, :, None]
+    for i in range(design.n):
+        off[:, i, i] = 0
+    assert off.max() <= 1e-10
+
+
+def test_decoupling_fails_without_the_compensation(design):
+    """The cross-TF oracle can fail: without T_CFF the FF model is coupled."""
+    from dataclasses import replace
+
+    cross, _ = nlink_checks.decoupling_errors(replace(design, compensation=False))
+    assert cross > 1e-3
+
+
+def test_nonlinear_step_follows_its_own_law_and_moves_no_other_joint():
+    """Independent twin: the nonlinear FF model with gravity, integrated in time, after a step
+    of one joint's reference. Each FF load angle obeys its own linear 4th-order law exactly,
+    so joint j follows 1 - e^{-wt} sum_{k<4} (wt)^k/k! and the others stay at rest."""
+    d = nlink_checks.scenario_design(3)
+    f = nlink.robot_ff_model_function(d)
+    # rest state at the pose: theta_m from the springs carrying gravity
+    G = np.array(chain_functions(d.robot)["G"](list(d.pose))).ravel()
+    x0 = np.zeros(12)
+    for i, ld in enumerate(d.joints):
+        x0[4 * i] = ld.N * (d.pose[i] + G[i] / ld.K_c)
+        x0[4 * i + 2] = d.pose[i]
+    # at rest: the motor rows balance terms of ~1e3 rad/s^2 (K_c theta_s / (N J_m)): rounding
+    np.testing.assert_allclose(np.array(f(x0, list(d.pose))[0]).ravel(), 0, rtol=0, atol=1e-7)
+    j, step = 1, 0.05
+    r = np.array(d.pose)
+    r[j] += step
+    sol = solve_ivp(
+        lambda t, x: np.array(f(x, r)[0]).ravel(),
+        (0, 0.3),
+        x0,
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-12,
+        dense_output=True,
+    )
+    t = np.linspace(0, 0.3, 61)
+    y = sol.sol(t)[[2, 6, 10]]
+    w = 2 * math.pi * d.joints[j].f_gFF
+    wt = w * t
+    law = step * (1 - np.exp(-wt) * (1 + wt + wt**2 / 2 + wt**3 / 6))
+    # integrator tolerance 1e-11 relative on states of ~1e2 (motor angles): ~1e-9 rad
+    np.testing.assert_allclose(y[j] - d.pose[j], law, rtol=0, atol=1e-8)
+    for i in (0, 2):
+        np.testing.assert_allclose(y[i] - d.pose[i], 0, rtol=0, atol=1e-8)
+
+
+def test_observer_poles(design):
+    e_c, e_d = nlink.observer_pole_errors(design)
+    # continuous: affine solve of the char. polynomial; discrete: Ackermann in delta form
+    assert e_c <= 1e-8 and e_d <= 1e-6
+
+
+@pytest.mark.parametrize("name", ["thesis-2link", "thesis-2link-dh"])
+def test_thesis_robot_file_gives_the_2link_controller(name):
+    """n = 2: the controller from the robot file (URDF and DH) is the 2-link one."""
+    e_step, e_init = nlink_checks.thesis_controller_difference(n_states=8, robot_name=name)
+    # the same arithmetic up to the chain's M, C, G (rounding, robot.thesis-* rows) and more
+    # fixed-point iterations of the rest state (12 in the 2-link form, to rounding here)
+    assert e_step <= 1e-12 and e_init <= 1e-12
+
+
+def test_n6_controller_runs_bumpless_at_rest():
+    """At rest at the measured angles, with the reference at the rest pose, the torque is the
+    holding torque G/N and the state does not move (delay 1)."""
+    d = nlink_checks.scenario_design(6)
+    c = nlink.robot_controller(d, delay=1)
+    G = np.array(chain_functions(d.robot)["G"](list(d.pose))).ravel()
+    th = [ld.N * (q + g / ld.K_c) for ld, q, g in zip(d.joints, d.pose, G, strict=True)]
+    s0 = np.array(c.init(th)).ravel()
+    s1, T, diag = (np.array(v).ravel() for v in c.step(s0, list(d.pose), th))
+    hold = np.array([g / ld.N for g, ld in zip(G, d.joints, strict=True)])
+    # fixed point to rounding; the torques are sums of terms up to ~1e2 N m
+    np.testing.assert_allclose(T, hold, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(s1, s0, rtol=1e-9, atol=1e-9)
+    assert len(c.diag_names) == diag.size == 9 * 6
+    assert c.step.name_in() == ["state", "theta_aref", "theta_m"]
+
+
+def _two_link(mass1: float, offset2: float):
+    js = [JointSpec(name=n, J_m=2e-5, N=100.0, K_c=500.0, drive=None) for n in ("a", "b")]
+    rows = [
+        {"a": 0.3, "mass": mass1, "com": (-0.15, 0, 0)},
+        {"a": 0.3, "mass": 2.0, "com": (0.0, 0, 0), "theta_offset": offset2},
+    ]
+    return robot_from_dh(rows, js, convention="standard", gravity=(0, -9.81, 0))
+
+
+def test_singular_cross_correction_is_refused():
+    """A tip point mass on a massless link 1: M is singular with the arm stretched."""
+    robot = _two_link(0.0, math.pi / 2)
+    nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, (0.0, 0.0))  # bent: fine
+    with pytest.raises(ParameterError, match=r"\(I - R\) T_ext = d is singular"):
+        nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, (0.0, -math.pi / 2))
+
+
+def test_bad_inputs_are_refused():
+    robot = _two_link(1.0, 0.0)
+    with pytest.raises(ParameterError, match="2 joints"):
+        nlink.design_mfc_robot(robot, [(20, 10, 200)], (0.0, 0.5))
+    with pytest.raises(ParameterError, match="three positive"):
+        nlink.design_mfc_robot(robot, [(20, 10, 200), (20, -1, 200)], (0.0, 0.5))
+    with pytest.raises(ParameterError, match="missing: b"):
+        nlink.design_mfc_robot(robot, {"a": (20, 10, 200)}, (0.0, 0.5))
+    with pytest.raises(ParameterError, match="2 finite"):
+        nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, (0.0,))
+    rigid = [
+        JointSpec(name="a", J_m=2e-5, N=100.0, K_c=500.0),
+        JointSpec(name="b", J_m=2e-5, N=100.0, rigid=True),
+    ]
+    rr = robot_from_dh(
+        [{"a": 0.3, "mass": 1.0, "com": (-0.15, 0, 0)}, {"a": 0.3, "mass": 2.0}],
+        rigid,
+        convention="standard",
+        gravity=(0, -9.81, 0),
+    )
+    with pytest.raises(ParameterError, match="rigid: b"):
+        nlink.design_mfc_robot(rr, [(20, 10, 200)] * 2, (0.0, 0.5))
+
+
+def test_design_command_with_a_robot_file(capsys):
+    robot = str(ROBOTS / "slu-3axis-dh.toml")
+    args = ["design", "--robot", robot, "--pose", "0.3", "-1", "1.5"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "--f-ff" in err and "anti-resonances" in err and "Traceback" not in err
+    full = args + ["--f-ff", "33", "35", "47", "--f-fb", "22", "24", "32", "--f-ob", "200"]
+    assert main(full + ["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    d = nlink_checks.scenario_design(3)
+    assert out["n"] == 3 and list(out["joints"]) == ["S", "L", "U"]
+    for name, ld in zip(d.names, d.joints, strict=True):
+        assert out["joints"][name]["K_PFF"] == ld.K_PFF
+    assert main(full) == 0
+    assert "cross-correction R_ij" in capsys.readouterr().out
+    assert main(["design", "--robot", robot, "--f-ff", "1", "2"]) == 2
+    assert main(["design", "--pose", "1", "2"]) == 2
+    assert main(["design", "--robot", robot, "--preset", "thesis-2link"]) == 2
+
+
+# --- closed loop on the nonlinear n-axis plant (issue 19 item 5, joint-space move) -------------
+def test_ptp_command_is_minimum_jerk():
+    from servoforge.design.mfc.nlink_sim import ptp_command
+
+    t, th = ptp_command([0.0, 1.0], [1.0, 0.0], t_move=0.4, duration=0.5, Ts=1e-3)
+    u = 0.2 / 0.4
+    # s(1/2) = 1/2 by symmetry; rests at the goal after t_move
+    np.testing.assert_allclose(th[200], [u, 1 - u], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(th[-1], [1.0, 0.0], rtol=0, atol=0)
+    # zero rate at both ends: the first difference is O(h^3)
+    assert np.max(np.abs(th[1] - th[0])) < 1e-6
+
+
+def test_n3_closed_loop_tracks_and_the_compensation_removes_the_coupling():
+    """Nonlinear 3-axis plant with quantization, torque limits and the one-tick delay: the
+    move ends on the goal, and the decoupling compensation cuts each axis's coupling deviation
+    (all joints moving minus the joint alone) to below 0.1 of the uncompensated one."""
+    from servoforge.design.mfc import nlink_sim
+
+    d = nlink_checks.scenario_design(3)
+    goal = np.array(d.pose) + [0.3, -0.3, 0.3]
+    opts = nlink_sim.RobotSimOptions(duration=0.8)
+    ctrl = nlink.robot_controller(d, delay=1)
+    t, th = nlink_sim.ptp_command(d.pose, goal, t_move=0.4, duration=opts.duration)
+    res = nlink_sim.simulate_robot(d.robot, ctrl, t, th, opts)
+    # at rest 0.4 s after the move: within a few encoder quanta (2 pi / 2^20 / N = 6e-8 rad)
+    np.testing.assert_allclose(res.theta_a[-1], res.ref[-1], rtol=0, atol=5e-7)
+    assert np.all(np.abs(res.T) <= 12.0)
+    dev = nlink_sim.coupling_deviations(d, goal, opts=opts)
+    # measured: ratios 0.004-0.008 and uncompensated deviations of 1.5e-5 to 2.8e-5 rad
+    assert np.all(dev["uncompensated"] > 5e-6)
+    assert np.all(dev["compensated"] < 0.1 * dev["uncompensated"])
+
+
+def test_line_case_metrics_table_and_plot(tmp_path):
+    """The tool line on the 3-axis arm: metrics per axis and variant, the table, the figure."""
+    pytest.importorskip("matplotlib")
+    from servoforge.design.mfc import nlink_plots, nlink_sim
+
+    d = nlink_checks.scenario_design(3)
+    opts = nlink_sim.RobotSimOptions(duration=0.6)
+    res = nlink_sim.run_robot_case(d, "line", [0.0, 0.0, -0.04], opts=opts)
+    m = res.metrics
+    assert set(m) == {"compensated", "uncompensated"}
+    for key in m:
+        assert set(m[key]) == {"S", "L", "U", "tool"}
+        # the plant ends on the line's end (a few encoder quanta: 6e-8 rad on the load)
+        assert m[key]["tool"]["end_error_mm"] < 1e-3
+        # S does not move for a vertical line: no overshoot is computed for it
+        assert m[key]["S"]["overshoot_pct"] == 0.0
+    # the moving axes' coupling (measured 2.6e-6 and 3.8e-6 rad uncompensated, ratio < 0.02)
+    for ax in ("L", "U"):
+        un, co = (m[k][ax]["coupling_dev_rad"] for k in ("uncompensated", "compensated"))
+        assert un > 1e-6 and co < 0.1 * un
+    text = nlink_sim.robot_metrics_table(res)
+    assert text.count("\n") == 2 + 2 * 4 - 1 and "tool point" in text
+    png = nlink_plots.plot_robot_case(res, tmp_path / "line.png")
+    assert png.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("n", [3, 6])
+def test_line_command_follows_the_line_with_the_orientation_held(n):
+    from servoforge.design.mfc import nlink_sim
+
+    d = nlink_checks.scenario_design(n)
+    kin = nlink_sim.tool_kinematics(d.robot)
+    p0, R0 = (np.array(v) for v in kin(list(d.pose))[:2])
+    disp = np.array([0.01, -0.02, -0.04])
+    t, th, q = nlink_sim.line_command(d.robot, d.pose, disp, duration=0.5)
+    s = np.linspace(0, 1, q.shape[0])
+    prof = 10 * s**3 - 15 * s**4 + 6 * s**5
+    for k in range(q.shape[0]):
+        p, R = (np.array(v) for v in kin(q[k])[:2])
+        # the IK's convergence tolerance is 1e-12 on the task error
+        np.testing.assert_allclose(p.ravel(), p0.ravel() + prof[k] * disp, rtol=0, atol=1e-12)
+        if n >= 6:
+            np.testing.assert_allclose(R, R0, rtol=0, atol=1e-12)
+    assert th.shape == (4000, n) and t[1] - t[0] == pytest.approx(125e-6, rel=1e-12)
+    # the interpolator ends on the last IK point
+    np.testing.assert_allclose(th[-1], q[-1], rtol=0, atol=1e-12)
+    # own-reference runs: the other joints hold the start pose
+    _, th1, _ = nlink_sim.line_command(d.robot, d.pose, disp, duration=0.5, joints=[1])
+    np.testing.assert_array_equal(th1[:, 0], d.pose[0])
+    np.testing.assert_allclose(th1[:, 1], th[:, 1], rtol=0, atol=0)
+
+
+def test_line_command_is_refused_near_a_singularity():
+    """The S-L-U arm stretched (U = 0): the position Jacobian loses rank."""
+    from servoforge.design.mfc import nlink_sim
+
+    d = nlink_checks.scenario_design(3)
+    with pytest.raises(ValueError, match="near a singularity"):
+        nlink_sim.line_command(d.robot, (0.3, -1.0, 0.0), [0.0, 0.0, -0.04], duration=0.5)
+
+
+def test_panda_7_axes_is_decoupled():
+    """n = 7 (the Panda URDF): the same statements hold beyond the check's n = 3 and 6."""
+    robot = load_robot(ROBOTS / "panda.toml")
+    pose = (0.2, -0.5, 0.3, -2.0, 0.2, 1.6, 0.5)
+    d = nlink.design_mfc_robot(robot, nlink_checks.scenario_frequencies(robot, pose), pose)
+    cross, diag = nlink_checks.decoupling_errors(d)
+    # measured 3.6e-14 and 1.1e-14 (balanced 28-state solve)
+    assert cross <= 1e-10 and diag <= 1e-10
+    e_c, e_d = nlink.observer_pole_errors(d)
+    assert e_c <= 1e-8 and e_d <= 1e-6
+
+
+def test_torque_limit_per_joint():
+    """A joint without [joint.drive] has no limit; the other is clamped at its T_max."""
+    from servoforge.models.robot import DriveSpec
+
+    drive = DriveSpec(T_max=0.5, counts_per_rev=4096, max_speed=300.0)
+    js = [
+        JointSpec(name="a", J_m=2e-5, N=100.0, K_c=500.0, drive=drive),
+        JointSpec(name="b", J_m=2e-5, N=100.0, K_c=500.0),
+    ]
+    rows = [{"a": 0.3, "mass": 1.0, "com": (-0.15, 0, 0)}, {"a": 0.3, "mass": 2.0}]
+    robot = robot_from_dh(rows, js, convention="standard", gravity=(0, -9.81, 0))
+    d = nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, (0.3, 0.5))
+    c = nlink.robot_controller(d)
+    s0 = c.init([30.0, 50.0])
+    # a reference 1 rad away: FF torques far beyond 0.5 N m on both joints
+    _, T, diag = c.step(s0, [1.3, 1.5], [30.0, 50.0])
+    T_cmd = np.array(diag).ravel()[-2:]
+    assert abs(T_cmd[0]) > 0.5 and abs(T_cmd[1]) > 0.5
+    assert float(T[0]) == pytest.approx(np.sign(T_cmd[0]) * 0.5, abs=0)
+    assert float(T[1]) == float(T_cmd[1])
