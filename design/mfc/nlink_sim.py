@@ -1,0 +1,540 @@
+"""Closed loop of the n-axis MFC (:mod:`.nlink`) on the nonlinear n-axis plant.
+
+The plant is :func:`servoforge.models.chain.chain_plant_function` (the robot file's arm with
+gravity and Coriolis/centripetal terms, springs with their damping, motors), integrated
+between two controller ticks by classical RK4 with ``substeps`` fixed sub-steps, the torque
+held (ZOH). One tick = encoder quantization of the motor angles (``[joint.drive]
+counts_per_rev``, to the nearest count), one controller step (torque limits inside it), the
+plant's sub-steps, with the one-tick computation delay of the controller (default on); the
+whole run is the tick's ``mapaccum``, as :mod:`.simulation` does for the 2-link arm.
+
+The move (issue 19 item 5, joint-space part): a point-to-point move of every joint from the
+start pose to a goal with a minimum-jerk profile (:func:`ptp_command`). The coupling
+deviation of an axis is, as in Sec. 3.5, its load angle with every reference moving minus its
+load angle with only its own reference moving (:func:`coupling_deviations`).
+
+The straight tool-point line (:func:`line_command`, like Sec. 3.5): the tool point moves
+along a line with a minimum-jerk path parameter; every 2 ms (the command period of Table 2.1)
+the joint angles come from damped-Newton inverse kinematics (:func:`inverse_kinematics`,
+warm-started from the previous point) with the tool orientation held for n >= 6 (position
+only below), refused near a singularity; the successive interpolator of
+:mod:`servoforge.design.interp` brings them to the servo rate, as for the 2-link arm.
+
+Not yet here (item 5's rest): the robot file's ``[move]`` table and ``simulate mfc --robot``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import casadi as ca
+import numpy as np
+
+from ...models.chain import chain_equilibrium, chain_plant_function
+from ...models.integrate import rk4
+from ...models.robot import Robot
+from .nlink import RobotController, RobotMFCDesign, robot_controller
+
+__all__ = [
+    "RobotSimOptions",
+    "RobotSimResult",
+    "ptp_command",
+    "robot_closed_loop_tick",
+    "simulate_robot",
+    "coupling_deviations",
+    "line_coupling_deviations",
+    "RobotCaseResult",
+    "run_robot_case",
+    "robot_case_metrics",
+    "robot_metrics_table",
+    "tool_kinematics",
+    "inverse_kinematics",
+    "line_command",
+]
+
+
+@dataclass(frozen=True)
+class RobotSimOptions:
+    """Simulation settings (SI): ``duration`` [s], ``Ts`` [s], RK4 ``substeps`` per tick,
+    computation ``delay`` (0 or 1 tick), encoder ``quantize``."""
+
+    duration: float = 1.0
+    Ts: float = 125e-6
+    substeps: int = 4
+    delay: int = 1
+    quantize: bool = True
+
+
+@dataclass
+class RobotSimResult:
+    """One closed-loop run: ``t`` (ticks) [s], plant ``theta_a``, ``theta_m`` [rad] at the
+    tick's start, applied torque ``T`` [N m], controller ``diag`` (``diag_names``) and the
+    references ``ref`` [rad], each ``(len(t), n)`` (``diag``: its width)."""
+
+    t: np.ndarray
+    theta_a: np.ndarray
+    theta_m: np.ndarray
+    T: np.ndarray
+    diag: np.ndarray
+    diag_names: list[str]
+    ref: np.ndarray
+
+    def d(self, name: str) -> np.ndarray:
+        """A diagnostic column by name."""
+        return self.diag[:, self.diag_names.index(name)]
+
+
+def ptp_command(
+    start: Sequence[float],
+    goal: Sequence[float],
+    *,
+    t_move: float,
+    duration: float,
+    Ts: float = 125e-6,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-jerk joint-space move ``start -> goal`` over ``t_move`` [s], then rest.
+
+    ``s(u) = 10 u^3 - 15 u^4 + 6 u^5`` (zero rate and acceleration at both ends).
+
+    Returns
+    -------
+    (t, theta)
+        Servo times ``(K,)`` [s] and references ``(K, n)`` [rad].
+    """
+    if not (t_move > 0 and duration >= t_move and Ts > 0):
+        raise ValueError("need 0 < t_move <= duration and Ts > 0")
+    a, b = np.asarray(start, float), np.asarray(goal, float)
+    t = np.arange(int(round(duration / Ts))) * Ts
+    u = np.clip(t / t_move, 0.0, 1.0)
+    s = u**3 * (10 - 15 * u + 6 * u**2)
+    return t, a[None, :] + s[:, None] * (b - a)[None, :]
+
+
+def _quanta(robot: Robot) -> list[float]:
+    return [0.0 if js.drive is None else js.drive.resolution for js in robot.joints]
+
+
+def robot_closed_loop_tick(
+    plant: Robot, ctrl: RobotController, opts: RobotSimOptions, quanta: Sequence[float]
+) -> ca.Function:
+    """One servo tick ``tick(z, theta_aref) -> (z_next, y)``, ``z = [plant x (4n); state]``,
+    ``y = [theta_a (n), theta_m (n), T applied (n), diag]`` at the tick's start."""
+    n = plant.n
+    if any(js.rigid for js in plant.joints):
+        raise ValueError("the n-axis MFC drives flexible joints only")
+    f = chain_plant_function(plant)
+    z = ca.SX.sym("z", 4 * n + ctrl.n_state)
+    r = ca.SX.sym("theta_aref", n)
+    xp, s = z[: 4 * n], z[4 * n :]
+    th = [xp[4 * i] for i in range(n)]
+    if opts.quantize:
+        th = [t if q == 0 else q * ca.floor(t / q + 0.5) for t, q in zip(th, quanta, strict=True)]
+    s_next, T_ref, diag = ctrl.step(s, r, ca.vertcat(*th))
+    n_cont = 19 * n
+    T_on = s[n_cont : n_cont + n] if ctrl.delay else T_ref
+    x = rk4(lambda xx: f(xx, T_on), xp, opts.Ts / opts.substeps, opts.substeps)
+    y = ca.vertcat(*[xp[4 * i + 2] for i in range(n)], *[xp[4 * i] for i in range(n)], T_on, diag)
+    return ca.Function(
+        "mfc_tick_n", [z, r], [ca.vertcat(x, s_next), y], ["z", "theta_aref"], ["z_next", "y"]
+    )
+
+
+def simulate_robot(
+    plant: Robot,
+    ctrl: RobotController,
+    t: np.ndarray,
+    theta: np.ndarray,
+    opts: RobotSimOptions,
+    *,
+    tick: ca.Function | None = None,
+    plan_from_estimate: bool = True,
+) -> RobotSimResult:
+    """Run the closed loop from rest at ``theta[0]`` (plant at its own equilibrium there).
+
+    The controller starts from the quantized measured motor angles (bumpless); with
+    ``plan_from_estimate`` the command is shifted to start at the FF model's load angles
+    (what the robot believes), as :func:`.simulation.simulate_closed_loop` does.
+    """
+    n = plant.n
+    x0, _ = chain_equilibrium(plant, theta[0])
+    q = _quanta(ctrl.design.robot)
+    th0 = np.array([x0[4 * i] for i in range(n)])
+    if opts.quantize:
+        th0 = np.array(
+            [v if qq == 0 else qq * math.floor(v / qq + 0.5) for v, qq in zip(th0, q, strict=True)]
+        )
+    s0 = np.array(ctrl.init(th0)).ravel()
+    if plan_from_estimate:
+        start = s0[[4 * i + 2 for i in range(n)]]
+        theta = theta + (start - theta[0])[None, :]
+    if tick is None:
+        tick = robot_closed_loop_tick(plant, ctrl, opts, q)
+    run = tick.mapaccum("mfc_run_n", t.size)
+    _, Y = run(np.r_[x0, s0], theta.T)
+    Y = np.array(Y).T
+    return RobotSimResult(
+        t, Y[:, :n], Y[:, n : 2 * n], Y[:, 2 * n : 3 * n], Y[:, 3 * n :], ctrl.diag_names, theta
+    )
+
+
+@dataclass
+class RobotCaseResult:
+    """A move with and without the decoupling compensation.
+
+    Attributes
+    ----------
+    move
+        ``"ptp"`` or ``"line"``.
+    runs
+        ``{"compensated": [all, alone_0, ..., alone_{n-1}], "uncompensated": [...]}``: the run
+        with every reference moving, then each joint alone.
+    metrics
+        :func:`robot_case_metrics`.
+    names
+        Joint names.
+    line
+        ``(p0, p1)`` of the tool line [m] (None for ``"ptp"``).
+    """
+
+    move: str
+    runs: dict[str, list[RobotSimResult]]
+    metrics: dict[str, dict[str, dict[str, float]]]
+    names: tuple[str, ...]
+    line: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def _run_variants(d: RobotMFCDesign, commands, opts: RobotSimOptions, plant: Robot):
+    runs = {}
+    for key, comp in (("compensated", d.compensation), ("uncompensated", False)):
+        ctrl = robot_controller(replace(d, compensation=comp), opts.Ts, delay=opts.delay)
+        tick = robot_closed_loop_tick(plant, ctrl, opts, _quanta(d.robot))
+        runs[key] = [simulate_robot(plant, ctrl, t, th, opts, tick=tick) for t, th in commands]
+    return runs
+
+
+def _deviations_of(runs) -> dict[str, np.ndarray]:
+    out = {}
+    for key, rs in runs.items():
+        all_run, own = rs[0], rs[1:]
+        out[key] = np.array(
+            [np.max(np.abs(all_run.theta_a[:, i] - r.theta_a[:, i])) for i, r in enumerate(own)]
+        )
+    return out
+
+
+def _settle(t, err, band, t0) -> float:
+    """Last time after ``t0`` that ``|err|`` exceeds ``band``, minus ``t0`` (nan: never in)."""
+    idx = np.nonzero((np.abs(err) > band) & (t >= t0))[0]
+    if idx.size == 0:
+        return 0.0
+    if idx[-1] >= t.size - 1:
+        return math.nan
+    return float(t[idx[-1] + 1] - t0)
+
+
+#: A reference change below this [rad] is no move (overshoot and 1 % settling are 0).
+_NO_MOVE = 1e-9
+
+
+def robot_case_metrics(
+    runs, t_end: float, robot: Robot | None = None, line=None
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Per variant and axis (SI: rad, s, N m, %): coupling deviation, overshoot, settling to
+    1 % of the move and to 1 urad after ``t_end``, steady-state error (mean of the last
+    20 ms), peak torque, tracking peak; with ``line`` also ``tool``: the tool point's largest
+    distance from the commanded line and its end error [mm] (forward kinematics of ``robot``)."""
+    dev = _deviations_of(runs)
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for key, rs in runs.items():
+        b = rs[0]
+        last = b.t >= b.t[-1] - 0.02
+        m: dict[str, dict[str, float]] = {}
+        names = robot.joint_names if robot is not None else range(b.ref.shape[1])
+        for i, name in enumerate(names):
+            th, goal = b.theta_a[:, i], b.ref[-1, i]
+            move = goal - b.ref[0, i]
+            if abs(move) <= _NO_MOVE:
+                move = 0.0  # an axis the move leaves at rest (IK round-off)
+            err = th - goal
+            over = max(0.0, float(np.max(np.sign(move) * err))) / abs(move) * 100 if move else 0.0
+            m[str(name)] = {
+                "coupling_dev_rad": float(dev[key][i]),
+                "overshoot_pct": over,
+                "settle_1pct_s": _settle(b.t, err, 0.01 * abs(move), t_end) if move else 0.0,
+                "settle_1urad_s": _settle(b.t, err, 1e-6, t_end),
+                "ss_error_rad": float(np.mean(err[last])),
+                "peak_torque_Nm": float(np.max(np.abs(b.T[:, i]))),
+                "tracking_peak_rad": float(np.max(np.abs(th - b.ref[:, i]))),
+            }
+        if line is not None and robot is not None:
+            from ...models.chain import chain_functions
+
+            tool = chain_functions(robot)["tool"].map(b.t.size)
+            p = np.array(tool(b.theta_a.T)[0]).T
+            p0, p1 = np.array(chain_functions(robot)["tool"].map(2)(b.ref[[0, -1]].T)[0]).T
+            u = (p1 - p0) / np.linalg.norm(p1 - p0)
+            rel = p - p0[None, :]
+            off = rel - np.outer(rel @ u, u)
+            m["tool"] = {
+                "line_dev_mm": float(np.max(np.linalg.norm(off, axis=1)) * 1e3),
+                "end_error_mm": float(np.linalg.norm(p[-1] - p1) * 1e3),
+            }
+        out[key] = m
+    return out
+
+
+def robot_metrics_table(res: RobotCaseResult) -> str:
+    """The case's metrics as a fixed-width text table (one line per variant and axis)."""
+    head = (
+        f"{'variant':<14} {'axis':<20} {'coup.dev':>10} {'overshoot':>9} {'t_1%':>7} "
+        f"{'t_1urad':>8} {'ss.err':>10} {'T_peak':>7}"
+    )
+    units = (
+        f"{'':<14} {'':<20} {'[urad]':>10} {'[%]':>9} {'[ms]':>7} {'[ms]':>8} {'[urad]':>10} "
+        f"{'[N m]':>7}"
+    )
+
+    def ms(v):
+        return "   never" if not math.isfinite(v) else f"{v * 1e3:7.1f}"
+
+    lines = [head, units]
+    for key, m in res.metrics.items():
+        for name in res.names:
+            a = m[name]
+            lines.append(
+                f"{key:<14} {name:<20} {a['coupling_dev_rad'] * 1e6:10.3f} "
+                f"{a['overshoot_pct']:9.2f} {ms(a['settle_1pct_s']):>7} "
+                f"{ms(a['settle_1urad_s']):>8} {a['ss_error_rad'] * 1e6:10.3f} "
+                f"{a['peak_torque_Nm']:7.3f}"
+            )
+        if "tool" in m:
+            lines.append(
+                f"{key:<14} {'tool point':<20} line deviation {m['tool']['line_dev_mm']:.4f} mm, "
+                f"end error {m['tool']['end_error_mm']:.4f} mm"
+            )
+    return "\n".join(lines)
+
+
+def coupling_deviations(
+    d: RobotMFCDesign,
+    goal: Sequence[float],
+    *,
+    t_move: float = 0.4,
+    opts: RobotSimOptions | None = None,
+    plant: Robot | None = None,
+) -> dict[str, np.ndarray]:
+    """Coupling deviation per axis of the joint-space move, with and without the decoupling.
+
+    For each of ``compensated`` (the design as given) and ``uncompensated``
+    (``compensation=False``: only the FF model's static gravity torque), ``n + 1`` runs of the
+    :func:`ptp_command` from ``d.pose`` to ``goal``: every joint moving, and each joint alone
+    (the others hold). Axis i's deviation is ``max_t |theta_ai(all) - theta_ai(i alone)|``
+    [rad].
+
+    Returns
+    -------
+    dict
+        ``{"compensated": (n,), "uncompensated": (n,)}`` [rad].
+    """
+    res = run_robot_case(d, "ptp", goal, t_move=t_move, opts=opts, plant=plant)
+    return {k: np.array([res.metrics[k][n]["coupling_dev_rad"] for n in res.names])
+            for k in res.metrics}  # fmt: skip
+
+
+def line_coupling_deviations(
+    d: RobotMFCDesign,
+    displacement: Sequence[float],
+    *,
+    t_move: float = 0.4,
+    opts: RobotSimOptions | None = None,
+    plant: Robot | None = None,
+) -> dict[str, np.ndarray]:
+    """As :func:`coupling_deviations` for the straight tool-point line of
+    :func:`line_command` from ``d.pose`` by ``displacement`` [m] (servo period 125 us)."""
+    res = run_robot_case(d, "line", displacement, t_move=t_move, opts=opts, plant=plant)
+    return {k: np.array([res.metrics[k][n]["coupling_dev_rad"] for n in res.names])
+            for k in res.metrics}  # fmt: skip
+
+
+def run_robot_case(
+    d: RobotMFCDesign,
+    move: str,
+    target: Sequence[float],
+    *,
+    t_move: float = 0.4,
+    opts: RobotSimOptions | None = None,
+    plant: Robot | None = None,
+) -> RobotCaseResult:
+    """A move from ``d.pose`` with and without the decoupling compensation, and its metrics.
+
+    Parameters
+    ----------
+    move
+        ``"ptp"`` (``target``: goal load angles [rad], :func:`ptp_command`) or ``"line"``
+        (``target``: tool-point displacement [m], :func:`line_command`, Ts = 125 us).
+    plant
+        The plant's robot (default: the design's, the nominal case).
+    """
+    opts = opts or RobotSimOptions()
+    plant = plant or d.robot
+    start = np.array(d.pose)
+    if move == "ptp":
+        goal = np.asarray(target, float)
+        cmds = [ptp_command(start, goal, t_move=t_move, duration=opts.duration, Ts=opts.Ts)]
+        for i in range(d.n):
+            g_i = start.copy()
+            g_i[i] = goal[i]
+            cmds.append(ptp_command(start, g_i, t_move=t_move, duration=opts.duration, Ts=opts.Ts))
+        t_end, line = t_move, None
+    elif move == "line":
+        if opts.Ts != 125e-6:
+            raise ValueError("the line command is interpolated to Ts = 125 us")
+        kw = {"t_move": t_move, "duration": opts.duration}
+        cmds = [line_command(d.robot, d.pose, target, **kw)[:2]]
+        cmds += [line_command(d.robot, d.pose, target, joints=[i], **kw)[:2] for i in range(d.n)]
+        t_end, line = t_move + 3 * 2e-3, True  # the interpolator rests 2 Tsu after the last point
+    else:
+        raise ValueError(f"move must be 'ptp' or 'line', not {move!r}")
+    runs = _run_variants(d, cmds, opts, plant)
+    metrics = robot_case_metrics(runs, t_end, d.robot, line)
+    p_line = None
+    if line:
+        from ...models.chain import chain_functions
+
+        tool = chain_functions(d.robot)["tool"]
+        ref = runs["compensated"][0].ref
+        p_line = tuple(np.array(tool(ref[k])[0]).ravel() for k in (0, -1))
+    return RobotCaseResult(move, runs, metrics, d.robot.joint_names, p_line)
+
+
+# --- the straight tool-point line -------------------------------------------------------------
+#: Smallest ``sigma_min / sigma_max`` of the IK task Jacobian accepted (below: near a
+#: singularity, where a small line step needs large joint steps).
+SINGULAR_RATIO = 1e-3
+
+
+def tool_kinematics(robot: Robot) -> ca.Function:
+    """``tool_kin(q) -> (p, R, Jp, dR)``: tool point [m], orientation, position Jacobian
+    (3 x n) and ``d vec(R) / dq`` (9 x n, for the angular Jacobian ``vee(dR/dq_j R^T)``)."""
+    from ...models.chain import chain_functions
+
+    q = ca.SX.sym("q", robot.n)
+    p, R = chain_functions(robot)["tool"](q)
+    return ca.Function(
+        "tool_kin",
+        [q],
+        [p, R, ca.jacobian(p, q), ca.jacobian(ca.vec(R), q)],
+        ["q"],
+        ["p", "R", "Jp", "dR"],
+    )
+
+
+def _task(kin: ca.Function, q: np.ndarray, orient: bool):
+    p, R, Jp, dR = (np.array(v, float) for v in kin(q))
+    p = p.ravel()
+    if not orient:
+        return p, R, Jp
+    n = q.size
+    Jw = np.empty((3, n))
+    for j in range(n):
+        W = dR[:, j].reshape(3, 3, order="F") @ R.T  # skew(omega_j)
+        Jw[:, j] = (W[2, 1], W[0, 2], W[1, 0])
+    return p, R, np.vstack([Jp, Jw])
+
+
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def inverse_kinematics(
+    kin: ca.Function,
+    p_goal: np.ndarray,
+    R_goal: np.ndarray | None,
+    q0: np.ndarray,
+    *,
+    tol: float = 1e-12,
+    max_iter: int = 50,
+    damping: float = 1e-6,
+) -> np.ndarray:
+    """Damped Newton (Levenberg-Marquardt) steps from ``q0`` to the tool pose.
+
+    ``R_goal`` None: position only. The step solves ``(J^T J + lambda^2 I) dq = J^T e``
+    (``e``: position error [m] and, with ``R_goal``, the rotation vector of ``R_goal R^T``
+    [rad]); converged when ``|e| <= tol``.
+
+    Raises
+    ------
+    ValueError
+        Near a singularity (``sigma_min/sigma_max`` of the task Jacobian below
+        :data:`SINGULAR_RATIO`) or without convergence.
+    """
+    q = np.array(q0, float)
+    orient = R_goal is not None
+    for _ in range(max_iter):
+        p, R, J = _task(kin, q, orient)
+        e = p_goal - p
+        if orient:
+            e = np.r_[e, _rotvec(R_goal @ R.T)]
+        sv = np.linalg.svd(J, compute_uv=False)[: min(J.shape)]
+        if not sv[-1] > SINGULAR_RATIO * sv[0]:
+            raise ValueError(
+                f"near a singularity at q = {np.round(q, 4).tolist()} rad (sigma_min/sigma_max "
+                f"= {sv[-1] / sv[0]:.2g} < {SINGULAR_RATIO:g}): the line cannot be followed"
+            )
+        if np.linalg.norm(e) <= tol:
+            return q
+        q = q + np.linalg.solve(J.T @ J + damping**2 * np.eye(q.size), J.T @ e)
+    raise ValueError(f"inverse kinematics did not converge (|e| = {np.linalg.norm(e):.2g})")
+
+
+def line_command(
+    robot: Robot,
+    pose: Sequence[float],
+    displacement: Sequence[float],
+    *,
+    t_move: float = 0.4,
+    duration: float = 1.0,
+    joints: Sequence[int] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The straight tool-point line from ``pose`` by ``displacement`` [m], at the servo rate.
+
+    ``joints``: only these joints follow their IK angles, the others hold ``pose`` (the
+    own-reference runs of the coupling deviation). The servo and command periods are those of
+    :class:`~servoforge.design.interp.InterpConfig` (125 us, 2 ms).
+
+    Returns
+    -------
+    (t, theta, q_points)
+        Servo times, ``(K, n)`` references [rad], and the 2 ms IK points ``(P, n)``.
+
+    Raises
+    ------
+    ValueError
+        From :func:`inverse_kinematics` (a singularity on the line).
+    """
+    from ..interp import InterpConfig, interpolate
+
+    cfg = InterpConfig()
+    kin = tool_kinematics(robot)
+    q0 = np.asarray(pose, float)
+    p0, R0 = (np.array(v, float) for v in kin(q0)[:2])
+    p0 = p0.ravel()
+    p1 = p0 + np.asarray(displacement, float)
+    n_pts = int(round(t_move / cfg.Tsu))
+    sgrid = np.linspace(0.0, 1.0, n_pts + 1)
+    prof = 10 * sgrid**3 - 15 * sgrid**4 + 6 * sgrid**5
+    R_goal = R0 if robot.n >= 6 else None
+    qs = [q0]
+    for k in range(1, n_pts + 1):
+        qs.append(inverse_kinematics(kin, p0 + prof[k] * (p1 - p0), R_goal, qs[-1]))
+    q = np.array(qs)
+    if joints is not None:
+        keep = [i for i in range(robot.n) if i not in set(joints)]
+        q[:, keep] = q0[keep]
+    n_total = int(round(duration / cfg.Ts))
+    res = interpolate(q, cfg, hold=max(0, n_total))
+    return np.arange(n_total) * cfg.Ts, res.x[:n_total], q
