@@ -44,15 +44,18 @@ def scenario_frequencies(robot, pose) -> list[tuple[float, float, float]]:
 
 @lru_cache(maxsize=4)
 def scenario_design(n: int) -> nlink.RobotMFCDesign:
-    """The n-axis design of the check scenario (built once per process)."""
+    """Return the n-axis design of the check scenario (built once per process)."""
     name, pose = _ROBOTS[n]
     robot = load_robot(bundled_robot_path(name))
     return nlink.design_mfc_robot(robot, scenario_frequencies(robot, pose), pose)
 
 
 def decoupling_errors(d: nlink.RobotMFCDesign) -> tuple[float, float]:
-    """``(max_ij |H_ij / H_ii|, max_i |H_ii / G_i - 1|)`` of the gravity-free FF model on
-    :data:`_F_HZ`, ``G_i = w_i^4 / (s + w_i)^4``."""
+    """Return the decoupling errors of the gravity-free FF model.
+
+    ``(max_ij |H_ij / H_ii|, max_i |H_ii / G_i - 1|)`` on :data:`_F_HZ`, ``G_i = w_i^4 /
+    (s + w_i)^4``.
+    """
     H = nlink.ff_frequency_response(d, _F_HZ, gravity=False)
     dg = np.einsum("kii->ki", H)
     ratio = np.abs(H) / np.abs(dg)[:, :, None]
@@ -66,7 +69,9 @@ def decoupling_errors(d: nlink.RobotMFCDesign) -> tuple[float, float]:
 def thesis_controller_difference(
     n_states: int = 20, robot_name: str = "thesis-2link"
 ) -> tuple[float, float]:
-    """Largest relative difference between the n-axis controller from the thesis robot file
+    """Compare the n-axis controller of the thesis robot file with the 2-link one.
+
+    The largest relative difference between the n-axis controller from the thesis robot file
     and the 2-link controller of the thesis-2link preset (Table 3.4 frequencies, the
     Sec. 3.5 pose), delay 0 and 1: ``init`` at rest, ``step`` and ``step_rel`` (all outputs) at
     seeded states near rest, each output's difference relative to its largest entry.
