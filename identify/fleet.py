@@ -46,7 +46,6 @@ import io
 import math
 import os
 import re
-import tomllib
 from collections import defaultdict
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -61,6 +60,7 @@ from scipy import stats
 from ..models.errors import InputError
 from ..models.jsonio import write_json
 from ..models.paramset import read_user_text
+from ..models.tomlcheck import TomlDoc
 
 __all__ = [
     "FleetEntry",
@@ -122,19 +122,18 @@ class Fleet:
     path: Path | None = None
 
 
-def _line_of(text: str, k: int) -> int | None:
-    """1-based line of the k-th (0-based) ``[[entry]]`` header."""
-    n = -1
-    for i, line in enumerate(text.splitlines(), start=1):
-        if line.strip().startswith("[[entry]]"):
-            n += 1
-            if n == k:
-                return i
-    return None
-
-
 def load_fleet(path: str | Path) -> Fleet:
     """Read and validate a fleet file (schema in the module docstring).
+
+    Parameters
+    ----------
+    path
+        The fleet TOML file.
+
+    Returns
+    -------
+    Fleet
+        Its entries and settings.
 
     Raises
     ------
@@ -144,53 +143,60 @@ def load_fleet(path: str | Path) -> Fleet:
     """
     p = Path(path)
     text = read_user_text(p, what="fleet file")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"malformed TOML: {err}", path=p) from None
-    for key in data:
-        if key not in ("fleet", "entry"):
-            raise InputError(
-                f"unknown table '{key}'",
-                path=p,
-                field=key,
-                hint="a fleet file has [fleet] and [[entry]]",
-            )
+    doc = TomlDoc(p, text)  # a syntax error with its line and column
+    data = doc.data
+    doc.check_tables(("fleet", "entry"), hint="a fleet file has [fleet] and [[entry]]")
     head = data.get("fleet", {})
-    for key in head:
-        if key not in _FLEET_KEYS:
-            raise InputError(
-                "unknown key in [fleet]",
-                path=p,
-                field=f"fleet.{key}",
-                hint=f"known: {', '.join(sorted(_FLEET_KEYS))}",
-            )
+    if not isinstance(head, dict):
+        raise doc.table_header_err(
+            "fleet",
+            f"'fleet' must be a table ([fleet]), got {head!r}",
+            hint="a fleet file has [fleet] and [[entry]]",
+        )
+    doc.check_keys(
+        head,
+        _FLEET_KEYS,
+        table="fleet",
+        prefix="fleet",
+        message="unknown key in [fleet]",
+        hint="known: {known}",
+    )
     alpha = head.get("alpha", 0.05)
     if not isinstance(alpha, float | int) or not 0 < alpha < 1:
-        raise InputError("alpha must be a number in (0, 1)", path=p, field="fleet.alpha")
+        raise doc.err(
+            "alpha must be a number in (0, 1)", table="fleet", key="alpha", field="fleet.alpha"
+        )
     oz = head.get("outlier_z", 3.5)
     if not isinstance(oz, float | int) or oz <= 0:
-        raise InputError("outlier_z must be a positive number", path=p, field="fleet.outlier_z")
+        raise doc.err(
+            "outlier_z must be a positive number",
+            table="fleet",
+            key="outlier_z",
+            field="fleet.outlier_z",
+        )
     tables = data.get("entry", [])
-    if not isinstance(tables, list) or not tables:
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables) or not tables:
         raise InputError(
             "the fleet file lists no [[entry]]", path=p, hint="add one per joint and date"
         )
     entries: list[FleetEntry] = []
     seen: dict[str, int] = {}
     for k, t in enumerate(tables):
-        line = _line_of(text, k)
 
-        def err(msg: str, fld: str | None = None, hint: str | None = None, line=line) -> InputError:
-            return InputError(msg, path=p, line=line, field=fld, hint=hint)
+        def err(msg: str, fld: str | None = None, hint: str | None = None, k=k) -> InputError:
+            # at the field's line in the k-th [[entry]] (its header line if it is missing)
+            key = fld.split(".")[-1] if fld else None
+            return doc.err(msg, table="entry", key=key, nth=k, field=fld, hint=hint)
 
-        for key in t:
-            if key not in _ENTRY_KEYS:
-                raise err(
-                    f"unknown key '{key}' in entry {k + 1}",
-                    f"entry.{key}",
-                    f"known: {', '.join(sorted(_ENTRY_KEYS))}",
-                )
+        doc.check_keys(
+            t,
+            _ENTRY_KEYS,
+            table="entry",
+            nth=k,
+            prefix="entry",
+            message=f"unknown key '{{key}}' in entry {k + 1}",
+            hint="known: {known}",
+        )
         vals = {}
         for key in ("robot", "joint", "drive", "manifest"):
             v = t.get(key)
@@ -236,7 +242,10 @@ def load_fleet(path: str | Path) -> Fleet:
 
 
 def fleet_from_manifests(paths: Sequence[str | Path]) -> Fleet:
-    """A fleet of plain manifests (no robot, joint, drive or date: one drive type "unknown")."""
+    """Return a fleet of plain manifests.
+
+    No robot, joint, drive or date: one drive type "unknown".
+    """
     entries = []
     seen: set[str] = set()
     for path in paths:
@@ -369,7 +378,7 @@ def fit_entry(
 # -- executors -------------------------------------------------------------------------------
 @contextmanager
 def process_pool(jobs: int) -> Iterator[Any]:
-    """A spawned process pool whose workers have BLAS/OpenMP pinned to one thread each.
+    """Return a spawned process pool whose workers have BLAS/OpenMP pinned to one thread each.
 
     spawn, not fork: fresh interpreters read the pinned environment before numpy loads its
     BLAS (a forked child would inherit the parent's thread pools).
@@ -441,7 +450,7 @@ class FleetResult:
         return [r["row"] for r in self.results]
 
     def table_csv(self) -> str:
-        """The fleet table: fixed columns, then every parameter with se, dof, lo, hi."""
+        """Return the fleet table: fixed columns, then every parameter with se, dof, lo, hi."""
         fixed = [
             "id",
             "robot",
@@ -494,6 +503,28 @@ def run_fleet(
     ``scheduler`` is a Dask scheduler address (``tcp://host:port``) or a ``Client``;
     ``executor`` an already running ``concurrent.futures`` executor (e.g. from
     :func:`process_pool`).
+
+    Parameters
+    ----------
+    fleet
+        The fleet (:func:`load_fleet`).
+    jobs
+        Processes (1: serially).
+    scheduler
+        A Dask scheduler address or ``Client``, or None.
+    executor
+        A running executor, or None.
+    plots
+        Write each entry's plots.
+    method
+        The identification path of every entry (``procedure``, ``nls``, ...).
+    progress
+        Called with a line per finished entry.
+
+    Returns
+    -------
+    FleetResult
+        One row per entry, with the outlier and drift flags.
     """
     func = partial(fit_entry, plots=plots, method=method)
     if executor is not None:
@@ -539,7 +570,7 @@ def _value_params(rows: list[dict]) -> list[str]:
 
 
 def outlier_flags(rows: list[dict], threshold: float = 3.5) -> list[dict]:
-    """Modified z-scores within a drive type (and date, when >= 5 entries share it)."""
+    """Flag modified z-scores within a drive type (and date, when >= 5 entries share it)."""
     ok = [r for r in rows if r.get("status") == "ok"]
     flags = []
     by_drive: dict[str, list[dict]] = defaultdict(list)
@@ -689,7 +720,7 @@ def write_fleet(fr: FleetResult, tmp: Path, *, plots: bool = True) -> list[str]:
 
 
 def summary_text(fr: FleetResult) -> list[str]:
-    """Printed summary: counts, failures, flags."""
+    """Summarize for printing: counts, failures, flags."""
     rows = fr.rows
     n_ok = sum(r["status"] == "ok" for r in rows)
     lines = [

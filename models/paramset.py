@@ -47,6 +47,7 @@ from .params import (
     StribeckParams,
     VerifyParams,
 )
+from .tomlcheck import TomlDoc
 
 __all__ = [
     "SECTION_KINDS",
@@ -157,7 +158,7 @@ class ParameterSet:
         return self["arm"]  # type: ignore[return-value]
 
     def joint(self, link: str) -> JointParams:
-        """The ``[joint_L]`` or ``[joint_U]`` section."""
+        """Return the ``[joint_L]`` or ``[joint_U]`` section."""
         return self[f"joint_{link}"]  # type: ignore[return-value]
 
     @property
@@ -264,6 +265,18 @@ def load_parameter_file(path: str | Path, *, units: str | None = None) -> Parame
     ``units``: the unit system the reader expects (``"rotary"`` or ``"linear"``); a file of the
     other system is refused. None accepts either (read :attr:`ParameterSet.units`).
 
+    Parameters
+    ----------
+    path
+        The TOML file.
+    units
+        The unit system the reader expects, or None for either.
+
+    Returns
+    -------
+    ParameterSet
+        The validated sections.
+
     Raises
     ------
     ParameterError
@@ -272,12 +285,12 @@ def load_parameter_file(path: str | Path, *, units: str | None = None) -> Parame
     """
     p = Path(path)
     text = read_user_text(p, what="file", hint="check the --params path", error=ParameterError)
+    doc = TomlDoc(p, text, error=ParameterError)  # a syntax error with its line and column
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        # tomllib puts "(at line L, column C)" in its message; keep it whole.
-        raise ParameterError(f"malformed TOML: {err}", path=p) from None
-    ps = ParameterSet.from_dict(data, path=p)
+        ps = ParameterSet.from_dict(doc.data, path=p)
+    except ParameterError as err:
+        # from_dict validates dicts without positions: the field names the line here
+        raise doc.fill(err) from None
     if units is not None:
         require_units(ps, units)
     return ps
@@ -289,6 +302,15 @@ def require_units(ps: ParameterSet, units: str, *, reader: str = "the reader") -
     ``reader`` says who expects ``units`` (e.g. ``"the manifest's rig 'fixed'"``, ``"the
     controller library"``): a linear file's N and kg read as N m and kg m^2 would give
     confident wrong numbers, never an error.
+
+    Parameters
+    ----------
+    ps
+        The parameter set read.
+    units
+        ``"rotary"`` or ``"linear"``.
+    reader
+        Who expects ``units``, for the message.
 
     Raises
     ------
@@ -310,7 +332,13 @@ def _preset_dir():
 
 
 def list_presets() -> list[tuple[str, str]]:
-    """(name, title) of every bundled preset, sorted by name."""
+    """(name, title) of every bundled preset, sorted by name.
+
+    Returns
+    -------
+    list of (str, str)
+        ``(name, title)`` per preset.
+    """
     out = []
     for entry in _preset_dir().iterdir():
         if entry.name.endswith(".toml"):
@@ -320,7 +348,18 @@ def list_presets() -> list[tuple[str, str]]:
 
 
 def preset_path(name: str) -> Path:
-    """Path of the bundled preset ``name``."""
+    """Path of the bundled preset ``name``.
+
+    Parameters
+    ----------
+    name
+        A name :func:`list_presets` lists.
+
+    Returns
+    -------
+    Path
+        The bundled TOML file.
+    """
     entry = _preset_dir().joinpath(f"{name}.toml")
     if not entry.is_file():
         names = ", ".join(n for n, _ in list_presets())
@@ -329,7 +368,18 @@ def preset_path(name: str) -> Path:
 
 
 def load_preset(name: str) -> ParameterSet:
-    """Load a bundled preset by name (see ``servoforge presets``)."""
+    """Load a bundled preset by name (see ``servoforge presets``).
+
+    Parameters
+    ----------
+    name
+        A name :func:`list_presets` lists.
+
+    Returns
+    -------
+    ParameterSet
+        The preset's sections.
+    """
     return load_parameter_file(preset_path(name))
 
 
@@ -388,7 +438,7 @@ def own_text(text: str, writer: str) -> str:
 
 
 def is_own_file(path: str | Path) -> bool:
-    """True if ``path`` is a file :func:`own_text` wrote and nobody changed since."""
+    """Return True if ``path`` is a file :func:`own_text` wrote and nobody changed since."""
     try:
         raw = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
