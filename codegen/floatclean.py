@@ -33,6 +33,7 @@ __all__ = [
     "float_clean",
     "explicit_truth",
     "double_literals",
+    "finite_guard",
 ]
 
 #: C99 <math.h> functions with an ``f`` variant that CasADi's code generator may emit.
@@ -194,3 +195,44 @@ def double_literals(c_text: str) -> list[str]:
         if is_code:
             found += [m.group(1) for m in _FLOAT_LIT.finditer(chunk)]
     return found
+
+
+_FUNC_START = re.compile(
+    r"^static int (casadi_f\d+)\(const casadi_real\*\* arg, casadi_real\*\* res, "
+    r"casadi_int\* iw, casadi_real\* w, int mem\) \{\n",
+    re.M,
+)
+_OUT_STORE = re.compile(r"^(  if \(res\[\d+\]!=0\) res\[\d+\]\[\d+\]=(a\d+);)$", re.M)
+
+
+def finite_guard(c_text: str) -> str:
+    """Make every SX function of CasADi's generated C return 1 when one of its outputs is not
+    finite (0 otherwise, as before).
+
+    Each stored output ``a`` adds ``a - a`` to a running sum (0 for a finite ``a``, NaN for
+    NaN or +-Inf; IEEE arithmetic, no ``-ffast-math``), and the function returns whether the
+    sum is 0. The value is still in a register where it is stored, so the check costs one
+    subtract and one add per output instead of a load, a subtract, an add and the loop of a
+    separate pass over the outputs (the API layer's per-tick check: ~540 of ~4700 cycles of the
+    Cortex-M4F tick). The caller already treats a nonzero return as a failure; the outputs
+    are written as before.
+    """
+    out = []
+    pos = 0
+    for m in _FUNC_START.finditer(c_text):
+        end = c_text.find("\n  return 0;\n}\n", m.end())
+        if end < 0:
+            raise ValueError(f"finite_guard: no 'return 0;' closing {m.group(1)}")
+        body = c_text[m.end() : end]
+        body, n = _OUT_STORE.subn(
+            lambda o: f"{o.group(1)}\n  fc_fin+=({o.group(2)}-{o.group(2)});", body
+        )
+        out.append(c_text[pos : m.end()])
+        if n:
+            out.append("  casadi_real fc_fin=0;\n" + body)
+            out.append("\n  return (fc_fin==0) ? 0 : 1;\n}\n")
+        else:
+            out.append(body + "\n  return 0;\n}\n")
+        pos = end + len("\n  return 0;\n}\n")
+    out.append(c_text[pos:])
+    return "".join(out)

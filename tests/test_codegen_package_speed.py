@@ -97,3 +97,68 @@ def test_single_kernels_call_no_expf(tmp_path):
     text = (lib.directory / "sf_kernels.c").read_text()
     assert "fc_expf(" in text
     assert " expf(" not in text and "=expf(" not in text and "(expf(" not in text
+
+
+@pytest.mark.parametrize("real", ["float", "double"])
+def test_finite_guard_kernel_returns_1_exactly_when_an_output_is_not_finite(tmp_path, real):
+    """The kernels check their own outputs (the API layer's per-tick NaN/Inf check, where
+    the values are still in registers): each output made NaN or +-Inf in turn gives 1, every
+    finite input 0, and the outputs are the unguarded kernel's."""
+    import casadi as ca
+
+    from servoforge.codegen.floatclean import explicit_truth, finite_guard
+
+    x = ca.SX.sym("x", 3)
+    # outputs non-finite through one input each: log(0) = -Inf, log(-1) = NaN, 2 x Inf,
+    # 1/0 = Inf (and a constant output)
+    f = ca.Function("g", [x], [ca.vertcat(ca.log(x[0]), 2 * x[1]), ca.vertcat(1 / x[2], 3.0)])
+    gen = ca.CodeGenerator("g.c", {"casadi_real": real, "casadi_int": "int"})
+    gen.add(f)
+    gen.generate(str(tmp_path) + "/")
+    text = (tmp_path / "g.c").read_text(encoding="utf-8")
+    if real == "float":
+        text = float_clean(text)
+    guarded = finite_guard(explicit_truth(text))
+    assert guarded.count("fc_fin+=") == 4  # every output, the constant's too
+    lit = ".0f" if real == "float" else ".0"
+    big = "3e38f" if real == "float" else "1e308"  # 2 x big overflows to +Inf
+    main = f"""
+#include <stdio.h>
+int main(void)
+{{
+  const {real} cases[][3] = {{{{1{lit}, 2{lit}, 4{lit}}}, {{0{lit}, 2{lit}, 4{lit}}},
+      {{1{lit}, {big}, 4{lit}}}, {{1{lit}, 2{lit}, 0{lit}}},
+      {{-1{lit}, 2{lit}, 4{lit}}}}};
+  int k;
+  for (k = 0; k < 5; ++k) {{
+    const {real} *arg[1];
+    {real} o0[2] = {{0}}, o1[2] = {{0}};
+    {real} *res[2];
+    {real} w[16];
+    int iw[4];
+    arg[0] = cases[k];
+    res[0] = o0;
+    res[1] = o1;
+    printf("%d %.9g %.9g %.9g %.9g\\n", g(arg, res, iw, w, 0), (double)o0[0], (double)o0[1],
+           (double)o1[0], (double)o1[1]);
+  }}
+  return 0;
+}}
+"""
+    outs = {}
+    for name, body in (("plain", text), ("guarded", guarded)):
+        d = tmp_path / name
+        d.mkdir()
+        src = d / "g.c"
+        src.write_text(body + main, encoding="utf-8")
+        exe = d / "g"
+        if shutil.which("gcc") is None:
+            pytest.skip("gcc not installed")
+        subprocess.run(["gcc", *_FLAGS, "-Wno-unused-parameter", str(src), "-o", str(exe),
+                        "-lm"], check=True)  # fmt: skip
+        outs[name] = subprocess.run([str(exe)], capture_output=True, text=True).stdout.split("\n")
+    # finite, log(0) = -Inf, 2 x Inf, 1/0 = Inf, log(-1) = NaN
+    assert [ln.split()[0] for ln in outs["guarded"][:5]] == ["0", "1", "1", "1", "1"]
+    assert [ln.split()[0] for ln in outs["plain"][:5]] == ["0"] * 5
+    # the outputs themselves are the unguarded kernel's
+    assert [ln.split()[1:] for ln in outs["guarded"]] == [ln.split()[1:] for ln in outs["plain"]]
