@@ -561,6 +561,19 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
             "tests/test_mutation_oracles.py::test_library_clamp_limits_both_signs",
         ),
     ),
+    Mutation(
+        "c-finite-guard-off",
+        "codegen/floatclean.py",
+        'out.append("\\n  return (fc_fin==0) ? 0 : 1;\\n}\\n")',
+        'out.append("\\n  return 0;\\n}\\n")',
+        (),
+        "C kernels: the output NaN/Inf check returns 'finite' always",
+        tests=(
+            "tests/test_codegen_package_speed.py::"
+            "test_finite_guard_kernel_returns_1_exactly_when_an_output_is_not_finite",
+            "tests/test_codegen_library.py::test_nonfinite_gives_safe_action_and_latched_fault",
+        ),
+    ),
 )
 
 
