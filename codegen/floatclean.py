@@ -83,7 +83,7 @@ MATH_FUNCTIONS: tuple[str, ...] = (
 #: ``x < -103.98`` -> ``+0``, as C99's expf; within 1.2 ulp (tested against double).
 EXPF_SOURCE = """
 /* expf without errno (servoforge.codegen.floatclean.EXPF_SOURCE) */
-static inline float fc_expf(float x)
+static float fc_expf_all(float x)
 {
   union { float f; unsigned int u; } t, s;
   float kf, r, p;
@@ -109,6 +109,22 @@ static inline float fc_expf(float x)
     k += 125;
   }
   s.u = (unsigned int)(k + 127) << 23;
+  return p * s.f;
+}
+/* -87 < x <= 0 (the compensation's exps: exp(-a Ts), exp(-(v/v_s)^2), exp(-(z/k3)^2)):
+ * -126 <= k <= 0, so 2^k is a normal float and needs no range branches; the same arithmetic
+ * as fc_expf_all otherwise (the same result). Elsewhere fc_expf_all. */
+static inline float fc_expf(float x)
+{
+  union { float f; unsigned int u; } t, s;
+  float kf, r, p;
+  if (!(x > -87.0f && x <= 0.0f)) return fc_expf_all(x);
+  t.f = x * 1.44269502162933349609375f + 12582912.0f;
+  kf = t.f - 12582912.0f;
+  r = (x - kf * 0.693145751953125f) - kf * 1.428606765330187045e-06f;
+  p = 1.0f + r * (1.0f + r * (4.999998510e-01f + r * (1.666649133e-01f + r * (4.167012498e-02f
+      + r * (8.370241150e-03f + r * 1.371720224e-03f)))));
+  s.u = ((t.u & 0x7fffffu) - 0x400000u + 127u) << 23;
   return p * s.f;
 }
 """

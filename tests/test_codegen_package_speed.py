@@ -59,6 +59,29 @@ int main(void)
     assert 0 < tail[-103.9] < 1.2e-38  # subnormal, as C99 expf
 
 
+def test_expf_fast_path_is_the_full_path_on_its_range(tmp_path):
+    """fc_expf's branch-free path for -87 < x <= 0 (the compensation's arguments) gives the
+    full range-reduced expf's bits, subnormal-bordering k = -126 included."""
+    exe = _exe(tmp_path, "#include <math.h>\n#include <stdio.h>\n" + EXPF_SOURCE + r"""
+int main(void)
+{
+  float x, y[2];
+  while (fread(&x, sizeof x, 1, stdin) == 1) {
+    y[0] = fc_expf(x);
+    y[1] = fc_expf_all(x);
+    fwrite(y, sizeof y[0], 2, stdout);
+  }
+  return 0;
+}
+""")  # fmt: skip
+    rng = np.random.default_rng(20261224)
+    x = np.concatenate([rng.uniform(-87, 0, 200_000), np.linspace(-87, -86, 10_001),
+                        [0.0, -0.0, -1e-30, -86.99999]]).astype(np.float32)  # fmt: skip
+    out = subprocess.run([str(exe)], input=x.tobytes(), capture_output=True, check=True).stdout
+    y = np.frombuffer(out, dtype=np.uint32).reshape(-1, 2)
+    assert np.array_equal(y[:, 0], y[:, 1])
+
+
 def test_compare_helpers_are_nan_aware_like_c99(tmp_path):
     helpers = float_clean(
         "casadi_real casadi_fmax(casadi_real x, casadi_real y) {\n  return fmax(x, y);\n}\n"
