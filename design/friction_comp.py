@@ -38,7 +38,12 @@ import casadi as ca
 from ..models.friction import FRICTION_P, friction_vector, lugre_expr, sigma0_expr
 from ..models.params import LuGreParams
 
-__all__ = ["FrictionCompensation", "bristle_update_expr", "friction_comp_function"]
+__all__ = [
+    "FrictionCompensation",
+    "bristle_update_expr",
+    "friction_comp_function",
+    "shared_reciprocals",
+]
 
 _K1, _K2 = FRICTION_P.index("k1"), FRICTION_P.index("k2")
 
@@ -150,10 +155,69 @@ class FrictionCompensation:
         return friction_comp_function(self.params, self.Ts, self.method)
 
 
+def shared_reciprocals(exprs: list[ca.SX]) -> list[ca.SX]:
+    """The same expressions with every division by a divisor that several divisions share
+    written as one reciprocal and multiplications: ``x/d``, ``y/d`` -> ``r = 1/d``, ``x r``,
+    ``y r``.
+
+    LuGre divides by the Stribeck level ``S(v)`` three times per motor and tick (the
+    predictor's and the exact step's ``a = |v| sigma_0 / S``, ``dz/dt`` in ``T_fr``): one
+    division (14 cycles on the Cortex-M4F) and three multiplications instead. Each quotient
+    moves by at most an ulp or so (``x * fl(1/d)`` instead of ``fl(x/d)``). Divisions by a
+    constant are left alone (the compilers fold them). The reciprocal is ``2/(2d)``, exactly
+    ``fl(1/d)`` for ``|d| < FLT_MAX/2`` (CasADi would fold ``x * (1/d)`` back into ``x/d``).
+    """
+    outs = [ca.SX(e) for e in exprs]
+    syms = ca.symvar(ca.vertcat(*[ca.vec(e) for e in outs])) if outs else []
+    f = ca.Function("recip", syms, [ca.vec(e) for e in outs], {"cse": True})
+    slot: dict[int, int] = {}
+    ins: dict[int, tuple[int, ...]] = {}
+    ops: dict[int, int] = {}
+    uses: dict[int, int] = {}
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        o, i = f.instruction_output(k), f.instruction_input(k)
+        ops[k] = op
+        if op in (ca.OP_INPUT, ca.OP_CONST):
+            ins[k] = ()
+        elif op == ca.OP_OUTPUT:
+            ins[k] = (slot[i[0]],)
+            continue
+        else:
+            ins[k] = tuple(slot[j] for j in i if j >= 0)
+            if op == ca.OP_DIV and ops[ins[k][1]] != ca.OP_CONST:
+                uses[ins[k][1]] = uses.get(ins[k][1], 0) + 1
+        slot[o[0]] = k
+    val: dict[int, ca.SX] = {}
+    recip: dict[int, ca.SX] = {}
+    res = [ca.SX.zeros(f.nnz_out(j)) for j in range(f.n_out())]
+    for k in range(f.n_instructions()):
+        op, a = ops[k], ins[k]
+        if op == ca.OP_INPUT:
+            val[k] = syms[f.instruction_input(k)[0]]
+        elif op == ca.OP_CONST:
+            val[k] = ca.SX(f.instruction_constant(k))
+        elif op == ca.OP_OUTPUT:
+            o = f.instruction_output(k)
+            res[o[0]][o[1]] = val[a[0]]
+        elif op == ca.OP_DIV and uses.get(a[1], 0) > 1:
+            if a[1] not in recip:
+                # 2/(2d): exactly fl(1/d) (2d is exact); written so because CasADi folds
+                # x * (1/d) back into x/d
+                recip[a[1]] = 2 / (2 * val[a[1]])
+            val[k] = val[a[0]] * recip[a[1]]
+        elif len(a) == 1:
+            val[k] = ca.SX.unary(op, val[a[0]])
+        else:
+            val[k] = ca.SX.binary(op, val[a[0]], val[a[1]])
+    return [ca.reshape(r, e.shape) for r, e in zip(res, outs, strict=True)]
+
+
 def friction_comp_function(
     params: Sequence[LuGreParams | None], Ts: float, method: str = "exact"
 ) -> ca.Function:
-    """See :meth:`FrictionCompensation.function`."""
+    """See :meth:`FrictionCompensation.function` (divisions by a shared divisor as one
+    reciprocal: :func:`shared_reciprocals`)."""
     x = ca.SX.sym("x", 4)
     v = ca.SX.sym("v_m", 2)
     zn, sn, tc = [], [], []
@@ -170,10 +234,11 @@ def friction_comp_function(
         zn.append(z1)
         sn.append(sigma0_expr(z1, p))  # the same subexpression as in T_fr (merged by CSE)
         tc.append(t)
+    x_next, t_comp = shared_reciprocals([ca.vertcat(*zn, *sn), ca.vertcat(*tc)])
     return ca.Function(
         "friction_comp",
         [x, v],
-        [ca.vertcat(*zn, *sn), ca.vertcat(*tc)],
+        [x_next, t_comp],
         ["x", "v_m"],
         ["x_next", "T_comp"],
     )

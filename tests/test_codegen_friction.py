@@ -95,3 +95,43 @@ def test_compensation_in_closed_loop_with_a_lugre_plant(tmp_path):
     # observed RMS (load angle - FF model) L/U: 0.031/0.068 rad without, 0.014/0.032 with
     for without, with_ in zip(r.rms_without, r.rms_with, strict=True):
         assert with_ <= 0.7 * without
+
+
+def test_shared_reciprocals_one_division_per_divisor_same_values():
+    """LuGre's three divisions by S(v) per motor become one reciprocal: the compensation's
+    values agree with the plain divisions to a few ulp (an ulp per quotient, through the
+    exact step), and no non-constant divisor is divided by twice."""
+    from collections import Counter
+
+    import servoforge.design.friction_comp as fcm
+
+    prm = load_preset("axis-b").friction
+    fc = FrictionCompensation((prm, prm), TS)
+    f = fc.function()
+    with pytest.MonkeyPatch.context() as mp:  # the same function without the rewrite
+        mp.setattr(fcm, "shared_reciprocals", lambda exprs: exprs)
+        plain = fcm.friction_comp_function((prm, prm), TS)
+
+    def divisors(fun):
+        g = ca.Function("g", fun.sx_in(), fun.call(fun.sx_in()), {"cse": True})
+        slot, const, n = {}, set(), Counter()
+        for k in range(g.n_instructions()):
+            op, i, o = g.instruction_id(k), g.instruction_input(k), g.instruction_output(k)
+            if op == ca.OP_OUTPUT:
+                continue
+            if op == ca.OP_DIV and slot[i[1]] not in const:
+                n[slot[i[1]]] += 1
+            slot[o[0]] = k
+            if op == ca.OP_CONST:
+                const.add(k)
+        return n
+
+    assert max(divisors(plain).values()) == 3  # S(v): predictor, exact step, dz/dt in T_fr
+    assert max(divisors(f).values()) == 1
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        s = np.r_[rng.uniform(-2e-3, 2e-3, 2), rng.uniform(2, 7, 2)]
+        vm = rng.uniform(-50, 50, 2) * rng.choice([1e-3, 1, 1], 2)
+        for a, b in zip(f(s, vm), plain(s, vm), strict=True):
+            # the reciprocal's ulp per quotient, amplified at most a few times by the step
+            np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-14, atol=1e-18)
