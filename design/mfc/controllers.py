@@ -170,9 +170,7 @@ def _corr_input(d: MFCDesign, x: ca.SX) -> ca.SX:
         oj = d.links[j]
         xo_j, xs_j = obs[j]
         r_ij = d.r_LU if i == 0 else d.r_UL
-        # the twist difference as (motor difference)/N - (load difference): one scaling
-        # (the two motor angles are close: their difference is exact) instead of two divisions
-        out.append(r_ij * oj.K_c * ((xo_j[0] - xs_j[0]) * (1.0 / oj.N) - (xo_j[2] - xs_j[2])))
+        out.append(r_ij * oj.K_c * ((xo_j[0] / oj.N - xo_j[2]) - (xs_j[0] / oj.N - xs_j[2])))
     return ca.vertcat(*out)
 
 
@@ -480,11 +478,8 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
         Phi, Gam, Ld = (ca.DM(v) for v in obs_d[i])
         xo = xc[(_OBL, _OBU)[i]]
         xs = xc[(_OFL, _OFU)[i]]
-        # Gamma / J_m folded at design time: one constant factor per row (a division by J_m
-        # per row and tick otherwise: exact in the double build, 13-20 cycles on x86)
-        G_m = Gam / ld.J_m
-        parts[1 + i] = ca.mtimes(Phi, xo) + G_m * T_on[i] + Ld * (th[i] - xo[0])
-        parts[3 + i] = ca.mtimes(Phi, xs) + G_m * T_ff[i] + Ld * (xf[4 * i] - xs[0])
+        parts[1 + i] = ca.mtimes(Phi, xo) + Gam * T_on[i] / ld.J_m + Ld * (th[i] - xo[0])
+        parts[3 + i] = ca.mtimes(Phi, xs) + Gam * T_ff[i] / ld.J_m + Ld * (xf[4 * i] - xs[0])
     u_c = _corr_input(d, xc)
     for i in (0, 1):
         parts.append(ca.mtimes(ca.DM(A_ed[i]), xc[(_CFL, _CFU)[i]]) + ca.DM(np.eye(5)[4]) * u_c[i])
