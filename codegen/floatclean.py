@@ -33,6 +33,7 @@ __all__ = [
     "float_clean",
     "explicit_truth",
     "double_literals",
+    "finite_guard",
 ]
 
 #: C99 <math.h> functions with an ``f`` variant that CasADi's code generator may emit.
@@ -82,7 +83,7 @@ MATH_FUNCTIONS: tuple[str, ...] = (
 #: ``x < -103.98`` -> ``+0``, as C99's expf; within 1.2 ulp (tested against double).
 EXPF_SOURCE = """
 /* expf without errno (servoforge.codegen.floatclean.EXPF_SOURCE) */
-static inline float fc_expf(float x)
+static float fc_expf_all(float x)
 {
   union { float f; unsigned int u; } t, s;
   float kf, r, p;
@@ -108,6 +109,22 @@ static inline float fc_expf(float x)
     k += 125;
   }
   s.u = (unsigned int)(k + 127) << 23;
+  return p * s.f;
+}
+/* -87 < x <= 0 (the compensation's exps: exp(-a Ts), exp(-(v/v_s)^2), exp(-(z/k3)^2)):
+ * -126 <= k <= 0, so 2^k is a normal float and needs no range branches; the same arithmetic
+ * as fc_expf_all otherwise (the same result). Elsewhere fc_expf_all. */
+static inline float fc_expf(float x)
+{
+  union { float f; unsigned int u; } t, s;
+  float kf, r, p;
+  if (!(x > -87.0f && x <= 0.0f)) return fc_expf_all(x);
+  t.f = x * 1.44269502162933349609375f + 12582912.0f;
+  kf = t.f - 12582912.0f;
+  r = (x - kf * 0.693145751953125f) - kf * 1.428606765330187045e-06f;
+  p = 1.0f + r * (1.0f + r * (4.999998510e-01f + r * (1.666649133e-01f + r * (4.167012498e-02f
+      + r * (8.370241150e-03f + r * 1.371720224e-03f)))));
+  s.u = ((t.u & 0x7fffffu) - 0x400000u + 127u) << 23;
   return p * s.f;
 }
 """
@@ -194,3 +211,44 @@ def double_literals(c_text: str) -> list[str]:
         if is_code:
             found += [m.group(1) for m in _FLOAT_LIT.finditer(chunk)]
     return found
+
+
+_FUNC_START = re.compile(
+    r"^static int (casadi_f\d+)\(const casadi_real\*\* arg, casadi_real\*\* res, "
+    r"casadi_int\* iw, casadi_real\* w, int mem\) \{\n",
+    re.M,
+)
+_OUT_STORE = re.compile(r"^(  if \(res\[\d+\]!=0\) res\[\d+\]\[\d+\]=(a\d+);)$", re.M)
+
+
+def finite_guard(c_text: str) -> str:
+    """Make every SX function of CasADi's generated C return 1 when one of its outputs is not
+    finite (0 otherwise, as before).
+
+    Each stored output ``a`` adds ``a - a`` to a running sum (0 for a finite ``a``, NaN for
+    NaN or +-Inf; IEEE arithmetic, no ``-ffast-math``), and the function returns whether the
+    sum is 0. The value is still in a register where it is stored, so the check costs one
+    subtract and one add per output instead of a load, a subtract, an add and the loop of a
+    separate pass over the outputs (the API layer's per-tick check: ~540 of ~4700 cycles of the
+    Cortex-M4F tick). The caller already treats a nonzero return as a failure; the outputs
+    are written as before.
+    """
+    out = []
+    pos = 0
+    for m in _FUNC_START.finditer(c_text):
+        end = c_text.find("\n  return 0;\n}\n", m.end())
+        if end < 0:
+            raise ValueError(f"finite_guard: no 'return 0;' closing {m.group(1)}")
+        body = c_text[m.end() : end]
+        body, n = _OUT_STORE.subn(
+            lambda o: f"{o.group(1)}\n  fc_fin+=({o.group(2)}-{o.group(2)});", body
+        )
+        out.append(c_text[pos : m.end()])
+        if n:
+            out.append("  casadi_real fc_fin=0;\n" + body)
+            out.append("\n  return (fc_fin==0) ? 0 : 1;\n}\n")
+        else:
+            out.append(body + "\n  return 0;\n}\n")
+        pos = end + len("\n  return 0;\n}\n")
+    out.append(c_text[pos:])
+    return "".join(out)
