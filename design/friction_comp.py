@@ -171,9 +171,9 @@ class FrictionCompensation:
 
 
 def shared_reciprocals(exprs: list[ca.SX]) -> list[ca.SX]:
-    """The same expressions with every division by a divisor that several divisions share
-    written as one reciprocal and multiplications: ``x/d``, ``y/d`` -> ``r = 1/d``, ``x r``,
-    ``y r``.
+    """Rewrite divisions by a shared divisor as one reciprocal and multiplications.
+
+    ``x/d``, ``y/d`` -> ``r = 1/d``, ``x r``, ``y r`` where several divisions share ``d``.
 
     LuGre divides by the Stribeck level ``S(v)`` three times per motor and tick (the
     predictor's and the exact step's ``a = |v| sigma_0 / S``, ``dz/dt`` in ``T_fr``): one
