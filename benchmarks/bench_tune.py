@@ -8,9 +8,10 @@ on thesis-2link, in the same run:
   at vertices added until the eigenvalue confirmation passes);
 * **baseline**: ``scipy.optimize.minimize(method="Nelder-Mead")`` in ``log f`` from the
   same first start, with the constraints as a quadratic penalty: the decay rate by
-  eigenvalues on the 13 x 13 grid and the 16 per-link vertices, the disturbance, tip and
-  torque bounds from the same linear simulations; its result confirmed stable the same way
-  (eigenvalues on the tuner's fine confirmation grid and the vertices).
+  eigenvalues on the 13 x 13 grid and the 16 per-link vertices, the disturbance, tip,
+  torque and full-loop tracking (final error, tip) bounds from the same linear
+  simulations; its result confirmed stable the same way (eigenvalues on the tuner's fine
+  confirmation grid and the vertices).
 
 Prints time, objective and worst decay of each and the time ratio (target: tune >= 10x
 faster at an equal or better objective). ``--smoke`` (CI): tiny budgets, checks that both
@@ -39,6 +40,9 @@ def baseline(pb: mt.TuneProblem, f_start, maxfev: int) -> tuple[np.ndarray, floa
     dev, T = mt.move_response(pb.d, 2 * math.pi * u, pb.mc)
     mv = ca.Function("mv", [u], [dev, T])
     bnd = mt._dist_bounds(pb)
+    # the full loop on the SIL's move, the same first-order FF model as the NLP's first solve
+    mi = pb.move_inputs(np.clip(f_start, o.f_lo, o.f_hi)[:2])
+    trk = mt.TrackingResponse(pb.tloop, mi)
     lo, hi = np.log(o.f_lo), np.log(o.f_hi)
     n_eval = [0]
 
@@ -56,6 +60,12 @@ def baseline(pb: mt.TuneProblem, f_start, maxfev: int) -> tuple[np.ndarray, floa
         pen += np.sum(np.maximum(0.0, y - 1) ** 2)
         pen += np.sum(np.maximum(0.0, np.abs(dv) / (o.max_tip_mm * 1e-3) - 1) ** 2)
         pen += np.sum(np.maximum(0.0, np.abs(Tv) / (o.torque_frac * pb.T_max) - 1) ** 2)
+        y_t, _ = trk.evaluate(np.r_[f[2:], f[:2]])
+        err, dev_f, coup = (np.array(v) for v in mt.tracking_outputs(pb, mi, ca.DM(y_t)))
+        pen += np.sum(np.maximum(0.0, np.abs(err) / o.max_final_err - 1) ** 2)
+        pen += np.sum(np.maximum(0.0, np.abs(dev_f) / (o.max_tip_mm * 1e-3) - 1) ** 2)
+        if o.max_coupling is not None:
+            pen += np.sum(np.maximum(0.0, np.abs(coup) / o.max_coupling - 1) ** 2)
         J = noise / float(np.dot(o.weights, pb.default_noise))
         J += o.ff_weight * float(np.sum((x[:2] - np.log(pb.default_f[:2])) ** 2))
         return J + 1e3 * pen

@@ -107,3 +107,74 @@ def test_tuned_preset_meets_the_hard_stability_target(setup):
     pts = mfc_tune.grid_points(0.3, 13) + mfc_tune.link_vertices(0.3)
     # margin 1 1/s, rounded to 4 digits; 0.9 leaves room for the rounding only
     assert mfc_tune.scan_decay(models, f4, pts).min() > 0.9
+
+
+@pytest.mark.parametrize(
+    "f", [(12.0, 12.0, 2.0, 2.5, 9.0, 6.0), (8.0, 19.0, 6.0, 7.0, 100.0, 100.0)]
+)
+def test_tracking_block_is_the_real_loop(setup, f):
+    """The tracking block driven by the FF model's signals reproduces the real controller's
+    full linearized loop on the Sec. 3.5 move, state by state (FB, OB frequencies ``f``)."""
+    from servoforge.design.mfc.simulation import spot_weld_command
+
+    ps, d0, _ = setup
+    d = mfc_tune.design_with(d0, f_ff=f[:2], f_fb=f[2:4], f_ob=f[4:])
+    A, Br, _ = mfc_tune.full_loop(ps, d, TS)
+    idx = mfc_tune.tr_indices()
+    tl = mfc_tune.controller_tracking_loop(ps, d0, TS)
+    At, Bt = (np.array(v) for v in ca.Function("t", [tl.f], [tl.A, tl.B])(f[2:]))
+    # round-off of the two constructions (entries up to ~1e2)
+    assert_allclose(At, A[np.ix_(idx, idx)], rtol=0, atol=1e-12 * np.abs(A).max())
+    # the inputs come from a loop built at other FB/OB frequencies (d0's): block triangular
+    mi = mfc_tune.move_inputs(ps, d0, f[:2], duration=0.1)
+    rr = spot_weld_command(ps, duration=0.1 + 2 * TS).theta - np.array(d.pose)
+    x, z, worst = np.zeros(A.shape[0]), np.zeros(mfc_tune.N_TR), 0.0
+    for k in range(mi.w.shape[0]):
+        x = A @ x + Br @ rr[k]
+        z = At @ z + Bt @ mi.w[k, :, 0]
+        worst = max(worst, float(np.abs(x[idx] - z).max()))
+    # 800 ticks of round-off on states up to ~1e2 rad/s
+    assert worst < 1e-9 * max(1.0, np.abs(x).max())
+
+
+def test_tracking_response_jacobian(setup):
+    """The forward-sensitivity Jacobian equals central differences (all six frequencies)."""
+    ps, d, _ = setup
+    pb = mfc_tune.make_problem(ps, mfc_tune.TuneOptions(track_duration=0.1, settle_window=0.01))
+    mi = pb.move_inputs([12.0, 12.0])
+    tr = mfc_tune.TrackingResponse(pb.tloop, mi)
+    f6 = np.array([2.0, 2.5, 9.0, 6.0, 12.3, 11.8])
+    _, J = tr.evaluate(f6, jac=True)
+    for q in range(6):
+        h = 1e-6 * f6[q]
+        fp, fm = f6.copy(), f6.copy()
+        fp[q] += h
+        fm[q] -= h
+        fd = (tr.evaluate(fp)[0] - tr.evaluate(fm)[0]) / (2 * h)
+        # central differences: truncation ~h^2 and round-off ~1e-16/h of the outputs
+        assert_allclose(J[:, q], fd, rtol=0, atol=1e-5 * np.abs(J[:, q]).max())
+
+
+def test_tracking_constraint_predicts_the_nonlinear_final_error(setup):
+    """The NLP's full-loop tracking model against the nonlinear plant with quantization: the
+    load-angle errors at the end of the codegen SIL's 0.6 s run (the gate's criterion), for
+    a slow-observer set whose error is large (~3e-3 rad: far above the 4.8e-5 rad quantum)."""
+    from dataclasses import replace
+
+    from servoforge.design.mfc.simulation import SimOptions, run_case
+
+    ps, _, _ = setup
+    f = (12.32, 12.41, 2.124, 2.526, 6.81, 5.631)
+    g = replace(ps.gains, **dict(zip(mfc_tune.FREQ_NAMES, f, strict=True)))
+    pf = ps.replace(gains=g)
+    res = run_case("nominal", ps=pf, opts=replace(SimOptions(), duration=0.6), own_runs=False)
+    nl = np.abs(res.both.theta_a[-1] - res.both.ref[-1])
+    pb = mfc_tune.make_problem(ps, mfc_tune.TuneOptions())
+    mi = pb.move_inputs(f[:2])
+    y, _ = mfc_tune.TrackingResponse(pb.tloop, mi).evaluate(np.r_[f[2:], f[:2]])
+    lin = np.abs(y.reshape(-1, 6, order="F")[-1, :2] - mi.ref[-1, :, 0])
+    # the gate's figure (max over L/U): the frozen-pose linearization and quantization, 5 %
+    assert_allclose(lin.max(), nl.max(), rtol=0.05)
+    # per link 30 %: link U's end error also carries the change of M and gravity over the
+    # 0.15 rad move of link L, which the loop linearized at the pose freezes (measured 26 %)
+    assert_allclose(lin, nl, rtol=0.30)

@@ -266,6 +266,363 @@ def feedback_loop(
     return FeedbackLoop(f, A, Bq, Bd, C_T, C_a)
 
 
+#: Tracking block: the feedback block followed by the FF-copy observers of links L and U.
+N_TR = N_FB + 10
+#: Exogenous inputs of the tracking block, all FF-block signals (independent of f_gFB, f_gOB):
+#: FF model motor angles, their rates, the FF torque on the motors this tick, the FF torque
+#: computed this tick (applied next tick).
+TR_INPUTS: tuple[str, ...] = (
+    "th_mffL",
+    "th_mffU",
+    "dth_mffL",
+    "dth_mffU",
+    "T_ff_onL",
+    "T_ff_onU",
+    "T_ff_newL",
+    "T_ff_newU",
+)
+
+
+@dataclass(frozen=True)
+class TrackingLoop:
+    """The feedback block extended by the FF-copy observers, driven by the FF model.
+
+    The sampled loop is block triangular (module doc): the FF model (with its delayed torque
+    and the integrator's remainder) runs on the reference alone. Everything a reference
+    does to the plant, the observers, the coupling filters and the torque goes through the
+    eight FF-model signals :data:`TR_INPUTS`; with them as inputs the remaining 40 states
+    (:data:`N_TR`) are symbolic in ``(f_gLFB, f_gUFB, f_gLOB, f_gUOB)``.
+    ``x+ = A x + B w``; load angles ``C_a x``.
+    """
+
+    f: ca.SX
+    A: ca.SX
+    B: ca.SX
+    C_a: np.ndarray
+    rate_from_copy: bool = False
+
+
+def tracking_loop(
+    d: MFCDesign,
+    vertex: PlantVertex,
+    Ts: float,
+    f: ca.SX | None = None,
+    rate_from_copy: bool = False,
+) -> TrackingLoop:
+    """Build :class:`TrackingLoop` (the rows the FF-copy observers add to the feedback block).
+
+    - FF copies ``xs+ = Phi xs + Gam T_ff,on / J_m + L_d (theta_mFF - xs_0)``;
+    - the coupling filters' input ``u_c`` gets ``-r_ij K_cj (xs_j0 / N_j - xs_j2)``;
+    - ``T_ad-hat`` gets ``-J_a xs_4`` (before the ``(I - R)^-1`` mixing), and the torque
+      row the PD's ``J_T K_VFB (K_PFB theta_mFF + theta_mFF')`` and ``T_FF`` itself.
+
+    ``rate_from_copy``: the PD's rate error taken as ``xs_1 - theta_m'-hat`` (the FF copy's
+    rate estimate, which lags like the observer's) instead of ``theta_mFF' - theta_m'-hat``
+    (the controller as built in issue 18). With the latter, a plant that follows the FF
+    model exactly still gets ``J_T K_VFB (theta_mFF' - xs_1)`` of feedback torque: the
+    observer's lag behind the coupling torque, large at a low ``f_gOB``. The feedback block
+    (stability, noise) is the same either way; only this forcing differs.
+    :func:`controller_tracking_loop` picks the form the real controller has.
+    """
+    fl = feedback_loop(d, vertex, Ts, f)
+    f = fl.f
+    n = N_TR
+    A = ca.SX.zeros(n, n)
+    B = ca.SX.zeros(n, len(TR_INPUTS))
+    A[:N_FB, :N_FB] = fl.A
+    sl = FB_SLICES
+    it = sl["T_on"]
+    corr = (sl["corr_L"], sl["corr_U"])
+    xs = (slice(N_FB, N_FB + 5), slice(N_FB + 5, N_FB + 10))
+    C5 = ca.DM(np.eye(5)[0:1, :])
+    for i, ld in enumerate(d.links):
+        Phi, Gam, _ = discrete_observer(ld, Ts)
+        L_i = _ackermann_delta(Phi, Ts, f[2 + i])
+        A[xs[i], xs[i]] = ca.DM(Phi) - ca.mtimes(L_i, C5)
+        B[xs[i], 4 + i] = ca.DM(Gam) / ld.J_m
+        B[xs[i], i] = L_i
+    for i in (0, 1):
+        j = 1 - i
+        oj = d.links[j]
+        r_ij = d.r_LU if i == 0 else d.r_UL
+        A[corr[i].start + 4, xs[j].start + 0] = -r_ij * oj.K_c / oj.N
+        A[corr[i].start + 4, xs[j].start + 2] = r_ij * oj.K_c
+    t_ad = []
+    for i, ld in enumerate(d.links):
+        row = np.zeros(n)
+        row[xs[i].start + 4] = -ld.J_a
+        t_ad.append(row)
+    if d.dc_coupling_aware:
+        Rinv = np.linalg.inv([[1.0, -d.r_LU], [-d.r_UL, 1.0]])
+        t_ad = [Rinv[i, 0] * t_ad[0] + Rinv[i, 1] * t_ad[1] for i in (0, 1)]
+    for i, ld in enumerate(d.links):
+        K_V = 2 * math.pi * f[i]
+        K_P = K_V / 4
+        if d.disturbance_comp:
+            g = -(1 / ld.N + ld.J_T * ld.N / ld.K_c * K_V * K_P)
+            A[it.start + i, N_FB:] = A[it.start + i, N_FB:] + g * ca.DM(t_ad[i][N_FB:]).T
+        B[it.start + i, i] = ld.J_T * K_V * K_P
+        if rate_from_copy:
+            A[it.start + i, xs[i].start + 1] = A[it.start + i, xs[i].start + 1] + ld.J_T * K_V
+        else:
+            B[it.start + i, 2 + i] = ld.J_T * K_V
+        B[it.start + i, 6 + i] = 1.0
+    C_a = np.zeros((2, n))
+    C_a[0, 2], C_a[1, 6] = 1.0, 1.0
+    return TrackingLoop(f, A, B, C_a, rate_from_copy)
+
+
+def tr_indices() -> list[int]:
+    """Positions of the tracking block's states in the full sampled loop's state."""
+    from .controllers import STATE_SLICES
+
+    idx = fb_indices()
+    for k in ("ffobs_L", "ffobs_U"):
+        s = STATE_SLICES[k]
+        idx += [8 + i for i in range(s.start, s.stop)]
+    return idx
+
+
+def controller_tracking_loop(ps: ParameterSet, d: MFCDesign, Ts: float = 125e-6) -> TrackingLoop:
+    """The :func:`tracking_loop` variant that is the real controller's, checked entry by entry.
+
+    Both variants (``rate_from_copy`` False / True) are evaluated at ``d``'s frequencies and
+    compared with the real controller's full linearized loop on the tracking block's rows
+    and columns; the one that matches (to 1e-12 of the largest entry: round-off) is
+    returned.
+
+    Raises
+    ------
+    RuntimeError
+        If neither matches (the controller changed in a way this model does not mirror).
+    """
+    A, _, _ = full_loop(ps, d, Ts)
+    idx = tr_indices()
+    Ar = A[np.ix_(idx, idx)]
+    f4 = default_frequencies(d)[2:]
+    v = plant_vertex(ps, d.pose, Ts)
+    errs = []
+    for copy in (False, True):
+        tl = tracking_loop(d, v, Ts, rate_from_copy=copy)
+        At = np.array(ca.Function("tr_A", [tl.f], [tl.A])(f4))
+        err = float(np.abs(At - Ar).max())
+        if err <= 1e-12 * np.abs(Ar).max():
+            return tl
+        errs.append(err)
+    raise RuntimeError(
+        "the tuner's tracking block matches neither form of the controller's rate error "
+        f"(max entry errors {errs[0]:.3g}, {errs[1]:.3g}): update tuning.tracking_loop"
+    )
+
+
+@dataclass(frozen=True)
+class MoveInputs:
+    """The FF-model signals :data:`TR_INPUTS` over the SIL's move, from the real controller.
+
+    Attributes
+    ----------
+    f_ff
+        The FF frequencies ``(f_gLFF, f_gUFF)`` they were computed with [Hz].
+    w
+        ``(n, 8, 3)``: per tick, the inputs of the runs with both references, link L's
+        only and link U's only (deviations from rest at the pose).
+    ref
+        ``(n, 2, 3)``: the load-angle references of the three runs (deviations).
+    dw
+        ``(n, 8, 3, 2)``: ``dw / d f_ff`` (forward differences, step 1e-5 relative).
+    """
+
+    f_ff: tuple[float, float]
+    w: np.ndarray
+    ref: np.ndarray
+    dw: np.ndarray
+
+
+def full_loop(ps: ParameterSet, d: MFCDesign, Ts: float = 125e-6):
+    """The real controller's full linearized sampled loop: ``(A, B_r, controller)``."""
+    from .analysis import closed_loop_matrix, controller_rest_angles
+    from .controllers import discrete_controller
+
+    ctrl = discrete_controller(d, Ts, delay=1)
+    A = closed_loop_matrix(ps, ctrl)
+    th0 = controller_rest_angles(ctrl)
+    s0 = np.array(ctrl.init(th0)).ravel()
+    s = ca.SX.sym("s", ctrl.n_state)
+    r = ca.SX.sym("r", 2)
+    s1 = ctrl.step(s, r, ca.DM(th0))[0]
+    Jr = np.array(ca.Function("jr", [s, r], [ca.jacobian(s1, r)])(s0, list(d.pose)))
+    return A, np.vstack([np.zeros((8, 2)), Jr]), ctrl
+
+
+def _ff_signals(ps, d, f_ff, duration, Ts):
+    from .controllers import N_CONT
+    from .simulation import spot_weld_command
+
+    dd = design_with(d, f_ff=tuple(float(v) for v in f_ff))
+    A, Br, _ = full_loop(ps, dd, Ts)
+    cols = [8 + 0, 8 + 4, 8 + 1, 8 + 5, 8 + N_CONT + 2, 8 + N_CONT + 3]
+    tr = set(tr_indices())
+    idx = [k for k in range(A.shape[0]) if k not in tr]
+    Aff, Bff = A[np.ix_(idx, idx)], Br[idx]
+    pos = [idx.index(c) for c in cols]
+    n = int(round(duration / Ts))
+    runs, refs = [], []
+    for links in ("both", "L", "U"):
+        cmd = spot_weld_command(ps, duration=duration + 2 * Ts, links=links)
+        rr = cmd.theta[: n + 1] - np.array(d.pose)
+        x = np.zeros(len(idx))
+        X = np.empty((n + 1, len(idx)))
+        for k in range(n + 1):
+            X[k] = x
+            x = Aff @ x + Bff @ rr[k]
+        w = np.empty((n, 8))
+        w[:, :6] = X[:n][:, pos]
+        w[:, 6:] = X[1 : n + 1][:, pos[4:6]]
+        runs.append(w)
+        refs.append(rr[:n])
+    return np.stack(runs, axis=2), np.stack(refs, axis=2)
+
+
+def move_inputs(
+    ps: ParameterSet, d: MFCDesign, f_ff, duration: float = 0.6, Ts: float = 125e-6
+) -> MoveInputs:
+    """:class:`MoveInputs` of the Sec. 3.5 move (``duration``: the SIL's run, 0.6 s).
+
+    The FF block of the real controller's full linear loop at ``f_ff`` (the inputs do not
+    depend on the FB and OB frequencies, the loop being block triangular), and its
+    derivatives in ``f_ff`` by forward differences.
+    """
+    f_ff = np.asarray(f_ff, float)
+    w, ref = _ff_signals(ps, d, f_ff, duration, Ts)
+    dw = np.empty(w.shape + (2,))
+    for q in (0, 1):
+        h = 1e-5 * f_ff[q]
+        fp = f_ff.copy()
+        fp[q] += h
+        dw[..., q] = (_ff_signals(ps, d, fp, duration, Ts)[0] - w) / h
+    return MoveInputs((float(f_ff[0]), float(f_ff[1])), w, ref, dw)
+
+
+#: Ticks between the samples of the tracking responses the NLP constrains (2 ms).
+TRK_DECIM = 16
+
+
+class TrackingResponse(ca.Callback):
+    """``(f4, f_ff) -> vec(Y)``, ``Y (m, 6)``: load-angle deviations [rad] of the runs of ``mi``.
+
+    Columns: both references (L, U), link L's only (L, U), link U's only (L, U); row ``j``
+    is the state after tick ``(j + 1) TRK_DECIM``. Simulated in numpy, lifted exactly over
+    ``TRK_DECIM`` ticks per sample (``x+ = A^m x + [A^(m-1) B ... B] [w_0 ... w_m-1]``; the
+    runs as the columns of one state matrix), with the exact Jacobian in ``f4`` by forward
+    sensitivities of the lifted system (:func:`tracking_loop` is SX in ``f4``; a CasADi
+    ``mapaccum`` over the 4800 ticks took 50x longer to differentiate).
+    The FF frequencies enter through the inputs, to first order about ``mi.f_ff``:
+    ``w + sum_q (f_ff,q - mi.f_ff,q) dw/df_ff,q`` (the response is linear in ``w``).
+    """
+
+    nin = 6
+
+    def __init__(self, tl: TrackingLoop, mi: MoveInputs, opts: dict | None = None):
+        ca.Callback.__init__(self)
+        self.mi = mi
+        self.n = mi.w.shape[0]
+        self.m_rows = self.n // TRK_DECIM
+        self.m = 6 * self.m_rows
+        self._AB = ca.Function("tr_AB", [tl.f], [tl.A, tl.B])
+        self._dAB = ca.Function(
+            "tr_dAB", [tl.f], [ca.jacobian(ca.vec(tl.A), tl.f), ca.jacobian(ca.vec(tl.B), tl.f)]
+        )
+        # inputs of the 9 columns: the 3 runs, then their derivatives in f_gLFF, f_gUFF
+        self._W = np.concatenate([mi.w, mi.dw[..., 0], mi.dw[..., 1]], axis=2)
+        self.C_a = tl.C_a
+        self.construct("tracking_response", opts or {})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(6, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.m, 1)
+
+    def evaluate(self, f6: np.ndarray, jac: bool = False):
+        """``(vec(Y), dvec(Y)/d(f4, f_ff))`` (the Jacobian None unless ``jac``); the last
+        point's results are kept (IPOPT asks for values and Jacobian at the same point)."""
+        key = np.asarray(f6, float).tobytes()
+        hit = getattr(self, "_memo", None)
+        if hit is not None and hit[0] == key and (hit[3] or not jac):
+            return hit[1], hit[2]
+        out, J = self._evaluate(np.asarray(f6, float), jac)
+        self._memo = (key, out, J, jac)
+        return out, J
+
+    def _evaluate(self, f6: np.ndarray, jac: bool = False):
+        f4, dff = f6[:4], f6[4:] - np.asarray(self.mi.f_ff)
+        A, B = (np.array(v) for v in self._AB(f4))
+        m, nx, nw, nc = TRK_DECIM, N_TR, len(TR_INPUTS), 9
+        ia = [2, 6]
+        # lifted over one sample (m ticks, exact): x+ = A^m x + G [w_0; ...; w_m-1],
+        # G = [A^(m-1) B, ..., A B, B]
+        P = [np.eye(nx)]
+        for _ in range(m):
+            P.append(A @ P[-1])
+        G = np.hstack([P[m - 1 - j] @ B for j in range(m)])
+        Wb = self._W[: self.m_rows * m].reshape(self.m_rows, m * nw, nc)
+        Y = np.empty((self.m_rows, 2, nc))
+        if jac:
+            dA, dB = (np.array(v) for v in self._dAB(f4))
+            dA = [dA[:, q].reshape(nx, nx, order="F") for q in range(4)]
+            dB = [dB[:, q].reshape(nx, nw, order="F") for q in range(4)]
+            dP = [[np.zeros((nx, nx))] for _ in range(4)]
+            for q in range(4):
+                for i in range(m):
+                    dP[q].append(dA[q] @ P[i] + A @ dP[q][i])
+            dAm = np.vstack([dP[q][m] for q in range(4)])
+            dG = np.vstack(
+                [
+                    np.hstack([dP[q][m - 1 - j] @ B + P[m - 1 - j] @ dB[q] for j in range(m)])
+                    for q in range(4)
+                ]
+            )
+            S = np.zeros((4 * nx, nc))
+            dY = np.empty((self.m_rows, 2, nc, 4))
+        Am = P[m]
+        x = np.zeros((nx, nc))
+        for j in range(self.m_rows):
+            w = Wb[j]
+            if jac:
+                # S_q+ = A^m S_q + d(A^m)/df_q x + dG/df_q w (S stacked over q)
+                S = np.vstack([Am @ S[q * nx : (q + 1) * nx] for q in range(4)]) + dAm @ x + dG @ w
+                dY[j] = S.reshape(4, nx, nc)[:, ia, :].transpose(1, 2, 0)
+            x = Am @ x + G @ w
+            Y[j] = x[ia]
+        # columns: run r, its derivatives in f_ff at r + 3, r + 6; output (run, link)
+        Y0 = Y[:, :, :3] + dff[0] * Y[:, :, 3:6] + dff[1] * Y[:, :, 6:9]
+        vec = Y0.transpose(0, 2, 1).reshape(self.m_rows, 6).ravel(order="F")
+        if not jac:
+            return vec, None
+        d4 = dY[:, :, :3] + dff[0] * dY[:, :, 3:6] + dff[1] * dY[:, :, 6:9]
+        J = np.empty((self.m_rows, 6, 6))
+        J[:, :, :4] = d4.transpose(0, 2, 1, 3).reshape(self.m_rows, 6, 4)
+        J[:, :, 4] = Y[:, :, 3:6].transpose(0, 2, 1).reshape(self.m_rows, 6)
+        J[:, :, 5] = Y[:, :, 6:9].transpose(0, 2, 1).reshape(self.m_rows, 6)
+        return vec, np.concatenate([J[:, c, :] for c in range(6)], axis=0)
+
+    def eval(self, arg):
+        return [self.evaluate(np.array(arg[0]).ravel())[0]]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _LyapJac(self, name, opts)
+        return self._jac
+
+
 # --- evaluations of a frequency set (numeric) -----------------------------------------------
 def _tril_vec(M: ca.SX) -> ca.SX:
     n = M.shape[0]
@@ -585,6 +942,16 @@ class TuneOptions:
     ff_weight
         Weight of ``sum (ln f_gFF - ln f_gFF,default)^2`` in the objective (the noise does
         not depend on ``f_gFF``; this picks the FF frequencies nearest the default's).
+    max_final_err
+        Largest load-angle tracking error [rad] of the full linear loop (both references)
+        over the last ``settle_window`` of the ``track_duration`` run: the codegen gate's
+        final tracking error (``[verify] track_err_max``, 1e-4 rad) with room for the
+        nonlinear plant and the encoder quantization (default its half, 5e-5 rad).
+    track_duration, settle_window
+        The SIL's run (0.6 s: the move ends at 0.4 s) and the window at its end [s].
+    max_coupling
+        Largest coupling deviation [rad] of the full linear loop (one link's reference only:
+        the other link's load-angle deviation); None: not constrained.
     """
 
     margin: float = 1.0
@@ -597,14 +964,18 @@ class TuneOptions:
     f_lo: tuple[float, ...] = (1.0, 1.0, 0.3, 0.3, 3.0, 3.0)
     f_hi: tuple[float, ...] = (30.0, 30.0, 30.0, 30.0, 300.0, 300.0)
     starts: tuple[tuple[float, ...], ...] = (
-        (8.0, 8.0, 1.2, 2.0, 11.0, 7.0),
-        (8.0, 8.0, 1.5, 2.5, 9.0, 6.0),
+        (12.0, 12.0, 1.5, 2.5, 9.0, 6.0),
+        (12.0, 12.0, 1.2, 2.0, 11.0, 7.0),
     )
     max_rounds: int = 4
     noise_margin: float = 0.25
     cert_cond: float = 1e13
     max_iter: int = 80
     ff_weight: float = 1e-3
+    max_final_err: float = 5e-5
+    track_duration: float = 0.6
+    settle_window: float = 0.01
+    max_coupling: float | None = None
 
 
 class _Progress(ca.Callback):
@@ -666,6 +1037,18 @@ class TuneProblem:
     default_settle: np.ndarray
     T_max: np.ndarray
     dist: ca.Function
+    tloop: TrackingLoop | None = None
+    _inputs: dict | None = None
+
+    def move_inputs(self, f_ff) -> MoveInputs:
+        """:func:`move_inputs` at ``f_ff`` (cached by value)."""
+        key = tuple(round(float(v), 12) for v in f_ff)
+        if self._inputs is None:
+            self._inputs = {}
+        if key not in self._inputs:
+            mi = move_inputs(self.ps, self.d, key, self.opts.track_duration, self.Ts)
+            self._inputs = {key: mi}
+        return self._inputs[key]
 
 
 def default_frequencies(d: MFCDesign) -> np.ndarray:
@@ -709,6 +1092,7 @@ def make_problem(ps: ParameterSet, opts: TuneOptions, Ts: float = 125e-6) -> Tun
         settle,
         T_max,
         dist,
+        controller_tracking_loop(ps, d, Ts),
     )
 
 
@@ -723,6 +1107,44 @@ def _dist_bounds(pb: TuneProblem) -> np.ndarray:
         if math.isfinite(ts):
             b[t >= k * ts, i] = np.minimum(b[t >= k * ts, i], pb.dc.band[i])
     return b
+
+
+def tracking_outputs(pb: TuneProblem, mi: MoveInputs, Y):
+    """From ``Y`` (:class:`TrackingResponse`, numeric or MX): the settling-window errors
+    ``(k, 2)`` [rad], the tip's deviation from the line ``(m,)`` [m] and the coupling
+    deviations ``(m, 2)`` [rad] (link L's while only U moves, link U's while only L moves).
+    """
+    o = pb.opts
+    m = mi.w.shape[0] // TRK_DECIM
+    Y = ca.reshape(Y, m, 6)
+    t = (np.arange(m) + 1) * TRK_DECIM * pb.Ts
+    rows = np.nonzero(t >= o.track_duration - o.settle_window - 1e-12)[0].tolist()
+    goal = mi.ref[-1, :, 0]
+    err = ca.horzcat(Y[rows, 0] - goal[0], Y[rows, 1] - goal[1])
+    q0, q1 = (float(v) for v in pb.d.pose)
+    l_L, l_U = float(pb.mc.p_arm[2]), float(pb.mc.p_arm[3])
+    a, b = q0 + Y[:, 0], q0 + q1 + Y[:, 0] + Y[:, 1]
+    tx = l_L * ca.cos(a) + l_U * ca.cos(b)
+    ty = l_L * ca.sin(a) + l_U * ca.sin(b)
+    u = (pb.mc.p1 - pb.mc.p0) / np.linalg.norm(pb.mc.p1 - pb.mc.p0)
+    dev = (tx - pb.mc.p0[0]) * u[1] - (ty - pb.mc.p0[1]) * u[0]
+    coup = ca.horzcat(Y[:, 4], Y[:, 3])
+    return err, dev, coup
+
+
+def tracking_metrics(pb: TuneProblem, f, mi: MoveInputs | None = None) -> dict:
+    """Full linear loop on the SIL's move: the settling-window error (max over the window)
+    per link [rad], the tip's deviation [mm] and the coupling deviations [rad]."""
+    f = np.asarray(f, float)
+    mi = mi or pb.move_inputs(f[:2])
+    y, _ = TrackingResponse(pb.tloop, mi).evaluate(np.r_[f[2:], f[:2]])
+    err, dev, coup = (np.array(v) for v in tracking_outputs(pb, mi, ca.DM(y)))
+    return {
+        "final_err_rad": np.max(np.abs(err), axis=0),
+        "tip_full_mm": float(np.max(np.abs(dev)) * 1e3),
+        "coupling_rad": np.max(np.abs(coup), axis=0),
+        "f_ff_inputs": list(mi.f_ff),
+    }
 
 
 @dataclass
@@ -754,10 +1176,11 @@ class _LyapJac(ca.Callback):
         return 1
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(4, 1) if i == 0 else ca.Sparsity.dense(self.outer.m, 1)
+        nin = getattr(self.outer, "nin", 4)
+        return ca.Sparsity.dense(nin, 1) if i == 0 else ca.Sparsity.dense(self.outer.m, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.outer.m, 4)
+        return ca.Sparsity.dense(self.outer.m, getattr(self.outer, "nin", 4))
 
     def eval(self, arg):
         return [self.outer.evaluate(np.array(arg[0]).ravel(), jac=True)[1]]
@@ -800,6 +1223,17 @@ class _LyapTerms(ca.Callback):
         return ca.Sparsity.dense(self.m, 1)
 
     def evaluate(self, f4: np.ndarray, jac: bool = False):
+        """``(values, Jacobian)`` at ``f4``; the last point's results are kept (IPOPT asks for
+        the values and the Jacobian at the same point, the objective gradient too)."""
+        key = np.asarray(f4, float).tobytes()
+        hit = getattr(self, "_memo", None)
+        if hit is not None and hit[0] == key and (hit[3] or not jac):
+            return hit[1], hit[2]
+        out, J = self._evaluate(np.asarray(f4, float), jac)
+        self._memo = (key, out, J, jac)
+        return out, J
+
+    def _evaluate(self, f4: np.ndarray, jac: bool = False):
         from scipy.linalg import solve_discrete_lyapunov as dlyap
 
         pb, n = self.pb, N_FB
@@ -855,6 +1289,7 @@ def solve_nlp(
     f_start,
     vertices: list,
     log=None,
+    f_ff_inputs=None,
 ) -> NLPResult:
     """Minimize the quantization torque noise over the 6 frequencies for the vertex set.
 
@@ -911,6 +1346,21 @@ def solve_nlp(
     g.append(ca.vec(y / ca.DM(_dist_bounds(pb))))
     lbg += [-1.0] * (2 * pb.dc.n)
     ubg += [1.0] * (2 * pb.dc.n)
+    # the full loop on the SIL's move (FB block driven by the FF model's signals, computed
+    # at f_ff_inputs: the FF frequencies' effect on them is updated between solves)
+    mi = pb.move_inputs(f_start[:2] if f_ff_inputs is None else f_ff_inputs)
+    trk = TrackingResponse(pb.tloop, mi)
+    err, dev, coup = tracking_outputs(pb, mi, trk(ca.vertcat(ca.exp(X[2:6]), ca.exp(X[:2]))))
+    g.append(ca.vec(err) / o.max_final_err)
+    lbg += [-1.0] * err.numel()
+    ubg += [1.0] * err.numel()
+    g.append(dev / (o.max_tip_mm * 1e-3))
+    lbg += [-1.0] * dev.numel()
+    ubg += [1.0] * dev.numel()
+    if o.max_coupling is not None:
+        g.append(ca.vec(coup) / o.max_coupling)
+        lbg += [-1.0] * coup.numel()
+        ubg += [1.0] * coup.numel()
     G = ca.vertcat(*g)
     lbg, ubg = np.array(lbg, float), np.array(ubg, float)
     cb = _Progress(6, G.shape[0], lbg, ubg, log)
@@ -1182,13 +1632,29 @@ def tune(ps: ParameterSet, opts: TuneOptions | None = None, log=None, Ts: float 
             )
             solves.append({"start": si + 1, "skipped": True, "worst_decay": float(dec.min())})
             continue
-        V = [pts[int(np.argmin(dec))]]
+        # the start's worst point and the 16 per-link vertices (each certificate is one
+        # 30 x 30 Lyapunov equation: cheaper than a round per violator)
+        w0 = pts[int(np.argmin(dec))]
+        V = [w0] + [v for v in link_vertices(opts.lim) if v != w0]
+        f_in = f[:2]
         for rnd in range(opts.max_rounds):
             say(f"  start {si + 1}, round {rnd + 1}: {len(V)} certified vertices")
-            r = solve_nlp(pb, f, V, log=say)
+            r = solve_nlp(pb, f, V, log=say, f_ff_inputs=f_in)
             dec = scan_decay(pb.models, r.f[2:], pts)
             k = int(np.argmin(dec))
-            ok = bool(dec[k] >= opts.margin - tol)
+            stable = bool(dec[k] >= opts.margin - tol)
+            # the tracking constraints again, with the FF model's signals at the solution's
+            # own FF frequencies (the solve held them at f_in)
+            tm = tracking_metrics(pb, r.f)
+            trk = bool(
+                np.all(tm["final_err_rad"] <= opts.max_final_err * (1 + 0.02))
+                and tm["tip_full_mm"] <= opts.max_tip_mm * (1 + 0.02)
+                and (
+                    opts.max_coupling is None
+                    or np.all(tm["coupling_rad"] <= opts.max_coupling * (1 + 0.02))
+                )
+            )
+            ok = stable and trk and r.success
             solves.append(
                 {
                     "start": si + 1,
@@ -1200,28 +1666,50 @@ def tune(ps: ParameterSet, opts: TuneOptions | None = None, log=None, Ts: float 
                     "vertices": [list(v) for v in V],
                     "worst_decay": float(dec[k]),
                     "worst_point": list(pts[k]),
+                    "final_err_rad": tm["final_err_rad"].tolist(),
+                    "tip_full_mm": tm["tip_full_mm"],
+                    "coupling_rad": tm["coupling_rad"].tolist(),
                     "confirmed": ok,
                     "seconds": r.seconds,
                 }
             )
             say(
                 f"  -> {r.status}, {r.iterations} iterations, {r.seconds:.1f} s, noise "
-                f"{r.objective:.4g} N m, worst decay {dec[k]:.3f} 1/s at {pts[k]}"
+                f"{r.objective:.4g} N m, worst decay {dec[k]:.3f} 1/s at {pts[k]}; final "
+                f"error {tm['final_err_rad'][0]:.3g} / {tm['final_err_rad'][1]:.3g} rad, tip "
+                f"{tm['tip_full_mm']:.3g} mm"
             )
             if ok:
                 if best is None or r.objective < best.objective:
                     best = r
                 break
+            if not r.success and stable:
+                # IPOPT found no feasible point from this start: the bounds conflict
+                break
             # re-solve from the start, which is certified at every point (the last iterate
-            # is not at the violator just added)
-            V.append(pts[k])
+            # is not at the violator just added), with the FF signals at the last FF
+            # frequencies
+            if not stable:
+                V.append(pts[k])
+            f_in = r.f[:2]
     if best is None:
+        tried = [x for x in solves if not x.get("skipped")]
+        near = min(tried, key=lambda x: max(x["final_err_rad"]), default=None)
+        detail = (
+            ""
+            if near is None
+            else f" (closest: final error {max(near['final_err_rad']):.3g} rad, tip "
+            f"{near['tip_full_mm']:.3g} mm, worst decay {near['worst_decay']:.3g} 1/s at "
+            f"f = {np.round(near['f'], 3).tolist()} Hz)"
+        )
         raise ParameterError(
             f"no frequency set met the decay-rate margin {opts.margin:g} 1/s on all "
-            f"{len(pts)} plant points with the other bounds",
+            f"{len(pts)} plant points together with the tracking bounds (final error "
+            f"{opts.max_final_err:g} rad, tip {opts.max_tip_mm:g} mm) and the other bounds"
+            + detail,
             path=ps.path or ps.name,
             field="--margin",
-            hint="lower --margin, raise --dist-factor or --max-tip-mm",
+            hint="lower --margin, raise --max-final-err, --dist-factor or --max-tip-mm",
         )
     m = linear_metrics(pb, best.f)
     return TuneResult(
@@ -1294,9 +1782,11 @@ def nonlinear_comparison(sets: dict[str, ParameterSet], log=None) -> dict[str, d
 
     Per set: rest chatter (``T_rest_std``/``T_rest_pp`` of the nominal case), the
     quantization torque std during the move (nominal run with minus without quantization,
-    0 to 0.6 s), coupling deviation per case, tip deviation, settling, peak torque, the
-    disturbance case's peak deviation after the step and 1 % settling, the stability
-    boundary in ``K_c`` and ``J_a`` and the max spectral radius over +-30 %.
+    0 to 0.6 s), the codegen gate's two figures on a 0.6 s nominal run (T_ref std over its
+    last 0.2 s, the load angles' error at its end), coupling deviation per case, tip
+    deviation, settling, peak torque, the disturbance case's peak deviation after the step
+    and 1 % settling, the stability boundary in ``K_c`` and ``J_a`` and the max spectral
+    radius over +-30 %.
     """
     from dataclasses import replace
 
@@ -1320,6 +1810,11 @@ def nonlinear_comparison(sets: dict[str, ParameterSet], log=None) -> dict[str, d
                     float(np.max(np.abs(b.theta_a[on, i] - b.ref[-1, i]))) for i in (0, 1)
                 ]
         nq = run_case("nominal", ps=ps, opts=replace(SimOptions(), quantize=False), own_runs=False)
+        # the codegen gate's run: 0.6 s, noise over its last 0.2 s, tracking error at its end
+        sil = run_case("nominal", ps=ps, opts=replace(SimOptions(), duration=0.6), own_runs=False)
+        sb = sil.both
+        r["sil_window_T_std"] = [sil.metrics[k]["T_rest_std"] for k in "LU"]
+        r["sil_final_err_rad"] = [float(abs(sb.theta_a[-1, i] - sb.ref[-1, i])) for i in (0, 1)]
         move = nom.both.t <= 0.6
         r["T_move_std"] = [float(np.std(nom.both.T[move, i] - nq.both.T[move, i])) for i in (0, 1)]
         d = design_mfc(ps)

@@ -59,6 +59,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="tip deviation from the Sec. 3.5 line [mm] (default 0.1)",
     )
     p.add_argument(
+        "--max-final-err",
+        type=positive_float,
+        default=None,
+        help="load-angle tracking error [rad] of the full linear loop over the last 10 ms of "
+        "the codegen SIL's 0.6 s run (default: half the gate's [verify] track_err_max, "
+        "5e-5 rad)",
+    )
+    p.add_argument(
+        "--max-coupling-urad",
+        type=positive_float,
+        default=None,
+        help="coupling deviation [urad] of the full linear loop (one link's reference only); "
+        "default: not constrained",
+    )
+    p.add_argument(
         "--torque-frac",
         type=positive_float,
         default=0.8,
@@ -119,6 +134,14 @@ def _table(cmp: dict) -> list[str]:
                 f"{r[c]['U']['coupling_dev_rad'] * 1e6:.3g}"
             ),
         )
+    row(
+        "codegen gate run (0.6 s): final tracking error L/U [rad]",
+        lambda r: f"{r['sil_final_err_rad'][0]:.3g} / {r['sil_final_err_rad'][1]:.3g}",
+    )
+    row(
+        "codegen gate run: T_ref std over its last 0.2 s L/U [N m]",
+        lambda r: f"{r['sil_window_T_std'][0]:.3g} / {r['sil_window_T_std'][1]:.3g}",
+    )
     row("tip deviation, nominal [mm]", lambda r: f"{r['nominal']['tip']['line_dev_mm']:.3g}")
     row(
         "settling 1 %, nominal L/U [ms]",
@@ -173,7 +196,18 @@ def run(args: argparse.Namespace) -> int:
 
     say = Reporter(args.quiet, prefix="")
 
+    from ..codegen.verify import verify_params
+
+    # the codegen gate's final-tracking bound of this parameter set, halved: room for the
+    # nonlinear plant and the encoder quantization the linear loop leaves out
+    max_final = (
+        args.max_final_err
+        if args.max_final_err is not None
+        else 0.5 * verify_params(ps).track_err_max
+    )
     opts = mt.TuneOptions(
+        max_final_err=max_final,
+        max_coupling=None if args.max_coupling_urad is None else args.max_coupling_urad * 1e-6,
         margin=args.margin,
         lim=args.error,
         dist_factor=args.dist_factor,
@@ -188,7 +222,9 @@ def run(args: argparse.Namespace) -> int:
     pb = res.problem
     prov = (
         f"--margin {opts.margin:g} --error {opts.lim:g} --dist-factor {opts.dist_factor:g} "
-        f"--max-tip-mm {opts.max_tip_mm:g} --torque-frac {opts.torque_frac:g}"
+        f"--max-tip-mm {opts.max_tip_mm:g} --max-final-err {opts.max_final_err:g} "
+        f"--torque-frac {opts.torque_frac:g}"
+        + ("" if opts.max_coupling is None else f" --max-coupling-urad {opts.max_coupling * 1e6:g}")
     )
     tuned0 = mt.tuned_params(ps, res.f, res.noise, opts.noise_margin, prov)
     cmp = None
@@ -201,12 +237,16 @@ def run(args: argparse.Namespace) -> int:
         sets["tuned"] = tuned0
         cmp = mt.nonlinear_comparison(sets, log=say)
         tr = cmp["tuned"]["nominal"]
-        # the nonlinear rest chatter is the reported figure (quantization limit cycles)
+        # the nonlinear rest chatter is the reported figure (quantization limit cycles); the
+        # gate measures the std of T_ref over the last 0.2 s of its 0.6 s run, where the FF
+        # torque may still be settling: T_noise_max covers the larger
         T_rest = np.array([tr["L"]["T_rest_std"], tr["U"]["T_rest_std"]])
         T_rest = np.maximum(T_rest, res.noise)
+        T_rest = np.maximum(T_rest, np.array(cmp["tuned"]["sil_window_T_std"]))
         say(f"nonlinear comparison in {time.perf_counter() - t1:.1f} s")
     tuned = mt.tuned_params(ps, res.f, T_rest, opts.noise_margin, prov)
     full = {"tuned": mt.full_loop_tracking(tuned0), "default": mt.full_loop_tracking(ps)}
+    tm = mt.tracking_metrics(pb, res.f)
     say("Pareto samples")
     samples = mt.pareto_samples(pb, res.f)
     ffrows = mt.ff_samples(pb, np.linspace(4.0, 20.0, 17))
@@ -240,6 +280,13 @@ def run(args: argparse.Namespace) -> int:
             "ff_torque_peak_Nm": res.torque_peak.tolist(),
         },
         "full_loop_linear": full,
+        "tracking_linear": {
+            "final_err_rad": tm["final_err_rad"].tolist(),
+            "max_final_err_rad": opts.max_final_err,
+            "tip_full_mm": tm["tip_full_mm"],
+            "coupling_rad": tm["coupling_rad"].tolist(),
+            "pd_rate_from_ff_copy": bool(pb.tloop.rate_from_copy),
+        },
         "T_noise_max_Nm": [tuned.get(f"drive_{k}").T_noise_max for k in "LU"],
         "solves": res.solves,
         "tune_seconds": t_tune,
@@ -279,6 +326,13 @@ def run(args: argparse.Namespace) -> int:
         f"{ft['coupling_dev_U_rad'] * 1e6:.3g} urad (default "
         f"{fd['coupling_dev_L_rad'] * 1e6:.3g} / {fd['coupling_dev_U_rad'] * 1e6:.3g})",
     ]
+    md += [
+        f"- full linear loop on the codegen SIL's 0.6 s move (an NLP constraint): load-angle "
+        f"error over its last 10 ms L/U {tm['final_err_rad'][0]:.3g} / "
+        f"{tm['final_err_rad'][1]:.3g} rad (bound {opts.max_final_err:g}), tip deviation "
+        f"{tm['tip_full_mm']:.3g} mm, coupling deviation L/U {tm['coupling_rad'][0] * 1e6:.3g} / "
+        f"{tm['coupling_rad'][1] * 1e6:.3g} urad",
+    ]
     if cmp is not None:
         md += ["", "## Nonlinear plant with quantization (simulate mfc cases)", ""]
         md += _table(cmp)
@@ -292,6 +346,10 @@ def run(args: argparse.Namespace) -> int:
             active.append(f"link {link}'s disturbance settling ({ratio_s[i]:.2f} x)")
     if res.tip_mm >= 0.99 * opts.max_tip_mm:
         active.append(f"the tip deviation of the FF loops ({res.tip_mm:.3f} mm)")
+    if tm["tip_full_mm"] >= 0.99 * opts.max_tip_mm:
+        active.append(f"the tip deviation of the full loop ({tm['tip_full_mm']:.3f} mm)")
+    if np.max(tm["final_err_rad"]) >= 0.99 * opts.max_final_err:
+        active.append(f"the final tracking error ({np.max(tm['final_err_rad']):.3g} rad)")
     md += [
         "",
         "## Closing note",
