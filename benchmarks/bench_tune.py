@@ -29,6 +29,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from servoforge.design.mfc import tuning as mt
+from servoforge.models.errors import ParameterError
 from servoforge.models.paramset import load_preset
 
 
@@ -89,9 +90,27 @@ def main(argv: list[str] | None = None) -> int:
     if args.smoke:
         opts = mt.TuneOptions(max_iter=2, max_rounds=1, starts=opts.starts[:1], grid_n=5)
     t0 = time.perf_counter()
-    res = mt.tune(ps, opts) if not args.smoke else None
+    res, refused = None, None
+    if not args.smoke:
+        try:
+            res = mt.tune(ps, opts)
+        except ParameterError as e:
+            # the bounds conflict (e.g. the tracking bound with the controller as built)
+            refused = str(e)
     t_tune = time.perf_counter() - t0
     pb = mt.make_problem(ps, opts)
+    if refused is not None:
+        print(f"tune (IPOPT): {t_tune:8.1f} s  refused: {refused}")
+        f_b, obj_b, n_b = baseline(pb, opts.starts[0], 1500)
+        tm = mt.tracking_metrics(pb, f_b)
+        dec_b = float(mt.scan_decay(pb.models, f_b[2:], mt.confirmation_points(opts)).min())
+        print(
+            f"Nelder-Mead ({n_b:4d} ev): objective {obj_b:.5g} N m  worst decay {dec_b:.3f} "
+            f"1/s  final error {np.max(tm['final_err_rad']):.3g} rad (bound "
+            f"{opts.max_final_err:g})  f = {np.round(f_b, 3).tolist()}"
+        )
+        print("time ratio: n/a (tune refused)")
+        return 0
     if args.smoke:
         t0 = time.perf_counter()
         r = mt.solve_nlp(pb, opts.starts[0], [mt.link_vertices()[0]])

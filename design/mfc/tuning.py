@@ -1753,7 +1753,9 @@ def tuned_params(
     src.append(
         "[gains] f_g*: servoforge tune (IPOPT, least encoder-quantization torque noise)"
         + (f" with {provenance}" if provenance else "")
-        + f"; [drive_*] T_noise_max = (1 + {margin:g}) x the achieved rest noise"
+        + f"; [drive_*] T_noise_max = (1 + {margin:g}) x the larger of the achieved rest noise "
+        "and the std of T_ref over the last 0.2 s of the codegen gate's 0.6 s run (the FF "
+        "torque still settles there)"
     )
     meta["sources"] = src
     return type(new)(new.sections, meta, None)
@@ -1878,8 +1880,63 @@ def ff_samples(pb: TuneProblem, f_ff: np.ndarray) -> list[dict]:
     return rows
 
 
-def plot_pareto(samples, ffrows, res: TuneResult, path, title: str):
-    """Noise vs decay-rate margin (colour: disturbance peak ratio) and tip vs FF bandwidth."""
+def pareto_front(pb: TuneProblem, margins, log=None) -> list[dict]:
+    """The noise-optimal design per decay-rate margin: epsilon-constraint NLP re-solves.
+
+    For each ``sigma_min`` in ``margins`` the NLP of :func:`solve_nlp` is re-solved with
+    that margin (the other bounds as ``pb.opts``) from the first start that is certified at
+    it, the 16 per-link vertices and the start's worst point certified, and confirmed on
+    the fine grid. Per point: the frequencies, the noise (Lyapunov, L + U), the worst decay
+    rate, the disturbance peak ratio, the tracking figures and whether it is confirmed
+    (False, with the reason, where no start is certified or IPOPT found no feasible point).
+    """
+    from dataclasses import replace
+
+    out = []
+    for sigma in margins:
+        o = replace(pb.opts, margin=float(sigma))
+        p = replace(pb, opts=o)
+        pts = confirmation_points(o)
+        row = {"margin": float(sigma), "confirmed": False}
+        start = None
+        for st in o.starts:
+            f0 = np.clip(np.asarray(st, float), o.f_lo, o.f_hi)
+            dec0 = scan_decay(p.models, f0[2:], pts)
+            if dec0.min() >= sigma:
+                start = (f0, pts[int(np.argmin(dec0))])
+                break
+        if start is None:
+            row["reason"] = "no start certified at this margin"
+            out.append(row)
+            continue
+        V = [start[1]] + [v for v in link_vertices(o.lim) if v != start[1]]
+        r = solve_nlp(p, start[0], V, f_ff_inputs=start[0][:2])
+        dec = scan_decay(p.models, r.f[2:], pts)
+        tm = tracking_metrics(p, r.f)
+        pk, _ = dist_metrics(np.array(p.dist(r.f[2:])), p.dc, p.Ts)
+        row.update(
+            f=r.f.tolist(),
+            status=r.status,
+            noise=float(np.dot(o.weights, noise_std(p.models, r.f[2:], p.Q))),
+            worst_decay=float(dec.min()),
+            dist_ratio=float(np.max(pk / p.default_peak)),
+            final_err_rad=float(np.max(tm["final_err_rad"])),
+            tip_full_mm=tm["tip_full_mm"],
+            confirmed=bool(r.success and dec.min() >= sigma - 0.02 * sigma),
+        )
+        if log:
+            log(
+                f"  Pareto: margin {sigma:g} 1/s -> {r.status}, noise {row['noise']:.3g} N m, "
+                f"worst decay {row['worst_decay']:.3g} 1/s, final error "
+                f"{row['final_err_rad']:.3g} rad"
+            )
+        out.append(row)
+    return out
+
+
+def plot_pareto(samples, ffrows, res: TuneResult, path, title: str, front=None):
+    """Noise vs decay-rate margin: the NLP front (:func:`pareto_front`) over designs scaled
+    around the tuned set (colour: disturbance peak ratio); tip vs FF bandwidth."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1892,20 +1949,15 @@ def plot_pareto(samples, ffrows, res: TuneResult, path, title: str):
     c = np.array([s["dist_ratio"] for s in ok])
     sc = a1.scatter(x, y, c=c, cmap="viridis", s=30)
     fig.colorbar(sc, ax=a1, label="disturbance peak / default's (linear)")
-    # non-dominated: no other sample with more margin, less noise and less disturbance
-    nd = [
-        i
-        for i in range(len(ok))
-        if not any(
-            (x[j] >= x[i])
-            and (y[j] <= y[i])
-            and (c[j] <= c[i])
-            and j != i
-            and ((x[j] > x[i]) or (y[j] < y[i]) or (c[j] < c[i]))
-            for j in range(len(ok))
+    fr = [r for r in (front or []) if r.get("confirmed")]
+    if fr:
+        a1.plot(
+            [r["worst_decay"] for r in fr],
+            [r["noise"] for r in fr],
+            "r.-",
+            ms=10,
+            label="front: least noise per margin (NLP re-solves)",
         )
-    ]
-    a1.scatter(x[nd], y[nd], facecolors="none", edgecolors="r", s=80, label="non-dominated")
     a1.plot(
         [res.decay_vertices and min(res.decay_grid, res.decay_vertices)],
         [float(np.dot(res.problem.opts.weights, res.noise))],
@@ -1919,13 +1971,13 @@ def plot_pareto(samples, ffrows, res: TuneResult, path, title: str):
     a1.set_xlabel("worst decay rate over K_c, J_a +-30 % (grid and vertices) [1/s]")
     a1.set_ylabel("torque-noise std, L + U [N m] (Lyapunov)")
     a1.legend(fontsize=8)
-    a1.set_title("FB/OB frequencies scaled around the tuned set")
+    a1.set_title("dots: FB/OB frequencies scaled around the tuned set")
     fx = [r["f_gFF"] for r in ffrows]
     a2.plot(fx, [r["tip_mm"] for r in ffrows], "b.-", label="tip deviation, f_gLFF = f_gUFF")
     a2.axhline(res.problem.opts.max_tip_mm, color="k", ls="--", lw=1, label="--max-tip-mm")
     a2.axvline(res.f[0], color="g", lw=1, label=f"tuned f_gLFF {res.f[0]:.2f} Hz")
     a2.set_xlabel("FF bandwidth f_gFF [Hz] (noise does not depend on it)")
-    a2.set_ylabel("tip deviation from the line [mm] (linear)")
+    a2.set_ylabel("tip deviation from the line [mm] (FF loops alone, linear)")
     a2.set_yscale("log")
     a2.legend(fontsize=8)
     fig.suptitle(title)

@@ -86,12 +86,30 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="[drive_*] T_noise_max = (1 + this) x the achieved rest noise (default 0.25)",
     )
     p.add_argument(
+        "--pareto-margins",
+        type=_margin_list,
+        default=(0.25, 0.5, 1.4),
+        help="decay-rate margins [1/s] of the Pareto front's NLP re-solves, comma separated "
+        "(default 0.25,0.5,1.4; the tuned set is the front's point at --margin)",
+    )
+    p.add_argument(
         "--no-compare",
         action="store_true",
         help="skip the nonlinear comparison of Table 3.5, default and tuned sets",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
+
+
+def _margin_list(text: str) -> tuple[float, ...]:
+    """``"0.25,0.5"`` -> ``(0.25, 0.5)``: positive numbers (argparse type)."""
+    try:
+        vals = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of numbers: {text!r}") from e
+    if not vals or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"margins must be positive numbers: {text!r}")
+    return vals
 
 
 def _fmt(v, unit_scale=1.0, digits=4):
@@ -248,7 +266,8 @@ def run(args: argparse.Namespace) -> int:
     full = {"tuned": mt.full_loop_tracking(tuned0), "default": mt.full_loop_tracking(ps)}
     tm = mt.tracking_metrics(pb, res.f)
     say("Pareto samples")
-    samples = mt.pareto_samples(pb, res.f)
+    front = mt.pareto_front(pb, args.pareto_margins, log=say)
+    samples = mt.pareto_samples(pb, res.f, n=4)
     ffrows = mt.ff_samples(pb, np.linspace(4.0, 20.0, 17))
     summary = {
         "params": ps.name,
@@ -291,7 +310,8 @@ def run(args: argparse.Namespace) -> int:
         "solves": res.solves,
         "tune_seconds": t_tune,
         "comparison": cmp,
-        "pareto": samples,
+        "pareto_front": front,
+        "pareto_samples": samples,
         "ff_sweep": ffrows,
     }
     md = [
@@ -350,6 +370,24 @@ def run(args: argparse.Namespace) -> int:
         active.append(f"the tip deviation of the full loop ({tm['tip_full_mm']:.3f} mm)")
     if np.max(tm["final_err_rad"]) >= 0.99 * opts.max_final_err:
         active.append(f"the final tracking error ({np.max(tm['final_err_rad']):.3g} rad)")
+    md += ["", "## Pareto front (least noise per decay-rate margin, NLP re-solves)", ""]
+    md += ["| margin [1/s] | noise L+U [N m] | worst decay [1/s] | dist. peak ratio | "
+           "final error [rad] | tip [mm] | f [Hz] |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in sorted([*front, {"margin": opts.margin, "confirmed": True, "f": res.f.tolist(),
+                     "noise": float(np.dot(opts.weights, res.noise)),
+                     "worst_decay": min(res.decay_grid, res.decay_vertices),
+                     "dist_ratio": float(np.max(ratio_p)),
+                     "final_err_rad": float(np.max(tm["final_err_rad"])),
+                     "tip_full_mm": tm["tip_full_mm"]}], key=lambda r: r["margin"]):  # fmt: skip
+        if not r.get("confirmed"):
+            why = r.get("reason", r.get("status"))
+            md.append(f"| {r['margin']:g} | - | - | - | - | - | {why} |")
+            continue
+        md.append(
+            f"| {r['margin']:g} | {r['noise']:.3g} | {r['worst_decay']:.3g} | "
+            f"{r['dist_ratio']:.3g} | {r['final_err_rad']:.3g} | {r['tip_full_mm']:.3g} | "
+            f"{np.round(r['f'], 3).tolist()} |"
+        )
     md += [
         "",
         "## Closing note",
@@ -389,7 +427,9 @@ def run(args: argparse.Namespace) -> int:
         (tmp / "tuned.toml").write_text(tuned.to_toml(), encoding="utf-8")
         (tmp / "tune.json").write_text(dumps(summary, indent=1) + "\n", encoding="utf-8")
         (tmp / "tune.md").write_text("\n".join(md) + "\n", encoding="utf-8")
-        mt.plot_pareto(samples, ffrows, res, tmp / "pareto.png", f"{ps.name}: tuning trade-offs")
+        mt.plot_pareto(
+            samples, ffrows, res, tmp / "pareto.png", f"{ps.name}: tuning trade-offs", front
+        )
         d_t = mfc.design_mfc(tuned)
         ctrl = mfc.discrete_controller(d_t, 125e-6, delay=1)
         grid = analysis.robustness_grid(tuned, ctrl)
