@@ -25,6 +25,14 @@ the way :func:`~servoforge.design.mfc.discrete_controller` builds the controller
 
 It is checked entry by entry against the numeric linearization of the real controller
 (``tests/test_tune.py``).
+
+Tracking: the FF block drives the feedback block through eight FF-model signals (motor
+angles, rates, FF torques). :func:`tracking_loop` adds the FF-copy observers to the
+feedback block (40 states, still SX in the FB/OB frequencies); driven by those signals
+(:func:`move_inputs`, from the real controller's FF block, with their derivatives in
+``f_gFF``) it reproduces the full loop on the codegen SIL's 0.6 s move
+(:class:`TrackingResponse`), which gives the NLP's final-error, tip and coupling
+constraints.
 """
 
 from __future__ import annotations
