@@ -58,6 +58,14 @@ __all__ = [
     "plant_vertex",
     "feedback_loop",
     "FeedbackLoop",
+    "TrackingLoop",
+    "tracking_loop",
+    "controller_tracking_loop",
+    "MoveInputs",
+    "move_inputs",
+    "TrackingResponse",
+    "tracking_metrics",
+    "pareto_front",
 ]
 
 #: Design frequencies in the order of the decision vector [Hz].
