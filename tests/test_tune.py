@@ -178,3 +178,20 @@ def test_tracking_constraint_predicts_the_nonlinear_final_error(setup):
     # per link 30 %: link U's end error also carries the change of M and gravity over the
     # 0.15 rad move of link L, which the loop linearized at the pose freezes (measured 26 %)
     assert_allclose(lin, nl, rtol=0.30)
+
+
+def test_disturbance_callback_is_the_casadi_recursion(setup):
+    """The numpy disturbance response (values and Jacobian) equals the CasADi ``mapaccum``
+    twin of the same recursion, differentiated by CasADi."""
+    ps, d, _ = setup
+    pb = mfc_tune.make_problem(ps, mfc_tune.TuneOptions())
+    fl = mfc_tune.feedback_loop(d, mfc_tune.plant_vertex(ps, d.pose, TS), TS)
+    cb = mfc_tune.DisturbanceResponse(fl, pb.dc)
+    f4 = np.array([2.1, 2.5, 6.8, 5.6])
+    y, J = cb.evaluate(f4, jac=True)
+    yr = np.array(pb.dist(f4))
+    x = ca.MX.sym("x", 4)
+    Jr = np.array(ca.Function("j", [x], [ca.jacobian(ca.vec(pb.dist(x)), x)])(f4))
+    # the same arithmetic in two orders: round-off of 400 steps
+    assert_allclose(y, yr.ravel(order="F"), rtol=0, atol=1e-12 * np.abs(yr).max())
+    assert_allclose(J, Jr, rtol=0, atol=1e-12 * np.abs(Jr).max())

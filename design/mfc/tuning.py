@@ -827,6 +827,86 @@ def disturbance_response(fl: FeedbackLoop, dc: DisturbanceCase) -> ca.Function:
     return ca.Function("dist_y", [fm], [Y.T])
 
 
+class DisturbanceResponse(ca.Callback):
+    """``f4 -> vec(Y)``, ``Y (n, 2)``: :func:`disturbance_response` in numpy, exact Jacobian.
+
+    The same decimated recursion (``A^m``, ``S_m`` by doubling, ``m = DIST_DECIM``) with
+    forward sensitivities through the doubling and the ``n`` steps; the MX ``mapaccum``'s
+    Jacobian cost more than the rest of an IPOPT iteration.
+    """
+
+    def __init__(self, fl: FeedbackLoop, dc: DisturbanceCase, opts: dict | None = None):
+        ca.Callback.__init__(self)
+        self.dc = dc
+        self.m = 2 * dc.n
+        self._A = ca.Function("d_A", [fl.f], [fl.A])
+        self._dA = ca.Function("d_dA", [fl.f], [ca.jacobian(ca.vec(fl.A), fl.f)])
+        self.bu = np.array(ca.DM(fl.Bd)) @ dc.u
+        self.C_a = fl.C_a
+        self.construct("disturbance_response", opts or {})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(4, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.m, 1)
+
+    def evaluate(self, f4: np.ndarray, jac: bool = False):
+        """``(vec(Y), dvec(Y)/df4)``; the last point's results are kept."""
+        key = np.asarray(f4, float).tobytes()
+        hit = getattr(self, "_memo", None)
+        if hit is not None and hit[0] == key and (hit[3] or not jac):
+            return hit[1], hit[2]
+        n, nx = self.dc.n, N_FB
+        M = np.array(self._A(f4))
+        S = np.eye(nx)
+        if jac:
+            dA = np.array(self._dA(f4))
+            dM = [dA[:, q].reshape(nx, nx, order="F") for q in range(4)]
+            dS = [np.zeros((nx, nx)) for _ in range(4)]
+        k = 1
+        while k < DIST_DECIM:
+            if jac:
+                dS = [dS[q] + dM[q] @ S + M @ dS[q] for q in range(4)]
+                dM = [dM[q] @ M + M @ dM[q] for q in range(4)]
+            S = S + M @ S
+            M = M @ M
+            k *= 2
+        b = S @ self.bu
+        Y = np.empty((n, 2))
+        x = np.zeros(nx)
+        if jac:
+            db = np.stack([dS[q] @ self.bu for q in range(4)], axis=1)
+            Xs = np.zeros((nx, 4))
+            dY = np.empty((n, 2, 4))
+        for j in range(n):
+            if jac:
+                Xs = M @ Xs + np.stack([dM[q] @ x for q in range(4)], axis=1) + db
+                dY[j] = self.C_a @ Xs
+            x = M @ x + b
+            Y[j] = self.C_a @ x
+        out = Y.ravel(order="F")
+        J = np.concatenate([dY[:, 0, :], dY[:, 1, :]], axis=0) if jac else None
+        self._memo = (key, out, J, jac)
+        return out, J
+
+    def eval(self, arg):
+        return [self.evaluate(np.array(arg[0]).ravel())[0]]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _LyapJac(self, name, opts)
+        return self._jac
+
+
 def dist_metrics(y: np.ndarray, dc: DisturbanceCase, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     """Peak |deviation| [rad] and 1 % settling time [s] per link of a response ``(n, 2)``."""
     dt = DIST_DECIM * Ts
@@ -1055,6 +1135,8 @@ class TuneProblem:
     dist: ca.Function
     tloop: TrackingLoop | None = None
     _inputs: dict | None = None
+    _move_fn: tuple | None = None
+    _dist_cb: ca.Callback | None = None
 
     def move_inputs(self, f_ff) -> MoveInputs:
         """:func:`move_inputs` at ``f_ff`` (cached by value)."""
@@ -1110,6 +1192,21 @@ def make_problem(ps: ParameterSet, opts: TuneOptions, Ts: float = 125e-6) -> Tun
         dist,
         controller_tracking_loop(ps, d, Ts),
     )
+
+
+def _move_function(pb: TuneProblem) -> tuple[ca.Function, int]:
+    """``log f (6) -> [tip / bound; vec(T / (torque_frac T_max))]`` of the FF loops (cached)."""
+    if pb._move_fn is None:
+        o = pb.opts
+        u = ca.SX.sym("logf", 6)
+        dev, T = move_response(pb.d, 2 * math.pi * ca.exp(u[:2]), pb.mc)
+        parts = [dev / (o.max_tip_mm * 1e-3)]
+        if np.all(np.isfinite(pb.T_max)):
+            Tl = ca.DM(np.tile(o.torque_frac * pb.T_max, (T.shape[0], 1)))
+            parts.append(ca.vec(T / Tl))
+        G = ca.vertcat(*parts)
+        pb._move_fn = (ca.Function("move", [u], [G]), int(G.shape[0]))
+    return pb._move_fn
 
 
 def _dist_bounds(pb: TuneProblem) -> np.ndarray:
@@ -1325,8 +1422,6 @@ def solve_nlp(
     t0 = time.perf_counter()
     o = pb.opts
     f_start = np.clip(np.asarray(f_start, float), o.f_lo, o.f_hi)
-    u = ca.SX.sym("logf", 6)
-    f = ca.exp(u)
     # state scaling from the nominal loop at the start (a similarity: eigenvalues unchanged)
     A0 = pb.models.A((0.0, 0.0, 0.0, 0.0), f_start[2:])
     _, (Dv, _) = matrix_balance(A0, permute=False, separate=True)
@@ -1345,20 +1440,16 @@ def solve_nlp(
         g.append(h[2:])
         lbg += [-ca.inf] * len(vertices)
         ubg += [math.log(o.cert_cond)] * len(vertices)
-    # the move: tip deviation and FF torque (SX)
-    w = 2 * math.pi * f[:2]
-    dev, T = move_response(pb.d, w, pb.mc)
-    parts = [dev / (o.max_tip_mm * 1e-3)]
-    lbg += [-1.0] * dev.shape[0]
-    ubg += [1.0] * dev.shape[0]
-    if np.all(np.isfinite(pb.T_max)):
-        Tl = ca.DM(np.tile(o.torque_frac * pb.T_max, (T.shape[0], 1)))
-        parts.append(ca.vec(T / Tl))
-        lbg += [-1.0] * (2 * T.shape[0])
-        ubg += [1.0] * (2 * T.shape[0])
-    g.append(ca.Function("move", [u], [ca.vertcat(*parts)])(X))
-    # the disturbance case (nominal plant, linear; MX mapaccum, see disturbance_response)
-    y = pb.dist(ca.exp(X[2:6]))
+    # the move: tip deviation and FF torque (SX; built once per problem)
+    move_fn, n_move = _move_function(pb)
+    g.append(move_fn(X))
+    lbg += [-1.0] * n_move
+    ubg += [1.0] * n_move
+    # the disturbance case (nominal plant, linear; numpy, see DisturbanceResponse)
+    if pb._dist_cb is None:
+        fl0 = feedback_loop(pb.d, plant_vertex(pb.ps, pb.d.pose, pb.Ts), pb.Ts)
+        pb._dist_cb = DisturbanceResponse(fl0, pb.dc)
+    y = ca.reshape(pb._dist_cb(ca.exp(X[2:6])), pb.dc.n, 2)
     g.append(ca.vec(y / ca.DM(_dist_bounds(pb))))
     lbg += [-1.0] * (2 * pb.dc.n)
     ubg += [1.0] * (2 * pb.dc.n)
