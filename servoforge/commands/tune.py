@@ -188,8 +188,13 @@ def _table(cmp: dict) -> list[str]:
             f"{r['nominal']['L']['peak_torque_Nm']:.3g} / {r['nominal']['U']['peak_torque_Nm']:.3g}"
         ),
     )
-    row("stable up to K_c error (both links)", lambda r: f"+{r['K_c_boundary'] * 100:.1f} %")
-    row("stable up to J_a error (both links)", lambda r: f"+{r['J_a_boundary'] * 100:.1f} %")
+
+    def bound(v):
+        # stability_boundary returns its search limit (2.0) when stability is never lost
+        return f"+{v * 100:.1f} %" if v < 2.0 else "beyond +200 % (search limit)"
+
+    row("stable up to K_c error (both links)", lambda r: bound(r["K_c_boundary"]))
+    row("stable up to J_a error (both links)", lambda r: bound(r["J_a_boundary"]))
     row(
         "max spectral radius, +-30 % grid / 16 vertices",
         lambda r: f"{r['max_spectral_radius_grid']:.6f} / {r['max_spectral_radius_vertices']:.6f}",
