@@ -415,6 +415,11 @@ def run(args: argparse.Namespace) -> int:
             ),
             ("tip deviation <= 0.1 mm (nonlinear)", t["nominal"]["tip"]["line_dev_mm"] <= 0.1),
             (
+                f"final tracking error of the codegen gate's 0.6 s run <= "
+                f"{verify_params(ps).track_err_max:g} rad (nonlinear)",
+                max(t["sil_final_err_rad"]) <= verify_params(ps).track_err_max,
+            ),
+            (
                 "nominal coupling deviation no worse than the default's",
                 all(
                     t["nominal"][k]["coupling_dev_rad"] <= dflt["nominal"][k]["coupling_dev_rad"]
