@@ -33,8 +33,15 @@ from servoforge.models.errors import ParameterError
 from servoforge.models.paramset import load_preset
 
 
-def baseline(pb: mt.TuneProblem, f_start, maxfev: int) -> tuple[np.ndarray, float, int]:
-    """Nelder-Mead on the penalized problem; returns ``(f, objective, evaluations)``."""
+def baseline(
+    pb: mt.TuneProblem, f_start, maxfev: int, target: float | None = None
+) -> tuple[np.ndarray, float, int, tuple[float, int] | None]:
+    """Nelder-Mead on the penalized problem.
+
+    Returns ``(f, objective, evaluations, hit)``; ``hit`` is ``(seconds, evaluations)`` at
+    the first feasible point (no penalty) whose objective is within 0.1 % of ``target``
+    (None if never reached or no target).
+    """
     o = pb.opts
     pts = mt.grid_points(o.lim, 13) + mt.link_vertices(o.lim)
     u = ca.SX.sym("u", 2)
@@ -46,6 +53,8 @@ def baseline(pb: mt.TuneProblem, f_start, maxfev: int) -> tuple[np.ndarray, floa
     trk = mt.TrackingResponse(pb.tloop, mi)
     lo, hi = np.log(o.f_lo), np.log(o.f_hi)
     n_eval = [0]
+    hit: list = [None]
+    t_start = time.perf_counter()
 
     def cost(x):
         n_eval[0] += 1
@@ -67,6 +76,8 @@ def baseline(pb: mt.TuneProblem, f_start, maxfev: int) -> tuple[np.ndarray, floa
         pen += np.sum(np.maximum(0.0, np.abs(dev_f) / (o.max_tip_mm * 1e-3) - 1) ** 2)
         if o.max_coupling is not None:
             pen += np.sum(np.maximum(0.0, np.abs(coup) / o.max_coupling - 1) ** 2)
+        if hit[0] is None and target is not None and pen == 0 and noise <= 1.001 * target:
+            hit[0] = (time.perf_counter() - t_start, n_eval[0])
         J = noise / float(np.dot(o.weights, pb.default_noise))
         J += o.ff_weight * float(np.sum((x[:2] - np.log(pb.default_f[:2])) ** 2))
         return J + 1e3 * pen
@@ -78,12 +89,15 @@ def baseline(pb: mt.TuneProblem, f_start, maxfev: int) -> tuple[np.ndarray, floa
         options={"maxfev": maxfev, "xatol": 1e-4, "fatol": 1e-9, "adaptive": True},
     )
     f = np.exp(np.clip(r.x, lo, hi))
-    return f, float(np.dot(o.weights, mt.noise_std(pb.models, f[2:], pb.Q))), n_eval[0]
+    return f, float(np.dot(o.weights, mt.noise_std(pb.models, f[2:], pb.Q))), n_eval[0], hit[0]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--smoke", action="store_true", help="tiny budgets (CI)")
+    ap.add_argument(
+        "--maxfev", type=int, default=1500, help="Nelder-Mead evaluations (default 1500)"
+    )
     args = ap.parse_args(argv)
     ps = load_preset("thesis-2link")
     opts = mt.TuneOptions()
@@ -101,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     pb = mt.make_problem(ps, opts)
     if refused is not None:
         print(f"tune (IPOPT): {t_tune:8.1f} s  refused: {refused}")
-        f_b, obj_b, n_b = baseline(pb, opts.starts[0], 1500)
+        f_b, obj_b, n_b, _ = baseline(pb, opts.starts[0], 1500)
         tm = mt.tracking_metrics(pb, f_b)
         dec_b = float(mt.scan_decay(pb.models, f_b[2:], mt.confirmation_points(opts)).min())
         print(
@@ -123,7 +137,9 @@ def main(argv: list[str] | None = None) -> int:
     pts = mt.confirmation_points(opts)
     dec_t = float(mt.scan_decay(pb.models, f_t[2:], pts).min())
     t0 = time.perf_counter()
-    f_b, obj_b, n_b = baseline(pb, opts.starts[0], 10 if args.smoke else 1500)
+    f_b, obj_b, n_b, hit = baseline(
+        pb, opts.starts[0], 10 if args.smoke else args.maxfev, target=obj_t
+    )
     t_base = time.perf_counter() - t0
     dec_b = float(mt.scan_decay(pb.models, f_b[2:], pts).min())
     print(
@@ -141,6 +157,16 @@ def main(argv: list[str] | None = None) -> int:
         + ("confirmed" if ok else "NOT confirmed")
         + " stable with the margin"
     )
+    if hit is not None:
+        print(
+            f"Nelder-Mead reached tune's objective (0.1 %, feasible) after {hit[0]:.1f} s, "
+            f"{hit[1]} evaluations: time ratio at equal objective {hit[0] / t_tune:.1f}"
+        )
+    else:
+        print(
+            f"Nelder-Mead did not reach tune's objective in {n_b} evaluations: time ratio "
+            f"at equal objective > {t_base / t_tune:.1f}"
+        )
     return 0
 
 
