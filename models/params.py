@@ -225,6 +225,23 @@ class GainParams(Params):
     f_gUFB: float = quantity("feedback natural frequency, link U", "Hz", lo=0, lo_open=True)
     f_gLOB: float = quantity("disturbance observer frequency, link L", "Hz", lo=0, lo_open=True)
     f_gUOB: float = quantity("disturbance observer frequency, link U", "Hz", lo=0, lo_open=True)
+    pd_rate_copy: float | None = quantity(
+        "PD rate reference (0 or 1): 0 (or absent) the FF model's motor rate theta_mFF' "
+        "(Eq. 3.76); 1 the FF-copy observer's estimate of it, which lags like the plant's "
+        "estimate theta_m'-hat (servoforge's option for slow observers, e.g. tuned sets)",
+        "-",
+        lo=0,
+        hi=1,
+        optional=True,
+    )
+
+    def _check_consistency(self) -> None:
+        if self.pd_rate_copy not in (None, 0.0, 1.0):
+            raise ParameterError(
+                f"must be 0 or 1, got {self.pd_rate_copy!r}",
+                field=self._qual("pd_rate_copy"),
+                hint="0: the FF model's motor rate (Eq. 3.76); 1: the FF-copy observer's",
+            )
 
 
 # -- friction (Chapter 4) -------------------------------------------------------------------

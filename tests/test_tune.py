@@ -195,3 +195,37 @@ def test_disturbance_callback_is_the_casadi_recursion(setup):
     # the same arithmetic in two orders: round-off of 400 steps
     assert_allclose(y, yr.ravel(order="F"), rtol=0, atol=1e-12 * np.abs(yr).max())
     assert_allclose(J, Jr, rtol=0, atol=1e-12 * np.abs(Jr).max())
+
+
+def test_pd_rate_reference_is_the_one_the_parameter_set_asks_for(setup):
+    """``[gains] pd_rate_copy``: absent, the controller's rate error is Eq. 3.76's
+    ``theta_mFF' - theta_m'-hat``; 1, the FF-copy observer's estimate replaces
+    ``theta_mFF'``. The tuner's entry-by-entry match with the real loop tells them apart."""
+    from dataclasses import replace
+
+    from servoforge.models.errors import ParameterError
+
+    ps, d, _ = setup
+    assert mfc_tune.controller_tracking_loop(ps, d, TS).rate_from_copy is False
+    pc = ps.replace(gains=replace(ps.gains, pd_rate_copy=1.0))
+    dc = mfc.design_mfc(pc)
+    assert dc.pd_rate_copy is True
+    assert mfc_tune.controller_tracking_loop(pc, dc, TS).rate_from_copy is True
+    with pytest.raises(ParameterError, match="must be 0 or 1"):
+        replace(ps.gains, pd_rate_copy=0.5)
+
+
+def test_tuned_preset_passes_the_codegen_gate(tmp_path, capsys):
+    """Issue 18's Done-when: ``codegen --params`` of the shipped tuned set exits 0, VERIFIED
+    (final tracking error <= 1e-4 rad, no saturation, its own T_noise_max, ...)."""
+    import json
+
+    from servoforge.cli import main
+    from servoforge.models.paramset import preset_path
+
+    out = tmp_path / "pkg"
+    rc = main(["codegen", "--params", str(preset_path("thesis-2link-tuned")), "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    m = json.loads((out / "verification.json").read_text())
+    assert m["verified"] is True
+    assert (out / "README.md").read_text().find("NOT-VERIFIED") < 0

@@ -211,13 +211,17 @@ def _torques(
     ff = _ff_pieces(d, xf, r, None if org is None else org[1])
     t_ad = _t_ad(d, x, y_corr)
     obs = [x[_OBL], x[_OBU]]
+    copies = [x[_OFL], x[_OFU]]
     T_fb, T_dc, T_dh = [], [], []
     for i, ld in enumerate(d.links):
         xo = obs[i]
         th_mff, dth_mff = xf[4 * i], xf[4 * i + 1]
         T_dh.append(ld.J_a * xo[4])
-        # Eq. 3.76: PD on the motor angle (measured) and rate (observer estimate)
-        T_fb.append(ld.J_T * ld.K_VFB * (ld.K_PFB * (th_mff - th[i]) + (dth_mff - xo[1])))
+        # Eq. 3.76: PD on the motor angle (measured) and rate (observer estimate); the rate
+        # reference is the FF model's, or (d.pd_rate_copy) the FF-copy observer's estimate
+        # of it, which lags like xo[1]
+        rate_ref = copies[i][1] if d.pd_rate_copy else dth_mff
+        T_fb.append(ld.J_T * ld.K_VFB * (ld.K_PFB * (th_mff - th[i]) + (rate_ref - xo[1])))
         dc1 = -t_ad[i] / ld.N  # Eq. 3.81 (T_ad'' term zero, as the thesis)
         # Eq. 3.89 with T_ad-hat' = 0: the observer model holds the disturbance constant (the
         # thesis's own assumption for T_ad'' in Eq. 3.81). A derivative from the innovation

@@ -130,6 +130,13 @@ class MFCDesign:
         ~0.5 N m in the Sec. 3.5 move, are modelled). False (``inertia="preset"``): Eq. 3.30
         with ratios and J_a frozen at ``pose`` plus gravity, as Eqs. 3.41-3.43 write it.
         The gains always use the J_a at ``pose``.
+    pd_rate_copy
+        False (default, Eq. 3.76): the PD's rate error is ``theta_mFF' - theta_m'-hat``.
+        True (``[gains] pd_rate_copy = 1``, servoforge's option): ``theta_mFF'-hat -
+        theta_m'-hat``, the FF-copy observer's estimate of the FF model's rate, so both
+        sides lag alike; with a slow observer (a few Hz, as a noise-tuned set chooses) the
+        plain form feeds the observer's lag back as torque although the plant follows the
+        FF model (``servoforge tune``).
     """
 
     name: str
@@ -150,6 +157,7 @@ class MFCDesign:
     disturbance_comp: bool = True
     dc_coupling_aware: bool = True
     ff_nonlinear: bool = True
+    pd_rate_copy: bool = False
 
     @property
     def links(self) -> tuple[LinkDesign, LinkDesign]:
@@ -179,6 +187,7 @@ class MFCDesign:
             "disturbance_comp": self.disturbance_comp,
             "dc_coupling_aware": self.dc_coupling_aware,
             "ff_nonlinear": self.ff_nonlinear,
+            "pd_rate_copy": self.pd_rate_copy,
         }
         for name, ld in (("L", self.L), ("U", self.U)):
             d = {k: getattr(ld, k) for k in LinkDesign.__dataclass_fields__}
@@ -324,4 +333,5 @@ def design_mfc(
         disturbance_comp=disturbance_comp,
         dc_coupling_aware=dc_coupling_aware,
         ff_nonlinear=inertia == "M",
+        pd_rate_copy=bool(g.pd_rate_copy),
     )

@@ -1,7 +1,7 @@
 """``servoforge demo``: the whole path on bundled data, in one command.
 
 check (the rows the path relies on) -> identify (the bundled axis-B logs) -> design (MFC of
-thesis-2link) -> interpolate (the Sec. 3.5 spot-welding move) -> codegen (single precision,
+thesis-2link-tuned) -> interpolate (the Sec. 3.5 spot-welding move) -> codegen (single precision,
 with the identified LuGre friction compensating both motors) -> compile (gcc, clang, the
 Cortex-M4F cross compiler where installed) -> SIL (closed loop with the nonlinear plant, C vs
 Python). A progress line per stage, a one-screen summary, and ``report.md`` with its figures
@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the whole path on bundled data: check, identify, design, interp, codegen, SIL",
         description="Run the toolkit end to end on its bundled data and presets and write a "
         "report with figures: the check rows the path needs, friction identification from "
-        "the bundled axis-B logs, the MFC design of thesis-2link, the interpolated "
+        "the bundled axis-B logs, the MFC design of thesis-2link-tuned, the interpolated "
         "spot-welding move, the generated C library (single precision, with the identified "
         "LuGre friction compensation), its strict builds and its software-in-the-loop "
         "verification against the Python design in closed loop with the nonlinear plant.",
@@ -144,9 +144,11 @@ def run(args: argparse.Namespace) -> int:
         stage("identify", t0, line)
 
         t0 = time.perf_counter()
-        ps = load_preset("thesis-2link")
+        # the tuned set (servoforge tune): quiet at rest, and its [drive_*] T_noise_max makes
+        # the encoder-chatter criterion of the gate a gate, not only a report
+        ps = load_preset("thesis-2link-tuned")
         d = design_mfc(ps)
-        stage("design", t0, f"MFC thesis-2link: K_PFB L/U {d.L.K_PFB:.3g}/{d.U.K_PFB:.3g}, "
+        stage("design", t0, f"MFC thesis-2link-tuned: K_PFB L/U {d.L.K_PFB:.3g}/{d.U.K_PFB:.3g}, "
                             f"observer {d.L.f_gOB:g} Hz")  # fmt: skip
 
         t0 = time.perf_counter()

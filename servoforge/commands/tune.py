@@ -97,6 +97,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="skip the nonlinear comparison of Table 3.5, default and tuned sets",
     )
+    p.add_argument(
+        "--pd-rate",
+        choices=("ff-copy", "ff-model"),
+        default="ff-copy",
+        help="the PD's rate reference in the tuned set: the FF-copy observer's estimate "
+        "(default; [gains] pd_rate_copy = 1: it lags like the plant's estimate, which a slow, "
+        "quiet observer needs to settle) or the FF model's rate (Eq. 3.76 as printed)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
 
@@ -208,13 +216,20 @@ def _table(cmp: dict) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Tune, confirm, write the result folder."""
+    from dataclasses import replace
+
     from ..design import mfc
     from ..design.mfc import analysis, plots
     from ..design.mfc import tuning as mt
     from ..models.paramset import load_preset
 
     output_dir(Path(args.out), "--out")
-    ps = load_params(args)
+    ps_in = load_params(args)
+    # the set that is tuned: the user's, with the PD rate reference of --pd-rate (the
+    # comparison's "default" column stays the user's set as given)
+    ps = ps_in.replace(
+        gains=replace(ps_in.gains, pd_rate_copy=1.0 if args.pd_rate == "ff-copy" else None)
+    )
     mfc.require_sections(ps, (*mfc.MFC_SECTIONS, *mfc.DRIVE_SECTIONS), purpose="servoforge tune")
 
     say = Reporter(args.quiet, prefix="")
@@ -246,7 +261,7 @@ def run(args: argparse.Namespace) -> int:
     prov = (
         f"--margin {opts.margin:g} --error {opts.lim:g} --dist-factor {opts.dist_factor:g} "
         f"--max-tip-mm {opts.max_tip_mm:g} --max-final-err {opts.max_final_err:g} "
-        f"--torque-frac {opts.torque_frac:g}"
+        f"--torque-frac {opts.torque_frac:g} --pd-rate {args.pd_rate}"
         + ("" if opts.max_coupling is None else f" --max-coupling-urad {opts.max_coupling * 1e6:g}")
     )
     tuned0 = mt.tuned_params(ps, res.f, res.noise, opts.noise_margin, prov)
@@ -254,7 +269,7 @@ def run(args: argparse.Namespace) -> int:
     T_rest = res.noise
     if not args.no_compare:
         t1 = time.perf_counter()
-        sets = {"default (" + ps.name + ")": ps}
+        sets = {"default (" + ps.name + ")": ps_in}
         if ps.name == "thesis-2link":
             sets = {"Table 3.5": load_preset("thesis-2link-inertia"), **sets}
         sets["tuned"] = tuned0
@@ -268,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
         T_rest = np.maximum(T_rest, np.array(cmp["tuned"]["sil_window_T_std"]))
         say(f"nonlinear comparison in {time.perf_counter() - t1:.1f} s")
     tuned = mt.tuned_params(ps, res.f, T_rest, opts.noise_margin, prov)
-    full = {"tuned": mt.full_loop_tracking(tuned0), "default": mt.full_loop_tracking(ps)}
+    full = {"tuned": mt.full_loop_tracking(tuned0), "default": mt.full_loop_tracking(ps_in)}
     tm = mt.tracking_metrics(pb, res.f)
     say("Pareto samples")
     front = mt.pareto_front(pb, args.pareto_margins, log=say)
