@@ -139,7 +139,7 @@ def _position_coeffs(N: int, T, X0, V0, U0, X1, V1, U1) -> list:
 
 
 def derive_segment(N: int = 2) -> dict:
-    """The segment equations of Section 2.3.2, derived symbolically for general ``N``.
+    """Return the segment equations of Section 2.3.2, derived symbolically for general ``N``.
 
     Symbols: ``t`` (time in the segment), ``Tsu``, the start ``X0, V0, U0`` and end ``X1, V1,
     U1`` commands. Returns SX expressions keyed by what they are (the thesis's equation numbers
@@ -372,6 +372,18 @@ def build_stream(config: InterpConfig | None = None, n_axes: int = 1) -> StreamF
     All logic (start, end, rest) is branch-free (``if_else``), so CasADi's C code generation
     emits the Functions unchanged; ``Tsu``, ``n``, ``N``, the rest rule and the start formula
     are compiled in as constants.
+
+    Parameters
+    ----------
+    config
+        The interpolator settings (default :class:`InterpConfig`).
+    n_axes
+        Axes interpolated together.
+
+    Returns
+    -------
+    StreamFunctions
+        The init, update and sample Functions and their state layout.
     """
     cfg = config or InterpConfig()
     if n_axes < 1:

@@ -60,7 +60,18 @@ def _check_friction(friction: str | None) -> None:
 
 
 def state_names(friction: str | None = None) -> tuple[str, ...]:
-    """Names of the plant states, in order."""
+    """Names of the plant states, in order.
+
+    Parameters
+    ----------
+    friction
+        None (no friction states) or the friction model, which adds its states.
+
+    Returns
+    -------
+    tuple of str
+        The state names.
+    """
     _check_friction(friction)
     return COUPLING_STATES + (("z_L", "z_U") if friction == "lugre" else ())
 
@@ -129,7 +140,7 @@ def _symbols(friction: str | None) -> tuple[list[ca.SX], list[str]]:
 
 @lru_cache(maxsize=2)
 def plant_function(friction: str | None = None) -> ca.Function:
-    """The plant ODE ``plant(x, u, p_arm, p_jL, p_jU[, p_frL, p_frU]) -> dx``.
+    """Return the plant ODE ``plant(x, u, p_arm, p_jL, p_jU[, p_frL, p_frU]) -> dx``.
 
     Named ``"plant"`` (or ``"plant_lugre"``); SX, so it can be code-generated or composed.
     """
@@ -152,7 +163,9 @@ def plant_jacobian_function(friction: str | None = None) -> ca.Function:
 
 @lru_cache(maxsize=1)
 def plant_energy_function() -> ca.Function:
-    """Stored energy ``plant_energy(x, p_arm, p_jL, p_jU) -> (E, K_arm, P_arm, E_motor, E_spring)``.
+    """Build the stored energy Function.
+
+    ``plant_energy(x, p_arm, p_jL, p_jU) -> (E, K_arm, P_arm, E_motor, E_spring)``.
 
     ``E`` is the arm's kinetic and potential energy, the motors' kinetic energy and the
     springs' ``K_c theta_s^2 / 2``; its rate is ``sum(T_refi - T_fri) theta_mi'``. Only the
@@ -218,6 +231,18 @@ def equilibrium(
     The springs carry gravity, ``K_ci theta_si = G_i(pose)``, so ``theta_mi = N_i (theta_ai +
     G_i / K_ci)``; the motor torques balance the springs (and the friction at rest, z = 0).
 
+    Parameters
+    ----------
+    ps
+        Needs ``[arm]``, ``[joint_L]`` and ``[joint_U]`` (and the friction sections of
+        ``friction``).
+    pose
+        ``(theta_aL, theta_aU)`` [rad].
+    friction
+        None (no friction states) or the friction model of the plant's states.
+    gravity
+        Whether the springs carry gravity.
+
     Returns
     -------
     (x0, u0)
@@ -245,6 +270,11 @@ def linearize(
     gravity: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Jacobians of the plant at the rest state of ``pose`` (:func:`equilibrium`).
+
+    Parameters
+    ----------
+    ps, pose, friction, gravity
+        As for :func:`equilibrium`.
 
     Returns
     -------
