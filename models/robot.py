@@ -44,6 +44,22 @@ DH rows by order)::
     max_speed = 524.0                # rad/s, motor speed limit
     T_noise_max = 0.01               # N m, optional torque noise bound
 
+Optionally, the MFC design and a move to simulate (``servoforge simulate mfc --robot``)::
+
+    [design]                         # the n-axis MFC design (servoforge.design.mfc.nlink)
+    pose = [0.3, -1.0, 1.5]          # rad, load angles of the design pose (J_a, R, A_ff)
+    f_gFF = 33.0                     # Hz, FF design frequency: one for all joints or a list
+    f_gFB = [22.0, 24.0, 32.0]       # Hz, FB (K_V = 2 pi f_gFB), one or one per joint
+    f_gOB = 200.0                    # Hz, observer poles, one or one per joint
+
+    [move]                           # what `simulate mfc --robot` runs (one or both moves)
+    start = [0.3, -1.0, 1.5]         # rad, optional: the start pose (default: [design] pose)
+    goal = [0.6, -1.3, 1.8]          # rad, a minimum-jerk joint-space point-to-point target
+    line_end = [0.45, 0.1, 0.3]      # m, the end point of a straight tool-point line from the
+                                     #   start pose's tool point, in the base frame
+    t_move = 0.4                     # s, duration of the move (both moves)
+    duration = 0.6                   # s, optional: simulated time (default t_move + 0.2 s)
+
 URDF reading uses `yourdfpy` (kinematics and inertials; meshes are never loaded, so a URDF
 whose meshes are missing is fine); ``lxml`` (a yourdfpy dependency) gives the line numbers of
 the elements for the error messages. Fixed joints are merged into their parent link (masses,
@@ -57,7 +73,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -78,6 +94,8 @@ __all__ = [
     "robot_from_dh",
     "DH_CONVENTIONS",
     "bundled_robot_path",
+    "DesignSpec",
+    "MoveSpec",
 ]
 
 #: Values of ``[robot] dh``.
@@ -191,6 +209,51 @@ class ChainLink:
 
 
 @dataclass(frozen=True, eq=False)
+class DesignSpec:
+    """The robot file's ``[design]`` table (see the module doc).
+
+    Attributes
+    ----------
+    pose
+        rad, the design pose, one load angle per joint.
+    frequencies
+        Per joint ``(f_gFF, f_gFB, f_gOB)`` [Hz], base to tip.
+    lines
+        1-based line of each key in the file (for located messages of later refusals).
+    """
+
+    pose: tuple[float, ...]
+    frequencies: tuple[tuple[float, float, float], ...]
+    lines: Mapping[str, int | None] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class MoveSpec:
+    """The robot file's ``[move]`` table (see the module doc).
+
+    Attributes
+    ----------
+    start
+        rad, the start pose (None: the design pose).
+    goal
+        rad, the joint-space point-to-point target (None: no joint move).
+    line_end
+        m, the tool line's end point in the base frame (None: no line).
+    t_move, duration
+        s, the move's duration and the simulated time.
+    lines
+        1-based line of each key in the file.
+    """
+
+    start: tuple[float, ...] | None
+    goal: tuple[float, ...] | None
+    line_end: tuple[float, ...] | None
+    t_move: float
+    duration: float
+    lines: Mapping[str, int | None] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
 class Robot:
     """A serial arm read from a robot file (see the module doc).
 
@@ -210,6 +273,8 @@ class Robot:
         The robot file, if read from one.
     source
         ``"urdf"``, ``"dh-standard"``, ``"dh-modified"`` (or ``"python"``).
+    design, move
+        The file's ``[design]`` and ``[move]`` tables (None if absent).
     """
 
     name: str
@@ -219,6 +284,8 @@ class Robot:
     tool_T: np.ndarray = field(default_factory=lambda: np.eye(4))
     path: Path | None = None
     source: str = "python"
+    design: DesignSpec | None = None
+    move: MoveSpec | None = None
 
     @property
     def n(self) -> int:
@@ -454,7 +521,11 @@ _ROBOT_KEYS = {"name", "urdf", "dh", "gravity"}
 _TOOL_KEYS = {"link", "xyz"}
 _LINK_KEYS = {"a", "alpha", "d", "theta_offset", "mass", "com", "inertia"}
 _INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
-_TOP_KEYS = {"robot", "tool", "joint", "link"}
+_TOP_KEYS = {"robot", "tool", "joint", "link", "design", "move"}
+_DESIGN_KEYS = {"pose", "f_gFF", "f_gFB", "f_gOB"}
+_MOVE_KEYS = {"start", "goal", "line_end", "t_move", "duration"}
+#: Simulated time after the move when ``[move] duration`` is not given [s].
+MOVE_REST = 0.2
 
 
 def load_robot(path: str | Path) -> Robot:
@@ -481,7 +552,8 @@ def load_robot(path: str | Path) -> Robot:
     data = ctx.data
     ctx.check_tables(
         _TOP_KEYS,
-        hint="a robot file has [robot], [tool], [[joint]] rows and, for DH, [[link]] rows",
+        hint="a robot file has [robot], [tool], [[joint]] rows, for DH [[link]] rows, and "
+        "optionally [design] and [move]",
     )
     rob = data.get("robot")
     if not isinstance(rob, Mapping):
@@ -559,7 +631,97 @@ def load_robot(path: str | Path) -> Robot:
         source=source,
     )
     _check_moving_inertia(robot)
+    design = _parse_design(ctx, data.get("design"), robot) if "design" in data else None
+    move = _parse_move(ctx, data.get("move"), robot) if "move" in data else None
+    if design is not None or move is not None:
+        robot = replace(robot, design=design, move=move)
     return robot
+
+
+# -- [design] and [move] -------------------------------------------------------------------------
+def _angles(ctx: _Ctx, tab: Mapping, key: str, table: str, robot: Robot) -> tuple[float, ...]:
+    try:
+        vals = ctx.vector(tab[key], robot.n, field=f"{table}.{key}", table=table, key=key)
+    except ParameterError as err:
+        err.hint = f"one angle [rad] per joint, base to tip: {', '.join(robot.joint_names)}"
+        err.args = (str(err),)
+        raise
+    return tuple(vals)
+
+
+def _parse_design(ctx: _Ctx, tab: Any, robot: Robot) -> DesignSpec:
+    """``[design]``: the pose and the three design frequencies (one, or one per joint)."""
+    if not isinstance(tab, Mapping):
+        raise ctx.err("[design] must be a table", table="design", field="design")
+    _check_keys(ctx, tab, _DESIGN_KEYS, table="design", prefix="design")
+    for key in ("pose", *sorted(_DESIGN_KEYS - {"pose"})):
+        if key not in tab:
+            what = (
+                "the design pose [rad], one load angle per joint"
+                if key == "pose"
+                else (f"{key} [Hz], one for all joints or one per joint")
+            )
+            raise ctx.err(f"missing {key}: {what}", table="design", field=f"design.{key}")
+    pose = _angles(ctx, tab, "pose", "design", robot)
+    cols = []
+    for key in ("f_gFF", "f_gFB", "f_gOB"):
+        v = tab[key]
+        where = {"table": "design", "key": key, "field": f"design.{key}"}
+        hint = f"one frequency [Hz] > 0, or a list of {robot.n} (one per joint)"
+        if isinstance(v, list):
+            if len(v) != robot.n:
+                raise ctx.err(
+                    f"{key} lists {len(v)} frequencies for {robot.n} joints", **where, hint=hint
+                )
+            vals = [ctx.number(x, positive=True, hint=hint, default_line=1, **where) for x in v]
+        else:
+            vals = [ctx.number(v, positive=True, hint=hint, default_line=1, **where)] * robot.n
+        cols.append(vals)
+    freqs = tuple(tuple(r) for r in zip(*cols, strict=True))
+    lines = {k: ctx.line("design", k) for k in _DESIGN_KEYS}
+    lines["design"] = ctx.line("design")
+    return DesignSpec(pose, freqs, lines)  # type: ignore[arg-type]
+
+
+def _parse_move(ctx: _Ctx, tab: Any, robot: Robot) -> MoveSpec:
+    """``[move]``: start pose, joint target and/or tool-line end point, durations."""
+    if not isinstance(tab, Mapping):
+        raise ctx.err("[move] must be a table", table="move", field="move")
+    _check_keys(ctx, tab, _MOVE_KEYS, table="move", prefix="move")
+    if "goal" not in tab and "line_end" not in tab:
+        raise ctx.err(
+            "[move] needs goal (a joint-space target [rad]) and/or line_end (a tool-line end "
+            "point [m])",
+            table="move",
+            field="move",
+            hint="goal = [one angle per joint], line_end = [x, y, z] in the base frame",
+        )
+    start = _angles(ctx, tab, "start", "move", robot) if "start" in tab else None
+    goal = _angles(ctx, tab, "goal", "move", robot) if "goal" in tab else None
+    line_end = None
+    if "line_end" in tab:
+        line_end = tuple(
+            ctx.vector(tab["line_end"], 3, field="move.line_end", table="move", key="line_end")
+        )
+    if "t_move" not in tab:
+        raise ctx.err("missing t_move [s], the move's duration", table="move", field="move.t_move")
+    t_move = ctx.number(
+        tab["t_move"], field="move.t_move", table="move", positive=True, default_line=1
+    )
+    duration = t_move + MOVE_REST
+    if "duration" in tab:
+        duration = ctx.number(
+            tab["duration"],
+            field="move.duration",
+            table="move",
+            lo=t_move,
+            hi=60.0,
+            hint="the simulated time [s], at least t_move (and at most 60 s)",
+            default_line=1,
+        )
+    lines = {k: ctx.line("move", k) for k in _MOVE_KEYS}
+    lines["move"] = ctx.line("move")
+    return MoveSpec(start, goal, line_end, t_move, duration, lines)
 
 
 def _check_moving_inertia(robot: Robot) -> None:

@@ -20,7 +20,15 @@ warm-started from the previous point) with the tool orientation held for n >= 6 
 only below), refused near a singularity; the successive interpolator of
 :mod:`servoforge.design.interp` brings them to the servo rate, as for the 2-link arm.
 
-Not yet here (item 5's rest): the robot file's ``[move]`` table and ``simulate mfc --robot``.
+The coupling verdict (:func:`coupling_verdicts`): an axis passes when its compensated coupling
+deviation is below :data:`COUPLING_RATIO_MAX` of the uncompensated one. An axis whose
+uncompensated deviation is below :data:`QUANT_FLOOR` load-side encoder quanta
+(``2 pi / counts_per_rev / N``) is reported *at the quantization floor* instead: there the
+encoders' limit cycles, not the coupling, set both deviations, and their ratio says nothing
+about the decoupling (the UR5's wrist_3 on a tool line: 2 quanta uncompensated).
+
+The robot file's ``[design]`` and ``[move]`` tables drive :func:`run_robot_file` (what
+``servoforge simulate mfc --robot`` runs).
 """
 
 from __future__ import annotations
@@ -52,7 +60,19 @@ __all__ = [
     "tool_kinematics",
     "inverse_kinematics",
     "line_command",
+    "QUANT_FLOOR",
+    "COUPLING_RATIO_MAX",
+    "coupling_verdicts",
+    "robot_coupling_table",
+    "design_from_file",
+    "run_robot_file",
 ]
+
+#: An axis whose uncompensated coupling deviation is below this many load-side encoder quanta
+#: is at the quantization floor (its ratio is not judged).
+QUANT_FLOOR = 10
+#: Largest compensated / uncompensated coupling deviation that passes.
+COUPLING_RATIO_MAX = 0.1
 
 
 @dataclass(frozen=True)
@@ -243,8 +263,10 @@ def robot_case_metrics(
 ) -> dict[str, dict[str, dict[str, float]]]:
     """Per variant and axis (SI: rad, s, N m, %): coupling deviation, overshoot, settling to
     1 % of the move and to 1 urad after ``t_end``, steady-state error (mean of the last
-    20 ms), peak torque, tracking peak; with ``line`` also ``tool``: the tool point's largest
-    distance from the commanded line and its end error [mm] (forward kinematics of ``robot``)."""
+    20 ms), peak torque, tracking peak; with ``robot`` also ``tool``: ``ff_dev_mm``, the tool
+    point's largest distance from the FF model's tool point (where the model following puts
+    it), and with ``line`` its largest distance from the commanded line and its end error
+    [mm] (forward kinematics of ``robot``)."""
     dev = _deviations_of(runs)
     out: dict[str, dict[str, dict[str, float]]] = {}
     for key, rs in runs.items():
@@ -268,19 +290,23 @@ def robot_case_metrics(
                 "peak_torque_Nm": float(np.max(np.abs(b.T[:, i]))),
                 "tracking_peak_rad": float(np.max(np.abs(th - b.ref[:, i]))),
             }
-        if line is not None and robot is not None:
+        if robot is not None:
             from ...models.chain import chain_functions
 
             tool = chain_functions(robot)["tool"].map(b.t.size)
             p = np.array(tool(b.theta_a.T)[0]).T
-            p0, p1 = np.array(chain_functions(robot)["tool"].map(2)(b.ref[[0, -1]].T)[0]).T
+            p_ref = np.array(tool(b.ref.T)[0]).T
+            # the FF model's load angles: where the model following puts the arm
+            ff = np.column_stack([b.d(f"theta_aFF_{nm}") for nm in robot.joint_names])
+            p_ff = np.array(tool(ff.T)[0]).T
+            m["tool"] = {"ff_dev_mm": float(np.max(np.linalg.norm(p - p_ff, axis=1)) * 1e3)}
+        if line is not None and robot is not None:
+            p0, p1 = p_ref[0], p_ref[-1]
             u = (p1 - p0) / np.linalg.norm(p1 - p0)
             rel = p - p0[None, :]
             off = rel - np.outer(rel @ u, u)
-            m["tool"] = {
-                "line_dev_mm": float(np.max(np.linalg.norm(off, axis=1)) * 1e3),
-                "end_error_mm": float(np.linalg.norm(p[-1] - p1) * 1e3),
-            }
+            m["tool"]["line_dev_mm"] = float(np.max(np.linalg.norm(off, axis=1)) * 1e3)
+            m["tool"]["end_error_mm"] = float(np.linalg.norm(p[-1] - p1) * 1e3)
         out[key] = m
     return out
 
@@ -309,10 +335,14 @@ def robot_metrics_table(res: RobotCaseResult) -> str:
                 f"{ms(a['settle_1urad_s']):>8} {a['ss_error_rad'] * 1e6:10.3f} "
                 f"{a['peak_torque_Nm']:7.3f}"
             )
-        if "tool" in m:
+        if "line_dev_mm" in m.get("tool", {}):
             lines.append(
                 f"{key:<14} {'tool point':<20} line deviation {m['tool']['line_dev_mm']:.4f} mm, "
                 f"end error {m['tool']['end_error_mm']:.4f} mm"
+            )
+        elif "tool" in m:
+            lines.append(
+                f"{key:<14} {'tool point':<20} {m['tool']['ff_dev_mm']:.4f} mm from the FF model's"
             )
     return "\n".join(lines)
 
@@ -366,8 +396,10 @@ def run_robot_case(
     t_move: float = 0.4,
     opts: RobotSimOptions | None = None,
     plant: Robot | None = None,
+    start: Sequence[float] | None = None,
 ) -> RobotCaseResult:
-    """A move from ``d.pose`` with and without the decoupling compensation, and its metrics.
+    """A move from ``start`` (default ``d.pose``) with and without the decoupling compensation,
+    and its metrics.
 
     Parameters
     ----------
@@ -376,10 +408,12 @@ def run_robot_case(
         (``target``: tool-point displacement [m], :func:`line_command`, Ts = 125 us).
     plant
         The plant's robot (default: the design's, the nominal case).
+    start
+        The start pose [rad] (default: the design pose).
     """
     opts = opts or RobotSimOptions()
     plant = plant or d.robot
-    start = np.array(d.pose)
+    start = np.array(d.pose if start is None else start, float)
     if move == "ptp":
         goal = np.asarray(target, float)
         cmds = [ptp_command(start, goal, t_move=t_move, duration=opts.duration, Ts=opts.Ts)]
@@ -392,8 +426,8 @@ def run_robot_case(
         if opts.Ts != 125e-6:
             raise ValueError("the line command is interpolated to Ts = 125 us")
         kw = {"t_move": t_move, "duration": opts.duration}
-        cmds = [line_command(d.robot, d.pose, target, **kw)[:2]]
-        cmds += [line_command(d.robot, d.pose, target, joints=[i], **kw)[:2] for i in range(d.n)]
+        cmds = [line_command(d.robot, start, target, **kw)[:2]]
+        cmds += [line_command(d.robot, start, target, joints=[i], **kw)[:2] for i in range(d.n)]
         t_end, line = t_move + 3 * 2e-3, True  # the interpolator rests 2 Tsu after the last point
     else:
         raise ValueError(f"move must be 'ptp' or 'line', not {move!r}")
@@ -538,3 +572,170 @@ def line_command(
     n_total = int(round(duration / cfg.Ts))
     res = interpolate(q, cfg, hold=max(0, n_total))
     return np.arange(n_total) * cfg.Ts, res.x[:n_total], q
+
+
+# --- the coupling verdict and the robot file's [move] ------------------------------------------
+def coupling_verdicts(res: RobotCaseResult, robot: Robot) -> dict[str, dict[str, float | str]]:
+    """Per axis: the coupling deviations, their ratio, the floor and the verdict.
+
+    Returns
+    -------
+    dict
+        ``{axis: {"compensated_rad", "uncompensated_rad", "ratio", "floor_rad", "verdict"}}``,
+        ``verdict`` one of ``"pass"`` (ratio below :data:`COUPLING_RATIO_MAX`), ``"FAIL"``,
+        ``"floor"`` (uncompensated below :data:`QUANT_FLOOR` load-side quanta; not judged).
+    """
+    out: dict[str, dict[str, float | str]] = {}
+    for name, js in zip(res.names, robot.joints, strict=True):
+        co = res.metrics["compensated"][name]["coupling_dev_rad"]
+        un = res.metrics["uncompensated"][name]["coupling_dev_rad"]
+        q = 0.0 if js.drive is None else js.drive.resolution / js.N
+        floor = QUANT_FLOOR * q
+        ratio = co / un if un > 0 else math.inf
+        if un < floor:
+            verdict = "floor"
+        else:
+            verdict = "pass" if ratio < COUPLING_RATIO_MAX else "FAIL"
+        out[name] = {
+            "compensated_rad": co,
+            "uncompensated_rad": un,
+            "ratio": ratio,
+            "floor_rad": floor,
+            "verdict": verdict,
+        }
+    return out
+
+
+def robot_coupling_table(res: RobotCaseResult, robot: Robot) -> str:
+    """The coupling summary of a case: per axis both deviations, the ratio and the verdict,
+    then the tool point's deviation (from the line, or from the reference's tool point)."""
+    v = coupling_verdicts(res, robot)
+    w = max(20, *(len(n) + 1 for n in res.names))
+    lines = [
+        f"{'axis':<{w}} {'comp.':>10} {'uncomp.':>10} {'ratio':>7} {'floor':>8}  verdict",
+        f"{'':<{w}} {'[urad]':>10} {'[urad]':>10} {'[-]':>7} {'[urad]':>8}",
+    ]
+    words = {
+        "pass": f"pass (< {COUPLING_RATIO_MAX:g})",
+        "FAIL": f"FAIL (>= {COUPLING_RATIO_MAX:g})",
+        "floor": f"at the quantization floor (< {QUANT_FLOOR} quanta uncompensated)",
+    }
+    for name, a in v.items():
+        lines.append(
+            f"{name:<{w}} {a['compensated_rad'] * 1e6:10.4f} {a['uncompensated_rad'] * 1e6:10.4f}"
+            f" {a['ratio']:7.4f} {a['floor_rad'] * 1e6:8.3f}  {words[str(a['verdict'])]}"
+        )
+    for key in ("compensated", "uncompensated"):
+        t = res.metrics[key].get("tool", {})
+        if "line_dev_mm" in t:
+            lines.append(
+                f"tool point, {key}: {t['line_dev_mm']:.4f} mm off the line, end error "
+                f"{t['end_error_mm']:.4f} mm, {t['ff_dev_mm']:.4f} mm from the FF model's"
+            )
+        elif t:
+            lines.append(f"tool point, {key}: {t['ff_dev_mm']:.4f} mm from the FF model's")
+    return "\n".join(lines)
+
+
+def design_from_file(robot: Robot) -> RobotMFCDesign:
+    """The n-axis MFC design of the robot file's ``[design]`` table.
+
+    Raises
+    ------
+    ParameterError
+        Without a ``[design]`` table, or from :func:`.nlink.design_mfc_robot` (located at the
+        table's line).
+    """
+    from ...models.errors import ParameterError
+    from .nlink import design_mfc_robot
+
+    spec = robot.design
+    if spec is None:
+        raise ParameterError(
+            "the robot file has no [design] table",
+            path=robot.path,
+            line=1,
+            field="design",
+            hint="add [design] with pose = [rad per joint], f_gFF, f_gFB, f_gOB [Hz] (README, "
+            "'Your own arm')",
+        )
+    try:
+        return design_mfc_robot(robot, spec.frequencies, spec.pose)
+    except ParameterError as err:
+        if err.line is None:
+            key = "pose" if err.field == "pose" else "design"
+            err.line = spec.lines.get(key) or spec.lines.get("design")
+            err.field = "design.pose" if key == "pose" else err.field
+            err.args = (str(err),)
+        raise
+
+
+def run_robot_file(
+    robot: Robot,
+    *,
+    moves: Sequence[str] = ("line", "ptp"),
+    opts: RobotSimOptions | None = None,
+) -> dict[str, RobotCaseResult]:
+    """Run the robot file's ``[move]`` (its tool line and/or joint move), compensated and
+    uncompensated, with the ``[design]`` controller.
+
+    Parameters
+    ----------
+    moves
+        Which of the file's moves to run (those it gives).
+    opts
+        Simulation options; ``duration`` is replaced by the file's.
+
+    Returns
+    -------
+    dict
+        ``{"line": RobotCaseResult, "ptp": RobotCaseResult}`` (the moves run).
+
+    Raises
+    ------
+    ParameterError
+        Without ``[design]`` or ``[move]``, or a line through a singularity (located at
+        ``move.line_end``).
+    """
+    from ...models.errors import ParameterError
+
+    d = design_from_file(robot)
+    mv = robot.move
+    if mv is None:
+        raise ParameterError(
+            "the robot file has no [move] table",
+            path=robot.path,
+            line=1,
+            field="move",
+            hint="add [move] with goal = [rad per joint] and/or line_end = [x, y, z] m, t_move",
+        )
+    opts = replace(opts or RobotSimOptions(), duration=mv.duration)
+    start = np.array(mv.start if mv.start is not None else d.pose, float)
+    out: dict[str, RobotCaseResult] = {}
+    for move in moves:
+        if move == "line" and mv.line_end is not None:
+            p0 = np.array(tool_kinematics(robot)(start)[0]).ravel()
+            disp = np.asarray(mv.line_end) - p0
+            if not np.linalg.norm(disp) > 0:
+                raise ParameterError(
+                    "line_end is the start pose's tool point: the line has no length",
+                    path=robot.path,
+                    line=mv.lines.get("line_end"),
+                    field="move.line_end",
+                )
+            try:
+                out["line"] = run_robot_case(
+                    d, "line", disp, t_move=mv.t_move, opts=opts, start=start
+                )
+            except ValueError as err:
+                raise ParameterError(
+                    f"the tool line from {np.round(p0, 4).tolist()} m to "
+                    f"{list(mv.line_end)} m cannot be run: {err}",
+                    path=robot.path,
+                    line=mv.lines.get("line_end"),
+                    field="move.line_end",
+                    hint="choose an end point the arm reaches without passing a singularity",
+                ) from None
+        elif move == "ptp" and mv.goal is not None:
+            out["ptp"] = run_robot_case(d, "ptp", mv.goal, t_move=mv.t_move, opts=opts, start=start)
+    return out
