@@ -71,6 +71,9 @@ def _timed(fn, *args, reps: int) -> float:
 
 def measure(robot: Robot, pose) -> dict[str, float]:
     """Build the model and the controller of ``robot`` once; their costs."""
+    # the robot keeps its model once built (the loader's inertia check builds it): drop it to
+    # time the symbolic build itself
+    robot.__dict__.pop("_chain_functions", None)
     t0 = time.perf_counter()
     f = chain.chain_functions(robot)
     t_model = time.perf_counter() - t0

@@ -343,3 +343,137 @@ def test_torque_limit_per_joint():
     assert abs(T_cmd[0]) > 0.5 and abs(T_cmd[1]) > 0.5
     assert float(T[0]) == pytest.approx(np.sign(T_cmd[0]) * 0.5, abs=0)
     assert float(T[1]) == float(T_cmd[1])
+
+
+# --- the robot file's [design] and [move] tables (issue 19 item 5) ----------------------------
+SLU = ROBOTS / "slu-3axis-dh.toml"
+
+
+def _slu_with(tmp_path, tables: str) -> Path:
+    """The shipped 3-axis file with its [design]/[move] replaced by ``tables``."""
+    text = SLU.read_text(encoding="utf-8")
+    head = text[: text.index("\n# The MFC design and the move")]
+    p = tmp_path / "arm.toml"
+    p.write_text(head + "\n" + tables, encoding="utf-8")
+    return p
+
+
+def _line_of(path: Path, needle: str) -> int:
+    lines = path.read_text(encoding="utf-8").splitlines()
+    return next(k + 1 for k, ln in enumerate(lines) if ln.startswith(needle))
+
+
+def test_design_and_move_tables_are_read():
+    r = load_robot(SLU)
+    assert r.design.pose == (0.3, -1.0, 1.5)
+    # a common f_gFF on every joint, per-joint f_gFB, common f_gOB
+    assert r.design.frequencies == ((33.0, 22.0, 200.0), (33.0, 24.0, 200.0), (33.0, 32.0, 200.0))
+    assert r.move.start is None and r.move.goal == (0.6, -1.3, 1.8)
+    assert r.move.t_move == 0.4 and r.move.duration == 0.6
+    # the shipped line end is the design pose's tool point moved by (0.03, 0.02, -0.04) m
+    from servoforge.design.mfc import nlink_sim
+
+    p0 = np.array(nlink_sim.tool_kinematics(r)(list(r.design.pose))[0]).ravel()
+    # 1e-6 m: the file gives the end point to 6 decimals
+    np.testing.assert_allclose(np.array(r.move.line_end) - p0, [0.03, 0.02, -0.04], atol=1e-6)
+    # the file's design is the check scenario's controller law, the frequencies aside
+    d = nlink_sim.design_from_file(r)
+    assert d.pose == r.design.pose and [ld.f_gFF for ld in d.joints] == [33.0] * 3
+    # a robot file without the tables has none
+    assert load_robot(ROBOTS / "thesis-2link-dh.toml").design is None
+    for name in ("thesis-2link", "ur5"):
+        rr = load_robot(ROBOTS / f"{name}.toml")
+        assert rr.design is not None and rr.move is not None and rr.move.line_end is not None
+
+
+def test_move_defaults(tmp_path):
+    p = _slu_with(
+        tmp_path,
+        "[design]\npose = [0.3, -1.0, 1.5]\nf_gFF = 30\nf_gFB = 20\nf_gOB = 200\n"
+        "[move]\nstart = [0.2, -1.0, 1.4]\ngoal = [0.3, -1.1, 1.6]\nt_move = 0.3\n",
+    )
+    r = load_robot(p)
+    assert r.move.start == (0.2, -1.0, 1.4) and r.move.line_end is None
+    assert r.move.duration == pytest.approx(0.3 + 0.2, abs=1e-15)  # t_move + MOVE_REST
+
+
+_DESIGN = "[design]\npose = [0.3, -1.0, 1.5]\nf_gFF = 33\nf_gFB = [22, 24, 32]\nf_gOB = 200\n"
+_MOVE = "[move]\ngoal = [0.6, -1.3, 1.8]\nt_move = 0.4\n"
+
+
+@pytest.mark.parametrize(
+    ("tables", "needle", "match"),
+    [
+        (_DESIGN.replace("[0.3, -1.0, 1.5]", "[0.3, -1.0]"), "pose =", "list of 3 finite"),
+        (_DESIGN.replace("[22, 24, 32]", "[22, 24]"), "f_gFB =", "2 frequencies for 3 joints"),
+        (_DESIGN.replace("f_gOB = 200", "f_gOB = -200"), "f_gOB =", "must be > 0"),
+        (_DESIGN.replace("f_gFF = 33", "f_gFF = true"), "f_gFF =", "finite number"),
+        (_DESIGN.replace("f_gOB = 200\n", ""), "[design]", "missing f_gOB"),
+        (_DESIGN + "f_gXY = 1\n", "f_gXY =", "unknown key 'f_gXY'"),
+        (_DESIGN + _MOVE.replace("goal", "target"), "target =", "unknown key 'target'"),
+        (_DESIGN + "[move]\nt_move = 0.4\n", "[move]", "goal .* and/or line_end"),
+        (_DESIGN + _MOVE + "duration = 0.3\n", "duration =", r"must be in \[0.4, 60"),
+        (_DESIGN + _MOVE.replace("t_move = 0.4", "t_move = 0"), "t_move =", "must be > 0"),
+        (_DESIGN + _MOVE + "line_end = [0.1, 0.2]\n", "line_end =", "list of 3 finite"),
+        (_DESIGN + _MOVE + "start = [0, 0, 0, 0]\n", "start =", "list of 3 finite"),
+        (_DESIGN + "[moves]\nx = 1\n", "[moves]", "unknown table 'moves'"),
+    ],
+)
+def test_design_and_move_errors_are_located(tmp_path, tables, needle, match):
+    p = _slu_with(tmp_path, tables)
+    with pytest.raises(ParameterError, match=match) as ei:
+        load_robot(p)
+    assert ei.value.path == p and ei.value.line == _line_of(p, needle)
+
+
+def test_line_through_a_singularity_is_refused_at_line_end(tmp_path):
+    """A line to a point beyond the arm's reach (0.82 m) stretches it: refused at its line."""
+    from servoforge.design.mfc import nlink_sim
+
+    p = _slu_with(tmp_path, _DESIGN + "[move]\nline_end = [-1.2, -0.3, 0.3]\nt_move = 0.4\n")
+    with pytest.raises(ParameterError, match="cannot be run: .*singularity|did not converge") as e:
+        nlink_sim.run_robot_file(load_robot(p))
+    assert e.value.field == "move.line_end" and e.value.line == _line_of(p, "line_end =")
+
+
+def test_a_singular_design_pose_is_refused_at_the_pose(tmp_path):
+    """A [design] pose where (I - R) is singular is refused at the pose's line (the 2-link DH
+    arm of test_singular_cross_correction_is_refused, bent to -pi/2)."""
+    from servoforge.design.mfc import nlink_sim
+
+    r = _two_link(0.0, math.pi / 2)  # the 2-link DH arm of test_singular_cross_correction
+    spec_pose = (0.0, -math.pi / 2)
+    from dataclasses import replace
+
+    from servoforge.models.robot import DesignSpec
+
+    r = replace(r, design=DesignSpec(spec_pose, ((20.0, 10.0, 200.0),) * 2, {"pose": 7}))
+    with pytest.raises(ParameterError, match="singular") as e:
+        nlink_sim.design_from_file(r)
+    assert e.value.line == 7 and e.value.field == "design.pose"
+
+
+def test_coupling_verdicts_floor_rule():
+    """pass / FAIL by the ratio, 'floor' below QUANT_FLOOR load-side quanta uncompensated."""
+    from servoforge.design.mfc import nlink_sim
+
+    r = load_robot(SLU)
+    q = r.joints[0].drive.resolution / r.joints[0].N  # 2 pi / 2^20 / 101 rad
+    floor = nlink_sim.QUANT_FLOOR * q
+    un = {"S": 100 * q, "L": 100 * q, "U": 0.9 * floor}
+    co = {"S": 0.05 * 100 * q, "L": 0.2 * 100 * q, "U": 0.8 * floor}
+    res = nlink_sim.RobotCaseResult(
+        "ptp",
+        {},
+        {
+            "compensated": {k: {"coupling_dev_rad": v} for k, v in co.items()},
+            "uncompensated": {k: {"coupling_dev_rad": v} for k, v in un.items()},
+        },
+        ("S", "L", "U"),
+    )
+    v = nlink_sim.coupling_verdicts(res, r)
+    assert [v[k]["verdict"] for k in "SLU"] == ["pass", "FAIL", "floor"]
+    assert v["S"]["ratio"] == pytest.approx(0.05, rel=1e-12)
+    assert v["U"]["floor_rad"] == pytest.approx(10 * 2 * math.pi / 2**20 / 101, rel=1e-12)
+    text = nlink_sim.robot_coupling_table(res, r)
+    assert "at the quantization floor" in text and "FAIL" in text
