@@ -196,10 +196,13 @@ def test_bad_inputs_are_refused():
         nlink.design_mfc_robot(rr, [(20, 10, 200)] * 2, (0.0, 0.5))
 
 
-def test_design_command_with_a_robot_file(capsys):
+def test_design_command_with_a_robot_file(capsys, tmp_path):
     robot = str(ROBOTS / "slu-3axis-dh.toml")
+    bare = tmp_path / "slu.toml"  # without its [design] and [move] tables
+    text = (ROBOTS / "slu-3axis-dh.toml").read_text(encoding="utf-8")
+    bare.write_text(text[: text.index("\n# The MFC design and the move")], encoding="utf-8")
+    assert main(["design", "--robot", str(bare), "--pose", "0.3", "-1", "1.5"]) == 2
     args = ["design", "--robot", robot, "--pose", "0.3", "-1", "1.5"]
-    assert main(args) == 2
     err = capsys.readouterr().err
     assert "--f-ff" in err and "anti-resonances" in err and "Traceback" not in err
     full = args + ["--f-ff", "33", "35", "47", "--f-fb", "22", "24", "32", "--f-ob", "200"]
@@ -213,6 +216,17 @@ def test_design_command_with_a_robot_file(capsys):
     assert "cross-correction R_ij" in capsys.readouterr().out
     assert main(["design", "--robot", robot, "--f-ff", "1", "2"]) == 2
     assert main(["design", "--pose", "1", "2"]) == 2
+    # the file's [design] gives what the options do not: its f_gFF 33 Hz on every joint, and
+    # an option overrides it
+    capsys.readouterr()
+    assert main(["design", "--robot", robot, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["pose_rad"] == [0.3, -1.0, 1.5]
+    assert [out["joints"][n]["f_gFF"] for n in "SLU"] == [33.0] * 3
+    assert main([*args, "--f-ff", "30", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [out["joints"][n]["f_gFF"] for n in "SLU"] == [30.0] * 3
+    assert [out["joints"][n]["f_gOB"] for n in "SLU"] == [200.0] * 3
     assert main(["design", "--robot", robot, "--preset", "thesis-2link"]) == 2
 
 

@@ -71,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=Path,
         default=None,
         help="a robot file (URDF or DH table plus drive table): the n-axis MFC design "
-        "(needs --f-ff, --f-fb, --f-ob; --pose)",
+        "(needs --f-ff, --f-fb, --f-ob and --pose, else the file's [design] table gives them)",
     )
     p.add_argument(
         "--pose",
@@ -123,7 +123,14 @@ def _run_robot(args: argparse.Namespace) -> int:
     from ..models.robot import load_robot
 
     robot = load_robot(args.robot)
+    spec = robot.design  # the file's [design]: what the options do not give
     pose = tuple(args.pose) if args.pose is not None else (0.0,) * robot.n
+    if args.pose is None and spec is not None:
+        pose = spec.pose
+    if spec is not None:
+        for k, opt in enumerate(("f_ff", "f_fb", "f_ob")):
+            if getattr(args, opt) is None:
+                setattr(args, opt, [f[k] for f in spec.frequencies])
     if len(pose) != robot.n or not all(math.isfinite(v) for v in pose):
         raise InputError(
             f"--pose needs {robot.n} finite angles [rad], got {list(pose)}",
@@ -133,7 +140,8 @@ def _run_robot(args: argparse.Namespace) -> int:
     if args.f_ff is None or args.f_fb is None or args.f_ob is None:
         fa = nlink.joint_antiresonances_hz(robot, pose)
         raise InputError(
-            "--robot needs the design frequencies --f-ff, --f-fb and --f-ob [Hz]",
+            "--robot needs the design frequencies --f-ff, --f-fb and --f-ob [Hz] (or a "
+            "[design] table in the robot file)",
             field="--f-ff",
             hint="the joints' anti-resonances at the pose are "
             + ", ".join(f"{n} {f:.3g} Hz" for n, f in zip(robot.joint_names, fa, strict=True))
