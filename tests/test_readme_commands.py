@@ -76,6 +76,7 @@ REDUCED = {
     "python benchmarks/bench_identify.py": ["--smoke"],
     "python benchmarks/bench_mfc.py": ["--baseline-ticks", "200"],
     "servoforge codegen --preset thesis-2link --out out/ctrl": ["--no-verify"],
+    "python benchmarks/bench_nlink.py": ["--n", "2", "3", "--no-files"],
 }
 #: README command -> where its full run is tested (here: parsed, inputs checked, not run).
 PARSE_ONLY = {
@@ -84,6 +85,12 @@ PARSE_ONLY = {
     "python benchmarks/coverage_nls.py --extra-sets": "tests/test_nls_coverage.py",
     "python benchmarks/coverage_nls.py --coverage --jobs 2": "tests/test_nls_coverage.py",
     "servoforge simulate mfc --case all --plot out/": "tests/test_mfc_cli.py",
+    "servoforge simulate mfc --robot examples/robots/slu-3axis-dh.toml --out out-slu": (
+        "tests/test_simulate_robot.py (a shortened 3-axis move)"
+    ),
+    "servoforge simulate mfc --robot examples/robots/ur5.toml --json": (
+        "tests/test_simulate_robot.py (the 3-axis arm); a 2-3 min run"
+    ),
     "servoforge simulate verify --plot plots/": "tests/test_sec44.py",
     "servoforge simulate verify --search --json": "tests/test_sec44.py",
     "servoforge validate examples/axis-b-virtual/manifest.toml --params "
