@@ -1,0 +1,55 @@
+"""The n-axis MFC step as generated C (codegen/nlink_kernel.py): the double build bit-identical
+to the Python step in closed loop on the 3-axis plant, the single build within the 2-link
+gate's single-precision limits, and its host time."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from servoforge.codegen import nlink_kernel as nk
+from servoforge.design.mfc import nlink, nlink_sim
+from servoforge.models.params import VerifyParams
+from servoforge.models.robot import load_robot
+
+SLU = Path(__file__).resolve().parents[1] / "examples" / "robots" / "slu-3axis-dh.toml"
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+
+
+def test_n3_step_in_c_is_bit_identical_and_single_within_the_gate(tmp_path):
+    r = load_robot(SLU)
+    d = nlink_sim.design_from_file(r)
+    c = nlink.robot_controller(d, 125e-6, delay=1)
+    # 0.15 s of the file's joint move (1200 ticks): the torques reach 0.4-0.7 N m
+    _, th = nlink_sim.ptp_command(d.pose, r.move.goal, t_move=0.15, duration=0.15)
+    kd = nk.generate_nlink_kernels(c, tmp_path, precision="double")
+    ks = nk.generate_nlink_kernels(c, tmp_path, precision="single")
+    assert kd.source.name == "sfn_double.c" and ks.source.name == "sfn_single.c"
+    res = nk.kernel_sil(c, kd, th, single=ks)
+    assert np.max(np.abs(res.T_py)) > 0.1  # the loop moves (a test of a resting loop is none)
+    # double: gcc without FMA computes CasADi's operations in CasADi's order
+    assert res.bit_identical
+    # single: the 2-link gate's limits (VerifyParams defaults), the same loop and encoders
+    vp = VerifyParams()
+    assert res.single_tick_abs <= vp.single_tick_torque_max
+    assert res.single_angle_diff <= vp.single_double_angle_max
+    s0 = np.array(c.init_rel(np.zeros(3))).ravel()
+    for k in (kd, ks):
+        ns = nk.host_ns_per_step(k, s0, reps=2000)
+        assert math.isfinite(ns) and ns > 0
+
+
+def test_unknown_precision_and_delay_are_refused(tmp_path):
+    r = load_robot(SLU)
+    d = nlink_sim.design_from_file(r)
+    with pytest.raises(ValueError, match="precision"):
+        nk.generate_nlink_kernels(nlink.robot_controller(d, delay=1), tmp_path, precision="half")
+    c0 = nlink.robot_controller(d, delay=0)
+    kd = nk.generate_nlink_kernels(c0, tmp_path)
+    with pytest.raises(ValueError, match="one-tick delay"):
+        nk.kernel_sil(c0, kd, np.tile(d.pose, (10, 1)))
