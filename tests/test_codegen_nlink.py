@@ -53,3 +53,31 @@ def test_unknown_precision_and_delay_are_refused(tmp_path):
     kd = nk.generate_nlink_kernels(c0, tmp_path)
     with pytest.raises(ValueError, match="one-tick delay"):
         nk.kernel_sil(c0, kd, np.tile(d.pose, (10, 1)))
+
+
+def test_codegen_robot_command(tmp_path, capsys):
+    """``codegen --robot``: the package of a shortened 3-axis move, and the refusals."""
+    import json
+
+    from servoforge.cli import main
+
+    text = SLU.read_text(encoding="utf-8")
+    short = tmp_path / "slu.toml"
+    short.write_text(
+        text[: text.index("\n[move]")] + "\n[move]\ngoal = [0.5, -1.2, 1.7]\nt_move = 0.1\n"
+        "duration = 0.12\n",
+        encoding="utf-8",
+    )
+    out = tmp_path / "pkg"
+    assert main(["codegen", "--robot", str(short), "--out", str(out), "--quiet"]) == 0
+    rep = json.loads((out / "verification.json").read_text(encoding="utf-8"))
+    assert rep["verified"] and rep["n"] == 3 and rep["ticks"] == 960
+    assert {c["name"]: c["value"] for c in rep["criteria"]}["c-vs-python"] == 0
+    assert {"sfn_double.c", "sfn_single.h", "README.md"} <= {f.name for f in out.iterdir()}
+    assert "VERIFIED" in capsys.readouterr().out
+    assert main(["codegen", "--robot", str(SLU), "--preset", "thesis-2link", "--out", "x"]) == 2
+    assert "--preset/--params cannot be combined with --robot" in capsys.readouterr().err
+    bare = Path(SLU).parent / "thesis-2link-dh.toml"  # no [design]
+    assert main(["codegen", "--robot", str(bare), "--out", str(tmp_path / "y")]) == 2
+    assert "no [design] table" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()

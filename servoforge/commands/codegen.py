@@ -37,6 +37,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_param_args(p, "thesis-2link")
     p.add_argument(
+        "--robot",
+        type=Path,
+        metavar="FILE",
+        help="a robot file with [design] and [move]: only the n-axis MFC step as CasADi C "
+        "kernels (double and single), verified in closed loop on its [move] (no API layer "
+        "or interpolator yet; see codegen/nlink_kernel.py)",
+    )
+    p.add_argument(
         "--friction-L",
         type=Path,
         help="LuGre parameter file ([friction] section) of motor L: adds friction compensation",
@@ -89,8 +97,45 @@ def check_pil(args: argparse.Namespace, precision: str) -> bool:
     return check_pil_args(args.pil, args.target, precision)
 
 
+def _run_robot(args: argparse.Namespace) -> int:
+    """``codegen --robot FILE``: the n-axis kernels (:func:`.nlink_kernel.robot_package`)."""
+    from ..codegen.nlink_kernel import robot_package
+    from ..models.errors import InputError
+    from ..models.robot import load_robot
+
+    for given, opt in (
+        (args.preset is not None or args.params is not None, "--preset/--params"),
+        (args.friction_L is not None or args.friction_U is not None, "--friction-L/-U"),
+        (args.target != "host" or args.pil, "--target cortex-m4/--pil"),
+        (args.precision is not None or args.safe_action != "zero", "--precision/--safe-action"),
+    ):
+        if given:
+            raise InputError(
+                f"{opt} cannot be combined with --robot",
+                field=opt,
+                hint="--robot writes the n-axis step kernels in both precisions, for the host",
+            )
+    output_dir(args.out, "--out")
+    robot = load_robot(args.robot)
+    from ..design.mfc.nlink_sim import design_from_file
+
+    design_from_file(robot)  # a located refusal before any generation
+    rep = robot_package(robot, args.out, verify=not args.no_verify)
+    ns = rep["host_ns_per_step"]
+    for c in rep["criteria"]:
+        print(f"{'met    ' if c['passed'] else 'NOT met'} {c['name']}: {c['value']:.3g} "
+              f"(limit {c['limit']:g} {c['unit']})")  # fmt: skip
+    print(f"host ns/step: double {ns['double']:.0f}, single {ns['single']:.0f}")
+    print(f"wrote {args.out}/ ({'VERIFIED' if rep['verified'] else 'NOT VERIFIED'})")
+    if args.no_verify or rep["verified"] or args.accept_unverified:
+        return 0
+    return 3
+
+
 def run(args: argparse.Namespace) -> int:
     """Generate, verify and write the package (:func:`~servoforge.codegen.generate_package`)."""
+    if args.robot is not None:
+        return _run_robot(args)
     output_dir(args.out, "--out")
     ps = load_params(args)
     check_drive(ps)
