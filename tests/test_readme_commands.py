@@ -88,6 +88,9 @@ PARSE_ONLY = {
     "servoforge simulate mfc --robot examples/robots/slu-3axis-dh.toml --out out-slu": (
         "tests/test_simulate_robot.py (a shortened 3-axis move)"
     ),
+    "servoforge codegen --robot examples/robots/slu-3axis-dh.toml --out out-slu-c": (
+        "tests/test_codegen_nlink.py (a shortened 3-axis move)"
+    ),
     "servoforge simulate mfc --robot examples/robots/ur5.toml --json": (
         "tests/test_simulate_robot.py (the 3-axis arm); a 2-3 min run"
     ),
