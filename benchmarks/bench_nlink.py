@@ -13,6 +13,7 @@ Run::
 
     python benchmarks/bench_nlink.py            # n = 2 3 4 6 8 (about a minute)
     python benchmarks/bench_nlink.py --n 2 3 4 6
+    python benchmarks/bench_nlink.py --c        # also the generated C step's host time
 """
 
 from __future__ import annotations
@@ -69,8 +70,9 @@ def _timed(fn, *args, reps: int) -> float:
     return (time.perf_counter() - t) / reps * 1e6
 
 
-def measure(robot: Robot, pose) -> dict[str, float]:
-    """Build the model and the controller of ``robot`` once; their costs."""
+def measure(robot: Robot, pose, *, c_code: bool = False) -> dict[str, float]:
+    """Build the model and the controller of ``robot`` once; their costs (``c_code``: also
+    the generated C step's host time, :mod:`servoforge.codegen.nlink_kernel`)."""
     # the robot keeps its model once built (the loader's inertia check builds it): drop it to
     # time the symbolic build itself
     robot.__dict__.pop("_chain_functions", None)
@@ -85,7 +87,17 @@ def measure(robot: Robot, pose) -> dict[str, float]:
     th = [js.N * q for js, q in zip(robot.joints, pose, strict=True)]
     s0 = c.init(th)
     us = _timed(c.step, s0, list(pose), th, reps=2000)
+    c_ns = math.nan
+    if c_code:
+        import tempfile
+
+        from servoforge.codegen import nlink_kernel
+
+        with tempfile.TemporaryDirectory() as tmp:
+            k = nlink_kernel.generate_nlink_kernels(c, tmp)
+            c_ns = nlink_kernel.host_ns_per_step(k, np.array(c.init_rel(np.zeros(robot.n))).ravel())
     return {
+        "step_c_ns": c_ns,
         "n": robot.n,
         "build_model_s": t_model,
         "build_ctrl_s": t_ctrl,
@@ -108,6 +120,7 @@ def _line(name: str, m: dict) -> str:
     return (
         f"{name:<14}{m['n']:>3}{m['build_model_s']:>9.2f}{m['build_ctrl_s']:>9.2f}"
         f"{m['M']:>8}{m['Cdq']:>9}{m['G']:>7}{m['step']:>9}{m['step_us']:>10.1f}"
+        f"{m['step_c_ns']:>10.0f}"
     )
 
 
@@ -116,15 +129,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[2, 3, 4, 6, 8], help="chain sizes")
     ap.add_argument("--no-files", action="store_true", help="skip the shipped robot files")
+    ap.add_argument(
+        "--c", action="store_true", help="also the generated C step's host time (gcc -O2)"
+    )
     args = ap.parse_args(argv)
     head = (
         f"{'arm':<14}{'n':>3}{'model s':>9}{'ctrl s':>9}{'M ops':>8}{'Cdq ops':>9}{'G ops':>7}"
-        f"{'step ops':>9}{'step us':>10}"
+        f"{'step ops':>9}{'step us':>10}{'C ns':>10}"
     )
     print(head)
     rows = []
     for n in args.n:
-        m = measure(chain_robot(n), (POSE_ANGLE,) * n)
+        m = measure(chain_robot(n), (POSE_ANGLE,) * n, c_code=args.c)
         rows.append(m)
         print(_line(f"chain{n}", m), flush=True)
     if not args.no_files:
@@ -134,10 +150,11 @@ def main(argv: list[str] | None = None) -> int:
             "ur5": (0.3, -1.0, 1.5, -0.5, 1.2, 0.3),
         }
         for name in FILES:
-            print(_line(name, measure(load_robot(ROBOTS / f"{name}.toml"), poses[name])))
+            rob = load_robot(ROBOTS / f"{name}.toml")
+            print(_line(name, measure(rob, poses[name], c_code=args.c)))
     ns = [m["n"] for m in rows]
     print(f"growth exponent p of ops ~ n^p over the chains n = {ns} (least squares; last pair):")
-    for key in ("M", "Cdq", "G", "step", "step_us"):
+    for key in ("M", "Cdq", "G", "step", "step_us") + (("step_c_ns",) if args.c else ()):
         p, p_last = exponent(ns, [m[key] for m in rows])
         print(f"  {key:<8} p = {p:5.2f}   (n = {ns[-2]} -> {ns[-1]}: {p_last:5.2f})")
     p_step = exponent(ns, [m["step"] for m in rows])
@@ -146,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         "ops: SX instructions less inputs/outputs; model s: chain_functions build; ctrl s: "
         "design + robot_controller build; step us: one numeric call of the step Function from "
-        "Python (CasADi's virtual machine, delay 1)."
+        "Python (CasADi's virtual machine, delay 1); C ns (--c): the generated double step in a C "
+        "loop (gcc -O2 -ffp-contract=off)."
     )
     return 0
 
