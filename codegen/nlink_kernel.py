@@ -37,7 +37,12 @@ __all__ = [
     "kernel_sil",
     "host_ns_per_step",
     "robot_package",
+    "m4_cycles_per_step",
+    "M4_CLOCK_HZ",
 ]
+
+#: The Cortex-M4F class the 2-link library is measured on (STM32F4): 168 MHz.
+M4_CLOCK_HZ = 168e6
 
 #: The build's flags besides the strict ones: no fused multiply-add (the double build then
 #: rounds exactly like CasADi's virtual machine, operation by operation).
@@ -270,6 +275,33 @@ int main(void) {{
     return float(out.strip())
 
 
+def m4_cycles_per_step(ctrl, workdir: str | Path, *, calls: int = 4) -> float | str:
+    """Cortex-M4F cycles of one single-precision step (qemu-arm count and the cycle model of
+    :func:`servoforge.codegen.bench.m4_count_function`), or why it was not measured.
+
+    The inputs are ``calls`` ticks from rest at the design pose with small reference and
+    motor-angle offsets (the arithmetic is branch-free but for the torque limit's min/max).
+    """
+    import shutil
+
+    missing = [t for t in ("arm-none-eabi-gcc", "qemu-arm") if shutil.which(t) is None]
+    if missing:
+        return f"not measured: {', '.join(missing)} not installed"
+    from .bench import m4_count_function
+
+    d = ctrl.design
+    f = ctrl.step_rel
+    f = ca.Function("sfn_step", f.sx_in(), f.call(f.sx_in()), {"cse": True})
+    org = np.array([js.N * q for js, q in zip(d.robot.joints, d.pose, strict=True)])
+    s = np.asarray(ctrl.init_rel(org), float).ravel()
+    ins = []
+    for k in range(calls):
+        a = (s, np.full(d.n, 1e-4 * k), np.full(d.n, 1e-3 * k), org)
+        ins.append(a)
+        s = np.asarray(f(*a)[0], float).ravel()
+    return float(m4_count_function(f, ins, workdir, precision="single", calls=calls))
+
+
 def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
     """``servoforge codegen --robot``: the kernels of a robot file's ``[design]`` (delay 1,
     Ts = 125 us) in both precisions, verified on its ``[move]``, written to ``out``.
@@ -337,6 +369,24 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
             rep["criteria"] = []
         s0 = np.asarray(ctrl.init_rel(np.zeros(robot.n)), float).ravel()
         rep["host_ns_per_step"] = {p: host_ns_per_step(k, s0) for p, k in ks.items()}
+        m4 = m4_cycles_per_step(ctrl, Path(tmpd) / "m4")
+        if isinstance(m4, float):
+            share = m4 / M4_CLOCK_HZ / 125e-6
+            rep["cortex_m4"] = {
+                "cycles_per_step": m4,
+                "share_of_125us_at_168MHz": share,
+                "note": "the step alone (no interpolator, no API layer)"
+                + (
+                    ""
+                    if share < 1
+                    else f"; it does not fit the tick: it needs {share:.1f} times a 168 MHz "
+                    "Cortex-M4F, so a faster core (a Cortex-M7 at 480 MHz has 2.9 times the "
+                    "clock), the FF model (its n x n solve) at a slower rate, or fewer axes "
+                    "per controller"
+                ),
+            }
+        else:
+            rep["cortex_m4"] = {"note": m4}
         rep["state_size"] = int(ctrl.n_state)
         rep["step_ops"] = int(ks["double"].step.f.n_instructions())
         with result_dir(out, kind="codegen --robot", option="--out") as tmp:
@@ -380,4 +430,14 @@ def _readme(robot, rep: dict) -> str:
     ns = rep["host_ns_per_step"]
     lines += ["", f"Host time per step (gcc -O2): double {ns['double']:.0f} ns, single "
               f"{ns['single']:.0f} ns.", ""]  # fmt: skip
+    m4 = rep["cortex_m4"]
+    if "cycles_per_step" in m4:
+        lines += [
+            f"Cortex-M4F (arm-none-eabi-gcc -O2, single, qemu-arm count and cycle model): "
+            f"{m4['cycles_per_step']:.0f} cycles per step, {m4['share_of_125us_at_168MHz']:.0%} "
+            f"of 125 us at 168 MHz ({m4['note']}).",
+            "",
+        ]
+    else:
+        lines += [f"Cortex-M4F: {m4['note']}.", ""]
     return "\n".join(lines)

@@ -73,6 +73,16 @@ def test_codegen_robot_command(tmp_path, capsys):
     rep = json.loads((out / "verification.json").read_text(encoding="utf-8"))
     assert rep["verified"] and rep["n"] == 3 and rep["ticks"] == 960
     assert {c["name"]: c["value"] for c in rep["criteria"]}["c-vs-python"] == 0
+    m4 = rep["cortex_m4"]
+    if shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-arm"):
+        # a sanity bound, not an oracle: an SX operation is at least one M4F instruction
+        # (>= 1 cycle) unless gcc folds it; a count below half of them missed the step
+        # (measured: 1.6 cycles per operation for n = 3)
+        assert m4["cycles_per_step"] >= 0.5 * rep["step_ops"]
+        share = m4["cycles_per_step"] / 168e6 / 125e-6
+        assert m4["share_of_125us_at_168MHz"] == pytest.approx(share, rel=1e-12)
+    else:
+        assert "not installed" in m4["note"]
     assert {"sfn_double.c", "sfn_single.h", "README.md"} <= {f.name for f in out.iterdir()}
     assert "VERIFIED" in capsys.readouterr().out
     assert main(["codegen", "--robot", str(SLU), "--preset", "thesis-2link", "--out", "x"]) == 2

@@ -126,6 +126,13 @@ def _run_robot(args: argparse.Namespace) -> int:
         print(f"{'met    ' if c['passed'] else 'NOT met'} {c['name']}: {c['value']:.3g} "
               f"(limit {c['limit']:g} {c['unit']})")  # fmt: skip
     print(f"host ns/step: double {ns['double']:.0f}, single {ns['single']:.0f}")
+    m4 = rep["cortex_m4"]
+    if "cycles_per_step" in m4:
+        share = m4["share_of_125us_at_168MHz"]
+        print(f"Cortex-M4F: {m4['cycles_per_step']:.0f} cycles/step, {share:.0%} of 125 us at "
+              f"168 MHz ({m4['note']})")  # fmt: skip
+    else:
+        print(f"Cortex-M4F: {m4['note']}")
     print(f"wrote {args.out}/ ({'VERIFIED' if rep['verified'] else 'NOT VERIFIED'})")
     if args.no_verify or rep["verified"] or args.accept_unverified:
         return 0
