@@ -83,7 +83,9 @@ def test_codegen_robot_command(tmp_path, capsys):
         assert m4["share_of_125us_at_168MHz"] == pytest.approx(share, rel=1e-12)
     else:
         assert "not installed" in m4["note"]
-    assert {"sfn_double.c", "sfn_single.h", "README.md"} <= {f.name for f in out.iterdir()}
+    names = {f.name for f in out.iterdir()}
+    assert {"sfn_double.c", "sfn_single.h", "README.md", "verification.md"} <= names
+    assert "VERIFIED" in (out / "verification.md").read_text(encoding="utf-8")
     assert "VERIFIED" in capsys.readouterr().out
     assert main(["codegen", "--robot", str(SLU), "--preset", "thesis-2link", "--out", "x"]) == 2
     assert "--preset/--params cannot be combined with --robot" in capsys.readouterr().err
