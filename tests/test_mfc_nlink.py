@@ -491,3 +491,6 @@ def test_coupling_verdicts_floor_rule():
     assert v["U"]["floor_rad"] == pytest.approx(10 * 2 * math.pi / 2**20 / 101, rel=1e-12)
     text = nlink_sim.robot_coupling_table(res, r)
     assert "at the quantization floor" in text and "FAIL" in text
+    # ideal encoders: no floor, U judged by its ratio (0.8 / 0.9 >= 0.1)
+    v = nlink_sim.coupling_verdicts(res, r, quantized=False)
+    assert v["U"]["verdict"] == "FAIL" and v["U"]["floor_rad"] == 0.0

@@ -575,8 +575,12 @@ def line_command(
 
 
 # --- the coupling verdict and the robot file's [move] ------------------------------------------
-def coupling_verdicts(res: RobotCaseResult, robot: Robot) -> dict[str, dict[str, float | str]]:
+def coupling_verdicts(
+    res: RobotCaseResult, robot: Robot, *, quantized: bool = True
+) -> dict[str, dict[str, float | str]]:
     """Per axis: the coupling deviations, their ratio, the floor and the verdict.
+
+    ``quantized`` False (a run with ideal encoders): no floor.
 
     Returns
     -------
@@ -589,7 +593,7 @@ def coupling_verdicts(res: RobotCaseResult, robot: Robot) -> dict[str, dict[str,
     for name, js in zip(res.names, robot.joints, strict=True):
         co = res.metrics["compensated"][name]["coupling_dev_rad"]
         un = res.metrics["uncompensated"][name]["coupling_dev_rad"]
-        q = 0.0 if js.drive is None else js.drive.resolution / js.N
+        q = 0.0 if js.drive is None or not quantized else js.drive.resolution / js.N
         floor = QUANT_FLOOR * q
         ratio = co / un if un > 0 else math.inf
         if un < floor:
@@ -606,10 +610,10 @@ def coupling_verdicts(res: RobotCaseResult, robot: Robot) -> dict[str, dict[str,
     return out
 
 
-def robot_coupling_table(res: RobotCaseResult, robot: Robot) -> str:
+def robot_coupling_table(res: RobotCaseResult, robot: Robot, *, quantized: bool = True) -> str:
     """The coupling summary of a case: per axis both deviations, the ratio and the verdict,
-    then the tool point's deviation (from the line, or from the reference's tool point)."""
-    v = coupling_verdicts(res, robot)
+    then the tool point's deviation (from the line, and from the FF model's tool point)."""
+    v = coupling_verdicts(res, robot, quantized=quantized)
     w = max(20, *(len(n) + 1 for n in res.names))
     lines = [
         f"{'axis':<{w}} {'comp.':>10} {'uncomp.':>10} {'ratio':>7} {'floor':>8}  verdict",

@@ -164,7 +164,7 @@ def _run_robot(args: argparse.Namespace) -> int:
             k: {
                 "t_move_s": mv.t_move,
                 "duration_s": mv.duration,
-                "coupling": nlink_sim.coupling_verdicts(r, robot),
+                "coupling": nlink_sim.coupling_verdicts(r, robot, quantized=opts.quantize),
                 "metrics": r.metrics,
             }
             for k, r in results.items()
@@ -176,7 +176,7 @@ def _run_robot(args: argparse.Namespace) -> int:
         what = f"to {list(mv.line_end)} m" if k == "line" else f"to {list(mv.goal)} rad"
         texts.append(
             f"== {robot.name}: {names[k]} {what} in {mv.t_move:g} s ==\n"
-            + nlink_sim.robot_coupling_table(r, robot)
+            + nlink_sim.robot_coupling_table(r, robot, quantized=opts.quantize)
             + "\n\n"
             + nlink_sim.robot_metrics_table(r)
         )
