@@ -223,7 +223,8 @@ def kernel_sil(
 
 def host_ns_per_step(kernels: NlinkKernels, state: np.ndarray, reps: int = 20000) -> float:
     """Host time of one C step [ns]: a C loop of ``reps`` calls (the state fed back), compiled
-    with the kernels' flags, timed by ``clock_gettime`` inside the program."""
+    with the kernels' flags, timed by ``clock_gettime`` inside the program; the fastest of
+    three runs."""
     import subprocess
 
     d = kernels.source.parent
@@ -250,6 +251,9 @@ int main(void) {{
   {real}* res[{max(1, sz_res)}];
   struct timespec t0, t1;
   int k, j;
+  /* small constant offsets: the states settle to normal numbers (from exact rest they decay
+     towards subnormals, which x86 computes slowly, in single precision first) */
+  for (j = 0; j < {n}; ++j) {{ r[j] = ({real})1e-4; th[j] = ({real})1e-3; }}
   arg[0] = s; arg[1] = r; arg[2] = th; arg[3] = o;
   res[0] = s1; res[1] = T; res[2] = diag;
   clock_gettime(CLOCK_MONOTONIC, &t0);
@@ -271,8 +275,11 @@ int main(void) {{
     if kernels.precision == "single":
         flags += SINGLE_KERNEL_FLAGS
     _run([cc, *flags, *_OPT, "-I", str(d), str(mc), str(kernels.source), "-o", str(exe), "-lm"])
-    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
-    return float(out.strip())
+    runs = [  # the fastest of three (the machine's other load only adds time)
+        float(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout)
+        for _ in range(3)
+    ]
+    return min(runs)
 
 
 def m4_cycles_per_step(ctrl, workdir: str | Path, *, calls: int = 4) -> float | str:
