@@ -87,7 +87,7 @@ def measure(robot: Robot, pose, *, c_code: bool = False) -> dict[str, float]:
     th = [js.N * q for js, q in zip(robot.joints, pose, strict=True)]
     s0 = c.init(th)
     us = _timed(c.step, s0, list(pose), th, reps=2000)
-    c_ns = math.nan
+    c_ns = c_kb = math.nan
     if c_code:
         import tempfile
 
@@ -95,9 +95,11 @@ def measure(robot: Robot, pose, *, c_code: bool = False) -> dict[str, float]:
 
         with tempfile.TemporaryDirectory() as tmp:
             k = nlink_kernel.generate_nlink_kernels(c, tmp)
+            c_kb = k.source.stat().st_size / 1024  # the generated double C file (init + step)
             c_ns = nlink_kernel.host_ns_per_step(k, np.array(c.init_rel(np.zeros(robot.n))).ravel())
     return {
         "step_c_ns": c_ns,
+        "c_kB": c_kb,
         "n": robot.n,
         "build_model_s": t_model,
         "build_ctrl_s": t_ctrl,
@@ -120,7 +122,7 @@ def _line(name: str, m: dict) -> str:
     return (
         f"{name:<14}{m['n']:>3}{m['build_model_s']:>9.2f}{m['build_ctrl_s']:>9.2f}"
         f"{m['M']:>8}{m['Cdq']:>9}{m['G']:>7}{m['step']:>9}{m['step_us']:>10.1f}"
-        f"{m['step_c_ns']:>10.0f}"
+        f"{m['step_c_ns']:>10.0f}{m['c_kB']:>8.0f}"
     )
 
 
@@ -135,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     head = (
         f"{'arm':<14}{'n':>3}{'model s':>9}{'ctrl s':>9}{'M ops':>8}{'Cdq ops':>9}{'G ops':>7}"
-        f"{'step ops':>9}{'step us':>10}{'C ns':>10}"
+        f"{'step ops':>9}{'step us':>10}{'C ns':>10}{'C kB':>8}"
     )
     print(head)
     rows = []
@@ -154,9 +156,9 @@ def main(argv: list[str] | None = None) -> int:
             print(_line(name, measure(rob, poses[name], c_code=args.c)))
     ns = [m["n"] for m in rows]
     print(f"growth exponent p of ops ~ n^p over the chains n = {ns} (least squares; last pair):")
-    for key in ("M", "Cdq", "G", "step", "step_us") + (("step_c_ns",) if args.c else ()):
+    for key in ("M", "Cdq", "G", "step", "step_us") + (("step_c_ns", "c_kB") if args.c else ()):
         p, p_last = exponent(ns, [m[key] for m in rows])
-        print(f"  {key:<8} p = {p:5.2f}   (n = {ns[-2]} -> {ns[-1]}: {p_last:5.2f})")
+        print(f"  {key:<10} p = {p:5.2f}   (n = {ns[-2]} -> {ns[-1]}: {p_last:5.2f})")
     p_step = exponent(ns, [m["step"] for m in rows])
     verdict = "met" if max(p_step) <= 3.0 else "NOT met"
     print(f"target step ops grow no faster than n^3: {verdict}")
@@ -164,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
         "ops: SX instructions less inputs/outputs; model s: chain_functions build; ctrl s: "
         "design + robot_controller build; step us: one numeric call of the step Function from "
         "Python (CasADi's virtual machine, delay 1); C ns (--c): the generated double step in a C "
-        "loop (gcc -O2 -ffp-contract=off)."
+        "loop (gcc -O2 -ffp-contract=off, fastest of 3); C kB: the generated double C file "
+        "(init and step)."
     )
     return 0
 
