@@ -149,6 +149,7 @@ def lugre_start(proc: Any, manifest: Manifest, record: dict | None = None) -> Lu
         if proc.maps:
             mp = next(iter(proc.maps.values())).pos
             vals.update(Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
+            neg_start = _negative_start(proc)
         if proc.sigma0_fit is not None:
             s0 = proc.sigma0_fit
             vals.update(k1=s0.k1, k2=s0.k2, k3=s0.k3)
@@ -197,6 +198,8 @@ def lugre_start(proc: Any, manifest: Manifest, record: dict | None = None) -> Lu
             )
         kw = {n: vals[n] for n in need}
         kw["Ts"] = max(kw["Ts"], kw["Tc"])
+        if proc.maps:
+            kw.update(neg_start)
         if "k1" in vals:
             kw.update(k1=vals["k1"], k2=vals.get("k2", 0.0), k3=vals.get("k3", 1e-3))
         else:
@@ -211,9 +214,25 @@ def lugre_start(proc: Any, manifest: Manifest, record: dict | None = None) -> Lu
     if proc.maps:
         mp = next(iter(proc.maps.values())).pos
         fr = dataclasses.replace(fr, Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
+        fr = dataclasses.replace(fr, **_negative_start(proc))
     if not fr.deflection_dependent:
         fr = dataclasses.replace(fr, k1=fr.sigma0, k2=0.0, k3=1e-3)
     return fr
+
+
+def _negative_start(proc: Any) -> dict[str, float]:
+    """The v < 0 start values from the procedure's v < 0 map (none without one).
+
+    A map measures the sliding torques T_C+ + offset and T_C- - offset (likewise T_S), and
+    the offset starts at 0, so starting each direction at its own map keeps both sums
+    right; a per-direction fit started at the v > 0 map for both directions starts with
+    the v < 0 presliding of the sines and steps a whole asymmetry off and wanders (a v < 0
+    Stribeck peak of 1e4 N m at v_s ~ 1e-6 rad/s on asym20-offset10).
+    """
+    neg = next(iter(proc.maps.values())).neg
+    if neg is None:
+        return {}
+    return dict(Tc_neg=neg.Tc, Ts_neg=max(neg.Ts, neg.Tc), sigma2_neg=neg.sigma2, vs_neg=neg.vs)
 
 
 def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
@@ -265,6 +284,9 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
                 "y": th[1:] - th[0],
             }
             hold = "zoh" if kind == "step_torque" else "foh"
+            if kind in ("sine_torque", "step_torque") or _rest_samples(th, res_p) >= REST_SAMPLES:
+                # started at rest: the bristles carry T_ref(0) - K_C theta(0) - offset
+                data["T0"] = _rest_torque(u, th, res_p, hold)
             out.append(
                 LogProblem(
                     lg,
@@ -296,6 +318,8 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
             a = (vel[2:] - vel[:-2]) / (t[2:] - t[:-2])
             th_i = np.zeros_like(v)
         ti = t[1:-1]
+        n_rest = _rest_samples(th_i, res_p) if "position" in lg.signals else 0
+        T0 = float(np.mean(tq[1 : 1 + n_rest])) if n_rest >= REST_SAMPLES else None
         keep = ti - ti[0] >= spec.burn_in
         if keep.sum() < 5:
             keep[:] = True
@@ -322,6 +346,10 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
             "dt": dts[None, :],
             "keep": keep,
         }
+        if T0 is not None:
+            # started at rest: the bristle state starts at the equilibrium of the mean
+            # torque over the rest, not at 0 (the pre-roll along v = 0 leaves it there)
+            data["T0"] = T0
         out.append(
             LogProblem(
                 lg,
@@ -370,6 +398,32 @@ def _model_input(lg: Log, t: np.ndarray, tq: np.ndarray, spec: FitSpec):
     return u, float(np.sqrt(np.mean((tq - u) ** 2)))
 
 
+#: Leading samples within one encoder quantum that make a log "started at rest".
+REST_SAMPLES = 5
+
+
+def _rest_samples(th: np.ndarray, quantum: float) -> int:
+    """Number of leading samples whose position stays within one quantum of the first."""
+    moved = np.nonzero(np.abs(th - th[0]) > max(quantum, 1e-12) * (1 + 1e-9))[0]
+    return int(moved[0]) if moved.size else int(th.size)
+
+
+def _rest_torque(u: np.ndarray, th: np.ndarray, quantum: float, hold: str) -> float:
+    """The torque applied at rest before a position log's first sample.
+
+    A first-order-hold input (the fitted sine, a loop's reference) is its value at t = 0; a
+    held (step) input is the mean of its samples before the first change larger than a
+    quarter of its range (the logged torque's noise averaged over the rest, not one noisy
+    sample), limited to the samples still at rest.
+    """
+    if hold != "zoh":
+        return float(u[0])
+    big = np.nonzero(np.abs(u - u[0]) > 0.25 * float(np.ptp(u)))[0]
+    n = int(big[0]) if big.size else u.size
+    n = max(1, min(n, max(_rest_samples(th, quantum), 1)))
+    return float(np.mean(u[:n]))
+
+
 def _preroll_samples(ti: np.ndarray, preroll: float) -> int:
     """Number of pre-roll samples (at the log's first sample period) covering ``preroll`` s."""
     if preroll <= 0 or ti.size < 2:
@@ -399,6 +453,8 @@ def _loop_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: float) 
         "anchor": np.zeros((3, len(t) - 1)),
         "y": th[1:] - th[0],
     }
+    if _rest_samples(th, res_p) >= REST_SAMPLES:
+        data["T0"] = float(u[0])  # the loop's torque at rest (theta = theta_ref(0) = 0)
     return LogProblem(
         lg,
         rig,
@@ -420,13 +476,17 @@ _FUN_CACHE: dict = {}
 
 def _log_function(pb: LogProblem, jac: bool) -> ca.Function:
     if pb.residual == "position":
-        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac, pb.loop)
+        rest = "T0" in pb.data
+        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac, pb.loop, rest)
         if key not in _FUN_CACHE:
-            _FUN_CACHE[key] = position_log_function(key[1], key[2], key[3], sens=jac, loop=pb.loop)
+            _FUN_CACHE[key] = position_log_function(
+                key[1], key[2], key[3], sens=jac, loop=pb.loop, rest=rest
+            )
     else:
-        key = ("tq", pb.data["v"].size, pb.substeps, jac)
+        rest = "T0" in pb.data
+        key = ("tq", pb.data["v"].size, pb.substeps, jac, rest)
         if key not in _FUN_CACHE:
-            _FUN_CACHE[key] = torque_log_function(key[1], key[2], sens=jac)
+            _FUN_CACHE[key] = torque_log_function(key[1], key[2], sens=jac, rest=rest)
     return _FUN_CACHE[key]
 
 
@@ -434,7 +494,8 @@ def _position_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
     """Simulated position (from rest, or through the declared loop), residual, d/d pv."""
     d = pb.data
     f = _log_function(pb, jac)
-    th, dth = f([d["theta0"][0], 0, 0], d["u"], d["dt"], d["anchor"], pv[:2], pv[2:])
+    rest = [d["T0"]] if "T0" in d else []
+    th, dth = f([d["theta0"][0], 0, 0], d["u"], d["dt"], d["anchor"], pv[:2], pv[2:], *rest)
     th = np.array(th).ravel()
     return th, th - d["y"], (np.array(dth) if jac else None)
 
@@ -443,7 +504,10 @@ def _torque_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
     """Model torque J_m a + K_C theta + T_fr(z, v) along the measured motion, residual, d/d pv."""
     d = pb.data
     f = _log_function(pb, jac)
-    r, dr = f(d["theta"][None], d["v"][None], d["a"][None], d["T"][None], d["dt"], pv[:2], pv[2:])
+    rest = [d["T0"]] if "T0" in d else []
+    r, dr = f(
+        d["theta"][None], d["v"][None], d["a"][None], d["T"][None], d["dt"], pv[:2], pv[2:], *rest
+    )
     keep = d["keep"]
     r = np.array(r).ravel()[keep]
     return d["T"][keep] + r, r, (np.array(dr)[keep] if jac else None)

@@ -48,6 +48,8 @@ __all__ = [
     "N_SENS",
     "position_log_function",
     "torque_log_function",
+    "rest_state_function",
+    "REST_NEWTON_ITERATIONS",
 ]
 
 #: Number of model parameters the sensitivities are taken for: [p_rig; p_fric].
@@ -60,6 +62,8 @@ RADAU_C = np.array([1.0 / 3.0, 1.0])
 NEWTON_ITERATIONS = 3
 #: Largest sub-step [s].
 MAX_SUBSTEP = 2.5e-4
+#: Newton iterations of the bristle deflection at rest (:func:`rest_state_function`).
+REST_NEWTON_ITERATIONS = 12
 
 
 def substeps_for(dt: float, max_substep: float = MAX_SUBSTEP) -> int:
@@ -198,6 +202,51 @@ def torque_balance_function() -> ca.Function:
     )
 
 
+def rest_state_function() -> ca.Function:
+    """``rest_state: (theta0, T0, p_rig, p_fric) -> (x0, S0)``: a log's start at rest.
+
+    At v = 0 LuGre's dz/dt vanishes for every z, so a body at rest is in equilibrium only
+    where the bristles carry the net torque: sigma0(z0) z0 = T0 - K_C theta0 - offset (the
+    offset is a torque on the body like gravity, so it is *not* carried by the bristles; a
+    start at z = 0, or a pre-roll, would let the offset's share of the start be absorbed).
+    This is what separates the offset from the direction asymmetry: sliding logs see only
+    T_C+ + offset and T_C- - offset, while the presliding transient from this start sees the
+    bristle load T0 - offset against each direction's Stribeck level. z0 is solved by
+    :data:`REST_NEWTON_ITERATIONS` Newton iterations from the initial-stiffness estimate
+    T / sigma0(0) (sigma0(z) z is increasing for the sets the fit admits; for constant
+    sigma0 the first iteration is exact), unrolled in SX so that its derivative with respect
+    to the parameters is exact at the converged root. Returns the state [theta0, 0, z0] and
+    its sensitivity (3 x N_SENS, column-major, as :func:`position_log_function` carries it).
+    """
+    th0, t0 = ca.SX.sym("theta0"), ca.SX.sym("T0")
+    pr = ca.SX.sym("p_rig", len(RIG_P))
+    pf = ca.SX.sym("p_fric", len(FRICTION_P))
+    off = pf[FRICTION_P.index("offset")]
+    k1, k2, k3 = (pf[FRICTION_P.index(n)] for n in ("k1", "k2", "k3"))
+    tnet = t0 - pr[1] * th0 - off
+    z = tnet / (k1 + k2)
+    for _ in range(REST_NEWTON_ITERATIONS):
+        gz = (k1 + k2 * ca.exp(-((z / k3) ** 2))) * z - tnet
+        dg = k1 + k2 * ca.exp(-((z / k3) ** 2)) * (1 - 2 * (z / k3) ** 2)
+        z = z - gz / dg
+    # the derivative of the root by the implicit function theorem at the solved z (not
+    # through the unrolled iterations): dz/dp = -(dg/dp) / (dg/dz)
+    zr = ca.SX.sym("zr")
+    gr = (k1 + k2 * ca.exp(-((zr / k3) ** 2))) * zr - tnet
+    P = ca.vertcat(pr, pf)
+    dz = -ca.jacobian(gr, P) / ca.jacobian(gr, zr)
+    dz = ca.substitute(dz, zr, z)
+    x0 = ca.vertcat(th0, 0.0, z)
+    S0 = ca.vertcat(ca.SX.zeros(2, len(RIG_P) + len(FRICTION_P)), dz)
+    return ca.Function(
+        "rest_state",
+        [th0, t0, pr, pf],
+        [x0, ca.vec(S0)],
+        ["theta0", "T0", "p_rig", "p_fric"],
+        ["x0", "S0"],
+    )
+
+
 def position_log_function(
     n: int,
     m: int,
@@ -205,6 +254,7 @@ def position_log_function(
     *,
     sens: bool = True,
     loop: tuple[float, float] | None = None,
+    rest: bool = False,
 ) -> ca.Function:
     """``(x0, u, dt, anchor, p_rig, p_fric) -> (theta, dtheta/dp)`` over ``n`` samples.
 
@@ -213,8 +263,12 @@ def position_log_function(
     measured theta and velocity, the bristle state carried on). Returns the simulated
     position at the end of each period (n) and its derivative with respect to
     [p_rig; p_fric] (n x N_SENS; without ``sens`` only the position). ``loop``: see
-    :func:`rig_step_function` (``u`` is then the loop's reference torque).
+    :func:`rig_step_function` (``u`` is then the loop's reference torque). With ``rest`` the
+    Function takes a last input ``T0`` (the torque applied at rest before the first sample)
+    and starts from the equilibrium of :func:`rest_state_function` at theta = x0[0]
+    (x0's velocity and bristle entries are then not used), with that start's sensitivity.
     """
+    rs = rest_state_function() if rest else None
     if not sens:
         st = rig_step_function(m, hold, loop=loop)
         x = ca.SX.sym("x", 3)
@@ -228,12 +282,14 @@ def position_log_function(
         x0 = ca.MX.sym("x0", 3)
         U, DT, AN = ca.MX.sym("u", 2, n), ca.MX.sym("dt", 1, n), ca.MX.sym("anchor", 3, n)
         PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
-        X = F(x0, U, DT, AN, PR, PF)
+        T0 = ca.MX.sym("T0")
+        xs = rs(x0[0], T0, PR, PF)[0] if rest else x0
+        X = F(xs, U, DT, AN, PR, PF)
         return ca.Function(
             "position_log_states",
-            [x0, U, DT, AN, PR, PF],
+            [x0, U, DT, AN, PR, PF] + ([T0] if rest else []),
             [X[0, :].T, X.T],
-            ["x0", "u", "dt", "anchor", "p_rig", "p_fric"],
+            ["x0", "u", "dt", "anchor", "p_rig", "p_fric"] + (["T0"] if rest else []),
             ["theta", "x"],
         )
     st = rig_step_function(m, hold, sens=True, loop=loop)
@@ -252,38 +308,49 @@ def position_log_function(
     x0 = ca.MX.sym("x0", 3)
     U, DT, AN = ca.MX.sym("u", 2, n), ca.MX.sym("dt", 1, n), ca.MX.sym("anchor", 3, n)
     PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
-    X, S = F(x0, ca.MX.zeros(3 * N_SENS), U, DT, AN, PR, PF)
+    T0 = ca.MX.sym("T0")
+    if rest:
+        xs, S0 = rs(x0[0], T0, PR, PF)
+    else:
+        xs, S0 = x0, ca.MX.zeros(3 * N_SENS)
+    X, S = F(xs, S0, U, DT, AN, PR, PF)
     dth = S[0 : 3 * N_SENS : 3, :].T  # row 0 of each 3 x N_SENS sensitivity
     return ca.Function(
         "position_log",
-        [x0, U, DT, AN, PR, PF],
+        [x0, U, DT, AN, PR, PF] + ([T0] if rest else []),
         [X[0, :].T, dth],
-        ["x0", "u", "dt", "anchor", "p_rig", "p_fric"],
+        ["x0", "u", "dt", "anchor", "p_rig", "p_fric"] + (["T0"] if rest else []),
         ["theta", "dtheta_dp"],
     )
 
 
-def torque_log_function(n: int, m: int, *, sens: bool = True) -> ca.Function:
+def torque_log_function(n: int, m: int, *, sens: bool = True, rest: bool = False) -> ca.Function:
     """``(theta, v, a, T, dt, p_rig, p_fric) -> (r, dr/dp)``: torque residual along motion.
 
     The bristle state starts at 0 at the first sample and is integrated along the piecewise
     linear measured velocity ``v`` (1 x n) by :func:`z_step_function`; the residual is that of
     :func:`torque_balance_function` at every sample (n), with its derivative (n x N_SENS;
-    without ``sens``, the bristle state instead).
+    without ``sens``, the bristle state instead). With ``rest`` (a log that starts at rest)
+    the Function takes a last input ``T0`` (the mean logged torque over the rest at the
+    start) and the bristle state starts at the equilibrium of :func:`rest_state_function`
+    at theta[0] instead of 0.
     """
+    rs = rest_state_function() if rest else None
+    T0 = ca.MX.sym("T0")
     if not sens:
         zs0 = compiled(z_step_function(m)).mapaccum(n - 1)
         tb0 = compiled(torque_balance_function()).map(n)
         TH, V, A, TT = (ca.MX.sym(k, 1, n) for k in ("theta", "v", "a", "T"))
         DT = ca.MX.sym("dt", 1, n - 1)
         PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
-        Z = ca.horzcat(ca.MX.zeros(1, 1), zs0(0.0, ca.vertcat(V[:, :-1], V[:, 1:]), DT, PR, PF))
+        z0 = rs(TH[0, 0], T0, PR, PF)[0][2] if rest else ca.MX(0.0)
+        Z = ca.horzcat(z0, zs0(z0, ca.vertcat(V[:, :-1], V[:, 1:]), DT, PR, PF))
         R, _ = tb0(TH, V, A, Z, TT, PR, PF)
         return ca.Function(
             "torque_log_states",
-            [TH, V, A, TT, DT, PR, PF],
+            [TH, V, A, TT, DT, PR, PF] + ([T0] if rest else []),
             [R.T, Z.T],
-            ["theta", "v", "a", "T", "dt", "p_rig", "p_fric"],
+            ["theta", "v", "a", "T", "dt", "p_rig", "p_fric"] + (["T0"] if rest else []),
             ["r", "z"],
         )
     zs = compiled(z_step_function(m, sens=True)).mapaccum("z_steps", n - 1, 2)
@@ -297,14 +364,19 @@ def torque_log_function(n: int, m: int, *, sens: bool = True) -> ca.Function:
     TH, V, A, TT = (ca.MX.sym(k, 1, n) for k in ("theta", "v", "a", "T"))
     DT = ca.MX.sym("dt", 1, n - 1)
     PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
-    Z, SZ = zs(0.0, ca.MX.zeros(N_SENS), ca.vertcat(V[:, :-1], V[:, 1:]), DT, PR, PF)
-    Z = ca.horzcat(ca.MX.zeros(1, 1), Z)
-    SZ = ca.horzcat(ca.MX.zeros(N_SENS, 1), SZ)
+    if rest:
+        x0, S0 = rs(TH[0, 0], T0, PR, PF)
+        z0, Sz0 = x0[2], S0[2 : 3 * N_SENS : 3]  # row 2 of the 3 x N_SENS sensitivity
+    else:
+        z0, Sz0 = ca.MX(0.0), ca.MX.zeros(N_SENS)
+    Z, SZ = zs(z0, Sz0, ca.vertcat(V[:, :-1], V[:, 1:]), DT, PR, PF)
+    Z = ca.horzcat(z0, Z)
+    SZ = ca.horzcat(Sz0, SZ)
     R, DR = tbs(TH, V, A, Z, TT, SZ, PR, PF)
     return ca.Function(
         "torque_log",
-        [TH, V, A, TT, DT, PR, PF],
+        [TH, V, A, TT, DT, PR, PF] + ([T0] if rest else []),
         [R.T, DR.T],
-        ["theta", "v", "a", "T", "dt", "p_rig", "p_fric"],
+        ["theta", "v", "a", "T", "dt", "p_rig", "p_fric"] + (["T0"] if rest else []),
         ["r", "dr_dp"],
     )
