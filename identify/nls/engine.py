@@ -7,6 +7,7 @@ selection between a model's laws (:mod:`.selection`) in :func:`fit_nls`. See
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -16,10 +17,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ...models.errors import InputError
 from ...models.friction import FRICTION_P
 from ...models.params import LuGreParams, RigParams
 from ..logs import Log
 from ..manifest import FitSpec, Manifest, RigConfig
+from .direction import Candidate, candidates, effective_samples, rank
 from .models import FrictionModel, get_model
 from .problems import LogProblem, log_residual
 from .selection import ALTERNATIVE_CAP, select_law
@@ -320,6 +323,8 @@ class NLSResult:
     #: the model's sgn(v) smoothing (rule and v_eps; the classical model's), else None
     smoothing: dict[str, Any] | None = None
     model: Any = None  # the friction model (:class:`.models.FrictionModel`)
+    #: the direction-model selection record (:mod:`.direction`), None when forced
+    direction: dict[str, Any] | None = None
 
     @property
     def fit(self) -> NLSFit:
@@ -327,30 +332,17 @@ class NLSResult:
         return self.fits[self.chosen]
 
 
-def fit_nls(
-    manifest: Manifest,
-    logs: list[Log],
+def _fit_laws(
+    model: FrictionModel,
+    probs: list[LogProblem],
     start: LuGreParams,
+    rigs: dict[str, RigConfig],
+    spec: FitSpec,
     *,
-    progress: Callable[[str], None] | None = None,
-    rig_start: dict[str, float] | None = None,
-) -> NLSResult:
-    """Fit every ``role = "fit"`` log of ``manifest`` at once with the manifest's model
-    (``[fit] model``), each of its laws, and select among them (``rig_start``: see
-    :func:`fit_law`).
-
-    Raises
-    ------
-    InputError
-        A manifest that cannot support the fit (named field), before anything is solved.
-    """
-    spec = manifest.fit
-    model = get_model(spec.model)
-    fit_logs = [lg for lg in logs if lg.entry.role == "fit"]
-    probs = model.prepare(fit_logs, spec)
-    apply_unit_labels(probs)  # linear axes: N, m (identify/nls/units.py)
-    check_supports(manifest, probs)
-    rigs = {pb.rig.name: pb.rig for pb in probs}
+    progress: Callable[[str], None] | None,
+    rig_start: dict[str, float] | None,
+) -> tuple[dict[str, NLSFit], str, dict[str, Any] | None]:
+    """Each law of ``model`` fitted (own weights) and the selection among them."""
     laws = model.laws(spec)
     fits: dict[str, NLSFit] = {}
     w = None
@@ -383,6 +375,165 @@ def fit_nls(
             )  # fmt: skip
 
         chosen, selection = select_law(model, fits, spec.bic_threshold, refit)
+    return fits, chosen, selection
+
+
+def _candidate_start(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGreParams:
+    """A direction candidate's start: the base fit's values, the v < 0 values of ``start``
+    (the procedure's v < 0 map; the base fit's v > 0 values where it has none)."""
+    p = model.params(fit)
+    neg = {f"{n}_neg": start.negative(n) for n in ("Tc", "Ts", "sigma2", "vs")}
+    if not start.directional:
+        neg = {f"{n}_neg": getattr(p, n) for n in ("Tc", "Ts", "sigma2", "vs")}
+    neg["Ts_neg"] = max(neg["Ts_neg"], neg["Tc_neg"])
+    return dataclasses.replace(p, **neg)
+
+
+def _select_direction(
+    model: FrictionModel,
+    manifest: Manifest,
+    probs: list[LogProblem],
+    start: LuGreParams,
+    rigs: dict[str, RigConfig],
+    base_fits: dict[str, NLSFit],
+    law: str,
+    *,
+    progress: Callable[[str], None] | None,
+    rig_start: dict[str, float] | None,
+) -> tuple[Candidate, dict[str, Any] | None]:
+    """The direction model kept (:mod:`.direction`) and the selection record."""
+    spec = manifest.fit
+    used = sorted(rigs)
+    base, cands = candidates(spec, used)
+    if len(cands) == 1:
+        return base, None
+    bf = base_fits[law]
+    rich = max(cands, key=lambda c: c.richness)
+    fits: dict[Candidate, NLSFit] = {}
+    skipped: dict[str, str] = {}
+    cstart = _candidate_start(model, bf, start)
+
+    def supported(c: Candidate) -> bool:
+        try:
+            check_supports(dataclasses.replace(manifest, fit=c.spec(spec, used)), probs)
+        except InputError as exc:  # these logs cannot determine the candidate
+            skipped[c.label] = str(exc)
+            return False
+        return True
+
+    # the reference weights are the richest candidate's own (fitted to convergence): the
+    # base's weights come from its own misfit and would hold down exactly the logs (the
+    # sines through both directions) that tell the candidates apart
+    ref = rich if rich != base and supported(rich) else base
+    if ref == base:
+        fits[base] = bf
+    else:
+        fits[rich] = fit_law(
+            model, probs, cstart, rigs, rich.spec(spec, used), law,
+            progress=progress, rig_start=rig_start,
+        )  # fmt: skip
+    w = fits[ref].weights
+    for c in cands:
+        if c in fits or (c != base and not supported(c)):
+            continue
+        c_start = model.params(bf) if c == base else cstart
+        fits[c] = fit_law(
+            model, probs, c_start, rigs, c.spec(spec, used), law, weights=w,
+            max_iterations=ALTERNATIVE_CAP, progress=progress, rig_start=rig_start,
+        )  # fmt: skip
+    n_eff, both = effective_samples(fits[ref], probs)
+    kept, bics, decided = rank(fits, n_eff, spec.bic_threshold)
+    for c in sorted(fits, key=lambda c: bics[c]):
+        if decided:
+            break
+        if not fits[c].success:
+            fits[c] = fit_law(
+                model, probs, model.params(fits[c]), rigs, c.spec(spec, used), law, weights=w,
+                progress=progress, rig_start=rig_start, origin=fits[c].start,
+            )  # fmt: skip
+            kept, bics, decided = rank(fits, n_eff, spec.bic_threshold)
+    record = {
+        "test": "BIC on the effective sample size of the logs that see both directions "
+        "(n_eff = sum N_i / tau_i over them, from the reference candidate's residuals), "
+        "every candidate solved with the reference candidate's weights and the base's sigma0 "
+        "law",
+        "reference": ref.label,
+        "candidates": {
+            c.label: {
+                "bic": bics[c],
+                "delta_bic": bics[c] - bics[kept],
+                "parameters": len(f.names),
+                "weighted_ssr": f.ssr,
+                "converged": f.success,
+                "iterations": f.iterations,
+            }
+            for c, f in fits.items()
+        },
+        "skipped": skipped,
+        "chosen": kept.label,
+        "base": base.label,
+        "sigma0_law": law,
+        "effective_samples": n_eff,
+        "logs_both_directions": both,
+        "threshold": spec.bic_threshold,
+        "decided_at_cap": decided,
+    }
+    others = [bics[c] - bics[kept] for c in fits if c != kept]
+    record["margin"] = min(others) if others else None
+    record["_fit"] = fits[kept]  # the kept candidate's capped solve (the refit's start)
+    return kept, record
+
+
+def fit_nls(
+    manifest: Manifest,
+    logs: list[Log],
+    start: LuGreParams,
+    *,
+    progress: Callable[[str], None] | None = None,
+    rig_start: dict[str, float] | None = None,
+) -> NLSResult:
+    """Fit every ``role = "fit"`` log of ``manifest`` at once with the manifest's model
+    (``[fit] model``), each of its laws, and select among them; then the direction model
+    (symmetric or per direction, offset or not, :mod:`.direction`) unless ``[fit]`` forces
+    it (``rig_start``: see :func:`fit_law`).
+
+    Raises
+    ------
+    InputError
+        A manifest that cannot support the fit (named field), before anything is solved.
+    """
+    spec = manifest.fit
+    model = get_model(spec.model)
+    fit_logs = [lg for lg in logs if lg.entry.role == "fit"]
+    probs = model.prepare(fit_logs, spec)
+    apply_unit_labels(probs)  # linear axes: N, m (identify/nls/units.py)
+    check_supports(manifest, probs)
+    rigs = {pb.rig.name: pb.rig for pb in probs}
+    fits, chosen, selection = _fit_laws(
+        model, probs, start, rigs, spec, progress=progress, rig_start=rig_start
+    )
+    direction = None
+    if fits[chosen].success:
+        kept, direction = _select_direction(
+            model, manifest, probs, start, rigs, fits, chosen,
+            progress=progress, rig_start=rig_start,
+        )  # fmt: skip
+        if direction is not None and kept.label != direction["base"]:
+            # the kept candidate fitted like the base: its own weights and sigma0 selection
+            spec = kept.spec(spec, sorted(rigs))
+            base_fits = fits
+            capped = direction["_fit"]
+            offsets = {k: v for k, v in capped.values.items() if k.startswith("offset@")}
+            fits, chosen, selection = _fit_laws(
+                model, probs, model.params(capped), rigs, spec,
+                progress=progress, rig_start={**(rig_start or {}), **offsets},
+            )  # fmt: skip
+            direction["alternative_fit"] = {
+                "label": direction["base"],
+                "fit": base_fits[chosen].to_json(),
+            }
+    if direction is not None:
+        direction.pop("_fit", None)
     failed = not fits[chosen].success
     params = None
     rig_params: dict[str, RigParams] = {}
@@ -404,4 +555,5 @@ def fit_nls(
         model.notes(probs),
         model.smoothing(probs),
         model,
+        direction,
     )

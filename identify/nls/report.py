@@ -93,6 +93,8 @@ class NLSRun:
             "inverse_model": self.inverse_model,
             "chosen_sigma0_law": r.chosen,
             "model_selection": r.selection,
+            "direction_selection": r.direction,
+            "direction_model": _direction_label(r),
             "fits": {k: f.to_json() for k, f in r.fits.items()},
             "validation": self.validation,
             "comparison_with_truth": self.comparison,
@@ -101,7 +103,27 @@ class NLSRun:
 
 
 def _model_assumptions(r: NLSResult) -> list[str]:
-    return r.model.assumptions(r.chosen, r.smoothing)
+    out = list(r.model.assumptions(r.chosen, r.smoothing))
+    out.append(f"direction model: {_direction_label(r)}" + _direction_why(r))
+    return out
+
+
+def _direction_label(r: NLSResult) -> str:
+    """The fitted direction model (symmetric / per-direction, + offset) of the result."""
+    if r.direction is not None:
+        return r.direction["chosen"]
+    names = r.fit.names if r.fits else []
+    pd = any(n.endswith("_neg") for n in names)
+    off = any(n.startswith("offset@") for n in names)
+    return ("per-direction" if pd else "symmetric") + (" + offset" if off else "")
+
+
+def _direction_why(r: NLSResult) -> str:
+    d = r.direction
+    if d is None:
+        return " (as [fit] per_direction / offset set it)"
+    m = d.get("margin")
+    return "" if m is None else f" (selected by BIC on n_eff; next candidate +{m:.1f})"
 
 
 def nls_start(proc: ProcedureResult, manifest: Manifest, record: dict | None = None) -> LuGreParams:
@@ -339,9 +361,33 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
             f"decrease {s['delta_bic']:.1f} vs threshold {s['threshold']:g}: prefers "
             f"{s['prefers']}"
         )
+    L.extend(_direction_lines(r))
     for v in run.validation:
         L.append(
             f"validation {v['log']} ({v['kind']}): RMS {v['signal']} NLS {_g(v['rms_nls'], '.3g')} "
             f"{v['unit']}, procedure {_g(v['rms_procedure'], '.3g')} {v['unit']}"
         )
+    return L
+
+
+def _direction_lines(r: NLSResult) -> list[str]:
+    """The direction-model selection in the summary (which was chosen, by how much)."""
+    d = r.direction
+    if d is None:
+        return [f"direction model: {_direction_label(r)} (forced by [fit] per_direction / offset)"]
+    cands = sorted(d["candidates"].items(), key=lambda kv: kv[1]["bic"])
+    parts = [
+        f"{lab} {c['bic']:.1f} ({c['delta_bic']:+.1f}{'' if c['converged'] else ', capped'})"
+        for lab, c in cands
+    ]
+    L = [
+        f"direction model selection (BIC on n_eff = {d['effective_samples']:.0f}, "
+        f"{len(d['logs_both_directions'])} logs seeing both directions; sigma0 "
+        f"{d['sigma0_law']}): "
+        + ", ".join(parts)
+        + f": chosen {d['chosen']}"
+        + (f" by dBIC {d['margin']:.1f}" if d.get("margin") is not None else "")
+    ]
+    for lab, why in d.get("skipped", {}).items():
+        L.append(f"  candidate {lab} not fitted: {why}")
     return L

@@ -130,8 +130,13 @@ def stribeck_fields(fit: Any) -> dict[str, Any]:
     negative-direction values where they were fitted."""
     v = fit.values
     kw: dict[str, Any] = dict(Tc=v["Tc"], Ts=max(v["Ts"], v["Tc"]), sigma2=v["sigma2"], vs=v["vs"])
-    off = [v[k] for k in v if k.startswith("offset@") and k in fit.names]
-    kw["offset"] = float(off[0]) if len(off) == 1 else float(v.get("offset", 0.0))
+    off = [k for k in v if k.startswith("offset@") and k in fit.names]
+    if len(off) > 1:
+        # one offset per rig: the section's is the fixed-load rig's (the joint's own rig;
+        # the free link's offset is reported beside it), where there is one such rig
+        fixed = [k for k in off if v.get(f"K_C@{k.split('@')[1]}", 0.0) > 0]
+        off = fixed if len(fixed) == 1 else off[:0]
+    kw["offset"] = float(v[off[0]]) if len(off) == 1 else float(v.get("offset", 0.0))
     if any(n.endswith("_neg") for n in fit.names):
         kw.update(
             Tc_neg=v["Tc_neg"],

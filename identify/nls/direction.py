@@ -1,0 +1,142 @@
+"""Selection of the friction's direction model: symmetric or per direction, with or without a
+constant offset (issue 16, item 2).
+
+Candidates: {symmetric, per direction (T_C, T_S, sigma_2, v_s per sign)} x {offset on every
+fitted rig, none}; with ``[fit] per_direction`` or ``[fit] offset`` in the manifest the user's
+choice is fitted alone. The base candidate (the manifest's own, by default symmetric without
+offset) is fitted first with its full weighting and sigma_0 law selection; the others are
+solved with the base's weights and law (so their costs compare) to at most
+:data:`~.selection.ALTERNATIVE_CAP` iterations and ranked by **BIC on the effective sample
+size of the logs that see both directions** (n_eff = sum N_i / tau_i over the logs whose
+motion goes both ways, tau_i the integrated autocorrelation time of log i's weighted
+residual; all logs where none does): BIC = n_eff ln(SSR/N) + k ln(n_eff). Why those logs:
+the question is whether the two directions differ, and a log moving one way only (a
+constant-speed run) carries no information on the difference beyond its own direction's sum
+T_C+- +- offset, which every candidate with the same sums fits equally. A capped solve that
+stopped early is ranked at its Gauss-Newton predicted minimum (a lower bound of its cost),
+refitted to convergence where that decides; a richer candidate is kept only when it lowers
+BIC by more than ``[fit] bic_threshold`` below every simpler one it contains. The kept
+candidate, if not the base, is then fitted like the base (own weights, its own sigma_0 law
+selection).
+
+Identifiability: sliding determines only T_C+ + offset and T_C- - offset (likewise T_S);
+the split between offset and asymmetry comes from the presliding transients of logs that
+start at rest (:func:`~.steps.rest_state_function`). Without such logs (the classical model
+always: its residual is the sliding torque) the split is flagged undetermined by the
+statistics (a near-null singular vector; the correlation of the offset with T_C - T_C_neg
+is reported) and the fit does not stop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from .problems import LogProblem
+from .statistics import NLSFit, iat
+
+__all__ = ["Candidate", "candidates", "sees_both_directions", "effective_samples", "rank"]
+
+#: Net travel each way [encoder quanta] for a log to "see both directions".
+BOTH_WAYS_QUANTA = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class Candidate:
+    """One direction model: per-direction friction values or not, offset or not."""
+
+    per_direction: bool
+    offset: bool
+
+    @property
+    def label(self) -> str:
+        """Name in reports: ``symmetric``, ``per-direction``, each ``+ offset`` or not."""
+        base = "per-direction" if self.per_direction else "symmetric"
+        return base + (" + offset" if self.offset else "")
+
+    @property
+    def richness(self) -> int:
+        """Order for ties (the simpler first)."""
+        return 2 * self.per_direction + self.offset
+
+    def contains(self, other: Candidate) -> bool:
+        """This candidate nests ``other`` (it can represent every model of ``other``)."""
+        return self.per_direction >= other.per_direction and self.offset >= other.offset
+
+    def spec(self, spec: Any, rigs: list[str]) -> Any:
+        """``[fit]`` with this candidate's ``per_direction`` and ``offset``."""
+        off = tuple(rigs) if self.offset else ()
+        return dataclasses.replace(spec, per_direction=self.per_direction, offset=off)
+
+
+def candidates(spec: Any, rigs: list[str]) -> tuple[Candidate, list[Candidate]]:
+    """The base candidate (the manifest's own) and all candidates to compare.
+
+    A manifest that sets ``[fit] per_direction`` or ``[fit] offset`` forces its choice (one
+    candidate); otherwise all four.
+    """
+    base = Candidate(bool(spec.per_direction), bool(set(spec.offset) & set(rigs)))
+    if "per_direction" in spec.declared or "offset" in spec.declared:
+        return base, [base]
+    every = [Candidate(p, o) for p in (False, True) for o in (False, True)]
+    return base, every
+
+
+def sees_both_directions(pb: LogProblem) -> bool:
+    """The log's measured motion goes both ways by at least :data:`BOTH_WAYS_QUANTA`."""
+    lg = pb.log
+    if "position" in lg.signals:
+        th = np.asarray(lg["position"], dtype=float)
+        q = lg.resolution.get("position", 0.0) or 0.0
+        d = np.diff(th)
+        up, down = float(d[d > 0].sum()), float(-d[d < 0].sum())
+        need = BOTH_WAYS_QUANTA * q if q > 0 else 0.0
+        return up > need and down > need and up > 0 and down > 0
+    v = np.asarray(lg["velocity"], dtype=float)
+    return bool((v > 0).any() and (v < 0).any())
+
+
+def effective_samples(fit: NLSFit, probs: list[LogProblem]) -> tuple[float, list[str]]:
+    """n_eff over the logs that see both directions (all logs where none does), and them."""
+    both = [i for i, pb in enumerate(probs) if sees_both_directions(pb)]
+    use = both or list(range(len(probs)))
+    n_eff = 0.0
+    for i in use:
+        r = fit.weights[i] * fit.residuals[i]
+        n_eff += r.size / iat(r)
+    return n_eff, [probs[i].name for i in both]
+
+
+def rank(
+    fits: dict[Candidate, NLSFit], n_eff: float, threshold: float
+) -> tuple[Candidate, dict[Candidate, float], bool]:
+    """The kept candidate, each candidate's BIC, and whether the ranking is decided.
+
+    The candidate with the fewest parameters whose BIC is within ``threshold`` of the lowest
+    is kept (a richer model must lower BIC by more than the threshold). Decided is False
+    when another candidate's BIC at its predicted minimum (a capped solve that did not
+    converge; a lower bound of its cost) would change that choice.
+    """
+
+    def bic(f: NLSFit, lower: bool) -> float:
+        ssr = f.ssr
+        if lower and not f.success:
+            ssr = max(f.ssr - 2 * f.predicted_decrease, 1e-300)
+        if not (math.isfinite(ssr) and ssr > 0):
+            return math.inf
+        return n_eff * math.log(ssr / f.n) + len(f.names) * math.log(n_eff)
+
+    def choose(lower: bool) -> Candidate:
+        # the candidate with fewest parameters whose BIC is within the threshold of the best
+        # (a richer model must earn its parameters by more than the threshold)
+        b = {c: bic(f, lower=lower and c != kept) for c, f in fits.items()}
+        best = min(b.values())
+        ok = [c for c in fits if b[c] <= best + threshold]
+        return min(ok, key=lambda c: (len(fits[c].names), c.richness))
+
+    kept = choose(False)
+    bics = {c: bic(f, lower=False) for c, f in fits.items()}
+    return kept, bics, choose(True) == kept
