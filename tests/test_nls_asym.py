@@ -1,0 +1,140 @@
+"""Issue 16 item 2: the per-direction + offset NLS fit and the direction-model selection.
+
+Oracles: the bristle equilibrium at rest against the independent root finder of
+:func:`servoforge.models.friction.rest_deflection` (brentq) and its closed form for a constant
+sigma_0; the selection rule on hand-made costs; and a reduced virtual set (``simulate rig``'s
+simulator, per-direction friction and an offset) whose truth the fit must recover. The full
+sets are in ``benchmarks/asym_sets.py``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from servoforge.identify.manifest import load_manifest
+from servoforge.identify.nls.direction import Candidate, candidates, rank
+from servoforge.identify.nls.report import nls_summary_lines
+from servoforge.identify.nls.steps import N_SENS, rest_state_function
+from servoforge.identify.pipeline import run
+from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
+from servoforge.models.friction import FRICTION_P, friction_vector, rest_deflection
+from servoforge.models.paramset import load_parameter_file
+
+SETS = Path(__file__).resolve().parents[1] / "examples" / "virtual-sets"
+
+
+def test_rest_state_matches_the_independent_root_finder():
+    """sigma0(z0) z0 = T0 - K_C theta0 - offset: the unrolled Newton of the fit equals brentq's
+    root (rest_deflection) to round-off, and its sensitivity equals central differences."""
+    f = load_parameter_file(SETS / "asym10-offset20.toml").friction
+    pf = friction_vector(f)
+    pr = np.array([1.66e-6, 0.01577])
+    fun = rest_state_function()
+    for t0, th0 in ((0.0, 0.0), (0.01, 0.1), (-0.012, -0.05)):
+        x0, S0 = (np.array(v).ravel() for v in fun(th0, t0, pr, pf))
+        z_ref = rest_deflection(f, t0 - pr[1] * th0 - f.offset)
+        # both solve the same scalar equation to double precision; 1e-12 relative covers
+        # the Newton iterate's last rounding
+        np.testing.assert_allclose(x0, [th0, 0.0, z_ref], rtol=1e-12, atol=1e-18)
+        S = S0.reshape(N_SENS, 3).T  # column-major 3 x N_SENS
+        p = np.concatenate([pr, pf])
+        for j in (1, 2 + FRICTION_P.index("offset"), 2 + FRICTION_P.index("k2")):
+            h = 1e-6 * max(abs(p[j]), 1e-3)
+            pp, pm = p.copy(), p.copy()
+            pp[j] += h
+            pm[j] -= h
+            zp = float(np.array(fun(th0, t0, pp[:2], pp[2:])[0])[2, 0])
+            zm = float(np.array(fun(th0, t0, pm[:2], pm[2:])[0])[2, 0])
+            # central differences: truncation O(h^2) ~ 1e-12 relative, rounding ~ eps/h
+            np.testing.assert_allclose(S[2, j], (zp - zm) / (2 * h), rtol=1e-6, atol=1e-12)
+
+
+def test_rest_state_constant_sigma0_closed_form():
+    """Constant sigma_0 (k2 = 0): z0 = (T0 - K_C theta0 - offset) / sigma_0 exactly, and
+    dz0/d offset = -1 / sigma_0."""
+    pf = np.zeros(len(FRICTION_P))
+    vals = dict(Tc=0.02, Ts=0.025, sigma2=4e-4, vs=3.0, k1=5.0, k2=0.0, k3=1.0, offset=3e-3)
+    for n, v in vals.items():
+        pf[FRICTION_P.index(n)] = v
+    pr = np.array([1e-6, 0.02])
+    x0, S0 = (np.array(v).ravel() for v in rest_state_function()(0.2, 0.01, pr, pf))
+    # closed form; 1e-14 relative: one division and two subtractions in double precision
+    np.testing.assert_allclose(x0[2], (0.01 - 0.02 * 0.2 - 3e-3) / 5.0, rtol=1e-14)
+    S = S0.reshape(N_SENS, 3).T
+    np.testing.assert_allclose(S[2, 2 + FRICTION_P.index("offset")], -1 / 5.0, rtol=1e-14)
+
+
+def _fake(ssr: float, k: int, ok: bool = True, pred: float = 0.0):
+    return SimpleNamespace(ssr=ssr, n=1000, names=["p"] * k, success=ok, predicted_decrease=pred)
+
+
+def test_rank_keeps_the_simpler_model_unless_the_richer_earns_its_parameters():
+    """BIC = n_eff ln(SSR/N) + k ln(n_eff): a richer candidate is kept only when it lowers BIC
+    by more than the threshold; an unconverged candidate whose predicted minimum could
+    change the choice leaves the ranking undecided."""
+    sym, pdo = Candidate(False, False), Candidate(True, True)
+    n_eff = 200.0
+    pen = 5 * math.log(n_eff)  # the five extra parameters of per-direction + offset
+    # SSR ratio that lowers BIC by exactly pen + 10 (threshold 10) -> a tie at the threshold
+    ratio = math.exp(-(pen + 10) / n_eff)
+    kept, bics, decided = rank({sym: _fake(1.0, 8), pdo: _fake(ratio * 1.001, 13)}, n_eff, 10)
+    assert kept == sym and decided
+    kept, bics, _ = rank({sym: _fake(1.0, 8), pdo: _fake(ratio * 0.999, 13)}, n_eff, 10)
+    assert kept == pdo
+    # dBIC = n_eff ln(SSR ratio) - extra penalty = 10 - n_eff ln 0.999 (1e-9: logs of O(1))
+    assert bics[sym] - bics[pdo] == pytest.approx(10 - n_eff * math.log(0.999), rel=1e-9)
+    # the richer one capped at a cost that loses, but whose predicted minimum would win
+    _, _, decided = rank({sym: _fake(1.0, 8), pdo: _fake(1.0, 13, False, 0.2)}, n_eff, 10)
+    assert not decided
+
+
+def test_forced_choice_is_a_single_candidate():
+    """[fit] per_direction / offset in the manifest force the user's model (no selection)."""
+    spec = SimpleNamespace(per_direction=True, offset=("fixed",), declared=("per_direction",))
+    base, cands = candidates(spec, ["fixed", "free"])
+    assert cands == [base] and base == Candidate(True, True)
+    spec = SimpleNamespace(per_direction=False, offset=(), declared=())
+    _, cands = candidates(spec, ["fixed"])
+    assert len(cands) == 4
+
+
+@pytest.fixture(scope="module")
+def reduced_asym(tmp_path_factory):
+    """asym20-offset10 with fewer speeds and sine amplitudes (CI speed)."""
+    ps = load_parameter_file(SETS / "asym20-offset10.toml")
+    out = tmp_path_factory.mktemp("asym20")
+    st = RigSettings(speeds_rpm=(5.0, 20.0, 60.0, 200.0), amplitudes_pct=(5.0, 15.0, 26.0, 31.0))
+    write_rig_dataset(ps, out, st)
+    return load_manifest(out / "manifest.toml"), ps.friction
+
+
+def test_reduced_set_selects_and_fits_per_direction_with_offset(reduced_asym):
+    """The default fit of an asymmetric set with an offset selects per-direction + offset and
+    recovers every *_neg value and the offset: T_C+-, T_S+-, sigma_2+- within 3 %, the others
+    and the offsets within 10 %, all within 3 SE (the issue's targets)."""
+    man, truth = reduced_asym
+    res = run(man, method="nls")
+    r = res.nls.result
+    assert not r.failed
+    assert r.direction["chosen"] == "per-direction + offset"
+    assert r.direction["margin"] > man.fit.bic_threshold
+    rows = {c["parameter"]: c for c in res.nls.comparison}
+    for n in ("Tc_neg", "Ts_neg", "sigma2_neg", "vs_neg", "offset@fixed", "offset@free"):
+        assert n in rows, n
+    for n, c in rows.items():
+        if c["undetermined"]:
+            continue
+        tol = 0.03 if n in ("Tc", "Ts", "sigma2", "Tc_neg", "Ts_neg", "sigma2_neg") else 0.10
+        assert abs(c["nls_relative_error"]) < tol, (n, c["nls_relative_error"])
+        assert abs(c["nls_error_in_se"]) < 3.0, (n, c["nls_error_in_se"])
+    # the summary names the chosen model and its margin; the written set carries the fixed
+    # rig's offset and the v < 0 values
+    text = "\n".join(nls_summary_lines(res.nls, res.procedure))
+    assert "chosen per-direction + offset by dBIC" in text
+    assert r.params.offset == rows["offset@fixed"]["nls"]
+    assert r.params.Tc_neg == rows["Tc_neg"]["nls"]
