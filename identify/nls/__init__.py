@@ -10,7 +10,8 @@ Residuals, and why they cannot drift
 ------------------------------------
 - Logs on a rig with a fixed load (``K_C > 0``: sine_torque, step_torque,
   position_square_accel, closed_loop_run) give a **position residual** (output error): the rig
-  is simulated from the log's first sample at rest (theta measured, omega = 0, z = 0) with the
+  is simulated from the log's first sample at rest (theta measured, omega = 0, the bristles
+  carrying T_ref(0) - K_C theta(0) - offset: :func:`.steps.rest_state_function`) with the
   logged torque as input, and the simulated position is compared with the logged one. The gear
   spring K_C holds the motor near T/K_C, so the simulation cannot wander off even under a
   position loop; with ``[fit] horizon = H`` the simulation is restarted every H seconds from
@@ -90,6 +91,10 @@ weighted residual (initial positive sequence). BIC = n_eff ln(SSR/N) + k ln(n_ef
 sigma_0(z) is kept when it lowers BIC by more than ``bic_threshold`` (10: "very strong" on the
 Kass-Raftery scale). BIC needs no chi-square limit, so k2 = 0 on its bound (where k3 is not
 identified and a likelihood-ratio test would lose its chi-square law) does not invalidate it.
+
+Direction model (symmetric or per direction, with or without a constant offset): selected
+like the sigma_0 law by BIC, on the effective sample size of the logs that see both
+directions (:mod:`.direction`), unless ``[fit] per_direction`` / ``offset`` force it.
 
 Package layout: the friction models behind one interface (:mod:`.models`: :mod:`.lugre`,
 :mod:`.classical`), over one engine (:mod:`.engine` with :mod:`.problems`, :mod:`.variables`,
