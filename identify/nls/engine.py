@@ -433,13 +433,21 @@ def _select_direction(
             progress=progress, rig_start=rig_start,
         )  # fmt: skip
     w = fits[ref].weights
+    # a candidate with an offset starts from the reference's solution and offsets (its
+    # restriction: a capped solve from offset 0 under the reference's weights can stop far
+    # from its minimum); one without from the base (the sums T_C+- +- offset it must fit)
+    ref_params = model.params(fits[ref])
+    ref_off = {k: v for k, v in fits[ref].values.items() if k.startswith("offset@")}
     for c in cands:
         if c in fits or (c != base and not supported(c)):
             continue
         c_start = model.params(bf) if c == base else cstart
+        c_rig = rig_start
+        if c.offset and ref.offset:
+            c_start, c_rig = ref_params, {**(rig_start or {}), **ref_off}
         fits[c] = fit_law(
             model, probs, c_start, rigs, c.spec(spec, used), law, weights=w,
-            max_iterations=ALTERNATIVE_CAP, progress=progress, rig_start=rig_start,
+            max_iterations=ALTERNATIVE_CAP, progress=progress, rig_start=c_rig,
         )  # fmt: skip
     n_eff, both = effective_samples(fits[ref], probs)
     kept, bics, decided = rank(fits, n_eff, spec.bic_threshold)
