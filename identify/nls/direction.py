@@ -38,7 +38,16 @@ import numpy as np
 from .problems import LogProblem
 from .statistics import NLSFit, iat
 
-__all__ = ["Candidate", "candidates", "sees_both_directions", "effective_samples", "rank"]
+__all__ = [
+    "Candidate",
+    "candidates",
+    "sees_both_directions",
+    "effective_samples",
+    "extra_quantities",
+    "resolved",
+    "admissible",
+    "rank",
+]
 
 #: Net travel each way [encoder quanta] for a log to "see both directions".
 BOTH_WAYS_QUANTA = 3
@@ -110,16 +119,87 @@ def effective_samples(fit: NLSFit, probs: list[LogProblem]) -> tuple[float, list
     return n_eff, [probs[i].name for i in both]
 
 
+def extra_quantities(fit: NLSFit, rich: Candidate, simple: Candidate) -> list[np.ndarray]:
+    """Rows L of the quantities ``rich`` adds over ``simple``, as L @ estimate (in names).
+
+    The offsets (``offset@rig``) when ``rich`` adds the offset; the direction differences
+    X_neg - X (X = T_C, T_S, sigma_2, v_s) when it adds per-direction values.
+    """
+    names = list(fit.names)
+    rows = []
+    if rich.offset and not simple.offset:
+        for i, n in enumerate(names):
+            if n.startswith("offset@"):
+                row = np.zeros(len(names))
+                row[i] = 1.0
+                rows.append(row)
+    if rich.per_direction and not simple.per_direction:
+        for x in ("Tc", "Ts", "sigma2", "vs"):
+            if f"{x}_neg" in names and x in names:
+                row = np.zeros(len(names))
+                row[names.index(f"{x}_neg")] = 1.0
+                row[names.index(x)] = -1.0
+                rows.append(row)
+    return rows
+
+
+def resolved(fit: NLSFit, rich: Candidate, simple: Candidate, n_eff: float) -> bool:
+    """Are ``rich``'s extra quantities over ``simple`` resolved beyond the full error?
+
+    Wald statistic W = d^T C^-1 d of the extra quantities d (:func:`extra_quantities`) with
+    C their covariance from ``fit.cov``, which holds the fitted sine inputs' coefficient
+    error (:func:`~.statistics.input_error_covariance`) besides the residuals' scatter;
+    resolved when W > k ln(n_eff), k = len(d): the BIC penalty of those k parameters (for a
+    well-specified model with exact inputs W is the likelihood-ratio statistic BIC already
+    tests, so the rule adds nothing there). Why: BIC's likelihood ratio treats the input of
+    the simulation as exact. On the symmetric axis-B logs the fitted sines' DC and phase
+    terms (~5e-6 N m each) drift the sliding sines by counts, and an offset of 2.3e-6 N m
+    (1/40 of the torque quantum) lowered BIC by 145 while being within the input error;
+    counted in C, it is not resolved and the symmetric model is kept. A fit without a
+    covariance (not finite) is not resolved.
+    """
+    rows = extra_quantities(fit, rich, simple)
+    if not rows:
+        return True
+    L = np.vstack(rows)
+    names = list(fit.names)
+    est = np.array([fit.estimate[n] for n in names])
+    C = L @ np.asarray(fit.cov) @ L.T
+    if not np.all(np.isfinite(C)) or C.size == 0:
+        return False
+    d = L @ est
+    w = float(d @ np.linalg.pinv(C, rcond=1e-12) @ d)
+    return w > len(rows) * math.log(max(n_eff, math.e))
+
+
+def admissible(fits: dict[Candidate, NLSFit], n_eff: float) -> dict[Candidate, bool]:
+    """Per candidate: its extra quantities over every simpler candidate it contains are
+    :func:`resolved` (always True for a fit without ``cov``, and for the simplest)."""
+
+    def ok(c: Candidate) -> bool:
+        f = fits[c]
+        if not hasattr(f, "cov"):
+            return True
+        return all(resolved(f, c, s, n_eff) for s in fits if s != c and c.contains(s))
+
+    return {c: ok(c) for c in fits}
+
+
 def rank(
     fits: dict[Candidate, NLSFit], n_eff: float, threshold: float
 ) -> tuple[Candidate, dict[Candidate, float], bool]:
     """The kept candidate, each candidate's BIC, and whether the ranking is decided.
 
     The candidate with the fewest parameters whose BIC is within ``threshold`` of the lowest
-    is kept (a richer model must lower BIC by more than the threshold). Decided is False
-    when another candidate's BIC at its predicted minimum (a capped solve that did not
-    converge; a lower bound of its cost) would change that choice.
+    is kept (a richer model must lower BIC by more than the threshold), among the
+    candidates whose extra quantities over every simpler one they contain are resolved
+    beyond the full error (:func:`resolved`; fits without ``cov``, as in the rule's unit
+    test, are not judged). Decided is False when another candidate's BIC at its predicted
+    minimum (a capped solve that did not converge; a lower bound of its cost) would change
+    that choice.
     """
+
+    adm = admissible(fits, n_eff)
 
     def bic(f: NLSFit, lower: bool) -> float:
         ssr = f.ssr
@@ -132,9 +212,9 @@ def rank(
     def choose(lower: bool) -> Candidate:
         # the candidate with fewest parameters whose BIC is within the threshold of the best
         # (a richer model must earn its parameters by more than the threshold)
-        b = {c: bic(f, lower=lower and c != kept) for c, f in fits.items()}
+        b = {c: bic(f, lower=lower and c != kept) for c, f in fits.items() if adm[c]}
         best = min(b.values())
-        ok = [c for c in fits if b[c] <= best + threshold]
+        ok = [c for c in b if b[c] <= best + threshold]
         return min(ok, key=lambda c: (len(fits[c].names), c.richness))
 
     kept = choose(False)

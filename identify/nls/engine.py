@@ -22,7 +22,7 @@ from ...models.friction import FRICTION_P
 from ...models.params import LuGreParams, RigParams
 from ..logs import Log
 from ..manifest import FitSpec, Manifest, RigConfig
-from .direction import Candidate, candidates, effective_samples, rank
+from .direction import Candidate, admissible, candidates, effective_samples, rank
 from .models import FrictionModel, get_model
 from .problems import LogProblem, log_residual
 from .selection import ALTERNATIVE_CAP, select_law
@@ -296,6 +296,7 @@ def fit_law(
             preds,
             iters,
             seconds,
+            {rig: np.array(b.pmap[rig](sol.x)[0]).ravel() for rig in b.rigs},
         )
     )
     fit.start = dict(values if origin is None else origin)
@@ -460,11 +461,14 @@ def _select_direction(
                 progress=progress, rig_start=rig_start, origin=fits[c].start,
             )  # fmt: skip
             kept, bics, decided = rank(fits, n_eff, spec.bic_threshold)
+    adm = admissible(fits, n_eff)
     record = {
         "test": "BIC on the effective sample size of the logs that see both directions "
         "(n_eff = sum N_i / tau_i over them, from the reference candidate's residuals), "
         "every candidate solved with the reference candidate's weights and the base's sigma0 "
-        "law",
+        "law; a richer candidate only if its extra quantities (offsets, X_neg - X) are "
+        "resolved: Wald statistic on the covariance with the fitted sines' input error above "
+        "k ln(n_eff)",
         "reference": ref.label,
         "candidates": {
             c.label: {
@@ -474,6 +478,7 @@ def _select_direction(
                 "weighted_ssr": f.ssr,
                 "converged": f.success,
                 "iterations": f.iterations,
+                "extra_parameters_resolved": adm[c],
             }
             for c, f in fits.items()
         },
@@ -486,7 +491,8 @@ def _select_direction(
         "threshold": spec.bic_threshold,
         "decided_at_cap": decided,
     }
-    others = [bics[c] - bics[kept] for c in fits if c != kept]
+    # the margin to the next candidate the rule could have kept (resolved extras only)
+    others = [bics[c] - bics[kept] for c in fits if c != kept and adm[c]]
     record["margin"] = min(others) if others else None
     record["_fit"] = fits[kept]  # the kept candidate's capped solve (the refit's start)
     return kept, record

@@ -273,7 +273,7 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
                 anchor[0] = first
                 anchor[1] = th[:-1]
                 anchor[2] = vfull[:-1]
-            u, input_rms = _model_input(lg, t, tq, spec)
+            u, input_rms, input_err = _model_input(lg, t, tq, spec)
             data = {
                 "theta0": np.array([th[0] - th[0]]),  # positions relative to the first sample
                 "theta_ref": th[0],
@@ -283,6 +283,10 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
                 "anchor": anchor - np.array([[0.0], [th[0]], [0.0]]),
                 "y": th[1:] - th[0],
             }
+            if input_err is not None:
+                # the fitted sine's coefficient errors, propagated into the covariance
+                # (:func:`.statistics.input_error_covariance`)
+                data["input_basis"], data["input_cov"] = input_err
             hold = "zoh" if kind == "step_torque" else "foh"
             if kind in ("sine_torque", "step_torque") or _rest_samples(th, res_p) >= REST_SAMPLES:
                 # started at rest: the bristles carry T_ref(0) - K_C theta(0) - offset
@@ -385,17 +389,36 @@ def _model_input(lg: Log, t: np.ndarray, tq: np.ndarray, spec: FitSpec):
     axis B's gave k1 -0.04 to -0.09 % at 1.9-6.0 SE; with ``sine_input = "logged"`` every
     parameter was within 2.7 SE. (Fitting each sine's coefficients with the friction would
     carry that error into the covariance.)
+
+    That error is carried into the covariance instead (issue 16 item 2): the third value
+    returned is ``(basis, cov)``, the 3 x n basis [sin; cos; 1] of the fitted sine and the
+    covariance of its coefficients (a, b, c), sigma^2 tau (X^T X)^-1 from the torque left
+    around the sine (sigma^2 its variance, tau its integrated autocorrelation time: torque
+    noise that is not white counts by its correlation), which
+    :func:`.statistics.input_error_covariance` propagates into the parameters' covariance.
+    Fitting the virtual sets with the true sine instead of the fitted one showed the size
+    of this error: the DC and phase terms of the fitted sine (~5e-6 N m each on axis B,
+    several counts of drift through K_C on a sliding sine) moved the offset and the
+    direction asymmetry by 5-22 of the noise-only standard errors and made BIC choose
+    per-direction + offset on the symmetric axis-B logs; with the true input the reduced
+    axis-B set chose symmetric (dBIC 16.5) with every parameter within 2.5 SE. None for
+    a log driven by its logged torque.
     """
     if lg.entry.kind != "sine_torque" or spec.sine_input != "fitted":
-        return tq, None
+        return tq, None, None
     from ..procedure import sine_coefficients, sine_frequency
+    from .statistics import iat
 
     f = sine_frequency(lg)
     tt = t - t[0]
     a, b, c = sine_coefficients(tt, tq, f)
     w = 2 * math.pi * f
-    u = a * np.sin(w * tt) + b * np.cos(w * tt) + c
-    return u, float(np.sqrt(np.mean((tq - u) ** 2)))
+    basis = np.vstack([np.sin(w * tt), np.cos(w * tt), np.ones_like(tt)])
+    u = np.array([a, b, c]) @ basis
+    e = tq - u
+    s2 = float(e @ e) / max(e.size - 3, 1) * iat(e)
+    cov = s2 * np.linalg.inv(basis @ basis.T)
+    return u, float(np.sqrt(np.mean(e**2))), (basis, cov)
 
 
 #: Leading samples within one encoder quantum that make a log "started at rest".

@@ -123,7 +123,9 @@ def _direction_why(r: NLSResult) -> str:
     if d is None:
         return " (as [fit] per_direction / offset set it)"
     m = d.get("margin")
-    return "" if m is None else f" (selected by BIC on n_eff; next candidate +{m:.1f})"
+    if m is None:
+        return " (no richer candidate's extra parameters resolved beyond the input error)"
+    return f" (selected by BIC on n_eff; next candidate +{m:.1f})"
 
 
 def nls_start(proc: ProcedureResult, manifest: Manifest, record: dict | None = None) -> LuGreParams:
@@ -377,7 +379,8 @@ def _direction_lines(r: NLSResult) -> list[str]:
         return [f"direction model: {_direction_label(r)} (forced by [fit] per_direction / offset)"]
     cands = sorted(d["candidates"].items(), key=lambda kv: kv[1]["bic"])
     parts = [
-        f"{lab} {c['bic']:.1f} ({c['delta_bic']:+.1f}{'' if c['converged'] else ', capped'})"
+        f"{lab} {c['bic']:.1f} ({c['delta_bic']:+.1f}{'' if c['converged'] else ', capped'}"
+        f"{'' if c.get('extra_parameters_resolved', True) else ', extra not resolved'})"
         for lab, c in cands
     ]
     L = [

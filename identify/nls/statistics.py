@@ -10,13 +10,14 @@ BIC on the effective sample size computed here.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .problems import LogProblem
+from .problems import LogProblem, log_residual
 from .solver import GNSolution
 from .variables import Par
 
@@ -82,6 +83,8 @@ class NLSFit:
     not_moved: dict[str, str] = field(default_factory=dict)
     #: the start values by name the fit began from (for :func:`not_moved`)
     start: dict[str, float] = field(repr=False, default_factory=dict)
+    #: logs whose fitted-sine input error is in ``cov`` (:func:`input_error_covariance`)
+    input_error_logs: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready summary."""
@@ -117,7 +120,14 @@ class NLSFit:
                 "seconds": self.seconds,
             },
             "covariance": "cluster jackknife (CR3 sandwich) over blocks within each log, "
-            "each >= 10 integrated autocorrelation times of the log's residual",
+            "each >= 10 integrated autocorrelation times of the log's residual"
+            + (
+                f", plus the fitted sine input's coefficient error of "
+                f"{len(self.input_error_logs)} logs propagated to first order"
+                if self.input_error_logs
+                else ""
+            ),
+            "input_error_logs": self.input_error_logs,
         }
 
 
@@ -159,6 +169,61 @@ def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=
     return (nb - 1) / nb * (dc.T @ dc)
 
 
+def input_jacobian(pb: LogProblem, pv: np.ndarray) -> np.ndarray:
+    """d(raw residual)/d(a, b, c) of a log driven by a fitted sine (n x 3).
+
+    Central differences of the simulation with the input's coefficient k moved by +- its
+    standard error (the scale of the error being propagated); the rest start's torque
+    ``T0`` (the input at t = 0) moves with it.
+    """
+    basis, cov = pb.data["input_basis"], pb.data["input_cov"]
+    cols = []
+    for k in range(basis.shape[0]):
+        h = math.sqrt(max(float(cov[k, k]), 0.0)) or 1e-12
+        r = []
+        for sgn in (1.0, -1.0):
+            du = sgn * h * basis[k]
+            d = dict(pb.data)
+            d["u"] = pb.data["u"] + np.vstack([du[:-1], du[1:]])
+            if "T0" in d:
+                d["T0"] = float(pb.data["T0"]) + float(du[0])
+            r.append(log_residual(dataclasses.replace(pb, data=d), pv, jac=False)[1])
+        cols.append((r[0] - r[1]) / (2 * h))
+    return np.column_stack(cols)
+
+
+def input_error_covariance(
+    probs: list[LogProblem],
+    pvs: dict[str, np.ndarray],
+    Jf: np.ndarray,
+    H: np.ndarray,
+    weights: np.ndarray,
+) -> tuple[np.ndarray, list[str]]:
+    """Covariance (in the solver's variables) of the estimate due to the input's errors.
+
+    A log driven by a fitted sine (``data["input_cov"]``, :func:`.lugre._model_input`) is
+    simulated from coefficients (a, b, c) that are themselves estimates, with covariance
+    Sigma_i from the logged torque's residual around the sine. The least-squares solution
+    moves with them by dy = -H^-1 J_i^T W_i G_i dc_i (G_i = d r_i / d c_i), so, the logs'
+    input errors being independent, Cov_in = sum_i A_i Sigma_i A_i^T with
+    A_i = H^-1 J_i^T W_i G_i. The residual-based sandwich cannot see this error: one draw
+    per log, it is absorbed by the parameters (a bias, not scatter). Returns it and the logs.
+    """
+    Hi = np.linalg.pinv(H, rcond=1e-12)
+    out = np.zeros_like(H)
+    used: list[str] = []
+    off = 0
+    for i, pb in enumerate(probs):
+        n = pb.t.size
+        if "input_cov" in pb.data:
+            G = input_jacobian(pb, pvs[pb.rig.name])
+            A = Hi @ (Jf[off : off + n].T @ (weights[i] * G))
+            out += A @ pb.data["input_cov"] @ A.T
+            used.append(pb.name)
+        off += n
+    return out, used
+
+
 @dataclass
 class Solved:
     """A solved problem as the statistics need it (the solution and everything at it)."""
@@ -178,6 +243,8 @@ class Solved:
     predictions: list[np.ndarray]
     iterations: int
     seconds: float
+    #: [p_rig; p_fric] per rig at the solution (for :func:`input_error_covariance`)
+    pvs: dict[str, np.ndarray] | None = None
 
     @property
     def sizes(self) -> np.ndarray:
@@ -238,6 +305,14 @@ def statistics(s: Solved) -> NLSFit:
             cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
     except (np.linalg.LinAlgError, ValueError):
         message += "; the covariance could not be computed (singular blocks)"
+    input_logs: list[str] = []
+    if finite and s.pvs is not None and Jf.size:
+        try:
+            cin, input_logs = input_error_covariance(probs, s.pvs, Jf, H, w)
+            cov_y[np.ix_(free, free)] += cin
+        except (np.linalg.LinAlgError, ValueError, RuntimeError):
+            message += "; the input error's covariance could not be computed"
+            input_logs = []
     cov_int = cov_y * np.outer(scale, scale)
     cov_int = np.where(np.isnan(cov_int), 0.0, cov_int)
     cov = T @ cov_int @ T.T
@@ -362,6 +437,7 @@ def statistics(s: Solved) -> NLSFit:
         predicted_decrease=float(sol.predicted_decrease),
         residuals=resid,
         predictions=preds,
+        input_error_logs=input_logs,
     )
 
 
