@@ -10,6 +10,9 @@ the symmetric model. Prints per set the chosen model with its BIC margin and the
 parameter, truth, estimate, SE, error, err/SE; checks the issue's targets (T_C+-, T_S+-,
 sigma_2+- within 3 %, the other parameters within 10 %, the offsets within 10 %, all within 3
 SE; parameters flagged undetermined are listed, not checked) and exits 1 if one fails.
+A candidate marked "extra not resolved" lowered BIC but its extra quantities (offsets,
+X_neg - X) are within the covariance with the fitted sines' input error
+(:func:`servoforge.identify.nls.direction.resolved`), so it was not eligible.
 
 Run: ``nice -n 10 python benchmarks/asym_sets.py [--sets NAME ...] [--json FILE]``; one fit at
 a time, about 1-2 min of CPU per set.
@@ -18,6 +21,7 @@ a time, about 1-2 min of CPU per set.
 from __future__ import annotations
 
 import argparse
+import subprocess
 import sys
 import tempfile
 import time
@@ -58,6 +62,9 @@ def identify_set(name: str, manifest_path: Path, expect: str | None) -> dict:
     out["chosen"] = d.get("chosen")
     out["margin"] = d.get("margin")
     out["candidates"] = {k: v["delta_bic"] for k, v in d.get("candidates", {}).items()}
+    out["unresolved"] = [
+        k for k, v in d.get("candidates", {}).items() if not v.get("extra_parameters_resolved", 1)
+    ]
     if expect is not None and out["chosen"] != expect:
         out["fails"].append(f"chose {out['chosen']}, expected {expect}")
     if r.failed:
@@ -86,7 +93,10 @@ def print_set(o: dict) -> None:
     cpu = f"CPU {o['cpu_s']:.0f} s"
     print(f"\n### {o['set']}: chosen {o['chosen']} (dBIC to the next {marg}; {cpu})")
     if o["candidates"]:
-        dl = ", ".join(f"{k} {v:+.1f}" for k, v in o["candidates"].items())
+        dl = ", ".join(
+            f"{k} {v:+.1f}" + (" (extra not resolved)" if k in o["unresolved"] else "")
+            for k, v in o["candidates"].items()
+        )
         print("dBIC per candidate: " + dl)
     print("\n| parameter | truth | estimate | SE | error | err/SE | chosen model |")
     print("|---|---|---|---|---|---|---|")
@@ -107,6 +117,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sets", nargs="*", default=[*NAMES, "axis-b-virtual"])
     ap.add_argument("--json", type=Path, help="write the results here")
     a = ap.parse_args(argv)
+    head = subprocess.run(
+        ["git", "-C", str(ROOT), "log", "-1", "--format=%h %cd", "--date=iso"],
+        capture_output=True,
+        text=True,
+        check=False,
+    ).stdout.strip()
+    print(f"benchmarks/asym_sets.py, run {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print(f"commit {head or '(not a git checkout)'}")
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.sets:

@@ -2,7 +2,8 @@
 
 Oracles: the bristle equilibrium at rest against the independent root finder of
 :func:`servoforge.models.friction.rest_deflection` (brentq) and its closed form for a constant
-sigma_0; the selection rule on hand-made costs; and a reduced virtual set (``simulate rig``'s
+sigma_0; the selection rule on hand-made costs; the input-error covariance against a Monte
+Carlo of exact re-solves of a linear problem; and a reduced virtual set (``simulate rig``'s
 simulator, per-direction friction and an offset) whose truth the fit must recover. The full
 sets are in ``benchmarks/asym_sets.py``.
 """
@@ -17,8 +18,10 @@ import numpy as np
 import pytest
 
 from servoforge.identify.manifest import load_manifest
-from servoforge.identify.nls.direction import Candidate, candidates, rank
+from servoforge.identify.nls.direction import Candidate, candidates, rank, resolved
+from servoforge.identify.nls.problems import LogProblem
 from servoforge.identify.nls.report import nls_summary_lines
+from servoforge.identify.nls.statistics import input_error_covariance
 from servoforge.identify.nls.steps import N_SENS, rest_state_function
 from servoforge.identify.pipeline import run
 from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
@@ -93,6 +96,68 @@ def test_rank_keeps_the_simpler_model_unless_the_richer_earns_its_parameters():
     assert not decided
 
 
+def _linear_problem(g: np.ndarray, basis: np.ndarray, cov: np.ndarray) -> LogProblem:
+    """A position-like problem whose 'simulation' is linear: theta = p * g + u (row 0)."""
+
+    def evaluator(pb, pv, jac=True):
+        pred = pv[0] * g + pb.data["u"][0] + 0.5 * pb.data["T0"]
+        return pred, pred - pb.data["y"], None
+
+    u = basis.T @ np.array([0.3, -0.2, 0.1])
+    data = {"u": np.vstack([u[:-1], u[1:]]), "T0": float(u[0]), "y": np.zeros(g.size)}
+    data["input_basis"], data["input_cov"] = basis, cov
+    lg = SimpleNamespace(name="lin")
+    rig = SimpleNamespace(name="fixed")
+    return LogProblem(lg, rig, "position", np.arange(g.size), data, 1, "foh", "rad", 0.0, None,
+                      evaluator)  # fmt: skip
+
+
+def test_input_error_covariance_matches_monte_carlo_of_exact_resolves():
+    """Cov_in = sum A Sigma A^T against the covariance of the exact least-squares solutions
+    of a linear problem whose input coefficients are drawn from N(0, Sigma): 4000 draws give
+    the variance to sqrt(2 / 4000) = 2.2 % (1 sigma); 10 % is 4.5 sigma. The rest torque T0
+    (the input at t = 0, which moves with it) must enter; the weight cancels for one log."""
+    rng = np.random.default_rng(7)
+    n = 200
+    t = np.linspace(0.0, 1.0, n + 1)
+    basis = np.vstack([np.sin(4 * np.pi * t), np.cos(4 * np.pi * t), np.ones_like(t)])
+    L = np.array([[2e-3, 0, 0], [5e-4, 1e-3, 0], [0, 3e-4, 1.5e-3]])
+    cov = L @ L.T
+    g = np.sin(2.0 * t[1:]) + t[1:]
+    pb = _linear_problem(g, basis, cov)
+    w = np.array([2.0])
+    J = w[0] * g[:, None]
+    cin, used = input_error_covariance([pb], {"fixed": np.array([0.7])}, J, J.T @ J, w)
+    assert used == ["lin"]
+    # exact re-solve per draw: residual p g + du(t_1..n) + 0.5 du(t_0) -> p = -g.(...)/g.g
+    dc = rng.standard_normal((4000, 3)) @ L.T
+    du = dc @ basis
+    p = -((du[:, 1:] + 0.5 * du[:, :1]) @ g) / (g @ g)
+    np.testing.assert_allclose(cin[0, 0], np.var(p), rtol=0.10)
+
+
+def test_resolved_is_a_wald_test_at_the_bic_penalty():
+    """An extra quantity is resolved when d^T C^-1 d > k ln(n_eff): an offset at 3 SE is
+    (9 > ln 100 = 4.6), at 2 SE it is not (4 < 4.6); a direction difference uses the
+    covariance of Tc_neg - Tc (correlated: Var = 1 + 1 - 2 * 0.9 = 0.2, so a difference of
+    1 is at 2.24 SE: W = 5 > 4.6)."""
+    n_eff = 100.0
+    so, sym = Candidate(False, True), Candidate(False, False)
+    fit = SimpleNamespace(names=["Tc", "offset@fixed"], estimate={"Tc": 1.0, "offset@fixed": 3.0},
+                          cov=np.eye(2))  # fmt: skip
+    assert resolved(fit, so, sym, n_eff)
+    fit.estimate["offset@fixed"] = 2.0
+    assert not resolved(fit, so, sym, n_eff)
+    pd = Candidate(True, False)
+    cov = np.array([[1.0, 0.9], [0.9, 1.0]])
+    fit = SimpleNamespace(names=["Tc", "Tc_neg"], estimate={"Tc": 1.0, "Tc_neg": 2.0}, cov=cov)
+    assert resolved(fit, pd, sym, n_eff)
+    fit.cov = np.array([[1.0, 0.0], [0.0, 1.0]])  # Var 2: W = 0.5
+    assert not resolved(fit, pd, sym, n_eff)
+    fit.cov = np.full((2, 2), np.nan)  # no covariance: not resolved
+    assert not resolved(fit, pd, sym, n_eff)
+
+
 def test_forced_choice_is_a_single_candidate():
     """[fit] per_direction / offset in the manifest force the user's model (no selection)."""
     spec = SimpleNamespace(per_direction=True, offset=("fixed",), declared=("per_direction",))
@@ -116,10 +181,9 @@ def reduced_asym(tmp_path_factory):
 def test_reduced_set_selects_and_fits_per_direction_with_offset(reduced_asym):
     """The default fit of an asymmetric set with an offset selects per-direction + offset and
     recovers every *_neg value and the offset: T_C+-, T_S+-, sigma_2+- within 3 %, the others
-    and the offsets within 10 % (the issue's targets). The issue's 3 SE bound is not asserted
-    here: it is checked on the full sets by benchmarks/asym_sets.py, where it still fails on
-    two sets (errors within 0.7 %, standard errors too small: an open defect of the
-    intervals, issue 16 item 5); on this reduced set T_C is 0.1 % off at 4.3 SE."""
+    and the offsets within 10 % (the issue's targets), each within 3 of its standard errors
+    (which carry the fitted sines' input error: without it T_C was 0.1 % off at 4.3 SE
+    here, and the full sets up to 22 SE off)."""
     man, truth = reduced_asym
     res = run(man, method="nls")
     r = res.nls.result
@@ -134,6 +198,7 @@ def test_reduced_set_selects_and_fits_per_direction_with_offset(reduced_asym):
             continue
         tol = 0.03 if n in ("Tc", "Ts", "sigma2", "Tc_neg", "Ts_neg", "sigma2_neg") else 0.10
         assert abs(c["nls_relative_error"]) < tol, (n, c["nls_relative_error"])
+        assert abs(c["nls_error_in_se"]) < 3.0, (n, c["nls_error_in_se"])
     # the summary names the chosen model and its margin; the written set carries the fixed
     # rig's offset and the v < 0 values
     text = "\n".join(nls_summary_lines(res.nls, res.procedure))

@@ -78,6 +78,12 @@ integrated autocorrelation times of its log's residual long and at least ``block
 are ~1-2 s, the whole log): Cov = (B - 1)/B sum_b (d_b - mean d)(d_b - mean d)^T with
 d_b = (H - H_b)^-1 g_b, H = J^T J, H_b = J_b^T J_b, g_b = J_b^T r_b. 95 % intervals are
 estimate +- 1.96 SE. A parameter at an active bound is named and gets no interval.
+**Input error**: the fitted sine driving a sine_torque log is itself an estimate (its
+coefficients' covariance from the torque it leaves); that error, one draw per log that the
+parameters absorb and the residual sandwich cannot see, is propagated to first order and
+added (:func:`~.statistics.input_error_covariance`). Measured need (issue 16): fitted with
+the true sine instead, asym10-offset20's parameters moved by up to 13.6 noise-only SE and
+came within ~3 SE; with the propagated error the fitted-sine fit is within 1.5 SE.
 A parameter is **undetermined** when its relative SE exceeds
 0.5 or when it loads (|v| > 0.5) on a right singular vector of the column-normalized Jacobian
 with singular value below 1e-4 of the largest, and k3 (a deflection scale) when it is below
@@ -94,7 +100,10 @@ identified and a likelihood-ratio test would lose its chi-square law) does not i
 
 Direction model (symmetric or per direction, with or without a constant offset): selected
 like the sigma_0 law by BIC, on the effective sample size of the logs that see both
-directions (:mod:`.direction`), unless ``[fit] per_direction`` / ``offset`` force it.
+directions (:mod:`.direction`), unless ``[fit] per_direction`` / ``offset`` force it; a
+richer candidate is kept only if its extra quantities (offsets, X_neg - X) are resolved
+beyond that covariance (a Wald statistic above the same BIC penalty, k ln n_eff), since
+BIC's likelihood ratio treats the fitted sine as exact.
 
 Package layout: the friction models behind one interface (:mod:`.models`: :mod:`.lugre`,
 :mod:`.classical`), over one engine (:mod:`.engine` with :mod:`.problems`, :mod:`.variables`,
