@@ -379,10 +379,23 @@ def _fit_laws(
     return fits, chosen, selection
 
 
+def _start_of(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGreParams:
+    """A fit's solution as a start set (what :func:`fit_law` takes: a LuGre set).
+
+    The LuGre model's parameter set is one; a model whose set is not (classical: Stribeck
+    values only) gives its fitted values on ``start``, the start set it was solved from.
+    """
+    p = model.params(fit)
+    if isinstance(p, LuGreParams):
+        return p
+    kw = {f.name: getattr(p, f.name) for f in dataclasses.fields(p) if hasattr(start, f.name)}
+    return dataclasses.replace(start, **kw)
+
+
 def _candidate_start(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGreParams:
     """A direction candidate's start: the base fit's values, the v < 0 values of ``start``
     (the procedure's v < 0 map; the base fit's v > 0 values where it has none)."""
-    p = model.params(fit)
+    p = _start_of(model, fit, start)
     neg = {f"{n}_neg": start.negative(n) for n in ("Tc", "Ts", "sigma2", "vs")}
     if not start.directional:
         neg = {f"{n}_neg": getattr(p, n) for n in ("Tc", "Ts", "sigma2", "vs")}
@@ -408,6 +421,16 @@ def _select_direction(
     base, cands = candidates(spec, used)
     if len(cands) == 1:
         return base, None
+    if not any("T0" in pb.data for pb in probs):
+        # only the presliding transient of a log started at rest (from the bristle
+        # equilibrium, :func:`.steps.rest_state_function`) tells an offset from a direction
+        # asymmetry and from the model's own misfit; without one (the classical model
+        # always: its residual is the sliding torque) the manifest's model is fitted. On the
+        # bundled map + square-acceleration logs the classical fit otherwise kept
+        # per-direction + offset with T_C 83 % off (an offset of 0.016 N m absorbing the
+        # classical model's presliding misfit of the position log).
+        why = "no fitted log starts at rest (the offset / asymmetry split needs one)"
+        return base, {"chosen": base.label, "base": base.label, "not_selected": why}
     bf = base_fits[law]
     rich = max(cands, key=lambda c: c.richness)
     fits: dict[Candidate, NLSFit] = {}
@@ -437,12 +460,12 @@ def _select_direction(
     # a candidate with an offset starts from the reference's solution and offsets (its
     # restriction: a capped solve from offset 0 under the reference's weights can stop far
     # from its minimum); one without from the base (the sums T_C+- +- offset it must fit)
-    ref_params = model.params(fits[ref])
+    ref_params = _start_of(model, fits[ref], start)
     ref_off = {k: v for k, v in fits[ref].values.items() if k.startswith("offset@")}
     for c in cands:
         if c in fits or (c != base and not supported(c)):
             continue
-        c_start = model.params(bf) if c == base else cstart
+        c_start = _start_of(model, bf, start) if c == base else cstart
         c_rig = rig_start
         if c.offset and ref.offset:
             c_start, c_rig = ref_params, {**(rig_start or {}), **ref_off}
@@ -457,7 +480,8 @@ def _select_direction(
             break
         if not fits[c].success:
             fits[c] = fit_law(
-                model, probs, model.params(fits[c]), rigs, c.spec(spec, used), law, weights=w,
+                model, probs, _start_of(model, fits[c], start), rigs, c.spec(spec, used), law,
+                weights=w,
                 progress=progress, rig_start=rig_start, origin=fits[c].start,
             )  # fmt: skip
             kept, bics, decided = rank(fits, n_eff, spec.bic_threshold)
@@ -539,7 +563,7 @@ def fit_nls(
             capped = direction["_fit"]
             offsets = {k: v for k, v in capped.values.items() if k.startswith("offset@")}
             fits, chosen, selection = _fit_laws(
-                model, probs, model.params(capped), rigs, spec,
+                model, probs, _start_of(model, capped, start), rigs, spec,
                 progress=progress, rig_start={**(rig_start or {}), **offsets},
             )  # fmt: skip
             direction["alternative_fit"] = {

@@ -122,6 +122,8 @@ def _direction_why(r: NLSResult) -> str:
     d = r.direction
     if d is None:
         return " (as [fit] per_direction / offset set it)"
+    if d.get("not_selected"):
+        return f" (not selected: {d['not_selected']})"
     m = d.get("margin")
     if m is None:
         return " (no richer candidate's extra parameters resolved beyond the input error)"
@@ -290,7 +292,12 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
     L.append(
         "  intervals: cluster-jackknife sandwich covariance over blocks of the logs "
         "(correlated residuals), "
-        f"{100 * 0.95:g} % = estimate +- 1.96 SE"
+        + (
+            f"plus the fitted sine input's error ({len(f.input_error_logs)} logs), "
+            if f.input_error_logs
+            else ""
+        )
+        + f"{100 * 0.95:g} % = estimate +- 1.96 SE"
     )
     head = f"  {'parameter':<12}{'procedure':>11}{'NLS':>12}{'SE':>10}  {'95 % interval':<25}"
     if truth is not None:
@@ -377,6 +384,8 @@ def _direction_lines(r: NLSResult) -> list[str]:
     d = r.direction
     if d is None:
         return [f"direction model: {_direction_label(r)} (forced by [fit] per_direction / offset)"]
+    if d.get("not_selected"):
+        return [f"direction model: {d['chosen']} (not selected: {d['not_selected']})"]
     cands = sorted(d["candidates"].items(), key=lambda kv: kv[1]["bic"])
     parts = [
         f"{lab} {c['bic']:.1f} ({c['delta_bic']:+.1f}{'' if c['converged'] else ', capped'}"
