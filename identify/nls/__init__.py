@@ -81,9 +81,11 @@ estimate +- 1.96 SE. A parameter at an active bound is named and gets no interva
 **Input error**: the fitted sine driving a sine_torque log is itself an estimate (its
 coefficients' covariance from the torque it leaves); that error, one draw per log that the
 parameters absorb and the residual sandwich cannot see, is propagated to first order and
-added (:func:`~.statistics.input_error_covariance`). Measured need (issue 16): fitted with
-the true sine instead, asym10-offset20's parameters moved by up to 13.6 noise-only SE and
-came within ~3 SE; with the propagated error the fitted-sine fit is within 1.5 SE.
+added (:func:`~.statistics.input_error_covariance`). Measured need (issue 16): on
+asym10-offset20 the fitted-sine fit was up to 13.6 noise-only SE off (T_S, offset); driven
+by the true sine instead, within 5.7 SE, and within 2.4 SE with 4x finer Radau sub-steps
+(the rest: the 0.25 ms discretization, an error ~10x below the input's). With the
+propagated error every virtual set's fit is within 1.4 SE (``benchmarks/asym_sets.txt``).
 A parameter is **undetermined** when its relative SE exceeds
 0.5 or when it loads (|v| > 0.5) on a right singular vector of the column-normalized Jacobian
 with singular value below 1e-4 of the largest, and k3 (a deflection scale) when it is below

@@ -401,7 +401,7 @@ def _model_input(lg: Log, t: np.ndarray, tq: np.ndarray, spec: FitSpec):
     several counts of drift through K_C on a sliding sine) moved the offset and the
     direction asymmetry by 5-22 of the noise-only standard errors and made BIC choose
     per-direction + offset on the symmetric axis-B logs; with the true input the reduced
-    axis-B set chose symmetric (dBIC 16.5) with every parameter within 2.5 SE. None for
+    axis-B set chose symmetric (dBIC 16.5) with every parameter within 2.6 SE. None for
     a log driven by its logged torque.
     """
     if lg.entry.kind != "sine_torque" or spec.sine_input != "fitted":

@@ -2,7 +2,9 @@
 
 Covariance: the cluster jackknife (CR3) sandwich over blocks within each log, each block
 ``BLOCK_TAUS`` integrated autocorrelation times of its log's residual long and at least
-``[fit] block`` seconds (:func:`cluster_jackknife`; why: :mod:`servoforge.identify.nls`).
+``[fit] block`` seconds (:func:`cluster_jackknife`; why: :mod:`servoforge.identify.nls`),
+plus the fitted sine inputs' coefficient error propagated to first order
+(:func:`input_error_covariance`).
 Determinedness: relative SE > 0.5, a load on a near-null right singular vector of the
 column-normalized Jacobian, k3 below ``K3_COUNTS`` encoder counts. Model selection uses the
 BIC on the effective sample size computed here.
