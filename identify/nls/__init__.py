@@ -10,7 +10,8 @@ Residuals, and why they cannot drift
 ------------------------------------
 - Logs on a rig with a fixed load (``K_C > 0``: sine_torque, step_torque,
   position_square_accel, closed_loop_run) give a **position residual** (output error): the rig
-  is simulated from the log's first sample at rest (theta measured, omega = 0, z = 0) with the
+  is simulated from the log's first sample at rest (theta measured, omega = 0, the bristles
+  carrying T_ref(0) - K_C theta(0) - offset: :func:`.steps.rest_state_function`) with the
   logged torque as input, and the simulated position is compared with the logged one. The gear
   spring K_C holds the motor near T/K_C, so the simulation cannot wander off even under a
   position loop; with ``[fit] horizon = H`` the simulation is restarted every H seconds from
@@ -77,6 +78,14 @@ integrated autocorrelation times of its log's residual long and at least ``block
 are ~1-2 s, the whole log): Cov = (B - 1)/B sum_b (d_b - mean d)(d_b - mean d)^T with
 d_b = (H - H_b)^-1 g_b, H = J^T J, H_b = J_b^T J_b, g_b = J_b^T r_b. 95 % intervals are
 estimate +- 1.96 SE. A parameter at an active bound is named and gets no interval.
+**Input error**: the fitted sine driving a sine_torque log is itself an estimate (its
+coefficients' covariance from the torque it leaves); that error, one draw per log that the
+parameters absorb and the residual sandwich cannot see, is propagated to first order and
+added (:func:`~.statistics.input_error_covariance`). Measured need (issue 16): on
+asym10-offset20 the fitted-sine fit was up to 13.6 noise-only SE off (T_S, offset); driven
+by the true sine instead, within 5.7 SE, and within 2.4 SE with 4x finer Radau sub-steps
+(the rest: the 0.25 ms discretization, an error ~10x below the input's). With the
+propagated error every virtual set's fit is within 1.4 SE (``benchmarks/asym_sets.txt``).
 A parameter is **undetermined** when its relative SE exceeds
 0.5 or when it loads (|v| > 0.5) on a right singular vector of the column-normalized Jacobian
 with singular value below 1e-4 of the largest, and k3 (a deflection scale) when it is below
@@ -90,6 +99,13 @@ weighted residual (initial positive sequence). BIC = n_eff ln(SSR/N) + k ln(n_ef
 sigma_0(z) is kept when it lowers BIC by more than ``bic_threshold`` (10: "very strong" on the
 Kass-Raftery scale). BIC needs no chi-square limit, so k2 = 0 on its bound (where k3 is not
 identified and a likelihood-ratio test would lose its chi-square law) does not invalidate it.
+
+Direction model (symmetric or per direction, with or without a constant offset): selected
+like the sigma_0 law by BIC, on the effective sample size of the logs that see both
+directions (:mod:`.direction`), unless ``[fit] per_direction`` / ``offset`` force it; a
+richer candidate is kept only if its extra quantities (offsets, X_neg - X) are resolved
+beyond that covariance (a Wald statistic above the same BIC penalty, k ln n_eff), since
+BIC's likelihood ratio treats the fitted sine as exact.
 
 Package layout: the friction models behind one interface (:mod:`.models`: :mod:`.lugre`,
 :mod:`.classical`), over one engine (:mod:`.engine` with :mod:`.problems`, :mod:`.variables`,

@@ -149,6 +149,7 @@ def lugre_start(proc: Any, manifest: Manifest, record: dict | None = None) -> Lu
         if proc.maps:
             mp = next(iter(proc.maps.values())).pos
             vals.update(Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
+            neg_start = _negative_start(proc)
         if proc.sigma0_fit is not None:
             s0 = proc.sigma0_fit
             vals.update(k1=s0.k1, k2=s0.k2, k3=s0.k3)
@@ -197,6 +198,8 @@ def lugre_start(proc: Any, manifest: Manifest, record: dict | None = None) -> Lu
             )
         kw = {n: vals[n] for n in need}
         kw["Ts"] = max(kw["Ts"], kw["Tc"])
+        if proc.maps:
+            kw.update(neg_start)
         if "k1" in vals:
             kw.update(k1=vals["k1"], k2=vals.get("k2", 0.0), k3=vals.get("k3", 1e-3))
         else:
@@ -211,9 +214,25 @@ def lugre_start(proc: Any, manifest: Manifest, record: dict | None = None) -> Lu
     if proc.maps:
         mp = next(iter(proc.maps.values())).pos
         fr = dataclasses.replace(fr, Tc=mp.Tc, Ts=max(mp.Ts, mp.Tc), sigma2=mp.sigma2, vs=mp.vs)
+        fr = dataclasses.replace(fr, **_negative_start(proc))
     if not fr.deflection_dependent:
         fr = dataclasses.replace(fr, k1=fr.sigma0, k2=0.0, k3=1e-3)
     return fr
+
+
+def _negative_start(proc: Any) -> dict[str, float]:
+    """The v < 0 start values from the procedure's v < 0 map (none without one).
+
+    A map measures the sliding torques T_C+ + offset and T_C- - offset (likewise T_S), and
+    the offset starts at 0, so starting each direction at its own map keeps both sums
+    right; a per-direction fit started at the v > 0 map for both directions starts with
+    the v < 0 presliding of the sines and steps a whole asymmetry off and wanders (a v < 0
+    Stribeck peak of 1e4 N m at v_s ~ 1e-6 rad/s on asym20-offset10).
+    """
+    neg = next(iter(proc.maps.values())).neg
+    if neg is None:
+        return {}
+    return dict(Tc_neg=neg.Tc, Ts_neg=max(neg.Ts, neg.Tc), sigma2_neg=neg.sigma2, vs_neg=neg.vs)
 
 
 def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
@@ -254,7 +273,7 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
                 anchor[0] = first
                 anchor[1] = th[:-1]
                 anchor[2] = vfull[:-1]
-            u, input_rms = _model_input(lg, t, tq, spec)
+            u, input_rms, input_err = _model_input(lg, t, tq, spec)
             data = {
                 "theta0": np.array([th[0] - th[0]]),  # positions relative to the first sample
                 "theta_ref": th[0],
@@ -264,7 +283,14 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
                 "anchor": anchor - np.array([[0.0], [th[0]], [0.0]]),
                 "y": th[1:] - th[0],
             }
+            if input_err is not None:
+                # the fitted sine's coefficient errors, propagated into the covariance
+                # (:func:`.statistics.input_error_covariance`)
+                data["input_basis"], data["input_cov"] = input_err
             hold = "zoh" if kind == "step_torque" else "foh"
+            if kind in ("sine_torque", "step_torque") or _rest_samples(th, res_p) >= REST_SAMPLES:
+                # started at rest: the bristles carry T_ref(0) - K_C theta(0) - offset
+                data["T0"] = _rest_torque(u, th, res_p, hold)
             out.append(
                 LogProblem(
                     lg,
@@ -296,6 +322,8 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
             a = (vel[2:] - vel[:-2]) / (t[2:] - t[:-2])
             th_i = np.zeros_like(v)
         ti = t[1:-1]
+        n_rest = _rest_samples(th_i, res_p) if "position" in lg.signals else 0
+        T0 = float(np.mean(tq[1 : 1 + n_rest])) if n_rest >= REST_SAMPLES else None
         keep = ti - ti[0] >= spec.burn_in
         if keep.sum() < 5:
             keep[:] = True
@@ -322,6 +350,10 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
             "dt": dts[None, :],
             "keep": keep,
         }
+        if T0 is not None:
+            # started at rest: the bristle state starts at the equilibrium of the mean
+            # torque over the rest, not at 0 (the pre-roll along v = 0 leaves it there)
+            data["T0"] = T0
         out.append(
             LogProblem(
                 lg,
@@ -357,17 +389,62 @@ def _model_input(lg: Log, t: np.ndarray, tq: np.ndarray, spec: FitSpec):
     axis B's gave k1 -0.04 to -0.09 % at 1.9-6.0 SE; with ``sine_input = "logged"`` every
     parameter was within 2.7 SE. (Fitting each sine's coefficients with the friction would
     carry that error into the covariance.)
+
+    That error is carried into the covariance instead (issue 16 item 2): the third value
+    returned is ``(basis, cov)``, the 3 x n basis [sin; cos; 1] of the fitted sine and the
+    covariance of its coefficients (a, b, c), sigma^2 tau (X^T X)^-1 from the torque left
+    around the sine (sigma^2 its variance, tau its integrated autocorrelation time: torque
+    noise that is not white counts by its correlation), which
+    :func:`.statistics.input_error_covariance` propagates into the parameters' covariance.
+    Fitting the virtual sets with the true sine instead of the fitted one showed the size
+    of this error: the DC and phase terms of the fitted sine (~5e-6 N m each on axis B,
+    several counts of drift through K_C on a sliding sine) moved the offset and the
+    direction asymmetry by 5-22 of the noise-only standard errors and made BIC choose
+    per-direction + offset on the symmetric axis-B logs; with the true input the reduced
+    axis-B set chose symmetric (dBIC 16.5) with every parameter within 2.6 SE. None for
+    a log driven by its logged torque.
     """
     if lg.entry.kind != "sine_torque" or spec.sine_input != "fitted":
-        return tq, None
+        return tq, None, None
     from ..procedure import sine_coefficients, sine_frequency
+    from .statistics import iat
 
     f = sine_frequency(lg)
     tt = t - t[0]
     a, b, c = sine_coefficients(tt, tq, f)
     w = 2 * math.pi * f
-    u = a * np.sin(w * tt) + b * np.cos(w * tt) + c
-    return u, float(np.sqrt(np.mean((tq - u) ** 2)))
+    basis = np.vstack([np.sin(w * tt), np.cos(w * tt), np.ones_like(tt)])
+    u = np.array([a, b, c]) @ basis
+    e = tq - u
+    s2 = float(e @ e) / max(e.size - 3, 1) * iat(e)
+    cov = s2 * np.linalg.inv(basis @ basis.T)
+    return u, float(np.sqrt(np.mean(e**2))), (basis, cov)
+
+
+#: Leading samples within one encoder quantum that make a log "started at rest".
+REST_SAMPLES = 5
+
+
+def _rest_samples(th: np.ndarray, quantum: float) -> int:
+    """Number of leading samples whose position stays within one quantum of the first."""
+    moved = np.nonzero(np.abs(th - th[0]) > max(quantum, 1e-12) * (1 + 1e-9))[0]
+    return int(moved[0]) if moved.size else int(th.size)
+
+
+def _rest_torque(u: np.ndarray, th: np.ndarray, quantum: float, hold: str) -> float:
+    """The torque applied at rest before a position log's first sample.
+
+    A first-order-hold input (the fitted sine, a loop's reference) is its value at t = 0; a
+    held (step) input is the mean of its samples before the first change larger than a
+    quarter of its range (the logged torque's noise averaged over the rest, not one noisy
+    sample), limited to the samples still at rest.
+    """
+    if hold != "zoh":
+        return float(u[0])
+    big = np.nonzero(np.abs(u - u[0]) > 0.25 * float(np.ptp(u)))[0]
+    n = int(big[0]) if big.size else u.size
+    n = max(1, min(n, max(_rest_samples(th, quantum), 1)))
+    return float(np.mean(u[:n]))
 
 
 def _preroll_samples(ti: np.ndarray, preroll: float) -> int:
@@ -399,6 +476,8 @@ def _loop_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: float) 
         "anchor": np.zeros((3, len(t) - 1)),
         "y": th[1:] - th[0],
     }
+    if _rest_samples(th, res_p) >= REST_SAMPLES:
+        data["T0"] = float(u[0])  # the loop's torque at rest (theta = theta_ref(0) = 0)
     return LogProblem(
         lg,
         rig,
@@ -420,13 +499,17 @@ _FUN_CACHE: dict = {}
 
 def _log_function(pb: LogProblem, jac: bool) -> ca.Function:
     if pb.residual == "position":
-        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac, pb.loop)
+        rest = "T0" in pb.data
+        key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac, pb.loop, rest)
         if key not in _FUN_CACHE:
-            _FUN_CACHE[key] = position_log_function(key[1], key[2], key[3], sens=jac, loop=pb.loop)
+            _FUN_CACHE[key] = position_log_function(
+                key[1], key[2], key[3], sens=jac, loop=pb.loop, rest=rest
+            )
     else:
-        key = ("tq", pb.data["v"].size, pb.substeps, jac)
+        rest = "T0" in pb.data
+        key = ("tq", pb.data["v"].size, pb.substeps, jac, rest)
         if key not in _FUN_CACHE:
-            _FUN_CACHE[key] = torque_log_function(key[1], key[2], sens=jac)
+            _FUN_CACHE[key] = torque_log_function(key[1], key[2], sens=jac, rest=rest)
     return _FUN_CACHE[key]
 
 
@@ -434,7 +517,8 @@ def _position_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
     """Simulated position (from rest, or through the declared loop), residual, d/d pv."""
     d = pb.data
     f = _log_function(pb, jac)
-    th, dth = f([d["theta0"][0], 0, 0], d["u"], d["dt"], d["anchor"], pv[:2], pv[2:])
+    rest = [d["T0"]] if "T0" in d else []
+    th, dth = f([d["theta0"][0], 0, 0], d["u"], d["dt"], d["anchor"], pv[:2], pv[2:], *rest)
     th = np.array(th).ravel()
     return th, th - d["y"], (np.array(dth) if jac else None)
 
@@ -443,7 +527,10 @@ def _torque_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
     """Model torque J_m a + K_C theta + T_fr(z, v) along the measured motion, residual, d/d pv."""
     d = pb.data
     f = _log_function(pb, jac)
-    r, dr = f(d["theta"][None], d["v"][None], d["a"][None], d["T"][None], d["dt"], pv[:2], pv[2:])
+    rest = [d["T0"]] if "T0" in d else []
+    r, dr = f(
+        d["theta"][None], d["v"][None], d["a"][None], d["T"][None], d["dt"], pv[:2], pv[2:], *rest
+    )
     keep = d["keep"]
     r = np.array(r).ravel()[keep]
     return d["T"][keep] + r, r, (np.array(dr)[keep] if jac else None)
