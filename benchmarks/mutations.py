@@ -314,16 +314,16 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "mfc-comp-eq3.49",
         "design/mfc/feedforward.py",
-        "res = ca.substitute(y4, Tsym, T_ii + Tc) - (-w_m * y2 + c * T_ii)",
-        "res = ca.substitute(y4, Tsym, T_ii + Tc) - (w_m * y2 + c * T_ii)",
+        "target = -w_m * y2 + c * T_ii",
+        "target = w_m * y2 + c * T_ii",
         ("mfc.ff-model-poles", "mfc.decoupling-diag-eq3.47", "mfc.comp-eq3.60"),
         "Eq. 3.49 as the compensation's target: + omega_m theta_a'' instead of -",
     ),
     Mutation(
         "mfc-ff-gravity",
         "design/mfc/feedforward.py",
-        "acc = ca.mtimes(ca.inv(M), tau - Cdq - G)",
-        "acc = ca.mtimes(ca.inv(M), tau - Cdq)",
+        "b = tau - Cdq - G",
+        "b = tau - Cdq",
         ("mfc.decoupling-gravity-step", "mfc.ff-model-eq3.30", "mfc.bumpless-init"),
         "Eq. 3.26 in the FF model: gravity G(theta_aFF) dropped (so is the compensation's "
         "gravity term)",

@@ -310,3 +310,35 @@ def test_sim_plant_rk4_is_fourth_order(ps):
     # order 4 within 0.3 (the pre-asymptotic range at these steps)
     np.testing.assert_allclose(orders, 4.0, atol=0.3)
     assert errs[-1] < 1e-9  # 1.25 ms steps are already this accurate; the tick uses 31 us
+
+
+def test_ff_derivatives_match_automatic_differentiation(design):
+    """The FF law's hand-structured derivatives (M^-1 applied, not differentiated) against
+    forward AD of the FF model's own vector field: ``y3 = d/dt y2`` and the decoupling
+    torque from ``y4 = d/dt y3`` solved by CasADi, at seeded random FF states and torques."""
+    from servoforge.design.mfc.feedforward import _ff_pieces
+
+    x = ca.SX.sym("x", 8)
+    r = ca.SX.sym("r", 2)
+    ff = _ff_pieces(design, x, r)
+    f_T, T = ff["f_T"], ff["T_sym"]
+    y3 = ca.jtimes(ff["y2"], x, ca.substitute(f_T, T, ca.DM.zeros(2)))
+    y4 = ca.jtimes(y3, x, f_T)
+    c = ca.vertcat(*[ld.omega_a / (ld.J_m * ld.N) for ld in design.links])
+    w_m = ca.vertcat(design.L.omega_m, design.U.omega_m)
+    res = ca.substitute(y4, T, ff["T_ii"] + T) - (-w_m * ff["y2"] + c * ff["T_ii"])
+    T_c = -ca.solve(ca.jacobian(res, T), ca.substitute(res, T, ca.DM.zeros(2)))
+    F = ca.Function("F", [x, r], [ff["y3"], y3, ff["T_c"], T_c])
+    rng = np.random.default_rng(17)
+    for _ in range(20):
+        q = rng.uniform(-2.0, 2.0, 2)
+        xv = np.zeros(8)
+        xv[[2, 6]] = q
+        xv[[3, 7]] = rng.normal(0.0, 2.0, 2)  # load rates [rad/s]
+        xv[[0, 4]] = [design.L.N, design.U.N] * (q + rng.normal(0.0, 1e-3, 2))  # twist ~mrad
+        xv[[1, 5]] = [design.L.N, design.U.N] * rng.normal(0.0, 2.0, 2)
+        y3h, y3a, tch, tca = (np.array(v).ravel() for v in F(xv, q + rng.normal(0, 0.1, 2)))
+        # 1e-12 relative: the same derivatives in another order of ~300 flops (observed
+        # <= 2e-14); a wrong term (one of M', M'', the gravity or Coriolis derivatives) is O(1)
+        np.testing.assert_allclose(y3h, y3a, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(tch, tca, rtol=1e-12, atol=0)

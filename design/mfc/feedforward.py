@@ -118,7 +118,9 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict
         # 4 sin/cos instead of 6 per evaluation (theta_aL + theta_aU by the identities)
         G, M, Cdq = angle_sum_trig([G, M, Cdq])
         tau = ca.vertcat(d.L.K_c * (x[0] / d.L.N - x[2]), d.U.K_c * (x[4] / d.U.N - x[6]))
-        acc = ca.mtimes(ca.inv(M), tau - Cdq - G)
+        Minv = ca.inv(M)
+        b = tau - Cdq - G
+        acc = ca.mtimes(Minv, b)
     else:
         # load rows of Eq. 3.30 (ratios and J_a frozen at the pose) minus a_g of Eq. 3.41
         W = ca.DM([[1 / d.L.J_a, -d.r_LU / d.L.J_a], [-d.r_UL / d.U.J_a, 1 / d.U.J_a]])
@@ -136,7 +138,26 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict
     f0 = f(ca.DM.zeros(2))
     y1 = ca.vertcat(x[3], x[7])
     y2 = ca.vertcat(f0[3], f0[7])  # Eqs. 3.42-3.43 (torque-free)
-    y3 = ca.jtimes(y2, x, f0)  # Eqs. 3.44-3.45, a_g' exact
+    if acc is None:
+        y3 = ca.jtimes(y2, x, f0)  # Eqs. 3.44-3.45, a_g' exact
+    else:
+        # Eqs. 3.44-3.45 and the 4th derivative by differentiating M theta_a'' = b (= tau -
+        # C theta_a' - G) along the model: M y3 = b' - M' y2 and M y4 = b'' - M'' y2 -
+        # 2 M' y3, with the accelerations as symbols (a2, a3) while differentiating: M^-1 is
+        # applied, never differentiated (the derivatives of AD through M^-1 b, in a fraction
+        # of the flops)
+        a2, a3 = ca.SX.sym("a2", 2), ca.SX.sym("a3", 2)
+        v = ca.vertcat(f_T[0:3], a2[0], f_T[4:7], a2[1])  # x' with theta_a'' as a symbol
+
+        def ddt(e: ca.SX) -> ca.SX:
+            ev = ca.vec(e)
+            return ca.reshape(ca.jtimes(ev, x, v) + ca.jtimes(ev, a2, a3), e.shape)
+
+        b1, M1 = ddt(b), ddt(M)
+        y3 = ca.substitute(ca.mtimes(Minv, b1 - ca.mtimes(M1, a2)), a2, y2)
+        # M y4, affine in the FF torque
+        My4 = ddt(b1) - ca.mtimes(ddt(M1), a2) - 2 * ca.mtimes(M1, a3)
+        My4 = ca.substitute(ca.substitute(My4, a3, y3), a2, y2)
     T_ii = []
     for i, ld in enumerate(d.links):
         T_ii.append(
@@ -150,13 +171,26 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict
         )
     T_ii = ca.vertcat(*T_ii)
     if d.compensation:
-        y4 = ca.jtimes(y3, x, f_T)  # affine in the FF torque
         c = ca.vertcat(*[ld.omega_a / (ld.J_m * ld.N) for ld in d.links])
         w_m = ca.vertcat(d.L.omega_m, d.U.omega_m)
-        Tc = ca.SX.sym("T_c", 2)
-        res = ca.substitute(y4, Tsym, T_ii + Tc) - (-w_m * y2 + c * T_ii)
-        J = ca.jacobian(res, Tc)
-        T_c = -ca.solve(J, ca.substitute(res, Tc, ca.DM.zeros(2)))
+        target = -w_m * y2 + c * T_ii
+        if acc is None:
+            y4 = ca.jtimes(y3, x, f_T)  # affine in the FF torque
+            Tc = ca.SX.sym("T_c", 2)
+            res = ca.substitute(y4, Tsym, T_ii + Tc) - target
+            J = ca.jacobian(res, Tc)
+            T_c = -ca.solve(J, ca.substitute(res, Tc, ca.DM.zeros(2)))
+        else:
+            # y4 = M^-1 (My4(T_ii) + J_b T_c) = target with J_b = dMy4/dT constant (the torque
+            # enters b'' through the springs' twist only): T_c = -J_b^-1 (My4(T_ii) - M target),
+            # the loop matrix M^-1 J_b without inverting it
+            J_b = ca.jacobian(My4, Tsym)
+            if not J_b.is_constant():
+                raise ValueError("the FF model's torque must enter its 4th derivative linearly")
+            J_b = np.array(ca.DM(J_b))
+            J = ca.mtimes(Minv, ca.DM(J_b))
+            res_M = ca.substitute(My4, Tsym, T_ii) - ca.mtimes(M, target)
+            T_c = -ca.mtimes(ca.DM(np.linalg.inv(J_b)), res_M)
     else:
         J = ca.SX.eye(2)
         # no decoupling: only the FF model's static gravity holding torque G_i / N_i
