@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from servoforge.design.mfc import design_mfc, discrete_controller
-from servoforge.design.mfc.controllers import ff_etd_matrices
+from servoforge.design.mfc.controllers import ff_etd_matrices, ff_linear_part
 from servoforge.design.mfc.feedforward import ff_model_function, ff_open_loop_function
 from servoforge.design.mfc.simulation import spot_weld_command
 from servoforge.models.integrate import rk4
@@ -40,11 +40,17 @@ def setup():
 
 
 def _etd_tick(d, m: int) -> ca.Function:
-    """``m`` ETD-AB2 substeps of ``Ts/m`` with the torque held: ``(x, T, nl_prev) -> (x, nl)``."""
+    """``m`` ETD substeps of ``Ts/m`` with the torque held: ``(x, T, nl_prev) -> (x, nl)``.
+
+    Per link exactly (``ff_linear_part``), the links' coupling ``n_c = A_c x`` by its Taylor
+    polynomial (``n_c' = A_c x'``, ``n_c'' = A_c x''``), the nonlinear remainder of the
+    full ``A_ff`` by Adams-Bashforth 2."""
     h = TS / m
-    Psi, Psi2 = (ca.DM(v) for v in ff_etd_matrices(np.asarray(d.A_ff), h))
+    A_b = ff_linear_part(d)
+    Psi, Psi2, Psi3 = (ca.DM(v) for v in ff_etd_matrices(A_b, h, quadratic=True))
     f = ff_open_loop_function(d)
     A = ca.DM(np.asarray(d.A_ff)[ROWS])
+    A_c = ca.DM((np.asarray(d.A_ff) - A_b)[ROWS])
     x = ca.SX.sym("x", 8)
     T = ca.SX.sym("T", 2)
     nl_prev = ca.SX.sym("nl", 2)
@@ -52,7 +58,11 @@ def _etd_tick(d, m: int) -> ca.Function:
     for _ in range(m):
         fz = f(z, T)
         nl = fz[ROWS] - ca.mtimes(A, z)
-        z, p = z + ca.mtimes(Psi, fz) + ca.mtimes(Psi2[:, ROWS], nl - p), nl
+        u = ca.SX.zeros(8)
+        u[ROWS] = nl - p + h * ca.mtimes(A_c, fz)  # the angles' rates: A_c has no rate columns
+        u2 = ca.SX.zeros(8)
+        u2[ROWS] = h**2 * ca.mtimes(A_c, ca.vertcat(fz[1], 0, fz[3], 0, fz[5], 0, fz[7], 0))
+        z, p = z + ca.mtimes(Psi, fz) + ca.mtimes(Psi2, u) + ca.mtimes(Psi3, u2), nl
     return ca.Function("etd", [x, T, nl_prev], [z, p])
 
 
@@ -105,6 +115,7 @@ def test_ff_model_error_below_the_encoder_quantum_and_second_order(setup):
         x = _loop(d, R, s0, _etd_tick(d, m), ticks, etd=True)
         e = np.abs(x - ref)
         err[m] = (max(e[:, 0].max(), e[:, 4].max()), max(e[:, 2].max(), e[:, 6].max()))
+    print("FF model error (motor, load) [rad] per substeps:", err)
     motor, load = err[1]
     # measured 2.1e-7 rad (motor) and 2.4e-9 rad (load); quantum 4.8e-5 rad (motor, 2^17
     # counts), 4.0e-7 rad seen at the link (/N = 120): at least 100 times below both

@@ -38,9 +38,11 @@ Discrete form
     - the **FF model** is a sampled replica of the plant: its torque is held over the tick
       (and delayed by a tick with ``delay=1``, like the plant's), and the model is advanced
       by an **exponential integrator** (:func:`ff_etd_matrices`): its linear part ``A_ff``
-      (Eq. 3.30 at the design pose) exactly, the nonlinear remainder (``M(q)^-1``, ``C``,
-      gravity against the frozen ratios, two load accelerations) evaluated once per tick at
-      the tick's start and extrapolated linearly from the last tick's (second order, ETD
+      (Eq. 3.30 at the design pose) exactly per link (:func:`ff_linear_part`), the links'
+      linear coupling through it by its Taylor polynomial at the tick's start (derivatives
+      exact along the model), the nonlinear remainder (``M(q)^-1``, ``C``, gravity against
+      the frozen ratios, two load accelerations) evaluated once per tick at the tick's
+      start and extrapolated linearly from the last tick's (second order, ETD
       Adams-Bashforth 2; the remainder of the last tick is kept in the state). One
       evaluation of the arm per tick instead of RK4's four (20 -> 6 sin/cos): on the Sec. 3.5
       move the FF angles stay within 2.1e-7 rad (motor) and 2.4e-9 rad (load) of the exact
@@ -80,6 +82,7 @@ from .observers import _error_matrix, _observer_numeric, discrete_observer
 
 __all__ = [
     "ff_etd_matrices",
+    "ff_linear_part",
     "ContinuousController",
     "continuous_controller",
     "DiscreteController",
@@ -385,27 +388,46 @@ class DiscreteController:
         return ca.Function("mfc_hold", [th], [_rest_state(self.design, th)[1]])
 
 
-def ff_etd_matrices(A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+def ff_etd_matrices(A: np.ndarray, h: float, *, quadratic: bool = False) -> tuple[np.ndarray, ...]:
     """``Psi = int_0^h e^{A s} ds`` and ``Psi2 = int_0^h e^{A (h - s)} (s/h) ds`` (one
-    ``expm`` of the block matrix ``[[A, I, 0], [0, 0, I], [0, 0, 0]] h``).
+    ``expm`` of the block matrix ``[[A, I, 0], [0, 0, I], [0, 0, 0]] h``); with
+    ``quadratic`` also ``Psi3 = int_0^h e^{A (h - s)} (s/h)^2 / 2 ds`` (one block more).
 
     With them one tick of ``x' = A x + u(t)`` is ``x + Psi (A x + u_k) + Psi2 (u_k -
     u_{k-1})`` for ``u`` linear in time through ``u_{k-1}, u_k`` (exact for a constant ``u``):
-    the FF model's step with ``u = B T + n(x)``.
+    the FF model's step with ``u = B T + n(x)``; an input known by its Taylor polynomial
+    ``u_k + s u' + s^2/2 u''`` adds ``Psi2 h u' + Psi3 h^2 u''``.
     """
     from scipy.linalg import expm
 
     n = A.shape[0]
-    M = np.zeros((3 * n, 3 * n))
+    b = 4 if quadratic else 3
+    M = np.zeros((b * n, b * n))
     M[:n, :n] = A
-    M[:n, n : 2 * n] = np.eye(n)
-    M[n : 2 * n, 2 * n :] = np.eye(n)
+    for k in range(1, b):
+        M[(k - 1) * n : k * n, k * n : (k + 1) * n] = np.eye(n)
     E = expm(M * h)
-    return E[:n, n : 2 * n], E[:n, 2 * n :] / h
+    out = (E[:n, n : 2 * n], E[:n, 2 * n : 3 * n] / h)
+    return (*out, E[:n, 3 * n :] / h**2) if quadratic else out
 
 
 #: Rows of the FF model's state where its nonlinear remainder enters (the load accelerations).
 _FF_NL_ROWS = [3, 7]
+
+
+def ff_linear_part(d: MFCDesign) -> np.ndarray:
+    """The linear part the FF model's exponential integrator takes exactly: ``A_ff``'s
+    per-link blocks (each link's motor, spring and load at the design pose, Eq. 3.30).
+
+    The links' linear coupling through the mass matrix (``A_ff``'s off-block entries, on
+    the load rows only) is integrated as an input by its Taylor polynomial at the tick's
+    start instead (:func:`discrete_controller`): ``Psi``, ``Psi2`` and ``Psi3`` are then
+    block diagonal, 2 x (16 + 4 + 4) coefficients instead of the full ``A_ff``'s 64 + 16.
+    """
+    A = np.array(d.A_ff, dtype=float)
+    A[:4, 4:] = 0.0
+    A[4:, :4] = 0.0
+    return A
 
 
 def _ff_remainder(d: MFCDesign, fx: ca.SX, xf: ca.SX) -> ca.SX:
@@ -470,8 +492,24 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     xf = xc[_FF]
     fx = ca.substitute(tq["ff"]["f_T"], tq["ff"]["T_sym"], T_ff_on)
     nl = _ff_remainder(d, fx, xf)
-    Psi, Psi2 = ff_etd_matrices(np.asarray(d.A_ff), Ts)
-    xf_next = xf + ca.mtimes(ca.DM(Psi), fx) + ca.mtimes(ca.DM(Psi2[:, _FF_NL_ROWS]), nl - nl_prev)
+    # the per-link blocks exactly; the links' coupling n_c = A_c x (A_c: A_ff's off-block
+    # entries, load rows, angle columns) by its Taylor polynomial at the tick's start,
+    # n_c' = A_c x' and n_c'' = A_c x'' exact along the model (x' = fx; the angles' second
+    # derivatives are fx's rate rows); the nonlinear remainder by AB2 as before
+    A_b = ff_linear_part(d)
+    A_c = (np.asarray(d.A_ff) - A_b)[_FF_NL_ROWS]
+    ang, rate = [0, 2, 4, 6], [1, 3, 5, 7]
+    if np.any(A_c[:, rate]):
+        raise ValueError("the FF model's links must couple through their angles only")
+    Psi, Psi2, Psi3 = ff_etd_matrices(A_b, Ts, quadratic=True)
+    Psi, Psi2, Psi3 = (
+        ca.sparsify(ca.DM(v)) for v in (Psi, Psi2[:, _FF_NL_ROWS], Psi3[:, _FF_NL_ROWS])
+    )
+    dn_c = ca.mtimes(ca.sparsify(ca.DM(Ts * A_c[:, ang])), fx[ang])  # Ts n_c'
+    ddn_c = ca.mtimes(ca.sparsify(ca.DM(Ts**2 * A_c[:, ang])), fx[rate])  # Ts^2 n_c''
+    xf_next = (
+        xf + ca.mtimes(Psi, fx) + ca.mtimes(Psi2, nl - nl_prev + dn_c) + ca.mtimes(Psi3, ddn_c)
+    )
     T_ff = T_ff_on
     parts = [xf_next, None, None, None, None]
     for i, ld in enumerate(d.links):
