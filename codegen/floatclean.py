@@ -12,6 +12,8 @@ soft-float library call) and flagged by ``-Wdouble-promotion -Wfloat-conversion`
   decimal to the nearest float, which is what the double-to-float conversion did at run time);
 * calls of C99 ``<math.h>`` functions become their ``f`` variants (``fabs`` -> ``fabsf``);
 * ``expf`` becomes :data:`EXPF_SOURCE`'s ``fc_expf`` (defined in the file, static inline),
+  ``sinf``/``cosf`` :data:`SINCOSF_SOURCE`'s ``fc_sinf``/``fc_cosf`` (~93 cycles each
+  with newlib, 4 per tick of the 2-link MFC);
   and CasADi's ``casadi_fmax``/``casadi_fmin`` helpers compare instead of calling
   ``fmaxf``/``fminf``: on the Cortex-M4F newlib's ``expf`` is fdlibm's behind an ``errno``
   wrapper (~65 cycles, 8 calls per tick with the LuGre compensation) and ``fmaxf``/``fminf``
@@ -30,6 +32,7 @@ __all__ = [
     "MATH_FUNCTIONS",
     "FLOAT_CHECK_FLAGS",
     "EXPF_SOURCE",
+    "SINCOSF_SOURCE",
     "float_clean",
     "explicit_truth",
     "double_literals",
@@ -129,7 +132,47 @@ static inline float fc_expf(float x)
 }
 """
 
+#: ``sinf``/``cosf`` without ``errno``, one reduction for both: ``x = k pi/2 + r`` (Cody-Waite,
+#: ``pi/2`` in three parts of 13 significant bits, so ``k * P1`` and ``k * P2`` are exact for
+#: ``|k| < 2^11``; ``k`` rounded by adding ``1.5 * 2^23``), ``|r| <= pi/4``, then
+#: ``sin r = r + r^3 (s1 + s2 r^2 + s3 r^4)`` and ``cos r = 1 - r^2/2 + r^4 (c1 + c2 r^2 + c3
+#: r^4)`` (fitted for minimax relative error on ``[0, pi/4]``: 4e-9 and 1.2e-10, below the
+#: float rounding) and the quadrant ``k mod 4`` picks and signs one of them (``cos x = sin(x +
+#: pi/2)``: one quadrant on). Both computed in each, branch-free: with ``sin(q)`` and
+#: ``cos(q)`` of the same angle (the arm's trig), the compiler shares everything but the last
+#: pick (~25 instead of ~190 Cortex-M4F cycles for the pair). ``|x| >= 1024`` (and NaN, Inf):
+#: newlib's ``sinf``/``cosf``. Within 1.6 ulp of double sin/cos where ``|sin|, |cos| >=
+#: 2^-10``, within that plus ``2^-24 |x|`` everywhere (tested); ``sin(-0)`` is ``+0`` (C99:
+#: ``-0``, the same value).
+SINCOSF_SOURCE = """
+/* sinf/cosf without errno, one reduction for both (servoforge.codegen.floatclean.SINCOSF_SOURCE) */
+static inline float fc_trigf(float x, unsigned int quarter)
+{
+  union { float f; unsigned int u; } t, vs, vc;
+  float k, r, z;
+  unsigned int q, m;
+  /* k = round(x * 2/pi): 1.5 * 2^23 added, k is in the low mantissa bits (mod 4 too) */
+  t.f = x * 6.366197466850280762e-01f + 12582912.0f;
+  k = t.f - 12582912.0f;
+  r = ((x - k * 1.570556640625f) - k * 2.396702766418457031e-04f) - k * 1.589325471229585685e-08f;
+  z = r * r;
+  vs.f = r + r * z * (-1.666665375232696533e-01f + z * (8.332141675055027008e-03f
+         + z * -1.951320591615512967e-04f));
+  vc.f = (1.0f - 0.5f * z) + z * z * (4.166664555668830872e-02f
+         + z * (-1.388731645420193672e-03f + z * 2.443313860567286611e-05f));
+  /* quadrant: odd picks the cos polynomial, 2 and 3 negate; integer selects, no branch */
+  q = t.u + quarter;
+  m = 0u - (q & 1u);
+  vs.u = ((vs.u & ~m) | (vc.u & m)) ^ ((q & 2u) << 30);
+  if (!(x > -1024.0f && x < 1024.0f)) return quarter ? cosf(x) : sinf(x);
+  return vs.f;
+}
+static inline float fc_sinf(float x) { return fc_trigf(x, 0u); }
+static inline float fc_cosf(float x) { return fc_trigf(x, 1u); }
+"""
+
 _EXPF_CALL = re.compile(r"(?<![\w.])expf(\s*\()")
+_TRIGF_CALL = re.compile(r"(?<![\w.])(sin|cos)f(\s*\()")
 _FMAX_BODY = re.compile(r"return fmaxf\(x, y\);")
 _FMIN_BODY = re.compile(r"return fminf\(x, y\);")
 
@@ -167,23 +210,26 @@ def float_clean(c_text: str) -> str:
     string literals are left as they are.
     """
     out = []
-    uses_exp = False
+    uses_exp = uses_trig = False
     for is_code, chunk in _code_and_other(c_text):
         if is_code:
             chunk = _FLOAT_LIT.sub(lambda m: m.group(1) + "f", chunk)
             chunk = _MATH_CALL.sub(lambda m: m.group(1) + "f" + m.group(2), chunk)
             chunk, n = _EXPF_CALL.subn(lambda m: "fc_expf" + m.group(1), chunk)
             uses_exp = uses_exp or n > 0
+            chunk, n = _TRIGF_CALL.subn(lambda m: f"fc_{m.group(1)}f" + m.group(2), chunk)
+            uses_trig = uses_trig or n > 0
             # CasADi's helpers: NaN-aware like C99's fmaxf/fminf (the non-NaN operand)
             chunk = _FMAX_BODY.sub("return (y != y || x > y) ? x : y;", chunk)
             chunk = _FMIN_BODY.sub("return (y != y || x < y) ? x : y;", chunk)
         out.append(chunk)
     text = "".join(out)
-    if uses_exp:
+    src = (EXPF_SOURCE if uses_exp else "") + (SINCOSF_SOURCE if uses_trig else "")
+    if src:
         m = re.search(r"^#include <math.h>\n", text, re.M)
         if m is None:
-            raise ValueError("float_clean: code calls exp but does not include <math.h>")
-        text = text[: m.end()] + EXPF_SOURCE + text[m.end() :]
+            raise ValueError("float_clean: code calls exp/sin/cos but does not include <math.h>")
+        text = text[: m.end()] + src + text[m.end() :]
     return text
 
 

@@ -1,5 +1,6 @@
 """Speed pieces of the single-precision kernels (issue item 7), each against an oracle:
-the errno-free ``expf`` of :mod:`servoforge.codegen.floatclean` against double ``exp``, the
+the errno-free ``expf`` of :mod:`servoforge.codegen.floatclean` against double ``exp``, its
+``sinf``/``cosf`` against double ``sin``/``cos``, the
 NaN-aware compare helpers against C99's ``fmaxf``/``fminf``."""
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from servoforge.codegen.floatclean import EXPF_SOURCE, float_clean
+from servoforge.codegen.floatclean import EXPF_SOURCE, SINCOSF_SOURCE, float_clean
 
 _FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow",
           "-Wdouble-promotion", "-Wfloat-conversion", "-ffp-contract=off"]  # fmt: skip
@@ -57,6 +58,47 @@ int main(void)
     assert tail[0.0] == 1.0 and tail[np.inf] == np.inf and tail[-np.inf] == 0.0
     assert tail[88.8] == np.inf and tail[-150.0] == 0.0 and np.isnan(y[-1])
     assert 0 < tail[-103.9] < 1.2e-38  # subnormal, as C99 expf
+
+
+def test_errno_free_sincosf_against_double(tmp_path):
+    exe = _exe(tmp_path, "#include <math.h>\n#include <stdio.h>\n" + SINCOSF_SOURCE + r"""
+int main(void)
+{
+  float x, y[2];
+  while (fread(&x, sizeof x, 1, stdin) == 1) {
+    y[0] = fc_sinf(x);
+    y[1] = fc_cosf(x);
+    fwrite(y, sizeof y[0], 2, stdout);
+  }
+  return 0;
+}
+""")  # fmt: skip
+    rng = np.random.default_rng(20261224)
+    special = [0.0, -0.0, 1e-30, np.pi / 4, np.pi / 2, np.pi, 1023.99, -1023.99, 1024.0,
+               -1e6, np.inf, -np.inf, np.nan]  # fmt: skip
+    x = np.concatenate(
+        [rng.uniform(-4, 4, 300_000), rng.uniform(-1024, 1024, 200_000),
+         np.linspace(-0.8, 0.8, 20_001), special]
+    ).astype(np.float32)  # fmt: skip
+    out = subprocess.run([str(exe)], input=x.tobytes(), capture_output=True, check=True).stdout
+    y = np.frombuffer(out, dtype=np.float32).reshape(-1, 2).astype(np.float64)
+    xd = x.astype(np.float64)
+    fin = np.isfinite(xd)
+    for j, ref in enumerate((np.sin(xd[fin]), np.cos(xd[fin]))):
+        err = np.abs(y[fin, j] - ref)
+        big = np.abs(ref) >= 2.0**-10
+        ulp = np.spacing(np.abs(ref[big]).astype(np.float32)).astype(np.float64)
+        # away from the zeros: 1.6 ulp (measured 1.46 sin, 1.54 cos: the float reduction
+        # of r, the polynomial's and the final rounding);
+        # near a zero of sin/cos (x ~ k pi/2) plus the absolute error of the reduced
+        # argument, below 2^-24 |x| (the float x's own spacing is 2^-23 |x|); a wrong
+        # coefficient, reduction constant or quadrant gives 1e-3 and more
+        assert np.max(err[big] / ulp) <= 1.6, j
+        tol = 1.6 * np.spacing(np.abs(ref).astype(np.float32)) + 2.0**-24 * np.abs(xd[fin])
+        assert np.all(err <= tol), j
+    # sin(+-0) = +0 (C99's -0 for -0 is the one difference: the same value), cos(0) = 1
+    assert y[-13, 0] == 0.0 and y[-12, 0] == 0.0 and y[-13, 1] == 1.0
+    assert np.all(np.isnan(y[-3:]))  # Inf and NaN: NaN (newlib's path)
 
 
 def test_expf_fast_path_is_the_full_path_on_its_range(tmp_path):
