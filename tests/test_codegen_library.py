@@ -18,7 +18,12 @@ import numpy as np
 import pytest
 
 from servoforge.codegen.build import build_shared
-from servoforge.codegen.floatclean import double_literals, explicit_truth, float_clean
+from servoforge.codegen.floatclean import (
+    SINCOSF_SOURCE,
+    double_literals,
+    explicit_truth,
+    float_clean,
+)
 from servoforge.codegen.library import (
     CORTEX_M4_FLAGS,
     DEFAULT_MAX_SPEED,
@@ -249,11 +254,16 @@ def test_counter_wraparound_is_harmless(libs):
 
 
 def test_float_clean_text():
-    src = "a=5.0000000000000000e-01; b=fabs(a)+casadi_fabs(x)+sin(2.); /* 3.5 */ i=3; c=1e-3;"
+    src = "a=5.0000000000000000e-01; b=fabs(a)+casadi_fabs(x)+tan(2.); /* 3.5 */ i=3; c=1e-3;"
     out = float_clean(src)
     assert out == (
-        "a=5.0000000000000000e-01f; b=fabsf(a)+casadi_fabs(x)+sinf(2.f); /* 3.5 */ i=3; c=1e-3f;"
+        "a=5.0000000000000000e-01f; b=fabsf(a)+casadi_fabs(x)+tanf(2.f); /* 3.5 */ i=3; c=1e-3f;"
     )
+    # sin/cos (like exp) become the errno-free versions defined after <math.h>
+    trig = float_clean("#include <math.h>\nb=sin(a)+cos(a);")
+    assert trig == "#include <math.h>\n" + SINCOSF_SOURCE + "b=fc_sinf(a)+fc_cosf(a);"
+    with pytest.raises(ValueError, match="math.h"):
+        float_clean("b=sin(a);")
     assert double_literals(out) == [] and double_literals(src) == [
         "5.0000000000000000e-01",
         "2.",
