@@ -167,11 +167,15 @@ static inline float fc_trigf(float x, unsigned int quarter)
   if (!(x > -1024.0f && x < 1024.0f)) return quarter ? cosf(x) : sinf(x);
   return vs.f;
 }
-static inline float fc_sinf(float x) { return fc_trigf(x, 0u); }
-static inline float fc_cosf(float x) { return fc_trigf(x, 1u); }
 """
+_TRIGF_WRAPPERS = {
+    "sin": "static inline float fc_sinf(float x) { return fc_trigf(x, 0u); }\n",
+    "cos": "static inline float fc_cosf(float x) { return fc_trigf(x, 1u); }\n",
+}
+SINCOSF_SOURCE += "".join(_TRIGF_WRAPPERS.values())
 
 _EXPF_CALL = re.compile(r"(?<![\w.])expf(\s*\()")
+_SINCOSF_CORE = SINCOSF_SOURCE[: SINCOSF_SOURCE.index("static inline float fc_sinf")]
 _TRIGF_CALL = re.compile(r"(?<![\w.])(sin|cos)f(\s*\()")
 _FMAX_BODY = re.compile(r"return fmaxf\(x, y\);")
 _FMIN_BODY = re.compile(r"return fminf\(x, y\);")
@@ -210,21 +214,24 @@ def float_clean(c_text: str) -> str:
     string literals are left as they are.
     """
     out = []
-    uses_exp = uses_trig = False
+    uses_exp = False
+    trig: set[str] = set()
     for is_code, chunk in _code_and_other(c_text):
         if is_code:
             chunk = _FLOAT_LIT.sub(lambda m: m.group(1) + "f", chunk)
             chunk = _MATH_CALL.sub(lambda m: m.group(1) + "f" + m.group(2), chunk)
             chunk, n = _EXPF_CALL.subn(lambda m: "fc_expf" + m.group(1), chunk)
             uses_exp = uses_exp or n > 0
-            chunk, n = _TRIGF_CALL.subn(lambda m: f"fc_{m.group(1)}f" + m.group(2), chunk)
-            uses_trig = uses_trig or n > 0
+            trig |= {m.group(1) for m in _TRIGF_CALL.finditer(chunk)}
+            chunk = _TRIGF_CALL.sub(lambda m: f"fc_{m.group(1)}f" + m.group(2), chunk)
             # CasADi's helpers: NaN-aware like C99's fmaxf/fminf (the non-NaN operand)
             chunk = _FMAX_BODY.sub("return (y != y || x > y) ? x : y;", chunk)
             chunk = _FMIN_BODY.sub("return (y != y || x < y) ? x : y;", chunk)
         out.append(chunk)
     text = "".join(out)
-    src = (EXPF_SOURCE if uses_exp else "") + (SINCOSF_SOURCE if uses_trig else "")
+    src = EXPF_SOURCE if uses_exp else ""
+    if trig:  # only the wrappers called (an unused static function is a clang warning)
+        src += _SINCOSF_CORE + "".join(_TRIGF_WRAPPERS[k] for k in ("sin", "cos") if k in trig)
     if src:
         m = re.search(r"^#include <math.h>\n", text, re.M)
         if m is None:

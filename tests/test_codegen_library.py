@@ -262,6 +262,8 @@ def test_float_clean_text():
     # sin/cos (like exp) become the errno-free versions defined after <math.h>
     trig = float_clean("#include <math.h>\nb=sin(a)+cos(a);")
     assert trig == "#include <math.h>\n" + SINCOSF_SOURCE + "b=fc_sinf(a)+fc_cosf(a);"
+    # only the wrappers called: an unused static function fails clang's -Werror build
+    assert "fc_cosf" not in float_clean("#include <math.h>\nb=sin(a);")
     with pytest.raises(ValueError, match="math.h"):
         float_clean("b=sin(a);")
     assert double_literals(out) == [] and double_literals(src) == [
