@@ -27,6 +27,7 @@ warnings that prove the result (the tests compile with them and ``-Werror``).
 from __future__ import annotations
 
 import re
+from collections.abc import Collection
 
 __all__ = [
     "MATH_FUNCTIONS",
@@ -207,28 +208,55 @@ def _code_and_other(text: str):
         yield True, text[pos:]
 
 
-def float_clean(c_text: str) -> str:
+def _fast_trig(text: str, names: Collection[str] | None) -> tuple[str, set[str]]:
+    """``sinf``/``cosf`` -> ``fc_sinf``/``fc_cosf`` in the SX functions ``names`` (CasADi's
+    ``casadi_fN``; None: everywhere); returns the text and which of sin/cos were rewritten."""
+    used: set[str] = set()
+
+    def sub(region: str) -> str:
+        parts = []
+        for is_code, chunk in _code_and_other(region):
+            if is_code:
+                used.update(m.group(1) for m in _TRIGF_CALL.finditer(chunk))
+                chunk = _TRIGF_CALL.sub(lambda m: f"fc_{m.group(1)}f" + m.group(2), chunk)
+            parts.append(chunk)
+        return "".join(parts)
+
+    if names is None:
+        return sub(text), used
+    out, pos = [], 0
+    for m in _FUNC_START.finditer(text):
+        if m.group(1) not in names:
+            continue
+        end = text.find("\n}\n", m.end())
+        out += [text[pos : m.end()], sub(text[m.end() : end])]
+        pos = end
+    out.append(text[pos:])
+    return "".join(out), used
+
+
+def float_clean(c_text: str, fast_trig_in: Collection[str] | None = None) -> str:
     """Return ``c_text`` with float literals suffixed ``f`` and math calls in their float form.
 
     Apply it to code generated with ``casadi_real = float`` (CasADi's option); comments and
-    string literals are left as they are.
+    string literals are left as they are. ``fast_trig_in``: the SX functions (``casadi_fN``)
+    whose ``sinf``/``cosf`` become ``fc_sinf``/``fc_cosf`` (inlined at each call: ~200 bytes
+    of code each, so only where the speed counts); None: all.
     """
     out = []
     uses_exp = False
-    trig: set[str] = set()
     for is_code, chunk in _code_and_other(c_text):
         if is_code:
             chunk = _FLOAT_LIT.sub(lambda m: m.group(1) + "f", chunk)
             chunk = _MATH_CALL.sub(lambda m: m.group(1) + "f" + m.group(2), chunk)
             chunk, n = _EXPF_CALL.subn(lambda m: "fc_expf" + m.group(1), chunk)
             uses_exp = uses_exp or n > 0
-            trig |= {m.group(1) for m in _TRIGF_CALL.finditer(chunk)}
-            chunk = _TRIGF_CALL.sub(lambda m: f"fc_{m.group(1)}f" + m.group(2), chunk)
             # CasADi's helpers: NaN-aware like C99's fmaxf/fminf (the non-NaN operand)
             chunk = _FMAX_BODY.sub("return (y != y || x > y) ? x : y;", chunk)
             chunk = _FMIN_BODY.sub("return (y != y || x < y) ? x : y;", chunk)
         out.append(chunk)
     text = "".join(out)
+    text, trig = _fast_trig(text, fast_trig_in)
     src = EXPF_SOURCE if uses_exp else ""
     if trig:  # only the wrappers called (an unused static function is a clang warning)
         src += _SINCOSF_CORE + "".join(_TRIGF_WRAPPERS[k] for k in ("sin", "cos") if k in trig)

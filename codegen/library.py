@@ -491,7 +491,10 @@ def generate_library(
         fp = d / f"{p}_kernels{suffix}"
         text = fp.read_text(encoding="utf-8")
         if config.precision == "single":
-            text = float_clean(text)
+            # the fast sin/cos in the tick only (the init kernel's rest-state iterations call
+            # them 29 times: inlined, 6 kB of code for a function run once)
+            m = re.search(rf"int {k.tick.name()}\(.*?\)\{{\n  return (casadi_f\d+)\(", text)
+            text = float_clean(text, fast_trig_in=() if m is None else (m.group(1),))
         text = explicit_truth(text)
         if suffix == ".c":  # each kernel returns 1 on a non-finite output (the API's check)
             text = finite_guard(text)

@@ -266,6 +266,14 @@ def test_float_clean_text():
     assert "fc_cosf" not in float_clean("#include <math.h>\nb=sin(a);")
     with pytest.raises(ValueError, match="math.h"):
         float_clean("b=sin(a);")
+    # only in the SX functions named (the tick), libm's elsewhere
+    head = "static int casadi_f{}(const casadi_real** arg, casadi_real** res, casadi_int* iw, "
+    two = "".join(
+        head.format(k) + "casadi_real* w, int mem) {\n  a=sin(b);\n  return 0;\n}\n" for k in (0, 1)
+    )
+    sel = float_clean("#include <math.h>\n" + two, fast_trig_in=("casadi_f1",))
+    assert sel.count("=fc_sinf(b)") == 1 and sel.count("=sinf(b)") == 1
+    assert sel.index("=sinf(b)") < sel.index("casadi_f1(") < sel.index("=fc_sinf(b)")
     assert double_literals(out) == [] and double_literals(src) == [
         "5.0000000000000000e-01",
         "2.",
