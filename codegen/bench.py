@@ -1,4 +1,6 @@
-"""Speed of the generated library: ns per step on the host, instructions (callgrind), and the
+"""Speed of the generated library on the host and on the Cortex-M4F.
+
+Ns per step on the host, instructions (callgrind), and the
 Cortex-M4F dynamic instruction count and cycle estimate (qemu-arm, one instruction per block).
 
 The drivers (templates ``bench_main.c.in``, ``m4_main.c.in``) are written next to
@@ -41,7 +43,10 @@ M4_CLOCK_HZ = 168e6
 
 
 def register_count(ops: str) -> int:
-    """Registers in the ``{...}`` list of a push/pop/ldm/stm/vpush operand (ranges counted)."""
+    """Count the registers in the ``{...}`` list of a push/pop/ldm/stm/vpush operand.
+
+    Ranges (``r4-r7``) count every register in them.
+    """
     body = ops[ops.find("{") + 1 : ops.find("}")]
     n = 0
     for part in body.split(","):
@@ -204,8 +209,11 @@ def _symbols(elf: Path) -> dict[int, str]:
 
 
 def m4_count(lib: GeneratedLibrary, workdir: str | Path, steps: int = 64) -> M4Count:
-    """Run ``1`` and ``1 + steps`` ticks of the M4 build under qemu-arm (one instruction per
-    translation block) and count what one tick executes, libm included."""
+    """Count what one tick of the M4 build executes under qemu-arm, libm included.
+
+    Run ``1`` and ``1 + steps`` ticks of the M4 build under qemu-arm (one instruction per
+    translation block); their difference divided by ``steps`` is one tick.
+    """
     w = Path(workdir)
     _, m4 = bench_drivers(lib, w)
     cc = "arm-none-eabi-gcc"
@@ -341,7 +349,9 @@ void _start(void)
 def m4_count_function(
     f, inputs: list, workdir: str | Path, *, precision: str = "single", calls: int = 16
 ) -> float:
-    """Cycles per call of one CasADi Function on the Cortex-M4F build (qemu-arm count and the
+    """Estimate the Cortex-M4F cycles per call of one CasADi Function.
+
+    Cycles per call of one CasADi Function on the Cortex-M4F build (qemu-arm count and the
     cycle model above, libm included), for the per-part figures of a tick.
 
     ``inputs``: one list of input arrays per call (cycled through, so branches and libm see
@@ -440,8 +450,12 @@ TICK_PARTS = ("FF model", "observers", "compensation", "interpolator")
 def m4_tick_parts(
     lib: GeneratedLibrary, workdir: str | Path, *, friction=None, ticks: int = 32
 ) -> dict[str, float]:
-    """Cycles per tick of each part of the MFC library's tick on the Cortex-M4F, each part
-    generated as its own kernel from the same expressions (:func:`m4_count_function`):
+    """Estimate the Cortex-M4F cycles of each part of the MFC library's tick.
+
+    Cycles per tick of each part of the MFC library's tick on the Cortex-M4F, each part
+    generated as its own kernel from the same expressions (:func:`m4_count_function`).
+
+    The parts:
 
     * ``FF model``: the FF model's next state and FF torques (decoupling included);
     * ``observers``: the observers, their FF copies, the coupling-correction filters and the

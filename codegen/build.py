@@ -111,8 +111,11 @@ def compile_c(
     flags: Sequence[str] = STRICT_FLAGS,
     extra: Sequence[str] = (),
 ) -> Path:
-    """Compile ``c_file`` with gcc into a shared library (``kind="shared"``) or an executable
-    (``kind="exe"``); raise :class:`CodegenError` with gcc's output on any warning or error."""
+    """Compile ``c_file`` with gcc under strict warnings.
+
+    Compile ``c_file`` with gcc into a shared library (``kind="shared"``) or an executable
+    (``kind="exe"``); raise :class:`CodegenError` with gcc's output on any warning or error.
+    """
     if kind not in ("shared", "exe"):
         raise ValueError("kind must be 'shared' or 'exe'")
     out = Path(output)
@@ -164,6 +167,7 @@ class CompiledFunction:
         self._release.restype = None
 
     def __call__(self, *args) -> tuple[np.ndarray, ...]:
+        """Evaluate the compiled function on numeric inputs; return its dense outputs."""
         f = self.function
         if len(args) != f.n_in():
             raise TypeError(f"{f.name()} takes {f.n_in()} inputs, got {len(args)}")
@@ -226,8 +230,11 @@ def build_shared(
     *,
     real: str = "double",
 ) -> CompiledLibrary:
-    """Generate C for ``functions``, compile it with :data:`STRICT_FLAGS` into
-    ``directory/lib<name>.so`` and load it."""
+    """Generate, compile and load a shared library of CasADi Functions.
+
+    Generate C for ``functions``, compile it with :data:`STRICT_FLAGS` into
+    ``directory/lib<name>.so`` and load it.
+    """
     c_file = generate_c(functions, name, directory, real=real)
     so = compile_c(c_file, Path(directory) / f"lib{name}.so", kind="shared")
     return CompiledLibrary(so, c_file, {f.name(): f for f in functions}, real)

@@ -1,4 +1,6 @@
-"""The firmware kit of a controller package: Makefile, CMake snippet and toolchain file, and a
+"""The firmware kit of a controller package, its builds, sizes and stack use.
+
+Makefile, CMake snippet and toolchain file, and a
 minimal Cortex-M4F firmware example (start-up, vector table, linker script, SysTick servo
 interrupt) that links against the library as shipped; its builds, sizes and stack use.
 
@@ -89,7 +91,7 @@ def _values(lib: GeneratedLibrary) -> dict[str, object]:
 
 
 def makefile(lib: GeneratedLibrary, target: str) -> str:
-    """The package's Makefile: the library, and for ``cortex-m4`` the firmware example."""
+    """Return the package's Makefile: the library, and for ``cortex-m4`` the firmware example."""
     v = _values(lib)
     m4 = target == "cortex-m4"
     v.update(
@@ -153,7 +155,7 @@ def elf_sizes(path: str | Path, size_tool: str = "arm-none-eabi-size") -> dict[s
 
 
 def _su_frames(directory: Path) -> dict[str, tuple[int, str]]:
-    """Function -> (bytes, qualifier) from the ``*.su`` files under ``directory``."""
+    """Map each function to (bytes, qualifier) from the ``*.su`` files under ``directory``."""
     out = {}
     for su in directory.rglob("*.su"):
         for line in su.read_text(encoding="utf-8").splitlines():
@@ -170,8 +172,11 @@ _CALL = re.compile(r"^(bl|blx|b|b\.w|b\.n|b[a-z]{2}(?:\.w|\.n)?)$")
 
 
 def _disassembly_frames(elf: Path) -> tuple[dict[str, int], dict[str, set[str]], set[str]]:
-    """Per function of ``elf``: prologue stack bytes, callees (bl and tail-call b to another
-    function's start), and the functions with an indirect call or a dynamic sp change."""
+    """Read each function's stack frame and callees from the disassembly of ``elf``.
+
+    Per function of ``elf``: prologue stack bytes, callees (bl and tail-call b to another
+    function's start), and the functions with an indirect call or a dynamic sp change.
+    """
     dis = subprocess.run(
         ["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(elf)],
         capture_output=True, text=True, check=True,
@@ -220,6 +225,7 @@ class StackReport:
     su: dict[str, tuple[int, str]] = field(default_factory=dict)
 
     def lines(self) -> list[str]:
+        """Return one Markdown bullet per entry point: its worst case, own frame and chain."""
         out = []
         for name, e in self.entries.items():
             own = self.su.get(name, (e["frame"], "disassembly"))
@@ -295,10 +301,13 @@ def _run(cmd: list[str], cwd: Path) -> str:
 
 
 def build_kit(lib: GeneratedLibrary, directory: str | Path, *, cmake: bool = True) -> dict:
-    """Build the Cortex-M4 kit as a firmware engineer would, in ``directory`` (a copy of the
+    """Build the Cortex-M4 kit as a firmware engineer would; return sizes and stack use.
+
+    Build the Cortex-M4 kit as a firmware engineer would, in ``directory`` (a copy of the
     package): plain ``make`` (the library), ``make firmware`` and, with
     ``cmake`` and CMake installed, the firmware example with CMake and the shipped toolchain
-    file. Return sizes and the stack report (see :func:`stack_report`)."""
+    file. Return sizes and the stack report (see :func:`stack_report`).
+    """
     import shutil
 
     d = Path(directory)

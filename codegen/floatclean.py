@@ -195,8 +195,11 @@ _LOGIC = re.compile(r"\(" + _OPND + r"(\|\||&&)" + _OPND + r"\)")
 
 
 def _code_and_other(text: str):
-    """Split C text into (is_code, chunk) pieces: comments and string/char literals are
-    'other' and never rewritten."""
+    """Split C text into (is_code, chunk) pieces.
+
+    Comments and string/char literals are
+    'other' and never rewritten.
+    """
     pat = re.compile(r'//[^\n]*|/\*.*?\*/|"(?:\\.|[^"\\])*"|\'(?:\\.|[^\'\\])*\'', re.S)
     pos = 0
     for m in pat.finditer(text):
@@ -209,8 +212,11 @@ def _code_and_other(text: str):
 
 
 def _fast_trig(text: str, names: Collection[str] | None) -> tuple[str, set[str]]:
-    """``sinf``/``cosf`` -> ``fc_sinf``/``fc_cosf`` in the SX functions ``names`` (CasADi's
-    ``casadi_fN``; None: everywhere); returns the text and which of sin/cos were rewritten."""
+    """Replace ``sinf``/``cosf`` by the fast ``fc_sinf``/``fc_cosf`` in some SX functions.
+
+    ``sinf``/``cosf`` -> ``fc_sinf``/``fc_cosf`` in the SX functions ``names`` (CasADi's
+    ``casadi_fN``; None: everywhere); returns the text and which of sin/cos were rewritten.
+    """
     used: set[str] = set()
 
     def sub(region: str) -> str:
@@ -269,7 +275,9 @@ def float_clean(c_text: str, fast_trig_in: Collection[str] | None = None) -> str
 
 
 def explicit_truth(c_text: str) -> str:
-    """Write CasADi's real-valued truth tests as comparisons: ``(a?b:0)`` -> ``(a!=0?b:0)``,
+    """Write CasADi's real-valued truth tests as comparisons with zero.
+
+    Write CasADi's real-valued truth tests as comparisons: ``(a?b:0)`` -> ``(a!=0?b:0)``,
     ``(!a)`` -> ``(a==0)``, ``(a||b)`` -> ``(a!=0||b!=0)``.
 
     The same C semantics (a real is true when it compares unequal to zero; NaN is true), but
@@ -303,7 +311,9 @@ _OUT_STORE = re.compile(r"^(  if \(res\[\d+\]!=0\) res\[\d+\]\[\d+\]=(a\d+);)$",
 
 
 def finite_guard(c_text: str) -> str:
-    """Make every SX function of CasADi's generated C return 1 when one of its outputs is not
+    """Make every SX function of CasADi's C return 1 on a non-finite output.
+
+    Make every SX function of CasADi's generated C return 1 when one of its outputs is not
     finite (0 otherwise, as before).
 
     Each stored output ``a`` adds ``a - a`` to a running sum (0 for a finite ``a``, NaN for

@@ -54,6 +54,7 @@ class FuzzResult:
 
     @property
     def clean(self) -> bool:
+        """Whether the run exited 0 with no sanitizer finding."""
         return self.returncode == 0 and self.findings == 0
 
 
@@ -77,7 +78,7 @@ def _compiler(prefer: str | None) -> str:
 def build_random_driver(
     lib: GeneratedLibrary, workdir: str | Path, *, compiler: str | None = None
 ) -> Path:
-    """The seeded random-sequence driver with ASan + UBSan (strict warnings as errors)."""
+    """Build the seeded random-sequence driver with ASan + UBSan (strict warnings as errors)."""
     w = Path(workdir)
     src = write_harness(lib, w)
     return compile_library(
@@ -103,7 +104,7 @@ def libfuzzer_available() -> bool:
 
 
 def build_libfuzzer(lib: GeneratedLibrary, workdir: str | Path) -> Path:
-    """The libFuzzer build (clang ``-fsanitize=fuzzer`` + ASan + UBSan)."""
+    """Build the libFuzzer target (clang ``-fsanitize=fuzzer`` + ASan + UBSan)."""
     w = Path(workdir)
     src = write_harness(lib, w)
     return compile_library(
@@ -133,7 +134,7 @@ def run_random(exe: str | Path, steps: int, seed: int = 1, timeout: float = 3600
 
 
 def run_libfuzzer(exe: str | Path, runs: int, seed: int = 1, workdir=None) -> FuzzResult:
-    """``runs`` libFuzzer inputs (``-runs``, ``-seed``; inputs up to 4 kB: ~1000 steps)."""
+    """Run ``exe`` on ``runs`` libFuzzer inputs (``-runs``, ``-seed``; up to 4 kB: ~1000 steps)."""
     cmd = [str(exe), f"-runs={runs}", f"-seed={seed}", "-max_len=4096"]
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=workdir)
     out = r.stdout + r.stderr

@@ -32,7 +32,7 @@ KIND = "codegen"
 
 
 def load_friction(path: str | Path | None, option: str = "friction") -> LuGreParams | None:
-    """The ``[friction]`` LuGre section of a parameter file (or None for no file).
+    """Load the ``[friction]`` LuGre section of a parameter file (or None for no file).
 
     Parameters
     ----------
@@ -66,7 +66,7 @@ def load_friction(path: str | Path | None, option: str = "friction") -> LuGrePar
 
 
 def check_drive(ps: ParameterSet) -> None:
-    """The torque limits and encoders the library needs are in the parameter set.
+    """Check that the torque limits and encoders the library needs are in the parameter set.
 
     Raises
     ------
@@ -92,7 +92,7 @@ def gate_package(
     skip: bool,
     progress: Callable[[str], None],
 ) -> Gate:
-    """The verdict on a package built by ``build_package`` (``skip``: ``--no-verify``)."""
+    """Return the verdict on a package built by ``build_package`` (``skip``: ``--no-verify``)."""
     from .verify import evaluate_gate, robustness, skipped_gate
 
     if skip:
@@ -103,7 +103,7 @@ def gate_package(
 
 
 def _check_friction_plant(ps: ParameterSet, friction: tuple) -> None:
-    """The verification's friction plant needs LuGre friction on both motors (before work)."""
+    """Check that both motors have LuGre friction for the verification's plant (before work)."""
     for link, f in zip("LU", friction, strict=True):
         if f is None and not isinstance(ps.get(f"friction_{link}"), LuGreParams):
             raise InputError(

@@ -92,7 +92,7 @@ DEFAULT_MAX_SPEED: float = 6000 * 2 * math.pi / 60
 
 
 def servoforge_version() -> str:
-    """The installed servoforge version (written into every generated header)."""
+    """Return the installed servoforge version (written into every generated header)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
@@ -156,9 +156,12 @@ class ControllerFunctions:
 
     @classmethod
     def from_discrete(cls, dc, description: str = "") -> ControllerFunctions:
-        """From an object with ``.init``, ``.step``, ``.n_state``, ``.diag_names``
+        """Take the Functions of a discrete controller object.
+
+        From an object with ``.init``, ``.step``, ``.n_state``, ``.diag_names``
         (:class:`servoforge.design.mfc.DiscreteController`); the diag entries of its torque
-        before its own limit (saturation flags) from ``.unsat_torque_diag`` if it has one."""
+        before its own limit (saturation flags) from ``.unsat_torque_diag`` if it has one.
+        """
         unsat = getattr(dc, "unsat_torque_diag", None)
         return cls(
             dc.init,
@@ -310,6 +313,7 @@ class Kernels:
 
     @property
     def functions(self) -> list[ca.Function]:
+        """The four kernels in the order the library declares them."""
         return [self.init, self.iinit, self.update, self.tick]
 
 
@@ -614,7 +618,9 @@ def compile_library(
     extra: Sequence[str] = (),
     extra_sources: Sequence[str | Path] = (),
 ) -> Path:
-    """Compile the library with :data:`STRICT_API_FLAGS` (kernels: plus
+    """Compile the library under strict warnings into ``output``.
+
+    Compile the library with :data:`STRICT_API_FLAGS` (kernels: plus
     :data:`KERNEL_EXTRA_FLAGS`, and :data:`SINGLE_KERNEL_FLAGS` in single precision) into
     ``output``.
 

@@ -1,4 +1,6 @@
-"""A firmware-ready package of the controller library: C files, README, Makefile, CMake snippet,
+"""A firmware-ready package of the controller library.
+
+C files, README, Makefile, CMake snippet,
 verification report with figures (what ``servoforge codegen`` writes).
 
 :func:`build_package` does all the work into a directory it is given (the CLI gives it the

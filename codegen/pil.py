@@ -1,10 +1,10 @@
-"""Processor-in-the-loop: the firmware example on an emulated Cortex-M4 against the host plant.
+r"""Processor-in-the-loop: the firmware example on an emulated Cortex-M4 against the host plant.
 
 The package's own firmware example (``make pil``: start-up, vector table, SysTick servo
 interrupt, the semihosting board ``firmware/board_pil.c``) is booted in QEMU's ``mps2-an386``
 (a Cortex-M4 with FPU)::
 
-    qemu-system-arm -M mps2-an386 -cpu cortex-m4 -nographic -monitor none -serial none \\
+    qemu-system-arm -M mps2-an386 -cpu cortex-m4 -nographic -monitor none -serial none \
         -semihosting-config enable=on,target=native -kernel firmware/fw_pil.elf
 
 Each tick the servo interrupt reads one line from the host (encoder counts and, every
@@ -72,8 +72,11 @@ def pil_unavailable() -> str | None:
 
 
 def build_pil(lib: GeneratedLibrary, directory: str | Path) -> Path:
-    """Copy the library and its firmware kit into ``directory``, run the package Makefile's
-    ``make pil`` there (as a firmware engineer would) and return ``firmware/fw_pil.elf``."""
+    """Build the PIL firmware from the package's Makefile; return its ELF.
+
+    Copy the library and its firmware kit into ``directory``, run the package Makefile's
+    ``make pil`` there (as a firmware engineer would) and return ``firmware/fw_pil.elf``.
+    """
     from .firmware import write_kit
 
     d = Path(directory)
@@ -88,8 +91,11 @@ def build_pil(lib: GeneratedLibrary, directory: str | Path) -> Path:
 
 
 class PilController:
-    """The firmware under QEMU with the API of :class:`~.sil.CInstance` (``init``/``step``),
-    so that :func:`~.sil.closed_loop` drives it like the host build."""
+    """The firmware under QEMU, driven like the host build.
+
+    The firmware under QEMU with the API of :class:`~.sil.CInstance` (``init``/``step``),
+    so that :func:`~.sil.closed_loop` drives it like the host build.
+    """
 
     def __init__(self, elf: str | Path, lib: GeneratedLibrary, timeout: float = 30.0) -> None:
         self.elf = Path(elf)
@@ -116,6 +122,7 @@ class PilController:
         self.proc.stdin.flush()
 
     def init(self, enc, cmd0) -> int:
+        """Boot the firmware and send the start counts and command; return 0."""
         self._start()
         self._send(f"{int(enc[0])} {int(enc[1])} {int(cmd0[0])} {int(cmd0[1])}")
         return 0
@@ -127,6 +134,7 @@ class PilController:
         return float(np.array([raw], dtype=np.uint64).view(np.float64)[0])
 
     def step(self, enc, point: Point | None = None) -> StepOutput:
+        """Send one tick's counts (and command point); return the firmware's outputs."""
         assert self.proc is not None and self.proc.stdout is not None
         p = point
         self._send(
@@ -186,14 +194,20 @@ class PilResult:
 
     @property
     def comparable(self) -> bool:
-        """The two closed loops can agree: no torque at its limit (there, loops part on
-        single encoder counts, the host's own single and double loops as much)."""
+        """Whether the two closed loops can agree.
+
+        The two closed loops can agree: no torque at its limit (there, loops part on
+        single encoder counts, the host's own single and double loops as much).
+        """
         return self.saturated_ticks == 0
 
     @property
     def passed(self) -> bool:
-        """Load angles within :data:`LOAD_ANGLE_LIMIT` (or, for a loop at its torque limit,
-        the M4 tick kernel within :data:`KERNEL_LIMIT` of the host's), no fault, clean exit."""
+        """Whether the PIL run passed.
+
+        Load angles within :data:`LOAD_ANGLE_LIMIT` (or, for a loop at its torque limit,
+        the M4 tick kernel within :data:`KERNEL_LIMIT` of the host's), no fault, clean exit.
+        """
         ok = (
             self.load_angle_diff <= LOAD_ANGLE_LIMIT
             if self.comparable
@@ -202,6 +216,7 @@ class PilResult:
         return bool(ok and self.faults == 0 and self.exit_code == 0)
 
     def line(self) -> str:
+        """Return the one-line summary of the run."""
         out = (
             f"PIL (qemu-system-arm mps2-an386, {self.ticks} ticks = {self.duration:g} s of the "
             f"nominal move): max |load angle PIL - host single| {self.load_angle_diff:.2e} rad,"
@@ -228,7 +243,9 @@ def run_pil(
     elf: str | Path | None = None,
     friction: tuple | None = None,
 ) -> PilResult:
-    """Run the Sec. 3.5 nominal move in closed loop on the emulated M4 and on the host single
+    """Run the nominal move on the emulated M4 and the host single build.
+
+    Run the Sec. 3.5 nominal move in closed loop on the emulated M4 and on the host single
     build and compare them.
 
     ``move``: how long the command runs (:func:`~.verify.weld_points`, the 40 mm line in
@@ -295,8 +312,11 @@ def run_pil(
 
 
 def _kernel_replay_diff(lib, host, ptick, x0, pts, kw, work: Path, ticks: int = 400):
-    """The M4 tick kernel (qemu-arm) against the host single one on the inputs of the first
-    ``ticks`` ticks of the loop (recorded by the Python twin in the same closed loop)."""
+    """Compare the M4 tick kernel with the host single one on recorded inputs.
+
+    The M4 tick kernel (qemu-arm) against the host single one on the inputs of the first
+    ``ticks`` ticks of the loop (recorded by the Python twin in the same closed loop).
+    """
     from . import bench
     from .sil import ReferenceController
 
@@ -312,8 +332,11 @@ def _kernel_replay_diff(lib, host, ptick, x0, pts, kw, work: Path, ticks: int = 
 
 
 def check_pil_args(pil: bool, target: str, precision: str) -> bool:
-    """Validate ``codegen --pil``: the emulated M4 runs the single-precision M4 build, and
-    under ``CI=true`` the tools must be there. Returns ``pil``."""
+    """Validate ``codegen --pil``; return ``pil``.
+
+    Validate ``codegen --pil``: the emulated M4 runs the single-precision M4 build, and
+    under ``CI=true`` the tools must be there. Returns ``pil``.
+    """
     from ..models.errors import InputError
 
     if not pil:

@@ -97,8 +97,11 @@ _LOADED: set[str] = set()
 
 
 def _load_fresh(so: Path) -> ctypes.CDLL:
-    """dlopen ``so``; a path loaded before in this process is copied to a new name first
-    (the dynamic loader would return the old, possibly rebuilt-over, library)."""
+    """Load ``so`` with dlopen, from a fresh copy if this process loaded the path before.
+
+    A path loaded before in this process is copied to a new name first
+    (the dynamic loader would return the old, possibly rebuilt-over, library).
+    """
     key = str(so.resolve())
     if key in _LOADED:
         k = 1
@@ -157,12 +160,12 @@ class CLibrary:
         ]
 
     def kernel(self, name: str) -> KernelCall:
-        """A generated kernel (``tick``, ``update``, ...) of this build, callable directly."""
+        """Return a generated kernel (``tick``, ``update``, ...) of this build, to call directly."""
         f = getattr(self.lib.kernels, name)
         return KernelCall(self._dll, f, self.real)
 
     def new(self) -> CInstance:
-        """A new controller instance (its own memory; call ``init`` before ``step``)."""
+        """Return a new controller instance (its own memory; call ``init`` before ``step``)."""
         return CInstance(self)
 
 
@@ -176,6 +179,7 @@ class KernelCall:
         self.sz = (f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w())
 
     def __call__(self, *args) -> list[np.ndarray]:
+        """Call the kernel on numeric inputs; return its outputs as arrays."""
         R, f = self.R, self.f
         ins = []
         for a in args:
@@ -257,9 +261,11 @@ class ReferenceController:
         self.pos_cols = (XS, Q1, Q2)
 
     def init(self, enc, cmd0) -> int:
+        """Start at encoder counts ``enc`` and command ``cmd0`` (as :meth:`reset`)."""
         return self.reset(enc, cmd0)
 
     def reset(self, enc, cmd0) -> int:
+        """Restart at rest at ``enc`` with command ``cmd0``, clearing flags and faults."""
         enc = wrap_int32(enc)
         self.enc_org = enc.copy()
         self.enc_last = enc.copy()
@@ -329,6 +335,7 @@ class ReferenceController:
         self.pending = p
 
     def step(self, enc, point: Point | None = None) -> StepOutput:
+        """Run one tick on encoder counts ``enc`` (and a new command point)."""
         enc = wrap_int32(enc)
         status = 0
         for k in range(2):
@@ -409,10 +416,13 @@ class ReferenceController:
 
 
 def plant_tick_function(ps, Ts: float, *, substeps: int = 4, friction: str | None = None):
-    """``tick(x, u, T_ext) -> x_next``: the nonlinear plant over one servo period with the
+    """Build the plant's one-servo-period step as a CasADi Function.
+
+    ``tick(x, u, T_ext) -> x_next``: the nonlinear plant over one servo period with the
     motor torques ``u`` held (zero-order hold) and external load torques ``T_ext`` on the
     links (entering as ``M(theta_a)^-1 T_ext`` in the load accelerations), by ``substeps``
-    classical RK4 steps, as a CasADi Function."""
+    classical RK4 steps, as a CasADi Function.
+    """
     from ..models.arm import arm_functions
     from ..models.integrate import rk4
     from ..models.plant import plant_args, plant_function

@@ -31,7 +31,9 @@ def template_names() -> list[str]:
 
 
 def render(name: str, **values: object) -> str:
-    """Return the template ``name`` (a file in ``codegen/c_templates/``) with its placeholders
+    """Return the template ``name`` with its placeholders filled in.
+
+    Return the template ``name`` (a file in ``codegen/c_templates/``) with its placeholders
     ``{{key}}`` replaced by ``str(values[key])``.
 
     Raises

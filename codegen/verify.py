@@ -112,8 +112,11 @@ SEC35_CASES: tuple[SilCase, ...] = (
 
 
 def drive_config(ps: ParameterSet) -> dict:
-    """Torque limits, encoder resolutions, gears and top speeds of a parameter set
-    (``[drive_*]``; a missing ``max_speed`` is :data:`~.library.DEFAULT_MAX_SPEED`)."""
+    """Return the drive configuration of a parameter set.
+
+    Torque limits, encoder resolutions, gears and top speeds of a parameter set
+    (``[drive_*]``; a missing ``max_speed`` is :data:`~.library.DEFAULT_MAX_SPEED`).
+    """
     out = {"torque_limit": [], "rad_per_count_motor": [], "gear": [], "max_speed": []}
     for link in ("L", "U"):
         drv = ps.get(f"drive_{link}")
@@ -175,7 +178,7 @@ def library_for(
 
 
 def weld_points(ps: ParameterSet, duration: float = 0.6) -> np.ndarray:
-    """The 2 ms joint points of mfc_sim's spot-welding line (held to ``duration``).
+    """Return the 2 ms joint points of mfc_sim's spot-welding line (held to ``duration``).
 
     Taken from :func:`servoforge.design.mfc.simulation.spot_weld_command`'s interpolated output at
     the samples where it passes its points (``(j + 2) n``, exact by construction).
@@ -251,6 +254,7 @@ class SilResult:
     libs: dict  # the generated libraries, by precision
 
     def row(self) -> str:
+        """Return the case's row of the SIL table in ``verification.md``."""
         return (
             f"| {self.case.name} | {self.ticks} | {self.T_max:.3g} | {self.double_rel:.2e} | "
             f"{self.single_tick_abs:.2e} | {self.single_abs:.2e} | "
@@ -359,8 +363,11 @@ def sil_friction(
     ps: ParameterSet | None = None,
     duration: float = 0.6,
 ) -> FrictionSilResult:
-    """The nominal case on a plant whose motors have the LuGre ``friction`` ``(L, U)``; the
-    double library with and without the model-based compensation (same design otherwise)."""
+    """Run the nominal case on a plant with LuGre friction, with and without compensation.
+
+    The nominal case on a plant whose motors have the LuGre ``friction`` ``(L, U)``; the
+    double library with and without the model-based compensation (same design otherwise).
+    """
     ps = ps or load_preset("thesis-2link")
     pts0 = weld_points(ps, duration)
     plant_ps = ps.replace(
@@ -420,6 +427,7 @@ class Criterion:
         return bool(v < self.limit if self.op == "<" else v <= self.limit)
 
     def to_json(self) -> dict:
+        """Return the criterion as a JSON-ready dict."""
         return {
             "name": self.name,
             "what": self.what,
@@ -446,10 +454,12 @@ class Gate:
 
     @property
     def verified(self) -> bool:
+        """Whether verification ran and every gated criterion passed."""
         return not self.skipped and all(c.passed for c in self.criteria if c.gated)
 
     @property
     def failed(self) -> list[Criterion]:
+        """The gated criteria that did not pass."""
         return [c for c in self.criteria if c.gated and not c.passed]
 
     @property
@@ -473,6 +483,7 @@ class Gate:
         )
 
     def to_json(self) -> dict:
+        """Return the verdict as ``verification.json``'s fields."""
         return {
             "verified": self.verified,
             "skipped": self.skipped,
@@ -482,7 +493,7 @@ class Gate:
         }
 
     def markdown(self) -> str:
-        """The criteria table of ``verification.md``."""
+        """Return the criteria table of ``verification.md``."""
         out = ["## Acceptance criteria", "", f"**{self.headline()}**", ""]
         if not self.criteria:
             return "\n".join(out) + "\n"
@@ -497,7 +508,7 @@ class Gate:
 
 
 def verify_params(ps: ParameterSet) -> VerifyParams:
-    """The ``[verify]`` section of ``ps``, or the defaults (:class:`VerifyParams`)."""
+    """Return the ``[verify]`` section of ``ps``, or the defaults (:class:`VerifyParams`)."""
     v = ps.get("verify")
     return v if isinstance(v, VerifyParams) else VerifyParams()
 
@@ -510,7 +521,9 @@ def robustness(
     disturbance_comp: bool = True,
     delay: int = 1,
 ) -> dict:
-    """Spectral radius of the linearized sampled loop at the design point and over the
+    """Compute the sampled loop's spectral radius at the design point and over the robustness set.
+
+    Spectral radius of the linearized sampled loop at the design point and over the
     robustness set (:class:`VerifyParams`: both links' K_c and J_a scaled, one-tick delay).
 
     Returns ``{"design": rho0, "max": rho_max, "at": [e_K, e_J], "e_K": [...], "e_J": [...]}``.
@@ -537,9 +550,12 @@ def robustness(
 
 
 def evaluate_gate(ps: ParameterSet, sil: dict, rob: dict, vp: VerifyParams | None = None) -> Gate:
-    """The acceptance criteria of a package from its nominal SIL metrics (``sil``: the
+    """Evaluate a package's acceptance criteria.
+
+    The criteria come from its nominal SIL metrics (``sil``: the
     :class:`SilResult` fields, as ``verification.json``'s ``sil_nominal``) and
-    :func:`robustness`."""
+    :func:`robustness`.
+    """
     vp = vp or verify_params(ps)
     rng = f"K_c x 1+-{vp.robust_Kc:g}, J_a x 1+-{vp.robust_Ja:g}, {int(vp.robust_grid)}^2 grid"
     cs = [
@@ -588,7 +604,7 @@ def evaluate_gate(ps: ParameterSet, sil: dict, rob: dict, vp: VerifyParams | Non
 
 
 def skipped_gate() -> Gate:
-    """The verdict of a package built with ``--no-verify``."""
+    """Return the verdict of a package built with ``--no-verify``."""
     return Gate((), skipped=True)
 
 
@@ -597,7 +613,9 @@ _MARKED_SOURCES = ("sf_ctrl.h", "sf_ctrl.c", "sf_params.h")
 
 
 def mark_package(directory: str | Path, gate: Gate, *, accepted: bool = False) -> None:
-    """Write the verdict into a package in ``directory``: the ``Verification:`` line of the C
+    """Write the verdict into the package in ``directory``.
+
+    Write the verdict into a package in ``directory``: the ``Verification:`` line of the C
     headers' comment, a first line in ``README.md``, the criteria table at the top of
     ``verification.md`` and ``verified``/``skipped``/``criteria`` in ``verification.json``.
 

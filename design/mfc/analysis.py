@@ -148,8 +148,10 @@ class RobustnessGrid:
         return float(np.max(self.rho))
 
     def bounds(self) -> dict[str, float | int]:
-        """The grid's error ranges (fractions) and sizes: ``e_K_min``, ``e_K_max``, ``n_K``,
-        ``e_J_min``, ``e_J_max``, ``n_J``."""
+        """Return the grid's error ranges (fractions) and sizes.
+
+        The keys: ``e_K_min``, ``e_K_max``, ``n_K``, ``e_J_min``, ``e_J_max``, ``n_J``.
+        """
         return {
             "e_K_min": float(np.min(self.e_K)),
             "e_K_max": float(np.max(self.e_K)),

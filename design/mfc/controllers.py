@@ -304,7 +304,9 @@ def continuous_controller(d: MFCDesign) -> ContinuousController:
 def _rest_state(
     d: MFCDesign, th_m: ca.SX, iters: int = 12, c: ca.SX | None = None
 ) -> tuple[ca.SX, ca.SX]:
-    """Controller state at rest at measured motor angles (bumpless start) and holding torque.
+    """Return the controller state at rest at measured motor angles and the holding torque.
+
+    The rest state gives a bumpless start.
 
     The FF model rests where its springs carry gravity, ``K_c theta_s = G(theta_a)``
     (``W (tau - G) = 0``), with ``theta_m = N (theta_a + theta_s)``: solved for ``theta_a`` by
@@ -380,9 +382,12 @@ class DiscreteController:
 
     @property
     def unsat_torque_diag(self) -> tuple[str, str]:
-        """Names of the ``diag`` entries holding the torque command *before* the limit at
+        """Names of the ``diag`` entries holding the torque command before its limit.
+
+        Names of the ``diag`` entries holding the torque command *before* the limit at
         ``[drive_*] T_max`` (L, U): ``T_ref = clamp(T_cmd)``, so ``|T_cmd| > T_max`` is the
-        controller's own saturation (the C library's ``SF_ST_SAT_L/U`` come from them)."""
+        controller's own saturation (the C library's ``SF_ST_SAT_L/U`` come from them).
+        """
         return ("T_cmdL", "T_cmdU")
 
     @cached_property
@@ -393,7 +398,9 @@ class DiscreteController:
 
 
 def ff_etd_matrices(A: np.ndarray, h: float, *, quadratic: bool = False) -> tuple[np.ndarray, ...]:
-    """``Psi = int_0^h e^{A s} ds`` and ``Psi2 = int_0^h e^{A (h - s)} (s/h) ds`` (one
+    """Compute the exponential-integrator matrices of ``A`` over one step ``h``.
+
+    ``Psi = int_0^h e^{A s} ds`` and ``Psi2 = int_0^h e^{A (h - s)} (s/h) ds`` (one
     ``expm`` of the block matrix ``[[A, I, 0], [0, 0, I], [0, 0, 0]] h``); with
     ``quadratic`` also ``Psi3 = int_0^h e^{A (h - s)} (s/h)^2 / 2 ds`` (one block more).
 
@@ -420,7 +427,9 @@ _FF_NL_ROWS = [3, 7]
 
 
 def ff_linear_part(d: MFCDesign) -> np.ndarray:
-    """The linear part the FF model's exponential integrator takes exactly: ``A_ff``'s
+    """Return the linear part the FF model's exponential integrator takes exactly.
+
+    It is ``A_ff``'s
     per-link blocks (each link's motor, spring and load at the design pose, Eq. 3.30).
 
     The links' linear coupling through the mass matrix (``A_ff``'s off-block entries, on
@@ -435,8 +444,11 @@ def ff_linear_part(d: MFCDesign) -> np.ndarray:
 
 
 def _ff_remainder(d: MFCDesign, fx: ca.SX, xf: ca.SX) -> ca.SX:
-    """The FF model's nonlinear remainder ``(f - A_ff x - B_ff T)`` on its load rows, ``fx``
-    being ``f`` at ``(xf, T)`` (``B_ff`` has no load rows: it drops out)."""
+    """Return the FF model's nonlinear remainder on its load rows.
+
+    The remainder is ``(f - A_ff x - B_ff T)``, ``fx``
+    being ``f`` at ``(xf, T)`` (``B_ff`` has no load rows: it drops out).
+    """
     if np.any(np.asarray(d.B_ff)[_FF_NL_ROWS] != 0):
         raise ValueError("the FF model's torque must act on its motor rows only")
     lin = ca.mtimes(ca.DM(np.asarray(d.A_ff)[_FF_NL_ROWS]), xf)
@@ -444,7 +456,7 @@ def _ff_remainder(d: MFCDesign, fx: ca.SX, xf: ca.SX) -> ca.SX:
 
 
 def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> DiscreteController:
-    """The controller as one discrete step Function (sampled-data form, see the module doc).
+    """Build the controller as one discrete step Function (sampled-data form, see the module doc).
 
     Parameters
     ----------

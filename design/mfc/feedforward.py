@@ -42,7 +42,9 @@ __all__ = [
 
 
 def angle_sum_trig(exprs: list[ca.SX]) -> list[ca.SX]:
-    """The same expressions with ``sin(a + b)``/``cos(a + b)`` written by the angle-sum
+    """Rewrite ``sin(a + b)``/``cos(a + b)`` by the angle-sum identities where that is cheaper.
+
+    The same expressions with ``sin(a + b)``/``cos(a + b)`` written by the angle-sum
     identities wherever sines or cosines of both ``a`` and ``b`` are computed anyway.
 
     The arm's ``G``, ``M``, ``C`` need ``theta_aL``, ``theta_aU`` and ``theta_aL +
@@ -211,7 +213,7 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict
 
 
 def compensation_loop_matrix(d: MFCDesign) -> np.ndarray:
-    """The 2x2 matrix of the decoupling conditions' solve, at rest at the design pose.
+    """Return the 2x2 matrix of the decoupling conditions' solve, at rest at the design pose.
 
     ``J[i, j]`` is the derivative of link i's 4th-derivative condition with respect to
     ``T_jCFF``; normalized by its diagonal, the inverse of its determinant is the prefactor

@@ -401,8 +401,11 @@ def robot_ff_linear(d: RobotMFCDesign, *, gravity: bool = False) -> tuple[np.nda
 
 # --- the controller ----------------------------------------------------------------------------
 def state_slices(n: int) -> dict[str, slice]:
-    """Continuous-state layout by name: ``ff`` (4n), ``obs``, ``ffobs``, ``corr`` (5n each,
-    joint i at ``5 i``); the 2-link layout of :data:`.controllers.STATE_SLICES` for n = 2."""
+    """Return the continuous-state layout of an n-joint controller by name.
+
+    Continuous-state layout by name: ``ff`` (4n), ``obs``, ``ffobs``, ``corr`` (5n each,
+    joint i at ``5 i``); the 2-link layout of :data:`.controllers.STATE_SLICES` for n = 2.
+    """
     return {
         "ff": slice(0, 4 * n),
         "obs": slice(4 * n, 9 * n),
@@ -426,8 +429,11 @@ def _blk(x: ca.SX, base: int, i: int) -> ca.SX:
 
 
 def _corr_input_n(d: RobotMFCDesign, x: ca.SX) -> ca.SX:
-    """Spring-torque deviation reaching each load through M from the other joints:
-    ``sum_j R_ij K_cj (theta_sj-hat - theta_sj-hat_FF)`` (observer minus its FF copy)."""
+    """Return the spring-torque deviation reaching each load from the other joints.
+
+    Spring-torque deviation reaching each load through M from the other joints:
+    ``sum_j R_ij K_cj (theta_sj-hat - theta_sj-hat_FF)`` (observer minus its FF copy).
+    """
     n = d.n
     so, sf = 4 * n, 9 * n
     dev = []
@@ -512,7 +518,7 @@ def _rest_iterations(d: RobotMFCDesign) -> int:
 
 
 def _rest_state_n(d: RobotMFCDesign, th_m, iters: int, c=None):
-    """Controller state at rest at measured motor angles and the holding torque (n joints)."""
+    """Return the controller state at rest at measured motor angles and the holding torque."""
     n = d.n
     Gf = chain_functions(d.robot)["G"]
 
@@ -572,7 +578,7 @@ class RobotController:
 
 
 def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> RobotController:
-    """The n-axis controller as one discrete step Function (see :func:`.discrete_controller`).
+    """Build the n-axis controller as one discrete step Function (see :func:`.discrete_controller`).
 
     Parameters
     ----------
@@ -695,9 +701,12 @@ def observer_models(d: RobotMFCDesign) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def joint_antiresonances_hz(robot: Robot, pose: Sequence[float]) -> np.ndarray:
-    """Each joint's locked-motor anti-resonance at the pose, ``sqrt(K_ci (M^-1)_ii) / 2 pi``
+    """Return each joint's locked-motor anti-resonance at the pose [Hz].
+
+    Each joint's locked-motor anti-resonance at the pose, ``sqrt(K_ci (M^-1)_ii) / 2 pi``
     [Hz] (the isolated 2-inertia link with ``J_a,i = 1/(M^-1)_ii``): a scale for the design
-    frequencies."""
+    frequencies.
+    """
     M0 = np.array(chain_functions(robot)["M"](list(pose)), float)
     d_inv = np.diag(np.linalg.inv(M0))
     return np.array(
@@ -708,7 +717,9 @@ def joint_antiresonances_hz(robot: Robot, pose: Sequence[float]) -> np.ndarray:
 def ff_frequency_response(
     d: RobotMFCDesign, f_hz: Sequence[float], *, gravity: bool = False
 ) -> np.ndarray:
-    """``H[k, i, j]``: theta_arefj -> theta_aiFF of the closed FF loop linearized at rest at
+    """Return the frequency response of the closed FF loop linearized at the pose.
+
+    ``H[k, i, j]``: theta_arefj -> theta_aiFF of the closed FF loop linearized at rest at
     the pose (:func:`robot_ff_linear`), at the frequencies ``f_hz``.
 
     The state matrix is balanced first (diagonal similarity, :func:`scipy.linalg.matrix_balance`):
@@ -731,8 +742,11 @@ def ff_frequency_response(
 
 
 def _circle_poly_error(A: np.ndarray, root: float, order: int, radii: Sequence[float]) -> float:
-    """``max |det(zI - A) / (z - root)^order - 1|`` on circles around ``root`` (no eigenvalues:
-    the 5-fold root is ill-conditioned, its char. polynomial is not)."""
+    """Return the relative error of ``A``'s characteristic polynomial on circles around ``root``.
+
+    ``max |det(zI - A) / (z - root)^order - 1|`` on circles around ``root`` (no eigenvalues:
+    the 5-fold root is ill-conditioned, its char. polynomial is not).
+    """
     err = 0.0
     for rad in radii:
         for phi in np.linspace(0.1, 2 * math.pi, 9):
@@ -743,9 +757,12 @@ def _circle_poly_error(A: np.ndarray, root: float, order: int, radii: Sequence[f
 
 
 def observer_pole_errors(d: RobotMFCDesign, Ts: float = 125e-6) -> tuple[float, float]:
-    """Largest error of the observers' characteristic polynomials, continuous
+    """Return the largest error of the observers' characteristic polynomials over the joints.
+
+    Largest error of the observers' characteristic polynomials, continuous
     ``(s + 2 pi f_gOB)^5`` and ZOH-discrete ``(z - exp(-2 pi f_gOB Ts))^5``, over the joints
-    (relative, on circles of radius 0.5, 1.3 and 3 times the root; 0.05 around the z root)."""
+    (relative, on circles of radius 0.5, 1.3 and 3 times the root; 0.05 around the z root).
+    """
     e_c = e_d = 0.0
     for ld in d.joints:
         eta = 2 * math.pi * ld.f_gOB

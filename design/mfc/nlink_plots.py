@@ -10,7 +10,9 @@ __all__ = ["plot_robot_case"]
 
 
 def plot_robot_case(res: RobotCaseResult, path: str | Path, title: str = "") -> Path:
-    """Per axis: the load angle's move (reference and plant) and its coupling deviation with
+    """Plot each axis's move and coupling deviation; return the figure's path.
+
+    Per axis: the load angle's move (reference and plant) and its coupling deviation with
     and without the decoupling compensation (all references moving minus the axis alone).
 
     Returns

@@ -77,8 +77,11 @@ COUPLING_RATIO_MAX = 0.1
 
 @dataclass(frozen=True)
 class RobotSimOptions:
-    """Simulation settings (SI): ``duration`` [s], ``Ts`` [s], RK4 ``substeps`` per tick,
-    computation ``delay`` (0 or 1 tick), encoder ``quantize``."""
+    """Settings of an n-axis closed-loop simulation.
+
+    Simulation settings (SI): ``duration`` [s], ``Ts`` [s], RK4 ``substeps`` per tick,
+    computation ``delay`` (0 or 1 tick), encoder ``quantize``.
+    """
 
     duration: float = 1.0
     Ts: float = 125e-6
@@ -89,9 +92,12 @@ class RobotSimOptions:
 
 @dataclass
 class RobotSimResult:
-    """One closed-loop run: ``t`` (ticks) [s], plant ``theta_a``, ``theta_m`` [rad] at the
+    """One n-axis closed-loop run.
+
+    One closed-loop run: ``t`` (ticks) [s], plant ``theta_a``, ``theta_m`` [rad] at the
     tick's start, applied torque ``T`` [N m], controller ``diag`` (``diag_names``) and the
-    references ``ref`` [rad], each ``(len(t), n)`` (``diag``: its width)."""
+    references ``ref`` [rad], each ``(len(t), n)`` (``diag``: its width).
+    """
 
     t: np.ndarray
     theta_a: np.ndarray
@@ -102,7 +108,7 @@ class RobotSimResult:
     ref: np.ndarray
 
     def d(self, name: str) -> np.ndarray:
-        """A diagnostic column by name."""
+        """Return a diagnostic column by name."""
         return self.diag[:, self.diag_names.index(name)]
 
 
@@ -139,8 +145,11 @@ def _quanta(robot: Robot) -> list[float]:
 def robot_closed_loop_tick(
     plant: Robot, ctrl: RobotController, opts: RobotSimOptions, quanta: Sequence[float]
 ) -> ca.Function:
-    """One servo tick ``tick(z, theta_aref) -> (z_next, y)``, ``z = [plant x (4n); state]``,
-    ``y = [theta_a (n), theta_m (n), T applied (n), diag]`` at the tick's start."""
+    """Build one servo tick of plant and controller as a CasADi Function.
+
+    One servo tick ``tick(z, theta_aref) -> (z_next, y)``, ``z = [plant x (4n); state]``,
+    ``y = [theta_a (n), theta_m (n), T applied (n), diag]`` at the tick's start.
+    """
     n = plant.n
     if any(js.rigid for js in plant.joints):
         raise ValueError("the n-axis MFC drives flexible joints only")
@@ -261,12 +270,15 @@ _NO_MOVE = 1e-9
 def robot_case_metrics(
     runs, t_end: float, robot: Robot | None = None, line=None
 ) -> dict[str, dict[str, dict[str, float]]]:
-    """Per variant and axis (SI: rad, s, N m, %): coupling deviation, overshoot, settling to
+    """Compute the metrics of a case per variant and axis.
+
+    Per variant and axis (SI: rad, s, N m, %): coupling deviation, overshoot, settling to
     1 % of the move and to 1 urad after ``t_end``, steady-state error (mean of the last
     20 ms), peak torque, tracking peak; with ``robot`` also ``tool``: ``ff_dev_mm``, the tool
     point's largest distance from the FF model's tool point (where the model following puts
     it), and with ``line`` its largest distance from the commanded line and its end error
-    [mm] (forward kinematics of ``robot``)."""
+    [mm] (forward kinematics of ``robot``).
+    """
     dev = _deviations_of(runs)
     out: dict[str, dict[str, dict[str, float]]] = {}
     for key, rs in runs.items():
@@ -312,7 +324,7 @@ def robot_case_metrics(
 
 
 def robot_metrics_table(res: RobotCaseResult) -> str:
-    """The case's metrics as a fixed-width text table (one line per variant and axis)."""
+    """Format the case's metrics as a fixed-width text table (one line per variant and axis)."""
     head = (
         f"{'variant':<14} {'axis':<20} {'coup.dev':>10} {'overshoot':>9} {'t_1%':>7} "
         f"{'t_1urad':>8} {'ss.err':>10} {'T_peak':>7}"
@@ -381,8 +393,11 @@ def line_coupling_deviations(
     opts: RobotSimOptions | None = None,
     plant: Robot | None = None,
 ) -> dict[str, np.ndarray]:
-    """As :func:`coupling_deviations` for the straight tool-point line of
-    :func:`line_command` from ``d.pose`` by ``displacement`` [m] (servo period 125 us)."""
+    """Compute the coupling deviations of a straight tool-point line.
+
+    As :func:`coupling_deviations` for the straight tool-point line of
+    :func:`line_command` from ``d.pose`` by ``displacement`` [m] (servo period 125 us).
+    """
     res = run_robot_case(d, "line", displacement, t_move=t_move, opts=opts, plant=plant)
     return {k: np.array([res.metrics[k][n]["coupling_dev_rad"] for n in res.names])
             for k in res.metrics}  # fmt: skip
@@ -398,8 +413,9 @@ def run_robot_case(
     plant: Robot | None = None,
     start: Sequence[float] | None = None,
 ) -> RobotCaseResult:
-    """A move from ``start`` (default ``d.pose``) with and without the decoupling compensation,
-    and its metrics.
+    """Run a move with and without the decoupling compensation, and its metrics.
+
+    The move starts at ``start`` (default ``d.pose``).
 
     Parameters
     ----------
@@ -450,8 +466,11 @@ SINGULAR_RATIO = 1e-3
 
 
 def tool_kinematics(robot: Robot) -> ca.Function:
-    """``tool_kin(q) -> (p, R, Jp, dR)``: tool point [m], orientation, position Jacobian
-    (3 x n) and ``d vec(R) / dq`` (9 x n, for the angular Jacobian ``vee(dR/dq_j R^T)``)."""
+    """Build the tool point's kinematics as a CasADi Function.
+
+    ``tool_kin(q) -> (p, R, Jp, dR)``: tool point [m], orientation, position Jacobian
+    (3 x n) and ``d vec(R) / dq`` (9 x n, for the angular Jacobian ``vee(dR/dq_j R^T)``).
+    """
     from ...models.chain import chain_functions
 
     q = ca.SX.sym("q", robot.n)
@@ -534,7 +553,7 @@ def line_command(
     duration: float = 1.0,
     joints: Sequence[int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The straight tool-point line from ``pose`` by ``displacement`` [m], at the servo rate.
+    """Return the straight tool-point line from ``pose`` by ``displacement`` [m], at the servo rate.
 
     ``joints``: only these joints follow their IK angles, the others hold ``pose`` (the
     own-reference runs of the coupling deviation). The servo and command periods are those of
@@ -611,8 +630,11 @@ def coupling_verdicts(
 
 
 def robot_coupling_table(res: RobotCaseResult, robot: Robot, *, quantized: bool = True) -> str:
-    """The coupling summary of a case: per axis both deviations, the ratio and the verdict,
-    then the tool point's deviation (from the line, and from the FF model's tool point)."""
+    """Format the coupling summary of a case.
+
+    Per axis both deviations, the ratio and the verdict,
+    then the tool point's deviation (from the line, and from the FF model's tool point).
+    """
     v = coupling_verdicts(res, robot, quantized=quantized)
     w = max(20, *(len(n) + 1 for n in res.names))
     lines = [
@@ -642,7 +664,7 @@ def robot_coupling_table(res: RobotCaseResult, robot: Robot, *, quantized: bool 
 
 
 def design_from_file(robot: Robot) -> RobotMFCDesign:
-    """The n-axis MFC design of the robot file's ``[design]`` table.
+    """Return the n-axis MFC design of the robot file's ``[design]`` table.
 
     Raises
     ------
@@ -680,7 +702,9 @@ def run_robot_file(
     moves: Sequence[str] = ("line", "ptp"),
     opts: RobotSimOptions | None = None,
 ) -> dict[str, RobotCaseResult]:
-    """Run the robot file's ``[move]`` (its tool line and/or joint move), compensated and
+    """Run the robot file's ``[move]`` with the ``[design]`` controller.
+
+    Run the robot file's ``[move]`` (its tool line and/or joint move), compensated and
     uncompensated, with the ``[design]`` controller.
 
     Parameters

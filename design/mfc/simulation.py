@@ -150,7 +150,7 @@ def spot_weld_command(
     duration: float = 1.0,
     links: str = "both",
 ) -> Command:
-    """The straight-line command, interpolated to the servo rate.
+    """Return the straight-line command, interpolated to the servo rate.
 
     ``links="L"`` (or ``"U"``) keeps the other link's reference at its start angle: the
     own-reference-only runs that define the coupling deviation.
@@ -252,7 +252,7 @@ class SimResult:
     ref: np.ndarray
 
     def d(self, name: str) -> np.ndarray:
-        """A diagnostic column by name."""
+        """Return a diagnostic column by name."""
         return self.diag[:, self.diag_names.index(name)]
 
 
@@ -313,7 +313,7 @@ def simulate_closed_loop(
 def simulate_continuous(
     plant_ps: ParameterSet, ctrl: DiscreteController, cmd: Command, *, substeps: int = 8
 ) -> SimResult:
-    """The same closed loop with the *continuous* controller (no quantization, no delay).
+    """Run the same closed loop with the *continuous* controller (no quantization, no delay).
 
     Plant and continuous controller (:func:`~servoforge.design.mfc.continuous_controller`) are
     integrated together as one ODE by RK4 with ``substeps`` per servo period, the torque
@@ -513,7 +513,7 @@ def case_metrics(res: CaseResult, opts: SimOptions) -> dict[str, dict[str, float
 
 
 def metrics_table(results: list[CaseResult]) -> str:
-    """The metrics of several cases as a fixed-width text table."""
+    """Format the metrics of several cases as a fixed-width text table."""
     head = (
         f"{'case':<16} {'DC':<6} {'link':<4} {'coup.dev':>10} {'overshoot':>9} "
         f"{'t_1%':>7} {'t_1urad':>8} {'ss.err':>10} {'T_peak':>7} {'line dev':>9}"
