@@ -78,6 +78,24 @@ def generate_c(
     """Write ``name.c`` and ``name.h`` for ``functions`` into ``directory``; return the .c path.
 
     ``real`` is ``"double"`` or ``"float"``; ``main=True`` adds CasADi's command-line ``main``.
+
+    Parameters
+    ----------
+    functions
+        CasADi Functions with unique names.
+    name
+        Base name of the files.
+    directory
+        Where they are written (created if needed).
+    real
+        ``"double"`` or ``"float"``.
+    main
+        Add CasADi's command-line ``main``.
+
+    Returns
+    -------
+    Path
+        The ``.c`` file.
     """
     if real not in _REAL:
         raise ValueError(f"real must be 'double' or 'float', got {real!r}")
@@ -115,6 +133,29 @@ def compile_c(
 
     Compile ``c_file`` with gcc into a shared library (``kind="shared"``) or an executable
     (``kind="exe"``); raise :class:`CodegenError` with gcc's output on any warning or error.
+
+    Parameters
+    ----------
+    c_file
+        The C source.
+    output
+        The file to write.
+    kind
+        ``"shared"`` or ``"exe"``.
+    flags
+        Compiler flags (default :data:`STRICT_FLAGS`).
+    extra
+        Flags added after ``flags``.
+
+    Returns
+    -------
+    Path
+        ``output``.
+
+    Raises
+    ------
+    CodegenError
+        On any gcc warning or error.
     """
     if kind not in ("shared", "exe"):
         raise ValueError("kind must be 'shared' or 'exe'")
@@ -234,6 +275,22 @@ def build_shared(
 
     Generate C for ``functions``, compile it with :data:`STRICT_FLAGS` into
     ``directory/lib<name>.so`` and load it.
+
+    Parameters
+    ----------
+    functions
+        CasADi Functions with unique names.
+    name
+        Base name of the C file and the library.
+    directory
+        Where the C files and the library are written (created if needed).
+    real
+        ``"double"`` or ``"float"``.
+
+    Returns
+    -------
+    CompiledLibrary
+        The loaded library; ``lib["name"](*inputs)`` evaluates a Function in C.
     """
     c_file = generate_c(functions, name, directory, real=real)
     so = compile_c(c_file, Path(directory) / f"lib{name}.so", kind="shared")

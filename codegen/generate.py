@@ -42,6 +42,11 @@ def load_friction(path: str | Path | None, option: str = "friction") -> LuGrePar
     option
         The option or argument named in error messages (``--friction-L``).
 
+    Returns
+    -------
+    LuGreParams or None
+        The section, or None for no ``path``.
+
     Raises
     ------
     ParameterError, InputError
@@ -68,6 +73,11 @@ def load_friction(path: str | Path | None, option: str = "friction") -> LuGrePar
 def check_drive(ps: ParameterSet) -> None:
     """Check that the torque limits and encoders the library needs are in the parameter set.
 
+    Parameters
+    ----------
+    ps
+        The parameter set.
+
     Raises
     ------
     InputError
@@ -92,7 +102,26 @@ def gate_package(
     skip: bool,
     progress: Callable[[str], None],
 ) -> Gate:
-    """Return the verdict on a package built by ``build_package`` (``skip``: ``--no-verify``)."""
+    """Return the verdict on a package built by ``build_package`` (``skip``: ``--no-verify``).
+
+    Parameters
+    ----------
+    ps
+        The parameter set.
+    metrics
+        :func:`~.package.build_package`'s metrics (``sil_nominal`` used).
+    vp
+        The gate's limits.
+    skip
+        True: no verification (``--no-verify``).
+    progress
+        Called with a short message before the robustness computation.
+
+    Returns
+    -------
+    Gate
+        The verdict.
+    """
     from .verify import evaluate_gate, robustness, skipped_gate
 
     if skip:

@@ -477,6 +477,24 @@ def generate_library(
 
     Existing files of the same names are overwritten; callers that write into a user's
     directory check first (the CLI's ``--out`` rule).
+
+    Parameters
+    ----------
+    ctrl
+        The controller Functions.
+    config
+        Everything else the library needs.
+    directory
+        Where the C files are written (created if needed).
+    friction
+        Optional :class:`servoforge.design.friction_comp.FrictionCompensation`.
+    verification
+        The text of the ``Verification:`` line of the headers' comment.
+
+    Returns
+    -------
+    GeneratedLibrary
+        The files written and what they were made from.
     """
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
@@ -625,8 +643,30 @@ def compile_library(
     ``output``.
 
     ``kind``: ``"shared"`` (``-fPIC -shared``, for ctypes), ``"objects"`` (two ``.o`` files
-    next to ``output``; returns the directory) or ``"exe"`` (with ``extra_sources`` holding a
+    in the directory ``output``) or ``"exe"`` (with ``extra_sources`` holding a
     ``main``). Any warning is an error (:class:`CompileError`).
+
+    Parameters
+    ----------
+    lib
+        The generated library.
+    output
+        The library, executable or (``kind="objects"``) object directory to write.
+    compiler
+        The C compiler (``gcc`` or ``clang``, also a cross compiler).
+    kind
+        ``"shared"``, ``"objects"`` or ``"exe"``.
+    opt
+        Optimization flags.
+    extra
+        Flags added after the others.
+    extra_sources
+        Further C files compiled into the executable.
+
+    Returns
+    -------
+    Path
+        ``output``.
     """
     cc = find_compiler(compiler) or compiler
     out = Path(output)

@@ -316,6 +316,37 @@ def build_package(
     closed loop on the emulated M4 (:mod:`.pil`; skipped with the reason if QEMU or the
     cross compiler is missing, an error under ``CI=true``); ``m4_parts``: also the M4F cycles
     per part of the tick (:func:`.bench.m4_tick_parts`, ~10 s more).
+
+    Parameters
+    ----------
+    ps
+        The parameter set of the design and the plant (``[drive_*]`` needed).
+    out
+        Existing directory the package is written into.
+    precision
+        ``"double"`` or ``"single"``.
+    target
+        ``"host"`` or ``"cortex-m4"``.
+    friction
+        Optional ``(LuGreParams | None, LuGreParams | None)`` of the L/U motors: the library's
+        model-based friction compensation, and a SIL with that friction in the plant.
+    safe_action
+        ``"zero"`` or ``"hold"`` (see :class:`~.library.LibraryConfig`).
+    provenance
+        Lines written at the top of the parameters header.
+    verify
+        False: no SIL (``--no-verify``).
+    pil
+        Run the processor-in-the-loop move.
+    m4_parts
+        Also count the M4F cycles per part of the tick.
+    progress
+        Called with a short message before each stage.
+
+    Returns
+    -------
+    PackageResult
+        The files written, the metrics (as in ``verification.json``) and summary lines.
     """
     res = PackageResult()
     m = res.metrics

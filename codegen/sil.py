@@ -494,6 +494,38 @@ def closed_loop(
     measurements another run saw). ``delay = 1``: the torque of tick ``k`` is applied during
     tick ``k + 1`` (a computation delay; ``u0`` during the first tick). ``T_ext(t) -> (2,)``
     external load torques [N m].
+
+    Parameters
+    ----------
+    ctrl
+        The controller: ``init(enc, cmd)`` and ``step(enc, point)``.
+    plant_tick
+        The plant's servo-period step (:func:`plant_tick_function`).
+    x0
+        The plant's initial state (``plant_tick``'s ``x``).
+    points
+        Link angle points [rad], shape ``(K, 2)``.
+    rad_per_count_motor, rad_per_count_cmd
+        Motor encoder and command resolutions [rad/count].
+    n_sub
+        Ticks per point.
+    Ts
+        Servo period [s].
+    extra_ticks
+        Ticks run after the last point.
+    replay_enc
+        Encoder counts to feed instead of running the plant, one row per tick.
+    delay
+        0 or 1 tick of computation delay.
+    u0
+        Torque applied during the first tick with ``delay = 1`` [N m].
+    T_ext
+        Optional ``T_ext(t) -> (2,)`` external load torques [N m].
+
+    Returns
+    -------
+    LoopResult
+        The tick-by-tick record of the run.
     """
     rpc_m = np.asarray(rad_per_count_motor, dtype=float)
     rpc_c = np.asarray(rad_per_count_cmd, dtype=float)

@@ -36,6 +36,18 @@ def render(name: str, **values: object) -> str:
     Return the template ``name`` (a file in ``codegen/c_templates/``) with its placeholders
     ``{{key}}`` replaced by ``str(values[key])``.
 
+    Parameters
+    ----------
+    name
+        The template's file name.
+    **values
+        The placeholders' values.
+
+    Returns
+    -------
+    str
+        The filled-in text.
+
     Raises
     ------
     TemplateError

@@ -278,7 +278,26 @@ def sil_case(
     ps: ParameterSet | None = None,
     duration: float = 0.6,
 ) -> SilResult:
-    """Run one case (double C + Python twin + single C) and measure the agreement."""
+    """Run one case (double C + Python twin + single C) and measure the agreement.
+
+    Parameters
+    ----------
+    case
+        The case.
+    workdir
+        Scratch directory of the builds.
+    points
+        Joint points [rad], shape ``(K, 2)`` (default: :func:`weld_points`, every 2 ms).
+    ps
+        The design's parameter set (default: the preset ``case.preset``).
+    duration
+        Length of the default points [s].
+
+    Returns
+    -------
+    SilResult
+        The agreement of the C builds and the Python twin in closed loop.
+    """
     ps = ps or load_preset(case.preset)
     work = Path(workdir)
     if case.dist_fraction:
@@ -508,7 +527,18 @@ class Gate:
 
 
 def verify_params(ps: ParameterSet) -> VerifyParams:
-    """Return the ``[verify]`` section of ``ps``, or the defaults (:class:`VerifyParams`)."""
+    """Return the ``[verify]`` section of ``ps``, or the defaults (:class:`VerifyParams`).
+
+    Parameters
+    ----------
+    ps
+        The parameter set.
+
+    Returns
+    -------
+    VerifyParams
+        The gate's limits.
+    """
     v = ps.get("verify")
     return v if isinstance(v, VerifyParams) else VerifyParams()
 
@@ -526,7 +556,22 @@ def robustness(
     Spectral radius of the linearized sampled loop at the design point and over the
     robustness set (:class:`VerifyParams`: both links' K_c and J_a scaled, one-tick delay).
 
-    Returns ``{"design": rho0, "max": rho_max, "at": [e_K, e_J], "e_K": [...], "e_J": [...]}``.
+    Parameters
+    ----------
+    ps
+        The parameter set of the design and the nominal plant.
+    vp
+        The robustness set (default :class:`VerifyParams`).
+    compensation, disturbance_comp
+        The MFC's switches (:func:`~servoforge.design.mfc.design_mfc`).
+    delay
+        Ticks of computation delay.
+
+    Returns
+    -------
+    dict
+        ``{"design": rho0, "max": rho_max, "at": [e_K, e_J], "e_K": [...], "e_J": [...],
+        "delay_ticks": delay}``.
     """
     from ..design.mfc import design_mfc, discrete_controller
     from ..design.mfc.analysis import robustness_grid, spectral_radius
@@ -555,6 +600,22 @@ def evaluate_gate(ps: ParameterSet, sil: dict, rob: dict, vp: VerifyParams | Non
     The criteria come from its nominal SIL metrics (``sil``: the
     :class:`SilResult` fields, as ``verification.json``'s ``sil_nominal``) and
     :func:`robustness`.
+
+    Parameters
+    ----------
+    ps
+        The parameter set (its ``[drive_*]`` noise limits).
+    sil
+        The nominal SIL metrics.
+    rob
+        :func:`robustness`'s result.
+    vp
+        The limits (default: :func:`verify_params` of ``ps``).
+
+    Returns
+    -------
+    Gate
+        Every criterion with its value, limit and verdict.
     """
     vp = vp or verify_params(ps)
     rng = f"K_c x 1+-{vp.robust_Kc:g}, J_a x 1+-{vp.robust_Ja:g}, {int(vp.robust_grid)}^2 grid"
@@ -620,6 +681,15 @@ def mark_package(directory: str | Path, gate: Gate, *, accepted: bool = False) -
     ``verification.md`` and ``verified``/``skipped``/``criteria`` in ``verification.json``.
 
     ``accepted``: the user passed ``--accept-unverified`` (stated next to the mark).
+
+    Parameters
+    ----------
+    directory
+        The package.
+    gate
+        The verdict.
+    accepted
+        The user passed ``--accept-unverified``.
     """
     import json
     import re

@@ -256,7 +256,19 @@ def _torques(
 
 
 def continuous_controller(d: MFCDesign) -> ContinuousController:
-    """Build the continuous-time controller Functions of a design (parameters baked in)."""
+    """Build the continuous-time controller Functions of a design (parameters baked in).
+
+    Parameters
+    ----------
+    d
+        The design (:func:`~.design.design_mfc`).
+
+    Returns
+    -------
+    ContinuousController
+        The controller ODE ``rhs`` (given the applied torque) and its ``output`` (saturated
+        torque references and diagnostics).
+    """
     x = ca.SX.sym("x", N_CONT)
     r = ca.SX.sym("theta_aref", 2)
     th = ca.SX.sym("theta_m", 2)
@@ -468,6 +480,12 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
         0: the torque computed from this tick's measurement is applied during this tick.
         1: it is applied during the next tick (one-tick computation delay); the observers then
         integrate the torque actually on the motor (stored in the state).
+
+    Returns
+    -------
+    DiscreteController
+        The ``init`` and ``step`` Functions at the period ``Ts`` (absolute and, as ``init_rel``
+        and ``step_rel``, relative angles) and the state layout.
     """
     if not (math.isfinite(Ts) and Ts > 0):
         raise ValueError(f"Ts must be a positive number of seconds, got {Ts!r}")

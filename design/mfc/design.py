@@ -299,6 +299,11 @@ def design_mfc(
     dc_coupling_aware
         See :class:`MFCDesign`.
 
+    Returns
+    -------
+    MFCDesign
+        Both links' gains and the FF model's data, with the switches given here.
+
     Raises
     ------
     ParameterError

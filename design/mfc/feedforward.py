@@ -218,6 +218,16 @@ def compensation_loop_matrix(d: MFCDesign) -> np.ndarray:
     ``J[i, j]`` is the derivative of link i's 4th-derivative condition with respect to
     ``T_jCFF``; normalized by its diagonal, the inverse of its determinant is the prefactor
     of Eqs. 3.62-3.63.
+
+    Parameters
+    ----------
+    d
+        The design (without the decoupling compensation the matrix is the identity).
+
+    Returns
+    -------
+    np.ndarray
+        ``J``, shape (2, 2).
     """
     x = ca.SX.sym("x", 8)
     r = ca.SX.sym("r", 2)
@@ -228,7 +238,20 @@ def compensation_loop_matrix(d: MFCDesign) -> np.ndarray:
 
 
 def ff_model_function(d: MFCDesign) -> ca.Function:
-    """``mfc_ff(x_ff, theta_aref) -> (dx, T_ii, T_c, T_ff)``: the closed FF loop (continuous)."""
+    """Build the closed FF loop (continuous) as a CasADi Function.
+
+    Parameters
+    ----------
+    d
+        The design.
+
+    Returns
+    -------
+    ca.Function
+        ``mfc_ff(x_ff[8], theta_aref[2]) -> (dx, T_ii, T_c, T_ff)``: the FF state's derivative,
+        each link's own FF torque ``T_ii``, the decoupling compensation ``T_c`` (without
+        compensation: the static gravity holding torque) and their sum ``T_ff`` [N m].
+    """
     x = ca.SX.sym("x_ff", 8)
     r = ca.SX.sym("theta_aref", 2)
     ff = _ff_pieces(d, x, r)
@@ -242,11 +265,21 @@ def ff_model_function(d: MFCDesign) -> ca.Function:
 
 
 def ff_open_loop_function(d: MFCDesign) -> ca.Function:
-    """``mfc_ff_open(x_ff, T_ff) -> dx``: the FF model alone, driven by a given motor torque.
+    """Build the FF model alone, driven by a given motor torque, as a CasADi Function.
 
     The model the FF torques are computed for (Eq. 3.26 at the FF state with
     ``d.ff_nonlinear``, else Eq. 3.30 frozen at ``d.pose`` plus ``a_g = W G``, Eq. 3.41),
     without its FF law: for comparing the two forms and the plant.
+
+    Parameters
+    ----------
+    d
+        The design.
+
+    Returns
+    -------
+    ca.Function
+        ``mfc_ff_open(x_ff[8], T_ff[2]) -> dx``.
     """
     x = ca.SX.sym("x_ff", 8)
     T = ca.SX.sym("T_ff", 2)

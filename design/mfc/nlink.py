@@ -227,6 +227,11 @@ def design_mfc_robot(
     compensation, disturbance_comp, dc_coupling_aware
         As in :func:`~.design.design_mfc`.
 
+    Returns
+    -------
+    RobotMFCDesign
+        Every joint's gains, the FF model's linear part and the cross-correction at ``pose``.
+
     Raises
     ------
     ParameterError
@@ -588,6 +593,11 @@ def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -
         Servo period [s].
     delay
         0 or 1 tick of computation delay.
+
+    Returns
+    -------
+    RobotController
+        The ``init`` and ``step`` Functions of the n-axis controller at the period ``Ts``.
     """
     if not (math.isfinite(Ts) and Ts > 0):
         raise ValueError(f"Ts must be a positive number of seconds, got {Ts!r}")

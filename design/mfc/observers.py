@@ -43,6 +43,13 @@ def discrete_observer(ld: LinkDesign, Ts: float) -> tuple[np.ndarray, np.ndarray
     is applied in delta form (``Delta = (Phi - I)/Ts``), which is as well conditioned as the
     continuous design.
 
+    Parameters
+    ----------
+    ld
+        One link's design (its ``J_m``, the observer's continuous model and ``f_gOB``).
+    Ts
+        Sampling period [s].
+
     Returns
     -------
     (Phi, Gamma, L_d)
