@@ -197,8 +197,7 @@ _LOGIC = re.compile(r"\(" + _OPND + r"(\|\||&&)" + _OPND + r"\)")
 def _code_and_other(text: str):
     """Split C text into (is_code, chunk) pieces.
 
-    Comments and string/char literals are
-    'other' and never rewritten.
+    Comments and string/char literals are 'other' and never rewritten.
     """
     pat = re.compile(r'//[^\n]*|/\*.*?\*/|"(?:\\.|[^"\\])*"|\'(?:\\.|[^\'\\])*\'', re.S)
     pos = 0
@@ -214,8 +213,8 @@ def _code_and_other(text: str):
 def _fast_trig(text: str, names: Collection[str] | None) -> tuple[str, set[str]]:
     """Replace ``sinf``/``cosf`` by the fast ``fc_sinf``/``fc_cosf`` in some SX functions.
 
-    ``sinf``/``cosf`` -> ``fc_sinf``/``fc_cosf`` in the SX functions ``names`` (CasADi's
-    ``casadi_fN``; None: everywhere); returns the text and which of sin/cos were rewritten.
+    ``names``: the SX functions to rewrite (CasADi's ``casadi_fN``; None: everywhere). Return
+    the text and which of sin/cos were rewritten.
     """
     used: set[str] = set()
 
@@ -277,8 +276,7 @@ def float_clean(c_text: str, fast_trig_in: Collection[str] | None = None) -> str
 def explicit_truth(c_text: str) -> str:
     """Write CasADi's real-valued truth tests as comparisons with zero.
 
-    Write CasADi's real-valued truth tests as comparisons: ``(a?b:0)`` -> ``(a!=0?b:0)``,
-    ``(!a)`` -> ``(a==0)``, ``(a||b)`` -> ``(a!=0||b!=0)``.
+    ``(a?b:0)`` -> ``(a!=0?b:0)``, ``(!a)`` -> ``(a==0)``, ``(a||b)`` -> ``(a!=0||b!=0)``.
 
     The same C semantics (a real is true when it compares unequal to zero; NaN is true), but
     without clang's ``-Wfloat-conversion`` warning for a real converted to ``_Bool``.
@@ -313,8 +311,7 @@ _OUT_STORE = re.compile(r"^(  if \(res\[\d+\]!=0\) res\[\d+\]\[\d+\]=(a\d+);)$",
 def finite_guard(c_text: str) -> str:
     """Make every SX function of CasADi's C return 1 on a non-finite output.
 
-    Make every SX function of CasADi's generated C return 1 when one of its outputs is not
-    finite (0 otherwise, as before).
+    It returns 1 when one of its outputs is not finite (0 otherwise, as before).
 
     Each stored output ``a`` adds ``a - a`` to a running sum (0 for a finite ``a``, NaN for
     NaN or +-Inf; IEEE arithmetic, no ``-ffast-math``), and the function returns whether the

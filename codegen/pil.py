@@ -93,7 +93,7 @@ def build_pil(lib: GeneratedLibrary, directory: str | Path) -> Path:
 class PilController:
     """The firmware under QEMU, driven like the host build.
 
-    The firmware under QEMU with the API of :class:`~.sil.CInstance` (``init``/``step``),
+    It has the API of :class:`~.sil.CInstance` (``init``/``step``),
     so that :func:`~.sil.closed_loop` drives it like the host build.
     """
 
@@ -196,7 +196,7 @@ class PilResult:
     def comparable(self) -> bool:
         """Whether the two closed loops can agree.
 
-        The two closed loops can agree: no torque at its limit (there, loops part on
+        No torque at its limit (there, loops part on
         single encoder counts, the host's own single and double loops as much).
         """
         return self.saturated_ticks == 0
@@ -334,8 +334,8 @@ def _kernel_replay_diff(lib, host, ptick, x0, pts, kw, work: Path, ticks: int = 
 def check_pil_args(pil: bool, target: str, precision: str) -> bool:
     """Validate ``codegen --pil``; return ``pil``.
 
-    Validate ``codegen --pil``: the emulated M4 runs the single-precision M4 build, and
-    under ``CI=true`` the tools must be there. Returns ``pil``.
+    The emulated M4 runs the single-precision M4 build, and under ``CI=true`` the tools must
+    be there.
     """
     from ..models.errors import InputError
 

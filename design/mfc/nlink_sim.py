@@ -79,7 +79,7 @@ COUPLING_RATIO_MAX = 0.1
 class RobotSimOptions:
     """Settings of an n-axis closed-loop simulation.
 
-    Simulation settings (SI): ``duration`` [s], ``Ts`` [s], RK4 ``substeps`` per tick,
+    All SI: ``duration`` [s], ``Ts`` [s], RK4 ``substeps`` per tick,
     computation ``delay`` (0 or 1 tick), encoder ``quantize``.
     """
 
@@ -94,7 +94,7 @@ class RobotSimOptions:
 class RobotSimResult:
     """One n-axis closed-loop run.
 
-    One closed-loop run: ``t`` (ticks) [s], plant ``theta_a``, ``theta_m`` [rad] at the
+    ``t`` (ticks) [s], plant ``theta_a``, ``theta_m`` [rad] at the
     tick's start, applied torque ``T`` [N m], controller ``diag`` (``diag_names``) and the
     references ``ref`` [rad], each ``(len(t), n)`` (``diag``: its width).
     """
@@ -147,7 +147,7 @@ def robot_closed_loop_tick(
 ) -> ca.Function:
     """Build one servo tick of plant and controller as a CasADi Function.
 
-    One servo tick ``tick(z, theta_aref) -> (z_next, y)``, ``z = [plant x (4n); state]``,
+    ``tick(z, theta_aref) -> (z_next, y)``, ``z = [plant x (4n); state]``,
     ``y = [theta_a (n), theta_m (n), T applied (n), diag]`` at the tick's start.
     """
     n = plant.n
