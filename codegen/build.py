@@ -131,8 +131,8 @@ def compile_c(
 ) -> Path:
     """Compile ``c_file`` with gcc under strict warnings.
 
-    Compile ``c_file`` with gcc into a shared library (``kind="shared"``) or an executable
-    (``kind="exe"``); raise :class:`CodegenError` with gcc's output on any warning or error.
+    A shared library (``kind="shared"``) or an executable (``kind="exe"``); any warning or
+    error raises :class:`CodegenError` with gcc's output.
 
     Parameters
     ----------
@@ -273,8 +273,8 @@ def build_shared(
 ) -> CompiledLibrary:
     """Generate, compile and load a shared library of CasADi Functions.
 
-    Generate C for ``functions``, compile it with :data:`STRICT_FLAGS` into
-    ``directory/lib<name>.so`` and load it.
+    The C for ``functions`` is compiled with :data:`STRICT_FLAGS` into
+    ``directory/lib<name>.so``.
 
     Parameters
     ----------

@@ -303,9 +303,8 @@ def _run(cmd: list[str], cwd: Path) -> str:
 def build_kit(lib: GeneratedLibrary, directory: str | Path, *, cmake: bool = True) -> dict:
     """Build the Cortex-M4 kit as a firmware engineer would; return sizes and stack use.
 
-    Build the Cortex-M4 kit as a firmware engineer would, in ``directory`` (a copy of the
-    package): plain ``make`` (the library), ``make firmware`` and, with
-    ``cmake`` and CMake installed, the firmware example with CMake and the shipped toolchain
+    In ``directory`` (a copy of the package): plain ``make`` (the library), ``make firmware`` and,
+    with ``cmake`` and CMake installed, the firmware example with CMake and the shipped toolchain
     file. Return sizes and the stack report (see :func:`stack_report`).
     """
     import shutil

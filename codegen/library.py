@@ -638,9 +638,8 @@ def compile_library(
 ) -> Path:
     """Compile the library under strict warnings into ``output``.
 
-    Compile the library with :data:`STRICT_API_FLAGS` (kernels: plus
-    :data:`KERNEL_EXTRA_FLAGS`, and :data:`SINGLE_KERNEL_FLAGS` in single precision) into
-    ``output``.
+    The flags: :data:`STRICT_API_FLAGS` (kernels: plus :data:`KERNEL_EXTRA_FLAGS`, and
+    :data:`SINGLE_KERNEL_FLAGS` in single precision).
 
     ``kind``: ``"shared"`` (``-fPIC -shared``, for ctypes), ``"objects"`` (two ``.o`` files
     in the directory ``output``) or ``"exe"`` (with ``extra_sources`` holding a

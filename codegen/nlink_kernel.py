@@ -53,7 +53,7 @@ _OPT = ("-O2", "-ffp-contract=off")
 class NlinkKernels:
     """A host build of the n-axis controller's ``init`` and ``step`` kernels.
 
-    A host build of the n-axis kernels: ``init(origin[n]) -> state``, ``step(state,
+    ``init(origin[n]) -> state``, ``step(state,
     dtheta_aref[n], dtheta_m[n], origin[n]) -> (next_state, T_ref[n], diag)``.
     """
 

@@ -33,8 +33,8 @@ def template_names() -> list[str]:
 def render(name: str, **values: object) -> str:
     """Return the template ``name`` with its placeholders filled in.
 
-    Return the template ``name`` (a file in ``codegen/c_templates/``) with its placeholders
-    ``{{key}}`` replaced by ``str(values[key])``.
+    ``name`` is a file in ``codegen/c_templates/``; each placeholder ``{{key}}`` is replaced
+    by ``str(values[key])``.
 
     Parameters
     ----------

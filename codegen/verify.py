@@ -551,10 +551,10 @@ def robustness(
     disturbance_comp: bool = True,
     delay: int = 1,
 ) -> dict:
-    """Compute the sampled loop's spectral radius at the design point and over the robustness set.
+    """Compute the sampled loop's spectral radius at the design point and over a robustness set.
 
-    Spectral radius of the linearized sampled loop at the design point and over the
-    robustness set (:class:`VerifyParams`: both links' K_c and J_a scaled, one-tick delay).
+    The loop is linearized; the robustness set is :class:`VerifyParams`'s (both links' K_c
+    and J_a scaled, one-tick delay).
 
     Parameters
     ----------
@@ -676,9 +676,9 @@ _MARKED_SOURCES = ("sf_ctrl.h", "sf_ctrl.c", "sf_params.h")
 def mark_package(directory: str | Path, gate: Gate, *, accepted: bool = False) -> None:
     """Write the verdict into the package in ``directory``.
 
-    Write the verdict into a package in ``directory``: the ``Verification:`` line of the C
-    headers' comment, a first line in ``README.md``, the criteria table at the top of
-    ``verification.md`` and ``verified``/``skipped``/``criteria`` in ``verification.json``.
+    The verdict goes into the ``Verification:`` line of the C headers' comment, a first line in
+    ``README.md``, the criteria table at the top of ``verification.md`` and
+    ``verified``/``skipped``/``criteria`` in ``verification.json``.
 
     ``accepted``: the user passed ``--accept-unverified`` (stated next to the mark).
 

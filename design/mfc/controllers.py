@@ -396,9 +396,8 @@ class DiscreteController:
     def unsat_torque_diag(self) -> tuple[str, str]:
         """Names of the ``diag`` entries holding the torque command before its limit.
 
-        Names of the ``diag`` entries holding the torque command *before* the limit at
-        ``[drive_*] T_max`` (L, U): ``T_ref = clamp(T_cmd)``, so ``|T_cmd| > T_max`` is the
-        controller's own saturation (the C library's ``SF_ST_SAT_L/U`` come from them).
+        The limit is ``[drive_*] T_max`` (L, U): ``T_ref = clamp(T_cmd)``, so ``|T_cmd| > T_max`` is
+        the controller's own saturation (the C library's ``SF_ST_SAT_L/U`` come from them).
         """
         return ("T_cmdL", "T_cmdU")
 

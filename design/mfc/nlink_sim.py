@@ -704,8 +704,8 @@ def run_robot_file(
 ) -> dict[str, RobotCaseResult]:
     """Run the robot file's ``[move]`` with the ``[design]`` controller.
 
-    Run the robot file's ``[move]`` (its tool line and/or joint move), compensated and
-    uncompensated, with the ``[design]`` controller.
+    The ``[move]`` is its tool line and/or joint move; both are run compensated and
+    uncompensated.
 
     Parameters
     ----------
