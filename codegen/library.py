@@ -92,7 +92,7 @@ DEFAULT_MAX_SPEED: float = 6000 * 2 * math.pi / 60
 
 
 def servoforge_version() -> str:
-    """The installed servoforge version (written into every generated header)."""
+    """Return the installed servoforge version (written into every generated header)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
@@ -156,9 +156,12 @@ class ControllerFunctions:
 
     @classmethod
     def from_discrete(cls, dc, description: str = "") -> ControllerFunctions:
-        """From an object with ``.init``, ``.step``, ``.n_state``, ``.diag_names``
+        """Take the Functions of a discrete controller object.
+
+        From an object with ``.init``, ``.step``, ``.n_state``, ``.diag_names``
         (:class:`servoforge.design.mfc.DiscreteController`); the diag entries of its torque
-        before its own limit (saturation flags) from ``.unsat_torque_diag`` if it has one."""
+        before its own limit (saturation flags) from ``.unsat_torque_diag`` if it has one.
+        """
         unsat = getattr(dc, "unsat_torque_diag", None)
         return cls(
             dc.init,
@@ -310,6 +313,7 @@ class Kernels:
 
     @property
     def functions(self) -> list[ca.Function]:
+        """The four kernels in the order the library declares them."""
         return [self.init, self.iinit, self.update, self.tick]
 
 
@@ -473,6 +477,24 @@ def generate_library(
 
     Existing files of the same names are overwritten; callers that write into a user's
     directory check first (the CLI's ``--out`` rule).
+
+    Parameters
+    ----------
+    ctrl
+        The controller Functions.
+    config
+        Everything else the library needs.
+    directory
+        Where the C files are written (created if needed).
+    friction
+        Optional :class:`servoforge.design.friction_comp.FrictionCompensation`.
+    verification
+        The text of the ``Verification:`` line of the headers' comment.
+
+    Returns
+    -------
+    GeneratedLibrary
+        The files written and what they were made from.
     """
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
@@ -614,13 +636,36 @@ def compile_library(
     extra: Sequence[str] = (),
     extra_sources: Sequence[str | Path] = (),
 ) -> Path:
-    """Compile the library with :data:`STRICT_API_FLAGS` (kernels: plus
-    :data:`KERNEL_EXTRA_FLAGS`, and :data:`SINGLE_KERNEL_FLAGS` in single precision) into
-    ``output``.
+    """Compile the library under strict warnings into ``output``.
+
+    The flags: :data:`STRICT_API_FLAGS` (kernels: plus :data:`KERNEL_EXTRA_FLAGS`, and
+    :data:`SINGLE_KERNEL_FLAGS` in single precision).
 
     ``kind``: ``"shared"`` (``-fPIC -shared``, for ctypes), ``"objects"`` (two ``.o`` files
-    next to ``output``; returns the directory) or ``"exe"`` (with ``extra_sources`` holding a
+    in the directory ``output``) or ``"exe"`` (with ``extra_sources`` holding a
     ``main``). Any warning is an error (:class:`CompileError`).
+
+    Parameters
+    ----------
+    lib
+        The generated library.
+    output
+        The library, executable or (``kind="objects"``) object directory to write.
+    compiler
+        The C compiler (``gcc`` or ``clang``, also a cross compiler).
+    kind
+        ``"shared"``, ``"objects"`` or ``"exe"``.
+    opt
+        Optimization flags.
+    extra
+        Flags added after the others.
+    extra_sources
+        Further C files compiled into the executable.
+
+    Returns
+    -------
+    Path
+        ``output``.
     """
     cc = find_compiler(compiler) or compiler
     out = Path(output)

@@ -31,8 +31,22 @@ def template_names() -> list[str]:
 
 
 def render(name: str, **values: object) -> str:
-    """Return the template ``name`` (a file in ``codegen/c_templates/``) with its placeholders
-    ``{{key}}`` replaced by ``str(values[key])``.
+    """Return the template ``name`` with its placeholders filled in.
+
+    ``name`` is a file in ``codegen/c_templates/``; each placeholder ``{{key}}`` is replaced
+    by ``str(values[key])``.
+
+    Parameters
+    ----------
+    name
+        The template's file name.
+    **values
+        The placeholders' values.
+
+    Returns
+    -------
+    str
+        The filled-in text.
 
     Raises
     ------
