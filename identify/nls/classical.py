@@ -85,16 +85,16 @@ class ClassicalModel:
         return set(spec.free or ())
 
     def law_label(self, law: str) -> str:
-        """The model as named in messages."""
+        """Return the model as named in messages."""
         return "classical model, Eq. 4.3"
 
     def short_label(self, law: str, smoothing: dict | None = None) -> str:
-        """The model as named in the summary."""
+        """Return the model as named in the summary."""
         ve = (smoothing or {}).get("v_eps")
         return f"classical Eq. 4.3, sgn(v) ~ tanh(v / {'-' if ve is None else f'{ve:.4g}'})"
 
     def plot_label(self, law: str) -> str:
-        """The model as named in plot titles."""
+        """Return the model as named in plot titles."""
         return "classical Eq. 4.3"
 
     def prepare(
@@ -111,7 +111,7 @@ class ClassicalModel:
         """Nothing to fill."""
 
     def params(self, fit: Any) -> StribeckParams:
-        """The Eq. 4.3 parameter set (``[classical]`` section) of a solved fit."""
+        """Return the Eq. 4.3 parameter set (``[classical]`` section) of a solved fit."""
         return StribeckParams(**stribeck_fields(fit))
 
     def start(self, proc: Any, manifest: Manifest, record: dict | None = None) -> LuGreParams:
@@ -119,11 +119,11 @@ class ClassicalModel:
         return classical_start(proc, manifest, record)
 
     def procedure_estimate(self, proc: Any) -> StribeckParams | None:
-        """The procedure's Eq. 4.3 estimate (:func:`procedure_classical`)."""
+        """Return the procedure's Eq. 4.3 estimate (:func:`procedure_classical`)."""
         return procedure_classical(proc)
 
     def smoothing(self, probs: list[LogProblem]) -> dict | None:
-        """The sgn(v) smoothing (rule and v_eps) of the fitted problems."""
+        """Return the sgn(v) smoothing (rule and v_eps) of the fitted problems."""
         return {
             "rule": "sgn(v) ~ tanh(v / v_eps), v_eps = largest position quantum / (2 dt) of "
             "the logs",
@@ -131,7 +131,7 @@ class ClassicalModel:
         }
 
     def notes(self, probs: list[LogProblem]) -> list[str]:
-        """The smoothing, stated in the report."""
+        """State the smoothing in the report."""
         v_eps = probs[0].data["v_eps"] if probs else None
         return [
             f"classical model (Eq. 4.3): sgn(v) smoothed as tanh(v / v_eps), v_eps = {v_eps:.3g} "
@@ -139,7 +139,7 @@ class ClassicalModel:
         ]
 
     def assumptions(self, law: str, smoothing: dict | None) -> list[str]:
-        """The ``[meta] assumptions`` line of a result set."""
+        """Return the ``[meta] assumptions`` line of a result set."""
         return [
             "NLS over every fitted log: classical Eq. 4.3 (torque residual along the measured "
             f"motion), sgn(v) smoothed as tanh(v / v_eps), v_eps = {smoothing['v_eps']:.3g}"
@@ -163,9 +163,11 @@ def smoothing_velocity(logs: list[Log]) -> float:
 
 
 def slow_speed(v: np.ndarray, q: float, dt: float) -> float:
-    """Speed below which a closed-loop run's samples are left out of the classical fit:
-    max(5 q / dt, 3 % of the 99th-percentile |v|) (the inverse model's rule,
-    :mod:`servoforge.identify.idim`)."""
+    """Return the speed below which the classical fit leaves a closed-loop run's samples out.
+
+    The speed is max(5 q / dt, 3 % of the 99th-percentile |v|) (the inverse model's rule,
+    :mod:`servoforge.identify.idim`).
+    """
     top = float(np.percentile(np.abs(v), 99)) if v.size else 0.0
     return max(5 * q / dt, 0.03 * top)
 
@@ -274,9 +276,11 @@ def classical_residual(pb, pv: np.ndarray, *, jac: bool = True):
 
 
 def classical_start(proc, manifest: Manifest, record: dict | None = None) -> LuGreParams:
-    """Start of the classical fit: the procedure's map (or LuGre set), then ``[fit] start``;
-    what is still missing from the data's inverse model (:func:`.starts.fill_from_data`).
-    ``record`` (if given) receives each start value's origin (``"sources"``) and the IDIM.
+    """Return the start point of the classical fit.
+
+    The start is the procedure's map (or LuGre set), then ``[fit] start``; what is still missing
+    comes from the data's inverse model (:func:`.starts.fill_from_data`). ``record`` (if given)
+    receives each start value's origin (``"sources"``) and the IDIM.
 
     Returned as a LuGre carrier (sigma0 = 1, sigma1 = 0) for the shared machinery; the
     classical residual reads only Tc, Ts, sigma2, vs, offset.
@@ -322,9 +326,12 @@ def classical_start(proc, manifest: Manifest, record: dict | None = None) -> LuG
 
 
 def procedure_classical(proc) -> StribeckParams | None:
-    """The procedure's Eq. 4.3 estimate: its first constant-speed map's fit, per direction
-    where the map has both (the values the classical fit starts from), else the Stribeck
-    part of its LuGre set; None when the procedure found neither."""
+    """Return the procedure's Eq. 4.3 estimate.
+
+    The estimate is its first constant-speed map's fit, per direction where the map has both
+    (the values the classical fit starts from), else the Stribeck part of its LuGre set; None
+    when the procedure found neither.
+    """
     if proc.maps:
         return next(iter(proc.maps.values())).params()
     fr = proc.params.get("friction") if proc.params is not None else None

@@ -61,8 +61,10 @@ def _compiler() -> str | None:
 
 
 def compiled(f: ca.Function) -> ca.Function:
-    """``f`` compiled to C and loaded (cached; see the module docstring), or ``f`` itself
-    when compilation is disabled or not possible."""
+    """Return ``f`` compiled to C and loaded (cached; see the module docstring).
+
+    ``f`` itself is returned when compilation is disabled or not possible.
+    """
     if not _STATE["enabled"]:
         return f
     cc = _compiler()

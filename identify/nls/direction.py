@@ -1,6 +1,6 @@
-"""Selection of the friction's direction model: symmetric or per direction, with or without a
-constant offset (issue 16, item 2).
+"""Selection of the friction's direction model (issue 16, item 2).
 
+The direction model is symmetric or per direction, with or without a constant offset.
 Candidates: {symmetric, per direction (T_C, T_S, sigma_2, v_s per sign)} x {offset on every
 fitted rig, none}; with ``[fit] per_direction`` or ``[fit] offset`` in the manifest the user's
 choice is fitted alone. The base candidate (the manifest's own, by default symmetric without
@@ -72,7 +72,7 @@ class Candidate:
         return 2 * self.per_direction + self.offset
 
     def contains(self, other: Candidate) -> bool:
-        """This candidate nests ``other`` (it can represent every model of ``other``)."""
+        """Tell whether this candidate nests ``other`` (can represent every model of ``other``)."""
         return self.per_direction >= other.per_direction and self.offset >= other.offset
 
     def spec(self, spec: Any, rigs: list[str]) -> Any:
@@ -82,7 +82,7 @@ class Candidate:
 
 
 def candidates(spec: Any, rigs: list[str]) -> tuple[Candidate, list[Candidate]]:
-    """The base candidate (the manifest's own) and all candidates to compare.
+    """Return the base candidate (the manifest's own) and all candidates to compare.
 
     A manifest that sets ``[fit] per_direction`` or ``[fit] offset`` forces its choice (one
     candidate); otherwise all four.
@@ -95,7 +95,7 @@ def candidates(spec: Any, rigs: list[str]) -> tuple[Candidate, list[Candidate]]:
 
 
 def sees_both_directions(pb: LogProblem) -> bool:
-    """The log's measured motion goes both ways by at least :data:`BOTH_WAYS_QUANTA`."""
+    """Tell whether the log's measured motion goes both ways by :data:`BOTH_WAYS_QUANTA`."""
     lg = pb.log
     if "position" in lg.signals:
         th = np.asarray(lg["position"], dtype=float)
@@ -144,7 +144,7 @@ def extra_quantities(fit: NLSFit, rich: Candidate, simple: Candidate) -> list[np
 
 
 def resolved(fit: NLSFit, rich: Candidate, simple: Candidate, n_eff: float) -> bool:
-    """Are ``rich``'s extra quantities over ``simple`` resolved beyond the full error?
+    """Tell whether ``rich``'s extra quantities over ``simple`` are resolved beyond the full error.
 
     Wald statistic W = d^T C^-1 d of the extra quantities d (:func:`extra_quantities`) with
     C their covariance from ``fit.cov``, which holds the fitted sine inputs' coefficient
@@ -173,8 +173,12 @@ def resolved(fit: NLSFit, rich: Candidate, simple: Candidate, n_eff: float) -> b
 
 
 def admissible(fits: dict[Candidate, NLSFit], n_eff: float) -> dict[Candidate, bool]:
-    """Per candidate: its extra quantities over every simpler candidate it contains are
-    :func:`resolved` (always True for a fit without ``cov``, and for the simplest)."""
+    """Tell per candidate whether its extra quantities are resolved.
+
+    A candidate is admissible when its extra quantities over every simpler candidate it
+    contains are :func:`resolved` (always True for a fit without ``cov``, and for the
+    simplest).
+    """
 
     def ok(c: Candidate) -> bool:
         f = fits[c]
@@ -188,7 +192,7 @@ def admissible(fits: dict[Candidate, NLSFit], n_eff: float) -> dict[Candidate, b
 def rank(
     fits: dict[Candidate, NLSFit], n_eff: float, threshold: float
 ) -> tuple[Candidate, dict[Candidate, float], bool]:
-    """The kept candidate, each candidate's BIC, and whether the ranking is decided.
+    """Return the kept candidate, each candidate's BIC, and whether the ranking is decided.
 
     The candidate with the fewest parameters whose BIC is within ``threshold`` of the lowest
     is kept (a richer model must lower BIC by more than the threshold), among the
@@ -198,7 +202,6 @@ def rank(
     minimum (a capped solve that did not converge; a lower bound of its cost) would change
     that choice.
     """
-
     adm = admissible(fits, n_eff)
 
     def bic(f: NLSFit, lower: bool) -> float:

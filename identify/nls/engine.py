@@ -1,6 +1,7 @@
-"""The NLS engine: one weighted least-squares problem over every fitted log, for any friction
-model (:mod:`.models`): problem building (:class:`Builder`), the solve with its weights
-(:func:`fit_law`), statistics (:mod:`.statistics`), supports (:mod:`.supports`) and the
+"""The NLS engine: one weighted least-squares problem over every fitted log.
+
+It serves any friction model (:mod:`.models`): problem building (:class:`Builder`), the solve with
+its weights (:func:`fit_law`), statistics (:mod:`.statistics`), supports (:mod:`.supports`) and the
 selection between a model's laws (:mod:`.selection`) in :func:`fit_nls`. See
 :mod:`servoforge.identify.nls` for the residuals, weights and covariance and why.
 """
@@ -380,7 +381,7 @@ def _fit_laws(
 
 
 def _start_of(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGreParams:
-    """A fit's solution as a start set (what :func:`fit_law` takes: a LuGre set).
+    """Return a fit's solution as a start set (what :func:`fit_law` takes: a LuGre set).
 
     The LuGre model's parameter set is one; a model whose set is not (classical: Stribeck
     values only) gives its fitted values on ``start``, the start set it was solved from.
@@ -393,8 +394,11 @@ def _start_of(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGrePar
 
 
 def _candidate_start(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGreParams:
-    """A direction candidate's start: the base fit's values, the v < 0 values of ``start``
-    (the procedure's v < 0 map; the base fit's v > 0 values where it has none)."""
+    """Return a direction candidate's start.
+
+    The start is the base fit's values and the v < 0 values of ``start`` (the procedure's
+    v < 0 map; the base fit's v > 0 values where it has none).
+    """
     p = _start_of(model, fit, start)
     neg = {f"{n}_neg": start.negative(n) for n in ("Tc", "Ts", "sigma2", "vs")}
     if not start.directional:
@@ -415,7 +419,7 @@ def _select_direction(
     progress: Callable[[str], None] | None,
     rig_start: dict[str, float] | None,
 ) -> tuple[Candidate, dict[str, Any] | None]:
-    """The direction model kept (:mod:`.direction`) and the selection record."""
+    """Return the direction model kept (:mod:`.direction`) and the selection record."""
     spec = manifest.fit
     used = sorted(rigs)
     base, cands = candidates(spec, used)
@@ -530,10 +534,11 @@ def fit_nls(
     progress: Callable[[str], None] | None = None,
     rig_start: dict[str, float] | None = None,
 ) -> NLSResult:
-    """Fit every ``role = "fit"`` log of ``manifest`` at once with the manifest's model
-    (``[fit] model``), each of its laws, and select among them; then the direction model
-    (symmetric or per direction, offset or not, :mod:`.direction`) unless ``[fit]`` forces
-    it (``rig_start``: see :func:`fit_law`).
+    """Fit every ``role = "fit"`` log of ``manifest`` at once with the manifest's model.
+
+    The fit uses the manifest's model (``[fit] model``), each of its laws, and selects among them;
+    then the direction model (symmetric or per direction, offset or not, :mod:`.direction`) unless
+    ``[fit]`` forces it (``rig_start``: see :func:`fit_law`).
 
     Raises
     ------

@@ -1,5 +1,7 @@
-"""The LuGre friction model of the NLS fit (Eqs. 4.4-4.6 in the Eq. 4.13 rig; sigma_0 constant
-or sigma_0(z) of Eq. 4.33): its residuals, free parameters, start point and result set.
+"""The LuGre friction model of the NLS fit.
+
+The model (Eqs. 4.4-4.6 in the Eq. 4.13 rig; sigma_0 constant or sigma_0(z) of Eq. 4.33):
+its residuals, free parameters, start point and result set.
 
 Residuals (why they cannot drift: :mod:`servoforge.identify.nls`): a **position residual**
 (output error) for logs on a fixed-load rig, simulated from rest by the Radau IIA sub-steps of
@@ -53,7 +55,7 @@ class LuGreModel:
     }
 
     def laws(self, spec: FitSpec) -> list[str]:
-        """The sigma_0 laws to fit: both for ``[fit] sigma0 = "select"``."""
+        """Return the sigma_0 laws to fit: both for ``[fit] sigma0 = "select"``."""
         return list(_LAWS) if spec.sigma0 == "select" else [spec.sigma0]
 
     def free_base(self, law: str) -> tuple[str, ...]:
@@ -68,15 +70,15 @@ class LuGreModel:
         return declared
 
     def law_label(self, law: str) -> str:
-        """The law as named in messages."""
+        """Return the law as named in messages."""
         return "LuGre model, " + {"z": "sigma0(z) law", "constant": "constant-sigma0 law"}[law]
 
     def short_label(self, law: str, smoothing: dict | None = None) -> str:
-        """The law as named in the summary."""
+        """Return the law as named in the summary."""
         return {"z": "sigma0(z), Eq. 4.33", "constant": "constant sigma0"}[law]
 
     def plot_label(self, law: str) -> str:
-        """The law as named in plot titles."""
+        """Return the law as named in plot titles."""
         return {"z": "LuGre, sigma0(z)", "constant": "LuGre, constant sigma0"}[law]
 
     def prepare(self, logs: list[Log], spec: FitSpec, **_: Any) -> list[LogProblem]:
@@ -96,7 +98,7 @@ class LuGreModel:
             vals.update(k1=s0, k2=0.0, k3=start.get("k3", 1e-3), sigma0=s0)
 
     def params(self, fit: Any) -> LuGreParams:
-        """The ``[friction]`` section of a solved fit."""
+        """Return the ``[friction]`` section of a solved fit."""
         v = fit.values
         kw = stribeck_fields(fit) | {"sigma1": v["sigma1"]}
         if fit.law == "z":
@@ -110,11 +112,11 @@ class LuGreModel:
         return lugre_start(proc, manifest, record)
 
     def procedure_estimate(self, proc: Any) -> LuGreParams | None:
-        """The procedure's LuGre set (side by side with the NLS values)."""
+        """Return the procedure's LuGre set (side by side with the NLS values)."""
         return proc.params.get("friction") if proc.params is not None else None
 
     def notes(self, probs: list[LogProblem]) -> list[str]:
-        """Notes for the report (none)."""
+        """Return the notes for the report (none)."""
         return []
 
     def smoothing(self, probs: list[LogProblem]) -> dict | None:
@@ -122,7 +124,7 @@ class LuGreModel:
         return None
 
     def assumptions(self, law: str, smoothing: dict | None) -> list[str]:
-        """The ``[meta] assumptions`` line of a result set."""
+        """Return the ``[meta] assumptions`` line of a result set."""
         name = "Eq. 4.33 sigma0(z)" if law == "z" else "constant"
         return [
             f"NLS over every fitted log (Eq. 4.13 + LuGre, Radau IIA sub-steps); sigma0 law: {name}"
@@ -130,11 +132,12 @@ class LuGreModel:
 
 
 def lugre_start(proc: Any, manifest: Manifest, record: dict | None = None) -> LuGreParams:
-    """Start point of the fit: the procedure's LuGre set, map values where a map exists
-    (the break-away reading of T_S carries the bristle damping), completed by ``[fit] start``
-    and what is still missing by the data's inverse model (:func:`.starts.fill_from_data`:
-    closed-loop-only logs need no hand start). ``record`` (if given) receives each start
-    value's origin (``"sources"``) and the IDIM.
+    """Return the start point of the LuGre fit.
+
+    The start is the procedure's LuGre set, map values where a map exists (the break-away reading of
+    T_S carries the bristle damping), completed by ``[fit] start`` and what is still missing by the
+    data's inverse model (:func:`.starts.fill_from_data`: closed-loop-only logs need no hand start).
+    ``record`` (if given) receives each start value's origin (``"sources"``) and the IDIM.
 
     Raises
     ------
@@ -221,7 +224,7 @@ def lugre_start(proc: Any, manifest: Manifest, record: dict | None = None) -> Lu
 
 
 def _negative_start(proc: Any) -> dict[str, float]:
-    """The v < 0 start values from the procedure's v < 0 map (none without one).
+    """Return the v < 0 start values from the procedure's v < 0 map (none without one).
 
     A map measures the sliding torques T_C+ + offset and T_C- - offset (likewise T_S), and
     the offset starts at 0, so starting each direction at its own map keeps both sums
@@ -426,13 +429,13 @@ REST_SAMPLES = 5
 
 
 def _rest_samples(th: np.ndarray, quantum: float) -> int:
-    """Number of leading samples whose position stays within one quantum of the first."""
+    """Count the leading samples whose position stays within one quantum of the first."""
     moved = np.nonzero(np.abs(th - th[0]) > max(quantum, 1e-12) * (1 + 1e-9))[0]
     return int(moved[0]) if moved.size else int(th.size)
 
 
 def _rest_torque(u: np.ndarray, th: np.ndarray, quantum: float, hold: str) -> float:
-    """The torque applied at rest before a position log's first sample.
+    """Return the torque applied at rest before a position log's first sample.
 
     A first-order-hold input (the fitted sine, a loop's reference) is its value at t = 0; a
     held (step) input is the mean of its samples before the first change larger than a
@@ -448,7 +451,7 @@ def _rest_torque(u: np.ndarray, th: np.ndarray, quantum: float, hold: str) -> fl
 
 
 def _preroll_samples(ti: np.ndarray, preroll: float) -> int:
-    """Number of pre-roll samples (at the log's first sample period) covering ``preroll`` s."""
+    """Count the pre-roll samples (at the log's first sample period) covering ``preroll`` s."""
     if preroll <= 0 or ti.size < 2:
         return 0
     return int(math.ceil(preroll / float(ti[1] - ti[0]) - 1e-9))
@@ -514,7 +517,7 @@ def _log_function(pb: LogProblem, jac: bool) -> ca.Function:
 
 
 def _position_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
-    """Simulated position (from rest, or through the declared loop), residual, d/d pv."""
+    """Simulate the position (from rest, or through the declared loop): residual, d/d pv."""
     d = pb.data
     f = _log_function(pb, jac)
     rest = [d["T0"]] if "T0" in d else []

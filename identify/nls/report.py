@@ -56,7 +56,7 @@ class NLSRun:
         return self.result.failed
 
     def params(self, manifest: Manifest) -> ParameterSet | None:
-        """The parameter file (preset format), None when the fit failed."""
+        """Return the parameter file (preset format), None when the fit failed."""
         r = self.result
         if r.failed or r.params is None:
             return None
@@ -109,7 +109,7 @@ def _model_assumptions(r: NLSResult) -> list[str]:
 
 
 def _direction_label(r: NLSResult) -> str:
-    """The fitted direction model (symmetric / per-direction, + offset) of the result."""
+    """Name the fitted direction model (symmetric / per-direction, + offset) of the result."""
     if r.direction is not None:
         return r.direction["chosen"]
     names = r.fit.names if r.fits else []
@@ -131,11 +131,14 @@ def _direction_why(r: NLSResult) -> str:
 
 
 def nls_start(proc: ProcedureResult, manifest: Manifest, record: dict | None = None) -> LuGreParams:
-    """Start point of the fit of the manifest's model (its ``start``; LuGre:
-    :func:`~.lugre.lugre_start`, classical: :func:`~.classical.classical_start`): the
-    procedure's estimates, ``[fit] start``, and what is still missing from the logs' inverse
-    model (:mod:`.starts`). ``record`` (if given) receives ``"sources"`` (name -> origin),
-    and where the inverse model was used ``"idim"`` and ``"rig_start"`` (J_m / offset starts)."""
+    """Return the start point of the fit of the manifest's model.
+
+    The model's ``start`` (LuGre: :func:`~.lugre.lugre_start`, classical:
+    :func:`~.classical.classical_start`) takes the procedure's estimates, ``[fit] start``, and what
+    is still missing from the logs' inverse model (:mod:`.starts`). ``record`` (if given) receives
+    ``"sources"`` (name -> origin), and where the inverse model was used ``"idim"`` and
+    ``"rig_start"`` (J_m / offset starts).
+    """
     return get_model(manifest.fit.model).start(proc, manifest, record)
 
 
@@ -175,7 +178,8 @@ def run_nls(
     """Fit, validate and compare (see the module docstring).
 
     ``start`` and its ``record`` (:func:`nls_start`), if the caller has them already (the
-    inverse model that may give the start is not fitted twice)."""
+    inverse model that may give the start is not fitted twice).
+    """
     record = {} if record is None else record
     check_manifest_supports(manifest, proc.logs)  # before a start the logs cannot give
     if start is None:
@@ -214,8 +218,10 @@ def run_nls(
 
 
 def _procedure_set(r: NLSResult, proc: ProcedureResult):
-    """The procedure's estimate of the fitted model: its LuGre set, or for the classical
-    model its Eq. 4.3 map (side by side with the NLS values)."""
+    """Return the procedure's estimate of the fitted model (beside the NLS values).
+
+    The estimate is its LuGre set, or for the classical model its Eq. 4.3 map.
+    """
     return r.model.procedure_estimate(proc)
 
 
@@ -380,7 +386,7 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
 
 
 def _direction_lines(r: NLSResult) -> list[str]:
-    """The direction-model selection in the summary (which was chosen, by how much)."""
+    """Return the summary lines of the direction-model selection (the choice, by how much)."""
     d = r.direction
     if d is None:
         return [f"direction model: {_direction_label(r)} (forced by [fit] per_direction / offset)"]

@@ -29,7 +29,7 @@ def select_law(
     threshold: float,
     refit: Callable[[str], NLSFit],
 ) -> tuple[str, dict[str, Any]]:
-    """The kept law and the selection record; ``fits`` is updated with any refit.
+    """Return the kept law and the selection record; ``fits`` is updated with any refit.
 
     ``fits`` holds the capped solves of the two laws, richest first; ``refit(law)`` solves a
     law to convergence from where its capped solve stopped (same weights).

@@ -444,9 +444,12 @@ def statistics(s: Solved) -> NLSFit:
 
 
 def not_moved(fit: NLSFit, start: dict[str, float]) -> dict[str, str]:
-    """The parameters "not moved by the data": estimate within one SE of its start value and
-    relative SE above :data:`NOT_MOVED_RELATIVE_SE` (the data barely inform it, so the reported
-    value is mostly the start's). Parameters at a bound or without an SE are not judged."""
+    """Return the parameters "not moved by the data".
+
+    Such a parameter has its estimate within one SE of its start value and a relative SE above
+    :data:`NOT_MOVED_RELATIVE_SE` (the data barely inform it, so the reported value is mostly the
+    start's). Parameters at a bound or without an SE are not judged.
+    """
     out = {}
     for n in fit.names:
         e, se, s0 = fit.estimate[n], fit.se.get(n), start.get(n)

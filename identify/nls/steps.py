@@ -67,7 +67,7 @@ REST_NEWTON_ITERATIONS = 12
 
 
 def substeps_for(dt: float, max_substep: float = MAX_SUBSTEP) -> int:
-    """Number of Radau sub-steps per sample period ``dt``."""
+    """Return the number of Radau sub-steps per sample period ``dt``."""
     return max(1, math.ceil(dt / max_substep - 1e-9))
 
 

@@ -1,4 +1,4 @@
-"""Before anything is solved: does every free parameter have a fitted log that moves it?
+"""Before anything is solved, check that every free parameter has a fitted log that moves it.
 
 :func:`check_supports` refuses a manifest whose logs cannot determine a free parameter (the
 rule per parameter: :data:`SUPPORT_KINDS`), naming the field that makes it free and what would
@@ -145,15 +145,18 @@ SUPPORT_KINDS: dict[str, tuple[str, ...]] = {
 
 
 def _moves_negative(pb: LogProblem) -> bool:
-    """The log moves in v < 0 for at least 5 % of its samples (the negative direction)."""
+    """Tell whether the log moves in v < 0 for at least 5 % of its samples."""
     d = pb.data
     v = np.diff(d["y"]) if pb.residual == "position" else np.asarray(d["v"])
     return bool(v.size and np.mean(v < 0) >= 0.05)
 
 
 def _supported(name: str, kinds: set[str], kinds_on: dict[str, set[str]]) -> bool:
-    """A free parameter has a fitted log of a kind that determines it (an offset: any log;
-    a J_m: on its rig; a ``*_neg`` value: moving in v < 0)."""
+    """Tell whether a free parameter has a fitted log of a kind that determines it.
+
+    The kinds: an offset, any log; a J_m, one on its rig; a ``*_neg`` value, one moving in
+    v < 0.
+    """
     base, _, rig = name.partition("@")
     alts = SUPPORT_KINDS.get(base)
     if alts is None:
@@ -163,7 +166,7 @@ def _supported(name: str, kinds: set[str], kinds_on: dict[str, set[str]]) -> boo
 
 
 def _support_field(model, spec: FitSpec, base: str, law: str, alone: bool) -> str:
-    """The manifest field that makes ``base`` free (see :func:`check_supports`)."""
+    """Return the manifest field that makes ``base`` free (see :func:`check_supports`)."""
     declared = model.declared(spec, law)
     if base == "J_m":
         return "fit.inertia"

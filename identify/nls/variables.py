@@ -41,8 +41,11 @@ class Par:
 
 
 def free_list(model: Any, spec: FitSpec, law: str, rigs: list[str]) -> list[str]:
-    """The free parameters of ``law`` of ``model`` after ``[fit]``'s rules, then the offsets
-    and inertias ``[fit]`` asks for on the fitted rigs."""
+    """Return the free parameters of ``law`` of ``model`` after ``[fit]``'s rules.
+
+    The law's parameters come first, then the offsets and inertias ``[fit]`` asks for on the
+    fitted rigs.
+    """
     base = list(model.free_base(law))
     if spec.per_direction:
         base += list(NEG_NAMES)
@@ -69,7 +72,10 @@ _LOWER = {
 
 
 def pars(names: list[str], spec: FitSpec) -> list[Par]:
-    """Internal variables and bounds (``[fit] bounds`` over the defaults) of ``names``."""
+    """Return the internal variables of ``names`` and their bounds.
+
+    The bounds are ``[fit] bounds`` over the defaults.
+    """
     out = []
     for n in names:
         base = n.split("@")[0]
@@ -86,7 +92,7 @@ def pars(names: list[str], spec: FitSpec) -> list[Par]:
 
 
 def internal_value(name: str, values: dict[str, float]) -> float:
-    """The internal variable's value (T_S - T_C for ``Ts``) from reported values."""
+    """Return the internal variable's value (T_S - T_C for ``Ts``) from reported values."""
     base = name.split("@")[0]
     if base == "Ts":
         return values["Ts"] - values["Tc"]
@@ -125,9 +131,11 @@ def start_values(p: LuGreParams) -> dict[str, float]:
 
 
 def stribeck_fields(fit: Any) -> dict[str, Any]:
-    """The Stribeck-curve fields of a solved fit (shared by the LuGre and classical models):
-    T_C, T_S (at least T_C), sigma_2, v_s, the offset (one rig's, or the common one) and the
-    negative-direction values where they were fitted."""
+    """Return the Stribeck-curve fields of a solved fit (shared by the LuGre and classical).
+
+    The fields: T_C, T_S (at least T_C), sigma_2, v_s, the offset (one rig's, or the common
+    one) and the negative-direction values where they were fitted.
+    """
     v = fit.values
     kw: dict[str, Any] = dict(Tc=v["Tc"], Ts=max(v["Ts"], v["Tc"]), sigma2=v["sigma2"], vs=v["vs"])
     off = [k for k in v if k.startswith("offset@") and k in fit.names]
