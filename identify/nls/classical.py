@@ -194,10 +194,24 @@ def static_log_function(n: int) -> ca.Function:
 
 
 def prepare_classical(logs: list[Log], spec: FitSpec, *, v_eps: float | None = None) -> list:
-    """Torque-residual problems (``residual = "static"``) of every usable log.
+    """Turn every usable log into a torque-residual problem (``residual = "static"``).
 
     ``v_eps``: the sgn(v) smoothing velocity; default :func:`smoothing_velocity` of ``logs``
     (a held-out log is evaluated with the fit's own v_eps, the model that was identified).
+
+    Parameters
+    ----------
+    logs
+        The logs to prepare (the kinds the classical fit cannot use are skipped).
+    spec
+        The manifest's ``[fit]``.
+    v_eps
+        The sgn(v) smoothing velocity, or None for :func:`smoothing_velocity` of ``logs``.
+
+    Returns
+    -------
+    list of LogProblem
+        One problem per usable log.
 
     Raises
     ------

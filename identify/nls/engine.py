@@ -152,6 +152,37 @@ def fit_law(
     inverse model's, :mod:`.starts`); ``origin``: the start values a parameter is tested
     against for "not moved by the data" (default this solve's start; a refit from a capped
     solve passes the first start).
+
+    Parameters
+    ----------
+    model
+        The friction model (:mod:`.models`) whose law is solved.
+    probs
+        The residual problems of the fitted logs (``model.prepare``).
+    start
+        The start set (a LuGre set; for the classical model its carrier,
+        :func:`~.classical.classical_start`).
+    rigs
+        The fitted logs' rigs by name.
+    spec
+        The manifest's ``[fit]`` (free, fixed, bounds, weights, tolerances).
+    law
+        The law of ``model`` to solve (``model.laws``).
+    weights
+        Per-log weights 1/s_i, or None to estimate them (two passes).
+    max_iterations
+        Iteration cap of this solve, or None for ``spec.max_iterations``.
+    progress
+        Receives a line per solver iteration, or None.
+    rig_start
+        Start values of fitted inertias and offsets by name, or None.
+    origin
+        Start values for the "not moved by the data" test, or None for ``start``'s.
+
+    Returns
+    -------
+    NLSFit
+        The solved fit: estimates, standard errors and intervals, BIC, weights, solver status.
     """
     values = start_values(start)
     values.update({k: v for k, v in spec.start.items()})
@@ -539,6 +570,24 @@ def fit_nls(
     The fit uses the manifest's model (``[fit] model``), each of its laws, and selects among them;
     then the direction model (symmetric or per direction, offset or not, :mod:`.direction`) unless
     ``[fit]`` forces it (``rig_start``: see :func:`fit_law`).
+
+    Parameters
+    ----------
+    manifest
+        The identification manifest (its logs' roles and ``[fit]``).
+    logs
+        The manifest's loaded logs.
+    start
+        The start set (:func:`~.report.nls_start`; a LuGre carrier for the classical model).
+    progress
+        Receives a progress line per solver iteration, or None.
+    rig_start
+        Start values of fitted inertias and offsets by name (``J_m@rig``, ``offset@rig``).
+
+    Returns
+    -------
+    NLSResult
+        The fit of each law, the kept law, the selection records and the model's section.
 
     Raises
     ------

@@ -241,6 +241,18 @@ def _negative_start(proc: Any) -> dict[str, float]:
 def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
     """Turn logs into fit problems (position or torque residual, see the module docstring).
 
+    Parameters
+    ----------
+    logs
+        The logs to prepare.
+    spec
+        The manifest's ``[fit]``.
+
+    Returns
+    -------
+    list of LogProblem
+        One problem per usable log.
+
     Raises
     ------
     InputError

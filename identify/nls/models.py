@@ -95,7 +95,23 @@ MODELS: dict[str, FrictionModel] = {m.name: m for m in (LuGreModel(), ClassicalM
 
 
 def get_model(name: str) -> FrictionModel:
-    """Return the model called ``name`` (``[fit] model``)."""
+    """Return the model called ``name`` (``[fit] model``).
+
+    Parameters
+    ----------
+    name
+        A key of :data:`MODELS` (``"lugre"``, ``"classical"``).
+
+    Returns
+    -------
+    FrictionModel
+        The model.
+
+    Raises
+    ------
+    InputError
+        An unknown name (field ``fit.model``).
+    """
     try:
         return MODELS[name]
     except KeyError:
@@ -107,5 +123,17 @@ def get_model(name: str) -> FrictionModel:
 
 
 def model_for_section(friction: Any) -> FrictionModel:
-    """Return the model whose result section ``friction`` is (a LuGre or classical set)."""
+    """Return the model whose result section ``friction`` is (a LuGre or classical set).
+
+    Parameters
+    ----------
+    friction
+        A result's friction set: :class:`~servoforge.models.params.LuGreParams` or a classical
+        (Eq. 4.3) set.
+
+    Returns
+    -------
+    FrictionModel
+        The LuGre model for a LuGre set, else the classical one.
+    """
     return MODELS["lugre" if isinstance(friction, LuGreParams) else "classical"]

@@ -79,10 +79,24 @@ class LogProblem:
 
 
 def log_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
-    """Prediction, raw residual and (with ``jac``) its derivative in [p_rig; p_fric].
+    """Evaluate a log's prediction, raw residual and (with ``jac``) its derivative.
 
     The prediction is the simulated position (position residual) or the model torque at the
     residual's samples ``pb.t``; which one is the preparing model's business.
+
+    Parameters
+    ----------
+    pb
+        The prepared problem (its ``evaluator`` set by the model that prepared it).
+    pv
+        The parameter vector [p_rig; p_fric] of the log's rig and the friction.
+    jac
+        Also return the derivative of the residual in ``pv``.
+
+    Returns
+    -------
+    tuple
+        (prediction, raw residual, d residual / d pv or None).
     """
     return pb.evaluator(pb, pv, jac=jac)
 
@@ -99,7 +113,22 @@ def central_differences(theta: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, n
 
 
 def require_inertia(lg: Log, spec: FitSpec, what: str) -> None:
-    """Refuse a log whose rig has no inertia when ``[fit]`` does not fit it either."""
+    """Refuse a log whose rig has no inertia when ``[fit]`` does not fit it either.
+
+    Parameters
+    ----------
+    lg
+        The log whose rig is checked.
+    spec
+        The manifest's ``[fit]`` (its ``inertia`` rigs).
+    what
+        What needs the inertia, for the message (``"classical NLS fit"``).
+
+    Raises
+    ------
+    InputError
+        The rig has no J_m and ``[fit] inertia`` does not fit it (field ``rig.NAME.J_m``).
+    """
     rig = lg.entry.rig
     if rig.J_m is None and rig.name not in spec.inertia:
         hint = "give J_m in the manifest, or fit it: [fit] inertia = true"

@@ -34,7 +34,7 @@ def gauss_newton(
     progress: Callable[[int, float], None] | None = None,
     jac_first: bool = True,
 ) -> GNSolution:
-    """Projected Levenberg-Marquardt (Gauss-Newton with damping) on box bounds.
+    """Minimize 0.5 |r(y)|^2 on box bounds by projected Levenberg-Marquardt.
 
     Step: (J^T J + lam diag(J^T J)) d = -J^T r on the variables not held at a bound (a bound
     holds a variable when the gradient pushes it outward); the step is clipped to the box,
@@ -51,6 +51,31 @@ def gauss_newton(
     ``jac_first``: the first trial of an iteration is evaluated with its Jacobian (usually
     accepted: one model evaluation instead of two; the same iterates). False evaluates the
     cost first, as the solver did before (kept for ``benchmarks/bench_identify.py``).
+
+    Parameters
+    ----------
+    fun
+        The residual r(y).
+    fun_jac
+        The residual and its Jacobian (r(y), dr/dy).
+    y0
+        The start point (clipped to the box).
+    lo, hi
+        The box bounds (may be infinite).
+    max_iterations
+        The iteration limit.
+    tol
+        Convergence threshold of the predicted cost decrease.
+    progress
+        Called as ``progress(iteration, cost)`` each iteration, or None.
+    jac_first
+        Evaluate each iteration's first trial with its Jacobian.
+
+    Returns
+    -------
+    GNSolution
+        The last accepted iterate ``x``, its ``status`` and ``message``, the Jacobian count,
+        the variables held at a bound and the last predicted decrease.
     """
     y = np.clip(np.asarray(y0, dtype=float), lo, hi)
     best = [y]  # the last accepted iterate (what is returned when the solve raises)

@@ -152,7 +152,7 @@ def iat(r: np.ndarray, max_lag: int = 2000) -> float:
 
 
 def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=None):
-    """Cluster jackknife covariance of a least-squares estimate (CR3 / CV3).
+    """Return the cluster jackknife covariance of a least-squares estimate (CR3 / CV3).
 
     Leaving block b out moves the Gauss-Newton solution by d_b = (H - H_b)^-1 g_b, with
     H = J^T J, H_b = J_b^T J_b and g_b = J_b^T r_b (one Newton step from the full solution,
@@ -161,6 +161,22 @@ def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=
     dominate a parameter (their residuals at the fit are pulled toward them): with one block
     per sliding sine and a handful of sliding sines determining T_S, the plain sandwich
     covered the truth in 9 of 15 realizations, the jackknife in 15.
+
+    Parameters
+    ----------
+    J
+        Jacobian of the residual at the solution (n x p).
+    r
+        Residual at the solution (n).
+    blocks
+        Row indices of each block (cluster) of ``r``; B = ``len(blocks)``.
+    H
+        J^T J when the caller has it already (default: computed).
+
+    Returns
+    -------
+    numpy.ndarray
+        The p x p covariance (B - 1) / B sum_b (d_b - mean d)(d_b - mean d)^T.
     """
     H = J.T @ J if H is None else H
     d = np.array(

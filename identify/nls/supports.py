@@ -40,6 +40,13 @@ def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
     (or left out of ``[fit] free``) needs nothing: constant-speed runs alone fit the Stribeck
     curve with the bristle parameters fixed.
 
+    Parameters
+    ----------
+    manifest
+        The identification manifest (``[fit]``: model, free, fixed, inertia, offset).
+    probs
+        The prepared residual problems of the fitted logs.
+
     Raises
     ------
     InputError
@@ -117,7 +124,20 @@ def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
 
 
 def check_validation_rigs(manifest: Manifest, fitted_rigs: set[str] | None = None) -> None:
-    """Refuse a validation log on a rig that no fitted log calibrates (names the field)."""
+    """Refuse a validation log on a rig that no fitted log calibrates (names the field).
+
+    Parameters
+    ----------
+    manifest
+        The identification manifest; its ``role = "validation"`` logs are checked.
+    fitted_rigs
+        Names of the rigs the fit calibrates; default the rigs of the ``role = "fit"`` logs.
+
+    Raises
+    ------
+    InputError
+        A validation log on a rig outside ``fitted_rigs`` (field ``log[...].rig``).
+    """
     if fitted_rigs is None:
         fitted_rigs = {e.rig.name for e in manifest.logs if e.role == "fit"}
     for e in manifest.logs:
@@ -180,11 +200,23 @@ def _support_field(model, spec: FitSpec, base: str, law: str, alone: bool) -> st
 
 
 def check_manifest_supports(manifest: Manifest, logs: list[Log]) -> None:
-    """:func:`check_supports` on the problems the manifest's model would fit.
+    """Run :func:`check_supports` on the problems the manifest's model would fit.
 
     For callers that need a start point first (:func:`servoforge.identify.nls.report.run_nls`):
     a manifest whose logs cannot determine a free parameter is refused for that, not for the
     start value the missing logs would have given.
+
+    Parameters
+    ----------
+    manifest
+        The identification manifest (its ``[fit]`` and model).
+    logs
+        The manifest's loaded logs; those with ``role = "fit"`` are checked.
+
+    Raises
+    ------
+    InputError
+        As :func:`check_supports`.
     """
     fit_logs = [lg for lg in logs if lg.entry.role == "fit"]
     probs = get_model(manifest.fit.model).prepare(fit_logs, manifest.fit)

@@ -135,6 +135,16 @@ def stribeck_fields(fit: Any) -> dict[str, Any]:
 
     The fields: T_C, T_S (at least T_C), sigma_2, v_s, the offset (one rig's, or the common
     one) and the negative-direction values where they were fitted.
+
+    Parameters
+    ----------
+    fit
+        A solved fit (its ``values`` and ``names``).
+
+    Returns
+    -------
+    dict
+        Keyword arguments of the parameter set's Stribeck part (``Tc``, ``Ts``, ...).
     """
     v = fit.values
     kw: dict[str, Any] = dict(Tc=v["Tc"], Ts=max(v["Ts"], v["Tc"]), sigma2=v["sigma2"], vs=v["vs"])
