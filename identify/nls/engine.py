@@ -1,6 +1,7 @@
-"""The NLS engine: one weighted least-squares problem over every fitted log, for any friction
-model (:mod:`.models`): problem building (:class:`Builder`), the solve with its weights
-(:func:`fit_law`), statistics (:mod:`.statistics`), supports (:mod:`.supports`) and the
+"""The NLS engine: one weighted least-squares problem over every fitted log.
+
+It serves any friction model (:mod:`.models`): problem building (:class:`Builder`), the solve with
+its weights (:func:`fit_law`), statistics (:mod:`.statistics`), supports (:mod:`.supports`) and the
 selection between a model's laws (:mod:`.selection`) in :func:`fit_nls`. See
 :mod:`servoforge.identify.nls` for the residuals, weights and covariance and why.
 """
@@ -151,6 +152,37 @@ def fit_law(
     inverse model's, :mod:`.starts`); ``origin``: the start values a parameter is tested
     against for "not moved by the data" (default this solve's start; a refit from a capped
     solve passes the first start).
+
+    Parameters
+    ----------
+    model
+        The friction model (:mod:`.models`) whose law is solved.
+    probs
+        The residual problems of the fitted logs (``model.prepare``).
+    start
+        The start set (a LuGre set; for the classical model its carrier,
+        :func:`~.classical.classical_start`).
+    rigs
+        The fitted logs' rigs by name.
+    spec
+        The manifest's ``[fit]`` (free, fixed, bounds, weights, tolerances).
+    law
+        The law of ``model`` to solve (``model.laws``).
+    weights
+        Per-log weights 1/s_i, or None to estimate them (two passes).
+    max_iterations
+        Iteration cap of this solve, or None for ``spec.max_iterations``.
+    progress
+        Receives a line per solver iteration, or None.
+    rig_start
+        Start values of fitted inertias and offsets by name, or None.
+    origin
+        Start values for the "not moved by the data" test, or None for ``start``'s.
+
+    Returns
+    -------
+    NLSFit
+        The solved fit: estimates, standard errors and intervals, BIC, weights, solver status.
     """
     values = start_values(start)
     values.update({k: v for k, v in spec.start.items()})
@@ -380,7 +412,7 @@ def _fit_laws(
 
 
 def _start_of(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGreParams:
-    """A fit's solution as a start set (what :func:`fit_law` takes: a LuGre set).
+    """Return a fit's solution as a start set (what :func:`fit_law` takes: a LuGre set).
 
     The LuGre model's parameter set is one; a model whose set is not (classical: Stribeck
     values only) gives its fitted values on ``start``, the start set it was solved from.
@@ -393,8 +425,11 @@ def _start_of(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGrePar
 
 
 def _candidate_start(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGreParams:
-    """A direction candidate's start: the base fit's values, the v < 0 values of ``start``
-    (the procedure's v < 0 map; the base fit's v > 0 values where it has none)."""
+    """Return a direction candidate's start.
+
+    The start is the base fit's values and the v < 0 values of ``start`` (the procedure's
+    v < 0 map; the base fit's v > 0 values where it has none).
+    """
     p = _start_of(model, fit, start)
     neg = {f"{n}_neg": start.negative(n) for n in ("Tc", "Ts", "sigma2", "vs")}
     if not start.directional:
@@ -415,7 +450,7 @@ def _select_direction(
     progress: Callable[[str], None] | None,
     rig_start: dict[str, float] | None,
 ) -> tuple[Candidate, dict[str, Any] | None]:
-    """The direction model kept (:mod:`.direction`) and the selection record."""
+    """Return the direction model kept (:mod:`.direction`) and the selection record."""
     spec = manifest.fit
     used = sorted(rigs)
     base, cands = candidates(spec, used)
@@ -530,10 +565,29 @@ def fit_nls(
     progress: Callable[[str], None] | None = None,
     rig_start: dict[str, float] | None = None,
 ) -> NLSResult:
-    """Fit every ``role = "fit"`` log of ``manifest`` at once with the manifest's model
-    (``[fit] model``), each of its laws, and select among them; then the direction model
-    (symmetric or per direction, offset or not, :mod:`.direction`) unless ``[fit]`` forces
-    it (``rig_start``: see :func:`fit_law`).
+    """Fit every ``role = "fit"`` log of ``manifest`` at once with the manifest's model.
+
+    The fit uses the manifest's model (``[fit] model``), each of its laws, and selects among them;
+    then the direction model (symmetric or per direction, offset or not, :mod:`.direction`) unless
+    ``[fit]`` forces it (``rig_start``: see :func:`fit_law`).
+
+    Parameters
+    ----------
+    manifest
+        The identification manifest (its logs' roles and ``[fit]``).
+    logs
+        The manifest's loaded logs.
+    start
+        The start set (:func:`~.report.nls_start`; a LuGre carrier for the classical model).
+    progress
+        Receives a progress line per solver iteration, or None.
+    rig_start
+        Start values of fitted inertias and offsets by name (``J_m@rig``, ``offset@rig``).
+
+    Returns
+    -------
+    NLSResult
+        The fit of each law, the kept law, the selection records and the model's section.
 
     Raises
     ------

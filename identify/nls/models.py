@@ -29,21 +29,65 @@ class FrictionModel(Protocol):
     name: str
     section: str
 
-    def laws(self, spec: Any) -> list[str]: ...
-    def free_base(self, law: str) -> tuple[str, ...]: ...
-    def declared(self, spec: Any, law: str) -> set[str]: ...
-    def law_label(self, law: str) -> str: ...
-    def short_label(self, law: str, smoothing: dict | None = None) -> str: ...
-    def plot_label(self, law: str) -> str: ...
-    def prepare(self, logs: list, spec: Any, **kw: Any) -> list: ...
-    def components(self, law: str, val: Any) -> tuple[Any, Any, Any]: ...
-    def complete_values(self, law: str, vals: dict, start: dict) -> None: ...
-    def params(self, fit: Any) -> Any: ...
-    def start(self, proc: Any, manifest: Any, record: dict | None = None) -> LuGreParams: ...
-    def procedure_estimate(self, proc: Any) -> Any: ...
-    def smoothing(self, probs: list) -> dict | None: ...
-    def notes(self, probs: list) -> list[str]: ...
-    def assumptions(self, law: str, smoothing: dict | None) -> list[str]: ...
+    def laws(self, spec: Any) -> list[str]:
+        """Return the laws the model fits under ``[fit]`` ``spec``."""
+        ...
+
+    def free_base(self, law: str) -> tuple[str, ...]:
+        """Return the friction parameters ``law`` frees (before ``[fit]``'s rules)."""
+        ...
+
+    def declared(self, spec: Any, law: str) -> set[str]:
+        """Return ``[fit] free`` as names of ``law``'s parameters."""
+        ...
+
+    def law_label(self, law: str) -> str:
+        """Return ``law`` as named in messages."""
+        ...
+
+    def short_label(self, law: str, smoothing: dict | None = None) -> str:
+        """Return ``law`` as named in the summary."""
+        ...
+
+    def plot_label(self, law: str) -> str:
+        """Return ``law`` as named in plot titles."""
+        ...
+
+    def prepare(self, logs: list, spec: Any, **kw: Any) -> list:
+        """Turn ``logs`` into residual problems (each carries its residual function)."""
+        ...
+
+    def components(self, law: str, val: Any) -> tuple[Any, Any, Any]:
+        """Return (k1, k2, k3) of the friction vector from ``law``'s variables ``val``."""
+        ...
+
+    def complete_values(self, law: str, vals: dict, start: dict) -> None:
+        """Fill in ``vals`` the names ``law`` does not fit (from ``start``)."""
+        ...
+
+    def params(self, fit: Any) -> Any:
+        """Return the result section (``section``) of a solved fit."""
+        ...
+
+    def start(self, proc: Any, manifest: Any, record: dict | None = None) -> LuGreParams:
+        """Return the fit's start point from the procedure ``proc`` and ``manifest``."""
+        ...
+
+    def procedure_estimate(self, proc: Any) -> Any:
+        """Return the procedure's estimate of the model (None without one)."""
+        ...
+
+    def smoothing(self, probs: list) -> dict | None:
+        """Return the smoothing of the fitted problems ``probs`` (None for a smooth model)."""
+        ...
+
+    def notes(self, probs: list) -> list[str]:
+        """Return the model's notes for the report."""
+        ...
+
+    def assumptions(self, law: str, smoothing: dict | None) -> list[str]:
+        """Return the ``[meta] assumptions`` line of a result set."""
+        ...
 
 
 #: The models by their ``[fit] model`` / ``--model`` name.
@@ -51,7 +95,23 @@ MODELS: dict[str, FrictionModel] = {m.name: m for m in (LuGreModel(), ClassicalM
 
 
 def get_model(name: str) -> FrictionModel:
-    """The model called ``name`` (``[fit] model``)."""
+    """Return the model called ``name`` (``[fit] model``).
+
+    Parameters
+    ----------
+    name
+        A key of :data:`MODELS` (``"lugre"``, ``"classical"``).
+
+    Returns
+    -------
+    FrictionModel
+        The model.
+
+    Raises
+    ------
+    InputError
+        An unknown name (field ``fit.model``).
+    """
     try:
         return MODELS[name]
     except KeyError:
@@ -63,5 +123,17 @@ def get_model(name: str) -> FrictionModel:
 
 
 def model_for_section(friction: Any) -> FrictionModel:
-    """The model whose result section ``friction`` is (a LuGre set or a classical one)."""
+    """Return the model whose result section ``friction`` is (a LuGre or classical set).
+
+    Parameters
+    ----------
+    friction
+        A result's friction set: :class:`~servoforge.models.params.LuGreParams` or a classical
+        (Eq. 4.3) set.
+
+    Returns
+    -------
+    FrictionModel
+        The LuGre model for a LuGre set, else the classical one.
+    """
     return MODELS["lugre" if isinstance(friction, LuGreParams) else "classical"]

@@ -1,4 +1,4 @@
-"""Before anything is solved: does every free parameter have a fitted log that moves it?
+"""Before anything is solved, check that every free parameter has a fitted log that moves it.
 
 :func:`check_supports` refuses a manifest whose logs cannot determine a free parameter (the
 rule per parameter: :data:`SUPPORT_KINDS`), naming the field that makes it free and what would
@@ -39,6 +39,13 @@ def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
     log moving in v < 0 (in at least 5 % of its samples). A parameter held in ``[fit] fixed``
     (or left out of ``[fit] free``) needs nothing: constant-speed runs alone fit the Stribeck
     curve with the bristle parameters fixed.
+
+    Parameters
+    ----------
+    manifest
+        The identification manifest (``[fit]``: model, free, fixed, inertia, offset).
+    probs
+        The prepared residual problems of the fitted logs.
 
     Raises
     ------
@@ -117,7 +124,20 @@ def check_supports(manifest: Manifest, probs: list[LogProblem]) -> None:
 
 
 def check_validation_rigs(manifest: Manifest, fitted_rigs: set[str] | None = None) -> None:
-    """Refuse a validation log on a rig that no fitted log calibrates (names the field)."""
+    """Refuse a validation log on a rig that no fitted log calibrates (names the field).
+
+    Parameters
+    ----------
+    manifest
+        The identification manifest; its ``role = "validation"`` logs are checked.
+    fitted_rigs
+        Names of the rigs the fit calibrates; default the rigs of the ``role = "fit"`` logs.
+
+    Raises
+    ------
+    InputError
+        A validation log on a rig outside ``fitted_rigs`` (field ``log[...].rig``).
+    """
     if fitted_rigs is None:
         fitted_rigs = {e.rig.name for e in manifest.logs if e.role == "fit"}
     for e in manifest.logs:
@@ -145,15 +165,18 @@ SUPPORT_KINDS: dict[str, tuple[str, ...]] = {
 
 
 def _moves_negative(pb: LogProblem) -> bool:
-    """The log moves in v < 0 for at least 5 % of its samples (the negative direction)."""
+    """Tell whether the log moves in v < 0 for at least 5 % of its samples."""
     d = pb.data
     v = np.diff(d["y"]) if pb.residual == "position" else np.asarray(d["v"])
     return bool(v.size and np.mean(v < 0) >= 0.05)
 
 
 def _supported(name: str, kinds: set[str], kinds_on: dict[str, set[str]]) -> bool:
-    """A free parameter has a fitted log of a kind that determines it (an offset: any log;
-    a J_m: on its rig; a ``*_neg`` value: moving in v < 0)."""
+    """Tell whether a free parameter has a fitted log of a kind that determines it.
+
+    The kinds: an offset, any log; a J_m, one on its rig; a ``*_neg`` value, one moving in
+    v < 0.
+    """
     base, _, rig = name.partition("@")
     alts = SUPPORT_KINDS.get(base)
     if alts is None:
@@ -163,7 +186,7 @@ def _supported(name: str, kinds: set[str], kinds_on: dict[str, set[str]]) -> boo
 
 
 def _support_field(model, spec: FitSpec, base: str, law: str, alone: bool) -> str:
-    """The manifest field that makes ``base`` free (see :func:`check_supports`)."""
+    """Return the manifest field that makes ``base`` free (see :func:`check_supports`)."""
     declared = model.declared(spec, law)
     if base == "J_m":
         return "fit.inertia"
@@ -177,11 +200,23 @@ def _support_field(model, spec: FitSpec, base: str, law: str, alone: bool) -> st
 
 
 def check_manifest_supports(manifest: Manifest, logs: list[Log]) -> None:
-    """:func:`check_supports` on the problems the manifest's model would fit.
+    """Run :func:`check_supports` on the problems the manifest's model would fit.
 
     For callers that need a start point first (:func:`servoforge.identify.nls.report.run_nls`):
     a manifest whose logs cannot determine a free parameter is refused for that, not for the
     start value the missing logs would have given.
+
+    Parameters
+    ----------
+    manifest
+        The identification manifest (its ``[fit]`` and model).
+    logs
+        The manifest's loaded logs; those with ``role = "fit"`` are checked.
+
+    Raises
+    ------
+    InputError
+        As :func:`check_supports`.
     """
     fit_logs = [lg for lg in logs if lg.entry.role == "fit"]
     probs = get_model(manifest.fit.model).prepare(fit_logs, manifest.fit)
