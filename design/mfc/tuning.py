@@ -65,6 +65,8 @@ __all__ = [
     "move_inputs",
     "TrackingResponse",
     "tracking_metrics",
+    "inertia_metrics",
+    "coupling_front",
     "pareto_front",
 ]
 
@@ -148,9 +150,36 @@ def plant_vertex(
     e_JL: float = 0.0,
     e_JU: float | None = None,
 ) -> PlantVertex:
-    """Sample the plant with errors (``e_KU``/``e_JU`` default to link L's: both scaled)."""
+    """Sample the plant with errors (``e_KU``/``e_JU`` default to link L's: both scaled).
+
+    Cached by value (``[arm]``, ``[joint_*]``, pose, ``Ts``, errors): the gains do not enter,
+    and the confirmation grid's 641 points (one ``expm`` each) recur for every frequency
+    set the tuner, its comparison and its fronts look at.
+    """
     e_KU = e_KL if e_KU is None else e_KU
     e_JU = e_JL if e_JU is None else e_JU
+    key = (
+        repr(ps.arm),
+        repr(ps.joint("L")),
+        repr(ps.joint("U")),
+        tuple(float(q) for q in pose),
+        float(Ts),
+        tuple(round(float(x), 12) for x in (e_KL, e_KU, e_JL, e_JU)),
+    )
+    hit = _PV_CACHE.get(key)
+    if hit is None:
+        hit = _plant_vertex(ps, pose, Ts, e_KL, e_KU, e_JL, e_JU)
+        if len(_PV_CACHE) >= 4096:
+            _PV_CACHE.clear()
+        _PV_CACHE[key] = hit
+    return hit
+
+
+#: :func:`plant_vertex` results by value (PlantVertex is frozen; its arrays are not written).
+_PV_CACHE: dict[tuple, PlantVertex] = {}
+
+
+def _plant_vertex(ps, pose, Ts, e_KL, e_KU, e_JL, e_JU) -> PlantVertex:
     if e_KL == e_KU and e_JL == e_JU:
         pps = scaled_plant(ps, e_KL, e_JL)
     else:
@@ -160,7 +189,10 @@ def plant_vertex(
     E = np.zeros((8, 2))
     E[3], E[7] = Minv[0], Minv[1]
     Ad, BE = zoh(A, np.hstack([B, E]), Ts)
-    return PlantVertex(e_KL, e_KU, e_JL, e_JU, Ad, BE[:, :2], BE[:, 2:])
+    Bd, Ed = BE[:, :2].copy(), BE[:, 2:].copy()
+    for M in (Ad, Bd, Ed):
+        M.flags.writeable = False  # shared through the cache
+    return PlantVertex(e_KL, e_KU, e_JL, e_JU, Ad, Bd, Ed)
 
 
 def _ackermann_delta(Phi: np.ndarray, Ts: float, f_ob) -> ca.SX:
@@ -588,8 +620,16 @@ class TrackingResponse(ca.Callback):
             P.append(A @ P[-1])
         G = np.hstack([P[m - 1 - j] @ B for j in range(m)])
         Wb = self._W[: self.m_rows * m].reshape(self.m_rows, m * nw, nc)
+        # the inputs' share of every sample at once (one BLAS call): U_j = G w_j
+        U = G @ Wb
+        Am = P[m]
         Y = np.empty((self.m_rows, 2, nc))
-        if jac:
+        x = np.zeros((nx, nc))
+        if not jac:
+            for j in range(self.m_rows):
+                x = Am @ x + U[j]
+                Y[j] = x[ia]
+        else:
             dA, dB = (np.array(v) for v in self._dAB(f4))
             dA = [dA[:, q].reshape(nx, nx, order="F") for q in range(4)]
             dB = [dB[:, q].reshape(nx, nw, order="F") for q in range(4)]
@@ -604,18 +644,18 @@ class TrackingResponse(ca.Callback):
                     for q in range(4)
                 ]
             )
-            S = np.zeros((4 * nx, nc))
+            dU = dG @ Wb
+            # S_q+ = A^m S_q + d(A^m)/df_q x + dG/df_q w, the four S_q side by side in S
+            S = np.zeros((nx, 4 * nc))
             dY = np.empty((self.m_rows, 2, nc, 4))
-        Am = P[m]
-        x = np.zeros((nx, nc))
-        for j in range(self.m_rows):
-            w = Wb[j]
-            if jac:
-                # S_q+ = A^m S_q + d(A^m)/df_q x + dG/df_q w (S stacked over q)
-                S = np.vstack([Am @ S[q * nx : (q + 1) * nx] for q in range(4)]) + dAm @ x + dG @ w
-                dY[j] = S.reshape(4, nx, nc)[:, ia, :].transpose(1, 2, 0)
-            x = Am @ x + G @ w
-            Y[j] = x[ia]
+            for j in range(self.m_rows):
+                Sn = (Am @ S).reshape(nx, 4, nc) + (
+                    (dAm @ x + dU[j]).reshape(4, nx, nc).transpose(1, 0, 2)
+                )
+                S = Sn.reshape(nx, 4 * nc)
+                dY[j] = Sn[ia].transpose(0, 2, 1)
+                x = Am @ x + U[j]
+                Y[j] = x[ia]
         # columns: run r, its derivatives in f_ff at r + 3, r + 6; output (run, link)
         Y0 = Y[:, :, :3] + dff[0] * Y[:, :, 3:6] + dff[1] * Y[:, :, 6:9]
         vec = Y0.transpose(0, 2, 1).reshape(self.m_rows, 6).ravel(order="F")
@@ -1048,6 +1088,14 @@ class TuneOptions:
     max_coupling
         Largest coupling deviation [rad] of the full linear loop (one link's reference only:
         the other link's load-angle deviation); None: not constrained.
+    max_coupling_inertia
+        Largest coupling deviation ``(L, U)`` [rad] of the full linear loop with the plant's
+        load inertias (masses) scaled by ``1 + inertia_error`` and the controller designed
+        for the nominal plant: the Sec. 3.5 inertia-error case (``simulate mfc``, plant
+        masses +5 %) over its ``inertia_duration`` run; None: not constrained.
+    inertia_error, inertia_duration
+        That case's inertia error (fraction) and run length [s] (the simulation case's
+        1.0 s: with a slow feedback the U-coupling peaks after the 0.6 s SIL run).
     """
 
     margin: float = 1.0
@@ -1072,6 +1120,9 @@ class TuneOptions:
     track_duration: float = 0.6
     settle_window: float = 0.01
     max_coupling: float | None = None
+    max_coupling_inertia: tuple[float, float] | None = None
+    inertia_error: float = 0.05
+    inertia_duration: float = 1.0
 
 
 class _Progress(ca.Callback):
@@ -1137,16 +1188,30 @@ class TuneProblem:
     _inputs: dict | None = None
     _move_fn: tuple | None = None
     _dist_cb: ca.Callback | None = None
+    _inertia_loop: tuple | None = None
 
-    def move_inputs(self, f_ff) -> MoveInputs:
-        """:func:`move_inputs` at ``f_ff`` (cached by value)."""
+    def move_inputs(self, f_ff, duration: float | None = None) -> MoveInputs:
+        """:func:`move_inputs` at ``f_ff`` over ``duration`` (default the SIL's run; the
+        last one per duration cached by value)."""
+        dur = self.opts.track_duration if duration is None else float(duration)
         key = tuple(round(float(v), 12) for v in f_ff)
         if self._inputs is None:
             self._inputs = {}
-        if key not in self._inputs:
-            mi = move_inputs(self.ps, self.d, key, self.opts.track_duration, self.Ts)
-            self._inputs = {key: mi}
-        return self._inputs[key]
+        hit = self._inputs.get(dur)
+        if hit is None or hit[0] != key:
+            hit = (key, move_inputs(self.ps, self.d, key, dur, self.Ts))
+            self._inputs[dur] = hit
+        return hit[1]
+
+    def inertia_loop(self) -> TrackingLoop:
+        """:func:`tracking_loop` of the controller as built, on the plant with the load
+        inertias scaled by ``1 + opts.inertia_error`` (the inertia-error case; cached)."""
+        e = float(self.opts.inertia_error)
+        if self._inertia_loop is None or self._inertia_loop[0] != e:
+            v = plant_vertex(self.ps, self.d.pose, self.Ts, e_JL=e)
+            tl = tracking_loop(self.d, v, self.Ts, rate_from_copy=self.tloop.rate_from_copy)
+            self._inertia_loop = (e, tl)
+        return self._inertia_loop[1]
 
 
 def default_frequencies(d: MFCDesign) -> np.ndarray:
@@ -1260,9 +1325,44 @@ def tracking_metrics(pb: TuneProblem, f, mi: MoveInputs | None = None) -> dict:
     }
 
 
+def inertia_coupling(Y, n_rows: int):
+    """The coupling deviations ``(m, 2)`` [rad] (L while only U moves, U while only L
+    moves) from ``Y`` (:class:`TrackingResponse` of :meth:`TuneProblem.inertia_loop`)."""
+    Y = ca.reshape(Y, n_rows, 6)
+    return ca.horzcat(Y[:, 4], Y[:, 3])
+
+
+def inertia_metrics(pb: TuneProblem, f) -> np.ndarray:
+    """The inertia-error case's coupling deviation per link [rad] (full linear loop,
+    :attr:`TuneOptions.inertia_duration` run), the NLP's ``max_coupling_inertia`` figure."""
+    f = np.asarray(f, float)
+    mi = pb.move_inputs(f[:2], pb.opts.inertia_duration)
+    y, _ = TrackingResponse(pb.inertia_loop(), mi).evaluate(np.r_[f[2:], f[:2]])
+    c = np.array(inertia_coupling(ca.DM(y), mi.w.shape[0] // TRK_DECIM))
+    return np.max(np.abs(c), axis=0)
+
+
+#: Names of the NLP's constraint groups (:attr:`NLPResult.groups`).
+GROUP_DOC = {
+    "decay": "decay-rate margin (vertex certificates)",
+    "move_ff": "tip / FF torque of the FF loops",
+    "disturbance": "disturbance peak / settling",
+    "final_err": "final tracking error (SIL run)",
+    "tip_full": "tip deviation of the full loop",
+    "coupling": "nominal coupling",
+    "coupling_inertia": "inertia-error coupling",
+}
+
+
 @dataclass
 class NLPResult:
-    """One solve: frequencies, status, objective, iterations, the vertex set, time."""
+    """One solve: frequencies, status, objective, iterations, the vertex set, time.
+
+    ``groups``: per constraint group (:data:`GROUP_DOC`) at the final iterate, ``use``
+    (largest ``g / bound``: 1 at the bound; the certificates' ``log(tr P / n) /
+    log(cert_cond)``) and ``lam`` (sum of the multipliers' magnitudes: the relative
+    objective's sensitivity to relaxing the group's bounds by a relative unit).
+    """
 
     f: np.ndarray
     success: bool
@@ -1272,6 +1372,13 @@ class NLPResult:
     vertices: list
     seconds: float
     x: np.ndarray
+    groups: dict | None = None
+
+    def binding(self, tol: float = 0.98) -> list[str]:
+        """The groups at their bound (``use >= tol``), the largest multiplier first."""
+        g = self.groups or {}
+        on = [k for k, v in g.items() if v["use"] >= tol]
+        return sorted(on, key=lambda k: -g[k]["lam"])
 
 
 class _LyapJac(ca.Callback):
@@ -1427,6 +1534,7 @@ def solve_nlp(
     _, (Dv, _) = matrix_balance(A0, permute=False, separate=True)
     X = ca.MX.sym("logf", 6)
     g, lbg, ubg = [], [], []
+    groups: list[tuple[str, int]] = []  # (name, size) in the order of g
     terms = _LyapTerms(pb, vertices, Dv)
     h = terms(ca.exp(X[2:6]))
     obj0 = float(np.dot(o.weights, noise_std(pb.models, f_start[2:], pb.Q)))
@@ -1440,11 +1548,13 @@ def solve_nlp(
         g.append(h[2:])
         lbg += [-ca.inf] * len(vertices)
         ubg += [math.log(o.cert_cond)] * len(vertices)
+        groups.append(("decay", len(vertices)))
     # the move: tip deviation and FF torque (SX; built once per problem)
     move_fn, n_move = _move_function(pb)
     g.append(move_fn(X))
     lbg += [-1.0] * n_move
     ubg += [1.0] * n_move
+    groups.append(("move_ff", n_move))
     # the disturbance case (nominal plant, linear; numpy, see DisturbanceResponse)
     if pb._dist_cb is None:
         fl0 = feedback_loop(pb.d, plant_vertex(pb.ps, pb.d.pose, pb.Ts), pb.Ts)
@@ -1453,6 +1563,7 @@ def solve_nlp(
     g.append(ca.vec(y / ca.DM(_dist_bounds(pb))))
     lbg += [-1.0] * (2 * pb.dc.n)
     ubg += [1.0] * (2 * pb.dc.n)
+    groups.append(("disturbance", 2 * pb.dc.n))
     # the full loop on the SIL's move (FB block driven by the FF model's signals, computed
     # at f_ff_inputs: the FF frequencies' effect on them is updated between solves)
     mi = pb.move_inputs(f_start[:2] if f_ff_inputs is None else f_ff_inputs)
@@ -1461,13 +1572,29 @@ def solve_nlp(
     g.append(ca.vec(err) / o.max_final_err)
     lbg += [-1.0] * err.numel()
     ubg += [1.0] * err.numel()
+    groups.append(("final_err", err.numel()))
     g.append(dev / (o.max_tip_mm * 1e-3))
     lbg += [-1.0] * dev.numel()
     ubg += [1.0] * dev.numel()
+    groups.append(("tip_full", dev.numel()))
     if o.max_coupling is not None:
         g.append(ca.vec(coup) / o.max_coupling)
         lbg += [-1.0] * coup.numel()
         ubg += [1.0] * coup.numel()
+        groups.append(("coupling", coup.numel()))
+    if o.max_coupling_inertia is not None:
+        # the inertia-error case: the same FF-model signals over the case's longer run, the
+        # loop on the plant with J_a scaled (the FF block is the controller's: unchanged)
+        mi_j = pb.move_inputs(mi.f_ff, o.inertia_duration)
+        trk_j = TrackingResponse(pb.inertia_loop(), mi_j)
+        cj = inertia_coupling(
+            trk_j(ca.vertcat(ca.exp(X[2:6]), ca.exp(X[:2]))), mi_j.w.shape[0] // TRK_DECIM
+        )
+        bj = np.tile(np.asarray(o.max_coupling_inertia, float), (cj.shape[0], 1))
+        g.append(ca.vec(cj / ca.DM(bj)))
+        lbg += [-1.0] * cj.numel()
+        ubg += [1.0] * cj.numel()
+        groups.append(("coupling_inertia", cj.numel()))
     G = ca.vertcat(*g)
     lbg, ubg = np.array(lbg, float), np.array(ubg, float)
     cb = _Progress(6, G.shape[0], lbg, ubg, log)
@@ -1492,6 +1619,16 @@ def solve_nlp(
     sol = solver(x0=np.log(f_start), lbx=np.log(o.f_lo), ubx=np.log(o.f_hi), lbg=lbg, ubg=ubg)
     st = solver.stats()
     xopt = np.array(sol["x"]).ravel()
+    gv, lam = np.array(sol["g"]).ravel(), np.array(sol["lam_g"]).ravel()
+    gr, k = {}, 0
+    for name, n in groups:
+        sl = slice(k, k + n)
+        k += n
+        use = gv[sl] / math.log(o.cert_cond) if name == "decay" else np.abs(gv[sl])
+        gr[name] = {
+            "use": float(np.max(use)) if n else 0.0,
+            "lam": float(np.sum(np.abs(lam[sl]))),
+        }
     return NLPResult(
         np.exp(xopt),
         bool(st["success"]),
@@ -1501,6 +1638,7 @@ def solve_nlp(
         list(vertices),
         time.perf_counter() - t0,
         xopt,
+        gr,
     )
 
 
@@ -1753,12 +1891,17 @@ def tune(ps: ParameterSet, opts: TuneOptions | None = None, log=None, Ts: float 
             # the tracking constraints again, with the FF model's signals at the solution's
             # own FF frequencies (the solve held them at f_in)
             tm = tracking_metrics(pb, r.f)
+            cj = inertia_metrics(pb, r.f)
             trk = bool(
                 np.all(tm["final_err_rad"] <= opts.max_final_err * (1 + 0.02))
                 and tm["tip_full_mm"] <= opts.max_tip_mm * (1 + 0.02)
                 and (
                     opts.max_coupling is None
                     or np.all(tm["coupling_rad"] <= opts.max_coupling * (1 + 0.02))
+                )
+                and (
+                    opts.max_coupling_inertia is None
+                    or np.all(cj <= np.asarray(opts.max_coupling_inertia) * (1 + 0.02))
                 )
             )
             ok = stable and trk and r.success
@@ -1776,6 +1919,9 @@ def tune(ps: ParameterSet, opts: TuneOptions | None = None, log=None, Ts: float 
                     "final_err_rad": tm["final_err_rad"].tolist(),
                     "tip_full_mm": tm["tip_full_mm"],
                     "coupling_rad": tm["coupling_rad"].tolist(),
+                    "coupling_inertia_rad": cj.tolist(),
+                    "binding": r.binding(),
+                    "groups": r.groups,
                     "confirmed": ok,
                     "seconds": r.seconds,
                 }
@@ -2036,6 +2182,64 @@ def pareto_front(pb: TuneProblem, margins, log=None) -> list[dict]:
                 f"  Pareto: margin {sigma:g} 1/s -> {r.status}, noise {row['noise']:.3g} N m, "
                 f"worst decay {row['worst_decay']:.3g} 1/s, final error "
                 f"{row['final_err_rad']:.3g} rad"
+            )
+        out.append(row)
+    return out
+
+
+def coupling_front(pb: TuneProblem, res: TuneResult, bounds, log=None) -> list[dict]:
+    """The least noise per inertia-error coupling bound: epsilon-constraint NLP re-solves.
+
+    For each ``(L, U)`` bound [rad] in ``bounds`` the NLP of :func:`solve_nlp` is re-solved
+    with ``max_coupling_inertia`` at that bound and every other bound as ``pb.opts``, warm
+    started from the tuned set (certified at the margin) with the vertex set of its
+    confirmed solve, one start; confirmed on the fine grid and the tracking figures. Per
+    bound: the frequencies, the noise (Lyapunov, L + U), the inertia-error coupling
+    reached, the worst decay rate, the disturbance ratio, IPOPT's status and the binding
+    constraint groups (:meth:`NLPResult.binding`, largest multiplier first; for an
+    infeasible problem those at their bound at IPOPT's last iterate, the point of least
+    infeasibility).
+    """
+    from dataclasses import replace
+
+    V = next((s["vertices"] for s in reversed(res.solves) if s.get("confirmed")), None)
+    V = [tuple(v) for v in V] if V else link_vertices(pb.opts.lim)
+    pts = confirmation_points(pb.opts)
+    out = []
+    for b in bounds:
+        b = (float(b[0]), float(b[1]))
+        o = replace(pb.opts, max_coupling_inertia=b)
+        p = replace(pb, opts=o)
+        r = solve_nlp(p, res.f, V, f_ff_inputs=res.f[:2])
+        dec = float(scan_decay(p.models, r.f[2:], pts).min())
+        cj = inertia_metrics(p, r.f)
+        tm = tracking_metrics(p, r.f)
+        pk, st = dist_metrics(np.array(p.dist(r.f[2:])), p.dc, p.Ts)
+        ok = bool(
+            r.success
+            and dec >= o.margin * 0.98
+            and np.all(cj <= np.asarray(b) * 1.02)
+            and np.all(tm["final_err_rad"] <= o.max_final_err * 1.02)
+        )
+        row = {
+            "bound_rad": list(b),
+            "f": r.f.tolist(),
+            "status": r.status,
+            "confirmed": ok,
+            "noise": float(np.dot(o.weights, noise_std(p.models, r.f[2:], p.Q))),
+            "coupling_inertia_rad": cj.tolist(),
+            "worst_decay": dec,
+            "dist_ratio": float(np.max(pk / p.default_peak)),
+            "dist_settle_ratio": float(np.max(st / p.default_settle)),
+            "final_err_rad": float(np.max(tm["final_err_rad"])),
+            "binding": r.binding(),
+            "groups": r.groups,
+        }
+        if log:
+            log(
+                f"  inertia-coupling front: bound {b[0] * 1e6:.4g}/{b[1] * 1e6:.4g} urad -> "
+                f"{r.status}, noise {row['noise']:.3g} N m, coupling {cj[0] * 1e6:.4g}/"
+                f"{cj[1] * 1e6:.4g} urad, binding {', '.join(row['binding']) or 'none'}"
             )
         out.append(row)
     return out
