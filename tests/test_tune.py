@@ -229,3 +229,75 @@ def test_tuned_preset_passes_the_codegen_gate(tmp_path, capsys):
     m = json.loads((out / "verification.json").read_text())
     assert m["verified"] is True
     assert (out / "README.md").read_text().find("NOT-VERIFIED") < 0
+
+
+def test_inertia_loop_is_the_real_loop_on_the_heavier_plant(setup):
+    """The inertia-error constraint's model against an independent twin: the real
+    controller (designed for the nominal plant) closed around the plant with the masses
+    +5 % (``closed_loop_matrix`` of the scaled plant), simulated tick by tick over the
+    case's 1.0 s on link L's reference alone; link U's load angle is the coupling."""
+    from servoforge.design.mfc.simulation import spot_weld_command
+
+    ps, d, _ = setup
+    pb = mfc_tune.make_problem(ps, mfc_tune.TuneOptions())
+    f = np.array([12.0, 12.0, 2.1, 2.5, 6.8, 5.6])
+    dd = mfc_tune.design_with(pb.d, f_ff=f[:2], f_fb=f[2:4], f_ob=f[4:])
+    ctrl = mfc.discrete_controller(dd, TS, delay=1)
+    plant = mfc_analysis.scaled_plant(ps, 0.0, pb.opts.inertia_error)
+    A = mfc_analysis.closed_loop_matrix(plant, ctrl)
+    _, Br, _ = mfc_tune.full_loop(ps, dd, TS)
+    # the FF block does not see the plant: the heavier plant changes only the feedback rows
+    idx = mfc_tune.tr_indices()
+    tl = pb.inertia_loop()
+    At = np.array(ca.Function("t", [tl.f], [tl.A])(f[2:]))
+    assert_allclose(At, A[np.ix_(idx, idx)], rtol=0, atol=1e-12 * np.abs(A).max())
+    rr = spot_weld_command(ps, duration=1.0 + 2 * TS, links="L").theta - np.array(d.pose)
+    n = int(round(1.0 / TS))
+    x, peak = np.zeros(A.shape[0]), 0.0
+    for k in range(n):
+        x = A @ x + Br @ rr[k]
+        if (k + 1) % mfc_tune.TRK_DECIM == 0:
+            peak = max(peak, abs(x[6]))  # link U's load angle (sampled as the model)
+    cj = mfc_tune.inertia_metrics(pb, f)
+    # two linear constructions of one loop: round-off over 8000 ticks
+    assert_allclose(cj[1], peak, rtol=1e-8)
+    # with no inertia error over the SIL's run it is the nominal constraint's figure (both
+    # links: the columns are wired alike); the one-vertex cache is keyed by the error
+    p0 = mfc_tune.make_problem(
+        ps, mfc_tune.TuneOptions(inertia_error=0.0, inertia_duration=pb.opts.track_duration)
+    )
+    assert_allclose(
+        mfc_tune.inertia_metrics(p0, f),
+        mfc_tune.tracking_metrics(p0, f)["coupling_rad"],
+        rtol=1e-12,
+    )
+
+
+def test_coupling_front_reports_an_unmet_bound():
+    """A bound no design can meet (1 nrad) is reported not met, with the coupling violated
+    and binding, never as confirmed (two IPOPT iterations: the reporting, not the optimum)."""
+    ps = load_preset("thesis-2link")
+    o = mfc_tune.TuneOptions(max_iter=2, grid_n=5)
+    pb = mfc_tune.make_problem(ps, o)
+    f = np.array(o.starts[0])
+
+    class _Res:
+        solves = [{"confirmed": True, "vertices": mfc_tune.link_vertices(o.lim)}]
+
+    _Res.f = f
+    (row,) = mfc_tune.coupling_front(pb, _Res, [(1e-9, 1e-9)])
+    assert not row["confirmed"]
+    assert "coupling_inertia" in row["violated"]
+    assert "coupling_inertia" in row["binding"]
+    assert row["coupling_inertia_rad"][1] > 1e-9
+
+
+@pytest.mark.parametrize("bad", ["0", "-3", "1/2/3", "x", "nan"])
+def test_cli_refuses_a_bad_inertia_bound(tmp_path, capsys, bad):
+    """``--max-coupling-inertia-urad`` takes one or two positive numbers L/U: exit 2."""
+    from servoforge.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["tune", "--out", str(tmp_path / "o"), "--max-coupling-inertia-urad", bad])
+    assert e.value.code == 2
+    assert "argument --max-coupling-inertia-urad" in capsys.readouterr().err

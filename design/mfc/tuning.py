@@ -2133,15 +2133,17 @@ def ff_samples(pb: TuneProblem, f_ff: np.ndarray) -> list[dict]:
     return rows
 
 
-def pareto_front(pb: TuneProblem, margins, log=None) -> list[dict]:
+def pareto_front(pb: TuneProblem, margins, log=None, res: TuneResult | None = None) -> list[dict]:
     """The noise-optimal design per decay-rate margin: epsilon-constraint NLP re-solves.
 
     For each ``sigma_min`` in ``margins`` the NLP of :func:`solve_nlp` is re-solved with
     that margin (the other bounds as ``pb.opts``) from the first start that is certified at
-    it, the 16 per-link vertices and the start's worst point certified, and confirmed on
-    the fine grid. Per point: the frequencies, the noise (Lyapunov, L + U), the worst decay
-    rate, the disturbance peak ratio, the tracking figures and whether it is confirmed
-    (False, with the reason, where no start is certified or IPOPT found no feasible point).
+    it (the tuned set ``res`` first: a warm start, one solve, with its confirmed solve's
+    vertex set; then ``opts.starts``), the 16 per-link vertices and the start's worst point
+    certified, and confirmed on the fine grid. Per point: the frequencies, the noise
+    (Lyapunov, L + U), the worst decay rate, the disturbance peak ratio, the tracking
+    figures and whether it is confirmed (False, with the reason, where no start is
+    certified or IPOPT found no feasible point).
     """
     from dataclasses import replace
 
@@ -2152,17 +2154,24 @@ def pareto_front(pb: TuneProblem, margins, log=None) -> list[dict]:
         pts = confirmation_points(o)
         row = {"margin": float(sigma), "confirmed": False}
         start = None
-        for st in o.starts:
+        V_opt = None
+        cands = list(o.starts)
+        if res is not None:
+            cands.insert(0, res.f)
+            V_opt = next((s["vertices"] for s in reversed(res.solves) if s.get("confirmed")), None)
+        for si, st in enumerate(cands):
             f0 = np.clip(np.asarray(st, float), o.f_lo, o.f_hi)
             dec0 = scan_decay(p.models, f0[2:], pts)
             if dec0.min() >= sigma:
-                start = (f0, pts[int(np.argmin(dec0))])
+                start = (f0, pts[int(np.argmin(dec0))], si == 0 and V_opt is not None)
                 break
         if start is None:
             row["reason"] = "no start certified at this margin"
             out.append(row)
             continue
         V = [start[1]] + [v for v in link_vertices(o.lim) if v != start[1]]
+        if start[2]:
+            V = [start[1]] + [tuple(v) for v in V_opt if tuple(v) != start[1]]
         r = solve_nlp(p, start[0], V, f_ff_inputs=start[0][:2])
         dec = scan_decay(p.models, r.f[2:], pts)
         tm = tracking_metrics(p, r.f)
@@ -2192,13 +2201,15 @@ def coupling_front(pb: TuneProblem, res: TuneResult, bounds, log=None) -> list[d
 
     For each ``(L, U)`` bound [rad] in ``bounds`` the NLP of :func:`solve_nlp` is re-solved
     with ``max_coupling_inertia`` at that bound and every other bound as ``pb.opts``, warm
-    started from the tuned set (certified at the margin) with the vertex set of its
-    confirmed solve, one start; confirmed on the fine grid and the tracking figures. Per
-    bound: the frequencies, the noise (Lyapunov, L + U), the inertia-error coupling
-    reached, the worst decay rate, the disturbance ratio, IPOPT's status and the binding
-    constraint groups (:meth:`NLPResult.binding`, largest multiplier first; for an
-    infeasible problem those at their bound at IPOPT's last iterate, the point of least
-    infeasibility).
+    started (one start) from the last confirmed point (the tuned set first: bounds in
+    tightening order make a continuation) with the vertex set of the tuned set's confirmed
+    solve. Each point is confirmed by the independent figures (eigenvalues on the fine
+    grid, the linear disturbance, tracking and inertia-coupling responses), whatever
+    IPOPT's status. Per bound: the frequencies, the noise (Lyapunov, L + U), the coupling
+    reached, the worst decay rate, the disturbance ratio (peak or settling, the larger),
+    IPOPT's status, the bounds ``violated`` and those ``binding`` (within 2 % of their
+    bound or beyond, largest IPOPT multiplier first; where the bound is not met they are
+    the constraints that stopped IPOPT's last iterate).
     """
     from dataclasses import replace
 
@@ -2206,35 +2217,53 @@ def coupling_front(pb: TuneProblem, res: TuneResult, bounds, log=None) -> list[d
     V = [tuple(v) for v in V] if V else link_vertices(pb.opts.lim)
     pts = confirmation_points(pb.opts)
     out = []
+    f_w = np.asarray(res.f, float)
     for b in bounds:
         b = (float(b[0]), float(b[1]))
         o = replace(pb.opts, max_coupling_inertia=b)
         p = replace(pb, opts=o)
-        r = solve_nlp(p, res.f, V, f_ff_inputs=res.f[:2])
+        r = solve_nlp(p, f_w, V, f_ff_inputs=f_w[:2])
         dec = float(scan_decay(p.models, r.f[2:], pts).min())
         cj = inertia_metrics(p, r.f)
         tm = tracking_metrics(p, r.f)
         pk, st = dist_metrics(np.array(p.dist(r.f[2:])), p.dc, p.Ts)
-        ok = bool(
-            r.success
-            and dec >= o.margin * 0.98
-            and np.all(cj <= np.asarray(b) * 1.02)
-            and np.all(tm["final_err_rad"] <= o.max_final_err * 1.02)
-        )
+        ratio = float(max(np.max(pk / p.default_peak), np.nanmax(st / p.default_settle)))
+        # confirmed independently of IPOPT's status (its certificate trace bound is a
+        # smoothing device; the margin is the eigenvalues' on the fine grid)
+        meets = {
+            "decay": dec >= o.margin * 0.98,
+            "disturbance": ratio <= o.dist_factor * 1.02,
+            "final_err": bool(np.all(tm["final_err_rad"] <= o.max_final_err * 1.02)),
+            "tip_full": tm["tip_full_mm"] <= o.max_tip_mm * 1.02,
+            "coupling_inertia": bool(np.all(cj <= np.asarray(b) * 1.02)),
+        }
+        # at the bound, by the same independent figures (0.98 of it or beyond)
+        at = {
+            "decay": dec <= o.margin * 1.02,
+            "disturbance": ratio >= o.dist_factor * 0.98,
+            "final_err": float(np.max(tm["final_err_rad"])) >= o.max_final_err * 0.98,
+            "tip_full": tm["tip_full_mm"] >= o.max_tip_mm * 0.98,
+            "coupling_inertia": bool(np.any(cj >= np.asarray(b) * 0.98)),
+        }
+        lam = {k: v["lam"] for k, v in (r.groups or {}).items()}
         row = {
             "bound_rad": list(b),
             "f": r.f.tolist(),
             "status": r.status,
-            "confirmed": ok,
+            "confirmed": bool(all(meets.values())),
+            "violated": [k for k, v in meets.items() if not v],
             "noise": float(np.dot(o.weights, noise_std(p.models, r.f[2:], p.Q))),
             "coupling_inertia_rad": cj.tolist(),
             "worst_decay": dec,
-            "dist_ratio": float(np.max(pk / p.default_peak)),
-            "dist_settle_ratio": float(np.max(st / p.default_settle)),
+            "dist_ratio": ratio,
             "final_err_rad": float(np.max(tm["final_err_rad"])),
-            "binding": r.binding(),
+            "tip_full_mm": tm["tip_full_mm"],
+            "binding": sorted((k for k, v in at.items() if v), key=lambda k: -lam.get(k, 0.0)),
             "groups": r.groups,
         }
+        if row["confirmed"] and dec >= o.margin:
+            # certified at every vertex (a valid start): the next, tighter bound starts here
+            f_w = r.f
         if log:
             log(
                 f"  inertia-coupling front: bound {b[0] * 1e6:.4g}/{b[1] * 1e6:.4g} urad -> "
@@ -2245,15 +2274,30 @@ def coupling_front(pb: TuneProblem, res: TuneResult, bounds, log=None) -> list[d
     return out
 
 
-def plot_pareto(samples, ffrows, res: TuneResult, path, title: str, front=None):
+def plot_pareto(
+    samples,
+    ffrows,
+    res: TuneResult,
+    path,
+    title: str,
+    front=None,
+    cfront=None,
+    inertia=None,
+):
     """Noise vs decay-rate margin: the NLP front (:func:`pareto_front`) over designs scaled
-    around the tuned set (colour: disturbance peak ratio); tip vs FF bandwidth."""
+    around the tuned set (colour: disturbance peak ratio); tip vs FF bandwidth; with
+    ``cfront`` (:func:`coupling_front`) a third panel: noise vs the inertia-error coupling
+    of link U and L (``inertia``: the tuned and the default set's coupling, rad)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
+    n_ax = 3 if cfront else 2
+    fig, axes = plt.subplots(1, n_ax, figsize=(6 * n_ax, 5), constrained_layout=True)
+    a1, a2 = axes[0], axes[1]
+    if cfront:
+        _plot_coupling_front(axes[2], cfront, res, inertia)
     ok = [s for s in samples if math.isfinite(s["noise"])]
     x = np.array([s["decay"] for s in ok])
     y = np.array([s["noise"] for s in ok])
@@ -2295,6 +2339,45 @@ def plot_pareto(samples, ffrows, res: TuneResult, path, title: str, front=None):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _plot_coupling_front(ax, cfront, res: TuneResult, inertia) -> None:
+    """Noise against the inertia-error coupling per link; open markers: bound not met."""
+    n_t = float(np.dot(res.problem.opts.weights, res.noise))
+    for i, (link, col) in enumerate((("L", "tab:blue"), ("U", "tab:orange"))):
+        for ok in (True, False):
+            rr = [r for r in cfront if r["confirmed"] == ok]
+            if not rr:
+                continue
+            ax.plot(
+                [r["coupling_inertia_rad"][i] * 1e6 for r in rr],
+                [r["noise"] for r in rr],
+                "o" if ok else "x",
+                color=col,
+                mfc=col if ok else "none",
+                ms=8,
+                label=f"{link}: re-solve, bound " + ("met" if ok else "NOT met"),
+            )
+        for r in cfront:
+            ax.plot(
+                [r["bound_rad"][i] * 1e6, r["coupling_inertia_rad"][i] * 1e6],
+                [r["noise"]] * 2,
+                ":",
+                color=col,
+                lw=0.8,
+            )
+        if inertia is not None:
+            ax.plot(inertia[0][i] * 1e6, n_t, "*", color=col, ms=14, label=f"{link}: tuned")
+            ax.axvline(inertia[1][i] * 1e6, color=col, ls="--", lw=1, label=f"{link}: default")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(
+        f"coupling deviation, plant J_a +{res.problem.opts.inertia_error * 100:g} % [urad] "
+        "(linear, dotted: to the bound)"
+    )
+    ax.set_ylabel("torque-noise std, L + U [N m] (Lyapunov)")
+    ax.set_title("inertia-error coupling: least noise per bound")
+    ax.legend(fontsize=7)
 
 
 def full_loop_tracking(ps: ParameterSet, Ts: float = 125e-6) -> dict:

@@ -74,6 +74,24 @@ def register(sub: argparse._SubParsersAction) -> None:
         "default: not constrained",
     )
     p.add_argument(
+        "--max-coupling-inertia-urad",
+        type=_link_bound,
+        default=None,
+        metavar="L[/U]",
+        help="coupling deviation [urad] per link of the full linear loop with the plant's load "
+        "inertias +5 %% (the Sec. 3.5 inertia-error case, its 1.0 s run), e.g. 144/16; "
+        "default: not constrained",
+    )
+    p.add_argument(
+        "--inertia-front",
+        type=_bound_list,
+        default=(),
+        metavar="B1,B2,...",
+        help="inertia-error coupling bounds [urad] (each L/U or one number for both) of NLP "
+        "re-solves warm started from the optimum: the least noise per bound and the binding "
+        "constraint, in tune.md/json and pareto.png (e.g. 2000,1000,500,144/16; default: none)",
+    )
+    p.add_argument(
         "--torque-frac",
         type=positive_float,
         default=0.8,
@@ -107,6 +125,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
+
+
+def _link_bound(text: str) -> tuple[float, float]:
+    """``"144/16"`` -> ``(144.0, 16.0)``, ``"500"`` -> ``(500.0, 500.0)`` (argparse type)."""
+    parts = text.strip().split("/")
+    try:
+        vals = tuple(float(v) for v in parts)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"not a bound L[/U] in urad: {text!r}") from e
+    if len(vals) not in (1, 2) or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"a bound is one or two positive numbers L/U: {text!r}")
+    return (vals[0], vals[-1])
+
+
+def _bound_list(text: str) -> tuple[tuple[float, float], ...]:
+    """``"2000,144/16"`` -> ``((2000, 2000), (144, 16))`` (argparse type)."""
+    vals = tuple(_link_bound(v) for v in text.split(",") if v.strip())
+    if not vals:
+        raise argparse.ArgumentTypeError(f"no bounds in {text!r}")
+    return vals
 
 
 def _margin_list(text: str) -> tuple[float, ...]:
@@ -246,6 +284,9 @@ def run(args: argparse.Namespace) -> int:
     opts = mt.TuneOptions(
         max_final_err=max_final,
         max_coupling=None if args.max_coupling_urad is None else args.max_coupling_urad * 1e-6,
+        max_coupling_inertia=None
+        if args.max_coupling_inertia_urad is None
+        else tuple(v * 1e-6 for v in args.max_coupling_inertia_urad),
         margin=args.margin,
         lim=args.error,
         dist_factor=args.dist_factor,
@@ -263,6 +304,12 @@ def run(args: argparse.Namespace) -> int:
         f"--max-tip-mm {opts.max_tip_mm:g} --max-final-err {opts.max_final_err:g} "
         f"--torque-frac {opts.torque_frac:g} --pd-rate {args.pd_rate}"
         + ("" if opts.max_coupling is None else f" --max-coupling-urad {opts.max_coupling * 1e6:g}")
+        + (
+            ""
+            if opts.max_coupling_inertia is None
+            else " --max-coupling-inertia-urad "
+            + "/".join(f"{v * 1e6:g}" for v in opts.max_coupling_inertia)
+        )
     )
     tuned0 = mt.tuned_params(ps, res.f, res.noise, opts.noise_margin, prov)
     cmp = None
@@ -286,7 +333,14 @@ def run(args: argparse.Namespace) -> int:
     full = {"tuned": mt.full_loop_tracking(tuned0), "default": mt.full_loop_tracking(ps_in)}
     tm = mt.tracking_metrics(pb, res.f)
     say("Pareto samples")
-    front = mt.pareto_front(pb, args.pareto_margins, log=say)
+    front = mt.pareto_front(pb, args.pareto_margins, log=say, res=res)
+    cfront = []
+    if args.inertia_front:
+        say("inertia-error coupling front")
+        bounds = [tuple(v * 1e-6 for v in b) for b in args.inertia_front]
+        cfront = mt.coupling_front(pb, res, bounds, log=say)
+    cj_tuned = mt.inertia_metrics(pb, res.f)
+    cj_default = mt.inertia_metrics(pb, pb.default_f)
     samples = mt.pareto_samples(pb, res.f, n=4)
     ffrows = mt.ff_samples(pb, np.linspace(4.0, 20.0, 17))
     summary = {
@@ -325,12 +379,19 @@ def run(args: argparse.Namespace) -> int:
             "tip_full_mm": tm["tip_full_mm"],
             "coupling_rad": tm["coupling_rad"].tolist(),
             "pd_rate_from_ff_copy": bool(pb.tloop.rate_from_copy),
+            "coupling_inertia_rad": cj_tuned.tolist(),
+            "default_coupling_inertia_rad": cj_default.tolist(),
+            "max_coupling_inertia_rad": None
+            if opts.max_coupling_inertia is None
+            else list(opts.max_coupling_inertia),
+            "inertia_error": opts.inertia_error,
         },
         "T_noise_max_Nm": [tuned.get(f"drive_{k}").T_noise_max for k in "LU"],
         "solves": res.solves,
         "tune_seconds": t_tune,
         "comparison": cmp,
         "pareto_front": front,
+        "inertia_coupling_front": cfront,
         "pareto_samples": samples,
         "ff_sweep": ffrows,
     }
@@ -373,6 +434,17 @@ def run(args: argparse.Namespace) -> int:
         f"{tm['tip_full_mm']:.3g} mm, coupling deviation L/U {tm['coupling_rad'][0] * 1e6:.3g} / "
         f"{tm['coupling_rad'][1] * 1e6:.3g} urad",
     ]
+    md += [
+        f"- full linear loop, plant load inertias +{opts.inertia_error * 100:g} % (the "
+        f"inertia-error case, {opts.inertia_duration:g} s run): coupling deviation L/U "
+        f"{cj_tuned[0] * 1e6:.4g} / {cj_tuned[1] * 1e6:.4g} urad (default "
+        f"{cj_default[0] * 1e6:.4g} / {cj_default[1] * 1e6:.4g}; "
+        + (
+            "not constrained)"
+            if opts.max_coupling_inertia is None
+            else "bound " + " / ".join(f"{v * 1e6:.4g}" for v in opts.max_coupling_inertia) + ")"
+        ),
+    ]
     if cmp is not None:
         md += ["", "## Nonlinear plant with quantization (simulate mfc cases)", ""]
         md += _table(cmp)
@@ -390,6 +462,12 @@ def run(args: argparse.Namespace) -> int:
         active.append(f"the tip deviation of the full loop ({tm['tip_full_mm']:.3f} mm)")
     if np.max(tm["final_err_rad"]) >= 0.99 * opts.max_final_err:
         active.append(f"the final tracking error ({np.max(tm['final_err_rad']):.3g} rad)")
+    if opts.max_coupling_inertia is not None and np.any(
+        cj_tuned >= 0.99 * np.asarray(opts.max_coupling_inertia)
+    ):
+        active.append(
+            f"the inertia-error coupling ({cj_tuned[0] * 1e6:.4g} / {cj_tuned[1] * 1e6:.4g} urad)"
+        )
     md += ["", "## Pareto front (least noise per decay-rate margin, NLP re-solves)", ""]
     md += ["| margin [1/s] | noise L+U [N m] | worst decay [1/s] | dist. peak ratio | "
            "final error [rad] | tip [mm] | f [Hz] |", "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -408,6 +486,34 @@ def run(args: argparse.Namespace) -> int:
             f"{r['dist_ratio']:.3g} | {r['final_err_rad']:.3g} | {r['tip_full_mm']:.3g} | "
             f"{np.round(r['f'], 3).tolist()} |"
         )
+    if cfront:
+        md += [
+            "",
+            f"## Inertia-error coupling front (least noise per bound, plant J_a "
+            f"+{opts.inertia_error * 100:g} %, NLP re-solves)",
+            "",
+            "Each bound re-solved with every other bound as above, warm started from the last "
+            "confirmed point; confirmed by eigenvalues on the fine grid and the linear "
+            "responses whatever IPOPT's status. Binding: within 2 % of the bound or beyond "
+            "(largest IPOPT multiplier first); where a bound is not met, the constraints "
+            "that stopped IPOPT's last iterate.",
+            "",
+            "| bound L/U [urad] | noise L+U [N m] | x tuned | coupling L/U [urad] | "
+            "worst decay [1/s] | dist. ratio | IPOPT | met | binding |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        n_t = float(np.dot(opts.weights, res.noise))
+        for r in cfront:
+            b, c = r["bound_rad"], r["coupling_inertia_rad"]
+            md.append(
+                f"| {b[0] * 1e6:.4g} / {b[1] * 1e6:.4g} | {r['noise']:.3g} | "
+                f"{r['noise'] / n_t:.2f} | {c[0] * 1e6:.4g} / {c[1] * 1e6:.4g} | "
+                f"{r['worst_decay']:.3g} | {r['dist_ratio']:.3g} | {r['status']} | "
+                + ("yes" if r["confirmed"] else "NO: " + ", ".join(r["violated"]))
+                + " | "
+                + (", ".join(mt.GROUP_DOC[k] for k in r["binding"]) or "none")
+                + " |"
+            )
     md += [
         "",
         "## Closing note",
@@ -453,7 +559,14 @@ def run(args: argparse.Namespace) -> int:
         (tmp / "tune.json").write_text(dumps(summary, indent=1) + "\n", encoding="utf-8")
         (tmp / "tune.md").write_text("\n".join(md) + "\n", encoding="utf-8")
         mt.plot_pareto(
-            samples, ffrows, res, tmp / "pareto.png", f"{ps.name}: tuning trade-offs", front
+            samples,
+            ffrows,
+            res,
+            tmp / "pareto.png",
+            f"{ps.name}: tuning trade-offs",
+            front,
+            cfront,
+            (cj_tuned, cj_default),
         )
         d_t = mfc.design_mfc(tuned)
         ctrl = mfc.discrete_controller(d_t, 125e-6, delay=1)
