@@ -264,6 +264,20 @@ def _quantum(ps: ParameterSet) -> tuple[float, float]:
     return out[0], out[1]
 
 
+#: The last tick's ``mapaccum`` per run length (building one costs ~0.5 s; the three runs of
+#: a case share their tick and length).
+_RUNS: dict[int, tuple[ca.Function, ca.Function]] = {}
+
+
+def _run_of(tick: ca.Function, n: int) -> ca.Function:
+    """``tick.mapaccum`` over ``n`` ticks, reused while the same tick is asked for."""
+    hit = _RUNS.get(n)
+    if hit is None or hit[0] is not tick:
+        hit = (tick, tick.mapaccum("mfc_run", n))
+        _RUNS[n] = hit
+    return hit[1]
+
+
 def simulate_closed_loop(
     plant_ps: ParameterSet,
     ctrl: DiscreteController,
@@ -304,7 +318,7 @@ def simulate_closed_loop(
         G = np.array(arm_functions()["G"](list(cmd.theta[-1]), arm_vector(plant_ps.arm))).ravel()
         on = cmd.t >= opts.t_dist
         T_ext[:, on] = (-opts.dist_fraction * np.abs(G))[:, None]
-    run = tick.mapaccum("mfc_run", n)
+    run = _run_of(tick, n)
     _, Y = run(np.r_[x0, s0], cmd.theta.T, T_ext)
     Y = np.array(Y).T
     return SimResult(cmd.t, Y[:, 0:2], Y[:, 2:4], Y[:, 4:6], Y[:, 6:], ctrl.diag_names, cmd.theta)

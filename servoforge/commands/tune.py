@@ -333,12 +333,16 @@ def run(args: argparse.Namespace) -> int:
     full = {"tuned": mt.full_loop_tracking(tuned0), "default": mt.full_loop_tracking(ps_in)}
     tm = mt.tracking_metrics(pb, res.f)
     say("Pareto samples")
+    t2 = time.perf_counter()
     front = mt.pareto_front(pb, args.pareto_margins, log=say, res=res)
+    say(f"Pareto front in {time.perf_counter() - t2:.1f} s")
     cfront = []
     if args.inertia_front:
         say("inertia-error coupling front")
         bounds = [tuple(v * 1e-6 for v in b) for b in args.inertia_front]
+        t3 = time.perf_counter()
         cfront = mt.coupling_front(pb, res, bounds, log=say)
+        say(f"inertia-error coupling front in {time.perf_counter() - t3:.1f} s")
     cj_tuned = mt.inertia_metrics(pb, res.f)
     cj_default = mt.inertia_metrics(pb, pb.default_f)
     samples = mt.pareto_samples(pb, res.f, n=4)
