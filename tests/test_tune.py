@@ -43,6 +43,28 @@ def test_feedback_block_is_the_real_loop(setup, f4, err):
     assert_allclose(models.A((0.0, 0.0, 0.0, 0.0), f4), An, rtol=0, atol=0)
 
 
+def test_feedback_block_does_not_depend_on_the_pd_rate_reference(setup):
+    """With ``[gains] pd_rate_copy = 1`` (tune's default) the real loop's feedback block, the
+    one the noise and the margins are computed on, is the tuner's unchanged (the FF copy
+    never sees the encoders), while the tracking rows do change."""
+    from dataclasses import replace
+
+    ps, d0, models = setup
+    f4 = (2.1, 2.5, 6.8, 5.6)
+    pc = ps.replace(gains=replace(ps.gains, pd_rate_copy=1.0))
+    dc = mfc_tune.replace_freqs(mfc.design_mfc(pc), f4)
+    full = mfc_analysis.closed_loop_matrix(ps, mfc.discrete_controller(dc, TS, delay=1))
+    idx = mfc_tune.fb_indices()
+    A = models.A((0.0, 0.0, 0.0, 0.0), f4)
+    assert_allclose(A, full[np.ix_(idx, idx)], rtol=0, atol=1e-12 * np.abs(full).max())
+    other = [k for k in range(full.shape[0]) if k not in idx]
+    assert np.abs(full[np.ix_(other, idx)]).max() == 0.0
+    plain = mfc_analysis.closed_loop_matrix(
+        ps, mfc.discrete_controller(mfc_tune.replace_freqs(d0, f4), TS, delay=1)
+    )
+    assert np.abs(plain - full).max() > 0.0  # the PD rows read another state
+
+
 def test_spring_error_boundary(setup):
     """Issue 18: the default sampled loop is stable up to +21.2 % K_c (both links)."""
     _, d, models = setup

@@ -11,6 +11,7 @@ default options; its ``[meta]`` says so).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -25,7 +26,12 @@ _TS = 125e-6
 
 @lru_cache(maxsize=1)
 def _models() -> tuple[mfc_tune.LoopModels, np.ndarray]:
-    ps = load_preset("thesis-2link")
+    # the controller as servoforge tune tunes it and ships it ([gains] pd_rate_copy = 1:
+    # the PD's rate reference from the FF-copy observer); the feedback block, hence the
+    # noise and the margins, is the same without it (the copy never sees the encoders),
+    # and the noise row's simulation uses this controller's own measurement Jacobian
+    ps0 = load_preset("thesis-2link")
+    ps = ps0.replace(gains=replace(ps0.gains, pd_rate_copy=1.0))
     d = mfc.design_mfc(ps)
     return mfc_tune.LoopModels(d, ps, _TS), mfc_tune.quantization_cov(ps)
 
