@@ -2203,75 +2203,123 @@ def coupling_front(pb: TuneProblem, res: TuneResult, bounds, log=None) -> list[d
     with ``max_coupling_inertia`` at that bound and every other bound as ``pb.opts``, warm
     started (one start) from the last confirmed point (the tuned set first: bounds in
     tightening order make a continuation) with the vertex set of the tuned set's confirmed
-    solve. Each point is confirmed by the independent figures (eigenvalues on the fine
-    grid, the linear disturbance, tracking and inertia-coupling responses), whatever
-    IPOPT's status. Per bound: the frequencies, the noise (Lyapunov, L + U), the coupling
-    reached, the worst decay rate, the disturbance ratio (peak or settling, the larger),
-    IPOPT's status, the bounds ``violated`` and those ``binding`` (within 2 % of their
-    bound or beyond, largest IPOPT multiplier first; where the bound is not met they are
-    the constraints that stopped IPOPT's last iterate).
+    solve; a bound not met that way is re-solved from the least-noise point found that
+    meets it (kept, as an upper bound on the least noise, if IPOPT ends outside again;
+    ``first_try`` holds the first solve's figures). Each point is confirmed by the
+    independent figures (eigenvalues on the fine grid, the linear disturbance, tracking
+    and inertia-coupling responses), whatever IPOPT's status. Per bound: the
+    frequencies, the noise (Lyapunov, L + U), the coupling reached, the worst decay rate,
+    the disturbance ratio (peak or settling, the larger), IPOPT's status, the bounds
+    ``violated`` and those ``binding`` (within 2 % of their bound or beyond, largest IPOPT
+    multiplier first; where the bound is not met they are the constraints that stopped
+    IPOPT's last iterate).
     """
     from dataclasses import replace
 
     V = next((s["vertices"] for s in reversed(res.solves) if s.get("confirmed")), None)
     V = [tuple(v) for v in V] if V else link_vertices(pb.opts.lim)
     pts = confirmation_points(pb.opts)
+
+    def solve(b, f_w):
+        o = replace(pb.opts, max_coupling_inertia=b)
+        p = replace(pb, opts=o)
+        r = solve_nlp(p, f_w, V, f_ff_inputs=f_w[:2])
+        return _front_row(p, r, b, pts)
+
     out = []
     f_w = np.asarray(res.f, float)
     for b in bounds:
         b = (float(b[0]), float(b[1]))
-        o = replace(pb.opts, max_coupling_inertia=b)
-        p = replace(pb, opts=o)
-        r = solve_nlp(p, f_w, V, f_ff_inputs=f_w[:2])
-        dec = float(scan_decay(p.models, r.f[2:], pts).min())
-        cj = inertia_metrics(p, r.f)
-        tm = tracking_metrics(p, r.f)
-        pk, st = dist_metrics(np.array(p.dist(r.f[2:])), p.dc, p.Ts)
-        ratio = float(max(np.max(pk / p.default_peak), np.nanmax(st / p.default_settle)))
-        # confirmed independently of IPOPT's status (its certificate trace bound is a
-        # smoothing device; the margin is the eigenvalues' on the fine grid)
-        meets = {
-            "decay": dec >= o.margin * 0.98,
-            "disturbance": ratio <= o.dist_factor * 1.02,
-            "final_err": bool(np.all(tm["final_err_rad"] <= o.max_final_err * 1.02)),
-            "tip_full": tm["tip_full_mm"] <= o.max_tip_mm * 1.02,
-            "coupling_inertia": bool(np.all(cj <= np.asarray(b) * 1.02)),
-        }
-        # at the bound, by the same independent figures (0.98 of it or beyond)
-        at = {
-            "decay": dec <= o.margin * 1.02,
-            "disturbance": ratio >= o.dist_factor * 0.98,
-            "final_err": float(np.max(tm["final_err_rad"])) >= o.max_final_err * 0.98,
-            "tip_full": tm["tip_full_mm"] >= o.max_tip_mm * 0.98,
-            "coupling_inertia": bool(np.any(cj >= np.asarray(b) * 0.98)),
-        }
-        lam = {k: v["lam"] for k, v in (r.groups or {}).items()}
-        row = {
-            "bound_rad": list(b),
-            "f": r.f.tolist(),
-            "status": r.status,
-            "confirmed": bool(all(meets.values())),
-            "violated": [k for k, v in meets.items() if not v],
-            "noise": float(np.dot(o.weights, noise_std(p.models, r.f[2:], p.Q))),
-            "coupling_inertia_rad": cj.tolist(),
-            "worst_decay": dec,
-            "dist_ratio": ratio,
-            "final_err_rad": float(np.max(tm["final_err_rad"])),
-            "tip_full_mm": tm["tip_full_mm"],
-            "binding": sorted((k for k, v in at.items() if v), key=lambda k: -lam.get(k, 0.0)),
-            "groups": r.groups,
-        }
-        if row["confirmed"] and dec >= o.margin:
+        row = solve(b, f_w)
+        if row["confirmed"] and row["worst_decay"] >= pb.opts.margin:
             # certified at every vertex (a valid start): the next, tighter bound starts here
-            f_w = r.f
-        if log:
-            log(
-                f"  inertia-coupling front: bound {b[0] * 1e6:.4g}/{b[1] * 1e6:.4g} urad -> "
-                f"{r.status}, noise {row['noise']:.3g} N m, coupling {cj[0] * 1e6:.4g}/"
-                f"{cj[1] * 1e6:.4g} urad, binding {', '.join(row['binding']) or 'none'}"
-            )
+            f_w = np.asarray(row["f"])
         out.append(row)
+        _log_row(log, row)
+    # a bound not met from the continuation: again from the least-noise point found that
+    # meets it (feasible and certified); if IPOPT still ends outside, that point is kept
+    # (an upper bound on the least noise)
+    for i, row in enumerate(out):
+        if row["confirmed"]:
+            continue
+        b = tuple(row["bound_rad"])
+        ok = [
+            q
+            for q in out
+            if q["confirmed"]
+            and q["worst_decay"] >= pb.opts.margin
+            and np.all(np.asarray(q["coupling_inertia_rad"]) <= np.asarray(b))
+        ]
+        if not ok:
+            continue
+        st = min(ok, key=lambda q: q["noise"])
+        r2 = solve(b, np.asarray(st["f"]))
+        if not r2["confirmed"] or r2["noise"] > st["noise"]:
+            # the kept point is inside this looser bound: its other active bounds remain
+            bind = [k for k in st["binding"] if k != "coupling_inertia"]
+            s2 = r2["status"]
+            r2 = dict(st, bound_rad=list(b), binding=bind, violated=[])
+            r2["status"] = f"feasible start kept (re-solve: {s2})"
+        r2["first_try"] = {k: row[k] for k in ("status", "violated", "binding", "noise")}
+        out[i] = r2
+        _log_row(log, r2)
     return out
+
+
+def _log_row(log, row: dict) -> None:
+    if log:
+        b, cj = row["bound_rad"], row["coupling_inertia_rad"]
+        log(
+            f"  inertia-coupling front: bound {b[0] * 1e6:.4g}/{b[1] * 1e6:.4g} urad -> "
+            f"{row['status']}, noise {row['noise']:.3g} N m, coupling {cj[0] * 1e6:.4g}/"
+            f"{cj[1] * 1e6:.4g} urad, "
+            + ("met" if row["confirmed"] else "NOT met")
+            + f", binding {', '.join(row['binding']) or 'none'}"
+        )
+
+
+def _front_row(p: TuneProblem, r: NLPResult, b, pts) -> dict:
+    """A :func:`coupling_front` row: the solve's point confirmed by independent figures."""
+    o = p.opts
+    dec = float(scan_decay(p.models, r.f[2:], pts).min())
+    cj = inertia_metrics(p, r.f)
+    tm = tracking_metrics(p, r.f)
+    pk, st = dist_metrics(np.array(p.dist(r.f[2:])), p.dc, p.Ts)
+    ratio = float(max(np.max(pk / p.default_peak), np.nanmax(st / p.default_settle)))
+    # confirmed independently of IPOPT's status (its certificate trace bound is a
+    # smoothing device; the margin is the eigenvalues' on the fine grid)
+    meets = {
+        "decay": dec >= o.margin * 0.98,
+        "disturbance": ratio <= o.dist_factor * 1.02,
+        "final_err": bool(np.all(tm["final_err_rad"] <= o.max_final_err * 1.02)),
+        "tip_full": tm["tip_full_mm"] <= o.max_tip_mm * 1.02,
+        "coupling_inertia": bool(np.all(cj <= np.asarray(b) * 1.02)),
+    }
+    # at the bound, by the same independent figures (0.98 of it or beyond)
+    at = {
+        "decay": dec <= o.margin * 1.02,
+        "disturbance": ratio >= o.dist_factor * 0.98,
+        "final_err": float(np.max(tm["final_err_rad"])) >= o.max_final_err * 0.98,
+        "tip_full": tm["tip_full_mm"] >= o.max_tip_mm * 0.98,
+        "coupling_inertia": bool(np.any(cj >= np.asarray(b) * 0.98)),
+    }
+    lam = {k: v["lam"] for k, v in (r.groups or {}).items()}
+    row = {
+        "bound_rad": list(b),
+        "f": r.f.tolist(),
+        "status": r.status,
+        "confirmed": bool(all(meets.values())),
+        "violated": [k for k, v in meets.items() if not v],
+        "noise": float(np.dot(o.weights, noise_std(p.models, r.f[2:], p.Q))),
+        "coupling_inertia_rad": cj.tolist(),
+        "worst_decay": dec,
+        "dist_ratio": ratio,
+        "final_err_rad": float(np.max(tm["final_err_rad"])),
+        "tip_full_mm": tm["tip_full_mm"],
+        "binding": sorted((k for k, v in at.items() if v), key=lambda k: -lam.get(k, 0.0)),
+        "groups": r.groups,
+    }
+    return row
 
 
 def plot_pareto(
@@ -2359,13 +2407,14 @@ def _plot_coupling_front(ax, cfront, res: TuneResult, inertia) -> None:
                 label=f"{link}: re-solve, bound " + ("met" if ok else "NOT met"),
             )
         for r in cfront:
-            ax.plot(
-                [r["bound_rad"][i] * 1e6, r["coupling_inertia_rad"][i] * 1e6],
-                [r["noise"]] * 2,
-                ":",
-                color=col,
-                lw=0.8,
-            )
+            # dotted from the bound (tick) to the coupling reached; label: the bound
+            x_b, x_r = r["bound_rad"][i] * 1e6, r["coupling_inertia_rad"][i] * 1e6
+            ax.plot([x_b, x_r], [r["noise"]] * 2, ":", color=col, lw=0.8)
+            ax.plot(x_b, r["noise"], "|", color=col, ms=10)
+            ax.annotate(
+                f"{x_b:.4g}", (x_b, r["noise"]), fontsize=7, color=col,
+                xytext=(0, 6), textcoords="offset points", ha="center",
+            )  # fmt: skip
         if inertia is not None:
             ax.plot(inertia[0][i] * 1e6, n_t, "*", color=col, ms=14, label=f"{link}: tuned")
             ax.axvline(inertia[1][i] * 1e6, color=col, ls="--", lw=1, label=f"{link}: default")
