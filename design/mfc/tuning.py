@@ -2417,7 +2417,13 @@ def _plot_coupling_front(ax, cfront, res: TuneResult, inertia) -> None:
             )  # fmt: skip
         if inertia is not None:
             ax.plot(inertia[0][i] * 1e6, n_t, "*", color=col, ms=14, label=f"{link}: tuned")
-            ax.axvline(inertia[1][i] * 1e6, color=col, ls="--", lw=1, label=f"{link}: default")
+            ax.axvline(
+                inertia[1][i] * 1e6,
+                color=col,
+                ls="--",
+                lw=1,
+                label=f"{link}: default (noise off scale)",
+            )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(
