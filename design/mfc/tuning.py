@@ -432,12 +432,12 @@ def tr_indices() -> list[int]:
 
 
 def controller_tracking_loop(ps: ParameterSet, d: MFCDesign, Ts: float = 125e-6) -> TrackingLoop:
-    """The :func:`tracking_loop` variant that is the real controller's, checked entry by entry.
+    """Return the :func:`tracking_loop` variant that is the real controller's.
 
-    Both variants (``rate_from_copy`` False / True) are evaluated at ``d``'s frequencies and
-    compared with the real controller's full linearized loop on the tracking block's rows
-    and columns; the one that matches (to 1e-12 of the largest entry: round-off) is
-    returned.
+    Checked entry by entry: both variants (``rate_from_copy`` False / True) are evaluated at
+    ``d``'s frequencies and compared with the real controller's full linearized loop on the
+    tracking block's rows and columns; the one that matches (to 1e-12 of the largest entry:
+    round-off) is returned.
 
     Raises
     ------
@@ -487,7 +487,7 @@ class MoveInputs:
 
 
 def full_loop(ps: ParameterSet, d: MFCDesign, Ts: float = 125e-6):
-    """The real controller's full linearized sampled loop: ``(A, B_r, controller)``."""
+    """Return the real controller's full linearized sampled loop: ``(A, B_r, controller)``."""
     from .analysis import closed_loop_matrix, controller_rest_angles
     from .controllers import discrete_controller
 
@@ -586,20 +586,27 @@ class TrackingResponse(ca.Callback):
         self.construct("tracking_response", opts or {})
 
     def get_n_in(self):
+        """Return the number of inputs: one, ``(f4, f_ff)``."""
         return 1
 
     def get_n_out(self):
+        """Return the number of outputs: one, ``vec(Y)``."""
         return 1
 
     def get_sparsity_in(self, i):
+        """Return the input's sparsity: dense ``(6, 1)``."""
         return ca.Sparsity.dense(6, 1)
 
     def get_sparsity_out(self, i):
+        """Return the output's sparsity: dense ``(m, 1)``."""
         return ca.Sparsity.dense(self.m, 1)
 
     def evaluate(self, f6: np.ndarray, jac: bool = False):
-        """``(vec(Y), dvec(Y)/d(f4, f_ff))`` (the Jacobian None unless ``jac``); the last
-        point's results are kept (IPOPT asks for values and Jacobian at the same point)."""
+        """Return ``(vec(Y), dvec(Y)/d(f4, f_ff))`` (the Jacobian None unless ``jac``).
+
+        The last point's results are kept (IPOPT asks for values and Jacobian at the same
+        point).
+        """
         key = np.asarray(f6, float).tobytes()
         hit = getattr(self, "_memo", None)
         if hit is not None and hit[0] == key and (hit[3] or not jac):
@@ -669,12 +676,15 @@ class TrackingResponse(ca.Callback):
         return vec, np.concatenate([J[:, c, :] for c in range(6)], axis=0)
 
     def eval(self, arg):
+        """Return ``[vec(Y)]`` at ``arg[0]`` (CasADi's numeric evaluation)."""
         return [self.evaluate(np.array(arg[0]).ravel())[0]]
 
     def has_jacobian(self):
+        """Return True: the exact Jacobian is provided (:meth:`get_jacobian`)."""
         return True
 
     def get_jacobian(self, name, inames, onames, opts):
+        """Return the Jacobian callback (kept alive on ``self``)."""
         self._jac = _LyapJac(self, name, opts)
         return self._jac
 
@@ -741,7 +751,7 @@ class LoopModels:
         return self._get(e)[0]
 
     def A(self, e, f4) -> np.ndarray:
-        """The 30x30 matrix at vertex ``e``: the nominal controller rows with the plant's."""
+        """Return the 30x30 matrix at vertex ``e``: the nominal controller rows with the plant's."""
         k = self.key(e)
         fk = tuple(float(x) for x in f4)
         base = self._base.get(fk)
@@ -786,13 +796,16 @@ def noise_std(models: LoopModels, f4, Q: np.ndarray, e=(0.0, 0.0, 0.0, 0.0)) -> 
 
 
 def grid_points(lim: float = 0.3, n: int = 13) -> list[tuple[float, float, float, float]]:
-    """The ``design --robustness`` grid (both links scaled together): ``n x n`` over ``+-lim``."""
+    """Return the ``design --robustness`` grid (both links scaled together).
+
+    ``n x n`` points over ``+-lim``.
+    """
     ax = np.linspace(-lim, lim, n)
     return [(float(k), float(k), float(j), float(j)) for j in ax for k in ax]
 
 
 def link_vertices(lim: float = 0.3) -> list[tuple[float, float, float, float]]:
-    """The 16 per-link vertices ``K_cL, K_cU, J_aL, J_aU`` each ``+-lim``."""
+    """Return the 16 per-link vertices ``K_cL, K_cU, J_aL, J_aU`` each ``+-lim``."""
     import itertools
 
     return [tuple(float(s * lim) for s in v) for v in itertools.product((-1, 1), repeat=4)]
@@ -831,7 +844,7 @@ class DisturbanceCase:
 
 
 def disturbance_case(ps: ParameterSet, Ts: float, horizon: float = 1.6) -> DisturbanceCase:
-    """The disturbance case of ``ps`` (see :class:`DisturbanceCase`)."""
+    """Build the disturbance case of ``ps`` (see :class:`DisturbanceCase`)."""
     from .simulation import spot_weld_command
 
     cmd = spot_weld_command(ps, duration=0.5)
@@ -974,7 +987,10 @@ class MoveCase:
 
 
 def move_case(ps: ParameterSet, pose, duration: float = 0.6) -> MoveCase:
-    """The spot-welding line of :func:`~servoforge.design.mfc.simulation.spot_weld_command`."""
+    """Build the spot-welding move case of ``ps`` at ``pose``.
+
+    The line of :func:`~servoforge.design.mfc.simulation.spot_weld_command`.
+    """
     from .simulation import spot_weld_command
 
     cmd = spot_weld_command(ps, pose=tuple(pose), duration=duration)
@@ -1191,8 +1207,10 @@ class TuneProblem:
     _inertia_loop: tuple | None = None
 
     def move_inputs(self, f_ff, duration: float | None = None) -> MoveInputs:
-        """:func:`move_inputs` at ``f_ff`` over ``duration`` (default the SIL's run; the
-        last one per duration cached by value)."""
+        """Return :func:`move_inputs` at ``f_ff`` over ``duration``.
+
+        ``duration`` defaults to the SIL's run; the last one per duration is cached by value.
+        """
         dur = self.opts.track_duration if duration is None else float(duration)
         key = tuple(round(float(v), 12) for v in f_ff)
         if self._inputs is None:
@@ -1204,8 +1222,10 @@ class TuneProblem:
         return hit[1]
 
     def inertia_loop(self) -> TrackingLoop:
-        """:func:`tracking_loop` of the controller as built, on the plant with the load
-        inertias scaled by ``1 + opts.inertia_error`` (the inertia-error case; cached)."""
+        """Return :func:`tracking_loop` of the controller as built, for the inertia-error case.
+
+        The plant has the load inertias scaled by ``1 + opts.inertia_error`` (cached).
+        """
         e = float(self.opts.inertia_error)
         if self._inertia_loop is None or self._inertia_loop[0] != e:
             v = plant_vertex(self.ps, self.d.pose, self.Ts, e_JL=e)
@@ -1275,8 +1295,10 @@ def _move_function(pb: TuneProblem) -> tuple[ca.Function, int]:
 
 
 def _dist_bounds(pb: TuneProblem) -> np.ndarray:
-    """Per-sample bound ``(n, 2)`` of the disturbance response: the peak bound, and the 1 %
-    band from ``dist_factor`` times the default settling time on."""
+    """Return the per-sample bound ``(n, 2)`` of the disturbance response.
+
+    The peak bound, and the 1 % band from ``dist_factor`` times the default settling time on.
+    """
     k = pb.opts.dist_factor
     t = (np.arange(pb.dc.n) + 1) * DIST_DECIM * pb.Ts
     b = np.tile(k * pb.default_peak, (pb.dc.n, 1))
@@ -1288,9 +1310,11 @@ def _dist_bounds(pb: TuneProblem) -> np.ndarray:
 
 
 def tracking_outputs(pb: TuneProblem, mi: MoveInputs, Y):
-    """From ``Y`` (:class:`TrackingResponse`, numeric or MX): the settling-window errors
-    ``(k, 2)`` [rad], the tip's deviation from the line ``(m,)`` [m] and the coupling
-    deviations ``(m, 2)`` [rad] (link L's while only U moves, link U's while only L moves).
+    """Return the tracking constraints' outputs from ``Y`` (:class:`TrackingResponse`).
+
+    ``Y`` numeric or MX: the settling-window errors ``(k, 2)`` [rad], the tip's deviation
+    from the line ``(m,)`` [m] and the coupling deviations ``(m, 2)`` [rad] (link L's while
+    only U moves, link U's while only L moves).
     """
     o = pb.opts
     m = mi.w.shape[0] // TRK_DECIM
@@ -1311,8 +1335,11 @@ def tracking_outputs(pb: TuneProblem, mi: MoveInputs, Y):
 
 
 def tracking_metrics(pb: TuneProblem, f, mi: MoveInputs | None = None) -> dict:
-    """Full linear loop on the SIL's move: the settling-window error (max over the window)
-    per link [rad], the tip's deviation [mm] and the coupling deviations [rad]."""
+    """Measure the full linear loop on the SIL's move.
+
+    The settling-window error (max over the window) per link [rad], the tip's deviation
+    [mm] and the coupling deviations [rad].
+    """
     f = np.asarray(f, float)
     mi = mi or pb.move_inputs(f[:2])
     y, _ = TrackingResponse(pb.tloop, mi).evaluate(np.r_[f[2:], f[:2]])
@@ -1326,15 +1353,21 @@ def tracking_metrics(pb: TuneProblem, f, mi: MoveInputs | None = None) -> dict:
 
 
 def inertia_coupling(Y, n_rows: int):
-    """The coupling deviations ``(m, 2)`` [rad] (L while only U moves, U while only L
-    moves) from ``Y`` (:class:`TrackingResponse` of :meth:`TuneProblem.inertia_loop`)."""
+    """Return the coupling deviations ``(m, 2)`` [rad] from ``Y``.
+
+    L while only U moves, U while only L moves; ``Y`` is the :class:`TrackingResponse` of
+    :meth:`TuneProblem.inertia_loop`.
+    """
     Y = ca.reshape(Y, n_rows, 6)
     return ca.horzcat(Y[:, 4], Y[:, 3])
 
 
 def inertia_metrics(pb: TuneProblem, f) -> np.ndarray:
-    """The inertia-error case's coupling deviation per link [rad] (full linear loop,
-    :attr:`TuneOptions.inertia_duration` run), the NLP's ``max_coupling_inertia`` figure."""
+    """Return the inertia-error case's coupling deviation per link [rad].
+
+    Full linear loop, :attr:`TuneOptions.inertia_duration` run: the NLP's
+    ``max_coupling_inertia`` figure.
+    """
     f = np.asarray(f, float)
     mi = pb.move_inputs(f[:2], pb.opts.inertia_duration)
     y, _ = TrackingResponse(pb.inertia_loop(), mi).evaluate(np.r_[f[2:], f[:2]])
@@ -1375,7 +1408,7 @@ class NLPResult:
     groups: dict | None = None
 
     def binding(self, tol: float = 0.98) -> list[str]:
-        """The groups at their bound (``use >= tol``), the largest multiplier first."""
+        """Return the groups at their bound (``use >= tol``), the largest multiplier first."""
         g = self.groups or {}
         on = [k for k, v in g.items() if v["use"] >= tol]
         return sorted(on, key=lambda k: -g[k]["lam"])
@@ -1443,8 +1476,11 @@ class _LyapTerms(ca.Callback):
         return ca.Sparsity.dense(self.m, 1)
 
     def evaluate(self, f4: np.ndarray, jac: bool = False):
-        """``(values, Jacobian)`` at ``f4``; the last point's results are kept (IPOPT asks for
-        the values and the Jacobian at the same point, the objective gradient too)."""
+        """Return ``(values, Jacobian)`` at ``f4``.
+
+        The last point's results are kept (IPOPT asks for the values and the Jacobian at the
+        same point, the objective gradient too).
+        """
         key = np.asarray(f4, float).tobytes()
         hit = getattr(self, "_memo", None)
         if hit is not None and hit[0] == key and (hit[3] or not jac):
@@ -1845,6 +1881,24 @@ def tune(ps: ParameterSet, opts: TuneOptions | None = None, log=None, Ts: float 
     skipped.
     The best confirmed solution is returned.
 
+    Parameters
+    ----------
+    ps : ParameterSet
+        The robot's parameter set; its ``[gains]`` are the default design that the bounds
+        are relative to (disturbance peak and settling, noise reported against it).
+    opts : TuneOptions, optional
+        The tuning problem's bounds and starts (default ``TuneOptions()``).
+    log : callable, optional
+        Called with each progress line (str: starts, rounds, IPOPT iterations); silent if
+        None.
+    Ts : float, optional
+        Sampling period [s] of the discrete controller (default 125e-6).
+
+    Returns
+    -------
+    TuneResult
+        The best confirmed frequency set, its linear-loop figures and every solve.
+
     Raises
     ------
     ParameterError
@@ -2016,8 +2070,11 @@ def tuned_params(
 
 # --- comparison on the nonlinear plant, boundaries, Pareto samples -----------------------------
 def stability_boundary(models: LoopModels, f4, axis: str, hi: float = 2.0) -> float:
-    """Largest error (fraction) of ``K_c`` (``axis="K"``) or ``J_a`` (``"J"``), both links,
-    up to which the loop stays stable (bisection on the decay rate; ``hi`` if never lost)."""
+    """Return the largest plant error up to which the loop stays stable.
+
+    The error (fraction) of ``K_c`` (``axis="K"``) or ``J_a`` (``"J"``), both links
+    (bisection on the decay rate; ``hi`` if never lost).
+    """
 
     def dec(x):
         e = (x, x, 0.0, 0.0) if axis == "K" else (0.0, 0.0, x, x)
@@ -2090,9 +2147,12 @@ def nonlinear_comparison(sets: dict[str, ParameterSet], log=None) -> dict[str, d
 
 
 def pareto_samples(pb: TuneProblem, f, n: int = 6) -> list[dict]:
-    """Designs around ``f``: FB and OB frequencies scaled (``n x n``), each with its noise,
-    worst decay rate (13 x 13 grid and 16 vertices) and disturbance ratios; FF frequency
-    (both links) against the tip deviation."""
+    """Sample designs around ``f``.
+
+    FB and OB frequencies scaled (``n x n``), each with its noise, worst decay rate (13 x 13
+    grid and 16 vertices) and disturbance ratios; FF frequency (both links) against the tip
+    deviation.
+    """
     f = np.asarray(f, float)
     pts = grid_points(pb.opts.lim, 13) + link_vertices(pb.opts.lim)
     out = []
@@ -2134,7 +2194,7 @@ def ff_samples(pb: TuneProblem, f_ff: np.ndarray) -> list[dict]:
 
 
 def pareto_front(pb: TuneProblem, margins, log=None, res: TuneResult | None = None) -> list[dict]:
-    """The noise-optimal design per decay-rate margin: epsilon-constraint NLP re-solves.
+    """Find the noise-optimal design per decay-rate margin: epsilon-constraint NLP re-solves.
 
     For each ``sigma_min`` in ``margins`` the NLP of :func:`solve_nlp` is re-solved with
     that margin (the other bounds as ``pb.opts``) from the first start that is certified at
@@ -2197,7 +2257,7 @@ def pareto_front(pb: TuneProblem, margins, log=None, res: TuneResult | None = No
 
 
 def coupling_front(pb: TuneProblem, res: TuneResult, bounds, log=None) -> list[dict]:
-    """The least noise per inertia-error coupling bound: epsilon-constraint NLP re-solves.
+    """Find the least noise per inertia-error coupling bound: epsilon-constraint NLP re-solves.
 
     For each ``(L, U)`` bound [rad] in ``bounds`` the NLP of :func:`solve_nlp` is re-solved
     with ``max_coupling_inertia`` at that bound and every other bound as ``pb.opts``, warm
@@ -2279,7 +2339,7 @@ def _log_row(log, row: dict) -> None:
 
 
 def _front_row(p: TuneProblem, r: NLPResult, b, pts) -> dict:
-    """A :func:`coupling_front` row: the solve's point confirmed by independent figures."""
+    """Build a :func:`coupling_front` row: the solve's point confirmed by independent figures."""
     o = p.opts
     dec = float(scan_decay(p.models, r.f[2:], pts).min())
     cj = inertia_metrics(p, r.f)
@@ -2332,10 +2392,13 @@ def plot_pareto(
     cfront=None,
     inertia=None,
 ):
-    """Noise vs decay-rate margin: the NLP front (:func:`pareto_front`) over designs scaled
-    around the tuned set (colour: disturbance peak ratio); tip vs FF bandwidth; with
-    ``cfront`` (:func:`coupling_front`) a third panel: noise vs the inertia-error coupling
-    of link U and L (``inertia``: the tuned and the default set's coupling, rad)."""
+    """Plot noise vs decay-rate margin and tip vs FF bandwidth.
+
+    Noise vs margin: the NLP front (:func:`pareto_front`) over designs scaled around the
+    tuned set (colour: disturbance peak ratio); tip vs FF bandwidth; with ``cfront``
+    (:func:`coupling_front`) a third panel: noise vs the inertia-error coupling of link U
+    and L (``inertia``: the tuned and the default set's coupling, rad).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
