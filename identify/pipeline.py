@@ -16,6 +16,17 @@ give it no start point, the procedure's result is the result and a warning says 
 manifest field would enable the NLS. With ``method = "nls"`` the same is a refusal (exit 2).
 A solver failure is a result too: marked failed (:attr:`IdentifyResult.failed`), with the best
 iterate and the reason in the report and no parameter file.
+
+The rigid-body rule (:func:`rigid_body_rule`): where every fitted log is a closed-loop run
+whose NLS residual is the torque along the measured motion (``--model classical``, no declared
+loop), the NLS regresses the logged force on a twice-differentiated noisy position the drive
+reacts to: errors in variables by construction, a biased inertia (observed -0.58 % on the
+virtual 2 kg axis, 7.6 SE). Where IDIM-IV (instruments from the closed loop simulated with
+the fitted control law, :mod:`.idim`) ran on the same logs for the start values, converged,
+and fits the same model (symmetric, no Stribeck drop in the data), the result's inertia,
+viscous, Coulomb and offset are IDIM-IV's with its standard errors; the NLS values are
+reported beside (``report.json`` ``rigid_body``, a summary line). Every other parameter, and
+every other path, stays the NLS's.
 """
 
 from __future__ import annotations
@@ -39,7 +50,7 @@ from .nls.supports import check_manifest_supports, check_validation_rigs
 from .report import ProcedureResult, _clean, run_procedure, summary_lines
 from .validation import LogValidation, validate_manifest
 
-__all__ = ["METHODS", "IdentifyResult", "run", "validate"]
+__all__ = ["METHODS", "IdentifyResult", "rigid_body_rule", "run", "validate"]
 
 #: The identification methods (``--method``).
 METHODS = ("both", "nls", "procedure")
@@ -69,6 +80,8 @@ class IdentifyResult:
     procedure: ProcedureResult
     nls: NLSRun | None = None
     warnings: list[str] = field(default_factory=list)
+    #: where :func:`rigid_body_rule` fired: the IDIM-IV values that replace the NLS's
+    rigid_body: dict[str, Any] | None = None
 
     @property
     def failed(self) -> bool:
@@ -88,12 +101,30 @@ class IdentifyResult:
     def params(self) -> ParameterSet | None:
         """Return the result's parameter set.
 
-        The result's parameter set: the NLS's where it was fitted (None if it failed),
-        else the procedure's.
+        The result's parameter set: the NLS's where it was fitted (None if it failed), with
+        the rigid-body values of :attr:`rigid_body` where that rule fired; else the
+        procedure's.
         """
-        if self.nls is not None:
+        if self.nls is None:
+            return self.procedure.params
+        if self.rigid_body is None or self.failed:
             return self.nls.params(self.manifest)
-        return self.procedure.params
+        r = self.nls.result
+        values = dict(r.fit.values)
+        for name, row in self.rigid_body["parameters"].items():
+            values[name] = row["estimate"]
+        # T_S keeps the NLS's drop above T_C (zero at its bound T_S = T_C: no drop in the data)
+        values["Ts"] = values["Tc"] + max(r.fit.values["Ts"] - r.fit.values["Tc"], 0.0)
+        fit = dataclasses.replace(r.fit, values=values)
+        rigs = {
+            n: dataclasses.replace(p, J_m=values.get(f"J_m@{n}", p.J_m)) for n, p in r.rigs.items()
+        }
+        result = dataclasses.replace(
+            r, fits={**r.fits, r.chosen: fit}, params=r.model.params(fit), rigs=rigs
+        )
+        ps = dataclasses.replace(self.nls, result=result).params(self.manifest)
+        ps.meta["assumptions"].append(self.rigid_body["why"])
+        return ps
 
     def report(self) -> dict[str, Any]:
         """JSON-ready ``report.json``."""
@@ -106,6 +137,8 @@ class IdentifyResult:
             rep["nls"] = self.nls.report()
         else:
             rep["nls"] = {"status": "not fitted", "reason": self.warnings[:1]}
+        if self.rigid_body is not None:
+            rep["rigid_body"] = self.rigid_body
         rep["status"] = "failed" if self.failed else "ok"
         rep["warnings"] = list(self.warnings)
         return _clean(rep)
@@ -116,7 +149,7 @@ class IdentifyResult:
         warn = [f"WARNING: {w}" for w in self.warnings]
         if self.nls is None:
             return [*proc, *([""] if warn else []), *warn]
-        nls = nls_summary_lines(self.nls, self.procedure)
+        nls = nls_summary_lines(self.nls, self.procedure) + _rigid_body_lines(self.rigid_body)
         if self.method == "nls":
             return [*nls, *warn]
         return [*proc, "", *nls, *warn]
@@ -241,18 +274,125 @@ def run(
     result.nls = run_nls(
         manifest, proc, validation_logs, progress=progress, start=start, record=record
     )
-    result.warnings.extend(_inertia_warnings(manifest, result.nls, record.get("idim")))
+    result.rigid_body = rigid_body_rule(result.nls, record.get("idim"))
+    result.warnings.extend(
+        _inertia_warnings(manifest, result.nls, record.get("idim"), result.rigid_body)
+    )
     return result
 
 
-def _inertia_warnings(manifest: Manifest, nls: NLSRun, idim: dict | None) -> list[str]:
+#: The NLS names of the rigid-body parameters and their IDIM names ({rig} filled in).
+_RIGID_BODY = (
+    ("J_m@{rig}", "M[{rig}]"),
+    ("sigma2", "Fv"),
+    ("Tc", "Fc"),
+    ("offset@{rig}", "OF[{rig}]"),
+)
+
+
+def rigid_body_rule(nls: NLSRun, idim: dict | None) -> dict[str, Any] | None:
+    """Return the rigid-body values the result takes from IDIM-IV, or None.
+
+    The rule (module docstring) fires where all of these hold:
+
+    - the NLS converged with the classical model (Eq. 4.3: IDIM's regression equation) and
+      symmetric friction (no ``*_neg``: IDIM has one viscous and one Coulomb value);
+    - every fitted log is a ``closed_loop_run`` whose residual is the torque along the
+      measured motion (no declared loop, whose position residual has no errors in variables);
+    - IDIM-IV (not IDIM-LS) gave the start values and converged, and found no Stribeck drop
+      in the data (so its F_v, F_c are Eq. 4.3's sigma_2, T_C with T_S = T_C);
+    - the NLS fits each inertia and offset IDIM fits (``[fit] inertia``, ``[fit] offset``):
+      with a held J_m or no offset the NLS's friction belongs to another model, and the
+      IDIM's values are not put beside a held inertia (that is warned about instead).
+
+    Parameters
+    ----------
+    nls
+        The NLS run.
+    idim
+        The inverse model's start-value record (:func:`.idim.start_values`), or None where it
+        did not run (every start given).
+
+    Returns
+    -------
+    dict or None
+        ``{"estimator": "IDIM-IV", "why": str, "parameters": {nls name: {"estimate", "se",
+        "idim_name", "nls_estimate", "nls_se"}}}`` for each rigid-body parameter the NLS fitted;
+        None where the rule does not fire.
+    """
+    if idim is None or nls.failed:
+        return None
+    res, r = idim["result"], nls.result
+    fit = r.fit
+    if res.method != "IDIM-IV" or res.failed or idim["vs_determined"]:
+        return None
+    if r.model is None or r.model.name != "classical" or any(n.endswith("_neg") for n in fit.names):
+        return None
+    probs = r.problems
+    if not probs or any(
+        pb.kind != "closed_loop_run" or pb.residual not in ("static", "torque") or pb.loop
+        for pb in probs
+    ):
+        return None
+    rigs = sorted({pb.rig.name for pb in probs})
+    for rig in rigs:  # the same model: each inertia and offset IDIM fits, the NLS fits too
+        for nname, iname in (_RIGID_BODY[0], _RIGID_BODY[3]):
+            if iname.format(rig=rig) in res.names and nname.format(rig=rig) not in fit.names:
+                return None
+    rows: dict[str, dict[str, Any]] = {}
+    for rig in rigs:
+        for nname, iname in _RIGID_BODY:
+            nname, iname = nname.format(rig=rig), iname.format(rig=rig)
+            if nname in rows or nname not in fit.names or iname not in res.names:
+                continue
+            rows[nname] = {
+                "estimate": res.value(iname),
+                "se": res.stderr(iname),
+                "idim_name": iname,
+                "nls_estimate": fit.estimate[nname],
+                "nls_se": fit.se.get(nname),
+            }
+    if not rows:
+        return None
+    why = (
+        "rigid-body parameters (" + ", ".join(rows) + ") from IDIM-IV, not the NLS: every "
+        "fitted log is a closed-loop run whose NLS residual is the torque along the measured "
+        "motion, which regresses the force on a twice-differentiated noisy position the drive "
+        "reacts to (errors in variables); IDIM-IV's instruments from the simulated closed "
+        f"loop remove that bias (converged, {res.iterations} iteration(s))"
+    )
+    return {"estimator": "IDIM-IV", "why": why, "parameters": rows}
+
+
+def _rigid_body_lines(rb: dict[str, Any] | None) -> list[str]:
+    """Return the summary lines of the rigid-body rule (none where it did not fire)."""
+    if rb is None:
+        return []
+    out = [
+        f"result: {rb['why']}",
+        "  parameter       result (IDIM-IV)        SE         NLS     NLS SE",
+    ]
+    for n, row in rb["parameters"].items():
+        se_n = row["nls_se"]
+        out.append(
+            f"  {n:<14} {row['estimate']:>17.6g} {row['se']:>9.2g} {row['nls_estimate']:>11.6g} "
+            f"{'-' if se_n is None else f'{se_n:.2g}':>10}"
+        )
+    return out
+
+
+def _inertia_warnings(
+    manifest: Manifest, nls: NLSRun, idim: dict | None, rigid_body: dict | None = None
+) -> list[str]:
     """Return where the inverse model ran (the start values' fit).
 
     Where the inverse model ran (the start values' fit): a held J_m the data contradict,
     and each fitted inertia, viscous, Coulomb and offset that differs from the IDIM's by more
     than 3 combined SE (on closed-loop data the NLS torque residual differentiates the noisy
     position twice, errors in variables, and smooths sgn(v) near rest where the IDIM leaves
-    samples out; IDIM-IV has instruments): the two are shown, not silently one.
+    samples out; IDIM-IV has instruments): the two are shown, not silently one. Where the
+    rigid-body rule fired those parameters are IDIM-IV's already (shown beside the NLS's in
+    the summary), so they are not warned about again.
     """
     if idim is None or nls.failed:
         return []
@@ -265,6 +405,8 @@ def _inertia_warnings(manifest: Manifest, nls: NLSRun, idim: dict | None) -> lis
     differ = []
     for iname, nname in pairs:
         if iname not in res.names or nname not in fit.names:
+            continue
+        if rigid_body is not None and nname in rigid_body["parameters"]:
             continue
         m, se = res.value(iname), res.stderr(iname)
         e, se_n = fit.estimate[nname], fit.se.get(nname) or 0.0
