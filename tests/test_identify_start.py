@@ -78,10 +78,12 @@ def test_closed_loop_only_fits_without_hand_start(result):
         ("OF[axis]", TRUTH.offset, 0.01),
     ):
         assert abs(im["estimates"][name] - tv) <= tol * tv, (name, im["estimates"][name], tv)
-    # the NLS mass is biased beyond 3 SE against the IV's: said, with both values
-    (w,) = [w for w in result.warnings if "errors in variables" in w]
-    assert "J_m@axis" in w and "IDIM-IV" in w
+    # the NLS mass is biased beyond 3 SE against the IV's: the result's rigid-body values
+    # are IDIM-IV's (pipeline.rigid_body_rule), said with both values, and not warned again
+    assert result.rigid_body["parameters"]["J_m@axis"]["nls_estimate"] == f.estimate["J_m@axis"]
+    assert not [w for w in result.warnings if "errors in variables" in w]
     text = "\n".join(result.summary_lines())
+    assert "from IDIM-IV, not the NLS" in text and "errors in variables" in text
     assert "start values from: Tc: IDIM-IV" in text and "inverse model (IDIM-IV" in text
     rep = result.report()["nls"]
     assert rep["start_sources"]["sigma2"].startswith("IDIM-IV")
