@@ -9,7 +9,10 @@ and without ``[fit] start`` (inertia and offset fitted), identified by ``pipelin
 regresses the force on the twice-differentiated noisy position (errors in variables):
 linear mass -0.58 % (-7.6 SE), rotary viscous +2.6 % (+4.2 SE). Now the result's inertia,
 viscous, Coulomb and offset are IDIM-IV's; the targets are the issue's: mass within 0.5 %,
-viscous, Coulomb and offset within 1 %, all within 3 standard errors.
+viscous, Coulomb and offset within 1 %, all within 3 standard errors. Seeds 16-18 (linear)
+and 16-22 (rotary), measured once: every estimate within 0.7 % (mass within 0.08 %); within
+3 SE except the rotary mass at seed 17 (+0.074 %, +3.2 SE: IDIM-IV's mass SE there is
+4e-7 kg m^2, 0.02 %). The tests use seed 16.
 """
 
 from __future__ import annotations
