@@ -37,6 +37,7 @@ import casadi as ca
 
 from ..models.friction import FRICTION_P, friction_vector, lugre_expr, sigma0_expr
 from ..models.params import LuGreParams
+from ._sxgraph import sx_graph, sx_rebuild
 
 __all__ = [
     "FrictionCompensation",
@@ -182,50 +183,24 @@ def shared_reciprocals(exprs: list[ca.SX]) -> list[ca.SX]:
     constant are left alone (the compilers fold them). The reciprocal is ``2/(2d)``, exactly
     ``fl(1/d)`` for ``|d| < FLT_MAX/2`` (CasADi would fold ``x * (1/d)`` back into ``x/d``).
     """
-    outs = [ca.SX(e) for e in exprs]
-    syms = ca.symvar(ca.vertcat(*[ca.vec(e) for e in outs])) if outs else []
-    f = ca.Function("recip", syms, [ca.vec(e) for e in outs], {"cse": True})
-    slot: dict[int, int] = {}
-    ins: dict[int, tuple[int, ...]] = {}
-    ops: dict[int, int] = {}
     uses: dict[int, int] = {}
-    for k in range(f.n_instructions()):
-        op = f.instruction_id(k)
-        o, i = f.instruction_output(k), f.instruction_input(k)
-        ops[k] = op
-        if op in (ca.OP_INPUT, ca.OP_CONST):
-            ins[k] = ()
-        elif op == ca.OP_OUTPUT:
-            ins[k] = (slot[i[0]],)
-            continue
-        else:
-            ins[k] = tuple(slot[j] for j in i if j >= 0)
-            if op == ca.OP_DIV and ops[ins[k][1]] != ca.OP_CONST:
-                uses[ins[k][1]] = uses.get(ins[k][1], 0) + 1
-        slot[o[0]] = k
-    val: dict[int, ca.SX] = {}
+
+    def count_divisors(op: int, a: tuple[int, ...], ops: dict[int, int]) -> None:
+        if op == ca.OP_DIV and ops[a[1]] != ca.OP_CONST:
+            uses[a[1]] = uses.get(a[1], 0) + 1
+
     recip: dict[int, ca.SX] = {}
-    res = [ca.SX.zeros(f.nnz_out(j)) for j in range(f.n_out())]
-    for k in range(f.n_instructions()):
-        op, a = ops[k], ins[k]
-        if op == ca.OP_INPUT:
-            val[k] = syms[f.instruction_input(k)[0]]
-        elif op == ca.OP_CONST:
-            val[k] = ca.SX(f.instruction_constant(k))
-        elif op == ca.OP_OUTPUT:
-            o = f.instruction_output(k)
-            res[o[0]][o[1]] = val[a[0]]
-        elif op == ca.OP_DIV and uses.get(a[1], 0) > 1:
+
+    def by_reciprocal(op: int, a: tuple[int, ...], val: dict[int, ca.SX]) -> ca.SX | None:
+        if op == ca.OP_DIV and uses.get(a[1], 0) > 1:
             if a[1] not in recip:
                 # 2/(2d): exactly fl(1/d) (2d is exact); written so because CasADi folds
                 # x * (1/d) back into x/d
                 recip[a[1]] = 2 / (2 * val[a[1]])
-            val[k] = val[a[0]] * recip[a[1]]
-        elif len(a) == 1:
-            val[k] = ca.SX.unary(op, val[a[0]])
-        else:
-            val[k] = ca.SX.binary(op, val[a[0]], val[a[1]])
-    return [ca.reshape(r, e.shape) for r, e in zip(res, outs, strict=True)]
+            return val[a[0]] * recip[a[1]]
+        return None
+
+    return sx_rebuild(sx_graph(exprs, "recip", count_divisors), by_reciprocal)
 
 
 def friction_comp_function(

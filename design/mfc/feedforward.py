@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from ...models.arm import arm_functions
+from .._sxgraph import sx_graph, sx_rebuild
 from .design import MFCDesign
 
 __all__ = [
@@ -54,51 +55,27 @@ def angle_sum_trig(exprs: list[ca.SX]) -> list[ca.SX]:
     need no other sines either. A sum whose parts have no trig of their own (``y + c``, an
     angle and its origin) is left as it is.
     """
-    outs = [ca.SX(e) for e in exprs]
-    syms = ca.symvar(ca.vertcat(*[ca.vec(e) for e in outs])) if outs else []
-    f = ca.Function("angle_sum", syms, [ca.vec(e) for e in outs], {"cse": True})
-    slot: dict[int, int] = {}
-    ins: dict[int, tuple[int, ...]] = {}
-    ops: dict[int, int] = {}
     trig_arg: set[int] = set()
-    for k in range(f.n_instructions()):
-        op = f.instruction_id(k)
-        o, i = f.instruction_output(k), f.instruction_input(k)
-        ops[k] = op
-        if op in (ca.OP_INPUT, ca.OP_CONST):
-            ins[k] = ()
-        elif op == ca.OP_OUTPUT:
-            ins[k] = (slot[i[0]],)
-            continue
-        else:
-            ins[k] = tuple(slot[j] for j in i if j >= 0)
-            if op in (ca.OP_SIN, ca.OP_COS):
-                trig_arg.add(ins[k][0])
-        slot[o[0]] = k
-    val: dict[int, ca.SX] = {}
-    res = [ca.SX.zeros(f.nnz_out(j)) for j in range(f.n_out())]
-    for k in range(f.n_instructions()):
-        op, a = ops[k], ins[k]
-        if op == ca.OP_INPUT:
-            val[k] = syms[f.instruction_input(k)[0]]
-        elif op == ca.OP_CONST:
-            val[k] = ca.SX(f.instruction_constant(k))
-        elif op == ca.OP_OUTPUT:
-            o = f.instruction_output(k)
-            res[o[0]][o[1]] = val[a[0]]
-        elif (
+
+    def note_trig(op: int, a: tuple[int, ...], ops: dict[int, int]) -> None:
+        if op in (ca.OP_SIN, ca.OP_COS):
+            trig_arg.add(a[0])
+
+    g = sx_graph(exprs, "angle_sum", note_trig)
+    ops, ins = g.ops, g.ins
+
+    def by_identities(op: int, a: tuple[int, ...], val: dict[int, ca.SX]) -> ca.SX | None:
+        if (
             op in (ca.OP_SIN, ca.OP_COS)
             and ops[a[0]] == ca.OP_ADD
             and all(j in trig_arg for j in ins[a[0]])
         ):
             u, v = (val[j] for j in ins[a[0]])
             su, cu, sv, cv = ca.sin(u), ca.cos(u), ca.sin(v), ca.cos(v)
-            val[k] = su * cv + cu * sv if op == ca.OP_SIN else cu * cv - su * sv
-        elif len(a) == 1:
-            val[k] = ca.SX.unary(op, val[a[0]])
-        else:
-            val[k] = ca.SX.binary(op, val[a[0]], val[a[1]])
-    return [ca.reshape(r, e.shape) for r, e in zip(res, outs, strict=True)]
+            return su * cv + cu * sv if op == ca.OP_SIN else cu * cv - su * sv
+        return None
+
+    return sx_rebuild(g, by_identities)
 
 
 def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict[str, ca.SX]:
