@@ -28,12 +28,14 @@ The controller of :mod:`.controllers` builds its FF torques from :func:`_ff_piec
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import casadi as ca
 import numpy as np
 
 from ...models.arm import arm_functions
 from .._sxgraph import sx_graph, sx_rebuild
-from .design import MFCDesign
+from .design import LinkDesign, MFCDesign
 
 __all__ = [
     "compensation_loop_matrix",
@@ -76,6 +78,57 @@ def angle_sum_trig(exprs: list[ca.SX]) -> list[ca.SX]:
         return None
 
     return sx_rebuild(g, by_identities)
+
+
+def _ff_law(
+    links: Sequence[LinkDesign], r: ca.SX, y: ca.SX, y1: ca.SX, y2: ca.SX, y3: ca.SX
+) -> ca.SX:
+    """Return each link's own FF torque ``T_ii`` (Eqs. 3.38-3.39, dots restored), a row a link.
+
+    ``y``..``y3``: the FF load angles and their first three derivatives; ``r``: the reference.
+    Shared by the 2-link (:func:`_ff_pieces`) and the n-joint FF model (``nlink``).
+    """
+    T_ii = []
+    for i, ld in enumerate(links):
+        T_ii.append(
+            ld.N
+            * ld.J_T
+            * (
+                ld.K_VFF * (ld.K_PFF * (r[i] - y[i]) - y1[i])
+                - ld.K_a2FF * y2[i]
+                - ld.K_a3FF * y3[i]
+            )
+        )
+    return ca.vertcat(*T_ii)
+
+
+def _ff_result(
+    J: ca.SX,
+    f_T: ca.SX,
+    Tsym: ca.SX,
+    T_ii: ca.SX,
+    T_c: ca.SX,
+    y2: ca.SX,
+    y3: ca.SX,
+    G: ca.SX,
+) -> dict[str, ca.SX]:
+    """Return the FF pieces: the total FF torque (own plus compensation) and the model it drives.
+
+    Shared by the 2-link (:func:`_ff_pieces`) and the n-joint FF model (``nlink``).
+    """
+    T_ff = T_ii + T_c
+    return {
+        "J_loop": J,
+        "f_T": f_T,
+        "T_sym": Tsym,
+        "dx": ca.substitute(f_T, Tsym, T_ff),
+        "T_ii": T_ii,
+        "T_c": T_c,
+        "T_ff": T_ff,
+        "y2": y2,
+        "y3": y3,
+        "G": G,
+    }
 
 
 def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict[str, ca.SX]:
@@ -137,18 +190,7 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict
         # M y4, affine in the FF torque
         My4 = ddt(b1) - ca.mtimes(ddt(M1), a2) - 2 * ca.mtimes(M1, a3)
         My4 = ca.substitute(ca.substitute(My4, a3, y3), a2, y2)
-    T_ii = []
-    for i, ld in enumerate(d.links):
-        T_ii.append(
-            ld.N
-            * ld.J_T
-            * (
-                ld.K_VFF * (ld.K_PFF * (r[i] - y[i]) - y1[i])
-                - ld.K_a2FF * y2[i]
-                - ld.K_a3FF * y3[i]
-            )
-        )
-    T_ii = ca.vertcat(*T_ii)
+    T_ii = _ff_law(d.links, r, y, y1, y2, y3)
     if d.compensation:
         c = ca.vertcat(*[ld.omega_a / (ld.J_m * ld.N) for ld in d.links])
         w_m = ca.vertcat(d.L.omega_m, d.U.omega_m)
@@ -174,19 +216,7 @@ def _ff_pieces(d: MFCDesign, x: ca.SX, r: ca.SX, c: ca.SX | None = None) -> dict
         J = ca.SX.eye(2)
         # no decoupling: only the FF model's static gravity holding torque G_i / N_i
         T_c = ca.vertcat(G[0] / d.L.N, G[1] / d.U.N)
-    T_ff = T_ii + T_c
-    return {
-        "J_loop": J,
-        "f_T": f_T,
-        "T_sym": Tsym,
-        "dx": ca.substitute(f_T, Tsym, T_ff),
-        "T_ii": T_ii,
-        "T_c": T_c,
-        "T_ff": T_ff,
-        "y2": y2,
-        "y3": y3,
-        "G": G,
-    }
+    return _ff_result(J, f_T, Tsym, T_ii, T_c, y2, y3, G)
 
 
 def compensation_loop_matrix(d: MFCDesign) -> np.ndarray:

@@ -52,6 +52,7 @@ from ...models.errors import ParameterError
 from ...models.robot import Robot
 from .controllers import ff_etd_matrices
 from .design import LinkDesign, _link_design
+from .feedforward import _ff_law, _ff_result
 from .observers import _error_matrix, _observer_numeric, discrete_observer
 
 __all__ = [
@@ -326,18 +327,7 @@ def _ff_pieces_n(
     f0 = fx(ca.DM.zeros(n))
     y2 = ca.vertcat(*[f0[4 * i + 3] for i in range(n)])  # torque-free: T acts on motors only
     y3 = ca.jtimes(y2, x, f0)
-    T_ii = ca.vertcat(
-        *[
-            ld.N
-            * ld.J_T
-            * (
-                ld.K_VFF * (ld.K_PFF * (r[i] - y[i]) - y1[i])
-                - ld.K_a2FF * y2[i]
-                - ld.K_a3FF * y3[i]
-            )
-            for i, ld in enumerate(d.joints)
-        ]
-    )
+    T_ii = _ff_law(d.joints, r, y, y1, y2, y3)
     if d.compensation:
         # each FF load angle's own isolated-link law: y4_i = -omega_mi y2_i + c_i T_ii,i
         y4 = ca.jtimes(y3, x, f_T)  # affine in the FF torque
@@ -350,19 +340,7 @@ def _ff_pieces_n(
     else:
         J = ca.SX.eye(n)
         T_c = ca.vertcat(*[G[i] / ld.N for i, ld in enumerate(d.joints)])
-    T_ff = T_ii + T_c
-    return {
-        "J_loop": J,
-        "f_T": f_T,
-        "T_sym": Tsym,
-        "dx": ca.substitute(f_T, Tsym, T_ff),
-        "T_ii": T_ii,
-        "T_c": T_c,
-        "T_ff": T_ff,
-        "y2": y2,
-        "y3": y3,
-        "G": G,
-    }
+    return _ff_result(J, f_T, Tsym, T_ii, T_c, y2, y3, G)
 
 
 def robot_ff_model_function(d: RobotMFCDesign, *, gravity: bool = True) -> ca.Function:
