@@ -69,6 +69,7 @@ Discrete form
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -311,6 +312,35 @@ def continuous_controller(d: MFCDesign) -> ContinuousController:
         ["T_ref", "diag"],
     )
     return ContinuousController(rhs, out, d)
+
+
+def _init_functions(
+    rest: Callable[..., tuple[ca.SX, ca.SX]],
+    ff: slice,
+    nl_of: ca.Function,
+    o: ca.SX,
+    c_of_o: ca.SX,
+    delay: bool,
+) -> tuple[ca.Function, ca.Function]:
+    """Build ``mfc_init(theta_m)`` and ``mfc_init_rel(origin)``: the state at rest.
+
+    ``rest(theta_m, c=None) -> (x, T_hold)`` is the rest state (:func:`_rest_state` or the
+    n-joint one), ``ff`` the FF model's slice of it, ``nl_of(x_ff, c)`` the FF model's
+    remainder; ``o`` the motor-side origin and ``c_of_o`` its link-side angles. Shared by the
+    2-link and the n-joint controller.
+    """
+    n = o.numel()
+    th0 = ca.SX.sym("theta_m", n)
+    x0, T_hold = rest(th0)
+    nl0 = nl_of(x0[ff], ca.DM.zeros(n))
+    s0 = ca.vertcat(x0, T_hold, T_hold, nl0) if delay else ca.vertcat(x0, nl0)
+    init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
+    # relative form: at rest at the origin itself (dtheta_m = 0)
+    x0r, T_hold_r = rest(ca.DM.zeros(n), c=c_of_o)
+    nl0r = nl_of(x0r[ff], c_of_o)
+    s0r = ca.vertcat(x0r, T_hold_r, T_hold_r, nl0r) if delay else ca.vertcat(x0r, nl0r)
+    init_rel = ca.Function("mfc_init_rel", [o], [s0r], ["origin"], ["state"])
+    return init, init_rel
 
 
 def _rest_state(
@@ -575,16 +605,9 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     xz = ca.SX.sym("xf", 8)
     f0 = ca.substitute(tq["ff"]["f_T"], ca.vertcat(xf, tq["ff"]["T_sym"]), ca.vertcat(xz, 0, 0))
     nl_of = ca.Function("ff_nl", [xz, c], [_ff_remainder(d, f0, xz)])
-    th0 = ca.SX.sym("theta_m", 2)
-    x0, T_hold = _rest_state(d, th0)
-    nl0 = nl_of(x0[_FF], ca.DM.zeros(2))
-    s0 = ca.vertcat(x0, T_hold, T_hold, nl0) if delay else ca.vertcat(x0, nl0)
-    init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
-    # relative form: at rest at the origin itself (dtheta_m = 0)
-    x0r, T_hold_r = _rest_state(d, ca.DM.zeros(2), c=c_of_o)
-    nl0r = nl_of(x0r[_FF], c_of_o)
-    s0r = ca.vertcat(x0r, T_hold_r, T_hold_r, nl0r) if delay else ca.vertcat(x0r, nl0r)
-    init_rel = ca.Function("mfc_init_rel", [o], [s0r], ["origin"], ["state"])
+    init, init_rel = _init_functions(
+        lambda th_m, c=None: _rest_state(d, th_m, c=c), _FF, nl_of, o, c_of_o, delay
+    )
     return DiscreteController(
         step, init, n, list(DIAG_NAMES), float(Ts), delay, d, cc, step_rel, init_rel
     )

@@ -50,7 +50,7 @@ import numpy as np
 from ...models.chain import chain_functions
 from ...models.errors import ParameterError
 from ...models.robot import Robot
-from .controllers import ff_etd_matrices
+from .controllers import _init_functions, ff_etd_matrices
 from .design import LinkDesign, _link_design
 from .feedforward import _ff_law, _ff_result
 from .observers import _error_matrix, _observer_numeric, discrete_observer
@@ -643,15 +643,14 @@ def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -
         tq["ff"]["f_T"], ca.vertcat(xf, tq["ff"]["T_sym"]), ca.vertcat(xz, ca.DM.zeros(n))
     )
     nl_of = ca.Function("ff_nl", [xz, c], [f0[nl_rows] - ca.mtimes(A_nl, xz)])
-    th0 = ca.SX.sym("theta_m", n)
-    x0, T_hold = _rest_state_n(d, th0, iters)
-    nl0 = nl_of(x0[: 4 * n], ca.DM.zeros(n))
-    s0 = ca.vertcat(x0, T_hold, T_hold, nl0) if delay else ca.vertcat(x0, nl0)
-    init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
-    x0r, T_hold_r = _rest_state_n(d, ca.DM.zeros(n), iters, c=c_of_o)
-    nl0r = nl_of(x0r[: 4 * n], c_of_o)
-    s0r = ca.vertcat(x0r, T_hold_r, T_hold_r, nl0r) if delay else ca.vertcat(x0r, nl0r)
-    init_rel = ca.Function("mfc_init_rel", [o], [s0r], ["origin"], ["state"])
+    init, init_rel = _init_functions(
+        lambda th_m, c=None: _rest_state_n(d, th_m, iters, c=c),
+        slice(0, 4 * n),
+        nl_of,
+        o,
+        c_of_o,
+        delay,
+    )
     # the observers alone (for their poles and for a simulation's diagnostics)
     xo_all = ca.SX.sym("x_obs", 5 * n)
     Tn = ca.SX.sym("T", n)
