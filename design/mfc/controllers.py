@@ -314,6 +314,32 @@ def continuous_controller(d: MFCDesign) -> ContinuousController:
     return ContinuousController(rhs, out, d)
 
 
+def _step_functions(
+    outs: list[ca.SX], s: ca.SX, r: ca.SX, th: ca.SX, o: ca.SX, c: ca.SX, c_of_o: ca.SX
+) -> tuple[ca.Function, ca.Function]:
+    """Build ``mfc_step`` (absolute angles) and ``mfc_step_rel`` (relative to an origin).
+
+    ``outs``: the step's outputs in the state ``s``, the reference ``r``, the measured angles
+    ``th``, the motor-side origin ``o`` and the link-side origin ``c`` (``c_of_o``: the one
+    of ``o``). Shared by the 2-link and the n-joint controller.
+    """
+    n = o.numel()
+    abs_outs = ca.substitute(outs, [o, c], [ca.DM.zeros(n), ca.DM.zeros(n)])
+    rel_outs = ca.substitute(outs, [c], [c_of_o])
+    names_out = ["next_state", "T_ref", "diag"]
+    step = ca.Function(
+        "mfc_step", [s, r, th], abs_outs, ["state", "theta_aref", "theta_m"], names_out
+    )
+    step_rel = ca.Function(
+        "mfc_step_rel",
+        [s, r, th, o],
+        rel_outs,
+        ["state", "dtheta_aref", "dtheta_m", "origin"],
+        names_out,
+    )
+    return step, step_rel
+
+
 def _init_functions(
     rest: Callable[..., tuple[ca.SX, ca.SX]],
     ff: slice,
@@ -587,20 +613,8 @@ def discrete_controller(d: MFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> 
     x_next = ca.vertcat(*parts)
     s_next = ca.vertcat(x_next, T_new, T_ff_new, nl) if delay else ca.vertcat(x_next, nl)
     outs = [s_next, T_new, diag]
-    abs_outs = ca.substitute(outs, [o, c], [ca.DM.zeros(2), ca.DM.zeros(2)])
     c_of_o = ca.vertcat(o[0] / d.L.N, o[1] / d.U.N)
-    rel_outs = ca.substitute(outs, [c], [c_of_o])
-    names_out = ["next_state", "T_ref", "diag"]
-    step = ca.Function(
-        "mfc_step", [s, r, th], abs_outs, ["state", "theta_aref", "theta_m"], names_out
-    )
-    step_rel = ca.Function(
-        "mfc_step_rel",
-        [s, r, th, o],
-        rel_outs,
-        ["state", "dtheta_aref", "dtheta_m", "origin"],
-        names_out,
-    )
+    step, step_rel = _step_functions(outs, s, r, th, o, c, c_of_o)
     # the remainder at the rest state (torque-free: B_ff drops out), absolute and relative
     xz = ca.SX.sym("xf", 8)
     f0 = ca.substitute(tq["ff"]["f_T"], ca.vertcat(xf, tq["ff"]["T_sym"]), ca.vertcat(xz, 0, 0))

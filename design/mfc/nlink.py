@@ -50,7 +50,7 @@ import numpy as np
 from ...models.chain import chain_functions
 from ...models.errors import ParameterError
 from ...models.robot import Robot
-from .controllers import _init_functions, ff_etd_matrices
+from .controllers import _init_functions, _step_functions, ff_etd_matrices
 from .design import LinkDesign, _link_design
 from .feedforward import _ff_law, _ff_result
 from .observers import _error_matrix, _observer_numeric, discrete_observer
@@ -623,20 +623,8 @@ def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -
     x_next = ca.vertcat(xf_next, *obs_next, *ffobs_next, *corr_next)
     s_next = ca.vertcat(x_next, T_new, T_ff_new, nl) if delay else ca.vertcat(x_next, nl)
     outs = [s_next, T_new, diag]
-    abs_outs = ca.substitute(outs, [o, c], [ca.DM.zeros(n), ca.DM.zeros(n)])
     c_of_o = ca.vertcat(*[o[i] / ld.N for i, ld in enumerate(d.joints)])
-    rel_outs = ca.substitute(outs, [c], [c_of_o])
-    names_out = ["next_state", "T_ref", "diag"]
-    step = ca.Function(
-        "mfc_step", [s, r, th], abs_outs, ["state", "theta_aref", "theta_m"], names_out
-    )
-    step_rel = ca.Function(
-        "mfc_step_rel",
-        [s, r, th, o],
-        rel_outs,
-        ["state", "dtheta_aref", "dtheta_m", "origin"],
-        names_out,
-    )
+    step, step_rel = _step_functions(outs, s, r, th, o, c, c_of_o)
     iters = _rest_iterations(d)
     xz = ca.SX.sym("xf", 4 * n)
     f0 = ca.substitute(
