@@ -44,6 +44,7 @@ from ...models.chain import chain_equilibrium, chain_plant_function
 from ...models.integrate import rk4
 from ...models.robot import Robot
 from .nlink import RobotController, RobotMFCDesign, robot_controller
+from .simulation import SimResult, _settle
 
 __all__ = [
     "RobotSimOptions",
@@ -91,25 +92,14 @@ class RobotSimOptions:
 
 
 @dataclass
-class RobotSimResult:
+class RobotSimResult(SimResult):
     """One n-axis closed-loop run.
 
     ``t`` (ticks) [s], plant ``theta_a``, ``theta_m`` [rad] at the
     tick's start, applied torque ``T`` [N m], controller ``diag`` (``diag_names``) and the
-    references ``ref`` [rad], each ``(len(t), n)`` (``diag``: its width).
+    references ``ref`` [rad], each ``(len(t), n)`` (``diag``: its width): the fields of the
+    2-link :class:`.SimResult`, with ``n`` columns.
     """
-
-    t: np.ndarray
-    theta_a: np.ndarray
-    theta_m: np.ndarray
-    T: np.ndarray
-    diag: np.ndarray
-    diag_names: list[str]
-    ref: np.ndarray
-
-    def d(self, name: str) -> np.ndarray:
-        """Return a diagnostic column by name."""
-        return self.diag[:, self.diag_names.index(name)]
 
 
 def ptp_command(
@@ -251,16 +241,6 @@ def _deviations_of(runs) -> dict[str, np.ndarray]:
             [np.max(np.abs(all_run.theta_a[:, i] - r.theta_a[:, i])) for i, r in enumerate(own)]
         )
     return out
-
-
-def _settle(t, err, band, t0) -> float:
-    """Last time after ``t0`` that ``|err|`` exceeds ``band``, minus ``t0`` (nan: never in)."""
-    idx = np.nonzero((np.abs(err) > band) & (t >= t0))[0]
-    if idx.size == 0:
-        return 0.0
-    if idx[-1] >= t.size - 1:
-        return math.nan
-    return float(t[idx[-1] + 1] - t0)
 
 
 #: A reference change below this [rad] is no move (overshoot and 1 % settling are 0).
