@@ -555,7 +555,60 @@ def move_inputs(
 TRK_DECIM = 16
 
 
-class TrackingResponse(ca.Callback):
+class _ExactCallback(ca.Callback):
+    """A one-input, one-output numeric callback with its exact Jacobian, memoized.
+
+    Subclasses set ``m`` (output rows), ``nin`` (input rows, default 4) and
+    ``_evaluate(x, jac) -> (values, Jacobian or None)``; :meth:`evaluate` keeps the last
+    point's results (IPOPT asks for the values and the Jacobian at the same point, the
+    objective gradient too). Shared by :class:`TrackingResponse`,
+    :class:`DisturbanceResponse` and :class:`_LyapTerms`.
+    """
+
+    nin = 4
+    m: int
+
+    def get_n_in(self):
+        """Return the number of inputs: one."""
+        return 1
+
+    def get_n_out(self):
+        """Return the number of outputs: one."""
+        return 1
+
+    def get_sparsity_in(self, i):
+        """Return the input's sparsity: dense ``(nin, 1)``."""
+        return ca.Sparsity.dense(self.nin, 1)
+
+    def get_sparsity_out(self, i):
+        """Return the output's sparsity: dense ``(m, 1)``."""
+        return ca.Sparsity.dense(self.m, 1)
+
+    def evaluate(self, f: np.ndarray, jac: bool = False):
+        """Return ``(values, Jacobian)`` at ``f`` (the Jacobian None unless ``jac``)."""
+        key = np.asarray(f, float).tobytes()
+        hit = getattr(self, "_memo", None)
+        if hit is not None and hit[0] == key and (hit[3] or not jac):
+            return hit[1], hit[2]
+        out, J = self._evaluate(np.asarray(f, float), jac)
+        self._memo = (key, out, J, jac)
+        return out, J
+
+    def eval(self, arg):
+        """Return ``[values]`` at ``arg[0]`` (CasADi's numeric evaluation)."""
+        return [self.evaluate(np.array(arg[0]).ravel())[0]]
+
+    def has_jacobian(self):
+        """Return True: the exact Jacobian is provided (:meth:`get_jacobian`)."""
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        """Return the Jacobian callback (kept alive on ``self``)."""
+        self._jac = _LyapJac(self, name, opts)
+        return self._jac
+
+
+class TrackingResponse(_ExactCallback):
     """``(f4, f_ff) -> vec(Y)``, ``Y (m, 6)``: load-angle deviations [rad] of the runs of ``mi``.
 
     Columns: both references (L, U), link L's only (L, U), link U's only (L, U); row ``j``
@@ -584,36 +637,6 @@ class TrackingResponse(ca.Callback):
         self._W = np.concatenate([mi.w, mi.dw[..., 0], mi.dw[..., 1]], axis=2)
         self.C_a = tl.C_a
         self.construct("tracking_response", opts or {})
-
-    def get_n_in(self):
-        """Return the number of inputs: one, ``(f4, f_ff)``."""
-        return 1
-
-    def get_n_out(self):
-        """Return the number of outputs: one, ``vec(Y)``."""
-        return 1
-
-    def get_sparsity_in(self, i):
-        """Return the input's sparsity: dense ``(6, 1)``."""
-        return ca.Sparsity.dense(6, 1)
-
-    def get_sparsity_out(self, i):
-        """Return the output's sparsity: dense ``(m, 1)``."""
-        return ca.Sparsity.dense(self.m, 1)
-
-    def evaluate(self, f6: np.ndarray, jac: bool = False):
-        """Return ``(vec(Y), dvec(Y)/d(f4, f_ff))`` (the Jacobian None unless ``jac``).
-
-        The last point's results are kept (IPOPT asks for values and Jacobian at the same
-        point).
-        """
-        key = np.asarray(f6, float).tobytes()
-        hit = getattr(self, "_memo", None)
-        if hit is not None and hit[0] == key and (hit[3] or not jac):
-            return hit[1], hit[2]
-        out, J = self._evaluate(np.asarray(f6, float), jac)
-        self._memo = (key, out, J, jac)
-        return out, J
 
     def _evaluate(self, f6: np.ndarray, jac: bool = False):
         f4, dff = f6[:4], f6[4:] - np.asarray(self.mi.f_ff)
@@ -674,19 +697,6 @@ class TrackingResponse(ca.Callback):
         J[:, :, 4] = Y[:, :, 3:6].transpose(0, 2, 1).reshape(self.m_rows, 6)
         J[:, :, 5] = Y[:, :, 6:9].transpose(0, 2, 1).reshape(self.m_rows, 6)
         return vec, np.concatenate([J[:, c, :] for c in range(6)], axis=0)
-
-    def eval(self, arg):
-        """Return ``[vec(Y)]`` at ``arg[0]`` (CasADi's numeric evaluation)."""
-        return [self.evaluate(np.array(arg[0]).ravel())[0]]
-
-    def has_jacobian(self):
-        """Return True: the exact Jacobian is provided (:meth:`get_jacobian`)."""
-        return True
-
-    def get_jacobian(self, name, inames, onames, opts):
-        """Return the Jacobian callback (kept alive on ``self``)."""
-        self._jac = _LyapJac(self, name, opts)
-        return self._jac
 
 
 # --- evaluations of a frequency set (numeric) -----------------------------------------------
@@ -880,7 +890,7 @@ def disturbance_response(fl: FeedbackLoop, dc: DisturbanceCase) -> ca.Function:
     return ca.Function("dist_y", [fm], [Y.T])
 
 
-class DisturbanceResponse(ca.Callback):
+class DisturbanceResponse(_ExactCallback):
     """``f4 -> vec(Y)``, ``Y (n, 2)``: :func:`disturbance_response` in numpy, exact Jacobian.
 
     The same decimated recursion (``A^m``, ``S_m`` by doubling, ``m = DIST_DECIM``) with
@@ -898,24 +908,8 @@ class DisturbanceResponse(ca.Callback):
         self.C_a = fl.C_a
         self.construct("disturbance_response", opts or {})
 
-    def get_n_in(self):
-        return 1
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(4, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.m, 1)
-
-    def evaluate(self, f4: np.ndarray, jac: bool = False):
-        """``(vec(Y), dvec(Y)/df4)``; the last point's results are kept."""
-        key = np.asarray(f4, float).tobytes()
-        hit = getattr(self, "_memo", None)
-        if hit is not None and hit[0] == key and (hit[3] or not jac):
-            return hit[1], hit[2]
+    def _evaluate(self, f4: np.ndarray, jac: bool = False):
+        """``(vec(Y), dvec(Y)/df4)`` (the Jacobian None unless ``jac``)."""
         n, nx = self.dc.n, N_FB
         M = np.array(self._A(f4))
         S = np.eye(nx)
@@ -946,18 +940,7 @@ class DisturbanceResponse(ca.Callback):
             Y[j] = self.C_a @ x
         out = Y.ravel(order="F")
         J = np.concatenate([dY[:, 0, :], dY[:, 1, :]], axis=0) if jac else None
-        self._memo = (key, out, J, jac)
         return out, J
-
-    def eval(self, arg):
-        return [self.evaluate(np.array(arg[0]).ravel())[0]]
-
-    def has_jacobian(self):
-        return True
-
-    def get_jacobian(self, name, inames, onames, opts):
-        self._jac = _LyapJac(self, name, opts)
-        return self._jac
 
 
 def dist_metrics(y: np.ndarray, dc: DisturbanceCase, Ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -1415,9 +1398,9 @@ class NLPResult:
 
 
 class _LyapJac(ca.Callback):
-    """Jacobian of :class:`_LyapTerms` (inputs: ``f4`` and the nominal output)."""
+    """Jacobian of an :class:`_ExactCallback` (inputs: its input and the nominal output)."""
 
-    def __init__(self, outer: _LyapTerms, name: str, opts: dict):
+    def __init__(self, outer: _ExactCallback, name: str, opts: dict):
         ca.Callback.__init__(self)
         self.outer = outer
         self.construct(name, opts)
@@ -1429,17 +1412,17 @@ class _LyapJac(ca.Callback):
         return 1
 
     def get_sparsity_in(self, i):
-        nin = getattr(self.outer, "nin", 4)
+        nin = self.outer.nin
         return ca.Sparsity.dense(nin, 1) if i == 0 else ca.Sparsity.dense(self.outer.m, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.outer.m, getattr(self.outer, "nin", 4))
+        return ca.Sparsity.dense(self.outer.m, self.outer.nin)
 
     def eval(self, arg):
         return [self.outer.evaluate(np.array(arg[0]).ravel(), jac=True)[1]]
 
 
-class _LyapTerms(ca.Callback):
+class _LyapTerms(_ExactCallback):
     """``f4 -> [var_T,L; var_T,U; log(trace(P_v)/n) per vertex]``, exact derivatives.
 
     The discrete Lyapunov equations are solved numerically (Bartels-Stewart, scipy) and
@@ -1462,32 +1445,6 @@ class _LyapTerms(ca.Callback):
         self.C_T = fl.C_T
         self.gam = math.exp(pb.opts.margin * pb.Ts)
         self.construct("lyap_terms", opts or {})
-
-    def get_n_in(self):
-        return 1
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(4, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.m, 1)
-
-    def evaluate(self, f4: np.ndarray, jac: bool = False):
-        """Return ``(values, Jacobian)`` at ``f4``.
-
-        The last point's results are kept (IPOPT asks for the values and the Jacobian at the
-        same point, the objective gradient too).
-        """
-        key = np.asarray(f4, float).tobytes()
-        hit = getattr(self, "_memo", None)
-        if hit is not None and hit[0] == key and (hit[3] or not jac):
-            return hit[1], hit[2]
-        out, J = self._evaluate(np.asarray(f4, float), jac)
-        self._memo = (key, out, J, jac)
-        return out, J
 
     def _evaluate(self, f4: np.ndarray, jac: bool = False):
         from scipy.linalg import solve_discrete_lyapunov as dlyap
@@ -1528,16 +1485,6 @@ class _LyapTerms(ca.Callback):
                     dAh = self.gam * (Di[:, None] * dA[k] * D[None, :])
                     J[2 + j, k] = np.sum(Lam * (2 * dAh @ Pv @ Ah.T)) / tr
         return out, J
-
-    def eval(self, arg):
-        return [self.evaluate(np.array(arg[0]).ravel())[0]]
-
-    def has_jacobian(self):
-        return True
-
-    def get_jacobian(self, name, inames, onames, opts):
-        self._jac = _LyapJac(self, name, opts)
-        return self._jac
 
 
 def solve_nlp(
