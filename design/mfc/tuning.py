@@ -2455,21 +2455,11 @@ def full_loop_tracking(ps: ParameterSet, Ts: float = 125e-6) -> dict:
     (whose tracking model is the FF loops alone): it catches the path from the reference
     into the feedback block through the observers' velocity estimates.
     """
-    from .analysis import closed_loop_matrix, controller_rest_angles
-    from .controllers import discrete_controller
     from .design import design_mfc
     from .simulation import spot_weld_command
 
     d = design_mfc(ps)
-    ctrl = discrete_controller(d, Ts, delay=1)
-    A = closed_loop_matrix(ps, ctrl)
-    th0 = controller_rest_angles(ctrl)
-    s0 = np.array(ctrl.init(th0)).ravel()
-    s = ca.SX.sym("s", ctrl.n_state)
-    r = ca.SX.sym("r", 2)
-    s1 = ctrl.step(s, r, ca.DM(th0))[0]
-    Jr = np.array(ca.Function("jr", [s, r], [ca.jacobian(s1, r)])(s0, list(d.pose)))
-    Br = np.vstack([np.zeros((8, 2)), Jr])
+    A, Br, ctrl = full_loop(ps, d, Ts)
     out = {}
     for own, other, idx in (("U", "L", 2), ("L", "U", 6)):
         cmd = spot_weld_command(ps, links=own).theta - np.array(d.pose)
