@@ -346,6 +346,31 @@ void _start(void)
     return np.frombuffer(out.stdout, dtype=dt).astype(float).reshape(n, -1)
 
 
+def generate_clean_c(functions: list, directory: Path, stem: str, precision: str) -> None:
+    """Write ``stem.c``/``stem.h`` of CasADi ``functions`` as the kernels are generated.
+
+    CasADi's code generator (``int`` indices, ``float`` reals in single precision), then
+    float-clean in single precision and explicit truth tests (:mod:`.floatclean`). Shared
+    by :func:`m4_count_function`'s part builds and :mod:`.nlink_kernel`.
+    """
+    import casadi as ca
+
+    from .floatclean import explicit_truth, float_clean
+
+    real = "float" if precision == "single" else "double"
+    gen = ca.CodeGenerator(f"{stem}.c", {"with_header": True, "casadi_real": real,
+                                         "casadi_int": "int"})  # fmt: skip
+    for f in functions:
+        gen.add(f)
+    gen.generate(str(directory) + "/")
+    for suffix in (".c", ".h"):
+        p = Path(directory) / f"{stem}{suffix}"
+        text = p.read_text(encoding="utf-8")
+        if precision == "single":
+            text = float_clean(text)
+        p.write_text(explicit_truth(text), encoding="utf-8")
+
+
 def m4_count_function(
     f, inputs: list, workdir: str | Path, *, precision: str = "single", calls: int = 16
 ) -> float:
@@ -359,25 +384,13 @@ def m4_count_function(
     single precision, the kernel flags); run ``1`` and ``1 + calls`` times, the difference
     divided by ``calls``.
     """
-    import casadi as ca
-
-    from .floatclean import explicit_truth, float_clean
     from .library import KERNEL_EXTRA_FLAGS, SINGLE_KERNEL_FLAGS, STRICT_API_FLAGS
 
     w = Path(workdir)
     w.mkdir(parents=True, exist_ok=True)
     real = "float" if precision == "single" else "double"
     name = f.name()
-    gen = ca.CodeGenerator(f"{name}_part.c", {"with_header": True, "casadi_real": real,
-                                              "casadi_int": "int"})  # fmt: skip
-    gen.add(f)
-    gen.generate(str(w) + "/")
-    for suffix in (".c", ".h"):
-        p = w / f"{name}_part{suffix}"
-        text = p.read_text(encoding="utf-8")
-        if precision == "single":
-            text = float_clean(text)
-        p.write_text(explicit_truth(text), encoding="utf-8")
+    generate_clean_c([f], w, f"{name}_part", precision)
     fmt = "{:.9e}f" if real == "float" else "{:.17e}"
     n = len(inputs)
     tables = []

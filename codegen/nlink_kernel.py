@@ -26,7 +26,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .floatclean import explicit_truth, float_clean
+from .bench import generate_clean_c
 from .library import KERNEL_EXTRA_FLAGS, SINGLE_KERNEL_FLAGS, STRICT_API_FLAGS, _run, find_compiler
 from .sil import KernelCall, _load_fresh
 
@@ -90,24 +90,12 @@ def generate_nlink_kernels(
         raise ValueError(f"precision must be 'double' or 'single', got {precision!r}")
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    real = "float" if precision == "single" else "double"
     init = ctrl.init_rel.expand() if not ctrl.init_rel.is_a("SXFunction") else ctrl.init_rel
     step = ctrl.step_rel.expand() if not ctrl.step_rel.is_a("SXFunction") else ctrl.step_rel
     f_init = ca.Function(f"{prefix}_init", init.sx_in(), init.call(init.sx_in()), {"cse": True})
     f_step = ca.Function(f"{prefix}_step", step.sx_in(), step.call(step.sx_in()), {"cse": True})
     base = f"{prefix}_{precision}"  # one file pair per precision (same function names)
-    gen = ca.CodeGenerator(
-        f"{base}.c", {"with_header": True, "casadi_real": real, "casadi_int": "int"}
-    )
-    gen.add(f_init)
-    gen.add(f_step)
-    gen.generate(str(d) + "/")
-    for suffix in (".c", ".h"):
-        fp = d / f"{base}{suffix}"
-        text = fp.read_text(encoding="utf-8")
-        if precision == "single":
-            text = float_clean(text)
-        fp.write_text(explicit_truth(text), encoding="utf-8")
+    generate_clean_c([f_init, f_step], d, base, precision)
     src = d / f"{base}.c"
     so = d / f"lib{base}.so"
     cc = find_compiler("gcc") or "gcc"
