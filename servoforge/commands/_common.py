@@ -27,6 +27,18 @@ def add_param_args(parser: argparse.ArgumentParser, default_preset: str) -> None
     parser.set_defaults(default_preset=default_preset)
 
 
+def add_pose_arg(parser: argparse.ArgumentParser, help: str) -> None:
+    """Add ``--pose THETA_A...``: load angles [rad], one per joint (default None)."""
+    parser.add_argument(
+        "--pose",
+        nargs="+",
+        type=float,
+        metavar="THETA_A",
+        default=None,
+        help=help,
+    )
+
+
 def load_params(args: argparse.Namespace) -> ParameterSet:
     """The parameter set chosen by ``--preset`` / ``--params`` (errors exit 2 via the CLI)."""
     if args.params is not None:

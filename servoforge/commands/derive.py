@@ -20,7 +20,7 @@ from ..models.errors import InputError
 from ..models.paramset import ParameterSet
 from ..models.printer import Printer, latex_name, to_poly
 from ..models.printer import _poly as _poly_of
-from ._common import add_param_args, load_params
+from ._common import add_param_args, add_pose_arg, load_params
 
 NAME = "derive"
 
@@ -59,14 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="text",
         help="plain text (default) or Markdown with LaTeX math",
     )
-    p.add_argument(
-        "--pose",
-        nargs="+",
-        type=float,
-        metavar="THETA_A",
-        default=None,
-        help="load pose [rad] for the numeric values, one angle per joint (default all 0)",
-    )
+    add_pose_arg(p, "load pose [rad] for the numeric values, one angle per joint (default all 0)")
     p.add_argument(
         "--robot",
         type=Path,

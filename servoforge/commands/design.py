@@ -12,7 +12,7 @@ from ..design import mfc
 from ..design.mfc import analysis as mfc_analysis
 from ..models.errors import InputError
 from ..models.jsonio import dumps
-from ._common import add_param_args, load_params, plot_dir
+from ._common import add_param_args, add_pose_arg, load_params, plot_dir
 
 NAME = "design"
 
@@ -73,14 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a robot file (URDF or DH table plus drive table): the n-axis MFC design "
         "(needs --f-ff, --f-fb, --f-ob and --pose, else the file's [design] table gives them)",
     )
-    p.add_argument(
-        "--pose",
-        nargs="+",
-        type=float,
-        metavar="THETA_A",
-        default=None,
-        help="with --robot: design pose [rad], one angle per joint (default all 0)",
-    )
+    add_pose_arg(p, "with --robot: design pose [rad], one angle per joint (default all 0)")
     for opt, what in (("ff", "FF"), ("fb", "FB"), ("ob", "observer")):
         p.add_argument(
             f"--f-{opt}",
