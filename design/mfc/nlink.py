@@ -50,8 +50,9 @@ import numpy as np
 from ...models.chain import chain_functions
 from ...models.errors import ParameterError
 from ...models.robot import Robot
-from .controllers import ff_etd_matrices
+from .controllers import _init_functions, _step_functions, ff_etd_matrices
 from .design import LinkDesign, _link_design
+from .feedforward import _ff_law, _ff_result
 from .observers import _error_matrix, _observer_numeric, discrete_observer
 
 __all__ = [
@@ -326,18 +327,7 @@ def _ff_pieces_n(
     f0 = fx(ca.DM.zeros(n))
     y2 = ca.vertcat(*[f0[4 * i + 3] for i in range(n)])  # torque-free: T acts on motors only
     y3 = ca.jtimes(y2, x, f0)
-    T_ii = ca.vertcat(
-        *[
-            ld.N
-            * ld.J_T
-            * (
-                ld.K_VFF * (ld.K_PFF * (r[i] - y[i]) - y1[i])
-                - ld.K_a2FF * y2[i]
-                - ld.K_a3FF * y3[i]
-            )
-            for i, ld in enumerate(d.joints)
-        ]
-    )
+    T_ii = _ff_law(d.joints, r, y, y1, y2, y3)
     if d.compensation:
         # each FF load angle's own isolated-link law: y4_i = -omega_mi y2_i + c_i T_ii,i
         y4 = ca.jtimes(y3, x, f_T)  # affine in the FF torque
@@ -350,19 +340,7 @@ def _ff_pieces_n(
     else:
         J = ca.SX.eye(n)
         T_c = ca.vertcat(*[G[i] / ld.N for i, ld in enumerate(d.joints)])
-    T_ff = T_ii + T_c
-    return {
-        "J_loop": J,
-        "f_T": f_T,
-        "T_sym": Tsym,
-        "dx": ca.substitute(f_T, Tsym, T_ff),
-        "T_ii": T_ii,
-        "T_c": T_c,
-        "T_ff": T_ff,
-        "y2": y2,
-        "y3": y3,
-        "G": G,
-    }
+    return _ff_result(J, f_T, Tsym, T_ii, T_c, y2, y3, G)
 
 
 def robot_ff_model_function(d: RobotMFCDesign, *, gravity: bool = True) -> ca.Function:
@@ -645,35 +623,22 @@ def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -
     x_next = ca.vertcat(xf_next, *obs_next, *ffobs_next, *corr_next)
     s_next = ca.vertcat(x_next, T_new, T_ff_new, nl) if delay else ca.vertcat(x_next, nl)
     outs = [s_next, T_new, diag]
-    abs_outs = ca.substitute(outs, [o, c], [ca.DM.zeros(n), ca.DM.zeros(n)])
     c_of_o = ca.vertcat(*[o[i] / ld.N for i, ld in enumerate(d.joints)])
-    rel_outs = ca.substitute(outs, [c], [c_of_o])
-    names_out = ["next_state", "T_ref", "diag"]
-    step = ca.Function(
-        "mfc_step", [s, r, th], abs_outs, ["state", "theta_aref", "theta_m"], names_out
-    )
-    step_rel = ca.Function(
-        "mfc_step_rel",
-        [s, r, th, o],
-        rel_outs,
-        ["state", "dtheta_aref", "dtheta_m", "origin"],
-        names_out,
-    )
+    step, step_rel = _step_functions(outs, s, r, th, o, c, c_of_o)
     iters = _rest_iterations(d)
     xz = ca.SX.sym("xf", 4 * n)
     f0 = ca.substitute(
         tq["ff"]["f_T"], ca.vertcat(xf, tq["ff"]["T_sym"]), ca.vertcat(xz, ca.DM.zeros(n))
     )
     nl_of = ca.Function("ff_nl", [xz, c], [f0[nl_rows] - ca.mtimes(A_nl, xz)])
-    th0 = ca.SX.sym("theta_m", n)
-    x0, T_hold = _rest_state_n(d, th0, iters)
-    nl0 = nl_of(x0[: 4 * n], ca.DM.zeros(n))
-    s0 = ca.vertcat(x0, T_hold, T_hold, nl0) if delay else ca.vertcat(x0, nl0)
-    init = ca.Function("mfc_init", [th0], [s0], ["theta_m"], ["state"])
-    x0r, T_hold_r = _rest_state_n(d, ca.DM.zeros(n), iters, c=c_of_o)
-    nl0r = nl_of(x0r[: 4 * n], c_of_o)
-    s0r = ca.vertcat(x0r, T_hold_r, T_hold_r, nl0r) if delay else ca.vertcat(x0r, nl0r)
-    init_rel = ca.Function("mfc_init_rel", [o], [s0r], ["origin"], ["state"])
+    init, init_rel = _init_functions(
+        lambda th_m, c=None: _rest_state_n(d, th_m, iters, c=c),
+        slice(0, 4 * n),
+        nl_of,
+        o,
+        c_of_o,
+        delay,
+    )
     # the observers alone (for their poles and for a simulation's diagnostics)
     xo_all = ca.SX.sym("x_obs", 5 * n)
     Tn = ca.SX.sym("T", n)
