@@ -2,6 +2,7 @@
 
     python benchmarks/coverage_nls.py --coverage [-n 20] [--quick] [--jobs 2]
     python benchmarks/coverage_nls.py --extra-sets [--quick]
+    python benchmarks/coverage_nls.py --coverage --asym-sets asym20-offset10 [-n 20]
 
 ``--coverage``: ``n`` seeded realizations of the bundled axis-B experiment set without its two
 position-control runs (constant-speed runs, sine and step torques, as the extra sets and the
@@ -12,7 +13,13 @@ offset on the free link) and process noise on the applied torque (0.1 % of rated
 :mod:`servoforge.identify.virtual_rig`), identified by the procedure and the NLS
 (:func:`~servoforge.identify.pipeline.run`, method ``nls``). For each parameter it prints how
 many of the NLS's 95 % intervals cover the truth (target: at least 16 of 20), the mean |error| of
-the NLS and of the procedure, and the mean |error| in NLS standard errors.
+the NLS and of the procedure, the mean |error| in NLS standard errors and the signed mean
+error in standard errors (a same-sign bias beyond 1 SE on average is a miscalibrated interval,
+issue 16 item 5).
+
+``--asym-sets NAME ...``: the same study on parameter files of ``examples/virtual-sets/``
+(per-direction friction and an offset; the rows then include the ``*_neg`` parameters and the
+offset of each rig, ``offset@fixed``, ``offset@free``), one table per set.
 
 Four sets, each simulated by the virtual rig (CVODES, rounding and noise) with its experiment
 amplitudes in % of its own rated torque and identified by the pipeline's NLS:
@@ -42,9 +49,11 @@ import numpy as np
 from servoforge.identify import pipeline
 from servoforge.identify.manifest import load_manifest
 from servoforge.identify.virtual_rig import RigSettings, write_rig_dataset
-from servoforge.models.paramset import load_preset
+from servoforge.models.jsonio import write_json
+from servoforge.models.paramset import ParameterSet, load_parameter_file, load_preset
 
 KINDS = ("constant_speed", "sine_torque", "step_torque")
+VIRTUAL_SETS = Path(__file__).resolve().parents[1] / "examples" / "virtual-sets"
 BOUNDS = {"Tc": 0.03, "Ts": 0.03, "sigma2": 0.03}
 
 
@@ -93,11 +102,16 @@ def realization_settings(k: int, base: RigSettings | None = None) -> RigSettings
 
 
 def run_realization(
-    k: int, base: RigSettings | None = None, kinds=KINDS, sigma0: str | None = None
+    k: int,
+    base: RigSettings | None = None,
+    kinds=KINDS,
+    sigma0: str | None = None,
+    params: ParameterSet | None = None,
 ) -> dict:
     """Simulate and identify realization ``k``; return truth, NLS and procedure values.
 
-    ``sigma0`` overrides the manifest's ``[fit] sigma0`` (e.g. ``"z"``: no selection, faster).
+    ``sigma0`` overrides the manifest's ``[fit] sigma0`` (e.g. ``"z"``: no selection, faster);
+    ``params`` is the truth simulated (default: preset ``axis-b``).
 
     Returns
     -------
@@ -107,7 +121,7 @@ def run_realization(
         count of every log, to show that realizations differ), ``seconds``.
     """
     t0 = time.perf_counter()
-    ps = load_preset("axis-b")
+    ps = params if params is not None else load_preset("axis-b")
     settings = realization_settings(k, base)
     with tempfile.TemporaryDirectory() as tmp:
         out = write_rig_dataset(ps, Path(tmp) / f"r{k}", settings, only=kinds)
@@ -131,9 +145,11 @@ def run_realization(
         }
         for c in run.comparison
     }
+    direction = (run.result.direction or {}).get("chosen")
     return {
         "rows": rows,
         "chosen": run.result.chosen,
+        "direction": direction,
         "status": run.result.fit.message,
         "failed": run.failed,
         "first_counts": first,
@@ -142,27 +158,35 @@ def run_realization(
 
 
 def coverage_table(results: list[dict]) -> list[str]:
-    """The coverage table: per parameter, intervals covering the truth and mean |errors|."""
+    """The coverage table: per parameter, intervals covering the truth and mean |errors|.
+
+    A failed fit's interval counts as not covering, and its err/SE (the SE of a solve that
+    stopped on a singular Jacobian, 1e-13 and less) is left out of the err/SE means.
+    """
     names = list(dict.fromkeys(n for r in results for n in r["rows"]))
     n = len(results)
     out = [
         f"{'param':8s} {'truth':>11s} {'covered':>8s} {'mean|err| NLS':>14s} "
-        f"{'mean|err| proc':>15s} {'NLS<=proc':>9s} {'mean|err|/SE':>12s} {'undet':>5s}"
+        f"{'mean|err| proc':>15s} {'NLS<=proc':>9s} {'mean|err|/SE':>12s} "
+        f"{'mean err/SE':>11s} {'undet':>5s}"
     ]
     for nm in names:
         rs = [r["rows"][nm] for r in results if nm in r["rows"]]
+        good = [r["rows"][nm] for r in results if nm in r["rows"] and not r["failed"]]
         tv = rs[0]["truth"]
-        cov = sum(1 for x in rs if x["interval"] and x["interval"][0] <= tv <= x["interval"][1])
+        cov = sum(1 for x in good if x["interval"] and x["interval"][0] <= tv <= x["interval"][1])
         en = np.mean([abs(x["nls"] - tv) / abs(tv) for x in rs])
         pv = [abs(x["procedure"] - tv) / abs(tv) for x in rs if x["procedure"] is not None]
         ep = np.mean(pv) if pv else float("nan")
-        zs = [abs(x["nls"] - tv) / x["se"] for x in rs if x["se"]]
+        zsigned = [(x["nls"] - tv) / x["se"] for x in good if x["se"]]
+        zs = [abs(z) for z in zsigned]
         und = sum(1 for x in rs if x["undetermined"])
         better = "-" if not pv else ("yes" if en <= ep else "NO")
         out.append(
             f"{nm:8s} {tv:11.5g} {cov:>4d}/{len(rs):<3d} {100 * en:13.2f}% "
             f"{(100 * ep if pv else float('nan')):14.2f}% {better:>9s} "
-            f"{np.mean(zs) if zs else float('nan'):12.2f} {und:>5d}"
+            f"{np.mean(zs) if zs else float('nan'):12.2f} "
+            f"{np.mean(zsigned) if zsigned else float('nan'):+11.2f} {und:>5d}"
         )
     laws = [r["chosen"] for r in results]
     out.append(
@@ -170,7 +194,47 @@ def coverage_table(results: list[dict]) -> list[str]:
         + ", ".join(f"{law} {laws.count(law)}" for law in dict.fromkeys(laws))
         + f"; failed fits: {sum(r['failed'] for r in results)}"
     )
+    dirs = [r.get("direction") for r in results]
+    if any(dirs):
+        out[-1] += "; direction model chosen: " + ", ".join(
+            f"{d} {dirs.count(d)}" for d in dict.fromkeys(dirs)
+        )
     return out
+
+
+def _coverage_study(
+    label: str, ps, base: RigSettings, n: int, jobs: int, json_path: Path | None = None
+) -> None:
+    """Run and print one coverage study (each realization's line as it ends); with
+    ``json_path``, the realizations so far are rewritten there after each one (a study
+    stopped early keeps what it measured: ``coverage_table`` of that list)."""
+    t0 = time.perf_counter()
+    print(f"== coverage on {label}: {n} realizations", flush=True)
+
+    def line(k, r):
+        print(
+            f"realization {k}: {r['status']}, law {r['chosen']}, direction {r['direction']}, "
+            f"{r['seconds']:.0f} s, first counts {r['first_counts'][:3]}...",
+            flush=True,
+        )
+
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(jobs) as ex:
+            futs = [ex.submit(run_realization, k, base, KINDS, None, ps) for k in range(n)]
+            results = [f.result() for f in futs]
+        for k, r in enumerate(results):
+            line(k, r)
+    else:
+        results = []
+        for k in range(n):
+            results.append(run_realization(k, base, params=ps))
+            line(k, results[-1])
+            if json_path is not None:
+                write_json(json_path, {"set": label, "realizations": results})
+    print("\n".join(coverage_table(results)))
+    print(f"wall time {time.perf_counter() - t0:.0f} s", flush=True)
 
 
 def _truth(fr, name):
@@ -187,7 +251,17 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (coverage study)")
     ap.add_argument("--quick", action="store_true", help="reduced experiment set")
     ap.add_argument("--only", help="run only the set of this name")
+    ap.add_argument(
+        "--json", type=Path, help="coverage study: write STEM-SET.json after each realization"
+    )
+    ap.add_argument(
+        "--asym-sets",
+        nargs="+",
+        metavar="NAME",
+        help="with --coverage: run the study on these files of examples/virtual-sets/",
+    )
     args = ap.parse_args()
+    args.coverage = args.coverage or bool(args.asym_sets)
     if not (args.extra_sets or args.coverage):
         ap.error("give --coverage or --extra-sets")
     if args.coverage:
@@ -196,21 +270,13 @@ def main() -> int:
             base = dataclasses.replace(
                 base, speeds_rpm=(5, 15, 30, 50, 100, 300), amplitudes_pct=(2, 5, 10, 15, 20, 27)
             )
-        t0 = time.perf_counter()
-        if args.jobs > 1:
-            from concurrent.futures import ProcessPoolExecutor
-
-            with ProcessPoolExecutor(args.jobs) as ex:
-                results = list(ex.map(run_realization, range(args.n), [base] * args.n))
-        else:
-            results = [run_realization(k, base) for k in range(args.n)]
-        for k, r in enumerate(results):
-            print(
-                f"realization {k}: {r['status']}, law {r['chosen']}, {r['seconds']:.0f} s, "
-                f"first counts {r['first_counts'][:3]}..."
-            )
-        print("\n".join(coverage_table(results)))
-        print(f"wall time {time.perf_counter() - t0:.0f} s")
+        studies = [("axis-b", None)]
+        if args.asym_sets:
+            files = [VIRTUAL_SETS / f"{nm}.toml" for nm in args.asym_sets]
+            studies = [(f.stem, load_parameter_file(f)) for f in files]
+        for label, ps in studies:
+            js = args.json and args.json.with_name(f"{args.json.stem}-{label}.json")
+            _coverage_study(label, ps, base, args.n, args.jobs, js)
         if not args.extra_sets:
             return 0
     for name, ps, settings in _sets():
