@@ -74,7 +74,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.optimize import least_squares
+from scipy.optimize import brentq, least_squares
 
 from servoforge.identify.logs import read_log
 from servoforge.identify.manifest import FitSpec, load_manifest
@@ -181,11 +181,31 @@ def twin(pr: np.ndarray, pf: np.ndarray):
     return f, jac
 
 
+def rest_deflection_twin(pb: LogProblem, pr: np.ndarray, pf: np.ndarray) -> float:
+    """Bristle deflection at the log's start: 0, or where it starts at rest (``T0`` in its
+    data, as the NLS starts it) the root of sigma0(z) z = T0 - K_C theta0 - offset, by
+    brentq on the twin's own sigma0 (not the NLS's Newton iteration)."""
+    if "T0" not in pb.data:
+        return 0.0
+    p = {n: float(pf[i]) for n, i in _IX.items()}
+    k1, k2, k3 = p["k1"], p["k2"], p["k3"]
+    net = float(pb.data["T0"]) - float(pr[1]) * float(pb.data["theta0"][0]) - p["offset"]
+    if net == 0.0:
+        return 0.0
+
+    def g(z: float) -> float:
+        return (k1 + k2 * math.exp(-((z / k3) ** 2))) * z - net
+
+    # sigma0(z) z >= k1 z (k2 >= 0) grows through the root: it lies between 0 and net / k1
+    lo, hi = sorted((0.0, net / k1))
+    return float(brentq(g, lo, hi, xtol=1e-16, rtol=1e-14))
+
+
 def simulate_twin(pb: LogProblem, pr: np.ndarray, pf: np.ndarray) -> np.ndarray:
     """Position at the residual samples of ``pb`` by solve_ivp Radau, one call per sample."""
     f, jac = twin(pr, pf)
     u, dts = pb.data["u"], pb.data["dt"][0]
-    x = np.array([pb.data["theta0"][0], 0.0, 0.0])
+    x = np.array([pb.data["theta0"][0], 0.0, rest_deflection_twin(pb, pr, pf)])
     out = np.empty(dts.size)
     for k, h in enumerate(dts):
         du = 0.0 if pb.hold == "zoh" else (u[1, k] - u[0, k]) / h
