@@ -205,3 +205,31 @@ def test_reduced_set_selects_and_fits_per_direction_with_offset(reduced_asym):
     assert "chosen per-direction + offset by dBIC" in text
     assert r.params.offset == rows["offset@fixed"]["nls"]
     assert r.params.Tc_neg == rows["Tc_neg"]["nls"]
+
+
+def test_refit_starts_each_sigma0_law_from_its_own_law_parameters():
+    """The kept direction candidate's refit: the z law started from a constant-law solution
+    takes k1, k2, k3 from its own earlier fit (k2 = 0 there would leave k3 without effect and
+    the solver without descent), and everything else (Stribeck values per direction,
+    offset, sigma_1) from the candidate's solution."""
+    from servoforge.identify.nls.engine import _law_starts
+    from servoforge.identify.nls.models import get_model
+
+    model = get_model("lugre")
+    start = load_parameter_file(SETS / "asym20-offset10.toml").friction
+    strib = dict(Tc=0.0224, Ts=0.0258, sigma2=4.5e-4, vs=3.6, sigma1=0.061)
+    neg = dict(Tc_neg=0.0187, Ts_neg=0.0215, sigma2_neg=3.8e-4, vs_neg=3.7)
+    cand_vals = {**strib, **neg, "sigma0": 6.3, "offset@fixed": 0.002}
+    cand = SimpleNamespace(law="constant", values=cand_vals, names=list(cand_vals))
+    z_vals = {**dict(Tc=0.02, Ts=0.024, sigma2=4e-4, vs=3.5, sigma1=0.05), "k1": 2.1,
+              "k2": 4.3, "k3": 0.0041}  # fmt: skip
+    own = {
+        "z": SimpleNamespace(law="z", values=z_vals, names=list(z_vals)),
+        "constant": cand,
+    }
+    starts = _law_starts(model, cand, own, start)
+    assert set(starts) == {"z"}  # the candidate's own law starts from its own solution
+    z = starts["z"]
+    assert (z.k1, z.k2, z.k3, z.sigma0) == (2.1, 4.3, 0.0041, None)
+    for name, v in {**strib, **neg}.items():
+        assert getattr(z, name) == v, name

@@ -374,8 +374,13 @@ def _fit_laws(
     *,
     progress: Callable[[str], None] | None,
     rig_start: dict[str, float] | None,
+    law_starts: dict[str, LuGreParams] | None = None,
 ) -> tuple[dict[str, NLSFit], str, dict[str, Any] | None]:
-    """Each law of ``model`` fitted (own weights) and the selection among them."""
+    """Each law of ``model`` fitted (own weights) and the selection among them.
+
+    ``law_starts`` gives a law its own start in place of ``start`` (see
+    :func:`_law_starts`).
+    """
     laws = model.laws(spec)
     fits: dict[str, NLSFit] = {}
     w = None
@@ -386,7 +391,7 @@ def _fit_laws(
         fits[law] = fit_law(
             model,
             probs,
-            start,
+            (law_starts or {}).get(law, start),
             rigs,
             spec,
             law,
@@ -422,6 +427,36 @@ def _start_of(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGrePar
         return p
     kw = {f.name: getattr(p, f.name) for f in dataclasses.fields(p) if hasattr(start, f.name)}
     return dataclasses.replace(start, **kw)
+
+
+def _law_starts(
+    model: FrictionModel, fit: NLSFit, own: dict[str, NLSFit], start: LuGreParams
+) -> dict[str, LuGreParams]:
+    """Return each law's start for a refit from ``fit``, a solve under one law.
+
+    Every law starts from ``fit``'s solution, except the parameters only that law has (the
+    LuGre sigma_0(z) law's k1, k2, k3 against the constant law's sigma_0), which come from
+    ``own[law]``, that law's earlier fit. Why: a constant-law solution read as a sigma_0(z)
+    start has k2 = 0, where k3 has no effect and the damped Gauss-Newton step finds no
+    descent (asym20-offset10, realizations 1 and 7 of the coverage study: the base
+    symmetric fit kept the constant law, and the per-direction + offset refit of the z law
+    from its solution failed, so the result was refused although the z law converges
+    from its own k1, k2, k3).
+    """
+    p = _start_of(model, fit, start)
+    out: dict[str, LuGreParams] = {}
+    for law, f in own.items():
+        if law == fit.law:
+            continue
+        only = set(model.free_base(law)) ^ set(model.free_base(fit.law))
+        base = _start_of(model, f, start)
+        keep = {
+            fl.name: getattr(p, fl.name)
+            for fl in dataclasses.fields(p)
+            if fl.name not in only and hasattr(base, fl.name)
+        }
+        out[law] = dataclasses.replace(base, **keep)
+    return out
 
 
 def _candidate_start(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGreParams:
@@ -619,6 +654,7 @@ def fit_nls(
             fits, chosen, selection = _fit_laws(
                 model, probs, _start_of(model, capped, start), rigs, spec,
                 progress=progress, rig_start={**(rig_start or {}), **offsets},
+                law_starts=_law_starts(model, capped, base_fits, start),
             )  # fmt: skip
             direction["alternative_fit"] = {
                 "label": direction["base"],
