@@ -3,6 +3,7 @@
     python benchmarks/coverage_nls.py --coverage [-n 20] [--quick] [--jobs 2]
     python benchmarks/coverage_nls.py --extra-sets [--quick]
     python benchmarks/coverage_nls.py --coverage --asym-sets asym20-offset10 [-n 20]
+    python benchmarks/coverage_nls.py --coverage --stiff-sets stiff-crash [-n 20]
 
 ``--coverage``: ``n`` seeded realizations of the bundled axis-B experiment set without its two
 position-control runs (constant-speed runs, sine and step torques, as the extra sets and the
@@ -20,6 +21,9 @@ issue 16 item 5).
 ``--asym-sets NAME ...``: the same study on parameter files of ``examples/virtual-sets/``
 (per-direction friction and an offset; the rows then include the ``*_neg`` parameters and the
 offset of each rig, ``offset@fixed``, ``offset@free``), one table per set.
+
+``--stiff-sets NAME ...``: the same study on the stiff sets of ``benchmarks/stiff_sets.py``
+(:func:`stiff_set`, with that script's velocity-loop scale for the set).
 
 Four sets, each simulated by the virtual rig (CVODES, rounding and noise) with its experiment
 amplitudes in % of its own rated torque and identified by the pipeline's NLS:
@@ -237,6 +241,20 @@ def _coverage_study(
     print(f"wall time {time.perf_counter() - t0:.0f} s", flush=True)
 
 
+def _stiff(name: str, base: RigSettings) -> tuple[ParameterSet, RigSettings]:
+    """A stiff set of ``benchmarks/stiff_sets.py`` and its rig settings (velocity-loop scale)."""
+    import importlib.util
+
+    path = Path(__file__).with_name("stiff_sets.py")
+    spec = importlib.util.spec_from_file_location("stiff_sets", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    if name not in mod.STIFF:
+        raise SystemExit(f"unknown stiff set {name!r}: one of {', '.join(mod.STIFF)}")
+    kv = mod.KV_SCALE.get(name, 1.0)
+    return mod.stiff_set(name), dataclasses.replace(base, kv=base.kv * kv)
+
+
 def _truth(fr, name):
     if name == "sigma0":
         return fr.sigma0 if not fr.deflection_dependent else None
@@ -260,8 +278,14 @@ def main() -> int:
         metavar="NAME",
         help="with --coverage: run the study on these files of examples/virtual-sets/",
     )
+    ap.add_argument(
+        "--stiff-sets",
+        nargs="+",
+        metavar="NAME",
+        help="with --coverage: run the study on these sets of benchmarks/stiff_sets.py",
+    )
     args = ap.parse_args()
-    args.coverage = args.coverage or bool(args.asym_sets)
+    args.coverage = args.coverage or bool(args.asym_sets) or bool(args.stiff_sets)
     if not (args.extra_sets or args.coverage):
         ap.error("give --coverage or --extra-sets")
     if args.coverage:
@@ -270,13 +294,14 @@ def main() -> int:
             base = dataclasses.replace(
                 base, speeds_rpm=(5, 15, 30, 50, 100, 300), amplitudes_pct=(2, 5, 10, 15, 20, 27)
             )
-        studies = [("axis-b", None)]
-        if args.asym_sets:
-            files = [VIRTUAL_SETS / f"{nm}.toml" for nm in args.asym_sets]
-            studies = [(f.stem, load_parameter_file(f)) for f in files]
-        for label, ps in studies:
+        studies = [("axis-b", None, base)]
+        if args.asym_sets or args.stiff_sets:
+            files = [VIRTUAL_SETS / f"{nm}.toml" for nm in args.asym_sets or ()]
+            studies = [(f.stem, load_parameter_file(f), base) for f in files]
+            studies += [(nm, *_stiff(nm, base)) for nm in args.stiff_sets or ()]
+        for label, ps, settings in studies:
             js = args.json and args.json.with_name(f"{args.json.stem}-{label}.json")
-            _coverage_study(label, ps, base, args.n, args.jobs, js)
+            _coverage_study(label, ps, settings, args.n, args.jobs, js)
         if not args.extra_sets:
             return 0
     for name, ps, settings in _sets():

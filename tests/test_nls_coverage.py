@@ -224,3 +224,17 @@ def test_coarse_sensor_full_set_within_the_bounds(coarse_full):
         assert abs(f.estimate[nm] - tv) <= 3 * f.se[nm], (nm, (f.estimate[nm] - tv) / f.se[nm])
         scored += 1
     assert scored == 7
+
+
+def test_stiff_sets_of_the_coverage_study_are_the_stiff_benchmark_sets():
+    """``--stiff-sets``: the set and its velocity-loop scale come from stiff_sets.py."""
+    from servoforge.identify.virtual_rig import RigSettings
+
+    base = RigSettings()
+    ps, st = cov._stiff("stiff-6x-light", base)
+    assert ps.rig.K_C == 6 * 0.01577 and ps.rig.J_m == 1.5 * 1.66e-6
+    assert st.kv == 3.0 * base.kv and st.seed == base.seed
+    ps2, st2 = cov._stiff("stiff-crash", base)
+    assert ps2.rig.K_C == 0.18 and st2.kv == base.kv
+    with pytest.raises(SystemExit, match="unknown stiff set"):
+        cov._stiff("nope", base)
