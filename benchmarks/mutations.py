@@ -640,8 +640,8 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "c-finite-guard-off",
         "codegen/floatclean.py",
-        'out.append("\\n  return (fc_fin==0) ? 0 : 1;\\n}\\n")',
-        'out.append("\\n  return 0;\\n}\\n")',
+        '+ "\\n    return (fc_fin==0) ? 0 : 1;\\n  }\\n  return 0;\\n}\\n"',
+        '+ "\\n    return 0;\\n  }\\n  return 0;\\n}\\n"',
         (),
         "C kernels: the output NaN/Inf check returns 'finite' always",
         tests=(

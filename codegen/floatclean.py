@@ -305,7 +305,7 @@ _FUNC_START = re.compile(
     r"casadi_int\* iw, casadi_real\* w, int mem\) \{\n",
     re.M,
 )
-_OUT_STORE = re.compile(r"^(  if \(res\[\d+\]!=0\) res\[\d+\]\[\d+\]=(a\d+);)$", re.M)
+_OUT_STORE = re.compile(r"^(  if \(res\[(\d+)\]!=0\) res\[\2\]\[(\d+)\]=(a\d+);)$", re.M)
 
 
 def finite_guard(c_text: str) -> str:
@@ -313,13 +313,15 @@ def finite_guard(c_text: str) -> str:
 
     It returns 1 when one of its outputs is not finite (0 otherwise, as before).
 
-    Each stored output ``a`` adds ``a - a`` to a running sum (0 for a finite ``a``, NaN for
-    NaN or +-Inf; IEEE arithmetic, no ``-ffast-math``), and the function returns whether the
-    sum is 0. The value is still in a register where it is stored, so the check costs one
-    subtract and one add per output instead of a load, a subtract, an add and the loop of a
-    separate pass over the outputs (the API layer's per-tick check: ~540 of ~4700 cycles of the
-    Cortex-M4F tick). The caller already treats a nonzero return as a failure; the outputs
-    are written as before.
+    Each stored output ``a`` is added to a running sum while it is still in a register (one
+    add per output: the API layer's separate pass over the outputs was ~540 of ~4700 cycles
+    of the Cortex-M4F tick, ``a - a`` per output ~160 of ~3800). A sum of finite values is
+    never NaN, and a NaN or +-Inf output makes the sum NaN or +-Inf (IEEE arithmetic, no
+    ``-ffast-math``): a finite sum proves every output finite. A non-finite sum (a
+    non-finite output, or finite outputs near the overflow threshold whose sum overflows)
+    takes the exact path: the stored outputs are read back and ``r - r`` summed (0 for a
+    finite ``r``, NaN otherwise). The caller already treats a nonzero return as a failure;
+    the outputs are written as before.
     """
     out = []
     pos = 0
@@ -328,13 +330,19 @@ def finite_guard(c_text: str) -> str:
         if end < 0:
             raise ValueError(f"finite_guard: no 'return 0;' closing {m.group(1)}")
         body = c_text[m.end() : end]
-        body, n = _OUT_STORE.subn(
-            lambda o: f"{o.group(1)}\n  fc_fin+=({o.group(2)}-{o.group(2)});", body
-        )
+        stores = [(o.group(2), o.group(3)) for o in _OUT_STORE.finditer(body)]
+        body = _OUT_STORE.sub(lambda o: f"{o.group(1)}\n  fc_fin+={o.group(4)};", body)
         out.append(c_text[pos : m.end()])
-        if n:
+        if stores:
+            recheck = "".join(
+                f"\n    if (res[{k}]!=0) fc_fin+=(res[{k}][{j}]-res[{k}][{j}]);" for k, j in stores
+            )
             out.append("  casadi_real fc_fin=0;\n" + body)
-            out.append("\n  return (fc_fin==0) ? 0 : 1;\n}\n")
+            out.append(
+                "\n  if (fc_fin-fc_fin!=0) {\n    fc_fin=0;"
+                + recheck
+                + "\n    return (fc_fin==0) ? 0 : 1;\n  }\n  return 0;\n}\n"
+            )
         else:
             out.append(body + "\n  return 0;\n}\n")
         pos = end + len("\n  return 0;\n}\n")

@@ -168,7 +168,8 @@ def test_single_kernels_call_no_expf(tmp_path):
 def test_finite_guard_kernel_returns_1_exactly_when_an_output_is_not_finite(tmp_path, real):
     """The kernels check their own outputs (the API layer's per-tick NaN/Inf check, where
     the values are still in registers): each output made NaN or +-Inf in turn gives 1, every
-    finite input 0, and the outputs are the unguarded kernel's."""
+    finite input 0 (finite outputs whose sum overflows too: the exact read-back path), and
+    the outputs are the unguarded kernel's."""
     import casadi as ca
 
     from servoforge.codegen.floatclean import explicit_truth, finite_guard
@@ -184,18 +185,22 @@ def test_finite_guard_kernel_returns_1_exactly_when_an_output_is_not_finite(tmp_
     if real == "float":
         text = float_clean(text)
     guarded = finite_guard(explicit_truth(text))
-    assert guarded.count("fc_fin+=") == 4  # every output, the constant's too
+    # every output, the constant's too: the fast sum and the exact read-back
+    assert guarded.count("fc_fin+=a") == 4 and guarded.count("fc_fin+=(res[") == 4
     lit = ".0f" if real == "float" else ".0"
     big = "3e38f" if real == "float" else "1e308"  # 2 x big overflows to +Inf
+    # 2 x half and 1 / tiny are finite (near the largest real), their sum overflows: the
+    # fast sum is +Inf, the exact path finds every output finite
+    half, tiny = ("1.5e38f", "3.4e-39f") if real == "float" else ("8e307", "6.3e-309")
     main = f"""
 #include <stdio.h>
 int main(void)
 {{
   const {real} cases[][3] = {{{{1{lit}, 2{lit}, 4{lit}}}, {{0{lit}, 2{lit}, 4{lit}}},
       {{1{lit}, {big}, 4{lit}}}, {{1{lit}, 2{lit}, 0{lit}}},
-      {{-1{lit}, 2{lit}, 4{lit}}}}};
-  int k;
-  for (k = 0; k < 5; ++k) {{
+      {{-1{lit}, 2{lit}, 4{lit}}}, {{1{lit}, {half}, {tiny}}}}};
+  int k, rc;
+  for (k = 0; k < 6; ++k) {{
     const {real} *arg[1];
     {real} o0[2] = {{0}}, o1[2] = {{0}};
     {real} *res[2];
@@ -204,8 +209,10 @@ int main(void)
     arg[0] = cases[k];
     res[0] = o0;
     res[1] = o1;
-    printf("%d %.9g %.9g %.9g %.9g\\n", g(arg, res, iw, w, 0), (double)o0[0], (double)o0[1],
-           (double)o1[0], (double)o1[1]);
+    /* the call first: printf's arguments are evaluated in an unspecified order */
+    rc = g(arg, res, iw, w, 0);
+    printf("%d %.9g %.9g %.9g %.9g\\n", rc, (double)o0[0], (double)o0[1], (double)o1[0],
+           (double)o1[1]);
   }}
   return 0;
 }}
@@ -222,8 +229,12 @@ int main(void)
         subprocess.run(["gcc", *_FLAGS, "-Wno-unused-parameter", str(src), "-o", str(exe),
                         "-lm"], check=True)  # fmt: skip
         outs[name] = subprocess.run([str(exe)], capture_output=True, text=True).stdout.split("\n")
-    # finite, log(0) = -Inf, 2 x Inf, 1/0 = Inf, log(-1) = NaN
-    assert [ln.split()[0] for ln in outs["guarded"][:5]] == ["0", "1", "1", "1", "1"]
-    assert [ln.split()[0] for ln in outs["plain"][:5]] == ["0"] * 5
+    # finite, log(0) = -Inf, 2 x Inf, 1/0 = Inf, log(-1) = NaN, finite with an overflowing sum
+    assert [ln.split()[0] for ln in outs["guarded"][:6]] == ["0", "1", "1", "1", "1", "0"]
+    assert [ln.split()[0] for ln in outs["plain"][:6]] == ["0"] * 6
+    big_outs = [float(v) for v in outs["guarded"][5].split()[1:]]
+    assert np.all(np.isfinite(big_outs)) and big_outs[1] + big_outs[2] > float(
+        np.finfo(np.float32 if real == "float" else np.float64).max
+    )  # the case overflows the sum
     # the outputs themselves are the unguarded kernel's
     assert [ln.split()[1:] for ln in outs["guarded"]] == [ln.split()[1:] for ln in outs["plain"]]
