@@ -196,6 +196,18 @@ def main() -> None:
                   + ", ".join(f"{k} {v:.0f}" for k, v in parts.items())
                   + f"; rest of the tick (API layer, output copies; minus the parts' shared "
                   f"subexpressions) {rest:.0f}")  # fmt: skip
+            fn = c2.by_function
+            api = c2.cycles - fn.get("sf_k_tick", 0.0) - fn.get("_start", 0.0)
+            print(f"  the whole tick by function: tick kernel {fn.get('sf_k_tick', 0.0):.0f}, "
+                  f"API layer {api:.0f} ("
+                  + ", ".join(f"{k} {v:.0f}" for k, v in fn.items()
+                              if k not in ("sf_k_tick", "_start"))
+                  + f"), benchmark driver loop {fn.get('_start', 0.0):.0f}")  # fmt: skip
+            top = list(c2.by_class.items())[:8]
+            print(
+                "  the whole tick by instruction class (vldr pc: literal-pool constants, "
+                "vldr/vstr sp: spills): " + ", ".join(f"{k} {v:.0f}" for k, v in top)
+            )
         else:
             print("Cortex-M4F: arm-none-eabi-gcc or qemu-arm not installed, not measured")
 

@@ -17,10 +17,11 @@ data in SRAM/CCM, as on an STM32F4 at 168 MHz).
 
 from __future__ import annotations
 
+import bisect
 import re
 import subprocess
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -159,6 +160,15 @@ def _cycles(mn: str, ops: str, taken: bool) -> int:
     return 1
 
 
+def _instruction_class(mn: str, ops: str) -> str:
+    """Return the class of an instruction for :attr:`M4Count.by_class`."""
+    if _LOADSTORE.match(mn) and mn.startswith(("vldr", "vstr")):
+        base = re.search(r"\[(\w+)", ops)
+        where = base.group(1) if base else ""
+        return f"{mn[:4]} {where}" if where in ("pc", "sp") else mn[:4]
+    return mn
+
+
 @dataclass(frozen=True)
 class M4Count:
     """Dynamic count of one ``step`` on the Cortex-M4F build (average over the steps run)."""
@@ -169,6 +179,13 @@ class M4Count:
     float_div_sqrt: float  # vdiv/vsqrt per step
     calls_to_libm: float  # bl to sinf/cosf/expf/... per step
     soft_double_calls: float  # bl to __aeabi_d* per step (0 for a true single build)
+    #: cycles per step by the function executing (``sf_k_tick``, ``sf_ctrl_step``, ``memcpy``,
+    #: ...; the driver's own loop is ``_start``); they sum to ``cycles``
+    by_function: dict[str, float] = field(default_factory=dict)
+    #: cycles per step by instruction class: the mnemonic, with loads and stores split by
+    #: their base (``vldr pc``: literal-pool constants, ``vldr sp``/``vstr sp``: spills and
+    #: stack, ``vldr``/``vstr``: other memory); they sum to ``cycles``
+    by_class: dict[str, float] = field(default_factory=dict)
 
 
 def _trace(elf: Path, log: Path) -> list[tuple[int, str, str, int]]:
@@ -198,12 +215,13 @@ def _trace(elf: Path, log: Path) -> list[tuple[int, str, str, int]]:
     return out
 
 
-def _symbols(elf: Path) -> dict[int, str]:
+def _symbols(elf: Path, types: str | None = None) -> dict[int, str]:
+    """Symbol addresses of ``elf`` (Thumb bit cleared); ``types``: only these nm types."""
     res = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True)
     out = {}
     for line in res.stdout.splitlines():
         parts = line.split()
-        if len(parts) == 3:
+        if len(parts) == 3 and (types is None or parts[1] in types):
             out[int(parts[0], 16) & ~1] = parts[2]
     return out
 
@@ -237,9 +255,18 @@ def m4_count(lib: GeneratedLibrary, workdir: str | Path, steps: int = 64) -> M4C
         )  # fmt: skip
         tr = _trace(elf, w / f"m4_{k}.log")
         syms = _symbols(elf)
-        cyc = sum(_cycles(mn, ops, bool(t)) for _, mn, ops, t in tr)
+        code = _symbols(elf, "tTwW")  # functions only: each pc belongs to the one before it
+        starts = sorted(code)
+        cyc = 0
         hist = Counter()
-        for pc, mn, _ops, _t in tr:
+        fn_cyc: Counter = Counter()
+        cls_cyc: Counter = Counter()
+        for pc, mn, ops, taken in tr:
+            c = _cycles(mn, ops, bool(taken))
+            cyc += c
+            j = bisect.bisect_right(starts, pc) - 1
+            fn_cyc[code[starts[j]] if j >= 0 else "?"] += c
+            cls_cyc[_instruction_class(mn, ops)] += c
             if mn.startswith(("vdiv", "vsqrt")):
                 hist["divsqrt"] += 1
             name = syms.get(pc)
@@ -248,8 +275,13 @@ def m4_count(lib: GeneratedLibrary, workdir: str | Path, steps: int = 64) -> M4C
                     hist["softdouble"] += 1
                 if re.fullmatch(r"(sin|cos|exp|log|sqrt|atan2|pow|tan|fabs|fmax|fmin)f?", name):
                     hist["libm"] += 1
-        counts[k] = (len(tr), cyc, hist)
-    (n1, c1, h1), (n2, c2, h2) = counts[1], counts[1 + steps]
+        counts[k] = (len(tr), cyc, hist, fn_cyc, cls_cyc)
+    (n1, c1, h1, f1, k1), (n2, c2, h2, f2, k2) = counts[1], counts[1 + steps]
+
+    def per_step(a: Counter, b: Counter) -> dict[str, float]:
+        d = {key: (b[key] - a[key]) / steps for key in set(a) | set(b)}
+        return dict(sorted(((k, v) for k, v in d.items() if v), key=lambda kv: -kv[1]))
+
     ins = (n2 - n1) / steps
     cyc = (c2 - c1) / steps
     return M4Count(
@@ -259,6 +291,8 @@ def m4_count(lib: GeneratedLibrary, workdir: str | Path, steps: int = 64) -> M4C
         float_div_sqrt=(h2["divsqrt"] - h1["divsqrt"]) / steps,
         calls_to_libm=(h2["libm"] - h1["libm"]) / steps,
         soft_double_calls=(h2["softdouble"] - h1["softdouble"]) / steps,
+        by_function=per_step(f1, f2),
+        by_class=per_step(k1, k2),
     )
 
 

@@ -238,3 +238,26 @@ int main(void)
     )  # the case overflows the sum
     # the outputs themselves are the unguarded kernel's
     assert [ln.split()[1:] for ln in outs["guarded"]] == [ln.split()[1:] for ln in outs["plain"]]
+
+
+def test_m4_count_breakdown_sums_to_the_tick(tmp_path):
+    """The Cortex-M4F count's per-function and per-class cycles are a partition of the
+    tick's cycles (the same trace, each instruction counted once), every instruction falls
+    in a named function (none before the first symbol), and the tick kernel is the largest
+    share."""
+    from servoforge.codegen import bench
+    from servoforge.codegen.verify import library_for
+    from servoforge.models.paramset import load_preset
+
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-arm") is None:
+        pytest.skip("arm-none-eabi-gcc or qemu-arm not installed")
+    lib = library_for(load_preset("thesis-2link"), tmp_path / "lib", precision="single")
+    c = bench.m4_count(lib, tmp_path / "m4", steps=4)
+    # sums of integers over the same steps: equal up to the float rounding of the sums
+    assert sum(c.by_function.values()) == pytest.approx(c.cycles, rel=1e-12)
+    assert sum(c.by_class.values()) == pytest.approx(c.cycles, rel=1e-12)
+    assert "?" not in c.by_function
+    assert max(c.by_function, key=c.by_function.get) == "sf_k_tick"
+    assert {"sf_ctrl_step", "_start"} <= set(c.by_function)
+    # the kernel multiplies by constants from its literal pool (a class of its own)
+    assert c.by_class.get("vldr pc", 0.0) > 0.0
