@@ -20,6 +20,7 @@ take a robot file yet.
 from __future__ import annotations
 
 import ctypes
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +44,10 @@ __all__ = [
 
 #: The Cortex-M4F class the 2-link library is measured on (STM32F4): 168 MHz.
 M4_CLOCK_HZ = 168e6
+
+#: RK4 substeps per servo tick of the SIL's plant (:func:`kernel_sil`; the gate's robustness
+#: analysis linearizes the same tick).
+PLANT_SUBSTEPS = 4
 
 #: The build's flags besides the strict ones: no fused multiply-add (the double build then
 #: rounds exactly like CasADi's virtual machine, operation by operation).
@@ -131,6 +136,18 @@ class NlinkSilResult:
     single_loop_abs
         With a single build: the largest torque difference [N m] of the two loops (encoder
         chatter amplifies the rounding: reported, not a measure of the arithmetic).
+    T_cmd_c
+        The double C loop's unsaturated torque command [N m] (``diag``'s ``T_cmd``).
+    saturated_ticks
+        Ticks of the double C loop with a command at or beyond a joint's ``T_max``.
+    track_err_final
+        Per joint ``|theta_a - theta_ref[-1]|`` [rad] at the last tick (double C loop).
+    torque_noise_rest, noise_window
+        Per joint the std [N m] of the double C loop's torque over its last ``noise_window``
+        seconds (NaN for a window under two ticks).
+    ticks_differ, double_rel
+        Ticks whose torque differs in any bit between the double C and the Python loop, and
+        the largest relative difference (the 2-link gate's measure).
     """
 
     T_c: np.ndarray
@@ -141,9 +158,16 @@ class NlinkSilResult:
     single_tick_abs: float | None = None
     single_angle_diff: float | None = None
     single_loop_abs: float | None = None
+    T_cmd_c: np.ndarray | None = None
+    saturated_ticks: int = 0
+    track_err_final: tuple[float, ...] = ()
+    torque_noise_rest: tuple[float, ...] = ()
+    noise_window: float = 0.0
+    ticks_differ: int = 0
+    double_rel: float = 0.0
 
 
-def _plant_tick(robot, Ts: float, substeps: int = 4) -> ca.Function:
+def _plant_tick(robot, Ts: float, substeps: int = PLANT_SUBSTEPS) -> ca.Function:
     from ..models.chain import chain_plant_function
     from ..models.integrate import rk4
 
@@ -155,7 +179,12 @@ def _plant_tick(robot, Ts: float, substeps: int = 4) -> ca.Function:
 
 
 def kernel_sil(
-    ctrl, kernels: NlinkKernels, theta_ref: np.ndarray, *, single: NlinkKernels | None = None
+    ctrl,
+    kernels: NlinkKernels,
+    theta_ref: np.ndarray,
+    *,
+    single: NlinkKernels | None = None,
+    noise_window: float = 0.2,
 ) -> NlinkSilResult:
     """Run the plant (the design's robot, RK4) with the C step and with the Python step.
 
@@ -164,6 +193,8 @@ def kernel_sil(
     the angles relative to the start's encoder origin (``step_rel``) and apply the torque one
     tick late (``ctrl.delay`` 1). With ``single`` (a single-precision build) also its own loop
     and its kernel on the double loop's inputs (the 2-link gate's two single criteria).
+    ``noise_window``: the end of the run [s] over which the torque noise at rest is taken
+    (the caller makes sure the reference rests there).
     """
     from ..models.chain import chain_equilibrium
 
@@ -182,6 +213,9 @@ def kernel_sil(
     org = q * np.floor(th0 / q + 0.5)  # the encoder origin: the counts at the start
     n_cont = 19 * n
 
+    icmd = [ctrl.diag_names.index(f"T_cmd_{nm}") for nm in ctrl.design.names]
+    T_cmd = np.empty((len(theta_ref), n))
+
     def loop(step, s, record=None):
         x = x0.copy()
         T_log, th_log = np.empty((len(theta_ref), n)), np.empty((len(theta_ref), n))
@@ -193,6 +227,7 @@ def kernel_sil(
             out = step(*args)
             if record is not None:
                 record.append((args, np.asarray(out[1], float).ravel()))
+                T_cmd[k] = np.asarray(out[2], float).ravel()[icmd]
             s = np.asarray(out[0], float).ravel()
             T_log[k], th_log[k] = T_on, [x[4 * i + 2] for i in range(n)]
             x = np.asarray(plant(x, T_on), float).ravel()
@@ -201,8 +236,24 @@ def kernel_sil(
     rec: list = []
     Tc, thc = loop(kernels.step, np.asarray(kernels.init(org)[0], float), rec)
     Tp, thp = loop(ctrl.step_rel, np.asarray(ctrl.init_rel(org), float).ravel())
+    lim = np.array([ld.T_max for ld in ctrl.design.joints])
+    floor = max(1e-9 * float(np.max(np.abs(Tp))), np.finfo(float).tiny)
+    nw = int(round(noise_window / ctrl.Ts))
+    noise = np.std(Tc[-nw:], axis=0) if 2 <= nw <= len(Tc) else np.full(n, np.nan)
     res = NlinkSilResult(
-        Tc, Tp, thc, thp, bool(np.array_equal(Tc, Tp) and np.array_equal(thc, thp))
+        Tc,
+        Tp,
+        thc,
+        thp,
+        bool(np.array_equal(Tc, Tp) and np.array_equal(thc, thp)),
+        T_cmd_c=T_cmd,
+        # the command at the limit or beyond it (the clamp then holds the torque there)
+        saturated_ticks=int(np.sum(np.any(np.abs(T_cmd) >= lim * (1 - 1e-12), axis=1))),
+        track_err_final=tuple(float(v) for v in np.abs(thc[-1] - theta_ref[-1])),
+        torque_noise_rest=tuple(float(v) for v in noise),
+        noise_window=nw * ctrl.Ts if 2 <= nw <= len(Tc) else 0.0,
+        ticks_differ=int(np.sum(np.any(Tc != Tp, axis=1))),
+        double_rel=float(np.max(np.abs(Tc - Tp) / np.maximum(np.abs(Tp), floor))),
     )
     if single is not None:
         Ts_, ths = loop(single.step, np.asarray(single.init(org)[0], float))
@@ -305,7 +356,14 @@ def m4_cycles_per_step(ctrl, workdir: str | Path, *, calls: int = 4) -> float | 
     return float(m4_count_function(f, ins, workdir, precision="single", calls=calls))
 
 
-def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
+def robot_package(
+    robot,
+    out: str | Path,
+    *,
+    verify: bool = True,
+    accept_unverified: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
     """Write the n-axis kernel package of a robot file (``servoforge codegen --robot``).
 
     ``servoforge codegen --robot``: the kernels of a robot file's ``[design]`` (delay 1,
@@ -314,21 +372,29 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
     ``out`` gets ``sfn_double.c/.h``, ``sfn_single.c/.h``, ``verification.json``,
     ``verification.md`` and ``README.md`` (a result set,
     :func:`servoforge.models.outdir.result_dir`); the builds and the SIL run in a scratch
-    folder. The verification: the double build in closed loop
-    bit-identical to the Python step, the single build within the 2-link gate's limits
-    (:class:`~servoforge.models.params.VerifyParams` defaults), host ns/step of each.
+    folder. The verification is the 2-link gate for n axes (:mod:`.nlink_verify`: the
+    closed loop's stability over the robustness set, saturation, tracking, the single build
+    against the double, the double C build against the Python step, the torque noise at rest;
+    the limits of the file's ``[verify]``); its verdict marks the package
+    (:func:`.verify.mark_package`: README, the sources' header comment, ``verification.json``
+    ``verified``). ``accept_unverified``: noted next to a failed verdict;
+    ``verify=False``: marked ``NOT-VERIFIED (skipped)``. Host ns/step of each build.
 
     Returns
     -------
     dict
-        What ``verification.json`` holds (``verified``: every criterion met).
+        What ``verification.json`` holds (``verified``: every gated criterion met; the
+        verdict's fields of :meth:`.verify.Gate.to_json`).
     """
     import tempfile
 
     from ..design.mfc import nlink, nlink_sim
     from ..models.jsonio import dumps
     from ..models.outdir import result_dir
-    from ..models.params import VerifyParams
+    from .nlink_verify import robot_gate, robot_robustness, robot_verify_params
+    from .verify import NOISE_WINDOW, mark_package, skipped_gate
+
+    say = progress or (lambda _msg: None)
 
     d = nlink_sim.design_from_file(robot)
     ctrl = nlink.robot_controller(d, 125e-6, delay=1)
@@ -352,27 +418,19 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
                     duration=mv.duration,
                 )  # fmt: skip
                 rep["move"] = f"tool line to {list(mv.line_end)} m in {mv.t_move:g} s"
-            res = kernel_sil(ctrl, ks["double"], th, single=ks["single"])
-            vp = VerifyParams()
-            ticks_differ = int(np.sum(np.any(res.T_c != res.T_py, axis=1)))
-            crit = [
-                ("c-vs-python", "ticks whose torque differs (any bit) between the double C "
-                 "build and the Python step in closed loop", ticks_differ, 0, "ticks"),
-                ("single-tick", "one-tick torque error of the single kernel on the double "
-                 "loop's inputs", res.single_tick_abs, vp.single_tick_torque_max, "N m"),
-                ("single-vs-double", "max load-angle difference, single loop vs double loop",
-                 res.single_angle_diff, vp.single_double_angle_max, "rad"),
-            ]  # fmt: skip
+            say(f"closed loop on the [move] ({len(th)} ticks): double C, Python, single C")
+            rest = mv.duration - mv.t_move  # the torque noise is taken while the move rests
+            res = kernel_sil(
+                ctrl, ks["double"], th, single=ks["single"], noise_window=min(NOISE_WINDOW, rest)
+            )
+            say("robustness: spectral radius over the [verify] set")
+            vp = robot_verify_params(robot)
+            gate = robot_gate(robot, res, robot_robustness(d, ctrl, vp), vp)
             rep["ticks"] = int(len(th))
-            rep["criteria"] = [
-                {"name": a, "what": b, "value": v, "limit": lim, "unit": u, "passed": v <= lim}
-                for a, b, v, lim, u in crit
-            ]
             rep["single_loop_abs_Nm"] = res.single_loop_abs
-            rep["verified"] = all(c["passed"] for c in rep["criteria"])
         else:
-            rep["verified"] = False
-            rep["criteria"] = []
+            gate = skipped_gate()
+        rep.update(gate.to_json())
         s0 = np.asarray(ctrl.init_rel(np.zeros(robot.n)), float).ravel()
         rep["host_ns_per_step"] = {p: host_ns_per_step(k, s0) for p, k in ks.items()}
         m4 = m4_cycles_per_step(ctrl, Path(tmpd) / "m4")
@@ -396,14 +454,20 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
         rep["state_size"] = int(ctrl.n_state)
         rep["step_ops"] = int(ks["double"].step.f.n_instructions())
         with result_dir(out, kind="codegen --robot", option="--out") as tmp:
+            marked = []
             for k in ks.values():
                 for suffix in (".c", ".h"):
                     src = k.source.with_suffix(suffix)
-                    (tmp / src.name).write_text(src.read_text(encoding="utf-8"), "utf-8")
+                    head = (f"/* n-axis MFC kernels of {robot.name}, servoforge codegen --robot\n"
+                            " * Verification: (set by the gate)\n */\n")  # fmt: skip
+                    (tmp / src.name).write_text(head + src.read_text(encoding="utf-8"), "utf-8")
+                    marked.append(src.name)
             (tmp / "verification.json").write_text(dumps(rep, indent=1) + "\n", "utf-8")
             readme, verification = _readme(robot, rep)
             (tmp / "README.md").write_text(readme, encoding="utf-8")
             (tmp / "verification.md").write_text(verification, encoding="utf-8")
+            mark_package(tmp, gate, accepted=accept_unverified, sources=tuple(marked))
+    rep["accepted_unverified"] = bool(accept_unverified and not gate.verified)
     return rep
 
 
@@ -431,18 +495,34 @@ def _readme(robot, rep: dict) -> tuple[str, str]:
         "",
     ]
     head = len(lines)
+    # the first line stays first: mark_package puts the criteria table under it
     lines += [
         f"# Verification of the n-axis MFC kernels of {robot.name} ({n} axes)",
         "",
-        f"Closed loop on the n-axis plant ({rep.get('move', 'skipped')}): "
-        + ("**VERIFIED**" if rep["verified"] else "**NOT VERIFIED**"),
-        "",
+        f"Closed loop on the n-axis plant ({rep.get('move', 'skipped: --no-verify')}), "
+        "Ts = 125 us, one tick of computation delay, the motor angles quantized to the "
+        "encoder counts; the double C step, the Python step and the single C step each in "
+        "its own loop (codegen/nlink_kernel.py `kernel_sil`).",
     ]
-    for c in rep["criteria"]:
-        lines.append(
-            f"- {'met' if c['passed'] else 'NOT met'}: {c['what']}: {c['value']:.3g} "
-            f"(limit {c['limit']:g} {c['unit']})".rstrip()
-        )
+    rob = rep.get("robustness")
+    if rob:
+        lines += [
+            "",
+            "## Robustness set",
+            "",
+            "Spectral radius of the sampled loop (the Jacobian of the tick map: plant RK4 "
+            "and controller step, one-tick delay), linearized about the rest equilibrium the "
+            "loop settles to at the design pose (largest load-angle offset of those "
+            f"equilibria from the pose: {rob['pose_offset_max']:.2g} rad); the plant's K_c "
+            "x (1 + e_K) on every joint, the link masses and inertias x (1 + e_J); the "
+            "controller keeps its design.",
+            "",
+            "| e_J \\ e_K | " + " | ".join(f"{v:+.2f}" for v in rob["e_K"]) + " |",
+            "|---" * (len(rob["e_K"]) + 1) + "|",
+        ]
+        for ej, row in zip(rob["e_J"], rob["rho"], strict=True):
+            lines.append(f"| {ej:+.2f} | " + " | ".join(f"{v:.6f}" for v in row) + " |")
+        lines += [f"- {note}" for note in rob["notes"]]
     ns = rep["host_ns_per_step"]
     lines += ["", f"Host time per step (gcc -O2): double {ns['double']:.0f} ns, single "
               f"{ns['single']:.0f} ns.", ""]  # fmt: skip

@@ -64,6 +64,7 @@ __all__ = [
     "verify_params",
     "robustness",
     "evaluate_gate",
+    "robustness_criteria",
     "skipped_gate",
     "mark_package",
     "NOISE_WINDOW",
@@ -501,6 +502,16 @@ class Gate:
             + "); see verification.md. Do not ship."
         )
 
+    @classmethod
+    def from_json(cls, m: dict) -> Gate:
+        """Return the verdict of :meth:`to_json`'s fields (``verification.json``)."""
+        keys = ("name", "what", "value", "limit", "op", "unit", "gated", "note")
+        crit = tuple(
+            Criterion(**{k: (math.nan if k == "value" and c[k] is None else c[k]) for k in keys})
+            for c in m.get("criteria", ())
+        )
+        return cls(crit, skipped=bool(m.get("skipped")), robustness=m.get("robustness"))
+
     def to_json(self) -> dict:
         """Return the verdict as ``verification.json``'s fields."""
         return {
@@ -594,6 +605,28 @@ def robustness(
     }
 
 
+def robustness_criteria(
+    rob: dict, vp: VerifyParams, spring: str = "K_c", inertia: str = "J_a"
+) -> list[Criterion]:
+    """Return the ``stable`` and ``robust`` criteria of a robustness result.
+
+    ``rob``: :func:`robustness`'s (or :func:`.nlink_verify.robot_robustness`'s) result;
+    ``spring``/``inertia`` name what the set scales (the 2-link set: both links' ``K_c`` and
+    ``J_a``).
+    """
+    rng = (
+        f"{spring} x 1+-{vp.robust_Kc:g}, {inertia} x 1+-{vp.robust_Ja:g}, "
+        f"{int(vp.robust_grid)}^2 grid"
+    )
+    return [
+        Criterion("stable", "spectral radius of the sampled loop at the design point",
+                  rob["design"], 1.0, "<"),
+        Criterion("robust", f"max spectral radius over the robustness set ({rng}, "
+                  f"{rob['delay_ticks']}-tick delay)", rob["max"], 1.0, "<",
+                  note=f"worst at e_K {rob['at'][0]:+.2g}, e_J {rob['at'][1]:+.2g}"),
+    ]  # fmt: skip
+
+
 def evaluate_gate(ps: ParameterSet, sil: dict, rob: dict, vp: VerifyParams | None = None) -> Gate:
     """Evaluate a package's acceptance criteria.
 
@@ -618,13 +651,8 @@ def evaluate_gate(ps: ParameterSet, sil: dict, rob: dict, vp: VerifyParams | Non
         Every criterion with its value, limit and verdict.
     """
     vp = vp or verify_params(ps)
-    rng = f"K_c x 1+-{vp.robust_Kc:g}, J_a x 1+-{vp.robust_Ja:g}, {int(vp.robust_grid)}^2 grid"
-    cs = [
-        Criterion("stable", "spectral radius of the sampled loop at the design point",
-                  rob["design"], 1.0, "<"),
-        Criterion("robust", f"max spectral radius over the robustness set ({rng}, "
-                  f"{rob['delay_ticks']}-tick delay)", rob["max"], 1.0, "<",
-                  note=f"worst at e_K {rob['at'][0]:+.2g}, e_J {rob['at'][1]:+.2g}"),
+    cs = robustness_criteria(rob, vp)
+    cs += [
         Criterion("no-saturation", "ticks with a saturated torque (double loop)",
                   sil["saturated_ticks"], vp.saturated_ticks_max, "<=", "ticks",
                   note=f"of {sil['ticks']}"),
@@ -673,7 +701,13 @@ def skipped_gate() -> Gate:
 _MARKED_SOURCES = ("sf_ctrl.h", "sf_ctrl.c", "sf_params.h")
 
 
-def mark_package(directory: str | Path, gate: Gate, *, accepted: bool = False) -> None:
+def mark_package(
+    directory: str | Path,
+    gate: Gate,
+    *,
+    accepted: bool = False,
+    sources: tuple[str, ...] = _MARKED_SOURCES,
+) -> None:
     """Write the verdict into the package in ``directory``.
 
     The verdict goes into the ``Verification:`` line of the C headers' comment, a first line in
@@ -690,6 +724,9 @@ def mark_package(directory: str | Path, gate: Gate, *, accepted: bool = False) -
         The verdict.
     accepted
         The user passed ``--accept-unverified``.
+    sources
+        The C files whose header comment has the ``Verification:`` line (default: the
+        2-link library's).
     """
     import json
     import re
@@ -698,7 +735,7 @@ def mark_package(directory: str | Path, gate: Gate, *, accepted: bool = False) -
     line = gate.headline()
     if accepted and not gate.verified:
         line += " Accepted with --accept-unverified."
-    for name in _MARKED_SOURCES:
+    for name in sources:
         p = d / name
         if p.is_file():
             text = p.read_text(encoding="utf-8")

@@ -60,6 +60,14 @@ Optionally, the MFC design and a move to simulate (``servoforge simulate mfc --r
     t_move = 0.4                     # s, duration of the move (both moves)
     duration = 0.6                   # s, optional: simulated time (default t_move + 0.2 s)
 
+Optionally the limits of ``servoforge codegen --robot``'s verification gate, the fields of a
+parameter file's ``[verify]`` section (:class:`~servoforge.models.params.VerifyParams`, the
+same defaults and bounds; a missing key keeps its default)::
+
+    [verify]
+    robust_Kc = 0.2                  # the robustness set: every K_c x 1 +- 0.2, ...
+    track_err_max = 1e-4             # rad, final tracking error of the [move]
+
 URDF reading uses `yourdfpy` (kinematics and inertials; meshes are never loaded, so a URDF
 whose meshes are missing is fine); ``lxml`` (a yourdfpy dependency) gives the line numbers of
 the elements for the error messages. Fixed joints are merged into their parent link (masses,
@@ -73,14 +81,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
 from .errors import ParameterError
-from .params import LuGreParams, Params, StribeckParams, quantity
+from .params import LuGreParams, Params, StribeckParams, VerifyParams, quantity
 from .paramset import load_parameter_file, read_user_text
 from .tomlcheck import TomlDoc
 
@@ -275,6 +283,8 @@ class Robot:
         ``"urdf"``, ``"dh-standard"``, ``"dh-modified"`` (or ``"python"``).
     design, move
         The file's ``[design]`` and ``[move]`` tables (None if absent).
+    verify
+        The file's ``[verify]`` table (None if absent: the gate's defaults).
     """
 
     name: str
@@ -286,6 +296,7 @@ class Robot:
     source: str = "python"
     design: DesignSpec | None = None
     move: MoveSpec | None = None
+    verify: VerifyParams | None = None
 
     @property
     def n(self) -> int:
@@ -521,7 +532,7 @@ _ROBOT_KEYS = {"name", "urdf", "dh", "gravity"}
 _TOOL_KEYS = {"link", "xyz"}
 _LINK_KEYS = {"a", "alpha", "d", "theta_offset", "mass", "com", "inertia"}
 _INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
-_TOP_KEYS = {"robot", "tool", "joint", "link", "design", "move"}
+_TOP_KEYS = {"robot", "tool", "joint", "link", "design", "move", "verify"}
 _DESIGN_KEYS = {"pose", "f_gFF", "f_gFB", "f_gOB"}
 _MOVE_KEYS = {"start", "goal", "line_end", "t_move", "duration"}
 #: Simulated time after the move when ``[move] duration`` is not given [s].
@@ -553,7 +564,7 @@ def load_robot(path: str | Path) -> Robot:
     ctx.check_tables(
         _TOP_KEYS,
         hint="a robot file has [robot], [tool], [[joint]] rows, for DH [[link]] rows, and "
-        "optionally [design] and [move]",
+        "optionally [design], [move] and [verify]",
     )
     rob = data.get("robot")
     if not isinstance(rob, Mapping):
@@ -633,9 +644,29 @@ def load_robot(path: str | Path) -> Robot:
     _check_moving_inertia(robot)
     design = _parse_design(ctx, data.get("design"), robot) if "design" in data else None
     move = _parse_move(ctx, data.get("move"), robot) if "move" in data else None
-    if design is not None or move is not None:
-        robot = replace(robot, design=design, move=move)
+    verify = _parse_verify(ctx, data.get("verify")) if "verify" in data else None
+    if design is not None or move is not None or verify is not None:
+        robot = replace(robot, design=design, move=move, verify=verify)
     return robot
+
+
+def _parse_verify(ctx: _Ctx, tab: Any) -> VerifyParams:
+    """``[verify]``: the gate's limits, as a parameter file's section (same fields, bounds)."""
+    if not isinstance(tab, Mapping):
+        raise ctx.err("[verify] must be a table", table="verify", field="verify")
+    known = {f.name for f in fields(VerifyParams)}
+    ctx.check_keys(tab, known, table="verify", prefix="verify")
+    try:
+        return VerifyParams(**dict(tab))
+    except ParameterError as err:
+        key = (err.field or "").split(".")[-1]
+        raise ctx.err(
+            err.message,
+            table="verify",
+            key=key if key in tab else None,
+            field=f"verify.{key}",
+            hint=err.hint,
+        ) from None
 
 
 # -- [design] and [move] -------------------------------------------------------------------------

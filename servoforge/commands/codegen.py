@@ -41,8 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="FILE",
         help="a robot file with [design] and [move]: only the n-axis MFC step as CasADi C "
-        "kernels (double and single), verified in closed loop on its [move] (no API layer "
-        "or interpolator yet; see codegen/nlink_kernel.py)",
+        "kernels (double and single), verified in closed loop on its [move] by the same "
+        "gate (limits: its [verify] table; exit 3 and NOT-VERIFIED marks on a failed "
+        "criterion) (no API layer or interpolator yet; see codegen/nlink_kernel.py)",
     )
     p.add_argument(
         "--friction-L",
@@ -100,6 +101,7 @@ def check_pil(args: argparse.Namespace, precision: str) -> bool:
 def _run_robot(args: argparse.Namespace) -> int:
     """``codegen --robot FILE``: the n-axis kernels (:func:`.nlink_kernel.robot_package`)."""
     from ..codegen.nlink_kernel import robot_package
+    from ..codegen.verify import Gate as GateT
     from ..models.errors import InputError
     from ..models.robot import load_robot
 
@@ -120,11 +122,20 @@ def _run_robot(args: argparse.Namespace) -> int:
     from ..design.mfc.nlink_sim import design_from_file
 
     design_from_file(robot)  # a located refusal before any generation
-    rep = robot_package(robot, args.out, verify=not args.no_verify)
+    progress = Reporter(args.quiet)
+    rep = robot_package(
+        robot,
+        args.out,
+        verify=not args.no_verify,
+        accept_unverified=args.accept_unverified,
+        progress=progress.progress,
+    )
+    gate = GateT.from_json(rep)
+    for c in gate.criteria:
+        res = ("met    " if c.passed else "NOT met") if c.gated else "report "
+        lim = "" if c.limit is None else f" (limit {c.op} {c.limit:.4g} {c.unit}".rstrip() + ")"
+        print(f"{res} {c.name}: {c.value:.4g} {c.unit}".rstrip() + lim)
     ns = rep["host_ns_per_step"]
-    for c in rep["criteria"]:
-        print(f"{'met    ' if c['passed'] else 'NOT met'} {c['name']}: {c['value']:.3g} "
-              f"(limit {c['limit']:g} {c['unit']})")  # fmt: skip
     print(f"host ns/step: double {ns['double']:.0f}, single {ns['single']:.0f}")
     m4 = rep["cortex_m4"]
     if "cycles_per_step" in m4:
@@ -133,10 +144,8 @@ def _run_robot(args: argparse.Namespace) -> int:
               f"168 MHz ({m4['note']})")  # fmt: skip
     else:
         print(f"Cortex-M4F: {m4['note']}")
-    print(f"wrote {args.out}/ ({'VERIFIED' if rep['verified'] else 'NOT VERIFIED'})")
-    if args.no_verify or rep["verified"] or args.accept_unverified:
-        return 0
-    return 3
+    print(f"wrote {args.out}/")
+    return report_gate(gate, args.out, accepted=args.accept_unverified)
 
 
 def run(args: argparse.Namespace) -> int:
