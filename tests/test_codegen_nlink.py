@@ -65,13 +65,13 @@ def test_codegen_robot_command(tmp_path, capsys):
     short = tmp_path / "slu.toml"
     short.write_text(
         text[: text.index("\n[move]")] + "\n[move]\ngoal = [0.5, -1.2, 1.7]\nt_move = 0.1\n"
-        "duration = 0.12\n",
+        "duration = 0.3\n",  # 0.2 s of rest: the gate checks the settled tracking error
         encoding="utf-8",
     )
     out = tmp_path / "pkg"
     assert main(["codegen", "--robot", str(short), "--out", str(out), "--quiet"]) == 0
     rep = json.loads((out / "verification.json").read_text(encoding="utf-8"))
-    assert rep["verified"] and rep["n"] == 3 and rep["ticks"] == 960
+    assert rep["verified"] and rep["n"] == 3 and rep["ticks"] == 2400
     assert {c["name"]: c["value"] for c in rep["criteria"]}["c-vs-python"] == 0
     m4 = rep["cortex_m4"]
     if shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-arm"):
