@@ -134,7 +134,7 @@ def _run_robot(args: argparse.Namespace) -> int:
     for c in gate.criteria:
         res = ("met    " if c.passed else "NOT met") if c.gated else "report "
         lim = "" if c.limit is None else f" (limit {c.op} {c.limit:.4g} {c.unit}".rstrip() + ")"
-        print(f"{res} {c.name}: {c.value:.4g} {c.unit}".rstrip() + lim)
+        print(f"{res} {c.name}: {c.value:.6g} {c.unit}".rstrip() + lim)
     ns = rep["host_ns_per_step"]
     print(f"host ns/step: double {ns['double']:.0f}, single {ns['single']:.0f}")
     m4 = rep["cortex_m4"]
@@ -193,7 +193,7 @@ def report_gate(gate: Gate, out: Path, *, accepted: bool) -> int:
     if gate.verified or gate.skipped:
         return 0
     for c in gate.failed:
-        print(f"  FAIL {c.name}: {c.value:.4g} {c.unit} (limit {c.op} {c.limit:.4g})",
+        print(f"  FAIL {c.name}: {c.value:.6g} {c.unit} (limit {c.op} {c.limit:.4g})",
               file=sys.stderr)  # fmt: skip
     if accepted:
         print(f"--accept-unverified: {out}/ is marked NOT-VERIFIED", file=sys.stderr)
