@@ -7,6 +7,7 @@
 - :mod:`.templating`: ``render(name, **values)``, the one renderer of ``c_templates/``.
 - :mod:`.sil`: ctypes binding, the library's Python twin, the closed loop with the plant.
 - :mod:`.verify`: MFC design -> library, SIL on the Sec. 3.5 cases.
+- :mod:`.nlink_verify`: the same verification gate for a robot file's n-axis kernels.
 - :mod:`.bench`: ns per step, callgrind, Cortex-M4F qemu count and cycle model.
 - :mod:`.firmware`: the Cortex-M4 firmware kit (startup, linker script, board files);
   :mod:`.pil`: the processor-in-the-loop run under qemu-system-arm (``--pil``).
@@ -35,6 +36,8 @@ _NAMES = {
     "robustness": "verify",
     "sil_case": "verify",
     "verify_params": "verify",
+    "robot_gate": "nlink_verify",
+    "robot_robustness": "nlink_verify",
     "CodegenError": "build",
     "build_shared": "build",
     "compile_c": "build",

@@ -288,6 +288,8 @@ def robot_gate(robot, sil, rob: dict, vp: VerifyParams | None = None) -> Gate:
     names = robot.joint_names
     kt = int(np.argmax(sil.track_err_final))
     cs = robustness_criteria(rob, vp, "every joint's K_c", "link masses and inertias")
+    if rob["notes"]:  # a point without a spectral radius (NaN): say why
+        cs[1] = replace(cs[1], note=cs[1].note + "; " + "; ".join(rob["notes"][:3]))
     cs += [
         Criterion("no-saturation", "ticks with a saturated torque command (double loop)",
                   sil.saturated_ticks, vp.saturated_ticks_max, "<=", "ticks",
