@@ -131,6 +131,33 @@ def test_robustness_fails_an_unstable_design_as_the_nonlinear_loop_grows():
     assert b > 2 * a  # it does grow
 
 
+def test_robustness_refuses_a_rest_beyond_the_torque_limit(tmp_path):
+    """A drive whose T_max cannot hold the arm at the pose: no spectral radius (NaN), said."""
+    from dataclasses import replace
+
+    r = load_robot(THESIS)
+    js = r.joints[0]
+    weak = replace(r, joints=(replace(js, drive=replace(js.drive, T_max=0.01)), r.joints[1]))
+    d, c = _controller(weak)
+    rob = nv.robot_robustness(d, c, VerifyParams(robust_grid=3))
+    assert np.isnan(rob["design"]) and np.isnan(rob["max"])
+    assert "holding needs" in rob["notes"][0] and "joint_L > T_max" in rob["notes"][0]
+    crit = nv.robot_gate(weak, _FakeSil(), rob).criteria
+    assert not crit[0].passed and not crit[1].passed and "holding needs" in crit[1].note
+
+
+class _FakeSil:
+    """A SIL result that passes everything (the gate's robustness part alone is tested)."""
+
+    T_c = np.zeros((10, 2))
+    saturated_ticks = 0
+    track_err_final = (0.0, 0.0)
+    single_angle_diff = single_tick_abs = single_loop_abs = double_rel = 0.0
+    ticks_differ = 0
+    torque_noise_rest = (0.0, 0.0)
+    noise_window = 0.2
+
+
 def test_verify_table_of_a_robot_file_is_validated(tmp_path):
     text = SLU.read_text(encoding="utf-8")
     p = tmp_path / "r.toml"
