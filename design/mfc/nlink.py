@@ -53,9 +53,11 @@ from ...models.robot import Robot
 from .controllers import _init_functions, _step_functions, ff_etd_matrices
 from .design import LinkDesign, _link_design
 from .feedforward import _ff_law, _ff_result
+from .gains import fb_gain_function
 from .observers import _error_matrix, _observer_numeric, discrete_observer
 
 __all__ = [
+    "RigidJointDesign",
     "RobotMFCDesign",
     "RobotController",
     "design_mfc_robot",
@@ -77,6 +79,101 @@ _RCOND_MIN = 1e-10
 
 
 @dataclass(frozen=True)
+class RigidJointDesign:
+    """Nominal data and every gain of one rigid joint (``rigid = true``; SI units).
+
+    The joint's isolated model is the rigid body ``J_tot q'' = N T`` seen through its gear,
+    ``J_tot = J_a + N^2 J_m`` (the motor turns with the link), and its FF torque is shaped by
+    two FF states (``T'' = v``, the dynamic extension of the module doc).
+
+    Attributes
+    ----------
+    J_m, N
+        Motor inertia [kg m^2] and gear ratio [-].
+    J_a
+        Load inertia of the link at the pose [kg m^2]: ``J_tot - N^2 J_m``.
+    J_tot
+        ``1 / (M^-1)_ii`` of the mass matrix with the rigid motors' ``N^2 J_m`` [kg m^2].
+    J_T
+        ``J_tot / N^2 = J_m + J_a / N^2`` [kg m^2] (motor side; the FB's inertia).
+    f_gFF, K_PFF, K_VFF, K_a2FF, K_a3FF
+        FF design frequency [Hz] and the gains of ``v = N J_T {K_V [K_P e - q'] - K_a2 q''
+        - K_a3 q'''}`` [N m/s^2] that close ``q'''' = v / (N J_T)`` to ``(s + 2 pi f_gFF)^4``
+        with unit static gain (the flexible joint's Eq. 3.48 form): K_PFF [1/s], K_VFF
+        [1/s^3], K_a2FF [1/s^2], K_a3FF [1/s].
+    f_gFB, K_PFB, K_VFB
+        FB design frequency [Hz] and the Eq. 3.78-3.79 gains [1/s].
+    f_gOB, l
+        Observer frequency [Hz] and the three gains of the disturbance observer
+        ``[theta_m, theta_m', u_d]``, ``theta_m'' = T / J_T + N u_d`` (``u_d = T_d / J_tot``),
+        poles ``(s + 2 pi f_gOB)^3``.
+    T_max
+        Torque limit [N m] (inf: none).
+    """
+
+    J_m: float
+    N: float
+    J_a: float
+    J_tot: float
+    J_T: float
+    f_gFF: float
+    K_PFF: float
+    K_VFF: float
+    K_a2FF: float
+    K_a3FF: float
+    f_gFB: float
+    K_PFB: float
+    K_VFB: float
+    f_gOB: float
+    l: tuple[float, float, float]
+    T_max: float = math.inf
+    rigid: bool = True
+
+
+def _is_rigid(ld) -> bool:
+    return isinstance(ld, RigidJointDesign)
+
+
+def _rigid_observer_model(ld: RigidJointDesign) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_o, B_o)`` of a rigid joint's observer ``[theta_m, theta_m', u_d]`` (input T/J_T)."""
+    A = np.zeros((3, 3))
+    A[0, 1] = 1.0
+    A[1, 2] = ld.N
+    return A, np.array([0.0, 1.0, 0.0])
+
+
+def _place(A: np.ndarray, p: float) -> np.ndarray:
+    """Output-injection gain ``l`` with ``det(sI - A + l e1') = (s - p)^m`` (Ackermann)."""
+    m = A.shape[0]
+    C = np.eye(m)[0]
+    O = np.vstack([C @ np.linalg.matrix_power(A, k) for k in range(m)])
+    return np.linalg.matrix_power(A - p * np.eye(m), m) @ np.linalg.solve(O, np.eye(m)[:, m - 1])
+
+
+def _rigid_design(js, J_tot: float, f_ff: float, f_fb: float, f_ob: float, T_max: float):
+    w = 2 * math.pi * f_ff
+    # (s + w)^4 = s^4 + 4w s^3 + 6w^2 s^2 + 4w^3 s + w^4 against the closed loop
+    # q'''' = K_VFF (K_PFF (r - q) - q') - K_a2 q'' - K_a3 q''' (v / (N J_T) = q'''')
+    K_a3, K_a2, K_V = 4 * w, 6 * w**2, 4 * w**3
+    K_P = w**4 / K_V
+    K_PFB, K_VFB = (float(v) for v in fb_gain_function()(2 * math.pi * f_fb))
+    J_T = J_tot / js.N**2
+    part = RigidJointDesign(
+        J_m=js.J_m, N=js.N, J_a=J_tot - js.N**2 * js.J_m, J_tot=J_tot, J_T=J_T, f_gFF=f_ff,
+        K_PFF=K_P, K_VFF=K_V, K_a2FF=K_a2, K_a3FF=K_a3, f_gFB=f_fb, K_PFB=K_PFB, K_VFB=K_VFB,
+        f_gOB=f_ob, l=(0.0, 0.0, 0.0), T_max=T_max,
+    )  # fmt: skip
+    A, _ = _rigid_observer_model(part)
+    l = _place(A, -2 * math.pi * f_ob)
+    return replace(part, l=tuple(float(v) for v in l))
+
+
+def _motor_inertia_diag(robot: Robot) -> np.ndarray:
+    """``N_i^2 J_mi`` for the rigid joints (their motors turn with the links), 0 otherwise."""
+    return np.array([js.N**2 * js.J_m if js.rigid else 0.0 for js in robot.joints])
+
+
+@dataclass(frozen=True)
 class RobotMFCDesign:
     """The n-axis MFC design data (SI units).
 
@@ -88,23 +185,27 @@ class RobotMFCDesign:
         Load angles [rad] of the design: the ``J_a,i`` of the gains, the FF model's linear
         part ``A_ff`` and the cross-correction ``R`` are taken here.
     joints
-        One :class:`~.design.LinkDesign` per joint, base to tip.
+        One :class:`~.design.LinkDesign` per flexible joint and one
+        :class:`RigidJointDesign` per rigid joint, base to tip.
     M0
-        Mass matrix at the pose [kg m^2].
+        Mass matrix at the pose [kg m^2], with the rigid joints' ``N^2 J_m`` on its diagonal
+        (their motors turn with the links; the arm's own M for an all-flexible robot).
     R
         Cross-coupling of the observers' disturbance estimates at the pose,
         ``R_ij = -(M^-1)_ij / (M^-1)_ii`` (zero diagonal); for two links
         ``[[0, r_LU], [r_UL, 0]]``.
     A_ff, B_ff
         The FF model's linear part (gravity-free, Coriolis-free, ``M`` frozen at the pose):
-        ``4n x 4n`` and ``4n x n``, per joint ``[theta_m, theta_m', theta_a, theta_a']``.
+        ``4n x 4n`` and ``4n x n``, per flexible joint ``[theta_m, theta_m', theta_a,
+        theta_a']`` (input ``T``), per rigid joint ``[T, T', theta_a, theta_a']`` (input
+        ``v = T''``).
     compensation, disturbance_comp, dc_coupling_aware
         As in :class:`~.design.MFCDesign`.
     """
 
     robot: Robot = field(repr=False)
     pose: tuple[float, ...]
-    joints: tuple[LinkDesign, ...]
+    joints: tuple[LinkDesign | RigidJointDesign, ...]
     M0: np.ndarray = field(repr=False)
     R: np.ndarray = field(repr=False)
     A_ff: np.ndarray = field(repr=False)
@@ -124,7 +225,7 @@ class RobotMFCDesign:
         return self.robot.joint_names
 
     @property
-    def links(self) -> tuple[LinkDesign, ...]:
+    def links(self) -> tuple[LinkDesign | RigidJointDesign, ...]:
         """The joints' designs (the 2-link design's name for them)."""
         return self.joints
 
@@ -142,7 +243,7 @@ class RobotMFCDesign:
             "joints": {},
         }
         for name, ld in zip(self.names, self.joints, strict=True):
-            d = {k: getattr(ld, k) for k in LinkDesign.__dataclass_fields__}
+            d = {k: getattr(ld, k) for k in type(ld).__dataclass_fields__}
             d["l"] = list(ld.l)
             out["joints"][name] = d
         return out
@@ -187,20 +288,30 @@ def _frequencies(robot: Robot, frequencies) -> list[tuple[float, float, float]]:
 
 
 def _linear_ff(robot: Robot, Minv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``A_ff``, ``B_ff``: springs and motors with ``theta_a'' = M0^-1 K theta_s`` (Eq. 3.30)."""
+    """``A_ff``, ``B_ff``: springs and motors with ``theta_a'' = M0^-1 tau`` (Eq. 3.30).
+
+    ``tau_j = K_cj theta_sj`` (flexible), ``N_j T_j`` (rigid, ``T_j`` an FF state driven by
+    ``v_j = T_j''``).
+    """
     n = robot.n
     A = np.zeros((4 * n, 4 * n))
     B = np.zeros((4 * n, n))
     for i, js in enumerate(robot.joints):
         b = 4 * i
         A[b, b + 1] = 1.0
-        A[b + 1, b] = -js.K_c / (js.J_m * js.N**2)
-        A[b + 1, b + 2] = js.K_c / (js.J_m * js.N)
         A[b + 2, b + 3] = 1.0
-        B[b + 1, i] = 1.0 / js.J_m
+        if js.rigid:
+            B[b + 1, i] = 1.0
+        else:
+            A[b + 1, b] = -js.K_c / (js.J_m * js.N**2)
+            A[b + 1, b + 2] = js.K_c / (js.J_m * js.N)
+            B[b + 1, i] = 1.0 / js.J_m
         for j, jj in enumerate(robot.joints):
-            A[b + 3, 4 * j] = Minv[i, j] * jj.K_c / jj.N
-            A[b + 3, 4 * j + 2] = -Minv[i, j] * jj.K_c
+            if jj.rigid:
+                A[b + 3, 4 * j] = Minv[i, j] * jj.N
+            else:
+                A[b + 3, 4 * j] = Minv[i, j] * jj.K_c / jj.N
+                A[b + 3, 4 * j + 2] = -Minv[i, j] * jj.K_c
     return A, B
 
 
@@ -218,7 +329,7 @@ def design_mfc_robot(
     Parameters
     ----------
     robot
-        From :func:`servoforge.models.robot.load_robot`; every joint flexible.
+        From :func:`servoforge.models.robot.load_robot`; flexible and rigid joints in any mix.
     frequencies
         Per joint ``(f_gFF, f_gFB, f_gOB)`` [Hz] (FF poles ``(s + 2 pi f_gFF)^4``, FB
         ``K_V = 2 pi f_gFB``, observer poles ``(s + 2 pi f_gOB)^5``), by joint name or base
@@ -236,17 +347,8 @@ def design_mfc_robot(
     Raises
     ------
     ParameterError
-        For a rigid joint, wrong frequencies or pose, or where ``I - R`` is singular.
+        For wrong frequencies or pose, or where ``I - R`` is singular.
     """
-    rigid = [js.name for js in robot.joints if js.rigid]
-    if rigid:
-        raise ParameterError(
-            f"the n-axis MFC needs flexible joints; rigid: {', '.join(rigid)}",
-            path=robot.path,
-            field="joint.rigid",
-            hint="a rigid joint's torque reaches every FF load acceleration directly, so the "
-            "decoupling would need its time derivatives (not implemented); give K_c instead",
-        )
     pose_t = tuple(float(v) for v in pose)
     if len(pose_t) != robot.n or not all(math.isfinite(v) for v in pose_t):
         raise ParameterError(
@@ -256,6 +358,8 @@ def design_mfc_robot(
         )
     freqs = _frequencies(robot, frequencies)
     M0 = np.array(chain_functions(robot)["M"](list(pose_t)), float)
+    if any(js.rigid for js in robot.joints):
+        M0 = M0 + np.diag(_motor_inertia_diag(robot))
     try:
         Minv = np.linalg.inv(M0)
         d_inv = np.diag(Minv)
@@ -278,6 +382,9 @@ def design_mfc_robot(
     for i, (js, (f_ff, f_fb, f_ob)) in enumerate(zip(robot.joints, freqs, strict=True)):
         g = SimpleNamespace(f_gXFF=f_ff, f_gXFB=f_fb, f_gXOB=f_ob)
         T_max = math.inf if js.drive is None else float(js.drive.T_max)
+        if js.rigid:
+            joints.append(_rigid_design(js, float(1.0 / d_inv[i]), f_ff, f_fb, f_ob, T_max))
+            continue
         joints.append(_link_design(js, float(1.0 / d_inv[i]), g, "X", T_max))
     A, B = _linear_ff(robot, Minv)
     return RobotMFCDesign(
@@ -311,7 +418,16 @@ def _ff_pieces_n(
     y1 = ca.vertcat(*[x[4 * i + 3] for i in range(n)])
     q = y if c is None else y + c
     M, Cdq, G = f["M"](q), f["Cdq"](q, y1), f["G"](q)
-    tau = ca.vertcat(*[ld.K_c * (x[4 * i] / ld.N - x[4 * i + 2]) for i, ld in enumerate(d.joints)])
+    rig = [_is_rigid(ld) for ld in d.joints]
+    if any(rig):
+        # the rigid joints' motors turn with their links (as in the plant)
+        M = M + ca.diag(ca.DM(_motor_inertia_diag(rob)))
+    tau = ca.vertcat(
+        *[
+            ld.N * x[4 * i] if rig[i] else ld.K_c * (x[4 * i] / ld.N - x[4 * i + 2])
+            for i, ld in enumerate(d.joints)
+        ]
+    )
     # Eq. 3.26 at the FF state; a linear solve (not inv(M)): O(n^3) instead of cofactors
     acc = ca.solve(M, tau - Cdq - G)
 
@@ -325,22 +441,41 @@ def _ff_pieces_n(
     Tsym = ca.SX.sym("T_ff", n)
     f_T = fx(Tsym)
     f0 = fx(ca.DM.zeros(n))
-    y2 = ca.vertcat(*[f0[4 * i + 3] for i in range(n)])  # torque-free: T acts on motors only
+    # input-free: the inputs act on the motor rows (flexible) and on T' (rigid) only, two
+    # integrations away from the load angles
+    y2 = ca.vertcat(*[f0[4 * i + 3] for i in range(n)])
     y3 = ca.jtimes(y2, x, f0)
     T_ii = _ff_law(d.joints, r, y, y1, y2, y3)
     if d.compensation:
-        # each FF load angle's own isolated-link law: y4_i = -omega_mi y2_i + c_i T_ii,i
-        y4 = ca.jtimes(y3, x, f_T)  # affine in the FF torque
-        cc = ca.DM([ld.omega_a / (ld.J_m * ld.N) for ld in d.joints])
-        w_m = ca.DM([ld.omega_m for ld in d.joints])
+        # each FF load angle's own isolated-joint law: y4_i = -omega_mi y2_i + c_i T_ii,i
+        # (flexible, Eq. 3.37); y4_j = N_j / J_tot,j v_jj (rigid: q'' = N T / J_tot, T'' = v)
+        y4 = ca.jtimes(y3, x, f_T)  # affine in the FF inputs
+        cc = ca.DM(
+            [ld.N / ld.J_tot if _is_rigid(ld) else ld.omega_a / (ld.J_m * ld.N) for ld in d.joints]
+        )
+        w_m = ca.DM([0.0 if _is_rigid(ld) else ld.omega_m for ld in d.joints])
         Tc = ca.SX.sym("T_c", n)
         res = ca.substitute(y4, Tsym, T_ii + Tc) - (-w_m * y2 + cc * T_ii)
         J = ca.jacobian(res, Tc)
         T_c = -ca.solve(J, ca.substitute(res, Tc, ca.DM.zeros(n)))
     else:
         J = ca.SX.eye(n)
-        T_c = ca.vertcat(*[G[i] / ld.N for i, ld in enumerate(d.joints)])
-    return _ff_result(J, f_T, Tsym, T_ii, T_c, y2, y3, G)
+        # the static holding torque (a rigid joint's T state carries it by itself)
+        T_c = ca.vertcat(*[0 if rig[i] else G[i] / ld.N for i, ld in enumerate(d.joints)])
+    out = _ff_result(J, f_T, Tsym, T_ii, T_c, y2, y3, G)
+    out["u_ff"] = out["T_ff"]  # the FF model's input (T flexible, v = T'' rigid)
+    if any(rig):
+        # the torque a rigid joint sends is its T state; the diagnostics split it into what
+        # the joint alone needs for its FF load acceleration and the rest (the coupling)
+        T_own = [d.joints[i].J_tot / d.joints[i].N * y2[i] if rig[i] else None for i in range(n)]
+        out["T_ff"] = ca.vertcat(*[x[4 * i] if rig[i] else out["T_ff"][i] for i in range(n)])
+        out["T_ii_diag"] = ca.vertcat(*[T_own[i] if rig[i] else T_ii[i] for i in range(n)])
+        out["T_c_diag"] = ca.vertcat(
+            *[x[4 * i] - T_own[i] if rig[i] else out["T_c"][i] for i in range(n)]
+        )
+    else:
+        out["T_ii_diag"], out["T_c_diag"] = out["T_ii"], out["T_c"]
+    return out
 
 
 def robot_ff_model_function(d: RobotMFCDesign, *, gravity: bool = True) -> ca.Function:
@@ -348,6 +483,10 @@ def robot_ff_model_function(d: RobotMFCDesign, *, gravity: bool = True) -> ca.Fu
 
     ``gravity=False``: the FF model of the same arm without gravity (the decoupling is then
     checked on the linearization, as the thesis's Eq. 3.30 model has no gravity).
+
+    ``T_ii`` and ``T_c`` split the model's input: the FF torque of a flexible joint, the
+    second derivative ``v = T''`` [N m/s^2] of a rigid joint's (own law and compensation);
+    ``T_ff`` is the torque sent to the drives (a rigid joint's ``T`` state).
     """
     rob = d.robot if gravity else replace(d.robot, gravity=np.zeros(3))
     x = ca.SX.sym("x_ff", 4 * d.n)
@@ -366,7 +505,8 @@ def robot_ff_linear(d: RobotMFCDesign, *, gravity: bool = False) -> tuple[np.nda
     """``(A_cl, B_cl)`` of the closed FF loop linearized at rest at the pose.
 
     Without gravity the rest state is ``theta_m = N theta_a = N pose``, ``theta_aref = pose``;
-    with gravity the springs carry it (``theta_m = N (pose + G / K_c)``).
+    with gravity the springs carry it (``theta_m = N (pose + G / K_c)``), a rigid joint's
+    torque state ``T = G / N``.
     """
     f = robot_ff_model_function(d, gravity=gravity)
     x = ca.SX.sym("x", 4 * d.n)
@@ -376,24 +516,29 @@ def robot_ff_linear(d: RobotMFCDesign, *, gravity: bool = False) -> tuple[np.nda
     G = np.array(chain_functions(d.robot)["G"](list(d.pose))).ravel() if gravity else np.zeros(d.n)
     x0 = np.zeros(4 * d.n)
     for i, ld in enumerate(d.joints):
-        x0[4 * i] = ld.N * (d.pose[i] + G[i] / ld.K_c)
+        x0[4 * i] = G[i] / ld.N if _is_rigid(ld) else ld.N * (d.pose[i] + G[i] / ld.K_c)
         x0[4 * i + 2] = d.pose[i]
     A, B = (np.array(v) for v in J(x0, list(d.pose)))
     return A, B
 
 
 # --- the controller ----------------------------------------------------------------------------
-def state_slices(n: int) -> dict[str, slice]:
+def state_slices(n: int, rigid: Sequence[bool] = ()) -> dict[str, slice]:
     """Return the continuous-state layout of an n-joint controller by name.
 
-    Continuous-state layout by name: ``ff`` (4n), ``obs``, ``ffobs``, ``corr`` (5n each,
-    joint i at ``5 i``); the 2-link layout of :data:`.controllers.STATE_SLICES` for n = 2.
+    Continuous-state layout by name: ``ff`` (4n), ``obs``, ``ffobs``, ``corr`` (5 states per
+    flexible joint, 3 per rigid joint, base to tip; ``rigid``: a flag per joint, empty: all
+    flexible); the 2-link layout of :data:`.controllers.STATE_SLICES` for n = 2.
     """
+    rig = list(rigid) if len(rigid) else [False] * n
+    if len(rig) != n:
+        raise ValueError(f"{len(rig)} rigid flags for {n} joints")
+    m = sum(3 if r else 5 for r in rig)
     return {
         "ff": slice(0, 4 * n),
-        "obs": slice(4 * n, 9 * n),
-        "ffobs": slice(9 * n, 14 * n),
-        "corr": slice(14 * n, 19 * n),
+        "obs": slice(4 * n, 4 * n + m),
+        "ffobs": slice(4 * n + m, 4 * n + 2 * m),
+        "corr": slice(4 * n + 2 * m, 4 * n + 3 * m),
     }
 
 
@@ -403,25 +548,69 @@ _DIAG_Q = ("theta_aFF", "theta_mFF", "T_iiFF", "T_CFF", "T_FB", "T_DC", "T_d_hat
 
 
 def diag_names(names: Sequence[str]) -> list[str]:
-    """Names of the controller's ``diag`` entries: ``{quantity}_{joint}``, quantity-major."""
+    """Names of the controller's ``diag`` entries: ``{quantity}_{joint}``, quantity-major.
+
+    For a rigid joint ``theta_mFF = N theta_aFF``, ``T_iiFF = J_tot theta_aFF'' / N`` (what
+    the joint alone needs for its FF load acceleration) and ``T_CFF`` the rest of its FF
+    torque (the coupling it cancels).
+    """
     return [f"{q}_{j}" for q in _DIAG_Q for j in names]
 
 
-def _blk(x: ca.SX, base: int, i: int) -> ca.SX:
-    return x[base + 5 * i : base + 5 * i + 5]
+@dataclass(frozen=True)
+class _Layout:
+    """Where each joint's observer blocks are: offsets and sizes (5 flexible, 3 rigid)."""
+
+    so: int
+    sf: int
+    sc: int
+    offs: tuple[int, ...]
+    sizes: tuple[int, ...]
+
+    def blk(self, x: ca.SX, base: int, i: int) -> ca.SX:
+        o = base + self.offs[i]
+        return x[o : o + self.sizes[i]]
 
 
-def _corr_input_n(d: RobotMFCDesign, x: ca.SX) -> ca.SX:
-    """Return the spring-torque deviation reaching each load from the other joints.
+def _layout(d: RobotMFCDesign) -> _Layout:
+    sizes = tuple(3 if _is_rigid(ld) else 5 for ld in d.joints)
+    offs = tuple(int(v) for v in np.cumsum((0,) + sizes[:-1]))
+    sl = state_slices(d.n, [_is_rigid(ld) for ld in d.joints])
+    return _Layout(sl["obs"].start, sl["ffobs"].start, sl["corr"].start, offs, sizes)
 
-    Spring-torque deviation reaching each load through M from the other joints:
-    ``sum_j R_ij K_cj (theta_sj-hat - theta_sj-hat_FF)`` (observer minus its FF copy).
+
+def _in_scale(ld) -> float:
+    """Return the observer's input scale: ``T / J_m`` (flexible) or ``T / J_T`` (rigid)."""
+    return ld.J_T if _is_rigid(ld) else ld.J_m
+
+
+def _td_scale(ld) -> float:
+    """``T_d-hat = J u_d``: the load inertia J_a (flexible) or J_tot (rigid)."""
+    return ld.J_tot if _is_rigid(ld) else ld.J_a
+
+
+def _ff_motor(ld, xf: ca.SX, i: int) -> tuple[ca.SX, ca.SX]:
+    """FF motor angle and rate of joint i (a rigid joint's motor turns with its link)."""
+    if _is_rigid(ld):
+        return ld.N * xf[4 * i + 2], ld.N * xf[4 * i + 3]
+    return xf[4 * i], xf[4 * i + 1]
+
+
+def _corr_input_n(d: RobotMFCDesign, x: ca.SX, lay: _Layout, dT: ca.SX) -> ca.SX:
+    """Return the joint-torque deviation reaching each load from the other joints.
+
+    Joint-torque deviation reaching each load through M from the other joints:
+    ``sum_j R_ij tau_j-dev``, ``tau_j-dev = K_cj (theta_sj-hat - theta_sj-hat_FF)`` (flexible:
+    observer minus its FF copy) or ``N_j (T_j - T_jFF)`` (rigid: applied minus FF torque,
+    ``dT``).
     """
     n = d.n
-    so, sf = 4 * n, 9 * n
     dev = []
     for j, lj in enumerate(d.joints):
-        xo, xs = _blk(x, so, j), _blk(x, sf, j)
+        if _is_rigid(lj):
+            dev.append(lj.N * dT[j])
+            continue
+        xo, xs = lay.blk(x, lay.so, j), lay.blk(x, lay.sf, j)
         dev.append(lj.K_c * ((xo[0] / lj.N - xo[2]) - (xs[0] / lj.N - xs[2])))
     out = []
     for i in range(n):
@@ -433,12 +622,14 @@ def _corr_input_n(d: RobotMFCDesign, x: ca.SX) -> ca.SX:
     return ca.vertcat(*out)
 
 
-def _t_ad_n(d: RobotMFCDesign, x: ca.SX, y_corr: ca.SX) -> ca.SX:
+def _t_ad_n(d: RobotMFCDesign, x: ca.SX, y_corr: ca.SX, lay: _Layout) -> ca.SX:
     """``T_ad-hat`` per joint; coupling-aware: ``(I - R)^-1 (T_d-hat - T_d-hat_FF + y_corr)``."""
     n = d.n
-    so, sf = 4 * n, 9 * n
     t = ca.vertcat(
-        *[ld.J_a * (_blk(x, so, i)[4] - _blk(x, sf, i)[4]) for i, ld in enumerate(d.joints)]
+        *[
+            _td_scale(ld) * (lay.blk(x, lay.so, i)[-1] - lay.blk(x, lay.sf, i)[-1])
+            for i, ld in enumerate(d.joints)
+        ]
     )
     if d.dc_coupling_aware:
         t = t + y_corr
@@ -446,21 +637,27 @@ def _t_ad_n(d: RobotMFCDesign, x: ca.SX, y_corr: ca.SX) -> ca.SX:
     return t
 
 
-def _torques_n(d: RobotMFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX, org=None):
+def _torques_n(
+    d: RobotMFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX, lay: _Layout, org=None
+):
     """All torques from the controller state (the n-joint :func:`.controllers._torques`)."""
     n = d.n
     xf = x[: 4 * n]
     ff = _ff_pieces_n(d, xf, r, None if org is None else org[1])
-    t_ad = _t_ad_n(d, x, y_corr)
-    T_fb, T_dc, T_dh = [], [], []
+    t_ad = _t_ad_n(d, x, y_corr, lay)
+    T_fb, T_dc, T_dh, th_mff_all = [], [], [], []
     for i, ld in enumerate(d.joints):
-        xo = _blk(x, 4 * n, i)
-        th_mff, dth_mff = xf[4 * i], xf[4 * i + 1]
-        T_dh.append(ld.J_a * xo[4])
+        xo = lay.blk(x, lay.so, i)
+        th_mff, dth_mff = _ff_motor(ld, xf, i)
+        th_mff_all.append(th_mff)
+        T_dh.append(_td_scale(ld) * xo[-1])
         T_fb.append(ld.J_T * ld.K_VFB * (ld.K_PFB * (th_mff - th[i]) + (dth_mff - xo[1])))
         dc1 = -t_ad[i] / ld.N
-        dc2 = -ld.J_T * ld.N / ld.K_c * ld.K_VFB * ld.K_PFB * t_ad[i]
-        T_dc.append((dc1 + dc2) if d.disturbance_comp else ca.SX(0))
+        if _is_rigid(ld):
+            dc = dc1  # no spring twist to pre-compensate (Eq. 3.89 is for the spring)
+        else:
+            dc = dc1 + -ld.J_T * ld.N / ld.K_c * ld.K_VFB * ld.K_PFB * t_ad[i]
+        T_dc.append(dc if d.disturbance_comp else ca.SX(0))
     T_fb, T_dc = ca.vertcat(*T_fb), ca.vertcat(*T_dc)
     T_cmd = ff["T_ff"] + T_fb + T_dc
     # each joint limited at its drive's T_max (a joint without [joint.drive]: no limit)
@@ -470,22 +667,25 @@ def _torques_n(d: RobotMFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX, 
             for i, ld in enumerate(d.joints)
         ]
     )
-    ang = ca.vertcat(*[xf[4 * i + 2] for i in range(n)], *[xf[4 * i] for i in range(n)])
+    ang = ca.vertcat(*[xf[4 * i + 2] for i in range(n)], *th_mff_all)
     if org is not None:
         ang = ang + ca.vertcat(org[1], org[0])
-    diag = ca.vertcat(ang, ff["T_ii"], ff["T_c"], T_fb, T_dc, ca.vertcat(*T_dh), t_ad, T_cmd)
+    diag = ca.vertcat(
+        ang, ff["T_ii_diag"], ff["T_c_diag"], T_fb, T_dc, ca.vertcat(*T_dh), t_ad, T_cmd
+    )
     return {"ff": ff, "T_ref": T_ref, "T_cmd": T_cmd, "diag": diag}
 
 
 def _rest_iterations(d: RobotMFCDesign) -> int:
     """Fixed-point iterations of :func:`_rest_state_n` for a contraction to rounding.
 
-    The map ``q -> theta_m/N - K^-1 G(q)`` contracts by ``||K^-1 dG/dq||`` (at the pose);
-    refused if that is not below 0.5 (springs too soft to carry the arm's gravity gradient).
+    The map ``q -> theta_m/N - K^-1 G(q)`` contracts by ``||K^-1 dG/dq||`` (at the pose;
+    a rigid joint's row is 0: ``q = theta_m / N``); refused if that is not below 0.5 (springs
+    too soft to carry the arm's gravity gradient).
     """
     q = ca.SX.sym("q", d.n)
     dG = ca.Function("dG", [q], [ca.jacobian(chain_functions(d.robot)["G"](q), q)])
-    Kinv = np.diag([1.0 / ld.K_c for ld in d.joints])
+    Kinv = np.diag([0.0 if _is_rigid(ld) else 1.0 / ld.K_c for ld in d.joints])
     rho = float(np.linalg.norm(Kinv @ np.array(dG(list(d.pose))), 2))
     if not rho < 0.5:
         raise ParameterError(
@@ -511,17 +711,54 @@ def _rest_state_n(d: RobotMFCDesign, th_m, iters: int, c=None):
     q = ca.vertcat(*[th_m[i] / ld.N for i, ld in enumerate(d.joints)])
     for _ in range(iters):
         G = G_at(q)
-        q = ca.vertcat(*[th_m[i] / ld.N - G[i] / ld.K_c for i, ld in enumerate(d.joints)])
+        q = ca.vertcat(
+            *[
+                th_m[i] / ld.N if _is_rigid(ld) else th_m[i] / ld.N - G[i] / ld.K_c
+                for i, ld in enumerate(d.joints)
+            ]
+        )
     G = G_at(q)
     ff = ca.SX.zeros(4 * n)
     xs = []
     for i, ld in enumerate(d.joints):
+        ff[4 * i + 2] = q[i]
+        if _is_rigid(ld):
+            # the T state holds the arm; the observer sees gravity as its load torque
+            ff[4 * i] = G[i] / ld.N
+            xs.append(ca.vertcat(th_m[i], 0, -G[i] / ld.J_tot))
+            continue
         th_s = G[i] / ld.K_c
         ff[4 * i] = th_m[i]
-        ff[4 * i + 2] = q[i]
         xs.append(ca.vertcat(th_m[i], 0, q[i], 0, -ld.K_c * th_s / ld.J_a))
     T_hold = ca.vertcat(*[G[i] / ld.N for i, ld in enumerate(d.joints)])
-    return ca.vertcat(ff, *xs, *xs, ca.DM.zeros(5 * n)), T_hold
+    m = sum(_layout(d).sizes)
+    return ca.vertcat(ff, *xs, *xs, ca.DM.zeros(m)), T_hold
+
+
+def _discrete_rigid_observer(
+    ld: RigidJointDesign, Ts: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZOH-exact discrete observer of a rigid joint, error poles at ``exp(-2 pi f_gOB Ts)``^3.
+
+    ``x_{k+1} = Phi x_k + Gamma T_k / J_T + L_d (theta_m,k - x_k[0])``, Ackermann in delta
+    form as :func:`.observers.discrete_observer` does for the 5-state observer.
+    """
+    from scipy.linalg import expm
+
+    A_o, B_o = _rigid_observer_model(ld)
+    M = np.zeros((4, 4))
+    M[:3, :3], M[:3, 3] = A_o, B_o
+    E = expm(M * Ts)
+    Phi, Gam = E[:3, :3], E[:3, 3]
+    p = (math.exp(-2 * math.pi * ld.f_gOB * Ts) - 1) / Ts
+    return Phi, Gam, Ts * _place((Phi - np.eye(3)) / Ts, p)
+
+
+def _discrete_observers(d: RobotMFCDesign, Ts: float) -> list:
+    return [
+        _discrete_rigid_observer(ld, Ts) if _is_rigid(ld) else discrete_observer(ld, Ts)
+        for ld in d.joints
+    ]
 
 
 @dataclass(frozen=True)
@@ -539,10 +776,12 @@ class RobotController:
     ff_model
         ``mfc_ff_n``: the continuous closed FF loop (:func:`robot_ff_model_function`).
     observers
-        ``mfc_obs_n(x_obs[5n], T[n], theta_m[n]) -> x_obs_next``: the n discrete observers.
+        ``mfc_obs_n(x_obs, T[n], theta_m[n]) -> x_obs_next``: the n discrete observers
+        (5 states per flexible joint, 3 per rigid joint).
     n_state
-        ``19 n + n`` (+ ``2 n`` with ``delay=1``): continuous part (:func:`state_slices`),
-        applied and FF torque of the last tick (delay 1), FF remainder of the last tick.
+        ``n_cont + n`` (+ ``2 n`` with ``delay=1``): continuous part (:func:`state_slices`,
+        ``19 n`` for flexible joints), applied and FF torque of the last tick (delay 1), FF
+        remainder of the last tick.
     diag_names, Ts, delay, design
         As in :class:`.DiscreteController`.
     """
@@ -558,6 +797,11 @@ class RobotController:
     Ts: float
     delay: int
     design: RobotMFCDesign
+
+    @property
+    def n_cont(self) -> int:
+        """Size of the continuous part of the state (:func:`state_slices`)."""
+        return self.n_state - self.design.n * (1 + 2 * self.delay)
 
 
 def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -> RobotController:
@@ -582,44 +826,58 @@ def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -
     if delay not in (0, 1):
         raise ValueError(f"delay must be 0 or 1 tick, got {delay!r}")
     n = d.n
-    n_cont = 19 * n
+    lay = _layout(d)
+    rig = [_is_rigid(ld) for ld in d.joints]
+    n_cont = lay.sc + sum(lay.sizes)
     ns = n_cont + 2 * n * delay + n
-    sl = state_slices(n)
-    so, sf, sc = sl["obs"].start, sl["ffobs"].start, sl["corr"].start
     s = ca.SX.sym("state", ns)
     r = ca.SX.sym("theta_aref", n)
     th = ca.SX.sym("theta_m", n)
     xc = s[:n_cont]
-    obs_d = [discrete_observer(ld, Ts) for ld in d.joints]
-    A_ed = [Phi - np.outer(Ld, np.eye(5)[0]) for Phi, _, Ld in obs_d]
+    obs_d = _discrete_observers(d, Ts)
+    A_ed = [Phi - np.outer(Ld, np.eye(Phi.shape[0])[0]) for Phi, _, Ld in obs_d]
     y_corr = ca.vertcat(
-        *[-ca.mtimes(ca.DM((A_ed[i] - np.eye(5))[4:5, :]), _blk(xc, sc, i)) for i in range(n)]
+        *[
+            -ca.mtimes(ca.DM((A_ed[i] - np.eye(lay.sizes[i]))[-1:, :]), lay.blk(xc, lay.sc, i))
+            for i in range(n)
+        ]
     )
     o = ca.SX.sym("origin", n)
     c = ca.SX.sym("c", n)
-    tq = _torques_n(d, xc, r, th, y_corr, org=(o, c))
+    tq = _torques_n(d, xc, r, th, y_corr, lay, org=(o, c))
     T_new, diag = tq["T_ref"], tq["diag"]
     T_ff_new = tq["ff"]["T_ff"]
     T_on = s[n_cont : n_cont + n] if delay else T_new
     T_ff_on = s[n_cont + n : n_cont + 2 * n] if delay else T_ff_new
+    # the FF model's input: the held (delayed) FF torque of a flexible joint; a rigid joint's
+    # v = T'' of this tick (its torque is the model's state, sent to the drive as sampled)
+    u_on = T_ff_on
+    if any(rig):
+        u_new = tq["ff"]["u_ff"]
+        u_on = ca.vertcat(*[u_new[i] if rig[i] else T_ff_on[i] for i in range(n)])
     nl_prev = s[ns - n :]
     nl_rows = [4 * i + 3 for i in range(n)]
     if np.any(d.B_ff[nl_rows] != 0):
         raise ValueError("the FF model's torque must act on its motor rows only")
     A_nl = ca.DM(d.A_ff[nl_rows])
     xf = xc[: 4 * n]
-    fx = ca.substitute(tq["ff"]["f_T"], tq["ff"]["T_sym"], T_ff_on)
+    fx = ca.substitute(tq["ff"]["f_T"], tq["ff"]["T_sym"], u_on)
     nl = fx[nl_rows] - ca.mtimes(A_nl, xf)
     Psi, Psi2 = ff_etd_matrices(d.A_ff, Ts)
     xf_next = xf + ca.mtimes(ca.DM(Psi), fx) + ca.mtimes(ca.DM(Psi2[:, nl_rows]), nl - nl_prev)
     obs_next, ffobs_next, corr_next = [], [], []
-    u_c = _corr_input_n(d, xc)
+    u_c = _corr_input_n(d, xc, lay, T_on - T_ff_on)
     for i, ld in enumerate(d.joints):
         Phi, Gam, Ld = (ca.DM(v) for v in obs_d[i])
-        xo, xs = _blk(xc, so, i), _blk(xc, sf, i)
-        obs_next.append(ca.mtimes(Phi, xo) + Gam * T_on[i] / ld.J_m + Ld * (th[i] - xo[0]))
-        ffobs_next.append(ca.mtimes(Phi, xs) + Gam * T_ff_on[i] / ld.J_m + Ld * (xf[4 * i] - xs[0]))
-        corr_next.append(ca.mtimes(ca.DM(A_ed[i]), _blk(xc, sc, i)) + ca.DM(np.eye(5)[4]) * u_c[i])
+        m = lay.sizes[i]
+        xo, xs = lay.blk(xc, lay.so, i), lay.blk(xc, lay.sf, i)
+        js = _in_scale(ld)
+        th_mff = _ff_motor(ld, xf, i)[0]
+        obs_next.append(ca.mtimes(Phi, xo) + Gam * T_on[i] / js + Ld * (th[i] - xo[0]))
+        ffobs_next.append(ca.mtimes(Phi, xs) + Gam * T_ff_on[i] / js + Ld * (th_mff - xs[0]))
+        corr_next.append(
+            ca.mtimes(ca.DM(A_ed[i]), lay.blk(xc, lay.sc, i)) + ca.DM(np.eye(m)[m - 1]) * u_c[i]
+        )
     x_next = ca.vertcat(xf_next, *obs_next, *ffobs_next, *corr_next)
     s_next = ca.vertcat(x_next, T_new, T_ff_new, nl) if delay else ca.vertcat(x_next, nl)
     outs = [s_next, T_new, diag]
@@ -640,13 +898,14 @@ def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -
         delay,
     )
     # the observers alone (for their poles and for a simulation's diagnostics)
-    xo_all = ca.SX.sym("x_obs", 5 * n)
+    m_all = sum(lay.sizes)
+    xo_all = ca.SX.sym("x_obs", m_all)
     Tn = ca.SX.sym("T", n)
     nxt = []
     for i, ld in enumerate(d.joints):
         Phi, Gam, Ld = (ca.DM(v) for v in obs_d[i])
-        xo = xo_all[5 * i : 5 * i + 5]
-        nxt.append(ca.mtimes(Phi, xo) + Gam * Tn[i] / ld.J_m + Ld * (th[i] - xo[0]))
+        xo = lay.blk(xo_all, 0, i)
+        nxt.append(ca.mtimes(Phi, xo) + Gam * Tn[i] / _in_scale(ld) + Ld * (th[i] - xo[0]))
     observers = ca.Function(
         "mfc_obs_n", [xo_all, Tn, th], [ca.vertcat(*nxt)], ["x_obs", "T", "theta_m"], ["x_next"]
     )
@@ -666,13 +925,29 @@ def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -
 
 
 def observer_error_matrices(d: RobotMFCDesign) -> list[np.ndarray]:
-    """Per joint ``A_o - l C`` of the continuous observer (poles ``-2 pi f_gOB``, 5-fold)."""
-    return [_error_matrix(ld) for ld in d.joints]
+    """Per joint ``A_o - l C`` of the continuous observer (poles ``-2 pi f_gOB``).
+
+    5-fold for a flexible joint, 3-fold for a rigid one.
+    """
+    out = []
+    for ld in d.joints:
+        if _is_rigid(ld):
+            A, _ = _rigid_observer_model(ld)
+            out.append(A - np.outer(np.array(ld.l), np.eye(3)[0]))
+        else:
+            out.append(_error_matrix(ld))
+    return out
 
 
 def observer_models(d: RobotMFCDesign) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per joint ``(A_o, B_o)`` of Eq. 3.64 (the isolated link plus the disturbance state)."""
-    return [_observer_numeric(ld) for ld in d.joints]
+    """Per joint ``(A_o, B_o)`` of its observer's model.
+
+    Eq. 3.64 (the isolated link plus the disturbance state) or the rigid joint's
+    ``[theta_m, theta_m', u_d]`` model.
+    """
+    return [
+        _rigid_observer_model(ld) if _is_rigid(ld) else _observer_numeric(ld) for ld in d.joints
+    ]
 
 
 def joint_antiresonances_hz(robot: Robot, pose: Sequence[float]) -> np.ndarray:
@@ -735,16 +1010,17 @@ def observer_pole_errors(d: RobotMFCDesign, Ts: float = 125e-6) -> tuple[float, 
     """Return the largest error of the observers' characteristic polynomials over the joints.
 
     Largest error of the observers' characteristic polynomials, continuous
-    ``(s + 2 pi f_gOB)^5`` and ZOH-discrete ``(z - exp(-2 pi f_gOB Ts))^5``, over the joints
-    (relative, on circles of radius 0.5, 1.3 and 3 times the root; 0.05 around the z root).
+    ``(s + 2 pi f_gOB)^m`` and ZOH-discrete ``(z - exp(-2 pi f_gOB Ts))^m`` (``m`` = 5 for a
+    flexible joint, 3 for a rigid one), over the joints (relative, on circles of radius 0.5,
+    1.3 and 3 times the root; 0.05 around the z root).
     """
     e_c = e_d = 0.0
-    for ld in d.joints:
+    for ld, A_e, (Phi, _, Ld) in zip(
+        d.joints, observer_error_matrices(d), _discrete_observers(d, Ts), strict=True
+    ):
         eta = 2 * math.pi * ld.f_gOB
-        e_c = max(
-            e_c, _circle_poly_error(_error_matrix(ld), -eta, 5, (0.5 * eta, 1.3 * eta, 3 * eta))
-        )
-        Phi, _, Ld = discrete_observer(ld, Ts)
+        m = A_e.shape[0]
+        e_c = max(e_c, _circle_poly_error(A_e, -eta, m, (0.5 * eta, 1.3 * eta, 3 * eta)))
         z0 = math.exp(-eta * Ts)
-        e_d = max(e_d, _circle_poly_error(Phi - np.outer(Ld, np.eye(5)[0]), z0, 5, (0.05,)))
+        e_d = max(e_d, _circle_poly_error(Phi - np.outer(Ld, np.eye(m)[0]), z0, m, (0.05,)))
     return e_c, e_d
