@@ -637,19 +637,62 @@ def _t_ad_n(d: RobotMFCDesign, x: ca.SX, y_corr: ca.SX, lay: _Layout) -> ca.SX:
     return t
 
 
+def _rigid_send(d: RobotMFCDesign, ff: dict, xf: ca.SX, Ts: float, delay: int) -> None:
+    """Replace a rigid joint's FF torque by its mean over the tick the drive applies it in.
+
+    The drive holds the torque over a tick, the FF model's load sees its ``T`` state move
+    (``T'' = v``, ``v`` held): the mean ``T + T' h/2 + v h^2/6`` (delay 0; delay 1: over the
+    next tick, ``T + 3/2 T' h + 7/6 v h^2``, this tick's ``v`` for the next) gives the plant's
+    load the FF model's velocity at every tick; the position differs by ``-h^2/12`` times
+    the torque's change (one ``T'`` per tick, ``-h^3 T'/12``, summed).
+    """
+    c1, c2 = (0.5, 1.0 / 6.0) if delay == 0 else (1.5, 7.0 / 6.0)
+    rows = []
+    for i, ld in enumerate(d.joints):
+        if _is_rigid(ld):
+            T = xf[4 * i] + c1 * Ts * xf[4 * i + 1] + c2 * Ts**2 * ff["u_ff"][i]
+            rows.append(T)
+        else:
+            rows.append(ff["T_ff"][i])
+    ff["T_ff"] = ca.vertcat(*rows)
+    ff["T_c_diag"] = ca.vertcat(
+        *[ff["T_ff"][i] - ff["T_ii_diag"][i] if _is_rigid(ld) else ff["T_c_diag"][i]
+          for i, ld in enumerate(d.joints)]
+    )  # fmt: skip
+
+
 def _torques_n(
-    d: RobotMFCDesign, x: ca.SX, r: ca.SX, th: ca.SX, y_corr: ca.SX, lay: _Layout, org=None
+    d: RobotMFCDesign,
+    x: ca.SX,
+    r: ca.SX,
+    th: ca.SX,
+    y_corr: ca.SX,
+    lay: _Layout,
+    org=None,
+    hold: tuple[float, int] | None = None,
 ):
-    """All torques from the controller state (the n-joint :func:`.controllers._torques`)."""
+    """All torques from the controller state (the n-joint :func:`.controllers._torques`).
+
+    ``hold``: ``(Ts, delay)`` of the sampled controller (a rigid joint's FF torque is then
+    the mean of :func:`_rigid_send`).
+    """
     n = d.n
     xf = x[: 4 * n]
     ff = _ff_pieces_n(d, xf, r, None if org is None else org[1])
+    if hold is not None and any(_is_rigid(ld) for ld in d.joints):
+        _rigid_send(d, ff, xf, *hold)
     t_ad = _t_ad_n(d, x, y_corr, lay)
     T_fb, T_dc, T_dh, th_mff_all = [], [], [], []
     for i, ld in enumerate(d.joints):
         xo = lay.blk(x, lay.so, i)
         th_mff, dth_mff = _ff_motor(ld, xf, i)
         th_mff_all.append(th_mff)
+        if _is_rigid(ld):
+            # a rigid joint's motor feels every coupling torque directly (no spring between),
+            # so its observer's rate estimate lags the changing disturbance; the rate error
+            # is taken against the FF copy's estimate, which lags alike (plant = FF model:
+            # no FB), as T_d-hat is taken against T_d-hat_FF
+            dth_mff = lay.blk(x, lay.sf, i)[1]
         T_dh.append(_td_scale(ld) * xo[-1])
         T_fb.append(ld.J_T * ld.K_VFB * (ld.K_PFB * (th_mff - th[i]) + (dth_mff - xo[1])))
         dc1 = -t_ad[i] / ld.N
@@ -844,7 +887,7 @@ def robot_controller(d: RobotMFCDesign, Ts: float = 125e-6, *, delay: int = 0) -
     )
     o = ca.SX.sym("origin", n)
     c = ca.SX.sym("c", n)
-    tq = _torques_n(d, xc, r, th, y_corr, lay, org=(o, c))
+    tq = _torques_n(d, xc, r, th, y_corr, lay, org=(o, c), hold=(float(Ts), delay))
     T_new, diag = tq["T_ref"], tq["diag"]
     T_ff_new = tq["ff"]["T_ff"]
     T_on = s[n_cont : n_cont + n] if delay else T_new

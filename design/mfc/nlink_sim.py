@@ -128,6 +128,22 @@ def ptp_command(
     return t, a[None, :] + s[:, None] * (b - a)[None, :]
 
 
+def _plant_angles(plant: Robot, x) -> tuple[list, list]:
+    """Load and motor angles of the plant state ``x`` (a rigid joint's motor: ``N theta_a``)."""
+    q, th = [], []
+    i = 0
+    for js in plant.joints:
+        if js.rigid:
+            q.append(x[i])
+            th.append(js.N * x[i])
+            i += 2
+        else:
+            q.append(x[i + 2])
+            th.append(x[i])
+            i += 4
+    return q, th
+
+
 def _quanta(robot: Robot) -> list[float]:
     return [0.0 if js.drive is None else js.drive.resolution for js in robot.joints]
 
@@ -137,24 +153,28 @@ def robot_closed_loop_tick(
 ) -> ca.Function:
     """Build one servo tick of plant and controller as a CasADi Function.
 
-    ``tick(z, theta_aref) -> (z_next, y)``, ``z = [plant x (4n); state]``,
-    ``y = [theta_a (n), theta_m (n), T applied (n), diag]`` at the tick's start.
+    ``tick(z, theta_aref) -> (z_next, y)``, ``z = [plant x; state]`` (the plant's states of
+    :func:`~servoforge.models.chain.plant_state_names`: 4 per flexible joint, 2 per rigid
+    one), ``y = [theta_a (n), theta_m (n), T applied (n), diag]`` at the tick's start (a
+    rigid joint's motor angle is ``N theta_a``).
     """
     n = plant.n
-    if any(js.rigid for js in plant.joints):
-        raise ValueError("the n-axis MFC drives flexible joints only")
+    if [js.rigid for js in plant.joints] != [js.rigid for js in ctrl.design.robot.joints]:
+        raise ValueError("the plant's rigid joints must be the controller design's")
     f = chain_plant_function(plant)
-    z = ca.SX.sym("z", 4 * n + ctrl.n_state)
+    nx = f.numel_in(0)
+    z = ca.SX.sym("z", nx + ctrl.n_state)
     r = ca.SX.sym("theta_aref", n)
-    xp, s = z[: 4 * n], z[4 * n :]
-    th = [xp[4 * i] for i in range(n)]
+    xp, s = z[:nx], z[nx:]
+    q_a, th = _plant_angles(plant, xp)
+    th_true = list(th)
     if opts.quantize:
         th = [t if q == 0 else q * ca.floor(t / q + 0.5) for t, q in zip(th, quanta, strict=True)]
     s_next, T_ref, diag = ctrl.step(s, r, ca.vertcat(*th))
-    n_cont = 19 * n
+    n_cont = ctrl.n_cont
     T_on = s[n_cont : n_cont + n] if ctrl.delay else T_ref
     x = rk4(lambda xx: f(xx, T_on), xp, opts.Ts / opts.substeps, opts.substeps)
-    y = ca.vertcat(*[xp[4 * i + 2] for i in range(n)], *[xp[4 * i] for i in range(n)], T_on, diag)
+    y = ca.vertcat(*q_a, *th_true, T_on, diag)
     return ca.Function(
         "mfc_tick_n", [z, r], [ca.vertcat(x, s_next), y], ["z", "theta_aref"], ["z_next", "y"]
     )
@@ -179,7 +199,7 @@ def simulate_robot(
     n = plant.n
     x0, _ = chain_equilibrium(plant, theta[0])
     q = _quanta(ctrl.design.robot)
-    th0 = np.array([x0[4 * i] for i in range(n)])
+    th0 = np.array(_plant_angles(plant, x0)[1], float)
     if opts.quantize:
         th0 = np.array(
             [v if qq == 0 else qq * math.floor(v / qq + 0.5) for v, qq in zip(th0, q, strict=True)]
