@@ -1008,12 +1008,14 @@ def joint_antiresonances_hz(robot: Robot, pose: Sequence[float]) -> np.ndarray:
 
 
 def ff_frequency_response(
-    d: RobotMFCDesign, f_hz: Sequence[float], *, gravity: bool = False
+    d: RobotMFCDesign, f_hz: Sequence[float], *, gravity: bool = False, output: str = "theta_a"
 ) -> np.ndarray:
     """Return the frequency response of the closed FF loop linearized at the pose.
 
     ``H[k, i, j]``: theta_arefj -> theta_aiFF of the closed FF loop linearized at rest at
-    the pose (:func:`robot_ff_linear`), at the frequencies ``f_hz``.
+    the pose (:func:`robot_ff_linear`), at the frequencies ``f_hz``; ``output="T_ii"``:
+    theta_arefj -> the own law's part of joint i's FF input (``T_ii`` of
+    :func:`robot_ff_model_function`: a torque, or ``v = T''`` of a rigid joint).
 
     The state matrix is balanced first (diagonal similarity, :func:`scipy.linalg.matrix_balance`):
     its entries span ~1e-8..1e8 (motor rows carry the FF gains over J_m), and the unbalanced
@@ -1021,17 +1023,40 @@ def ff_frequency_response(
     """
     from scipy.linalg import matrix_balance
 
+    if output not in ("theta_a", "T_ii"):
+        raise ValueError(f"output must be 'theta_a' or 'T_ii', got {output!r}")
     A, B = robot_ff_linear(d, gravity=gravity)
     Ab, T = matrix_balance(A, permute=False)
     t = np.diag(T)
     Bb = B / t[:, None]
     rows = [4 * i + 2 for i in range(d.n)]
+    C = D = None
+    if output == "T_ii":
+        C, D = _ff_output_linear(d, gravity)
     out = np.empty((len(f_hz), d.n, d.n), complex)
     I = np.eye(A.shape[0])
     for k, f in enumerate(f_hz):
         s = 2j * math.pi * float(f)
-        out[k] = (np.linalg.solve(s * I - Ab, Bb) * t[:, None])[rows, :]
+        X = np.linalg.solve(s * I - Ab, Bb) * t[:, None]
+        out[k] = X[rows, :] if C is None else C @ X + D
     return out
+
+
+def _ff_output_linear(d: RobotMFCDesign, gravity: bool) -> tuple[np.ndarray, np.ndarray]:
+    """``(C, D)`` of ``T_ii`` linearized at the rest state of :func:`robot_ff_linear`."""
+    rob = d.robot if gravity else replace(d.robot, gravity=np.zeros(3))
+    f = robot_ff_model_function(d, gravity=gravity)
+    x = ca.SX.sym("x", 4 * d.n)
+    r = ca.SX.sym("r", d.n)
+    y = f(x, r)[1]
+    J = ca.Function("mfc_ffout_n", [x, r], [ca.jacobian(y, x), ca.jacobian(y, r)])
+    G = np.array(chain_functions(rob)["G"](list(d.pose))).ravel()
+    x0 = np.zeros(4 * d.n)
+    for i, ld in enumerate(d.joints):
+        x0[4 * i] = G[i] / ld.N if _is_rigid(ld) else ld.N * (d.pose[i] + G[i] / ld.K_c)
+        x0[4 * i + 2] = d.pose[i]
+    C, D = (np.array(v) for v in J(x0, list(d.pose)))
+    return C, D
 
 
 def _circle_poly_error(A: np.ndarray, root: float, order: int, radii: Sequence[float]) -> float:

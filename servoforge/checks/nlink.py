@@ -6,6 +6,14 @@ diagonal is its joint's 4th-order law ``w^4/(s + w)^4`` (Eq. 3.47), and the obse
 poles are where Eq. 3.67 and its sampled counterpart put them. For the thesis arm read as a
 robot file, the n-axis controller is the 2-link controller of Sec. 3.4.
 
+Rigid joints (``ur5-rigid-wrist``: the UR5 with its three wrist joints ``rigid = true``, at
+the same pose with the file's ``[design]`` frequencies): the FF model with the dynamic
+extension of the rigid joints' torques is decoupled as well; each flexible diagonal is its
+4th-order law, each rigid one too, and a rigid joint's load angle obeys its own
+``q'' = N T_jj / J_tot`` in its own FF torque (``T_jj'' = v_jj``, the own law's input:
+``G_q = N / J_tot G_v / s^4``); the observers' poles are ``(s + 2 pi f_gOB)^5`` (flexible),
+``^3`` (rigid).
+
 The design frequencies of the n-axis rows are a scenario, not a result: per joint
 ``f_gFF = 1.5 f_a``, ``f_gFB = f_a`` (rounded to 1 Hz; ``f_a`` the joint's anti-resonance at
 the pose, :func:`~servoforge.design.mfc.nlink.joint_antiresonances_hz`; the thesis's Table 3.4
@@ -34,6 +42,43 @@ _ROBOTS = {
 #: 60 frequencies, 0.1 Hz to 1 kHz (|w^4/(s + w)^4| down to ~1e-7 at the top).
 _F_HZ = np.logspace(-1, 3, 60)
 _TS = 125e-6
+
+
+#: The mixed scenario: bundled robot file with rigid joints (its [design] table).
+_RIGID_ROBOT = "ur5-rigid-wrist"
+
+
+@lru_cache(maxsize=1)
+def rigid_scenario_design() -> nlink.RobotMFCDesign:
+    """Return the design of the rigid-wrist UR5 from its ``[design]`` table (built once)."""
+    robot = load_robot(bundled_robot_path(_RIGID_ROBOT))
+    return nlink.design_mfc_robot(robot, robot.design.frequencies, robot.design.pose)
+
+
+def rigid_law_errors(d: nlink.RobotMFCDesign) -> tuple[float, float]:
+    """Return the rigid joints' own-law errors of the gravity-free FF model.
+
+    ``(4th-order, 2nd-order)``: ``max |G_jj / (w^4/(s + w)^4) - 1|`` over the rigid joints
+    (also in :func:`decoupling_errors`, for every joint), and ``max |G_jj s^4 J_tot /
+    (N V_jj) - 1|``, ``V_jj`` the response of the own law's input ``v_jj = T_jj''``: the
+    load angle in its own FF torque is the rigid body's ``N / (J_tot s^2)`` (judged from
+    ``f_gFF / 10`` up).
+    """
+    H = nlink.ff_frequency_response(d, _F_HZ, gravity=False)
+    V = nlink.ff_frequency_response(d, _F_HZ, gravity=False, output="T_ii")
+    s = 2j * math.pi * _F_HZ
+    e4 = e2 = 0.0
+    for j, ld in enumerate(d.joints):
+        if not isinstance(ld, nlink.RigidJointDesign):
+            continue
+        w = 2 * math.pi * ld.f_gFF
+        e4 = max(e4, float(np.max(np.abs(H[:, j, j] / (w**4 / (s + w) ** 4) - 1))))
+        # V_jj ~ s^4 cancels in its linearization to eps (w / |s|)^4 relative: judged from
+        # f_gFF / 10 up (1e-12 there), where it is not rounding
+        k = _F_HZ >= 0.1 * ld.f_gFF
+        ratio = H[k, j, j] * s[k] ** 4 * ld.J_tot / (ld.N * V[k, j, j])
+        e2 = max(e2, float(np.max(np.abs(ratio - 1))))
+    return e4, e2
 
 
 def scenario_frequencies(robot, pose) -> list[tuple[float, float, float]]:
@@ -209,4 +254,59 @@ def _n2_row() -> list[Row]:
             f"relative to each output's largest entry: steps {e_step:.2g}, rest states "
             f"{e_init:.2g} (iterated to rounding here, 12 times in the 2-link form)",
         )
+    ]
+
+
+@register("nlink.rigid-cross-coupling", "nlink.rigid-diag-law", "nlink.rigid-observer-poles")
+def _rigid_rows() -> list[Row]:
+    d = rigid_scenario_design()
+    cross, diag = decoupling_errors(d)
+    e4, e2 = rigid_law_errors(d)
+    e_c, e_d = nlink.observer_pole_errors(d, _TS)
+    rig = [
+        n for n, ld in zip(d.names, d.joints, strict=True) if isinstance(ld, nlink.RigidJointDesign)
+    ]
+    where = (
+        f"{_RIGID_ROBOT}.toml ([design] pose and frequencies), rigid: {', '.join(rig)}; "
+        "gravity-free FF model linearized at rest, 60 frequencies 0.1 Hz - 1 kHz"
+    )
+    return [
+        compare(
+            "nlink.rigid-cross-coupling",
+            "Sec. 3.3.2 (n axes, rigid joints)",
+            "flexible and rigid joints: the FF model with the rigid torques' dynamic extension "
+            "and the n x n decoupling compensation has no cross transfer functions, "
+            "|G_ij / G_ii| <= 1e-10",
+            expected=0.0,
+            value=cross,
+            rtol=0.0,
+            atol=1e-10,
+            detail=where,
+        ),
+        compare(
+            "nlink.rigid-diag-law",
+            "Eq. 3.47 (n axes, rigid joints)",
+            "each diagonal is its joint's w^4/(s + w)^4; a rigid joint's load angle obeys "
+            "q'' = N T_jj / J_tot in its own FF torque",
+            expected=0.0,
+            value=max(diag, e4, e2),
+            rtol=0.0,
+            atol=1e-10,
+            detail=f"max over joints |G_ii/(w^4/(s+w)^4) - 1| = {diag:.2g} (rigid: {e4:.2g}); "
+            f"rigid |G_jj s^4 J_tot / (N V_jj) - 1| = {e2:.2g} (V_jj: r_j -> v_jj = T_jj'', "
+            "from f_gFF/10 up); "
+            f"{where}",
+        ),
+        compare(
+            "nlink.rigid-observer-poles",
+            "Eqs. 3.64-3.67 (n axes, rigid joints)",
+            "the observers' error poles: (s + 2 pi f_gOB)^5 flexible, ^3 rigid (1-inertia "
+            "disturbance observer), and exp(-2 pi f_gOB Ts) ZOH-discrete",
+            expected=0.0,
+            value=max(e_c, e_d),
+            rtol=0.0,
+            atol=1e-6,
+            detail=f"char. polynomial on circles: continuous {e_c:.2g}, discrete {e_d:.2g} "
+            f"(Ts = 125 us); {where}",
+        ),
     ]
