@@ -427,6 +427,32 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("nlink.n2-thesis-controller",),
         "n-axis (I - R) T_ext = d with R of the wrong sign",
     ),
+    Mutation(
+        "nlink-rigid-input-row",
+        "design/mfc/nlink.py",
+        "        if js.rigid:\n            B[b + 1, i] = 1.0",
+        "        if js.rigid:\n            B[b, i] = 1.0",
+        ("nlink.rigid-cross-coupling", "nlink.rigid-diag-law"),
+        "rigid joint's FF input v driving T instead of T' (relative degree 3: the decoupling "
+        "conditions at the 4th derivative miss it)",
+        require="all",
+    ),
+    Mutation(
+        "nlink-rigid-own-law-gain",
+        "design/mfc/nlink.py",
+        "[ld.N / ld.J_tot if _is_rigid(ld) else",
+        "[ld.N / ld.J_a if _is_rigid(ld) else",
+        ("nlink.rigid-diag-law",),
+        "rigid joint's own law with N / J_a (the link without its motor) instead of N / J_tot",
+    ),
+    Mutation(
+        "nlink-rigid-observer-pole",
+        "design/mfc/nlink.py",
+        "    l = _place(A, -2 * math.pi * f_ob)",
+        "    l = _place(A, -2 * math.pi * f_fb)",
+        ("nlink.rigid-observer-poles",),
+        "rigid joint's continuous observer placed at f_gFB instead of f_gOB",
+    ),
 )
 
 
