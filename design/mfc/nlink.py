@@ -1,4 +1,4 @@
-"""Model Following Control of an n-axis flexible-joint arm read from a robot file.
+"""Model Following Control of an n-axis arm with flexible and rigid joints (robot file).
 
 The 2-link MFC of :mod:`.feedforward`, :mod:`.observers` and :mod:`.controllers`, generalised
 from its definitions to the chain of :mod:`servoforge.models.chain` (``M``, ``C dq``, ``G``):
@@ -26,15 +26,44 @@ from its definitions to the chain of :mod:`servoforge.models.chain` (``M``, ``C 
   the pose; ``I - R = diag(M^-1)^-1 M^-1``, singular only with M).
 
 The discrete controller is the 2-link sampled-data design (see :mod:`.controllers`) with the
-same state layout per joint; for the thesis arm read as a robot file it is the 2-link
+same state layout per flexible joint; for the thesis arm read as a robot file it is the 2-link
 controller to rounding (``servoforge check``, ``nlink.n2-thesis-controller``).
 
-Not covered (refused with a message): rigid joints (``rigid = true``: a rigid joint's torque
-reaches the other FF load accelerations directly, so the flexible joints' 4th-derivative
-conditions would contain its time derivatives; that needs a dynamic extension, not an
-n x n solve). Spring damping ``D_c`` of the robot file is not part of the FF model or the
-gains (the thesis's 2-inertia model has none); the plant of :mod:`servoforge.models.chain`
-keeps it.
+Rigid joints (``rigid = true``), in any mix with flexible ones
+    A rigid joint's motor turns with its link (``N^2 J_m`` added to ``M_jj``, as the plant of
+    :mod:`servoforge.models.chain`), so its torque reaches every FF load acceleration
+    directly: with the torque as the FF input a flexible joint's 4th-derivative condition
+    would contain the rigid torques' second derivatives, and the rigid joint's own law
+    ``q_j'' = N_j T_jj / J_tot,j`` is algebraic in its torque (the reference's second
+    derivative would enter). **Dynamic extension**: each rigid joint's FF torque is a pair of
+    FF states ``[T_j, T_j']`` (in the place of a flexible joint's ``[theta_m, theta_m']``)
+    driven by the new input ``v_j = T_j''``. Every joint, rigid or flexible, then has relative
+    degree 4 from the inputs (``T`` flexible, ``v`` rigid), the load angles' second and third
+    derivatives are input-free, and the n conditions at the 4th derivative are affine in the
+    inputs: the same n x n solve, no derivatives of the reference. The rigid joint's own law
+    is ``q_j'''' = N_j / J_tot,j v_jj`` (``q'' = N T / J_tot`` differentiated twice) with ``v_jj``
+    the Eq. 3.48-form state feedback on ``(q, q', q'', q''')`` that places ``(s + 2 pi
+    f_gFF)^4`` with unit static gain (:class:`RigidJointDesign`): its isolated FF loop is
+    "rigid body + 2nd-order torque shaping", and its load angle obeys the rigid body's
+    ``q_j'' = N_j T_jj / J_tot,j`` in its own FF torque ``T_jj`` (``T_jj'' = v_jj``). ``J_tot,j
+    = 1 / (M^-1)_jj`` of the mass matrix with the rigid motors (``= J_a,j + N_j^2 J_mj``).
+    Cost: 4 FF states per joint as before; the SX graph is that of the flexible case (one
+    solve with M, one n x n solve).
+    Observers: a 1-inertia disturbance observer ``[theta_m, theta_m', u_d]``, ``theta_m'' =
+    T / J_T + N u_d`` (``T_d = J_tot u_d``), error poles ``(s + 2 pi f_gOB)^3``, ZOH-exact,
+    with its FF copy and its coupling-correction filter (3 states each instead of 5). FB:
+    the flexible joints' PD from ``f_gFB`` on ``J_T = J_tot / N^2``, its rate error taken
+    against the FF copy's rate estimate (the motor feels the coupling torques without a
+    spring between, so its observer's rate estimate lags them; the FF copy lags alike). DC:
+    ``-T_ext / N`` (no spring twist to pre-compensate). Cross-correction: a rigid joint's
+    torque deviation ``N_j (T_j - T_jFF)`` is known (applied minus FF torque), the rows of
+    ``(I - R)`` are those of the same ``M^-1``. Sampled: the drive gets the mean of the FF
+    torque over the tick it applies it in (:func:`_rigid_send`).
+
+Spring damping ``D_c`` of the robot file is not part of the FF model or the gains (the
+thesis's 2-inertia model has none; its torque ``D_c theta_s'`` would bring the FF torque
+into ``theta_a'''`` through ``theta_m''``: relative degree 3 instead of 4); the plant of
+:mod:`servoforge.models.chain` keeps it.
 """
 
 from __future__ import annotations
@@ -71,6 +100,7 @@ __all__ = [
     "observer_pole_errors",
     "observer_error_matrices",
     "observer_models",
+    "discrete_observer_gains",
 ]
 
 #: Largest ``1 / cond(I - R)`` refused: below it the cross-correction's solve amplifies the
@@ -998,12 +1028,17 @@ def joint_antiresonances_hz(robot: Robot, pose: Sequence[float]) -> np.ndarray:
 
     Each joint's locked-motor anti-resonance at the pose, ``sqrt(K_ci (M^-1)_ii) / 2 pi``
     [Hz] (the isolated 2-inertia link with ``J_a,i = 1/(M^-1)_ii``): a scale for the design
-    frequencies.
+    frequencies. A rigid joint has none (NaN); its motor inertia is part of ``M``.
     """
     M0 = np.array(chain_functions(robot)["M"](list(pose)), float)
+    if any(js.rigid for js in robot.joints):
+        M0 = M0 + np.diag(_motor_inertia_diag(robot))
     d_inv = np.diag(np.linalg.inv(M0))
     return np.array(
-        [math.sqrt(js.K_c * di) / (2 * math.pi) for js, di in zip(robot.joints, d_inv, strict=True)]
+        [
+            math.nan if js.rigid else math.sqrt(js.K_c * di) / (2 * math.pi)
+            for js, di in zip(robot.joints, d_inv, strict=True)
+        ]
     )
 
 
@@ -1092,3 +1127,8 @@ def observer_pole_errors(d: RobotMFCDesign, Ts: float = 125e-6) -> tuple[float, 
         z0 = math.exp(-eta * Ts)
         e_d = max(e_d, _circle_poly_error(Phi - np.outer(Ld, np.eye(m)[0]), z0, m, (0.05,)))
     return e_c, e_d
+
+
+def discrete_observer_gains(d: RobotMFCDesign, Ts: float = 125e-6) -> list[np.ndarray]:
+    """Per joint the ZOH-exact discrete observer's gain ``L_d`` (5 flexible, 3 rigid)."""
+    return [Ld for _, _, Ld in _discrete_observers(d, Ts)]

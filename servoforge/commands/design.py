@@ -150,8 +150,8 @@ def _run_robot(args: argparse.Namespace) -> int:
     out = d.to_json()
     out["Ts_s"] = args.Ts
     out["observer_discrete_L_d"] = {
-        n: [float(v) for v in mfc.discrete_observer(ld, args.Ts)[2]]
-        for n, ld in zip(names, d.joints, strict=True)
+        n: [float(v) for v in L]
+        for n, L in zip(names, nlink.discrete_observer_gains(d, args.Ts), strict=True)
     }
     if args.json:
         print(dumps(out, indent=1))
@@ -164,15 +164,23 @@ def _run_robot(args: argparse.Namespace) -> int:
             doc = "load inertia 1/(M^-1)_ii at the pose"
         elif key == "T_max":
             doc = "torque limit ([joint.drive])"
-        vals = " ".join(f"{getattr(ld, key):>{w}.6g}" for ld in d.joints)
+        vals = " ".join(f"{getattr(ld, key):>{w}.6g}" if hasattr(ld, key) else f"{'-':>{w}}"
+                        for ld in d.joints)  # fmt: skip
         print(f"{key:<10} {unit:<9} {vals}  {doc}")
     for k in range(5):
-        vals = " ".join(f"{ld.l[k]:>{w}.6g}" for ld in d.joints)
+        vals = " ".join(f"{ld.l[k]:>{w}.6g}" if k < len(ld.l) else f"{'-':>{w}}" for ld in d.joints)
         print(f"{'l_' + str(k + 1):<10} {_L_UNITS[k]:<9} {vals}  observer gain, Eq. 3.67")
     for k in range(5):
-        vals = " ".join(f"{out['observer_discrete_L_d'][n][k]:>{w}.6g}" for n in names)
+        L_d = out["observer_discrete_L_d"]
+        vals = " ".join(f"{L_d[n][k]:>{w}.6g}" if k < len(L_d[n]) else f"{'-':>{w}}" for n in names)
         print(
             f"{'L_d' + str(k + 1):<10} {'-':<9} {vals}  discrete observer gain, Ts = {args.Ts:g} s"
+        )
+    rig = [n for n, ld in zip(names, d.joints, strict=True) if getattr(ld, "rigid", False)]
+    if rig:
+        print(
+            f"rigid joints ({', '.join(rig)}): J_a is J_tot - N^2 J_m, the FF gains those of v = "
+            "T'' (K_VFF 1/s^3, K_a2FF 1/s^2, K_a3FF 1/s), the observer [theta_m, theta_m', u_d]"
         )
     print("cross-correction R_ij = -(M^-1)_ij/(M^-1)_ii at the pose ((I - R) T_ext = d):")
     for n, row in zip(names, d.R, strict=True):
