@@ -31,7 +31,7 @@ def design(request):
 
 def test_bundled_nlink_robot_files_equal_the_examples():
     """The check rows read the bundled copies; users copy the examples."""
-    for name in ("slu-3axis-dh.toml", "ur5.toml"):
+    for name in ("slu-3axis-dh.toml", "ur5.toml", "ur5-rigid-wrist.toml"):
         assert (bundled_robot_path("ur5").parent / name).read_bytes() == (
             ROBOTS / name
         ).read_bytes()
@@ -182,18 +182,6 @@ def test_bad_inputs_are_refused():
         nlink.design_mfc_robot(robot, {"a": (20, 10, 200)}, (0.0, 0.5))
     with pytest.raises(ParameterError, match="2 finite"):
         nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, (0.0,))
-    rigid = [
-        JointSpec(name="a", J_m=2e-5, N=100.0, K_c=500.0),
-        JointSpec(name="b", J_m=2e-5, N=100.0, rigid=True),
-    ]
-    rr = robot_from_dh(
-        [{"a": 0.3, "mass": 1.0, "com": (-0.15, 0, 0)}, {"a": 0.3, "mass": 2.0}],
-        rigid,
-        convention="standard",
-        gravity=(0, -9.81, 0),
-    )
-    with pytest.raises(ParameterError, match="rigid: b"):
-        nlink.design_mfc_robot(rr, [(20, 10, 200)] * 2, (0.0, 0.5))
 
 
 def test_design_command_with_a_robot_file(capsys, tmp_path):
@@ -494,3 +482,191 @@ def test_coupling_verdicts_floor_rule():
     # ideal encoders: no floor, U judged by its ratio (0.8 / 0.9 >= 0.1)
     v = nlink_sim.coupling_verdicts(res, r, quantized=False)
     assert v["U"]["verdict"] == "FAIL" and v["U"]["floor_rad"] == 0.0
+
+
+# --- rigid joints (dynamic extension of their FF torques) ---------------------------------------
+def _mixed_two_link(rigid: tuple[bool, bool]):
+    """The 2-link arm of :func:`_two_link` (bent) with the joints flagged rigid as given."""
+    js = [
+        JointSpec(name=n, J_m=2e-5, N=100.0, K_c=None if r else 500.0, rigid=r)
+        for n, r in zip("ab", rigid, strict=True)
+    ]
+    rows = [
+        {"a": 0.3, "mass": 1.0, "com": (-0.15, 0, 0)},
+        {"a": 0.3, "mass": 2.0, "com": (0.0, 0, 0), "theta_offset": math.pi / 2},
+    ]
+    return robot_from_dh(rows, js, convention="standard", gravity=(0, -9.81, 0))
+
+
+_MIXED = [(False, True), (True, False), (True, True)]
+_POSE2 = (0.3, 0.5)
+
+
+@pytest.fixture(scope="module")
+def rigid_design():
+    return nlink_checks.rigid_scenario_design()
+
+
+def test_rigid_inertias_are_the_mass_matrix_with_the_rigid_motors():
+    """J_tot,j = 1/(M'^-1)_jj with M' = M + diag(N^2 J_m) on the rigid joints (their motors
+    turn with the links), J_a,j = J_tot,j - N^2 J_m; for two links J_tot = det M' / M'_kk."""
+    for rig in _MIXED:
+        robot = _mixed_two_link(rig)
+        d = nlink.design_mfc_robot(robot, [(20, 10, 200)] * 2, _POSE2)
+        M = np.array(chain_functions(robot)["M"](list(_POSE2)), float)
+        Mp = M + np.diag([100.0**2 * 2e-5 if r else 0.0 for r in rig])
+        for j, ld in enumerate(d.joints):
+            k = 1 - j
+            J = np.linalg.det(Mp) / Mp[k, k]  # the 2x2 cofactor form, not the code's inverse
+            # two roundings of a 2x2 determinant of entries ~0.5 kg m^2
+            if rig[j]:
+                assert isinstance(ld, nlink.RigidJointDesign)
+                np.testing.assert_allclose(ld.J_tot, J, rtol=1e-13, atol=0)
+                np.testing.assert_allclose(ld.J_a, J - 100.0**2 * 2e-5, rtol=1e-12, atol=0)
+                np.testing.assert_allclose(ld.J_T * 100.0**2, ld.J_tot, rtol=1e-15, atol=0)
+            else:
+                np.testing.assert_allclose(ld.J_a, J, rtol=1e-13, atol=0)
+
+
+def test_rigid_robot_is_decoupled_and_follows_its_laws(rigid_design):
+    """The shipped rigid-wrist UR5 and 2-link arms with any mix of rigid joints: no cross
+    transfer functions, every diagonal its 4th-order law, a rigid joint's load angle the rigid
+    body N / (J_tot s^2) in its own FF torque; without the compensation the cross-TF oracle
+    fails."""
+    from dataclasses import replace
+
+    for d in [rigid_design] + [
+        nlink.design_mfc_robot(_mixed_two_link(r), [(20, 10, 200)] * 2, _POSE2) for r in _MIXED
+    ]:
+        cross, diag = nlink_checks.decoupling_errors(d)
+        e4, e2 = nlink_checks.rigid_law_errors(d)
+        # exact in exact arithmetic; the balanced solve leaves rounding (~1e-15; e2 ~1e-12
+        # from V_jj ~ s^4 cancelling at f_gFF/10)
+        assert cross <= 1e-10 and diag <= 1e-10 and e4 <= 1e-10 and e2 <= 1e-10, (cross, diag)
+        assert nlink_checks.decoupling_errors(replace(d, compensation=False))[0] > 1e-3
+
+
+def test_rigid_nonlinear_step_follows_its_own_law_and_moves_no_other_joint():
+    """Independent twin with gravity: the nonlinear FF model integrated in time after a step of
+    one joint's reference; the joint follows 1 - e^{-wt} sum_{k<4} (wt)^k/k!, the other stays
+    at rest (rigid and flexible joints alike)."""
+    t = np.linspace(0, 0.4, 41)
+    for rig in _MIXED:
+        robot = _mixed_two_link(rig)
+        d = nlink.design_mfc_robot(robot, [(20, 10, 200), (25, 10, 200)], _POSE2)
+        f = nlink.robot_ff_model_function(d)
+        G = np.array(chain_functions(robot)["G"](list(_POSE2))).ravel()
+        x0 = np.zeros(8)
+        for i, (r, q) in enumerate(zip(rig, _POSE2, strict=True)):
+            x0[4 * i] = G[i] / 100.0 if r else 100.0 * (q + G[i] / 500.0)
+            x0[4 * i + 2] = q
+        # at rest: rounding of terms up to ~1e4 (K_c theta_s / (N J_m))
+        np.testing.assert_allclose(np.array(f(x0, list(_POSE2))[0]).ravel(), 0, atol=1e-8)
+        for j in (0, 1):
+            ref = np.array(_POSE2)
+            ref[j] += 0.05
+            sol = solve_ivp(
+                lambda _t, x, ref=ref, f=f: np.array(f(x, ref)[0]).ravel(),
+                (0, 0.4),
+                x0,
+                method="DOP853",
+                rtol=1e-11,
+                atol=1e-12,
+                dense_output=True,
+            )
+            y = sol.sol(t)[[2, 6]]
+            wt = 2 * math.pi * d.joints[j].f_gFF * t
+            law = 0.05 * (1 - np.exp(-wt) * (1 + wt + wt**2 / 2 + wt**3 / 6))
+            # integrator tolerance 1e-11 relative on states up to ~1e2: ~1e-9 rad
+            np.testing.assert_allclose(y[j] - _POSE2[j], law, rtol=0, atol=1e-8)
+            np.testing.assert_allclose(y[1 - j] - _POSE2[1 - j], 0, rtol=0, atol=1e-8)
+
+
+def test_rigid_observer_poles_and_its_disturbance_estimate(rigid_design):
+    """The 3-state observer's poles, and its estimate of a constant load torque on the rigid
+    body (an exact sampled double integrator as the twin): T_d-hat = J_tot u_d-hat -> T_d."""
+    e_c, e_d = nlink.observer_pole_errors(rigid_design)
+    assert e_c <= 1e-8 and e_d <= 1e-6
+    d = rigid_design
+    j = 4  # wrist_2: rigid
+    ld = d.joints[j]
+    c = nlink.robot_controller(d)
+    h, T, T_d = 125e-6, 0.01, -0.02  # N m motor torque, N m load torque
+    acc = T / ld.J_T + ld.N * T_d / ld.J_tot  # theta_m'' of J_tot q'' = N T + T_d
+    sizes = [3 if isinstance(x, nlink.RigidJointDesign) else 5 for x in d.joints]
+    off = int(np.sum(sizes[:j]))
+    xo = np.zeros(sum(sizes))
+    th, w = 0.0, 0.0
+    Tn = np.zeros(d.n)
+    Tn[j] = T
+    for _ in range(400):  # 50 ms: 10 time constants of the 200 Hz triple pole
+        thv = np.zeros(d.n)
+        thv[j] = th
+        xo = np.array(c.observers(xo, Tn, thv)).ravel()
+        th, w = th + h * w + h**2 / 2 * acc, w + h * acc
+    # the estimate's error decays like (1 + eta t)^2 e^{-eta t} ~ 1e-53 after 50 ms: rounding
+    np.testing.assert_allclose(ld.J_tot * xo[off + 2], T_d, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(xo[off + 1], w, rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_rigid_controller_runs_bumpless_at_rest(rigid_design, delay):
+    """At rest at the measured angles the torque is the holding torque G/N (a rigid joint's
+    from its T state), the state does not move, and each observer sees gravity as T_d."""
+    d = rigid_design
+    c = nlink.robot_controller(d, delay=delay)
+    G = np.array(chain_functions(d.robot)["G"](list(d.pose))).ravel()
+    th = [
+        ld.N * q if isinstance(ld, nlink.RigidJointDesign) else ld.N * (q + g / ld.K_c)
+        for ld, q, g in zip(d.joints, d.pose, G, strict=True)
+    ]
+    s0 = np.array(c.init(th)).ravel()
+    r0 = list(s0[[4 * i + 2 for i in range(d.n)]])  # the FF load angles at rest
+    s1, T, diag = (np.array(v).ravel() for v in c.step(s0, r0, th))
+    # fixed point to rounding; the torques are sums of terms up to ~1e2 N m
+    np.testing.assert_allclose(T, G / np.array([ld.N for ld in d.joints]), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(s1, s0, rtol=1e-9, atol=1e-9)
+    # 3 x (3 + 3 + 5 + 5 + ...) observer states: 4 n + 3 (5 n_F + 3 n_R)
+    assert c.n_cont == 24 + 3 * (3 * 5 + 3 * 3)
+    assert c.n_state == c.n_cont + 6 * (1 + 2 * delay)
+    td = diag[[c.diag_names.index(f"T_d_hat_{n}") for n in d.names]]
+    np.testing.assert_allclose(td, -G, rtol=0, atol=1e-9)
+
+
+def test_rigid_plant_follows_the_ff_model():
+    """Nominal 2-link closed loop, ideal encoders: the plant follows the FF model (the FB sees
+    nothing to correct) and the compensation removes the coupling (ratio < 0.1 both axes)."""
+    from servoforge.design.mfc import nlink_sim as ns
+
+    robot = _mixed_two_link((False, True))
+    d = nlink.design_mfc_robot(robot, [(20, 8, 200), (20, 8, 200)], _POSE2)
+    opts = ns.RobotSimOptions(duration=0.3, quantize=False)
+    res = ns.run_robot_case(d, "ptp", (0.6, 0.9), t_move=0.2, opts=opts)
+    run = res.runs["compensated"][0]
+    names = run.diag_names
+    for i, n in enumerate(d.names):
+        ff = run.diag[:, names.index(f"theta_aFF_{n}")]
+        follow = np.max(np.abs(run.theta_a[:, i] - ff))
+        moved = np.max(np.abs(ff - ff[0]))
+        # measured 8e-7 (flexible a) and 8e-8 (rigid b) of the move; a rigid FB on the
+        # observer's lagging rate estimate instead of the FF copy's: 2.7e-5 (rigid b)
+        assert follow < 3e-6 * moved, (n, follow, moved)
+    v = ns.coupling_verdicts(res, robot, quantized=False)
+    for n in d.names:
+        assert v[n]["ratio"] < 0.1, (n, v[n])
+
+
+def test_design_command_with_a_rigid_robot_file(capsys):
+    robot = str(ROBOTS / "ur5-rigid-wrist.toml")
+    assert main(["design", "--robot", robot, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    d = nlink_checks.rigid_scenario_design()
+    for name, ld in zip(d.names, d.joints, strict=True):
+        j = out["joints"][name]
+        if isinstance(ld, nlink.RigidJointDesign):
+            assert j["rigid"] is True and j["J_tot"] == ld.J_tot and "K_c" not in j
+            assert len(out["observer_discrete_L_d"][name]) == 3
+        else:
+            assert "rigid" not in j and len(out["observer_discrete_L_d"][name]) == 5
+    assert main(["design", "--robot", robot]) == 0
+    assert "rigid joints (wrist_1_joint, wrist_2_joint, wrist_3_joint)" in capsys.readouterr().out
