@@ -100,3 +100,28 @@ def test_unreachable_line_is_refused_at_line_end(tmp_path, capsys):
     line = next(k + 1 for k, ln in enumerate(lines) if ln.startswith("line_end ="))
     assert f"slu-short.toml:{line}" in err and "field 'move.line_end'" in err
     assert "Traceback" not in err
+
+
+def test_rigid_wrist_joint_move(tmp_path, capsys):
+    """The UR5 with rigid wrist joints: the flexible axes lose their coupling (ratio < 0.1);
+    on the rigid axes the compensation leaves a part that the sampled FF model's hold and
+    one-tick delay set (it halves with Ts; 0.075 and 0.13 here), far below the ratio ~1 of a
+    compensation that missed them."""
+    src = ROBOTS / "ur5-rigid-wrist.toml"
+    text = src.read_text(encoding="utf-8")
+    p = tmp_path / "ur5-rigid-short.toml"
+    p.write_text(
+        text[: text.index("\n[move]")].replace(
+            "example-robot-data/", f"{src.parent}/example-robot-data/"
+        )
+        + "\n[move]\ngoal = [0.6, -1.3, 1.2, -0.1, 1.6, 0.7]\nt_move = 0.2\nduration = 0.3\n",
+        encoding="utf-8",
+    )
+    assert main(["simulate", "mfc", "--robot", str(p), "--json"]) == 0
+    coup = json.loads(capsys.readouterr().out)["moves"]["ptp"]["coupling"]
+    for axis in ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint"):
+        assert coup[axis]["verdict"] == "pass", (axis, coup[axis])
+    for axis in ("wrist_1_joint", "wrist_2_joint"):
+        c = coup[axis]
+        assert c["uncompensated_rad"] > 10 * c["floor_rad"]
+        assert c["compensated_rad"] < 0.25 * c["uncompensated_rad"], (axis, c)
