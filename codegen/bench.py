@@ -59,19 +59,25 @@ def register_count(ops: str) -> int:
     return n
 
 
-def _start_counts(lib: GeneratedLibrary, pose=(0.5, -0.5)) -> dict:
+def _start_counts(lib: GeneratedLibrary, pose=None) -> dict:
     cfg = lib.config
     rpc_m, rpc_c = cfg.rad_per_count_motor, cfg.cmd_resolution
+    if pose is None:  # 0.5, -0.5, 0.5, ... rad (n axes; the 2-axis pose is (0.5, -0.5))
+        pose = [0.5 if k % 2 == 0 else -0.5 for k in range(len(rpc_m))]
     enc = [int(round(n * p / r)) for n, p, r in zip(cfg.gear, pose, rpc_m, strict=True)]
     cmd = [int(round(p / r)) for p, r in zip(pose, rpc_c, strict=True)]
+    gear = [int(round(n)) for n in cfg.gear]
     return dict(
         prefix=cfg.prefix,
+        enc0_list=", ".join(map(str, enc)),
+        cmd0_list=", ".join(map(str, cmd)),
+        gear_list=", ".join(map(str, gear)),
         enc0_l=enc[0],
-        enc0_u=enc[1],
+        enc0_u=enc[-1],
         cmd0_l=cmd[0],
-        cmd0_u=cmd[1],
-        gear_l=int(round(cfg.gear[0])),
-        gear_u=int(round(cfg.gear[1])),
+        cmd0_u=cmd[-1],
+        gear_l=gear[0],
+        gear_u=gear[-1],
     )
 
 

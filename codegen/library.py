@@ -1,9 +1,9 @@
 """The servo-rate controller as a static, re-entrant C library (interpolator + controller).
 
 :func:`generate_library` writes, for a controller given as CasADi Functions with the agreed
-signature (``init(theta_m[2]) -> state``, ``step(state, theta_aref[2], theta_m[2]) ->
-(next_state, T_ref[2], diag)``) and the streaming interpolator of
-:func:`servoforge.design.interp.build_stream`:
+signature (``init(theta_m[n]) -> state``, ``step(state, theta_aref[n], theta_m[n]) ->
+(next_state, T_ref[n], diag)``; ``n`` axes, ``SF_N_AXES``, 2 for the thesis arm) and the
+streaming interpolator of :func:`servoforge.design.interp.build_stream`:
 
 ``<prefix>_kernels.c/.h``
     CasADi's code for four kernel Functions (:func:`kernel_functions`), made float-clean by
@@ -86,6 +86,9 @@ CORTEX_M4_FLAGS: tuple[str, ...] = (
 )
 
 
+#: The most axes one library instance runs (the ``sat`` bit mask of ``sf_output`` is 32 bits).
+MAX_AXES: int = 32
+
 #: Motor speed assumed when ``[drive_*] max_speed`` is absent [rad/s]: 6000 rpm, the top of
 #: common industrial AC servo motors; the encoder-jump limit is twice its change per tick.
 DEFAULT_MAX_SPEED: float = 6000 * 2 * math.pi / 60
@@ -108,9 +111,10 @@ class ControllerFunctions:
     Attributes
     ----------
     init
-        ``init(theta_m[2]) -> state[n_state]``: bumpless start at the measured motor angles.
+        ``init(theta_m[n]) -> state[n_state]``: bumpless start at the measured motor angles
+        (``n`` axes, :attr:`n_axes`, from the Functions' sizes).
     step
-        ``step(state, theta_aref[2], theta_m[2]) -> (next_state, T_ref[2], diag)``: one tick;
+        ``step(state, theta_aref[n], theta_m[n]) -> (next_state, T_ref[n], diag)``: one tick;
         ``theta_aref`` link angle references [rad], ``theta_m`` motor angles [rad], ``T_ref``
         motor torque references [N m].
     n_state, diag_names
@@ -123,11 +127,12 @@ class ControllerFunctions:
         gear`` (link side) and ``init_rel(origin) -> state`` (at rest at the origin); used
         by the library when given (:class:`servoforge.design.mfc.DiscreteController`).
     unsat_diag
-        Names of the two ``diag`` entries that hold the controller's torque *before* its own
-        limit (L, U), for a controller that limits its torque itself (the MFC: ``T_cmdL``,
-        ``T_cmdU``); the library's saturation flags ``SF_ST_SAT_L/U`` then come from them
-        (the API layer's own clamp never fires on an already limited torque). None: the
-        controller does not limit; only the API layer's clamp sets the flags.
+        Names of the ``diag`` entries (one per axis) that hold the controller's torque
+        *before* its own limit, for a controller that limits its torque itself (the MFC:
+        ``T_cmdL``, ``T_cmdU``; the n-axis MFC: ``T_cmd_<joint>``); the library's saturation
+        flags (``sat``, ``SF_ST_SAT_L/U``) then come from them (the API layer's own clamp
+        never fires on an already limited torque). None: the controller does not limit; only
+        the API layer's clamp sets the flags.
     """
 
     init: ca.Function
@@ -137,7 +142,12 @@ class ControllerFunctions:
     description: str = ""
     step_rel: ca.Function | None = None
     init_rel: ca.Function | None = None
-    unsat_diag: tuple[str, str] | None = None
+    unsat_diag: tuple[str, ...] | None = None
+
+    @property
+    def n_axes(self) -> int:
+        """The number of axes (the size of ``theta_m`` and ``T_ref``)."""
+        return int(self.step.numel_in(2))
 
     def __post_init__(self) -> None:
         s, i = self.step, self.init
@@ -147,22 +157,33 @@ class ControllerFunctions:
             raise ValueError(f"step's state must have {self.n_state} elements")
         if i.numel_out(0) != self.n_state:
             raise ValueError(f"init must return {self.n_state} state elements")
-        if s.numel_in(1) != 2 or s.numel_in(2) != 2 or s.numel_out(1) != 2:
-            raise ValueError("theta_aref, theta_m and T_ref must have 2 elements (L, U)")
+        n = s.numel_in(2)
+        if not 1 <= n <= MAX_AXES or s.numel_in(1) != n or s.numel_out(1) != n:
+            raise ValueError(
+                f"theta_aref, theta_m and T_ref must have the same number of elements (1 to "
+                f"{MAX_AXES} axes), got {s.numel_in(1)}, {n}, {s.numel_out(1)}"
+            )
         if s.numel_out(2) != len(self.diag_names):
             raise ValueError(f"diag has {s.numel_out(2)} entries, {len(self.diag_names)} names")
         if self.unsat_diag is not None and not set(self.unsat_diag) <= set(self.diag_names):
             raise ValueError(f"unsat_diag {self.unsat_diag} are not diag entries")
+        if self.unsat_diag is not None and len(self.unsat_diag) != n:
+            raise ValueError(f"unsat_diag needs one entry per axis ({n}), got {self.unsat_diag}")
 
     @classmethod
     def from_discrete(cls, dc, description: str = "") -> ControllerFunctions:
         """Take the Functions of a discrete controller object.
 
         From an object with ``.init``, ``.step``, ``.n_state``, ``.diag_names``
-        (:class:`servoforge.design.mfc.DiscreteController`); the diag entries of its torque
+        (:class:`servoforge.design.mfc.DiscreteController`, or the n-axis
+        :class:`servoforge.design.mfc.nlink.RobotController`); the diag entries of its torque
         before its own limit (saturation flags) from ``.unsat_torque_diag`` if it has one.
         """
         unsat = getattr(dc, "unsat_torque_diag", None)
+        if unsat is None and hasattr(dc, "design") and hasattr(dc.design, "joints"):
+            # the n-axis MFC: each joint's T_cmd is limited at its drive's T_max (if it has one)
+            if all(math.isfinite(j.T_max) for j in dc.design.joints):
+                unsat = tuple(f"T_cmd_{name}" for name in dc.design.names)
         return cls(
             dc.init,
             dc.step,
@@ -177,7 +198,10 @@ class ControllerFunctions:
 
 @dataclass(frozen=True)
 class LibraryConfig:
-    """What the library needs besides the controller (all SI; link L first).
+    """What the library needs besides the controller (all SI; axis 0 (link L) first).
+
+    Every per-axis field is a sequence of one number per axis (two for the thesis arm, the
+    defaults); all of them must have the same length, :attr:`n_axes`.
 
     Attributes
     ----------
@@ -197,8 +221,8 @@ class LibraryConfig:
         :data:`DEFAULT_MAX_SPEED` (6000 rpm, the top of common industrial AC servo motors).
     max_enc_step
         Largest plausible motor encoder change within one tick [counts] (a larger one is an
-        encoder fault): one int for both axes, two, or None (default): ``max_speed x Ts x 2``
-        in counts, twice the largest change a motor at its top speed makes.
+        encoder fault): one int for all axes, one per axis, or None (default):
+        ``max_speed x Ts x 2`` in counts, twice the largest change a motor at its top speed makes.
     safe_action
         ``"zero"`` (zero torque on a fault) or ``"hold"`` (hold the last torque and request
         the brake: zero torque drops a gravity-loaded arm).
@@ -208,16 +232,20 @@ class LibraryConfig:
         Lines written at the top of the parameters header (preset, design, files).
     prefix
         C identifier prefix of the library (``sf``).
+    axis_names
+        Names of the axes for the headers' comments (default: ``L``, ``U`` for two axes,
+        ``0``, ``1``, ... otherwise).
     """
 
     interp: InterpConfig = field(default_factory=InterpConfig)
-    rad_per_count_motor: tuple[float, float] = (2 * math.pi / 2**17, 2 * math.pi / 2**17)
-    rad_per_count_cmd: tuple[float, float] | None = None
-    gear: tuple[float, float] = (1.0, 1.0)
-    torque_limit: tuple[float, float] = (1.0, 1.0)
-    max_cmd_step: tuple[float, float] = (0.05, 0.05)
-    max_speed: tuple[float, float] | None = None
-    max_enc_step: int | tuple[int, int] | None = None
+    rad_per_count_motor: tuple[float, ...] = (2 * math.pi / 2**17, 2 * math.pi / 2**17)
+    rad_per_count_cmd: tuple[float, ...] | None = None
+    gear: tuple[float, ...] = (1.0, 1.0)
+    torque_limit: tuple[float, ...] = (1.0, 1.0)
+    max_cmd_step: tuple[float, ...] = (0.05, 0.05)
+    max_speed: tuple[float, ...] | None = None
+    max_enc_step: int | tuple[int, ...] | None = None
+    axis_names: tuple[str, ...] | None = None
     safe_action: str = "zero"
     precision: str = "double"
     provenance: tuple[str, ...] = ()
@@ -230,31 +258,54 @@ class LibraryConfig:
             raise ValueError(f"safe_action must be 'zero' or 'hold', got {self.safe_action!r}")
         if not re.fullmatch(r"[a-z][a-z0-9_]{0,15}", self.prefix):
             raise ValueError(f"prefix must be a short lower-case C identifier, got {self.prefix!r}")
+        n = len(self.torque_limit)
+        if not 1 <= n <= MAX_AXES:
+            raise ValueError(f"1 to {MAX_AXES} axes, got {n} torque limits")
         for name in ("rad_per_count_motor", "gear", "torque_limit", "max_cmd_step"):
             v = getattr(self, name)
-            if len(v) != 2 or not all(math.isfinite(x) and x > 0 for x in v):
-                raise ValueError(f"{name} must be two positive finite numbers, got {v!r}")
-        if self.rad_per_count_cmd is not None and not all(
-            math.isfinite(x) and x > 0 for x in self.rad_per_count_cmd
+            if len(v) != n or not all(math.isfinite(x) and x > 0 for x in v):
+                raise ValueError(f"{name} must be {n} positive finite numbers, got {v!r}")
+        if self.rad_per_count_cmd is not None and (
+            len(self.rad_per_count_cmd) != n
+            or not all(math.isfinite(x) and x > 0 for x in self.rad_per_count_cmd)
         ):
-            raise ValueError("rad_per_count_cmd must be two positive numbers")
+            raise ValueError(f"rad_per_count_cmd must be {n} positive numbers")
         if self.max_speed is not None and (
-            len(self.max_speed) != 2 or not all(math.isfinite(x) and x > 0 for x in self.max_speed)
+            len(self.max_speed) != n or not all(math.isfinite(x) and x > 0 for x in self.max_speed)
         ):
-            raise ValueError(f"max_speed must be two positive numbers, got {self.max_speed!r}")
+            raise ValueError(f"max_speed must be {n} positive numbers, got {self.max_speed!r}")
         if self.max_enc_step is not None:
             m = self.max_enc_step
-            m = (m, m) if isinstance(m, int) else tuple(m)
-            if len(m) != 2 or not all(isinstance(x, int) and 0 < x < 2**31 for x in m):
-                raise ValueError("max_enc_step must be one or two positive int32")
+            m = (m,) * n if isinstance(m, int) else tuple(m)
+            if len(m) != n or not all(isinstance(x, int) and 0 < x < 2**31 for x in m):
+                raise ValueError(f"max_enc_step must be one or {n} positive int32")
+        if self.axis_names is not None and len(self.axis_names) != n:
+            raise ValueError(f"axis_names must name the {n} axes, got {self.axis_names!r}")
 
     @property
-    def max_enc_counts(self) -> tuple[int, int]:
-        """The encoder-jump limits [counts per tick], L and U (see ``max_enc_step``)."""
+    def n_axes(self) -> int:
+        """The number of axes (``SF_N_AXES``)."""
+        return len(self.torque_limit)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The axes' names (``axis_names``, else L/U for two axes, else their indices)."""
+        if self.axis_names is not None:
+            return tuple(self.axis_names)
+        return ("L", "U") if self.n_axes == 2 else tuple(str(k) for k in range(self.n_axes))
+
+    @property
+    def macro_suffixes(self) -> tuple[str, ...]:
+        """Suffixes of the per-axis macros: ``_L``, ``_U`` for two axes, else ``_0``, ``_1``, ..."""
+        return ("L", "U") if self.n_axes == 2 else tuple(str(k) for k in range(self.n_axes))
+
+    @property
+    def max_enc_counts(self) -> tuple[int, ...]:
+        """The encoder-jump limits [counts per tick], one per axis (see ``max_enc_step``)."""
         m = self.max_enc_step
         if m is not None:
-            return (m, m) if isinstance(m, int) else (int(m[0]), int(m[1]))
-        w = self.max_speed or (DEFAULT_MAX_SPEED, DEFAULT_MAX_SPEED)
+            return (m,) * self.n_axes if isinstance(m, int) else tuple(int(x) for x in m)
+        w = self.max_speed or (DEFAULT_MAX_SPEED,) * self.n_axes
         return tuple(
             max(1, min(2**31 - 1, math.ceil(2 * v * self.interp.Ts / r)))
             for v, r in zip(w, self.rad_per_count_motor, strict=True)
@@ -271,14 +322,14 @@ class LibraryConfig:
         return f"2 x {DEFAULT_MAX_SPEED:.4g} rad/s (6000 rpm, default: no [drive_*] max_speed) x Ts"
 
     @property
-    def cmd_resolution(self) -> tuple[float, float]:
+    def cmd_resolution(self) -> tuple[float, ...]:
         """Link-side rad per command count."""
         if self.rad_per_count_cmd is not None:
             return tuple(self.rad_per_count_cmd)
         return tuple(r / n for r, n in zip(self.rad_per_count_motor, self.gear, strict=True))
 
     @property
-    def max_cmd_counts(self) -> tuple[int, int]:
+    def max_cmd_counts(self) -> tuple[int, ...]:
         """``max_cmd_step`` in command counts (rounded down, at least 1)."""
         return tuple(
             max(1, min(2**31 - 1, int(s / r)))
@@ -295,9 +346,9 @@ class LibraryConfig:
 class Kernels:
     """The four CasADi Functions the library is generated from (double, Python-callable).
 
-    ``init(theta_m[2], x0[2]) -> (s_int, s_ctl)``; ``iinit(x0[2]) -> s_int``;
-    ``update(s_int, x[2], rest[2], end) -> s_int`` (the interpolator's update);
-    ``tick(s_int, i, org[2], s_ctl, dtheta_m[2], m_org[2]) -> (s_ctl, T_ref, diag,
+    ``init(theta_m[n], x0[n]) -> (s_int, s_ctl)``; ``iinit(x0[n]) -> s_int``;
+    ``update(s_int, x[n], rest[n], end) -> s_int`` (the interpolator's update);
+    ``tick(s_int, i, org[n], s_ctl, dtheta_m[n], m_org[n]) -> (s_ctl, T_ref, diag,
     theta_aref, v, a)``: sample ``i`` of the segment, ``theta_aref = org + x`` and one
     controller step at the motor angles ``m_org + dtheta_m`` (``init``'s ``theta_m`` is the
     origin ``m_org``).
@@ -310,6 +361,7 @@ class Kernels:
     n_int: int
     n_ctl: int
     n_diag: int
+    n_axes: int = 2
 
     @property
     def functions(self) -> list[ca.Function]:
@@ -332,7 +384,7 @@ def kernel_functions(
     prefix: str = "sf",
     *,
     friction=None,
-    gear: tuple[float, float] = (1.0, 1.0),
+    gear: Sequence[float] | None = None,
 ) -> Kernels:
     """Compose the interpolator and the controller into the library's kernel Functions.
 
@@ -341,11 +393,19 @@ def kernel_functions(
     :class:`servoforge.design.friction_comp.FrictionCompensation`) the controller state gets
     its states (bristles relaxed, ``z = 0``, its ``init_state``) and the torque the predicted
     friction at the motor speed command ``gear * v_ref``; ``diag`` gets its four entries.
+    The number of axes ``n`` is the controller's (:attr:`ControllerFunctions.n_axes`);
+    ``gear`` (one per axis) defaults to 1.
     """
-    st = build_stream(interp, 2)
+    na = ctrl.n_axes
+    gear = (1.0,) * na if gear is None else tuple(gear)
+    if len(gear) != na:
+        raise ValueError(f"gear needs {na} entries (one per axis), got {gear!r}")
+    if friction is not None and na != 2:
+        raise ValueError("the LuGre friction compensation is for the 2-axis library only")
+    st = build_stream(interp, na)
     ns = st.n_state
-    th = ca.SX.sym("theta_m", 2)
-    x0 = ca.SX.sym("x0", 2)
+    th = ca.SX.sym("theta_m", na)
+    x0 = ca.SX.sym("x0", na)
     (s_int0,) = _sx_call(st.init, [x0])
     if ctrl.init_rel is not None:  # states relative to the origin, at rest there
         (s_ctl0,) = _sx_call(ctrl.init_rel, [th])
@@ -364,9 +424,9 @@ def kernel_functions(
         {"cse": True},
     )
     k_iinit = ca.Function(f"{prefix}_k_iinit", [x0], [s_int0], ["x0"], ["s_int"], {"cse": True})
-    S = ca.SX.sym("s_int", 2, ns)
-    x = ca.SX.sym("x", 2)
-    rest = ca.SX.sym("rest", 2)
+    S = ca.SX.sym("s_int", na, ns)
+    x = ca.SX.sym("x", na)
+    rest = ca.SX.sym("rest", na)
     end = ca.SX.sym("end")
     (S1,) = _sx_call(st.update, [S, x, rest, end])
     k_update = ca.Function(
@@ -378,12 +438,12 @@ def kernel_functions(
         {"cse": True},
     )
     i = ca.SX.sym("i")
-    org = ca.SX.sym("org", 2)
+    org = ca.SX.sym("org", na)
     sc = ca.SX.sym("s_ctl", ctrl.n_state + nf)
     xr, v, a = _sx_call(st.sample, [S, i])
     aref = org + xr
     s_in = ca.reshape(sc[: ctrl.n_state], ctrl.step.size_in(0))
-    morg = ca.SX.sym("m_org", 2)
+    morg = ca.SX.sym("m_org", na)
     if ctrl.step_rel is not None:
         # the reference relative to the link-side origin: org - c is exact (Sterbenz)
         c_l = morg / ca.DM(list(gear))
@@ -412,7 +472,7 @@ def kernel_functions(
         {"cse": True},
     )
     n_diag = len(ctrl.diag_names) + (0 if friction is None else len(friction.diag_names))
-    return Kernels(k_init, k_iinit, k_update, k_tick, 2 * ns, ctrl.n_state + nf, n_diag)
+    return Kernels(k_init, k_iinit, k_update, k_tick, na * ns, ctrl.n_state + nf, n_diag, na)
 
 
 @dataclass(frozen=True)
@@ -496,6 +556,10 @@ def generate_library(
     GeneratedLibrary
         The files written and what they were made from.
     """
+    if config.n_axes != ctrl.n_axes:
+        raise ValueError(
+            f"the configuration has {config.n_axes} axes, the controller {ctrl.n_axes}"
+        )
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     p = config.prefix
@@ -530,17 +594,18 @@ def generate_library(
     rpc_c = config.cmd_resolution
     mc = config.max_cmd_counts
     diag_defs = "\n".join(f"#define SF_DIAG_{_c_name(n)} {j}" for j, n in enumerate(diag_names))
+    na = config.n_axes
     if ctrl.unsat_diag is not None:
         unsat = [diag_names.index(n) for n in ctrl.unsat_diag]
-        unsat_note = f"diag {ctrl.unsat_diag[0]}, {ctrl.unsat_diag[1]}"
+        unsat_note = "diag " + ", ".join(ctrl.unsat_diag)
     else:
-        unsat, unsat_note = [0, 0], "none (the controller does not limit its torque)"
-    enc_l, enc_u = config.max_enc_counts
+        unsat, unsat_note = [0] * na, "none (the controller does not limit its torque)"
+    enc = config.max_enc_counts
     prov = [f" * {line}" for line in config.provenance]
     if ctrl.description:
         prov.append(f" * controller: {ctrl.description}")
     if friction is not None:
-        for link, prm in zip(("L", "U"), friction.params, strict=True):
+        for link, prm in zip(config.names, friction.params, strict=True):
             prov.append(
                 f" * LuGre friction compensation {link}: "
                 + (
@@ -555,6 +620,37 @@ def generate_library(
         f"N = {config.interp.N}, auto_rest = {config.interp.auto_rest}"
     )
     prec = config.precision
+    sfx = config.macro_suffixes
+
+    def defs(macro: str, values, fmt, comments=()) -> tuple[str, str]:
+        # one #define per axis (the header) and the list of their names (ctrl.c's arrays)
+        names = [f"{macro}_{s}" for s in sfx]
+        lines = []
+        for j, (m, v) in enumerate(zip(names, values, strict=True)):
+            c = comments[j] if j < len(comments) else ""
+            lines.append(f"#define {m} {fmt(v)}{c}")
+        return "\n".join(lines), ", ".join(names)
+
+    def real(v):
+        return _lit(v, prec)
+
+    def count(v):
+        return f"{v}u"
+
+    rpc_m_defs, rpc_m_list = defs("SF_RAD_PER_COUNT_M", config.rad_per_count_motor, real)
+    rpc_c_defs, rpc_c_list = defs("SF_RAD_PER_COUNT_CMD", rpc_c, real)
+    tmax_defs, tmax_list = defs("SF_TORQUE_MAX", config.torque_limit, real, ("  /* [N m] */",) * na)
+    max_cmd_defs, max_cmd_list = defs(
+        "SF_MAX_CMD_STEP", mc, count,
+        ("  /* largest accepted point-to-point step [command counts] */",),
+    )  # fmt: skip
+    max_enc_defs, max_enc_list = defs("SF_MAX_ENC_STEP", enc, count)
+    unsat_defs, unsat_list = defs("SF_DIAG_UNSAT", unsat, str)
+    if na == 2:
+        order, span = "[0] = link L (joint 1), [1] = link U (joint 2)", "L/U"
+    else:
+        order = ", ".join(f"[{j}] = {nm}" for j, nm in enumerate(config.names))
+        span = f"0..{na - 1}"
     subs = dict(
         prefix=p,
         guard=p.upper(),
@@ -569,25 +665,29 @@ def generate_library(
         tsu=_lit(config.interp.Tsu, prec),
         ts_us=f"{config.interp.Ts * 1e6:g}",
         n_sub=config.interp.n,
-        rpc_m_l=_lit(config.rad_per_count_motor[0], prec),
-        rpc_m_u=_lit(config.rad_per_count_motor[1], prec),
-        rpc_c_l=_lit(rpc_c[0], prec),
-        rpc_c_u=_lit(rpc_c[1], prec),
-        tmax_l=_lit(config.torque_limit[0], prec),
-        tmax_u=_lit(config.torque_limit[1], prec),
-        max_cmd_l=f"{mc[0]}u",
-        max_cmd_u=f"{mc[1]}u",
-        max_enc=max(enc_l, enc_u),
-        max_enc_l=f"{enc_l}u",
-        max_enc_u=f"{enc_u}u",
+        n_axes=na,
+        axis_names=", ".join(config.names),
+        axis_order=order,
+        sfx_span=span,
+        rpc_m_defs=rpc_m_defs,
+        rpc_m_list=rpc_m_list,
+        rpc_c_defs=rpc_c_defs,
+        rpc_c_list=rpc_c_list,
+        tmax_defs=tmax_defs,
+        tmax_list=tmax_list,
+        max_cmd_defs=max_cmd_defs,
+        max_cmd_list=max_cmd_list,
+        max_enc=max(enc),
+        max_enc_defs=max_enc_defs,
+        max_enc_list=max_enc_list,
         max_enc_note=config.max_enc_note,
         has_unsat=int(ctrl.unsat_diag is not None),
-        unsat_l=unsat[0],
-        unsat_u=unsat[1],
+        unsat_defs=unsat_defs,
+        unsat_list=unsat_list,
         unsat_note=unsat_note,
         verification=verification,
         safe_hold=1 if config.safe_action == "hold" else 0,
-        ns_int=k.n_int // 2,
+        ns_int=k.n_int // na,
         n_int=k.n_int,
         col_xs=XS,
         col_q1=Q1,

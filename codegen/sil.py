@@ -64,11 +64,23 @@ def _diff(a: int, b: int) -> int:
 
 @dataclass(frozen=True)
 class Point:
-    """A command point: link-side command counts with rest/end flags."""
+    """A command point: link-side command counts with rest/end flags (one per axis).
 
-    counts: tuple[int, int]
-    rest: tuple[int, int] = (0, 0)
+    ``rest`` None: no axis is in rest time (``(0,) * n``).
+    """
+
+    counts: tuple[int, ...]
+    rest: tuple[int, ...] | None = (0, 0)
     end: int = 0
+
+    @property
+    def rest_flags(self) -> tuple[int, ...]:
+        """``rest``, one flag per axis (zeros where ``rest`` was left at its default)."""
+        if self.rest is None or len(self.rest) != len(self.counts):
+            if self.rest is not None and any(self.rest):
+                raise ValueError(f"rest has {len(self.rest)} flags for {len(self.counts)} axes")
+            return (0,) * len(self.counts)
+        return tuple(self.rest)
 
 
 @dataclass(frozen=True)
@@ -83,14 +95,18 @@ class StepOutput:
     status: int
     flags: int
     faults: int
+    sat: int = 0  # bit k: axis k's torque saturated this tick (sf_output.sat)
 
 
-class _CPoint(ctypes.Structure):
-    _fields_ = [
-        ("counts", ctypes.c_int32 * 2),
-        ("rest", ctypes.c_uint8 * 2),
-        ("end", ctypes.c_uint8),
-    ]
+def _point_struct(n: int) -> type[ctypes.Structure]:
+    class _CPoint(ctypes.Structure):
+        _fields_ = [
+            ("counts", ctypes.c_int32 * n),
+            ("rest", ctypes.c_uint8 * n),
+            ("end", ctypes.c_uint8),
+        ]
+
+    return _CPoint
 
 
 _LOADED: set[str] = set()
@@ -125,20 +141,23 @@ class CLibrary:
         R = ctypes.c_float if lib.config.precision == "single" else ctypes.c_double
         self.real = R
         nd = max(1, lib.kernels.n_diag)
+        na = self.n = lib.config.n_axes
 
         class _COut(ctypes.Structure):
             _fields_ = [
-                ("torque", R * 2),
-                ("theta_aref", R * 2),
-                ("vel_ref", R * 2),
-                ("acc_ref", R * 2),
+                ("torque", R * na),
+                ("theta_aref", R * na),
+                ("vel_ref", R * na),
+                ("acc_ref", R * na),
                 ("diag", R * nd),
                 ("status", ctypes.c_uint32),
                 ("flags", ctypes.c_uint32),
                 ("faults", ctypes.c_uint32),
+                ("sat", ctypes.c_uint32),
             ]
 
         self._COut = _COut
+        self._CPoint = _CPoint = _point_struct(na)
         for fn in ("ctrl_size", "output_size"):
             getattr(self._dll, f"{p}_{fn}").restype = ctypes.c_size_t
         self.ctrl_size = int(getattr(self._dll, f"{p}_ctrl_size")())
@@ -198,7 +217,8 @@ class KernelCall:
 
 
 def _i32(v) -> ctypes.Array:
-    return (ctypes.c_int32 * 2)(*[int(x) for x in wrap_int32(v)])
+    w = wrap_int32(v).ravel()
+    return (ctypes.c_int32 * len(w))(*[int(x) for x in w])
 
 
 class CInstance:
@@ -217,8 +237,15 @@ class CInstance:
 
     def step(self, enc, point: Point | None = None) -> StepOutput:
         cp = None
+        n = self.clib.n
         if point is not None:
-            cp = _CPoint(_i32(point.counts), (ctypes.c_uint8 * 2)(*point.rest), point.end)
+            if len(point.counts) != n:
+                raise ValueError(f"the point has {len(point.counts)} counts for {n} axes")
+            cp = self.clib._CPoint(
+                _i32(point.counts), (ctypes.c_uint8 * n)(*point.rest_flags), point.end
+            )
+        if np.size(enc) != n:
+            raise ValueError(f"{np.size(enc)} encoder counts for {n} axes")
         self.clib._step(self.buf, _i32(enc), None if cp is None else ctypes.byref(cp), self._out)
         o = self._out
         nd = self.clib.lib.kernels.n_diag
@@ -231,6 +258,7 @@ class CInstance:
             int(o.status),
             int(o.flags),
             int(o.faults),
+            int(o.sat),
         )
 
 
@@ -246,6 +274,7 @@ class ReferenceController:
         self.trace: list[tuple] = []  # with record: the tick kernel's inputs, every tick
         self.k = lib.kernels
         cfg = lib.config
+        self.na = cfg.n_axes
         self.rpc_m = np.array(cfg.rad_per_count_motor, dtype=float)
         self.rpc_c = np.array(cfg.cmd_resolution, dtype=float)
         self.tmax = np.array(cfg.torque_limit, dtype=float)
@@ -276,16 +305,16 @@ class ReferenceController:
         self.mode = 0
         self.end_updates = 0
         self.restart = False
-        self.torque_last = np.zeros(2)
+        self.torque_last = np.zeros(self.na)
         self.diag = np.zeros(self.k.n_diag)
-        self.cmd_out = np.zeros(6)
+        self.cmd_out = np.zeros(3 * self.na)
         self._measure(enc)
         cmd0 = wrap_int32(cmd0)
         self.cmd_base = cmd0.copy()
         self.cmd_base_rad = cmd0.astype(float) * self.rpc_c
         self.cmd_org = cmd0.copy()
         self._cmd_origin()
-        s_int, s_ctl = self.k.init(self.enc_org_rad, np.zeros(2))
+        s_int, s_ctl = self.k.init(self.enc_org_rad, np.zeros(self.na))
         self.s_int = np.array(s_int)
         self.s_ctl = np.array(s_ctl).ravel()
         if not np.all(np.isfinite(self.s_ctl)):
@@ -295,24 +324,26 @@ class ReferenceController:
 
     def _cmd_origin(self) -> None:
         # the init point's angle plus the counts since then (continuous through a wrap)
-        d = np.array([_diff(self.cmd_org[k], self.cmd_base[k]) for k in range(2)], dtype=float)
+        d = np.array(
+            [_diff(self.cmd_org[k], self.cmd_base[k]) for k in range(self.na)], dtype=float
+        )
         self.cmd_org_rad = self.cmd_base_rad + d * self.rpc_c
 
     def _measure(self, enc) -> None:
-        d = np.array([_diff(enc[k], self.enc_org[k]) for k in range(2)], dtype=float)
+        d = np.array([_diff(enc[k], self.enc_org[k]) for k in range(self.na)], dtype=float)
         self.theta_m = d * self.rpc_m  # relative to enc_org_rad, as the C layer
 
     def _update(self, p: Point | None) -> None:
         if self.restart and p is not None:
-            self.s_int = np.array(self.k.iinit(np.zeros(2)))
+            self.s_int = np.array(self.k.iinit(np.zeros(self.na)))
             self.restart = False
         if p is not None:
-            d = np.array([_diff(p.counts[k], self.cmd_org[k]) for k in range(2)])
+            d = np.array([_diff(p.counts[k], self.cmd_org[k]) for k in range(self.na)])
             x = d.astype(float) * self.rpc_c
-            rest = np.array([1.0 if r else 0.0 for r in p.rest])
+            rest = np.array([1.0 if r else 0.0 for r in p.rest_flags])
             end = 0.0
         else:
-            x, rest, end = np.zeros(2), np.zeros(2), 1.0
+            x, rest, end = np.zeros(self.na), np.zeros(self.na), 1.0
         self.s_int = np.array(self.k.update(self.s_int, x, rest, end))
         if p is not None:
             shift = d.astype(float) * self.rpc_c
@@ -328,7 +359,7 @@ class ReferenceController:
         if self.mode == 2:
             self.flags |= FL_REFUSED
             return
-        for k in range(2):
+        for k in range(self.na):
             if abs(_diff(p.counts[k], self.cmd_org[k])) > self.max_cmd[k]:
                 self.flags |= FL_CMD_JUMP
                 return
@@ -337,8 +368,8 @@ class ReferenceController:
     def step(self, enc, point: Point | None = None) -> StepOutput:
         """Run one tick on encoder counts ``enc`` (and a new command point)."""
         enc = wrap_int32(enc)
-        status = 0
-        for k in range(2):
+        status = sat = 0
+        for k in range(self.na):
             if abs(_diff(enc[k], self.enc_last[k])) > self.max_enc[k]:
                 self.faults |= FAULT_ENC_JUMP
         self.enc_last = enc.copy()
@@ -365,7 +396,7 @@ class ReferenceController:
                     self.restart = True
             if not np.all(np.isfinite(self.s_int)):
                 self.faults |= FAULT_NONFINITE
-        torque = np.zeros(2)
+        torque = np.zeros(self.na)
         if self.faults == 0:
             if self.record:
                 self.trace.append(
@@ -389,29 +420,31 @@ class ReferenceController:
                 self.faults |= FAULT_NONFINITE
             else:
                 self.s_ctl = s1
-                for k in range(2):
-                    if self.unsat is not None and abs(dg[self.unsat[k]]) > self.tmax[k]:
-                        status |= ST_SAT_L if k == 0 else ST_SAT_U
+                for k in range(self.na):
+                    hit = self.unsat is not None and abs(dg[self.unsat[k]]) > self.tmax[k]
                     if T[k] > self.tmax[k] or T[k] < -self.tmax[k]:
                         T[k] = np.clip(T[k], -self.tmax[k], self.tmax[k])
-                        status |= ST_SAT_L if k == 0 else ST_SAT_U
+                        hit = True
+                    if hit:
+                        sat |= 1 << k
+                        status |= {0: ST_SAT_L, 1: ST_SAT_U}.get(k, 0)
                 torque = T
                 self.torque_last = T.copy()
         if self.faults:
-            torque = self.torque_last.copy() if self.hold else np.zeros(2)
+            torque = self.torque_last.copy() if self.hold else np.zeros(self.na)
             torque[~np.isfinite(torque) | (np.abs(torque) > self.tmax)] = 0.0
             status |= ST_SAFE | (ST_BRAKE if self.hold else 0)
             if not np.isfinite(self.cmd_out).all():
-                self.cmd_out = np.zeros(6)
+                self.cmd_out = np.zeros(3 * self.na)
             if not np.isfinite(self.diag).all():
                 self.diag = np.zeros_like(self.diag)
         status |= ST_RUNNING if self.mode == 1 else 0
         status |= ST_AT_REST if self.mode == 0 else 0
         self.sample = (self.sample + 1) % self.n
-        c = self.cmd_out
+        c, n = self.cmd_out, self.na
         return StepOutput(
-            torque, c[:2].copy(), c[2:4].copy(), c[4:].copy(), self.diag.copy(), status,
-            self.flags, self.faults,
+            torque, c[:n].copy(), c[n : 2 * n].copy(), c[2 * n :].copy(), self.diag.copy(),
+            status, self.flags, self.faults, sat,
         )  # fmt: skip
 
 
@@ -449,8 +482,8 @@ class LoopResult:
     """Tick-by-tick record of a closed-loop run (``ticks`` rows)."""
 
     t: np.ndarray
-    enc: np.ndarray  # (ticks, 2) int64 encoder counts fed to the controller
-    torque: np.ndarray  # (ticks, 2)
+    enc: np.ndarray  # (ticks, n) int64 encoder counts fed to the controller
+    torque: np.ndarray  # (ticks, n)
     theta_aref: np.ndarray
     vel_ref: np.ndarray
     diag: np.ndarray
@@ -458,14 +491,15 @@ class LoopResult:
     status: np.ndarray
     flags: np.ndarray
     faults: np.ndarray
-    points: np.ndarray  # (ticks, 4): has point, counts L, counts U, end flag
+    points: np.ndarray  # (ticks, n + 2): has point, counts of each axis, end flag
     cmd0: np.ndarray  # the start point given to init [command counts]
 
     def replay_text(self) -> str:
         """Input of the ``<prefix>_sil_main`` replay driver for this run."""
-        lines = [f"{self.enc[0, 0]} {self.enc[0, 1]} {self.cmd0[0]} {self.cmd0[1]}"]
+        n = self.enc.shape[1]
+        lines = [" ".join(str(int(v)) for v in (*self.enc[0], *self.cmd0))]
         for e, p in zip(self.enc, self.points, strict=True):
-            lines.append(f"{e[0]} {e[1]} {p[0]} {p[1]} {p[2]} 0 0 {p[3]}")
+            lines.append(" ".join(str(int(v)) for v in (*e, *p[: n + 1], *([0] * n), p[n + 1])))
         return "\n".join(lines) + "\n"
 
 
@@ -482,29 +516,32 @@ def closed_loop(
     extra_ticks: int = 0,
     replay_enc: np.ndarray | None = None,
     delay: int = 0,
-    u0=(0.0, 0.0),
+    u0=None,
     T_ext=None,
 ) -> LoopResult:
     """Run ``ctrl`` (a :class:`CInstance` or :class:`ReferenceController`) in closed loop.
 
-    ``points`` ``(K, 2)`` link angles [rad] every ``n_sub`` ticks (``points[0]`` is the start
+    ``points`` ``(K, n)`` link angles [rad] every ``n_sub`` ticks (``points[0]`` is the start
     point given to ``init``; point ``k`` is passed with tick ``(k - 1) n_sub``, the last one
     flagged ``end``); motor angles are quantized to encoder counts. With ``replay_enc`` the
     plant is not run: the given counts are fed instead (to evaluate a twin on exactly the
     measurements another run saw). ``delay = 1``: the torque of tick ``k`` is applied during
-    tick ``k + 1`` (a computation delay; ``u0`` during the first tick). ``T_ext(t) -> (2,)``
-    external load torques [N m].
+    tick ``k + 1`` (a computation delay; ``u0`` during the first tick). ``T_ext(t) -> (n,)``
+    external load torques [N m]. The plant's state holds 4 entries per axis, the motor
+    angle first (:mod:`servoforge.models.plant`,
+    :func:`servoforge.models.chain.chain_plant_function`); a ``plant_tick`` with two inputs
+    ``(x, u)`` has no external torque.
 
     Parameters
     ----------
     ctrl
         The controller: ``init(enc, cmd)`` and ``step(enc, point)``.
     plant_tick
-        The plant's servo-period step (:func:`plant_tick_function`).
+        The plant's servo-period step (:func:`plant_tick_function`, or ``(x, u) -> x_next``).
     x0
         The plant's initial state (``plant_tick``'s ``x``).
     points
-        Link angle points [rad], shape ``(K, 2)``.
+        Link angle points [rad], shape ``(K, n)``.
     rad_per_count_motor, rad_per_count_cmd
         Motor encoder and command resolutions [rad/count].
     n_sub
@@ -518,9 +555,9 @@ def closed_loop(
     delay
         0 or 1 tick of computation delay.
     u0
-        Torque applied during the first tick with ``delay = 1`` [N m].
+        Torque applied during the first tick with ``delay = 1`` [N m] (default zeros).
     T_ext
-        Optional ``T_ext(t) -> (2,)`` external load torques [N m].
+        Optional ``T_ext(t) -> (n,)`` external load torques [N m].
 
     Returns
     -------
@@ -530,15 +567,16 @@ def closed_loop(
     rpc_m = np.asarray(rad_per_count_motor, dtype=float)
     rpc_c = np.asarray(rad_per_count_cmd, dtype=float)
     cnt = wrap_int32(np.round(np.asarray(points) / rpc_c))
-    K = cnt.shape[0]
+    K, na = cnt.shape
+    has_ext = plant_tick.n_in() == 3
     ticks = (K - 1) * n_sub + extra_ticks
     x = np.asarray(x0, dtype=float).copy()
     xs = [x.copy()]
 
     def enc_of(xv):
-        return wrap_int32(np.round(np.array([xv[0], xv[4]]) / rpc_m))
+        return wrap_int32(np.round(np.array([xv[4 * k] for k in range(na)]) / rpc_m))
 
-    u_prev = np.asarray(u0, dtype=float)
+    u_prev = np.zeros(na) if u0 is None else np.asarray(u0, dtype=float)
     enc0 = enc_of(x) if replay_enc is None else replay_enc[0]
     # the start: init sees the same counts as the first tick
     ctrl.init(enc0, cnt[0])
@@ -548,9 +586,9 @@ def closed_loop(
         pt = None
         if m % n_sub == 0 and m // n_sub + 1 < K:
             j = m // n_sub + 1
-            pt = Point((int(cnt[j, 0]), int(cnt[j, 1])), end=1 if j == K - 1 else 0)
+            pt = Point(tuple(int(v) for v in cnt[j]), None, end=1 if j == K - 1 else 0)
         o = ctrl.step(enc, pt)
-        rec["pt"].append([0, 0, 0, 0] if pt is None else [1, *pt.counts, pt.end])
+        rec["pt"].append([0] * (na + 2) if pt is None else [1, *pt.counts, pt.end])
         rec["enc"].append(enc)
         rec["torque"].append(o.torque)
         rec["aref"].append(o.theta_aref)
@@ -561,8 +599,13 @@ def closed_loop(
         rec["fa"].append(o.faults)
         if replay_enc is None:
             u = o.torque if delay == 0 else u_prev
-            te = np.zeros(2) if T_ext is None else np.asarray(T_ext(m * Ts), dtype=float)
-            x = np.array(plant_tick(x, u, te)).ravel()
+            if has_ext:
+                te = np.zeros(na) if T_ext is None else np.asarray(T_ext(m * Ts), dtype=float)
+                x = np.array(plant_tick(x, u, te)).ravel()
+            elif T_ext is not None:
+                raise ValueError("T_ext needs a plant_tick with an external-torque input")
+            else:
+                x = np.array(plant_tick(x, u)).ravel()
             xs.append(x.copy())
         u_prev = o.torque
     return LoopResult(
