@@ -10,11 +10,11 @@ into one C file per precision (``<prefix>_double.c``, ``<prefix>_single.c``; sin
 closed loop on the n-axis plant (:func:`kernel_sil`) against the same loop with the Python
 (CasADi) step.
 
-What it is not: the 2-link library's API layer (``<prefix>_ctrl.c``: the 2 ms point protocol,
-the streaming interpolator, the safety checks, ``sf_point``/``sf_output`` with two axes) and
-its verification gate; those are written for two axes (``LibraryConfig``'s pairs, the
-templates' L/U fields, :class:`.sil.ReferenceController`), so ``servoforge codegen`` does not
-take a robot file yet.
+:func:`robot_package` (``servoforge codegen --robot``) writes the full library instead (the
+2 ms point protocol, the streaming interpolator, the count API and the safety checks of
+:mod:`.library`, for n axes, :mod:`.nlink_library`) and verifies it through its C API; the
+kernels here stay as the step-alone build and its SIL (the controller's arithmetic without
+the library around it).
 """
 
 from __future__ import annotations
@@ -306,36 +306,47 @@ def m4_cycles_per_step(ctrl, workdir: str | Path, *, calls: int = 4) -> float | 
 
 
 def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
-    """Write the n-axis kernel package of a robot file (``servoforge codegen --robot``).
+    """Write the n-axis controller library package of a robot file (``codegen --robot``).
 
-    ``servoforge codegen --robot``: the kernels of a robot file's ``[design]`` (delay 1,
-    Ts = 125 us) in both precisions, verified on its ``[move]``, written to ``out``.
+    The library of :mod:`.nlink_library` (the 2 ms point protocol, the streaming
+    interpolator, the count API, the safety checks of the thesis arm's library, one axis per
+    joint with its ``[joint.drive]`` limits) for the robot file's ``[design]`` (delay 1, Ts =
+    125 us), in both precisions, verified in closed loop on its ``[move]`` through the C API.
 
-    ``out`` gets ``sfn_double.c/.h``, ``sfn_single.c/.h``, ``verification.json``,
-    ``verification.md`` and ``README.md`` (a result set,
+    ``out`` gets ``double/`` and ``single/`` (each ``sf_ctrl.c/.h``, ``sf_kernels.c/.h``,
+    ``sf_params.h``, ``sf_sil_main.c``, ``Makefile``, ``sf_ctrl.cmake``),
+    ``verification.json``, ``verification.md`` and ``README.md`` (a result set,
     :func:`servoforge.models.outdir.result_dir`); the builds and the SIL run in a scratch
-    folder. The verification: the double build in closed loop
-    bit-identical to the Python step, the single build within the 2-link gate's limits
-    (:class:`~servoforge.models.params.VerifyParams` defaults), host ns/step of each.
+    folder. The verification: the double build in closed loop bit-identical to the Python
+    twin, the single build within the 2-link gate's limits
+    (:class:`~servoforge.models.params.VerifyParams` defaults); host ns per library tick and
+    the Cortex-M4F cycles of the whole tick (:mod:`.bench`).
 
     Returns
     -------
     dict
         What ``verification.json`` holds (``verified``: every criterion met).
     """
+    import shutil
     import tempfile
 
     from ..design.mfc import nlink, nlink_sim
     from ..models.jsonio import dumps
     from ..models.outdir import result_dir
     from ..models.params import VerifyParams
+    from . import bench, firmware
+    from .library import compile_library
+    from .nlink_library import TS, library_sil, robot_library
 
     d = nlink_sim.design_from_file(robot)
-    ctrl = nlink.robot_controller(d, 125e-6, delay=1)
+    ctrl = nlink.robot_controller(d, TS, delay=1)
     mv = robot.move
-    rep: dict = {"robot": robot.name, "n": robot.n, "Ts_s": 125e-6, "delay_ticks": 1}
+    rep: dict = {"robot": robot.name, "n": robot.n, "Ts_s": TS, "delay_ticks": 1}
     with tempfile.TemporaryDirectory(prefix="sfn-build-") as tmpd:
-        ks = {p: generate_nlink_kernels(ctrl, tmpd, precision=p) for p in ("double", "single")}
+        libs, sos = {}, {}
+        for prec in ("double", "single"):
+            libs[prec], _ = robot_library(robot, Path(tmpd) / prec, precision=prec, ctrl=ctrl)
+            sos[prec] = compile_library(libs[prec], Path(tmpd) / prec / "libsf_ctrl.so")
         if verify:
             if mv is None or (mv.goal is None and mv.line_end is None):
                 raise ValueError("the verification runs the robot file's [move]")
@@ -352,7 +363,7 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
                     duration=mv.duration,
                 )  # fmt: skip
                 rep["move"] = f"tool line to {list(mv.line_end)} m in {mv.t_move:g} s"
-            res = kernel_sil(ctrl, ks["double"], th, single=ks["single"])
+            res = library_sil(libs, sos, robot, th)
             vp = VerifyParams()
             ticks_differ = int(np.sum(np.any(res.T_c != res.T_py, axis=1)))
             crit = [
@@ -373,33 +384,22 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
         else:
             rep["verified"] = False
             rep["criteria"] = []
-        s0 = np.asarray(ctrl.init_rel(np.zeros(robot.n)), float).ravel()
-        rep["host_ns_per_step"] = {p: host_ns_per_step(k, s0) for p, k in ks.items()}
-        m4 = m4_cycles_per_step(ctrl, Path(tmpd) / "m4")
-        if isinstance(m4, float):
-            share = m4 / M4_CLOCK_HZ / 125e-6
-            rep["cortex_m4"] = {
-                "cycles_per_step": m4,
-                "share_of_125us_at_168MHz": share,
-                "note": "the step alone (no interpolator, no API layer)"
-                + (
-                    ""
-                    if share < 1
-                    else f"; it does not fit the tick: it needs {share:.1f} times a 168 MHz "
-                    "Cortex-M4F, so a faster core (a Cortex-M7 at 480 MHz has 2.9 times the "
-                    "clock), the FF model (its n x n solve) at a slower rate, or fewer axes "
-                    "per controller"
-                ),
-            }
-        else:
-            rep["cortex_m4"] = {"note": m4}
+        if verify:
+            rep["sil"] = _sil_summary(res, libs["double"])
+        rep["host_ns_per_step"] = {
+            p: bench.host_ns_per_step(lib, Path(tmpd) / f"bench-{p}") for p, lib in libs.items()
+        }
+        rep["cortex_m4"] = _m4_tick(libs["single"], Path(tmpd) / "m4")
         rep["state_size"] = int(ctrl.n_state)
-        rep["step_ops"] = int(ks["double"].step.f.n_instructions())
+        rep["tick_ops"] = int(libs["double"].kernels.tick.n_instructions())
+        rep["axes"] = list(libs["double"].config.names)
         with result_dir(out, kind="codegen --robot", option="--out") as tmp:
-            for k in ks.values():
-                for suffix in (".c", ".h"):
-                    src = k.source.with_suffix(suffix)
-                    (tmp / src.name).write_text(src.read_text(encoding="utf-8"), "utf-8")
+            for prec, lib in libs.items():
+                sub = tmp / prec
+                sub.mkdir()
+                for f in lib.files:
+                    shutil.copy2(f, sub / f.name)
+                firmware.write_kit(lib, "host", sub)
             (tmp / "verification.json").write_text(dumps(rep, indent=1) + "\n", "utf-8")
             readme, verification = _readme(robot, rep)
             (tmp / "README.md").write_text(readme, encoding="utf-8")
@@ -407,35 +407,106 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
     return rep
 
 
+def _sil_summary(res, lib) -> dict:
+    """Return the SIL's numbers for ``verification.json`` (besides the criteria)."""
+    T = np.abs(res.T_c)
+    lim = np.array(lib.config.torque_limit)
+    final = res.theta_ref[-1]
+    return {
+        "double_bit_identical": bool(res.bit_identical),
+        "single_tick_abs_Nm": res.single_tick_abs,
+        "single_loop_abs_Nm": res.single_loop_abs,
+        "single_angle_diff_rad": res.single_angle_diff,
+        "T_abs_max_Nm": [float(v) for v in T.max(axis=0)],
+        "saturated_ticks": int(np.sum(np.any(T >= lim * (1 - 1e-12), axis=1) | (res.sat != 0))),
+        "faults": int(np.bitwise_or.reduce(res.loops["double"].faults)),
+        "flags": int(np.bitwise_or.reduce(res.loops["double"].flags)),
+        "final_track_err_rad": float(np.max(np.abs(res.theta_a_c[-1] - final))),
+    }
+
+
+def _m4_tick(lib, workdir: Path) -> dict:
+    """Cortex-M4F cycles of the whole library tick (single build), or why not measured."""
+    import shutil
+
+    missing = [t for t in ("arm-none-eabi-gcc", "qemu-arm") if shutil.which(t) is None]
+    if missing:
+        return {"note": f"not measured: {', '.join(missing)} not installed"}
+    from .bench import m4_count
+
+    c = m4_count(lib, workdir, steps=16)
+    share = c.cycles / M4_CLOCK_HZ / lib.config.interp.Ts
+    return {
+        "cycles_per_step": float(c.cycles),
+        "instructions_per_step": float(c.instructions),
+        "share_of_125us_at_168MHz": float(share),
+        "libm_calls": float(c.calls_to_libm),
+        "soft_double_calls": float(c.soft_double_calls),
+        "note": "the whole library tick (sf_ctrl_step: points, interpolator, controller, "
+        "checks), 16 ticks averaged"
+        + (
+            ""
+            if share < 1
+            else f"; it does not fit the tick: it needs {share:.1f} times a 168 MHz "
+            "Cortex-M4F, so a faster core (a Cortex-M7 at 480 MHz has 2.9 times the "
+            "clock), the FF model (its n x n solve) at a slower rate, or fewer axes "
+            "per controller"
+        ),
+    }
+
+
 def _readme(robot, rep: dict) -> tuple[str, str]:
     """Return the package's ``README.md`` (the interface) and ``verification.md``."""
     n = robot.n
+    axes = ", ".join(f"`[{k}]` = {a}" for k, a in enumerate(rep["axes"]))
     lines = [
-        f"# n-axis MFC kernels of {robot.name} ({n} axes), generated by servoforge",
+        f"# n-axis controller library of {robot.name} ({n} axes), generated by servoforge",
         "",
-        "`sfn_double.c/.h` and `sfn_single.c/.h`: CasADi kernels (`int f(const real** arg, "
-        "real** res, int* iw, real* w, int mem)`) of the controller's relative form, Ts = "
-        "125 us, one tick of computation delay:",
+        "The servo-rate controller library (the thesis arm's, with `SF_N_AXES` = "
+        f"{n}): the 2 ms point protocol and streaming interpolator, the n-axis MFC of the robot "
+        "file's `[design]` (Ts = 125 us, one tick of computation delay), the encoder-count "
+        "interface and the safety checks, with each joint's `[joint.drive]` limits. "
+        "`double/` and `single/` hold the two precisions (`sf_real` = `double` / `float`), "
+        "each with its `Makefile` (`make` builds `libsf_ctrl.a`) and CMake snippet "
+        "(`include(sf_ctrl.cmake)`).",
         "",
-        f"- `sfn_init(origin[{n}]) -> state[{rep['state_size']}]`: at rest at the encoder "
-        "origin (motor angles [rad] at start);",
-        f"- `sfn_step(state, dtheta_aref[{n}], dtheta_m[{n}], origin[{n}]) -> (next_state, "
-        f"T_ref[{n}], diag)`: `dtheta_m` = motor angles - origin [rad], `dtheta_aref` = link "
-        "references - origin / N [rad]; apply `state[19 n : 20 n]` (last tick's torque) now.",
+        "```c",
+        '#include "sf_ctrl.h"',
+        "static sf_ctrl ctrl;",
+        f"int32_t enc[SF_N_AXES], cmd0[SF_N_AXES];   /* {n} motor encoder counts, start point */",
+        "sf_ctrl_init(&ctrl, enc, cmd0);",
+        "/* every 125 us: */",
+        "sf_output out;",
+        "uint32_t faults = sf_ctrl_step(&ctrl, enc, new_point_or_NULL, &out);",
+        "/* out.torque[k] [N m], saturated at SF_TORQUE_MAX_k; out.sat & SF_SAT_AXIS(k): axis k "
+        "at its limit */",
+        "```",
         "",
-        "Not here (the 2-link library has them; its API is written for two axes): the 2 ms "
-        "point protocol and interpolator, the encoder-count interface, the safety checks, "
-        "the firmware example.",
+        f"- Axis order: {axes} (base to tip; per-axis macros `SF_*_0` .. `SF_*_{n - 1}`"
+        + (", `_L`/`_U` for two axes" if n == 2 else "")
+        + ").",
+        "- `sf_point {counts[SF_N_AXES], rest[SF_N_AXES], end}`: link-side command counts "
+        "(`SF_RAD_PER_COUNT_CMD_*` rad), one every `SF_N_SUB` ticks (2 ms); encoder counts "
+        "`SF_RAD_PER_COUNT_M_*` rad; both may wrap (differences modulo 2^32).",
+        "- Faults (`SF_FAULT_NONFINITE`, `SF_FAULT_ENC_JUMP` on any axis above "
+        "`SF_MAX_ENC_STEP_*` counts per tick, `SF_FAULT_NOT_INITIALIZED`), flags "
+        "(`SF_FL_UNDERRUN`, `SF_FL_CMD_JUMP`, `SF_FL_OVERRUN`, `SF_FL_REFUSED`) and the safe "
+        "action (zero torque) as in the thesis arm's library.",
+        "",
+        "Not here (the thesis arm's package has them; written for two axes): the LuGre "
+        "friction compensation, the Cortex-M4 firmware example and its processor-in-the-loop "
+        "run.",
         "",
         "Verification and timing: `verification.md` (`verification.json`).",
         "",
     ]
     head = len(lines)
     lines += [
-        f"# Verification of the n-axis MFC kernels of {robot.name} ({n} axes)",
+        f"# Verification of the n-axis controller library of {robot.name} ({n} axes)",
         "",
-        f"Closed loop on the n-axis plant ({rep.get('move', 'skipped')}): "
-        + ("**VERIFIED**" if rep["verified"] else "**NOT VERIFIED**"),
+        f"Closed loop through the C API on the n-axis plant (RK4, 4 substeps per tick, "
+        f"encoder quantization, torque applied one tick late; {rep.get('move', 'skipped')}, "
+        "given as 2 ms points): " + ("**VERIFIED**" if rep["verified"] else "**NOT VERIFIED**"),
         "",
     ]
     for c in rep["criteria"]:
@@ -443,15 +514,30 @@ def _readme(robot, rep: dict) -> tuple[str, str]:
             f"- {'met' if c['passed'] else 'NOT met'}: {c['what']}: {c['value']:.3g} "
             f"(limit {c['limit']:g} {c['unit']})".rstrip()
         )
+    s = rep.get("sil")
+    if s:
+        lines += [
+            "",
+            f"Double C build vs the Python twin (each in its own closed loop): "
+            f"{'bit-identical' if s['double_bit_identical'] else 'NOT bit-identical'} "
+            f"(torques and plant states, {rep['ticks']} ticks). Single loop vs double loop: "
+            f"max |dT| {s['single_loop_abs_Nm']:.3g} N m, max load-angle difference "
+            f"{s['single_angle_diff_rad']:.3g} rad; max |T| per axis "
+            + ", ".join(f"{v:.3g}" for v in s["T_abs_max_Nm"])
+            + f" N m; saturated ticks {s['saturated_ticks']}; faults {s['faults']}, flags "
+            f"{s['flags']}; final tracking error {s['final_track_err_rad']:.3g} rad.",
+        ]
     ns = rep["host_ns_per_step"]
-    lines += ["", f"Host time per step (gcc -O2): double {ns['double']:.0f} ns, single "
-              f"{ns['single']:.0f} ns.", ""]  # fmt: skip
+    lines += ["", f"Host time per library tick (`sf_ctrl_step`, gcc -O2, median of 5 loops of "
+              f"200000 ticks): double {ns['double']:.0f} ns, single {ns['single']:.0f} ns.",
+              ""]  # fmt: skip
     m4 = rep["cortex_m4"]
     if "cycles_per_step" in m4:
         lines += [
-            f"Cortex-M4F (arm-none-eabi-gcc -O2, single, qemu-arm count and cycle model): "
-            f"{m4['cycles_per_step']:.0f} cycles per step, {m4['share_of_125us_at_168MHz']:.0%} "
-            f"of 125 us at 168 MHz ({m4['note']}).",
+            f"Cortex-M4F (arm-none-eabi-gcc -O2, single, qemu-arm count and the cycle model "
+            f"of servoforge.codegen.bench): {m4['cycles_per_step']:.0f} cycles per tick "
+            f"({m4['instructions_per_step']:.0f} instructions), "
+            f"{m4['share_of_125us_at_168MHz']:.0%} of 125 us at 168 MHz ({m4['note']}).",
             "",
         ]
     else:

@@ -40,9 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--robot",
         type=Path,
         metavar="FILE",
-        help="a robot file with [design] and [move]: only the n-axis MFC step as CasADi C "
-        "kernels (double and single), verified in closed loop on its [move] (no API layer "
-        "or interpolator yet; see codegen/nlink_kernel.py)",
+        help="a robot file with [design], [move] and a [joint.drive] per joint: the n-axis "
+        "controller library (interpolator + n-axis MFC + count API, double and single), "
+        "verified in closed loop through its C API on its [move] (codegen/nlink_kernel.py)",
     )
     p.add_argument(
         "--friction-L",
@@ -98,7 +98,7 @@ def check_pil(args: argparse.Namespace, precision: str) -> bool:
 
 
 def _run_robot(args: argparse.Namespace) -> int:
-    """``codegen --robot FILE``: the n-axis kernels (:func:`.nlink_kernel.robot_package`)."""
+    """``codegen --robot FILE``: the n-axis library (:func:`.nlink_kernel.robot_package`)."""
     from ..codegen.nlink_kernel import robot_package
     from ..models.errors import InputError
     from ..models.robot import load_robot
@@ -113,7 +113,7 @@ def _run_robot(args: argparse.Namespace) -> int:
             raise InputError(
                 f"{opt} cannot be combined with --robot",
                 field=opt,
-                hint="--robot writes the n-axis step kernels in both precisions, for the host",
+                hint="--robot writes the n-axis library in both precisions, for the host",
             )
     output_dir(args.out, "--out")
     robot = load_robot(args.robot)
@@ -125,7 +125,7 @@ def _run_robot(args: argparse.Namespace) -> int:
     for c in rep["criteria"]:
         print(f"{'met    ' if c['passed'] else 'NOT met'} {c['name']}: {c['value']:.3g} "
               f"(limit {c['limit']:g} {c['unit']})")  # fmt: skip
-    print(f"host ns/step: double {ns['double']:.0f}, single {ns['single']:.0f}")
+    print(f"host ns/tick: double {ns['double']:.0f}, single {ns['single']:.0f}")
     m4 = rep["cortex_m4"]
     if "cycles_per_step" in m4:
         share = m4["share_of_125us_at_168MHz"]

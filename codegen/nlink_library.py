@@ -1,0 +1,269 @@
+"""The n-axis controller library of a robot file: configuration, generation, closed-loop SIL.
+
+The same library as the thesis arm's (:func:`.library.generate_library`: the 2 ms point
+protocol, the streaming interpolator, the count API, the safety checks) for the n-axis MFC of
+a robot file's ``[design]`` (:func:`servoforge.design.mfc.nlink.robot_controller`, Ts =
+125 us, one tick of computation delay, its relative form ``init_rel``/``step_rel``), with the
+drive limits of each joint's ``[joint.drive]`` (``T_max``, ``counts_per_rev``, ``max_speed``).
+
+:func:`library_sil` runs the compiled library through its C API (counts in, torques out) in
+closed loop on the n-axis plant (:func:`servoforge.models.chain.chain_plant_function`, RK4,
+4 substeps per tick) fed by 2 ms points of a joint reference, against the Python twin
+(:class:`.sil.ReferenceController`, the same kernels evaluated by CasADi, the same protocol
+logic) in its own closed loop, and the single-precision build in its own loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..design.interp import InterpConfig
+from .library import ControllerFunctions, GeneratedLibrary, LibraryConfig, generate_library
+
+__all__ = [
+    "TS",
+    "robot_library_config",
+    "robot_library",
+    "LibrarySilResult",
+    "library_sil",
+]
+
+#: The servo period of the robot libraries [s] (the thesis arm's).
+TS = 125e-6
+
+
+def robot_library_config(
+    robot,
+    *,
+    precision: str = "double",
+    safe_action: str = "zero",
+    provenance: tuple[str, ...] = (),
+) -> LibraryConfig:
+    """Return the library configuration of a robot file's drives (one axis per joint).
+
+    Parameters
+    ----------
+    robot
+        A :class:`servoforge.models.robot.Robot` whose joints all have ``[joint.drive]``.
+    precision, safe_action, provenance
+        As :class:`.library.LibraryConfig`.
+
+    Returns
+    -------
+    LibraryConfig
+        Torque limits ``T_max``, encoder resolutions ``2 pi / counts_per_rev``, gears ``N``
+        and top speeds ``max_speed`` of the joints, base to tip; the command resolution is one
+        motor count seen through the gear (the default).
+
+    Raises
+    ------
+    InputError
+        A joint without ``[joint.drive]``.
+    """
+    from ..models.errors import InputError
+
+    for js in robot.joints:
+        if js.drive is None:
+            raise InputError(
+                f"joint {js.name!r} has no [joint.drive]: the controller library needs each "
+                "motor's torque limit, encoder and top speed",
+                path=getattr(robot, "path", None) or robot.name,
+                field=f"joint {js.name} drive",
+                hint="add [joint.drive] with T_max [N m], counts_per_rev and max_speed [rad/s] "
+                "after that joint's [[joint]] table",
+            )
+    j = robot.joints
+    return LibraryConfig(
+        interp=InterpConfig(Ts=TS),
+        rad_per_count_motor=tuple(float(js.drive.resolution) for js in j),
+        gear=tuple(float(js.N) for js in j),
+        torque_limit=tuple(float(js.drive.T_max) for js in j),
+        max_cmd_step=(0.05,) * len(j),
+        max_speed=tuple(float(js.drive.max_speed) for js in j),
+        safe_action=safe_action,
+        precision=precision,
+        provenance=(f"robot: {robot.name} ({len(j)} axes)", *provenance),
+        axis_names=tuple(js.name for js in j),
+    )
+
+
+def robot_library(
+    robot, directory: str | Path, *, precision: str = "double", ctrl=None, **config
+) -> tuple[GeneratedLibrary, object]:
+    """Design the n-axis MFC of a robot file and generate its library into ``directory``.
+
+    Parameters
+    ----------
+    robot
+        The robot (with ``[design]`` and a ``[joint.drive]`` per joint).
+    directory
+        Where the C files are written.
+    precision
+        ``"double"`` or ``"single"``.
+    ctrl
+        The controller (:func:`servoforge.design.mfc.nlink.robot_controller` with delay 1) if
+        already built (it is the same for both precisions).
+    **config
+        Passed on to :func:`robot_library_config`.
+
+    Returns
+    -------
+    (GeneratedLibrary, RobotController)
+        The library and the controller it was generated from.
+    """
+    from ..design.mfc import nlink, nlink_sim
+
+    if ctrl is None:
+        ctrl = nlink.robot_controller(nlink_sim.design_from_file(robot), TS, delay=1)
+    desc = (
+        f"n-axis MFC of {robot.name} ({ctrl.design.n} axes, servoforge.design.mfc.nlink, "
+        f"computation delay {ctrl.delay} tick)"
+    )
+    cfg = robot_library_config(robot, precision=precision, **config)
+    lib = generate_library(ControllerFunctions.from_discrete(ctrl, desc), cfg, directory)
+    return lib, ctrl
+
+
+@dataclass
+class LibrarySilResult:
+    """The library in closed loop through its C API against its Python twin.
+
+    The field names of :class:`.nlink_kernel.NlinkSilResult` (so a gate written for the
+    kernel SIL reads this one), plus the single loop's own records and the reference.
+
+    Attributes
+    ----------
+    T_c, T_py
+        Torques the library output [N m], ``(ticks, n)``: the double C build and the Python
+        twin, each in its own closed loop.
+    theta_a_c, theta_a_py
+        The plant's load angles [rad] at the start of each tick, ``(ticks, n)``.
+    bit_identical
+        Every torque and load angle of every tick equal bit for bit (double C vs twin).
+    single_tick_abs
+        The largest torque difference [N m] of the single build's tick kernel on the double
+        twin's inputs, tick by tick (the single arithmetic alone).
+    single_angle_diff
+        The largest load-angle difference [rad] of the single build's own closed loop
+        against the double loop.
+    single_loop_abs
+        The largest torque difference [N m] of the single loop against the double loop.
+    T_single, theta_a_single
+        The single loop's torques and load angles.
+    theta_ref
+        The joint reference [rad] at the servo rate, ``(ticks, n)``; every ``n_sub``-th row
+        (from the first) is a 2 ms point given to the library.
+    status, sat
+        The double C loop's status words and per-axis saturation masks (``sf_output.sat``).
+    loops
+        The :class:`.sil.LoopResult` of ``double``, ``py-double`` and ``single``.
+    """
+
+    T_c: np.ndarray
+    T_py: np.ndarray
+    theta_a_c: np.ndarray
+    theta_a_py: np.ndarray
+    bit_identical: bool
+    single_tick_abs: float
+    single_angle_diff: float
+    single_loop_abs: float
+    T_single: np.ndarray
+    theta_a_single: np.ndarray
+    theta_ref: np.ndarray
+    status: np.ndarray
+    sat: np.ndarray
+    loops: dict
+
+
+class _SatRecorder:
+    """Wrap a controller instance: keep each tick's ``sat`` mask (closed_loop drops it)."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.sat = inner, []
+
+    def init(self, enc, cmd0) -> int:
+        return self.inner.init(enc, cmd0)
+
+    def step(self, enc, point=None):
+        o = self.inner.step(enc, point)
+        self.sat.append(o.sat)
+        return o
+
+
+def library_sil(
+    libs: dict[str, GeneratedLibrary], sos: dict[str, Path], robot, theta_ref: np.ndarray
+) -> LibrarySilResult:
+    """Run the double and single library builds and the Python twin on the n-axis plant.
+
+    Parameters
+    ----------
+    libs, sos
+        The generated libraries and their host shared objects (``"double"``, ``"single"``).
+    robot
+        The robot (its plant: :func:`servoforge.models.chain.chain_plant_function`).
+    theta_ref
+        ``(ticks, n)`` joint references [rad] at the servo rate, at rest at ``theta_ref[0]``
+        (the start); every ``n_sub``-th row is a point, the last one flagged ``end``.
+
+    Returns
+    -------
+    LibrarySilResult
+        The records and the comparisons.
+    """
+    from ..models.chain import chain_equilibrium
+    from .nlink_kernel import _plant_tick
+    from .sil import CLibrary, ReferenceController, closed_loop
+
+    th = np.asarray(theta_ref, dtype=float)
+    lib = libs["double"]
+    cfg = lib.config
+    ns = cfg.interp.n
+    ticks = len(th)
+    pts = th[::ns]
+    extra = ticks - (len(pts) - 1) * ns
+    plant = _plant_tick(robot, cfg.interp.Ts)
+    x0, u0 = chain_equilibrium(robot, th[0])
+    x0 = np.asarray(x0, float).ravel()
+    kw = dict(
+        rad_per_count_motor=cfg.rad_per_count_motor,
+        rad_per_count_cmd=cfg.cmd_resolution,
+        n_sub=ns,
+        Ts=cfg.interp.Ts,
+        extra_ticks=extra,
+        delay=1,
+        u0=np.asarray(u0, float).ravel(),
+    )
+    n = cfg.n_axes
+    load = [4 * k + 2 for k in range(n)]
+    rec = _SatRecorder(CLibrary(sos["double"], lib).new())
+    loops = {"double": closed_loop(rec, plant, x0, pts, **kw)}
+    twin = ReferenceController(lib, record=True)
+    loops["py-double"] = closed_loop(twin, plant, x0, pts, **kw)
+    c1 = CLibrary(sos["single"], libs["single"])
+    loops["single"] = closed_loop(c1.new(), plant, x0, pts, **kw)
+    d, p, s = loops["double"], loops["py-double"], loops["single"]
+    k1 = c1.kernel("tick")
+    T1 = np.array([k1(*a)[1] for a in twin.trace])
+    # the twin's torque before the API layer's clamp is its kernel's; compare the clamped
+    # output where the twin ran the kernel (every tick without a fault)
+    lim = np.array(cfg.torque_limit)
+    one = float(np.max(np.abs(np.clip(T1, -lim, lim) - p.torque[: len(T1)])))
+    return LibrarySilResult(
+        T_c=d.torque,
+        T_py=p.torque,
+        theta_a_c=d.x[:-1, load],
+        theta_a_py=p.x[:-1, load],
+        bit_identical=bool(np.array_equal(d.torque, p.torque) and np.array_equal(d.x, p.x)),
+        single_tick_abs=one,
+        single_angle_diff=float(np.max(np.abs(s.x[:, load] - d.x[:, load]))),
+        single_loop_abs=float(np.max(np.abs(s.torque - d.torque))),
+        T_single=s.torque,
+        theta_a_single=s.x[:-1, load],
+        theta_ref=th,
+        status=d.status,
+        sat=np.array(rec.sat, dtype=np.int64),
+        loops=loops,
+    )
