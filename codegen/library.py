@@ -235,6 +235,15 @@ class LibraryConfig:
     axis_names
         Names of the axes for the headers' comments (default: ``L``, ``U`` for two axes,
         ``0``, ``1``, ... otherwise).
+    ref_origin_from_counts
+        True: the relative controller's reference origin ``cmd_org_rad - enc_org_rad / N``
+        (link side, relative to the encoder origin) is computed from the count difference
+        ``(cmd_org - enc_org) x rad_per_count_cmd``, one rounding of a small number, instead
+        of from the two absolute angles (each rounded: 1 ulp of a 1.5 rad link angle is
+        1.2e-7 rad in single precision, a torque error of the feedback's stiffness times
+        that). Needs the default command resolution (one motor count through the gear) and
+        a controller with a relative form. False (the thesis arm's library so far): from the
+        angles.
     """
 
     interp: InterpConfig = field(default_factory=InterpConfig)
@@ -246,6 +255,7 @@ class LibraryConfig:
     max_speed: tuple[float, ...] | None = None
     max_enc_step: int | tuple[int, ...] | None = None
     axis_names: tuple[str, ...] | None = None
+    ref_origin_from_counts: bool = False
     safe_action: str = "zero"
     precision: str = "double"
     provenance: tuple[str, ...] = ()
@@ -279,6 +289,11 @@ class LibraryConfig:
             m = (m,) * n if isinstance(m, int) else tuple(m)
             if len(m) != n or not all(isinstance(x, int) and 0 < x < 2**31 for x in m):
                 raise ValueError(f"max_enc_step must be one or {n} positive int32")
+        if self.ref_origin_from_counts and self.rad_per_count_cmd is not None:
+            raise ValueError(
+                "ref_origin_from_counts needs the default command resolution (one motor count "
+                "through the gear): rad_per_count_cmd must be None"
+            )
         if self.axis_names is not None and len(self.axis_names) != n:
             raise ValueError(f"axis_names must name the {n} axes, got {self.axis_names!r}")
 
@@ -318,7 +333,7 @@ class LibraryConfig:
             return "given (max_enc_step)"
         if self.max_speed is not None:
             w = ", ".join(f"{v:g}" for v in self.max_speed)
-            return f"2 x max_speed ({w} rad/s, [drive_*]) x Ts, rounded up"
+            return f"2 x max_speed ({w} rad/s, [drive_*] or [joint.drive]) x Ts, rounded up"
         return f"2 x {DEFAULT_MAX_SPEED:.4g} rad/s (6000 rpm, default: no [drive_*] max_speed) x Ts"
 
     @property
@@ -385,6 +400,7 @@ def kernel_functions(
     *,
     friction=None,
     gear: Sequence[float] | None = None,
+    ref_org: bool = False,
 ) -> Kernels:
     """Compose the interpolator and the controller into the library's kernel Functions.
 
@@ -394,7 +410,10 @@ def kernel_functions(
     its states (bristles relaxed, ``z = 0``, its ``init_state``) and the torque the predicted
     friction at the motor speed command ``gear * v_ref``; ``diag`` gets its four entries.
     The number of axes ``n`` is the controller's (:attr:`ControllerFunctions.n_axes`);
-    ``gear`` (one per axis) defaults to 1.
+    ``gear`` (one per axis) defaults to 1. ``ref_org`` (a controller with ``step_rel``): the
+    tick takes a 7th input ``ref_org[n]``, the reference origin relative to the encoder
+    origin through the gear (:attr:`LibraryConfig.ref_origin_from_counts`), in place of
+    ``org - m_org / gear``.
     """
     na = ctrl.n_axes
     gear = (1.0,) * na if gear is None else tuple(gear)
@@ -444,7 +463,12 @@ def kernel_functions(
     aref = org + xr
     s_in = ca.reshape(sc[: ctrl.n_state], ctrl.step.size_in(0))
     morg = ca.SX.sym("m_org", na)
-    if ctrl.step_rel is not None:
+    rorg = ca.SX.sym("ref_org", na)
+    if ref_org and ctrl.step_rel is None:
+        raise ValueError("ref_org needs a controller with a relative form (step_rel)")
+    if ctrl.step_rel is not None and ref_org:
+        sc1, T, d = _sx_call(ctrl.step_rel, [s_in, rorg + xr, th, morg])
+    elif ctrl.step_rel is not None:
         # the reference relative to the link-side origin: org - c is exact (Sterbenz)
         c_l = morg / ca.DM(list(gear))
         sc1, T, d = _sx_call(ctrl.step_rel, [s_in, (org - c_l) + xr, th, morg])
@@ -463,11 +487,14 @@ def kernel_functions(
         sc1 = ca.vertcat(sc1, z1)
         T = T + t_fc
         d = ca.vertcat(d, t_fc, z1[:2])
+    ins, names = [S, i, org, sc, th, morg], ["s_int", "i", "org", "s_ctl", "dtheta_m", "m_org"]
+    if ref_org:
+        ins, names = [*ins, rorg], [*names, "ref_org"]
     k_tick = ca.Function(
         f"{prefix}_k_tick",
-        [S, i, org, sc, th, morg],
+        ins,
         [sc1, T, d, aref, v, a],
-        ["s_int", "i", "org", "s_ctl", "dtheta_m", "m_org"],
+        names,
         ["s_ctl_next", "T_ref", "diag", "theta_aref", "v_ref", "a_ref"],
         {"cse": True},
     )
@@ -563,7 +590,14 @@ def generate_library(
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     p = config.prefix
-    k = kernel_functions(ctrl, config.interp, p, friction=friction, gear=config.gear)
+    k = kernel_functions(
+        ctrl,
+        config.interp,
+        p,
+        friction=friction,
+        gear=config.gear,
+        ref_org=config.ref_origin_from_counts,
+    )
     diag_names = tuple(ctrl.diag_names) + (() if friction is None else friction.diag_names)
     written: list[Path] = []
     # kernels: CasADi, then float-clean / explicit truth tests
@@ -687,6 +721,7 @@ def generate_library(
         unsat_note=unsat_note,
         verification=verification,
         safe_hold=1 if config.safe_action == "hold" else 0,
+        ref_org_counts=int(config.ref_origin_from_counts),
         ns_int=k.n_int // na,
         n_int=k.n_int,
         col_xs=XS,

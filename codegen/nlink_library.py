@@ -29,6 +29,8 @@ __all__ = [
     "robot_library",
     "LibrarySilResult",
     "library_sil",
+    "LibraryPilResult",
+    "library_pil",
 ]
 
 #: The servo period of the robot libraries [s] (the thesis arm's).
@@ -56,7 +58,8 @@ def robot_library_config(
     LibraryConfig
         Torque limits ``T_max``, encoder resolutions ``2 pi / counts_per_rev``, gears ``N``
         and top speeds ``max_speed`` of the joints, base to tip; the command resolution is one
-        motor count seen through the gear (the default).
+        motor count seen through the gear (the default), and the controller's reference
+        origin comes from the count difference (``ref_origin_from_counts``).
 
     Raises
     ------
@@ -87,6 +90,7 @@ def robot_library_config(
         precision=precision,
         provenance=(f"robot: {robot.name} ({len(j)} axes)", *provenance),
         axis_names=tuple(js.name for js in j),
+        ref_origin_from_counts=True,
     )
 
 
@@ -266,4 +270,84 @@ def library_sil(
         status=d.status,
         sat=np.array(rec.sat, dtype=np.int64),
         loops=loops,
+    )
+
+
+@dataclass(frozen=True)
+class LibraryPilResult:
+    """The firmware example under QEMU against the host single build, the same closed loop.
+
+    ``load_angle_diff`` [rad] and ``torque_diff`` [N m]: the largest differences of the
+    emulated Cortex-M4 loop from the host single loop; ``faults`` the OR of the firmware's
+    faults words; ``exit_code`` QEMU's (0: the firmware's ``exit(0)`` on ``q``).
+    """
+
+    ticks: int
+    load_angle_diff: float
+    torque_diff: float
+    faults: int
+    exit_code: int | None
+    seconds: float
+    loops: dict
+
+
+def library_pil(
+    lib: GeneratedLibrary, robot, theta_ref: np.ndarray, workdir: str | Path
+) -> LibraryPilResult:
+    """Run the firmware example (``make pil``) under qemu-system-arm on the n-axis plant.
+
+    The single-precision library's processor-in-the-loop build boots in ``qemu-system-arm -M
+    mps2-an386`` (:mod:`.pil`: one line of counts in, one line of torques out per tick) in
+    closed loop with the n-axis plant on the host, against the host single build in the same
+    loop (``theta_ref`` as in :func:`library_sil`).
+    """
+    import time
+
+    from ..models.chain import chain_equilibrium
+    from .library import compile_library
+    from .nlink_kernel import _plant_tick
+    from .pil import PilController, build_pil, pil_unavailable
+    from .sil import CLibrary, closed_loop
+
+    if lib.config.precision != "single":
+        raise ValueError("PIL compares with the host single-precision build: precision='single'")
+    why = pil_unavailable()
+    if why:
+        raise RuntimeError(why)
+    w = Path(workdir)
+    elf = build_pil(lib, w / "pil")
+    th = np.asarray(theta_ref, dtype=float)
+    cfg = lib.config
+    ns = cfg.interp.n
+    pts = th[::ns]
+    plant = _plant_tick(robot, cfg.interp.Ts)
+    x0, u0 = chain_equilibrium(robot, th[0])
+    kw = dict(
+        rad_per_count_motor=cfg.rad_per_count_motor,
+        rad_per_count_cmd=cfg.cmd_resolution,
+        n_sub=ns,
+        Ts=cfg.interp.Ts,
+        extra_ticks=len(th) - (len(pts) - 1) * ns,
+        delay=1,
+        u0=np.asarray(u0, float).ravel(),
+    )
+    x0 = np.asarray(x0, float).ravel()
+    (w / "host").mkdir(parents=True, exist_ok=True)
+    host = CLibrary(compile_library(lib, w / "host" / "libsf_host.so"), lib)
+    ref = closed_loop(host.new(), plant, x0, pts, **kw)
+    ctrl = PilController(elf, lib)
+    t0 = time.perf_counter()
+    try:
+        run = closed_loop(ctrl, plant, x0, pts, **kw)
+    finally:
+        code = ctrl.close()
+    load = [4 * k + 2 for k in range(cfg.n_axes)]
+    return LibraryPilResult(
+        ticks=len(run.torque),
+        load_angle_diff=float(np.max(np.abs(run.x[:, load] - ref.x[:, load]))),
+        torque_diff=float(np.max(np.abs(run.torque - ref.torque))),
+        faults=int(np.bitwise_or.reduce(run.faults)),
+        exit_code=code,
+        seconds=time.perf_counter() - t0,
+        loops={"pil": run, "host-single": ref},
     )

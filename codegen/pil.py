@@ -124,7 +124,7 @@ class PilController:
     def init(self, enc, cmd0) -> int:
         """Boot the firmware and send the start counts and command; return 0."""
         self._start()
-        self._send(f"{int(enc[0])} {int(enc[1])} {int(cmd0[0])} {int(cmd0[1])}")
+        self._send(" ".join(str(int(v)) for v in (*enc, *cmd0)))
         return 0
 
     def _torque(self, word: str) -> float:
@@ -136,22 +136,20 @@ class PilController:
     def step(self, enc, point: Point | None = None) -> StepOutput:
         """Send one tick's counts (and command point); return the firmware's outputs."""
         assert self.proc is not None and self.proc.stdout is not None
-        p = point
-        self._send(
-            f"{int(enc[0])} {int(enc[1])} "
-            + ("0 0 0 0" if p is None else f"1 {p.counts[0]} {p.counts[1]} {p.end}")
-        )
+        p, n = point, self.lib.config.n_axes
+        words = [0] * (n + 2) if p is None else [1, *p.counts, p.end]
+        self._send(" ".join(str(int(v)) for v in (*enc, *words)))
         line = self.proc.stdout.readline()
         if not line:
             err = self.proc.stderr.read() if self.proc.stderr else ""
             raise RuntimeError(f"the firmware under QEMU stopped at tick {self.ticks}: {err}")
         w = line.split()
         self.ticks += 1
-        z = np.full(2, np.nan)
+        z = np.full(n, np.nan)
         return StepOutput(
-            np.array([self._torque(w[0]), self._torque(w[1])]),
+            np.array([self._torque(w[k]) for k in range(n)]),
             z, z, z, np.zeros(self.lib.kernels.n_diag),
-            int(w[2], 16), int(w[3], 16), int(w[4], 16),
+            int(w[n], 16), int(w[n + 1], 16), int(w[n + 2], 16),
         )  # fmt: skip
 
     def close(self) -> int | None:

@@ -284,6 +284,7 @@ class ReferenceController:
         u = lib.controller.unsat_diag
         self.unsat = None if u is None else [list(names).index(n) for n in u]
         self.hold = cfg.safe_action == "hold"
+        self.ref_counts = cfg.ref_origin_from_counts
         self.n = cfg.interp.n
         from ..design.interp import Q1, Q2, XS
 
@@ -328,6 +329,11 @@ class ReferenceController:
             [_diff(self.cmd_org[k], self.cmd_base[k]) for k in range(self.na)], dtype=float
         )
         self.cmd_org_rad = self.cmd_base_rad + d * self.rpc_c
+        if self.ref_counts:  # the C layer's SF_REF_ORG_COUNTS: one rounding of a small number
+            r = np.array(
+                [_diff(self.cmd_org[k], self.enc_org[k]) for k in range(self.na)], dtype=float
+            )
+            self.ref_org = r * self.rpc_c
 
     def _measure(self, enc) -> None:
         d = np.array([_diff(enc[k], self.enc_org[k]) for k in range(self.na)], dtype=float)
@@ -398,19 +404,12 @@ class ReferenceController:
                 self.faults |= FAULT_NONFINITE
         torque = np.zeros(self.na)
         if self.faults == 0:
+            args = (self.s_int, float(self.sample), self.cmd_org_rad, self.s_ctl, self.theta_m,
+                    self.enc_org_rad) + ((self.ref_org,) if self.ref_counts else ())  # fmt: skip
             if self.record:
-                self.trace.append(
-                    (self.s_int.copy(), float(self.sample), self.cmd_org_rad.copy(),
-                     self.s_ctl.copy(), self.theta_m.copy(), self.enc_org_rad.copy())
-                )  # fmt: skip
-            out = self.k.tick(
-                self.s_int,
-                float(self.sample),
-                self.cmd_org_rad,
-                self.s_ctl,
-                self.theta_m,
-                self.enc_org_rad,
-            )
+                self.trace.append(tuple(np.copy(v) if isinstance(v, np.ndarray) else v
+                                        for v in args))  # fmt: skip
+            out = self.k.tick(*args)
             s1, T, dg, ar, v, a = (np.array(o).ravel() for o in out)
             self.diag = dg
             self.cmd_out = np.r_[ar, v, a]
@@ -568,7 +567,7 @@ def closed_loop(
     rpc_c = np.asarray(rad_per_count_cmd, dtype=float)
     cnt = wrap_int32(np.round(np.asarray(points) / rpc_c))
     K, na = cnt.shape
-    has_ext = plant_tick.n_in() == 3
+    has_ext = plant_tick is not None and plant_tick.n_in() == 3  # None: replay only
     ticks = (K - 1) * n_sub + extra_ticks
     x = np.asarray(x0, dtype=float).copy()
     xs = [x.copy()]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -75,16 +76,34 @@ def test_codegen_robot_command(tmp_path, capsys):
     assert {c["name"]: c["value"] for c in rep["criteria"]}["c-vs-python"] == 0
     m4 = rep["cortex_m4"]
     if shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-arm"):
-        # a sanity bound, not an oracle: an SX operation is at least one M4F instruction
-        # (>= 1 cycle) unless gcc folds it; a count below half of them missed the step
-        # (measured: 1.6 cycles per operation for n = 3)
-        assert m4["cycles_per_step"] >= 0.5 * rep["step_ops"]
+        # a sanity bound, not an oracle: an SX operation of the tick kernel is at least one
+        # M4F instruction (>= 1 cycle) unless gcc folds it; a count below half of them missed
+        # the tick (measured: 1.2 cycles per operation for n = 3, with the API layer)
+        assert m4["cycles_per_step"] >= 0.5 * rep["tick_ops"]
         share = m4["cycles_per_step"] / 168e6 / 125e-6
         assert m4["share_of_125us_at_168MHz"] == pytest.approx(share, rel=1e-12)
     else:
         assert "not installed" in m4["note"]
-    names = {f.name for f in out.iterdir()}
-    assert {"sfn_double.c", "sfn_single.h", "README.md", "verification.md"} <= names
+    names = {str(f.relative_to(out)) for f in out.rglob("*")}
+    lib_files = {"sf_ctrl.c", "sf_ctrl.h", "sf_kernels.c", "sf_kernels.h", "sf_params.h",
+                 "sf_sil_main.c", "Makefile", "sf_ctrl.cmake"}  # fmt: skip
+    assert {f"{p}/{f}" for p in ("double", "single") for f in lib_files} <= names
+    assert {"README.md", "verification.md"} <= names
+    assert rep["sil"]["double_bit_identical"] and rep["axes"] == ["S", "L", "U"]
+    if shutil.which("make"):  # the shipped Makefile and the replay driver, n = 3
+        work = out / "double"
+        proc = subprocess.run(["make", "-s", "libsf_ctrl.a", "sf_sil_main"], cwd=work,
+                              capture_output=True, text=True)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        ticks = "".join(f"{10 * m} 0 {-5 * m} 0 0 0 0 0 0 0 0\n" for m in range(5))
+        run = subprocess.run([str(work / "sf_sil_main")], input="0 0 0 0 0 0\n" + ticks,
+                             capture_output=True, text=True)  # fmt: skip
+        assert run.returncode == 0, run.stderr  # 4: the two instances differed
+        rows = [ln.split() for ln in run.stdout.splitlines()]
+        # three torques, status, flags, faults per tick; no fault, and the encoder offsets
+        # move the torque (a driver that ignored its input would print rest torques)
+        assert len(rows) == 5 and all(len(r) == 6 and r[5] == "0" for r in rows)
+        assert rows[4][:3] != rows[0][:3]
     assert "VERIFIED" in (out / "verification.md").read_text(encoding="utf-8")
     assert "VERIFIED" in capsys.readouterr().out
     assert main(["codegen", "--robot", str(SLU), "--preset", "thesis-2link", "--out", "x"]) == 2

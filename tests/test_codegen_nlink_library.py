@@ -1,0 +1,247 @@
+"""The n-axis controller library (codegen/nlink_library.py, the n-axis generalization of
+codegen/library.py): strict builds, closed loop through the C API against the Python twin,
+the count API's wrap and jump checks per axis, the per-axis saturation mask, the refusal of a
+zeroed struct, and the thesis robot file's n = 2 library against the 2-link library."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from servoforge.codegen.library import STRICT_API_FLAGS, compile_library, find_compiler
+from servoforge.codegen.nlink_library import library_sil, robot_library
+from servoforge.codegen.sil import (
+    FAULT_ENC_JUMP,
+    FAULT_NOT_INITIALIZED,
+    FL_CMD_JUMP,
+    ST_SAFE,
+    ST_SAT_L,
+    ST_SAT_U,
+    CInstance,
+    CLibrary,
+    Point,
+    ReferenceController,
+)
+from servoforge.design.mfc import nlink, nlink_sim
+from servoforge.models.params import VerifyParams
+from servoforge.models.robot import load_robot
+
+ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
+SLU = ROBOTS / "slu-3axis-dh.toml"
+
+
+@pytest.fixture(scope="module")
+def lib3(tmp_path_factory):
+    """The slu-3axis library in both precisions, host shared objects (strict gcc)."""
+    tmp = tmp_path_factory.mktemp("nlib3")
+    robot = load_robot(SLU)
+    libs, sos, ctrl = {}, {}, None
+    for p in ("double", "single"):
+        libs[p], ctrl = robot_library(robot, tmp / p, precision=p, ctrl=ctrl)
+        sos[p] = compile_library(libs[p], tmp / p / "libsf_ctrl.so")
+    return robot, ctrl, libs, sos
+
+
+def test_n3_header_and_strict_builds(lib3, tmp_path):
+    """SF_N_AXES = 3, one macro per axis from the drives; gcc and clang strict, both precisions."""
+    robot, _, libs, _ = lib3
+    h = (libs["double"].directory / "sf_params.h").read_text(encoding="utf-8")
+    assert "#define SF_N_AXES 3" in h and "#define SF_REF_ORG_COUNTS 1" in h
+    for k, js in enumerate(robot.joints):
+        assert f"#define SF_TORQUE_MAX_{k} {js.drive.T_max:.17e}" in h
+    assert "SF_TORQUE_MAX_L" not in h  # L/U names only for two axes
+    assert "-Werror" in STRICT_API_FLAGS
+    for cc in ("gcc", "clang"):
+        if not find_compiler(cc):
+            continue
+        for p, lib in libs.items():  # CompileError on any warning
+            compile_library(lib, tmp_path / f"{cc}-{p}", compiler=cc, kind="objects")
+
+
+def test_n3_closed_loop_through_the_api_matches_the_twin(lib3):
+    """Double C bit-identical to the Python twin; single within the 2-link gate's limits."""
+    robot, ctrl, libs, sos = lib3
+    d = ctrl.design
+    _, th = nlink_sim.ptp_command(d.pose, [0.5, -1.2, 1.7], t_move=0.1, duration=0.12)
+    res = library_sil(libs, sos, robot, th)
+    assert res.bit_identical
+    assert res.T_c.shape == (len(th), 3) and np.all(res.loops["double"].faults == 0)
+    # the move does move every axis (a SIL that holds still cannot fail)
+    assert np.all(np.ptp(res.theta_a_c, axis=0) > 0.05)
+    vp = VerifyParams()
+    assert res.single_tick_abs <= vp.single_tick_torque_max
+    assert res.single_angle_diff <= vp.single_double_angle_max
+    assert res.single_tick_abs > 0  # float arithmetic does differ (the check is not empty)
+
+
+def _run(inst, enc, pts, cmd0):
+    inst.init(enc[0], cmd0)
+    return [inst.step(e, pts.get(m)) for m, e in enumerate(enc)]
+
+
+def test_counts_wrap_per_axis_bit_identical_to_the_twin(lib3):
+    """Each axis in turn ramps through the int32 wrap (encoder and command): the C layer and
+    its twin agree bit for bit, and the wrapping axis's velocity is the ramp's slope."""
+    _, _, libs, sos = lib3
+    lib = libs["double"]
+    cl = CLibrary(sos["double"], lib)
+    ns = lib.config.interp.n
+    rpc = lib.config.cmd_resolution
+    top = 2**31 - 1
+    for k in range(3):
+        base = np.array([1000, -2000, 3000])
+        base[k] = top - 20000
+        enc = np.tile(base, (20 * ns, 1))
+        enc[:, k] = top - 20000 + 25 * np.arange(20 * ns)  # wraps after ~800 ticks
+        pts = {}
+        for j in range(1, 20):
+            c = base.copy()
+            c[k] = top - 20000 + 400 * j  # 400 counts per point: wraps at j = 50 000 / 400
+            c[k] = ((c[k] + 2**31) % 2**32) - 2**31
+            pts[j * ns] = Point(tuple(int(v) for v in c), None)
+        enc = ((enc + 2**31) % 2**32) - 2**31
+        assert np.any(enc[:, k] < 0) and np.any(enc[:, k] > 0)  # the counter did wrap
+        out_c = _run(cl.new(), enc, pts, tuple(int(v) for v in base))
+        out_p = _run(ReferenceController(lib), enc, pts, tuple(int(v) for v in base))
+        for a, b in zip(out_c, out_p, strict=True):
+            assert np.array_equal(a.torque, b.torque) and a.faults == 0 == b.faults
+        v = np.array([o.vel_ref for o in out_c])
+        # on the ramp the segment polynomial's velocity is the constant slope; 1e-9: the
+        # degree-11 Horner sum in double on relative positions of a few thousand counts
+        np.testing.assert_allclose(v[8 * ns : 18 * ns, k], 400 * rpc[k] / 2e-3, rtol=1e-9)
+        others = [i for i in range(3) if i != k]
+        assert np.all(v[:, others] == 0)
+
+
+def test_jump_checks_per_axis(lib3):
+    """A point one count beyond SF_MAX_CMD_STEP_k on axis k alone is refused, one at the limit
+    accepted; an encoder step beyond SF_MAX_ENC_STEP_k on axis k alone faults (zero torque),
+    one at the limit does not."""
+    _, _, libs, sos = lib3
+    lib = libs["double"]
+    cl = CLibrary(sos["double"], lib)
+    mc, me = lib.config.max_cmd_counts, lib.config.max_enc_counts
+    enc0, cmd0 = (100, 200, 300), (100, 200, 300)
+    for k in range(3):
+        for extra, refused in ((0, False), (1, True)):
+            c = cl.new()
+            c.init(enc0, cmd0)
+            p = list(cmd0)
+            p[k] += mc[k] + extra
+            o = c.step(enc0, Point(tuple(p), None))
+            assert bool(o.flags & FL_CMD_JUMP) is refused
+        for extra, fault in ((0, False), (1, True)):
+            c = cl.new()
+            c.init(enc0, cmd0)
+            e = list(enc0)
+            e[k] -= me[k] + extra
+            o = c.step(e)
+            assert bool(o.faults & FAULT_ENC_JUMP) is fault
+            if fault:
+                assert o.status & ST_SAFE and np.all(o.torque == 0)
+
+
+def test_zeroed_struct_is_not_initialized(lib3):
+    _, _, libs, sos = lib3
+    c = CInstance(CLibrary(sos["single"], libs["single"]))  # zeroed memory, no init
+    o = c.step([1, 2, 3], Point((1, 2, 3), None))
+    assert o.faults == FAULT_NOT_INITIALIZED and o.status == ST_SAFE
+    assert np.all(o.torque == 0) and o.sat == 0
+
+
+def test_saturation_mask_per_axis(lib3):
+    """A motor-angle offset on axis k alone drives that axis into its drive's T_max: bit k of
+    sat (and SF_ST_SAT_L/U only for axes 0/1), as the twin flags it."""
+    _, _, libs, sos = lib3
+    lib = libs["double"]
+    cl = CLibrary(sos["double"], lib)
+    me = lib.config.max_enc_counts
+    tl = np.array(lib.config.torque_limit)
+    enc0 = np.array([0, 0, 0])
+    for k in range(3):
+        c, ref = cl.new(), ReferenceController(lib)
+        outs = []
+        for inst in (c, ref):
+            inst.init(enc0, (0, 0, 0))
+            e = enc0.copy()
+            for _ in range(40):  # walk the motor away (below the jump limit per tick)
+                e[k] += me[k] // 2
+                o = inst.step(e)
+            outs.append(o)
+        oc, op = outs
+        assert oc.faults == 0 and oc.sat == op.sat == 1 << k
+        assert oc.status == op.status
+        assert bool(oc.status & ST_SAT_L) is (k == 0) and bool(oc.status & ST_SAT_U) is (k == 1)
+        assert abs(oc.torque[k]) == tl[k]
+        others = [i for i in range(3) if i != k]
+        assert np.all(np.abs(oc.torque[others]) < tl[others])
+
+
+def test_thesis_robot_file_library_gives_the_2link_library_torques(tmp_path):
+    """n = 2: the library of the thesis robot file (the n-axis MFC at the preset's frequencies
+    and pose) and the 2-link library of the preset, double, fed the same encoder counts and
+    points through the API: the interpolated references are bit-identical, the torques
+    agree to rounding."""
+    from servoforge.codegen.sil import closed_loop, plant_tick_function
+    from servoforge.codegen.verify import SilCase, _loop_setup, library_for, weld_points
+    from servoforge.design import mfc
+    from servoforge.models.paramset import load_preset
+
+    ps = load_preset("thesis-2link")
+    lib2 = library_for(ps, tmp_path / "two")
+    g = ps.gains
+    robot = load_robot(ROBOTS / "thesis-2link.toml")
+    freqs = [(g.f_gLFF, g.f_gLFB, g.f_gLOB), (g.f_gUFF, g.f_gUFB, g.f_gUOB)]
+    dn = nlink.design_mfc_robot(robot, freqs, mfc.DEFAULT_POSE)
+    ctrl = nlink.robot_controller(dn, 125e-6, delay=1)
+    libn, _ = robot_library(robot, tmp_path / "n", ctrl=ctrl)
+    for a, b in zip(
+        ("torque_limit", "rad_per_count_motor", "gear", "max_enc_counts", "max_cmd_counts"),
+        ("torque_limit", "rad_per_count_motor", "gear", "max_enc_counts", "max_cmd_counts"),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(getattr(lib2.config, a), getattr(libn.config, b))
+    c2 = CLibrary(compile_library(lib2, tmp_path / "two.so"), lib2)
+    cn = CLibrary(compile_library(libn, tmp_path / "n.so"), libn)
+    pts0 = weld_points(ps, 0.3)
+    x0, pts, kw = _loop_setup(lib2, ps, pts0, SilCase("nominal", preset=ps.name))
+    run2 = closed_loop(c2.new(), plant_tick_function(ps, 125e-6), x0, pts, **kw)
+    runn = closed_loop(cn.new(), None, x0, pts, replay_enc=run2.enc, **kw)
+    assert np.all(run2.faults == 0) and np.all(runn.faults == 0)
+    np.testing.assert_array_equal(runn.theta_aref, run2.theta_aref)  # the same interpolator
+    Tmax = np.max(np.abs(run2.torque))
+    assert Tmax > 0.1  # the move loads the drives (else the comparison is empty)
+    # the controllers' steps agree to 1e-12 relative (check row robot.thesis-*: the chain's
+    # M, C, G rounding); the reference origin differs by rounding (from counts here, from
+    # two angles in the 2-link library, ~1e-16 rad); both through stable observers and the
+    # FF loop: 1e-9 of the largest torque bounds what rounding can accumulate in 2400 ticks
+    np.testing.assert_allclose(runn.torque, run2.torque, rtol=0, atol=1e-9 * Tmax)
+
+
+@pytest.mark.skipif(
+    not (shutil.which("arm-none-eabi-gcc") and shutil.which("make")), reason="no ARM toolchain"
+)
+def test_n3_firmware_kit_builds_and_runs_in_the_loop(lib3, tmp_path):
+    """The Cortex-M4 kit of the n = 3 single library: make, make firmware, CMake; and the PIL
+    build under qemu-system-arm in closed loop with the n-axis plant, against the host single
+    build (the same arithmetic but newlib's sinf/cosf/expf)."""
+    from servoforge.codegen import firmware
+    from servoforge.codegen.nlink_library import library_pil
+    from servoforge.codegen.pil import pil_unavailable
+
+    robot, ctrl, libs, _ = lib3
+    kit = firmware.build_kit(libs["single"], tmp_path / "kit")
+    assert kit["fw_elf"]["text"] > 0 and kit["isr_stack"]["total"] <= firmware.MIN_STACK
+    if pil_unavailable():
+        pytest.skip(pil_unavailable())
+    _, th = nlink_sim.ptp_command(ctrl.design.pose, [0.5, -1.2, 1.7], t_move=0.1, duration=0.12)
+    res = library_pil(libs["single"], robot, th[:320], tmp_path / "pil")
+    assert res.ticks == 320 and res.faults == 0 and res.exit_code == 0
+    # measured 2e-8 rad (the two loops see the same encoder counts almost every tick); the
+    # 2-link PIL's limit is 1e-5 rad (pil.LOAD_ANGLE_LIMIT), 1e-6 is 10 times tighter
+    assert res.load_angle_diff <= 1e-6
+    moved = res.loops["pil"].x[-1, 2] - res.loops["pil"].x[0, 2]
+    assert abs(moved) > 1e-3  # the arm moved under the firmware's torques
