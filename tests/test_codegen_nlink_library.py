@@ -52,7 +52,7 @@ def test_n3_header_and_strict_builds(lib3, tmp_path):
     assert "#define SF_N_AXES 3" in h and "#define SF_REF_ORG_COUNTS 1" in h
     for k, js in enumerate(robot.joints):
         assert f"#define SF_TORQUE_MAX_{k} {js.drive.T_max:.17e}" in h
-    assert "SF_TORQUE_MAX_L" not in h  # L/U names only for two axes
+    assert "SF_TORQUE_MAX_L " not in h and "SF_TORQUE_MAX_U " not in h  # L/U: two axes only
     assert "-Werror" in STRICT_API_FLAGS
     for cc in ("gcc", "clang"):
         if not find_compiler(cc):
@@ -93,13 +93,13 @@ def test_counts_wrap_per_axis_bit_identical_to_the_twin(lib3):
     top = 2**31 - 1
     for k in range(3):
         base = np.array([1000, -2000, 3000])
-        base[k] = top - 20000
+        base[k] = top - 4000
         enc = np.tile(base, (20 * ns, 1))
-        enc[:, k] = top - 20000 + 25 * np.arange(20 * ns)  # wraps after ~800 ticks
+        enc[:, k] = top - 4000 + 25 * np.arange(20 * ns)  # wraps at tick 160 of 320
         pts = {}
         for j in range(1, 20):
             c = base.copy()
-            c[k] = top - 20000 + 400 * j  # 400 counts per point: wraps at j = 50 000 / 400
+            c[k] = top - 4000 + 400 * j  # 400 counts per point: wraps at point 10
             c[k] = ((c[k] + 2**31) % 2**32) - 2**31
             pts[j * ns] = Point(tuple(int(v) for v in c), None)
         enc = ((enc + 2**31) % 2**32) - 2**31
@@ -152,39 +152,55 @@ def test_zeroed_struct_is_not_initialized(lib3):
     assert np.all(o.torque == 0) and o.sat == 0
 
 
-def test_saturation_mask_per_axis(lib3):
-    """A motor-angle offset on axis k alone drives that axis into its drive's T_max: bit k of
-    sat (and SF_ST_SAT_L/U only for axes 0/1), as the twin flags it."""
-    _, _, libs, sos = lib3
+def test_saturation_mask_per_axis(lib3, tmp_path):
+    """Torque limits just above the holding torques at rest: an encoder offset on axis k alone
+    (one tick, below the jump limit) pushes that axis's torque past its limit: bit k of sat
+    (SF_ST_SAT_L/U only for axes 0/1), the torque clamped, as the twin does; the other axes
+    keep their rest torque below their limits."""
+    import dataclasses
+
+    from servoforge.codegen.library import ControllerFunctions, generate_library
+
+    _, ctrl, libs, sos = lib3
     lib = libs["double"]
-    cl = CLibrary(sos["double"], lib)
     me = lib.config.max_enc_counts
-    tl = np.array(lib.config.torque_limit)
-    enc0 = np.array([0, 0, 0])
+    c = CLibrary(sos["double"], lib).new()
+    c.init([0, 0, 0], [0, 0, 0])
+    rest = c.step([0, 0, 0]).torque
+    # measured: a +0.99 max_enc_step offset raises |T_k| by 0.26-0.37 N m in one tick (the
+    # feedback through the observer), so 0.05 N m above |rest| is crossed on axis k only
+    lim = tuple(float(abs(v)) + 0.05 for v in rest)
+    cfg = dataclasses.replace(lib.config, torque_limit=lim)
+    lib_s = generate_library(ControllerFunctions.from_discrete(ctrl), cfg, tmp_path / "sat")
+    cl = CLibrary(compile_library(lib_s, tmp_path / "sat.so"), lib_s)
     for k in range(3):
-        c, ref = cl.new(), ReferenceController(lib)
+        e = [0, 0, 0]
+        e[k] = int(0.99 * me[k])
         outs = []
-        for inst in (c, ref):
-            inst.init(enc0, (0, 0, 0))
-            e = enc0.copy()
-            for _ in range(40):  # walk the motor away (below the jump limit per tick)
-                e[k] += me[k] // 2
-                o = inst.step(e)
-            outs.append(o)
+        for inst in (cl.new(), ReferenceController(lib_s)):
+            inst.init([0, 0, 0], [0, 0, 0])
+            assert inst.step([0, 0, 0]).sat == 0  # at rest: below every limit
+            outs.append(inst.step(e))
         oc, op = outs
-        assert oc.faults == 0 and oc.sat == op.sat == 1 << k
-        assert oc.status == op.status
+        assert oc.faults == 0 and oc.sat == op.sat == 1 << k and oc.status == op.status
         assert bool(oc.status & ST_SAT_L) is (k == 0) and bool(oc.status & ST_SAT_U) is (k == 1)
-        assert abs(oc.torque[k]) == tl[k]
+        assert abs(oc.torque[k]) == lim[k] and np.array_equal(oc.torque, op.torque)
         others = [i for i in range(3) if i != k]
-        assert np.all(np.abs(oc.torque[others]) < tl[others])
+        assert np.all(np.abs(oc.torque[others]) < np.array(lim)[others])
 
 
 def test_thesis_robot_file_library_gives_the_2link_library_torques(tmp_path):
     """n = 2: the library of the thesis robot file (the n-axis MFC at the preset's frequencies
-    and pose) and the 2-link library of the preset, double, fed the same encoder counts and
-    points through the API: the interpolated references are bit-identical, the torques
-    agree to rounding."""
+    and pose) against the 2-link library of the preset, double, on the nominal move.
+
+    Compared: (1) tick by tick, the n-axis library's tick kernel on the 2-link twin's recorded
+    tick inputs (the same state layout) against the 2-link torque; (2) each library in its own
+    closed loop on the 2-link plant: the interpolated references bit-identical, the load
+    angles within 1e-6 rad. Not compared: the two loops' torques tick by tick: the
+    controller's own dynamics (observers and feedback with the plant's answer held, as in a
+    replay) amplify a 1e-12 difference 1.8 times per tick, to 8e-3 N m in 36 ticks, and the
+    loops then part on single encoder counts (0.16 N m, as the single and double loops do).
+    """
     from servoforge.codegen.sil import closed_loop, plant_tick_function
     from servoforge.codegen.verify import SilCase, _loop_setup, library_for, weld_points
     from servoforge.design import mfc
@@ -198,27 +214,31 @@ def test_thesis_robot_file_library_gives_the_2link_library_torques(tmp_path):
     dn = nlink.design_mfc_robot(robot, freqs, mfc.DEFAULT_POSE)
     ctrl = nlink.robot_controller(dn, 125e-6, delay=1)
     libn, _ = robot_library(robot, tmp_path / "n", ctrl=ctrl)
-    for a, b in zip(
-        ("torque_limit", "rad_per_count_motor", "gear", "max_enc_counts", "max_cmd_counts"),
-        ("torque_limit", "rad_per_count_motor", "gear", "max_enc_counts", "max_cmd_counts"),
-        strict=True,
-    ):
-        np.testing.assert_array_equal(getattr(lib2.config, a), getattr(libn.config, b))
-    c2 = CLibrary(compile_library(lib2, tmp_path / "two.so"), lib2)
-    cn = CLibrary(compile_library(libn, tmp_path / "n.so"), libn)
-    pts0 = weld_points(ps, 0.3)
-    x0, pts, kw = _loop_setup(lib2, ps, pts0, SilCase("nominal", preset=ps.name))
-    run2 = closed_loop(c2.new(), plant_tick_function(ps, 125e-6), x0, pts, **kw)
-    runn = closed_loop(cn.new(), None, x0, pts, replay_enc=run2.enc, **kw)
-    assert np.all(run2.faults == 0) and np.all(runn.faults == 0)
-    np.testing.assert_array_equal(runn.theta_aref, run2.theta_aref)  # the same interpolator
+    for a in ("torque_limit", "rad_per_count_motor", "gear", "max_enc_counts", "max_cmd_counts"):
+        np.testing.assert_array_equal(getattr(lib2.config, a), getattr(libn.config, a))
+    x0, pts, kw = _loop_setup(lib2, ps, weld_points(ps, 0.3), SilCase("nominal", preset=ps.name))
+    plant = plant_tick_function(ps, 125e-6)
+    twin2 = ReferenceController(lib2, record=True)
+    run2 = closed_loop(twin2, plant, x0, pts, **kw)
     Tmax = np.max(np.abs(run2.torque))
-    assert Tmax > 0.1  # the move loads the drives (else the comparison is empty)
-    # the controllers' steps agree to 1e-12 relative (check row robot.thesis-*: the chain's
-    # M, C, G rounding); the reference origin differs by rounding (from counts here, from
-    # two angles in the 2-link library, ~1e-16 rad); both through stable observers and the
-    # FF loop: 1e-9 of the largest torque bounds what rounding can accumulate in 2400 ticks
-    np.testing.assert_allclose(runn.torque, run2.torque, rtol=0, atol=1e-9 * Tmax)
+    assert Tmax > 0.1 and np.all(run2.faults == 0)  # the move loads the drives
+    gear = np.array(lib2.config.gear)
+    tick_n = libn.kernels.tick
+    worst = 0.0
+    for m, args in enumerate(twin2.trace):
+        ref_org = args[2] - args[5] / gear  # the n-axis tick's 7th input, in double
+        Tn = np.array(tick_n(*args, ref_org)[1]).ravel()
+        worst = max(worst, float(np.max(np.abs(Tn - run2.torque[m]))))
+    # the steps agree to 1e-12 relative (check row robot.thesis-*: the chain's M, C, G
+    # rounding; ref_org to ~1e-16 rad); measured 4e-14 of the largest torque
+    assert worst <= 1e-12 * Tmax
+    cn = CLibrary(compile_library(libn, tmp_path / "n.so"), libn)
+    runn = closed_loop(cn.new(), plant, x0, pts, **kw)
+    assert np.all(runn.faults == 0)
+    np.testing.assert_array_equal(runn.theta_aref, run2.theta_aref)  # the same interpolator
+    # measured 1.7e-7 rad over the full move; 1e-6 rad: about 2 encoder quanta at the link
+    # (2 pi / 2^17 / N), where two loops parting on single counts stay
+    np.testing.assert_allclose(runn.x[:, [2, 6]], run2.x[:, [2, 6]], rtol=0, atol=1e-6)
 
 
 @pytest.mark.skipif(
