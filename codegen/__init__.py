@@ -11,6 +11,8 @@
 - :mod:`.firmware`: the Cortex-M4 firmware kit (startup, linker script, board files);
   :mod:`.pil`: the processor-in-the-loop run under qemu-system-arm (``--pil``).
 - :mod:`.package`: what ``servoforge codegen`` writes (C, README, Makefile, CMake, report).
+- :mod:`.nlink_library`: the same library for the n-axis MFC of a robot file
+  (:func:`robot_library`, its SIL through the C API :func:`library_sil`, ``codegen --robot``).
 - :mod:`.generate`: :func:`generate_package`, the whole ``servoforge codegen`` (design, build,
   verify, gate, write the package folder) as one function for scripts.
 
@@ -47,6 +49,8 @@ _NAMES = {
     "ReferenceController": "sil",
     "closed_loop": "sil",
     "render": "templating",
+    "robot_library": "nlink_library",
+    "library_sil": "nlink_library",
 }
 _SUBMODULES = (
     "bench",
@@ -56,6 +60,7 @@ _SUBMODULES = (
     "fuzz",
     "generate",
     "library",
+    "nlink_library",
     "package",
     "pil",
     "sil",
