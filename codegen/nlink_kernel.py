@@ -392,6 +392,8 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
         rep["cortex_m4"] = _m4_tick(libs["single"], Path(tmpd) / "m4")
         rep["state_size"] = int(ctrl.n_state)
         rep["tick_ops"] = int(libs["double"].kernels.tick.n_instructions())
+        f = ctrl.step_rel if ctrl.step_rel.is_a("SXFunction") else ctrl.step_rel.expand()
+        rep["step_ops"] = int(f.n_instructions())  # the controller's step alone
         rep["axes"] = list(libs["double"].config.names)
         with result_dir(out, kind="codegen --robot", option="--out") as tmp:
             for prec, lib in libs.items():

@@ -265,3 +265,19 @@ def test_n3_firmware_kit_builds_and_runs_in_the_loop(lib3, tmp_path):
     assert res.load_angle_diff <= 1e-6
     moved = res.loops["pil"].x[-1, 2] - res.loops["pil"].x[0, 2]
     assert abs(moved) > 1e-3  # the arm moved under the firmware's torques
+
+
+def test_n3_fuzz_harness_finds_nothing(lib3, tmp_path):
+    """The ASan/UBSan fuzz harness (codegen/fuzz.py, SF_N_AXES loops) on the n = 3 library:
+    10^5 seeded steps per precision, every API promise held, every kind of abuse exercised."""
+    from servoforge.codegen import fuzz
+
+    _, _, libs, _ = lib3
+    for p, lib in libs.items():
+        exe = fuzz.build_random_driver(lib, tmp_path / p)
+        res = fuzz.run_random(exe, 100_000, seed=19)
+        assert res.clean, res.output[-2000:]
+        c = res.counters
+        # the run did reach each operation (a harness that never faults cannot find anything)
+        assert min(c["nonfinite"], c["encjump"], c["uninit"], c["injections"], c["jumps"]) > 0
+        assert c["steps"] >= 100_000
