@@ -495,9 +495,10 @@ def _readme(robot, rep: dict) -> tuple[str, str]:
         "(`SF_FL_UNDERRUN`, `SF_FL_CMD_JUMP`, `SF_FL_OVERRUN`, `SF_FL_REFUSED`) and the safe "
         "action (zero torque) as in the thesis arm's library.",
         "",
-        "Not here (the thesis arm's package has them; written for two axes): the LuGre "
-        "friction compensation, the Cortex-M4 firmware example and its processor-in-the-loop "
-        "run.",
+        "Not here: the LuGre friction compensation (two axes only) and the Cortex-M4 "
+        "firmware kit (start-up, linker script, SysTick servo interrupt, board files; it "
+        "builds for n axes: `servoforge.codegen.firmware.build_kit`, and runs in the loop "
+        "under qemu-system-arm: `servoforge.codegen.nlink_library.library_pil`).",
         "",
         "Verification and timing: `verification.md` (`verification.json`).",
         "",
