@@ -43,6 +43,8 @@ __all__ = [
 
 #: The Cortex-M4F class the 2-link library is measured on (STM32F4): 168 MHz.
 M4_CLOCK_HZ = 168e6
+#: The servo period of the robot packages [s].
+TS_DEFAULT = 125e-6
 
 #: The build's flags besides the strict ones: no fused multiply-add (the double build then
 #: rounds exactly like CasADi's virtual machine, operation by operation).
@@ -315,7 +317,7 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
 
     ``out`` gets ``double/`` and ``single/`` (each ``sf_ctrl.c/.h``, ``sf_kernels.c/.h``,
     ``sf_params.h``, ``sf_sil_main.c``, ``Makefile``, ``sf_ctrl.cmake``),
-    ``verification.json``, ``verification.md`` and ``README.md`` (a result set,
+    ``verification.json``, ``verification.md``, ``sil.png`` and ``README.md`` (a result set,
     :func:`servoforge.models.outdir.result_dir`); the builds and the SIL run in a scratch
     folder. The verification: the double build in closed loop bit-identical to the Python
     twin, the single build within the 2-link gate's limits
@@ -403,6 +405,10 @@ def robot_package(robot, out: str | Path, *, verify: bool = True) -> dict:
                     shutil.copy2(f, sub / f.name)
                 firmware.write_kit(lib, "host", sub)
             (tmp / "verification.json").write_text(dumps(rep, indent=1) + "\n", "utf-8")
+            if verify:
+                _plot_sil(
+                    res, tmp / "sil.png", f"{robot.name}: {rep['move']}, C API in closed loop"
+                )
             readme, verification = _readme(robot, rep)
             (tmp / "README.md").write_text(readme, encoding="utf-8")
             (tmp / "verification.md").write_text(verification, encoding="utf-8")
@@ -425,6 +431,41 @@ def _sil_summary(res, lib) -> dict:
         "flags": int(np.bitwise_or.reduce(res.loops["double"].flags)),
         "final_track_err_rad": float(np.max(np.abs(res.theta_a_c[-1] - final))),
     }
+
+
+def _plot_sil(res, path: Path, title: str) -> None:
+    """Plot the SIL: torques, single-vs-double torque error, load angles (PNG at ``path``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # headless; set here, before pyplot
+    import matplotlib.pyplot as plt
+
+    n = res.T_c.shape[1]
+    t = np.arange(len(res.T_c)) * TS_DEFAULT
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for k in range(n):
+        c = f"C{k % 10}"
+        ax[0].plot(t, res.T_c[:, k], c, lw=1, label=f"axis {k}")
+        ax[0].plot(t, res.T_py[:, k], "k:", lw=0.8)
+        ax[1].semilogy(t, np.abs(res.T_single[:, k] - res.T_c[:, k]) + 1e-12, c, lw=0.6)
+        ax[2].plot(t, res.theta_a_c[:, k] - res.theta_a_c[0, k], c, lw=1)
+        ar = res.loops["double"].theta_aref[:, k]
+        ax[2].plot(t, ar - res.theta_ref[0, k], c + "--", lw=0.8)
+    ax[0].set_ylabel("torque [N m]")
+    ax[0].legend(fontsize=7, loc="upper right", ncol=min(n, 6))
+    ax[0].set_title(title + " (dotted: Python twin)", fontsize=9)
+    ax[1].set_ylabel("|T single - T double| [N m]")
+    ax[1].set_title("single loop vs double loop (+1e-12)", fontsize=8)
+    ax[2].set_ylabel("load angle - start [rad]")
+    ax[2].set_xlabel("t [s]")
+    ax[2].set_title(
+        "double loop (solid) and the library's interpolated reference theta_aref (dashed); "
+        "the lag is the FF model's law",
+        fontsize=8,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _m4_tick(lib, workdir: Path) -> dict:
@@ -530,6 +571,8 @@ def _readme(robot, rep: dict) -> tuple[str, str]:
             + f" N m; saturated ticks {s['saturated_ticks']}; faults {s['faults']}, flags "
             f"{s['flags']}; final tracking error {s['final_track_err_rad']:.3g} rad.",
         ]
+    if s:
+        lines += ["", "![SIL](sil.png)"]
     ns = rep["host_ns_per_step"]
     lines += ["", f"Host time per library tick (`sf_ctrl_step`, gcc -O2, median of 5 loops of "
               f"200000 ticks): double {ns['double']:.0f} ns, single {ns['single']:.0f} ns.",
