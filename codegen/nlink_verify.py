@@ -272,8 +272,9 @@ def robot_gate(robot, sil, rob: dict, vp: VerifyParams | None = None) -> Gate:
     robot
         The robot file (its joints' ``[joint.drive] T_noise_max``).
     sil
-        :func:`.nlink_kernel.kernel_sil`'s result on the file's ``[move]``, with the single
-        build.
+        The closed loop on the file's ``[move]`` with the single build:
+        :func:`.nlink_library.library_sil`'s result (the package's, through the C API) or
+        :func:`.nlink_kernel.kernel_sil`'s (the kernels alone; the same fields).
     rob
         :func:`robot_robustness`'s result.
     vp
