@@ -190,8 +190,10 @@ def _thesis_copy(tmp_path, freqs: str) -> Path:
 def _marks(out: Path):
     m = json.loads((out / "verification.json").read_text(encoding="utf-8"))
     readme = (out / "README.md").read_text(encoding="utf-8").splitlines()[0]
-    heads = [(out / f).read_text(encoding="utf-8").splitlines()[1]
-             for f in ("sfn_double.c", "sfn_double.h", "sfn_single.c", "sfn_single.h")]  # fmt: skip
+    files = [f"{p}/sf_{f}" for p in ("double", "single") for f in ("ctrl.c", "ctrl.h", "params.h")]
+    # the verdict line of each API-layer file's header comment
+    heads = [next(ln for ln in (out / f).read_text(encoding="utf-8").splitlines()
+                  if ln.startswith(" * Verification:")) for f in files]  # fmt: skip
     return m, readme, heads, (out / "verification.md").read_text(encoding="utf-8")
 
 
