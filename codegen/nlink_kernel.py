@@ -170,13 +170,17 @@ class NlinkSilResult:
 
 
 def _plant_tick(robot, Ts: float, substeps: int = PLANT_SUBSTEPS) -> ca.Function:
-    from ..models.chain import chain_plant_function
+    """Return ``plant_tick(x, T) -> x_next``, RK4 of the chain plant over one tick.
+
+    The state's layout: :func:`~servoforge.models.chain.plant_layout` (4 states per flexible
+    joint, 2 per rigid one).
+    """
+    from ..models.chain import chain_plant_function, plant_layout
     from ..models.integrate import rk4
 
-    n = robot.n
     f = chain_plant_function(robot)
-    x = ca.SX.sym("x", 4 * n)
-    T = ca.SX.sym("T", n)
+    x = ca.SX.sym("x", plant_layout(robot).nx)
+    T = ca.SX.sym("T", robot.n)
     return ca.Function("plant_tick", [x, T], [rk4(lambda xx: f(xx, T), x, Ts / substeps, substeps)])
 
 
@@ -198,7 +202,7 @@ def kernel_sil(
     ``noise_window``: the end of the run [s] over which the torque noise at rest is taken
     (the caller makes sure the reference rests there).
     """
-    from ..models.chain import chain_equilibrium
+    from ..models.chain import chain_equilibrium, plant_layout
 
     robot = ctrl.design.robot
     n = robot.n
@@ -211,9 +215,10 @@ def kernel_sil(
     plant = _plant_tick(robot, ctrl.Ts)
     x0, _ = chain_equilibrium(robot, theta_ref[0])
     x0 = np.asarray(x0, float).ravel()
-    th0 = np.array([x0[4 * i] for i in range(n)])
+    lay = plant_layout(robot)  # a rigid joint's motor angle is N theta_a
+    th0 = np.array(lay.motor_angles(x0))
     org = q * np.floor(th0 / q + 0.5)  # the encoder origin: the counts at the start
-    n_cont = 19 * n
+    n_cont = ctrl.n_cont
 
     icmd = [ctrl.diag_names.index(f"T_cmd_{nm}") for nm in ctrl.design.names]
     T_cmd = np.empty((len(theta_ref), n))
@@ -222,7 +227,7 @@ def kernel_sil(
         x = x0.copy()
         T_log, th_log = np.empty((len(theta_ref), n)), np.empty((len(theta_ref), n))
         for k, r in enumerate(theta_ref):
-            th_m = np.array([x[4 * i] for i in range(n)])
+            th_m = np.array(lay.motor_angles(x))
             dth = q * np.floor(th_m / q + 0.5) - org
             T_on = s[n_cont : n_cont + n].copy()
             args = (s, r - org / N, dth, org)
@@ -231,7 +236,7 @@ def kernel_sil(
                 record.append((args, np.asarray(out[1], float).ravel()))
                 T_cmd[k] = np.asarray(out[2], float).ravel()[icmd]
             s = np.asarray(out[0], float).ravel()
-            T_log[k], th_log[k] = T_on, [x[4 * i + 2] for i in range(n)]
+            T_log[k], th_log[k] = T_on, lay.load_angles(x)
             x = np.asarray(plant(x, T_on), float).ravel()
         return T_log, th_log
 
@@ -631,8 +636,13 @@ def _readme(robot, rep: dict) -> tuple[str, str]:
             "and controller step, one-tick delay), linearized about the rest equilibrium the "
             "loop settles to at the design pose (largest load-angle offset of those "
             f"equilibria from the pose: {rob['pose_offset_max']:.2g} rad); the plant's K_c "
-            "x (1 + e_K) on every joint, the link masses and inertias x (1 + e_J); the "
-            "controller keeps its design.",
+            + (
+                "x (1 + e_K) on every flexible joint, the link masses and inertias x (1 + e_J) "
+                "(not the rigid joints' rotors, N^2 J_m); the "
+                if any(js.rigid for js in robot.joints)
+                else "x (1 + e_K) on every joint, the link masses and inertias x (1 + e_J); the "
+            )
+            + "controller keeps its design.",
             "",
             "| e_J \\ e_K | " + " | ".join(f"{v:+.2f}" for v in rob["e_K"]) + " |",
             "|---" * (len(rob["e_K"]) + 1) + "|",

@@ -242,7 +242,7 @@ def library_sil(
     LibrarySilResult
         The records and the comparisons.
     """
-    from ..models.chain import chain_equilibrium
+    from ..models.chain import chain_equilibrium, plant_layout
     from .nlink_kernel import _plant_tick
     from .sil import CLibrary, ReferenceController, closed_loop
 
@@ -256,6 +256,7 @@ def library_sil(
     plant = _plant_tick(robot, cfg.interp.Ts)
     x0, u0 = chain_equilibrium(robot, th[0])
     x0 = np.asarray(x0, float).ravel()
+    lay = plant_layout(robot)  # 4 states per flexible joint, 2 per rigid one
     kw = dict(
         rad_per_count_motor=cfg.rad_per_count_motor,
         rad_per_count_cmd=cfg.cmd_resolution,
@@ -264,9 +265,10 @@ def library_sil(
         extra_ticks=extra,
         delay=1,
         u0=np.asarray(u0, float).ravel(),
+        motor_angles=lay.motor_angles,
     )
     n = cfg.n_axes
-    load = [4 * k + 2 for k in range(n)]
+    load = list(lay.load)
     rec = _SatRecorder(CLibrary(sos["double"], lib).new())
     loops = {"double": closed_loop(rec, plant, x0, pts, **kw)}
     twin = ReferenceController(lib, record=True)
@@ -340,7 +342,7 @@ def library_pil(
     """
     import time
 
-    from ..models.chain import chain_equilibrium
+    from ..models.chain import chain_equilibrium, plant_layout
     from .library import compile_library
     from .nlink_kernel import _plant_tick
     from .pil import PilController, build_pil, pil_unavailable
@@ -359,6 +361,7 @@ def library_pil(
     pts = th[::ns]
     plant = _plant_tick(robot, cfg.interp.Ts)
     x0, u0 = chain_equilibrium(robot, th[0])
+    lay = plant_layout(robot)  # 4 states per flexible joint, 2 per rigid one
     kw = dict(
         rad_per_count_motor=cfg.rad_per_count_motor,
         rad_per_count_cmd=cfg.cmd_resolution,
@@ -367,6 +370,7 @@ def library_pil(
         extra_ticks=len(th) - (len(pts) - 1) * ns,
         delay=1,
         u0=np.asarray(u0, float).ravel(),
+        motor_angles=lay.motor_angles,
     )
     x0 = np.asarray(x0, float).ravel()
     (w / "host").mkdir(parents=True, exist_ok=True)
@@ -378,7 +382,7 @@ def library_pil(
         run = closed_loop(ctrl, plant, x0, pts, **kw)
     finally:
         code = ctrl.close()
-    load = [4 * k + 2 for k in range(cfg.n_axes)]
+    load = list(lay.load)
     return LibraryPilResult(
         ticks=len(run.torque),
         load_angle_diff=float(np.max(np.abs(run.x[:, load] - ref.x[:, load]))),

@@ -14,12 +14,14 @@ substeps per tick, the torque of the last tick applied) composed with the contro
 The plant of the robustness set has every joint's ``K_c`` scaled by ``1 + e_K`` and every
 link's mass and inertia tensor by ``1 + e_J`` (so ``M``, the Coriolis terms and gravity scale
 by ``1 + e_J``, exactly, at every pose: the 2-link set of :func:`.verify.robustness`); the
-controller keeps its design. With gravity held by a plant that is not the design's, the loop
-does not come to rest exactly at the design pose (its FB supplies the holding-torque error
-through a proportional path): it is linearized about the equilibrium it settles to, found
-by Newton's method on the tick map (``F(z) = z``). The loop is analysed inside the torque
-limits (the unsaturated command, as the 2-link analysis does); an equilibrium that needs
-more than a drive's ``T_max`` has no spectral radius (NaN: the criterion fails).
+controller keeps its design. A rigid joint (``rigid = true``) has no spring to scale, and its
+reflected rotor inertia ``N^2 J_m`` on ``M``'s diagonal is a motor's, not a link's: unscaled.
+With gravity held by a plant that is not the design's, the loop does not come to rest
+exactly at the design pose (its FB supplies the holding-torque error through a proportional
+path): it is linearized about the equilibrium it settles to, found by Newton's method on the
+tick map (``F(z) = z``). The loop is analysed inside the torque limits (the unsaturated
+command, as the 2-link analysis does); an equilibrium that needs more than a drive's
+``T_max`` has no spectral radius (NaN: the criterion fails).
 """
 
 from __future__ import annotations
@@ -59,7 +61,8 @@ def scaled_robot(robot, e_K: float = 0.0, e_J: float = 0.0):
 
     Every ``K_c`` x ``1 + e_K``, every link's mass and inertia x ``1 + e_J``. Scaling every
     body's mass and centroidal inertia scales the mass matrix, the Coriolis terms and
-    gravity by the same factor at every pose (the centres of mass stay).
+    gravity by the same factor at every pose (the centres of mass stay); a rigid joint has
+    no ``K_c``, and its motor's ``N^2 J_m`` (the plant adds it to ``M``) stays.
     """
     from ..models.robot import Body
 
@@ -80,31 +83,38 @@ def scaled_plant_tick(robot, Ts: float, substeps: int | None = None) -> ca.Funct
     ``plant_tick_s(x, T, e_K, e_J) -> x_next``: :func:`.nlink_kernel.kernel_sil`'s plant tick
     (RK4 of :func:`~servoforge.models.chain.chain_plant_function`) for
     :func:`scaled_robot` ``(robot, e_K, e_J)``, built once from the nominal chain's ``M``,
-    ``Cdq`` and ``G``: ``M ddq = tau / (1 + e_J) - Cdq - G`` with ``tau`` the springs'
-    torques at ``(1 + e_K) K_c`` (a test checks it against the scaled robot's own plant).
+    ``Cdq`` and ``G``: ``(M + D / (1 + e_J)) ddq = tau / (1 + e_J) - Cdq - G`` with ``tau``
+    the springs' torques at ``(1 + e_K) K_c`` (flexible joints) and ``N T`` (rigid joints),
+    and ``D`` the rigid joints' reflected rotor inertias ``N^2 J_m`` on the diagonal (a
+    rotor is not a link: ``e_J`` does not scale it). A test checks it against the scaled
+    robot's own plant.
     """
-    from ..models.chain import chain_functions
+    from ..models.chain import chain_functions, plant_layout
     from ..models.integrate import rk4
     from .nlink_kernel import PLANT_SUBSTEPS
 
-    n = robot.n
-    if any(js.rigid for js in robot.joints):
-        raise ValueError("the n-axis MFC drives flexible joints only")
     f = chain_functions(robot)
-    x, u = ca.SX.sym("x", 4 * n), ca.SX.sym("T", n)
+    lay = plant_layout(robot)
+    x, u = ca.SX.sym("x", lay.nx), ca.SX.sym("T", robot.n)
     e_K, e_J = ca.SX.sym("e_K"), ca.SX.sym("e_J")
 
     def rhs(xx):
-        q = ca.vertcat(*[xx[4 * i + 2] for i in range(n)])
-        dq = ca.vertcat(*[xx[4 * i + 3] for i in range(n)])
-        tau, macc = [], []
-        for i, js in enumerate(robot.joints):
-            th_s = xx[4 * i] / js.N - q[i]
-            t_s = (1.0 + e_K) * js.K_c * th_s + js.D_c * (xx[4 * i + 1] / js.N - dq[i])
+        q = ca.vertcat(*lay.load_angles(xx))
+        dq = ca.vertcat(*[xx[a + 1] for a in lay.load])
+        M = f["M"](q)
+        tau, motor = [], []
+        for i, (js, im) in enumerate(zip(robot.joints, lay.motor, strict=True)):
+            if im is None:  # rigid: the motor turns with the link
+                M[i, i] = M[i, i] + js.N**2 * js.J_m / (1.0 + e_J)
+                tau.append(js.N * u[i])
+                motor.append([])
+                continue
+            th_s = xx[im] / js.N - q[i]
+            t_s = (1.0 + e_K) * js.K_c * th_s + js.D_c * (xx[im + 1] / js.N - dq[i])
             tau.append(t_s)
-            macc.append((-t_s / js.N + u[i]) / js.J_m)
-        ddq = ca.solve(f["M"](q), ca.vertcat(*tau) / (1.0 + e_J) - f["Cdq"](q, dq) - f["G"](q))
-        return ca.vertcat(*[ca.vertcat(xx[4 * i + 1], macc[i], dq[i], ddq[i]) for i in range(n)])
+            motor.append([xx[im + 1], (-t_s / js.N + u[i]) / js.J_m])
+        ddq = ca.solve(M, ca.vertcat(*tau) / (1.0 + e_J) - f["Cdq"](q, dq) - f["G"](q))
+        return ca.vertcat(*[ca.vertcat(*motor[i], dq[i], ddq[i]) for i in range(robot.n)])
 
     m = PLANT_SUBSTEPS if substeps is None else substeps
     return ca.Function(
@@ -123,14 +133,14 @@ def _tick_jacobians(d, ctrl):
     dx/dT)``; ``ctrl_lin(s, dtheta_m, origin) -> (s_next, ds/ds, ds/dtheta_m)`` at the
     design pose's reference, with the stored torque the unsaturated command.
     """
-    from ..design.mfc.nlink import state_slices
+    from ..models.chain import plant_layout
 
     n = d.n
     if ctrl.delay != 1:
         raise ValueError("the gate analyses the loop with its one-tick delay (delay=1)")
-    n_cont = state_slices(n)["corr"].stop
+    n_cont = ctrl.n_cont  # 5 observer states per flexible joint, 3 per rigid one
     pt = scaled_plant_tick(d.robot, ctrl.Ts)
-    x, u = ca.SX.sym("x", 4 * n), ca.SX.sym("T", n)
+    x, u = ca.SX.sym("x", plant_layout(d.robot).nx), ca.SX.sym("T", n)
     e_K, e_J = ca.SX.sym("e_K"), ca.SX.sym("e_J")
     x1 = pt(x, u, e_K, e_J)
     plant = ca.Function("plant_lin", [x, u, e_K, e_J], [x1, ca.jacobian(x1, x), ca.jacobian(x1, u)])
@@ -149,29 +159,35 @@ def _tick_jacobians(d, ctrl):
 
 def _loop_at(d, ctrl, parts, e_K: float, e_J: float, about: str) -> dict:
     """Spectral radius of the loop linearized at rest for one plant error (see the module)."""
-    from ..models.chain import chain_equilibrium
+    from ..models.chain import chain_equilibrium, plant_layout
 
     plant, lin, n_cont = parts
     n = d.n
-    im = [4 * i for i in range(n)]
+    lay = plant_layout(d.robot)
+    nx = lay.nx
     x0, _ = chain_equilibrium(scaled_robot(d.robot, e_K, e_J), d.pose)
     x0 = np.asarray(x0, float).ravel()
     if about == "pose":  # the 2-link analysis' point: the controller at its nominal rest
-        org = np.asarray(chain_equilibrium(d.robot, d.pose)[0], float).ravel()[im]
+        org = np.array(lay.motor_angles(np.asarray(chain_equilibrium(d.robot, d.pose)[0])))
     else:
-        org = x0[im]
+        org = np.array(lay.motor_angles(x0))
     z = np.r_[x0, np.asarray(ctrl.init_rel(org), float).ravel()]
     nz = z.size
 
     def tick(z):
-        xx, ss = z[: 4 * n], z[4 * n :]
+        xx, ss = z[:nx], z[nx:]
         x1, Ax, Bu = (np.array(v) for v in plant(xx, ss[n_cont : n_cont + n], e_K, e_J))
-        s1, Cs, Cth, T = (np.array(v) for v in lin(ss, xx[im] - org, org))
+        s1, Cs, Cth, T = (np.array(v) for v in lin(ss, np.array(lay.motor_angles(xx)) - org, org))
         J = np.zeros((nz, nz))
-        J[: 4 * n, : 4 * n] = Ax
-        J[: 4 * n, 4 * n + n_cont : 4 * n + n_cont + n] = Bu
-        J[4 * n :, 4 * n :] = Cs
-        J[4 * n :, im] = Cth
+        J[:nx, :nx] = Ax
+        J[:nx, nx + n_cont : nx + n_cont + n] = Bu
+        J[nx:, nx:] = Cs
+        # d theta_m / dx: 1 at theta_m (flexible), N at theta_a (rigid: theta_m = N theta_a)
+        for i, (im, ia, g) in enumerate(zip(lay.motor, lay.load, lay.gear, strict=True)):
+            if im is None:
+                J[nx:, ia] = g * Cth[:, i]
+            else:
+                J[nx:, im] = Cth[:, i]
         return np.r_[x1.ravel(), s1.ravel()], J, T.ravel()
 
     F, J, T = tick(z)
@@ -185,7 +201,7 @@ def _loop_at(d, ctrl, parts, e_K: float, e_J: float, about: str) -> dict:
         F, J, T = tick(z)
         res = float(np.max(np.abs(F - z))) / (1.0 + float(np.max(np.abs(z))))
         it += 1
-    q = z[[4 * i + 2 for i in range(n)]]
+    q = z[list(lay.load)]
     out = {
         "rho": float(np.max(np.abs(np.linalg.eigvals(J)))),
         "pose_offset": float(np.max(np.abs(q - np.asarray(d.pose)))),
@@ -288,7 +304,12 @@ def robot_gate(robot, sil, rob: dict, vp: VerifyParams | None = None) -> Gate:
     vp = vp or robot_verify_params(robot)
     names = robot.joint_names
     kt = int(np.argmax(sil.track_err_final))
-    cs = robustness_criteria(rob, vp, "every joint's K_c", "link masses and inertias")
+    if any(js.rigid for js in robot.joints):  # no spring to scale, the rotors not links
+        cs = robustness_criteria(
+            rob, vp, "every flexible joint's K_c", "link masses and inertias (not the rotors)"
+        )
+    else:
+        cs = robustness_criteria(rob, vp, "every joint's K_c", "link masses and inertias")
     if rob["notes"]:  # a point without a spectral radius (NaN): say why
         cs[1] = replace(cs[1], note=cs[1].note + "; " + "; ".join(rob["notes"][:3]))
     cs += [

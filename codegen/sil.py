@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import shutil
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -517,6 +518,7 @@ def closed_loop(
     delay: int = 0,
     u0=None,
     T_ext=None,
+    motor_angles: Callable[[np.ndarray], Sequence[float]] | None = None,
 ) -> LoopResult:
     """Run ``ctrl`` (a :class:`CInstance` or :class:`ReferenceController`) in closed loop.
 
@@ -528,8 +530,9 @@ def closed_loop(
     tick ``k + 1`` (a computation delay; ``u0`` during the first tick). ``T_ext(t) -> (n,)``
     external load torques [N m]. The plant's state holds 4 entries per axis, the motor
     angle first (:mod:`servoforge.models.plant`,
-    :func:`servoforge.models.chain.chain_plant_function`); a ``plant_tick`` with two inputs
-    ``(x, u)`` has no external torque.
+    :func:`servoforge.models.chain.chain_plant_function` of flexible joints), unless
+    ``motor_angles`` says where they are; a ``plant_tick`` with two inputs ``(x, u)`` has no
+    external torque.
 
     Parameters
     ----------
@@ -557,6 +560,10 @@ def closed_loop(
         Torque applied during the first tick with ``delay = 1`` [N m] (default zeros).
     T_ext
         Optional ``T_ext(t) -> (n,)`` external load torques [N m].
+    motor_angles
+        ``motor_angles(x) -> (n,)`` the motor angles [rad] of a plant state, for a plant
+        of another layout (:meth:`servoforge.models.chain.PlantLayout.motor_angles`: a rigid
+        joint's motor angle is ``N theta_a``); default ``x[4 k]``.
 
     Returns
     -------
@@ -573,7 +580,8 @@ def closed_loop(
     xs = [x.copy()]
 
     def enc_of(xv):
-        return wrap_int32(np.round(np.array([xv[4 * k] for k in range(na)]) / rpc_m))
+        th = [xv[4 * k] for k in range(na)] if motor_angles is None else motor_angles(xv)
+        return wrap_int32(np.round(np.array(th) / rpc_m))
 
     u_prev = np.zeros(na) if u0 is None else np.asarray(u0, dtype=float)
     enc0 = enc_of(x) if replay_enc is None else replay_enc[0]

@@ -39,6 +39,7 @@ file but not yet part of this plant.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -50,6 +51,8 @@ __all__ = [
     "chain_expressions",
     "chain_functions",
     "plant_state_names",
+    "PlantLayout",
+    "plant_layout",
     "chain_plant_function",
     "chain_plant_energy_function",
     "chain_equilibrium",
@@ -349,22 +352,51 @@ def plant_state_names(robot: Robot) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _plant_parts(robot: Robot, x: ca.SX):
-    """Return the indices and load-side quantities of the plant state ``x``."""
-    q, dq, idx = [], [], []
+@dataclass(frozen=True)
+class PlantLayout:
+    """Where each joint's angles are in the state of :func:`chain_plant_function`.
+
+    ``motor[i]``: the index of ``theta_mi`` (its rate follows it), ``None`` for a rigid joint
+    (its motor angle is ``N_i theta_ai``); ``load[i]``: the index of ``theta_ai`` (its rate
+    follows it); ``gear[i]`` = ``N_i``; ``nx`` the state's size.
+    """
+
+    motor: tuple[int | None, ...]
+    load: tuple[int, ...]
+    gear: tuple[float, ...]
+    nx: int
+
+    def motor_angles(self, x) -> list:
+        """Return the motor angles of the state ``x`` (NumPy or CasADi), one per joint."""
+        return [
+            g * x[a] if m is None else x[m]
+            for m, a, g in zip(self.motor, self.load, self.gear, strict=True)
+        ]
+
+    def load_angles(self, x) -> list:
+        """Return the load angles of the state ``x`` (NumPy or CasADi), one per joint."""
+        return [x[a] for a in self.load]
+
+
+def plant_layout(robot: Robot) -> PlantLayout:
+    """Return the state layout of :func:`chain_plant_function` (:func:`plant_state_names`)."""
+    motor: list[int | None] = []
+    load: list[int] = []
     i = 0
     for js in robot.joints:
-        if js.rigid:
-            idx.append((None, i))
-            q.append(x[i])
-            dq.append(x[i + 1])
-            i += 2
-        else:
-            idx.append((i, i + 2))
-            q.append(x[i + 2])
-            dq.append(x[i + 3])
-            i += 4
-    return ca.vertcat(*q), ca.vertcat(*dq), idx
+        motor.append(None if js.rigid else i)
+        i += 0 if js.rigid else 2
+        load.append(i)
+        i += 2
+    return PlantLayout(tuple(motor), tuple(load), tuple(float(js.N) for js in robot.joints), i)
+
+
+def _plant_parts(robot: Robot, x: ca.SX):
+    """Return the indices and load-side quantities of the plant state ``x``."""
+    lay = plant_layout(robot)
+    q = ca.vertcat(*[x[a] for a in lay.load])
+    dq = ca.vertcat(*[x[a + 1] for a in lay.load])
+    return q, dq, list(zip(lay.motor, lay.load, strict=True))
 
 
 def chain_plant_function(robot: Robot) -> ca.Function:
@@ -385,8 +417,7 @@ def chain_plant_function(robot: Robot) -> ca.Function:
     cached = robot.__dict__.get("_chain_plant")
     if cached is not None:
         return cached
-    nx = len(plant_state_names(robot))
-    x, u = ca.SX.sym("x", nx), ca.SX.sym("u", robot.n)
+    x, u = ca.SX.sym("x", plant_layout(robot).nx), ca.SX.sym("u", robot.n)
     f = chain_functions(robot)
     q, dq, idx = _plant_parts(robot, x)
     M, Cdq, G = f["M"](q), f["Cdq"](q, dq), f["G"](q)
@@ -418,8 +449,7 @@ def chain_plant_energy_function(robot: Robot) -> ca.Function:
 
     With ``T_ref = 0`` and no spring damping ``E`` is constant along the plant's solutions.
     """
-    nx = len(plant_state_names(robot))
-    x = ca.SX.sym("x", nx)
+    x = ca.SX.sym("x", plant_layout(robot).nx)
     q, dq, idx = _plant_parts(robot, x)
     K, P = chain_functions(robot)["energy"](q, dq)
     e_mot = e_spr = 0
