@@ -23,7 +23,7 @@ from servoforge.codegen import nlink_verify as nv
 from servoforge.codegen.nlink_kernel import _plant_tick
 from servoforge.design.mfc import nlink
 from servoforge.design.mfc.nlink import state_slices
-from servoforge.models.chain import chain_equilibrium
+from servoforge.models.chain import chain_equilibrium, plant_layout
 from servoforge.models.errors import ParameterError
 from servoforge.models.params import VerifyParams
 from servoforge.models.robot import load_robot
@@ -31,6 +31,7 @@ from servoforge.models.robot import load_robot
 ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
 SLU = ROBOTS / "slu-3axis-dh.toml"
 THESIS = ROBOTS / "thesis-2link.toml"
+UR5_RIGID = ROBOTS / "ur5-rigid-wrist.toml"
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 
@@ -41,16 +42,24 @@ def _controller(robot, freqs=None):
     return d, nlink.robot_controller(d, 125e-6, delay=1)
 
 
-def test_scaled_plant_tick_is_the_scaled_robots_plant():
+@pytest.mark.parametrize("path", [SLU, UR5_RIGID], ids=["slu-3axis", "ur5-rigid-wrist"])
+def test_scaled_plant_tick_is_the_scaled_robots_plant(path):
     """The robustness set's plant, built once from the nominal M, Cdq, G, against the SIL's
-    plant tick of the scaled robot (its chain rebuilt from the scaled bodies)."""
-    r = load_robot(SLU)
+    plant tick of the scaled robot (its chain rebuilt from the scaled bodies); on the rigid
+    UR5 wrist too, whose rotors (N^2 J_m = 0.41 kg m^2, far above the wrist links') the
+    scaled robot keeps: e_J on them would move the wrist's accelerations by ~20 %."""
+    r = load_robot(path)
+    n, lay = r.n, plant_layout(r)
     rng = np.random.default_rng(19)
-    x = np.zeros(12)
-    x[2::4] = [0.3, -1.0, 1.5]
-    x[0::4] = 101 * (x[2::4] + rng.uniform(-1e-3, 1e-3, 3))  # spring deflections
-    x[1::4], x[3::4] = rng.uniform(-50, 50, 3), rng.uniform(-0.5, 0.5, 3)
-    T = rng.uniform(-5, 5, 3)
+    x = np.zeros(lay.nx)
+    x[list(lay.load)] = r.design.pose
+    dev = rng.uniform(-1e-3, 1e-3, n)  # spring deflections of the flexible joints
+    w_m, w_a = rng.uniform(-50, 50, n), rng.uniform(-0.5, 0.5, n)
+    for i, (im, ia) in enumerate(zip(lay.motor, lay.load, strict=True)):
+        x[ia + 1] = w_a[i]
+        if im is not None:
+            x[im], x[im + 1] = r.joints[i].N * (x[ia] + dev[i]), w_m[i]
+    T = rng.uniform(-5, 5, n)
     pt = nv.scaled_plant_tick(r, 125e-6)
     # the nominal point: the same operations but for multiplications by an exact 1
     assert_allclose(
