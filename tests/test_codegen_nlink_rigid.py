@@ -23,7 +23,7 @@ from servoforge.cli import main
 from servoforge.codegen import nlink_kernel as nk
 from servoforge.codegen import nlink_verify as nv
 from servoforge.codegen.library import compile_library
-from servoforge.codegen.nlink_library import library_sil, robot_library
+from servoforge.codegen.nlink_library import library_pil, library_sil, robot_library
 from servoforge.design.mfc import nlink, nlink_sim
 from servoforge.models.chain import (
     chain_equilibrium,
@@ -92,7 +92,7 @@ def test_plant_layout_is_the_plant_state_names(which, rigid_file):
 def test_kernel_and_library_sil_of_a_rigid_joint(rigid, tmp_path):
     """Kernel SIL and library SIL on 0.1 s of the move: double C bit-identical to Python
     (torques and the whole plant state), single within the gate's limits, and the rigid
-    motor's encoder counts round(N theta_a / resolution)."""
+    motor's encoder counts round(N theta_a / resolution); the PIL on 40 ms of it."""
     r, d, c = rigid
     _, th = nlink_sim.ptp_command(d.pose, r.move.goal, t_move=0.1, duration=0.1)
     kd = nk.generate_nlink_kernels(c, tmp_path / "k", precision="double")
@@ -135,6 +135,17 @@ def test_kernel_and_library_sil_of_a_rigid_joint(rigid, tmp_path):
         # the load angles the SIL reports are the plant's theta_a
         assert np.array_equal(lres.theta_a_c[:, k], loop.x[:-1, names.index(f"theta_a_{js.name}")])
     assert np.ptp(loop.enc[:, 2]) > 1e6  # U's encoder does turn (N 0.2 rad: 3.4e6 counts)
+    from servoforge.codegen.pil import pil_unavailable
+
+    if pil_unavailable():
+        pytest.skip(pil_unavailable())
+    # the firmware under qemu-system-arm against the host single build, the same plant:
+    # the n = 3 flexible PIL's limit (tests/test_codegen_nlink_library.py)
+    pil = library_pil(libs["single"], r, th[:320], tmp_path / "pil")
+    assert pil.ticks == 320 and pil.faults == 0 and pil.exit_code == 0
+    assert pil.load_angle_diff <= 1e-6
+    ia = plant_layout(r).load[2]
+    assert abs(pil.loops["pil"].x[-1, ia] - pil.loops["pil"].x[0, ia]) > 1e-3  # U moved
 
 
 def _twin_rho(r, c, e_K: float, e_J: float) -> float:
