@@ -195,10 +195,11 @@ def kernel_sil(
     """Run the plant (the design's robot, RK4) with the C step and with the Python step.
 
     ``theta_ref``: ``(ticks, n)`` load-angle references [rad] at the servo rate, starting at
-    rest at ``theta_ref[0]``. The loops quantize the motor angles to the encoder counts, keep
-    the angles relative to the start's encoder origin (``step_rel``) and apply the torque one
-    tick late (``ctrl.delay`` 1). With ``single`` (a single-precision build) also its own loop
-    and its kernel on the double loop's inputs (the 2-link gate's two single criteria).
+    rest at ``theta_ref[0]``. The loops quantize the motor angles (a rigid joint's: ``N
+    theta_a``) to the encoder counts, keep the angles relative to the start's encoder origin
+    (``step_rel``) and apply the torque one tick late (``ctrl.delay`` 1). With ``single`` (a
+    single-precision build) also its own loop and its kernel on the double loop's inputs (the
+    2-link gate's two single criteria).
     ``noise_window``: the end of the run [s] over which the torque noise at rest is taken
     (the caller makes sure the reference rests there).
     """
