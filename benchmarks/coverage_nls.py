@@ -179,8 +179,11 @@ def coverage_table(results: list[dict]) -> list[str]:
         good = [r["rows"][nm] for r in results if nm in r["rows"] and not r["failed"]]
         tv = rs[0]["truth"]
         cov = sum(1 for x in good if x["interval"] and x["interval"][0] <= tv <= x["interval"][1])
-        en = np.mean([abs(x["nls"] - tv) / abs(tv) for x in rs])
-        pv = [abs(x["procedure"] - tv) / abs(tv) for x in rs if x["procedure"] is not None]
+        # a zero truth (an offset the set does not have, fitted where the selection kept
+        # one) has no relative error: its coverage and err/SE still count
+        rel = abs(tv) if tv else float("nan")
+        en = np.mean([abs(x["nls"] - tv) / rel for x in rs])
+        pv = [abs(x["procedure"] - tv) / rel for x in rs if x["procedure"] is not None]
         ep = np.mean(pv) if pv else float("nan")
         zsigned = [(x["nls"] - tv) / x["se"] for x in good if x["se"]]
         zs = [abs(z) for z in zsigned]
