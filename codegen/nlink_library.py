@@ -340,13 +340,9 @@ def library_pil(
     closed loop with the n-axis plant on the host, against the host single build in the same
     loop (``theta_ref`` as in :func:`library_sil`).
     """
-    import time
-
     from ..models.chain import chain_equilibrium, plant_layout
-    from .library import compile_library
     from .nlink_kernel import _plant_tick
-    from .pil import PilController, build_pil, pil_unavailable
-    from .sil import CLibrary, closed_loop
+    from .pil import build_pil, host_and_pil_loops, pil_unavailable
 
     if lib.config.precision != "single":
         raise ValueError("PIL compares with the host single-precision build: precision='single'")
@@ -373,15 +369,7 @@ def library_pil(
         motor_angles=lay.motor_angles,
     )
     x0 = np.asarray(x0, float).ravel()
-    (w / "host").mkdir(parents=True, exist_ok=True)
-    host = CLibrary(compile_library(lib, w / "host" / "libsf_host.so"), lib)
-    ref = closed_loop(host.new(), plant, x0, pts, **kw)
-    ctrl = PilController(elf, lib)
-    t0 = time.perf_counter()
-    try:
-        run = closed_loop(ctrl, plant, x0, pts, **kw)
-    finally:
-        code = ctrl.close()
+    _, ref, run, code, secs = host_and_pil_loops(lib, elf, plant, x0, pts, kw, w)
     load = list(lay.load)
     return LibraryPilResult(
         ticks=len(run.torque),
@@ -389,6 +377,6 @@ def library_pil(
         torque_diff=float(np.max(np.abs(run.torque - ref.torque))),
         faults=int(np.bitwise_or.reduce(run.faults)),
         exit_code=code,
-        seconds=time.perf_counter() - t0,
+        seconds=secs,
         loops={"pil": run, "host-single": ref},
     )

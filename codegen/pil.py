@@ -42,6 +42,7 @@ __all__ = [
     "PilResult",
     "pil_unavailable",
     "build_pil",
+    "host_and_pil_loops",
     "run_pil",
 ]
 
@@ -231,6 +232,38 @@ class PilResult:
         return out
 
 
+def host_and_pil_loops(lib, elf: Path, plant, x0, pts, kw: dict, workdir: Path):
+    """Run the same closed loop with the host single build and with the firmware under qemu.
+
+    Parameters
+    ----------
+    lib
+        The single-precision library the firmware ``elf`` was built from.
+    elf
+        The PIL firmware image (:func:`build_pil`).
+    plant, x0, pts, kw
+        The loop of :func:`.sil.closed_loop` (plant tick, start state, 2 ms points, options).
+    workdir
+        Scratch folder (the host build goes into ``host/``).
+
+    Returns
+    -------
+    tuple
+        ``(host, ref, run, exit_code, seconds)``: the host :class:`.sil.CLibrary`, the host
+        loop, the PIL loop, the emulator's exit code and the PIL loop's wall time [s].
+    """
+    (workdir / "host").mkdir(parents=True, exist_ok=True)
+    host = CLibrary(compile_library(lib, workdir / "host" / "libsf_host.so"), lib)
+    ref = closed_loop(host.new(), plant, x0, pts, **kw)
+    ctrl = PilController(elf, lib)
+    t0 = time.perf_counter()
+    try:
+        run = closed_loop(ctrl, plant, x0, pts, **kw)
+    finally:
+        code = ctrl.close()
+    return host, ref, run, code, time.perf_counter() - t0
+
+
 def run_pil(
     lib: GeneratedLibrary,
     ps,
@@ -276,16 +309,7 @@ def run_pil(
     n_sub = lib.config.interp.n
     K = int(round(duration / (n_sub * TS))) + 1
     pts = pts[: min(K, len(pts))]
-    (w / "host").mkdir(parents=True, exist_ok=True)
-    host = CLibrary(compile_library(lib, w / "host" / "libsf_host.so"), lib)
-    ref = closed_loop(host.new(), ptick, x0, pts, **kw)
-    ctrl = PilController(elf, lib)
-    t0 = time.perf_counter()
-    try:
-        run = closed_loop(ctrl, ptick, x0, pts, **kw)
-    finally:
-        code = ctrl.close()
-    secs = time.perf_counter() - t0
+    host, ref, run, code, secs = host_and_pil_loops(lib, elf, ptick, x0, pts, kw, w)
     la = float(np.max(np.abs(run.x[:, [2, 6]] - ref.x[:, [2, 6]])))
     lim = np.array(lib.config.torque_limit)
     sat = int(np.sum(np.any(np.abs(ref.torque) >= lim * (1 - 1e-6), axis=1)))
