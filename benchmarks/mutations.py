@@ -558,6 +558,19 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         tests=("tests/test_nls_jackknife.py",),
     ),
     Mutation(
+        "clusters-within-logs",
+        "identify/nls/statistics.py",
+        "            blocks.append(off + np.arange(n))",
+        "            blocks += [off + ix for ix in np.array_split(np.arange(n), 10)]",
+        (),
+        "sandwich covariance: each log cut into 10 clusters instead of one (a log-level "
+        "error counted as independent per block)",
+        tests=(
+            "tests/test_nls_jackknife.py::"
+            "test_whole_log_clusters_cover_a_log_level_error_that_blocks_within_logs_miss",
+        ),
+    ),
+    Mutation(
         "nls-weights-squared",
         "identify/nls/engine.py",
         "return 1.0 / np.maximum(rms_per_log(r_raw), floors)",

@@ -1,8 +1,9 @@
 """Uncertainty and diagnostics of a solved NLS problem (one law of one friction model).
 
-Covariance: the cluster jackknife (CR3) sandwich over blocks within each log, each block
-``BLOCK_TAUS`` integrated autocorrelation times of its log's residual long and at least
-``[fit] block`` seconds (:func:`cluster_jackknife`; why: :mod:`servoforge.identify.nls`),
+Covariance: the cluster jackknife (CR3) sandwich with each log one cluster (with
+``[fit] block`` set: blocks within each log, each ``BLOCK_TAUS`` integrated autocorrelation
+times of its log's residual long and at least ``block`` seconds; :func:`cluster_jackknife`;
+why: :mod:`servoforge.identify.nls`),
 plus the fitted sine inputs' coefficient error propagated to first order
 (:func:`input_error_covariance`).
 Determinedness: relative SE > 0.5, a load on a near-null right singular vector of the
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,6 +31,7 @@ __all__ = [
     "statistics",
     "not_moved",
     "cluster_jackknife",
+    "residual_clusters",
     "iat",
     "quantile",
 ]
@@ -38,9 +41,14 @@ K3_COUNTS = 5.0
 #: A parameter whose estimate stays within one SE of its start while its relative SE exceeds
 #: this is flagged "not moved by the data": the start, not the logs, set its value.
 NOT_MOVED_RELATIVE_SE = 0.4
-#: Blocks of the sandwich covariance span at least this many integrated autocorrelation
-#: times of their log's residual (and at least ``[fit] block`` seconds).
+#: With ``[fit] block`` set, blocks of the sandwich covariance span at least this many
+#: integrated autocorrelation times of their log's residual (and at least ``block`` seconds).
 BLOCK_TAUS = 10.0
+#: Fewest fitted logs for whole-log clusters: a jackknife over B clusters has B - 1 degrees
+#: of freedom (one log: no variance at all); below it the blocks within the logs are used.
+MIN_LOG_CLUSTERS = 10
+#: The blocks' shortest span [s] where they are used without ``[fit] block``.
+DEFAULT_BLOCK = 0.1
 
 
 def quantile(level: float) -> float:
@@ -187,6 +195,59 @@ def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=
     return (nb - 1) / nb * (dc.T @ dc)
 
 
+def residual_clusters(
+    probs: Sequence[Any], sizes: Sequence[int], r: np.ndarray, block: float | None
+) -> list[np.ndarray]:
+    """Return the clusters of the sandwich covariance: row indices of ``r`` per cluster.
+
+    ``block`` None: each log one cluster (with at least :data:`MIN_LOG_CLUSTERS` logs; with
+    fewer, the blocks below with ``block`` = :data:`DEFAULT_BLOCK`). What the logs do not
+    show (the drive's disturbance, the start) is shared by a log's samples far beyond its
+    residual's autocorrelation (a disturbance slower than the log acts as its own constant
+    torque); blocks within the logs count those as independent: on stiff-crash
+    (``benchmarks/stiff_sets.py``) the offset of a set without one was kept in 4 of 20
+    coverage realizations at 4-6 SE, its intervals covering 0 in none; with whole logs the
+    two re-fitted keep the symmetric model.
+    ``block`` [s]: blocks within each log, each at least ``block`` seconds and
+    :data:`BLOCK_TAUS` integrated autocorrelation times of the log's residual long.
+
+    Parameters
+    ----------
+    probs
+        The fitted logs' problems (their sample times ``t``), in the order of ``r``.
+    sizes
+        Residual rows of each log.
+    r
+        The residual at the solution.
+    block
+        ``[fit] block`` (None: whole logs).
+
+    Returns
+    -------
+    list of numpy.ndarray
+        Row indices of each cluster.
+    """
+    blocks: list[np.ndarray] = []
+    off = 0
+    whole = block is None and len(probs) >= MIN_LOG_CLUSTERS
+    block = DEFAULT_BLOCK if block is None else block
+    for pb, n in zip(probs, sizes, strict=True):
+        if whole:
+            blocks.append(off + np.arange(n))
+            off += n
+            continue
+        tt = pb.t - pb.t[0]
+        # a block spans BLOCK_TAUS correlation times of the log's residual (a slow
+        # output-error residual gets long blocks), and at least ``block`` seconds
+        dt = float(np.median(np.diff(pb.t))) if n > 1 else block
+        span = max(block, BLOCK_TAUS * iat(r[off : off + n]) * dt)
+        bid = np.floor(tt / span + 1e-9).astype(int)
+        for k in np.unique(bid):
+            blocks.append(off + np.flatnonzero(bid == k))
+        off += n
+    return blocks
+
+
 def input_jacobian(pb: LogProblem, pv: np.ndarray) -> np.ndarray:
     """d(raw residual)/d(a, b, c) of a log driven by a fitted sine (n x 3).
 
@@ -306,18 +367,7 @@ def statistics(s: Solved) -> NLSFit:
     Jf = J[:, free]
     H = Jf.T @ Jf
     cov_y = np.full((p, p), np.nan)
-    blocks = []
-    off = 0
-    for pb, n in zip(probs, sizes, strict=True):
-        tt = pb.t - pb.t[0]
-        # a block spans BLOCK_TAUS correlation times of the log's residual (a slow
-        # output-error residual gets long blocks), and at least spec.block seconds
-        dt = float(np.median(np.diff(pb.t))) if n > 1 else spec.block
-        span = max(spec.block, BLOCK_TAUS * iat(r[off : off + n]) * dt)
-        bid = np.floor(tt / span + 1e-9).astype(int)
-        for k in np.unique(bid):
-            blocks.append(off + np.flatnonzero(bid == k))
-        off += n
+    blocks = residual_clusters(probs, sizes, r, spec.block)
     try:
         if finite:
             cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
