@@ -22,6 +22,7 @@ import numpy as np
 
 from ..design.interp import InterpConfig
 from .library import ControllerFunctions, GeneratedLibrary, LibraryConfig, generate_library
+from .nlink_kernel import NlinkSilResult
 
 __all__ = [
     "TS",
@@ -131,12 +132,12 @@ def robot_library(
     return lib, ctrl
 
 
-@dataclass
-class LibrarySilResult:
+@dataclass(kw_only=True)
+class LibrarySilResult(NlinkSilResult):
     """The library in closed loop through its C API against its Python twin.
 
-    The field names of :class:`.nlink_kernel.NlinkSilResult` (so a gate written for the
-    kernel SIL reads this one), plus the single loop's own records and the reference.
+    A :class:`.nlink_kernel.NlinkSilResult` (so the gate reads either), plus the single
+    loop's own records and the reference.
 
     Attributes
     ----------
@@ -177,26 +178,12 @@ class LibrarySilResult:
         the largest relative difference (the 2-link gate's measure).
     """
 
-    T_c: np.ndarray
-    T_py: np.ndarray
-    theta_a_c: np.ndarray
-    theta_a_py: np.ndarray
-    bit_identical: bool
-    single_tick_abs: float
-    single_angle_diff: float
-    single_loop_abs: float
     T_single: np.ndarray
     theta_a_single: np.ndarray
     theta_ref: np.ndarray
     status: np.ndarray
     sat: np.ndarray
     loops: dict
-    saturated_ticks: int = 0
-    track_err_final: tuple[float, ...] = ()
-    torque_noise_rest: tuple[float, ...] = ()
-    noise_window: float = 0.0
-    ticks_differ: int = 0
-    double_rel: float = 0.0
 
 
 class _SatRecorder:
@@ -212,6 +199,36 @@ class _SatRecorder:
         o = self.inner.step(enc, point)
         self.sat.append(o.sat)
         return o
+
+
+def _robot_loop(lib: GeneratedLibrary, robot, th: np.ndarray):
+    """Set up a robot library's closed loop: ``(plant, x0, points, kw, layout)``.
+
+    The n-axis plant tick (:func:`.nlink_kernel._plant_tick`), the rest equilibrium at
+    ``th[0]``, every ``n_sub``-th reference row as a 2 ms point and the options of
+    :func:`.sil.closed_loop` (resolutions, one-tick delay, the held torque at rest, the
+    encoder's motor angles from the plant layout: 4 states per flexible joint, 2 per rigid).
+    """
+    from ..models.chain import chain_equilibrium, plant_layout
+    from .nlink_kernel import _plant_tick
+
+    cfg = lib.config
+    ns = cfg.interp.n
+    pts = th[::ns]
+    x0, u0 = chain_equilibrium(robot, th[0])
+    lay = plant_layout(robot)
+    kw = dict(
+        rad_per_count_motor=cfg.rad_per_count_motor,
+        rad_per_count_cmd=cfg.cmd_resolution,
+        n_sub=ns,
+        Ts=cfg.interp.Ts,
+        extra_ticks=len(th) - (len(pts) - 1) * ns,
+        delay=1,
+        u0=np.asarray(u0, float).ravel(),
+        motor_angles=lay.motor_angles,
+    )
+    plant = _plant_tick(robot, cfg.interp.Ts)
+    return plant, np.asarray(x0, float).ravel(), pts, kw, lay
 
 
 def library_sil(
@@ -242,31 +259,12 @@ def library_sil(
     LibrarySilResult
         The records and the comparisons.
     """
-    from ..models.chain import chain_equilibrium, plant_layout
-    from .nlink_kernel import _plant_tick
     from .sil import CLibrary, ReferenceController, closed_loop
 
     th = np.asarray(theta_ref, dtype=float)
     lib = libs["double"]
     cfg = lib.config
-    ns = cfg.interp.n
-    ticks = len(th)
-    pts = th[::ns]
-    extra = ticks - (len(pts) - 1) * ns
-    plant = _plant_tick(robot, cfg.interp.Ts)
-    x0, u0 = chain_equilibrium(robot, th[0])
-    x0 = np.asarray(x0, float).ravel()
-    lay = plant_layout(robot)  # 4 states per flexible joint, 2 per rigid one
-    kw = dict(
-        rad_per_count_motor=cfg.rad_per_count_motor,
-        rad_per_count_cmd=cfg.cmd_resolution,
-        n_sub=ns,
-        Ts=cfg.interp.Ts,
-        extra_ticks=extra,
-        delay=1,
-        u0=np.asarray(u0, float).ravel(),
-        motor_angles=lay.motor_angles,
-    )
+    plant, x0, pts, kw, lay = _robot_loop(lib, robot, th)
     n = cfg.n_axes
     load = list(lay.load)
     rec = _SatRecorder(CLibrary(sos["double"], lib).new())
@@ -340,8 +338,6 @@ def library_pil(
     closed loop with the n-axis plant on the host, against the host single build in the same
     loop (``theta_ref`` as in :func:`library_sil`).
     """
-    from ..models.chain import chain_equilibrium, plant_layout
-    from .nlink_kernel import _plant_tick
     from .pil import build_pil, host_and_pil_loops, pil_unavailable
 
     if lib.config.precision != "single":
@@ -352,23 +348,7 @@ def library_pil(
     w = Path(workdir)
     elf = build_pil(lib, w / "pil")
     th = np.asarray(theta_ref, dtype=float)
-    cfg = lib.config
-    ns = cfg.interp.n
-    pts = th[::ns]
-    plant = _plant_tick(robot, cfg.interp.Ts)
-    x0, u0 = chain_equilibrium(robot, th[0])
-    lay = plant_layout(robot)  # 4 states per flexible joint, 2 per rigid one
-    kw = dict(
-        rad_per_count_motor=cfg.rad_per_count_motor,
-        rad_per_count_cmd=cfg.cmd_resolution,
-        n_sub=ns,
-        Ts=cfg.interp.Ts,
-        extra_ticks=len(th) - (len(pts) - 1) * ns,
-        delay=1,
-        u0=np.asarray(u0, float).ravel(),
-        motor_angles=lay.motor_angles,
-    )
-    x0 = np.asarray(x0, float).ravel()
+    plant, x0, pts, kw, lay = _robot_loop(lib, robot, th)
     _, ref, run, code, secs = host_and_pil_loops(lib, elf, plant, x0, pts, kw, w)
     load = list(lay.load)
     return LibraryPilResult(
