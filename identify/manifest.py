@@ -882,10 +882,10 @@ class FitSpec:
     ``max_substep`` [s], ``horizon`` [s] (closed-loop logs on a fixed-load rig,
     position_square_accel and closed_loop_run, are restarted from the measured position every
     ``horizon``, default 0.01 s; 0: simulated whole; open-loop torque logs start at rest and
-    are always simulated whole), ``block`` [s] (clusters of the sandwich covariance: by
-    default each log is one; a number splits each log into blocks at least that long and 10
-    autocorrelation times of its residual), ``burn_in`` [s] (torque-residual samples dropped
-    while the bristle state forgets its start), ``preroll`` [s] (the bristle state of a
+    are always simulated whole), ``block`` [s] (the sandwich covariance's blocks within
+    each log: at least that long and 10 autocorrelation times of its residual, 0.1 s),
+    ``burn_in`` [s] (torque-residual samples dropped while the bristle state forgets its
+    start), ``preroll`` [s] (the bristle state of a
     torque-residual log is first integrated this long along the log's first velocity, 0.25
     s), ``level``
     (of the intervals, 0.95), ``bic_threshold`` (BIC decrease that selects sigma0(z), 10),
@@ -905,7 +905,7 @@ class FitSpec:
     start: Mapping[str, float] = field(default_factory=dict)
     max_substep: float = 2.5e-4
     horizon: float = 0.01
-    block: float | None = None
+    block: float = 0.1
     burn_in: float = 0.02
     preroll: float = 0.25
     level: float = 0.95

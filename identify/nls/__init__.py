@@ -71,13 +71,12 @@ T_S - T_C >= 0 on an internal variable; k3 > 0, positivity and user bounds are b
 
 Uncertainty: the residuals of quantized, filtered logs are correlated (an input-noise
 residual in position is a filtered random walk), so the covariance is the **sandwich
-(cluster-robust) estimator** in its jackknife form (:func:`cluster_jackknife`, CR3) with
-each log one cluster from 10 fitted logs on (what a log does not show, a slow disturbance
-of the drive or its start, is shared by all its samples; blocks within the logs,
-``BLOCK_TAUS`` (10) integrated autocorrelation times and at least ``[fit] block`` seconds
-(0.1 s), are used where ``block`` is set or the logs are fewer,
-as before 2026-12-24; they let a set without an offset keep one at 4-6 SE in 4 of 20
-stiff-crash realizations): Cov = (B - 1)/B sum_b (d_b - mean d)(d_b - mean d)^T with
+(cluster-robust) estimator** in its jackknife form (:func:`cluster_jackknife`, CR3) over
+blocks within each log, each block ``BLOCK_TAUS`` (10)
+integrated autocorrelation times of its log's residual long and at least ``block`` seconds
+(default 0.1 s; a sliding sine's output error is correlated over 0.1-0.2 s, so its blocks
+are ~1-2 s, the whole log; whole logs as clusters were measured and not kept:
+:func:`~.statistics.residual_clusters`): Cov = (B - 1)/B sum_b (d_b - mean d)(d_b - mean d)^T with
 d_b = (H - H_b)^-1 g_b, H = J^T J, H_b = J_b^T J_b, g_b = J_b^T r_b. 95 % intervals are
 estimate +- 1.96 SE. A parameter at an active bound is named and gets no interval.
 **Input error**: the fitted sine driving a sine_torque log is itself an estimate (its

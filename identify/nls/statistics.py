@@ -1,9 +1,9 @@
 """Uncertainty and diagnostics of a solved NLS problem (one law of one friction model).
 
-Covariance: the cluster jackknife (CR3) sandwich with each log one cluster (with
-``[fit] block`` set: blocks within each log, each ``BLOCK_TAUS`` integrated autocorrelation
-times of its log's residual long and at least ``block`` seconds; :func:`cluster_jackknife`;
-why: :mod:`servoforge.identify.nls`),
+Covariance: the cluster jackknife (CR3) sandwich over blocks within each log, each block
+``BLOCK_TAUS`` integrated autocorrelation times of its log's residual long and at least
+``[fit] block`` seconds (:func:`cluster_jackknife`, :func:`residual_clusters`; why:
+:mod:`servoforge.identify.nls`),
 plus the fitted sine inputs' coefficient error propagated to first order
 (:func:`input_error_covariance`).
 Determinedness: relative SE > 0.5, a load on a near-null right singular vector of the
@@ -200,16 +200,17 @@ def residual_clusters(
 ) -> list[np.ndarray]:
     """Return the clusters of the sandwich covariance: row indices of ``r`` per cluster.
 
-    ``block`` None: each log one cluster (with at least :data:`MIN_LOG_CLUSTERS` logs; with
-    fewer, the blocks below with ``block`` = :data:`DEFAULT_BLOCK`). What the logs do not
-    show (the drive's disturbance, the start) is shared by a log's samples far beyond its
-    residual's autocorrelation (a disturbance slower than the log acts as its own constant
-    torque); blocks within the logs count those as independent: on stiff-crash
-    (``benchmarks/stiff_sets.py``) the offset of a set without one was kept in 4 of 20
-    coverage realizations at 4-6 SE, its intervals covering 0 in none; with whole logs the
-    two re-fitted keep the symmetric model.
-    ``block`` [s]: blocks within each log, each at least ``block`` seconds and
-    :data:`BLOCK_TAUS` integrated autocorrelation times of the log's residual long.
+    ``block`` [s] (``[fit] block``, the fit's rule): blocks within each log, each at least
+    ``block`` seconds and :data:`BLOCK_TAUS` integrated autocorrelation times of the log's
+    residual long. ``block`` None: each log one cluster (with at least
+    :data:`MIN_LOG_CLUSTERS` logs; with fewer, blocks of :data:`DEFAULT_BLOCK`): what a log
+    does not show (a drive disturbance slower than the log) is shared by all its samples,
+    which blocks count as independent. Measured (``benchmarks/coverage_asym.txt``): on
+    stiff-crash whole logs removed the offsets the selection kept in 4 of 20 realizations of
+    a set without one (at 4-6 SE), but on asym20-offset10 they chose wrong direction models
+    in 2 of 8 (T_S at +20 SE): the offset / asymmetry split rests on a few logs started at
+    rest, and leaving one of them out inflates its variance beyond the Wald test of the
+    richer model. So the fit keeps the blocks; whole logs are this function's option.
 
     Parameters
     ----------
@@ -220,7 +221,7 @@ def residual_clusters(
     r
         The residual at the solution.
     block
-        ``[fit] block`` (None: whole logs).
+        ``[fit] block`` [s], or None for whole logs.
 
     Returns
     -------
