@@ -11,8 +11,9 @@ IDIM-LS
     order 4, cut-off ``cutoff``) and differentiated twice by central differences; the force
     goes through the same filter (parallel filtering keeps the equation consistent). Samples
     near zero velocity (|x'| below ``v_min``, where stiction and presliding break the sgn
-    model) and near the log's ends (filter transients) are left out; the rest is solved by
-    linear least squares.
+    model), within two filter lengths 2 / ``cutoff`` of them (the filter spreads the stick's
+    mismatch that far: a bias, mostly of the mass, if it reaches the rows used) and near the
+    log's ends (filter transients) are left out; the rest is solved by linear least squares.
 
 IDIM-IV
     In closed loop the drive reacts to the encoder's noise, so the measured force and the
@@ -62,6 +63,17 @@ __all__ = [
 ]
 
 _ORDER = 4
+#: Samples within _REACH / cutoff of a slow one (|v| <= v_min) are left out. The friction of
+#: a reversal is not F_c sgn(v) (the axis sticks: anything in [-F_c, F_c]), and the zero-phase
+#: filter carries that mismatch, a step of up to 2 F_c, into its neighbours: the filtfilt step
+#: response of the order-4 Butterworth is still 2 % off beyond 1 / cutoff, 0.16 % beyond
+#: 2 / cutoff and 0.012 % beyond 3 / cutoff. The mismatch there lines up with the reversal's
+#: acceleration and velocity, so it is a bias, of the same sign in every log of one
+#: trajectory, not noise: with 1 / cutoff the rotary test axis's inertia came out +0.024 %
+#: (+1.0 SE) and the linear axis's F_v +0.05 % (+0.65 SE) even from a noise-free force;
+#: with 2 / cutoff -0.004 % (-0.19 SE) and +0.003 % (+0.03 SE). The price: 14 % of the rows,
+#: standard errors up 3-9 % on the mass and offset and 20-25 % on F_v and F_c.
+_REACH = 2.0
 
 
 def derivatives(x: np.ndarray, dt: float, cutoff: float) -> tuple[np.ndarray, ...]:
@@ -176,10 +188,10 @@ def _prepare(seg: _Segment, cutoff: float, v_min: float) -> None:
     seg.sgn = _lowpass(np.sign(seg.v), seg.dt, cutoff)
     edge = int(math.ceil(3.0 / (cutoff * seg.dt)))  # filter transients at both ends
     # near a reversal the axis may stick (friction anywhere in [-F_c, F_c], not F_c sgn v),
-    # and the filter spreads that over one impulse-response length: samples within it of
-    # a slow one are left out, not only the slow ones
+    # and the filter spreads that mismatch over its impulse response: samples within
+    # _REACH / cutoff of a slow one are left out, not only the slow ones (see _REACH)
     slow = np.abs(seg.v) <= v_min
-    reach = int(math.ceil(1.0 / (cutoff * seg.dt)))
+    reach = int(math.ceil(_REACH / (cutoff * seg.dt)))
     near = np.convolve(slow.astype(float), np.ones(2 * reach + 1), mode="same") > 0
     keep = ~near
     keep[:edge] = False
