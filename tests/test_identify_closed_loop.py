@@ -9,10 +9,12 @@ and without ``[fit] start`` (inertia and offset fitted), identified by ``pipelin
 regresses the force on the twice-differentiated noisy position (errors in variables):
 linear mass -0.58 % (-7.6 SE), rotary viscous +2.6 % (+4.2 SE). Now the result's inertia,
 viscous, Coulomb and offset are IDIM-IV's; the targets are the issue's: mass within 0.5 %,
-viscous, Coulomb and offset within 1 %, all within 3 standard errors. Seeds 16-18 (linear)
-and 16-22 (rotary), measured once: every estimate within 0.7 % (mass within 0.08 %); within
-3 SE except the rotary mass at seed 17 (+0.074 %, +3.2 SE: IDIM-IV's mass SE there is
-4e-7 kg m^2, 0.02 %). The tests use seed 16.
+viscous, Coulomb and offset within 1 %, all within 3 standard errors. Seeds 16-35
+(``benchmarks/idim_axes.py --monte-carlo 20``, benchmarks/idim_axes.txt): every estimate
+within 0.56 % (mass within 0.15 %) and within 3 SE, mean err/SE within +-0.23. Before the
+IDIM left out the samples within 2 / cutoff (not 1 / cutoff) of a reversal's slow ones, the
+rotary mass at seed 17 was +0.074 %, +3.2 SE, and +1.26 SE on average over the seeds: the
+filtered stick mismatch, a bias of the same sign in every seed. The tests use seed 16.
 """
 
 from __future__ import annotations
@@ -60,9 +62,9 @@ def _values(params) -> dict[str, float]:
 
 def test_default_result_meets_the_targets(axis_result):
     """The parameter file the pipeline writes meets the issue's targets on both axes, with
-    the IDIM-IV standard errors reported beside (observed, linear: mass +0.04 % (+0.45 SE),
-    viscous +0.11 %, Coulomb -0.08 %, offset -0.03 %; rotary: +0.03 %, +0.24 %, -0.05 %,
-    -0.07 %, all within 1.7 SE)."""
+    the IDIM-IV standard errors reported beside (observed, linear: mass -0.001 % (-0.01 SE),
+    viscous +0.07 %, Coulomb -0.05 %, offset -0.06 %; rotary: +0.006 %, +0.30 %, -0.07 %,
+    -0.05 %, all within 1.3 SE)."""
     axis, res = axis_result
     tr = axis[0]
     truth = {"J_m@axis": tr.mass, "sigma2": tr.viscous, "Tc": tr.coulomb, "offset@axis": tr.offset}

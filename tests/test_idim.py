@@ -197,3 +197,70 @@ def test_start_values_of_the_bundled_axis_b():
     assert sv["method"] == "IDIM-LS" and sv["J_m"] == {}
     assert any("not determined" in n for n in sv["notes"])
     assert sv["sigma1"] == pytest.approx(2 * math.sqrt(sv["sigma0"] * 1.66e-6), rel=1e-12)
+
+
+# -- bias and standard errors over noise realizations ------------------------------------------
+NAMES = ("M[axis]", "Fv", "Fc", "OF[axis]")
+
+
+@pytest.fixture(scope="module")
+def axis_sims():
+    """Both axes simulated once at the default seed 16 (about 10 s)."""
+    axes = (("linear", LINEAR_AXIS), ("rotary", ROTARY_AXIS))
+    return {label: (axis, simulate_axis(*axis)) for label, axis in axes}
+
+
+def _logged_force(axis, sim, seed: int) -> np.ndarray:
+    """The logged force of ``simulate_axis`` at ``seed``: the seed draws the force noise only
+    (the trajectory and the quantized position are the same), so one simulation serves a
+    Monte Carlo over seeds (checked against the simulation's own log in the test below)."""
+    f, st = sim["force"], axis[2]
+    noise = np.random.default_rng(seed).standard_normal(f.size)
+    return f + st.force_noise * math.sqrt(np.mean(f**2)) * noise
+
+
+def _iv(sim, st, force):
+    seg = _Segment(rig="axis", dt=st.dt, x=sim["x_m"], force=force, k_c=0.0, ref=sim["ref"])
+    return idim_iv([seg])[1]
+
+
+@pytest.mark.parametrize("label", ["linear", "rotary"])
+def test_noise_free_force_leaves_no_bias(axis_sims, label):
+    """With the actual (noise-free) force the estimate is what the noisy estimates scatter
+    around (to first order): the estimator's own bias. It is within 0.25 SE (of the 1 %-noise
+    fit) on every parameter (the issue: no same-sign error beyond 1 SE on average; observed
+    at most 0.19 SE, the rotary inertia, -0.004 %). Before the stick samples' reach was
+    2 / cutoff it was +1.15 SE on the rotary inertia (+0.024 %) and +0.74 / -0.82 SE on the
+    linear F_v / F_c: the filtered stick mismatch of the reversals in the rows used."""
+    axis, sim = axis_sims[label]
+    st, truth = axis[2], _truth(axis)
+    clean = _iv(sim, st, sim["force"])
+    noisy = _iv(sim, st, sim["force_m"])
+    assert clean.failed is None and noisy.failed is None
+    for n in NAMES:
+        assert abs(clean.value(n) - truth[n]) <= 0.25 * noisy.stderr(n), (n, clean.value(n))
+
+
+@pytest.mark.parametrize("label", ["linear", "rotary"])
+def test_monte_carlo_seeds_16_to_35(axis_sims, label):
+    """IDIM-IV over the 20 noise seeds 16-35 (one simulation, the noise redrawn per seed):
+    every estimate within the issue's targets and 3 SE; the mean err/SE within +-0.6 (a
+    zero-bias estimate's mean of 20 unit normals is within +-0.6 with 99 %; the issue asks
+    for +-1; before the fix the rotary inertia's was +1.26, with seeds 17 and 29 beyond
+    3 SE); the std of err/SE within [0.6, 1.5] (a correct SE gives 1; 20 seeds pin it to
+    about +-0.16, so the band is 2.5 and 3 such errors; observed 0.74-1.24)."""
+    axis, sim = axis_sims[label]
+    st, truth = axis[2], _truth(axis)
+    assert np.array_equal(_logged_force(axis, sim, st.seed), sim["force_m"])
+    z = {n: [] for n in NAMES}
+    for seed in range(16, 36):
+        iv = _iv(sim, st, _logged_force(axis, sim, seed))
+        assert iv.failed is None
+        for n, tol in zip(NAMES, (0.005, 0.01, 0.01, 0.01), strict=True):
+            b, se, tv = iv.value(n), iv.stderr(n), truth[n]
+            assert abs(b - tv) <= tol * abs(tv), (seed, n, b)
+            assert abs(b - tv) <= 3 * se, (seed, n, b, se)
+            z[n].append((b - tv) / se)
+    for n in NAMES:
+        assert abs(np.mean(z[n])) <= 0.6, (n, np.mean(z[n]))
+        assert 0.6 <= np.std(z[n], ddof=1) <= 1.5, (n, np.std(z[n], ddof=1))
