@@ -17,6 +17,10 @@ so an error of the same sign in every seed is the estimator's (a deterministic b
 the noise's. About 5 s of CPU per seed and axis.
 
     python benchmarks/idim_axes.py --monte-carlo 20 --seeds 16
+
+``--one-simulation`` simulates each axis once and redraws the force noise per seed as
+``simulate_axis`` does (checked bit for bit at the first seed): the same numbers, about
+0.3 s per seed, for runs of a few hundred seeds.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -36,9 +41,9 @@ from servoforge.identify.idim import _Segment, idim_iv
 NAMES = ("M[axis]", "Fv", "Fc", "OF[axis]")
 
 
-def _fit(axis, cutoff: float | None = None):
+def _fit(axis, cutoff: float | None = None, sim=None):
     tr, lp, st = axis
-    sim = simulate_axis(tr, lp, st)
+    sim = simulate_axis(tr, lp, st) if sim is None else sim
     seg = _Segment(
         rig="axis", dt=st.dt, x=sim["x_m"], force=sim["force_m"], k_c=0.0, ref=sim["ref"]
     )
@@ -64,14 +69,30 @@ def table(label: str, axis, cutoff: float | None = None) -> None:
     print(f"  IV: {iv.iterations} iterations, failed: {iv.failed}")
 
 
-def monte_carlo(label: str, axis, seeds: list[int]) -> None:
+def _renoised(sim: dict, st, seed: int) -> dict:
+    """``sim`` with the logged force ``simulate_axis`` gives at ``seed``.
+
+    The seed draws the force noise only; the trajectory is the same in every run.
+    """
+    f = sim["force"]
+    noise = np.random.default_rng(seed).standard_normal(f.size)
+    return {**sim, "force_m": f + st.force_noise * math.sqrt(np.mean(f**2)) * noise}
+
+
+def monte_carlo(label: str, axis, seeds: list[int], one_simulation: bool = False) -> None:
     """Print the Monte Carlo summary of one axis over ``seeds`` (LS and IV)."""
     tr, lp, st = axis
     est = {"IDIM-LS": [], "IDIM-IV": []}
     se = {"IDIM-LS": [], "IDIM-IV": []}
     failed = 0
+    sim = None
+    if one_simulation:
+        sim = simulate_axis(tr, lp, dataclasses.replace(st, seed=seeds[0]))
+        if not np.array_equal(_renoised(sim, st, seeds[0])["force_m"], sim["force_m"]):
+            raise SystemExit("--one-simulation: simulate_axis draws its noise otherwise now")
     for seed in seeds:
-        ls, iv, truth = _fit((tr, lp, dataclasses.replace(st, seed=seed)))
+        one = None if sim is None else _renoised(sim, st, seed)
+        ls, iv, truth = _fit((tr, lp, dataclasses.replace(st, seed=seed)), sim=one)
         failed += iv.failed is not None
         for res in (ls, iv):
             est[res.method].append([res.value(n) for n in NAMES])
@@ -121,12 +142,18 @@ def main() -> None:
         default=0,
         help="N seeds from the first of --seeds; print the summary per parameter",
     )
+    ap.add_argument(
+        "--one-simulation",
+        action="store_true",
+        help="--monte-carlo: simulate each axis once and redraw only the force noise per seed "
+        "(what the seed changes; checked against the simulation's own log)",
+    )
     args = ap.parse_args()
     if args.monte_carlo:
         _header()
         seeds = list(range(args.seeds[0], args.seeds[0] + args.monte_carlo))
         for label, axis in (("linear axis", LINEAR_AXIS), ("rotary axis", ROTARY_AXIS)):
-            monte_carlo(label, axis, seeds)
+            monte_carlo(label, axis, seeds, args.one_simulation)
         return
     for seed in args.seeds:
         for label, axis in (("linear axis", LINEAR_AXIS), ("rotary axis", ROTARY_AXIS)):
