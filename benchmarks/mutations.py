@@ -571,6 +571,31 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         ),
     ),
     Mutation(
+        "log-disturbance-dropped",
+        "identify/nls/statistics.py",
+        "        out += c2 * M",
+        "        out += 0.0 * c2 * M",
+        (),
+        "NLS covariance: each log's own constant torque error (one cluster per log) left out",
+        tests=(
+            "tests/test_nls_jackknife.py::"
+            "test_log_constant_term_restores_the_coverage_that_blocks_within_logs_lose",
+        ),
+    ),
+    Mutation(
+        "log-disturbance-uncentred",
+        "identify/nls/statistics.py",
+        "        rc = rl - s * (num / ss)",
+        "        rc = rl",
+        (),
+        "log constant torque: within-log noise from raw block scores (the log's own constant "
+        "counted as within-log noise: the term shrinks)",
+        tests=(
+            "tests/test_nls_jackknife.py::"
+            "test_log_constant_term_restores_the_coverage_that_blocks_within_logs_lose",
+        ),
+    ),
+    Mutation(
         "nls-weights-squared",
         "identify/nls/engine.py",
         "return 1.0 / np.maximum(rms_per_log(r_raw), floors)",

@@ -79,3 +79,73 @@ def test_whole_log_clusters_cover_a_log_level_error_that_blocks_within_logs_miss
     # too few logs for a jackknife over them (one log: no variance at all): the blocks
     few = residual_clusters(probs[:1], sizes[:1], rng.normal(size=n), None)
     assert len(few) == n // 100  # DEFAULT_BLOCK 0.1 s of white noise at 1 ms: 100 samples
+
+
+def _offset_logs(rng, n_logs, n, tau, sens=None):
+    """Logs whose residual is an offset plus a constant per log (std ``tau``) and white
+    noise; ``sens``: each log's sensitivity to the offset (default 1)."""
+    from types import SimpleNamespace
+
+    sens = np.ones(n_logs) if sens is None else np.asarray(sens)
+    probs = [SimpleNamespace(t=np.arange(n) * 1e-3, rig=SimpleNamespace(name="fixed"))] * n_logs
+    J = np.repeat(sens, n)[:, None]
+    y = J[:, 0] * (0.3 + np.repeat(rng.normal(0, tau, n_logs), n)) + rng.normal(0, 1.0, n_logs * n)
+    mu = float(np.linalg.lstsq(J, y, rcond=None)[0][0])
+    return probs, J, J[:, 0] * mu - y, mu
+
+
+def test_log_constant_term_restores_the_coverage_that_blocks_within_logs_lose():
+    """The offset of 12 logs, each with its own constant torque (std tau = 0.2, 5.7x the
+    white noise's share of a log's mean) on top of white noise: blocks within the logs alone
+    cover the truth in well under 95 % of 400 seeded draws; with each log's constant as one
+    cluster near 95 % (binomial SE 0.011 at 0.95: 0.90 is 4.5 SE below). The RMS of the
+    logs' constants it reports is within 15 % of tau on average."""
+    from servoforge.identify.nls.statistics import log_disturbance_covariance, residual_clusters
+
+    rng = np.random.default_rng(11)
+    n_logs, n, tau = 12, 200, 0.2
+    cover = {"blocks": 0, "with term": 0}
+    taus = []
+    for _ in range(400):
+        probs, J, r, mu = _offset_logs(rng, n_logs, n, tau, rng.uniform(0.5, 2.0, n_logs))
+        blocks = residual_clusters(probs, [n] * n_logs, r, 0.02)
+        H = J.T @ J
+        cb = cluster_jackknife(J, r, blocks, H)
+        cd, t_hat, used = log_disturbance_covariance(
+            probs, ["offset@fixed"], J, H, r, blocks, np.ones(1)
+        )
+        assert used == n_logs
+        taus.append(t_hat)
+        cover["blocks"] += abs(mu - 0.3) <= 1.96 * np.sqrt(cb[0, 0])
+        cover["with term"] += abs(mu - 0.3) <= 1.96 * np.sqrt(cb[0, 0] + cd[0, 0])
+    assert cover["blocks"] / 400 <= 0.7
+    assert cover["with term"] / 400 >= 0.90
+    assert abs(np.mean(taus) / tau - 1) <= 0.15
+
+
+def test_log_constant_term_is_zero_without_an_offset_or_a_block_and_small_without_one():
+    """No offset column: no term (the logs' constant torque is what an offset would fit);
+    a log of one block is its own cluster already: no term. White noise only: each log's
+    d_l^2 - V_l is clipped at 0 about half the time and the term adds < 50 % to the
+    offset's variance on average (the clipped estimate's positive bias: intervals a little
+    wider, never narrower)."""
+    from servoforge.identify.nls.statistics import log_disturbance_covariance, residual_clusters
+
+    rng = np.random.default_rng(5)
+    n_logs, n = 12, 200
+    ratios = []
+    for _ in range(100):
+        probs, J, r, _mu = _offset_logs(rng, n_logs, n, 0.0)
+        blocks = residual_clusters(probs, [n] * n_logs, r, 0.02)
+        H = J.T @ J
+        cb = cluster_jackknife(J, r, blocks, H)
+        cd, t_hat, _ = log_disturbance_covariance(probs, ["Tc"], J, H, r, blocks, np.ones(1))
+        assert t_hat == 0.0 and not np.any(cd)
+        one = [np.arange(k * n, (k + 1) * n) for k in range(n_logs)]
+        cd, _, _ = log_disturbance_covariance(probs, ["offset@fixed"], J, H, r, one, np.ones(1))
+        assert not np.any(cd)
+        cd, t_hat, _ = log_disturbance_covariance(
+            probs, ["offset@fixed"], J, H, r, blocks, np.ones(1)
+        )
+        ratios.append(cd[0, 0] / cb[0, 0])
+    assert 0.0 < np.mean(ratios) < 0.5

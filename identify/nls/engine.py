@@ -561,8 +561,8 @@ def _select_direction(
         "(n_eff = sum N_i / tau_i over them, from the reference candidate's residuals), "
         "every candidate solved with the reference candidate's weights and the base's sigma0 "
         "law; a richer candidate only if its extra quantities (offsets, X_neg - X) are "
-        "resolved: Wald statistic on the covariance with the fitted sines' input error above "
-        "k ln(n_eff)",
+        "resolved: Wald statistic on the covariance with the fitted sines' input error and "
+        "the logs' constant torque disturbance above k ln(n_eff)",
         "reference": ref.label,
         "candidates": {
             c.label: {
@@ -573,6 +573,7 @@ def _select_direction(
                 "converged": f.success,
                 "iterations": f.iterations,
                 "extra_parameters_resolved": adm[c],
+                "log_disturbance_std": getattr(f, "disturbance_tau", None),
             }
             for c, f in fits.items()
         },

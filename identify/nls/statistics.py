@@ -5,7 +5,9 @@ Covariance: the cluster jackknife (CR3) sandwich over blocks within each log, ea
 ``[fit] block`` seconds (:func:`cluster_jackknife`, :func:`residual_clusters`; why:
 :mod:`servoforge.identify.nls`),
 plus the fitted sine inputs' coefficient error propagated to first order
-(:func:`input_error_covariance`).
+(:func:`input_error_covariance`), plus, where an offset is fitted, each log's own constant
+torque error as one cluster (:func:`log_disturbance_covariance`: what a log does not show,
+a drive disturbance slower than the log, which the blocks count as independent per block).
 Determinedness: relative SE > 0.5, a load on a near-null right singular vector of the
 column-normalized Jacobian, k3 below ``K3_COUNTS`` encoder counts. Model selection uses the
 BIC on the effective sample size computed here.
@@ -95,6 +97,11 @@ class NLSFit:
     start: dict[str, float] = field(repr=False, default_factory=dict)
     #: logs whose fitted-sine input error is in ``cov`` (:func:`input_error_covariance`)
     input_error_logs: list[str] = field(default_factory=list)
+    #: RMS of the logs' own constant torque errors [N m], in ``cov``
+    #: (:func:`log_disturbance_covariance`; None: no offset fitted)
+    disturbance_tau: float | None = None
+    #: logs it was estimated from
+    disturbance_logs: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready summary."""
@@ -136,8 +143,18 @@ class NLSFit:
                 f"{len(self.input_error_logs)} logs propagated to first order"
                 if self.input_error_logs
                 else ""
+            )
+            + (
+                f", plus each log's own constant torque error (RMS {self.disturbance_tau:.3g}"
+                f" N m over {self.disturbance_logs} logs)"
+                if self.disturbance_tau
+                else ""
             ),
             "input_error_logs": self.input_error_logs,
+            "log_disturbance": {
+                "std_Nm": self.disturbance_tau,
+                "logs": self.disturbance_logs,
+            },
         }
 
 
@@ -210,7 +227,9 @@ def residual_clusters(
     a set without one (at 4-6 SE), but on asym20-offset10 they chose wrong direction models
     in 2 of 8 (T_S at +20 SE): the offset / asymmetry split rests on a few logs started at
     rest, and leaving one of them out inflates its variance beyond the Wald test of the
-    richer model. So the fit keeps the blocks; whole logs are this function's option.
+    richer model. So the fit keeps the blocks and adds the offset-like part of each log as
+    one cluster (:func:`log_disturbance_covariance`, no leave-one-out refit); whole logs
+    are this function's option.
 
     Parameters
     ----------
@@ -304,6 +323,86 @@ def input_error_covariance(
     return out, used
 
 
+def log_disturbance_covariance(
+    probs: Sequence[LogProblem],
+    names: Sequence[str],
+    Jf: np.ndarray,
+    H: np.ndarray,
+    r: np.ndarray,
+    blocks: list[np.ndarray],
+    scale: np.ndarray,
+) -> tuple[np.ndarray, float, int]:
+    """Covariance (solver's variables) from a constant torque error of each log.
+
+    A drive disturbance slower than a log (a load that changes between runs, a slow thermal
+    drift, the low-frequency part of a process noise) or a model error that is constant over
+    a log is one constant torque ``c_l`` per log: it looks like an offset within the log, and
+    the blocks within the log count its samples as independent, so an offset fitted on a few
+    logs gets an interval too narrow (measured: on stiff-crash the selection kept an offset
+    of 1.7-2.2e-5 N m at 4-6 SE in 4 of 20 realizations of a set without one; the virtual
+    rig's process noise has sinusoids from 0.5 Hz). For each log with a fitted offset column
+    ``s_l`` (the residual's sensitivity to a constant torque on the log's rig, rows of log
+    l): the log's own constant torque beyond what the parameters absorb, ``d_l = s_l^T r_l /
+    sqrt(s_l^T s_l (s_l^T s_l - g_l^T H^-1 g_l))``, ``g_l = J_l^T s_l`` (the leverage taken
+    as in CR2, not as a leave-one-out refit: a few logs that carry the offset / asymmetry
+    split must not explode it); its within-log noise ``V_l`` from the blocks' scores about
+    the log's constant; ``c_l^2 = max(0, d_l^2 - V_l)``. The estimate moves by ``A_l =
+    H^-1 g_l`` per unit ``c_l``, of which the blocks already counted ``sum_b a_b a_b^T``
+    (``a_b = H^-1 J_b^T s_b``, the constant split over independent blocks): the term is
+    ``sum_l c_l^2 (A_l A_l^T - sum_b a_b a_b^T)``, its negative eigenvalues clipped. Zero
+    where no offset is fitted; a log of one block adds nothing (it is its own cluster).
+    ``scale``: the free variables' scales (internal = y * scale; an offset's internal value
+    is its torque), so that ``c_l`` is in N m.
+
+    Returns
+    -------
+    tuple
+        The covariance (p x p, free variables, solver's scale), the RMS of ``c_l`` over the
+        logs used [N m], and their number.
+    """
+    p = Jf.shape[1]
+    out = np.zeros((p, p))
+    Hi = np.linalg.pinv(H, rcond=1e-12)
+    starts = np.cumsum([0] + [pb.t.size for pb in probs])
+    col = {n: j for j, n in enumerate(names)}
+    c2s = []
+    for i, pb in enumerate(probs):
+        j = col.get(f"offset@{pb.rig.name}")
+        if j is None:
+            continue
+        lo, hi = int(starts[i]), int(starts[i + 1])
+        s = Jf[lo:hi, j]
+        Jl, rl = Jf[lo:hi], r[lo:hi]
+        g = Jl.T @ s
+        ss = float(s @ s)
+        den = ss - float(g @ Hi @ g)
+        if not (ss > 0 and den > 1e-6 * ss):
+            continue  # the parameters absorb a constant torque on this log entirely
+        own = [b - lo for b in blocks if lo <= b[0] < hi]
+        num = float(s @ rl)
+        d = num / math.sqrt(ss * den)
+        # within-log noise: the blocks' scores about the log's own constant (the constant
+        # itself is the log-level part)
+        rc = rl - s * (num / ss)
+        nb = len(own)
+        v = sum(float(s[b] @ rc[b]) ** 2 for b in own) * nb / max(nb - 1, 1) / (ss * den)
+        c2 = max(0.0, d * d - v) if nb > 1 else 0.0
+        c2s.append(c2 * float(scale[j]) ** 2)
+        if c2 == 0.0:
+            continue
+        A = Hi @ g
+        M = np.outer(A, A)
+        for b in own:
+            a = Hi @ (Jl[b].T @ s[b])
+            M -= np.outer(a, a)
+        out += c2 * M
+    if np.any(out):
+        w, V = np.linalg.eigh(0.5 * (out + out.T))
+        out = (V * np.maximum(w, 0.0)) @ V.T
+    rms = math.sqrt(float(np.mean(c2s))) if c2s else 0.0
+    return out, rms, len(c2s)
+
+
 @dataclass
 class Solved:
     """A solved problem as the statistics need it (the solution and everything at it)."""
@@ -374,6 +473,16 @@ def statistics(s: Solved) -> NLSFit:
             cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
     except (np.linalg.LinAlgError, ValueError):
         message += "; the covariance could not be computed (singular blocks)"
+    tau, n_tau = 0.0, 0
+    if finite and Jf.size:
+        try:
+            fnames = [n for n, f in zip(names, free, strict=True) if f]
+            cdist, tau, n_tau = log_disturbance_covariance(
+                probs, fnames, Jf, H, r, blocks, np.asarray(scale)[free]
+            )
+            cov_y[np.ix_(free, free)] += cdist
+        except (np.linalg.LinAlgError, ValueError):
+            message += "; the logs' disturbance covariance could not be computed"
     input_logs: list[str] = []
     if finite and s.pvs is not None and Jf.size:
         try:
@@ -507,6 +616,8 @@ def statistics(s: Solved) -> NLSFit:
         residuals=resid,
         predictions=preds,
         input_error_logs=input_logs,
+        disturbance_tau=tau if n_tau else None,
+        disturbance_logs=n_tau,
     )
 
 
