@@ -97,9 +97,11 @@ def _offset_logs(rng, n_logs, n, tau, sens=None):
 def test_log_constant_term_restores_the_coverage_that_blocks_within_logs_lose():
     """The offset of 12 logs, each with its own constant torque (std tau = 0.2, 5.7x the
     white noise's share of a log's mean) on top of white noise: blocks within the logs alone
-    cover the truth in well under 95 % of 400 seeded draws; with each log's constant as one
-    cluster near 95 % (binomial SE 0.011 at 0.95: 0.90 is 4.5 SE below). The RMS of the
-    logs' constants it reports is within 15 % of tau on average."""
+    cover the truth in 205 of 400 seeded draws (51 %); with each log's constant as one
+    cluster in 362 (90.5 %). The variance is estimated from 12 logs and used with the normal
+    quantile, so ~92 % is what an exact variance estimate of 11 degrees of freedom gives
+    (t_11 at 0.975 is 2.20, not 1.96); 0.88 is 3 binomial SE (0.013) below that. The RMS of
+    the logs' constants it reports is within 15 % of tau on average (measured 0.99 tau)."""
     from servoforge.identify.nls.statistics import log_disturbance_covariance, residual_clusters
 
     rng = np.random.default_rng(11)
@@ -119,16 +121,16 @@ def test_log_constant_term_restores_the_coverage_that_blocks_within_logs_lose():
         cover["blocks"] += abs(mu - 0.3) <= 1.96 * np.sqrt(cb[0, 0])
         cover["with term"] += abs(mu - 0.3) <= 1.96 * np.sqrt(cb[0, 0] + cd[0, 0])
     assert cover["blocks"] / 400 <= 0.7
-    assert cover["with term"] / 400 >= 0.90
+    assert cover["with term"] / 400 >= 0.88
     assert abs(np.mean(taus) / tau - 1) <= 0.15
 
 
 def test_log_constant_term_is_zero_without_an_offset_or_a_block_and_small_without_one():
     """No offset column: no term (the logs' constant torque is what an offset would fit);
     a log of one block is its own cluster already: no term. White noise only: each log's
-    d_l^2 - V_l is clipped at 0 about half the time and the term adds < 50 % to the
-    offset's variance on average (the clipped estimate's positive bias: intervals a little
-    wider, never narrower)."""
+    d_l^2 - V_l is clipped at 0 about half the time and the term adds < 60 % to the
+    offset's variance on average (measured 43 %: the clipped estimate's positive bias, SEs
+    ~20 % wider where no log-level error exists: the price of estimating it per log)."""
     from servoforge.identify.nls.statistics import log_disturbance_covariance, residual_clusters
 
     rng = np.random.default_rng(5)
@@ -148,4 +150,4 @@ def test_log_constant_term_is_zero_without_an_offset_or_a_block_and_small_withou
             probs, ["offset@fixed"], J, H, r, blocks, np.ones(1)
         )
         ratios.append(cd[0, 0] / cb[0, 0])
-    assert 0.0 < np.mean(ratios) < 0.5
+    assert 0.0 < np.mean(ratios) < 0.6

@@ -303,6 +303,12 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
             if f.input_error_logs
             else ""
         )
+        + (
+            f"plus each log's own constant torque error as one cluster (RMS "
+            f"{f.disturbance_tau:.3g} N m over {f.disturbance_logs} logs), "
+            if getattr(f, "disturbance_tau", None)
+            else ""
+        )
         + f"{100 * 0.95:g} % = estimate +- 1.96 SE"
     )
     head = f"  {'parameter':<12}{'procedure':>11}{'NLS':>12}{'SE':>10}  {'95 % interval':<25}"
