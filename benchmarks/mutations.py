@@ -592,7 +592,7 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         "counted as within-log noise: the term shrinks)",
         tests=(
             "tests/test_nls_jackknife.py::"
-            "test_log_constant_term_restores_the_coverage_that_blocks_within_logs_lose",
+            "test_log_constant_is_the_log_residual_beyond_the_fitted_offset",
         ),
     ),
     Mutation(

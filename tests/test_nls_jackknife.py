@@ -151,3 +151,31 @@ def test_log_constant_term_is_zero_without_an_offset_or_a_block_and_small_withou
         )
         ratios.append(cd[0, 0] / cb[0, 0])
     assert 0.0 < np.mean(ratios) < 0.6
+
+
+def test_log_constant_is_the_log_residual_beyond_the_fitted_offset():
+    """Closed form: 12 logs of equal sensitivity, each a constant delta_l and noise 1e-6 of
+    it, two blocks per log. Each log's constant beyond the fitted offset (the mean) is
+    (delta_l - mean) / sqrt(1 - h), h = 1/12 its leverage (CR2), and all of it is log-level
+    (the within-log noise is taken about the log's own constant): the reported RMS equals
+    sqrt(mean((delta - mean)^2) / (1 - 1/12)) to 1e-4 (the noise's share is ~1e-6). Counting
+    the constant as within-log noise would halve c_l^2 here (two blocks)."""
+    from types import SimpleNamespace
+
+    from servoforge.identify.nls.statistics import log_disturbance_covariance, residual_clusters
+
+    rng = np.random.default_rng(2)
+    n_logs, n = 12, 200
+    probs = [SimpleNamespace(t=np.arange(n) * 1e-3, rig=SimpleNamespace(name="fixed"))] * n_logs
+    delta = rng.normal(0, 1.0, n_logs)
+    y = np.repeat(delta, n) + 1e-6 * rng.normal(size=n_logs * n)
+    J = np.ones((n_logs * n, 1))
+    r = J[:, 0] * y.mean() - y
+    blocks = residual_clusters(probs, [n] * n_logs, r, 0.1)
+    assert len(blocks) == 2 * n_logs
+    _, rms, used = log_disturbance_covariance(
+        probs, ["offset@fixed"], J, J.T @ J, r, blocks, np.ones(1)
+    )
+    ref = np.sqrt(np.mean((delta - delta.mean()) ** 2) / (1 - 1 / n_logs))
+    assert used == n_logs
+    np.testing.assert_allclose(rms, ref, rtol=1e-4)
