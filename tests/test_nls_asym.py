@@ -233,3 +233,44 @@ def test_refit_starts_each_sigma0_law_from_its_own_law_parameters():
     assert (z.k1, z.k2, z.k3, z.sigma0) == (2.1, 4.3, 0.0041, None)
     for name, v in {**strib, **neg}.items():
         assert getattr(z, name) == v, name
+
+
+def test_a_base_fit_that_stopped_short_still_runs_the_direction_selection(monkeypatch):
+    """Found on asym10-offset20 (20 % offset, 10 % asymmetry; coverage_nls realizations 0,
+    2, 6, 7 of 10): the symmetric no-offset base stops with "no descent" far from the
+    truth, and the fit was reported failed without trying the richer candidates (which
+    converge: realization 7 per-direction + offset, T_C within 0.14 %). A base that stopped
+    at a finite point now starts the selection; a failed base with a non-finite point does
+    not. Control flow only (the solves replaced), so the rule itself is what is tested."""
+    from types import SimpleNamespace
+
+    from servoforge.identify.nls import engine
+
+    calls = []
+    fake_model = SimpleNamespace(
+        prepare=lambda logs, spec: [], notes=lambda probs: [], smoothing=lambda probs: None
+    )
+    monkeypatch.setattr(engine, "get_model", lambda name: fake_model)
+    monkeypatch.setattr(engine, "apply_unit_labels", lambda probs: None)
+    monkeypatch.setattr(engine, "check_supports", lambda manifest, probs: None)
+
+    def run(estimate):
+        base = SimpleNamespace(success=False, estimate=estimate, values=dict(estimate))
+        monkeypatch.setattr(
+            engine, "_fit_laws", lambda *a, **k: ({"z": base}, "z", {"chosen": "z"})
+        )
+
+        def select(*a, **k):
+            calls.append(estimate)
+            kept = SimpleNamespace(label="symmetric")
+            return kept, {"base": "symmetric", "chosen": "symmetric", "_fit": base}
+
+        monkeypatch.setattr(engine, "_select_direction", select)
+        manifest = SimpleNamespace(fit=SimpleNamespace(model="lugre"))
+        return engine.fit_nls(manifest, [], None)
+
+    res = run({"Tc": 0.015, "Ts": 0.018})
+    assert calls == [{"Tc": 0.015, "Ts": 0.018}]
+    assert res.failed  # the base was kept: still failed, never a confident result
+    run({"Tc": float("nan"), "Ts": 0.018})
+    assert len(calls) == 1  # not from a non-finite point
