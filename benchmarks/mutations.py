@@ -596,19 +596,6 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         ),
     ),
     Mutation(
-        "direction-after-failed-base",
-        "identify/nls/engine.py",
-        "    if fits[chosen].success or base_finite:",
-        "    if fits[chosen].success:",
-        (),
-        "NLS: a base fit that stopped short at a finite point ends the fit as failed "
-        "without trying the richer direction candidates",
-        tests=(
-            "tests/test_nls_asym.py::"
-            "test_a_base_fit_that_stopped_short_still_runs_the_direction_selection",
-        ),
-    ),
-    Mutation(
         "nls-weights-squared",
         "identify/nls/engine.py",
         "return 1.0 / np.maximum(rms_per_log(r_raw), floors)",

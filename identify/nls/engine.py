@@ -641,13 +641,7 @@ def fit_nls(
         model, probs, start, rigs, spec, progress=progress, rig_start=rig_start
     )
     direction = None
-    # a base that stopped short (no descent, the iteration limit) at a finite point still
-    # starts the direction selection: a badly misspecified base (symmetric, no offset, on
-    # data with a 20 % offset: asym10-offset20 in 4 of 10 realizations) is exactly where a
-    # richer candidate is needed; the kept one is refitted to convergence, and a failed base
-    # that is kept stays failed
-    base_finite = all(math.isfinite(v) for v in fits[chosen].estimate.values())
-    if fits[chosen].success or base_finite:
+    if fits[chosen].success:
         kept, direction = _select_direction(
             model, manifest, probs, start, rigs, fits, chosen,
             progress=progress, rig_start=rig_start,
