@@ -573,7 +573,7 @@ def _select_direction(
                 "converged": f.success,
                 "iterations": f.iterations,
                 "extra_parameters_resolved": adm[c],
-                "log_disturbance_std": getattr(f, "disturbance_tau", None),
+                "log_constant_rms": getattr(f, "log_constant_rms", None),
             }
             for c, f in fits.items()
         },

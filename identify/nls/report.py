@@ -305,8 +305,8 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
         )
         + (
             f"plus each log's own constant torque error as one cluster (RMS "
-            f"{f.disturbance_tau:.3g} N m over {f.disturbance_logs} logs), "
-            if getattr(f, "disturbance_tau", None)
+            f"{f.log_constant_rms:.3g} N m over {f.log_constant_logs} logs), "
+            if getattr(f, "log_constant_rms", None)
             else ""
         )
         + f"{100 * 0.95:g} % = estimate +- 1.96 SE"

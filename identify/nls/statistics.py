@@ -99,9 +99,9 @@ class NLSFit:
     input_error_logs: list[str] = field(default_factory=list)
     #: RMS of the logs' own constant torque errors [N m], in ``cov``
     #: (:func:`log_disturbance_covariance`; None: no offset fitted)
-    disturbance_tau: float | None = None
+    log_constant_rms: float | None = None
     #: logs it was estimated from
-    disturbance_logs: int = 0
+    log_constant_logs: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready summary."""
@@ -145,15 +145,15 @@ class NLSFit:
                 else ""
             )
             + (
-                f", plus each log's own constant torque error (RMS {self.disturbance_tau:.3g}"
-                f" N m over {self.disturbance_logs} logs)"
-                if self.disturbance_tau
+                f", plus each log's own constant torque error (RMS {self.log_constant_rms:.3g}"
+                f" N m over {self.log_constant_logs} logs)"
+                if self.log_constant_rms
                 else ""
             ),
             "input_error_logs": self.input_error_logs,
             "log_disturbance": {
-                "std_Nm": self.disturbance_tau,
-                "logs": self.disturbance_logs,
+                "rms_Nm": self.log_constant_rms,
+                "logs": self.log_constant_logs,
             },
         }
 
@@ -473,11 +473,11 @@ def statistics(s: Solved) -> NLSFit:
             cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
     except (np.linalg.LinAlgError, ValueError):
         message += "; the covariance could not be computed (singular blocks)"
-    tau, n_tau = 0.0, 0
+    rms_c, n_logs_c = 0.0, 0
     if finite and Jf.size:
         try:
             fnames = [n for n, f in zip(names, free, strict=True) if f]
-            cdist, tau, n_tau = log_disturbance_covariance(
+            cdist, rms_c, n_logs_c = log_disturbance_covariance(
                 probs, fnames, Jf, H, r, blocks, np.asarray(scale)[free]
             )
             cov_y[np.ix_(free, free)] += cdist
@@ -616,8 +616,8 @@ def statistics(s: Solved) -> NLSFit:
         residuals=resid,
         predictions=preds,
         input_error_logs=input_logs,
-        disturbance_tau=tau if n_tau else None,
-        disturbance_logs=n_tau,
+        log_constant_rms=rms_c if n_logs_c else None,
+        log_constant_logs=n_logs_c,
     )
 
 
