@@ -605,6 +605,19 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         tests=("tests/test_nls_fit.py",),
     ),
     Mutation(
+        "velocity-window-ignored",
+        "identify/nls/problems.py",
+        "v = smoothed_velocity(theta, t, spec.velocity_window)",
+        "v = v",
+        (),
+        "constant-speed torque residuals along the central-difference velocity again (the "
+        "encoder rounding as an input error: a same-sign T_C bias)",
+        tests=(
+            "tests/test_nls_velocity.py::"
+            "test_fit_score_at_the_truth_is_not_biased_by_the_encoder_rounding",
+        ),
+    ),
+    Mutation(
         "idim-iv-as-ls",
         "identify/idim.py",
         "new, cov_new, e_new = _solve(w, y, z, lag)",

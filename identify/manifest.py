@@ -861,6 +861,7 @@ _FIT_KEYS = {
     "max_iterations",
     "closed_loop",
     "sine_input",
+    "velocity_window",
 }
 
 
@@ -891,7 +892,9 @@ class FitSpec:
     (of the intervals, 0.95), ``bic_threshold`` (BIC decrease that selects sigma0(z), 10),
     ``max_iterations``. ``sine_input``: what drives the simulation of sine_torque logs,
     ``"fitted"`` (default: the least-squares sine at the log's frequency through the logged
-    torque) or ``"logged"`` (the logged samples).
+    torque) or ``"logged"`` (the logged samples). ``velocity_window`` [s]: the velocity of a
+    constant_speed log's torque residual is the slope of a local least-squares line over this
+    window (0.02 s; 0: central differences; :func:`.nls.problems.torque_log_motion`).
     """
 
     model: str = "lugre"
@@ -913,6 +916,7 @@ class FitSpec:
     max_iterations: int = 50
     closed_loop: str = "torque"
     sine_input: str = "fitted"
+    velocity_window: float = 0.02
     declared: tuple[str, ...] = ()  # keys given in the manifest (for messages)
 
 
@@ -1005,7 +1009,7 @@ def parse_fit_table(ctx: _Ctx, table: Any, rigs: Mapping[str, RigConfig]) -> Fit
     for key in ("max_substep", "block", "level", "bic_threshold"):
         if key in table:
             kw[key] = _number(ctx, table[key], f"fit.{key}", positive=True)
-    for key in ("horizon", "burn_in", "preroll"):
+    for key in ("horizon", "burn_in", "preroll", "velocity_window"):
         if key in table:
             kw[key] = _number(ctx, table[key], f"fit.{key}", nonneg=True)
     if not 0 < kw.get("level", 0.95) < 1:

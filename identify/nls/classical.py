@@ -45,7 +45,7 @@ from ...models.params import LuGreParams, StribeckParams
 from ...models.rig import RIG_P
 from ..logs import Log
 from ..manifest import FitSpec, Manifest
-from .problems import SKIPPED_KINDS, LogProblem, central_differences, require_inertia
+from .problems import SKIPPED_KINDS, LogProblem, require_inertia, torque_log_motion
 from .starts import SOURCE_FIXED, SOURCE_PROCEDURE, SOURCE_START, fill_from_data
 from .variables import stribeck_fields
 
@@ -231,7 +231,7 @@ def prepare_classical(logs: list[Log], spec: FitSpec, *, v_eps: float | None = N
         ti = t[1:-1]
         if "position" in lg.signals:
             th = np.asarray(lg["position"], dtype=float)
-            v, a = central_differences(th, t)
+            v, a = torque_log_motion(kind, th, t, spec)
             tq_i = tq[1:-1]
             th_i = th[1:-1] - (th[0] if rig.free else 0.0)
             if kind == "closed_loop_run":  # near rest left out (module docstring)

@@ -29,6 +29,7 @@ from .problems import (
     LogProblem,
     central_differences,
     require_inertia,
+    torque_log_motion,
 )
 from .starts import SOURCE_FIXED, SOURCE_PROCEDURE, SOURCE_START, fill_from_data
 from .steps import position_log_function, substeps_for, torque_log_function
@@ -323,7 +324,7 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
             continue
         if "position" in lg.signals:
             th = np.asarray(lg["position"], dtype=float)
-            v, a = central_differences(th, t)
+            v, a = torque_log_motion(kind, th, t, spec)
             th_i = th[1:-1] - (th[0] if rig.free else 0.0)
         else:
             vel = np.asarray(lg["velocity"], dtype=float)

@@ -24,6 +24,8 @@ __all__ = [
     "CLOSED_LOOP_KINDS",
     "SKIPPED_KINDS",
     "central_differences",
+    "smoothed_velocity",
+    "torque_log_motion",
     "require_inertia",
     "log_residual",
 ]
@@ -109,6 +111,82 @@ def central_differences(theta: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, n
     d2 = (theta[2:] - theta[1:-1]) / h2
     v = (d1 * h2 + d2 * h1) / (h1 + h2)
     a = 2 * (d2 - d1) / (h1 + h2)
+    return v, a
+
+
+def smoothed_velocity(theta: np.ndarray, t: np.ndarray, span: float) -> np.ndarray:
+    """Velocity at the interior samples: the slope of a local least-squares line.
+
+    At sample i the line is fitted through the samples within ``span / 2`` of ``t[i]`` in
+    sample count (``h = round(span / (2 median dt))``, at least 1; the window is cut at the
+    log's ends, which keeps the slope of a linear motion exact). A motion linear in time
+    within the window is reproduced exactly, and so is a quadratic one at a symmetric window
+    (uniform sampling). Independent errors of variance s^2 on ``theta`` give the slope the
+    variance 12 s^2 / (dt^2 W (W^2 - 1)), W = 2 h + 1, against s^2 / (2 dt^2) for the
+    central difference (the encoder quantum's rounding: s^2 = q^2 / 12).
+
+    Parameters
+    ----------
+    theta
+        Positions [rad or m].
+    t
+        Their times [s], increasing.
+    span
+        Window length [s]; 0 (or below two sample periods) gives the 3-point slope.
+
+    Returns
+    -------
+    np.ndarray
+        Velocities at ``t[1:-1]``.
+    """
+    theta = np.asarray(theta, dtype=float)
+    t = np.asarray(t, dtype=float)
+    n = theta.size
+    dt = float(np.median(np.diff(t)))
+    h = max(1, int(round(span / (2.0 * dt)))) if span > 0 else 1
+    idx = np.arange(1, n - 1)
+    cnt = np.zeros(idx.size)
+    sx = np.zeros(idx.size)
+    sy = np.zeros(idx.size)
+    sxx = np.zeros(idx.size)
+    sxy = np.zeros(idx.size)
+    for k in range(-h, h + 1):
+        j = idx + k
+        ok = (j >= 0) & (j < n)
+        jj = np.clip(j, 0, n - 1)
+        # offsets from the centre sample: exact differences, no cancellation of large angles
+        x = np.where(ok, t[jj] - t[idx], 0.0)
+        y = np.where(ok, theta[jj] - theta[idx], 0.0)
+        cnt += ok
+        sx += x
+        sy += y
+        sxx += x * x
+        sxy += x * y
+    return (cnt * sxy - sx * sy) / (cnt * sxx - sx * sx)
+
+
+def torque_log_motion(
+    kind: str, theta: np.ndarray, t: np.ndarray, spec: FitSpec
+) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity and acceleration at the interior samples of a torque-residual log.
+
+    Central differences (:func:`central_differences`), except the velocity of a
+    ``constant_speed`` log, which is :func:`smoothed_velocity` over ``[fit]
+    velocity_window`` (0.02 s; 0: central differences). Why: the torque residual evaluates
+    the friction model along this velocity, and the encoder's rounding makes the central
+    difference an input with errors (errors in variables) that the nonlinear bristle model
+    turns into a bias. On the virtual set stiff-6x-light (K_C 6x, J_m 1.5x axis B's,
+    T_S = 2.5 T_C, sigma_2 0.1x; 16-bit encoder, 2 ms logs, no process noise) the fits of
+    20 realizations had T_C +1.19 and sigma_2 -1.15 SE on average (a 16x finer encoder: within
+    0.5 SE); with the velocity over 18 ms windows T_C -0.12 and sigma_2 +0.07 SE (6
+    realizations; ``benchmarks/coverage_asym.txt``, section D). A constant-speed run holds
+    its speed (that is what it is for), so the window loses no information the residual
+    needs; the acceleration (the J theta'' term, linear in the data) keeps the central
+    difference.
+    """
+    v, a = central_differences(theta, t)
+    if kind == "constant_speed" and spec.velocity_window > 0 and theta.size >= 3:
+        v = smoothed_velocity(theta, t, spec.velocity_window)
     return v, a
 
 
