@@ -63,7 +63,10 @@ def identify_set(name: str, manifest_path: Path, expect: str | None) -> dict:
     out["margin"] = d.get("margin")
     out["candidates"] = {k: v["delta_bic"] for k, v in d.get("candidates", {}).items()}
     out["unresolved"] = [
-        k for k, v in d.get("candidates", {}).items() if not v.get("extra_parameters_resolved", 1)
+        # a failed base (not ranked) has None: not judged, not "unresolved"
+        k
+        for k, v in d.get("candidates", {}).items()
+        if v.get("extra_parameters_resolved", True) is False
     ]
     if expect is not None and out["chosen"] != expect:
         out["fails"].append(f"chose {out['chosen']}, expected {expect}")

@@ -10,9 +10,11 @@ sets are in ``benchmarks/asym_sets.py``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -233,3 +235,129 @@ def test_refit_starts_each_sigma0_law_from_its_own_law_parameters():
     assert (z.k1, z.k2, z.k3, z.sigma0) == (2.1, 4.3, 0.0041, None)
     for name, v in {**strib, **neg}.items():
         assert getattr(z, name) == v, name
+
+
+@dataclasses.dataclass(frozen=True)
+class _Manifest:
+    """The part of a manifest the direction selection reads."""
+
+    fit: Any
+
+
+def _direction_run(monkeypatch, rich_offset_se: float, diff_se: float = 1e-5):
+    """``_select_direction`` after a failed base, every solve replaced by a recorded fake.
+
+    Every candidate's fit has offset -3.7e-3 and T_C_neg - T_C = 1.9e-3 (where it has them)
+    with standard errors ``rich_offset_se`` and ``diff_se``; the richest has the lowest
+    cost. Returns the kept candidate, the record, the solves' (candidate, start) and the
+    data start.
+    """
+    from servoforge.identify.manifest import FitSpec
+    from servoforge.identify.nls import engine
+    from servoforge.models.params import LuGreParams
+
+    strib = dict(Tc=0.015, Ts=0.018, sigma2=3.8e-4, vs=3.7, sigma1=0.058)
+    bristle = dict(k1=1.2, k2=5.1, k3=0.005)
+    data_start = LuGreParams(
+        **strib, **bristle, Tc_neg=0.0243, Ts_neg=0.0274, sigma2_neg=4.2e-4, vs_neg=3.1
+    )
+    # the failed base's iterate: k1 run off (what the old rescue started the selection from)
+    stopped = LuGreParams(**strib, k1=0.54, k2=4.8, k3=0.0063)
+    calls = []
+
+    def fake_fit(c, params, ssr, est, cov, ok=True):
+        names = list(est)
+        vals = {**est, "Tc": params.Tc}
+        return SimpleNamespace(
+            params=params, names=names, estimate=est, cov=cov, ssr=ssr, n=1000, success=ok,
+            predicted_decrease=0.0, values=vals, weights=np.ones(2), iterations=5,
+            message="converged" if ok else "no descent", law="z", candidate=c,
+        )  # fmt: skip
+
+    base_fit = fake_fit(Candidate(False, False), stopped, 900.0, {"Tc": 0.015}, np.eye(1), False)
+
+    def fit_law(model, probs, start, rigs, spec, law, **kw):
+        c = Candidate(bool(spec.per_direction), bool(spec.offset))
+        calls.append((c, start))
+        names = (
+            ["Tc"]
+            + (["Tc_neg"] if c.per_direction else [])
+            + (["offset@fixed"] if c.offset else [])
+        )
+        est = {"Tc": 0.0187, "Tc_neg": 0.0206, "offset@fixed": -3.7e-3}
+        est = {n: est[n] for n in names}
+        v = max(1e-10, diff_se**2)
+        var = {"Tc": v, "Tc_neg": v, "offset@fixed": rich_offset_se**2}
+        cov = np.diag([var[n] for n in names])
+        if c.per_direction:
+            cov[0, 1] = cov[1, 0] = v - diff_se**2 / 2  # Var(T_C_neg - T_C) = diff_se^2
+        ssr = {(True, True): 100.0, (False, True): 400.0, (True, False): 700.0}
+        return fake_fit(c, data_start, ssr[(c.per_direction, c.offset)], est, cov)
+
+    model = SimpleNamespace(params=lambda f: f.params)
+    monkeypatch.setattr(engine, "fit_law", fit_law)
+    monkeypatch.setattr(engine, "check_supports", lambda manifest, probs: None)
+    monkeypatch.setattr(engine, "effective_samples", lambda fit, probs: (200.0, ["sine"]))
+    manifest = _Manifest(FitSpec())  # a dataclass: the candidates' specs replace its [fit]
+    probs = [SimpleNamespace(data={"T0": 0.0})]
+    rigs = {"fixed": SimpleNamespace(name="fixed")}
+    kept, record = engine._select_direction(
+        model, manifest, probs, data_start, rigs, {"z": base_fit}, "z",
+        progress=None, rig_start=None,
+    )  # fmt: skip
+    return kept, record, calls, data_start
+
+
+def test_a_failed_base_starts_the_direction_selection_from_the_data(monkeypatch):
+    """Found on asym10-offset20 (offset 20 % of T_C; coverage_nls realizations 0, 2, 6, 7,
+    10, 12): the symmetric no-offset base stops with "no descent" and the fit was refused.
+    Started from the stopped base's iterate (commit bab1b0a, reverted) realizations 0, 2, 6
+    converged with the offset / asymmetry split 2-7 SE off. Now the richest candidate starts
+    from the data-driven start (the procedure's values and v < 0 map), never from the failed
+    iterate; the failed base is not fitted again, not ranked, stays in the record as failed,
+    and the path taken is recorded. Control flow and rule (the solves are fakes)."""
+    kept, record, calls, data_start = _direction_run(monkeypatch, rich_offset_se=1e-5)
+    assert calls[0][0] == Candidate(True, True) and calls[0][1] is data_start
+    assert Candidate(False, False) not in [c for c, _ in calls]  # the failed base not refitted
+    assert kept == Candidate(True, True)
+    base = record["candidates"]["symmetric"]
+    assert base["converged"] is False and base["bic"] is None and base["failed"] == "no descent"
+    assert record["path"].startswith("the base fit (symmetric) failed")
+    assert record["chosen"] == "per-direction + offset"
+    # the summary lists the failed base as such, after the ranked candidates, with the path
+    from servoforge.identify.nls.report import _direction_lines
+
+    record["margin"] = 3.0
+    shown = {**record, "effective_samples": 200.0, "logs_both_directions": ["sine"]}
+    lines = _direction_lines(SimpleNamespace(direction=shown))
+    assert lines[0].endswith(
+        "symmetric failed, not ranked: chosen per-direction + offset by dBIC 3.0"
+    )
+    assert lines[1] == "  path: " + record["path"]
+
+
+def test_after_a_failed_base_a_richer_model_must_resolve_its_extras_over_it(monkeypatch):
+    """The failed base is not ranked, but it is still the simpler model of the Wald test:
+    with the offset at 3.7e-3 / 5e-3 = 0.74 SE (W = 0.55 < ln 200 = 5.3) neither candidate
+    with an offset is admissible (symmetric + offset over the base; per-direction + offset
+    over per-direction), only per-direction (T_C_neg - T_C = 1.9e-3 at 190 SE), which is
+    kept although its cost is the highest; where no candidate resolves its extras over the
+    failed base, none is kept (the fit stays failed)."""
+    kept, record, _, _ = _direction_run(monkeypatch, rich_offset_se=5e-3)
+    assert kept == Candidate(True, False)
+    assert record["candidates"]["symmetric + offset"]["extra_parameters_resolved"] is False
+    assert record["candidates"]["per-direction + offset"]["extra_parameters_resolved"] is False
+    # nothing resolved over the failed base (the difference at 1.9e-3 / 2e-3 = 0.95 SE
+    # too): the base is returned, with why
+    kept, record, _, _ = _direction_run(monkeypatch, rich_offset_se=5e-3, diff_se=2e-3)
+    assert kept == Candidate(False, False)
+    assert record["not_selected"].startswith("no richer candidate resolves")
+    assert "_fit" not in record  # nothing for fit_nls to refit: the result stays failed
+    sym, so = Candidate(False, False), Candidate(False, True)
+    est = {"Tc": 1.0, "offset@fixed": 1.0}  # the offset at 1 SE: W = 1 < ln 200
+    fit = SimpleNamespace(names=list(est), estimate=est, cov=np.eye(2), ssr=1.0, n=1000,
+                          success=True, predicted_decrease=0.0)  # fmt: skip
+    kept, _, _ = rank({so: fit}, 200.0, 10.0, simpler=(sym,))
+    assert kept is None
+    kept, _, _ = rank({so: fit}, 200.0, 10.0)  # without the base as the simpler model: kept
+    assert kept == so

@@ -19,6 +19,16 @@ BIC by more than ``[fit] bic_threshold`` below every simpler one it contains. Th
 candidate, if not the base, is then fitted like the base (own weights, its own sigma_0 law
 selection).
 
+A base fit that failed (the symmetric no-offset model on data with an offset of 20 % of T_C,
+asym10-offset20, stops with "no descent" in a valley of the misspecified model) does not end
+the fit: the richest candidate is fitted from the data-driven start (the procedure's values
+and v < 0 map; nothing from the failed iterate: started there, commit bab1b0a, reverted,
+the refit settled on other per-log weights of the rest-start sines and the split's SEs
+halved, 2-7 SE errors), the others from its solution; the failed base is not ranked and
+stays in the record as failed, but a richer candidate is still kept only where its extras
+over the base are resolved (``simpler`` of :func:`admissible`). Where none is, the result
+is the failed base (a refusal). The record's ``path`` names the start taken.
+
 Identifiability: sliding determines only T_C+ + offset and T_C- - offset (likewise T_S);
 the split between offset and asymmetry comes from the presliding transients of logs that
 start at rest (:func:`~.steps.rest_state_function`). Without such logs (the classical model
@@ -31,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -172,26 +183,35 @@ def resolved(fit: NLSFit, rich: Candidate, simple: Candidate, n_eff: float) -> b
     return w > len(rows) * math.log(max(n_eff, math.e))
 
 
-def admissible(fits: dict[Candidate, NLSFit], n_eff: float) -> dict[Candidate, bool]:
+def admissible(
+    fits: dict[Candidate, NLSFit], n_eff: float, simpler: Sequence[Candidate] = ()
+) -> dict[Candidate, bool]:
     """Tell per candidate whether its extra quantities are resolved.
 
     A candidate is admissible when its extra quantities over every simpler candidate it
     contains are :func:`resolved` (always True for a fit without ``cov``, and for the
-    simplest).
+    simplest). ``simpler``: candidates without a fit of their own (a base fit that failed)
+    that still count as simpler models: the test needs only the richer candidate's fit and
+    covariance, so a richer model is kept over a failed base only where the data resolve
+    what it adds.
     """
+    every = [*fits, *[c for c in simpler if c not in fits]]
 
     def ok(c: Candidate) -> bool:
         f = fits[c]
         if not hasattr(f, "cov"):
             return True
-        return all(resolved(f, c, s, n_eff) for s in fits if s != c and c.contains(s))
+        return all(resolved(f, c, s, n_eff) for s in every if s != c and c.contains(s))
 
     return {c: ok(c) for c in fits}
 
 
 def rank(
-    fits: dict[Candidate, NLSFit], n_eff: float, threshold: float
-) -> tuple[Candidate, dict[Candidate, float], bool]:
+    fits: dict[Candidate, NLSFit],
+    n_eff: float,
+    threshold: float,
+    simpler: Sequence[Candidate] = (),
+) -> tuple[Candidate | None, dict[Candidate, float], bool]:
     """Return the kept candidate, each candidate's BIC, and whether the ranking is decided.
 
     The candidate with the fewest parameters whose BIC is within ``threshold`` of the lowest
@@ -200,9 +220,13 @@ def rank(
     beyond the full error (:func:`resolved`; fits without ``cov``, as in the rule's unit
     test, are not judged). Decided is False when another candidate's BIC at its predicted
     minimum (a capped solve that did not converge; a lower bound of its cost) would change
-    that choice.
+    that choice. ``simpler``: candidates that are not ranked (a failed base fit) but whose
+    model a richer candidate must resolve its extras over (:func:`admissible`); where no
+    ranked candidate does, the kept candidate is None (nothing the data support).
     """
-    adm = admissible(fits, n_eff)
+    adm = admissible(fits, n_eff, simpler)
+    if not any(adm.values()):
+        return None, {c: math.nan for c in fits}, True
 
     def bic(f: NLSFit, lower: bool) -> float:
         ssr = f.ssr

@@ -430,13 +430,17 @@ def _start_of(model: FrictionModel, fit: NLSFit, start: LuGreParams) -> LuGrePar
 
 
 def _law_starts(
-    model: FrictionModel, fit: NLSFit, own: dict[str, NLSFit], start: LuGreParams
+    model: FrictionModel,
+    fit: NLSFit,
+    own: dict[str, NLSFit | LuGreParams],
+    start: LuGreParams,
 ) -> dict[str, LuGreParams]:
     """Return each law's start for a refit from ``fit``, a solve under one law.
 
     Every law starts from ``fit``'s solution, except the parameters only that law has (the
     LuGre sigma_0(z) law's k1, k2, k3 against the constant law's sigma_0), which come from
-    ``own[law]``, that law's earlier fit. Why: a constant-law solution read as a sigma_0(z)
+    ``own[law]``, that law's earlier fit (or a start set: after a failed base fit, the
+    data-driven start). Why: a constant-law solution read as a sigma_0(z)
     start has k2 = 0, where k3 has no effect and the damped Gauss-Newton step finds no
     descent (asym20-offset10, realizations 1 and 7 of the coverage study: the base
     symmetric fit kept the constant law, and the per-direction + offset refit of the z law
@@ -449,7 +453,7 @@ def _law_starts(
         if law == fit.law:
             continue
         only = set(model.free_base(law)) ^ set(model.free_base(fit.law))
-        base = _start_of(model, f, start)
+        base = f if isinstance(f, LuGreParams) else _start_of(model, f, start)
         keep = {
             fl.name: getattr(p, fl.name)
             for fl in dataclasses.fields(p)
@@ -485,7 +489,24 @@ def _select_direction(
     progress: Callable[[str], None] | None,
     rig_start: dict[str, float] | None,
 ) -> tuple[Candidate, dict[str, Any] | None]:
-    """Return the direction model kept (:mod:`.direction`) and the selection record."""
+    """Return the direction model kept (:mod:`.direction`) and the selection record.
+
+    After a converged base fit the richer candidates start from its solution
+    (:func:`_candidate_start`). After a failed one (``base_fits[law]`` not converged: the
+    symmetric no-offset base on data with a large offset, asym10-offset20, stops with "no
+    descent" in a valley of the misspecified model) nothing starts from its iterate: the
+    richest candidate starts from the data-driven ``start`` (the procedure's values with its
+    v < 0 map, ``rig_start``'s offsets; solved with the law the base's selection kept, the
+    kept candidate then selects its own), the others with an offset from its solution and
+    those without from ``start``, and the failed base is not ranked (nor refitted): it
+    stays in the record as failed, and a richer candidate is kept only where its extras
+    over the base are resolved (the Wald test needs the richer fit only,
+    :func:`~.direction.admissible`); where none is, or the richest candidate fails too, the
+    base is returned (the fit stays failed). The record's ``path`` says which start was
+    taken. Why not from the stopped iterate (commit bab1b0a, reverted): from there the kept
+    candidate's refit settled on other weights of the rest-start logs and the offset /
+    asymmetry split's SEs halved (``benchmarks/coverage_asym.txt``, fourth study).
+    """
     spec = manifest.fit
     used = sorted(rigs)
     base, cands = candidates(spec, used)
@@ -502,10 +523,18 @@ def _select_direction(
         why = "no fitted log starts at rest (the offset / asymmetry split needs one)"
         return base, {"chosen": base.label, "base": base.label, "not_selected": why}
     bf = base_fits[law]
+    failed_base = not bf.success
     rich = max(cands, key=lambda c: c.richness)
     fits: dict[Candidate, NLSFit] = {}
     skipped: dict[str, str] = {}
-    cstart = _candidate_start(model, bf, start)
+    # after a failed base the candidates start from the data, not from the stopped iterate
+    cstart = start if failed_base else _candidate_start(model, bf, start)
+    path = (
+        f"the base fit ({base.label}) failed ({bf.message}): the richest candidate started "
+        "from the data-driven start (procedure / inverse model), the base not ranked"
+        if failed_base
+        else f"the base fit ({base.label}) converged: the candidates started from it"
+    )
 
     def supported(c: Candidate) -> bool:
         try:
@@ -520,12 +549,20 @@ def _select_direction(
     # sines through both directions) that tell the candidates apart
     ref = rich if rich != base and supported(rich) else base
     if ref == base:
+        if failed_base:  # nothing richer to try: the failed base stands
+            why = "no richer candidate the logs support"
+            return base, {"chosen": base.label, "base": base.label, "not_selected": why,
+                          "path": path, "skipped": skipped}  # fmt: skip
         fits[base] = bf
     else:
         fits[rich] = fit_law(
             model, probs, cstart, rigs, rich.spec(spec, used), law,
             progress=progress, rig_start=rig_start,
         )  # fmt: skip
+        if failed_base and not fits[rich].success:
+            why = f"the richest candidate ({rich.label}) failed too: {fits[rich].message}"
+            return base, {"chosen": base.label, "base": base.label, "not_selected": why,
+                          "path": path, "skipped": skipped}  # fmt: skip
     w = fits[ref].weights
     # a candidate with an offset starts from the reference's solution and offsets (its
     # restriction: a capped solve from offset 0 under the reference's weights can stop far
@@ -533,7 +570,7 @@ def _select_direction(
     ref_params = _start_of(model, fits[ref], start)
     ref_off = {k: v for k, v in fits[ref].values.items() if k.startswith("offset@")}
     for c in cands:
-        if c in fits or (c != base and not supported(c)):
+        if c in fits or (c != base and not supported(c)) or (c == base and failed_base):
             continue
         c_start = _start_of(model, bf, start) if c == base else cstart
         c_rig = rig_start
@@ -544,7 +581,10 @@ def _select_direction(
             max_iterations=ALTERNATIVE_CAP, progress=progress, rig_start=c_rig,
         )  # fmt: skip
     n_eff, both = effective_samples(fits[ref], probs)
-    kept, bics, decided = rank(fits, n_eff, spec.bic_threshold)
+    # a failed base is not ranked, but a richer candidate must still resolve its extras
+    # over it
+    simpler = (base,) if failed_base else ()
+    kept, bics, decided = rank(fits, n_eff, spec.bic_threshold, simpler)
     for c in sorted(fits, key=lambda c: bics[c]):
         if decided:
             break
@@ -554,8 +594,11 @@ def _select_direction(
                 weights=w,
                 progress=progress, rig_start=rig_start, origin=fits[c].start,
             )  # fmt: skip
-            kept, bics, decided = rank(fits, n_eff, spec.bic_threshold)
-    adm = admissible(fits, n_eff)
+            kept, bics, decided = rank(fits, n_eff, spec.bic_threshold, simpler)
+    adm = admissible(fits, n_eff, simpler)
+    if kept is None:  # after a failed base: no richer candidate resolves its extras
+        kept = base
+        why = "no richer candidate resolves its extra quantities over the failed base"
     record = {
         "test": "BIC on the effective sample size of the logs that see both directions "
         "(n_eff = sum N_i / tau_i over them, from the reference candidate's residuals), "
@@ -564,10 +607,11 @@ def _select_direction(
         "resolved: Wald statistic on the covariance with the fitted sines' input error and "
         "the logs' constant torque disturbance above k ln(n_eff)",
         "reference": ref.label,
+        "path": path,
         "candidates": {
             c.label: {
                 "bic": bics[c],
-                "delta_bic": bics[c] - bics[kept],
+                "delta_bic": bics[c] - bics[kept] if kept in bics else math.nan,
                 "parameters": len(f.names),
                 "weighted_ssr": f.ssr,
                 "converged": f.success,
@@ -586,6 +630,22 @@ def _select_direction(
         "threshold": spec.bic_threshold,
         "decided_at_cap": decided,
     }
+    if failed_base:
+        # the failed base in the record as what it was: not converged, never ranked
+        record["candidates"][base.label] = {
+            "bic": None,
+            "delta_bic": None,
+            "parameters": len(bf.names),
+            "weighted_ssr": bf.ssr,
+            "converged": False,
+            "iterations": bf.iterations,
+            "extra_parameters_resolved": None,
+            "log_constant_rms": getattr(bf, "log_constant_rms", None),
+            "failed": bf.message,
+        }
+    if kept == base and failed_base:
+        record["not_selected"] = why
+        return base, record
     # the margin to the next candidate the rule could have kept (resolved extras only)
     others = [bics[c] - bics[kept] for c in fits if c != kept and adm[c]]
     record["margin"] = min(others) if others else None
@@ -641,26 +701,33 @@ def fit_nls(
         model, probs, start, rigs, spec, progress=progress, rig_start=rig_start
     )
     direction = None
-    if fits[chosen].success:
-        kept, direction = _select_direction(
-            model, manifest, probs, start, rigs, fits, chosen,
-            progress=progress, rig_start=rig_start,
+    # a failed base still runs the selection, from the data-driven start (not from the
+    # failed iterate; see _select_direction): a misspecified base is where a richer
+    # candidate is needed
+    kept, direction = _select_direction(
+        model, manifest, probs, start, rigs, fits, chosen,
+        progress=progress, rig_start=rig_start,
+    )  # fmt: skip
+    if direction is not None and kept.label != direction["base"]:
+        # the kept candidate fitted like the base: its own weights and sigma0 selection
+        spec = kept.spec(spec, sorted(rigs))
+        base_fits = fits
+        capped = direction["_fit"]
+        offsets = {k: v for k, v in capped.values.items() if k.startswith("offset@")}
+        # each law's own parameters from the base's fit of that law; after a failed base
+        # from the data-driven start (nothing from the failed iterate)
+        own: dict[str, NLSFit | LuGreParams] = (
+            dict(base_fits) if base_fits[chosen].success else {law: start for law in base_fits}
+        )
+        fits, chosen, selection = _fit_laws(
+            model, probs, _start_of(model, capped, start), rigs, spec,
+            progress=progress, rig_start={**(rig_start or {}), **offsets},
+            law_starts=_law_starts(model, capped, own, start),
         )  # fmt: skip
-        if direction is not None and kept.label != direction["base"]:
-            # the kept candidate fitted like the base: its own weights and sigma0 selection
-            spec = kept.spec(spec, sorted(rigs))
-            base_fits = fits
-            capped = direction["_fit"]
-            offsets = {k: v for k, v in capped.values.items() if k.startswith("offset@")}
-            fits, chosen, selection = _fit_laws(
-                model, probs, _start_of(model, capped, start), rigs, spec,
-                progress=progress, rig_start={**(rig_start or {}), **offsets},
-                law_starts=_law_starts(model, capped, base_fits, start),
-            )  # fmt: skip
-            direction["alternative_fit"] = {
-                "label": direction["base"],
-                "fit": base_fits[chosen].to_json(),
-            }
+        direction["alternative_fit"] = {
+            "label": direction["base"],
+            "fit": base_fits[chosen].to_json(),
+        }
     if direction is not None:
         direction.pop("_fit", None)
     failed = not fits[chosen].success

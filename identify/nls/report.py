@@ -396,13 +396,19 @@ def _direction_lines(r: NLSResult) -> list[str]:
     d = r.direction
     if d is None:
         return [f"direction model: {_direction_label(r)} (forced by [fit] per_direction / offset)"]
+    path = [f"  path: {d['path']}"] if d.get("path", "").startswith("the base fit") else []
     if d.get("not_selected"):
-        return [f"direction model: {d['chosen']} (not selected: {d['not_selected']})"]
-    cands = sorted(d["candidates"].items(), key=lambda kv: kv[1]["bic"])
+        return [f"direction model: {d['chosen']} (not selected: {d['not_selected']})", *path]
+    # a failed base (not ranked, bic None) is listed last, as failed
+    ranked = {lab: c for lab, c in d["candidates"].items() if c["bic"] is not None}
+    cands = sorted(ranked.items(), key=lambda kv: kv[1]["bic"])
     parts = [
         f"{lab} {c['bic']:.1f} ({c['delta_bic']:+.1f}{'' if c['converged'] else ', capped'}"
         f"{'' if c.get('extra_parameters_resolved', True) else ', extra not resolved'})"
         for lab, c in cands
+    ]
+    parts += [
+        f"{lab} failed, not ranked" for lab, c in d["candidates"].items() if lab not in ranked
     ]
     L = [
         f"direction model selection (BIC on n_eff = {d['effective_samples']:.0f}, "
@@ -410,7 +416,8 @@ def _direction_lines(r: NLSResult) -> list[str]:
         f"{d['sigma0_law']}): "
         + ", ".join(parts)
         + f": chosen {d['chosen']}"
-        + (f" by dBIC {d['margin']:.1f}" if d.get("margin") is not None else "")
+        + (f" by dBIC {d['margin']:.1f}" if d.get("margin") is not None else ""),
+        *(path if d["candidates"].keys() != ranked.keys() else []),
     ]
     for lab, why in d.get("skipped", {}).items():
         L.append(f"  candidate {lab} not fitted: {why}")
