@@ -605,6 +605,19 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         tests=("tests/test_nls_fit.py",),
     ),
     Mutation(
+        "direction-start-failed-base",
+        "identify/nls/engine.py",
+        "    cstart = start if failed_base else _candidate_start(model, bf, start)",
+        "    cstart = _candidate_start(model, bf, start)",
+        (),
+        "NLS direction selection after a failed base: the richer candidates start from the "
+        "failed base's iterate instead of the data-driven start",
+        tests=(
+            "tests/test_nls_asym.py::"
+            "test_a_failed_base_starts_the_direction_selection_from_the_data",
+        ),
+    ),
+    Mutation(
         "idim-iv-as-ls",
         "identify/idim.py",
         "new, cov_new, e_new = _solve(w, y, z, lag)",
