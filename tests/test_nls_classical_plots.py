@@ -62,14 +62,26 @@ def classical_run(tmp_path_factory):
     return rc, man, out
 
 
-def _twin_torque(lg, p: StribeckParams, J: float, K: float, v_eps: float) -> np.ndarray:
+def _twin_torque(
+    lg, p: StribeckParams, J: float, K: float, v_eps: float, window: float
+) -> np.ndarray:
     """Independent numpy twin of the classical model torque along the measured motion:
-    J a + K theta + tanh(v / v_eps) S(v) + sigma2 v + offset, central differences."""
+    J a + K theta + tanh(v / v_eps) S(v) + sigma2 v + offset; a by central differences, v of
+    a constant-speed log the least-squares line's slope (``np.polyfit``) through the samples
+    within ``window / 2`` (in sample count, cut at the ends: ``[fit] velocity_window``)."""
     t, th = np.asarray(lg.t), np.asarray(lg["position"])
     h1, h2 = t[1:-1] - t[:-2], t[2:] - t[1:-1]
     d1, d2 = (th[1:-1] - th[:-2]) / h1, (th[2:] - th[1:-1]) / h2
-    v = (d1 * h2 + d2 * h1) / (h1 + h2)
     a = 2 * (d2 - d1) / (h1 + h2)
+    h = max(1, round(window / (2 * float(np.median(np.diff(t))))))
+    v = np.array(
+        [
+            np.polyfit(
+                t[max(0, i - h) : i + h + 1] - t[i], th[max(0, i - h) : i + h + 1] - th[i], 1
+            )[0]
+            for i in range(1, t.size - 1)
+        ]
+    )
     neg = v < 0
     tc = np.where(neg, p.negative("Tc"), p.Tc)
     ts = np.where(neg, p.negative("Ts"), p.Ts)
@@ -93,7 +105,7 @@ def test_simulate_log_classical_is_the_model_torque():
         s = simulate_log(lg, CLASSICAL_TRUTH, v_eps=v_eps)
         assert s.signal == "torque" and s.unit == "N m"
         ve = v_eps if v_eps is not None else Q / (2 * float(np.median(np.diff(lg.t))))
-        twin = _twin_torque(lg, CLASSICAL_TRUTH, rig.J_m, rig.K_C, ve)
+        twin = _twin_torque(lg, CLASSICAL_TRUTH, rig.J_m, rig.K_C, ve, man.fit.velocity_window)
         # same formula, float64 round-off on ~2e-2 N m
         np.testing.assert_allclose(s.simulated, twin, rtol=0, atol=1e-12)
         np.testing.assert_allclose(s.measured, np.asarray(lg["torque"])[1:-1], rtol=0, atol=0)
