@@ -602,7 +602,7 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         "return 1.0 / np.maximum(rms_per_log(r_raw), floors) ** 2",
         (),
         "NLS per-log weights 1/s_i^2 instead of 1/s_i (the residual is multiplied by them)",
-        tests=("tests/test_nls_fit.py",),
+        tests=("tests/test_nls_fit.py::test_torque_logs_are_weighted_by_their_own_residual_rms",),
     ),
     Mutation(
         "velocity-window-ignored",

@@ -86,6 +86,29 @@ def test_reduced_set_recovers_truth(reduced_fit):
     assert p.friction.deflection_dependent
 
 
+def test_torque_logs_are_weighted_by_their_own_residual_rms(tmp_path):
+    """Each log's weight is 1 / s_i, s_i its residual's RMS at the reweighting's fixed point:
+    every constant-speed (torque) log's weighted residual has RMS 1 within the reweighting's
+    25 % stopping tolerance (the weights are from the point before the last solve). A weight
+    1 / s_i^2 (~5000 / (N m) at s_i ~ 2e-4 N m) or a missing one is far outside."""
+    from servoforge.identify import pipeline
+
+    logs = _log(
+        [f"stribeck/{d}{s}rpm.csv" for s in (5, 30, 100, 300) for d in ("", "n")],
+        "constant_speed",
+        "free",
+    )
+    fit = '\n[fit]\nsigma0 = "z"\nfree = ["Tc", "Ts", "sigma2", "vs"]\n'
+    man = load_manifest(_dataset(tmp_path, fit=fit, logs=logs))
+    res = pipeline.run(man, "nls").nls.result
+    f = res.fit
+    assert f.success
+    for pb, w, r in zip(res.problems, f.weights, f.residuals, strict=True):
+        assert pb.residual == "torque"
+        z = float(w) * float(np.sqrt(np.mean(np.asarray(r) ** 2)))
+        assert 0.75 < z < 1.34, (pb.log.path.name, z)
+
+
 def test_reduced_report_contents(reduced_fit):
     """The report names the covariance, the solver, the residual RMS per log and per kind,
     the kinds that determine each parameter, and the correlation matrix."""
