@@ -536,6 +536,11 @@ def _select_direction(
         else f"the base fit ({base.label}) converged: the candidates started from it"
     )
 
+    def refused(why: str) -> tuple[Candidate, dict[str, Any]]:
+        # after a failed base: nothing richer stands, the failed base is the result
+        rec = {"chosen": base.label, "base": base.label, "not_selected": why, "path": path}
+        return base, {**rec, "skipped": skipped}
+
     def supported(c: Candidate) -> bool:
         try:
             check_supports(dataclasses.replace(manifest, fit=c.spec(spec, used)), probs)
@@ -549,10 +554,8 @@ def _select_direction(
     # sines through both directions) that tell the candidates apart
     ref = rich if rich != base and supported(rich) else base
     if ref == base:
-        if failed_base:  # nothing richer to try: the failed base stands
-            why = "no richer candidate the logs support"
-            return base, {"chosen": base.label, "base": base.label, "not_selected": why,
-                          "path": path, "skipped": skipped}  # fmt: skip
+        if failed_base:  # nothing richer to try
+            return refused("no richer candidate the logs support")
         fits[base] = bf
     else:
         fits[rich] = fit_law(
@@ -560,9 +563,7 @@ def _select_direction(
             progress=progress, rig_start=rig_start,
         )  # fmt: skip
         if failed_base and not fits[rich].success:
-            why = f"the richest candidate ({rich.label}) failed too: {fits[rich].message}"
-            return base, {"chosen": base.label, "base": base.label, "not_selected": why,
-                          "path": path, "skipped": skipped}  # fmt: skip
+            return refused(f"the richest candidate ({rich.label}) failed too: {fits[rich].message}")
     w = fits[ref].weights
     # a candidate with an offset starts from the reference's solution and offsets (its
     # restriction: a capped solve from offset 0 under the reference's weights can stop far
@@ -596,9 +597,9 @@ def _select_direction(
             )  # fmt: skip
             kept, bics, decided = rank(fits, n_eff, spec.bic_threshold, simpler)
     adm = admissible(fits, n_eff, simpler)
-    if kept is None:  # after a failed base: no richer candidate resolves its extras
+    unresolved = kept is None  # after a failed base: no richer candidate resolves its extras
+    if unresolved:
         kept = base
-        why = "no richer candidate resolves its extra quantities over the failed base"
     record = {
         "test": "BIC on the effective sample size of the logs that see both directions "
         "(n_eff = sum N_i / tau_i over them, from the reference candidate's residuals), "
@@ -643,8 +644,10 @@ def _select_direction(
             "log_constant_rms": getattr(bf, "log_constant_rms", None),
             "failed": bf.message,
         }
-    if kept == base and failed_base:
-        record["not_selected"] = why
+    if unresolved:
+        record["not_selected"] = (
+            "no richer candidate resolves its extra quantities over the failed base"
+        )
         return base, record
     # the margin to the next candidate the rule could have kept (resolved extras only)
     others = [bics[c] - bics[kept] for c in fits if c != kept and adm[c]]

@@ -176,10 +176,11 @@ def torque_log_motion(
     the friction model along this velocity, and the encoder's rounding makes the central
     difference an input with errors (errors in variables) that the nonlinear bristle model
     turns into a bias. On the virtual set stiff-6x-light (K_C 6x, J_m 1.5x axis B's,
-    T_S = 2.5 T_C, sigma_2 0.1x; 16-bit encoder, 2 ms logs, no process noise) the fits of
-    20 realizations had T_C +1.19 and sigma_2 -1.15 SE on average (a 16x finer encoder: within
-    0.5 SE); with the velocity over 18 ms windows T_C -0.12 and sigma_2 +0.07 SE (6
-    realizations; ``benchmarks/coverage_asym.txt``, section D). A constant-speed run holds
+    T_S = 2.5 T_C, sigma_2 0.1x; 16-bit encoder, 2 ms logs) the fits of 20 realizations had
+    T_C +1.05, sigma_2 -0.87 and sigma_1 -1.38 SE on average (without process noise T_C
+    +1.19, sigma_2 -1.15; a 16x finer encoder: within 0.5 SE); with this 20 ms window T_C
+    +0.00, sigma_2 +0.10, sigma_1 +0.52 (``benchmarks/coverage_asym.txt``, fifth study). A
+    constant-speed run holds
     its speed (that is what it is for), so the window loses no information the residual
     needs; the acceleration (the J theta'' term, linear in the data) keeps the central
     difference.

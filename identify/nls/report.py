@@ -396,7 +396,7 @@ def _direction_lines(r: NLSResult) -> list[str]:
     d = r.direction
     if d is None:
         return [f"direction model: {_direction_label(r)} (forced by [fit] per_direction / offset)"]
-    path = [f"  path: {d['path']}"] if d.get("path", "").startswith("the base fit") else []
+    path = [f"  path: {d['path']}"] if d.get("path") else []
     if d.get("not_selected"):
         return [f"direction model: {d['chosen']} (not selected: {d['not_selected']})", *path]
     # a failed base (not ranked, bic None) is listed last, as failed
