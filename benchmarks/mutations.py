@@ -618,6 +618,26 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         ),
     ),
     Mutation(
+        "log-level-blocks-kept",
+        "identify/nls/statistics.py",
+        "            M -= np.outer(d_b, d_b)",
+        "            M -= 0 * np.outer(d_b, d_b)",
+        (),
+        "the log-level covariance term counts the whole log again instead of what it shows "
+        "beyond its blocks (the block jackknife's share twice)",
+        tests=("tests/test_nls_log_level.py",),
+    ),
+    Mutation(
+        "log-level-term-unused",
+        "identify/nls/statistics.py",
+        "            cov_y[np.ix_(free, free)] += clog",
+        "            cov_y[np.ix_(free, free)] += 0 * clog",
+        (),
+        "the NLS covariance without the log-level term (an error the blocks of a log share "
+        "is counted as independent per block: the split's intervals 4x too narrow)",
+        tests=("tests/test_nls_fit.py::test_reported_covariance_holds_the_log_level_term",),
+    ),
+    Mutation(
         "direction-start-failed-base",
         "identify/nls/engine.py",
         "    cstart = start if failed_base else _candidate_start(model, bf, start)",

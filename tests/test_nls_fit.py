@@ -340,3 +340,46 @@ def test_preroll_removes_the_bristle_start_transient(tmp_path, speed):
         heads[pre] = abs(float(np.mean(r[:25])))
     assert heads[man.fit.preroll] < 1.2e-4
     assert heads[0.0] > 5e-4
+
+
+def test_reported_covariance_holds_the_log_level_term(tmp_path, monkeypatch):
+    """The fit's covariance is the block jackknife plus the log-level term (and the other
+    terms): with the term replaced by a known matrix c I (solver variables) the reported
+    covariance moves by exactly T diag(scale) c I diag(scale) T^T (T: the reported
+    parameters from the internal ones, Ts = Tc + (Ts - Tc)), to round-off; its logs'
+    shares are reported in the covariance's description."""
+    from servoforge.identify import pipeline
+    from servoforge.identify.nls import engine
+    from servoforge.identify.nls import statistics as st
+
+    seen = []
+
+    def keep(s):
+        seen.append(s)
+        return st.statistics(s)
+
+    monkeypatch.setattr(engine, "statistics", keep)
+    logs = _log(
+        [f"stribeck/{d}{s}rpm.csv" for s in (5, 30, 100, 300) for d in ("", "n")],
+        "constant_speed",
+        "free",
+    )
+    fit = '\n[fit]\nsigma0 = "z"\nfree = ["Tc", "Ts", "sigma2", "vs"]\n'
+    man = load_manifest(_dataset(tmp_path, fit=fit, logs=logs))
+    assert pipeline.run(man, "nls").nls.result.fit.success
+    s = seen[-1]
+    c = 1e-4
+    p = len(s.pars)
+    monkeypatch.setattr(st, "log_level_covariance", lambda *a: (np.zeros((p, p)), {}))
+    base = st.statistics(s)
+    monkeypatch.setattr(st, "log_level_covariance", lambda *a: (c * np.eye(p), {0: 1.0}))
+    moved = st.statistics(s)
+    names = base.names
+    T = np.eye(p)
+    if "Ts" in names and "Tc" in names:
+        T[names.index("Ts"), names.index("Tc")] = 1.0
+    D = np.diag(s.scale)
+    np.testing.assert_allclose(moved.cov - base.cov, T @ D @ (c * np.eye(p)) @ D @ T.T,
+                               rtol=1e-9, atol=1e-12 * c * float(np.max(s.scale)) ** 2)  # fmt: skip
+    assert s.probs[0].name in moved.to_json()["covariance"]
+    assert "largest shares" not in base.to_json()["covariance"]

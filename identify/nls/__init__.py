@@ -79,6 +79,11 @@ are ~1-2 s, the whole log; whole logs as clusters were measured and not kept:
 :func:`~.statistics.residual_clusters`): Cov = (B - 1)/B sum_b (d_b - mean d)(d_b - mean d)^T with
 d_b = (H - H_b)^-1 g_b, H = J^T J, H_b = J_b^T J_b, g_b = J_b^T r_b. 95 % intervals are
 estimate +- 1.96 SE. A parameter at an active bound is named and gets no interval.
+**Log level**: blocks of one log that share an error (a disturbance slower than a block)
+are counted as independent, so what leaving out the whole log shows beyond leaving out its
+blocks is added (:func:`~.statistics.log_level_covariance`; measured: the offset /
+asymmetry split of asym10-offset20 rests on the one sine that breaks away in one direction
+only, whose blocks each move the offset by 0.02-0.29 SE and the whole log by 3.6).
 **Input error**: the fitted sine driving a sine_torque log is itself an estimate (its
 coefficients' covariance from the torque it leaves); that error, one draw per log that the
 parameters absorb and the residual sandwich cannot see, is propagated to first order and

@@ -304,6 +304,16 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
             else ""
         )
         + (
+            "plus what leaving out whole logs shows beyond their blocks (largest: "
+            + ", ".join(
+                f"{k} {v:.0%}"
+                for k, v in sorted(f.log_level_share.items(), key=lambda kv: -kv[1])[:2]
+            )
+            + "), "
+            if getattr(f, "log_level_share", None)
+            else ""
+        )
+        + (
             f"plus each log's own constant torque error as one cluster (RMS "
             f"{f.log_constant_rms:.3g} N m over {f.log_constant_logs} logs), "
             if getattr(f, "log_constant_rms", None)

@@ -4,6 +4,8 @@ Covariance: the cluster jackknife (CR3) sandwich over blocks within each log, ea
 ``BLOCK_TAUS`` integrated autocorrelation times of its log's residual long and at least
 ``[fit] block`` seconds (:func:`cluster_jackknife`, :func:`residual_clusters`; why:
 :mod:`servoforge.identify.nls`),
+plus what leaving out whole logs shows beyond leaving out their blocks
+(:func:`log_level_covariance`: an error the blocks of a log share),
 plus the fitted sine inputs' coefficient error propagated to first order
 (:func:`input_error_covariance`), plus, where an offset is fitted, each log's own constant
 torque error as one cluster (:func:`log_disturbance_covariance`: what a log does not show,
@@ -34,6 +36,7 @@ __all__ = [
     "not_moved",
     "cluster_jackknife",
     "residual_clusters",
+    "log_level_covariance",
     "iat",
     "quantile",
 ]
@@ -102,6 +105,8 @@ class NLSFit:
     log_constant_rms: float | None = None
     #: logs it was estimated from
     log_constant_logs: int = 0
+    #: log -> its share of the log-level covariance term (:func:`log_level_covariance`)
+    log_level_share: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready summary."""
@@ -137,7 +142,18 @@ class NLSFit:
                 "seconds": self.seconds,
             },
             "covariance": "cluster jackknife (CR3 sandwich) over blocks within each log, "
-            "each >= 10 integrated autocorrelation times of the log's residual"
+            "each >= 10 integrated autocorrelation times of the log's residual, plus what "
+            "leaving out whole logs shows beyond their blocks"
+            + (
+                " (largest shares: "
+                + ", ".join(
+                    f"{k} {v:.0%}"
+                    for k, v in sorted(self.log_level_share.items(), key=lambda kv: -kv[1])[:3]
+                )
+                + ")"
+                if self.log_level_share
+                else ""
+            )
             + (
                 f", plus the fitted sine input's coefficient error of "
                 f"{len(self.input_error_logs)} logs propagated to first order"
@@ -176,6 +192,11 @@ def iat(r: np.ndarray, max_lag: int = 2000) -> float:
     return float(min(tau, n))
 
 
+def _leave_out_shift(J: np.ndarray, r: np.ndarray, ix: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """One Newton step from the full solution without rows ``ix``: (H - H_ix)^-1 g_ix."""
+    return np.linalg.pinv(H - J[ix].T @ J[ix], rcond=1e-12) @ (J[ix].T @ r[ix])
+
+
 def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=None):
     """Return the cluster jackknife covariance of a least-squares estimate (CR3 / CV3).
 
@@ -204,12 +225,85 @@ def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=
         The p x p covariance (B - 1) / B sum_b (d_b - mean d)(d_b - mean d)^T.
     """
     H = J.T @ J if H is None else H
-    d = np.array(
-        [np.linalg.pinv(H - J[ix].T @ J[ix], rcond=1e-12) @ (J[ix].T @ r[ix]) for ix in blocks]
-    )
+    d = np.array([_leave_out_shift(J, r, ix, H) for ix in blocks])
     nb = len(blocks)
     dc = d - d.mean(axis=0)
     return (nb - 1) / nb * (dc.T @ dc)
+
+
+def log_level_covariance(
+    J: np.ndarray,
+    r: np.ndarray,
+    blocks: list[np.ndarray],
+    sizes: Sequence[int],
+    H: np.ndarray | None = None,
+) -> tuple[np.ndarray, dict[int, float]]:
+    """Return what leaving out whole logs shows beyond leaving out their blocks.
+
+    The blocks within a log are counted as independent clusters. Where a log's blocks share
+    an error (a disturbance slower than a block, a log-level draw of the noise that moves
+    the same parameters in every block) the block jackknife misses its covariance: leaving
+    out the whole log moves the estimate by ``d_l = (H - H_l)^-1 g_l`` (:func:`cluster_jackknife`
+    with the log as the cluster), more than its blocks' ``d_b`` together. The term is
+    ``sum_l (d_l d_l^T - sum_{b in l} d_b d_b^T)``, its negative eigenvalues clipped: the
+    covariance is at least what either level of the nesting shows. Logs of one block add
+    nothing. Where an offset is fitted it overlaps :func:`log_disturbance_covariance` (a
+    constant torque over a log is one such shared error); both are kept, the coverage below
+    is with both.
+
+    Measured (``benchmarks/coverage_asym.txt``, "sixth study"): on asym10-offset20
+    realization 2 the offset / asymmetry split rests on the one sine whose peak reaches the
+    breakaway in one direction only (20 % of rated); leaving that log out moves the fixed
+    rig's offset by 3.6 block-SE, its five blocks by 0.02-0.29 each; the estimate was
+    1.6 % (7 block-SE) off. Without the process noise the same realization is 0.4 SE off,
+    and a stationary noise model (each log's residual autocovariance as a Toeplitz
+    covariance) gives the block jackknife's SE within 10 %: the error is the log-level
+    share of the process noise, not the noise level.
+
+    Parameters
+    ----------
+    J, r, blocks, H
+        As :func:`cluster_jackknife` (``blocks`` in the order of the logs).
+    sizes
+        Residual rows of each log, in the order of ``r``.
+
+    Returns
+    -------
+    tuple
+        The p x p covariance and, per log index, its share of the term (for the report:
+        the logs' parts projected on the term's positive eigenspace, the positive ones
+        normalized to sum to 1).
+    """
+    H = J.T @ J if H is None else H
+    p = J.shape[1]
+    out = np.zeros((p, p))
+    starts = np.cumsum([0, *sizes])
+    by_log: dict[int, list[np.ndarray]] = {}
+    for ix in blocks:
+        i = int(np.searchsorted(starts, ix[0], side="right")) - 1
+        by_log.setdefault(i, []).append(ix)
+    parts: dict[int, np.ndarray] = {}
+    for i, own in by_log.items():
+        if len(own) < 2:
+            continue
+        d_l = _leave_out_shift(J, r, np.concatenate(own), H)
+        M = np.outer(d_l, d_l)
+        for b in own:
+            d_b = _leave_out_shift(J, r, b, H)
+            M -= np.outer(d_b, d_b)
+        parts[i] = M
+        out += M
+    if not parts:
+        return out, {}
+    w, V = np.linalg.eigh(0.5 * (out + out.T))
+    out = (V * np.maximum(w, 0.0)) @ V.T
+    # each log's share of the clipped term: its part projected on the term's positive
+    # eigenspace, normalized over the logs whose projection is positive
+    P = (V * (w > 0)) @ V.T
+    pos = {i: float(np.trace(P @ M @ P)) for i, M in parts.items()}
+    tot = sum(v for v in pos.values() if v > 0)
+    share = {i: v / tot for i, v in pos.items() if v > 0} if tot > 0 else {}
+    return out, share
 
 
 def residual_clusters(
@@ -473,6 +567,14 @@ def statistics(s: Solved) -> NLSFit:
             cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
     except (np.linalg.LinAlgError, ValueError):
         message += "; the covariance could not be computed (singular blocks)"
+    log_share: dict[str, float] = {}
+    try:
+        if finite and Jf.size:
+            clog, shares = log_level_covariance(Jf, r, blocks, list(sizes), H)
+            cov_y[np.ix_(free, free)] += clog
+            log_share = {probs[i].name: sh for i, sh in shares.items()}
+    except (np.linalg.LinAlgError, ValueError):
+        message += "; the logs' level covariance could not be computed"
     rms_c, n_logs_c = 0.0, 0
     if finite and Jf.size:
         try:
@@ -618,6 +720,7 @@ def statistics(s: Solved) -> NLSFit:
         input_error_logs=input_logs,
         log_constant_rms=rms_c if n_logs_c else None,
         log_constant_logs=n_logs_c,
+        log_level_share=log_share,
     )
 
 
