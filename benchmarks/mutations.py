@@ -638,6 +638,19 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         tests=("tests/test_nls_fit.py::test_reported_covariance_holds_the_log_level_term",),
     ),
     Mutation(
+        "wald-with-log-level",
+        "identify/nls/direction.py",
+        "    C = L @ np.asarray(fit.cov if sel is None else sel) @ L.T",
+        "    C = L @ np.asarray(fit.cov) @ L.T",
+        (),
+        "the direction selection's Wald test on the covariance with the log-level term (a "
+        "split resting on one or two logs is not resolved: wrong simpler models, T_C 33 SE)",
+        tests=(
+            "tests/test_nls_asym.py::"
+            "test_resolved_tests_on_the_covariance_without_the_log_level_term",
+        ),
+    ),
+    Mutation(
         "direction-start-failed-base",
         "identify/nls/engine.py",
         "    cstart = start if failed_base else _candidate_start(model, bf, start)",

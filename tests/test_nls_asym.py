@@ -160,6 +160,20 @@ def test_resolved_is_a_wald_test_at_the_bic_penalty():
     assert not resolved(fit, pd, sym, n_eff)
 
 
+def test_resolved_tests_on_the_covariance_without_the_log_level_term():
+    """The Wald test reads ``cov_selection`` (the covariance without the log-level term)
+    where the fit has one: an offset at 3 SE of it is resolved although the reported
+    covariance (with the term, 4x the variance) puts it at 1.5 SE; without
+    ``cov_selection`` (None) the reported one decides."""
+    n_eff = 100.0
+    so, sym = Candidate(False, True), Candidate(False, False)
+    fit = SimpleNamespace(names=["Tc", "offset@fixed"], estimate={"Tc": 1.0, "offset@fixed": 3.0},
+                          cov=4 * np.eye(2), cov_selection=np.eye(2))  # fmt: skip
+    assert resolved(fit, so, sym, n_eff)
+    fit.cov_selection = None
+    assert not resolved(fit, so, sym, n_eff)
+
+
 def test_forced_choice_is_a_single_candidate():
     """[fit] per_direction / offset in the manifest force the user's model (no selection)."""
     spec = SimpleNamespace(per_direction=True, offset=("fixed",), declared=("per_direction",))

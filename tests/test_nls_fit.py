@@ -346,8 +346,9 @@ def test_reported_covariance_holds_the_log_level_term(tmp_path, monkeypatch):
     """The fit's covariance is the block jackknife plus the log-level term (and the other
     terms): with the term replaced by a known matrix c I (solver variables) the reported
     covariance moves by exactly T diag(scale) c I diag(scale) T^T (T: the reported
-    parameters from the internal ones, Ts = Tc + (Ts - Tc)), to round-off; its logs'
-    shares are reported in the covariance's description."""
+    parameters from the internal ones, Ts = Tc + (Ts - Tc)), to round-off, while the
+    selection's covariance stays without it; its logs' shares are reported in the
+    covariance's description."""
     from servoforge.identify import pipeline
     from servoforge.identify.nls import engine
     from servoforge.identify.nls import statistics as st
@@ -381,5 +382,7 @@ def test_reported_covariance_holds_the_log_level_term(tmp_path, monkeypatch):
     D = np.diag(s.scale)
     np.testing.assert_allclose(moved.cov - base.cov, T @ D @ (c * np.eye(p)) @ D @ T.T,
                                rtol=1e-9, atol=1e-12 * c * float(np.max(s.scale)) ** 2)  # fmt: skip
+    # the selection's Wald test reads the covariance without the term
+    np.testing.assert_allclose(moved.cov_selection, base.cov, rtol=1e-12, atol=0)
     assert s.probs[0].name in moved.to_json()["covariance"]
     assert "largest shares" not in base.to_json()["covariance"]

@@ -158,7 +158,10 @@ def resolved(fit: NLSFit, rich: Candidate, simple: Candidate, n_eff: float) -> b
     """Tell whether ``rich``'s extra quantities over ``simple`` are resolved beyond the full error.
 
     Wald statistic W = d^T C^-1 d of the extra quantities d (:func:`extra_quantities`) with
-    C their covariance from ``fit.cov``, which holds the fitted sine inputs' coefficient
+    C their covariance from ``fit.cov_selection`` (``fit.cov`` without its log-level term,
+    :func:`~.statistics.log_level_covariance`: with it a split resting on one or two logs
+    is not resolved, and the simpler model that wins forces the offset or the asymmetry to
+    zero, T_C 33 SE off on asym20-offset10), which holds the fitted sine inputs' coefficient
     error (:func:`~.statistics.input_error_covariance`) besides the residuals' scatter;
     resolved when W > k ln(n_eff), k = len(d): the BIC penalty of those k parameters (for a
     well-specified model with exact inputs W is the likelihood-ratio statistic BIC already
@@ -175,7 +178,8 @@ def resolved(fit: NLSFit, rich: Candidate, simple: Candidate, n_eff: float) -> b
     L = np.vstack(rows)
     names = list(fit.names)
     est = np.array([fit.estimate[n] for n in names])
-    C = L @ np.asarray(fit.cov) @ L.T
+    sel = getattr(fit, "cov_selection", None)
+    C = L @ np.asarray(fit.cov if sel is None else sel) @ L.T
     if not np.all(np.isfinite(C)) or C.size == 0:
         return False
     d = L @ est

@@ -107,6 +107,9 @@ class NLSFit:
     log_constant_logs: int = 0
     #: log -> its share of the log-level covariance term (:func:`log_level_covariance`)
     log_level_share: dict[str, float] = field(default_factory=dict)
+    #: ``cov`` without the log-level term: the direction selection's Wald test
+    #: (:func:`.direction.resolved`); None: ``cov``
+    cov_selection: np.ndarray | None = field(repr=False, default=None)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready summary."""
@@ -568,10 +571,11 @@ def statistics(s: Solved) -> NLSFit:
     except (np.linalg.LinAlgError, ValueError):
         message += "; the covariance could not be computed (singular blocks)"
     log_share: dict[str, float] = {}
+    clog_y = np.zeros((p, p))
     try:
         if finite and Jf.size:
             clog, shares = log_level_covariance(Jf, r, blocks, list(sizes), H)
-            cov_y[np.ix_(free, free)] += clog
+            clog_y[np.ix_(free, free)] = clog
             log_share = {probs[i].name: sh for i, sh in shares.items()}
     except (np.linalg.LinAlgError, ValueError):
         message += "; the logs' level covariance could not be computed"
@@ -593,12 +597,21 @@ def statistics(s: Solved) -> NLSFit:
         except (np.linalg.LinAlgError, ValueError, RuntimeError):
             message += "; the input error's covariance could not be computed"
             input_logs = []
-    cov_int = cov_y * np.outer(scale, scale)
-    cov_int = np.where(np.isnan(cov_int), 0.0, cov_int)
-    cov = T @ cov_int @ T.T
-    for i in np.flatnonzero(active):
-        cov[i, :] = np.nan
-        cov[:, i] = np.nan
+
+    def reported(c_y: np.ndarray) -> np.ndarray:
+        c_int = c_y * np.outer(scale, scale)
+        c = T @ np.where(np.isnan(c_int), 0.0, c_int) @ T.T
+        c[active, :] = np.nan
+        c[:, active] = np.nan
+        return c
+
+    # the selection's Wald test keeps the covariance without the log-level term: with it,
+    # a split resting on one or two logs is not "resolved", and the simpler model that then
+    # wins forces the offset or the asymmetry to zero (asym20-offset10: 3 of 8 wrong models,
+    # T_C at 33 SE); the model choice is the one validated before the term, its intervals
+    # are the wider ones
+    cov_sel = reported(cov_y)
+    cov = reported(cov_y + clog_y)
     se = np.sqrt(np.abs(np.diag(cov)))
     zq = quantile(spec.level)
     d = np.sqrt(np.abs(np.diag(cov)))
@@ -721,6 +734,7 @@ def statistics(s: Solved) -> NLSFit:
         log_constant_rms=rms_c if n_logs_c else None,
         log_constant_logs=n_logs_c,
         log_level_share=log_share,
+        cov_selection=cov_sel,
     )
 
 
