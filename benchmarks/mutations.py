@@ -630,8 +630,8 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "log-level-term-unused",
         "identify/nls/statistics.py",
-        "            cov_y[np.ix_(free, free)] += clog",
-        "            cov_y[np.ix_(free, free)] += 0 * clog",
+        "    cov = reported(cov_y + clog_y)",
+        "    cov = reported(cov_y)",
         (),
         "the NLS covariance without the log-level term (an error the blocks of a log share "
         "is counted as independent per block: the split's intervals 4x too narrow)",
