@@ -86,6 +86,17 @@ def test_reduced_set_recovers_truth(reduced_fit):
     assert p.friction.deflection_dependent
 
 
+def _stribeck_manifest(tmp: Path):
+    """Eight constant-speed logs (5-300 rpm, both directions), the static part free."""
+    logs = _log(
+        [f"stribeck/{d}{s}rpm.csv" for s in (5, 30, 100, 300) for d in ("", "n")],
+        "constant_speed",
+        "free",
+    )
+    fit = '\n[fit]\nsigma0 = "z"\nfree = ["Tc", "Ts", "sigma2", "vs"]\n'
+    return load_manifest(_dataset(tmp, fit=fit, logs=logs))
+
+
 def test_torque_logs_are_weighted_by_their_own_residual_rms(tmp_path):
     """Each log's weight is 1 / s_i, s_i its residual's RMS at the reweighting's fixed point:
     every constant-speed (torque) log's weighted residual has RMS 1 within the reweighting's
@@ -93,14 +104,7 @@ def test_torque_logs_are_weighted_by_their_own_residual_rms(tmp_path):
     1 / s_i^2 (~5000 / (N m) at s_i ~ 2e-4 N m) or a missing one is far outside."""
     from servoforge.identify import pipeline
 
-    logs = _log(
-        [f"stribeck/{d}{s}rpm.csv" for s in (5, 30, 100, 300) for d in ("", "n")],
-        "constant_speed",
-        "free",
-    )
-    fit = '\n[fit]\nsigma0 = "z"\nfree = ["Tc", "Ts", "sigma2", "vs"]\n'
-    man = load_manifest(_dataset(tmp_path, fit=fit, logs=logs))
-    res = pipeline.run(man, "nls").nls.result
+    res = pipeline.run(_stribeck_manifest(tmp_path), "nls").nls.result
     f = res.fit
     assert f.success
     for pb, w, r in zip(res.problems, f.weights, f.residuals, strict=True):
@@ -360,14 +364,7 @@ def test_reported_covariance_holds_the_log_level_term(tmp_path, monkeypatch):
         return st.statistics(s)
 
     monkeypatch.setattr(engine, "statistics", keep)
-    logs = _log(
-        [f"stribeck/{d}{s}rpm.csv" for s in (5, 30, 100, 300) for d in ("", "n")],
-        "constant_speed",
-        "free",
-    )
-    fit = '\n[fit]\nsigma0 = "z"\nfree = ["Tc", "Ts", "sigma2", "vs"]\n'
-    man = load_manifest(_dataset(tmp_path, fit=fit, logs=logs))
-    assert pipeline.run(man, "nls").nls.result.fit.success
+    assert pipeline.run(_stribeck_manifest(tmp_path), "nls").nls.result.fit.success
     s = seen[-1]
     c = 1e-4
     p = len(s.pars)

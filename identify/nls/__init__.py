@@ -83,7 +83,9 @@ estimate +- 1.96 SE. A parameter at an active bound is named and gets no interva
 are counted as independent, so what leaving out the whole log shows beyond leaving out its
 blocks is added (:func:`~.statistics.log_level_covariance`; measured: the offset /
 asymmetry split of asym10-offset20 rests on the one sine that breaks away in one direction
-only, whose blocks each move the offset by 0.02-0.29 SE and the whole log by 3.6).
+only, whose blocks each move the offset by 0.02-0.29 SE and the whole log by 3.6). The
+direction selection's Wald test keeps the covariance without it
+(:func:`~.direction.resolved`).
 **Input error**: the fitted sine driving a sine_torque log is itself an estimate (its
 coefficients' covariance from the torque it leaves); that error, one draw per log that the
 parameters absorb and the residual sandwich cannot see, is propagated to first order and
