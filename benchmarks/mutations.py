@@ -628,6 +628,19 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         tests=("tests/test_nls_log_level.py",),
     ),
     Mutation(
+        "log-level-relative-cut",
+        "identify/nls/statistics.py",
+        "        keep = w_a > cut",
+        "        keep = w_a > 1e-12 * w_a.max()",
+        (),
+        "a log's leave-out shift inverts round-off where the log alone determines a direction "
+        "(the cut relative to H - H_l instead of H: SEs of 1e16)",
+        tests=(
+            "tests/test_nls_log_level.py::"
+            "test_log_level_term_without_a_shift_where_a_log_alone_determines_a_direction",
+        ),
+    ),
+    Mutation(
         "log-level-term-unused",
         "identify/nls/statistics.py",
         "    cov = reported(cov_y + clog_y)",

@@ -19,7 +19,7 @@ def test_log_level_term_is_whole_log_refits_beyond_block_refits():
     the full solution, its negative eigenvalues clipped (brute-force refits, 1e-9 relative:
     round-off on a condition number ~10); logs of one block add nothing."""
     rng = np.random.default_rng(4)
-    n_logs, n, p = 6, 120, 3
+    n_logs, n, p = 12, 120, 3
     sizes, blocks = _logs(n_logs, n, 4)
     J = rng.standard_normal((n_logs * n, p))
     y = J @ np.array([1.0, -2.0, 0.5]) + np.repeat(rng.normal(0, 0.5, n_logs), n)
@@ -45,6 +45,28 @@ def test_log_level_term_is_whole_log_refits_beyond_block_refits():
     one = [np.arange(k * n, (k + 1) * n) for k in range(n_logs)]
     got, share = log_level_covariance(J, r, one, sizes)
     assert not np.any(got) and share == {}
+    # fewer logs than a jackknife over logs needs (MIN_LOG_CLUSTERS): no term
+    few = [b for b in blocks if b[0] < 9 * n]
+    got, share = log_level_covariance(J[: 9 * n], r[: 9 * n], few, sizes[:9])
+    assert not np.any(got) and share == {}
+
+
+def test_log_level_term_without_a_shift_where_a_log_alone_determines_a_direction():
+    """A parameter that only log 0 sees: leaving that log out leaves it undetermined (H - H_0
+    is round-off, 1.7e-13 of H's 322 here), so the log gives no shift along it instead of
+    the round-off's inverse (the relative cut of a pseudo-inverse of H - H_0 alone kept it:
+    SEs of 1e16 on a closed-loop fit); the term is finite and zero."""
+    rng = np.random.default_rng(8)
+    n_logs, n = 12, 333
+    sizes, blocks = _logs(n_logs, n, 4)
+    J = np.zeros((n_logs * n, 1))
+    J[:n, 0] = rng.standard_normal(n)
+    assert 0 < abs(float((J.T @ J - J[:n].T @ J[:n])[0, 0])) < 1e-12
+    y = J[:, 0] * 0.5 + np.repeat(rng.normal(0, 0.3, n_logs), n) + rng.standard_normal(n_logs * n)
+    x = np.linalg.lstsq(J, y, rcond=None)[0]
+    r = J @ x - y
+    got, share = log_level_covariance(J, r, blocks, sizes)
+    assert np.all(np.isfinite(got)) and float(got[0, 0]) == 0.0 and share == {}
 
 
 def test_log_level_term_restores_coverage_of_an_error_the_blocks_of_a_log_share():

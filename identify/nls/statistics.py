@@ -250,9 +250,11 @@ def log_level_covariance(
     with the log as the cluster), more than its blocks' ``d_b`` together. The term is
     ``sum_l (d_l d_l^T - sum_{b in l} d_b d_b^T)``, its negative eigenvalues clipped: the
     covariance is at least what either level of the nesting shows. Logs of one block add
-    nothing. Where an offset is fitted it overlaps :func:`log_disturbance_covariance` (a
-    constant torque over a log is one such shared error); both are kept, the coverage below
-    is with both.
+    nothing; with fewer than :data:`MIN_LOG_CLUSTERS` logs there is no term (too few logs
+    for a jackknife over them), and where leaving out a log leaves a direction undetermined
+    (below 1e-12 of H's scale) that direction gets no shift from it. Where an offset is
+    fitted it overlaps :func:`log_disturbance_covariance` (a constant torque over a log is
+    one such shared error); both are kept, the coverage below is with both.
 
     Measured (``benchmarks/coverage_asym.txt``, "sixth study"): on asym10-offset20
     realization 2 the offset / asymmetry split rests on the one sine whose peak reaches the
@@ -280,6 +282,14 @@ def log_level_covariance(
     H = J.T @ J if H is None else H
     p = J.shape[1]
     out = np.zeros((p, p))
+    if len(sizes) < MIN_LOG_CLUSTERS:
+        # a jackknife over B logs has B - 1 degrees of freedom (one log: none), the rule of
+        # :func:`residual_clusters`: below it the blocks alone
+        return out, {}
+    # a log whose removal leaves a direction undetermined has no leave-out shift along it:
+    # cut at 1e-12 of H's scale (the difference H - H_l keeps only round-off there; its own
+    # relative cut would invert that, measured SEs of 1e16 on a one-log closed-loop fit)
+    cut = 1e-12 * float(np.linalg.norm(H, 2))
     starts = np.cumsum([0, *sizes])
     by_log: dict[int, list[np.ndarray]] = {}
     for ix in blocks:
@@ -289,7 +299,11 @@ def log_level_covariance(
     for i, own in by_log.items():
         if len(own) < 2:
             continue
-        d_l = _leave_out_shift(J, r, np.concatenate(own), H)
+        ix = np.concatenate(own)
+        A = H - J[ix].T @ J[ix]
+        w_a, V_a = np.linalg.eigh(0.5 * (A + A.T))
+        keep = w_a > cut
+        d_l = (V_a[:, keep] / w_a[keep]) @ (V_a[:, keep].T @ (J[ix].T @ r[ix]))
         M = np.outer(d_l, d_l)
         for b in own:
             d_b = _leave_out_shift(J, r, b, H)
