@@ -620,8 +620,8 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "log-level-blocks-kept",
         "identify/nls/statistics.py",
-        "            M -= np.outer(d_b, d_b)",
-        "            M -= 0 * np.outer(d_b, d_b)",
+        "        M = np.outer(d_l, d_l) - d[own].T @ d[own]",
+        "        M = np.outer(d_l, d_l)",
         (),
         "the log-level covariance term counts the whole log again instead of what it shows "
         "beyond its blocks (the block jackknife's share twice)",

@@ -305,11 +305,7 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
         )
         + (
             "plus what leaving out whole logs shows beyond their blocks (largest: "
-            + ", ".join(
-                f"{k} {v:.0%}"
-                for k, v in sorted(f.log_level_share.items(), key=lambda kv: -kv[1])[:2]
-            )
-            + "), "
+            f"{f.largest_log_shares(2)}), "
             if getattr(f, "log_level_share", None)
             else ""
         )

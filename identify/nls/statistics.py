@@ -111,6 +111,11 @@ class NLSFit:
     #: (:func:`.direction.resolved`); None: ``cov``
     cov_selection: np.ndarray | None = field(repr=False, default=None)
 
+    def largest_log_shares(self, k: int) -> str:
+        """Return the ``k`` logs with the largest shares of the log-level term, as text."""
+        top = sorted(self.log_level_share.items(), key=lambda kv: -kv[1])[:k]
+        return ", ".join(f"{name} {v:.0%}" for name, v in top)
+
     def to_json(self) -> dict[str, Any]:
         """JSON-ready summary."""
         return {
@@ -147,16 +152,7 @@ class NLSFit:
             "covariance": "cluster jackknife (CR3 sandwich) over blocks within each log, "
             "each >= 10 integrated autocorrelation times of the log's residual, plus what "
             "leaving out whole logs shows beyond their blocks"
-            + (
-                " (largest shares: "
-                + ", ".join(
-                    f"{k} {v:.0%}"
-                    for k, v in sorted(self.log_level_share.items(), key=lambda kv: -kv[1])[:3]
-                )
-                + ")"
-                if self.log_level_share
-                else ""
-            )
+            + (f" (largest shares: {self.largest_log_shares(3)})" if self.log_level_share else "")
             + (
                 f", plus the fitted sine input's coefficient error of "
                 f"{len(self.input_error_logs)} logs propagated to first order"
@@ -195,12 +191,20 @@ def iat(r: np.ndarray, max_lag: int = 2000) -> float:
     return float(min(tau, n))
 
 
-def _leave_out_shift(J: np.ndarray, r: np.ndarray, ix: np.ndarray, H: np.ndarray) -> np.ndarray:
-    """One Newton step from the full solution without rows ``ix``: (H - H_ix)^-1 g_ix."""
-    return np.linalg.pinv(H - J[ix].T @ J[ix], rcond=1e-12) @ (J[ix].T @ r[ix])
+def block_shifts(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H: np.ndarray):
+    """Leave-one-block-out shifts d_b = (H - H_b)^-1 g_b (one Newton step each), B x p.
+
+    Shared by :func:`cluster_jackknife` and :func:`log_level_covariance` (computed once per
+    fit).
+    """
+    return np.array(
+        [np.linalg.pinv(H - J[ix].T @ J[ix], rcond=1e-12) @ (J[ix].T @ r[ix]) for ix in blocks]
+    ).reshape(len(blocks), J.shape[1])
 
 
-def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=None):
+def cluster_jackknife(
+    J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=None, shifts=None
+) -> np.ndarray:
     """Return the cluster jackknife covariance of a least-squares estimate (CR3 / CV3).
 
     Leaving block b out moves the Gauss-Newton solution by d_b = (H - H_b)^-1 g_b, with
@@ -221,6 +225,8 @@ def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=
         Row indices of each block (cluster) of ``r``; B = ``len(blocks)``.
     H
         J^T J when the caller has it already (default: computed).
+    shifts
+        :func:`block_shifts` of these blocks when the caller has them (default: computed).
 
     Returns
     -------
@@ -228,7 +234,7 @@ def cluster_jackknife(J: np.ndarray, r: np.ndarray, blocks: list[np.ndarray], H=
         The p x p covariance (B - 1) / B sum_b (d_b - mean d)(d_b - mean d)^T.
     """
     H = J.T @ J if H is None else H
-    d = np.array([_leave_out_shift(J, r, ix, H) for ix in blocks])
+    d = block_shifts(J, r, blocks, H) if shifts is None else shifts
     nb = len(blocks)
     dc = d - d.mean(axis=0)
     return (nb - 1) / nb * (dc.T @ dc)
@@ -240,6 +246,7 @@ def log_level_covariance(
     blocks: list[np.ndarray],
     sizes: Sequence[int],
     H: np.ndarray | None = None,
+    shifts: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[int, float]]:
     """Return what leaving out whole logs shows beyond leaving out their blocks.
 
@@ -267,7 +274,7 @@ def log_level_covariance(
 
     Parameters
     ----------
-    J, r, blocks, H
+    J, r, blocks, H, shifts
         As :func:`cluster_jackknife` (``blocks`` in the order of the logs).
     sizes
         Residual rows of each log, in the order of ``r``.
@@ -290,24 +297,22 @@ def log_level_covariance(
     # cut at 1e-12 of H's scale (the difference H - H_l keeps only round-off there; its own
     # relative cut would invert that, measured SEs of 1e16 on a one-log closed-loop fit)
     cut = 1e-12 * float(np.linalg.norm(H, 2))
+    d = block_shifts(J, r, blocks, H) if shifts is None else shifts
     starts = np.cumsum([0, *sizes])
-    by_log: dict[int, list[np.ndarray]] = {}
-    for ix in blocks:
+    by_log: dict[int, list[int]] = {}
+    for k, ix in enumerate(blocks):
         i = int(np.searchsorted(starts, ix[0], side="right")) - 1
-        by_log.setdefault(i, []).append(ix)
+        by_log.setdefault(i, []).append(k)
     parts: dict[int, np.ndarray] = {}
     for i, own in by_log.items():
         if len(own) < 2:
             continue
-        ix = np.concatenate(own)
+        ix = np.concatenate([blocks[k] for k in own])
         A = H - J[ix].T @ J[ix]
         w_a, V_a = np.linalg.eigh(0.5 * (A + A.T))
         keep = w_a > cut
         d_l = (V_a[:, keep] / w_a[keep]) @ (V_a[:, keep].T @ (J[ix].T @ r[ix]))
-        M = np.outer(d_l, d_l)
-        for b in own:
-            d_b = _leave_out_shift(J, r, b, H)
-            M -= np.outer(d_b, d_b)
+        M = np.outer(d_l, d_l) - d[own].T @ d[own]
         parts[i] = M
         out += M
     if not parts:
@@ -579,16 +584,18 @@ def statistics(s: Solved) -> NLSFit:
     H = Jf.T @ Jf
     cov_y = np.full((p, p), np.nan)
     blocks = residual_clusters(probs, sizes, r, spec.block)
+    shifts = None
     try:
         if finite:
-            cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H)
+            shifts = block_shifts(Jf, r, blocks, H)
+            cov_y[np.ix_(free, free)] = cluster_jackknife(Jf, r, blocks, H, shifts)
     except (np.linalg.LinAlgError, ValueError):
         message += "; the covariance could not be computed (singular blocks)"
     log_share: dict[str, float] = {}
     clog_y = np.zeros((p, p))
     try:
         if finite and Jf.size:
-            clog, shares = log_level_covariance(Jf, r, blocks, list(sizes), H)
+            clog, shares = log_level_covariance(Jf, r, blocks, list(sizes), H, shifts)
             clog_y[np.ix_(free, free)] = clog
             log_share = {probs[i].name: sh for i, sh in shares.items()}
     except (np.linalg.LinAlgError, ValueError):
