@@ -113,13 +113,22 @@ def _kit_files(target: str) -> str:
     return "".join(f"\n| {f} | {w} |" for f, w in _KIT_FILES)
 
 
+_FLAGS_TEXT = (
+    "Verified at `-O2 -ffp-contract=off`; `make OPT=-O3` or `OPT=-Os` build under the same "
+    "strict warnings (tested), and a build with `-ffast-math`, `-Ofast` or "
+    "`-ffinite-math-only` stops with an `#error`: they let the compiler drop the NaN/Inf "
+    "checks."
+)
+
+
 def _build_text(cfg, target: str) -> str:
     if target != "cortex-m4":
         return (
             "`make` builds `libsf_ctrl.a` with the host `gcc` (`make CC=clang`, or "
             '`make CROSS=arm-none-eabi- ARCH="' + " ".join(firmware.M4_ARCH) + '"` for '
             "a cross build; generate with `--target cortex-m4` for the firmware kit). CMake: "
-            "`include(sf_ctrl.cmake)` and `target_link_libraries(app PRIVATE sf_ctrl)`."
+            "`include(sf_ctrl.cmake)` and `target_link_libraries(app PRIVATE sf_ctrl)`. "
+            + _FLAGS_TEXT
         )
     return (
         "Plain `make` builds `libsf_ctrl.a` for the Cortex-M4F with the toolchain set in the "
@@ -132,7 +141,8 @@ def _build_text(cfg, target: str) -> str:
         "`toolchain-arm-none-eabi.cmake`); in your project `include(sf_ctrl.cmake)` and "
         "`target_link_libraries(fw PRIVATE sf_ctrl)`: the snippet links libm by name, which "
         "the cross compiler resolves to newlib's libm of its multilib. The library and the "
-        "example are compiled with `-fstack-usage` (`*.su` files next to the objects)."
+        "example are compiled with `-fstack-usage` (`*.su` files next to the objects). "
+        + _FLAGS_TEXT
     )
 
 

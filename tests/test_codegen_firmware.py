@@ -79,6 +79,32 @@ def test_m4_plain_make_uses_the_cross_compiler(libs, tmp_path):
     assert (d / "sf_ctrl.su").exists()  # -fstack-usage in the shipped flags
 
 
+@pytest.mark.parametrize("opt", ["-O3", "-Os"])
+@pytest.mark.parametrize("target", ["cortex-m4", "host"])
+def test_make_at_other_optimization_levels(libs, tmp_path, opt, target):
+    """``make OPT=-O3`` / ``-Os`` under the shipped strict flags: at -O3 arm-none-eabi-gcc 12
+    flagged the finiteness check's dead tail loop (-Waggressive-loop-optimizations, an error
+    under -Werror), so the M4 kit built only at the -O2 it was tested with."""
+    _need("arm-none-eabi-gcc" if target == "cortex-m4" else "gcc", "make")
+    d = _package(libs["single"], target, tmp_path / "pkg")
+    r = _make(d, f"OPT={opt}", "libsf_ctrl.a")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert _elf_machine(d / "sf_ctrl.o") == (40 if target == "cortex-m4" else 62)
+
+
+@pytest.mark.parametrize("flag", ["-ffast-math", "-Ofast", "-ffinite-math-only"])
+def test_fast_math_build_is_refused(libs, tmp_path, flag):
+    """The NaN/Inf checks (``x - x``) need IEEE arithmetic; a fast-math build would compile
+    them away and pass every non-finite value: both C files stop with a message instead."""
+    _need("gcc", "make")
+    d = _package(libs["double"], "host", tmp_path / "pkg")
+    r = _make(d, f"FPFLAGS=-ffp-contract=off {flag}", "libsf_ctrl.a")
+    assert r.returncode != 0
+    assert "build without -ffast-math" in r.stdout + r.stderr
+    for src in ("sf_ctrl.c", "sf_kernels.c"):
+        assert "#error" in (d / src).read_text()
+
+
 def test_m4_make_cross_overrides_the_toolchain(libs, tmp_path):
     _need("make")
     d = _package(libs["single"], "cortex-m4", tmp_path / "pkg")
