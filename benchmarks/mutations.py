@@ -618,6 +618,26 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         ),
     ),
     Mutation(
+        "cascade-held-force-sens-off",
+        "identify/nls/steps.py",
+        "                rhs_s = rhs_s + ca.mtimes(gu, dU)",
+        "                rhs_s = rhs_s",
+        (),
+        "P/PI cascade fit: the held force's own sensitivity left out of the rig step's "
+        "(the simulated drive's force depends on the parameters through the position)",
+        tests=("tests/test_nls_cascade.py::test_cascade_sensitivity_matches_finite_differences",),
+    ),
+    Mutation(
+        "cascade-held-force-error-dropped",
+        "identify/nls/lugre.py",
+        '"input_cov": np.array([[float(np.var(tq[:k0], ddof=1)) / k0]]),',
+        '"input_cov": np.array([[0.0]]),',
+        (),
+        "P/PI cascade fit: the held force's error (the integrator's start, which alone "
+        "places the offset under integral action) not in the covariance",
+        tests=("tests/test_nls_cascade.py::test_declared_cascade_fit_recovers_the_axis",),
+    ),
+    Mutation(
         "log-level-blocks-kept",
         "identify/nls/statistics.py",
         "        M = np.outer(d_l, d_l) - d[own].T @ d[own]",

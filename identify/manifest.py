@@ -22,7 +22,8 @@ relative to the manifest. Layout::
     kd = 0.05                      # [N m s/rad] (linear: N s/m)
     reference = "position_ref"     # the logged reference position (a signal of the format)
                                    # or type = "p-pi": kp [1/s], kv, ti [s], kff, tf [s] (the
-                                   # cascade; used by the IDIM-IV start values, not the NLS)
+                                   # cascade; the IDIM-IV start values and the LuGre NLS
+                                   # simulate through it)
 
     [format.drive]                 # a log format; the default format is plain comma CSV
     delimiter = ";"                # one header row, SI columns named time, position, ...
@@ -378,8 +379,9 @@ def _parse_loop(ctx: _Ctx, table: Any, fname: str) -> tuple[float, float] | Casc
     PD: the drive applied T = kp (theta_ref - theta) + kd (d theta_ref/dt - omega); with the
     loop declared the NLS fit simulates the rig under it (prediction error, a position
     residual). P-PI: used by the IDIM-IV instruments (:mod:`servoforge.identify.idim`) in
-    place of the control law it otherwise fits; the NLS's position residual knows the PD
-    loop only and fits a p-pi rig's logs by the torque residual, as without a loop.
+    place of the control law it otherwise fits, and by the LuGre NLS, which simulates the
+    drive sample by sample (:func:`servoforge.identify.nls.steps.cascade_log_function`,
+    position residual).
     """
     if not isinstance(table, Mapping):
         raise ctx.err("[rig.NAME.loop] must be a table", where="loop", field=fname)

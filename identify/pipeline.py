@@ -278,7 +278,40 @@ def run(
     result.warnings.extend(
         _inertia_warnings(manifest, result.nls, record.get("idim"), result.rigid_body)
     )
+    result.warnings.extend(closed_loop_torque_warnings(result.nls))
     return result
+
+
+def closed_loop_torque_warnings(nls: NLSRun) -> list[str]:
+    """Warn where a LuGre fit regressed closed-loop runs by the torque residual.
+
+    Along the measured motion of a closed loop the torque residual differentiates a position
+    the drive reacts to (errors in variables): the inertia and the bristle damping come out
+    biased beyond their SEs (a virtual rigid axis under an undeclared P/PI cascade,
+    ``tests/test_nls_cascade.py``: sigma_1 +22 % at 48 SE, J_m +0.75 % at 5.8 SE, sigma_2
+    -4.5 % at 5.5 SE; the same log through the declared loop: all within 0.34 % and 1.2 SE).
+    The classical model has the rigid-body rule (IDIM-IV's values) instead.
+    """
+    if nls is None or nls.failed or nls.result.model is None:
+        return []
+    if nls.result.model.name != "lugre":
+        return []
+    rigs = sorted(
+        {
+            pb.rig.name
+            for pb in nls.result.problems
+            if pb.kind == "closed_loop_run" and pb.residual == "torque"
+        }
+    )
+    if not rigs:
+        return []
+    return [
+        f"the LuGre fit's closed_loop_run logs on rig {', '.join(rigs)} are fitted by the "
+        "torque residual along the measured motion: under a drive's loop that is errors in "
+        "variables, which biases J_m, sigma_1 and sigma_2 beyond their SEs (a virtual P/PI "
+        'axis: sigma_1 +22 %, 48 SE); declare the loop ([rig.NAME.loop] type = "pd" or '
+        '"p-pi") for a position residual through it'
+    ]
 
 
 #: The NLS names of the rigid-body parameters and their IDIM names ({rig} filled in).

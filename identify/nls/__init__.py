@@ -39,7 +39,9 @@ Residuals, and why they cannot drift
   residual through the loop** (prediction error): the rig is simulated whole from rest under
   T = K_P (theta_ref - theta) + K_D (dtheta_ref/dt - omega); the loop holds the simulation on
   the reference, so it cannot drift, and no differentiated position enters a regressor (the
-  torque residual's acceleration noise biases J low: errors in variables).
+  torque residual's acceleration noise biases J low: errors in variables). A declared P/PI
+  cascade (``type = "p-pi"``) is simulated as the drive ran it, sample by sample, its force
+  held over each sample (:func:`.steps.cascade_log_function`).
 
 Weights: the residual of log i is divided by s_i, its own noise level. Rule: s_i is the RMS of
 the log's residual (floored at the larger of the quantum / sqrt(12) of the residual's signal

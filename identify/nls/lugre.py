@@ -5,9 +5,9 @@ its residuals, free parameters, start point and result set.
 
 Residuals (why they cannot drift: :mod:`servoforge.identify.nls`): a **position residual**
 (output error) for logs on a fixed-load rig, simulated from rest by the Radau IIA sub-steps of
-:mod:`.steps`, through a declared PD loop where the manifest gives one; a **torque residual**
-along the measured motion for logs on a free rig, the bristle state integrated along the
-central-difference velocity after a pre-roll.
+:mod:`.steps`, through a declared PD loop or P/PI cascade where the manifest gives one; a
+**torque residual** along the measured motion for logs on a free rig, the bristle state
+integrated along the central-difference velocity after a pre-roll.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 from ...models.errors import InputError
 from ...models.params import LuGreParams
 from ..logs import Log
-from ..manifest import FitSpec, Manifest, RigConfig
+from ..manifest import CascadeSpec, FitSpec, Manifest, RigConfig
 from .problems import (
     CLOSED_LOOP_KINDS,
     SKIPPED_KINDS,
@@ -32,7 +32,12 @@ from .problems import (
     torque_log_motion,
 )
 from .starts import SOURCE_FIXED, SOURCE_PROCEDURE, SOURCE_START, fill_from_data
-from .steps import position_log_function, substeps_for, torque_log_function
+from .steps import (
+    cascade_log_function,
+    position_log_function,
+    substeps_for,
+    torque_log_function,
+)
 from .variables import stribeck_fields
 
 __all__ = ["LuGreModel", "prepare_logs", "lugre_start"]
@@ -278,6 +283,10 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
             # prediction error through the declared loop (manifest [rig.NAME.loop])
             out.append(_loop_problem(lg, rig, t, m, res_p))
             continue
+        if rig.cascade is not None and kind in CLOSED_LOOP_KINDS and "position_ref" in lg.signals:
+            # prediction error through the declared P/PI cascade, sample by sample
+            out.append(_cascade_problem(lg, rig, t, m, res_p))
+            continue
         if not rig.free and output_error:
             th = np.asarray(lg["position"], dtype=float)
             anchor = np.zeros((3, len(t) - 1))
@@ -509,11 +518,74 @@ def _loop_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: float) 
     )
 
 
+#: The drive's held force at rest is the mean logged force over this leading time [s] (the
+#: integrator's start, as IDIM-IV's declared law takes it).
+CASCADE_HOLD_WINDOW = 0.01
+
+
+def _cascade_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: float) -> LogProblem:
+    """Position residual of a log simulated under its declared P/PI cascade, whole.
+
+    The drive is simulated as it ran (:func:`.steps.cascade_log_function`): each sample its
+    force from the *simulated* position and the logged reference (the reference's backward
+    difference for ``kff``), held over the sample. The integrator starts at the held force
+    (the mean logged force over the first :data:`CASCADE_HOLD_WINDOW`), which is also the
+    rest torque of a log that starts at rest. The logged force is not used otherwise: the
+    position residual carries the encoder's rounding and the drive's reaction to it, not a
+    differentiated position in the regressor (no errors-in-variables bias on J).
+    """
+    c = rig.cascade
+    th = np.asarray(lg["position"], dtype=float)
+    ref = np.asarray(lg["position_ref"], dtype=float) - th[0]  # relative to the first sample
+    tq = np.asarray(lg["torque"], dtype=float)
+    dt = np.diff(t)
+    dr = np.concatenate([[0.0], np.diff(ref) / dt])
+    # the held force: the mean over the hold window, or over the whole leading rest where
+    # that is longer (the position still within one quantum of the first sample)
+    k0 = max(2, int(round(CASCADE_HOLD_WINDOW / float(dt[0]))), _rest_samples(th, res_p))
+    f0 = float(np.mean(tq[:k0]))
+    data = {
+        "theta0": np.array([0.0]),
+        "theta_ref": th[0],
+        "r": ref[None, :-1],
+        "dr": dr[None, :-1],
+        "dt": dt[None, :],
+        "i0": f0 * c.ti / c.kv,
+        "y": th[1:] - th[0],
+        # with integral action a constant offset is rejected by the integrator: the position
+        # residual sees the offset only against the integrator's start, i.e. against f0, so
+        # f0's error (the force noise over the window) goes into the covariance
+        # (:func:`.statistics.input_jacobian`)
+        "input_cov": np.array([[float(np.var(tq[:k0], ddof=1)) / k0]]),
+    }
+    if _rest_samples(th, res_p) >= REST_SAMPLES:
+        data["T0"] = f0
+    return LogProblem(
+        lg,
+        rig,
+        "position",
+        t[1:],
+        data,
+        m,
+        "zoh",
+        "rad",
+        res_p / math.sqrt(12),
+        c,
+        evaluator=_cascade_residual,
+    )
+
+
 # -- residual functions (one CasADi Function per log length, cached) -------------------------
 _FUN_CACHE: dict = {}
 
 
 def _log_function(pb: LogProblem, jac: bool) -> ca.Function:
+    if pb.residual == "position" and isinstance(pb.loop, CascadeSpec):
+        rest = "T0" in pb.data
+        key = ("cascade", pb.data["r"].shape[1], pb.substeps, jac, pb.loop, rest)
+        if key not in _FUN_CACHE:
+            _FUN_CACHE[key] = cascade_log_function(key[1], key[2], pb.loop, sens=jac, rest=rest)
+        return _FUN_CACHE[key]
     if pb.residual == "position":
         rest = "T0" in pb.data
         key = ("pos", pb.data["u"].shape[1], pb.substeps, pb.hold, jac, pb.loop, rest)
@@ -527,6 +599,16 @@ def _log_function(pb: LogProblem, jac: bool) -> ca.Function:
         if key not in _FUN_CACHE:
             _FUN_CACHE[key] = torque_log_function(key[1], key[2], sens=jac, rest=rest)
     return _FUN_CACHE[key]
+
+
+def _cascade_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
+    """Simulate the position under the declared P/PI cascade: residual, d/d pv."""
+    d = pb.data
+    f = _log_function(pb, jac)
+    rest = [d["T0"]] if "T0" in d else []
+    th, dth = f(0.0, d["r"], d["dr"], d["dt"], d["i0"], pv[:2], pv[2:], *rest)
+    th = np.array(th).ravel()
+    return th, th - d["y"], (np.array(dth) if jac else None)
 
 
 def _position_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):

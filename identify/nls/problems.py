@@ -58,7 +58,7 @@ class LogProblem:
     hold: str
     unit: str  # unit of the residual
     floor: float  # quantum / sqrt(12) of the residual's signal
-    loop: tuple[float, float] | None = None  # (K_P, K_D) of a declared PD loop
+    loop: Any = None  # (K_P, K_D) of a declared PD loop, or its CascadeSpec (p-pi)
     evaluator: Evaluator | None = None  # set by the model that prepared the problem
 
     @property

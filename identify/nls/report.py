@@ -299,7 +299,8 @@ def nls_summary_lines(run: NLSRun, proc: ProcedureResult | None) -> list[str]:
         "  intervals: cluster-jackknife sandwich covariance over blocks of the logs "
         "(correlated residuals), "
         + (
-            f"plus the fitted sine input's error ({len(f.input_error_logs)} logs), "
+            f"plus the input's error (fitted sine, a cascade's held force: "
+            f"{len(f.input_error_logs)} logs), "
             if f.input_error_logs
             else ""
         )

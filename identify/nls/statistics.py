@@ -389,9 +389,21 @@ def input_jacobian(pb: LogProblem, pv: np.ndarray) -> np.ndarray:
 
     Central differences of the simulation with the input's coefficient k moved by +- its
     standard error (the scale of the error being propagated); the rest start's torque
-    ``T0`` (the input at t = 0) moves with it.
+    ``T0`` (the input at t = 0) moves with it. A log under a declared P/PI cascade has one
+    such input, its held force f0 (n x 1): the integrator's start and ``T0`` move with it.
     """
-    basis, cov = pb.data["input_basis"], pb.data["input_cov"]
+    cov = pb.data["input_cov"]
+    if "i0" in pb.data:  # a declared P/PI cascade: its held force f0 (1 column)
+        h = math.sqrt(max(float(cov[0, 0]), 0.0)) or 1e-12
+        r = []
+        for sgn in (1.0, -1.0):
+            d = dict(pb.data)
+            d["i0"] = float(pb.data["i0"]) + sgn * h * pb.loop.ti / pb.loop.kv
+            if "T0" in d:
+                d["T0"] = float(pb.data["T0"]) + sgn * h
+            r.append(log_residual(dataclasses.replace(pb, data=d), pv, jac=False)[1])
+        return ((r[0] - r[1]) / (2 * h))[:, None]
+    basis = pb.data["input_basis"]
     cols = []
     for k in range(basis.shape[0]):
         h = math.sqrt(max(float(cov[k, k]), 0.0)) or 1e-12

@@ -47,6 +47,7 @@ __all__ = [
     "torque_balance_function",
     "N_SENS",
     "position_log_function",
+    "cascade_log_function",
     "torque_log_function",
     "rest_state_function",
     "REST_NEWTON_ITERATIONS",
@@ -87,13 +88,20 @@ def _radau_residual(nx: int, rhs):
     return ca.Function("radau_G", [X, x, ua, ub, h, pr, pf], [G, ca.jacobian(G, X)])
 
 
-def _stepper(nx: int, rhs, m: int, hold: str, name: str, *, sens: bool = False):
+def _stepper(
+    nx: int, rhs, m: int, hold: str, name: str, *, sens: bool = False, input_sens: bool = False
+):
     """One sample period of ``m`` Radau sub-steps, Newton-solved.
 
     With ``sens`` the step also maps the sensitivity S = dx/d[p_rig; p_fric] (nx x N_SENS)
     by the implicit function theorem at the solved stages: dX = -G_X^-1 (G_x dx + G_p dp),
     the exact derivative of the Radau step (Newton's own iterations are not differentiated).
+    With ``input_sens`` (``hold="zoh"`` only) the held input depends on the parameters too
+    (a discrete controller's output computed from the simulated state): the step takes its
+    sensitivity ``dU`` (1 x N_SENS) as a last input and adds G_u dU.
     """
+    if input_sens and (hold != "zoh" or not sens):
+        raise ValueError("input_sens needs sens and a zero-order hold")
     gfun = _radau_residual(nx, rhs)
     x0 = ca.SX.sym("x", nx)
     S0 = ca.SX.sym("S", nx * N_SENS)
@@ -110,8 +118,14 @@ def _stepper(nx: int, rhs, m: int, hold: str, name: str, *, sens: bool = False):
         dfun = ca.Function(
             "radau_dG",
             [Xs, xs, ua, ub, hh, pr, pf],
-            [ca.jacobian(G, Xs), ca.jacobian(G, xs), ca.jacobian(G, P)],
+            [
+                ca.jacobian(G, Xs),
+                ca.jacobian(G, xs),
+                ca.jacobian(G, P),
+                ca.jacobian(G, ua) + ca.jacobian(G, ub),
+            ],
         )
+        dU = ca.SX.sym("dU", 1, N_SENS)
     h = dt / m
     x = x0
     S = ca.reshape(S0, nx, N_SENS)
@@ -125,16 +139,20 @@ def _stepper(nx: int, rhs, m: int, hold: str, name: str, *, sens: bool = False):
             g, jg = gfun(X, x, us[0], us[1], h, pr, pf)
             X = X - ca.solve(jg, g)
         if sens:
-            gX, gx, gp = dfun(X, x, us[0], us[1], h, pr, pf)
-            dX = -ca.solve(gX, ca.horzcat(ca.mtimes(gx, S) + gp))
+            gX, gx, gp, gu = dfun(X, x, us[0], us[1], h, pr, pf)
+            rhs_s = ca.mtimes(gx, S) + gp
+            if input_sens:  # zoh: both stages see the same held input u[0]
+                rhs_s = rhs_s + ca.mtimes(gu, dU)
+            dX = -ca.solve(gX, rhs_s)
             S = dX[nx:, :]
         x = X[nx:]  # stiffly accurate: the last stage is the step's end
     if sens:
+        extra = [dU] if input_sens else []
         return ca.Function(
             name,
-            [x0, S0, u, dt, pr, pf],
+            [x0, S0, u, dt, pr, pf] + extra,
             [x, ca.vec(S)],
-            ["x", "S", "u", "dt", "p_rig", "p_fric"],
+            ["x", "S", "u", "dt", "p_rig", "p_fric"] + (["dU"] if input_sens else []),
             ["x_next", "S_next"],
         )
     return ca.Function(
@@ -322,6 +340,89 @@ def position_log_function(
         ["x0", "u", "dt", "anchor", "p_rig", "p_fric"] + (["T0"] if rest else []),
         ["theta", "dtheta_dp"],
     )
+
+
+def cascade_log_function(
+    n: int, m: int, cascade, *, sens: bool = True, rest: bool = False
+) -> ca.Function:
+    """``(theta0, r, dr, dt, i0, p_rig, p_fric[, T0]) -> (theta, dtheta/dp)``: a P/PI drive.
+
+    The rig under a declared P position / PI velocity cascade
+    (:class:`servoforge.identify.manifest.CascadeSpec`, ``[rig.NAME.loop] type = "p-pi"``),
+    as the drive runs it once per sample from the position it measures: v_m the backward
+    difference of theta (0 at the first sample), low-passed by exp(-dt/tf) where ``tf`` > 0,
+    e = kp (r - theta) + kff dr - v_m, F = kv e + (kv/ti) I, I += e dt, and F held over the
+    sample (zero-order hold) on the Radau sub-steps of :func:`rig_step_function`. The state
+    [theta, omega, z, theta_prev, v_m, I] and its sensitivity are carried through
+    ``mapaccum``; the held force's own sensitivity enters the rig step (``input_sens``).
+
+    ``r``, ``dr``, ``dt`` are 1 x n (reference, its backward difference / dt, period); ``i0``
+    the integrator's start (the held force times ti / kv). With ``rest`` the rig starts from
+    the bristle equilibrium under ``T0`` (:func:`rest_state_function`), else at rest with
+    z = 0. Returns the simulated position at the end of each period (n) and, with ``sens``,
+    its derivative with respect to [p_rig; p_fric] (n x N_SENS).
+    """
+    c = cascade
+    xa = ca.SX.sym("xa", 6)
+    rk, drk, dt = ca.SX.sym("r"), ca.SX.sym("dr"), ca.SX.sym("dt")
+    pr, pf = ca.SX.sym("pr", len(RIG_P)), ca.SX.sym("pf", len(FRICTION_P))
+    th, th_prev, vf, integ = xa[0], xa[3], xa[4], xa[5]
+    vm = (th - th_prev) / dt
+    a_f = ca.exp(-dt / c.tf) if c.tf > 0 else 0.0
+    vf1 = a_f * vf + (1 - a_f) * vm
+    e = c.kp * (rk - th) + c.kff * drk - vf1
+    force = c.kv * e + c.kv / c.ti * integ
+    ctl = ca.vertcat(th, vf1, integ + e * dt)  # theta_prev, v_m, I for the next sample
+    u = ca.vertcat(force, force)
+    if sens:
+        st = rig_step_function_zoh_sens(m)
+        S = ca.SX.sym("S", 6 * N_SENS)
+        Sm = ca.reshape(S, 6, N_SENS)
+        dF = ca.mtimes(ca.jacobian(force, xa), Sm)
+        x3, S3 = st(xa[:3], ca.vec(Sm[:3, :]), u, dt, pr, pf, dF)
+        Sc = ca.mtimes(ca.jacobian(ctl, xa), Sm)
+        Sn = ca.vertcat(ca.reshape(S3, 3, N_SENS), Sc)
+        one = compiled(
+            ca.Function(
+                "cascade_sens", [xa, S, rk, drk, dt, pr, pf], [ca.vertcat(x3, ctl), ca.vec(Sn)]
+            )
+        )
+        F = one.mapaccum("cascade_steps", n, 2)
+    else:
+        st = rig_step_function(m, "zoh")
+        one = compiled(
+            ca.Function(
+                "cascade", [xa, rk, drk, dt, pr, pf], [ca.vertcat(st(xa[:3], u, dt, pr, pf), ctl)]
+            )
+        )
+        F = one.mapaccum(n)
+    th0, i0, T0 = ca.MX.sym("theta0"), ca.MX.sym("i0"), ca.MX.sym("T0")
+    R, DR, DT = ca.MX.sym("r", 1, n), ca.MX.sym("dr", 1, n), ca.MX.sym("dt", 1, n)
+    PR, PF = ca.MX.sym("p_rig", len(RIG_P)), ca.MX.sym("p_fric", len(FRICTION_P))
+    if rest:
+        x3, S3 = rest_state_function()(th0, T0, PR, PF)
+    else:
+        x3, S3 = ca.vertcat(th0, 0, 0), ca.MX.zeros(3 * N_SENS)
+    x_start = ca.vertcat(x3, th0, 0, i0)
+    ins = [th0, R, DR, DT, i0, PR, PF] + ([T0] if rest else [])
+    names = ["theta0", "r", "dr", "dt", "i0", "p_rig", "p_fric"] + (["T0"] if rest else [])
+    if not sens:
+        X = F(x_start, R, DR, DT, PR, PF)
+        return ca.Function("cascade_log_states", ins, [X[0, :].T, X.T], names, ["theta", "x"])
+    S_start = ca.vec(ca.vertcat(ca.reshape(S3, 3, N_SENS), ca.MX.zeros(3, N_SENS)))
+    X, S = F(x_start, S_start, R, DR, DT, PR, PF)
+    dth = S[0 : 6 * N_SENS : 6, :].T  # row 0 of each 6 x N_SENS sensitivity
+    return ca.Function("cascade_log", ins, [X[0, :].T, dth], names, ["theta", "dtheta_dp"])
+
+
+def rig_step_function_zoh_sens(m: int) -> ca.Function:
+    """:func:`rig_step_function` held (zoh), with the held input's sensitivity ``dU``."""
+    f = rig_lugre_function()
+
+    def rhs(x, T, pr, pf):
+        return f(x, T, pr, pf)[0]
+
+    return _stepper(3, rhs, m, "zoh", "rig_step_zoh", sens=True, input_sens=True)
 
 
 def torque_log_function(n: int, m: int, *, sens: bool = True, rest: bool = False) -> ca.Function:
