@@ -493,28 +493,36 @@ def _loop_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: float) 
     ref = np.asarray(lg["position_ref"], dtype=float)
     dref = np.gradient(ref, t)
     u = kp * (ref - th[0]) + kd * dref  # positions relative to the first sample
-    data = {
-        "theta0": np.array([0.0]),
-        "theta_ref": th[0],
-        "u": np.vstack([u[:-1], u[1:]]),
-        "dt": np.diff(t)[None, :],
-        "anchor": np.zeros((3, len(t) - 1)),
-        "y": th[1:] - th[0],
-    }
+    data = {"u": np.vstack([u[:-1], u[1:]]), "anchor": np.zeros((3, len(t) - 1))}
+    # the loop's torque at rest (theta = theta_ref(0) = 0)
+    return _position_log_problem(lg, rig, t, th, m, res_p, data, float(u[0]), "foh", rig.loop)
+
+
+def _position_log_problem(
+    lg: Log,
+    rig: RigConfig,
+    t: np.ndarray,
+    th: np.ndarray,
+    m: int,
+    res_p: float,
+    data: dict,
+    rest_torque: float,
+    hold: str,
+    loop: Any,
+) -> LogProblem:
+    """Complete a closed-loop log's position-residual problem (a PD loop or a cascade).
+
+    Adds what both loops share to ``data``: positions relative to the first sample, the
+    sample steps, the rest torque ``T0`` where the log starts at rest, and the residual's
+    scale (the encoder's rounding, ``res_p / sqrt(12)``).
+    """
+    data = {"theta0": np.array([0.0]), "theta_ref": th[0], "dt": np.diff(t)[None, :], **data}
+    data["y"] = th[1:] - th[0]
     if _rest_samples(th, res_p) >= REST_SAMPLES:
-        data["T0"] = float(u[0])  # the loop's torque at rest (theta = theta_ref(0) = 0)
+        data["T0"] = rest_torque
+    ev = _cascade_residual if isinstance(loop, CascadeSpec) else _position_residual
     return LogProblem(
-        lg,
-        rig,
-        "position",
-        t[1:],
-        data,
-        m,
-        "foh",
-        "rad",
-        res_p / math.sqrt(12),
-        rig.loop,
-        evaluator=_position_residual,
+        lg, rig, "position", t[1:], data, m, hold, "rad", res_p / math.sqrt(12), loop, evaluator=ev
     )
 
 
@@ -545,34 +553,16 @@ def _cascade_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: floa
     k0 = max(2, int(round(CASCADE_HOLD_WINDOW / float(dt[0]))), _rest_samples(th, res_p))
     f0 = float(np.mean(tq[:k0]))
     data = {
-        "theta0": np.array([0.0]),
-        "theta_ref": th[0],
         "r": ref[None, :-1],
         "dr": dr[None, :-1],
-        "dt": dt[None, :],
         "i0": f0 * c.ti / c.kv,
-        "y": th[1:] - th[0],
         # with integral action a constant offset is rejected by the integrator: the position
         # residual sees the offset only against the integrator's start, i.e. against f0, so
         # f0's error (the force noise over the window) goes into the covariance
         # (:func:`.statistics.input_jacobian`)
         "input_cov": np.array([[float(np.var(tq[:k0], ddof=1)) / k0]]),
     }
-    if _rest_samples(th, res_p) >= REST_SAMPLES:
-        data["T0"] = f0
-    return LogProblem(
-        lg,
-        rig,
-        "position",
-        t[1:],
-        data,
-        m,
-        "zoh",
-        "rad",
-        res_p / math.sqrt(12),
-        c,
-        evaluator=_cascade_residual,
-    )
+    return _position_log_problem(lg, rig, t, th, m, res_p, data, f0, "zoh", c)
 
 
 # -- residual functions (one CasADi Function per log length, cached) -------------------------
