@@ -628,6 +628,19 @@ TEST_MUTATIONS: tuple[Mutation, ...] = (
         tests=("tests/test_nls_cascade.py::test_cascade_sensitivity_matches_finite_differences",),
     ),
     Mutation(
+        "input-shift-rest-torque-fixed",
+        "identify/nls/problems.py",
+        'd["T0"] = float(pb.data["T0"]) + float(du[0])',
+        'd["T0"] = float(pb.data["T0"])',
+        (),
+        "input-error covariance of a fitted sine: the rest start's torque T0 held while the "
+        "input's coefficients move (the input at t = 0 is the same input)",
+        tests=(
+            "tests/test_nls_asym.py::"
+            "test_input_error_covariance_matches_monte_carlo_of_exact_resolves",
+        ),
+    ),
+    Mutation(
         "cascade-held-force-error-dropped",
         "identify/nls/lugre.py",
         '"input_cov": np.array([[float(np.var(tq[:k0], ddof=1)) / k0]]),',

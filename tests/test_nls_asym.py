@@ -21,7 +21,7 @@ import pytest
 
 from servoforge.identify.manifest import load_manifest
 from servoforge.identify.nls.direction import Candidate, candidates, rank, resolved
-from servoforge.identify.nls.problems import LogProblem
+from servoforge.identify.nls.problems import LogProblem, basis_input_shift
 from servoforge.identify.nls.report import nls_summary_lines
 from servoforge.identify.nls.statistics import input_error_covariance
 from servoforge.identify.nls.steps import N_SENS, rest_state_function
@@ -111,7 +111,7 @@ def _linear_problem(g: np.ndarray, basis: np.ndarray, cov: np.ndarray) -> LogPro
     lg = SimpleNamespace(name="lin")
     rig = SimpleNamespace(name="fixed")
     return LogProblem(lg, rig, "position", np.arange(g.size), data, 1, "foh", "rad", 0.0, None,
-                      evaluator)  # fmt: skip
+                      evaluator, basis_input_shift)  # fmt: skip
 
 
 def test_input_error_covariance_matches_monte_carlo_of_exact_resolves():

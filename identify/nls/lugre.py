@@ -26,7 +26,9 @@ from ..manifest import CascadeSpec, FitSpec, Manifest, RigConfig
 from .problems import (
     CLOSED_LOOP_KINDS,
     SKIPPED_KINDS,
+    InputShift,
     LogProblem,
+    basis_input_shift,
     central_differences,
     require_inertia,
     torque_log_motion,
@@ -328,6 +330,7 @@ def prepare_logs(logs: list[Log], spec: FitSpec) -> list[LogProblem]:
                     "rad",
                     res_p / math.sqrt(12),
                     evaluator=_position_residual,
+                    input_shift=basis_input_shift if input_err is not None else None,
                 )
             )
             continue
@@ -509,6 +512,7 @@ def _position_log_problem(
     rest_torque: float,
     hold: str,
     loop: Any,
+    input_shift: InputShift | None = None,
 ) -> LogProblem:
     """Complete a closed-loop log's position-residual problem (a PD loop or a cascade).
 
@@ -521,8 +525,9 @@ def _position_log_problem(
     if _rest_samples(th, res_p) >= REST_SAMPLES:
         data["T0"] = rest_torque
     ev = _cascade_residual if isinstance(loop, CascadeSpec) else _position_residual
+    floor = res_p / math.sqrt(12)
     return LogProblem(
-        lg, rig, "position", t[1:], data, m, hold, "rad", res_p / math.sqrt(12), loop, evaluator=ev
+        lg, rig, "position", t[1:], data, m, hold, "rad", floor, loop, ev, input_shift
     )
 
 
@@ -562,7 +567,20 @@ def _cascade_problem(lg: Log, rig: RigConfig, t: np.ndarray, m: int, res_p: floa
         # (:func:`.statistics.input_jacobian`)
         "input_cov": np.array([[float(np.var(tq[:k0], ddof=1)) / k0]]),
     }
-    return _position_log_problem(lg, rig, t, th, m, res_p, data, f0, "zoh", c)
+    return _position_log_problem(lg, rig, t, th, m, res_p, data, f0, "zoh", c, _held_force_shift)
+
+
+def _held_force_shift(pb: LogProblem, k: int, delta: float) -> dict:
+    """Return a cascade log's data with its held force f0 moved by ``delta``.
+
+    ``k`` is 0, the only coordinate of its input's error; the integrator's start and the
+    rest torque ``T0`` move with f0.
+    """
+    d = dict(pb.data)
+    d["i0"] = float(pb.data["i0"]) + delta * pb.loop.ti / pb.loop.kv
+    if "T0" in d:
+        d["T0"] = float(pb.data["T0"]) + delta
+    return d
 
 
 # -- residual functions (one CasADi Function per log length, cached) -------------------------

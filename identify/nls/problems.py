@@ -28,6 +28,7 @@ __all__ = [
     "torque_log_motion",
     "require_inertia",
     "log_residual",
+    "basis_input_shift",
 ]
 
 #: Kinds fitted by the position residual on a fixed-load rig.
@@ -43,6 +44,10 @@ SKIPPED_KINDS = ("square_torque_pd", "start_stop")
 #: with ``pv = [p_rig; p_fric]`` (:data:`servoforge.models.rig.RIG_P`,
 #: :data:`servoforge.models.friction.FRICTION_P`).
 Evaluator = Callable[..., tuple[np.ndarray, np.ndarray, Any]]
+#: ``input_shift(problem, k, delta) -> data``: the problem's data with the k-th coordinate of
+#: its input's error (``data["input_cov"]``) moved by ``delta``: how an estimated input enters
+#: the simulation is the preparing model's business, like its residual.
+InputShift = Callable[["LogProblem", int, float], dict]
 
 
 @dataclass
@@ -60,6 +65,7 @@ class LogProblem:
     floor: float  # quantum / sqrt(12) of the residual's signal
     loop: Any = None  # (K_P, K_D) of a declared PD loop, or its CascadeSpec (p-pi)
     evaluator: Evaluator | None = None  # set by the model that prepared the problem
+    input_shift: InputShift | None = None  # where data["input_cov"] is set
 
     @property
     def name(self) -> str:
@@ -101,6 +107,21 @@ def log_residual(pb: LogProblem, pv: np.ndarray, *, jac: bool = True):
         (prediction, raw residual, d residual / d pv or None).
     """
     return pb.evaluator(pb, pv, jac=jac)
+
+
+def basis_input_shift(pb: LogProblem, k: int, delta: float) -> dict:
+    """Return the data of a log driven by ``u = sum_k c_k basis_k`` with c_k moved by ``delta``.
+
+    ``data["u"]`` holds the input at both ends of each sample (2 x n) and
+    ``data["input_basis"]`` the basis over the log's samples; the rest start's torque ``T0``
+    (the input at t = 0) moves with it.
+    """
+    du = delta * pb.data["input_basis"][k]
+    d = dict(pb.data)
+    d["u"] = pb.data["u"] + np.vstack([du[:-1], du[1:]])
+    if "T0" in d:
+        d["T0"] = float(pb.data["T0"]) + float(du[0])
+    return d
 
 
 def central_differences(theta: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -385,36 +385,23 @@ def residual_clusters(
 
 
 def input_jacobian(pb: LogProblem, pv: np.ndarray) -> np.ndarray:
-    """d(raw residual)/d(a, b, c) of a log driven by a fitted sine (n x 3).
+    """d(raw residual)/d(input error coordinates) of a log with an estimated input (n x k).
 
-    Central differences of the simulation with the input's coefficient k moved by +- its
-    standard error (the scale of the error being propagated); the rest start's torque
-    ``T0`` (the input at t = 0) moves with it. A log under a declared P/PI cascade has one
-    such input, its held force f0 (n x 1): the integrator's start and ``T0`` move with it.
+    Central differences of the simulation with each coordinate of the input's error moved
+    by +- its standard error (the scale of the error being propagated), through the
+    problem's own ``input_shift``: a fitted sine's three coefficients, or a P/PI cascade's
+    held force.
     """
     cov = pb.data["input_cov"]
-    if "i0" in pb.data:  # a declared P/PI cascade: its held force f0 (1 column)
-        h = math.sqrt(max(float(cov[0, 0]), 0.0)) or 1e-12
-        r = []
-        for sgn in (1.0, -1.0):
-            d = dict(pb.data)
-            d["i0"] = float(pb.data["i0"]) + sgn * h * pb.loop.ti / pb.loop.kv
-            if "T0" in d:
-                d["T0"] = float(pb.data["T0"]) + sgn * h
-            r.append(log_residual(dataclasses.replace(pb, data=d), pv, jac=False)[1])
-        return ((r[0] - r[1]) / (2 * h))[:, None]
-    basis = pb.data["input_basis"]
     cols = []
-    for k in range(basis.shape[0]):
+    for k in range(cov.shape[0]):
         h = math.sqrt(max(float(cov[k, k]), 0.0)) or 1e-12
-        r = []
-        for sgn in (1.0, -1.0):
-            du = sgn * h * basis[k]
-            d = dict(pb.data)
-            d["u"] = pb.data["u"] + np.vstack([du[:-1], du[1:]])
-            if "T0" in d:
-                d["T0"] = float(pb.data["T0"]) + float(du[0])
-            r.append(log_residual(dataclasses.replace(pb, data=d), pv, jac=False)[1])
+        r = [
+            log_residual(
+                dataclasses.replace(pb, data=pb.input_shift(pb, k, sgn * h)), pv, jac=False
+            )[1]
+            for sgn in (1.0, -1.0)
+        ]
         cols.append((r[0] - r[1]) / (2 * h))
     return np.column_stack(cols)
 
@@ -430,7 +417,8 @@ def input_error_covariance(
 
     A log driven by a fitted sine (``data["input_cov"]``, :func:`.lugre._model_input`) is
     simulated from coefficients (a, b, c) that are themselves estimates, with covariance
-    Sigma_i from the logged torque's residual around the sine. The least-squares solution
+    Sigma_i from the logged torque's residual around the sine (a P/PI cascade's log: its
+    held force, the mean over the leading rest). The least-squares solution
     moves with them by dy = -H^-1 J_i^T W_i G_i dc_i (G_i = d r_i / d c_i), so, the logs'
     input errors being independent, Cov_in = sum_i A_i Sigma_i A_i^T with
     A_i = H^-1 J_i^T W_i G_i. The residual-based sandwich cannot see this error: one draw
