@@ -166,11 +166,14 @@ def rig_step_function(
     *,
     sens: bool = False,
     loop: tuple[float, float] | None = None,
+    input_sens: bool = False,
 ) -> ca.Function:
     """``rig_step: (x, u, dt, p_rig, p_fric) -> x_next``: one sample of Eq. 4.13 with LuGre.
 
     ``x = [theta, omega, z]``; ``u = [T_k, T_k+1]`` (applied torque at both ends of the
     period; ``hold="zoh"`` uses ``T_k`` throughout); ``m`` Radau IIA sub-steps.
+    ``sens`` and ``input_sens``: as in :func:`_stepper` (the held torque's own sensitivity
+    ``dU`` as a last input, for a discrete controller's force computed from the state).
     With ``loop = (K_P, K_D)`` the rig runs under that PD position loop: ``u`` is then the
     loop's reference torque K_P theta_ref + K_D omega_ref and the applied torque is
     u - K_P theta - K_D omega (the manifest's ``[rig.NAME.loop]``).
@@ -181,7 +184,7 @@ def rig_step_function(
     def rhs(x, T, pr, pf):
         return f(x, T - kp * x[0] - kd * x[1], pr, pf)[0]
 
-    return _stepper(3, rhs, m, hold, "rig_step", sens=sens)
+    return _stepper(3, rhs, m, hold, "rig_step", sens=sens, input_sens=input_sens)
 
 
 def z_step_function(m: int, *, sens: bool = False) -> ca.Function:
@@ -375,7 +378,7 @@ def cascade_log_function(
     ctl = ca.vertcat(th, vf1, integ + e * dt)  # theta_prev, v_m, I for the next sample
     u = ca.vertcat(force, force)
     if sens:
-        st = rig_step_function_zoh_sens(m)
+        st = rig_step_function(m, "zoh", sens=True, input_sens=True)
         S = ca.SX.sym("S", 6 * N_SENS)
         Sm = ca.reshape(S, 6, N_SENS)
         dF = ca.mtimes(ca.jacobian(force, xa), Sm)
@@ -413,16 +416,6 @@ def cascade_log_function(
     X, S = F(x_start, S_start, R, DR, DT, PR, PF)
     dth = S[0 : 6 * N_SENS : 6, :].T  # row 0 of each 6 x N_SENS sensitivity
     return ca.Function("cascade_log", ins, [X[0, :].T, dth], names, ["theta", "dtheta_dp"])
-
-
-def rig_step_function_zoh_sens(m: int) -> ca.Function:
-    """:func:`rig_step_function` held (zoh), with the held input's sensitivity ``dU``."""
-    f = rig_lugre_function()
-
-    def rhs(x, T, pr, pf):
-        return f(x, T, pr, pf)[0]
-
-    return _stepper(3, rhs, m, "zoh", "rig_step_zoh", sens=True, input_sens=True)
 
 
 def torque_log_function(n: int, m: int, *, sens: bool = True, rest: bool = False) -> ca.Function:
